@@ -1,0 +1,59 @@
+# FaceSynth developer commands. Each target sets up what it needs the first time:
+#   .venv-core     numpy 1.26 (Blender 5.0's), scipy, Pillow, pytest: the core and its tests
+#   .venv-numpy2   the same under numpy 2: the core as users run it outside Blender
+#   .venv-blender  bpy==5.0.1 and pytest only, like a stock Blender: the add-on tests
+PYTHON ?= python3.11
+CORE_PY    := .venv-core/bin/python
+NUMPY2_PY  := .venv-numpy2/bin/python
+BLENDER_PY := .venv-blender/bin/python
+BLENDER_EXT = $(BLENDER_PY) scripts/blender_ext.py
+VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' blender_manifest.toml)
+ZIP := dist/facesynth-$(VERSION).zip
+SOURCES := $(shell find core facesynth_addon -name '*.py' -o -name '*.json' -o -name '*.obj') __init__.py blender_manifest.toml
+
+.PHONY: demo test test-core test-numpy2 test-blender extension extension-split bench clean
+
+demo: $(ZIP)
+	$(BLENDER_PY) scripts/demo.py --zip $(ZIP) --out out $(if $(PHOTOS),--photos $(PHOTOS)) $(if $(POINTS),--points $(POINTS))
+
+test: test-core test-numpy2 test-blender
+
+test-core: .venv-core/.done
+	$(CORE_PY) -m pytest tests/core
+
+test-numpy2: .venv-numpy2/.done
+	$(NUMPY2_PY) -m pytest tests/core
+
+test-blender: $(ZIP)
+	FACESYNTH_ZIP=$(ZIP) $(BLENDER_PY) -m pytest tests/blender
+
+extension: $(ZIP)
+
+$(ZIP): .venv-blender/.done .venv-core/.done wheels/.done $(SOURCES)
+	mkdir -p dist
+	$(BLENDER_EXT) build --source-dir . --output-dir dist
+	$(BLENDER_EXT) validate $(ZIP)
+
+# One zip per platform, named as Blender's builder names them (facesynth-<version>-linux_x64.zip ...).
+extension-split: .venv-blender/.done wheels/.done
+	mkdir -p dist
+	$(BLENDER_EXT) build --source-dir . --output-dir dist --split-platforms
+	for z in dist/facesynth-$(VERSION)-*.zip; do $(BLENDER_EXT) validate $$z || exit 1; done
+
+wheels/.done: requirements/wheels.txt .venv-core/.done
+	$(CORE_PY) scripts/fetch_wheels.py requirements/wheels.txt wheels
+	touch $@
+
+bench: .venv-core/.done .venv-blender/.done $(ZIP)
+	.venv-core/bin/pip install -q -r requirements/bench.txt
+	$(CORE_PY) -m bench
+
+.venv-%/.done: requirements/%.txt
+	rm -rf .venv-$*
+	$(PYTHON) -m venv .venv-$*
+	.venv-$*/bin/python -m pip install -q --upgrade pip
+	.venv-$*/bin/python -m pip install -q -r requirements/$*.txt
+	touch $@
+
+clean:
+	rm -rf dist wheels out build .venv-core .venv-numpy2 .venv-blender

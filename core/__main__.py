@@ -1,0 +1,6 @@
+"""``python -m core COMMAND ...``: see ``core.cli``."""
+import sys
+
+from .cli import main
+
+sys.exit(main())

@@ -1,0 +1,43 @@
+"""The command line: ``python -m core COMMAND ...`` (conventions in ``../shared/FORMATS.md``).
+
+Exit 0 on success; 2 for bad input or arguments, with one line on stderr naming the file and
+the problem and no traceback; 3 when a fit ran but did not converge. Progress goes to stderr.
+"""
+import argparse
+import sys
+
+from .commands import load_commands
+from .errors import Cancelled, InputError
+
+
+class _ArgumentParser(argparse.ArgumentParser):
+    def error(self, message):
+        # argparse's own exit code is 2 already; keep its message to one line.
+        self.exit(2, f"{self.prog}: {message}\n")
+
+
+def build_parser():
+    parser = _ArgumentParser(prog="python -m core", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_ArgumentParser)
+    sub.required = True
+    for module in load_commands():
+        command = sub.add_parser(module.NAME, help=module.HELP, description=module.HELP)
+        module.add_arguments(command)
+        command.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv=None):
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args._run(args) or 0
+    except InputError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    except Cancelled:
+        print("cancelled", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130

@@ -1,0 +1,17 @@
+"""Thin command-line wrappers over the core's functions, one module per command.
+
+Each module defines ``NAME``, ``HELP``, ``add_arguments(parser)`` and ``run(args) -> int``
+and is listed in ``COMMANDS``. A command reads its inputs (raising ``InputError`` for bad
+ones), calls the functions that do the work, and writes its outputs with
+``core.outputs.StagedOutputs``.
+"""
+import importlib
+
+# Module names under core/commands, in the order ``--help`` lists them.
+COMMANDS = [
+    "info",
+]
+
+
+def load_commands():
+    return [importlib.import_module(f".{name}", __name__) for name in COMMANDS]

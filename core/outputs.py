@@ -1,0 +1,81 @@
+"""Write results so that a failed run leaves the previous results untouched.
+
+Every output goes to a temporary name in the same folder and is renamed into place only
+once all of a command's outputs are complete (``../shared/FORMATS.md``, command-line
+conventions).
+"""
+import contextlib
+import json
+import os
+import pathlib
+import tempfile
+
+
+def atomic_write_bytes(path, data):
+    """Write ``data`` to ``path`` through a temporary file and a rename."""
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write_text(path, text):
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_json(path, value):
+    atomic_write_text(path, json.dumps(value, indent=2, allow_nan=False) + "\n")
+
+
+class StagedOutputs:
+    """Collect a command's outputs and move them into place together.
+
+    >>> with StagedOutputs() as out:            # doctest: +SKIP
+    ...     out.write_json("run/cameras.json", cameras)
+    ...     out.write_bytes("run/fitted.obj", obj_bytes)
+    ... # both appear only here, when the block ends without an exception
+
+    Each file is first written to a temporary name beside its destination; on an exception
+    they are all removed and nothing at the destinations changes.
+    """
+
+    def __init__(self):
+        self._staged = []
+
+    def __enter__(self):
+        return self
+
+    def path_for(self, path):
+        """A temporary path to write ``path``'s content to (e.g. for Pillow's ``save``)."""
+        path = pathlib.Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+        os.close(fd)
+        self._staged.append((pathlib.Path(tmp), path))
+        return pathlib.Path(tmp)
+
+    def write_bytes(self, path, data):
+        self.path_for(path).write_bytes(data)
+
+    def write_text(self, path, text):
+        self.write_bytes(path, text.encode("utf-8"))
+
+    def write_json(self, path, value):
+        self.write_text(path, json.dumps(value, indent=2, allow_nan=False) + "\n")
+
+    def __exit__(self, kind, value, traceback):
+        if kind is None:
+            for tmp, final in self._staged:
+                os.replace(tmp, final)
+        else:
+            for tmp, _ in self._staged:
+                with contextlib.suppress(FileNotFoundError):
+                    tmp.unlink()
+        return False

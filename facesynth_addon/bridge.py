@@ -1,0 +1,51 @@
+"""Blender data <-> numpy arrays, in bulk (``foreach_get`` / ``foreach_set``), never per vertex."""
+import numpy as np
+
+
+def mesh_vertices(mesh):
+    """Vertex coordinates of a ``bpy.types.Mesh`` (local space) as an (N, 3) float64 array."""
+    co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+    mesh.vertices.foreach_get("co", co)
+    return co.reshape(-1, 3).astype(np.float64)
+
+
+def set_mesh_vertices(mesh, coordinates):
+    """Set a mesh's vertex coordinates from an (N, 3) array."""
+    co = np.ascontiguousarray(coordinates, dtype=np.float32).reshape(-1)
+    mesh.vertices.foreach_set("co", co)
+    mesh.update()
+
+
+def shape_key_coordinates(key_block):
+    """A shape key's coordinates as an (N, 3) float64 array."""
+    co = np.empty(len(key_block.data) * 3, dtype=np.float32)
+    key_block.data.foreach_get("co", co)
+    return co.reshape(-1, 3).astype(np.float64)
+
+
+def set_shape_key_coordinates(key_block, coordinates):
+    co = np.ascontiguousarray(coordinates, dtype=np.float32).reshape(-1)
+    key_block.data.foreach_set("co", co)
+
+
+def mesh_faces(mesh):
+    """Polygons as (loop_start, loop_total) arrays and the flat loop vertex indices."""
+    n = len(mesh.polygons)
+    starts = np.empty(n, dtype=np.int32)
+    totals = np.empty(n, dtype=np.int32)
+    mesh.polygons.foreach_get("loop_start", starts)
+    mesh.polygons.foreach_get("loop_total", totals)
+    loops = np.empty(len(mesh.loops), dtype=np.int32)
+    mesh.loops.foreach_get("vertex_index", loops)
+    return starts, totals, loops
+
+
+def mesh_loop_uvs(mesh, layer=None):
+    """Per-loop UVs of the active (or named) UV map as an (L, 2) array, or None without one."""
+    uv_layers = mesh.uv_layers
+    uv = uv_layers.get(layer) if layer else uv_layers.active
+    if uv is None:
+        return None
+    data = np.empty(len(mesh.loops) * 2, dtype=np.float32)
+    uv.data.foreach_get("uv", data)
+    return data.reshape(-1, 2).astype(np.float64)

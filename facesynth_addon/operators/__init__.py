@@ -1,0 +1,13 @@
+"""Operators, one module per workflow step; each defines ``CLASSES``.
+
+Names follow Blender's convention: class ``FACESYNTH_OT_<name>``, ``bl_idname =
+"facesynth.<name>"``. Operators are thin: they read properties, move data through
+``..bridge`` and ``..services``, call the core, and report errors with ``self.report``.
+"""
+import importlib
+
+_MODULES = [
+    "system_info",
+]
+
+CLASSES = [cls for name in _MODULES for cls in importlib.import_module(f".{name}", __name__).CLASSES]

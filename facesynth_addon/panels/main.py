@@ -1,0 +1,18 @@
+"""The sidebar tab View3D > Sidebar > FaceSynth, its panels in workflow order."""
+import bpy
+
+from .. import strings
+
+
+class FACESYNTH_PT_main(bpy.types.Panel):
+    bl_idname = "FACESYNTH_PT_main"
+    bl_label = strings.PANEL_MAIN
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = strings.CATEGORY
+
+    def draw(self, context):
+        self.layout.operator("facesynth.system_info", icon="INFO")
+
+
+CLASSES = [FACESYNTH_PT_main]
