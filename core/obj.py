@@ -1,0 +1,396 @@
+"""Wavefront OBJ meshes: read polygons, texture coordinates and materials; write them back.
+
+The mesh is kept as flat arrays (a CSR-style polygon list), so that a 26k-vertex ICT head reads
+in a fraction of a second and a fitted or deformed copy can be written with exactly the input's
+vertex count, vertex order, faces and UVs (``../shared/FORMATS.md``, "OBJ meshes"), which is
+what lets it become a shape key of the input.
+
+Read: ``v x y z [w | r g b]`` (the first three numbers are the position), ``vt u [v [w]]``,
+``f`` with corners ``v``, ``v/vt``, ``v//vn`` or ``v/vt/vn`` (1-based; negative indices count
+back from the latest element, as the OBJ specification says), ``usemtl``, ``mtllib``,
+comments, blank lines, ``\\r\\n`` or ``\\r`` line ends and ``\\`` line continuations. Normals,
+groups, smoothing groups, lines, points and free-form geometry are skipped. Coordinates are
+taken as they are (units are the mesh's own).
+
+Examples
+--------
+>>> mesh = parse_obj("v 0 0 0\\nv 1 0 0\\nv 1 1 0\\nv 0 1 0\\nf 1 2 3 4\\n", "square.obj")
+>>> mesh.n_faces, mesh.triangles().tolist()
+(1, [[0, 1, 2], [0, 2, 3]])
+>>> print(obj_text(mesh).splitlines()[-1])
+f 1 2 3 4
+"""
+from dataclasses import dataclass, field
+import pathlib
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = ["ObjMesh", "read_obj", "parse_obj", "obj_text", "write_obj", "ict_to_blender",
+           "blender_to_ict"]
+
+
+@dataclass
+class ObjMesh:
+    """A polygon mesh as flat arrays.
+
+    Attributes
+    ----------
+    vertices : (N, 3) float64
+        Positions, in ``v`` order.
+    face_offsets : (F + 1,) int64
+        Polygon f uses corners ``face_offsets[f]:face_offsets[f + 1]``.
+    face_vertices : (C,) int64
+        0-based vertex index of each corner.
+    uvs : (T, 2) float64 or None
+        The ``vt`` list (u, v); None when the file has none.
+    face_uvs : (C,) int64 or None
+        Per-corner index into ``uvs``; None when no face refers to a ``vt``. In a file where
+        only some corners have one, the others are -1 (``has_full_uvs`` is then False).
+    face_materials : (F,) int64 or None
+        Per-face index into ``material_names`` (from ``usemtl``); -1 before the first
+        ``usemtl``. None when the file has no ``usemtl``.
+    material_names : list of str
+        Material names in order of first use.
+    mtllib : list of str
+        The ``mtllib`` file names, written back unchanged.
+    """
+
+    vertices: np.ndarray
+    face_offsets: np.ndarray
+    face_vertices: np.ndarray
+    uvs: np.ndarray = None
+    face_uvs: np.ndarray = None
+    face_materials: np.ndarray = None
+    material_names: list = field(default_factory=list)
+    mtllib: list = field(default_factory=list)
+
+    @property
+    def n_vertices(self):
+        return int(len(self.vertices))
+
+    @property
+    def n_faces(self):
+        return int(len(self.face_offsets) - 1)
+
+    @property
+    def face_sizes(self):
+        """(F,) number of corners of each polygon."""
+        return np.diff(self.face_offsets)
+
+    @property
+    def has_full_uvs(self):
+        """True when every corner has a texture coordinate."""
+        return self.face_uvs is not None and bool(np.all(self.face_uvs >= 0))
+
+    def triangle_corners(self):
+        """(M, 3) corner indices of the fan triangulation (f0, fj, fj+1) of every polygon.
+
+        Triangles appear in face order; ``triangle_faces()`` gives the face of each.
+        """
+        sizes = self.face_sizes
+        n_tri = np.maximum(sizes - 2, 0)
+        total = int(n_tri.sum())
+        first = np.repeat(self.face_offsets[:-1], n_tri)
+        start = np.repeat(np.cumsum(n_tri) - n_tri, n_tri)
+        j = np.arange(total, dtype=np.int64) - start + 1
+        return np.column_stack([first, first + j, first + j + 1]).astype(np.int64)
+
+    def triangles(self):
+        """(M, 3) vertex indices of the fan triangulation."""
+        return self.face_vertices[self.triangle_corners()]
+
+    def triangle_faces(self):
+        """(M,) the polygon each triangle of ``triangles()`` comes from."""
+        n_tri = np.maximum(self.face_sizes - 2, 0)
+        return np.repeat(np.arange(self.n_faces, dtype=np.int64), n_tri)
+
+    def triangle_uvs(self):
+        """(M, 3, 2) texture coordinates of each triangle's corners (requires full UVs)."""
+        if not self.has_full_uvs:
+            raise ValueError("the mesh has no texture coordinate at every corner")
+        return self.uvs[self.face_uvs[self.triangle_corners()]]
+
+    def with_vertices(self, vertices):
+        """A copy sharing faces, UVs and materials, with other vertex positions (N, 3)."""
+        vertices = np.asarray(vertices, dtype=np.float64)
+        if vertices.shape != self.vertices.shape:
+            raise ValueError(f"expected vertices of shape {self.vertices.shape}, got {vertices.shape}")
+        return ObjMesh(vertices.copy(), self.face_offsets, self.face_vertices, self.uvs, self.face_uvs,
+                       self.face_materials, list(self.material_names), list(self.mtllib))
+
+
+def read_obj(path):
+    """Read an OBJ file into an ``ObjMesh``.
+
+    Raises
+    ------
+    InputError
+        Naming the file and line, e.g. ``generic.obj: line 12: face index 4000 outside 1..3528``.
+    """
+    path = pathlib.Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as error:
+        raise InputError(f"cannot read the OBJ file ({error.strerror or error})", source=str(path)) from None
+    return parse_obj(data, source=str(path))
+
+
+def _lines(text):
+    """(line number, text) of every logical line, joining ``\\`` continuations."""
+    text = text.replace("\r\n", "\n").replace("\r", "\n")
+    pending, pending_no = None, 0
+    for number, line in enumerate(text.split("\n"), 1):
+        if pending is not None:
+            line = pending + " " + line
+            number = pending_no
+            pending = None
+        if line.endswith("\\"):
+            pending, pending_no = line[:-1], number
+            continue
+        yield number, line
+    if pending is not None:
+        yield pending_no, pending
+
+
+def _numbers(tokens, source, number, what):
+    try:
+        values = [float(t) for t in tokens]
+    except ValueError:
+        bad = next(t for t in tokens if not _is_float(t))
+        raise InputError(f"line {number}: {what}: expected a number, got {bad[:40]!r}", source) from None
+    if not all(np.isfinite(values)):
+        raise InputError(f"line {number}: {what}: expected finite numbers, got {' '.join(tokens)[:60]}", source)
+    return values
+
+
+def _is_float(token):
+    try:
+        float(token)
+    except ValueError:
+        return False
+    return True
+
+
+def parse_obj(data, source="mesh.obj"):
+    """Parse OBJ text (``str`` or ``bytes``) into an ``ObjMesh``; ``source`` names it in errors.
+
+    Bytes are decoded as UTF-8 (invalid bytes, which can only matter in comments or names, are
+    replaced). A file must have at least one vertex; faces need at least 3 corners whose
+    indices refer to existing vertices and texture coordinates. Positive indices may refer
+    forward (many exporters rely on it); negative ones count back from the elements read so far.
+    """
+    if isinstance(data, (bytes, bytearray, memoryview)):
+        text = bytes(data).decode("utf-8", errors="replace")
+    else:
+        text = str(data)
+    if text.startswith("\ufeff"):
+        text = text[1:]
+
+    vert_rows, vert_lines = [], []
+    uv_rows = []
+    corner_tokens = []        # flat list of corner strings
+    face_sizes, face_lines = [], []
+    face_vcount, face_tcount = [], []   # elements read before each face (for negative indices)
+    face_mat = []
+    materials, material_index = [], {}
+    current_material = -1
+    any_material = False
+    mtllib = []
+
+    for number, line in _lines(text):
+        stripped = line.strip()
+        if not stripped or stripped[0] == "#":
+            continue
+        parts = stripped.split()
+        key = parts[0]
+        if key == "v":
+            if len(parts) < 4:
+                raise InputError(f"line {number}: vertex: expected 'v x y z', got {stripped[:60]!r}", source)
+            vert_rows.append(parts[1:4])
+            vert_lines.append(number)
+            if len(parts) > 4:
+                _numbers(parts[4:], source, number, "vertex")
+        elif key == "vt":
+            if len(parts) < 2:
+                raise InputError(f"line {number}: texture coordinate: expected 'vt u [v]', got {stripped[:60]!r}",
+                                 source)
+            values = _numbers(parts[1:], source, number, "texture coordinate")
+            uv_rows.append((values[0], values[1] if len(values) > 1 else 0.0))
+        elif key == "f":
+            corners = parts[1:]
+            if len(corners) < 3:
+                raise InputError(f"line {number}: face: expected at least 3 corners, got {len(corners)}", source)
+            corner_tokens.extend(corners)
+            face_sizes.append(len(corners))
+            face_lines.append(number)
+            face_vcount.append(len(vert_rows))
+            face_tcount.append(len(uv_rows))
+            face_mat.append(current_material)
+        elif key == "usemtl":
+            name = stripped[len("usemtl"):].strip()
+            any_material = True
+            if name not in material_index:
+                material_index[name] = len(materials)
+                materials.append(name)
+            current_material = material_index[name]
+        elif key == "mtllib":
+            mtllib.append(stripped[len("mtllib"):].strip())
+        # vn, vp, g, o, s, l, p, curves ...: not needed, skipped.
+
+    if not vert_rows:
+        raise InputError("no vertices ('v x y z' lines) in the file", source)
+
+    # Vertex positions: one vectorised conversion; on failure find the offending line.
+    try:
+        vertices = np.array(vert_rows, dtype=np.float64)
+    except ValueError:
+        for row, number in zip(vert_rows, vert_lines):
+            _numbers(row, source, number, "vertex")
+        raise  # pragma: no cover  (one of the rows must have failed)
+    if not np.all(np.isfinite(vertices)):
+        bad = int(np.flatnonzero(~np.all(np.isfinite(vertices), axis=1))[0])
+        raise InputError(f"line {vert_lines[bad]}: vertex: expected finite numbers, got {' '.join(vert_rows[bad])[:60]}",
+                         source)
+    n_vertices = len(vertices)
+    n_uvs = len(uv_rows)
+    uvs = np.array(uv_rows, dtype=np.float64).reshape(-1, 2) if uv_rows else None
+
+    sizes = np.array(face_sizes, dtype=np.int64)
+    offsets = np.zeros(len(sizes) + 1, dtype=np.int64)
+    np.cumsum(sizes, out=offsets[1:])
+    n_corners = int(offsets[-1])
+    face_of_corner = np.repeat(np.arange(len(sizes)), sizes)
+
+    # Corner forms: v | v/vt | v//vn | v/vt/vn.
+    if n_corners and not any("/" in t for t in corner_tokens):
+        v_tokens, t_tokens = corner_tokens, None
+    else:
+        v_tokens, t_tokens = [], []
+        for token in corner_tokens:
+            pieces = token.split("/")
+            v_tokens.append(pieces[0])
+            t_tokens.append(pieces[1] if len(pieces) > 1 else "")
+            if len(pieces) > 3:
+                face = int(np.searchsorted(offsets, len(v_tokens) - 1, side="right") - 1)
+                raise InputError(f"line {face_lines[face]}: face corner: expected v, v/vt, v//vn or v/vt/vn, "
+                                 f"got {token[:40]!r}", source)
+
+    vcount = np.array(face_vcount, dtype=np.int64)[face_of_corner] if n_corners else np.zeros(0, np.int64)
+    face_vertices = _indices(v_tokens, vcount, n_vertices, "face index", source, face_lines, face_of_corner)
+
+    face_uvs = None
+    if t_tokens is not None and any(t_tokens):
+        has = np.array([bool(t) for t in t_tokens])
+        tcount = np.array(face_tcount, dtype=np.int64)[face_of_corner]
+        face_uvs = np.full(n_corners, -1, dtype=np.int64)
+        if n_uvs == 0:
+            first = int(np.flatnonzero(has)[0])
+            raise InputError(f"line {face_lines[face_of_corner[first]]}: face refers to a texture coordinate "
+                             "but the file has no 'vt' lines", source)
+        where = np.flatnonzero(has)
+        face_uvs[where] = _indices([t_tokens[i] for i in where], tcount[where], n_uvs, "texture index",
+                                   source, face_lines, face_of_corner[where])
+
+    face_materials = np.array(face_mat, dtype=np.int64) if any_material else None
+    return ObjMesh(vertices, offsets, face_vertices, uvs, face_uvs, face_materials, materials, mtllib)
+
+
+def _indices(tokens, count_before, n_total, what, source, face_lines, face_of_token):
+    """1-based / negative OBJ indices (strings) -> 0-based int64, validated."""
+    if not tokens:
+        return np.zeros(0, dtype=np.int64)
+    try:
+        raw = np.array(tokens, dtype=np.int64)
+    except (ValueError, OverflowError, TypeError):
+        raw = None
+    if raw is None:
+        values = []
+        for i, token in enumerate(tokens):
+            try:
+                value = int(token)
+            except ValueError:
+                raise InputError(f"line {face_lines[face_of_token[i]]}: {what}: expected an integer, "
+                                 f"got {token[:40]!r}", source) from None
+            if abs(value) > 2**62:
+                raise InputError(f"line {face_lines[face_of_token[i]]}: {what} {token[:40]} outside 1..{n_total}",
+                                 source)
+            values.append(value)
+        raw = np.array(values, dtype=np.int64)
+    index = np.where(raw > 0, raw - 1, count_before + raw)
+    bad = (raw == 0) | (index < 0) | (index >= n_total)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise InputError(f"line {face_lines[face_of_token[i]]}: {what} {int(raw[i])} outside 1..{n_total}"
+                         + (f" (or -1..-{int(count_before[i])} counting back)" if raw[i] < 0 else ""), source)
+    return index.astype(np.int64)
+
+
+def _fmt(values):
+    # repr of Python floats: the shortest text that reads back to the same float64.
+    return [repr(x) for x in values]
+
+
+def obj_text(mesh, vertices=None, header=None):
+    """OBJ text of ``mesh``: same faces, UVs, materials and order; optionally other positions.
+
+    Parameters
+    ----------
+    mesh : ObjMesh
+    vertices : (N, 3) array, optional
+        Positions to write instead of ``mesh.vertices`` (e.g. a deformed copy); N must match.
+    header : str, optional
+        A comment written at the top (each line prefixed with ``#``).
+
+    Positions and UVs are written with the shortest text that reads back to the same float64,
+    so ``parse_obj(obj_text(m))`` reproduces ``m`` exactly.
+    """
+    verts = mesh.vertices if vertices is None else np.asarray(vertices, dtype=np.float64)
+    if verts.shape != (mesh.n_vertices, 3):
+        raise ValueError(f"expected vertices of shape ({mesh.n_vertices}, 3), got {verts.shape}")
+    if not np.all(np.isfinite(verts)):
+        raise ValueError("vertex positions must be finite")
+    out = []
+    if header:
+        out.extend("# " + line for line in header.splitlines())
+    out.extend(f"mtllib {name}" for name in mesh.mtllib)
+    out.extend("v " + " ".join(_fmt(row)) for row in verts.tolist())
+    if mesh.uvs is not None:
+        out.extend("vt " + " ".join(_fmt(row)) for row in mesh.uvs.tolist())
+    fv = (mesh.face_vertices + 1).astype(str)
+    if mesh.face_uvs is not None:
+        ft = np.where(mesh.face_uvs >= 0, (mesh.face_uvs + 1).astype(str), "")
+        corners = np.char.add(np.char.add(fv, np.where(mesh.face_uvs >= 0, "/", "")), ft)
+    else:
+        corners = fv
+    corners = corners.tolist()
+    offsets = mesh.face_offsets.tolist()
+    materials = mesh.face_materials.tolist() if mesh.face_materials is not None else None
+    current = -1
+    for f in range(mesh.n_faces):
+        if materials is not None and materials[f] != current and materials[f] >= 0:
+            current = materials[f]
+            out.append(f"usemtl {mesh.material_names[current]}")
+        out.append("f " + " ".join(corners[offsets[f]:offsets[f + 1]]))
+    return "\n".join(out) + "\n"
+
+
+def write_obj(path, mesh, vertices=None, header=None):
+    """Write ``obj_text(mesh, vertices)`` to ``path`` atomically (temporary name, then rename)."""
+    from .outputs import atomic_write_text
+
+    atomic_write_text(path, obj_text(mesh, vertices, header))
+
+
+def ict_to_blender(points):
+    """ICT Face Model axes (Y up, face toward +Z) to Blender's (Z up, face toward -Y):
+    (x, y, z) -> (x, -z, y) (``../shared/NOTES.md``)."""
+    p = np.asarray(points, dtype=np.float64)
+    return np.stack([p[..., 0], -p[..., 2], p[..., 1]], axis=-1)
+
+
+def blender_to_ict(points):
+    """Inverse of ``ict_to_blender``: (x, y, z) -> (x, z, -y)."""
+    p = np.asarray(points, dtype=np.float64)
+    return np.stack([p[..., 0], p[..., 2], -p[..., 1]], axis=-1)
