@@ -1,0 +1,797 @@
+"""Eigenfaces: train on a gallery of face images and recognise who a new image shows.
+
+The second system of the seed (slides "Face Recognition" to "MATLAB Program"; Turk and Pentland,
+"Eigenfaces for Recognition", J. Cognitive Neuroscience 3(1), 1991). Arrays in, arrays out:
+reading image files is :mod:`core.gallery`'s job (Pillow at the command-line edge; ``bpy``
+inside Blender).
+
+Preprocessing (:class:`Preprocessing`, :func:`preprocess`)
+    An image (H, W) grey or (H, W, 3|4) colour, values in [0, 1], is turned to grey with the
+    ITU-R 601 luma weights (0.299, 0.587, 0.114; what Pillow's ``convert("L")`` uses), then
+    brought to the model's size (width, height):
+
+    * without eye points: cropped about its centre to the model's aspect ratio (the longer
+      side is cut, nothing is stretched), then resized with an area-weighted (antialiased)
+      triangle filter;
+    * with two eye points: warped by the similarity transform (rotation, uniform scale,
+      shift) that puts the eyes at fixed places of the output (by default 30 % and 70 % of
+      the width, 40 % of the height; the eye further left in the image goes left), with a
+      Gaussian prefilter when it shrinks.
+
+    Then each image's intensities are normalised (``intensity="zscore"``: mean 0 and standard
+    deviation 1 over the image; ``"none"`` keeps the grey levels), and the image is flattened
+    row by row to the vector u = (I(1,1), ..., I(1,N), I(2,1), ..., I(M,N))^T (seed).
+    The normalisation matters: raw distances from face space favour flat, low-contrast images.
+
+Training (:func:`train`)
+    With the n training vectors u_j and their mean psi, A = [u_1 - psi, ..., u_n - psi]
+    (D x n). The eigenvectors f of the large matrix L = A A^T are found through the small matrix
+    C = A^T A (n x n): if C l = lambda l then L (A l) = lambda (A l) (seed, slide after "L is a
+    large matrix"; the slides misprint this as "L(Aa) = L(Aa)" and call them "eigenvectors of
+    A"). ``numpy.linalg.eigh`` gives the eigenpairs of C in ascending order; they are sorted
+    descending, eigenvalues at numerical zero (below ``max(D, n) * eps * lambda_max``) are
+    dropped, and at most n - 1 remain, because subtracting the mean removes one dimension.
+    The eigenfaces are e_i = A l_i / sqrt(lambda_i), of unit length since
+    ||A l_i||^2 = l_i^T C l_i = lambda_i. The seed's MATLAB program forms C from A without
+    subtracting the mean (and uses ``A * vectorC`` without the 1/sqrt(lambda) scaling); here the
+    mean is subtracted, as in Turk and Pentland. The eigendecomposition of C is used (not an
+    SVD of A: equivalent, slower for D >> n). The K most significant eigenfaces are kept: K
+    given (clipped, with a warning, to the number that exist) or the smallest K whose
+    eigenvalues hold a given fraction of the variance.
+
+Recognition (:func:`recognise`)
+    The coefficient vector is w = E^T (u - psi) (seed: a_i = u^T f_i, with the mean subtracted).
+    The image is given the label of the nearest class mean of the training coefficients (the
+    seed's default; L2 distance, L1 as an option: the seed's MATLAB uses ``norm(., 1)``) or,
+    as an option, of the nearest training image. The distance from face space is
+    ||(u - psi) - E w||, how far the image is from its reconstruction.
+
+Unknown images (thresholds)
+    An image is *unknown* when its distance from face space, or its distance to the nearest
+    class, exceeds a threshold derived from the training gallery by leave-one-out: each
+    training image is left out in turn (in galleries of more than ``max_folds`` images, each of
+    ``max_folds`` interleaved folds instead), the eigenfaces are recomputed from the others
+    (with the same K), and the held-out image's distance from that face space and its distance
+    to the nearest class of the others (its own class mean computed without it) are measured,
+    exactly as recognition would measure a new image. The thresholds are the ``percentile``
+    (default 97.5) of those held-out distances; the distances themselves are kept in the
+    model, so that another percentile can be chosen later (:func:`set_thresholds`).
+    The leave-one-out models come cheaply from the Gram matrix of the training vectors.
+
+Example
+-------
+>>> rng = np.random.default_rng(0)
+>>> images = rng.random((6, 12, 10))
+>>> spec = Preprocessing(size=(10, 12))
+>>> X = preprocess_many(images, spec)
+>>> model = train(X, ["a", "a", "a", "b", "b", "b"], spec, components=3)
+>>> model.n_components
+3
+>>> recognise(model, X[:1])[0].nearest
+'a'
+"""
+from dataclasses import dataclass, field, replace
+import warnings
+
+import numpy as np
+
+from .errors import InputError
+
+FORMAT_NAME = "facesynth-eigenfaces"
+FORMAT_VERSION = 1
+LUMA = (0.299, 0.587, 0.114)
+INTENSITY_MODES = ("zscore", "none")
+METRICS = ("l2", "l1")
+METHODS = ("mean", "nearest")
+THRESHOLD_KEYS = tuple(f"{method}-{metric}" for method in METHODS for metric in METRICS)
+DEFAULT_EYES = ((0.30, 0.40), (0.70, 0.40))
+DEFAULT_PERCENTILE = 97.5
+MAX_SIDE = 128
+
+
+# --------------------------------------------------------------------------------------------
+# Preprocessing
+
+
+@dataclass(frozen=True)
+class Preprocessing:
+    """How images are brought to vectors; stored in the model, applied again at recognition.
+
+    Attributes
+    ----------
+    size : (int, int)
+        (width, height) of the vectors' images.
+    intensity : str
+        ``"zscore"`` (each image to mean 0, standard deviation 1) or ``"none"``.
+    eye_positions : ((x, y), (x, y))
+        Where eye points, when given, are put, as fractions of width and height.
+    """
+
+    size: tuple
+    intensity: str = "zscore"
+    eye_positions: tuple = DEFAULT_EYES
+
+    def __post_init__(self):
+        w, h = (int(v) for v in self.size)
+        if w < 1 or h < 1:
+            raise ValueError(f"size must be positive, got {self.size}")
+        if self.intensity not in INTENSITY_MODES:
+            raise ValueError(f"intensity must be one of {INTENSITY_MODES}, got {self.intensity!r}")
+        object.__setattr__(self, "size", (w, h))
+        object.__setattr__(self, "eye_positions", tuple(tuple(float(c) for c in p) for p in self.eye_positions))
+
+    @property
+    def n_pixels(self):
+        return self.size[0] * self.size[1]
+
+
+def default_size(width, height, max_side=MAX_SIDE):
+    """The model size for a gallery whose first image is ``width`` x ``height``.
+
+    The first image's own size, scaled down (aspect kept) so that its longer side is at most
+    ``max_side`` pixels: ORL's 92 x 112 stays, a 320 x 243 Yale image becomes 128 x 97.
+
+    >>> default_size(92, 112), default_size(320, 243)
+    ((92, 112), (128, 97))
+    """
+    scale = min(1.0, max_side / max(width, height))
+    return (max(1, int(round(width * scale))), max(1, int(round(height * scale))))
+
+
+def to_grey(image):
+    """(H, W) or (H, W, C) image -> (H, W) float64 grey with the ITU-R 601 luma weights.
+
+    Two channels are read as grey + alpha, four as RGBA; alpha is ignored.
+
+    >>> to_grey(np.ones((2, 3, 3))).shape
+    (2, 3)
+    """
+    image = np.asarray(image, dtype=np.float64)
+    if image.ndim == 2:
+        return image
+    if image.ndim == 3 and image.shape[2] in (1, 2):
+        return image[:, :, 0]
+    if image.ndim == 3 and image.shape[2] in (3, 4):
+        return image[:, :, :3] @ np.asarray(LUMA)
+    raise ValueError(f"expected an (H, W) or (H, W, 1-4) image, got shape {image.shape}")
+
+
+def _resample_matrix(n_in, n_out):
+    """(n_out, n_in) weights of a triangle filter widened by the shrink factor (area-like)."""
+    scale = n_in / n_out
+    support = max(scale, 1.0)
+    centres = (np.arange(n_out) + 0.5) * scale
+    x = np.arange(n_in) + 0.5
+    w = np.maximum(0.0, 1.0 - np.abs(x[None, :] - centres[:, None]) / support)
+    empty = w.sum(axis=1) == 0
+    if np.any(empty):  # enlarging by a lot: nearest input pixel
+        w[empty, np.clip(np.floor(centres[empty]).astype(int), 0, n_in - 1)] = 1.0
+    return w / w.sum(axis=1, keepdims=True)
+
+
+def resize(grey, size):
+    """Resize an (H, W) array to ``size`` = (width, height), antialiased, as two matrix products.
+
+    >>> resize(np.ones((10, 20)), (5, 4)).shape
+    (4, 5)
+    """
+    grey = np.asarray(grey, dtype=np.float64)
+    w, h = size
+    if grey.shape == (h, w):
+        return grey.copy()
+    return _resample_matrix(grey.shape[0], h) @ grey @ _resample_matrix(grey.shape[1], w).T
+
+
+def centre_crop(grey, aspect):
+    """Crop an (H, W) array about its centre to width / height = ``aspect`` (longer side cut)."""
+    H, W = grey.shape
+    if W > H * aspect:
+        new_w = max(1, int(round(H * aspect)))
+        x0 = (W - new_w) // 2
+        return grey[:, x0:x0 + new_w]
+    new_h = max(1, int(round(W / aspect)))
+    y0 = (H - new_h) // 2
+    return grey[y0:y0 + new_h, :]
+
+
+def align_eyes(grey, eyes, size, eye_positions=DEFAULT_EYES):
+    """Warp an (H, W) grey image so that two eye points land at ``eye_positions``.
+
+    Parameters
+    ----------
+    grey : (H, W) array
+    eyes : (2, 2) array
+        The two eye points in pixel coordinates (FORMATS.md: origin top-left, pixel centres at
+        +0.5), in any order: the one further left in the image goes to the left position.
+    size : (width, height) of the output.
+    eye_positions : the target places as fractions of (width, height).
+
+    The similarity transform q = s R p + t through both point pairs is inverted to sample the
+    input bilinearly at each output pixel centre (edges extend the border pixels).
+    """
+    from scipy import ndimage
+
+    grey = np.asarray(grey, dtype=np.float64)
+    eyes = np.asarray(eyes, dtype=np.float64).reshape(2, 2)
+    eyes = eyes[np.argsort(eyes[:, 0], kind="stable")]
+    w, h = size
+    targets = np.asarray(eye_positions, dtype=np.float64) * [w, h]
+    # Complex numbers make the similarity a + b z: z_out = a z_in + b.
+    p = eyes[:, 0] + 1j * eyes[:, 1]
+    q = targets[:, 0] + 1j * targets[:, 1]
+    if abs(p[1] - p[0]) < 1e-9:
+        raise ValueError("the two eye points coincide")
+    a = (q[1] - q[0]) / (p[1] - p[0])
+    b = q[0] - a * p[0]
+    scale = abs(a)
+    if scale < 1.0:
+        grey = ndimage.gaussian_filter(grey, sigma=0.5 / scale, mode="nearest")
+    v, u = np.mgrid[0:h, 0:w] + 0.5
+    src = ((u + 1j * v) - b) / a
+    coords = np.stack([src.imag - 0.5, src.real - 0.5])
+    return ndimage.map_coordinates(grey, coords, order=1, mode="nearest")
+
+
+def normalise_intensity(vectors, mode="zscore"):
+    """Per-image intensity normalisation of (n, D) vectors: ``"zscore"`` or ``"none"``.
+
+    A flat image (standard deviation 0) becomes all zeros under ``"zscore"``.
+    """
+    vectors = np.asarray(vectors, dtype=np.float64)
+    if mode == "none":
+        return vectors
+    if mode != "zscore":
+        raise ValueError(f"intensity must be one of {INTENSITY_MODES}, got {mode!r}")
+    centred = vectors - vectors.mean(axis=-1, keepdims=True)
+    std = centred.std(axis=-1, keepdims=True)
+    return np.divide(centred, std, out=np.zeros_like(centred), where=std > 1e-12)
+
+
+def preprocess(image, spec, eyes=None):
+    """One image (grey or colour, values in [0, 1]) -> its (D,) vector under ``spec``.
+
+    Grey, then eye alignment (if ``eyes``) or centre crop + resize, then intensity
+    normalisation, then row-by-row flattening (see the module docstring).
+    """
+    grey = to_grey(image)
+    if grey.size == 0:
+        raise ValueError("empty image")
+    w, h = spec.size
+    if eyes is not None:
+        small = align_eyes(grey, eyes, spec.size, spec.eye_positions)
+    else:
+        small = resize(centre_crop(grey, w / h), spec.size)
+    return normalise_intensity(small.reshape(-1), spec.intensity)
+
+
+def preprocess_many(images, spec, eyes=None, progress=None):
+    """Images -> (n, D) vectors; ``eyes`` is None or a list of (2, 2) arrays / None per image."""
+    from .errors import report_progress
+
+    out = np.empty((len(images), spec.n_pixels))
+    for i, image in enumerate(images):
+        out[i] = preprocess(image, spec, None if eyes is None else eyes[i])
+        if progress is not None and (i % 16 == 0 or i == len(images) - 1):
+            report_progress(progress, (i + 1) / len(images), "preprocessing images")
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# The model
+
+
+@dataclass
+class EigenfaceModel:
+    """A trained Eigenfaces model (see the module docstring for the maths).
+
+    Attributes
+    ----------
+    preprocessing : Preprocessing
+    mean : (D,) mean training vector psi.
+    eigenfaces : (K, D) unit eigenfaces e_i, most significant first.
+    eigenvalues : (r,) every non-zero eigenvalue lambda_i of C = A^T A, descending (r <= n - 1);
+        the first K belong to the kept eigenfaces; the variance along e_i is lambda_i / (n - 1).
+    labels : (P,) the class labels, in gallery order.
+    class_means : (P, K) mean coefficient vector of each class.
+    train_coefficients : (n, K), train_classes : (n,) class index of each training image.
+    face_space_threshold : float; distance_thresholds : {"mean-l2": float, ...} (THRESHOLD_KEYS).
+    heldout_face_space : (n,), heldout_distances : {key: (n,)}: the leave-one-out distances the
+        thresholds are percentiles of (NaN where an image could not be held out).
+    percentile : float the thresholds were taken at.
+    """
+
+    preprocessing: Preprocessing
+    mean: np.ndarray
+    eigenfaces: np.ndarray
+    eigenvalues: np.ndarray
+    labels: np.ndarray
+    class_means: np.ndarray
+    train_coefficients: np.ndarray
+    train_classes: np.ndarray
+    face_space_threshold: float = np.inf
+    distance_thresholds: dict = field(default_factory=lambda: {k: np.inf for k in THRESHOLD_KEYS})
+    heldout_face_space: np.ndarray = None
+    heldout_distances: dict = None
+    percentile: float = DEFAULT_PERCENTILE
+
+    @property
+    def n_components(self):
+        return self.eigenfaces.shape[0]
+
+    @property
+    def n_train(self):
+        return self.train_coefficients.shape[0]
+
+    def project(self, vectors):
+        """(m, D) preprocessed vectors -> (m, K) coefficients w = E^T (u - psi)."""
+        return (np.atleast_2d(vectors) - self.mean) @ self.eigenfaces.T
+
+    def reconstruct(self, coefficients):
+        """(m, K) coefficients -> (m, D) vectors psi + E w."""
+        return self.mean + np.atleast_2d(coefficients) @ self.eigenfaces
+
+    def face_space_distance(self, vectors):
+        """(m,) distances ||(u - psi) - E E^T (u - psi)|| from face space."""
+        centred = np.atleast_2d(vectors) - self.mean
+        w = centred @ self.eigenfaces.T
+        residual = np.sum(centred * centred, axis=1) - np.sum(w * w, axis=1)
+        return np.sqrt(np.maximum(residual, 0.0))
+
+    def variance_fraction(self):
+        """Fraction of the training variance held by the kept K eigenfaces."""
+        total = float(np.sum(self.eigenvalues))
+        return float(np.sum(self.eigenvalues[:self.n_components]) / total) if total > 0 else 1.0
+
+
+def _eig_small(gram_centred, tol_scale):
+    """Eigenpairs of the centred Gram matrix C, descending, numerical zeros dropped."""
+    values, vectors = np.linalg.eigh(gram_centred)
+    values, vectors = values[::-1], vectors[:, ::-1]
+    n = gram_centred.shape[0]
+    lam_max = max(float(values[0]), 0.0) if n else 0.0
+    keep = values > lam_max * tol_scale
+    keep[max(n - 1, 0):] = False  # at most n - 1 after subtracting the mean
+    return values[keep], vectors[:, keep]
+
+
+def _centre_gram(gram):
+    """H G H with H = I - 11^T/n: the Gram matrix of the mean-subtracted vectors."""
+    row = gram.mean(axis=0)
+    return gram - row[None, :] - row[:, None] + gram.mean()
+
+
+def _choose_k(available, components, variance, eigenvalues):
+    if components is not None and variance is not None:
+        raise ValueError("give components or variance, not both")
+    if variance is not None:
+        if not 0.0 < variance <= 1.0:
+            raise ValueError(f"variance must be in (0, 1], got {variance}")
+        cumulative = np.cumsum(eigenvalues) / np.sum(eigenvalues)
+        return int(min(available, np.searchsorted(cumulative, variance - 1e-12) + 1))
+    if components is None:
+        return available
+    components = int(components)
+    if components < 1:
+        raise ValueError(f"components must be at least 1, got {components}")
+    if components > available:
+        warnings.warn(f"{components} eigenfaces asked for, but the training set has only {available}: "
+                      f"using {available}", stacklevel=3)
+        return available
+    return components
+
+
+def _class_distances(coefficients, class_means, metric):
+    diff = coefficients[:, None, :] - class_means[None, :, :]
+    if metric == "l1":
+        return np.abs(diff).sum(axis=2)
+    return np.sqrt(np.sum(diff * diff, axis=2))
+
+
+def _pairwise(a, b, metric):
+    if metric == "l1":
+        return np.abs(a[:, None, :] - b[None, :, :]).sum(axis=2)
+    d2 = np.sum(a * a, 1)[:, None] + np.sum(b * b, 1)[None, :] - 2.0 * a @ b.T
+    return np.sqrt(np.maximum(d2, 0.0))
+
+
+def train(vectors, labels, preprocessing, *, components=None, variance=None, thresholds=True,
+          percentile=DEFAULT_PERCENTILE, max_folds=200, progress=None):
+    """Train Eigenfaces on (n, D) preprocessed vectors with their labels.
+
+    Parameters
+    ----------
+    vectors : (n, D) array, from :func:`preprocess_many` with ``preprocessing``.
+    labels : n labels (str); classes keep the order in which they first appear.
+    preprocessing : Preprocessing, stored in the model.
+    components : int or None. K; None keeps all; more than exist is clipped with a warning.
+    variance : float in (0, 1] or None. Choose the smallest K holding this fraction instead.
+    thresholds : bool. Derive the unknown-image thresholds by leave-one-out (module docstring).
+    percentile : float. The percentile of the held-out distances the thresholds are set at.
+    max_folds : int. Beyond this many training images, hold out interleaved folds instead.
+    progress : optional callback, see ``core.errors.report_progress``.
+
+    Returns
+    -------
+    EigenfaceModel
+
+    Raises
+    ------
+    InputError
+        With fewer than two images (no face space exists), or vectors not of the size expected.
+    """
+    from .errors import report_progress
+
+    X = np.asarray(vectors, dtype=np.float64)
+    labels = [str(label) for label in labels]
+    if X.ndim != 2 or X.shape[1] != preprocessing.n_pixels:
+        raise InputError(f"expected ({len(labels)}, {preprocessing.n_pixels}) vectors, got shape {X.shape}")
+    n, D = X.shape
+    if n != len(labels):
+        raise InputError(f"{n} images but {len(labels)} labels")
+    if n < 2:
+        raise InputError(f"training needs at least two images, got {n}")
+    if not np.all(np.isfinite(X)):
+        raise InputError("the training images contain non-finite values")
+    report_progress(progress, 0.0, "training eigenfaces")
+    mean = X.mean(axis=0)
+    A = (X - mean).T                                   # D x n, mean subtracted
+    C = A.T @ A                                        # the small matrix C = A^T A
+    tol_scale = max(D, n) * np.finfo(float).eps
+    values, vectors_c = _eig_small(C, tol_scale)
+    if values.size == 0:
+        raise InputError("the training images are all the same after preprocessing: no face space")
+    K = _choose_k(values.size, components, variance, values)
+    eigenfaces = (A @ vectors_c[:, :K] / np.sqrt(values[:K])).T      # e_i = A l_i / sqrt(lambda_i)
+    class_names = list(dict.fromkeys(labels))
+    classes = np.array([class_names.index(label) for label in labels], dtype=np.int64)
+    # Training coefficients: E^T A = diag(sqrt(lambda)) L^T, no D-sized product needed.
+    coefficients = vectors_c[:, :K] * np.sqrt(values[:K])
+    class_means = np.stack([coefficients[classes == c].mean(axis=0) for c in range(len(class_names))])
+    model = EigenfaceModel(preprocessing, mean, eigenfaces, values.copy(), np.array(class_names),
+                           class_means, coefficients, classes, percentile=float(percentile))
+    report_progress(progress, 0.3, "eigenfaces computed")
+    if thresholds:
+        gram = X @ X.T
+        model.heldout_face_space, model.heldout_distances = _heldout_distances(
+            gram, classes, K, tol_scale, max_folds, progress)
+        set_thresholds(model, percentile)
+    report_progress(progress, 1.0, "trained")
+    return model
+
+
+def _heldout_distances(gram, classes, K, tol_scale, max_folds, progress):
+    """Leave-one-out (or interleaved-fold) distances of each training image, from the Gram matrix.
+
+    For a fold F held out of the rest R: the rest's centred Gram matrix gives its eigenpairs
+    (lambda', l'); a held-out u has coefficients w_k = l'_k^T A_R^T (u - psi_R) / sqrt(lambda'_k),
+    where A_R^T (u - psi_R) and ||u - psi_R||^2 come from Gram entries, and the rest's training
+    coefficients are sqrt(lambda'_k) l'_k.
+    """
+    from .errors import report_progress
+
+    n = gram.shape[0]
+    folds = n if n <= max_folds else max_folds
+    fold_of = np.arange(n) % folds
+    face_space = np.full(n, np.nan)
+    distances = {key: np.full(n, np.nan) for key in THRESHOLD_KEYS}
+    for f in range(folds):
+        out = np.flatnonzero(fold_of == f)
+        rest = np.flatnonzero(fold_of != f)
+        if rest.size < 2:
+            continue
+        G_rr = gram[np.ix_(rest, rest)]
+        G_or = gram[np.ix_(out, rest)]
+        row_mean = G_rr.mean(axis=0)
+        all_mean = G_rr.mean()
+        values, vecs = _eig_small(_centre_gram(G_rr), tol_scale)
+        if values.size == 0:
+            continue
+        k = min(K, values.size)
+        values, vecs = values[:k], vecs[:, :k]
+        # A_R^T (u - psi_R) for each held-out u: <x_j - psi, u - psi>
+        proj = G_or - G_or.mean(axis=1, keepdims=True) - row_mean[None, :] + all_mean
+        w_out = proj @ vecs / np.sqrt(values)
+        norm2 = np.diag(gram)[out] - 2.0 * G_or.mean(axis=1) + all_mean
+        face_space[out] = np.sqrt(np.maximum(norm2 - np.sum(w_out * w_out, axis=1), 0.0))
+        w_rest = vecs * np.sqrt(values)
+        rest_classes = classes[rest]
+        present = np.unique(rest_classes)
+        means = np.stack([w_rest[rest_classes == c].mean(axis=0) for c in present])
+        for metric in METRICS:
+            to_means = _class_distances(w_out, means, metric)
+            to_images = _pairwise(w_out, w_rest, metric)
+            own = np.isin(classes[out], present)
+            distances[f"mean-{metric}"][out[own]] = to_means[own].min(axis=1)
+            distances[f"nearest-{metric}"][out[own]] = to_images[own].min(axis=1)
+        if progress is not None and (f % 10 == 0 or f == folds - 1):
+            report_progress(progress, 0.3 + 0.7 * (f + 1) / folds, "leave-one-out thresholds")
+    return face_space, distances
+
+
+def _percentile(values, q):
+    values = values[np.isfinite(values)] if values is not None else np.array([])
+    return float(np.percentile(values, q)) if values.size else float("inf")
+
+
+def set_thresholds(model, percentile=DEFAULT_PERCENTILE):
+    """Set the model's thresholds to ``percentile`` of its held-out distances (in place).
+
+    A threshold with no held-out distance to take it from (every class a single image, say) is
+    infinite: that test then accepts everything. Returns the model.
+    """
+    if not 0.0 <= percentile <= 100.0:
+        raise ValueError(f"percentile must be in [0, 100], got {percentile}")
+    if model.heldout_face_space is None:
+        raise ValueError("the model was trained without thresholds")
+    model.percentile = float(percentile)
+    model.face_space_threshold = _percentile(model.heldout_face_space, percentile)
+    model.distance_thresholds = {key: _percentile(model.heldout_distances[key], percentile)
+                                 for key in THRESHOLD_KEYS}
+    if not np.isfinite(model.face_space_threshold) or not np.isfinite(model.distance_thresholds["mean-l2"]):
+        warnings.warn("too few training images per person to hold any out: no image will be reported unknown "
+                      "(give each person at least two images, and the gallery at least three)", stacklevel=2)
+    return model
+
+
+@dataclass
+class Recognition:
+    """What :func:`recognise` says about one image.
+
+    ``label`` is None when the image is unknown; ``nearest`` is the closest class regardless;
+    ``top`` lists (label, distance) of the closest classes, nearest first.
+    """
+
+    label: object
+    nearest: str
+    distance: float
+    face_space_distance: float
+    known: bool
+    top: list
+    coefficients: np.ndarray
+
+    def as_json(self, image=None):
+        record = {} if image is None else {"image": image}
+        record.update(label=self.label, distance=self.distance,
+                      face_space_distance=self.face_space_distance, known=self.known,
+                      nearest=self.nearest,
+                      top=[{"label": label, "distance": d} for label, d in self.top])
+        return record
+
+
+def class_distances(model, vectors, method="mean", metric="l2"):
+    """(m, P) distance of each image to each class: to its mean, or to its nearest image."""
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if metric not in METRICS:
+        raise ValueError(f"metric must be one of {METRICS}, got {metric!r}")
+    w = model.project(vectors)
+    if method == "mean":
+        return _class_distances(w, model.class_means, metric)
+    to_images = _pairwise(w, model.train_coefficients, metric)
+    out = np.empty((w.shape[0], len(model.labels)))
+    for c in range(len(model.labels)):
+        out[:, c] = to_images[:, model.train_classes == c].min(axis=1)
+    return out
+
+
+def recognise(model, vectors, *, method="mean", metric="l2", top=3):
+    """Recognise (m, D) preprocessed vectors (or one (D,) vector): a list of :class:`Recognition`.
+
+    ``method`` "mean" (nearest class mean, the seed's) or "nearest" (nearest training image);
+    ``metric`` "l2" or "l1". An image is unknown when its distance from face space exceeds
+    ``model.face_space_threshold`` or its distance to the nearest class exceeds
+    ``model.distance_thresholds[f"{method}-{metric}"]``.
+    """
+    vectors = np.atleast_2d(np.asarray(vectors, dtype=np.float64))
+    if vectors.shape[1] != model.mean.shape[0]:
+        raise ValueError(f"expected vectors of length {model.mean.shape[0]}, got {vectors.shape[1]}")
+    d = class_distances(model, vectors, method, metric)
+    fs = model.face_space_distance(vectors)
+    w = model.project(vectors)
+    threshold = model.distance_thresholds[f"{method}-{metric}"]
+    results = []
+    for i in range(vectors.shape[0]):
+        order = np.argsort(d[i], kind="stable")
+        best = int(order[0])
+        known = bool(fs[i] <= model.face_space_threshold and d[i, best] <= threshold)
+        nearest = str(model.labels[best])
+        results.append(Recognition(
+            label=nearest if known else None, nearest=nearest, distance=float(d[i, best]),
+            face_space_distance=float(fs[i]), known=known,
+            top=[(str(model.labels[c]), float(d[i, c])) for c in order[:top]],
+            coefficients=w[i]))
+    return results
+
+
+# --------------------------------------------------------------------------------------------
+# Saving and loading
+
+
+def save_arrays(model):
+    """The model as a dict of plain arrays (what :func:`save` writes to ``.npz``)."""
+    spec = model.preprocessing
+    has_heldout = model.heldout_face_space is not None
+    n = model.n_train
+    return {
+        "format": np.array(FORMAT_NAME),
+        "format_version": np.array(FORMAT_VERSION),
+        "size": np.array(spec.size, dtype=np.int64),
+        "intensity": np.array(spec.intensity),
+        "eye_positions": np.array(spec.eye_positions, dtype=np.float64),
+        "mean": model.mean,
+        "eigenfaces": model.eigenfaces,
+        "eigenvalues": model.eigenvalues,
+        "labels": np.array([str(label) for label in model.labels]),
+        "class_means": model.class_means,
+        "train_coefficients": model.train_coefficients,
+        "train_classes": model.train_classes.astype(np.int64),
+        "face_space_threshold": np.array(model.face_space_threshold, dtype=np.float64),
+        "threshold_keys": np.array(THRESHOLD_KEYS),
+        "distance_thresholds": np.array([model.distance_thresholds[k] for k in THRESHOLD_KEYS]),
+        "percentile": np.array(model.percentile, dtype=np.float64),
+        "heldout_face_space": model.heldout_face_space if has_heldout else np.full(n, np.nan),
+        "heldout_distances": (np.stack([model.heldout_distances[k] for k in THRESHOLD_KEYS])
+                              if has_heldout else np.full((len(THRESHOLD_KEYS), n), np.nan)),
+        "has_thresholds": np.array(has_heldout),
+    }
+
+
+def save(model, path_or_file):
+    """Write the model as an ``.npz`` (uncompressed) that loads with ``allow_pickle=False``."""
+    np.savez(path_or_file, **save_arrays(model))
+
+
+def _not_ours(source, why):
+    return InputError(f"not a FaceSynth eigenfaces model ({why})", source=source)
+
+
+def load(path_or_file, source=None):
+    """Read a model written by :func:`save`; ``InputError`` for anything else.
+
+    The file is opened with ``allow_pickle=False``; its format marker, version, keys and array
+    shapes are checked.
+    """
+    import zipfile
+
+    source = source or str(path_or_file)
+    try:
+        data = np.load(path_or_file, allow_pickle=False)
+        if not hasattr(data, "files"):
+            raise _not_ours(source, "a single array, not an .npz archive")
+        with data:
+            arrays = {key: data[key] for key in data.files}
+    except InputError:
+        raise
+    except FileNotFoundError:
+        raise InputError("no such model file", source=source) from None
+    except (ValueError, OSError, zipfile.BadZipFile, EOFError):
+        raise _not_ours(source, "not an .npz archive of plain arrays") from None
+    if str(arrays.get("format", "")) != FORMAT_NAME:
+        raise _not_ours(source, f"no '{FORMAT_NAME}' marker")
+    version = int(arrays.get("format_version", -1))
+    if version != FORMAT_VERSION:
+        raise InputError(f"eigenfaces model version {version}, this FaceSynth reads version {FORMAT_VERSION}",
+                         source=source)
+    try:
+        size = tuple(int(v) for v in arrays["size"])
+        spec = Preprocessing(size=size, intensity=str(arrays["intensity"]),
+                             eye_positions=tuple(map(tuple, arrays["eye_positions"])))
+        keys = [str(k) for k in arrays["threshold_keys"]]
+        thresholds = dict(zip(keys, (float(v) for v in arrays["distance_thresholds"])))
+        heldout = dict(zip(keys, arrays["heldout_distances"]))
+        has = bool(arrays["has_thresholds"])
+        model = EigenfaceModel(
+            preprocessing=spec, mean=arrays["mean"].astype(np.float64),
+            eigenfaces=arrays["eigenfaces"].astype(np.float64),
+            eigenvalues=arrays["eigenvalues"].astype(np.float64),
+            labels=arrays["labels"].astype(str), class_means=arrays["class_means"].astype(np.float64),
+            train_coefficients=arrays["train_coefficients"].astype(np.float64),
+            train_classes=arrays["train_classes"].astype(np.int64),
+            face_space_threshold=float(arrays["face_space_threshold"]),
+            distance_thresholds={k: thresholds[k] for k in THRESHOLD_KEYS},
+            heldout_face_space=arrays["heldout_face_space"] if has else None,
+            heldout_distances={k: heldout[k] for k in THRESHOLD_KEYS} if has else None,
+            percentile=float(arrays["percentile"]))
+    except (KeyError, ValueError, TypeError) as error:
+        raise _not_ours(source, f"missing or bad entry: {error}") from None
+    D, K, P = spec.n_pixels, model.eigenfaces.shape[0], len(model.labels)
+    checks = [
+        (model.mean.shape == (D,), f"mean of shape {model.mean.shape}, expected ({D},)"),
+        (model.eigenfaces.ndim == 2 and model.eigenfaces.shape[1] == D, "eigenfaces of the wrong shape"),
+        (model.eigenvalues.ndim == 1 and model.eigenvalues.shape[0] >= K, "fewer eigenvalues than eigenfaces"),
+        (model.class_means.shape == (P, K), "class_means of the wrong shape"),
+        (model.train_coefficients.ndim == 2 and model.train_coefficients.shape[1] == K,
+         "train_coefficients of the wrong shape"),
+        (model.train_classes.shape == (model.train_coefficients.shape[0],), "train_classes of the wrong shape"),
+        (P > 0 and K > 0, "no classes or no eigenfaces"),
+    ]
+    for ok, why in checks:
+        if not ok:
+            raise _not_ours(source, why)
+    if model.train_classes.size and (model.train_classes.min() < 0 or model.train_classes.max() >= P):
+        raise _not_ours(source, "train_classes out of range")
+    return model
+
+
+# --------------------------------------------------------------------------------------------
+# Pictures (arrays; the command line writes them with Pillow, the add-on as Blender images)
+
+
+def _to_unit(image):
+    lo, hi = float(image.min()), float(image.max())
+    return (image - lo) / (hi - lo) if hi > lo else np.zeros_like(image)
+
+
+def eigenface_grid(model, count=15, columns=4, gap=2):
+    """A grid image (H, W) float in [0, 1]: the mean face, then the first ``count`` eigenfaces.
+
+    Each tile is stretched to its own full range (eigenfaces are signed: mid grey is 0 only
+    roughly); tiles are in row-major order separated by ``gap`` white pixels.
+    """
+    w, h = model.preprocessing.size
+    tiles = [model.mean] + list(model.eigenfaces[:count])
+    rows = -(-len(tiles) // columns)
+    grid = np.ones((rows * h + (rows - 1) * gap, columns * w + (columns - 1) * gap))
+    for i, tile in enumerate(tiles):
+        r, c = divmod(i, columns)
+        grid[r * (h + gap):r * (h + gap) + h, c * (w + gap):c * (w + gap) + w] = _to_unit(tile.reshape(h, w))
+    return grid
+
+
+def _draw_line(canvas, x0, y0, x1, y1, colour, thickness=2):
+    steps = int(max(abs(x1 - x0), abs(y1 - y0))) + 1
+    xs = np.round(np.linspace(x0, x1, steps)).astype(int)
+    ys = np.round(np.linspace(y0, y1, steps)).astype(int)
+    H, W = canvas.shape[:2]
+    for dy in range(-(thickness // 2), thickness - thickness // 2):
+        for dx in range(-(thickness // 2), thickness - thickness // 2):
+            yy, xx = np.clip(ys + dy, 0, H - 1), np.clip(xs + dx, 0, W - 1)
+            canvas[yy, xx] = colour
+
+
+def spectrum_plot(eigenvalues, n_components=None, size=(640, 400), margin=(60, 20, 20, 40)):
+    """An RGB (H, W, 3) uint8 plot of the eigenvalue spectrum, drawn with numpy.
+
+    Blue bars: each eigenvalue lambda_i over the largest, on a log scale spanning six decades
+    (the top of the plot is lambda_1, the bottom 1e-6 lambda_1). Orange curve: the cumulative
+    fraction of the variance, linear from 0 (bottom) to 1 (top). A grey vertical line marks
+    the K kept eigenfaces. ``margin`` = (left, top, right, bottom) in pixels is left for
+    labels (see :func:`spectrum_layout`).
+    """
+    values = np.asarray(eigenvalues, dtype=np.float64)
+    W, H = size
+    left, top, right, bottom = margin
+    canvas = np.full((H, W, 3), 255, dtype=np.uint8)
+    x0, x1, y0, y1 = left, W - right, top, H - bottom
+    canvas[y0:y1 + 1, x0] = canvas[y1, x0:x1 + 1] = (0, 0, 0)
+    if values.size == 0 or values[0] <= 0:
+        return canvas
+    for decade in range(1, 6):  # light grid lines at each decade
+        y = int(round(y0 + (y1 - y0) * decade / 6))
+        canvas[y, x0 + 1:x1 + 1] = (225, 225, 225)
+    n = values.size
+    logs = np.log10(np.maximum(values / values[0], 1e-6))
+    heights = (1.0 + logs / 6.0) * (y1 - y0)
+    slot = (x1 - x0) / n
+    for i in range(n):
+        xa = int(round(x0 + 1 + i * slot))
+        xb = max(xa + 1, int(round(x0 + (i + 1) * slot)) - (1 if slot > 3 else 0))
+        canvas[int(round(y1 - heights[i])):y1, xa:xb] = (70, 110, 200)
+    cumulative = np.cumsum(values) / values.sum()
+    xs = x0 + (np.arange(n) + 0.5) * slot
+    ys = y1 - cumulative * (y1 - y0)
+    for i in range(n - 1):
+        _draw_line(canvas, xs[i], ys[i], xs[i + 1], ys[i + 1], (230, 120, 20))
+    if n_components is not None and 0 < n_components <= n:
+        xk = int(round(x0 + n_components * slot))
+        canvas[y0:y1, min(xk, W - 1)] = (120, 120, 120)
+    return canvas
+
+
+def spectrum_layout(n, size=(640, 400), margin=(60, 20, 20, 40)):
+    """Where :func:`spectrum_plot` puts things, for labelling: a dict of pixel positions."""
+    W, H = size
+    left, top, right, bottom = margin
+    slot = (W - right - left) / max(n, 1)
+    return {"plot": (left, top, W - right, H - bottom), "slot": slot,
+            "decade_y": [top + (H - bottom - top) * d / 6 for d in range(7)]}

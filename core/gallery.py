@@ -1,0 +1,229 @@
+"""Eigenfaces galleries on disk (``../shared/FORMATS.md``, "Eigenfaces galleries").
+
+A gallery is a folder with one subfolder per person: the subfolder's name is the label, and it
+holds that person's images, any file Pillow opens, recognised by its content and not its name
+(PGM, PNG, JPEG, GIF, with or without an extension). Names are taken in natural order (``2``
+before ``10``); hidden files (a leading ``.``) are skipped, and so are files at the gallery's top
+level (a README, checksums), except the optional eye-point file.
+
+Optional eye points: ``eyes.json`` in the gallery folder maps an image's path relative to the
+gallery (with ``/``) to its two eye points in pixel coordinates (FORMATS.md image coordinates:
+origin at the top-left corner, the centre of the top-left pixel at (0.5, 0.5)), in either order::
+
+    {"s1/1.pgm": [[30.5, 45.0], [62.0, 44.5]]}
+
+Images that are not listed are cropped and resized instead of aligned.
+
+:func:`list_gallery` and :func:`read_eyes` need nothing but the standard library, so that the
+Blender add-on can use them and load the pixels through ``bpy``; :func:`read_image` and
+:func:`read_gallery` import Pillow (lazily), for the command line. :func:`read_pnm` reads
+PGM/PPM with numpy alone (Blender cannot load PGM).
+"""
+import json
+import pathlib
+import re
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError, report_progress
+
+EYES_FILE = "eyes.json"
+
+
+def natural_key(name):
+    """Sort key that orders digit runs by value: ``2`` before ``10``, case-insensitively.
+
+    >>> sorted(["10.pgm", "2.pgm", "1.pgm"], key=natural_key)
+    ['1.pgm', '2.pgm', '10.pgm']
+    """
+    return [(0, int(part), part) if part.isdigit() else (1, 0, part.lower())
+            for part in re.split(r"(\d+)", name) if part]
+
+
+@dataclass
+class GalleryEntry:
+    label: str
+    path: pathlib.Path
+    key: str            # the path relative to the gallery, with "/" (the eyes.json key)
+
+
+def list_gallery(folder):
+    """The gallery's (label, path) entries in natural order, without reading any image.
+
+    Raises
+    ------
+    InputError
+        When the folder does not exist, has no person subfolder, or a person has no file.
+    """
+    folder = pathlib.Path(folder)
+    if not folder.is_dir():
+        raise InputError("no such gallery folder", source=str(folder))
+    people = sorted((p for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".")),
+                    key=lambda p: natural_key(p.name))
+    if not people:
+        raise InputError("empty gallery: expected one subfolder per person, each holding that "
+                         "person's images", source=str(folder))
+    entries = []
+    for person in people:
+        files = sorted((f for f in person.iterdir() if f.is_file() and not f.name.startswith(".")),
+                       key=lambda f: natural_key(f.name))
+        if not files:
+            raise InputError(f"person '{person.name}' has no images", source=str(person))
+        entries.extend(GalleryEntry(person.name, f, f"{person.name}/{f.name}") for f in files)
+    return entries
+
+
+def parse_eyes(data, source=EYES_FILE):
+    """Validate eyes.json content -> {relative path: (2, 2) array}."""
+    if not isinstance(data, dict):
+        raise InputError(f"expected an object mapping image paths to [[x, y], [x, y]], got {type(data).__name__}",
+                         source=source)
+    eyes = {}
+    for key, value in data.items():
+        ok = (isinstance(value, list) and len(value) == 2
+              and all(isinstance(p, list) and len(p) == 2 for p in value)
+              and all(isinstance(c, (int, float)) and not isinstance(c, bool) for p in value for c in p))
+        if ok:
+            array = np.asarray(value, dtype=np.float64)
+            ok = bool(np.all(np.isfinite(array))) and np.linalg.norm(array[1] - array[0]) > 0
+        if not ok:
+            raise InputError(f"{key}: expected [[x, y], [x, y]], two distinct eye points of finite numbers, "
+                             f"got {json.dumps(value)[:60]}", source=source)
+        eyes[str(key).replace("\\", "/")] = array
+    return eyes
+
+
+def read_eyes(path):
+    """Read an eyes.json file (see the module docstring); InputError naming the file if bad."""
+    path = pathlib.Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as error:
+        raise InputError(f"cannot read ({error.strerror or error})", source=str(path)) from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise InputError(f"not valid JSON ({error})", source=str(path)) from None
+    return parse_eyes(data, source=path.name)
+
+
+def gallery_eyes(folder, entries):
+    """The eye points of the gallery's entries: a list with a (2, 2) array or None per entry.
+
+    Returns None when the gallery has no eyes.json. Keys naming no image are warned about.
+    """
+    path = pathlib.Path(folder) / EYES_FILE
+    if not path.is_file():
+        return None
+    eyes = read_eyes(path)
+    keys = {entry.key for entry in entries}
+    unknown = sorted(set(eyes) - keys)
+    if unknown:
+        warnings.warn(f"{path}: {len(unknown)} entries name no gallery image, e.g. {unknown[0]!r}")
+    return [eyes.get(entry.key) for entry in entries]
+
+
+_PNM_MAGIC = {b"P2": (1, False), b"P5": (1, True), b"P3": (3, False), b"P6": (3, True)}
+
+
+def is_pnm(head):
+    return head[:2] in _PNM_MAGIC and len(head) > 2 and head[2:3].isspace()
+
+
+def read_pnm(data, source="image"):
+    """Decode PGM/PPM bytes (P2, P5, P3, P6; 8 or 16 bits) -> float64 array in [0, 1], numpy only.
+
+    (H, W) for PGM, (H, W, 3) for PPM. InputError for a truncated or malformed file.
+    """
+    magic = data[:2]
+    if magic not in _PNM_MAGIC:
+        raise InputError("not a PGM/PPM file", source=source)
+    channels, binary = _PNM_MAGIC[magic]
+    fields, pos = [], 2
+    while len(fields) < 3:
+        while pos < len(data) and data[pos:pos + 1].isspace():
+            pos += 1
+        if data[pos:pos + 1] == b"#":
+            while pos < len(data) and data[pos:pos + 1] not in (b"\n", b"\r"):
+                pos += 1
+            continue
+        start = pos
+        while pos < len(data) and data[pos:pos + 1].isdigit():
+            pos += 1
+        if start == pos:
+            raise InputError("malformed PGM/PPM header", source=source)
+        fields.append(int(data[start:pos]))
+    width, height, maxval = fields
+    if width < 1 or height < 1 or not 0 < maxval < 65536:
+        raise InputError(f"bad PGM/PPM header {width} x {height}, maxval {maxval}", source=source)
+    count = width * height * channels
+    if binary:
+        dtype = np.dtype(">u2") if maxval > 255 else np.dtype("u1")
+        body = data[pos + 1:pos + 1 + count * dtype.itemsize]
+        if len(body) < count * dtype.itemsize:
+            raise InputError("truncated PGM/PPM file", source=source)
+        values = np.frombuffer(body, dtype=dtype).astype(np.float64)
+    else:
+        values = np.array(data[pos:].split()[:count], dtype=np.float64)
+        if values.size < count:
+            raise InputError("truncated PGM/PPM file", source=source)
+    shape = (height, width) if channels == 1 else (height, width, 3)
+    return values.reshape(shape) / maxval
+
+
+def read_image(path):
+    """Read an image file with Pillow (by content, EXIF orientation applied) -> float64 in [0, 1].
+
+    Grey images come back (H, W); colour ones (H, W, 3) (alpha dropped, palettes expanded).
+    The first frame of an animation is used. InputError naming the file if it is no image.
+    """
+    from PIL import Image, ImageOps, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as image:
+            image.seek(0)
+            image = ImageOps.exif_transpose(image)
+            if image.mode in ("I;16", "I;16B", "I;16L", "I"):
+                array = np.asarray(image, dtype=np.float64)
+                scale = 65535.0 if image.mode.startswith("I;16") or array.max() > 255 else 255.0
+                return array / scale
+            if image.mode == "F":
+                return np.asarray(image, dtype=np.float64)
+            if image.mode in ("1", "L", "LA", "La"):
+                return np.asarray(image.convert("L"), dtype=np.float64) / 255.0
+            rgb = np.asarray(image.convert("RGB"), dtype=np.float64) / 255.0
+            if image.mode == "P" and np.array_equal(rgb[..., 0], rgb[..., 1]) and np.array_equal(rgb[..., 0], rgb[..., 2]):
+                return rgb[..., 0].copy()      # a grey palette (GIFs such as Yale's)
+            return rgb
+    except FileNotFoundError:
+        raise InputError("no such image file", source=str(path)) from None
+    except UnidentifiedImageError:
+        raise InputError("cannot read as an image (not a format Pillow knows)", source=str(path)) from None
+    except (OSError, ValueError, SyntaxError) as error:
+        raise InputError(f"cannot read as an image ({error})", source=str(path)) from None
+
+
+@dataclass
+class Gallery:
+    """A gallery read from disk: images (each (H, W) or (H, W, 3), [0, 1]), labels, paths, eyes."""
+
+    images: list
+    labels: list
+    entries: list
+    eyes: list          # None, or per image a (2, 2) array or None
+
+    @property
+    def paths(self):
+        return [entry.path for entry in self.entries]
+
+
+def read_gallery(folder, progress=None):
+    """Read a whole gallery with Pillow (see the module docstring). InputError on any bad file."""
+    entries = list_gallery(folder)
+    eyes = gallery_eyes(folder, entries)
+    images = []
+    for i, entry in enumerate(entries):
+        images.append(read_image(entry.path))
+        if i % 16 == 0 or i == len(entries) - 1:
+            report_progress(progress, (i + 1) / len(entries), "reading the gallery")
+    return Gallery(images, [entry.label for entry in entries], entries, eyes)

@@ -1,0 +1,114 @@
+"""``python -m core eigenfaces train|recognize|show`` on real ORL images, and its exit-2 errors."""
+import json
+import pathlib
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from PIL import Image
+
+REPO = pathlib.Path(__file__).resolve().parents[2]
+
+
+def run_core(*args):
+    return subprocess.run([sys.executable, "-m", "core", "eigenfaces", *map(str, args)], cwd=REPO,
+                          capture_output=True, text=True)
+
+
+def assert_one_line_error(result, *words):
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
+    for word in words:
+        assert word in lines[0], lines[0]
+    assert result.stdout == ""
+
+
+@pytest.fixture(scope="module")
+def orl_gallery(shared_data, tmp_path_factory):
+    """Five people, images 1-4 each, as a gallery; image 5 of each kept back as probes."""
+    orl = shared_data("orl_dev")
+    root = tmp_path_factory.mktemp("orl")
+    for s in range(1, 6):
+        for i in range(1, 5):
+            (root / "gallery" / f"s{s}").mkdir(parents=True, exist_ok=True)
+            shutil.copy(orl / f"s{s}" / f"{i}.pgm", root / "gallery" / f"s{s}" / f"{i}.pgm")
+    return root
+
+
+@pytest.fixture(scope="module")
+def trained(orl_gallery):
+    model = orl_gallery / "model.npz"
+    result = run_core("train", "--gallery", orl_gallery / "gallery", "--out", model, "--components", "12")
+    assert result.returncode == 0, result.stderr
+    return model
+
+
+def test_train_then_recognize_prints_one_json_object_per_image(trained, shared_data, orl_gallery):
+    orl = shared_data("orl_dev")
+    probes = [orl / f"s{s}" / "5.pgm" for s in range(1, 6)]
+    noise = orl_gallery / "noise.png"
+    Image.fromarray((np.random.default_rng(0).random((112, 92)) * 255).astype(np.uint8)).save(noise)
+    result = run_core("recognize", "--model", trained, *probes, noise)
+    assert result.returncode == 0, result.stderr
+    records = [json.loads(line) for line in result.stdout.splitlines()]
+    assert len(records) == 6
+    for record, image in zip(records, [*probes, noise]):
+        assert record["image"] == str(image)
+        assert {"label", "distance", "face_space_distance", "known", "top"} <= set(record)
+        assert len(record["top"]) == 3
+        assert record["top"][0]["distance"] == record["distance"]
+    right = sum(r["nearest"] == f"s{s}" for r, s in zip(records[:5], range(1, 6)))
+    assert right >= 4
+    assert records[5]["known"] is False and records[5]["label"] is None
+
+
+def test_show_writes_the_grid_and_the_spectrum(trained, tmp_path):
+    result = run_core("show", "--model", trained, "--out", tmp_path / "pictures", "--count", "7")
+    assert result.returncode == 0, result.stderr
+    grid = Image.open(tmp_path / "pictures" / "eigenfaces.png")
+    assert grid.size == (4 * 92 + 3 * 2, 2 * 112 + 2)          # mean + 7 eigenfaces, 4 columns
+    spectrum = Image.open(tmp_path / "pictures" / "spectrum.png")
+    assert spectrum.format == "PNG" and spectrum.size == (640, 400)
+
+
+def test_components_beyond_what_exists_are_clipped_with_a_warning(orl_gallery, tmp_path):
+    result = run_core("train", "--gallery", orl_gallery / "gallery", "--out", tmp_path / "m.npz",
+                      "--components", "500")
+    assert result.returncode == 0, result.stderr
+    assert "warning: 500 eigenfaces asked for" in result.stderr
+    assert "K = 19 of 19" in result.stderr                    # 20 images: at most n - 1
+
+
+def test_exit_2_for_an_empty_gallery_and_a_person_without_images(tmp_path):
+    (tmp_path / "empty").mkdir()
+    assert_one_line_error(run_core("train", "--gallery", tmp_path / "empty", "--out", tmp_path / "m.npz"),
+                          "empty gallery")
+    (tmp_path / "empty" / "bob").mkdir()
+    assert_one_line_error(run_core("train", "--gallery", tmp_path / "empty", "--out", tmp_path / "m.npz"),
+                          "'bob' has no images")
+    assert not (tmp_path / "m.npz").exists()
+
+
+def test_exit_2_for_an_unreadable_image_leaves_the_old_model_untouched(orl_gallery, trained, tmp_path):
+    broken = tmp_path / "broken"
+    shutil.copytree(orl_gallery / "gallery", broken)
+    (broken / "s3" / "9.pgm").write_bytes(b"P5\n92 112\n255\n" + b"\x00" * 10)
+    model = tmp_path / "model.npz"
+    shutil.copy(trained, model)
+    before = model.read_bytes()
+    assert_one_line_error(run_core("train", "--gallery", broken, "--out", model), "9.pgm")
+    assert model.read_bytes() == before
+    assert_one_line_error(run_core("recognize", "--model", model, broken / "s3" / "9.pgm"), "9.pgm")
+
+
+def test_exit_2_for_a_model_file_that_is_not_ours(tmp_path, shared_data):
+    probe = shared_data("orl_dev") / "s1" / "1.pgm"
+    other = tmp_path / "other.npz"
+    np.savez(other, weights=np.ones(3))
+    assert_one_line_error(run_core("recognize", "--model", other, probe), "not a FaceSynth eigenfaces model")
+    text = tmp_path / "notes.npz"
+    text.write_text("hello")
+    assert_one_line_error(run_core("show", "--model", text, "--out", tmp_path / "o"), "notes.npz")

@@ -1,0 +1,110 @@
+"""Eigenfaces galleries on disk (core.gallery): natural order, content-sniffed formats, errors."""
+import json
+import shutil
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from core import gallery
+from core.errors import InputError
+
+
+def _save(path, array, fmt):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(array).save(path, format=fmt)
+
+
+def test_natural_order_and_labels_from_subfolders(tmp_path):
+    rng = np.random.default_rng(0)
+    for person in ("s10", "s2"):
+        for name in ("10", "2", "1"):
+            _save(tmp_path / person / name, (rng.random((6, 5)) * 255).astype(np.uint8), "PNG")
+    (tmp_path / "README").write_text("not a person\n")
+    (tmp_path / "s2" / ".hidden").write_text("skipped\n")
+    entries = gallery.list_gallery(tmp_path)
+    assert [e.key for e in entries] == ["s2/1", "s2/2", "s2/10", "s10/1", "s10/2", "s10/10"]
+    read = gallery.read_gallery(tmp_path)
+    assert read.labels == ["s2"] * 3 + ["s10"] * 3
+    assert read.images[0].shape == (6, 5)
+
+
+def test_formats_are_recognised_by_content_not_name(tmp_path):
+    grey = (np.arange(30).reshape(5, 6) * 8).astype(np.uint8)
+    colour = np.stack([grey, grey // 2, 255 - grey], axis=2)
+    _save(tmp_path / "p" / "a.jpg", grey, "PNG")            # a PNG named .jpg
+    _save(tmp_path / "p" / "b", grey, "GIF")                # a GIF without extension
+    _save(tmp_path / "p" / "c.png", colour, "PPM")          # a PPM named .png
+    _save(tmp_path / "p" / "d", grey, "PPM")                # a PGM
+    read = gallery.read_gallery(tmp_path)
+    np.testing.assert_allclose(read.images[0], grey / 255.0)
+    np.testing.assert_allclose(read.images[1], grey / 255.0, atol=1 / 255)
+    assert read.images[2].shape == (5, 6, 3)
+    np.testing.assert_allclose(read.images[3], grey / 255.0)
+
+
+def test_read_pnm_matches_pillow_on_8_and_16_bit_files(tmp_path):
+    rng = np.random.default_rng(1)
+    grey = (rng.random((7, 9)) * 255).astype(np.uint8)
+    _save(tmp_path / "g.pgm", grey, "PPM")
+    np.testing.assert_allclose(gallery.read_pnm((tmp_path / "g.pgm").read_bytes()), grey / 255.0)
+    deep = (rng.random((4, 3)) * 65535).astype(np.uint16)
+    header = b"P5\n# a comment\n3 4\n65535\n"
+    data = header + deep.astype(">u2").tobytes()
+    np.testing.assert_allclose(gallery.read_pnm(data), deep / 65535.0)
+    ascii_pgm = b"P2\n2 2\n4\n0 1\n2 4\n"
+    np.testing.assert_allclose(gallery.read_pnm(ascii_pgm), [[0, 0.25], [0.5, 1.0]])
+    with pytest.raises(InputError, match="truncated"):
+        gallery.read_pnm(data[:-5], source="cut.pgm")
+
+
+def test_read_pnm_reads_the_orl_files_like_pillow(shared_data):
+    path = shared_data("orl_dev") / "s1" / "1.pgm"
+    ours = gallery.read_pnm(path.read_bytes())
+    np.testing.assert_array_equal(ours, gallery.read_image(path))
+    assert ours.shape == (112, 92)
+
+
+def test_empty_gallery_person_without_images_and_unreadable_image(tmp_path):
+    (tmp_path / "g").mkdir()
+    (tmp_path / "g" / "notes.txt").write_text("no people here\n")
+    with pytest.raises(InputError, match="empty gallery"):
+        gallery.list_gallery(tmp_path / "g")
+    (tmp_path / "g" / "alice").mkdir()
+    with pytest.raises(InputError, match="'alice' has no images"):
+        gallery.list_gallery(tmp_path / "g")
+    (tmp_path / "g" / "alice" / "1.png").write_text("not really a png\n")
+    with pytest.raises(InputError) as info:
+        gallery.read_gallery(tmp_path / "g")
+    assert "1.png" in str(info.value) and "cannot read as an image" in str(info.value)
+    with pytest.raises(InputError, match="no such gallery"):
+        gallery.list_gallery(tmp_path / "absent")
+
+
+def test_eyes_json_is_validated_with_the_offending_key(tmp_path):
+    _save(tmp_path / "p" / "1.png", np.zeros((4, 4), np.uint8), "PNG")
+    (tmp_path / "eyes.json").write_text(json.dumps({"p/1.png": [[1, 2], [3]]}))
+    with pytest.raises(InputError) as info:
+        gallery.read_gallery(tmp_path)
+    assert "eyes.json" in str(info.value) and "p/1.png" in str(info.value)
+    (tmp_path / "eyes.json").write_text(json.dumps({"p/1.png": [[1, 2], [3, 2]], "q/9.png": [[0, 0], [1, 1]]}))
+    with pytest.warns(UserWarning, match="name no gallery image"):
+        read = gallery.read_gallery(tmp_path)
+    np.testing.assert_array_equal(read.eyes[0], [[1, 2], [3, 2]])
+    (tmp_path / "eyes.json").write_text("{not json")
+    with pytest.raises(InputError, match="not valid JSON"):
+        gallery.read_gallery(tmp_path)
+
+
+def test_yale_gifs_without_extension_form_an_expression_gallery(shared_data, tmp_path):
+    """One person's expressions as classes: the real GIFs, no extension, sniffed by content."""
+    yale = shared_data("yale_dev")
+    for subject in ("subject02", "subject03"):
+        for condition in ("happy", "sad"):
+            target = tmp_path / condition / subject
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy(yale / f"{subject}.{condition}", target)
+    read = gallery.read_gallery(tmp_path)
+    assert read.labels == ["happy", "happy", "sad", "sad"]
+    assert read.images[0].shape == (243, 320)
+    assert 0.0 <= read.images[0].min() < read.images[0].max() <= 1.0
