@@ -8,6 +8,11 @@ import importlib
 
 _MODULES = [
     "system_info",
+    "photos",
+    "points",
+    "placement",
+    "fit",
+    "bake",
 ]
 
 CLASSES = [cls for name in _MODULES for cls in importlib.import_module(f".{name}", __name__).CLASSES]

@@ -3,6 +3,7 @@ import importlib
 
 _MODULES = [
     "main",
+    "workflow",
 ]
 
 CLASSES = [cls for name in _MODULES for cls in importlib.import_module(f".{name}", __name__).CLASSES]

@@ -1,0 +1,184 @@
+"""Step 6, texture: ``facesynth.bake_texture`` (``resolution``) and ``facesynth.cylindrical_uvs``.
+
+The core blends the photos into one texture in the head's UV space (``core.texture``,
+Pighin et al. 1998 section 4). The result becomes a Blender image, saved as a PNG next to the
+.blend (or packed into it when the .blend is unsaved or ``pack`` is set), and a material on
+the fitted head that uses it. ``view_dependent`` also keeps one texture per photo and builds
+the view-dependent material (per-photo textures blended by view direction in a node group).
+"""
+import os
+
+import bpy
+import numpy as np
+from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
+
+from .. import strings
+from ..services import head as head_service, materials, photos as photo_service
+from ..services.jobs import JobOperator, UserError
+from .fit import core_camera
+
+MATERIAL = "FaceSynth Head"
+IMAGE = "FaceSynth Texture"
+
+
+def _bake_target(settings):
+    obj = settings.fitted_object or settings.head
+    if obj is None or obj.name not in bpy.data.objects:
+        return None
+    return obj
+
+
+def _to_blender_image(name, rgb_linear, alpha, existing=None):
+    """A byte (sRGB) image from a linear (S, S, 3) texture whose row 0 is the top (v = 1)."""
+    from ...core.colour import linear_to_srgb
+
+    size_y, size_x = rgb_linear.shape[:2]
+    image = existing if existing is not None and existing.name in bpy.data.images else None
+    if image is not None and tuple(image.size) != (size_x, size_y):
+        image.scale(size_x, size_y)
+    if image is None:
+        image = bpy.data.images.new(name, size_x, size_y, alpha=True)
+    rgba = np.empty((size_y, size_x, 4), dtype=np.float32)
+    rgba[..., :3] = np.clip(linear_to_srgb(np.asarray(rgb_linear, dtype=np.float64)), 0.0, 1.0)
+    rgba[..., 3] = 1.0 if alpha is None else np.clip(alpha, 0.0, 1.0)
+    photo_service.set_image_pixels(image, rgba)
+    return image
+
+
+def _store(image, filename, pack):
+    if not pack and bpy.data.filepath:
+        image.filepath_raw = "//" + filename
+        image.file_format = "PNG"
+        image.save()
+        if image.packed_file:
+            image.unpack(method="REMOVE")
+    else:
+        image.pack()
+
+
+class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
+    bl_idname = "facesynth.bake_texture"
+    bl_label = strings.BAKE_LABEL
+    bl_description = strings.BAKE_TIP
+    bl_options = {"REGISTER", "UNDO"}
+
+    resolution: IntProperty(name=strings.PROP_RESOLUTION, default=0, min=0, max=16384,
+                            description=strings.PROP_RESOLUTION_TIP)
+    pack: EnumProperty(name=strings.PROP_PACK, items=[
+        ("SETTINGS", strings.DEFORM_SETTINGS, strings.DEFORM_SETTINGS_TIP),
+        ("PACK", strings.PACK_PACK, ""), ("SAVE", strings.PACK_SAVE, "")], default="SETTINGS")
+    view_dependent: EnumProperty(name=strings.PROP_VIEW_DEPENDENT, items=[
+        ("SETTINGS", strings.DEFORM_SETTINGS, strings.DEFORM_SETTINGS_TIP),
+        ("ON", strings.ON, ""), ("OFF", strings.OFF, "")], default="SETTINGS")
+    object: StringProperty(name=strings.PROP_OBJECT, description=strings.PROP_BAKE_OBJECT_TIP)
+
+    @classmethod
+    def poll(cls, context):
+        settings = context.scene.facesynth
+        if not settings.fitted or not any(p.fitted for p in settings.photos):
+            cls.poll_message_set(strings.POLL_NOT_FITTED)
+            return False
+        return True
+
+    def prepare(self, context):
+        settings = context.scene.facesynth
+        obj = bpy.data.objects.get(self.object) if self.object else _bake_target(settings)
+        if obj is None:
+            raise UserError(strings.BAKE_NO_OBJECT)
+        head_service.check_head(obj)
+        mesh = obj.data
+        if mesh.uv_layers.active is None:
+            raise UserError(strings.BAKE_NO_UVS.format(name=obj.name))
+        cameras, images, names = [], [], []
+        from ...core.colour import srgb_to_linear
+
+        for photo in settings.photos:
+            if not photo.fitted:
+                continue
+            if not photo_service.image_is_available(photo.image):
+                where = bpy.path.abspath(photo.image.filepath) if photo.image else "(no image)"
+                raise UserError(strings.BAKE_MISSING_PHOTO.format(name=photo.name, path=where))
+            if tuple(photo.image.size) != (photo.width, photo.height):
+                raise UserError(strings.BAKE_PHOTO_SIZE.format(
+                    name=photo.name, w=photo.image.size[0], h=photo.image.size[1], pw=photo.width, ph=photo.height))
+            pixels = photo_service.image_pixels(photo.image)[..., :3]
+            if not photo.image.is_float and photo.image.colorspace_settings.name != "Non-Color":
+                pixels = srgb_to_linear(pixels).astype(np.float32)
+            cameras.append(core_camera(photo))
+            images.append(np.ascontiguousarray(pixels, dtype=np.float32))
+            names.append(photo.name)
+        triangles, corners = head_service.triangles(mesh)
+        tri_uvs = head_service.triangle_uvs(mesh, corners)
+        size = self.resolution or settings.bake_resolution
+        view_dependent = settings.view_dependent if self.view_dependent == "SETTINGS" else self.view_dependent == "ON"
+        pack = settings.bake_pack if self.pack == "SETTINGS" else self.pack == "PACK"
+        return {"object": obj.name, "vertices": head_service.fitted_vertices(obj), "triangles": triangles,
+                "tri_uvs": tri_uvs, "cameras": cameras, "images": images, "names": names, "size": int(size),
+                "view_dependent": view_dependent, "pack": pack, "uv_map": mesh.uv_layers.active.name}
+
+    def compute(self, job, progress):
+        from ...core import texture
+
+        return texture.bake_texture(job["vertices"], job["triangles"], job["tri_uvs"], job["cameras"],
+                                    job["images"], size=job["size"], per_view=job["view_dependent"],
+                                    progress=progress)
+
+    def apply(self, context, job, result):
+        settings = context.scene.facesynth
+        obj = bpy.data.objects[job["object"]]
+        texture = np.asarray(result.texture)
+        image = _to_blender_image(IMAGE, texture, None, settings.texture)
+        _store(image, "facesynth_texture.png", job["pack"])
+        settings.texture = image
+        if job["view_dependent"] and result.per_view_textures is not None:
+            per_view = []
+            weights = np.asarray(result.weights) if result.weights is not None else None
+            for k, (name, tex) in enumerate(zip(job["names"], result.per_view_textures)):
+                alpha = None if weights is None else (weights[k] > 0).astype(np.float32)
+                existing = bpy.data.images.get(f"{IMAGE} {name}")
+                view_image = _to_blender_image(f"{IMAGE} {name}", np.asarray(tex), alpha, existing)
+                _store(view_image, f"facesynth_texture_{os.path.splitext(name)[0]}.png", job["pack"])
+                per_view.append(view_image)
+            directions = []
+            M = np.array(obj.matrix_world)
+            centre_world = M[:3, :3] @ job["vertices"].mean(axis=0) + M[:3, 3]
+            for camera in job["cameras"]:
+                centre = M[:3, :3] @ camera.center + M[:3, 3]
+                d = centre - centre_world
+                directions.append(d / np.linalg.norm(d))
+            mat = materials.view_dependent_material(MATERIAL, image, per_view, directions, job["uv_map"])
+        else:
+            mat = materials.textured_material(MATERIAL, image, job["uv_map"])
+        materials.assign_material(obj, mat)
+        covered = float(np.mean(np.asarray(result.coverage) > 0)) if result.coverage is not None else 0.0
+        self.report({"INFO"}, strings.BAKE_DONE.format(size=job["size"], cover=100 * covered, name=image.name))
+        return {"FINISHED"}
+
+
+class FACESYNTH_OT_cylindrical_uvs(bpy.types.Operator):
+    bl_idname = "facesynth.cylindrical_uvs"
+    bl_label = strings.CYLINDRICAL_LABEL
+    bl_description = strings.CYLINDRICAL_TIP
+    bl_options = {"REGISTER", "UNDO"}
+
+    object: StringProperty(name=strings.PROP_OBJECT, description=strings.PROP_OBJECT_TIP)
+    up_axis: EnumProperty(name=strings.PROP_UP_AXIS, items=[("z", "Z", ""), ("y", "Y", "")], default="z")
+
+    def execute(self, context):
+        from ...core import texture
+
+        settings = context.scene.facesynth
+        try:
+            obj = bpy.data.objects.get(self.object) if self.object else (_bake_target(settings) or
+                                                                         head_service.resolve_head(context))
+            head_service.check_head(obj)
+        except head_service.HeadError as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        uvs = texture.cylindrical_uvs(head_service.fitted_vertices(obj), up_axis=self.up_axis)
+        head_service.set_uvs(obj.data, uvs)
+        self.report({"INFO"}, strings.CYLINDRICAL_DONE.format(name=obj.name))
+        return {"FINISHED"}
+
+
+CLASSES = [FACESYNTH_OT_bake_texture, FACESYNTH_OT_cylindrical_uvs]

@@ -1,0 +1,220 @@
+"""Steps 4 and 5, fit and deform: ``facesynth.fit``.
+
+Runs the core's two-stage fit (``core.fitting``: pose from the initial features, then all of
+them, Pighin et al. 1998 section 3.1) on the generic head in its local coordinates, with the
+features bound to its vertices (``scene.facesynth.bindings``) and the points placed on the
+photos. Results: one Blender camera per photo (focal, sensor, shift, the photo as background),
+the 3D feature positions as empties parented to the head, the per-photo and per-feature
+reprojection errors in the panel, and (unless ``deform`` is off) the fitted shape as the shape
+key "FaceSynth Fit" on the head (the original stays the Basis) or as a new object.
+"""
+import json
+
+import bpy
+import numpy as np
+from bpy.props import BoolProperty, EnumProperty, StringProperty
+
+from .. import strings
+from ..services import cameras as camera_service, head as head_service, points as point_service
+from ..services.jobs import JobOperator, UserError
+
+#: Fewest bound features a photo needs before the fit is tried (a pose with an unknown focal
+#: length has 7 unknowns; 4 points give 8 equations). The core checks what it needs as well.
+MIN_POINTS_PER_PHOTO = 4
+FEATURE_COLLECTION = "FaceSynth Features"
+
+
+def _collection(scene, name):
+    coll = bpy.data.collections.get(name)
+    if coll is None:
+        coll = bpy.data.collections.new(name)
+    if coll.name not in scene.collection.children:
+        scene.collection.children.link(coll)
+    return coll
+
+
+def core_camera(photo):
+    """The fitted ``core.camera.Camera`` of a photo (head-local coordinates), or None."""
+    from ...core.camera import Camera
+
+    if not photo.fitted:
+        return None
+    return Camera(np.array(photo.fit_R).reshape(3, 3), np.array(photo.fit_t), photo.fit_focal_px,
+                  np.array(photo.fit_principal_point), photo.width, photo.height, image=photo.name)
+
+
+class FACESYNTH_OT_fit(JobOperator, bpy.types.Operator):
+    bl_idname = "facesynth.fit"
+    bl_label = strings.FIT_LABEL
+    bl_description = strings.FIT_TIP
+    bl_options = {"REGISTER", "UNDO"}
+
+    object: StringProperty(name=strings.PROP_OBJECT, description=strings.PROP_OBJECT_TIP)
+    deform: BoolProperty(name=strings.PROP_DEFORM, default=True, description=strings.PROP_DEFORM_TIP)
+    deform_target: EnumProperty(name=strings.PROP_DEFORM_TARGET, items=[
+        ("SETTINGS", strings.DEFORM_SETTINGS, strings.DEFORM_SETTINGS_TIP),
+        ("SHAPE_KEY", strings.DEFORM_SHAPE_KEY, strings.DEFORM_SHAPE_KEY_TIP),
+        ("NEW_OBJECT", strings.DEFORM_NEW_OBJECT, strings.DEFORM_NEW_OBJECT_TIP)], default="SETTINGS")
+    refine: BoolProperty(name=strings.PROP_REFINE, default=True, description=strings.PROP_REFINE_TIP)
+
+    @classmethod
+    def poll(cls, context):
+        settings = context.scene.facesynth
+        if not len(settings.photos):
+            cls.poll_message_set(strings.POLL_NO_PHOTOS)
+            return False
+        if not len(settings.bindings):
+            cls.poll_message_set(strings.POLL_NO_BINDINGS)
+            return False
+        if not point_service.placed_names(settings):
+            cls.poll_message_set(strings.POLL_NO_POINTS)
+            return False
+        return True
+
+    # -- main thread: read the scene -------------------------------------------------------
+    def prepare(self, context):
+        from ...core.formats import PhotoPoints, PointsFile
+
+        settings = context.scene.facesynth
+        head = head_service.resolve_head(context, self.object)
+        for note in head_service.check_head(head):
+            self.report({"WARNING"}, note)
+        camera_service.head_transform(head)  # refuse a non-uniform scale before the work
+        bound = point_service.bindings(settings)
+        n_vertices = len(head.data.vertices)
+        bad = [n for n, v in bound.items() if v >= n_vertices]
+        if bad:
+            raise UserError(strings.FIT_BAD_BINDINGS.format(head=head.name, n=n_vertices, names=", ".join(bad)))
+        unbound = sorted(point_service.placed_names(settings) - set(bound))
+        if unbound:
+            self.report({"WARNING"}, strings.FIT_UNBOUND.format(names=", ".join(unbound)))
+        vertices = head_service.base_vertices(head)
+        photos = []
+        for photo in settings.photos:
+            points = {p.name: np.array(p.co, dtype=np.float64) for p in photo.points if p.name in bound}
+            if len(points) < MIN_POINTS_PER_PHOTO:
+                missing = [n for n in bound if n not in points]
+                raise UserError(strings.FIT_TOO_FEW.format(
+                    photo=photo.name, n=len(points), need=MIN_POINTS_PER_PHOTO,
+                    missing=", ".join(missing[:12]) + (" ..." if len(missing) > 12 else "")))
+            photos.append(PhotoPoints(photo.name, photo.width, photo.height, point_service.photo_focal_px(photo),
+                                      point_service.photo_principal_point(photo), points))
+        initial = [f.name for f in settings.features if f.initial and f.name in bound] or None
+        points_file = PointsFile(photos, initial)
+        triangles, _ = head_service.triangles(head.data)
+        deform = self.deform and settings.deform
+        target = settings.deform_target if self.deform_target == "SETTINGS" else self.deform_target
+        used = sorted({n for p in photos for n in p.points})
+        return {"head": head.name, "points": points_file, "vertices": vertices, "triangles": triangles,
+                "landmarks": {n: bound[n] for n in used}, "deform": deform, "target": target,
+                "refine": self.refine and settings.refine}
+
+    # -- any thread: the core ----------------------------------------------------------------
+    def compute(self, job, progress):
+        from ...core import fitting
+
+        landmarks = job["landmarks"]
+        generic = {n: job["vertices"][v] for n, v in landmarks.items()}
+        if job["deform"]:
+            result, deformed = fitting.fit_and_deform(
+                job["points"], (job["vertices"], job["triangles"]), landmarks,
+                refine=job["refine"], progress=progress)
+        else:
+            result = fitting.fit(job["points"], generic, mesh_vertices=job["vertices"],
+                                 mesh_triangles=job["triangles"], refine=job["refine"], progress=progress)
+            deformed = None
+        return result, deformed
+
+    # -- main thread: write the results ------------------------------------------------------
+    def apply(self, context, job, outcome):
+        result, deformed = outcome
+        scene = context.scene
+        settings = scene.facesynth
+        head = bpy.data.objects[job["head"]]
+        report = result.report or {}
+        photo_reports = report.get("photos") or []
+        for i, (photo, camera) in enumerate(zip(settings.photos, result.cameras)):
+            photo.fitted = True
+            photo.fit_R = tuple(float(v) for v in np.asarray(camera.R).reshape(-1))
+            photo.fit_t = tuple(float(v) for v in camera.t)
+            photo.fit_focal_px = float(camera.focal_px)
+            photo.fit_principal_point = tuple(float(v) for v in camera.principal_point)
+            clicks = {p.name: p for p in photo.points}
+            errors = []
+            for name, point in clicks.items():
+                if name in result.points3d:
+                    e = float(np.linalg.norm(camera.project(np.asarray(result.points3d[name])[None])[0]
+                                             - np.array(point.co)))
+                    point.error_px = e
+                    errors.append((e, name))
+                else:
+                    point.error_px = -1.0
+            entry = photo_reports[i] if i < len(photo_reports) else {}
+            rms = entry.get("rms_px")
+            photo.rms_px = float(rms) if rms is not None else (
+                float(np.sqrt(np.mean([e * e for e, _ in errors]))) if errors else -1.0)
+            worst = max(errors) if errors else (-1.0, "")
+            photo.worst_px, photo.worst_feature = worst
+            photo.camera = camera_service.make_or_update_camera(
+                scene, photo.name, camera, head, existing=photo.camera, image=photo.image)
+        features_coll = _collection(scene, FEATURE_COLLECTION)
+        feature_reports = report.get("features") or {}
+        for name, X in result.points3d.items():
+            feature = point_service.ensure_feature(settings, name)
+            empty = feature.empty
+            if empty is None or empty.name not in bpy.data.objects:
+                empty = bpy.data.objects.new(f"FaceSynth Feature {name}", None)
+                empty.empty_display_type = "SPHERE"
+                features_coll.objects.link(empty)
+                feature.empty = empty
+            empty.empty_display_size = 0.005 * max(head.dimensions) / max(head.matrix_world.to_scale()[0], 1e-12) \
+                if max(head.dimensions) > 0 else 0.01
+            empty.parent = head
+            empty.matrix_parent_inverse.identity()
+            empty.location = tuple(float(v) for v in X)
+            info = feature_reports.get(name, {})
+            feature.rms_px = float(info.get("rms_px", -1.0) if info.get("rms_px") is not None else -1.0)
+            feature.photos = int(info.get("photos", 0) or 0)
+            feature.single_view = bool(info.get("single_view", name in (result.single_view or ())))
+        for feature in settings.features:
+            if feature.name not in result.points3d:
+                feature.rms_px = -1.0
+                feature.photos = 0
+        settings.head = head
+        settings.fitted = True
+        settings.fit_converged = bool(result.converged)
+        settings.fit_iterations = int(result.iterations)
+        stages = report.get("stages") or []
+        rms_all = [p.rms_px for p in settings.photos if p.rms_px >= 0]
+        settings.fit_rms_px = float(stages[-1]["rms_px"]) if stages and stages[-1].get("rms_px") is not None \
+            else (float(np.sqrt(np.mean(np.square(rms_all)))) if rms_all else -1.0)
+        settings.fit_report = json.dumps(report, default=_json_default)
+        if deformed is not None:
+            deformed = np.asarray(deformed, dtype=np.float64)
+            if job["target"] == "NEW_OBJECT":
+                settings.fitted_object = head_service.new_fitted_object(head, deformed, settings.fitted_object)
+            else:
+                head_service.set_fit_shape_key(head, deformed)
+                settings.fitted_object = head
+        index = settings.active_photo if 0 <= settings.active_photo < len(settings.photos) else 0
+        photo = settings.photos[index]
+        scene.camera = photo.camera
+        camera_service.set_render_resolution(scene, photo.width, photo.height)
+        if result.converged:
+            self.report({"INFO"}, strings.FIT_DONE.format(n=len(result.cameras), rms=settings.fit_rms_px))
+        else:
+            self.report({"WARNING"}, strings.FIT_NOT_CONVERGED.format(rms=settings.fit_rms_px))
+        return {"FINISHED"}
+
+
+def _json_default(value):
+    if isinstance(value, (set, tuple)):
+        return list(value)
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    return str(value)
+
+
+CLASSES = [FACESYNTH_OT_fit]

@@ -1,0 +1,148 @@
+"""Step 1, photos: ``facesynth.import_photos`` (``directory`` + ``files``), ``facesynth.view_photo``
+(make a photo's camera active; the render resolution follows the photo), ``facesynth.remove_photo``."""
+import os
+
+import bpy
+from bpy.props import BoolProperty, CollectionProperty, FloatProperty, IntProperty, StringProperty
+
+from .. import strings
+from ..services import cameras, exif, photos as photo_service
+
+IMAGE_EXTENSIONS = {".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp", ".exr", ".hdr", ".tga", ".webp"}
+
+
+class FACESYNTH_OT_import_photos(bpy.types.Operator):
+    bl_idname = "facesynth.import_photos"
+    bl_label = strings.IMPORT_PHOTOS_LABEL
+    bl_description = strings.IMPORT_PHOTOS_TIP
+    bl_options = {"REGISTER", "UNDO"}
+
+    directory: StringProperty(subtype="DIR_PATH", options={"HIDDEN", "SKIP_SAVE"})
+    files: CollectionProperty(type=bpy.types.OperatorFileListElement, options={"HIDDEN", "SKIP_SAVE"})
+    filter_image: BoolProperty(default=True, options={"HIDDEN", "SKIP_SAVE"})
+    filter_folder: BoolProperty(default=True, options={"HIDDEN", "SKIP_SAVE"})
+    focal_mm: FloatProperty(name=strings.PROP_FOCAL_MM, description=strings.IMPORT_FOCAL_TIP, min=0.0, default=0.0)
+    sensor_width_mm: FloatProperty(name=strings.PROP_SENSOR_MM, description=strings.PROP_SENSOR_MM_TIP,
+                                   min=0.0, default=36.0)
+    pack: BoolProperty(name=strings.PROP_PACK_PHOTOS, description=strings.PROP_PACK_PHOTOS_TIP, default=False)
+
+    @classmethod
+    def poll(cls, context):
+        return context.scene is not None
+
+    def invoke(self, context, event):
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def execute(self, context):
+        settings = context.scene.facesynth
+        directory = bpy.path.abspath(self.directory)
+        names = [f.name for f in self.files if f.name]
+        if not names and directory and os.path.isdir(directory):  # a whole folder (batch use)
+            names = sorted(n for n in os.listdir(directory)
+                           if os.path.splitext(n)[1].lower() in IMAGE_EXTENSIONS)
+        if not names:
+            self.report({"ERROR"}, strings.IMPORT_PHOTOS_NONE)
+            return {"CANCELLED"}
+        paths = [os.path.join(directory, n) for n in names]
+        loaded = []
+        try:
+            for path in paths:
+                if settings.photos.get(os.path.basename(path)) is not None:
+                    raise photo_service.PhotoError(strings.IMPORT_PHOTOS_DUPLICATE.format(name=os.path.basename(path)))
+                existed = bpy.data.images.get(os.path.basename(path))
+                image = photo_service.load_image(path, pack=self.pack)
+                loaded.append((path, image, existed is None))
+        except photo_service.PhotoError as error:
+            for _, image, new in loaded:  # nothing half-done: drop what this call loaded
+                if new and image.users == 0:
+                    bpy.data.images.remove(image)
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        for path, image, _ in loaded:
+            add_photo(context.scene, path, image, self.focal_mm, self.sensor_width_mm)
+        self.report({"INFO"}, strings.IMPORT_PHOTOS_DONE.format(n=len(loaded)))
+        return {"FINISHED"}
+
+
+def add_photo(scene, path, image, focal_mm=0.0, sensor_width_mm=36.0, width=None, height=None):
+    """Add one photo entry (and its image plane) to ``scene.facesynth``."""
+    settings = scene.facesynth
+    photo = settings.photos.add()
+    photo.name = os.path.basename(path)
+    photo.image = image
+    if image is not None:
+        photo.width, photo.height = image.size
+    else:
+        photo.width, photo.height = int(width), int(height)
+    photo.sensor_width_mm = sensor_width_mm if sensor_width_mm > 0 else 36.0
+    if focal_mm > 0:
+        photo.focal_mm = focal_mm
+    elif image is not None:
+        found = exif.focal_from_file(path, photo.width, photo.height)
+        if found is not None:
+            photo.focal_mm, photo.sensor_width_mm = found
+    photo.plane = photo_service.make_image_plane(scene, photo.name, image, photo.width, photo.height,
+                                                 settings.plane_height, len(settings.photos) - 1)
+    settings.active_photo = len(settings.photos) - 1
+    return photo
+
+
+class FACESYNTH_OT_view_photo(bpy.types.Operator):
+    bl_idname = "facesynth.view_photo"
+    bl_label = strings.VIEW_PHOTO_LABEL
+    bl_description = strings.VIEW_PHOTO_TIP
+    bl_options = {"REGISTER", "UNDO"}
+
+    index: IntProperty(name=strings.PROP_PHOTO_INDEX, default=-1, description=strings.PROP_PHOTO_INDEX_TIP)
+
+    @classmethod
+    def poll(cls, context):
+        settings = context.scene.facesynth
+        if not any(p.camera for p in settings.photos):
+            cls.poll_message_set(strings.POLL_NO_CAMERAS)
+            return False
+        return True
+
+    def execute(self, context):
+        settings = context.scene.facesynth
+        index = settings.active_photo if self.index < 0 else self.index
+        if not 0 <= index < len(settings.photos):
+            self.report({"ERROR"}, strings.NO_SUCH_PHOTO.format(index=index, n=len(settings.photos)))
+            return {"CANCELLED"}
+        photo = settings.photos[index]
+        if photo.camera is None:
+            self.report({"ERROR"}, strings.PHOTO_NOT_FITTED.format(name=photo.name))
+            return {"CANCELLED"}
+        settings.active_photo = index
+        context.scene.camera = photo.camera
+        cameras.set_render_resolution(context.scene, photo.width, photo.height)
+        return {"FINISHED"}
+
+
+class FACESYNTH_OT_remove_photo(bpy.types.Operator):
+    bl_idname = "facesynth.remove_photo"
+    bl_label = strings.REMOVE_PHOTO_LABEL
+    bl_description = strings.REMOVE_PHOTO_TIP
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        settings = context.scene.facesynth
+        if not 0 <= settings.active_photo < len(settings.photos):
+            cls.poll_message_set(strings.POLL_NO_PHOTOS)
+            return False
+        return True
+
+    def execute(self, context):
+        settings = context.scene.facesynth
+        photo = settings.photos[settings.active_photo]
+        for obj in (photo.plane, photo.camera):
+            if obj is not None:
+                bpy.data.objects.remove(obj)
+        settings.photos.remove(settings.active_photo)
+        settings.active_photo = max(0, min(settings.active_photo, len(settings.photos) - 1))
+        return {"FINISHED"}
+
+
+CLASSES = [FACESYNTH_OT_import_photos, FACESYNTH_OT_view_photo, FACESYNTH_OT_remove_photo]

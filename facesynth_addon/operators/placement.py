@@ -1,0 +1,382 @@
+"""Step 3, placing feature points: the modal tool ``facesynth.place_points`` and its logic.
+
+The logic is plain functions, testable without a window: ray <-> image plane hits, pixel <->
+plane coordinates (``services.photos``), picking the point under the cursor, stepping through
+the feature list, spreading a polyline's points by arc length over a curve's features (Pighin
+et al. 1998 section 3: feature curves on the lips, eyelids and eyebrows), binding a feature to
+the head vertex under the cursor, and placing / moving / removing points through a ray. Only
+the modal operator itself (events, drawing) needs a window.
+
+Keys in the tool: left click places or moves the active feature on the photo under the cursor
+(or binds it to the nearest vertex when the click hits the generic head); right click or X
+removes the point under the cursor; Tab / Shift+Tab or the arrows step through the features;
+P starts a polyline for the active feature's curve (clicks add its corners, Enter spreads the
+curve's features along it, Backspace removes the last corner); Enter or Esc ends the tool.
+Navigation (middle mouse, wheel) passes through.
+"""
+import bpy
+import numpy as np
+
+from .. import strings
+from ..services import points as point_service
+
+PICK_RADIUS_PX = 12.0
+
+
+# -- pure logic -----------------------------------------------------------------------------
+
+def ray_hit_plane(origin, direction, matrix_world, half_width, half_height):
+    """Where a ray hits a rectangle in the local XY plane of ``matrix_world``.
+
+    Returns ``(distance along the ray, (x, y) local)`` or None (parallel, behind the origin or
+    outside the rectangle). The ray is mapped into the plane's local space by the inverse
+    matrix, so scaled or rotated planes work.
+    """
+    M = np.asarray(matrix_world, dtype=np.float64)
+    inv = np.linalg.inv(M)
+    o = inv[:3, :3] @ np.asarray(origin, dtype=np.float64) + inv[:3, 3]
+    d = inv[:3, :3] @ np.asarray(direction, dtype=np.float64)
+    if abs(d[2]) < 1e-12:
+        return None
+    s = -o[2] / d[2]
+    if s < 0:
+        return None
+    local = o + s * d
+    if abs(local[0]) > half_width or abs(local[1]) > half_height:
+        return None
+    world_hit = M[:3, :3] @ local + M[:3, 3]
+    distance = float(np.linalg.norm(world_hit - np.asarray(origin, dtype=np.float64)))
+    return distance, (float(local[0]), float(local[1]))
+
+
+def pick_plane(origin, direction, planes):
+    """The nearest hit among ``planes`` [(key, matrix_world, half_width, half_height)]:
+    ``(key, (x, y) local, distance)`` or None."""
+    best = None
+    for key, matrix, hw, hh in planes:
+        hit = ray_hit_plane(origin, direction, matrix, hw, hh)
+        if hit is not None and (best is None or hit[0] < best[2]):
+            best = (key, hit[1], hit[0])
+    return best
+
+
+def nearest_point(points, pixel, radius):
+    """The name of the point (``{name: (x, y)}``) nearest ``pixel`` within ``radius``, or None."""
+    if not points:
+        return None
+    names = list(points)
+    xy = np.array([points[n] for n in names], dtype=np.float64).reshape(-1, 2)
+    d = np.linalg.norm(xy - np.asarray(pixel, dtype=np.float64), axis=1)
+    k = int(np.argmin(d))
+    return names[k] if d[k] <= radius else None
+
+
+def step_index(index, count, delta):
+    """Step ``index`` by ``delta`` through ``count`` items, wrapping around."""
+    if count <= 0:
+        return 0
+    return (int(index) + int(delta)) % count
+
+
+def resample_polyline(polyline, n):
+    """``n`` points spread evenly by arc length along a polyline (M, 2), first and last on its
+    ends (n = 1: its arc-length midpoint)."""
+    p = np.asarray(polyline, dtype=np.float64).reshape(-1, 2)
+    if len(p) == 0 or n <= 0:
+        return np.zeros((0, 2))
+    if len(p) == 1:
+        return np.repeat(p, n, axis=0)
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    if s[-1] <= 0:
+        return np.repeat(p[:1], n, axis=0)
+    targets = np.array([0.5]) * s[-1] if n == 1 else np.linspace(0.0, s[-1], n)
+    return np.column_stack([np.interp(targets, s, p[:, 0]), np.interp(targets, s, p[:, 1])])
+
+
+def curve_features(features, curve):
+    """Names of the features on ``curve``, by ``curve_order``; ``features`` is an iterable of
+    (name, curve, curve_order)."""
+    members = [(order, name) for name, c, order in features if c and c == curve]
+    return [name for _, name in sorted(members)]
+
+
+def spread_curve(polyline, names):
+    """{name: (x, y)}: the curve's features spread along the polyline by arc length, in order."""
+    return {name: tuple(xy) for name, xy in zip(names, resample_polyline(polyline, len(names)))}
+
+
+def nearest_vertex(vertices, candidates, point):
+    """The index among ``candidates`` of the vertex nearest ``point`` (e.g. the hit face's)."""
+    candidates = np.asarray(candidates, dtype=np.int64)
+    d = np.linalg.norm(np.asarray(vertices, dtype=np.float64)[candidates] - np.asarray(point), axis=1)
+    return int(candidates[int(np.argmin(d))])
+
+
+# -- the scene through rays (no window needed) -------------------------------------------------
+
+def photo_planes(settings):
+    """[(photo index, matrix_world, half width, half height)] of the photos' image planes."""
+    out = []
+    for i, photo in enumerate(settings.photos):
+        plane = photo.plane
+        if plane is None or plane.name not in bpy.data.objects or photo.width <= 0 or photo.height <= 0:
+            continue
+        xs = [v.co.x for v in plane.data.vertices]
+        ys = [v.co.y for v in plane.data.vertices]
+        out.append((i, np.array(plane.matrix_world), max(xs), max(ys)))
+    return out
+
+
+def plane_pixel(photo, local_xy):
+    """Plane-local (x, y) of a photo's plane -> pixel (FORMATS.md convention)."""
+    plane = photo.plane
+    half_w = max(v.co.x for v in plane.data.vertices)
+    half_h = max(v.co.y for v in plane.data.vertices)
+    return np.array([(local_xy[0] / (2 * half_w) + 0.5) * photo.width,
+                     (0.5 - local_xy[1] / (2 * half_h)) * photo.height])
+
+
+def pixel_world(photo, pixel):
+    """A pixel of a photo -> world position on its image plane."""
+    plane = photo.plane
+    half_w = max(v.co.x for v in plane.data.vertices)
+    half_h = max(v.co.y for v in plane.data.vertices)
+    x = (pixel[0] / photo.width - 0.5) * 2 * half_w
+    y = (0.5 - pixel[1] / photo.height) * 2 * half_h
+    M = np.array(plane.matrix_world)
+    return M[:3, :3] @ np.array([x, y, 0.0]) + M[:3, 3]
+
+
+def place_by_ray(settings, origin, direction, name):
+    """Place (or move) feature ``name`` where the ray hits a photo: (photo index, pixel) or None."""
+    hit = pick_plane(origin, direction, photo_planes(settings))
+    if hit is None:
+        return None
+    index, local, _ = hit
+    photo = settings.photos[index]
+    pixel = plane_pixel(photo, local)
+    point_service.ensure_feature(settings, name)
+    point_service.set_point(photo, name, pixel)
+    return index, pixel
+
+
+def remove_by_ray(settings, origin, direction, radius_px=PICK_RADIUS_PX):
+    """Remove the point under the ray (within ``radius_px`` pixels): (photo index, name) or None."""
+    hit = pick_plane(origin, direction, photo_planes(settings))
+    if hit is None:
+        return None
+    index, local, _ = hit
+    photo = settings.photos[index]
+    name = nearest_point(point_service.photo_points(photo), plane_pixel(photo, local), radius_px)
+    if name is None:
+        return None
+    point_service.remove_point(photo, name)
+    return index, name
+
+
+def bind_by_ray(settings, head, origin, direction, name, depsgraph=None):
+    """Bind ``name`` to the head vertex nearest where the ray hits the head: the vertex or None."""
+    inv = np.linalg.inv(np.array(head.matrix_world))
+    o = inv[:3, :3] @ np.asarray(origin, dtype=np.float64) + inv[:3, 3]
+    d = inv[:3, :3] @ np.asarray(direction, dtype=np.float64)
+    ok, location, _normal, face = head.ray_cast(tuple(o), tuple(d / np.linalg.norm(d)))
+    if not ok or face < 0 or face >= len(head.data.polygons):
+        return None
+    from ..services.head import base_vertices
+
+    vertex = nearest_vertex(base_vertices(head), list(head.data.polygons[face].vertices), tuple(location))
+    point_service.bind(settings, name, vertex)
+    return vertex
+
+
+def spread_polyline_on_photo(settings, photo_index, polyline_px, curve):
+    """Set the features of ``curve`` on a photo from a polyline in pixels: {name: (x, y)}."""
+    names = curve_features([(f.name, f.curve, f.curve_order) for f in settings.features], curve)
+    placed = spread_curve(polyline_px, names)
+    photo = settings.photos[photo_index]
+    for name, xy in placed.items():
+        point_service.set_point(photo, name, xy)
+    return placed
+
+
+# -- the modal tool (needs a window) ----------------------------------------------------------
+
+class FACESYNTH_OT_place_points(bpy.types.Operator):
+    bl_idname = "facesynth.place_points"
+    bl_label = strings.PLACE_LABEL
+    bl_description = strings.PLACE_TIP
+    bl_options = {"REGISTER", "UNDO"}
+
+    _handle = None
+
+    @classmethod
+    def poll(cls, context):
+        settings = context.scene.facesynth
+        if context.area is None or context.area.type != "VIEW_3D":
+            cls.poll_message_set(strings.POLL_NEEDS_VIEWPORT)
+            return False
+        if not len(settings.photos) and settings.head is None:
+            cls.poll_message_set(strings.POLL_NO_PHOTOS)
+            return False
+        if not len(settings.features):
+            cls.poll_message_set(strings.POLL_NO_FEATURES)
+            return False
+        return True
+
+    def invoke(self, context, event):
+        self._polyline = None
+        self._mouse = (0, 0)
+        args = (self, context)
+        self._handle = bpy.types.SpaceView3D.draw_handler_add(_draw, args, "WINDOW", "POST_PIXEL")
+        context.window_manager.modal_handler_add(self)
+        self._status(context)
+        return {"RUNNING_MODAL"}
+
+    def execute(self, context):
+        self.report({"ERROR"}, strings.PLACE_NEEDS_WINDOW)
+        return {"CANCELLED"}
+
+    def _ray(self, context, event):
+        from bpy_extras import view3d_utils
+
+        coord = (event.mouse_region_x, event.mouse_region_y)
+        region, rv3d = context.region, context.region_data
+        origin = view3d_utils.region_2d_to_origin_3d(region, rv3d, coord)
+        direction = view3d_utils.region_2d_to_vector_3d(region, rv3d, coord)
+        return np.array(origin), np.array(direction)
+
+    def _active(self, context):
+        settings = context.scene.facesynth
+        if not len(settings.features):
+            return None
+        settings.active_feature = min(settings.active_feature, len(settings.features) - 1)
+        return settings.features[settings.active_feature]
+
+    def _status(self, context):
+        feature = self._active(context)
+        text = strings.PLACE_STATUS.format(name=feature.name if feature else "-")
+        if self._polyline is not None:
+            text = strings.PLACE_POLYLINE_STATUS.format(curve=feature.curve, n=len(self._polyline))
+        if context.area:
+            context.area.header_text_set(text)
+
+    def _finish(self, context):
+        if self._handle is not None:
+            bpy.types.SpaceView3D.draw_handler_remove(self._handle, "WINDOW")
+            self._handle = None
+        if context.area:
+            context.area.header_text_set(None)
+            context.area.tag_redraw()
+
+    def modal(self, context, event):
+        settings = context.scene.facesynth
+        if context.area:
+            context.area.tag_redraw()
+        if event.type in {"MIDDLEMOUSE", "WHEELUPMOUSE", "WHEELDOWNMOUSE", "TRACKPADPAN", "TRACKPADZOOM"} \
+                or event.type.startswith("NDOF"):
+            return {"PASS_THROUGH"}
+        if event.type == "MOUSEMOVE":
+            self._mouse = (event.mouse_region_x, event.mouse_region_y)
+            return {"RUNNING_MODAL"}
+        if event.value != "PRESS":
+            return {"RUNNING_MODAL"}
+        feature = self._active(context)
+        if event.type == "ESC" or (event.type in {"RET", "NUMPAD_ENTER"} and self._polyline is None):
+            self._finish(context)
+            return {"FINISHED"}
+        if event.type in {"TAB", "RIGHT_ARROW", "DOWN_ARROW", "LEFT_ARROW", "UP_ARROW"}:
+            back = event.shift or event.type in {"LEFT_ARROW", "UP_ARROW"}
+            settings.active_feature = step_index(settings.active_feature, len(settings.features), -1 if back else 1)
+        elif event.type == "P" and feature is not None:
+            if not feature.curve:
+                self.report({"WARNING"}, strings.PLACE_NO_CURVE.format(name=feature.name))
+            else:
+                self._polyline = []
+                self._polyline_photo = None
+        elif event.type in {"RET", "NUMPAD_ENTER"} and self._polyline is not None:
+            if len(self._polyline) >= 2 and self._polyline_photo is not None:
+                spread_polyline_on_photo(settings, self._polyline_photo, self._polyline, feature.curve)
+            self._polyline = None
+        elif event.type == "BACK_SPACE" and self._polyline:
+            self._polyline.pop()
+        elif event.type == "LEFTMOUSE" and feature is not None:
+            origin, direction = self._ray(context, event)
+            if self._polyline is not None:
+                hit = pick_plane(origin, direction, photo_planes(settings))
+                if hit is not None and (self._polyline_photo in (None, hit[0])):
+                    self._polyline_photo = hit[0]
+                    self._polyline.append(tuple(plane_pixel(settings.photos[hit[0]], hit[1])))
+            else:
+                plane_hit = pick_plane(origin, direction, photo_planes(settings))
+                head = settings.head
+                head_hit = None
+                if head is not None and head.name in bpy.data.objects:
+                    inv = np.linalg.inv(np.array(head.matrix_world))
+                    ok, loc, _, _ = head.ray_cast(tuple(inv[:3, :3] @ origin + inv[:3, 3]),
+                                                  tuple(inv[:3, :3] @ direction))
+                    if ok:
+                        world = np.array(head.matrix_world) @ np.array([*loc, 1.0])
+                        head_hit = float(np.linalg.norm(world[:3] - origin))
+                if head_hit is not None and (plane_hit is None or head_hit < plane_hit[2]):
+                    vertex = bind_by_ray(settings, head, origin, direction, feature.name)
+                    self.report({"INFO"}, strings.PLACE_BOUND.format(name=feature.name, vertex=vertex))
+                elif plane_hit is not None:
+                    place_by_ray(settings, origin, direction, feature.name)
+        elif event.type in {"RIGHTMOUSE", "X", "DEL"}:
+            origin, direction = self._ray(context, event)
+            remove_by_ray(settings, origin, direction)
+        self._status(context)
+        return {"RUNNING_MODAL"}
+
+    def cancel(self, context):
+        self._finish(context)
+
+
+def _draw(op, context):
+    """Points over the photos with their names, the active one highlighted; unplaced listed."""
+    import blf
+    import gpu
+    from bpy_extras import view3d_utils
+    from gpu_extras.batch import batch_for_shader
+
+    settings = context.scene.facesynth
+    region, rv3d = context.region, context.region_data
+    active = settings.features[settings.active_feature].name if len(settings.features) else ""
+    shader = gpu.shader.from_builtin("UNIFORM_COLOR")
+    font = 0
+    blf.size(font, 12)
+    normal, highlight = [], []
+    for photo in settings.photos:
+        if photo.plane is None:
+            continue
+        for point in photo.points:
+            xy = view3d_utils.location_3d_to_region_2d(region, rv3d, tuple(pixel_world(photo, point.co)))
+            if xy is None:
+                continue
+            (highlight if point.name == active else normal).append((xy.x, xy.y))
+            blf.color(font, 1.0, 1.0 if point.name != active else 0.8, 0.2 if point.name == active else 1.0, 1.0)
+            blf.position(font, xy.x + 6, xy.y + 4, 0)
+            blf.draw(font, point.name)
+    if op._polyline:
+        photo = settings.photos[op._polyline_photo]
+        line = [tuple(view3d_utils.location_3d_to_region_2d(region, rv3d, tuple(pixel_world(photo, p))) or (0, 0))
+                for p in op._polyline]
+        shader.uniform_float("color", (0.2, 0.8, 1.0, 1.0))
+        batch_for_shader(shader, "LINE_STRIP", {"pos": line}).draw(shader)
+    gpu.state.point_size_set(6.0)
+    for pts, colour in ((normal, (1.0, 1.0, 1.0, 1.0)), (highlight, (1.0, 0.8, 0.2, 1.0))):
+        if pts:
+            shader.uniform_float("color", colour)
+            batch_for_shader(shader, "POINTS", {"pos": pts}).draw(shader)
+    unplaced = point_service.unplaced_features(settings)
+    blf.color(font, 1.0, 1.0, 1.0, 1.0)
+    y = region.height - 60
+    blf.position(font, 20, y, 0)
+    blf.draw(font, strings.PLACE_ACTIVE.format(name=active))
+    if unplaced:
+        blf.position(font, 20, y - 16, 0)
+        blf.draw(font, strings.PLACE_UNPLACED.format(names=", ".join(unplaced[:10]) + (" ..." if len(unplaced) > 10 else "")))
+
+
+CLASSES = [FACESYNTH_OT_place_points]

@@ -1,0 +1,185 @@
+"""Step 3, feature points in and out: ``facesynth.import_points``, ``facesynth.export_points``
+(points.json) and ``facesynth.import_landmarks`` (landmarks.json: binds features to vertices of
+the generic head). Files are read and validated by ``core.formats``; a file that does not match
+is reported and nothing in the scene changes."""
+import os
+import pathlib
+
+import bpy
+import numpy as np
+from bpy.props import BoolProperty, StringProperty
+
+from .. import strings
+from ..services import head as head_service, photos as photo_service, points as point_service
+from .photos import add_photo
+
+
+def _json_filter():
+    return StringProperty(default="*.json", options={"HIDDEN"})
+
+
+class FACESYNTH_OT_import_points(bpy.types.Operator):
+    bl_idname = "facesynth.import_points"
+    bl_label = strings.IMPORT_POINTS_LABEL
+    bl_description = strings.IMPORT_POINTS_TIP
+    bl_options = {"REGISTER", "UNDO"}
+
+    filepath: StringProperty(subtype="FILE_PATH", options={"SKIP_SAVE"})
+    filter_glob: _json_filter()
+    replace: BoolProperty(name=strings.PROP_REPLACE_POINTS, default=True, description=strings.PROP_REPLACE_POINTS_TIP)
+
+    def invoke(self, context, event):
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def execute(self, context):
+        from ...core import formats
+        from ...core.errors import InputError
+
+        settings = context.scene.facesynth
+        path = bpy.path.abspath(self.filepath)
+        try:
+            points_file = formats.read_points(path)
+            plan = self._plan(settings, points_file, os.path.basename(path))
+        except (InputError, photo_service.PhotoError) as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        missing = []
+        for i, (entry, photo, image) in enumerate(plan):
+            if photo is None:
+                photo = add_photo(context.scene, entry.image, image, width=entry.width, height=entry.height)
+                photo.name = os.path.basename(entry.image)
+                if image is None:
+                    missing.append(entry.image)
+            if self.replace:
+                photo.points.clear()
+            if entry.focal_px is not None:
+                photo.focal_px = entry.focal_px
+                if entry.focal_mm is not None:
+                    photo.focal_mm = entry.focal_mm
+                    photo.sensor_width_mm = entry.sensor_width_mm or photo.sensor_width_mm
+            centre = np.array([entry.width / 2.0, entry.height / 2.0])
+            if np.abs(np.asarray(entry.principal_point) - centre).max() > 1e-9:
+                photo.use_principal_point = True
+                photo.principal_point = tuple(float(v) for v in entry.principal_point)
+            for name, xy in entry.points.items():
+                point_service.ensure_feature(settings, name)
+                point_service.set_point(photo, name, xy)
+        if points_file.initial:
+            for feature in settings.features:
+                feature.initial = feature.name in points_file.initial
+        n = sum(len(e.points) for e, _, _ in plan)
+        self.report({"INFO"}, strings.IMPORT_POINTS_DONE.format(n=n, photos=len(plan)))
+        if missing:
+            self.report({"WARNING"}, strings.IMPORT_POINTS_NO_IMAGE.format(images=", ".join(missing)))
+        for warning in points_file.warnings:
+            self.report({"WARNING"}, warning)
+        return {"FINISHED"}
+
+    @staticmethod
+    def _plan(settings, points_file, source):
+        """Match every photo of the file to a scene photo (by file name) or to its image on disk,
+        checking sizes, before anything is changed. Returns [(entry, photo or None, image)]."""
+        plan, loaded = [], []
+        try:
+            for i, entry in enumerate(points_file.photos):
+                photo = point_service.find_photo(settings, entry.image)
+                image = None
+                if photo is not None:
+                    if (photo.width, photo.height) != (entry.width, entry.height):
+                        raise photo_service.PhotoError(strings.IMPORT_POINTS_SIZE.format(
+                            source=source, i=i, image=entry.image, w=entry.width, h=entry.height,
+                            pw=photo.width, ph=photo.height))
+                else:
+                    image_path = points_file.image_path(entry)
+                    if image_path.is_file():
+                        image = photo_service.load_image(str(image_path))
+                        loaded.append(image)
+                        if tuple(image.size) != (entry.width, entry.height):
+                            raise photo_service.PhotoError(strings.IMPORT_POINTS_SIZE.format(
+                                source=source, i=i, image=entry.image, w=entry.width, h=entry.height,
+                                pw=image.size[0], ph=image.size[1]))
+                plan.append((entry, photo, image))
+        except Exception:
+            for image in loaded:
+                if image.users == 0:
+                    bpy.data.images.remove(image)
+            raise
+        return plan
+
+
+class FACESYNTH_OT_export_points(bpy.types.Operator):
+    bl_idname = "facesynth.export_points"
+    bl_label = strings.EXPORT_POINTS_LABEL
+    bl_description = strings.EXPORT_POINTS_TIP
+    bl_options = {"REGISTER"}
+
+    filepath: StringProperty(subtype="FILE_PATH", options={"SKIP_SAVE"})
+    filter_glob: _json_filter()
+    check_existing: BoolProperty(default=True, options={"HIDDEN"})
+
+    @classmethod
+    def poll(cls, context):
+        if not len(context.scene.facesynth.photos):
+            cls.poll_message_set(strings.POLL_NO_PHOTOS)
+            return False
+        return True
+
+    def invoke(self, context, event):
+        if not self.filepath:
+            self.filepath = bpy.path.abspath("//points.json") if bpy.data.filepath else "points.json"
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def execute(self, context):
+        from ...core import outputs
+
+        if not self.filepath:
+            self.report({"ERROR"}, strings.NO_FILEPATH)
+            return {"CANCELLED"}
+        path = pathlib.Path(bpy.path.abspath(self.filepath))
+        if path.suffix.lower() != ".json":
+            path = path.with_suffix(".json")
+        data = point_service.points_json(context.scene.facesynth, str(path.parent))
+        try:
+            outputs.atomic_write_json(path, data)
+        except OSError as error:
+            self.report({"ERROR"}, f"{path}: cannot write ({error.strerror or error})")
+            return {"CANCELLED"}
+        self.report({"INFO"}, strings.EXPORT_POINTS_DONE.format(path=path))
+        return {"FINISHED"}
+
+
+class FACESYNTH_OT_import_landmarks(bpy.types.Operator):
+    bl_idname = "facesynth.import_landmarks"
+    bl_label = strings.IMPORT_LANDMARKS_LABEL
+    bl_description = strings.IMPORT_LANDMARKS_TIP
+    bl_options = {"REGISTER", "UNDO"}
+
+    filepath: StringProperty(subtype="FILE_PATH", options={"SKIP_SAVE"})
+    filter_glob: _json_filter()
+    object: StringProperty(name=strings.PROP_OBJECT, description=strings.PROP_OBJECT_TIP)
+    replace: BoolProperty(name=strings.PROP_REPLACE_BINDINGS, default=True)
+
+    def invoke(self, context, event):
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def execute(self, context):
+        from ...core import formats
+        from ...core.errors import InputError
+
+        settings = context.scene.facesynth
+        try:
+            obj = head_service.resolve_head(context, self.object)
+            landmarks = formats.read_landmarks(bpy.path.abspath(self.filepath), n_vertices=len(obj.data.vertices))
+        except (InputError, head_service.HeadError) as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        settings.head = obj
+        point_service.set_bindings(settings, landmarks, replace=self.replace)
+        self.report({"INFO"}, strings.IMPORT_LANDMARKS_DONE.format(n=len(landmarks), head=obj.name))
+        return {"FINISHED"}
+
+
+CLASSES = [FACESYNTH_OT_import_points, FACESYNTH_OT_export_points, FACESYNTH_OT_import_landmarks]

@@ -1,0 +1,101 @@
+"""Blender cameras that see exactly what a ``core.camera.Camera`` sees.
+
+A core camera maps a point X of the head's local space to x_c = R X + t, u = f x_c/z_c + c_x,
+v = f y_c/z_c + c_y (FORMATS.md, cameras.json). A Blender camera looks down its local -Z with
++Y up, so its local frame is the core camera frame turned by diag(1, -1, -1): in the head's
+space its matrix is [R^T diag(1, -1, -1) | C], C = -R^T t (NOTES.md). The head's own object
+transform M (translation, rotation, uniform scale) is composed on the left and its scale
+dropped (a perspective view does not change under a uniform scale about its centre).
+
+Intrinsics: ``sensor_fit = 'HORIZONTAL'``, ``lens = f * sensor_width / width``; the principal
+point's offset from the centre becomes ``shift_x = -(c_x - W/2) / W`` and
+``shift_y = (c_y - H/2) / W`` (shift is in units of the fitted sensor side, the width; image y
+is down, Blender's shift_y up). The scene's render resolution must be the photo's size.
+"""
+import bpy
+import mathutils
+import numpy as np
+
+COLLECTION = "FaceSynth Cameras"
+SENSOR_WIDTH_MM = 36.0
+
+
+class TransformError(ValueError):
+    pass
+
+
+def head_transform(obj):
+    """(rotation 3x3, translation 3, uniform scale) of ``obj.matrix_world``; raises
+    TransformError for a non-uniform scale or a shear."""
+    M = np.array(obj.matrix_world, dtype=np.float64)
+    A = M[:3, :3]
+    scales = np.linalg.norm(A, axis=0)
+    if np.ptp(scales) > 1e-6 * max(scales.max(), 1e-12):
+        raise TransformError(f"{obj.name} has a non-uniform scale {tuple(np.round(scales, 6))}: "
+                             "apply the scale (Ctrl+A > Scale) first")
+    rot = A / scales
+    if np.abs(rot.T @ rot - np.eye(3)).max() > 1e-5 or np.linalg.det(rot) < 0:
+        raise TransformError(f"{obj.name} has a sheared or mirrored transform: apply it first")
+    return rot, M[:3, 3].copy(), float(scales[0])
+
+
+def camera_matrix_world(camera, head_obj=None):
+    """The 4x4 Blender ``matrix_world`` of a core camera given in ``head_obj``'s local space."""
+    D = np.diag([1.0, -1.0, -1.0])
+    rot = camera.R.T @ D
+    centre = camera.center
+    if head_obj is not None:
+        hr, ht, hs = head_transform(head_obj)
+        rot = hr @ rot
+        centre = hr @ (hs * centre) + ht
+    M = np.eye(4)
+    M[:3, :3] = rot
+    M[:3, 3] = centre
+    return mathutils.Matrix(M.tolist())
+
+
+def set_intrinsics(cam_data, camera, sensor_width=SENSOR_WIDTH_MM):
+    cam_data.type = "PERSP"
+    cam_data.sensor_fit = "HORIZONTAL"
+    cam_data.sensor_width = sensor_width
+    cam_data.lens = camera.focal_px * sensor_width / camera.width
+    cx, cy = camera.principal_point
+    cam_data.shift_x = -(cx - camera.width / 2.0) / camera.width
+    cam_data.shift_y = (cy - camera.height / 2.0) / camera.width
+
+
+def camera_collection(scene):
+    coll = bpy.data.collections.get(COLLECTION)
+    if coll is None:
+        coll = bpy.data.collections.new(COLLECTION)
+    if coll.name not in scene.collection.children:
+        scene.collection.children.link(coll)
+    return coll
+
+
+def make_or_update_camera(scene, name, camera, head_obj=None, existing=None, image=None):
+    """Create (or update ``existing``) the Blender camera object of a core camera; the photo
+    ``image`` becomes its background image."""
+    if existing is not None and existing.type == "CAMERA" and existing.name in bpy.data.objects:
+        obj = existing
+    else:
+        obj = bpy.data.objects.new(f"FaceSynth Camera {name}", bpy.data.cameras.new(f"FaceSynth Camera {name}"))
+        camera_collection(scene).objects.link(obj)
+    set_intrinsics(obj.data, camera)
+    obj.matrix_world = camera_matrix_world(camera, head_obj)
+    obj.data.clip_start = 0.01
+    obj.data.clip_end = 1e5
+    if image is not None:
+        obj.data.show_background_images = True
+        bg = obj.data.background_images[0] if len(obj.data.background_images) else obj.data.background_images.new()
+        bg.image = image
+        bg.alpha = 1.0
+    return obj
+
+
+def set_render_resolution(scene, width, height):
+    """A Blender camera has no resolution of its own: the scene's follows the active photo."""
+    scene.render.resolution_x = int(width)
+    scene.render.resolution_y = int(height)
+    scene.render.resolution_percentage = 100
+    scene.render.pixel_aspect_x = scene.render.pixel_aspect_y = 1.0

@@ -1,0 +1,126 @@
+"""The generic head's mesh data as arrays, shape keys and result objects.
+
+The fit works on the head in its local coordinates, on the mesh itself: modifiers are not
+applied (their names are reported), and when the mesh has shape keys the reference key
+(Basis) is the generic shape, so a refit starts from the original again.
+"""
+import bpy
+import numpy as np
+
+from .. import bridge
+
+SHAPE_KEY = "FaceSynth Fit"
+
+
+class HeadError(ValueError):
+    pass
+
+
+def check_head(obj):
+    """Raise HeadError unless ``obj`` is a usable mesh object; return notes for the artist."""
+    if obj is None:
+        raise HeadError("no generic head: choose a mesh object as the head (or make it active)")
+    if obj.type != "MESH":
+        raise HeadError(f"{obj.name} is a {obj.type.lower()}, not a mesh: choose a mesh object as the head")
+    if len(obj.data.vertices) == 0:
+        raise HeadError(f"{obj.name} has no vertices")
+    notes = []
+    if len(obj.modifiers):
+        names = ", ".join(m.name for m in obj.modifiers)
+        notes.append(f"{obj.name} has modifiers ({names}): FaceSynth uses the mesh without them")
+    return notes
+
+
+def base_vertices(obj):
+    """Local (N, 3) coordinates of the generic shape: the Basis key if there are shape keys."""
+    mesh = obj.data
+    if mesh.shape_keys is not None and mesh.shape_keys.reference_key is not None:
+        return bridge.shape_key_coordinates(mesh.shape_keys.reference_key)
+    return bridge.mesh_vertices(mesh)
+
+
+def triangles(mesh):
+    """(M, 3) vertex indices and (M, 3) loop indices of the polygons split as fans."""
+    starts, totals, loops = bridge.mesh_faces(mesh)
+    counts = np.maximum(totals - 2, 0)
+    poly = np.repeat(np.arange(len(starts)), counts)
+    k = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+    s = starts[poly]
+    corner = np.column_stack([s, s + k + 1, s + k + 2]).astype(np.int64)
+    return loops[corner].astype(np.int64), corner
+
+
+def triangle_uvs(mesh, corner):
+    uvs = bridge.mesh_loop_uvs(mesh)
+    if uvs is None:
+        return None
+    return uvs[corner]
+
+
+def set_fit_shape_key(obj, vertices):
+    """Store ``vertices`` as the shape key "FaceSynth Fit" (value 1); the original stays Basis."""
+    if obj.data.shape_keys is None:
+        obj.shape_key_add(name="Basis", from_mix=False)
+    key = obj.data.shape_keys.key_blocks.get(SHAPE_KEY)
+    if key is None:
+        key = obj.shape_key_add(name=SHAPE_KEY, from_mix=False)
+    bridge.set_shape_key_coordinates(key, vertices)
+    key.value = 1.0
+    obj.data.update()
+    return key
+
+
+def fitted_vertices(obj):
+    """The fitted shape of a head: its "FaceSynth Fit" key, or its vertices."""
+    keys = obj.data.shape_keys
+    if keys is not None and SHAPE_KEY in keys.key_blocks:
+        return bridge.shape_key_coordinates(keys.key_blocks[SHAPE_KEY])
+    return bridge.mesh_vertices(obj.data)
+
+
+def new_fitted_object(obj, vertices, existing=None):
+    """A copy of the head with ``vertices`` as its mesh (no shape keys), same transform."""
+    mesh = obj.data.copy()
+    mesh.name = f"{obj.data.name} FaceSynth Fit"
+    if existing is not None and existing.name in bpy.data.objects and existing.type == "MESH":
+        new = existing
+        old = new.data
+        new.data = mesh
+        if old.users == 0:
+            bpy.data.meshes.remove(old)
+    else:
+        new = bpy.data.objects.new(f"{obj.name} FaceSynth Fit", mesh)
+        for coll in obj.users_collection:
+            coll.objects.link(new)
+    if mesh.shape_keys is not None:
+        new.shape_key_clear()
+    bridge.set_mesh_vertices(mesh, vertices)
+    new.matrix_world = obj.matrix_world.copy()
+    return new
+
+
+def set_uvs(mesh, per_vertex_uvs, name="FaceSynth Cylindrical"):
+    """Add a UV map from per-vertex UVs (N, 2) and make it active."""
+    layer = mesh.uv_layers.get(name) or mesh.uv_layers.new(name=name)
+    _, _, loops = bridge.mesh_faces(mesh)
+    layer.data.foreach_set("uv", np.ascontiguousarray(np.asarray(per_vertex_uvs)[loops], dtype=np.float32).reshape(-1))
+    mesh.uv_layers.active = layer
+    return layer
+
+
+def resolve_head(context, name=""):
+    """The generic head: the object ``name`` if given, else the active mesh object (not an
+    image plane), else ``scene.facesynth.head``. Raises HeadError for a missing or non-mesh
+    object."""
+    settings = context.scene.facesynth
+    if name:
+        obj = bpy.data.objects.get(name)
+        if obj is None:
+            raise HeadError(f"no object named {name!r}")
+    else:
+        obj = context.view_layer.objects.active if context.view_layer else None
+        planes = {p.plane.name for p in settings.photos if p.plane is not None}
+        if obj is None or obj.name in planes or (obj.type != "MESH" and settings.head is not None):
+            obj = settings.head
+    check_head(obj)
+    return obj

@@ -1,0 +1,141 @@
+"""Materials for the baked texture: a plain textured material and the view-dependent one
+(per-photo textures blended by view direction in a node group).
+
+View-dependent blending (Pighin et al. 1998, section 4.2; the seed's V^k): photo k's weight at
+a shading point is w_k = a_k max(0, d . c_k)^p, with d the direction from the point toward
+the viewer (Geometry > Incoming, world space), c_k the unit direction from the head toward
+photo k's camera, a_k photo k's coverage (its texture's alpha) and p a sharpness; the colour
+is sum_k w_k C_k / sum_k w_k (the blended texture where the sum is zero).
+"""
+import bpy
+import numpy as np
+
+GROUP = "FaceSynth View Blend"
+
+
+def textured_material(name, image, uv_map=""):
+    mat = bpy.data.materials.get(name) or bpy.data.materials.new(name)
+    mat.use_nodes = True
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    nodes.clear()
+    out = nodes.new("ShaderNodeOutputMaterial")
+    out.location = (400, 0)
+    bsdf = nodes.new("ShaderNodeBsdfPrincipled")
+    bsdf.location = (100, 0)
+    tex = nodes.new("ShaderNodeTexImage")
+    tex.location = (-300, 0)
+    tex.image = image
+    uv = nodes.new("ShaderNodeUVMap")
+    uv.location = (-550, 0)
+    uv.uv_map = uv_map
+    links.new(uv.outputs["UV"], tex.inputs["Vector"])
+    links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
+    links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
+    return mat
+
+
+def assign_material(obj, mat):
+    """Use ``mat`` on every face of ``obj`` (each slot shows it; slot assignments are kept)."""
+    if len(obj.material_slots) == 0:
+        obj.data.materials.append(mat)
+    for slot in obj.material_slots:
+        slot.material = mat
+
+
+def view_blend_group(directions, sharpness=4.0):
+    """The node group: inputs "Blended" and "Photo k" colours and "Alpha k" coverages, output
+    "Color". ``directions`` (K, 3): unit world directions from the head toward each camera."""
+    directions = np.asarray(directions, dtype=np.float64)
+    group = bpy.data.node_groups.get(GROUP)
+    if group is not None:
+        bpy.data.node_groups.remove(group)
+    group = bpy.data.node_groups.new(GROUP, "ShaderNodeTree")
+    iface = group.interface
+    iface.new_socket("Blended", in_out="INPUT", socket_type="NodeSocketColor")
+    for k in range(len(directions)):
+        iface.new_socket(f"Photo {k}", in_out="INPUT", socket_type="NodeSocketColor")
+        iface.new_socket(f"Alpha {k}", in_out="INPUT", socket_type="NodeSocketFloat")
+    iface.new_socket("Color", in_out="OUTPUT", socket_type="NodeSocketColor")
+    nodes, links = group.nodes, group.links
+    gin = nodes.new("NodeGroupInput")
+    gout = nodes.new("NodeGroupOutput")
+    geo = nodes.new("ShaderNodeNewGeometry")
+    colour_sum = weight_sum = None
+    for k, c in enumerate(directions):
+        dot = nodes.new("ShaderNodeVectorMath")
+        dot.operation = "DOT_PRODUCT"
+        links.new(geo.outputs["Incoming"], dot.inputs[0])
+        dot.inputs[1].default_value = tuple(float(v) for v in c)
+        clamp = nodes.new("ShaderNodeMath")
+        clamp.operation = "MAXIMUM"
+        links.new(dot.outputs["Value"], clamp.inputs[0])
+        clamp.inputs[1].default_value = 0.0
+        power = nodes.new("ShaderNodeMath")
+        power.operation = "POWER"
+        links.new(clamp.outputs[0], power.inputs[0])
+        power.inputs[1].default_value = sharpness
+        weight = nodes.new("ShaderNodeMath")
+        weight.operation = "MULTIPLY"
+        links.new(power.outputs[0], weight.inputs[0])
+        links.new(gin.outputs[f"Alpha {k}"], weight.inputs[1])
+        scaled = nodes.new("ShaderNodeVectorMath")
+        scaled.operation = "SCALE"
+        links.new(gin.outputs[f"Photo {k}"], scaled.inputs[0])
+        links.new(weight.outputs[0], scaled.inputs["Scale"])
+        if colour_sum is None:
+            colour_sum, weight_sum = scaled.outputs[0], weight.outputs[0]
+        else:
+            add_c = nodes.new("ShaderNodeVectorMath")
+            add_c.operation = "ADD"
+            links.new(colour_sum, add_c.inputs[0])
+            links.new(scaled.outputs[0], add_c.inputs[1])
+            add_w = nodes.new("ShaderNodeMath")
+            add_w.operation = "ADD"
+            links.new(weight_sum, add_w.inputs[0])
+            links.new(weight.outputs[0], add_w.inputs[1])
+            colour_sum, weight_sum = add_c.outputs[0], add_w.outputs[0]
+    safe = nodes.new("ShaderNodeMath")
+    safe.operation = "MAXIMUM"
+    links.new(weight_sum, safe.inputs[0])
+    safe.inputs[1].default_value = 1e-6
+    divide = nodes.new("ShaderNodeVectorMath")
+    divide.operation = "SCALE"
+    inverse = nodes.new("ShaderNodeMath")
+    inverse.operation = "DIVIDE"
+    inverse.inputs[0].default_value = 1.0
+    links.new(safe.outputs[0], inverse.inputs[1])
+    links.new(colour_sum, divide.inputs[0])
+    links.new(inverse.outputs[0], divide.inputs["Scale"])
+    has = nodes.new("ShaderNodeMath")
+    has.operation = "GREATER_THAN"
+    links.new(weight_sum, has.inputs[0])
+    has.inputs[1].default_value = 1e-6
+    mix = nodes.new("ShaderNodeMix")
+    mix.data_type = "RGBA"
+    links.new(has.outputs[0], mix.inputs["Factor"])
+    links.new(gin.outputs["Blended"], mix.inputs[6])
+    links.new(divide.outputs[0], mix.inputs[7])
+    links.new(mix.outputs[2], gout.inputs["Color"])
+    return group
+
+
+def view_dependent_material(name, blended, per_view, directions, uv_map=""):
+    """A material whose colour is the view-dependent blend of the per-photo textures."""
+    mat = textured_material(name, blended, uv_map)
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    bsdf = next(n for n in nodes if n.type == "BSDF_PRINCIPLED")
+    base = next(n for n in nodes if n.type == "TEX_IMAGE")
+    uv = next(n for n in nodes if n.type == "UVMAP")
+    group_node = nodes.new("ShaderNodeGroup")
+    group_node.node_tree = view_blend_group(directions)
+    group_node.location = (-100, 300)
+    links.new(base.outputs["Color"], group_node.inputs["Blended"])
+    for k, image in enumerate(per_view):
+        tex = nodes.new("ShaderNodeTexImage")
+        tex.image = image
+        tex.location = (-400, 300 - 250 * (k + 1))
+        links.new(uv.outputs["UV"], tex.inputs["Vector"])
+        links.new(tex.outputs["Color"], group_node.inputs[f"Photo {k}"])
+        links.new(tex.outputs["Alpha"], group_node.inputs[f"Alpha {k}"])
+    links.new(group_node.outputs["Color"], bsdf.inputs["Base Color"])
+    return mat

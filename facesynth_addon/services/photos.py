@@ -1,0 +1,133 @@
+"""Photos as Blender images and image planes.
+
+An image plane is a mesh rectangle with the photo's aspect ratio, ``plane_height`` tall, in
+its object's local XY plane: local (x, y) maps to the photo's pixel
+
+    u = (x / w + 1/2) * width,    v = (1/2 - y / h) * height
+
+(FORMATS.md pixel convention: origin top-left, y down), w = h * width / height. The object is
+stood upright facing -Y (the front view) and the planes are set side by side.
+"""
+import os
+
+import bpy
+import numpy as np
+
+COLLECTION = "FaceSynth Photos"
+
+
+class PhotoError(ValueError):
+    """A photo that cannot be used; the message is for the artist."""
+
+
+def load_image(path, pack=False):
+    """Load ``path`` as a Blender image, or raise PhotoError if it is not an image."""
+    path = os.path.abspath(path)
+    if not os.path.isfile(path):
+        raise PhotoError(f"{path}: no such file")
+    try:
+        image = bpy.data.images.load(path, check_existing=True)
+    except RuntimeError as error:
+        raise PhotoError(f"{os.path.basename(path)}: not an image Blender can read ({error})") from None
+    width, height = image.size
+    if width == 0 or height == 0:
+        bpy.data.images.remove(image)
+        raise PhotoError(f"{os.path.basename(path)}: not an image Blender can read")
+    if pack and not image.packed_file:
+        image.pack()
+    return image
+
+
+def image_is_available(image):
+    """True when the image's pixels can be read (packed, or its file is on disk)."""
+    if image is None:
+        return False
+    if image.packed_file:
+        return True
+    path = bpy.path.abspath(image.filepath, library=image.library)
+    return os.path.isfile(path)
+
+
+def image_pixels(image):
+    """The image's pixels as an (H, W, 4) float32 array, top row first (Blender stores rows
+    bottom-up). Values are as Blender holds them: sRGB-encoded for byte images."""
+    width, height = image.size
+    data = np.empty(width * height * image.channels, dtype=np.float32)
+    image.pixels.foreach_get(data)
+    data = data.reshape(height, width, image.channels)[::-1]
+    if image.channels == 4:
+        return np.ascontiguousarray(data)
+    out = np.ones((height, width, 4), dtype=np.float32)
+    out[..., :min(3, image.channels)] = data[..., :3]
+    if image.channels == 1:
+        out[..., 1] = out[..., 2] = data[..., 0]
+    return out
+
+
+def set_image_pixels(image, rgba_top_first):
+    """Set an image's pixels from an (H, W, 4) array whose first row is the top of the image."""
+    data = np.ascontiguousarray(np.asarray(rgba_top_first, dtype=np.float32)[::-1]).reshape(-1)
+    image.pixels.foreach_set(data)
+    image.update()
+
+
+def plane_size(width, height, plane_height):
+    """(w, h) of the plane of a width x height photo."""
+    return plane_height * width / height, plane_height
+
+
+def pixel_to_plane(pixels, width, height, plane_height):
+    """Pixel coordinates (N, 2) -> plane-local (N, 2) (x, y)."""
+    w, h = plane_size(width, height, plane_height)
+    p = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+    return np.column_stack([(p[:, 0] / width - 0.5) * w, (0.5 - p[:, 1] / height) * h])
+
+
+def plane_to_pixel(local_xy, width, height, plane_height):
+    """Plane-local (N, 2) (x, y) -> pixel coordinates (N, 2)."""
+    w, h = plane_size(width, height, plane_height)
+    q = np.asarray(local_xy, dtype=np.float64).reshape(-1, 2)
+    return np.column_stack([(q[:, 0] / w + 0.5) * width, (0.5 - q[:, 1] / h) * height])
+
+
+def photo_collection(scene):
+    coll = bpy.data.collections.get(COLLECTION)
+    if coll is None:
+        coll = bpy.data.collections.new(COLLECTION)
+    if coll.name not in scene.collection.children:
+        scene.collection.children.link(coll)
+    return coll
+
+
+def image_material(name, image):
+    """A material showing ``image`` unlit (emission), for image planes."""
+    mat = bpy.data.materials.new(name)
+    mat.use_nodes = True
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    nodes.clear()
+    out = nodes.new("ShaderNodeOutputMaterial")
+    emission = nodes.new("ShaderNodeEmission")
+    tex = nodes.new("ShaderNodeTexImage")
+    tex.image = image
+    tex.location = (-400, 0)
+    emission.location = (-150, 0)
+    links.new(tex.outputs["Color"], emission.inputs["Color"])
+    links.new(emission.outputs["Emission"], out.inputs["Surface"])
+    return mat
+
+
+def make_image_plane(scene, name, image, width, height, plane_height, index):
+    """Create the image plane object of one photo, upright facing -Y, placed by ``index``."""
+    w, h = plane_size(width, height, plane_height)
+    mesh = bpy.data.meshes.new(f"FaceSynth Plane {name}")
+    verts = [(-w / 2, -h / 2, 0.0), (w / 2, -h / 2, 0.0), (w / 2, h / 2, 0.0), (-w / 2, h / 2, 0.0)]
+    mesh.from_pydata(verts, [], [(0, 1, 2, 3)])
+    uv = mesh.uv_layers.new(name="UVMap")
+    uv.data.foreach_set("uv", np.array([0, 0, 1, 0, 1, 1, 0, 1], dtype=np.float32))
+    mesh.materials.append(image_material(f"FaceSynth Photo {name}", image) if image else None)
+    mesh.update()
+    obj = bpy.data.objects.new(f"FaceSynth Photo {name}", mesh)
+    obj.rotation_euler = (np.pi / 2, 0.0, 0.0)
+    obj.location = (index * 1.1 * max(w, plane_height), 2.0 * plane_height, 0.0)
+    photo_collection(scene).objects.link(obj)
+    return obj

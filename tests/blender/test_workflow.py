@@ -1,0 +1,359 @@
+"""The artist's workflow in real headless bpy (issue 6), run as a batch script would.
+
+A real head (the ICT generic neutral mesh, imported with Blender's OBJ importer: Y-up
+centimetres, the importer's default axes put its Y up along Blender's Z through the object's
+transform) is photographed with Cycles from three known cameras at a small resolution. The
+known cameras project the landmark vertices, plus a little noise, as the "clicks"
+(points.json); landmarks.json names the vertices with a studio's own feature names. Then the
+operators run: import_photos, import_landmarks, import_points, fit (deforms), bake_texture.
+The checks compare Blender's own camera projection (``world_to_camera_view``) with the core's.
+"""
+import importlib
+import json
+import pathlib
+
+import numpy as np
+import pytest
+
+import bpy
+from bpy_extras.object_utils import world_to_camera_view
+import mathutils
+
+from blender_session import EXTENSION_MODULE
+
+W, H = 160, 200          # photo size (small: three Cycles renders in a few seconds)
+FOCAL_PX = 300.0
+NOISE_PX = 0.3
+# iBUG-68 numbers (1-based) of the features used; vertex indices from vertex_indices.json.
+IBUG = [1, 4, 9, 14, 17, 18, 20, 22, 23, 25, 27, 28, 31, 32, 34, 36, 37, 40, 43, 46, 49, 52, 55, 58]
+# Cameras in the head's local (OBJ, Y-up) space: centre, principal point.
+CAMERAS = {
+    "front.png": ((0.0, 0.0, 70.0), (W / 2, H / 2)),
+    "left.png": ((70.0 * np.sin(0.6), 5.0, 70.0 * np.cos(0.6)), (W / 2 + 7.0, H / 2 - 5.0)),
+    "right.png": ((-70.0 * np.sin(0.6), -5.0, 70.0 * np.cos(0.6)), (W / 2, H / 2)),
+}
+TARGET = (0.0, -2.0, 2.0)
+
+
+def addon(name):
+    return importlib.import_module(f"{EXTENSION_MODULE}.{name}")
+
+
+def core_camera_cls():
+    return addon("core.camera")
+
+
+def truth_cameras():
+    cam = core_camera_cls()
+    out = {}
+    for name, (centre, pp) in CAMERAS.items():
+        R, t = cam.look_at(centre, TARGET, up=(0.0, 1.0, 0.0))
+        out[name] = cam.Camera(R, t, FOCAL_PX, np.array(pp), W, H, image=name)
+    return out
+
+
+def import_head(path):
+    bpy.ops.wm.obj_import(filepath=str(path))  # default axes: -Z forward, Y up -> Blender Z up
+    head = bpy.context.view_layer.objects.active
+    head.name = "Head"
+    return head
+
+
+def local_vertices(obj):
+    co = np.empty(len(obj.data.vertices) * 3, dtype=np.float32)
+    obj.data.vertices.foreach_get("co", co)
+    return co.reshape(-1, 3).astype(np.float64)
+
+
+def emission_world(colour=(0.0, 0.0, 0.0)):
+    world = bpy.data.worlds.new("FS World")
+    world.use_nodes = True
+    world.node_tree.nodes["Background"].inputs["Color"].default_value = (*colour, 1.0)
+    world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.0
+    return world
+
+
+def cycles_settings(scene, samples=4):
+    scene.render.engine = "CYCLES"
+    scene.cycles.samples = samples
+    scene.cycles.use_denoising = False
+    scene.cycles.device = "CPU"
+    scene.cycles.pixel_filter_type = "BOX"
+    scene.cycles.filter_width = 1.0
+    scene.view_settings.view_transform = "Standard"
+    scene.render.film_transparent = False
+    scene.world = emission_world()
+
+
+def render(scene, camera_obj, path, width, height):
+    scene.camera = camera_obj
+    scene.render.resolution_x, scene.render.resolution_y = width, height
+    scene.render.resolution_percentage = 100
+    scene.render.image_settings.file_format = "PNG"
+    scene.render.filepath = str(path)
+    bpy.ops.render.render(write_still=True)
+
+
+@pytest.fixture(scope="module")
+def project(tmp_path_factory, installed, shared_data):
+    """Photos rendered with Cycles from the known cameras, points.json and landmarks.json."""
+    ict = shared_data("ict_facekit")
+    folder = tmp_path_factory.mktemp("workflow")
+    photos = folder / "photos"
+    photos.mkdir()
+    ibug = json.loads((ict / "vertex_indices.json").read_text())["idx_to_landmark_verts"]
+    landmarks = {f"Studio.Point-{n:02d}": int(ibug[n - 1]) for n in IBUG}  # a studio's own names
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    head = import_head(ict / "generic_neutral_mesh.obj")
+    # A procedural emission pattern, so that the photos (and the bake) have something to show.
+    mat = bpy.data.materials.new("Skin")
+    mat.use_nodes = True
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    nodes.clear()
+    out = nodes.new("ShaderNodeOutputMaterial")
+    emission = nodes.new("ShaderNodeEmission")
+    checker = nodes.new("ShaderNodeTexChecker")
+    coords = nodes.new("ShaderNodeTexCoord")
+    checker.inputs["Scale"].default_value = 0.25
+    checker.inputs["Color1"].default_value = (0.8, 0.5, 0.3, 1.0)
+    checker.inputs["Color2"].default_value = (0.2, 0.4, 0.7, 1.0)
+    links.new(coords.outputs["Object"], checker.inputs["Vector"])
+    links.new(checker.outputs["Color"], emission.inputs["Color"])
+    links.new(emission.outputs["Emission"], out.inputs["Surface"])
+    head.data.materials.clear()
+    head.data.materials.append(mat)
+    cycles_settings(scene)
+    cams = addon("facesynth_addon.services.cameras")
+    truth = truth_cameras()
+    V = local_vertices(head)
+    rng = np.random.default_rng(6)
+    entries = []
+    for name, camera in truth.items():
+        obj = cams.make_or_update_camera(scene, name, camera, head)
+        render(scene, obj, photos / name, W, H)
+        clicks = camera.project(V[list(landmarks.values())]) + rng.normal(0.0, NOISE_PX, (len(landmarks), 2))
+        entries.append({"image": f"photos/{name}", "width": W, "height": H, "focal_px": FOCAL_PX,
+                        "principal_point": [float(v) for v in camera.principal_point],
+                        "points": {n: [float(x), float(y)] for n, (x, y) in zip(landmarks, clicks)}})
+    (folder / "points.json").write_text(json.dumps({"photos": entries}, indent=1))
+    (folder / "landmarks.json").write_text(json.dumps(landmarks))
+    return {"folder": folder, "photos": photos, "mesh": ict / "generic_neutral_mesh.obj",
+            "points": folder / "points.json", "landmarks": folder / "landmarks.json",
+            "names": sorted(CAMERAS), "landmark_map": landmarks, "truth": truth}
+
+
+def start(project):
+    """A fresh scene with the head imported and active, as a batch script begins."""
+    bpy.ops.wm.read_homefile(use_empty=True)
+    head = import_head(project["mesh"])
+    return bpy.context.scene, head
+
+
+def run_inputs(project):
+    scene, head = start(project)
+    assert bpy.ops.facesynth.import_photos(directory=str(project["photos"]),
+                                           files=[{"name": n} for n in project["names"]]) == {"FINISHED"}
+    bpy.context.view_layer.objects.active = head
+    assert bpy.ops.facesynth.import_landmarks(filepath=str(project["landmarks"])) == {"FINISHED"}
+    assert bpy.ops.facesynth.import_points(filepath=str(project["points"])) == {"FINISHED"}
+    return scene, head
+
+
+def blender_pixels(scene, camera_obj, world_points, width, height):
+    """Blender's own projection (world_to_camera_view at the photo's resolution) in FORMATS.md
+    pixels (origin top-left, y down)."""
+    scene.render.resolution_x, scene.render.resolution_y = width, height
+    scene.render.resolution_percentage = 100
+    out = []
+    for p in world_points:
+        v = world_to_camera_view(scene, camera_obj, mathutils.Vector(tuple(p)))
+        out.append((v.x * width, (1.0 - v.y) * height))
+    return np.array(out)
+
+
+def to_world(obj, local):
+    M = np.array(obj.matrix_world)
+    return np.asarray(local) @ M[:3, :3].T + M[:3, 3]
+
+
+# -- photos -------------------------------------------------------------------------------
+
+def test_import_photos_makes_image_planes_in_a_collection(project):
+    scene, head = start(project)
+    result = bpy.ops.facesynth.import_photos(directory=str(project["photos"]),
+                                             files=[{"name": n} for n in project["names"]])
+    assert result == {"FINISHED"}
+    settings = scene.facesynth
+    assert [p.name for p in settings.photos] == project["names"]
+    coll = bpy.data.collections["FaceSynth Photos"]
+    for photo in settings.photos:
+        assert (photo.width, photo.height) == (W, H)
+        assert photo.plane.name in coll.objects
+        xs = [v.co.x for v in photo.plane.data.vertices]
+        ys = [v.co.y for v in photo.plane.data.vertices]
+        assert (max(xs) - min(xs)) / (max(ys) - min(ys)) == pytest.approx(W / H)
+        tex = [n for n in photo.plane.active_material.node_tree.nodes if n.type == "TEX_IMAGE"]
+        assert tex and tex[0].image == photo.image
+
+
+def test_a_folder_without_files_imports_every_image_in_it(project):
+    scene, _ = start(project)
+    assert bpy.ops.facesynth.import_photos(directory=str(project["photos"])) == {"FINISHED"}
+    assert sorted(p.name for p in scene.facesynth.photos) == project["names"]
+
+
+def test_a_file_that_is_not_an_image_is_an_error_and_nothing_changes(project, tmp_path):
+    scene, _ = start(project)
+    (tmp_path / "notes.png").write_text("this is not a picture")
+    (tmp_path / "good.png").write_bytes((project["photos"] / "front.png").read_bytes())
+    objects_before = len(bpy.data.objects)
+    with pytest.raises(RuntimeError, match="notes.png: not an image"):
+        bpy.ops.facesynth.import_photos(directory=str(tmp_path), files=[{"name": "good.png"}, {"name": "notes.png"}])
+    assert len(scene.facesynth.photos) == 0
+    assert len(bpy.data.objects) == objects_before
+    assert not [i for i in bpy.data.images if i.name in ("good.png", "notes.png")]
+
+
+# -- cameras: Blender's projection equals the core's ------------------------------------------
+
+def test_camera_from_core_camera_projects_like_the_core(project):
+    """The camera service on a head with a non-identity transform (the importer's rotation, plus
+    a move and a uniform scale) and an off-centre principal point."""
+    scene, head = start(project)
+    head.location = (3.0, -2.0, 1.0)
+    head.scale = (0.5, 0.5, 0.5)
+    bpy.context.view_layer.update()
+    cams = addon("facesynth_addon.services.cameras")
+    V = local_vertices(head)[:: 97]
+    for name, camera in project["truth"].items():
+        obj = cams.make_or_update_camera(scene, name, camera, head)
+        bpy.context.view_layer.update()
+        got = blender_pixels(scene, obj, to_world(head, V), W, H)
+        np.testing.assert_allclose(got, camera.project(V), atol=0.01)
+
+
+def test_non_uniform_scale_is_refused_with_the_reason(project):
+    scene, head = start(project)
+    head.scale = (1.0, 2.0, 1.0)
+    bpy.context.view_layer.update()
+    cams = addon("facesynth_addon.services.cameras")
+    with pytest.raises(ValueError, match="non-uniform scale"):
+        cams.camera_matrix_world(project["truth"]["front.png"], head)
+
+
+# -- points and landmarks ----------------------------------------------------------------------
+
+def test_import_points_and_landmarks_fill_the_properties(project):
+    scene, head = run_inputs(project)
+    settings = scene.facesynth
+    assert settings.head == head
+    assert {b.name: b.vertex for b in settings.bindings} == project["landmark_map"]
+    data = json.loads(project["points"].read_text())
+    for entry in data["photos"]:
+        photo = settings.photos[pathlib.Path(entry["image"]).name]
+        got = {p.name: tuple(p.co) for p in photo.points}
+        assert set(got) == set(entry["points"])
+        for name, xy in entry["points"].items():
+            assert got[name] == pytest.approx(tuple(xy), abs=1e-4)
+        assert photo.focal_px == pytest.approx(FOCAL_PX)
+        assert tuple(photo.principal_point) == pytest.approx(tuple(entry["principal_point"])) or \
+            not photo.use_principal_point
+    assert set(project["landmark_map"]) <= {f.name for f in settings.features}
+
+
+def test_export_points_round_trips(project, tmp_path):
+    scene, _ = run_inputs(project)
+    out = tmp_path / "sub" / "exported.json"
+    assert bpy.ops.facesynth.export_points(filepath=str(out)) == {"FINISHED"}
+    formats = addon("core.formats")
+    again = formats.read_points(out)
+    original = formats.read_points(project["points"])
+    for a, b in zip(sorted(again.photos, key=lambda p: p.image), sorted(original.photos, key=lambda p: p.image)):
+        assert (again.base_dir / a.image).resolve() == (original.base_dir / b.image).resolve()
+        assert (a.width, a.height, a.focal_px) == (b.width, b.height, pytest.approx(b.focal_px))
+        np.testing.assert_allclose(a.principal_point, b.principal_point)
+        assert set(a.points) == set(b.points)
+        for name in a.points:
+            np.testing.assert_allclose(a.points[name], b.points[name], atol=1e-4)
+
+
+def test_points_json_that_does_not_match_is_an_error_and_changes_nothing(project, tmp_path):
+    scene, head = run_inputs(project)
+    settings = scene.facesynth
+    before = {p.name: {q.name: tuple(q.co) for q in p.points} for p in settings.photos}
+    data = json.loads(project["points"].read_text())
+    data["photos"][1]["width"] = W * 2  # another photo's size: not these photos
+    data["photos"][1]["points"] = {"Studio.Point-09": [1.0, 2.0]}
+    bad = project["folder"] / "mismatch.json"
+    bad.write_text(json.dumps(data))
+    with pytest.raises(RuntimeError, match=r"photos\[1\].*not the same photo"):
+        bpy.ops.facesynth.import_points(filepath=str(bad))
+    broken = tmp_path / "broken.json"
+    broken.write_text('{"photos": [{"image": "front.png", "width": 160, "height": 200, "points": {"a": [1]}}]}')
+    with pytest.raises(RuntimeError, match=r"photos\[0\]\.points\.a: expected \[x, y\]"):
+        bpy.ops.facesynth.import_points(filepath=str(broken))
+    after = {p.name: {q.name: tuple(q.co) for q in p.points} for p in settings.photos}
+    assert after == before
+
+
+def test_landmarks_outside_the_mesh_or_on_a_non_mesh_are_errors(project, tmp_path):
+    scene, head = start(project)
+    bad = tmp_path / "landmarks.json"
+    bad.write_text(json.dumps({"nose": 10 ** 6}))
+    with pytest.raises(RuntimeError, match="outside"):
+        bpy.ops.facesynth.import_landmarks(filepath=str(bad))
+    empty = bpy.data.objects.new("Not A Mesh", None)
+    scene.collection.objects.link(empty)
+    with pytest.raises(RuntimeError, match="not a mesh"):
+        bpy.ops.facesynth.import_landmarks(filepath=str(project["landmarks"]), object="Not A Mesh")
+    assert len(scene.facesynth.bindings) == 0
+
+
+def test_fit_without_bindings_is_greyed_out_with_the_reason(project):
+    scene, _ = start(project)
+    assert not bpy.ops.facesynth.fit.poll()
+    assert not bpy.ops.facesynth.bake_texture.poll()
+
+
+def test_save_and_reload_keeps_photos_points_and_bindings(project, tmp_path):
+    scene, head = run_inputs(project)
+    settings = scene.facesynth
+    settings.bake_resolution = 333
+    saved = {p.name: {q.name: tuple(q.co) for q in p.points} for p in settings.photos}
+    blend = tmp_path / "inputs.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+    bpy.ops.wm.read_homefile(use_empty=True)
+    assert len(bpy.context.scene.facesynth.photos) == 0
+    bpy.ops.wm.open_mainfile(filepath=str(blend))
+    settings = bpy.context.scene.facesynth
+    assert {p.name: {q.name: tuple(q.co) for q in p.points} for p in settings.photos} == saved
+    assert {b.name: b.vertex for b in settings.bindings} == project["landmark_map"]
+    assert settings.head.name == "Head" and settings.bake_resolution == 333
+    for photo in settings.photos:
+        assert photo.image.filepath.startswith("//"), photo.image.filepath  # relative paths
+        assert photo.image.size[:] == (W, H)
+        assert photo.plane is not None and photo.plane.name in bpy.data.objects
+
+
+def test_undo_restores_the_state_before_each_input_step(project):
+    scene, head = start(project)
+    bpy.ops.ed.undo_push(message="start")
+    steps = [
+        ("import_photos", dict(directory=str(project["photos"]), files=[{"name": n} for n in project["names"]])),
+        ("import_landmarks", dict(filepath=str(project["landmarks"]), object="Head")),
+        ("import_points", dict(filepath=str(project["points"]))),
+    ]
+    for name, kwargs in steps:
+        before = _state(bpy.context.scene)
+        assert getattr(bpy.ops.facesynth, name)("EXEC_DEFAULT", True, **kwargs) == {"FINISHED"}
+        assert _state(bpy.context.scene) != before
+        bpy.ops.ed.undo()
+        assert _state(bpy.context.scene) == before, name
+        bpy.ops.ed.redo()
+
+
+def _state(scene):
+    s = scene.facesynth
+    return (tuple((p.name, p.width, tuple((q.name, tuple(q.co)) for q in p.points)) for p in s.photos),
+            tuple((b.name, b.vertex) for b in s.bindings), tuple(sorted(o.name for o in bpy.data.objects)))
