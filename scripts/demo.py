@@ -1,16 +1,602 @@
-"""``make demo``: FaceSynth's main job, headless, through the installed extension's operators.
+"""``make demo``: FaceSynth's main job, headless: photographs to a textured head, end to end.
 
 Installs the built extension zip into an isolated Blender user directory under ``--out`` (the
-real user's Blender is never touched), then runs the workflow as a batch script would and
-writes its results to ``--out``.
+real user's Blender is never touched), then runs a list of stages (``STAGES``) and writes
+``out/report.json`` (per-stage time, status and errors), ``out/demo.blend`` and pictures.
+
+Without ``--photos`` the demo makes its own subject: the default head, varied within
+anthropometric ranges (scripts/demo_geometry.py), with procedural skin, eyebrows and eyes
+(scripts/demo_subject.py), photographed with Cycles from five viewpoints; the clicks are its
+feature vertices projected by the true cameras plus 1 px noise. The results are then checked
+against the truth, and the demo exits 1 if a recovered camera is more than 1 degree off or the
+median surface distance is above 2 mm (so a regression cannot hide behind a pretty picture).
+
+With ``--photos DIR --points points.json`` it runs the same workflow on real photos (no truth:
+the checks are skipped).
+
+Exit codes: 0 all stages ran and the checks passed; 1 a check failed or a stage failed or
+could not run; 2 bad arguments or input.
 """
 import argparse
+import dataclasses
+import importlib
 import json
 import os
 import pathlib
+import platform
 import sys
 import tempfile
 import time
+import traceback
+
+SCRIPTS = pathlib.Path(__file__).resolve().parent
+sys.path.insert(0, str(SCRIPTS))
+
+import numpy as np  # noqa: E402  (bpy's numpy)
+
+import demo_geometry as geo  # noqa: E402
+from demo_draw import draw_crosses, draw_segments, side_by_side  # noqa: E402
+
+EXTENSION = "bl_ext.user_default.facesynth"
+LIMIT_CAMERA_DEG = 1.0
+LIMIT_SURFACE_MM = 2.0
+ICT = "ict_facekit"
+
+
+class Unavailable(RuntimeError):
+    """A stage cannot run yet (a part of FaceSynth it needs is missing)."""
+
+
+@dataclasses.dataclass
+class Stage:
+    name: str
+    run: object                   # run(demo) -> dict of results for report.json
+    synthetic_only: bool = False  # skipped with --photos (no ground truth)
+
+
+def log(message):
+    print(f"[demo] {message}", file=sys.stderr, flush=True)
+
+
+class Demo:
+    """The state the stages share."""
+
+    def __init__(self, args):
+        self.args = args
+        self.out = pathlib.Path(args.out).resolve()
+        self.synthetic = args.photos is None
+        self.rng = np.random.default_rng(args.seed)
+        self.core = None
+        self.head = None          # dict: obj, vertices, offsets, corners, landmarks, features, unit_mm
+        self.subject = None       # dict: obj, vertices, info, surface, eyes
+        self.truth = []           # true cameras (dicts, demo_geometry convention), one per photo
+        self.photos = []          # dicts: name, path, width, height
+        self.points_path = None
+        self.points = None        # core.formats.PointsFile
+        self.images = None        # linear float32 arrays, one per photo
+        self.fitted = None        # dict: cameras (dicts), points3d, vertices, obj, converged, rms
+        self.baked = None         # dict: texture (linear), coverage
+        self.checks = []
+        self.results = {}
+
+    def module(self, name):
+        """A core module of the installed extension, or None while it does not exist."""
+        try:
+            return importlib.import_module(f"{EXTENSION}.core.{name}")
+        except ModuleNotFoundError as error:
+            if name in str(error):
+                return None
+            raise
+
+    def check(self, name, value, limit, unit):
+        passed = bool(value is not None and np.isfinite(value) and value <= limit)
+        self.checks.append({"name": name, "value": None if value is None else round(float(value), 4),
+                            "limit": limit, "unit": unit, "passed": passed})
+        log(f"check {name}: {value:.3f} {unit} (limit {limit}) {'ok' if passed else 'FAILED'}")
+        return passed
+
+
+def has_operator(name):
+    import bpy
+    return hasattr(bpy.types, f"FACESYNTH_OT_{name}")
+
+
+# ---------------------------------------------------------------------------------------------
+# Stages
+# ---------------------------------------------------------------------------------------------
+def stage_install(demo):
+    import bpy
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    zip_path = pathlib.Path(demo.args.zip).resolve()
+    result = bpy.ops.extensions.package_install_files(filepath=str(zip_path), repo="user_default",
+                                                      enable_on_install=True)
+    if result != {"FINISHED"}:
+        raise RuntimeError(f"installing {zip_path} gave {result}")
+    demo.core = importlib.import_module(f"{EXTENSION}.core")
+    bpy.ops.facesynth.system_info()
+    return {"zip": str(zip_path), "core_version": demo.core.__version__}
+
+
+def stage_generic_head(demo):
+    import bpy
+    import demo_render
+
+    if has_operator("add_generic_head"):
+        before = set(bpy.data.objects)
+        assert bpy.ops.facesynth.add_generic_head() == {"FINISHED"}
+        obj = next(o for o in bpy.data.objects if o not in before and o.type == "MESH")
+        generic = demo.module("generic_head")
+        _, landmarks = generic.load_generic_head()
+        features = generic.default_features()
+        source = "facesynth.add_generic_head"
+    else:
+        obj, landmarks, features = _ict_stand_in(demo)
+        source = f"stand-in: ICT-FaceKit neutral mesh (../shared/data/{ICT}); the default head has not landed"
+    vertices, offsets, corners = demo_render.mesh_arrays(obj)
+    extent = float(np.ptp(vertices[:, 2]))
+    unit_mm = 1000.0 if extent < 2.0 else (10.0 if extent < 200.0 else 1.0)
+    by_ibug = {f["ibug68"]: f["name"] for f in features if f.get("ibug68") and f["name"] in landmarks}
+    demo.head = {"obj": obj, "vertices": vertices, "offsets": offsets, "corners": corners,
+                 "landmarks": dict(landmarks), "features": features, "unit_mm": unit_mm,
+                 "by_ibug": by_ibug, "source": source}
+    obj.name = "FaceSynth generic head"
+    return {"source": source, "vertices": len(vertices), "faces": len(offsets) - 1,
+            "features": len(landmarks), "unit_mm": unit_mm, "height_mm": round(extent * unit_mm, 1)}
+
+
+def _ict_stand_in(demo):
+    """The ICT neutral head (face, head and neck; no eyes, teeth or mouth socket), in Blender axes
+    and metres, with the 51 non-jaw iBUG-68 landmarks as features. Only until HEAD's default
+    head lands."""
+    import demo_render
+
+    folder = pathlib.Path(os.environ.get("FACESYNTH_SHARED_DATA", SCRIPTS.parents[1] / "shared" / "data")) / ICT
+    if not folder.is_dir():
+        raise Unavailable(f"no default head yet and no stand-in at {folder}")
+    obj_module = demo.module("obj")
+    mesh = obj_module.read_obj(folder / "generic_neutral_mesh.obj")
+    keep_vertices = 11248                                    # face 0-9408, head and neck 9409-11247
+    sizes = np.diff(mesh.face_offsets)
+    face_of_corner = np.repeat(np.arange(len(sizes)), sizes)
+    bad = np.zeros(len(sizes), dtype=bool)
+    np.logical_or.at(bad, face_of_corner, mesh.face_vertices >= keep_vertices)
+    keep_corner = ~bad[face_of_corner]
+    offsets = np.concatenate([[0], np.cumsum(sizes[~bad])])
+    corners = mesh.face_vertices[keep_corner]
+    uvs = mesh.uvs[mesh.face_uvs[keep_corner]].copy()
+    uvs[:, 0] = np.where(uvs[:, 0] > 1.0, 0.5 + (uvs[:, 0] - 1.0) / 2.0, uvs[:, 0] / 2.0)  # two tiles -> one
+    vertices = obj_module.ict_to_blender(mesh.vertices[:keep_vertices]) * 0.01       # cm -> m
+    obj = demo_render.mesh_object("FaceSynth generic head", vertices, offsets, corners, uvs)
+    indices = json.loads((folder / "vertex_indices.json").read_text())["idx_to_landmark_verts"]
+    landmarks = {f"ibug_{i + 1:02d}": int(v) for i, v in enumerate(indices) if i >= 17}
+    initial = {37, 40, 43, 46, 31, 32, 36, 34, 49, 55, 18, 27, 52}
+    features = [{"name": name, "ibug68": int(name[5:]), "initial": int(name[5:]) in initial,
+                 "side": "centre"} for name in landmarks]
+    return obj, landmarks, features
+
+
+def _anchors(head, vertices):
+    """Eye centres, mouth, mouth corners, nose tip and eyebrows of a head with the given vertex
+    positions, from the features' iBUG-68 equivalents (1-based: right eye 37-42, left eye 43-48,
+    brows 18-22 / 23-27, nose tip 31, mouth 49-68 with corners 49 and 55; "right" and "left"
+    as the person sees it)."""
+    by_ibug, landmarks = head["by_ibug"], head["landmarks"]
+
+    def point(numbers):
+        found = [vertices[landmarks[by_ibug[n]]] for n in numbers if n in by_ibug]
+        if not found:
+            raise RuntimeError(f"the feature set maps none of iBUG points {list(numbers)}")
+        return np.mean(found, axis=0)
+
+    def chain(numbers):
+        return np.array([vertices[landmarks[by_ibug[n]]] for n in numbers if n in by_ibug])
+
+    return {"eye_r": point(range(37, 43)), "eye_l": point(range(43, 49)),
+            "mouth": point(range(49, 69)), "mouth_corner_r": point([49]), "mouth_corner_l": point([55]),
+            "nose_tip": point([31]), "brow_r": chain(range(18, 23)), "brow_l": chain(range(23, 28))}
+
+
+def stage_subject(demo):
+    import bpy
+    import demo_render
+    import demo_subject
+
+    head = demo.head
+    anchors = _anchors(head, head["vertices"])
+    vertices, info = geo.vary_head(head["vertices"], {k: anchors[k] for k in ("eye_r", "eye_l", "mouth", "nose_tip")},
+                                   head["unit_mm"], demo.rng)
+    obj = demo_render.mesh_object("FaceSynth demo subject", vertices, head["offsets"], head["corners"])
+    for poly in obj.data.polygons:
+        poly.use_smooth = True
+    subject_anchors = _anchors(head, vertices)
+    obj.data.materials.append(demo_subject.skin_material(subject_anchors, head["unit_mm"]))
+    eyes, eye_arrays = demo_subject.eyeballs(subject_anchors, head["unit_mm"])
+    for eye in eyes:
+        eye.parent = obj
+    head["obj"].hide_render = True
+    # Occluders for the clicks' visibility: the skin and the eyeballs.
+    parts = [(vertices, head["offsets"], head["corners"])] + eye_arrays
+    all_v, all_off, all_c, base = [], [0], [], 0
+    for v, off, c in parts:
+        all_v.append(v)
+        all_c.append(np.asarray(c) + base)
+        all_off.extend((np.asarray(off[1:]) + all_off[-1]).tolist())
+        base += len(v)
+    surface = demo_render.Surface(np.vstack(all_v), np.array(all_off), np.concatenate(all_c))
+    skin = demo_render.Surface(vertices, head["offsets"], head["corners"])
+    demo.subject = {"obj": obj, "vertices": vertices, "info": info, "occluders": surface, "skin": skin,
+                    "eyes": eyes}
+    bpy.context.view_layer.update()
+    return info
+
+
+def stage_photographs(demo):
+    import bpy
+    import demo_render
+
+    scene = bpy.context.scene
+    head, subject = demo.head, demo.subject
+    width, height = demo.args.width, demo.args.height
+    focal_px = demo.args.focal_mm / demo_render.SENSOR_WIDTH_MM * width
+    anchors = _anchors(head, subject["vertices"])
+    target = (anchors["eye_r"] + anchors["eye_l"]) / 2 * 0.6 + anchors["mouth"] * 0.4
+    target = target + np.array([0.0, 40.0 / head["unit_mm"], 0.0])    # a little into the head
+    head_height = np.ptp(subject["vertices"][:, 2])
+    distance = focal_px * head_height * 1.05 / (0.92 * height)
+    demo_render.setup_cycles(scene, samples=demo.args.samples, width=width, height=height)
+    demo_render.studio_lights(scene, target, distance)
+    photo_dir = demo.out / "photos"
+    photo_dir.mkdir(parents=True, exist_ok=True)
+    demo.truth, demo.photos = [], []
+    for k, (name, azimuth, elevation) in enumerate(geo.VIEWS[:demo.args.views]):
+        camera = geo.orbit_camera(target, distance, azimuth, elevation, focal_px, width, height)
+        camera["name"] = name
+        cam_obj = demo_render.blender_camera(f"FaceSynth true camera {name}", camera, clip_end=distance * 10)
+        path = photo_dir / f"{name}.png"
+        started = time.perf_counter()
+        demo_render.render(scene, cam_obj, path, [subject["obj"], *subject["eyes"]])
+        log(f"  rendered {path.name} ({width}x{height}, {demo.args.samples} samples) "
+            f"in {time.perf_counter() - started:.1f} s")
+        demo.truth.append(camera)
+        demo.photos.append({"name": name, "path": path, "width": width, "height": height})
+    demo.target, demo.distance = target, distance
+    return {"views": [p["name"] for p in demo.photos], "width": width, "height": height,
+            "samples": demo.args.samples, "focal_mm": demo.args.focal_mm,
+            "distance_mm": round(float(distance * head["unit_mm"]), 1)}
+
+
+def stage_clicks(demo):
+    head, subject = demo.head, demo.subject
+    names = list(head["landmarks"])
+    indices = np.array([head["landmarks"][n] for n in names])
+    positions = subject["vertices"][indices]
+    tolerance = 1.0 / head["unit_mm"]                     # 1 mm
+    photos_json, counts = [], []
+    for photo, camera in zip(demo.photos, demo.truth):
+        pixels, depth = geo.project(camera, positions)
+        centre = -camera["R"].T @ camera["t"]
+        seen = subject["occluders"].visible(centre, positions, tolerance)
+        inside = (depth > 0) & np.all(pixels >= 0, axis=1) & (pixels[:, 0] < photo["width"]) & \
+            (pixels[:, 1] < photo["height"])
+        keep = seen & inside
+        clicks = geo.noisy_clicks(pixels[keep], demo.args.noise_px, demo.rng)
+        photos_json.append({
+            "image": f"photos/{photo['path'].name}", "width": photo["width"], "height": photo["height"],
+            "focal_mm": demo.args.focal_mm, "sensor_width_mm": 36.0,
+            "points": {n: [round(float(x), 3), round(float(y), 3)]
+                       for n, (x, y) in zip(np.array(names)[keep], clicks)}})
+        counts.append(int(keep.sum()))
+    initial = [f["name"] for f in head["features"] if f.get("initial") and f["name"] in head["landmarks"]]
+    data = {"photos": photos_json}
+    if initial:
+        data["initial"] = initial
+    demo.points_path = demo.out / "points.json"
+    demo.points_path.write_text(json.dumps(data, indent=1) + "\n")
+    (demo.out / "landmarks.json").write_text(json.dumps(head["landmarks"], indent=1) + "\n")
+    truth = {"photos": [{"image": f"photos/{p['path'].name}", "width": c["width"], "height": c["height"],
+                         "focal_px": c["focal_px"], "principal_point": c["principal_point"].tolist(),
+                         "R": c["R"].tolist(), "t": c["t"].tolist()} for p, c in zip(demo.photos, demo.truth)],
+             "points3d": {n: p.tolist() for n, p in zip(names, positions)}}
+    (demo.out / "truth_cameras.json").write_text(json.dumps(truth, indent=1) + "\n")
+    in_profile = {p["name"]: len(set(ph["points"]) & set(initial))
+                  for p, ph in zip(demo.photos, photos_json)}
+    return {"features": len(names), "clicks_per_photo": dict(zip([p["name"] for p in demo.photos], counts)),
+            "initial": len(initial), "initial_visible_per_photo": in_profile, "noise_px": demo.args.noise_px,
+            "points": str(demo.points_path)}
+
+
+def stage_import(demo):
+    import demo_render
+
+    formats = demo.module("formats")
+    if demo.synthetic:
+        points_path = demo.points_path
+    else:
+        points_path = pathlib.Path(demo.args.points).resolve()
+        demo.points_path = points_path
+    demo.points = formats.read_points(points_path)
+    demo.images = []
+    for photo in demo.points.photos:
+        path = demo.points.image_path(photo)
+        demo.images.append(demo_render.srgb_to_linear(demo_render.read_image(path)).astype(np.float32))
+    if not demo.synthetic:
+        demo.photos = [{"name": pathlib.Path(p.image).stem, "path": demo.points.image_path(p),
+                        "width": p.width, "height": p.height} for p in demo.points.photos]
+    return {"photos": len(demo.points.photos), "points": str(points_path),
+            "via": "core.formats (the import operators have not landed)"}
+
+
+def stage_fit(demo):
+    fitting = demo.module("fitting")
+    if fitting is None or not hasattr(fitting, "fit_and_deform"):
+        raise Unavailable("core.fitting.fit_and_deform has not landed")
+    obj_module = demo.module("obj")
+    head = demo.head
+    mesh = obj_module.ObjMesh(vertices=head["vertices"], face_offsets=head["offsets"],
+                              face_vertices=head["corners"])
+
+    def progress(fraction, text):
+        log(f"  fit {fraction * 100:5.1f}% {text}")
+
+    result, deformed = fitting.fit_and_deform(demo.points, mesh, head["landmarks"], progress=progress)
+    cameras = [{"R": c.R, "t": c.t, "focal_px": c.focal_px, "principal_point": c.principal_point,
+                "width": c.width, "height": c.height} for c in result.cameras]
+    demo.fitted = {"cameras": cameras, "points3d": result.points3d, "vertices": np.asarray(deformed),
+                   "converged": bool(result.converged), "report": result.report}
+    (demo.out / "fit_report.json").write_text(json.dumps(result.report, indent=1) + "\n")
+    stages = result.report.get("stages", [])
+    return {"converged": bool(result.converged), "iterations": int(result.iterations),
+            "rms_px": stages[-1].get("rms_px") if stages else None,
+            "per_photo_rms_px": [p.get("rms_px") for p in result.report.get("photos", [])],
+            "single_view": sorted(result.single_view), "via": "core.fitting (facesynth.fit has not landed)"}
+
+
+def stage_bake(demo):
+    texture = demo.module("texture")
+    if demo.fitted is None:
+        raise Unavailable("needs the fit")
+    if texture is None or not hasattr(texture, "bake_texture"):
+        raise Unavailable("core.texture.bake_texture has not landed")
+    camera_module = demo.module("camera")
+    obj_module = demo.module("obj")
+    head = demo.head
+    uv_mesh = _uv_mesh(demo, obj_module)
+    cameras = [camera_module.Camera(c["R"], c["t"], c["focal_px"], c["principal_point"], c["width"], c["height"])
+               for c in demo.fitted["cameras"]]
+    result = texture.bake_texture(demo.fitted["vertices"], uv_mesh.triangles(), uv_mesh.triangle_uvs(),
+                                  cameras, demo.images, size=demo.args.texture_size,
+                                  progress=lambda f, t: log(f"  bake {f * 100:5.1f}% {t}"))
+    demo.baked = {"texture": np.asarray(result.texture), "coverage": np.asarray(result.coverage)}
+    return {"size": demo.args.texture_size, "coverage_mean": round(float(np.mean(result.coverage)), 4),
+            "via": "core.texture (facesynth.bake_texture has not landed)"}
+
+
+def _uv_mesh(demo, obj_module):
+    import demo_render  # noqa: F401
+
+    head = demo.head
+    mesh = head["obj"].data
+    layer = mesh.uv_layers.active
+    uvs = np.empty(len(mesh.loops) * 2, dtype=np.float32)
+    layer.data.foreach_get("uv", uvs)
+    uvs = uvs.reshape(-1, 2).astype(np.float64)
+    # mesh_arrays orders corners by polygon loop_start; loops are already in that order.
+    return obj_module.ObjMesh(vertices=head["vertices"], face_offsets=head["offsets"],
+                              face_vertices=head["corners"], uvs=uvs, face_uvs=np.arange(len(uvs)))
+
+
+def stage_evaluate(demo):
+    if demo.fitted is None:
+        raise Unavailable("needs the fit")
+    head, subject, fitted = demo.head, demo.subject, demo.fitted
+    unit_mm = head["unit_mm"]
+    names = [n for n in fitted["points3d"] if n in head["landmarks"]]
+    fit_pts = np.array([fitted["points3d"][n] for n in names])
+    true_pts = subject["vertices"][[head["landmarks"][n] for n in names]]
+    similarity = geo.similarity_transform(fit_pts, true_pts)
+    s, Q, u = similarity
+    errors = []
+    for photo, fit_cam, true_cam in zip(demo.photos, fitted["cameras"], demo.truth):
+        raw = geo.camera_errors(fit_cam, true_cam)
+        aligned = geo.camera_errors(fit_cam, true_cam, similarity)
+        errors.append({"photo": photo["name"], "rotation_deg": round(aligned["rotation_deg"], 4),
+                       "rotation_deg_unaligned": round(raw["rotation_deg"], 4),
+                       "centre_error_mm": round(aligned["centre_error"] * unit_mm, 2),
+                       "focal_rel_error": round(aligned["focal_rel_error"], 5)})
+    # Surface distance: the fitted mesh, brought into the subject's frame by the similarity of
+    # the features, against the subject's skin; over the vertices seen in at least one photo.
+    fitted_true = s * fitted["vertices"] @ Q.T + u
+    seen = _seen_vertices(demo)
+    distance = subject["skin"].distances(fitted_true) * unit_mm
+    generic_sim = geo.similarity_transform(head["vertices"][[head["landmarks"][n] for n in names]], true_pts)
+    generic_true = generic_sim[0] * head["vertices"] @ generic_sim[1].T + generic_sim[2]
+    baseline = subject["skin"].distances(generic_true) * unit_mm
+    correspondence = np.linalg.norm(fitted_true - subject["vertices"], axis=1) * unit_mm
+    demo.similarity = similarity
+    worst = max(e["rotation_deg"] for e in errors)
+    median_seen = float(np.median(distance[seen]))
+    demo.check("worst recovered-camera rotation error", worst, LIMIT_CAMERA_DEG, "deg")
+    demo.check("median surface distance to the subject (seen vertices)", median_seen, LIMIT_SURFACE_MM, "mm")
+    return {
+        "cameras": errors, "worst_rotation_deg": round(worst, 4),
+        "alignment": {"scale": round(float(s), 5), "rotation_deg": round(geo.rotation_error_deg(Q, np.eye(3)), 4),
+                      "features": len(names)},
+        "surface_distance_mm": {
+            "median_seen": round(median_seen, 3), "p90_seen": round(float(np.percentile(distance[seen], 90)), 3),
+            "median_all": round(float(np.median(distance)), 3), "seen_vertices": int(seen.sum()),
+            "all_vertices": len(distance)},
+        "baseline_generic_head_distance_mm": {"median_seen": round(float(np.median(baseline[seen])), 3),
+                                              "median_all": round(float(np.median(baseline)), 3)},
+        "vertex_correspondence_error_mm": {"median_seen": round(float(np.median(correspondence[seen])), 3)},
+    }
+
+
+def _seen_vertices(demo):
+    """Subject vertices visible in at least one true photo (front-facing and unoccluded)."""
+    head, subject = demo.head, demo.subject
+    vertices = subject["vertices"]
+    seen = np.zeros(len(vertices), dtype=bool)
+    tolerance = 1.0 / head["unit_mm"]
+    for camera in demo.truth:
+        centre = -camera["R"].T @ camera["t"]
+        pixels, depth = geo.project(camera, vertices)
+        inside = (depth > 0) & np.all(pixels >= 0, axis=1) & (pixels[:, 0] < camera["width"]) & \
+            (pixels[:, 1] < camera["height"])
+        candidates = np.flatnonzero(inside & ~seen)
+        seen[candidates] = subject["occluders"].visible(centre, vertices[candidates], tolerance)
+    return seen
+
+
+def stage_pictures(demo):
+    import bpy
+    import demo_render
+
+    if demo.fitted is None:
+        raise Unavailable("needs the fit")
+    head, fitted = demo.head, demo.fitted
+    folder = demo.out / "pictures"
+    folder.mkdir(parents=True, exist_ok=True)
+    written = []
+    names = list(fitted["points3d"])
+    points3d = np.array([fitted["points3d"][n] for n in names])
+    for k, (photo, camera) in enumerate(zip(demo.photos, fitted["cameras"])):
+        image = demo_render.read_image(photo["path"])
+        centre = -np.asarray(camera["R"]).T @ np.asarray(camera["t"])
+        edges = geo.front_facing_edges(fitted["vertices"], head["offsets"], head["corners"], centre)
+        pixels, depth = geo.project(camera, fitted["vertices"])
+        ok = (depth[edges[:, 0]] > 0) & (depth[edges[:, 1]] > 0)
+        draw_segments(image, pixels[edges[ok, 0]], pixels[edges[ok, 1]], (0.1, 0.9, 1.0), alpha=0.45)
+        clicked = demo.points.photos[k].points
+        if clicked:
+            draw_crosses(image, np.array(list(clicked.values())), (0.1, 1.0, 0.1))
+        reproj, _ = geo.project(camera, points3d)
+        draw_crosses(image, reproj, (1.0, 0.15, 0.1), size=2.0)
+        written.append(demo_render.write_png(folder / f"wireframe_{photo['name']}.png", image))
+    if demo.baked is not None:
+        written.append(demo_render.write_png(folder / "texture.png",
+                                             demo_render.linear_to_srgb(demo.baked["texture"])))
+        written.append(_new_view(demo, folder))
+    else:
+        log("  no baked texture: skipping the texture picture and the new view")
+    return {"pictures": [str(p.relative_to(demo.out)) for p in written]}
+
+
+def _new_view(demo, folder):
+    """The fitted textured head and the subject, rendered from a view no photo was taken from."""
+    import bpy
+    import demo_render
+
+    scene = bpy.context.scene
+    head, fitted = demo.head, demo.fitted
+    obj = demo_render.mesh_object("FaceSynth fitted head", fitted["vertices"], head["offsets"], head["corners"],
+                                  _uv_mesh(demo, demo.module("obj")).uvs)
+    for poly in obj.data.polygons:
+        poly.use_smooth = True
+    image = demo_render.float_image("FaceSynth baked texture", demo.baked["texture"])
+    material = bpy.data.materials.new("FaceSynth baked")
+    material.use_nodes = True
+    nodes, links = material.node_tree.nodes, material.node_tree.links
+    nodes.clear()
+    tex = nodes.new("ShaderNodeTexImage")
+    tex.image = image
+    emission = nodes.new("ShaderNodeEmission")
+    out = nodes.new("ShaderNodeOutputMaterial")
+    links.new(tex.outputs["Color"], emission.inputs["Color"])
+    links.new(emission.outputs["Emission"], out.inputs["Surface"])
+    obj.data.materials.append(material)
+    demo.fitted["obj"] = obj
+    name, azimuth, elevation = geo.NEW_VIEW
+    width, height = demo.args.width, demo.args.height
+    focal_px = demo.args.focal_mm / demo_render.SENSOR_WIDTH_MM * width
+    if demo.synthetic:
+        # The fitted head is in the fit's frame: place it in the subject's by the features' similarity.
+        s, Q, u = demo.similarity
+        M = np.eye(4)
+        M[:3, :3] = s * Q
+        M[:3, 3] = u
+        from mathutils import Matrix
+        obj.matrix_world = Matrix(M.tolist())
+        camera = geo.orbit_camera(demo.target, demo.distance, azimuth, elevation, focal_px, width, height)
+    else:
+        c0 = fitted["cameras"][0]
+        centre = -np.asarray(c0["R"]).T @ np.asarray(c0["t"])
+        target = np.mean(fitted["vertices"], axis=0)
+        camera = geo.orbit_camera(target, float(np.linalg.norm(centre - target)), azimuth, elevation,
+                                  focal_px, width, height)
+    cam_obj = demo_render.blender_camera(f"FaceSynth {name} camera", camera, clip_end=demo.distance * 10
+                                         if demo.synthetic else 1000.0)
+    tmp = folder / f".{name}_fitted.png"
+    demo_render.render(scene, cam_obj, tmp, [obj])
+    pictures = [demo_render.read_image(tmp)]
+    tmp.unlink()
+    if demo.synthetic:
+        tmp = folder / f".{name}_subject.png"
+        demo_render.render(scene, cam_obj, tmp, [demo.subject["obj"], *demo.subject["eyes"]])
+        pictures.append(demo_render.read_image(tmp))
+        tmp.unlink()
+    return demo_render.write_png(folder / f"{name}_fitted_vs_subject.png", side_by_side(pictures))
+
+
+def stage_save(demo):
+    import bpy
+
+    path = demo.out / "demo.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), check_existing=False, copy=False)
+    return {"blend": str(path)}
+
+
+STAGES = [
+    Stage("install", stage_install),
+    Stage("generic_head", stage_generic_head),
+    Stage("subject", stage_subject, synthetic_only=True),
+    Stage("photographs", stage_photographs, synthetic_only=True),
+    Stage("clicks", stage_clicks, synthetic_only=True),
+    Stage("import", stage_import),
+    Stage("fit", stage_fit),
+    Stage("bake", stage_bake),
+    Stage("evaluate", stage_evaluate, synthetic_only=True),
+    Stage("pictures", stage_pictures),
+    Stage("save", stage_save),
+]
+
+
+def run(demo, stages=STAGES):
+    """Run the stages in order; a failed stage stops the run (the report is written anyway)."""
+    report = {"mode": "synthetic" if demo.synthetic else "photos", "stages": [], "checks": demo.checks,
+              "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
+                          "python": platform.python_version()}}
+    started = time.perf_counter()
+    failed = False
+    active = [s for s in stages if demo.synthetic or not s.synthetic_only]
+    for k, stage in enumerate(active, 1):
+        entry = {"name": stage.name}
+        if failed and stage.name != "save":
+            entry["status"] = "skipped"
+            report["stages"].append(entry)
+            continue
+        log(f"stage {k}/{len(active)}: {stage.name}")
+        t0 = time.perf_counter()
+        try:
+            entry.update(stage.run(demo) or {})
+            entry["status"] = "ok"
+        except Unavailable as error:
+            entry["status"] = "unavailable"
+            entry["reason"] = str(error)
+        except Exception as error:  # noqa: BLE001 - the report must say what broke
+            entry["status"] = "failed"
+            entry["error"] = f"{type(error).__name__}: {error}"
+            traceback.print_exc()
+            failed = True
+        entry["seconds"] = round(time.perf_counter() - t0, 3)
+        log(f"  {stage.name}: {entry['status']} in {entry['seconds']:.1f} s"
+            + (f" ({entry.get('reason') or entry.get('error')})" if entry["status"] != "ok" else ""))
+        report["stages"].append(entry)
+    report["seconds"] = round(time.perf_counter() - started, 3)
+    complete = all(s["status"] == "ok" for s in report["stages"])
+    report["complete"] = complete
+    report["passed"] = complete and all(c["passed"] for c in demo.checks)
+    return report
 
 
 def main(argv=None):
@@ -19,23 +605,46 @@ def main(argv=None):
     parser.add_argument("--out", default="out", help="output folder")
     parser.add_argument("--photos", help="a folder of real photos (with --points)")
     parser.add_argument("--points", help="points.json for --photos")
+    parser.add_argument("--seed", type=int, default=1998, help="random seed of the subject and the click noise")
+    parser.add_argument("--views", type=int, default=5, choices=range(4, 7), metavar="{4,5,6}",
+                        help="number of photographs (front, three-quarters, profiles)")
+    parser.add_argument("--width", type=int, default=480)
+    parser.add_argument("--height", type=int, default=640)
+    parser.add_argument("--samples", type=int, default=16, help="Cycles samples per pixel")
+    parser.add_argument("--focal-mm", type=float, default=85.0, help="lens on a 36 mm wide sensor")
+    parser.add_argument("--noise-px", type=float, default=1.0, help="click noise, standard deviation per axis")
+    parser.add_argument("--texture-size", type=int, default=1024)
     args = parser.parse_args(argv)
+    if (args.photos is None) != (args.points is None):
+        parser.error("--photos and --points go together")
+    if args.points and not pathlib.Path(args.points).is_file():
+        parser.error(f"--points {args.points}: no such file")
+    args.views = min(args.views, len(geo.VIEWS))
     out = pathlib.Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     os.environ["BLENDER_USER_RESOURCES"] = tempfile.mkdtemp(prefix="blender-user-", dir=out)
-
-    started = time.perf_counter()
-    import bpy
-
-    bpy.ops.wm.read_homefile(use_empty=True)
-    assert bpy.ops.extensions.package_install_files(
-        filepath=str(pathlib.Path(args.zip).resolve()), repo="user_default", enable_on_install=True) == {"FINISHED"}
-    print(f"[demo] installed {args.zip} ({time.perf_counter() - started:.1f} s)", file=sys.stderr)
-    bpy.ops.facesynth.system_info()
-    report = {"stages": [{"name": "install", "seconds": round(time.perf_counter() - started, 3)}]}
-    (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
-    print(f"[demo] wrote {out / 'report.json'}", file=sys.stderr)
+    demo = Demo(args)
+    report = run(demo)
+    (out / "report.json").write_text(json.dumps(report, indent=2, default=_json_default) + "\n")
+    log(f"wrote {out / 'report.json'} ({report['seconds']:.1f} s)")
+    if not report["complete"]:
+        log("INCOMPLETE: " + ", ".join(f"{s['name']} {s['status']}" for s in report["stages"] if s["status"] != "ok"))
+        return 1
+    if not report["passed"]:
+        log("FAILED checks: " + ", ".join(c["name"] for c in demo.checks if not c["passed"]))
+        return 1
+    log("all stages ran" + (" and all checks passed" if demo.checks else ""))
     return 0
+
+
+def _json_default(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, (set, frozenset)):
+        return sorted(value)
+    return str(value)
 
 
 if __name__ == "__main__":
