@@ -21,8 +21,8 @@ def grid_mesh(n=12):
     """A bumpy n x n quad grid with UVs (a stand-in for a face)."""
     u, v = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n))
     xyz = np.column_stack([u.ravel() * 10, v.ravel() * 10, np.sin(3 * u.ravel()) * np.cos(2 * v.ravel()) * 2])
-    lines = [f"v {x!r} {y!r} {z!r}" for x, y, z in xyz]
-    lines += [f"vt {a!r} {b!r}" for a, b in zip(u.ravel(), v.ravel())]
+    lines = [f"v {x!r} {y!r} {z!r}" for x, y, z in xyz.tolist()]
+    lines += [f"vt {a!r} {b!r}" for a, b in zip(u.ravel().tolist(), v.ravel().tolist())]
     for i in range(n - 1):
         for j in range(n - 1):
             a = i * n + j + 1
