@@ -293,7 +293,6 @@ def stage_clicks(demo):
         data["initial"] = initial
     demo.points_path = demo.out / "points.json"
     demo.points_path.write_text(json.dumps(data, indent=1) + "\n")
-    (demo.out / "landmarks.json").write_text(json.dumps(head["landmarks"], indent=1) + "\n")
     truth = {"photos": [{"image": f"photos/{p['path'].name}", "width": c["width"], "height": c["height"],
                          "focal_px": c["focal_px"], "principal_point": c["principal_point"].tolist(),
                          "R": c["R"].tolist(), "t": c["t"].tolist()} for p, c in zip(demo.photos, demo.truth)],
@@ -306,84 +305,103 @@ def stage_clicks(demo):
             "points": str(demo.points_path)}
 
 
+def _operator(name, **kwargs):
+    """Run ``bpy.ops.facesynth.<name>`` as a batch script does; fail with its reports."""
+    import bpy
+
+    if not has_operator(name):
+        raise Unavailable(f"facesynth.{name} does not exist")
+    result = getattr(bpy.ops.facesynth, name)("EXEC_DEFAULT", **kwargs)
+    if result != {"FINISHED"}:
+        raise RuntimeError(f"facesynth.{name} returned {sorted(result)} (its report is printed above)")
+
+
 def stage_import(demo):
-    import demo_render
+    import bpy
 
     formats = demo.module("formats")
     if demo.synthetic:
-        points_path = demo.points_path
+        points_path, photo_dir = demo.points_path, demo.out / "photos"
     else:
-        points_path = pathlib.Path(demo.args.points).resolve()
+        points_path, photo_dir = pathlib.Path(demo.args.points).resolve(), pathlib.Path(demo.args.photos).resolve()
         demo.points_path = points_path
-    demo.points = formats.read_points(points_path)
-    demo.images = []
-    for photo in demo.points.photos:
-        path = demo.points.image_path(photo)
-        demo.images.append(demo_render.srgb_to_linear(demo_render.read_image(path)).astype(np.float32))
+    demo.points = formats.read_points(points_path)     # to know the photos' names and files
+    names = [pathlib.Path(p.image).name for p in demo.points.photos]
+    on_disk = [n for n in names if (photo_dir / n).is_file()]
+    _operator("import_photos", directory=str(photo_dir) + os.sep, files=[{"name": n} for n in on_disk],
+              focal_mm=demo.args.focal_mm if demo.synthetic else 0.0, sensor_width_mm=36.0)
+    _operator("import_points", filepath=str(points_path))
+    head = demo.head
+    landmarks_path = demo.out / "landmarks.json"
+    landmarks_path.write_text(json.dumps(head["landmarks"], indent=1) + "\n")
+    _operator("import_landmarks", filepath=str(landmarks_path), object=head["obj"].name)
+    settings = bpy.context.scene.facesynth
+    scene_photos = {p.name: p for p in settings.photos}
     if not demo.synthetic:
         demo.photos = [{"name": pathlib.Path(p.image).stem, "path": demo.points.image_path(p),
                         "width": p.width, "height": p.height} for p in demo.points.photos]
-    return {"photos": len(demo.points.photos), "points": str(points_path),
-            "via": "core.formats (the import operators have not landed)"}
+    demo.scene_photos = [scene_photos[n] for n in names]
+    return {"photos": len(settings.photos), "points": sum(len(p.points) for p in settings.photos),
+            "bindings": len(settings.bindings), "points_file": str(points_path),
+            "via": "facesynth.import_photos, facesynth.import_points, facesynth.import_landmarks"}
 
 
 def stage_fit(demo):
-    fitting = demo.module("fitting")
-    if fitting is None or not hasattr(fitting, "fit_and_deform"):
-        raise Unavailable("core.fitting.fit_and_deform has not landed")
-    obj_module = demo.module("obj")
+    import bpy
+
+    if demo.module("fitting") is None:
+        raise Unavailable("core.fitting has not landed")
     head = demo.head
-    mesh = obj_module.ObjMesh(vertices=head["vertices"], face_offsets=head["offsets"],
-                              face_vertices=head["corners"])
-
-    def progress(fraction, text):
-        log(f"  fit {fraction * 100:5.1f}% {text}")
-
-    result, deformed = fitting.fit_and_deform(demo.points, mesh, head["landmarks"], progress=progress)
-    cameras = [{"R": c.R, "t": c.t, "focal_px": c.focal_px, "principal_point": c.principal_point,
-                "width": c.width, "height": c.height} for c in result.cameras]
-    demo.fitted = {"cameras": cameras, "points3d": result.points3d, "vertices": np.asarray(deformed),
-                   "converged": bool(result.converged), "report": result.report}
-    (demo.out / "fit_report.json").write_text(json.dumps(result.report, indent=1) + "\n")
-    stages = result.report.get("stages", [])
-    return {"converged": bool(result.converged), "iterations": int(result.iterations),
-            "rms_px": stages[-1].get("rms_px") if stages else None,
-            "per_photo_rms_px": [p.get("rms_px") for p in result.report.get("photos", [])],
-            "single_view": sorted(result.single_view), "via": "core.fitting (facesynth.fit has not landed)"}
+    _operator("fit", object=head["obj"].name, deform=True, deform_target="NEW_OBJECT")
+    settings = bpy.context.scene.facesynth
+    cameras = []
+    for photo in demo.scene_photos:
+        if not photo.fitted:
+            raise RuntimeError(f"facesynth.fit left photo {photo.name} without a camera")
+        cameras.append({"R": np.array(photo.fit_R).reshape(3, 3), "t": np.array(photo.fit_t),
+                        "focal_px": float(photo.fit_focal_px), "principal_point": np.array(photo.fit_principal_point),
+                        "width": photo.width, "height": photo.height, "rms_px": float(photo.rms_px)})
+    points3d = {f.name: np.array(f.empty.location) for f in settings.features if f.empty is not None}
+    fitted_obj = settings.fitted_object
+    if fitted_obj is None or fitted_obj == head["obj"]:
+        raise RuntimeError("facesynth.fit made no fitted object")
+    fitted_obj.name = "FaceSynth fitted head"
+    import demo_render
+    vertices, _, _ = demo_render.mesh_arrays(fitted_obj)
+    report = json.loads(settings.fit_report or "{}")
+    (demo.out / "fit_report.json").write_text(json.dumps(report, indent=1) + "\n")
+    demo.fitted = {"cameras": cameras, "points3d": points3d, "vertices": vertices, "obj": fitted_obj,
+                   "converged": bool(settings.fit_converged)}
+    if not settings.fit_converged:
+        demo.checks.append({"name": "fit converged", "value": 0, "limit": 1, "unit": "", "passed": False})
+    return {"converged": bool(settings.fit_converged), "iterations": int(settings.fit_iterations),
+            "rms_px": round(float(settings.fit_rms_px), 4),
+            "per_photo_rms_px": {p.name: round(float(p.rms_px), 4) for p in demo.scene_photos},
+            "single_view": sorted(n for n, f in (report.get("features") or {}).items() if f.get("single_view")),
+            "via": "facesynth.fit (deform_target NEW_OBJECT)"}
 
 
 def stage_bake(demo):
-    texture = demo.module("texture")
+    import bpy
+
     if demo.fitted is None:
         raise Unavailable("needs the fit")
-    if texture is None or not hasattr(texture, "bake_texture"):
-        raise Unavailable("core.texture.bake_texture has not landed")
-    camera_module = demo.module("camera")
-    obj_module = demo.module("obj")
-    head = demo.head
-    uv_mesh = _uv_mesh(demo, obj_module)
-    cameras = [camera_module.Camera(c["R"], c["t"], c["focal_px"], c["principal_point"], c["width"], c["height"])
-               for c in demo.fitted["cameras"]]
-    result = texture.bake_texture(demo.fitted["vertices"], uv_mesh.triangles(), uv_mesh.triangle_uvs(),
-                                  cameras, demo.images, size=demo.args.texture_size,
-                                  progress=lambda f, t: log(f"  bake {f * 100:5.1f}% {t}"))
-    demo.baked = {"texture": np.asarray(result.texture), "coverage": np.asarray(result.coverage)}
-    return {"size": demo.args.texture_size, "coverage_mean": round(float(np.mean(result.coverage)), 4),
-            "via": "core.texture (facesynth.bake_texture has not landed)"}
-
-
-def _uv_mesh(demo, obj_module):
-    import demo_render  # noqa: F401
-
-    head = demo.head
-    mesh = head["obj"].data
-    layer = mesh.uv_layers.active
-    uvs = np.empty(len(mesh.loops) * 2, dtype=np.float32)
-    layer.data.foreach_get("uv", uvs)
-    uvs = uvs.reshape(-1, 2).astype(np.float64)
-    # mesh_arrays orders corners by polygon loop_start; loops are already in that order.
-    return obj_module.ObjMesh(vertices=head["vertices"], face_offsets=head["offsets"],
-                              face_vertices=head["corners"], uvs=uvs, face_uvs=np.arange(len(uvs)))
+    if demo.module("texture") is None:
+        raise Unavailable("core.texture has not landed")
+    _operator("bake_texture", resolution=demo.args.texture_size, object=demo.fitted["obj"].name, pack="PACK",
+              view_dependent="OFF")
+    settings = bpy.context.scene.facesynth
+    image = settings.texture
+    if image is None:
+        raise RuntimeError("facesynth.bake_texture made no texture")
+    width, height = image.size
+    pixels = np.empty(width * height * 4, dtype=np.float32)
+    image.pixels.foreach_get(pixels)
+    srgb = pixels.reshape(height, width, 4)[::-1, :, :3].copy()
+    demo.baked = {"image": image, "srgb": srgb}
+    filled = float(np.mean(np.any(np.abs(srgb - srgb[0, 0]) > 1e-3, axis=2)))
+    return {"size": [width, height], "texels_not_background": round(filled, 4),
+            "via": "facesynth.bake_texture"}
 
 
 def stage_evaluate(demo):
@@ -467,15 +485,14 @@ def stage_pictures(demo):
         pixels, depth = geo.project(camera, fitted["vertices"])
         ok = (depth[edges[:, 0]] > 0) & (depth[edges[:, 1]] > 0)
         draw_segments(image, pixels[edges[ok, 0]], pixels[edges[ok, 1]], (0.1, 0.9, 1.0), alpha=0.45)
-        clicked = demo.points.photos[k].points
+        clicked = {p.name: tuple(p.co) for p in demo.scene_photos[k].points}
         if clicked:
             draw_crosses(image, np.array(list(clicked.values())), (0.1, 1.0, 0.1))
         reproj, _ = geo.project(camera, points3d)
         draw_crosses(image, reproj, (1.0, 0.15, 0.1), size=2.0)
         written.append(demo_render.write_png(folder / f"wireframe_{photo['name']}.png", image))
     if demo.baked is not None:
-        written.append(demo_render.write_png(folder / "texture.png",
-                                             demo_render.linear_to_srgb(demo.baked["texture"])))
+        written.append(demo_render.write_png(folder / "texture.png", demo.baked["srgb"]))
         written.append(_new_view(demo, folder))
     else:
         log("  no baked texture: skipping the texture picture and the new view")
@@ -483,51 +500,53 @@ def stage_pictures(demo):
 
 
 def _new_view(demo, folder):
-    """The fitted textured head and the subject, rendered from a view no photo was taken from."""
+    """The fitted textured head and the subject, rendered from a view no photo was taken from.
+
+    The fitted head is shown through its baked texture as an emission (the texture already holds
+    the photos' light), on a linked copy placed in the subject's frame by the similarity of the
+    features (the fit's frame is the generic head's)."""
     import bpy
     import demo_render
+    from mathutils import Matrix
 
     scene = bpy.context.scene
-    head, fitted = demo.head, demo.fitted
-    obj = demo_render.mesh_object("FaceSynth fitted head", fitted["vertices"], head["offsets"], head["corners"],
-                                  _uv_mesh(demo, demo.module("obj")).uvs)
-    for poly in obj.data.polygons:
-        poly.use_smooth = True
-    image = demo_render.float_image("FaceSynth baked texture", demo.baked["texture"])
-    material = bpy.data.materials.new("FaceSynth baked")
+    fitted = demo.fitted
+    material = bpy.data.materials.new("FaceSynth demo baked (emission)")
     material.use_nodes = True
     nodes, links = material.node_tree.nodes, material.node_tree.links
     nodes.clear()
     tex = nodes.new("ShaderNodeTexImage")
-    tex.image = image
+    tex.image = demo.baked["image"]
     emission = nodes.new("ShaderNodeEmission")
     out = nodes.new("ShaderNodeOutputMaterial")
     links.new(tex.outputs["Color"], emission.inputs["Color"])
     links.new(emission.outputs["Emission"], out.inputs["Surface"])
-    obj.data.materials.append(material)
-    demo.fitted["obj"] = obj
+    mesh = fitted["obj"].data.copy()
+    mesh.materials.clear()
+    mesh.materials.append(material)
+    copy = bpy.data.objects.new("FaceSynth demo fitted head (new view)", mesh)
+    scene.collection.objects.link(copy)
     name, azimuth, elevation = geo.NEW_VIEW
     width, height = demo.args.width, demo.args.height
     focal_px = demo.args.focal_mm / demo_render.SENSOR_WIDTH_MM * width
     if demo.synthetic:
-        # The fitted head is in the fit's frame: place it in the subject's by the features' similarity.
         s, Q, u = demo.similarity
         M = np.eye(4)
         M[:3, :3] = s * Q
         M[:3, 3] = u
-        from mathutils import Matrix
-        obj.matrix_world = Matrix(M.tolist())
+        copy.matrix_world = Matrix(M.tolist())
         camera = geo.orbit_camera(demo.target, demo.distance, azimuth, elevation, focal_px, width, height)
+        clip = demo.distance * 10
     else:
         c0 = fitted["cameras"][0]
         centre = -np.asarray(c0["R"]).T @ np.asarray(c0["t"])
         target = np.mean(fitted["vertices"], axis=0)
-        camera = geo.orbit_camera(target, float(np.linalg.norm(centre - target)), azimuth, elevation,
-                                  focal_px, width, height)
-    cam_obj = demo_render.blender_camera(f"FaceSynth {name} camera", camera, clip_end=demo.distance * 10
-                                         if demo.synthetic else 1000.0)
+        distance = float(np.linalg.norm(centre - target))
+        camera = geo.orbit_camera(target, distance, azimuth, elevation, focal_px, width, height)
+        clip = distance * 10
+    cam_obj = demo_render.blender_camera(f"FaceSynth {name} camera", camera, clip_end=clip)
     tmp = folder / f".{name}_fitted.png"
-    demo_render.render(scene, cam_obj, tmp, [obj])
+    demo_render.render(scene, cam_obj, tmp, [copy])
     pictures = [demo_render.read_image(tmp)]
     tmp.unlink()
     if demo.synthetic:
@@ -535,6 +554,8 @@ def _new_view(demo, folder):
         demo_render.render(scene, cam_obj, tmp, [demo.subject["obj"], *demo.subject["eyes"]])
         pictures.append(demo_render.read_image(tmp))
         tmp.unlink()
+    copy.hide_render = True
+    copy.hide_set(True)
     return demo_render.write_png(folder / f"{name}_fitted_vs_subject.png", side_by_side(pictures))
 
 
