@@ -564,7 +564,10 @@ def class_distances(model, vectors, method="mean", metric="l2"):
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     if metric not in METRICS:
         raise ValueError(f"metric must be one of {METRICS}, got {metric!r}")
-    w = model.project(vectors)
+    return _distances_from_coefficients(model, model.project(vectors), method, metric)
+
+
+def _distances_from_coefficients(model, w, method, metric):
     if method == "mean":
         return _class_distances(w, model.class_means, metric)
     to_images = _pairwise(w, model.train_coefficients, metric)
@@ -585,9 +588,12 @@ def recognise(model, vectors, *, method="mean", metric="l2", top=3):
     vectors = np.atleast_2d(np.asarray(vectors, dtype=np.float64))
     if vectors.shape[1] != model.mean.shape[0]:
         raise ValueError(f"expected vectors of length {model.mean.shape[0]}, got {vectors.shape[1]}")
-    d = class_distances(model, vectors, method, metric)
-    fs = model.face_space_distance(vectors)
-    w = model.project(vectors)
+    if method not in METHODS or metric not in METRICS:
+        raise ValueError(f"method must be one of {METHODS} and metric one of {METRICS}, got {method!r}, {metric!r}")
+    centred = vectors - model.mean
+    w = centred @ model.eigenfaces.T
+    d = _distances_from_coefficients(model, w, method, metric)
+    fs = np.sqrt(np.maximum(np.einsum("ij,ij->i", centred, centred) - np.einsum("ij,ij->i", w, w), 0.0))
     threshold = model.distance_thresholds[f"{method}-{metric}"]
     results = []
     for i in range(vectors.shape[0]):

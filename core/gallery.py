@@ -16,8 +16,8 @@ Images that are not listed are cropped and resized instead of aligned.
 
 :func:`list_gallery` and :func:`read_eyes` need nothing but the standard library, so that the
 Blender add-on can use them and load the pixels through ``bpy``; :func:`read_image` and
-:func:`read_gallery` import Pillow (lazily), for the command line. :func:`read_pnm` reads
-PGM/PPM with numpy alone (Blender cannot load PGM).
+:func:`read_gallery` import Pillow (lazily), for the command line. :func:`read_pnm` and
+:func:`read_gif` read PGM/PPM and GIF with numpy alone (Blender reads neither).
 """
 import json
 import pathlib
@@ -169,6 +169,113 @@ def read_pnm(data, source="image"):
             raise InputError("truncated PGM/PPM file", source=source)
     shape = (height, width) if channels == 1 else (height, width, 3)
     return values.reshape(shape) / maxval
+
+
+def is_gif(head):
+    return head[:6] in (b"GIF87a", b"GIF89a")
+
+
+def _lzw_decode(data, min_code_size, count):
+    """GIF's variable-width LZW (codes up to 12 bits, least significant bit first)."""
+    clear, end = 1 << min_code_size, (1 << min_code_size) + 1
+    out = bytearray()
+    table = [bytes([i]) for i in range(clear)] + [b"", b""]
+    width, previous = min_code_size + 1, None
+    buffer = nbits = 0
+    stream = iter(data)
+    while len(out) < count:
+        while nbits < width:
+            byte = next(stream, None)
+            if byte is None:
+                return bytes(out)
+            buffer |= byte << nbits
+            nbits += 8
+        code = buffer & ((1 << width) - 1)
+        buffer >>= width
+        nbits -= width
+        if code == clear:
+            table = table[:end + 1]
+            width, previous = min_code_size + 1, None
+            continue
+        if code == end:
+            break
+        if code < len(table):
+            entry = table[code]
+            if previous is not None:
+                table.append(previous + entry[:1])
+        elif code == len(table) and previous is not None:
+            entry = previous + previous[:1]
+            table.append(entry)
+        else:
+            raise ValueError("corrupt LZW data")
+        out += entry
+        previous = entry
+        if len(table) == (1 << width) and width < 12:
+            width += 1
+    return bytes(out)
+
+
+def read_gif(data, source="image"):
+    """Decode the first frame of a GIF (87a/89a) -> float64 in [0, 1], numpy and Python only.
+
+    (H, W) when the palette is grey (as in the Yale faces), else (H, W, 3). Blender cannot read
+    GIF; this lets the add-on use such galleries. InputError for a malformed file.
+    """
+    try:
+        if not is_gif(data):
+            raise ValueError("not a GIF file")
+        flags = data[10]
+        pos = 13
+        palette = None
+        if flags & 0x80:
+            size = 3 << ((flags & 7) + 1)
+            palette = np.frombuffer(data[pos:pos + size], dtype=np.uint8).reshape(-1, 3)
+            pos += size
+        while True:
+            block = data[pos]
+            if block == 0x21:                      # extension: label, then sub-blocks
+                pos += 2
+                while data[pos]:
+                    pos += data[pos] + 1
+                pos += 1
+            elif block == 0x2C:                    # image descriptor
+                w = int.from_bytes(data[pos + 5:pos + 7], "little")
+                h = int.from_bytes(data[pos + 7:pos + 9], "little")
+                packed = data[pos + 9]
+                pos += 10
+                if packed & 0x80:
+                    size = 3 << ((packed & 7) + 1)
+                    palette = np.frombuffer(data[pos:pos + size], dtype=np.uint8).reshape(-1, 3)
+                    pos += size
+                min_code_size = data[pos]
+                pos += 1
+                chunks = []
+                while data[pos]:
+                    chunks.append(data[pos + 1:pos + 1 + data[pos]])
+                    pos += data[pos] + 1
+                indices = _lzw_decode(b"".join(chunks), min_code_size, w * h)
+                if len(indices) < w * h:
+                    raise ValueError("truncated image data")
+                index = np.frombuffer(indices[:w * h], dtype=np.uint8).reshape(h, w)
+                if packed & 0x40:                  # interlaced: rows stored in four passes
+                    order = np.concatenate([np.arange(0, h, 8), np.arange(4, h, 8),
+                                            np.arange(2, h, 4), np.arange(1, h, 2)])
+                    deinterlaced = np.empty_like(index)
+                    deinterlaced[order] = index
+                    index = deinterlaced
+                break
+            else:
+                raise ValueError("no image in the file")
+    except (IndexError, ValueError) as error:
+        raise InputError(f"cannot read as a GIF ({error})", source=source) from None
+    if palette is None:
+        palette = np.repeat(np.arange(256, dtype=np.uint8)[:, None], 3, axis=1)
+    if index.max() >= len(palette):
+        palette = np.vstack([palette, np.zeros((256 - len(palette), 3), np.uint8)])
+    rgb = palette[index].astype(np.float64) / 255.0
+    if np.array_equal(rgb[..., 0], rgb[..., 1]) and np.array_equal(rgb[..., 0], rgb[..., 2]):
+        return rgb[..., 0].copy()
+    return rgb
 
 
 def read_image(path):

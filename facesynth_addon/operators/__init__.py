@@ -13,6 +13,7 @@ _MODULES = [
     "placement",
     "fit",
     "bake",
+    "eigenfaces",
 ]
 
 CLASSES = [cls for name in _MODULES for cls in importlib.import_module(f".{name}", __name__).CLASSES]

@@ -4,6 +4,7 @@ import importlib
 _MODULES = [
     "main",
     "workflow",
+    "eigenfaces",
 ]
 
 CLASSES = [cls for name in _MODULES for cls in importlib.import_module(f".{name}", __name__).CLASSES]

@@ -108,3 +108,20 @@ def test_yale_gifs_without_extension_form_an_expression_gallery(shared_data, tmp
     assert read.labels == ["happy", "happy", "sad", "sad"]
     assert read.images[0].shape == (243, 320)
     assert 0.0 <= read.images[0].min() < read.images[0].max() <= 1.0
+
+
+@pytest.mark.parametrize("colour", [False, True])
+@pytest.mark.parametrize("interlace", [False, True])
+def test_read_gif_matches_pillow(tmp_path, colour, interlace):
+    rng = np.random.default_rng(3)
+    array = (rng.random((23, 31, 3) if colour else (23, 31)) * 255).astype(np.uint8)
+    path = tmp_path / "t.gif"
+    Image.fromarray(array).save(path, interlace=interlace)
+    np.testing.assert_array_equal(gallery.read_gif(path.read_bytes()), gallery.read_image(path))
+    with pytest.raises(InputError, match="cannot read as a GIF"):
+        gallery.read_gif(path.read_bytes()[:40], source="cut.gif")
+
+
+def test_read_gif_reads_a_yale_face_like_pillow(shared_data):
+    path = shared_data("yale_dev") / "subject03.sad"
+    np.testing.assert_array_equal(gallery.read_gif(path.read_bytes()), gallery.read_image(path))

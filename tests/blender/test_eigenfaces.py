@@ -1,0 +1,164 @@
+"""Eigenfaces in a real headless Blender: train from a folder, recognise a file and an image plane,
+errors reported, the model path kept through save and reload. No Pillow here: PGM and GIF files
+are read by the core's numpy readers, PNG through bpy."""
+import importlib
+import shutil
+
+import bpy
+import numpy as np
+import pytest
+
+from blender_session import EXTENSION_MODULE
+
+PEOPLE = ("s1", "s2", "s3")
+
+
+def _core(name):
+    return importlib.import_module(f"{EXTENSION_MODULE}.core.{name}")
+
+
+def _save_png(grey, path):
+    """Write an (H, W) array in [0, 1] as a PNG through Blender."""
+    h, w = grey.shape
+    image = bpy.data.images.new(path.stem, width=w, height=h, alpha=False)
+    rgba = np.ones((h, w, 4), dtype=np.float32)
+    rgba[..., :3] = grey[::-1, :, None]
+    image.pixels.foreach_set(rgba.reshape(-1))
+    image.filepath_raw = str(path)
+    image.file_format = "PNG"
+    image.save()
+    bpy.data.images.remove(image)
+
+
+@pytest.fixture(scope="module")
+def galleries(shared_data, tmp_path_factory):
+    """The same ORL images (1-4 of three people) as a PGM gallery and as a PNG gallery."""
+    orl = shared_data("orl_dev")
+    root = tmp_path_factory.mktemp("eigenfaces")
+    gallery = _core("gallery")
+    for person in PEOPLE:
+        (root / "pgm" / person).mkdir(parents=True)
+        (root / "png" / person).mkdir(parents=True)
+        for i in range(1, 5):
+            source = orl / person / f"{i}.pgm"
+            shutil.copy(source, root / "pgm" / person / f"{i}.pgm")
+            _save_png(gallery.read_pnm(source.read_bytes()), root / "png" / person / f"{i}")  # no extension
+    return root
+
+
+def _train(scene, folder, model):
+    settings = scene.facesynth_eigenfaces
+    settings.gallery_dir = str(folder)
+    settings.model_path = str(model)
+    return bpy.ops.facesynth.eigenfaces_train("EXEC_DEFAULT")
+
+
+def test_train_from_a_folder_writes_a_model_the_core_reads(empty_scene, galleries, tmp_path):
+    model_path = tmp_path / "model.npz"
+    assert _train(empty_scene, galleries / "pgm", model_path) == {"FINISHED"}
+    model = _core("eigenfaces").load(model_path)
+    assert list(model.labels) == list(PEOPLE)
+    assert model.n_train == 12 and model.n_components == 11
+    assert np.isfinite(model.face_space_threshold)
+
+
+def test_png_through_bpy_and_pgm_through_numpy_give_the_same_model(empty_scene, galleries, tmp_path):
+    assert _train(empty_scene, galleries / "pgm", tmp_path / "a.npz") == {"FINISHED"}
+    assert _train(empty_scene, galleries / "png", tmp_path / "b.npz") == {"FINISHED"}
+    ef = _core("eigenfaces")
+    a, b = ef.load(tmp_path / "a.npz"), ef.load(tmp_path / "b.npz")
+    np.testing.assert_allclose(a.mean, b.mean, atol=1e-4)
+    np.testing.assert_allclose(a.eigenvalues, b.eigenvalues, rtol=1e-3)
+
+
+def test_recognise_a_chosen_file_reports_label_distance_and_top_three(empty_scene, galleries, tmp_path, shared_data):
+    assert _train(empty_scene, galleries / "pgm", tmp_path / "m.npz") == {"FINISHED"}
+    settings = empty_scene.facesynth_eigenfaces
+    settings.source = "FILE"
+    right = 0
+    for person in PEOPLE:
+        settings.image_path = str(shared_data("orl_dev") / person / "5.pgm")    # not in the gallery
+        assert bpy.ops.facesynth.eigenfaces_recognize("EXEC_DEFAULT") == {"FINISHED"}
+        assert settings.has_result and settings.result_image == "5.pgm"
+        assert len(settings.result_top) == 3
+        assert settings.result_top[0].name == settings.result_label
+        assert settings.result_top[0].distance == pytest.approx(settings.result_distance, rel=1e-6)
+        assert settings.result_top[0].distance <= settings.result_top[1].distance <= settings.result_top[2].distance
+        assert settings.result_face_space > 0
+        right += settings.result_label == person
+    assert right >= 2
+
+
+def test_recognise_the_selected_image_plane(empty_scene, galleries, tmp_path, shared_data):
+    assert _train(empty_scene, galleries / "png", tmp_path / "m.npz") == {"FINISHED"}
+    gallery = _core("gallery")
+    probe = tmp_path / "probe.png"
+    _save_png(gallery.read_pnm((shared_data("orl_dev") / "s2" / "6.pgm").read_bytes()), probe)
+    image = bpy.data.images.load(str(probe))
+    material = bpy.data.materials.new("probe")
+    material.use_nodes = True
+    material.node_tree.nodes.new("ShaderNodeTexImage").image = image
+    mesh = bpy.data.meshes.new("plane")
+    mesh.from_pydata([(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)], [], [(0, 1, 2, 3)])
+    mesh.materials.append(material)
+    obj = bpy.data.objects.new("plane", mesh)
+    empty_scene.collection.objects.link(obj)
+    bpy.context.view_layer.objects.active = obj
+    settings = empty_scene.facesynth_eigenfaces
+    settings.source = "SELECTED"
+    assert bpy.ops.facesynth.eigenfaces_recognize("EXEC_DEFAULT") == {"FINISHED"}
+    assert settings.result_image == image.name
+    assert {item.name for item in settings.result_top} <= set(PEOPLE)
+    assert settings.result_label == "s2"
+
+
+def test_errors_are_reported_not_raised_as_tracebacks(empty_scene, tmp_path):
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(RuntimeError, match="empty gallery"):
+        _train(empty_scene, tmp_path / "empty", tmp_path / "m.npz")
+    (tmp_path / "g" / "alice").mkdir(parents=True)
+    (tmp_path / "g" / "alice" / "1.png").write_text("not an image")
+    with pytest.raises(RuntimeError, match="1.png"):
+        _train(empty_scene, tmp_path / "g", tmp_path / "m.npz")
+    assert not (tmp_path / "m.npz").exists()
+    not_ours = tmp_path / "other.npz"
+    np.savez(not_ours, weights=np.ones(2))
+    settings = empty_scene.facesynth_eigenfaces
+    settings.model_path = str(not_ours)
+    settings.source = "FILE"
+    settings.image_path = str(not_ours)
+    with pytest.raises(RuntimeError, match="not a FaceSynth eigenfaces model"):
+        bpy.ops.facesynth.eigenfaces_recognize("EXEC_DEFAULT")
+    settings.source = "SELECTED"
+    settings.model_path = ""
+    with pytest.raises(RuntimeError, match="No model"):
+        bpy.ops.facesynth.eigenfaces_recognize("EXEC_DEFAULT")
+
+
+def test_model_path_survives_save_and_reload_and_show_makes_images(empty_scene, galleries, tmp_path):
+    model = tmp_path / "kept.npz"
+    assert _train(empty_scene, galleries / "pgm", model) == {"FINISHED"}
+    blend = tmp_path / "scene.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+    bpy.ops.wm.read_homefile(use_empty=True)
+    assert bpy.context.scene.facesynth_eigenfaces.model_path == ""
+    bpy.ops.wm.open_mainfile(filepath=str(blend))
+    settings = bpy.context.scene.facesynth_eigenfaces
+    assert bpy.path.abspath(settings.model_path) == str(model)
+    assert bpy.ops.facesynth.eigenfaces_show("EXEC_DEFAULT", count=5) == {"FINISHED"}
+    grid = bpy.data.images["FaceSynth Eigenfaces"]
+    assert tuple(grid.size) == (4 * 92 + 3 * 2, 2 * 112 + 2)
+    assert "FaceSynth Eigenvalue Spectrum" in bpy.data.images
+
+
+def test_gif_gallery_without_extensions_trains_in_blender(empty_scene, shared_data, tmp_path):
+    """Yale's GIFs (which Blender cannot load) as an expression gallery: labels are expressions."""
+    yale = shared_data("yale_dev")
+    for condition in ("happy", "sleepy"):
+        (tmp_path / "g" / condition).mkdir(parents=True)
+        for subject in ("subject02", "subject03"):
+            shutil.copy(yale / f"{subject}.{condition}", tmp_path / "g" / condition / subject)
+    assert _train(empty_scene, tmp_path / "g", tmp_path / "m.npz") == {"FINISHED"}
+    model = _core("eigenfaces").load(tmp_path / "m.npz")
+    assert list(model.labels) == ["happy", "sleepy"]
+    assert model.preprocessing.size == (128, 97)
