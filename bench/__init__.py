@@ -9,6 +9,7 @@ import importlib
 
 # Module names under bench/, in the order docs/benchmarks.md lists them.
 BENCHMARKS = [
+    "eigenfaces",
 ]
 
 
