@@ -1,0 +1,195 @@
+"""Reprojection error and its joint minimisation (Levenberg-Marquardt bundle adjustment) in numpy.
+
+The optional last stage of the fit (issue 3: "then optionally all unknowns are refined together,
+for example Gauss-Newton on the reprojection error"), and the pose refinement of the
+initialisation (points held fixed).
+
+Observation j of feature i in photo k is an image point (x_j, y_j) relative to the principal
+point (pixels, y down). With camera coordinates X = R^k p_i + t^k the residual is
+
+    e_j = f^k (X_x / X_z, X_y / X_z) - (x_j, y_j).
+
+Rotations are updated by a left increment R <- Rodrigues(omega) R, so dX/d omega = -[R p]_x
+(the cross-product matrix of R p, ``core.camera.skew``); dX/dt = I, dX/dp = R and
+d e / d f = (X_x / X_z, X_y / X_z).
+"""
+import numpy as np
+
+from .camera import rodrigues, skew  # noqa: F401  (skew documents the derivative)
+
+
+def camera_points(R, t, P, cam, pt):
+    """Camera coordinates (n, 3) of each observation's point."""
+    return np.einsum("nij,nj->ni", R[cam], P[pt]) + t[cam]
+
+
+def residuals(R, t, f, P, cam, pt, xy):
+    """Reprojection residuals (n, 2) in pixels, and the camera depths (n,)."""
+    X = camera_points(R, t, P, cam, pt)
+    z = X[:, 2]
+    safe = np.where(np.abs(z) > 1e-12, z, 1e-12)
+    return f[cam, None] * X[:, :2] / safe[:, None] - xy, z
+
+
+def rms(res):
+    """Root mean square of the reprojection error over all observations (pixels)."""
+    return float(np.sqrt(np.mean(np.sum(np.asarray(res) ** 2, axis=-1)))) if len(res) else 0.0
+
+
+def _jacobian(R, t, f, P, cam, pt, cam_col, focal_col, pt_col, n_par):
+    n = len(cam)
+    X = camera_points(R, t, P, cam, pt)
+    x, y, z = X[:, 0], X[:, 1], X[:, 2]
+    fz = f[cam] / z
+    # d(u, v) / dX : (n, 2, 3)
+    dX = np.zeros((n, 2, 3))
+    dX[:, 0, 0] = fz
+    dX[:, 0, 2] = -fz * x / z
+    dX[:, 1, 1] = fz
+    dX[:, 1, 2] = -fz * y / z
+    J = np.zeros((2 * n, n_par))
+    rows = np.arange(2 * n).reshape(n, 2)
+    has_cam = cam_col[cam] >= 0
+    if has_cam.any():
+        sel = np.nonzero(has_cam)[0]
+        q = X[sel] - t[cam[sel]]  # R p
+        Sq = np.zeros((len(sel), 3, 3))
+        Sq[:, 0, 1], Sq[:, 0, 2] = -q[:, 2], q[:, 1]
+        Sq[:, 1, 0], Sq[:, 1, 2] = q[:, 2], -q[:, 0]
+        Sq[:, 2, 0], Sq[:, 2, 1] = -q[:, 1], q[:, 0]
+        d_omega = -np.einsum("nij,njk->nik", dX[sel], Sq)
+        c0 = cam_col[cam[sel]]
+        cols = c0[:, None] + np.arange(6)[None, :]
+        block = np.concatenate([d_omega, dX[sel]], axis=2)  # (m, 2, 6)
+        J[rows[sel][:, :, None], cols[:, None, :]] = block
+        fsel = sel[focal_col[cam[sel]] >= 0]
+        if len(fsel):
+            fc = focal_col[cam[fsel]]
+            J[rows[fsel, 0], fc] = x[fsel] / z[fsel]
+            J[rows[fsel, 1], fc] = y[fsel] / z[fsel]
+    has_pt = pt_col[pt] >= 0
+    if has_pt.any():
+        sel = np.nonzero(has_pt)[0]
+        block = np.einsum("nij,njk->nik", dX[sel], R[cam[sel]])
+        cols = pt_col[pt[sel]][:, None] + np.arange(3)[None, :]
+        J[rows[sel][:, :, None], cols[:, None, :]] = block
+    return J
+
+
+def adjust(R, t, f, P, cam, pt, xy, *, cam_free=None, focal_free=None, point_free=None,
+           max_iterations=100, ftol=1e-10, progress_step=None):
+    """Levenberg-Marquardt on the reprojection error over the free unknowns.
+
+    Minimises 1/2 sum_j |e_j|^2 with steps (J^T J + lambda diag(J^T J)) delta = -J^T e
+    (Marquardt's scaling, so pixels, radians and centimetres need no hand-made scales). A step
+    is accepted only if it lowers the error and keeps every observed point in front of its
+    camera (X_z > 0); lambda follows Nielsen's rule (on success times max(1/3, 1 - (2 rho - 1)^3)
+    with rho the actual over the predicted decrease; on failure times 2, 4, 8, ...). Stops
+    when an accepted step lowers the error by less than ``ftol`` relatively, or when lambda
+    exceeds 1e16 (no descent direction left: a minimum).
+
+    Parameters
+    ----------
+    R : (K, 3, 3), t : (K, 3), f : (K,), P : (N, 3)
+        Cameras and points (copied, not modified).
+    cam, pt : (n,) int
+        Camera and point index of each observation.
+    xy : (n, 2)
+        Observed image points relative to each photo's principal point.
+    cam_free, focal_free : (K,) bool
+        Which cameras' pose, and which focal lengths, are unknowns (default all poses, no focal).
+    point_free : (N,) bool
+        Which points are unknowns (default all).
+
+    Returns
+    -------
+    R, t, f, P : refined copies
+    info : dict with ``iterations``, ``converged`` (a stopping rule met before
+        ``max_iterations``), ``rms_px`` before and after.
+
+    The gauge (7 degrees of freedom) is left free; Marquardt's damping keeps the steps
+    bounded along it and the caller fixes it afterwards (``core.similarity``).
+    """
+    R, t, f, P = (np.array(a, dtype=np.float64) for a in (R, t, f, P))
+    K, N = len(R), len(P)
+    cam_free = np.ones(K, bool) if cam_free is None else np.asarray(cam_free, bool)
+    focal_free = np.zeros(K, bool) if focal_free is None else np.asarray(focal_free, bool) & cam_free
+    point_free = np.ones(N, bool) if point_free is None else np.asarray(point_free, bool)
+    cam_col = np.full(K, -1)
+    focal_col = np.full(K, -1)
+    col = 0
+    for k in range(K):
+        if cam_free[k]:
+            cam_col[k] = col
+            col += 6
+            if focal_free[k]:
+                focal_col[k] = col
+                col += 1
+    pt_col = np.full(N, -1)
+    for i in range(N):
+        if point_free[i]:
+            pt_col[i] = col
+            col += 3
+    n_par = col
+    res, z = residuals(R, t, f, P, cam, pt, xy)
+    start_rms = rms(res)
+    cost = 0.5 * float(np.sum(res ** 2))
+    info = {"iterations": 0, "converged": n_par == 0, "rms_px_start": start_rms, "rms_px": start_rms}
+    if n_par == 0 or len(cam) == 0:
+        info["converged"] = True
+        return R, t, f, P, info
+    lam, nu = 1e-3, 2.0
+    for iteration in range(1, max_iterations + 1):
+        info["iterations"] = iteration
+        J = _jacobian(R, t, f, P, cam, pt, cam_col, focal_col, pt_col, n_par)
+        g = J.T @ res.reshape(-1)
+        H = J.T @ J
+        diag = np.diag(H).copy()
+        diag = np.where(diag > 0, diag, 1.0) + 1e-12 * max(1.0, float(diag.max()))
+        accepted = False
+        while lam < 1e16:
+            try:
+                delta = -np.linalg.solve(H + lam * np.diag(diag), g)
+            except np.linalg.LinAlgError:
+                lam *= nu
+                nu *= 2.0
+                continue
+            R2, t2, f2, P2 = _apply(R, t, f, P, delta, cam_col, focal_col, pt_col)
+            res2, z2 = residuals(R2, t2, f2, P2, cam, pt, xy)
+            cost2 = 0.5 * float(np.sum(res2 ** 2))
+            predicted = -float(g @ delta + 0.5 * delta @ (H @ delta))
+            if np.all(z2 > 0) and np.isfinite(cost2) and cost2 <= cost and np.all(f2 > 0):
+                accepted = True
+                break
+            lam *= nu
+            nu *= 2.0
+        if not accepted:
+            info["converged"] = True
+            break
+        decrease = cost - cost2
+        R, t, f, P, res, cost = R2, t2, f2, P2, res2, cost2
+        # Nielsen's damping update: shrink lambda by up to 3 when the model predicted well
+        rho = decrease / predicted if predicted > 0 else 0.0
+        lam = max(lam * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3), 1e-15)
+        nu = 2.0
+        if progress_step is not None:
+            progress_step(iteration)
+        if decrease <= ftol * max(cost, 1e-300):
+            info["converged"] = True
+            break
+    info["rms_px"] = rms(res)
+    return R, t, f, P, info
+
+
+def _apply(R, t, f, P, delta, cam_col, focal_col, pt_col):
+    R2, t2, f2, P2 = R.copy(), t.copy(), f.copy(), P.copy()
+    for k in np.nonzero(cam_col >= 0)[0]:
+        c = cam_col[k]
+        R2[k] = rodrigues(delta[c:c + 3]) @ R[k]
+        t2[k] = t[k] + delta[c + 3:c + 6]
+        if focal_col[k] >= 0:
+            f2[k] = f[k] + delta[focal_col[k]]
+    sel = np.nonzero(pt_col >= 0)[0]
+    if len(sel):
+        P2[sel] = P[sel] + delta[pt_col[sel][:, None] + np.arange(3)]
+    return R2, t2, f2, P2

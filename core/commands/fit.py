@@ -1,0 +1,90 @@
+"""``python -m core fit``: cameras, 3D feature points and the deformed mesh from clicked photos.
+
+Pighin et al. 1998, section 3 (``core.fitting``): a pose per photo from the generic mesh, the
+five-step alternation on the initial features, all features with the cameras fixed, an
+optional joint refinement, then the RBF deformation of the whole mesh (``core.rbf``). Writes
+``DIR/cameras.json``, ``DIR/fitted.obj`` (the input's vertex order, faces and UVs) and
+``DIR/report.json`` (FORMATS.md); exit 3 (outputs still written) when the fit did not converge.
+"""
+import os
+import pathlib
+import sys
+import warnings
+
+NAME = "fit"
+HELP = "fit cameras and 3D features to points clicked on photos, deform the mesh (cameras.json, fitted.obj, report.json)"
+
+
+def add_arguments(parser):
+    parser.add_argument("--points", required=True, help="points.json: features clicked on 2 or more photos")
+    parser.add_argument("--mesh", required=True, help="the generic head (OBJ)")
+    parser.add_argument("--landmarks", required=True, help="landmarks.json: feature name -> vertex index")
+    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--no-refine", action="store_true",
+                        help="skip the joint Levenberg-Marquardt refinement (the paper's two stages only)")
+    parser.add_argument("--max-passes", type=int, default=100,
+                        help="most passes of the five-step alternation per stage (default 100)")
+    parser.add_argument("--kernel", default=None, help="RBF kernel of the deformation (default core.rbf's)")
+    parser.add_argument("--scale", type=float, default=None, help="RBF kernel scale in mesh units")
+    # --bake --size N: the texture step (core.texture) is the `bake` command for now.
+
+
+class _Progress:
+    """Progress on stderr, at most one line per tenth."""
+
+    def __init__(self):
+        self.shown = -1
+
+    def __call__(self, fraction, text):
+        tenth = int(fraction * 10)
+        if tenth > self.shown:
+            self.shown = tenth
+            print(f"fit: {fraction * 100:3.0f}% {text}", file=sys.stderr)
+        return True
+
+
+def run(args):
+    from ..errors import InputError
+    from ..fitting import fit_and_deform
+    from ..formats import CamerasFile, FormatWarning, cameras_to_json, read_landmarks, read_points
+    from ..obj import obj_text, read_obj
+    from ..outputs import StagedOutputs
+
+    if args.max_passes < 1:
+        raise InputError(f"--max-passes must be at least 1, got {args.max_passes}")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        points = read_points(args.points)
+        mesh = read_obj(args.mesh)
+        landmarks = read_landmarks(args.landmarks, n_vertices=mesh.n_vertices)
+        if len(mesh.face_offsets) < 2:
+            raise InputError("the mesh has no faces", source=args.mesh)
+        result, deformed = fit_and_deform(points, mesh, landmarks, kernel=args.kernel, scale=args.scale,
+                                          refine=not args.no_refine, max_passes=args.max_passes,
+                                          progress=_Progress(), source=args.points)
+    notes = [f"warning: {w.message}" for w in caught if issubclass(w.category, (FormatWarning, UserWarning))]
+
+    out_dir = pathlib.Path(args.out)
+    cameras = []
+    for cam, photo in zip(result.cameras, points.photos):
+        image = pathlib.Path(points.base_dir) / photo.image
+        cam.image = os.path.relpath(image, out_dir.resolve()) if image.is_absolute() else \
+            os.path.relpath(image.resolve(), out_dir.resolve())
+        cameras.append(cam)
+    rms = [entry["rms_px"] for entry in result.report["photos"]]
+    cameras_json = cameras_to_json(CamerasFile(cameras, rms, result.points3d, out_dir))
+    header = (f"fitted by FaceSynth (python -m core fit) from {args.mesh} and {args.points}\n"
+              f"{len(result.points3d)} features, {len(points.photos)} photos")
+    try:
+        with StagedOutputs() as out:
+            out.write_json(out_dir / "cameras.json", cameras_json)
+            out.write_text(out_dir / "fitted.obj", obj_text(mesh, deformed, header=header))
+            out.write_json(out_dir / "report.json", result.report)
+    except OSError as error:
+        raise InputError(f"cannot write the outputs ({error.strerror or error})", source=str(out_dir)) from None
+    for note in notes:
+        print(note, file=sys.stderr)
+    stages = result.report["stages"]
+    print(f"fit: {len(points.photos)} photos, {len(result.points3d)} features, rms {stages[-1]['rms_px']} px, "
+          f"{'converged' if result.converged else 'NOT converged'} -> {out_dir}", file=sys.stderr)
+    return 0 if result.converged else 3

@@ -1,0 +1,674 @@
+"""Recover a camera per photo and a 3D position per feature, then deform the generic mesh.
+
+Pighin, Hecker, Lischinski, Szeliski, Salesin, "Synthesizing Realistic Facial Expressions from
+Photographs", SIGGRAPH 1998, section 3; the equations are the seed's slides "Model Fitting" to
+"Rotation Around an Arbitrary Axis" (``../shared/seed``), with the corrections of issue 3.
+
+Camera model
+------------
+Photo k has a rotation R^k (rows r_x, r_y, r_z), a translation (t_x, t_y, t_z) and a focal length
+f^k. Image coordinates are taken relative to the principal point, x = u - c_x, y = v - c_y
+(pixels, y down, FORMATS.md). With eta^k = 1 / t_z^k and s^k = f^k eta^k,
+
+    x = s (r_x . p + t_x) / (1 + eta r_z . p),   y = s (r_y . p + t_y) / (1 + eta r_z . p),
+
+which is u = f X_c / Z_c + c_x of ``core.camera.Camera`` rewritten. Multiplying out with the weight
+w = 1 / (1 + eta r_z . p) taken from the previous pass gives equations linear in each unknown
+on its own (seed, "Model Fitting"):
+
+    w (x + x eta (r_z . p) - s (r_x . p + t_x)) = 0,   w (y + y eta (r_z . p) - s (r_y . p + t_y)) = 0.
+
+The five-step alternation (``five_step``)
+----------------------------------------
+One pass solves, in turn, each unknown by weighted linear least squares with the others held
+fixed (sum_j a_j a_j^T x = sum_j b_j a_j):
+
+1. s^k (unknown focal only): a = w (r_x . p + t_x), b = w (x + x eta r_z . p) (and y).
+2. p_i: a = w (x eta r_z - s r_x), b = w (s t_x - x) (and y): a 3 x 3 system per feature.
+3. R^k: R <- R~(m) R with q = R p and R~ ~ I + X(m) (the seed's r~ rows; m = theta n):
+   the linearised residual w (x + x eta (q_z + (m x q)_z) - s (q_x + (m x q)_x + t_x)) is
+   solved for m (3 x 3 per photo), and R is updated by the exact Rodrigues rotation of m,
+   damped to at most ``MAX_ROTATION_STEP`` radians while far from convergence.
+4. t_x^k, t_y^k: a = w s, b = w (x + x eta r_z . p - s r_x . p) (and y).
+5. eta^k: a = w x (r_z . p), b = w (s (r_x . p + t_x) - x) (and y). With a known focal length
+   s = f eta ties steps 1 and 5 into one: a = w (x r_z . p - f (r_x . p + t_x)), b = -w x.
+
+Guards: every point must stay in front of every camera that sees it (1 + eta r_z . p > 0, i.e.
+Z_c > 0, and eta > 0): a point step that would break this is not taken, an eta step is
+shortened, and the weight is clamped. eta changes by at most a factor ``MAX_ETA_FACTOR`` per
+pass (a near-orthographic view determines it weakly), and an unknown focal length is kept
+within the range the initialisation searches (15-250 mm equivalent), which the joint
+refinement then no longer imposes. Gauge: after each pass the similarity (Umeyama) that maps the fitted initial features
+onto the generic mesh's positions of them is applied to all points and, inversely, to the
+cameras (``core.similarity``), so the points stay in the mesh's coordinates and scale.
+
+Stopping rule: the pass's reprojection rms (pixels) is recorded; the alternation stops when
+it changed by less than ``tolerance`` (relative) over the last ``PATIENCE`` passes and the
+largest rotation increment is below ``tolerance`` radians, or after ``max_passes`` (then it did
+not converge).
+
+Stages (paper section 3.1)
+--------------------------
+1. "initial": the initial features (about 13) estimate the cameras and their 3D positions,
+   starting from the generic mesh's positions and, per photo, a pose found from the generic
+   mesh alone (``core.pose_init``).
+2. "all": every feature seen in two or more photos is placed with the cameras fixed (steps 2
+   only, reweighted until it settles).
+3. "refine" (optional, default on): all cameras (and unknown focal lengths) and points
+   together by Levenberg-Marquardt on the reprojection error (``core.bundle``), then the gauge
+   is fixed again.
+A feature seen in one photo only is placed on its ray at the depth where the ray first meets
+the generic mesh deformed (``core.rbf``) onto the multi-view features, and flagged single_view.
+"""
+from dataclasses import dataclass, field
+import time
+import warnings
+
+import numpy as np
+
+from .bundle import adjust
+from .camera import Camera, rodrigues
+from .errors import InputError, report_progress
+from .pose_init import focal_guesses, initial_pose
+from .similarity import apply_similarity, transform_camera, umeyama
+
+#: Fewest features a photo needs in the first stage (a pose with an unknown focal length has
+#: 7 unknowns; 6 points give 12 equations and a margin against a near-degenerate set).
+MIN_FEATURES_PER_PHOTO = 6
+#: Fewest initial features that must each be seen in two or more photos.
+MIN_SHARED_FEATURES = 6
+#: Largest rotation increment of one pass (radians): the damping of step 3.
+MAX_ROTATION_STEP = 0.1
+#: Largest change of eta (= 1 / t_z) in one pass, as a factor: eta is weakly determined in
+#: near-orthographic views and would otherwise run off to 0 (a camera at infinity).
+MAX_ETA_FACTOR = 1.5
+#: Most Levenberg-Marquardt iterations of the joint refinement.
+MAX_REFINE_ITERATIONS = 500
+#: Passes over which the rms must have settled for the alternation to stop.
+PATIENCE = 3
+#: Smallest allowed 1 + eta r_z . p (= Z_c / t_z): a point must stay in front of the camera.
+MIN_DEPTH_RATIO = 0.05
+#: Relative size of the smallest singular value of a point set below which it counts as
+#: coplanar (3D) or collinear (image points).
+DEGENERACY = 1e-3
+
+
+@dataclass
+class FitResult:
+    """What ``fit`` recovered.
+
+    Attributes
+    ----------
+    cameras : list of Camera
+        One per photo, in the input's order.
+    points3d : dict
+        Feature name -> (3,) fitted position (mesh coordinates), every feature in some photo.
+    converged : bool
+    iterations : int
+        Passes of the alternation plus refinement iterations.
+    report : dict
+        The report.json content (FORMATS.md).
+    single_view : set of str
+        Features seen in one photo only (placed on the ray at the deformed mesh's depth).
+    """
+
+    cameras: list
+    points3d: dict
+    converged: bool
+    iterations: int
+    report: dict
+    single_view: set = field(default_factory=set)
+
+
+# --------------------------------------------------------------------------- the alternation
+
+@dataclass
+class _Observations:
+    cam: np.ndarray   # (n,) photo index
+    pt: np.ndarray    # (n,) feature index
+    xy: np.ndarray    # (n, 2) relative to the principal point
+
+    def subset(self, mask):
+        return _Observations(self.cam[mask], self.pt[mask], self.xy[mask])
+
+
+def _sums(index, values, n):
+    """Sum ``values`` (m, ...) into n bins by ``index``."""
+    out = np.zeros((n,) + values.shape[1:])
+    np.add.at(out, index, values)
+    return out
+
+
+
+def _rodrigues_batch(m):
+    """Rodrigues rotations (K, 3, 3) of rotation vectors m (K, 3) (seed, "Rodriguez's Formula")."""
+    theta = np.linalg.norm(m, axis=1)
+    n = m / np.where(theta > 1e-300, theta, 1.0)[:, None]
+    X = np.zeros((len(m), 3, 3))
+    X[:, 0, 1], X[:, 0, 2] = -n[:, 2], n[:, 1]
+    X[:, 1, 0], X[:, 1, 2] = n[:, 2], -n[:, 0]
+    X[:, 2, 0], X[:, 2, 1] = -n[:, 1], n[:, 0]
+    sin, cos = np.sin(theta)[:, None, None], np.cos(theta)[:, None, None]
+    return np.eye(3) + sin * X + (1.0 - cos) * (X @ X)
+
+
+def five_step(R, tx, ty, eta, s, P, obs, *, known_focal=None, focal_range=None, update_points=None,
+              update_cameras=True, gauge=None, max_passes=100, tolerance=1e-6, progress=None,
+              progress_range=(0.0, 1.0)):
+    """Pighin et al.'s five-step weighted linear least-squares alternation (module docstring).
+
+    Parameters
+    ----------
+    R : (K, 3, 3); tx, ty, eta, s : (K,); P : (N, 3)
+        Starting cameras in the s/eta form and points (copied).
+    obs : _Observations
+        Image points relative to the principal point.
+    known_focal : (K,) float array, NaN where unknown
+    focal_range : (K, 2) float array or None
+        Bounds on an unknown focal length f = s / eta (the eta step is clipped to them).
+    update_points : (N,) bool, which points are unknowns (default: those seen twice or more)
+    update_cameras : bool, False holds the cameras fixed (the "all" stage)
+    gauge : (indices (G,), targets (G, 3)) or None
+        After each pass, map P[indices] onto targets by a similarity (applied to all points and
+        inversely to the cameras).
+    max_passes, tolerance :
+        The stopping rule (module docstring).
+
+    Returns
+    -------
+    (R, tx, ty, eta, s, P), info dict with ``passes``, ``converged``, ``rms_px`` (per pass list).
+    """
+    R, tx, ty, eta, s, P = (np.array(a, dtype=np.float64) for a in (R, tx, ty, eta, s, P))
+    K, N = len(R), len(P)
+    cam, pt = obs.cam, obs.pt
+    n_obs = len(cam)
+    x, y = obs.xy[:, 0], obs.xy[:, 1]
+    known = np.full(K, np.nan) if known_focal is None else np.asarray(known_focal, dtype=np.float64)
+    is_known = np.isfinite(known)
+    known0 = np.where(is_known, known, 0.0)
+    n_seen = np.bincount(pt, minlength=N)
+    if update_points is None:
+        update_points = n_seen >= 2
+    update_points = np.asarray(update_points, bool) & (n_seen >= 2)
+    sel_pts = np.nonzero(update_points)[0]
+    # one-hot matrices: sums over a photo's / a feature's observations as one product
+    by_cam = np.zeros((K, n_obs))
+    by_cam[cam, np.arange(n_obs)] = 1.0
+    by_pt = np.zeros((len(sel_pts), n_obs))
+    pos = np.full(N, -1)
+    pos[sel_pts] = np.arange(len(sel_pts))
+    mine = pos[pt] >= 0
+    by_pt[pos[pt[mine]], np.nonzero(mine)[0]] = 1.0
+    history = []
+    converged = False
+    settled = 0
+    lo, hi = progress_range
+    passes = 0
+
+    def rotate():
+        return np.einsum("nij,nj->ni", R[cam], P[pt])
+
+    q = rotate()
+    for passes in range(1, max_passes + 1):
+        den = 1.0 + eta[cam] * q[:, 2]
+        w = 1.0 / np.maximum(den, MIN_DEPTH_RATIO)    # weights from the previous pass
+        ec, sc, txc, tyc = eta[cam], s[cam], tx[cam], ty[cam]
+        if update_cameras:
+            # 1. s^k (unknown focal; a known one is tied to eta in step 5)
+            ax, ay = w * (q[:, 0] + txc), w * (q[:, 1] + tyc)
+            bx, by = w * x * (1.0 + ec * q[:, 2]), w * y * (1.0 + ec * q[:, 2])
+            num = by_cam @ (ax * bx + ay * by)
+            dnm = by_cam @ (ax * ax + ay * ay)
+            s_new = np.where(dnm > 0, num / np.where(dnm > 0, dnm, 1.0), s)
+            s = np.where(is_known, known0 * eta, np.where(s_new > 0, s_new, s))
+            sc = s[cam]
+        # 2. p_i
+        if len(sel_pts):
+            Rc = R[cam]
+            Ax = w[:, None] * ((x * ec)[:, None] * Rc[:, 2] - sc[:, None] * Rc[:, 0])
+            Ay = w[:, None] * ((y * ec)[:, None] * Rc[:, 2] - sc[:, None] * Rc[:, 1])
+            bx = w * (sc * txc - x)
+            by = w * (sc * tyc - y)
+            outer = (Ax[:, :, None] * Ax[:, None, :] + Ay[:, :, None] * Ay[:, None, :]).reshape(n_obs, 9)
+            Nm = (by_pt @ outer).reshape(-1, 3, 3)
+            g = by_pt @ (Ax * bx[:, None] + Ay * by[:, None])
+            ok = np.abs(np.linalg.det(Nm)) > 1e-300
+            P_new = P.copy()
+            if ok.any():
+                P_new[sel_pts[ok]] = np.linalg.solve(Nm[ok], g[ok][..., None])[..., 0]
+            # guard: a point may not move behind a camera that sees it
+            qz_new = np.einsum("nj,nj->n", R[cam, 2], P_new[pt])
+            bad = 1.0 + ec * qz_new < MIN_DEPTH_RATIO
+            if bad.any():
+                back = np.unique(pt[bad])
+                P_new[back] = P[back]
+            P = P_new
+            q = rotate()
+        max_m = 0.0
+        if update_cameras:
+            # 3. R^k <- Rodrigues(m) R^k, from the linearised (I + X(m)) q
+            qx, qy, qz = q[:, 0], q[:, 1], q[:, 2]
+            zero = np.zeros_like(qx)
+            cx = np.column_stack([zero, qz, -qy])    # (m x q)_x = cx . m
+            cy = np.column_stack([-qz, zero, qx])    # (m x q)_y = cy . m
+            cz = np.column_stack([qy, -qx, zero])    # (m x q)_z = cz . m
+            Ax = w[:, None] * ((x * ec)[:, None] * cz - sc[:, None] * cx)
+            Ay = w[:, None] * ((y * ec)[:, None] * cz - sc[:, None] * cy)
+            ex = w * (x + x * ec * qz - sc * (qx + txc))
+            ey = w * (y + y * ec * qz - sc * (qy + tyc))
+            outer = (Ax[:, :, None] * Ax[:, None, :] + Ay[:, :, None] * Ay[:, None, :]).reshape(n_obs, 9)
+            Nm = (by_cam @ outer).reshape(K, 3, 3)
+            g = -(by_cam @ (Ax * ex[:, None] + Ay * ey[:, None]))
+            Nm = Nm + 1e-12 * np.trace(Nm, axis1=1, axis2=2)[:, None, None] * np.eye(3)
+            m = np.linalg.solve(Nm, g[..., None])[..., 0]
+            norm = np.linalg.norm(m, axis=1)
+            max_m = float(norm.max()) if K else 0.0
+            damp = np.where(norm > MAX_ROTATION_STEP, MAX_ROTATION_STEP / np.maximum(norm, 1e-300), 1.0)
+            R = _rodrigues_batch(m * damp[:, None]) @ R
+            q = rotate()
+            # 4. t_x, t_y
+            a = w * sc
+            aa = by_cam @ (a * a)
+            good = aa > 0
+            tx_num = by_cam @ (a * w * (x * (1.0 + ec * q[:, 2]) - sc * q[:, 0]))
+            ty_num = by_cam @ (a * w * (y * (1.0 + ec * q[:, 2]) - sc * q[:, 1]))
+            tx = np.where(good, tx_num / np.where(good, aa, 1.0), tx)
+            ty = np.where(good, ty_num / np.where(good, aa, 1.0), ty)
+            txc, tyc = tx[cam], ty[cam]
+            # 5. eta (and s = f eta for a known focal)
+            qx, qy, qz = q[:, 0], q[:, 1], q[:, 2]
+            fk = known0[cam]
+            unknown_c = ~is_known[cam]
+            ax = np.where(unknown_c, w * x * qz, w * (x * qz - fk * (qx + txc)))
+            ay = np.where(unknown_c, w * y * qz, w * (y * qz - fk * (qy + tyc)))
+            bx = np.where(unknown_c, w * (sc * (qx + txc) - x), -w * x)
+            by = np.where(unknown_c, w * (sc * (qy + tyc) - y), -w * y)
+            num = by_cam @ (ax * bx + ay * by)
+            dnm = by_cam @ (ax * ax + ay * ay)
+            eta_new = np.where(dnm > 1e-300, num / np.where(dnm > 1e-300, dnm, 1.0), eta)
+            if focal_range is not None:  # f = s / eta within its plausible range
+                lo_f, hi_f = focal_range[:, 0], focal_range[:, 1]
+                eta_new = np.where(is_known, eta_new, np.clip(eta_new, s / hi_f, s / lo_f))
+            eta = _guard_eta(eta, eta_new, cam, qz, K)
+            s = np.where(is_known, known0 * eta, s)
+            if gauge is not None:
+                idx, targets = gauge
+                c, Q, d = umeyama(P[idx], targets)
+                P = apply_similarity(P, c, Q, d)
+                f_k = s / eta
+                t = np.column_stack([tx, ty, 1.0 / eta])
+                R = R @ Q.T
+                t = c * t - np.einsum("kij,j->ki", R, d)
+                tx, ty, eta = t[:, 0], t[:, 1], 1.0 / t[:, 2]
+                s = f_k * eta
+            q = rotate()
+        err = _rms_q(q, tx, ty, eta, s, obs)
+        history.append(err)
+        if len(history) > 1 and abs(history[-2] - err) <= tolerance * max(history[-2], 1e-12):
+            settled += 1
+        else:
+            settled = 0
+        report_progress(progress, lo + (hi - lo) * passes / max_passes, f"fit: pass {passes}, {err:.3f} px")
+        if settled >= PATIENCE and max_m <= tolerance:
+            converged = True
+            break
+    return (R, tx, ty, eta, s, P), {"passes": passes, "converged": converged, "rms_px": history}
+
+
+def _rms_q(q, tx, ty, eta, s, obs):
+    """Reprojection rms (pixels) from rotated points q = R p."""
+    cam = obs.cam
+    den = 1.0 + eta[cam] * q[:, 2]
+    den = np.where(np.abs(den) > 1e-300, den, 1e-300)
+    u = s[cam] * (q[:, 0] + tx[cam]) / den - obs.xy[:, 0]
+    v = s[cam] * (q[:, 1] + ty[cam]) / den - obs.xy[:, 1]
+    return float(np.sqrt(np.mean(u * u + v * v))) if len(u) else 0.0
+
+
+def _guard_eta(eta, eta_new, cam, qz, K):
+    """Limit eta steps so that eta > 0 and 1 + eta r_z . p >= MIN_DEPTH_RATIO for every point."""
+    with np.errstate(divide="ignore"):
+        limit = np.where(qz < 0, (1.0 - MIN_DEPTH_RATIO) / np.where(qz < 0, -qz, 1.0), np.inf)
+    eta_max = np.full(K, np.inf)
+    np.minimum.at(eta_max, cam, limit)
+    # damped like the rotation: at most a factor MAX_ETA_FACTOR per pass
+    out = np.clip(eta_new, eta / MAX_ETA_FACTOR, eta * MAX_ETA_FACTOR)
+    return np.minimum(out, np.maximum(eta_max, eta * 0.5))
+
+
+def _to_rtf(R, tx, ty, eta, s):
+    t = np.column_stack([tx, ty, 1.0 / eta])
+    return R, t, s / eta
+
+
+def _from_rtf(R, t, f):
+    eta = 1.0 / t[:, 2]
+    return R, t[:, 0].copy(), t[:, 1].copy(), eta, f * eta
+
+
+def _residuals(R, t, f, P, obs):
+    X = np.einsum("nij,nj->ni", R[obs.cam], P[obs.pt]) + t[obs.cam]
+    return f[obs.cam, None] * X[:, :2] / X[:, 2:3] - obs.xy
+
+
+def _rms(R, tx, ty, eta, s, P, obs):
+    Rr, t, f = _to_rtf(R, tx, ty, eta, s)
+    res = _residuals(Rr, t, f, P, obs)
+    return float(np.sqrt(np.mean(np.sum(res ** 2, axis=1)))) if len(res) else 0.0
+
+
+# --------------------------------------------------------------------------- the fit
+
+def _default_initial(names):
+    """The default feature set's initial subset, where its names match (FORMATS.md)."""
+    try:
+        from .generic_head import default_features
+        chosen = [f["name"] for f in default_features() if f.get("initial") and f["name"] in names]
+    except Exception:  # the default feature set is optional for the fit
+        chosen = []
+    return chosen if len(chosen) >= MIN_SHARED_FEATURES else list(names)
+
+
+def _check_spread(points, what, dims, source):
+    centred = points - points.mean(axis=0)
+    sv = np.linalg.svd(centred, compute_uv=False)
+    if len(points) < dims + 1 or sv[0] <= 0 or sv[dims - 1] <= DEGENERACY * sv[0]:
+        shape = "coplanar" if dims == 3 else "collinear"
+        raise InputError(f"{what} are {shape} or coincident: degenerate geometry, cannot fit", source=source)
+
+
+def fit(points, generic, *, mesh_vertices=None, mesh_triangles=None, initial=None, refine=True,
+        progress=None, max_passes=100, tolerance=1e-6, source="points.json"):
+    """Cameras and 3D feature positions from features clicked on two or more photos.
+
+    Parameters
+    ----------
+    points : core.formats.PointsFile
+        The photos (sizes, optional known focal length and principal point) and their points.
+    generic : dict
+        Feature name -> (3,) position on the generic mesh: the starting shape and the gauge.
+        Features in the photos but not here are ignored (with a warning, listed in the report).
+    mesh_vertices, mesh_triangles : (V, 3), (M, 3), optional
+        The generic mesh, for the depth of features seen in one photo only (ray / deformed-mesh
+        intersection); without it they are put at the ray's closest point to the deformed
+        generic position.
+    initial : list of str, optional
+        The first stage's features; default ``points.initial``, else the default feature set's
+        initial subset where its names match, else all features.
+    refine : bool
+        Run the joint Levenberg-Marquardt refinement after the two stages.
+    progress : callable(fraction, text) -> bool or None, optional
+        Returning False cancels (``core.errors.Cancelled``).
+
+    Returns
+    -------
+    FitResult
+
+    Raises
+    ------
+    InputError
+        Fewer than 2 photos, too few shared features, degenerate geometry.
+    """
+    started = time.perf_counter()
+    photos = list(points.photos)
+    K = len(photos)
+    if K < 2:
+        raise InputError(f"a fit needs at least 2 photos, got {K}", source=source)
+    generic = {name: np.asarray(p, dtype=np.float64).reshape(3) for name, p in generic.items()}
+    clicked = sorted({name for photo in photos for name in photo.points})
+    ignored = [name for name in clicked if name not in generic]
+    if ignored:
+        warnings.warn(f"{source}: features without a position on the mesh are ignored: {', '.join(ignored)}",
+                      stacklevel=2)
+    names = [name for name in clicked if name in generic]
+    index = {name: i for i, name in enumerate(names)}
+    N = len(names)
+    cam_l, pt_l, xy_l = [], [], []
+    for k, photo in enumerate(photos):
+        pp = np.asarray(photo.principal_point, dtype=np.float64)
+        for name, uv in photo.points.items():
+            if name in index:
+                cam_l.append(k)
+                pt_l.append(index[name])
+                xy_l.append(np.asarray(uv, dtype=np.float64) - pp)
+    obs = _Observations(np.array(cam_l, dtype=np.int64), np.array(pt_l, dtype=np.int64),
+                        np.array(xy_l, dtype=np.float64).reshape(-1, 2))
+    if not np.all(np.isfinite(obs.xy)):
+        raise InputError("a feature point is NaN or infinite", source=source)
+    G = np.array([generic[n] for n in names]).reshape(-1, 3)
+    if not np.all(np.isfinite(G)):
+        raise InputError("a generic feature position is NaN or infinite", source=source)
+    n_seen = np.bincount(obs.pt, minlength=N)
+
+    # --- the initial features
+    if initial is None:
+        initial = points.initial
+    if initial is None:
+        initial = _default_initial(names)
+    init_names = sorted(n for n in set(initial) if n in index)
+    init_idx = np.array([index[n] for n in init_names], dtype=np.int64)
+    shared = [n for n in init_names if n_seen[index[n]] >= 2]
+    if len(shared) < MIN_SHARED_FEATURES:
+        raise InputError(f"too few shared features: the first stage needs at least {MIN_SHARED_FEATURES} "
+                         f"initial features each seen in 2 or more photos, found {len(shared)}"
+                         f" ({', '.join(shared) or 'none'})", source=source)
+    in_init = np.zeros(N, bool)
+    in_init[init_idx] = True
+    shared_idx = np.array([index[n] for n in shared], dtype=np.int64)
+    _check_spread(G[shared_idx], "the generic mesh's positions of the shared initial features", 3, source)
+    known_focal = np.array([p.focal_px if p.focal_px else np.nan for p in photos], dtype=np.float64)
+    # a photo that shows too few initial features adds its own best-shared ones (seen in the
+    # most photos, then by name: never by photo order)
+    added = []
+    for k, photo in enumerate(photos):
+        mine = obs.cam == k
+        candidates = sorted((int(-n_seen[i]), names[i]) for i in obs.pt[mine] if n_seen[i] >= 2)
+        have = int((mine & in_init[obs.pt]).sum())
+        for _, name in candidates:
+            if have >= MIN_FEATURES_PER_PHOTO:
+                break
+            if not in_init[index[name]]:
+                in_init[index[name]] = True
+                added.append(name)
+                have += 1
+        if have < MIN_FEATURES_PER_PHOTO:
+            raise InputError(f"too few shared features: photos[{k}] ({photo.image}) shows {have} features that "
+                             f"another photo also shows; at least {MIN_FEATURES_PER_PHOTO} are needed", source=source)
+    if added:
+        init_names = sorted(init_names + added)
+        init_idx = np.array([index[n] for n in init_names], dtype=np.int64)
+        shared_idx = np.array([index[n] for n in init_names if n_seen[index[n]] >= 2], dtype=np.int64)
+    for k, photo in enumerate(photos):
+        own = (obs.cam == k) & in_init[obs.pt]
+        _check_spread(obs.xy[own], f"photos[{k}] ({photo.image}): the initial feature points", 2, source)
+    report_progress(progress, 0.0, "fit: initial poses")
+
+    # --- per-photo initial poses from the generic mesh alone
+    R0 = np.zeros((K, 3, 3))
+    t0 = np.zeros((K, 3))
+    f0 = np.zeros(K)
+    for k, photo in enumerate(photos):
+        own = (obs.cam == k) & in_init[obs.pt]
+        R0[k], t0[k], f0[k], _ = initial_pose(G[obs.pt[own]], obs.xy[own], photo.width, photo.height,
+                                              focal_px=photo.focal_px or None)
+        report_progress(progress, 0.1 * (k + 1) / K, "fit: initial poses")
+
+    # --- stage 1: initial features, cameras and points
+    obs1 = obs.subset(in_init[obs.pt] & (n_seen[obs.pt] >= 2))  # a feature seen once cannot move
+    state = _from_rtf(R0, t0, f0)
+    upd1 = in_init & (n_seen >= 2)
+    focal_range = np.array([focal_guesses(p.width, p.height)[[0, -1]] for p in photos])
+    (R, tx, ty, eta, s, P), info1 = five_step(
+        *state, G.copy(), obs1, known_focal=known_focal, focal_range=focal_range, update_points=upd1,
+        update_cameras=True,
+        gauge=(shared_idx, G[shared_idx]), max_passes=max_passes, tolerance=tolerance, progress=progress,
+        progress_range=(0.1, 0.6))
+    stages = [{"name": "initial", "features": len(init_names), "rms_px": info1["rms_px"][-1],
+               "iterations": info1["passes"], "converged": info1["converged"]}]
+    if added:
+        stages[0]["added_features"] = added
+
+    # --- stage 2: all features with the cameras fixed
+    multi = n_seen >= 2
+    (R, tx, ty, eta, s, P), info2 = five_step(
+        R, tx, ty, eta, s, P, obs, known_focal=known_focal, update_points=multi & ~in_init,
+        update_cameras=False, max_passes=max_passes, tolerance=tolerance, progress=progress,
+        progress_range=(0.6, 0.7))
+    Rr, t, f = _to_rtf(R, tx, ty, eta, s)
+    obs_multi = obs.subset(multi[obs.pt])
+    stages.append({"name": "all", "features": int(multi.sum()), "rms_px": _rms_of(Rr, t, f, P, obs_multi),
+                   "iterations": info2["passes"], "converged": info2["converged"]})
+    converged = info1["converged"] and info2["converged"]
+    iterations = info1["passes"] + info2["passes"]
+
+    # --- stage 3: joint refinement
+    if refine:
+        Rr, t, f, P, info3 = adjust(Rr, t, f, P, obs_multi.cam, obs_multi.pt, obs_multi.xy,
+                                    focal_free=~np.isfinite(known_focal), point_free=multi,
+                                    max_iterations=MAX_REFINE_ITERATIONS)
+        c, Q, d = umeyama(P[shared_idx], G[shared_idx])
+        P = apply_similarity(P, c, Q, d)
+        for k in range(K):
+            Rr[k], t[k] = transform_camera(Rr[k], t[k], c, Q, d)
+        stages.append({"name": "refine", "features": int(multi.sum()), "rms_px": _rms_of(Rr, t, f, P, obs_multi),
+                       "iterations": info3["iterations"], "converged": info3["converged"]})
+        converged = info3["converged"] and np.isfinite(info3["rms_px"])
+        iterations += info3["iterations"]
+    report_progress(progress, 0.95, "fit: single-view features")
+
+    # --- features seen in one photo only
+    single = [names[i] for i in np.nonzero(n_seen == 1)[0]]
+    if single:
+        P = _place_single_view(P, Rr, t, f, obs, n_seen, G, names, mesh_vertices, mesh_triangles, generic)
+
+    cameras = []
+    for k, photo in enumerate(photos):
+        cameras.append(Camera(Rr[k], t[k], f[k], photo.principal_point, photo.width, photo.height,
+                              image=photo.image))
+    points3d = {names[i]: P[i].copy() for i in range(N) if n_seen[i] >= 1}
+    report = build_report(photos, cameras, points3d, names, obs, set(single), stages, converged, iterations,
+                          time.perf_counter() - started)
+    if ignored:
+        report["ignored_features"] = ignored
+    report_progress(progress, 1.0, "fit: done")
+    return FitResult(cameras, points3d, bool(converged), int(iterations), report, set(single))
+
+
+def _rms_of(R, t, f, P, obs):
+    res = _residuals(R, t, f, P, obs)
+    return float(np.sqrt(np.mean(np.sum(res ** 2, axis=1)))) if len(res) else 0.0
+
+
+def _deformed(vertices, centres, targets):
+    from .rbf import deform
+
+    return deform(vertices, centres, targets)  # core.rbf's default kernel and scale
+
+
+def _place_single_view(P, R, t, f, obs, n_seen, G, names, mesh_vertices, mesh_triangles, generic):
+    """Put each feature seen once on its ray at the deformed generic mesh's depth."""
+    from .raycast import first_hits
+
+    P = P.copy()
+    multi = np.nonzero(n_seen >= 2)[0]
+    single = np.nonzero(n_seen == 1)[0]
+    predicted = G[single].copy()
+    deformed_mesh = None
+    try:
+        predicted = _deformed(G[single], G[multi], P[multi])
+        if mesh_vertices is not None:
+            deformed_mesh = _deformed(np.asarray(mesh_vertices, dtype=np.float64), G[multi], P[multi])
+    except ImportError:  # core.rbf not available: a similarity-free generic guess
+        pass
+    except InputError:
+        pass
+    for i in single:
+        j = int(np.nonzero(obs.pt == i)[0][0])
+        k = int(obs.cam[j])
+        centre = -R[k].T @ t[k]
+        d = np.array([obs.xy[j, 0] / f[k], obs.xy[j, 1] / f[k], 1.0]) @ R[k]
+        d /= np.linalg.norm(d)
+        guess = predicted[np.searchsorted(single, i)]
+        depth = float(np.dot(guess - centre, d))
+        if deformed_mesh is not None and mesh_triangles is not None:
+            hit = first_hits(centre[None], d[None], deformed_mesh, mesh_triangles)[0]
+            # accept the first surface hit unless it is far from the predicted feature
+            if np.isfinite(hit) and abs(hit - depth) < 0.25 * max(depth, 1e-12):
+                depth = float(hit)
+        P[i] = centre + max(depth, 1e-9) * d
+    return P
+
+
+def build_report(photos, cameras, points3d, names, obs, single, stages, converged, iterations, seconds):
+    """report.json content (FORMATS.md) for a finished fit."""
+    index = {n: i for i, n in enumerate(names)}
+    P = np.array([points3d.get(n, np.zeros(3)) for n in names]).reshape(-1, 3)
+    R = np.array([c.R for c in cameras])
+    t = np.array([c.t for c in cameras])
+    f = np.array([c.focal_px for c in cameras])
+    err = np.linalg.norm(_residuals(R, t, f, P, obs), axis=1)
+    photo_entries = []
+    for k, photo in enumerate(photos):
+        mine = np.nonzero(obs.cam == k)[0]
+        entry = {"image": photo.image, "rms_px": _r(np.sqrt(np.mean(err[mine] ** 2))) if len(mine) else None,
+                 "worst": None, "focal_px": _r(cameras[k].focal_px), "features": int(len(mine))}
+        if len(mine):
+            j = mine[int(np.argmax(err[mine]))]
+            entry["worst"] = [names[obs.pt[j]], _r(err[j])]
+        photo_entries.append(entry)
+    features = {}
+    for n in names:
+        mine = obs.pt == index[n]
+        if mine.any():
+            features[n] = {"photos": int(mine.sum()), "rms_px": _r(np.sqrt(np.mean(err[mine] ** 2))),
+                           "single_view": n in single}
+    return {
+        "converged": bool(converged), "iterations": int(iterations), "seconds": _r(seconds),
+        "stages": [{k: (_r(v) if isinstance(v, float) else v) for k, v in st.items()} for st in stages],
+        "photos": photo_entries, "features": features,
+    }
+
+
+def _r(value, digits=4):
+    value = float(value)
+    return round(value, digits) if np.isfinite(value) else None
+
+
+def fit_and_deform(points, mesh, landmarks, *, kernel=None, scale=None, **options):
+    """``fit`` with the generic taken from a mesh and its landmarks, then the whole mesh deformed.
+
+    Parameters
+    ----------
+    points : core.formats.PointsFile
+    mesh : core.obj.ObjMesh, or a tuple (vertices (V, 3), triangles (M, 3))
+    landmarks : dict
+        Feature name -> vertex index (landmarks.json).
+    kernel, scale :
+        Passed to ``core.rbf.deform_landmarks`` (defaults: its own).
+    **options :
+        Passed to ``fit``.
+
+    Returns
+    -------
+    (FitResult, deformed vertices (V, 3)): the RBF deformation (seed, "Interpolation") takes
+    the landmark vertex of every fitted feature onto its fitted position; vertex order kept.
+
+    Examples
+    --------
+    >>> result, vertices = fit_and_deform(points, mesh, landmarks)        # doctest: +SKIP
+    """
+    from .rbf import DEFAULT_KERNEL, deform_landmarks
+
+    if isinstance(mesh, tuple):
+        vertices, triangles = mesh
+    else:
+        vertices, triangles = mesh.vertices, mesh.triangles()
+    vertices = np.asarray(vertices, dtype=np.float64)
+    n = len(vertices)
+    for name, i in landmarks.items():
+        if not 0 <= int(i) < n:
+            raise InputError(f"landmark {name!r}: vertex index {i} outside 0..{n - 1}")
+    generic = {name: vertices[int(i)] for name, i in landmarks.items()}
+    result = fit(points, generic, mesh_vertices=vertices, mesh_triangles=triangles, **options)
+    deformed, _ = deform_landmarks(vertices, landmarks, result.points3d, kernel or DEFAULT_KERNEL, scale)
+    return result, deformed

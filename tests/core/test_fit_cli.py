@@ -1,0 +1,93 @@
+"""``python -m core fit``: outputs per FORMATS.md, exit 2 on bad input (one line), exit 3 unconverged."""
+import json
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from core.formats import read_cameras
+from core.obj import read_obj
+
+from synthetic import errors_against_truth, tiny_scene
+
+REPO = pathlib.Path(__file__).resolve().parents[2]
+
+
+def run_fit(paths, out, *extra):
+    return subprocess.run([sys.executable, "-m", "core", "fit", "--points", str(paths["points"]),
+                           "--mesh", str(paths["mesh"]), "--landmarks", str(paths["landmarks"]),
+                           "--out", str(out), *extra], cwd=REPO, capture_output=True, text=True)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return tiny_scene(2, noise_px=0.5)
+
+
+def test_fit_writes_cameras_mesh_and_report(tmp_path, scene):
+    paths = scene.write(tmp_path / "in")
+    out = tmp_path / "out"
+    result = run_fit(paths, out)
+    assert result.returncode == 0, result.stderr
+    cams = read_cameras(out / "cameras.json")
+    assert len(cams.cameras) == len(scene.cameras)
+    rot, foc, err3d, _ = errors_against_truth(scene, cams.cameras, cams.points3d)
+    assert np.median(rot) < 1.0
+    # images are relative to cameras.json
+    assert (out / cams.cameras[0].image).resolve() == (paths["points"].parent / "photo_0.png").resolve()
+    generic, fitted = read_obj(paths["mesh"]), read_obj(out / "fitted.obj")
+    assert fitted.vertices.shape == generic.vertices.shape
+    np.testing.assert_array_equal(fitted.face_vertices, generic.face_vertices)
+    assert len(cams.points3d) >= 20
+    for name, p in cams.points3d.items():  # the landmark vertices sit on the fitted points
+        np.testing.assert_allclose(fitted.vertices[scene.landmarks[name]], p, atol=1e-5)
+    report = json.loads((out / "report.json").read_text())
+    assert report["converged"] is True
+    assert {"iterations", "seconds", "stages", "photos", "features"} <= set(report)
+    assert [p["rms_px"] for p in report["photos"]] == pytest.approx(cams.rms_px, abs=1e-4)
+
+
+def _bad(data_change, tmp_path, scene):
+    paths = scene.write(tmp_path / "in")
+    data = json.loads(paths["points"].read_text())
+    data_change(data)
+    paths["points"].write_text(json.dumps(data))
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "cameras.json").write_text("old")
+    result = run_fit(paths, out)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in result.stderr
+    assert (out / "cameras.json").read_text() == "old"   # nothing written on failure
+    return lines[0]
+
+
+def test_one_photo_is_exit_2(tmp_path, scene):
+    def one(data):
+        data["photos"] = data["photos"][:1]
+        data.pop("initial")
+    line = _bad(one, tmp_path, scene)
+    assert "points.json" in line and "at least 2 photos" in line
+
+
+def test_too_few_shared_features_is_exit_2(tmp_path, scene):
+    def few(data):
+        keep = sorted(data["photos"][0]["points"])[:3]
+        for photo in data["photos"]:
+            photo["points"] = {n: v for n, v in photo["points"].items() if n in keep}
+        data.pop("initial")
+    line = _bad(few, tmp_path, scene)
+    assert "too few shared features" in line and "at least 6" in line
+
+
+def test_unconverged_fit_is_exit_3_with_outputs(tmp_path, scene):
+    paths = scene.write(tmp_path / "in")
+    out = tmp_path / "out"
+    result = run_fit(paths, out, "--no-refine", "--max-passes", "2")
+    assert result.returncode == 3, result.stderr
+    report = json.loads((out / "report.json").read_text())
+    assert report["converged"] is False
+    assert (out / "cameras.json").exists() and (out / "fitted.obj").exists()
