@@ -53,7 +53,7 @@ MAX_COORDINATE = 1e12
 #: within it, R is replaced by the nearest rotation (hand-written files carry 4-6 decimals).
 ROTATION_TOLERANCE = 1e-3
 
-FEATURE_NAME = re.compile(r"^[a-z0-9_]+$")
+FEATURE_NAME = re.compile(r"[a-z0-9_]+")
 SIDES = ("left", "right", "centre")
 
 
@@ -94,14 +94,14 @@ def _show(value, limit=60):
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
-_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
+_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_\-]*")
 
 
 def _join(path, key):
     """JSON path of ``key`` inside ``path``: ``photos[2].points.nose_tip``, ``points["a b"]``."""
     if isinstance(key, int):
         return f"{path}[{key}]"
-    if not _IDENT.match(key):
+    if not _IDENT.fullmatch(key):
         return f"{path}[{_show(key)}]"
     return f"{path}.{key}" if path else key
 
@@ -619,7 +619,7 @@ def parse_features(data, source="features.json"):
         if "name" not in raw:
             ctx.fail(_join(path, "name"), "missing")
         name = raw["name"]
-        if not isinstance(name, str) or not FEATURE_NAME.match(name):
+        if not isinstance(name, str) or not FEATURE_NAME.fullmatch(name):
             ctx.fail(_join(path, "name"), "expected a name of lower-case letters, digits and underscores", name)
         if name in names:
             ctx.fail(_join(path, "name"), f"{_show(name)} is already features[{names[name]}]")

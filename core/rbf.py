@@ -348,7 +348,7 @@ def deform_landmarks(vertices, landmarks, targets, kernel=DEFAULT_KERNEL, scale=
     used = [name for name in landmarks if name in targets]
     if len(used) < 4:
         raise InputError(f"the deformation needs at least 4 features with both a landmark and a target, "
-                         f"found {len(used)}" + (f" ({', '.join(used)})" if used else ""), source)
+                         f"found {len(used)}" + (f" ({', '.join(map(repr, used))})" if used else ""), source)
     index = np.array([landmarks[name] for name in used], dtype=np.int64)
     if index.max() >= len(vertices) or index.min() < 0:
         bad = used[int(np.argmax((index >= len(vertices)) | (index < 0)))]

@@ -50,7 +50,7 @@ def run(args):
     unplaced = [name for name in targets if name not in landmarks]
     if unplaced:
         notes.append(f"warning: {args.targets}: {len(unplaced)} feature(s) without a landmark ignored: "
-                     f"{', '.join(unplaced[:5])}{' ...' if len(unplaced) > 5 else ''}")
+                     f"{', '.join(map(repr, unplaced[:5]))}{' ...' if len(unplaced) > 5 else ''}")
     if args.scale is not None and args.kernel not in SCALED_KERNELS:
         notes.append(f"warning: --scale does not change the scale-free {args.kernel} kernel")
 
