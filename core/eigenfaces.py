@@ -105,11 +105,15 @@ class Preprocessing:
         ``"zscore"`` (each image to mean 0, standard deviation 1) or ``"none"``.
     eye_positions : ((x, y), (x, y))
         Where eye points, when given, are put, as fractions of width and height.
+    alignment : str
+        ``"eyes"`` when the training images were aligned by eye points (new images should then
+        come with theirs), ``"crop"`` when they were cropped and resized.
     """
 
     size: tuple
     intensity: str = "zscore"
     eye_positions: tuple = DEFAULT_EYES
+    alignment: str = "crop"
 
     def __post_init__(self):
         w, h = (int(v) for v in self.size)
@@ -117,6 +121,8 @@ class Preprocessing:
             raise ValueError(f"size must be positive, got {self.size}")
         if self.intensity not in INTENSITY_MODES:
             raise ValueError(f"intensity must be one of {INTENSITY_MODES}, got {self.intensity!r}")
+        if self.alignment not in ("crop", "eyes"):
+            raise ValueError(f"alignment must be 'crop' or 'eyes', got {self.alignment!r}")
         object.__setattr__(self, "size", (w, h))
         object.__setattr__(self, "eye_positions", tuple(tuple(float(c) for c in p) for p in self.eye_positions))
 
@@ -254,6 +260,9 @@ def preprocess(image, spec, eyes=None):
     normalisation, then row-by-row flattening (see the module docstring).
     """
     grey = to_grey(image)
+    if eyes is None and spec.alignment == "eyes":
+        warnings.warn("the model was trained on images aligned by their eye points; an image given without "
+                      "eye points is only cropped and resized, and may be recognised worse", stacklevel=2)
     if grey.size == 0:
         raise ValueError("empty image")
     w, h = spec.size
@@ -395,7 +404,7 @@ def _pairwise(a, b, metric):
 
 
 def train(vectors, labels, preprocessing, *, components=None, variance=None, thresholds=True,
-          percentile=DEFAULT_PERCENTILE, max_folds=200, progress=None):
+          percentile=DEFAULT_PERCENTILE, max_folds=50, progress=None):
     """Train Eigenfaces on (n, D) preprocessed vectors with their labels.
 
     Parameters
@@ -624,6 +633,7 @@ def save_arrays(model):
         "size": np.array(spec.size, dtype=np.int64),
         "intensity": np.array(spec.intensity),
         "eye_positions": np.array(spec.eye_positions, dtype=np.float64),
+        "alignment": np.array(spec.alignment),
         "mean": model.mean,
         "eigenfaces": model.eigenfaces,
         "eigenvalues": model.eigenvalues,
@@ -681,7 +691,8 @@ def load(path_or_file, source=None):
     try:
         size = tuple(int(v) for v in arrays["size"])
         spec = Preprocessing(size=size, intensity=str(arrays["intensity"]),
-                             eye_positions=tuple(map(tuple, arrays["eye_positions"])))
+                             eye_positions=tuple(map(tuple, arrays["eye_positions"])),
+                             alignment=str(arrays.get("alignment", "crop")))
         keys = [str(k) for k in arrays["threshold_keys"]]
         thresholds = dict(zip(keys, (float(v) for v in arrays["distance_thresholds"])))
         heldout = dict(zip(keys, arrays["heldout_distances"]))

@@ -6,7 +6,7 @@ holds that person's images, any file Pillow opens, recognised by its content and
 before ``10``); hidden files (a leading ``.``) are skipped, and so are files at the gallery's top
 level (a README, checksums), except the optional eye-point file.
 
-Optional eye points: ``eyes.json`` in the gallery folder maps an image's path relative to the
+Optional eye points: ``eyes.json`` in the gallery folder (or a file given with ``--eyes``) maps an image's path relative to the
 gallery (with ``/``) to its two eye points in pixel coordinates (FORMATS.md image coordinates:
 origin at the top-left corner, the centre of the top-left pixel at (0.5, 0.5)), in either order::
 
@@ -98,6 +98,8 @@ def parse_eyes(data, source=EYES_FILE):
 def read_eyes(path):
     """Read an eyes.json file (see the module docstring); InputError naming the file if bad."""
     path = pathlib.Path(path)
+    if not path.is_file():
+        raise InputError("no such eye-point file", source=str(path))
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except OSError as error:
@@ -107,13 +109,14 @@ def read_eyes(path):
     return parse_eyes(data, source=path.name)
 
 
-def gallery_eyes(folder, entries):
+def gallery_eyes(folder, entries, eyes_path=None):
     """The eye points of the gallery's entries: a list with a (2, 2) array or None per entry.
 
-    Returns None when the gallery has no eyes.json. Keys naming no image are warned about.
+    ``eyes_path`` defaults to the gallery's own eyes.json. Returns None when there is none (a
+    given ``eyes_path`` must exist). Keys naming no image are warned about.
     """
-    path = pathlib.Path(folder) / EYES_FILE
-    if not path.is_file():
+    path = pathlib.Path(eyes_path) if eyes_path else pathlib.Path(folder) / EYES_FILE
+    if not eyes_path and not path.is_file():
         return None
     eyes = read_eyes(path)
     keys = {entry.key for entry in entries}
@@ -324,10 +327,10 @@ class Gallery:
         return [entry.path for entry in self.entries]
 
 
-def read_gallery(folder, progress=None):
+def read_gallery(folder, progress=None, eyes_path=None):
     """Read a whole gallery with Pillow (see the module docstring). InputError on any bad file."""
     entries = list_gallery(folder)
-    eyes = gallery_eyes(folder, entries)
+    eyes = gallery_eyes(folder, entries, eyes_path)
     images = []
     for i, entry in enumerate(entries):
         images.append(read_image(entry.path))

@@ -14,6 +14,7 @@ Bad input (an empty gallery, a person with no images, an unreadable image, a mod
 is not ours) exits 2 with one line on stderr.
 """
 import argparse
+import dataclasses
 import json
 import sys
 import warnings
@@ -75,6 +76,7 @@ def add_arguments(parser):
                        "its longer side at most 128)")
     train.add_argument("--intensity", choices=("zscore", "none"), default="zscore",
                        help="per-image intensity normalisation (default zscore)")
+    train.add_argument("--eyes", help="eye points of the gallery's images (default: GALLERY/eyes.json if present)")
     train.add_argument("--percentile", type=_percent, default=None,
                        help="percentile of the leave-one-out distances the unknown thresholds are set at "
                             "(default 97.5)")
@@ -109,10 +111,14 @@ def _train(args):
     from ..gallery import read_gallery
     from ..outputs import StagedOutputs
 
-    gallery = read_gallery(args.gallery)
+    gallery = read_gallery(args.gallery, eyes_path=args.eyes)
     first = ef.to_grey(gallery.images[0])
     size = args.size or ef.default_size(first.shape[1], first.shape[0])
     spec = ef.Preprocessing(size=size, intensity=args.intensity)
+    aligned = sum(e is not None for e in gallery.eyes) if gallery.eyes else 0
+    if 0 < aligned < len(gallery.images):
+        warnings.warn(f"eye points are given for {aligned} of {len(gallery.images)} images; "
+                      f"the others are cropped and resized")
     vectors = np.empty((len(gallery.images), spec.n_pixels))
     for i, (image, entry) in enumerate(zip(gallery.images, gallery.entries)):
         try:
@@ -120,12 +126,13 @@ def _train(args):
         except ValueError as error:
             raise InputError(f"cannot preprocess ({error})", source=str(entry.path)) from None
     percentile = ef.DEFAULT_PERCENTILE if args.percentile is None else args.percentile
+    if aligned:
+        spec = dataclasses.replace(spec, alignment="eyes")
     model = ef.train(vectors, gallery.labels, spec, components=args.components, variance=args.variance,
                      percentile=percentile)
     with StagedOutputs() as out:
         with open(out.path_for(args.out), "wb") as handle:
             ef.save(model, handle)
-    aligned = sum(e is not None for e in gallery.eyes) if gallery.eyes else 0
     print(f"trained on {model.n_train} images of {len(model.labels)} people at {size[0]}x{size[1]}"
           f"{f' ({aligned} aligned by eye points)' if aligned else ''}: K = {model.n_components} of "
           f"{model.eigenvalues.size} eigenfaces ({100 * model.variance_fraction():.1f} % of the variance); "

@@ -7,6 +7,7 @@ The settings and the last result live in ``Scene.facesynth_eigenfaces``
 (:class:`FaceSynthEigenfacesSettings`), so the model path survives save and reload. The maths is
 ``core.eigenfaces``; files are read through ``services.eigenfaces`` (no Pillow in Blender).
 """
+import dataclasses
 import os
 import warnings
 
@@ -132,6 +133,8 @@ class FACESYNTH_OT_eigenfaces_train(bpy.types.Operator):
                     except ValueError as error:
                         raise InputError(f"cannot preprocess ({error})", source=str(entry.path)) from None
                     wm.progress_update(i + 1)
+                if eyes is not None and any(e is not None for e in eyes):
+                    spec = dataclasses.replace(spec, alignment="eyes")
                 model = ef.train(np.stack(vectors), [e.label for e in entries], spec,
                                  components=settings.components or None)
                 with StagedOutputs() as out:
@@ -185,7 +188,10 @@ class FACESYNTH_OT_eigenfaces_recognize(bpy.types.Operator):
                     self.report({"ERROR"}, strings.EIGENFACES_NO_SELECTED_IMAGE)
                     return {"CANCELLED"}
                 pixels, name = service.image_array(image), image.name
-            vector = ef.preprocess(pixels, model.preprocessing)
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                vector = ef.preprocess(pixels, model.preprocessing)
+            _warnings_to_report(self, caught)
             result = ef.recognise(model, vector, method=settings.method, metric=settings.metric)[0]
         except (InputError, OSError, ValueError) as error:
             self.report({"ERROR"}, str(error))

@@ -112,3 +112,26 @@ def test_exit_2_for_a_model_file_that_is_not_ours(tmp_path, shared_data):
     text = tmp_path / "notes.npz"
     text.write_text("hello")
     assert_one_line_error(run_core("show", "--model", text, "--out", tmp_path / "o"), "notes.npz")
+
+
+def test_eye_points_beside_the_gallery_align_training_and_are_asked_for_at_recognition(orl_gallery, shared_data, tmp_path):
+    from core import eigenfaces as ef
+
+    gallery = tmp_path / "gallery"
+    shutil.copytree(orl_gallery / "gallery", gallery)
+    # Rough eye positions of ORL's centred faces (the same for every image is enough here).
+    eyes = {f"s{s}/{i}.pgm": [[31.5, 47.5], [61.5, 47.5]] for s in range(1, 6) for i in range(1, 5)}
+    (gallery / "eyes.json").write_text(json.dumps(eyes))
+    model = tmp_path / "aligned.npz"
+    result = run_core("train", "--gallery", gallery, "--out", model)
+    assert result.returncode == 0, result.stderr
+    assert "(20 aligned by eye points)" in result.stderr
+    assert ef.load(model).preprocessing.alignment == "eyes"
+    probe = shared_data("orl_dev") / "s2" / "5.pgm"
+    plain = run_core("recognize", "--model", model, probe)
+    assert plain.returncode == 0 and "eye points" in plain.stderr
+    probe_eyes = tmp_path / "probe_eyes.json"
+    probe_eyes.write_text(json.dumps({str(probe): [[31.5, 47.5], [61.5, 47.5]]}))
+    given = run_core("recognize", "--model", model, "--eyes", probe_eyes, probe)
+    assert given.returncode == 0 and given.stderr == ""
+    assert json.loads(given.stdout)["nearest"] == "s2"
