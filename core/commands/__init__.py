@@ -10,6 +10,7 @@ import importlib
 # Module names under core/commands, in the order ``--help`` lists them.
 COMMANDS = [
     "info",
+    "features",
     "fit",
     "deform",
     "eigenfaces",
