@@ -205,3 +205,18 @@ EIGENFACES_UI_IMAGE = "Image: {image}"
 EIGENFACES_UI_DISTANCE = "Distance: {distance:.4g}"
 EIGENFACES_UI_FACE_SPACE = "From face space: {distance:.4g}"
 EIGENFACES_UI_TOP = "Closest three:"
+
+# Generic head (operators/generic_head.py)
+ADD_HEAD_LABEL = "Add Generic Head"
+ADD_HEAD_TIP = ("Add FaceSynth's default head (neck, ears, eye and mouth openings, one UV map) "
+                "with the default features already bound to its vertices")
+ADD_HEAD_NAME = "FaceSynth Head"
+ADD_HEAD_UNIT = "Unit"
+ADD_HEAD_UNIT_TIP = "Size of the head's mesh data: life size in metres, or in centimetres as the core stores it"
+ADD_HEAD_METRES = "Metres"
+ADD_HEAD_METRES_TIP = "Life size in a scene measured in metres (Blender's default): about 0.32 tall"
+ADD_HEAD_CENTIMETRES = "Centimetres"
+ADD_HEAD_CENTIMETRES_TIP = "The core's centimetres: about 32 units tall"
+ADD_HEAD_REPLACE = "Replace Feature List"
+ADD_HEAD_REPLACE_TIP = "Replace the scene's feature list with the default feature set (otherwise add to it)"
+ADD_HEAD_DONE = "Added the generic head: {vertices} vertices, {features} features bound ({unit})"

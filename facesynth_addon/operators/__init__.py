@@ -10,6 +10,7 @@ _MODULES = [
     "system_info",
     "photos",
     "points",
+    "generic_head",
     "placement",
     "fit",
     "bake",
