@@ -167,7 +167,10 @@ def read_pnm(data, source="image"):
             raise InputError("truncated PGM/PPM file", source=source)
         values = np.frombuffer(body, dtype=dtype).astype(np.float64)
     else:
-        values = np.array(data[pos:].split()[:count], dtype=np.float64)
+        try:
+            values = np.array([int(token) for token in data[pos:].split()[:count]], dtype=np.float64)
+        except ValueError:
+            raise InputError("malformed PGM/PPM pixel values", source=source) from None
         if values.size < count:
             raise InputError("truncated PGM/PPM file", source=source)
     shape = (height, width) if channels == 1 else (height, width, 3)

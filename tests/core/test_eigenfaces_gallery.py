@@ -125,3 +125,35 @@ def test_read_gif_matches_pillow(tmp_path, colour, interlace):
 def test_read_gif_reads_a_yale_face_like_pillow(shared_data):
     path = shared_data("yale_dev") / "subject03.sad"
     np.testing.assert_array_equal(gallery.read_gif(path.read_bytes()), gallery.read_image(path))
+
+
+def test_damaged_pgm_and_gif_files_raise_only_input_errors(tmp_path):
+    """The numpy readers (what Blender uses) meet corrupt files with InputError, never a crash."""
+    rng = np.random.default_rng(11)
+    grey = (rng.random((9, 7)) * 255).astype(np.uint8)
+    _save(tmp_path / "f.gif", grey, "GIF")
+    _save(tmp_path / "f.pgm", grey, "PPM")
+    sources = [(tmp_path / "f.gif").read_bytes(), (tmp_path / "f.pgm").read_bytes(), b"P2\n2 2\n4\n0 1\n2 4\n"]
+    for data in sources:
+        for _ in range(300):
+            damaged = bytearray(data)
+            for _ in range(int(rng.integers(1, 4))):
+                where = int(rng.integers(len(damaged) + 1))
+                choice = rng.integers(3)
+                if choice == 0 and where < len(damaged):
+                    damaged[where] = int(rng.integers(256))
+                elif choice == 1:
+                    del damaged[where:]
+                else:
+                    damaged.insert(where, int(rng.integers(256)))
+            damaged = bytes(damaged)
+            try:
+                if gallery.is_gif(damaged[:6]):
+                    out = gallery.read_gif(damaged)
+                elif gallery.is_pnm(damaged[:3]):
+                    out = gallery.read_pnm(damaged)
+                else:
+                    continue
+            except InputError:
+                continue
+            assert out.ndim in (2, 3) and np.all(np.isfinite(out))
