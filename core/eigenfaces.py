@@ -49,8 +49,8 @@ Recognition (:func:`recognise`)
 Unknown images (thresholds)
     An image is *unknown* when its distance from face space, or its distance to the nearest
     class, exceeds a threshold derived from the training gallery by leave-one-out: each
-    training image is left out in turn (in galleries of more than ``max_folds`` images, each of
-    ``max_folds`` interleaved folds instead), the eigenfaces are recomputed from the others
+    training image is left out in turn (in galleries of more than ``max_folds`` = 50 images, each
+    of 50 interleaved folds instead, which keeps the cost near 50 small eigendecompositions), the eigenfaces are recomputed from the others
     (with the same K), and the held-out image's distance from that face space and its distance
     to the nearest class of the others (its own class mean computed without it) are measured,
     exactly as recognition would measure a new image. The thresholds are the ``percentile``
