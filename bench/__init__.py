@@ -10,6 +10,7 @@ import importlib
 # Module names under bench/, in the order docs/benchmarks.md lists them.
 BENCHMARKS = [
     "eigenfaces",
+    "rbf",
 ]
 
 

@@ -142,8 +142,8 @@ def default_scale(centres, kernel=DEFAULT_KERNEL):
     bumps around each feature.
 
     Pighin et al. used exp(-r / 64) on a model of unstated size, so the scale is tied to the
-    features' own extent instead. For the ICT head's 99 features (about 16 x 23 x 12 cm) it
-    is about 15 cm. ``bench/rbf.py`` measures how well it predicts a real head's other
+    features' own extent instead. For 99 features on the ICT head (68 landmarks and 31 more
+    face-area vertices, spanning about 17 x 29 x 16 cm) it is about 19 cm. ``bench/rbf.py`` measures how well it predicts a real head's other
     vertices against other choices.
 
     >>> default_scale(np.array([[0.0, 0, 0], [3, 4, 0], [0, 0, 12]]))
