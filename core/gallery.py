@@ -284,6 +284,60 @@ def read_gif(data, source="image"):
     return rgb
 
 
+def exif_orientation(data):
+    """The EXIF Orientation (tag 0x0112, 1-8) of JPEG bytes; 1 when there is none.
+
+    Standard library only, so that the add-on can show files the way the command line (Pillow's
+    ``ImageOps.exif_transpose``) does; Blender itself ignores the tag.
+    """
+    import struct
+
+    if data[:2] != b"\xff\xd8":
+        return 1
+    i = 2
+    while i + 4 <= len(data) and data[i] == 0xFF:
+        marker = data[i + 1]
+        length = struct.unpack(">H", data[i + 2:i + 4])[0]
+        if marker == 0xE1 and data[i + 4:i + 10] == b"Exif\x00\x00":
+            tiff = data[i + 10:i + 2 + length]
+            if tiff[:2] not in (b"II", b"MM") or len(tiff) < 8:
+                return 1
+            end = "<" if tiff[:2] == b"II" else ">"
+            ifd = struct.unpack(end + "I", tiff[4:8])[0]
+            if ifd + 2 > len(tiff):
+                return 1
+            count = struct.unpack(end + "H", tiff[ifd:ifd + 2])[0]
+            for k in range(count):
+                entry = tiff[ifd + 2 + 12 * k: ifd + 14 + 12 * k]
+                if len(entry) < 12:
+                    break
+                tag, kind = struct.unpack(end + "HH", entry[:4])
+                if tag == 0x0112 and kind == 3:
+                    value = struct.unpack(end + "H", entry[8:10])[0]
+                    return value if 1 <= value <= 8 else 1
+            return 1
+        if marker in (0xDA, 0xD9):
+            return 1
+        i += 2 + length
+    return 1
+
+
+def apply_orientation(array, orientation):
+    """Turn an (H, W[, C]) array stored with EXIF ``orientation`` into the image as displayed."""
+    a = np.asarray(array)
+    ops = {
+        1: lambda x: x,
+        2: lambda x: x[:, ::-1],                      # mirrored left-right
+        3: lambda x: x[::-1, ::-1],                   # rotated 180
+        4: lambda x: x[::-1],                         # mirrored top-bottom
+        5: lambda x: x.swapaxes(0, 1),                # transposed
+        6: lambda x: np.rot90(x, k=-1),               # stored rotated: turn 90 degrees clockwise
+        7: lambda x: x[::-1, ::-1].swapaxes(0, 1),    # transversed
+        8: lambda x: np.rot90(x, k=1),                # turn 90 degrees anticlockwise
+    }
+    return np.ascontiguousarray(ops.get(int(orientation), ops[1])(a))
+
+
 def read_image(path):
     """Read an image file with Pillow (by content, EXIF orientation applied) -> float64 in [0, 1].
 

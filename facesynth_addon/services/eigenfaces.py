@@ -2,7 +2,8 @@
 
 Blender has no Pillow, so files are read by content: PGM/PPM and GIF with the core's numpy
 readers (Blender reads neither), everything else through ``bpy.data.images.load`` and
-``foreach_get`` (the temporary image is removed again). Pixel values are taken as Blender
+``foreach_get`` (the temporary image is removed again), turned as its EXIF orientation says
+(Blender ignores it; Pillow on the command line applies it). Pixel values are taken as Blender
 holds them, which for 8-bit files are the file's own (sRGB-encoded) levels, as Pillow gives
 them on the command line.
 """
@@ -41,7 +42,7 @@ def read_image_file(path):
         image = bpy.data.images.load(path, check_existing=False)
         if image.size[0] == 0 or image.size[1] == 0:
             raise InputError("cannot read as an image (not a format Blender knows)", source=path)
-        return image_array(image)
+        return gallery.apply_orientation(image_array(image), gallery.exif_orientation(data))
     except RuntimeError as error:
         raise InputError(f"cannot read as an image ({error})", source=path) from None
     finally:

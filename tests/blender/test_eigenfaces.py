@@ -162,3 +162,31 @@ def test_gif_gallery_without_extensions_trains_in_blender(empty_scene, shared_da
     model = _core("eigenfaces").load(tmp_path / "m.npz")
     assert list(model.labels) == ["happy", "sleepy"]
     assert model.preprocessing.size == (128, 97)
+
+
+def test_a_jpeg_file_is_turned_as_its_exif_orientation_says(empty_scene, tmp_path):
+    """Blender ignores EXIF orientation; the add-on applies it, as Pillow does on the command line."""
+    import struct
+
+    service = importlib.import_module(f"{EXTENSION_MODULE}.facesynth_addon.services.eigenfaces")
+    h, w = 12, 20
+    grey = np.tile(np.linspace(0.1, 0.9, w), (h, 1))
+    grey[:3] = 0.0                                   # a dark band along the top
+    image = bpy.data.images.new("exif", width=w, height=h, alpha=False)
+    rgba = np.ones((h, w, 4), dtype=np.float32)
+    rgba[..., :3] = grey[::-1, :, None]
+    image.pixels.foreach_set(rgba.reshape(-1))
+    image.filepath_raw = str(tmp_path / "plain.jpg")
+    image.file_format = "JPEG"
+    image.save()
+    bpy.data.images.remove(image)
+    jpeg = (tmp_path / "plain.jpg").read_bytes()
+    tiff = b"II*\x00" + struct.pack("<I", 8) + struct.pack("<H", 1) + struct.pack("<HHIHH", 0x0112, 3, 1, 6, 0) \
+        + struct.pack("<I", 0)
+    app1 = b"Exif\x00\x00" + tiff
+    (tmp_path / "turned.jpg").write_bytes(jpeg[:2] + b"\xff\xe1" + struct.pack(">H", len(app1) + 2) + app1 + jpeg[2:])
+    plain = service.read_image_file(tmp_path / "plain.jpg")
+    turned = service.read_image_file(tmp_path / "turned.jpg")
+    assert plain.shape[:2] == (h, w) and turned.shape[:2] == (w, h)
+    np.testing.assert_allclose(turned, np.rot90(plain, k=-1), atol=1e-6)
+    assert turned[:, -3:].mean() < 0.05 < turned[:, :-3].mean()   # the top band is now on the right

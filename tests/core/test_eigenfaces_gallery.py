@@ -157,3 +157,30 @@ def test_damaged_pgm_and_gif_files_raise_only_input_errors(tmp_path):
             except InputError:
                 continue
             assert out.ndim in (2, 3) and np.all(np.isfinite(out))
+
+
+@pytest.mark.parametrize("orientation", range(1, 9))
+def test_exif_orientation_without_pillow_matches_pillows_transpose(tmp_path, orientation):
+    import io
+
+    from PIL import ImageOps
+
+    rng = np.random.default_rng(orientation)
+    image = Image.fromarray((rng.random((12, 20, 3)) * 255).astype(np.uint8))
+    exif = image.getexif()
+    exif[0x0112] = orientation
+    buffer = io.BytesIO()
+    image.save(buffer, "JPEG", exif=exif.tobytes(), quality=95)
+    data = buffer.getvalue()
+    assert gallery.exif_orientation(data) == orientation
+    stored = np.asarray(Image.open(io.BytesIO(data)))
+    shown = np.asarray(ImageOps.exif_transpose(Image.open(io.BytesIO(data))))
+    np.testing.assert_array_equal(gallery.apply_orientation(stored, orientation), shown)
+    path = tmp_path / "photo.jpg"
+    path.write_bytes(data)
+    assert gallery.read_image(path).shape[:2] == shown.shape[:2]
+
+
+def test_exif_orientation_is_1_for_files_without_it():
+    assert gallery.exif_orientation(b"P5\n1 1\n255\n\x00") == 1
+    assert gallery.exif_orientation(b"\xff\xd8\xff\xd9") == 1
