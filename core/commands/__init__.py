@@ -14,6 +14,7 @@ COMMANDS = [
     "fit",
     "deform",
     "eigenfaces",
+    "bake",
 ]
 
 

@@ -1,0 +1,173 @@
+"""``python -m core bake``: extract the texture map of a fitted mesh from its photos.
+
+Pighin et al. 1998, section 4 (``core.texture``): every texel's colour is the weighted mean of
+the photos that see it, weights = visibility x positional certainty x feathering. Photos are
+read as sRGB (8-bit or 16-bit) and turned into linear light; blending is done in linear light
+and ``texture.png`` is written back as 8-bit sRGB. ``coverage.png`` is the coverage mask
+(grey, 1 = well seen, 0 = filled from the neighbours or outside the UV islands).
+
+With ``--per-view``, also ``texture_<photo>.png`` (that photo's own texture, for
+view-dependent texturing) and ``weight_<photo>.png`` (its weight map m^k, grey, linear).
+UDIM: ``--tile 1002`` bakes another tile, ``--udim`` every tile the faces use
+(``texture.1001.png``, ``texture.1002.png``, ...). ``--material NAME`` keeps the faces of that
+``usemtl`` material only (repeatable). A mesh without UVs gets a cylindrical map around
+``--up-axis`` and the mesh is written beside the texture with those UVs (``textured.obj``).
+"""
+import pathlib
+import sys
+import time
+
+NAME = "bake"
+HELP = "bake the texture map of a fitted mesh from the photos in cameras.json (texture.png, coverage.png)"
+
+
+def add_arguments(parser):
+    parser.add_argument("--cameras", required=True, help="cameras.json (photos relative to it)")
+    parser.add_argument("--mesh", required=True, help="the fitted OBJ mesh (with UVs, or see --up-axis)")
+    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--size", type=int, default=2048, help="texture side in texels (default 2048)")
+    parser.add_argument("--per-view", action="store_true",
+                        help="also write each photo's own texture and weight map (view-dependent texturing)")
+    parser.add_argument("--up-axis", choices=("z", "y"), default="z",
+                        help="vertical axis for the cylindrical map of a mesh without UVs (default z)")
+    parser.add_argument("--tile", type=int, default=1001, help="UDIM tile to bake (default 1001: UVs in [0, 1])")
+    parser.add_argument("--udim", action="store_true", help="bake every UDIM tile the faces use, one image each")
+    parser.add_argument("--material", action="append", default=None, metavar="NAME",
+                        help="only the faces of this material (usemtl name; repeatable)")
+    parser.add_argument("--no-equalise", action="store_true", help="do not equalise the photos' colour gains")
+    parser.add_argument("--strictness", type=float, default=1.0,
+                        help="exponent on the positional certainty n.d (higher: sharper, less coverage)")
+    parser.add_argument("--min-certainty", type=float, default=0.0,
+                        help="n.d below which a photo does not count (0 to 1, default 0)")
+    parser.add_argument("--padding", type=int, default=4, help="texels of island padding (default 4)")
+
+
+def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis="z", tile=1001, udim=False,
+               materials=None, equalise=True, strictness=1.0, min_certainty=0.0, padding=4, staged=None,
+               mesh=None, vertices=None, progress=None):
+    """Read the photos of ``cameras_path``, bake ``mesh_path`` (or ``mesh`` with ``vertices``)
+    and stage the images into ``staged`` (a ``StagedOutputs``). Returns a summary dict.
+    Shared by ``bake`` and ``fit --bake``."""
+    import numpy as np
+
+    from ..errors import InputError
+    from ..formats import read_cameras
+    from ..imageio import encode_png, photo_size, read_photo
+    from ..obj import ObjMesh, obj_text, read_obj
+    from ..texture import bake_texture, cylindrical_tri_uvs, udim_tiles
+
+    size = int(size)
+    if not 16 <= size <= 16384:
+        raise InputError(f"--size must be between 16 and 16384 texels, got {size}")
+    if not 0.0 <= min_certainty < 1.0:
+        raise InputError(f"--min-certainty must be in [0, 1), got {min_certainty}")
+    if strictness <= 0:
+        raise InputError(f"--strictness must be positive, got {strictness}")
+    cams_file = read_cameras(cameras_path)
+    if mesh is None:
+        mesh = read_obj(mesh_path)
+    V = mesh.vertices if vertices is None else np.asarray(vertices, dtype=np.float64)
+    if mesh.n_faces == 0:
+        raise InputError("the mesh has no faces", source=str(mesh_path))
+    triangles = mesh.triangles()
+    if len(triangles) == 0:
+        raise InputError("the mesh has no faces with three or more corners", source=str(mesh_path))
+    cylindrical = not mesh.has_full_uvs
+    if cylindrical:
+        tri_uvs = cylindrical_tri_uvs(V, triangles, up_axis)
+        tiles = [None]
+    else:
+        tri_uvs = mesh.triangle_uvs()
+        tiles = udim_tiles(tri_uvs) if udim else [tile]
+    face_mask = None
+    if materials:
+        unknown = [m for m in materials if m not in mesh.material_names]
+        if unknown:
+            raise InputError(f"no material {unknown[0]!r} (the mesh has {mesh.material_names or 'none'})",
+                             source=str(mesh_path))
+        wanted = [mesh.material_names.index(m) for m in materials]
+        face_mask = np.isin(mesh.face_materials[mesh.triangle_faces()], wanted)
+    # Photos: check every file and size before reading any pixels.
+    cameras = cams_file.cameras
+    paths = []
+    for i, cam in enumerate(cameras):
+        path = cams_file.base_dir / cam.image
+        if not path.is_file():
+            raise InputError(f"photos[{i}].image: photo file {str(path)!r} not found", source=str(cameras_path))
+        w, h = photo_size(path)
+        if (w, h) != (cam.width, cam.height):
+            raise InputError(f"photos[{i}]: the photo {cam.image} is {w} x {h} pixels but cameras.json "
+                             f"says {cam.width} x {cam.height}", source=str(cameras_path))
+        paths.append(path)
+    images = [read_photo(p) for p in paths]
+    out = pathlib.Path(out)
+    summary = {"tiles": [], "size": size, "photos": len(cameras), "cylindrical": cylindrical}
+    for t in tiles:
+        suffix = f".{t}" if udim else ""
+        try:
+            result = bake_texture(V, triangles, tri_uvs, cameras, images, size, per_view=per_view,
+                                  equalise=equalise, strictness=strictness, min_certainty=min_certainty,
+                                  padding=padding, tile=t, face_mask=face_mask, progress=progress)
+        except InputError as error:
+            if error.source is None:
+                raise InputError(str(error), source=str(mesh_path)) from None
+            raise
+        staged.write_bytes(out / f"texture{suffix}.png", encode_png(result.texture, srgb=True))
+        staged.write_bytes(out / f"coverage{suffix}.png", encode_png(result.coverage, srgb=False))
+        if per_view:
+            for k, cam in enumerate(cameras):
+                stem = pathlib.Path(cam.image).stem
+                staged.write_bytes(out / f"texture_{stem}{suffix}.png",
+                                   encode_png(result.per_view_textures[k], srgb=True))
+                staged.write_bytes(out / f"weight_{stem}{suffix}.png",
+                                   encode_png(np.clip(result.weights[k], 0, 1), srgb=False, bits=16))
+        island = result.island
+        seen = result.coverage > 0
+        summary["tiles"].append({
+            "tile": t, "island_texels": int(island.sum()),
+            "seen_share": float(seen.sum() / max(island.sum(), 1)),
+            "overlap_texels": int(result.overlap_texels),
+            "overlap_triangles": int(len(result.overlap_triangles)),
+            "gains": np.round(result.gains, 4).tolist()})
+    if cylindrical:
+        uv_list = tri_uvs.reshape(-1, 2)
+        corners = mesh.triangle_corners()
+        # One UV per triangle corner; polygons are written as their fan triangles.
+        tri_mesh = ObjMesh(V, np.arange(0, 3 * len(triangles) + 1, 3, dtype=np.int64),
+                           mesh.face_vertices[corners].reshape(-1), uv_list,
+                           np.arange(len(uv_list), dtype=np.int64))
+        staged.write_text(out / "textured.obj", obj_text(tri_mesh, header="cylindrical UVs by FaceSynth bake"))
+    return summary
+
+
+def run(args):
+    from ..errors import InputError
+    from ..outputs import StagedOutputs
+
+    start = time.perf_counter()
+
+    def progress(fraction, text):
+        print(f"\rbake: {100 * fraction:3.0f}% {text:40s}", end="", file=sys.stderr)
+
+    try:
+        with StagedOutputs() as staged:
+            summary = bake_files(args.cameras, args.mesh, args.out, size=args.size, per_view=args.per_view,
+                                 up_axis=args.up_axis, tile=args.tile, udim=args.udim, materials=args.material,
+                                 equalise=not args.no_equalise, strictness=args.strictness,
+                                 min_certainty=args.min_certainty, padding=args.padding, staged=staged,
+                                 progress=progress if sys.stderr.isatty() else None)
+    except OSError as error:
+        raise InputError(f"cannot write the output ({error.strerror or error})", source=str(args.out)) from None
+    if sys.stderr.isatty():
+        print(file=sys.stderr)
+    for tile in summary["tiles"]:
+        name = f"tile {tile['tile']}" if tile["tile"] is not None else "cylindrical map"
+        print(f"bake: {name}: {tile['seen_share']:.1%} of {tile['island_texels']} island texels seen by a photo",
+              file=sys.stderr)
+        if tile["overlap_texels"]:
+            print(f"warning: {args.mesh}: {name}: {tile['overlap_texels']} texels covered by more than one face "
+                  f"({tile['overlap_triangles']} triangles overlap in UV space); choose faces with --material",
+                  file=sys.stderr)
+    print(f"bake: {summary['photos']} photos -> {args.out} ({args.size} x {args.size}, "
+          f"{time.perf_counter() - start:.1f} s)", file=sys.stderr)
+    return 0

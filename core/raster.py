@@ -1,0 +1,250 @@
+"""Vectorised triangle rasterisation: in UV space (texels) and in a photo (a depth buffer).
+
+Both rasterisers work the same way: every triangle's bounding box in pixel units is enumerated
+(all triangles of a chunk at once, with ``np.repeat``, no Python loop over triangles), the
+barycentric coordinates of each pixel centre are computed, and the pixels inside are kept.
+
+Texel convention (the one Blender and OBJ use): UV (0, 0) is the bottom-left corner of the
+image, and row 0 of the image array is its top row, so texel (row r, column c) of an S x S map
+has its centre at
+
+    u = (c + 0.5) / S,    v = 1 - (r + 0.5) / S.
+
+Photo convention: FORMATS.md's, pixel centres at (x + 0.5, y + 0.5), y down.
+"""
+from dataclasses import dataclass, field
+
+import numpy as np
+
+_BUDGET = 1 << 21  # candidate pixels per chunk (memory ~ 100 bytes each)
+_INSIDE_EPS = -1e-7  # barycentric tolerance for "inside": no cracks along shared edges
+_STRICT_EPS = 1e-4  # "strictly inside", for the overlap report
+
+
+def _chunks(x0, x1, y0, y1):
+    """Yield (triangle ids, x, y) of every pixel in each triangle's box [x0, x1) x [y0, y1)."""
+    w = np.maximum(x1 - x0, 0)
+    h = np.maximum(y1 - y0, 0)
+    counts = (w * h).astype(np.int64)
+    ids = np.flatnonzero(counts)
+    if len(ids) == 0:
+        return
+    cum = np.cumsum(counts[ids])
+    start = 0
+    while start < len(ids):
+        base = cum[start - 1] if start else 0
+        stop = int(np.searchsorted(cum, base + _BUDGET, side="right"))
+        stop = max(stop, start + 1)
+        tri = ids[start:stop]
+        n = counts[tri]
+        rep = np.repeat(np.arange(len(tri)), n)
+        offsets = np.cumsum(n) - n
+        local = np.arange(int(n.sum()), dtype=np.int64) - offsets[rep]
+        tw = w[tri][rep]
+        yield tri[rep], x0[tri][rep] + local % tw, y0[tri][rep] + local // tw
+        start = stop
+
+
+def _affine_barycentric(corners):
+    """Per triangle the affine maps (x, y) -> b1, b2 (barycentric coordinates of corners 1, 2).
+
+    Returns (M, 6): b1 = k0 x + k1 y + k2, b2 = k3 x + k4 y + k5; NaN for degenerate triangles.
+    """
+    a, b, c = corners[:, 0], corners[:, 1], corners[:, 2]
+    v0x, v0y = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
+    v1x, v1y = c[:, 0] - a[:, 0], c[:, 1] - a[:, 1]
+    den = v0x * v1y - v1x * v0y
+    with np.errstate(divide="ignore", invalid="ignore"):
+        k = np.column_stack([v1y, -v1x, -a[:, 0] * v1y + v1x * a[:, 1],
+                             -v0y, v0x, a[:, 0] * v0y - v0x * a[:, 1]]) / den[:, None]
+    k[~np.isfinite(k).all(axis=1) | (np.abs(den) < 1e-12)] = np.nan
+    return k
+
+
+def _barycentric(k, tri, px, py):
+    """(b0, b1, b2) of points (px, py) in triangles ``tri`` from ``_affine_barycentric``'s k."""
+    kt = k[tri]
+    b1 = kt[:, 0] * px + kt[:, 1] * py + kt[:, 2]
+    b2 = kt[:, 3] * px + kt[:, 4] * py + kt[:, 5]
+    return 1.0 - b1 - b2, b1, b2
+
+
+def _boxes(corners, width, height):
+    lo = np.floor(corners.min(axis=1) - 0.5).astype(np.int64) + 1  # first centre >= min
+    hi = np.floor(corners.max(axis=1) - 0.5).astype(np.int64) + 1  # one past last centre <= max
+    x0 = np.clip(lo[:, 0], 0, width)
+    y0 = np.clip(lo[:, 1], 0, height)
+    x1 = np.clip(hi[:, 0], 0, width)
+    y1 = np.clip(hi[:, 1], 0, height)
+    return x0, x1, y0, y1
+
+
+@dataclass
+class TexelGeometry:
+    """The texels an S x S map covers with the selected triangles.
+
+    Attributes
+    ----------
+    size : int
+    index : (n,) int64, flat texel index r * S + c of each covered texel (ascending)
+    triangle : (n,) int64, the triangle each covered texel lies in
+    bary : (n, 3) float64, its barycentric coordinates in that triangle
+    overlap_texels : int, texels strictly inside two or more triangles (overlapping UVs)
+    overlap_triangles : (m,) int64, the triangles involved in those overlaps
+    """
+
+    size: int
+    index: np.ndarray
+    triangle: np.ndarray
+    bary: np.ndarray
+    overlap_texels: int = 0
+    overlap_triangles: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+
+    def mask(self):
+        """(S, S) bool: texels inside a UV island."""
+        m = np.zeros(self.size * self.size, dtype=bool)
+        m[self.index] = True
+        return m.reshape(self.size, self.size)
+
+    def triangle_map(self):
+        """(S, S) int64: the triangle of each texel, -1 outside the islands."""
+        m = np.full(self.size * self.size, -1, dtype=np.int64)
+        m[self.index] = self.triangle
+        return m.reshape(self.size, self.size)
+
+
+def rasterise_uv(tri_uvs, size):
+    """Rasterise triangles given by their corner UVs into an S x S texel grid.
+
+    Parameters
+    ----------
+    tri_uvs : (M, 3, 2) array
+        UVs of each triangle's corners, in the [0, 1] tile (parts outside are clipped).
+    size : int
+        S, the map's side in texels.
+
+    Returns
+    -------
+    TexelGeometry
+        Each texel whose centre lies in a triangle, with that triangle and the barycentric
+        coordinates. Where triangles overlap, the texel goes to the triangle it is deepest
+        inside; texels strictly inside two or more triangles are counted as overlaps.
+
+    Examples
+    --------
+    >>> g = rasterise_uv(np.array([[[0, 0], [1, 0], [0, 1]]], float), 4)
+    >>> int(len(g.index)), g.overlap_texels
+    (10, 0)
+    """
+    size = int(size)
+    uv = np.asarray(tri_uvs, dtype=np.float64).reshape(-1, 3, 2)
+    corners = np.empty_like(uv)
+    corners[..., 0] = uv[..., 0] * size
+    corners[..., 1] = (1.0 - uv[..., 1]) * size
+    x0, x1, y0, y1 = _boxes(corners, size, size)
+    owner = np.full(size * size, -1, dtype=np.int64)
+    b1_map = np.zeros(size * size, dtype=np.float32)
+    b2_map = np.zeros(size * size, dtype=np.float32)
+    overlaps = []
+    edge = []
+    k = _affine_barycentric(corners)
+    for tri, x, y in _chunks(x0, x1, y0, y1):
+        b0, b1, b2 = _barycentric(k, tri, x + 0.5, y + 0.5)
+        bmin = np.minimum(np.minimum(b0, b1), b2)
+        pix = y * size + x
+        # Strictly inside: a texel can be strictly inside two triangles only where UVs overlap.
+        strict = bmin > _STRICT_EPS
+        sp, st = pix[strict], tri[strict]
+        taken = owner[sp] >= 0
+        if taken.any():
+            overlaps.append(sp[taken])
+        owner[sp] = st
+        b1_map[sp] = b1[strict]
+        b2_map[sp] = b2[strict]
+        clash = owner[sp] != st
+        if clash.any():
+            overlaps.append(sp[clash])
+        near = (bmin >= _INSIDE_EPS) & ~strict
+        edge.append((pix[near], tri[near], np.column_stack([b1[near], b2[near]]), bmin[near]))
+    # Texels on (or within 1e-4 of) an edge: the candidate deepest inside, if still free.
+    if edge:
+        pix = np.concatenate([e[0] for e in edge])
+        tri = np.concatenate([e[1] for e in edge])
+        b = np.concatenate([e[2] for e in edge])
+        bmin = np.concatenate([e[3] for e in edge])
+        free = owner[pix] < 0
+        pix, tri, b, bmin = pix[free], tri[free], b[free], bmin[free]
+        order = np.lexsort((-bmin, pix))
+        pix, tri, b = pix[order], tri[order], b[order]
+        first = np.ones(len(pix), dtype=bool)
+        first[1:] = pix[1:] != pix[:-1]
+        pix, tri, b = pix[first], tri[first], b[first]
+        owner[pix] = tri
+        b1_map[pix] = b[:, 0]
+        b2_map[pix] = b[:, 1]
+    index = np.flatnonzero(owner >= 0)
+    triangle = owner[index]
+    b1 = b1_map[index].astype(np.float64)
+    b2 = b2_map[index].astype(np.float64)
+    bary = np.clip(np.column_stack([1.0 - b1 - b2, b1, b2]), 0.0, 1.0)
+    n_overlap, overlap_tris = 0, np.zeros(0, np.int64)
+    if overlaps:
+        texels = np.unique(np.concatenate(overlaps))
+        n_overlap = int(len(texels))
+        overlap_tris = np.unique(owner[texels])
+    return TexelGeometry(size, index, triangle, bary, n_overlap, overlap_tris)
+
+
+def depth_buffer(pixels, depth, triangles, width, height, near=1e-9):
+    """Z-buffer of a triangle mesh seen in an image: per pixel the nearest depth, inf where empty.
+
+    Parameters
+    ----------
+    pixels : (N, 2) vertex positions in the image, in pixels (FORMATS.md convention)
+    depth : (N,) camera-space depth z_c of each vertex
+    triangles : (M, 3) vertex indices
+    width, height : int, the buffer's size in pixels
+
+    Depth is interpolated perspective-correctly (1 / z is linear in the image). Triangles with a
+    corner at z_c <= ``near`` (behind or at the camera) are left out.
+    """
+    tri = np.asarray(triangles, dtype=np.int64)
+    depth = np.asarray(depth, dtype=np.float64)
+    ok = (depth[tri] > near).all(axis=1)
+    tri = tri[ok]
+    corners = np.asarray(pixels, dtype=np.float64)[tri]
+    inv = 1.0 / depth[tri]
+    zbuf = np.full(int(width) * int(height), np.inf)
+    x0, x1, y0, y1 = _boxes(corners, int(width), int(height))
+    k = _affine_barycentric(corners)
+    for t, x, y in _chunks(x0, x1, y0, y1):
+        b0, b1, b2 = _barycentric(k, t, x + 0.5, y + 0.5)
+        inside = (b0 >= -1e-6) & (b1 >= -1e-6) & (b2 >= -1e-6)
+        t = t[inside]
+        it = inv[t]
+        z = 1.0 / (b0[inside] * it[:, 0] + b1[inside] * it[:, 1] + b2[inside] * it[:, 2])
+        np.minimum.at(zbuf, y[inside] * int(width) + x[inside], z)
+    return zbuf.reshape(int(height), int(width))
+
+
+def sample_bilinear(image, x, y):
+    """Bilinear samples of ``image`` (H, W) or (H, W, C) at continuous pixel positions.
+
+    Pixel centres are at (i + 0.5, j + 0.5) (FORMATS.md); positions are clamped half a pixel
+    inside the border. Returns (n,) or (n, C) float32.
+    """
+    image = np.asarray(image)
+    h, w = image.shape[:2]
+    fx = np.clip(np.asarray(x, dtype=np.float64) - 0.5, 0.0, w - 1.0)
+    fy = np.clip(np.asarray(y, dtype=np.float64) - 0.5, 0.0, h - 1.0)
+    ix = np.minimum(fx.astype(np.int64), w - 2) if w > 1 else np.zeros(len(fx), np.int64)
+    iy = np.minimum(fy.astype(np.int64), h - 2) if h > 1 else np.zeros(len(fy), np.int64)
+    ax = (fx - ix).astype(np.float32)
+    ay = (fy - iy).astype(np.float32)
+    ix1 = np.minimum(ix + 1, w - 1)
+    iy1 = np.minimum(iy + 1, h - 1)
+    if image.ndim == 3:
+        ax, ay = ax[:, None], ay[:, None]
+    top = image[iy, ix] * (1 - ax) + image[iy, ix1] * ax
+    bottom = image[iy1, ix] * (1 - ax) + image[iy1, ix1] * ax
+    return (top * (1 - ay) + bottom * ay).astype(np.float32, copy=False)

@@ -1,0 +1,680 @@
+"""Texture extraction from photographs (Pighin et al. 1998, section 4; seed slides "Texture
+Extraction" and "Weights").
+
+For every texel p of the UV map the colour is the weighted mean of the photos,
+
+    T(p) = sum_k m^k(p) I^k(x^k, y^k) / sum_k m^k(p),        m^k(p) = F^k(p) P^k(p) S^k(p),
+
+with (x^k, y^k) the projection of p's 3D point into photo k (``core.camera``), and
+
+- F^k, visibility: 1 if p is front-facing in photo k (n . d^k > 0), inside the photo and not
+  hidden by another part of the mesh. Hidden is decided by a depth test against the whole mesh
+  rendered from camera k into a z-buffer (``core.raster.depth_buffer``, at most
+  ``zbuffer_size`` pixels on the longer side), with a tolerance ``depth_tolerance`` times the
+  mesh's bounding-box diagonal plus a slope-scaled bias (1.5 buffer pixels times the tangent
+  of the viewing angle, clamped at 10), so oblique surfaces do not shadow themselves.
+- P^k, positional certainty: max(0, n . d^k), n the interpolated vertex normal, d^k the unit
+  direction from p to camera k's centre. ``strictness`` is an exponent on it and
+  ``min_certainty`` a threshold below which a photo does not count (remapped so the weight stays
+  continuous): P' = max(0, (P - t) / (1 - t)) ** strictness. Higher values trade coverage for
+  sharpness (oblique, blurred views count less).
+  Texels closer than ``edge_margin`` photo pixels to a silhouette, a depth discontinuity of
+  the z-buffer or the photo's border count as not visible too: there bilinear samples and the
+  photo's own anti-aliasing mix in what lies behind.
+- S^k, smoothness ("the weight map should vary smoothly"): a feather in texture space that
+  ramps from 0 at the boundary of photo k's visible texels to 1 at ``feather`` times the map's
+  side, a smoothstep of the Euclidean distance transform (scipy.ndimage; computed at most at
+  512 x 512 and interpolated) to the nearest texel of the same UV islands that photo k does not
+  see. Feathering in texture space, where the seams would show, keeps the blend smooth even
+  where a grazing view compresses many texels into a few photo pixels.
+
+Colours are sampled bilinearly from LINEAR-light float arrays; the caller converts sRGB photos
+with ``core.colour.srgb_to_linear`` and writes the texture back with ``linear_to_srgb`` (the
+command line does both: blending is in linear light, files are sRGB). Before blending, a
+per-photo, per-channel gain is estimated from texels several photos see (median log ratios,
+least squares over photo pairs, the photo with the largest total weight keeping gain 1) and
+applied (``equalise``). Texels of a UV island no photo sees are filled by push-pull from their
+neighbours, and islands are padded by ``padding`` texels (nearest island texel) so bilinear
+filtering and mipmaps show no seams. ``coverage`` = 1 - prod_k (1 - m^k), 0 for unseen texels.
+
+View-dependent texturing (the seed's m^k = F^k P^k V^k): ``per_view=True`` also returns each
+photo's own texture (its colours wherever m^k > 0, push-pull filled elsewhere) beside its
+weight map m^k; a renderer blends them with ``core.view_dependent.view_weights``.
+"""
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InputError, report_progress
+from .raster import depth_buffer, rasterise_uv, sample_bilinear
+from .view_dependent import view_weights  # noqa: F401  (re-exported: the contract's name)
+from .colour import linear_to_srgb, srgb_to_linear  # noqa: F401  (re-exported)
+
+
+@dataclass
+class BakeResult:
+    """What ``bake_texture`` returns (all maps S x S, row 0 = the top of the image, v = 1).
+
+    Attributes
+    ----------
+    texture : (S, S, 3) float32, linear light, filled and padded
+    coverage : (S, S) float32 in [0, 1]: 1 - prod_k (1 - m^k); 0 where no photo sees the texel
+    weights : (K, S, S) float32, each photo's weight m^k = F^k P^k S^k (not normalised)
+    per_view_textures : list of K (S, S, 3) float32 or None
+    gains : (K, 3) float64, the colour gains applied to each photo (all 1 without ``equalise``)
+    island : (S, S) bool, texels inside a selected UV island
+    triangle_map : (S, S) int64, triangle of each texel (index into the input triangles), -1 outside
+    overlap_texels : int, texels covered by two or more selected triangles (overlapping UVs)
+    overlap_triangles : (m,) int64, triangles involved in overlaps
+    tile : int or None, the UDIM tile baked
+    soft_weight : float, m0 of ``blend_weights``
+    """
+
+    texture: np.ndarray
+    coverage: np.ndarray
+    weights: np.ndarray
+    per_view_textures: list = None
+    gains: np.ndarray = None
+    island: np.ndarray = None
+    triangle_map: np.ndarray = None
+    overlap_texels: int = 0
+    overlap_triangles: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    tile: int = None
+    soft_weight: float = 0.0
+
+    def blend_weights(self):
+        """(K, S, S): each photo's normalised weight m^k / sum_l m^l (0 where no photo sees).
+
+        The texture's colour is sum_k m^k I^k / max(sum_k m^k, m0) plus, where the total
+        weight is under m0 (``soft_weight``), (1 - sum_k m^k / m0) times the push-pull fill
+        of the neighbours: texels seen only faintly fade into the fill instead of switching.
+        """
+        total = self.weights.sum(axis=0)
+        return (self.weights / np.where(total > 0, total, 1.0)).astype(np.float32)
+
+
+# --------------------------------------------------------------------------------------------
+# Geometry helpers
+
+
+def vertex_normals(vertices, triangles):
+    """Area-weighted unit vertex normals (N, 3) (zero for unused vertices)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    t = np.asarray(triangles, dtype=np.int64)
+    fn = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])  # length = 2 * area
+    n = np.zeros_like(v)
+    for j in range(3):
+        for c in range(3):
+            n[:, c] += np.bincount(t[:, j], weights=fn[:, c], minlength=len(v))
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+
+
+def udim_tile(tri_uvs):
+    """UDIM tile number (1001 + u_tile + 10 v_tile) of each triangle, by its UV centroid."""
+    c = np.asarray(tri_uvs, dtype=np.float64).mean(axis=1)
+    return (1001 + np.floor(c[:, 0]) + 10 * np.floor(c[:, 1])).astype(np.int64)
+
+
+def udim_tiles(tri_uvs):
+    """The sorted UDIM tiles the triangles use (1001 is the [0, 1] tile)."""
+    return sorted(int(t) for t in np.unique(udim_tile(tri_uvs)))
+
+
+def cylindrical_uvs(vertices, up_axis="z"):
+    """Per-vertex UVs (N, 2) of a cylindrical map around the mesh's vertical axis (as the paper).
+
+    The axis is vertical (``up_axis`` "z": Blender's Z up, face toward -Y; "y": Y up, face
+    toward +Z, as OBJ files from other tools) through the bounding box's centre. u is the
+    azimuth, u = 0.5 + atan2(lateral, forward) / (2 pi), so the face's front is the middle of the
+    map and the seam at the back of the head; v is the height, from 0 (lowest vertex) to 1.
+
+    Examples
+    --------
+    >>> cylindrical_uvs(np.array([[0.0, -1, 0], [0.0, 1, 1], [1.0, 0, 0.5], [-1.0, 0, 0.5]]))
+    array([[0.5 , 0.  ],
+           [1.  , 1.  ],
+           [0.75, 0.5 ],
+           [0.25, 0.5 ]])
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    if up_axis not in ("z", "y"):
+        raise InputError(f"up axis must be 'z' or 'y', got {up_axis!r}")
+    centre = (v.min(axis=0) + v.max(axis=0)) / 2.0
+    d = v - centre
+    if up_axis == "z":
+        height, lateral, forward = v[:, 2], d[:, 0], -d[:, 1]
+    else:
+        height, lateral, forward = v[:, 1], d[:, 0], d[:, 2]
+    u = 0.5 + np.arctan2(lateral, forward) / (2.0 * np.pi)
+    span = height.max() - height.min()
+    vv = (height - height.min()) / (span if span > 0 else 1.0)
+    return np.column_stack([u, vv])
+
+
+def cylindrical_tri_uvs(vertices, triangles, up_axis="z"):
+    """Corner UVs (M, 3, 2) of the cylindrical map, with triangles across the seam unwrapped.
+
+    A triangle whose corners straddle the seam (u spread > 0.5) gets 1 added to its corners'
+    small u, so it is contiguous (u up to 1.5; ``bake_texture(tile=None)`` wraps it around).
+    """
+    uv = cylindrical_uvs(vertices, up_axis)[np.asarray(triangles, dtype=np.int64)]
+    u = uv[..., 0]
+    wrap = (u.max(axis=1) - u.min(axis=1)) > 0.5
+    u[wrap] = np.where(u[wrap] < 0.5, u[wrap] + 1.0, u[wrap])
+    return uv
+
+
+def pixels_per_texel(vertices, triangles, tri_uvs, camera, size):
+    """Per triangle, photo pixels per texel along a side: sqrt(projected area / UV area in texels).
+
+    Where the mesh is seen at less than one pixel per texel the texture is blurrier than its
+    resolution (the benchmark excludes such texels). Triangles behind the camera give 0.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    t = np.asarray(triangles, dtype=np.int64)
+    p = camera.project(v)[t]
+    z = camera.to_camera(v)[:, 2][t]
+    uv = np.asarray(tri_uvs, dtype=np.float64) * size
+
+    def area(c):
+        return 0.5 * np.abs((c[:, 1, 0] - c[:, 0, 0]) * (c[:, 2, 1] - c[:, 0, 1])
+                            - (c[:, 2, 0] - c[:, 0, 0]) * (c[:, 1, 1] - c[:, 0, 1]))
+
+    a_uv = area(uv)
+    ratio = np.sqrt(np.divide(area(p), a_uv, out=np.zeros(len(t)), where=a_uv > 0))
+    ratio[(z <= 0).any(axis=1)] = 0.0
+    return ratio
+
+
+# --------------------------------------------------------------------------------------------
+# Image-space helpers
+
+
+def _smoothstep(x):
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def _edge_distance(zbuf, tolerance):
+    """Distance in buffer pixels to the nearest silhouette, depth discontinuity or border pixel
+    of the mesh's image (Euclidean distance transform); inf if there is none.
+
+    A depth discontinuity is a step between neighbouring pixels larger than ``tolerance`` and
+    more than three times the smaller of the steps on either side of it: an oblique but smooth
+    surface has large, similar steps and no edge, an occluding contour one isolated jump.
+    """
+    from scipy import ndimage
+
+    finite = np.isfinite(zbuf)
+    edge = np.zeros_like(finite)
+    # Silhouettes: surface pixels next to empty ones.
+    for axis in (0, 1):
+        fa = np.take(finite, np.arange(zbuf.shape[axis] - 1), axis=axis)
+        fb = np.take(finite, np.arange(1, zbuf.shape[axis]), axis=axis)
+        sil = fa != fb
+        if axis == 0:
+            edge[:-1] |= sil & fa
+            edge[1:] |= sil & fb
+        else:
+            edge[:, :-1] |= sil & fa
+            edge[:, 1:] |= sil & fb
+    # Depth discontinuities between surface pixels.
+    z = np.where(finite, zbuf, np.nan)
+    for axis in (0, 1):
+        step = np.abs(np.diff(z, axis=axis))
+        n = step.shape[axis]
+        if n < 1:
+            continue
+        pad = [(0, 0), (0, 0)]
+        pad[axis] = (1, 1)
+        padded = np.pad(step, pad, constant_values=np.nan)
+        before = np.take(padded, np.arange(0, n), axis=axis)
+        after = np.take(padded, np.arange(2, n + 2), axis=axis)
+        with np.errstate(invalid="ignore"):
+            # Neighbouring steps: nan (at the border or next to empty pixels) counts as no info.
+            smaller = np.fmin(before, after)
+            jump = (step > tolerance) & ~(step <= 3.0 * smaller)
+        if axis == 0:
+            edge[:-1] |= jump
+            edge[1:] |= jump
+        else:
+            edge[:, :-1] |= jump
+            edge[:, 1:] |= jump
+    # The photo's border is a visibility boundary too.
+    edge[0, :] |= finite[0, :]
+    edge[-1, :] |= finite[-1, :]
+    edge[:, 0] |= finite[:, 0]
+    edge[:, -1] |= finite[:, -1]
+    if not edge.any():
+        return np.full(zbuf.shape, np.inf, dtype=np.float32)
+    return ndimage.distance_transform_edt(~edge).astype(np.float32)
+
+
+def _texture_feather(size, island, visible_index, width_texels, max_side=512):
+    """S^k at the visible texels: smoothstep(distance to the nearest island texel not visible /
+    width), the distance transform taken at most at ``max_side`` squared and interpolated."""
+    from scipy import ndimage
+
+    invisible = island.copy().reshape(-1)
+    invisible[visible_index] = False
+    if not invisible.any():
+        return np.ones(len(visible_index), dtype=np.float32)
+    block = max(1, size // max_side)
+    inv = invisible.reshape(size, size)
+    if block > 1:
+        s = size // block
+        inv = inv[: s * block, : s * block].reshape(s, block, s, block).any(axis=(1, 3))
+    dist = ndimage.distance_transform_edt(~inv).astype(np.float32) * block
+    rows, cols = np.divmod(visible_index, size)
+    d = sample_bilinear(dist, (cols + 0.5) / block, (rows + 0.5) / block)
+    # Within a block of an invisible texel the coarse distance says 0: subtract the block's
+    # half-diagonal so the ramp starts at the boundary, not one block inside.
+    d = np.maximum(d - 0.5 * block, 0.0) if block > 1 else d
+    return _smoothstep(d / max(width_texels, 1e-9)).astype(np.float32)
+
+
+def push_pull(values, known, levels=None):
+    """Fill unknown texels smoothly from known ones (push-pull, Gortler et al. 1996).
+
+    values : (S, S, C) float, known : (S, S) bool or weights in [0, 1]. Push: average the known
+    values down a pyramid of 2 x 2 blocks; pull: fill each level's gaps from the next coarser
+    level, upsampled and smoothed. Known texels keep their values.
+    """
+    from scipy import ndimage
+
+    values = np.asarray(values, dtype=np.float32)
+    w = np.clip(np.asarray(known, dtype=np.float32), 0.0, 1.0)
+    if w.max() <= 0:
+        return values.copy()
+    pyramid = []
+    v = values * w[..., None]
+    while True:
+        pyramid.append((v, w))
+        h, wd = w.shape
+        if max(h, wd) <= 1 or (levels is not None and len(pyramid) > levels):
+            break
+        ph, pw = h % 2, wd % 2
+        if ph or pw:
+            v = np.pad(v, ((0, ph), (0, pw), (0, 0)))
+            w = np.pad(w, ((0, ph), (0, pw)))
+        ws = w.reshape(w.shape[0] // 2, 2, w.shape[1] // 2, 2).sum(axis=(1, 3))
+        vs = v.reshape(v.shape[0] // 2, 2, v.shape[1] // 2, 2, -1).sum(axis=(1, 3))
+        # Normalised colour times min(1, weight): partially known blocks stay partially known.
+        colour = np.divide(vs, ws[..., None], out=np.zeros_like(vs), where=ws[..., None] > 0)
+        w = np.minimum(ws, 1.0)
+        v = colour * w[..., None]
+    # Pull: from coarse to fine.
+    v, w = pyramid[-1]
+    colour = np.divide(v, w[..., None], out=np.zeros_like(v), where=w[..., None] > 0)
+    for v_f, w_f in reversed(pyramid[:-1]):
+        h, wd = w_f.shape
+        up = np.repeat(np.repeat(colour, 2, axis=0), 2, axis=1)[:h, :wd]
+        up = ndimage.uniform_filter(up, size=(3, 3, 1), mode="nearest")
+        known_colour = np.divide(v_f, w_f[..., None], out=np.zeros_like(v_f), where=w_f[..., None] > 0)
+        colour = known_colour * w_f[..., None] + up * (1.0 - w_f[..., None])
+    out = colour.astype(np.float32)
+    exact = np.asarray(known) >= 1 if np.asarray(known).dtype != bool else np.asarray(known)
+    out[exact] = values[exact]
+    return out
+
+
+def pad_islands(image, island, padding):
+    """Copy each island's border texels outward by ``padding`` texels (nearest island texel)."""
+    from scipy import ndimage
+
+    if padding <= 0 or island.all() or not island.any():
+        return image
+    dist, (iy, ix) = ndimage.distance_transform_edt(~island, return_indices=True)
+    ring = (dist > 0) & (dist <= padding)
+    out = image.copy()
+    out[ring] = image[iy[ring], ix[ring]]
+    return out
+
+
+def estimate_gains(samples, weights, reference=None, min_common=50):
+    """Per-photo colour gains g^k (K, 3) that make the photos agree where they overlap.
+
+    samples : list of K (n, 3) linear colours of the same n texels (NaN where unseen),
+    weights : (K, n) the photos' weights there. For every pair of photos seeing at least
+    ``min_common`` common texels (weight > 0, colour > 1e-3), r_kl = median(log I^k - log I^l);
+    then log g^k - log g^l = -r_kl is solved by weighted least squares, with
+    log g^ref = 0 for the reference photo (default: the largest total weight). Photos with no
+    overlap path to the reference keep gain 1.
+    """
+    K = len(samples)
+    gains = np.ones((K, 3))
+    if K < 2:
+        return gains
+    weights = np.asarray(weights)
+    if reference is None:
+        reference = int(np.argmax(weights.sum(axis=1)))
+    logs = []
+    for k in range(K):
+        s = np.asarray(samples[k], dtype=np.float64)
+        ok = (weights[k] > 0) & np.all(s > 1e-3, axis=1)
+        logs.append(np.where(ok[:, None], np.log(np.maximum(s, 1e-12)), np.nan))
+    rows, rhs, wts = [], [], []
+    for k in range(K):
+        for l in range(k + 1, K):
+            both = ~np.isnan(logs[k][:, 0]) & ~np.isnan(logs[l][:, 0])
+            n = int(both.sum())
+            if n < min_common:
+                continue
+            r = np.median(logs[k][both] - logs[l][both], axis=0)
+            row = np.zeros(K)
+            row[k], row[l] = 1.0, -1.0
+            rows.append(row)
+            rhs.append(-r)
+            wts.append(np.sqrt(n))
+    if not rows:
+        return gains
+    A = np.array(rows) * np.array(wts)[:, None]
+    b = np.array(rhs) * np.array(wts)[:, None]
+    # Connected component of the reference in the overlap graph.
+    adjacency = np.abs(np.array(rows)).T @ np.abs(np.array(rows)) > 0
+    reach = np.zeros(K, bool)
+    reach[reference] = True
+    for _ in range(K):
+        reach = reach | (adjacency[reach].any(axis=0))
+    anchor = np.zeros((1, K))
+    anchor[0, reference] = 1e3 * max(1.0, float(np.max(wts)))
+    for k in np.flatnonzero(~reach):
+        extra = np.zeros((1, K))
+        extra[0, k] = 1e3 * max(1.0, float(np.max(wts)))
+        anchor = np.vstack([anchor, extra])
+    A = np.vstack([A, anchor])
+    b = np.vstack([b, np.zeros((len(anchor), 3))])
+    log_g = np.linalg.lstsq(A, b, rcond=None)[0]
+    return np.exp(log_g)
+
+
+# --------------------------------------------------------------------------------------------
+# The bake
+
+
+def select_faces(tri_uvs, tile=1001, face_mask=None):
+    """Which triangles to bake and their UVs moved into [0, 1].
+
+    ``tile``: a UDIM number (1001 = the [0, 1] tile): triangles whose UV centroid lies in that
+    tile. None: every triangle, wrapped into [0, 1] (for maps like the cylindrical one).
+    ``face_mask``: (M,) bool, further restricts the choice (e.g. one material's faces).
+    Returns (indices of the selected triangles, their (m, 3, 2) UVs in the tile).
+    """
+    uv = np.asarray(tri_uvs, dtype=np.float64)
+    keep = np.ones(len(uv), dtype=bool)
+    if face_mask is not None:
+        face_mask = np.asarray(face_mask, dtype=bool)
+        if face_mask.shape != (len(uv),):
+            raise InputError(f"face mask has shape {face_mask.shape}, expected ({len(uv)},)")
+        keep &= face_mask
+    if tile is not None:
+        tile = int(tile)
+        keep &= udim_tile(uv) == tile
+        idx = np.flatnonzero(keep)
+        offset = np.array([(tile - 1001) % 10, (tile - 1001) // 10], dtype=np.float64)
+        return idx, uv[idx] - offset
+    idx = np.flatnonzero(keep)
+    sel = uv[idx].copy()
+    sel[..., 0] -= np.floor(sel[..., 0].min(axis=1))[:, None]
+    sel[..., 1] -= np.floor(sel[..., 1].min(axis=1))[:, None]
+    # Triangles reaching beyond u = 1 (or v = 1) get a copy one tile to the left (below).
+    for axis in (0, 1):
+        over = sel[..., axis].max(axis=1) > 1.0
+        if over.any():
+            copy = sel[over].copy()
+            copy[..., axis] -= 1.0
+            sel = np.concatenate([sel, copy])
+            idx = np.concatenate([idx, idx[over]])
+    return idx, sel
+
+
+def _check_images(cameras, images):
+    if len(cameras) != len(images):
+        raise InputError(f"{len(cameras)} cameras but {len(images)} images")
+    out = []
+    for k, (cam, img) in enumerate(zip(cameras, images)):
+        img = np.asarray(img)
+        if img.ndim == 2:
+            img = np.repeat(img[..., None], 3, axis=2)
+        if img.ndim != 3 or img.shape[2] < 3:
+            raise InputError(f"photo {k} ({cam.image}): expected an (H, W, 3) array, got shape {img.shape}")
+        if img.shape[0] != cam.height or img.shape[1] != cam.width:
+            raise InputError(f"photo {k} ({cam.image}) is {img.shape[1]} x {img.shape[0]} pixels, "
+                             f"but its camera says {cam.width} x {cam.height}")
+        img = img[..., :3]
+        if img.dtype != np.float32:
+            img = img.astype(np.float32)
+        out.append(img)
+    return out
+
+
+def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, per_view=False,
+                 equalise=True, strictness=1.0, min_certainty=0.0, feather=0.04,
+                 depth_tolerance=0.01, zbuffer_size=1024, edge_margin=1.5, soft_weight=0.1,
+                 padding=4, fill=True, tile=1001,
+                 face_mask=None, normals=None, progress=None):
+    """Bake one texture map from photos through their cameras (module docstring for the maths).
+
+    Parameters
+    ----------
+    vertices : (N, 3) the mesh in world coordinates (those of ``cameras``)
+    triangles : (M, 3) vertex indices; all of them occlude, the selected ones are baked
+    tri_uvs : (M, 3, 2) UVs of the triangles' corners
+    cameras : list of K ``core.camera.Camera``
+    images : list of K (H, W, 3) float32 arrays in LINEAR light, H x W = the camera's size
+    size : int, S, the map's side (1024 to 4096 are typical)
+    per_view : also return each photo's own texture (view-dependent texturing)
+    equalise : estimate and apply per-photo colour gains first (default on)
+    strictness, min_certainty : P' = max(0, (P - t) / (1 - t)) ** strictness, t = min_certainty
+    feather : width of the smoothness ramp, a fraction of the map's side
+    edge_margin : photo pixels next to silhouettes and depth jumps that get no weight at all
+    soft_weight : m0: where the total weight sum_k m^k is below m0 the texel's colour is
+        (sum_k m^k I^k + (m0 - sum_k m^k) fill) / m0, the fill being the push-pull colour of the
+        neighbours, so the blend fades smoothly into the filled regions (0: hard switch)
+    depth_tolerance : the visibility depth test's tolerance, a fraction of the mesh's diagonal
+    zbuffer_size : the z-buffers' longer side in pixels (at most the photo's)
+    padding : texels of padding around the UV islands
+    fill : fill texels no photo sees by push-pull (else they stay 0)
+    tile : UDIM tile to bake (1001 = UVs in [0, 1]); None = all triangles, UVs wrapped
+    face_mask : (M,) bool, only these triangles (e.g. by material)
+    normals : (N, 3) vertex normals (default: area-weighted from the triangles)
+    progress : ``progress(fraction, text)``, may return False to cancel
+
+    Returns
+    -------
+    BakeResult
+
+    Raises
+    ------
+    InputError
+        No faces, no faces in the chosen tile, image sizes not matching the cameras.
+
+    Examples
+    --------
+    >>> from core.camera import Camera, look_at
+    >>> V = np.array([[-1, 0, -1], [1, 0, -1], [1, 0, 1], [-1, 0, 1]], float)
+    >>> T = np.array([[0, 1, 2], [0, 2, 3]])
+    >>> UV = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)[T]
+    >>> R, t = look_at([0, -5, 0], [0, 0, 0])
+    >>> cam = Camera(R, t, 100.0, [50, 50], 100, 100)
+    >>> r = bake_texture(V, T, UV, [cam], [np.full((100, 100, 3), 0.5, np.float32)], size=32)
+    >>> round(float(r.texture[16, 16, 0]), 3)
+    0.5
+    """
+    V = np.asarray(vertices, dtype=np.float64)
+    tris = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+    if len(tris) == 0:
+        raise InputError("the mesh has no faces")
+    size = int(size)
+    images = _check_images(cameras, images)
+    K = len(cameras)
+    report_progress(progress, 0.0, "rasterising UVs")
+    selected, uv = select_faces(tri_uvs, tile=tile, face_mask=face_mask)
+    if len(selected) == 0:
+        where = f"UV tile {tile}" if tile is not None else "the selection"
+        raise InputError(f"no faces in {where}")
+    geo = rasterise_uv(uv, size)
+    if len(geo.index) == 0:
+        raise InputError(f"the faces of UV tile {tile} cover no texel at {size} x {size}")
+    src_tri = selected[geo.triangle]  # triangle in the input mesh
+    N = vertex_normals(V, tris) if normals is None else np.asarray(normals, dtype=np.float64)
+    corner = tris[src_tri]
+    b = geo.bary
+    points = np.einsum("ij,ijk->ik", b, V[corner]).astype(np.float32)
+    normal = np.einsum("ij,ijk->ik", b, N[corner])
+    length = np.linalg.norm(normal, axis=1, keepdims=True)
+    normal = np.divide(normal, length, out=np.zeros_like(normal), where=length > 0).astype(np.float32)
+    diagonal = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0))) or 1.0
+    tolerance = depth_tolerance * diagonal
+    n = len(points)
+    weights = np.zeros((K, n), dtype=np.float32)
+    seen_by = []
+    for k, cam in enumerate(cameras):
+        report_progress(progress, 0.05 + 0.5 * k / K, f"visibility in photo {k + 1} of {K}")
+        scale = min(1.0, zbuffer_size / max(cam.width, cam.height))
+        bw, bh = max(1, int(round(cam.width * scale))), max(1, int(round(cam.height * scale)))
+        sx, sy = bw / cam.width, bh / cam.height
+        xc_v = cam.to_camera(V)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            pix_v = cam.focal_px * xc_v[:, :2] / xc_v[:, 2:3] + cam.principal_point
+        pix_v = pix_v * [sx, sy]
+        zbuf = depth_buffer(np.nan_to_num(pix_v), xc_v[:, 2], tris, bw, bh)
+        # Margin: ``edge_margin`` photo pixels plus one z-buffer pixel (its quantisation).
+        edge_dist = _edge_distance(zbuf, tolerance)
+        margin = edge_margin * scale + 1.0
+        # Cull by triangle first: a texel can only be seen if its triangle has a corner in
+        # front of the camera facing it (generous: cos > -0.2), so most work is on a subset.
+        to_cam_v = cam.center - V
+        cos_v = np.einsum("ij,ij->i", N, to_cam_v) / np.maximum(np.linalg.norm(to_cam_v, axis=1), 1e-30)
+        tri_ok = (xc_v[tris, 2] > 0).all(axis=1) & (cos_v[tris] > -0.2).any(axis=1)
+        cand = np.flatnonzero(tri_ok[src_tri])
+        p_c = points[cand]
+        xc = p_c @ cam.R.T.astype(np.float32) + cam.t.astype(np.float32)
+        z = xc[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            px = np.float32(cam.focal_px) * xc[:, :2] / z[:, None] + cam.principal_point.astype(np.float32)
+        inside = (z > 0) & (px[:, 0] >= 0) & (px[:, 0] <= cam.width) & (px[:, 1] >= 0) & (px[:, 1] <= cam.height)
+        d = cam.center.astype(np.float32) - p_c
+        cos = np.einsum("ij,ij->i", normal[cand], d) / np.sqrt(np.einsum("ij,ij->i", d, d))
+        ok = np.flatnonzero(inside & (cos > 0))
+        bx = np.clip((px[ok, 0] * sx).astype(np.int64), 0, bw - 1)
+        by = np.clip((px[ok, 1] * sy).astype(np.int64), 0, bh - 1)
+        # Slope-scaled depth bias (as in shadow mapping): the z-buffer pixel a texel falls in
+        # samples the surface up to 1.5 buffer pixels away, whose depth differs by up to
+        # 1.5 * pixel size * tan(angle between the view ray and the normal).
+        c = np.clip(cos[ok], 0.1, 1.0)
+        pixel_world = z[ok] / (cam.focal_px * scale)
+        bias = tolerance + 1.5 * pixel_world * np.sqrt(1.0 - c * c) / c
+        visible = z[ok] <= zbuf[by, bx] + bias
+        ok = ok[visible]
+        # Not too close to a silhouette, depth jump or the photo's border.
+        clear = sample_bilinear(edge_dist, px[ok, 0] * sx, px[ok, 1] * sy) > margin
+        ok = ok[clear]
+        idx = cand[ok]
+        px = px[ok]
+        certainty = cos[ok]
+        if min_certainty > 0:
+            certainty = np.maximum(0.0, (certainty - min_certainty) / (1.0 - min_certainty))
+        if strictness != 1.0:
+            certainty = certainty ** strictness
+        seen_by.append((idx, px, certainty))
+    report_progress(progress, 0.55, "feathering the weight maps")
+    island = geo.mask()
+    where_px = []
+    for k, (idx, px, certainty) in enumerate(seen_by):
+        smooth = _texture_feather(size, island, geo.index[idx], feather * size)
+        weights[k, idx] = certainty * smooth
+        keep = weights[k, idx] > 0
+        where_px.append((idx[keep], px[keep]))
+    # Colours, gains, blending.
+    gains = np.ones((K, 3))
+    if equalise and K > 1:
+        report_progress(progress, 0.6, "equalising photo colours")
+        multi = np.flatnonzero((weights > 0.05).sum(axis=0) >= 2)
+        if len(multi) > 200_000:
+            multi = multi[:: len(multi) // 200_000 + 1]
+        samples = []
+        for k in range(K):
+            idx, pk = where_px[k]
+            pos = np.searchsorted(idx, multi)
+            pos = np.minimum(pos, max(len(idx) - 1, 0))
+            hit = (len(idx) > 0) & (idx[pos] == multi) if len(idx) else np.zeros(len(multi), bool)
+            s = np.full((len(multi), 3), np.nan)
+            if hit.any():
+                s[hit] = sample_bilinear(images[k], pk[pos[hit], 0], pk[pos[hit], 1])
+            samples.append(s)
+        sub_w = weights[:, multi] * (weights[:, multi] > 0.05)
+        gains = estimate_gains(samples, sub_w)
+    acc = np.zeros((n, 3), dtype=np.float32)
+    per_view_colours = []
+    for k in range(K):
+        report_progress(progress, 0.65 + 0.25 * k / K, f"sampling photo {k + 1} of {K}")
+        idx, pk = where_px[k]
+        colour = sample_bilinear(images[k], pk[:, 0], pk[:, 1]) * gains[k].astype(np.float32)
+        acc[idx] += weights[k, idx, None] * colour
+        if per_view:
+            per_view_colours.append((idx, colour))
+    total = weights.sum(axis=0)
+    seen = total > 0
+    acc[seen] /= total[seen, None]
+    coverage_t = 1.0 - np.prod(1.0 - np.clip(weights, 0.0, 1.0), axis=0)
+    report_progress(progress, 0.9, "filling and padding")
+    S2 = size * size
+
+    def to_map(index, values, known):
+        img = np.zeros((S2, 3), dtype=np.float32)
+        img[index] = values
+        img = img.reshape(size, size, 3)
+        kmap = np.zeros(S2, dtype=np.float32 if known.dtype != bool else bool)
+        kmap[index] = known
+        kmap = kmap.reshape(size, size)
+        if fill and kmap.any() and not (kmap[island] >= 1).all():
+            img = push_pull(img, kmap)
+            img[~island] = 0.0
+        return pad_islands(img, island, padding)
+
+    confidence = np.clip(total / soft_weight, 0.0, 1.0) if soft_weight > 0 else seen
+    texture = to_map(geo.index, acc, confidence)
+    coverage = np.zeros(S2, dtype=np.float32)
+    coverage[geo.index] = coverage_t
+    weight_maps = np.zeros((K, S2), dtype=np.float32)
+    weight_maps[:, geo.index] = weights
+    per_view_textures = None
+    if per_view:
+        per_view_textures = [to_map(geo.index[idx], colour, np.ones(len(idx), bool))
+                             for idx, colour in per_view_colours]
+    tri_map = np.full(S2, -1, dtype=np.int64)
+    tri_map[geo.index] = src_tri
+    report_progress(progress, 1.0, "done")
+    return BakeResult(
+        texture=texture, coverage=coverage.reshape(size, size),
+        weights=weight_maps.reshape(K, size, size), per_view_textures=per_view_textures,
+        gains=gains, island=island, triangle_map=tri_map.reshape(size, size),
+        overlap_texels=geo.overlap_texels, overlap_triangles=np.unique(selected[geo.overlap_triangles]),
+        tile=tile, soft_weight=float(soft_weight))
+
+
+def max_weight_step(result, min_total=None):
+    """The seam criterion: the largest change of any photo's blended weight m^k / sum m between
+    4-neighbouring texels of the same UV island (connected texels) that are both seen with a
+    total weight sum m >= ``min_total`` (default m0, ``result.soft_weight``: fainter texels
+    take part of their colour from the smooth push-pull fill instead of the photos, and fade
+    into it, so a switch between faint photos does not show as a seam there).
+    """
+    if min_total is None:
+        min_total = result.soft_weight
+    from scipy import ndimage
+
+    blend = result.blend_weights()
+    seen = result.weights.sum(axis=0) >= min_total
+    labels, _ = ndimage.label(result.island)
+    worst = 0.0
+    for axis in (0, 1):
+        sl_a = (slice(None, -1), slice(None)) if axis == 0 else (slice(None), slice(0, -1))
+        sl_b = (slice(1, None), slice(None)) if axis == 0 else (slice(None), slice(1, None))
+        pair = seen[sl_a] & seen[sl_b] & (labels[sl_a] == labels[sl_b]) & (labels[sl_a] > 0)
+        if pair.any():
+            step = np.abs(blend[(slice(None),) + sl_a] - blend[(slice(None),) + sl_b])
+            worst = max(worst, float(step[:, pair].max()))
+    return worst

@@ -1,0 +1,111 @@
+"""View similarity V^k for view-dependent texture mapping (Pighin et al. 1998, section 4.1;
+seed slide "Texture Extraction": m^k = F^k P^k V^k, V^k(d) = d . d^k - d^l . d^(l+1)).
+
+For a new viewing direction d, only the photos whose directions d^k "bracket" d count:
+
+1. Above or below the ring of photos, d may lie inside a spherical triangle of three photo
+   directions (d = a d^i + b d^j + c d^m with a, b, c >= 0; the three not on one great circle).
+   The smallest such triangle is used, with V^k = d . d^k - s for its three corners, s the
+   largest dot product between two of them (the triangle's analogue of d^l . d^(l+1)).
+2. Otherwise the photos are ordered by azimuth around the ``up`` axis and d's azimuth falls
+   between two neighbours l and l+1 (across the largest gap only when that gap is under 180
+   degrees, i.e. the photos go all the way round); V^l = d . d^l - d^l . d^(l+1) and
+   V^(l+1) = d . d^(l+1) - d^l . d^(l+1): at d = d^l, V^l = 1 - d^l . d^(l+1) > 0 and V^(l+1) = 0.
+3. V is clamped at 0 and is 0 for every other photo; the weights are normalised to sum 1.
+   Where nothing is left (d outside the photos' range, or far above the bracketing arc) the
+   photo nearest to d counts alone. When d coincides with a photo's direction that photo counts
+   alone.
+
+Examples
+--------
+>>> dirs = np.array([[1.0, 0, 0], [0, 1.0, 0], [-1.0, 0, 0], [0, -1.0, 0]])
+>>> view_weights(dirs[1], dirs).round(3).tolist()
+[0.0, 1.0, 0.0, 0.0]
+>>> view_weights(np.array([1.0, 1.0, 0.0]), dirs).round(3).tolist()
+[0.5, 0.5, 0.0, 0.0]
+"""
+import itertools
+
+import numpy as np
+
+
+def _unit(v):
+    v = np.asarray(v, dtype=np.float64)
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def _triangle_weights(d, D):
+    best, best_size = None, np.inf
+    K = len(D)
+    for i, j, m in itertools.combinations(range(K), 3):
+        M = np.column_stack([D[i], D[j], D[m]])
+        if abs(np.linalg.det(M)) < 1e-3:
+            continue
+        coef = np.linalg.solve(M, d)
+        if coef.min() < -1e-12:
+            continue
+        dots = [D[i] @ D[j], D[i] @ D[m], D[j] @ D[m]]
+        size = -min(dots)  # smaller triangles have larger dot products
+        if size < best_size:
+            best, best_size = ((i, j, m), max(dots), coef), size
+    if best is None:
+        return None
+    (i, j, m), s, coef = best
+    w = np.zeros(K)
+    for k in (i, j, m):
+        w[k] = max(0.0, d @ D[k] - s)
+    if w.sum() <= 0:  # obtuse triangles: fall back to the spherical barycentric coordinates
+        w[[i, j, m]] = np.maximum(coef, 0.0)
+    return w
+
+
+def view_weights(direction, photo_directions, up=(0.0, 0.0, 1.0)):
+    """Blend weights (K,) over the photos for viewing direction ``direction``.
+
+    Parameters
+    ----------
+    direction : (3,) the new view's direction of projection (from the surface toward the eye;
+        any length)
+    photo_directions : (K, 3) the photos' directions d^k, the same way round
+    up : (3,) the axis azimuths are measured around (world up; (0, 1, 0) for Y-up meshes)
+
+    Returns
+    -------
+    (K,) float64, >= 0, summing to 1 (construction in the module docstring).
+    """
+    d = _unit(direction)
+    D = _unit(np.asarray(photo_directions, dtype=np.float64).reshape(-1, 3))
+    K = len(D)
+    if K == 1:
+        return np.ones(1)
+    dots = D @ d
+    nearest = int(np.argmax(dots))
+    w = np.zeros(K)
+    if dots[nearest] >= 1.0 - 1e-12:
+        w[nearest] = 1.0
+        return w
+    tri = _triangle_weights(d, D) if K >= 3 else None
+    if tri is not None and tri.sum() > 0:
+        return tri / tri.sum()
+    up = _unit(up)
+    e1 = np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(up, e1)
+    az = np.arctan2(D @ e2, D @ e1)
+    az_d = np.arctan2(d @ e2, d @ e1)
+    order = np.argsort(az)
+    sorted_az = az[order]
+    gaps = np.diff(np.concatenate([sorted_az, sorted_az[:1] + 2 * np.pi]))
+    # Position of d among the sorted azimuths: the pair (order[i], order[i + 1]) brackets it.
+    i = int(np.searchsorted(sorted_az, az_d, side="right")) - 1
+    i %= K
+    gap = gaps[i]
+    if gap < np.pi or i != int(np.argmax(gaps)):
+        a, b = order[i], order[(i + 1) % K]
+        c = D[a] @ D[b]
+        w[a] = max(0.0, dots[a] - c)
+        w[b] = max(0.0, dots[b] - c)
+    if w.sum() <= 0:
+        w[:] = 0.0
+        w[nearest] = 1.0
+    return w / w.sum()

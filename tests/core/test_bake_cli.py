@@ -1,0 +1,163 @@
+"""``python -m core bake``: files in, texture.png / coverage.png out; bad input -> exit 2, one line."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from core.colour import srgb_to_linear
+from core.imageio import encode_png, read_photo
+from core.obj import ObjMesh, obj_text
+
+from texture_scenes import band_texture, psnr, render, ring_cameras, sphere_band, texel_uvs
+
+REPO = __import__("pathlib").Path(__file__).resolve().parents[2]
+
+
+def _core(*args):
+    return subprocess.run([sys.executable, "-m", "core", *map(str, args)], cwd=REPO,
+                          capture_output=True, text=True, timeout=300)
+
+
+def _write_scene(folder, uvs=True, size=(112, 96)):
+    V, T, UV = sphere_band(12, 24)
+    cams = ring_cameras(4, start=-135, stop=135, size=size, focal=170.0)
+    photos = []
+    for k, cam in enumerate(cams):
+        img, _ = render(V, T, UV, cam)
+        name = f"photo{k}.png"
+        (folder / name).write_bytes(encode_png(img, srgb=True))
+        photos.append({"image": name, "width": cam.width, "height": cam.height, "focal_px": cam.focal_px,
+                       "principal_point": cam.principal_point.tolist(), "R": cam.R.tolist(),
+                       "t": cam.t.tolist()})
+    (folder / "cameras.json").write_text(json.dumps({"photos": photos}))
+    n = len(T)
+    offsets = np.arange(0, 3 * n + 1, 3, dtype=np.int64)
+    mesh = ObjMesh(V, offsets, T.reshape(-1).astype(np.int64), UV if uvs else None,
+                   T.reshape(-1).astype(np.int64) if uvs else None)
+    (folder / "head.obj").write_text(obj_text(mesh))
+    return folder / "cameras.json", folder / "head.obj"
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    return _write_scene(tmp_path_factory.mktemp("bake"))
+
+
+def _decode(path):
+    return read_photo(path)  # linear float32, (H, W, 3)
+
+
+def test_bake_writes_texture_and_coverage(scene, tmp_path):
+    cameras, mesh = scene
+    out = tmp_path / "out"
+    run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", out, "--size", 64)
+    assert run.returncode == 0, run.stderr
+    tex = _decode(out / "texture.png")
+    cov = _decode(out / "coverage.png")
+    assert tex.shape == (64, 64, 3) and cov.shape == (64, 64, 3)
+    # coverage.png is written as is (not sRGB-encoded): undo the reader's sRGB decoding.
+    from core.colour import linear_to_srgb
+
+    coverage = linear_to_srgb(cov[..., 0])
+    seen = coverage > 0.5
+    assert seen.mean() > 0.3
+    assert psnr(tex, band_texture(texel_uvs(64)), seen) > 30.0  # 8-bit sRGB round trip
+    assert "texture" not in run.stdout and "bake:" in run.stderr
+
+
+def test_per_view_writes_one_texture_and_weight_map_per_photo(scene, tmp_path):
+    cameras, mesh = scene
+    out = tmp_path / "pv"
+    run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", out, "--size", 32, "--per-view")
+    assert run.returncode == 0, run.stderr
+    for k in range(4):
+        assert (out / f"texture_photo{k}.png").is_file()
+        assert (out / f"weight_photo{k}.png").is_file()
+    from PIL import Image
+
+    with Image.open(out / "weight_photo0.png") as img:
+        w = np.asarray(img)
+    assert w.dtype == np.uint16 and w.max() > 0 and (w == 0).any()
+
+
+def test_mesh_without_uvs_gets_a_cylindrical_map(tmp_path):
+    cameras, mesh = _write_scene(tmp_path, uvs=False, size=(64, 64))
+    out = tmp_path / "cyl"
+    run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", out, "--size", 32)
+    assert run.returncode == 0, run.stderr
+    assert (out / "texture.png").is_file()
+    text = (out / "textured.obj").read_text()
+    assert text.count("\nvt ") > 0 and "/" in text.split("\nf ", 1)[1]
+
+
+def _one_error_line(run):
+    assert run.returncode == 2, (run.returncode, run.stderr)
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in run.stderr
+    return lines[0]
+
+
+def test_missing_photo_is_exit_2(scene, tmp_path):
+    cameras, mesh = scene
+    data = json.loads(cameras.read_text())
+    data["photos"][1]["image"] = "nowhere.png"
+    bad = cameras.parent / "cameras_missing.json"
+    bad.write_text(json.dumps(data))
+    line = _one_error_line(_core("bake", "--cameras", bad, "--mesh", mesh, "--out", tmp_path / "o"))
+    assert "cameras_missing.json" in line and "photos[1].image" in line and "not found" in line
+    assert not (tmp_path / "o" / "texture.png").exists()
+
+
+def test_photo_size_differing_from_cameras_json_is_exit_2(scene, tmp_path):
+    cameras, mesh = scene
+    data = json.loads(cameras.read_text())
+    data["photos"][2]["width"] = 100
+    bad = cameras.parent / "cameras_size.json"
+    bad.write_text(json.dumps(data))
+    line = _one_error_line(_core("bake", "--cameras", bad, "--mesh", mesh, "--out", tmp_path / "o"))
+    assert "photos[2]" in line and "112 x 96" in line and "100 x 96" in line
+
+
+def test_mesh_without_faces_is_exit_2(scene, tmp_path):
+    cameras, _ = scene
+    empty = tmp_path / "points.obj"
+    empty.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n")
+    line = _one_error_line(_core("bake", "--cameras", cameras, "--mesh", empty, "--out", tmp_path / "o"))
+    assert "points.obj" in line and "no faces" in line
+
+
+def test_no_faces_in_the_chosen_tile_is_exit_2(scene, tmp_path):
+    cameras, mesh = scene
+    line = _one_error_line(_core("bake", "--cameras", cameras, "--mesh", mesh, "--out", tmp_path / "o",
+                                 "--tile", 1002, "--size", 32))
+    assert "head.obj" in line and "no faces in UV tile 1002" in line
+
+
+def test_failed_run_leaves_previous_results(scene, tmp_path):
+    cameras, mesh = scene
+    out = tmp_path / "keep"
+    out.mkdir()
+    (out / "texture.png").write_bytes(b"old")
+    _one_error_line(_core("bake", "--cameras", cameras, "--mesh", mesh, "--out", out, "--tile", 1005))
+    assert (out / "texture.png").read_bytes() == b"old"
+
+
+def test_read_photo_16_bit_and_exif_orientation(tmp_path):
+    from PIL import Image
+
+    grey = (np.linspace(0, 65535, 40 * 30).reshape(30, 40)).astype(np.uint16)
+    Image.fromarray(grey).save(tmp_path / "g16.png")
+    img = read_photo(tmp_path / "g16.png")
+    assert img.shape == (30, 40, 3) and img.dtype == np.float32
+    assert np.allclose(img[..., 0], srgb_to_linear(grey / 65535.0), atol=1e-5)
+    rgb = np.zeros((20, 50, 3), np.uint8)
+    rgb[:, :10] = 255  # white on the left
+    im = Image.fromarray(rgb)
+    exif = im.getexif()
+    exif[0x0112] = 6  # displayed rotated 90 degrees clockwise
+    im.save(tmp_path / "rot.jpg", exif=exif.tobytes())
+    shown = read_photo(tmp_path / "rot.jpg")
+    assert shown.shape == (50, 20, 3)
+    assert shown[:8, :, 0].mean() > 0.8 and shown[-8:, :, 0].mean() < 0.1  # left became top

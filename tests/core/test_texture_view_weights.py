@@ -1,0 +1,42 @@
+"""view_weights: the seed's V^k(d) = d . d^k - d^l . d^(l+1) over bracketing photos."""
+import numpy as np
+import pytest
+
+from core.view_dependent import view_weights
+
+
+def ring(n, elevation=0.0, start=-90.0, stop=90.0):
+    az = np.radians(np.linspace(start, stop, n))
+    el = np.radians(elevation)
+    return np.column_stack([np.sin(az) * np.cos(el), -np.cos(az) * np.cos(el), np.full(n, np.sin(el))])
+
+
+@pytest.mark.parametrize("dirs", [ring(5), ring(8, start=0, stop=315), np.vstack([ring(4), [[0, -0.5, 0.87]]])])
+def test_weights_are_a_partition_and_photos_alone_at_their_own_direction(dirs):
+    rng = np.random.default_rng(0)
+    for d in rng.normal(size=(200, 3)):
+        w = view_weights(d, dirs)
+        assert w.shape == (len(dirs),)
+        assert np.all(w >= 0) and abs(w.sum() - 1) < 1e-12
+    for k, d in enumerate(dirs):
+        w = view_weights(d, dirs)
+        assert w[k] == 1.0 and np.count_nonzero(w) == 1
+
+
+def test_only_the_bracketing_pair_counts_and_blend_is_continuous():
+    dirs = ring(5)  # azimuths -90, -45, 0, 45, 90
+    az = np.radians(np.linspace(-44, -1, 50))
+    ws = np.array([view_weights([np.sin(a), -np.cos(a), 0.0], dirs) for a in az])
+    assert np.all(ws[:, [0, 3, 4]] == 0)
+    assert np.all(np.diff(ws[:, 2]) > 0)  # moving toward photo 2, its weight grows
+    assert np.abs(np.diff(ws, axis=0)).max() < 0.1
+    mid = view_weights([np.sin(np.radians(-22.5)), -np.cos(np.radians(-22.5)), 0.0], dirs)
+    assert np.allclose(mid[[1, 2]], 0.5)
+
+
+def test_views_from_above_use_the_spherical_triangle():
+    dirs = np.vstack([ring(3, start=-60, stop=60), [[0.0, -0.3, 0.95]]])
+    d = np.array([0.1, -0.6, 0.6])  # between the frontal photos and the one from above
+    w = view_weights(d, dirs)
+    assert w[3] > 0
+    assert np.count_nonzero(w) <= 3
