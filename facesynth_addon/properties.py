@@ -92,6 +92,7 @@ class FaceSynthSettings(bpy.types.PropertyGroup):
     # Photos
     plane_height: FloatProperty(name=strings.PROP_PLANE_HEIGHT, default=1.0, min=1e-4,
                                 description=strings.PROP_PLANE_HEIGHT_TIP)
+    auto_plane_size: BoolProperty(name=strings.PROP_AUTO_PLANE, default=True, description=strings.PROP_AUTO_PLANE_TIP)
     # Fit
     deform: BoolProperty(name=strings.PROP_DEFORM, default=True, description=strings.PROP_DEFORM_TIP)
     deform_target: EnumProperty(name=strings.PROP_DEFORM_TARGET, items=[

@@ -82,8 +82,14 @@ def add_photo(scene, path, image, focal_mm=0.0, sensor_width_mm=36.0, width=None
         found = exif.focal_from_file(path, photo.width, photo.height)
         if found is not None:
             photo.focal_mm, photo.sensor_width_mm = found
+    head = settings.head
+    if head is None:
+        active = bpy.context.view_layer.objects.active if bpy.context.view_layer else None
+        planes = {p.plane.name for p in settings.photos if p.plane is not None}
+        head = active if active is not None and active.type == "MESH" and active.name not in planes else None
     photo.plane = photo_service.make_image_plane(scene, photo.name, image, photo.width, photo.height,
-                                                 settings.plane_height, len(settings.photos) - 1)
+                                                 settings.plane_height, len(settings.photos) - 1,
+                                                 beside=head if settings.auto_plane_size else None)
     settings.active_photo = len(settings.photos) - 1
     return photo
 

@@ -74,7 +74,11 @@ class FACESYNTH_PT_photos(_Panel, bpy.types.Panel):
                 if not os.path.isfile(bpy.path.abspath(photo.image.filepath)):
                     col.label(text=strings.PHOTO_MISSING.format(path=photo.image.filepath), icon="ERROR")
             layout.operator("facesynth.view_photo", icon="CAMERA_DATA").index = settings.active_photo
-        layout.prop(settings, "plane_height")
+        row = layout.row(align=True)
+        row.prop(settings, "auto_plane_size")
+        sub = row.row()
+        sub.enabled = not settings.auto_plane_size
+        sub.prop(settings, "plane_height", text="")
 
 
 class FACESYNTH_PT_head(_Panel, bpy.types.Panel):

@@ -116,8 +116,15 @@ def image_material(name, image):
     return mat
 
 
-def make_image_plane(scene, name, image, width, height, plane_height, index):
-    """Create the image plane object of one photo, upright facing -Y, placed by ``index``."""
+def make_image_plane(scene, name, image, width, height, plane_height, index, beside=None):
+    """Create the image plane of one photo, upright facing -Y (the front view), set in a row
+    by ``index``: beside the object ``beside`` (the head; then as tall as it) or at the origin.
+    Planes are references for the artist: they do not render."""
+    origin = np.zeros(3)
+    if beside is not None and max(beside.dimensions) > 0:
+        corners = np.array([beside.matrix_world @ __import__("mathutils").Vector(c) for c in beside.bound_box])
+        plane_height = float(np.ptp(corners[:, 2])) or plane_height
+        origin = np.array([corners[:, 0].max() + 0.3 * plane_height, corners[:, 1].mean(), corners[:, 2].mean()])
     w, h = plane_size(width, height, plane_height)
     mesh = bpy.data.meshes.new(f"FaceSynth Plane {name}")
     verts = [(-w / 2, -h / 2, 0.0), (w / 2, -h / 2, 0.0), (w / 2, h / 2, 0.0), (-w / 2, h / 2, 0.0)]
@@ -128,6 +135,8 @@ def make_image_plane(scene, name, image, width, height, plane_height, index):
     mesh.update()
     obj = bpy.data.objects.new(f"FaceSynth Photo {name}", mesh)
     obj.rotation_euler = (np.pi / 2, 0.0, 0.0)
-    obj.location = (index * 1.1 * max(w, plane_height), 2.0 * plane_height, 0.0)
+    step = 1.1 * max(w, 1.5 * plane_height)  # room for photos up to 3:2 landscape
+    obj.location = tuple(origin + np.array([w / 2 + index * step, 0.0, 0.0]))
+    obj.hide_render = True
     photo_collection(scene).objects.link(obj)
     return obj

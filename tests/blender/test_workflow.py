@@ -21,15 +21,15 @@ import mathutils
 
 from blender_session import EXTENSION_MODULE
 
-W, H = 160, 200          # photo size (small: three Cycles renders in a few seconds)
-FOCAL_PX = 300.0
+W, H = 384, 480          # photo size (small: three Cycles renders in a few seconds; the bake's
+FOCAL_PX = 720.0         # z-buffers are at photo resolution, so much smaller loses coverage)
 NOISE_PX = 0.3
 # iBUG-68 numbers (1-based) of the features used; vertex indices from vertex_indices.json.
 IBUG = [1, 4, 9, 14, 17, 18, 20, 22, 23, 25, 27, 28, 31, 32, 34, 36, 37, 40, 43, 46, 49, 52, 55, 58]
 # Cameras in the head's local (OBJ, Y-up) space: centre, principal point.
 CAMERAS = {
     "front.png": ((0.0, 0.0, 70.0), (W / 2, H / 2)),
-    "left.png": ((70.0 * np.sin(0.6), 5.0, 70.0 * np.cos(0.6)), (W / 2 + 7.0, H / 2 - 5.0)),
+    "left.png": ((70.0 * np.sin(0.6), 5.0, 70.0 * np.cos(0.6)), (W / 2 + 17.0, H / 2 - 12.0)),
     "right.png": ((-70.0 * np.sin(0.6), -5.0, 70.0 * np.cos(0.6)), (W / 2, H / 2)),
 }
 TARGET = (0.0, -2.0, 2.0)
@@ -94,7 +94,7 @@ def render(scene, camera_obj, path, width, height):
     bpy.ops.render.render(write_still=True)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def project(tmp_path_factory, installed, shared_data):
     """Photos rendered with Cycles from the known cameras, points.json and landmarks.json."""
     ict = shared_data("ict_facekit")
@@ -193,6 +193,10 @@ def test_import_photos_makes_image_planes_in_a_collection(project):
         xs = [v.co.x for v in photo.plane.data.vertices]
         ys = [v.co.y for v in photo.plane.data.vertices]
         assert (max(xs) - min(xs)) / (max(ys) - min(ys)) == pytest.approx(W / H)
+        corners = np.array([head.matrix_world @ mathutils.Vector(c) for c in head.bound_box])
+        assert max(ys) - min(ys) == pytest.approx(np.ptp(corners[:, 2]), rel=1e-5)  # as tall as the head
+        assert min(v[0] for v in corners) < photo.plane.location.x - (max(xs) - min(xs)) / 2  # beside it
+        assert photo.plane.hide_render
         tex = [n for n in photo.plane.active_material.node_tree.nodes if n.type == "TEX_IMAGE"]
         assert tex and tex[0].image == photo.image
 

@@ -1,0 +1,181 @@
+"""The workflow's fit, deform and bake steps in real headless bpy (issue 6): the scene of
+``test_workflow`` (Cycles photos of the ICT head from known cameras, noisy projected clicks)
+run through facesynth.fit and facesynth.bake_texture, checked against the core and Cycles."""
+import json
+
+import numpy as np
+import pytest
+
+import bpy
+
+from test_workflow import (H, W, _state, addon, blender_pixels, cycles_settings, local_vertices,  # noqa: F401
+                           project, render, run_inputs, start)
+
+
+# -- fit and deform --------------------------------------------------------------------------
+
+WINDOW = 9  # half side, in pixels, of the window around each marker (its radius is ~4 px)
+
+
+def run_fit(project, **kwargs):
+    scene, head = run_inputs(project)
+    assert bpy.ops.facesynth.fit.poll()
+    assert bpy.ops.facesynth.fit(**kwargs) == {"FINISHED"}
+    return scene, head
+
+
+def test_fit_cameras_project_like_the_core_and_land_features_on_the_clicks(project):
+    scene, head = run_fit(project)
+    settings = scene.facesynth
+    assert settings.fitted and settings.fit_rms_px >= 0
+    fit_module = addon("facesynth_addon.operators.fit")
+    for photo in settings.photos:
+        camera = fit_module.core_camera(photo)
+        names = [p.name for p in photo.points]
+        local = np.array([settings.features[n].empty.location[:] for n in names])
+        world = np.array([settings.features[n].empty.matrix_world.translation[:] for n in names])
+        blender = blender_pixels(scene, photo.camera, world, photo.width, photo.height)
+        np.testing.assert_allclose(blender, camera.project(local), atol=0.01)
+        clicks = np.array([p.co[:] for p in photo.points])
+        assert np.abs(blender - clicks).max() < 2.0, photo.name
+        assert photo.camera.data.background_images[0].image == photo.image
+        assert 0 <= photo.rms_px < 2.0
+
+
+def test_fit_shape_key_equals_the_cores_output(project):
+    scene, head = run_fit(project)
+    keys = head.data.shape_keys.key_blocks
+    assert [k.name for k in keys] == ["Basis", "FaceSynth Fit"]
+    bridge = addon("facesynth_addon.bridge")
+    original = local_vertices(head)
+    np.testing.assert_array_equal(bridge.shape_key_coordinates(keys["Basis"]), original)
+    # The core, called directly on the same inputs.
+    formats, fitting = addon("core.formats"), addon("core.fitting")
+    head_service = addon("facesynth_addon.services.head")
+    points = formats.read_points(project["points"])
+    tris, _ = head_service.triangles(head.data)
+    _, deformed = fitting.fit_and_deform(points, (original, tris), project["landmark_map"])
+    got = bridge.shape_key_coordinates(keys["FaceSynth Fit"])
+    np.testing.assert_allclose(got, deformed, atol=1e-4 * np.ptp(original))
+    assert np.abs(got - original).max() > 1e-3  # it did deform
+
+
+def test_fit_into_a_new_object_leaves_the_head_alone(project):
+    scene, head = run_fit(project, deform_target="NEW_OBJECT")
+    settings = scene.facesynth
+    assert head.data.shape_keys is None
+    new = settings.fitted_object
+    assert new is not None and new != head and len(new.data.vertices) == len(head.data.vertices)
+
+
+def test_fit_with_too_few_points_names_the_missing_ones(project, tmp_path):
+    scene, head = run_inputs(project)
+    photo = scene.facesynth.photos["left.png"]
+    keep = [p.name for p in photo.points][:2]
+    for name in [p.name for p in photo.points][2:]:
+        photo.points.remove(photo.points.find(name))
+    objects = sorted(o.name for o in bpy.data.objects)
+    with pytest.raises(RuntimeError, match=r"left.png: only 2 .* missing there: .*Studio.Point-"):
+        bpy.ops.facesynth.fit()
+    assert sorted(o.name for o in bpy.data.objects) == objects  # nothing half-made
+    assert not scene.facesynth.fitted and head.data.shape_keys is None
+    assert keep
+
+
+def test_fit_reports_modifiers_and_uses_the_mesh_without_them(project, capfd):
+    scene, head = run_inputs(project)
+    head.modifiers.new("Smooth it", "SUBSURF")
+    assert bpy.ops.facesynth.fit() == {"FINISHED"}
+    out, err = capfd.readouterr()
+    assert "Smooth it" in out + err and "without them" in out + err
+    assert len(head.data.shape_keys.key_blocks["FaceSynth Fit"].data) == len(head.data.vertices)
+
+
+# -- nothing lost ----------------------------------------------------------------------------------
+
+def test_save_and_reload_keeps_cameras_results_and_the_shape_key(project, tmp_path):
+    scene, head = run_fit(project)
+    settings = scene.facesynth
+    cameras = {p.name: (np.array(p.camera.matrix_world), p.camera.data.lens, p.camera.data.shift_x, p.rms_px)
+               for p in settings.photos}
+    features = {f.name: (tuple(f.empty.location), f.rms_px) for f in settings.features if f.empty}
+    key = np.array([v.co[:] for v in list(head.data.shape_keys.key_blocks["FaceSynth Fit"].data)[::500]])
+    report = json.loads(settings.fit_report)
+    blend = tmp_path / "fitted.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.wm.open_mainfile(filepath=str(blend))
+    settings = bpy.context.scene.facesynth
+    assert settings.fitted and json.loads(settings.fit_report) == report
+    for p in settings.photos:
+        M, lens, shift, rms = cameras[p.name]
+        np.testing.assert_allclose(np.array(p.camera.matrix_world), M, atol=1e-6)
+        assert (p.camera.data.lens, p.camera.data.shift_x, p.rms_px) == (lens, shift, rms)
+    assert {f.name: (tuple(f.empty.location), f.rms_px) for f in settings.features if f.empty} == features
+    head = settings.head
+    again = np.array([v.co[:] for v in list(head.data.shape_keys.key_blocks["FaceSynth Fit"].data)[::500]])
+    np.testing.assert_array_equal(again, key)
+    # The workflow continues: a refit after reopening runs.
+    assert bpy.ops.facesynth.fit() == {"FINISHED"}
+
+
+def test_undo_restores_the_scene_before_the_fit(project):
+    scene, head = run_inputs(project)
+    bpy.ops.ed.undo_push(message="inputs")
+    before = _state(bpy.context.scene) + (bpy.context.scene.facesynth.fitted,)
+    assert bpy.ops.facesynth.fit("EXEC_DEFAULT", True) == {"FINISHED"}
+    assert bpy.data.objects["Head"].data.shape_keys is not None
+    bpy.ops.ed.undo()
+    assert _state(bpy.context.scene) + (bpy.context.scene.facesynth.fitted,) == before
+    assert bpy.data.objects["Head"].data.shape_keys is None
+    assert not [o for o in bpy.data.objects if o.name.startswith("FaceSynth Camera")]
+    bpy.ops.ed.redo()
+    assert bpy.context.scene.facesynth.fitted
+
+
+def test_cycles_render_from_a_fitted_camera_puts_markers_where_the_core_projects(project, tmp_path):
+    """Small emission spheres at the feature empties, rendered through the fitted front camera:
+    each blob's centre lands within 1 px of the core's projection of the fitted point."""
+    scene, head = run_fit(project)
+    settings = scene.facesynth
+    photo = settings.photos["front.png"]
+    camera = addon("facesynth_addon.operators.fit").core_camera(photo)
+    names = [f.name for f in settings.features if f.empty is not None]
+    local = np.array([settings.features[n].empty.location[:] for n in names])
+    expected = camera.project(local)
+    chosen = []  # well separated markers only, so each window holds one blob
+    for i in np.argsort(expected[:, 1]):
+        if all(np.linalg.norm(expected[i] - expected[j]) > 2 * WINDOW + 2 for j in chosen) and \
+                WINDOW < expected[i, 0] < W - WINDOW and WINDOW < expected[i, 1] < H - WINDOW:
+            chosen.append(i)
+    assert len(chosen) >= 6
+    mat = bpy.data.materials.new("Marker")
+    mat.use_nodes = True
+    nodes = mat.node_tree.nodes
+    nodes.clear()
+    emission = nodes.new("ShaderNodeEmission")
+    emission.inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
+    out = nodes.new("ShaderNodeOutputMaterial")
+    mat.node_tree.links.new(emission.outputs[0], out.inputs["Surface"])
+    for obj in scene.objects:
+        obj.hide_render = True
+    radius = 0.4 * float(np.linalg.norm(head.matrix_world.to_scale())) / np.sqrt(3.0)  # 0.4 cm: ~4 px
+    for i in chosen:
+        bpy.ops.mesh.primitive_uv_sphere_add(radius=radius, segments=16, ring_count=8,
+                                             location=settings.features[names[i]].empty.matrix_world.translation)
+        bpy.context.active_object.data.materials.append(mat)
+    cycles_settings(scene, samples=16)
+    assert bpy.ops.facesynth.view_photo(index=list(settings.photos).index(photo)) == {"FINISHED"}
+    assert (scene.render.resolution_x, scene.render.resolution_y) == (W, H)
+    render(scene, photo.camera, tmp_path / "markers.png", W, H)
+    image = bpy.data.images.load(str(tmp_path / "markers.png"))
+    pix = np.empty(W * H * image.channels, dtype=np.float32)
+    image.pixels.foreach_get(pix)
+    grey = pix.reshape(H, W, image.channels)[::-1, :, 0]  # top row first
+    for i in chosen:
+        x0, y0 = np.floor(expected[i]).astype(int)
+        ys, xs = np.mgrid[y0 - WINDOW:y0 + WINDOW + 1, x0 - WINDOW:x0 + WINDOW + 1]
+        w = grey[ys, xs]
+        assert w.sum() > 1.0, names[i]
+        centre = np.array([(w * (xs + 0.5)).sum(), (w * (ys + 0.5)).sum()]) / w.sum()
+        assert np.linalg.norm(centre - expected[i]) < 1.0, (names[i], centre, expected[i])
