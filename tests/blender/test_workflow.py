@@ -361,3 +361,47 @@ def _state(scene):
     s = scene.facesynth
     return (tuple((p.name, p.width, tuple((q.name, tuple(q.co)) for q in p.points)) for p in s.photos),
             tuple((b.name, b.vertex) for b in s.bindings), tuple(sorted(o.name for o in bpy.data.objects)))
+
+
+def test_import_points_alone_brings_in_the_photos_it_names(project, tmp_path):
+    scene, _ = start(project)
+    assert bpy.ops.facesynth.import_points(filepath=str(project["points"])) == {"FINISHED"}
+    settings = scene.facesynth
+    assert sorted(p.name for p in settings.photos) == project["names"]
+    assert all(p.image is not None and p.image.size[:] == (W, H) and p.plane for p in settings.photos)
+    # Photos that are not on disk still come in (fitting needs only their sizes), with a warning.
+    data = json.loads(project["points"].read_text())
+    for entry in data["photos"]:
+        entry["image"] = "elsewhere/" + pathlib.Path(entry["image"]).name.replace(".png", "_gone.png")
+    (tmp_path / "points.json").write_text(json.dumps(data))
+    start(project)
+    assert bpy.ops.facesynth.import_points(filepath=str(tmp_path / "points.json")) == {"FINISHED"}
+    photos = bpy.context.scene.facesynth.photos
+    assert len(photos) == 3 and all(p.image is None and (p.width, p.height) == (W, H) for p in photos)
+
+
+def _jpeg_with_exif(focal_mm, focal_35):
+    """A minimal JPEG header with an EXIF block (little-endian TIFF) holding FocalLength and
+    FocalLengthIn35mmFilm in the Exif sub-IFD."""
+    import struct
+
+    entries_ifd0 = struct.pack("<HHII", 0x8769, 4, 1, 26)            # ExifIFD pointer -> offset 26
+    ifd0 = struct.pack("<H", 1) + entries_ifd0 + struct.pack("<I", 0)  # 8 + 2 + 12 + 4 = 26
+    exif_entries = struct.pack("<HHII", 0x920A, 5, 1, 26 + 2 + 24 + 4) + struct.pack("<HHIHH", 0xA405, 3, 1, focal_35, 0)
+    exif_ifd = struct.pack("<H", 2) + exif_entries + struct.pack("<I", 0)
+    rational = struct.pack("<II", int(focal_mm * 10), 10)
+    tiff = b"II*\x00" + struct.pack("<I", 8) + ifd0 + exif_ifd + rational
+    app1 = b"Exif\x00\x00" + tiff
+    return b"\xff\xd8" + b"\xff\xe1" + struct.pack(">H", len(app1) + 2) + app1 + b"\xff\xd9"
+
+
+def test_exif_focal_length_and_sensor_width_from_the_35mm_equivalent(installed, tmp_path):
+    exif = addon("facesynth_addon.services.exif")
+    path = tmp_path / "photo.jpg"
+    path.write_bytes(_jpeg_with_exif(4.2, 28))
+    mm, sensor = exif.focal_from_file(str(path), 4000, 3000)
+    assert mm == pytest.approx(4.2) and sensor == pytest.approx(36.0 * 4.2 / 28)
+    _, portrait = exif.focal_from_file(str(path), 3000, 4000)
+    assert portrait == pytest.approx(24.0 * 4.2 / 28)
+    path.write_bytes(b"\xff\xd8\xff\xd9")
+    assert exif.focal_from_file(str(path), 10, 10) is None
