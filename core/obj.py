@@ -21,7 +21,9 @@ Examples
 f 1 2 3 4
 """
 from dataclasses import dataclass, field
+import itertools
 import pathlib
+import re
 
 import numpy as np
 
@@ -189,7 +191,7 @@ def parse_obj(data, source="mesh.obj"):
         text = text[1:]
 
     vert_rows, vert_lines = [], []
-    uv_rows = []
+    uv_rows, uv_lines = [], []
     corner_tokens = []        # flat list of corner strings
     face_sizes, face_lines = [], []
     face_vcount, face_tcount = [], []   # elements read before each face (for negative indices)
@@ -199,63 +201,67 @@ def parse_obj(data, source="mesh.obj"):
     any_material = False
     mtllib = []
 
-    for number, line in _lines(text):
-        stripped = line.strip()
-        if not stripped or stripped[0] == "#":
+    if "\\" in text:
+        lines = _lines(text)
+    else:
+        lines = enumerate(text.replace("\r\n", "\n").replace("\r", "\n").split("\n"), 1)
+    for number, line in lines:
+        parts = line.split()
+        if not parts:
             continue
-        parts = stripped.split()
         key = parts[0]
         if key == "v":
-            if len(parts) < 4:
-                raise InputError(f"line {number}: vertex: expected 'v x y z', got {stripped[:60]!r}", source)
-            vert_rows.append(parts[1:4])
-            vert_lines.append(number)
-            if len(parts) > 4:
+            n = len(parts)
+            if n == 4:
+                vert_rows.append(parts[1:])
+            elif n < 4:
+                raise InputError(f"line {number}: vertex: expected 'v x y z', got {line.strip()[:60]!r}", source)
+            else:
                 _numbers(parts[4:], source, number, "vertex")
-        elif key == "vt":
-            if len(parts) < 2:
-                raise InputError(f"line {number}: texture coordinate: expected 'vt u [v]', got {stripped[:60]!r}",
-                                 source)
-            values = _numbers(parts[1:], source, number, "texture coordinate")
-            uv_rows.append((values[0], values[1] if len(values) > 1 else 0.0))
+                vert_rows.append(parts[1:4])
+            vert_lines.append(number)
         elif key == "f":
-            corners = parts[1:]
-            if len(corners) < 3:
-                raise InputError(f"line {number}: face: expected at least 3 corners, got {len(corners)}", source)
-            corner_tokens.extend(corners)
-            face_sizes.append(len(corners))
+            n = len(parts) - 1
+            if n < 3:
+                raise InputError(f"line {number}: face: expected at least 3 corners, got {n}", source)
+            corner_tokens += parts[1:]
+            face_sizes.append(n)
             face_lines.append(number)
             face_vcount.append(len(vert_rows))
             face_tcount.append(len(uv_rows))
             face_mat.append(current_material)
+        elif key == "vt":
+            n = len(parts)
+            if n == 3:
+                uv_rows.append(parts[1:])
+            elif n == 2:
+                uv_rows.append([parts[1], "0"])
+            elif n < 2:
+                raise InputError(f"line {number}: texture coordinate: expected 'vt u [v]', got "
+                                 f"{line.strip()[:60]!r}", source)
+            else:
+                _numbers(parts[3:], source, number, "texture coordinate")
+                uv_rows.append(parts[1:3])
+            uv_lines.append(number)
+        elif key[0] == "#":
+            continue
         elif key == "usemtl":
-            name = stripped[len("usemtl"):].strip()
+            name = line.strip()[len("usemtl"):].strip()
             any_material = True
             if name not in material_index:
                 material_index[name] = len(materials)
                 materials.append(name)
             current_material = material_index[name]
         elif key == "mtllib":
-            mtllib.append(stripped[len("mtllib"):].strip())
+            mtllib.append(line.strip()[len("mtllib"):].strip())
         # vn, vp, g, o, s, l, p, curves ...: not needed, skipped.
 
     if not vert_rows:
         raise InputError("no vertices ('v x y z' lines) in the file", source)
-
-    # Vertex positions: one vectorised conversion; on failure find the offending line.
-    try:
-        vertices = np.array(vert_rows, dtype=np.float64)
-    except ValueError:
-        for row, number in zip(vert_rows, vert_lines):
-            _numbers(row, source, number, "vertex")
-        raise  # pragma: no cover  (one of the rows must have failed)
-    if not np.all(np.isfinite(vertices)):
-        bad = int(np.flatnonzero(~np.all(np.isfinite(vertices), axis=1))[0])
-        raise InputError(f"line {vert_lines[bad]}: vertex: expected finite numbers, got {' '.join(vert_rows[bad])[:60]}",
-                         source)
+    vertices = _float_rows(vert_rows, vert_lines, source, "vertex")
     n_vertices = len(vertices)
+    uvs = _float_rows(uv_rows, uv_lines, source, "texture coordinate") if uv_rows else None
     n_uvs = len(uv_rows)
-    uvs = np.array(uv_rows, dtype=np.float64).reshape(-1, 2) if uv_rows else None
 
     sizes = np.array(face_sizes, dtype=np.int64)
     offsets = np.zeros(len(sizes) + 1, dtype=np.int64)
@@ -263,10 +269,9 @@ def parse_obj(data, source="mesh.obj"):
     n_corners = int(offsets[-1])
     face_of_corner = np.repeat(np.arange(len(sizes)), sizes)
 
-    # Corner forms: v | v/vt | v//vn | v/vt/vn.
-    if n_corners and not any("/" in t for t in corner_tokens):
-        v_tokens, t_tokens = corner_tokens, None
-    else:
+    # Corner forms: v | v/vt | v//vn | v/vt/vn. A file using one form throughout is split in bulk.
+    v_tokens, t_tokens = _split_corners(corner_tokens)
+    if v_tokens is None:
         v_tokens, t_tokens = [], []
         for token in corner_tokens:
             pieces = token.split("/")
@@ -297,12 +302,50 @@ def parse_obj(data, source="mesh.obj"):
     return ObjMesh(vertices, offsets, face_vertices, uvs, face_uvs, face_materials, materials, mtllib)
 
 
+_ONE_FORM = {
+    # form: (pattern of all corners joined by spaces, pieces per corner, index of vt or None)
+    "v/vt": (re.compile(r"[^\s/]+/[^\s/]+(?: [^\s/]+/[^\s/]+)*"), "/", 2, 1),
+    "v/vt/vn": (re.compile(r"[^\s/]+/[^\s/]+/[^\s/]+(?: [^\s/]+/[^\s/]+/[^\s/]+)*"), "/", 3, 1),
+    "v//vn": (re.compile(r"[^\s/]+//[^\s/]+(?: [^\s/]+//[^\s/]+)*"), "//", 2, None),
+}
+
+
+def _split_corners(tokens):
+    """(vertex tokens, texture tokens or None) when every corner has the same form, else (None, None)."""
+    joined = " ".join(tokens)
+    if "/" not in joined:
+        return tokens, None
+    for pattern, separator, per, t in _ONE_FORM.values():
+        if pattern.fullmatch(joined):
+            pieces = joined.replace(separator, " ").split(" ")
+            return pieces[0::per], (pieces[t::per] if t is not None else None)
+    return None, None
+
+
+def _float_rows(rows, lines, source, what):
+    """(R, 2 or 3) float64 from rows of number strings, in one conversion; errors name the line."""
+    width = len(rows[0])
+    try:
+        # float() on the flat token list is several times faster than numpy's string parsing.
+        array = np.array(list(map(float, itertools.chain.from_iterable(rows))), dtype=np.float64)
+        array = array.reshape(len(rows), width)
+    except ValueError:
+        array = np.array([_numbers(row, source, number, what) for row, number in zip(rows, lines)],
+                         dtype=np.float64)
+    finite = np.isfinite(array).all(axis=1)
+    if not finite.all():
+        bad = int(np.flatnonzero(~finite)[0])
+        raise InputError(f"line {lines[bad]}: {what}: expected finite numbers, got {' '.join(rows[bad])[:60]}",
+                         source)
+    return array
+
+
 def _indices(tokens, count_before, n_total, what, source, face_lines, face_of_token):
     """1-based / negative OBJ indices (strings) -> 0-based int64, validated."""
     if not tokens:
         return np.zeros(0, dtype=np.int64)
     try:
-        raw = np.array(tokens, dtype=np.int64)
+        raw = np.array(list(map(int, tokens)), dtype=np.int64)
     except (ValueError, OverflowError, TypeError):
         raw = None
     if raw is None:
