@@ -273,8 +273,8 @@ def parse_points(data, source="points.json", base_dir=None):
     """Validate decoded points.json content -> ``PointsFile``.
 
     Requires at least one photo; each needs ``image``, ``width``, ``height`` and ``points``
-    (feature -> [x, y], finite). ``initial`` (optional) must be distinct names that occur in
-    some photo. How many photos and shared features a fit needs is the fit's check.
+    (feature -> [x, y], finite). ``initial`` (optional) must be distinct names; one that occurs
+    in no photo only warns. How many photos and shared features a fit needs is the fit's check.
     """
     ctx = _Ctx(source)
     _object(ctx, "", data, "a JSON object {\"photos\": [...]} at the top level")
@@ -299,7 +299,8 @@ def parse_points(data, source="points.json", base_dir=None):
             if name in initial:
                 ctx.fail(f"initial[{j}]", f"{_show(name)} is listed twice")
             if name not in known:
-                ctx.fail(f"initial[{j}]", f"{_show(name)} is in no photo's points")
+                # The add-on exports every feature marked initial, placed or not: not an error.
+                ctx.warn(f"initial[{j}]: {_show(name)} is in no photo's points")
             initial.append(name)
     return PointsFile(photos, initial, pathlib.Path(base_dir) if base_dir is not None else pathlib.Path("."),
                       ctx.warnings)
@@ -449,9 +450,10 @@ def read_cameras(path):
 def parse_cameras(data, source="cameras.json", base_dir=None):
     """Validate decoded cameras.json content -> ``CamerasFile``.
 
-    Each photo needs ``image``, ``width``, ``height``, ``focal_px`` (or ``focal_mm`` with
+    Each photo needs ``width``, ``height``, ``focal_px`` (or ``focal_mm`` with
     ``sensor_width_mm``), ``R`` (a proper rotation, see ``proper_rotation``) and ``t``;
-    ``principal_point`` defaults to the image centre and ``rms_px`` is optional (null or >= 0).
+    ``image`` is optional here (only texturing needs it; None when absent), ``principal_point``
+    defaults to the image centre and ``rms_px`` is optional (null or >= 0).
     ``points3d`` (optional) maps feature names to [x, y, z].
     """
     ctx = _Ctx(source)
@@ -467,12 +469,12 @@ def parse_cameras(data, source="cameras.json", base_dir=None):
         path = f"photos[{i}]"
         _object(ctx, path, raw, "a camera object")
         ctx.unknown(path, raw, _CAMERA_KEYS)
-        for key in ("image", "width", "height", "R", "t"):
+        for key in ("width", "height", "R", "t"):
             if key not in raw:
                 ctx.fail(_join(path, key), "missing")
-        image = raw["image"]
-        if not isinstance(image, str) or not image:
-            ctx.fail(_join(path, "image"), "expected the image's path (a non-empty string)", image)
+        image = raw.get("image")
+        if image is not None and (not isinstance(image, str) or not image):
+            ctx.fail(_join(path, "image"), "expected the image's path (a non-empty string) or null", image)
         width = _size(ctx, _join(path, "width"), raw["width"])
         height = _size(ctx, _join(path, "height"), raw["height"])
         focal_px, _, _ = _focal(ctx, path, raw, width)
@@ -531,10 +533,10 @@ def cameras_to_json(cameras_file):
         values = [cam.focal_px, *cam.principal_point, *cam.t]
         if not all(math.isfinite(v) for v in values) or cam.focal_px <= 0:
             raise ValueError(f"camera {cam.image!r}: focal length, principal point and t must be finite")
-        entry = {"image": cam.image if cam.image is not None else "", "width": int(cam.width),
-                 "height": int(cam.height), "focal_px": float(cam.focal_px),
+        entry = {"image": cam.image} if cam.image is not None else {}
+        entry.update({"width": int(cam.width), "height": int(cam.height), "focal_px": float(cam.focal_px),
                  "principal_point": [float(v) for v in cam.principal_point],
-                 "R": R.tolist(), "t": [float(v) for v in cam.t]}
+                      "R": R.tolist(), "t": [float(v) for v in cam.t]})
         if rms is not None:
             if not math.isfinite(rms):
                 raise ValueError(f"camera {cam.image!r}: rms_px must be finite")

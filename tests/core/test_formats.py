@@ -86,11 +86,18 @@ def mutate(data, path, value=None, delete=False):
     (["photos"], [], False, "photos: expected a non-empty list"),
     (["photos"], None, True, "photos: missing"),
     (["initial"], ["nose_tip", "nose_tip"], False, 'initial[1]: "nose_tip" is listed twice'),
-    (["initial"], ["chin"], False, 'initial[0]: "chin" is in no photo\'s points'),
     (["initial"], "nose_tip", False, "initial: expected a list"),
 ])
 def test_points_rejections_name_file_path_and_expectation(path, value, delete, message):
     assert message in error_of(parse_points, mutate(POINTS, path, value, delete), "points.json")
+
+
+def test_initial_features_not_placed_yet_only_warn():
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        points = parse_points(mutate(POINTS, ["initial"], ["nose_tip", "chin"]), "points.json")
+    assert points.initial == ["nose_tip", "chin"]
+    assert [str(w.message) for w in caught] == ['points.json: initial[1]: "chin" is in no photo\'s points']
 
 
 def test_unknown_keys_warn_and_are_kept_out():
@@ -150,6 +157,9 @@ def test_cameras_read_and_write(tmp_path):
     np.testing.assert_allclose(back.cameras[0].R, R, atol=1e-12)
     np.testing.assert_allclose(back.cameras[0].t, t)
     assert back.rms_px == [None, 0.5] and back.points3d["chin"].tolist() == [0.0, -1.0, -8.0]
+    # A camera without an image (e.g. made in Blender) round-trips as None.
+    out.cameras[0].image = None
+    assert parse_cameras(cameras_to_json(out)).cameras[0].image is None
     assert np.linalg.det(back.cameras[0].R) == pytest.approx(1.0)
 
 

@@ -168,8 +168,8 @@ def test_points_reader(data):
             assert photo.focal_px is None or (math.isfinite(photo.focal_px) and photo.focal_px > 0)
             assert finite(photo.principal_point) and photo.principal_point.shape == (2,)
             assert all(finite(xy) and xy.shape == (2,) for xy in photo.points.values())
-        names = {n for p in result.photos for n in p.points}
-        assert result.initial is None or set(result.initial) <= names
+        assert result.initial is None or (len(set(result.initial)) == len(result.initial)
+                                          and all(isinstance(n, str) and n.strip() for n in result.initial))
 
 
 @settings(FUZZ, max_examples=500)
