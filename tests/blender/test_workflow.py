@@ -405,3 +405,19 @@ def test_exif_focal_length_and_sensor_width_from_the_35mm_equivalent(installed, 
     assert portrait == pytest.approx(24.0 * 4.2 / 28)
     path.write_bytes(b"\xff\xd8\xff\xd9")
     assert exif.focal_from_file(str(path), 10, 10) is None
+
+
+def test_packed_photos_survive_save_and_reload_without_their_files(project, tmp_path):
+    import shutil
+
+    photos = tmp_path / "photos"
+    shutil.copytree(project["photos"], photos)
+    scene, _ = start(project)
+    assert bpy.ops.facesynth.import_photos(directory=str(photos), pack=True) == {"FINISHED"}
+    blend = tmp_path / "packed.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+    shutil.rmtree(photos)
+    bpy.ops.wm.open_mainfile(filepath=str(blend))
+    for photo in bpy.context.scene.facesynth.photos:
+        assert photo.image.packed_file is not None
+        assert photo.image.size[:] == (W, H) and photo.image.pixels[0] >= 0.0

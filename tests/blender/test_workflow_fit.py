@@ -179,3 +179,27 @@ def test_cycles_render_from_a_fitted_camera_puts_markers_where_the_core_projects
         assert w.sum() > 1.0, names[i]
         centre = np.array([(w * (xs + 0.5)).sum(), (w * (ys + 0.5)).sum()]) / w.sum()
         assert np.linalg.norm(centre - expected[i]) < 1.0, (names[i], centre, expected[i])
+
+
+def test_fit_without_deform_makes_cameras_but_leaves_the_mesh(project):
+    scene, head = run_fit(project, deform=False)
+    assert head.data.shape_keys is None and scene.facesynth.fitted
+    assert all(p.camera is not None for p in scene.facesynth.photos)
+
+
+def test_fit_refuses_a_non_uniform_scale_before_any_work(project, capfd):
+    scene, head = run_inputs(project)
+    head.scale = (1.0, 1.0, 2.0)
+    with pytest.raises(RuntimeError, match="non-uniform scale"):
+        bpy.ops.facesynth.fit()
+    assert not scene.facesynth.fitted
+
+
+def test_points_not_bound_to_the_head_are_left_out_with_a_warning(project, capfd):
+    scene, head = run_inputs(project)
+    scene.facesynth.photos[0].points.add().name = "only_in_this_studio"
+    capfd.readouterr()
+    assert bpy.ops.facesynth.fit() == {"FINISHED"}
+    out, err = capfd.readouterr()
+    assert "only_in_this_studio" in out + err and "not bound" in out + err
+    assert "only_in_this_studio" not in json.loads(scene.facesynth.fit_report).get("features", {})
