@@ -24,6 +24,7 @@ import json
 import os
 import pathlib
 import platform
+import shutil
 import sys
 import tempfile
 import time
@@ -231,6 +232,27 @@ def stage_subject(demo):
     return info
 
 
+def _framing(vertices, anchors, focal_px, width, height, views, fill=0.9):
+    """Where the cameras look and from how far: the head above the chin (the chin taken 0.75 of
+    the eye-mouth distance below the mouth) is centred on the target and, seen from the
+    farthest-needing view, spans ``fill`` of the frame. One distance for all views, as a
+    photographer on a fixed tripod ring would do."""
+    eyes = (anchors["eye_r"] + anchors["eye_l"]) / 2
+    chin = anchors["mouth"][2] - 0.75 * (eyes[2] - anchors["mouth"][2])
+    head = vertices[vertices[:, 2] >= chin]
+    target = (head.min(axis=0) + head.max(axis=0)) / 2
+    distance = focal_px * float(np.ptp(head[:, 2])) / height
+    for _ in range(4):
+        need = 0.0
+        for _, azimuth, elevation in views:
+            cam = geo.orbit_camera(target, distance, azimuth, elevation, focal_px, width, height)
+            uv, _ = geo.project(cam, head)
+            half = np.abs(uv - cam["principal_point"]).max(axis=0)
+            need = max(need, half[0] / (fill * width / 2), half[1] / (fill * height / 2))
+        distance *= need
+    return target, distance
+
+
 def stage_photographs(demo):
     import bpy
     import demo_render
@@ -240,16 +262,14 @@ def stage_photographs(demo):
     width, height = demo.args.width, demo.args.height
     focal_px = demo.args.focal_mm / demo_render.SENSOR_WIDTH_MM * width
     anchors = _anchors(head, subject["vertices"])
-    target = (anchors["eye_r"] + anchors["eye_l"]) / 2 * 0.6 + anchors["mouth"] * 0.4
-    target = target + np.array([0.0, 40.0 / head["unit_mm"], 0.0])    # a little into the head
-    head_height = np.ptp(subject["vertices"][:, 2])
-    distance = focal_px * head_height * 1.05 / (0.92 * height)
+    views = geo.VIEWS[:demo.args.views]
+    target, distance = _framing(subject["vertices"], anchors, focal_px, width, height, views)
     demo_render.setup_cycles(scene, samples=demo.args.samples, width=width, height=height)
     demo_render.studio_lights(scene, target, distance)
     photo_dir = demo.out / "photos"
     photo_dir.mkdir(parents=True, exist_ok=True)
     demo.truth, demo.photos = [], []
-    for k, (name, azimuth, elevation) in enumerate(geo.VIEWS[:demo.args.views]):
+    for k, (name, azimuth, elevation) in enumerate(views):
         camera = geo.orbit_camera(target, distance, azimuth, elevation, focal_px, width, height)
         camera["name"] = name
         cam_obj = demo_render.blender_camera(f"FaceSynth true camera {name}", camera, clip_end=distance * 10)
@@ -332,18 +352,22 @@ def stage_import(demo):
               focal_mm=demo.args.focal_mm if demo.synthetic else 0.0, sensor_width_mm=36.0)
     _operator("import_points", filepath=str(points_path))
     head = demo.head
+    settings = bpy.context.scene.facesynth
     landmarks_path = demo.out / "landmarks.json"
     landmarks_path.write_text(json.dumps(head["landmarks"], indent=1) + "\n")
-    _operator("import_landmarks", filepath=str(landmarks_path), object=head["obj"].name)
-    settings = bpy.context.scene.facesynth
+    if len(settings.bindings):
+        bindings = "the head's own (facesynth.add_generic_head)"
+    else:
+        _operator("import_landmarks", filepath=str(landmarks_path), object=head["obj"].name)
+        bindings = "facesynth.import_landmarks"
     scene_photos = {p.name: p for p in settings.photos}
     if not demo.synthetic:
         demo.photos = [{"name": pathlib.Path(p.image).stem, "path": demo.points.image_path(p),
                         "width": p.width, "height": p.height} for p in demo.points.photos]
     demo.scene_photos = [scene_photos[n] for n in names]
     return {"photos": len(settings.photos), "points": sum(len(p.points) for p in settings.photos),
-            "bindings": len(settings.bindings), "points_file": str(points_path),
-            "via": "facesynth.import_photos, facesynth.import_points, facesynth.import_landmarks"}
+            "bindings": len(settings.bindings), "bindings_from": bindings, "points_file": str(points_path),
+            "via": "facesynth.import_photos, facesynth.import_points"}
 
 
 def stage_fit(demo):
@@ -587,7 +611,7 @@ def run(demo, stages=STAGES):
     report = {"mode": "synthetic" if demo.synthetic else "photos", "stages": [], "checks": demo.checks,
               "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                           "python": platform.python_version()}}
-    started = time.perf_counter()
+    started, cpu_started = time.perf_counter(), time.process_time()
     failed = False
     active = [s for s in stages if demo.synthetic or not s.synthetic_only]
     for k, stage in enumerate(active, 1):
@@ -597,7 +621,7 @@ def run(demo, stages=STAGES):
             report["stages"].append(entry)
             continue
         log(f"stage {k}/{len(active)}: {stage.name}")
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             entry.update(stage.run(demo) or {})
             entry["status"] = "ok"
@@ -610,10 +634,13 @@ def run(demo, stages=STAGES):
             traceback.print_exc()
             failed = True
         entry["seconds"] = round(time.perf_counter() - t0, 3)
+        entry["cpu_seconds"] = round(time.process_time() - c0, 3)
         log(f"  {stage.name}: {entry['status']} in {entry['seconds']:.1f} s"
             + (f" ({entry.get('reason') or entry.get('error')})" if entry["status"] != "ok" else ""))
         report["stages"].append(entry)
     report["seconds"] = round(time.perf_counter() - started, 3)
+    report["cpu_seconds"] = round(time.process_time() - cpu_started, 3)   # all threads (Cycles too)
+    report["load_average"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     complete = all(s["status"] == "ok" for s in report["stages"])
     report["complete"] = complete
     report["passed"] = complete and all(c["passed"] for c in demo.checks)
@@ -629,9 +656,9 @@ def main(argv=None):
     parser.add_argument("--seed", type=int, default=1998, help="random seed of the subject and the click noise")
     parser.add_argument("--views", type=int, default=5, choices=range(4, 7), metavar="{4,5,6}",
                         help="number of photographs (front, three-quarters, profiles)")
-    parser.add_argument("--width", type=int, default=480)
-    parser.add_argument("--height", type=int, default=640)
-    parser.add_argument("--samples", type=int, default=16, help="Cycles samples per pixel")
+    parser.add_argument("--width", type=int, default=600)
+    parser.add_argument("--height", type=int, default=800)
+    parser.add_argument("--samples", type=int, default=8, help="Cycles samples per pixel")
     parser.add_argument("--focal-mm", type=float, default=85.0, help="lens on a 36 mm wide sensor")
     parser.add_argument("--noise-px", type=float, default=1.0, help="click noise, standard deviation per axis")
     parser.add_argument("--texture-size", type=int, default=1024)
@@ -645,9 +672,13 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     os.environ["BLENDER_USER_RESOURCES"] = tempfile.mkdtemp(prefix="blender-user-", dir=out)
     demo = Demo(args)
-    report = run(demo)
+    try:
+        report = run(demo)
+    finally:
+        shutil.rmtree(os.environ["BLENDER_USER_RESOURCES"], ignore_errors=True)
     (out / "report.json").write_text(json.dumps(report, indent=2, default=_json_default) + "\n")
-    log(f"wrote {out / 'report.json'} ({report['seconds']:.1f} s)")
+    _summary(report)
+    log(f"wrote {out / 'report.json'} ({report['seconds']:.1f} s wall, {report['cpu_seconds']:.1f} s CPU)")
     if not report["complete"]:
         log("INCOMPLETE: " + ", ".join(f"{s['name']} {s['status']}" for s in report["stages"] if s["status"] != "ok"))
         return 1
@@ -656,6 +687,17 @@ def main(argv=None):
         return 1
     log("all stages ran" + (" and all checks passed" if demo.checks else ""))
     return 0
+
+
+def _summary(report):
+    """One line per stage on stderr: status, time, the figures that matter."""
+    keys = {"generic_head": ("source", "vertices", "features"), "subject": ("nonrigid_rms_mm",),
+            "clicks": ("clicks_per_photo",), "fit": ("converged", "rms_px"),
+            "evaluate": ("worst_rotation_deg", "surface_distance_mm"), "bake": ("size",)}
+    for stage in report["stages"]:
+        extra = {k: stage[k] for k in keys.get(stage["name"], ()) if k in stage}
+        log(f"  {stage['name']:<13} {stage['status']:<11} {stage.get('seconds', 0):7.1f} s  "
+            + json.dumps(extra, default=_json_default))
 
 
 def _json_default(value):

@@ -238,6 +238,7 @@ VIEWS = [  # name, azimuth (degrees, toward the person's left = +X), elevation (
     ("right_three_quarter", -45.0, 6.0),
     ("left_profile", 90.0, 2.0),
     ("right_profile", -90.0, 2.0),
+    ("front_high", 0.0, 25.0),       # only with --views 6
 ]
 NEW_VIEW = ("new_view", 28.0, 18.0)
 

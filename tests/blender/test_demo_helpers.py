@@ -177,3 +177,22 @@ def test_surface_visibility_and_distance(empty_scene):
     assert surface.visible(eye, np.vstack([front, back]), 1e-3).tolist() == [True, False]
     d = surface.distances(np.array([[0.0, 0.0, 3.0], [0.0, 0.0, 0.0]]))
     assert d[0] == pytest.approx(2.0, abs=0.01) and d[1] == pytest.approx(1.0, abs=0.01)
+
+
+def test_framing_keeps_the_whole_head_in_every_view():
+    import demo
+
+    vertices, anchors = _ellipsoid_head()
+    anchors = dict(anchors)
+    target, distance = demo._framing(vertices, anchors, 1400.0, 600, 800, geo.VIEWS)
+    eyes = (anchors["eye_r"] + anchors["eye_l"]) / 2
+    chin = anchors["mouth"][2] - 0.75 * (eyes[2] - anchors["mouth"][2])
+    head = vertices[vertices[:, 2] >= chin]
+    spans = []
+    for _, azimuth, elevation in geo.VIEWS:
+        cam = geo.orbit_camera(target, distance, azimuth, elevation, 1400.0, 600, 800)
+        uv, depth = geo.project(cam, head)
+        assert np.all(depth > 0)
+        assert np.all(uv >= 0) and np.all(uv[:, 0] <= 600) and np.all(uv[:, 1] <= 800)
+        spans.append(max(np.ptp(uv[:, 0]) / 600, np.ptp(uv[:, 1]) / 800))
+    assert max(spans) > 0.8                 # and it fills the frame, not a speck in the middle
