@@ -112,19 +112,19 @@ _SECTION_KNOTS = {
     #        z:     a      bf     bb    nf
     Z_NECK:      (5.7,   5.1,   5.6,  2.1),
     -15.0:       (5.6,   5.0,   5.3,  2.1),
-    -13.0:       (5.5,   5.6,   5.2,  2.1),
-    -12.0:       (5.5,   6.6,   5.2,  2.2),
-    Z_GN - 0.4:  (5.55,  8.3,   5.3,  2.2),
-    Z_GN + 0.4:  (5.6,   9.4,   5.5,  2.2),
-    -8.5:        (5.75,  9.9,   6.0,  2.3),
-    Z_STO:       (6.1,   10.2,  6.5,  2.5),
-    Z_SN:        (6.5,   10.2,  7.1,  2.8),
-    -2.0:        (6.9,   10.0,  7.9,  3.2),
-    0.0:         (7.1,   9.9,   8.5,  3.4),
-    Z_BROW:      (7.2,   10.45, 9.0,  3.2),
-    4.5:         (7.35,  10.2,  9.4,  2.8),
-    Z_TR:        (7.3,   9.7,   9.4,  2.5),
-    Z_TOP:       (7.0,   9.0,   9.1,  2.3),
+    -13.0:       (5.5,   5.6,   5.2,  2.0),
+    -12.0:       (5.5,   6.6,   5.2,  1.85),
+    Z_GN - 0.4:  (5.55,  8.3,   5.3,  1.7),
+    Z_GN + 0.4:  (5.65,  9.4,   5.5,  1.75),
+    -8.5:        (6.1,   9.9,   6.0,  2.1),
+    Z_STO:       (6.6,   10.2,  6.5,  2.2),
+    Z_SN:        (7.1,   10.2,  7.1,  2.3),
+    -2.0:        (7.4,   10.0,  7.9,  2.4),
+    0.0:         (7.5,   9.9,   8.5,  2.4),
+    Z_BROW:      (7.5,   10.45, 9.0,  2.4),
+    4.5:         (7.4,   10.2,  9.3,  2.3),
+    Z_TR:        (7.0,   9.6,   8.9,  2.2),
+    Z_TOP:       (6.2,   8.5,   7.7,  2.1),
 }
 
 
@@ -169,7 +169,7 @@ def _nose_relief(x, z):
     # Height profile along the midline (cm above the base), through n, tip and sn.
     zk = np.array([Z_N + 0.8, Z_N, -1.0, Z_PRN + 0.4, Z_PRN, Z_SN + 0.35, Z_SN])
     hk = np.array([0.0, 0.45, 1.2, 2.05, 2.2, 1.0, 0.0])
-    wk = np.array([0.9, 0.75, 0.7, 0.85, 0.9, 0.8, 0.7])       # half-width of the dorsum
+    wk = np.array([0.9, 0.8, 0.85, 1.15, 1.3, 1.15, 0.9])      # half-width of the dorsum
     inside = (z <= zk[0]) & (z >= zk[-1])
     h = np.interp(-z, -zk, hk) * inside
     w = np.interp(-z, -zk, wk)
@@ -177,7 +177,7 @@ def _nose_relief(x, z):
     dorsum = h * across
     # Alae: the wings of the nose either side of the tip.
     al_x = F["al_al"] / 2 - 0.45
-    alae = 0.9 * _bump(ax, z, al_x, Z_SN + 0.6, 0.5, 0.55)
+    alae = 1.15 * _bump(ax, z, al_x, Z_SN + 0.6, 0.55, 0.55)
     return np.maximum(dorsum, alae) + 0.35 * _bump(ax, z, 0.0, -1.0, 0.9, 1.6)
 
 
@@ -190,14 +190,16 @@ def _face_relief(x, z):
     r += 0.55 * _bump(ax, z, EYE_X, 0.0, 1.15, 0.7)
     # Brow ridges and cheekbones.
     r += 0.25 * _bump(ax, z, EYE_X - 0.5, Z_BROW - 0.1, 1.8, 0.7)
-    r += 0.45 * _bump(ax, z, EYE_X + 1.0, -2.4, 1.5, 1.2)
+    r += 0.3 * _bump(ax, z, EYE_X + 1.2, -2.2, 1.5, 1.1)
     # Lips, philtrum, labiomental fold, chin.
-    up = Z_STO + F["ls_sto"] * 0.55
-    lo = Z_STO - F["sto_li"] * 0.55
-    lip_w = MOUTH_HALF_W * 0.95
-    across = np.clip(1 - (ax / lip_w) ** 2, 0, None)
-    r += 0.55 * np.sqrt(across) * _bump(0, z, 0, up, 1, 0.55)
-    r += 0.5 * np.sqrt(across) * _bump(0, z, 0, lo, 1, 0.6)
+    # The lips: raised along the vermilion, between the lip line and the stomion, tapering
+    # into the corners (heights from the vermilion border, _lip_line).
+    t = np.clip(1 - (ax / (MOUTH_HALF_W * 1.02)) ** 2, 0, 1)
+    for side, amp in ((1, 0.55), (-1, 0.5)):
+        height = (F["ls_sto"] if side > 0 else F["sto_li"]) * t ** (0.6 if side > 0 else 0.8)
+        centre = Z_STO + side * height * 0.55
+        sigma = 0.25 + 0.45 * height
+        r += amp * t ** 0.35 * np.exp(-((z - centre) / sigma) ** 2)
     r -= 0.25 * _bump(ax, z, 0.0, Z_STO - F["sto_sl"], 2.0, 0.45)
     r += 0.45 * _bump(ax, z, 0.0, Z_GN + 1.2, 1.8, 0.9)
     r -= 0.2 * _bump(ax, z, MOUTH_HALF_W + 0.2, Z_STO, 0.5, 0.6)   # mouth corners (modiolus)
@@ -213,8 +215,8 @@ def _ear_relief(y, z):
     ry = F["ear_width"] / 2
     rz = F["ear_length"] / 2
     u = np.sqrt(((y - EAR_Y) / ry) ** 2 + ((z - EAR_Z) / rz) ** 2)
-    outline = 1 - _smoothstep(0.82, 1.0, u)
-    rim = 0.35 * np.exp(-((u - 0.8) / 0.12) ** 2)
+    outline = 1 - _smoothstep(0.6, 1.1, u)
+    rim = 0.35 * np.exp(-((u - 0.78) / 0.14) ** 2)
     concha = 0.6 * np.exp(-((u - 0.15) / 0.35) ** 2) * (y > EAR_Y - 0.8)
     # Further from the head at the back than at the front (the ear is open toward the front).
     lean = 0.6 + 0.4 * _smoothstep(EAR_Y - ry, EAR_Y + ry, y)
@@ -448,9 +450,17 @@ def build_generic_head():
         loops = [border]
         prev = border
         n_out = h.rings
+        opening = np.column_stack([A * np.cos(phi), bz * np.sin(phi)])
+        inscribed = np.column_stack([0.94 * hs * np.cos(phi), 0.94 * hz * np.sin(phi)])
         for k in range(1, n_out + 1):
-            t = 1 - (1 - k / n_out) ** 1.25
-            p = b + (e - b) * t
+            # Ring k: from the block's border toward concentric ellipses (the sphincter
+            # muscles' loops) that shrink from the block's inscribed ellipse to the opening.
+            f = k / n_out
+            g = f ** 0.85
+            centre = mid + (np.array([cs, cz]) - mid) * g
+            ellipse = centre + inscribed + (opening - inscribed) * g
+            w = np.sqrt(f)
+            p = b * (1 - w) + ellipse * w
             ring = list(range(len(params), len(params) + len(p)))
             params.extend(map(tuple, p))
             offsets3d.extend([0.0] * len(p))
@@ -494,7 +504,7 @@ def build_generic_head():
 
     # The crown: a Coons patch on the top row of the side grid, lifted into a dome.
     top_ids = grid_id[NR]
-    A_cap = int(round(NC * 0.21))
+    A_cap = 2 * int(round(NC * 0.105))          # even: a row of the crown on the midline
     B_cap = NC // 2 - A_cap
     c0 = int(np.argmin(np.abs(cols))) - A_cap // 2
     loop_idx = [(c0 + k) % NC for k in range(NC)]
@@ -507,7 +517,9 @@ def build_generic_head():
     u = np.linspace(0, 1, A_cap + 1)[:, None]
     v = np.linspace(0, 1, B_cap + 1)[None, :]
     wdome = (1 - (2 * u - 1) ** 2) * (1 - (2 * v - 1) ** 2)
-    zc = Z_TOP + (Z_V - Z_TOP) * np.sqrt(np.clip(wdome, 0, 1)) ** 0.85
+    # An ellipsoidal cap: the side grid stops where the skull's section is 0.82 of its widest.
+    c_dome = (Z_V - Z_TOP) / (1 - np.sqrt(1 - 0.82 ** 2))
+    zc = Z_V - c_dome + c_dome * np.sqrt(1 - 0.82 ** 2 * (1 - np.clip(wdome, 0, 1)))
     cap_id = -np.ones((A_cap + 1, B_cap + 1), dtype=np.int64)
     for a in range(A_cap + 1):
         cap_id[a, 0] = top_ids[loop_idx[a]]
@@ -528,41 +540,41 @@ def build_generic_head():
     all_params = np.vstack([params, np.full((len(new), 2), np.nan)])
 
     # UVs, per corner. Face island: one uniform scale of the (s, z) plane.
-    k_face = 0.96 / (Z_TOP - FACE_Z0)
-    corner_uv, region = [], []
-    cap_ab = {}
-    for a in range(A_cap + 1):
-        for bb in range(B_cap + 1):
-            cap_ab[(a, bb)] = (0.79 + 0.19 * a / A_cap, 0.02 + 0.21 * bb / B_cap)
-    for f_index, f in enumerate(faces):
-        if f_index >= n_faces_side:
-            k = f_index - n_faces_side
-            a, bb = divmod(k, B_cap)
-            corners = [(a, bb), (a + 1, bb), (a + 1, bb + 1), (a, bb + 1)]
-            corner_uv.append([cap_ab[c] for c in corners])
-            region.append(2)
-            continue
-        p = all_params[f]
-        if np.all(np.abs(p[:, 0]) <= FACE_S + 1e-9) and np.all(p[:, 1] >= FACE_Z0 - 1e-9):
-            uv = np.column_stack([0.02 + k_face * (p[:, 0] + FACE_S), 0.02 + k_face * (p[:, 1] - FACE_Z0)])
-            region.append(0)
-        else:
-            sp = p[:, 0] + half
-            if sp.max() - sp.min() > half:
-                sp = np.where(sp < half, sp + L, sp)
-            uv = np.column_stack([0.79 + 0.19 * (Z_TOP - p[:, 1]) / (Z_TOP - Z_NECK),
-                                  0.25 + 0.73 * sp / L])
-            region.append(1)
-        corner_uv.append([tuple(x) for x in uv])
-    flat_uv = np.round(np.array([c for f in corner_uv for c in f], dtype=np.float64), 7)
-    uvs, face_uvs = np.unique(flat_uv, axis=0, return_inverse=True)
-
     sizes = np.array([len(f) for f in faces])
     face_offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
     face_vertices = np.array([v for f in faces for v in f], dtype=np.int64)
+    face_of_corner = np.repeat(np.arange(len(faces)), sizes)
+    P = all_params[face_vertices]
+    k_face = 0.96 / (Z_TOP - FACE_Z0)
+    side = np.arange(len(faces)) < n_faces_side
+    with np.errstate(invalid="ignore"):
+        ok = (np.abs(P[:, 0]) <= FACE_S + 1e-9) & (P[:, 1] >= FACE_Z0 - 1e-9)
+    in_face = np.logical_and.reduceat(ok, face_offsets[:-1]) & side
+    region = np.where(in_face, 0, np.where(side, 1, 2))
+    corner_region = region[face_of_corner]
+    flat_uv = np.zeros((len(face_vertices), 2))
+    m = corner_region == 0
+    flat_uv[m] = np.column_stack([0.02 + k_face * (P[m, 0] + FACE_S), 0.02 + k_face * (P[m, 1] - FACE_Z0)])
+    m = corner_region == 1
+    sp = P[:, 0] + half
+    spread = np.maximum.reduceat(np.nan_to_num(sp), face_offsets[:-1]) - np.minimum.reduceat(
+        np.nan_to_num(sp), face_offsets[:-1])
+    wrap = (spread > half)[face_of_corner] & (sp < half)
+    sp = np.where(wrap, sp + L, sp)
+    flat_uv[m] = np.column_stack([0.79 + 0.19 * (Z_TOP - P[m, 1]) / (Z_TOP - Z_NECK), 0.25 + 0.73 * sp[m] / L])
+    m = corner_region == 2
+    k = face_of_corner[m] - n_faces_side
+    a, bb = np.divmod(k, B_cap)
+    j = np.arange(len(face_vertices))[m] - face_offsets[face_of_corner[m]]   # corner 0..3
+    a = a + np.array([0, 1, 1, 0])[j]
+    bb = bb + np.array([0, 0, 1, 1])[j]
+    flat_uv[m] = np.column_stack([0.79 + 0.19 * a / A_cap, 0.02 + 0.21 * bb / B_cap])
+    flat_uv = np.round(flat_uv, 7)
+    uvs, face_uvs = np.unique(flat_uv, axis=0, return_inverse=True)
+
     mesh = ObjMesh(np.round(verts, 5), face_offsets, face_vertices, uvs, face_uvs.reshape(-1).astype(np.int64))
     head = GenericHead(mesh=mesh, landmarks={}, ibug68={}, openings=openings,
-                       face_region=np.array(region) == 0, params=all_params, nostrils=nostrils)
+                       face_region=region == 0, params=all_params, nostrils=nostrils)
     head.ring_params = ring_params
     head.grid = (cols, rows, grid_id)
     return head
@@ -907,7 +919,8 @@ def _bind(head, table, ibug):
             d[~mask] = np.inf
             out[feature["name"]] = int(np.argmin(d))
         elif kind == "top":
-            out[feature["name"]] = int(np.argmax(v[:, 2]))
+            mask = np.abs(v[:, 0]) < 0.05
+            out[feature["name"]] = int(np.nonzero(mask)[0][np.argmax(v[mask, 2])])
         elif kind == "back":
             mask = (np.abs(v[:, 0]) < 0.3) & (v[:, 2] > -2)
             out[feature["name"]] = int(np.nonzero(mask)[0][np.argmax(v[mask, 1])])
