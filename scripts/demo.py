@@ -53,6 +53,7 @@ class Stage:
     name: str
     run: object                   # run(demo) -> dict of results for report.json
     synthetic_only: bool = False  # skipped with --photos (no ground truth)
+    required: bool = False        # if it fails, the later stages are skipped (else they still run)
 
 
 def log(message):
@@ -500,27 +501,30 @@ def stage_pictures(demo):
     folder = demo.out / "pictures"
     folder.mkdir(parents=True, exist_ok=True)
     written = []
-    names = list(fitted["points3d"])
-    points3d = np.array([fitted["points3d"][n] for n in names])
     for k, (photo, camera) in enumerate(zip(demo.photos, fitted["cameras"])):
         image = demo_render.read_image(photo["path"])
         centre = -np.asarray(camera["R"]).T @ np.asarray(camera["t"])
         edges = geo.front_facing_edges(fitted["vertices"], head["offsets"], head["corners"], centre)
         pixels, depth = geo.project(camera, fitted["vertices"])
         ok = (depth[edges[:, 0]] > 0) & (depth[edges[:, 1]] > 0)
-        draw_segments(image, pixels[edges[ok, 0]], pixels[edges[ok, 1]], (0.1, 0.9, 1.0), alpha=0.45)
-        clicked = {p.name: tuple(p.co) for p in demo.scene_photos[k].points}
+        draw_segments(image, pixels[edges[ok, 0]], pixels[edges[ok, 1]], (0.1, 0.9, 1.0), alpha=0.35)
+        # Each clicked feature of this photo: the click (green) and the fitted 3D feature
+        # reprojected by the fitted camera (red).
+        clicked = {p.name: tuple(p.co) for p in demo.scene_photos[k].points if p.name in fitted["points3d"]}
         if clicked:
             draw_crosses(image, np.array(list(clicked.values())), (0.1, 1.0, 0.1))
-        reproj, _ = geo.project(camera, points3d)
-        draw_crosses(image, reproj, (1.0, 0.15, 0.1), size=2.0)
+            reproj, _ = geo.project(camera, np.array([fitted["points3d"][n] for n in clicked]))
+            draw_crosses(image, reproj, (1.0, 0.15, 0.1), size=2.0)
         written.append(demo_render.write_png(folder / f"wireframe_{photo['name']}.png", image))
+    result = {}
     if demo.baked is not None:
         written.append(demo_render.write_png(folder / "texture.png", demo.baked["srgb"]))
         written.append(_new_view(demo, folder))
     else:
-        log("  no baked texture: skipping the texture picture and the new view")
-    return {"pictures": [str(p.relative_to(demo.out)) for p in written]}
+        result["missing"] = "texture.png and the new view: there is no baked texture"
+        log(f"  {result['missing']}")
+    result["pictures"] = [str(p.relative_to(demo.out)) for p in written]
+    return result
 
 
 def _new_view(demo, folder):
@@ -592,12 +596,12 @@ def stage_save(demo):
 
 
 STAGES = [
-    Stage("install", stage_install),
-    Stage("generic_head", stage_generic_head),
-    Stage("subject", stage_subject, synthetic_only=True),
-    Stage("photographs", stage_photographs, synthetic_only=True),
-    Stage("clicks", stage_clicks, synthetic_only=True),
-    Stage("import", stage_import),
+    Stage("install", stage_install, required=True),
+    Stage("generic_head", stage_generic_head, required=True),
+    Stage("subject", stage_subject, synthetic_only=True, required=True),
+    Stage("photographs", stage_photographs, synthetic_only=True, required=True),
+    Stage("clicks", stage_clicks, synthetic_only=True, required=True),
+    Stage("import", stage_import, required=True),
     Stage("fit", stage_fit),
     Stage("bake", stage_bake),
     Stage("evaluate", stage_evaluate, synthetic_only=True),
@@ -607,7 +611,9 @@ STAGES = [
 
 
 def run(demo, stages=STAGES):
-    """Run the stages in order; a failed stage stops the run (the report is written anyway)."""
+    """Run the stages in order. A failed required stage stops the run; after any other failure
+    the later stages still run where they have what they need (they raise ``Unavailable``
+    otherwise). The report is written in every case."""
     report = {"mode": "synthetic" if demo.synthetic else "photos", "stages": [], "checks": demo.checks,
               "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                           "python": platform.python_version()}}
@@ -632,7 +638,7 @@ def run(demo, stages=STAGES):
             entry["status"] = "failed"
             entry["error"] = f"{type(error).__name__}: {error}"
             traceback.print_exc()
-            failed = True
+            failed = failed or stage.required
         entry["seconds"] = round(time.perf_counter() - t0, 3)
         entry["cpu_seconds"] = round(time.process_time() - c0, 3)
         log(f"  {stage.name}: {entry['status']} in {entry['seconds']:.1f} s"
@@ -679,11 +685,12 @@ def main(argv=None):
     (out / "report.json").write_text(json.dumps(report, indent=2, default=_json_default) + "\n")
     _summary(report)
     log(f"wrote {out / 'report.json'} ({report['seconds']:.1f} s wall, {report['cpu_seconds']:.1f} s CPU)")
+    failed_checks = [c for c in demo.checks if not c["passed"]]
+    if failed_checks:
+        log("FAILED checks: " + "; ".join(f"{c['name']} {c['value']} > {c['limit']} {c['unit']}" for c in failed_checks))
     if not report["complete"]:
         log("INCOMPLETE: " + ", ".join(f"{s['name']} {s['status']}" for s in report["stages"] if s["status"] != "ok"))
-        return 1
-    if not report["passed"]:
-        log("FAILED checks: " + ", ".join(c["name"] for c in demo.checks if not c["passed"]))
+    if failed_checks or not report["complete"]:
         return 1
     log("all stages ran" + (" and all checks passed" if demo.checks else ""))
     return 0
