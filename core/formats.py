@@ -86,11 +86,19 @@ class _Ctx:
                 self.warn(f"{_join(path, key)}: unknown key ignored")
 
 
+_LINE_BREAKS = {ord(c): f"\\u{ord(c):04x}" for c in "\n\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029"}
+
+
 def _show(value, limit=60):
     try:
         text = json.dumps(value, allow_nan=True, ensure_ascii=False)
     except (TypeError, ValueError, RecursionError):
-        text = repr(value)
+        try:
+            text = repr(value)
+        except RecursionError:
+            text = "a deeply nested value"
+    # Keep the message on one line whatever the file holds (str.splitlines breaks at all of these).
+    text = text.translate(_LINE_BREAKS)
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 

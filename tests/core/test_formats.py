@@ -111,6 +111,12 @@ def test_unknown_keys_warn_and_are_kept_out():
     assert sorted(points.warnings) == texts
 
 
+def test_messages_stay_on_one_line_whatever_the_names():
+    for name in ("a\nb", "a\u2028b", "x\x85", "tab\there"):
+        message = error_of(parse_landmarks, {name: "x"}, "landmarks.json")
+        assert len(message.splitlines()) == 1 and message.startswith("landmarks.json: ")
+
+
 def test_strict_json_decoding(tmp_path):
     cases = {
         "dup.json": ('{"photos": [], "photos": []}', "duplicate key \"photos\""),

@@ -149,7 +149,7 @@ def parses_cleanly(function, data, *args):
         return function(value, "fuzz.json", *args)
     except InputError as error:
         message = str(error)
-        assert message.startswith("fuzz.json: ") and "\n" not in message
+        assert message.startswith("fuzz.json: ") and len(message.splitlines()) == 1
         return None
 
 
@@ -243,7 +243,7 @@ def test_obj_reader(data):
     try:
         mesh = parse_obj(data, "fuzz.obj")
     except InputError as error:
-        assert str(error).startswith("fuzz.obj: ") and "\n" not in str(error)
+        assert str(error).startswith("fuzz.obj: ") and len(str(error).splitlines()) == 1
         return
     n = mesh.n_vertices
     assert n >= 1 and mesh.vertices.shape == (n, 3) and finite(mesh.vertices)
