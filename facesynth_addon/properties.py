@@ -116,9 +116,31 @@ class FaceSynthSettings(bpy.types.PropertyGroup):
 CLASSES = [FaceSynthPoint, FaceSynthPhoto, FaceSynthFeature, FaceSynthBinding, FaceSynthSettings]
 
 
+@bpy.app.handlers.persistent
+def follow_active_photo(scene, depsgraph=None):
+    """A Blender camera has no resolution of its own: when the scene camera is a photo's fitted
+    camera, the render resolution follows that photo (whichever way the camera was made active)."""
+    settings = getattr(scene, "facesynth", None)
+    camera = scene.camera
+    if settings is None or camera is None or not len(settings.photos):
+        return
+    for photo in settings.photos:
+        if photo.camera == camera and photo.width > 0 and photo.height > 0:
+            render = scene.render
+            if (render.resolution_x, render.resolution_y) != (photo.width, photo.height):
+                render.resolution_x, render.resolution_y = photo.width, photo.height
+            return
+
+
 def register_extra():
     bpy.types.Scene.facesynth = bpy.props.PointerProperty(type=FaceSynthSettings)
+    if follow_active_photo not in bpy.app.handlers.depsgraph_update_post:
+        bpy.app.handlers.depsgraph_update_post.append(follow_active_photo)
 
 
 def unregister_extra():
+    for handler in list(bpy.app.handlers.depsgraph_update_post):
+        if getattr(handler, "__name__", "") == "follow_active_photo" and \
+                getattr(handler, "__module__", "") == __name__:
+            bpy.app.handlers.depsgraph_update_post.remove(handler)
     del bpy.types.Scene.facesynth

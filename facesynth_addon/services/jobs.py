@@ -112,8 +112,8 @@ class JobOperator:
     def modal(self, context, event):
         if event.type == "ESC":
             self._state["cancel"] = True
-        if event.type != "TIMER":
-            return {"RUNNING_MODAL"} if event.type != "ESC" else {"RUNNING_MODAL"}
+        if event.type != "TIMER":  # the scene stays as it was until the results are applied
+            return {"RUNNING_MODAL"}
         if self._thread.is_alive():
             context.window_manager.progress_update(int(1000 * self._state["fraction"]))
             if context.area:

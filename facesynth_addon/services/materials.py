@@ -35,11 +35,30 @@ def textured_material(name, image, uv_map=""):
 
 
 def assign_material(obj, mat):
-    """Use ``mat`` on every face of ``obj`` (each slot shows it; slot assignments are kept)."""
+    """Use ``mat`` on the faces the texture covers: the material slots whose faces lie in the
+    UV square [0, 1]^2 (UDIM tile 1001, the tile the core bakes), or every slot if none does
+    (meshes with one material). Slot assignments are kept; other tiles keep their materials.
+    Returns the slot indices given ``mat``."""
+    mesh = obj.data
     if len(obj.material_slots) == 0:
-        obj.data.materials.append(mat)
-    for slot in obj.material_slots:
-        slot.material = mat
+        mesh.materials.append(mat)
+        return [0]
+    from .. import bridge
+
+    uvs = bridge.mesh_loop_uvs(mesh)
+    starts, totals, _ = bridge.mesh_faces(mesh)
+    index = np.empty(len(mesh.polygons), dtype=np.int32)
+    mesh.polygons.foreach_get("material_index", index)
+    slots = list(range(len(obj.material_slots)))
+    if uvs is not None and len(index):
+        centre_u = np.add.reduceat(uvs[:, 0], starts) / totals
+        centre_v = np.add.reduceat(uvs[:, 1], starts) / totals
+        in_tile = (centre_u >= 0) & (centre_u <= 1) & (centre_v >= 0) & (centre_v <= 1)
+        chosen = [k for k in slots if np.any(index == k) and np.mean(in_tile[index == k]) > 0.5]
+        slots = chosen or slots
+    for k in slots:
+        obj.material_slots[k].material = mat
+    return slots
 
 
 def view_blend_group(directions, sharpness=4.0):

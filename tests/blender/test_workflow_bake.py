@@ -85,3 +85,12 @@ def test_undo_restores_the_scene_before_the_bake(project):
     assert bpy.context.scene.facesynth.texture is None
     head = bpy.data.objects["Head"]
     assert [s.material.name if s.material else None for s in head.material_slots] == materials
+
+
+def test_the_texture_material_goes_on_the_faces_of_the_baked_uv_tile_only(project):
+    scene, head = run_fit(project)
+    before = {s.material.name for s in head.material_slots}
+    assert "M_BackHead" in before  # the ICT head's back of head lies in UV tile [1, 2]
+    assert bpy.ops.facesynth.bake_texture(resolution=32) == {"FINISHED"}
+    after = [s.material.name for s in head.material_slots]
+    assert "FaceSynth Head" in after and "M_BackHead" in after

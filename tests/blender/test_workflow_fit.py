@@ -203,3 +203,12 @@ def test_points_not_bound_to_the_head_are_left_out_with_a_warning(project, capfd
     out, err = capfd.readouterr()
     assert "only_in_this_studio" in out + err and "not bound" in out + err
     assert "only_in_this_studio" not in json.loads(scene.facesynth.fit_report).get("features", {})
+
+
+def test_render_resolution_follows_the_photo_whose_camera_is_made_active(project):
+    scene, head = run_fit(project)
+    photo = scene.facesynth.photos["left.png"]
+    scene.render.resolution_x, scene.render.resolution_y = 1920, 1080
+    scene.camera = photo.camera  # not through the panel: as Ctrl+Numpad 0 would
+    bpy.context.view_layer.update()
+    assert (scene.render.resolution_x, scene.render.resolution_y) == (photo.width, photo.height)
