@@ -98,8 +98,9 @@ def run(quick=False):
              "(fit + evaluate, the two alternating, so that both see the same load on this shared "
              "machine; single-run times vary by 2x here).", "",
              "| displacements | ours thin_plate (s) | RBFInterpolator thin_plate_spline (s) | speed-up | "
-             "max abs diff / max abs displacement | ours exponential, default scale (s) |",
-             "|---|---|---|---|---|---|"]
+             f"max abs diff / max abs displacement | ours exponential, default scale (s) | "
+             f"ours thin_plate, {os.cpu_count()} threads (s) |",
+             "|---|---|---|---|---|---|---|"]
     worst_agreement, worst_ratio = 0.0, np.inf
     for label, u in fields:
         ours_time = base_time = np.inf
@@ -112,10 +113,12 @@ def run(quick=False):
         base = RBFInterpolator(centres, u, kernel="thin_plate_spline", degree=1)(points)
         agreement = float(np.abs(ours - base).max() / np.abs(base).max())
         exp_time = _best(lambda: RBFWarp().fit(centres, u).displacement(points), repeats)
+        threaded = _best(lambda: RBFWarp().fit(centres, u, kernel="thin_plate").displacement(
+            points, workers=os.cpu_count()), repeats)
         worst_agreement = max(worst_agreement, agreement)
         worst_ratio = min(worst_ratio, base_time / ours_time)
         lines.append(f"| {label} | {ours_time:.3f} | {base_time:.3f} | {base_time / ours_time:.2f}x | "
-                     f"{agreement:.1e} | {exp_time:.3f} |")
+                     f"{agreement:.1e} | {exp_time:.3f} | {threaded:.3f} |")
     lines += ["", f"Targets: agreement <= 1e-9: **{'met' if worst_agreement <= 1e-9 else 'MISSED'}** "
               f"(worst {worst_agreement:.1e}); ours at least as fast: "
               f"**{'met' if worst_ratio >= 1.0 else 'MISSED'}** (smallest speed-up {worst_ratio:.2f}x).", ""]

@@ -49,6 +49,10 @@ Examples
 >>> bool(np.allclose(warp.displacement(np.ones((1, 3))), [[0.1, 0.2, 0.3]]))  # affine: exact
 True
 """
+import concurrent.futures
+import os
+import threading
+
 import numpy as np
 
 from .errors import InputError, report_progress
@@ -278,17 +282,27 @@ class RBFWarp:
                 r2[close] = np.einsum("ij,ij->i", d, d)
         return self._phi(r2, self._s, work)
 
-    def displacement(self, points, progress=None):
-        """f(p) for points (N, 3) -> (N, 3), in chunks of a few thousand rows."""
+    def displacement(self, points, progress=None, workers=None):
+        """f(p) for points (N, 3) -> (N, 3), in chunks of a few thousand rows.
+
+        ``workers`` > 1 threads evaluate chunks side by side (numpy releases the GIL in its
+        array loops); the default 1 keeps to the calling thread, which is what the benchmark
+        compares with scipy. The progress callback is only ever called from the calling thread.
+        """
         X = np.asarray(points, dtype=np.float64)
         if X.ndim != 2 or X.shape[1] != 3:
             raise ValueError(f"points must be (N, 3), got {X.shape}")
         out = np.empty_like(X)
         n = len(X)
-        rows = min(n, _CHUNK)
-        K = len(self._Pn)
-        Xa, r2, work = np.empty((rows, 5)), np.empty((rows, K)), np.empty((rows, K))
-        for start in range(0, n, _CHUNK):
+        starts = list(range(0, n, _CHUNK))
+        workers = max(1, min(int(workers or 1), len(starts), 4 * (os.cpu_count() or 1)))
+        rows, K = min(n, _CHUNK), len(self._Pn)
+        local = threading.local()
+
+        def chunk(start):
+            if not hasattr(local, "work"):
+                local.work = (np.empty((rows, 5)), np.empty((rows, K)), np.empty((rows, K)))
+            Xa, r2, work = local.work
             stop = min(n, start + _CHUNK)
             m = stop - start
             Xn = (X[start:stop] - self._centroid) / self._extent
@@ -297,7 +311,21 @@ class RBFWarp:
             res += self._poly[0]
             res += Xn @ self._poly[1:]
             out[start:stop] = res
-            report_progress(progress, stop / n, "deforming")
+            return stop
+
+        if workers == 1:
+            for start in starts:
+                report_progress(progress, chunk(start) / n, "deforming")
+            return out
+        with concurrent.futures.ThreadPoolExecutor(workers) as pool:
+            futures = [pool.submit(chunk, start) for start in starts]
+            try:
+                for future in futures:
+                    report_progress(progress, future.result() / n, "deforming")
+            except BaseException:
+                for future in futures:
+                    future.cancel()
+                raise
         return out
 
     def __call__(self, points, progress=None):

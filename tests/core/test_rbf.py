@@ -74,6 +74,23 @@ def test_chunked_evaluation_is_independent_of_chunking(scene, monkeypatch):
     np.testing.assert_array_almost_equal(warp.displacement(points), whole, decimal=12)
 
 
+def test_threaded_evaluation_equals_the_serial_one(scene, monkeypatch):
+    import threading
+
+    import core.rbf as rbf
+
+    centres, u, points = scene
+    monkeypatch.setattr(rbf, "_CHUNK", 500)
+    warp = RBFWarp().fit(centres, u, kernel="thin_plate")
+    callers = set()
+    threaded = warp.displacement(points, workers=3,
+                                 progress=lambda f, m: callers.add(threading.get_ident()))
+    np.testing.assert_array_equal(threaded, warp.displacement(points))
+    assert callers == {threading.get_ident()}
+    with pytest.raises(Cancelled):
+        warp.displacement(points, workers=2, progress=lambda f, m: False)
+
+
 def test_default_scale_is_relative_to_the_extent(scene):
     centres, u, points = scene
     assert default_scale(centres * 10.0) == pytest.approx(10.0 * default_scale(centres))
