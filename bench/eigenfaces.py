@@ -291,28 +291,31 @@ def run(quick=False):
             correct = np.array([np.mean(_accepts(m, Xte_i, s) & np.array(
                 [r.nearest == y for r, y in zip(ef.recognise(m, Xte_i), yte_i2)])) for s in scales])
             rejected = np.array([1 - _accepts(m, N, s).mean() for s in scales])
-            curves[(intensity, K_r)] = (scales, faces, correct, rejected, m)
+            by_kind = np.array([[1 - _accepts(m, N[:len(crops)], s).mean(),
+                                 1 - _accepts(m, N[len(crops):], s).mean()] for s in scales])
+            curves[(intensity, K_r)] = (scales, faces, correct, rejected, by_kind)
     n_crops, n_tex = len(crops), len(textures)
     lines.append(f"**Rejection of non-faces**: {n_crops + n_tex} images ({n_crops} crops of the shared photos away "
                  f"from faces, {n_tex} generated textures) against the {n_test} ORL test faces. Accepted: both "
                  f"distances within t x the model's thresholds (t = 1 is the stored model's operating point, the "
                  f"97.5th percentile of the leave-one-out distances).\n")
-    lines.append("| preprocessing | K | non-faces rejected at the smallest t accepting >= 95 % of test faces | "
-                 "that t | at t = 1: faces accepted / non-faces rejected |")
+    lines.append("| preprocessing | K | non-faces rejected at the smallest t accepting >= 95 % of test faces "
+                 "(photo crops / textures) | that t | at t = 1: faces accepted / non-faces rejected |")
     lines.append("|---|---|---|---|---|")
-    target_rej = None
-    for (intensity, K_r), (scales, faces, correct, rejected, m) in curves.items():
+    target_rej = True
+    for (intensity, K_r), (scales, faces, correct, rejected, by_kind) in curves.items():
         ok = np.flatnonzero(faces >= 0.95)
         at1 = int(np.argmin(np.abs(scales - 1.0)))
         if ok.size:
             i = ok[0]
-            cell = f"{100 * rejected[i]:.0f} %", f"{scales[i]:.2f}"
+            cell = (f"{100 * rejected[i]:.0f} % ({100 * by_kind[i, 0]:.0f} % / {100 * by_kind[i, 1]:.0f} %)",
+                    f"{scales[i]:.2f}")
         else:
             i, cell = None, ("(never 95 %)", "-")
         lines.append(f"| {intensity} | {K_r} | {cell[0]} | {cell[1]} | {100 * faces[at1]:.0f} % / "
                      f"{100 * rejected[at1]:.0f} % |")
-        if intensity == "zscore" and K_r == 20:
-            target_rej = i is not None and rejected[i] >= 0.5
+        if intensity == "zscore":
+            target_rej &= i is not None and rejected[i] >= 0.5
     scales, faces, correct, rejected, _ = curves[("zscore", 20)]
     lines.append("\nThe whole curve (z-score, K = 20):\n")
     lines.append("| t | test faces accepted | accepted and correct | non-faces rejected |")
@@ -320,8 +323,11 @@ def run(quick=False):
     for s, f, c, r in zip(scales, faces, correct, rejected):
         if abs(s * 10 - round(s * 10)) < 1e-9 and s <= 2.2 + 1e-9:
             lines.append(f"| {s:.1f} | {100 * f:.0f} % | {100 * c:.0f} % | {100 * r:.0f} % |")
-    lines.append(f"\nAt >= 95 % of test faces accepted, >= 50 % of non-faces unknown (z-score, K = 20): "
-                 f"**{'met' if target_rej else 'NOT met'}**.\n")
+    lines.append(f"\nAt >= 95 % of test faces accepted, >= 50 % of non-faces unknown (z-score, both K): "
+                 f"**{'met' if target_rej else 'NOT met'}**. (A z-scored image has length sqrt(D) = "
+                 f"{np.sqrt(SIZE[0] * SIZE[1]):.0f}, and a non-face, nearly orthogonal to the faces, lies about that "
+                 f"far from face space: near t = 2 the face-space threshold reaches that distance and the curve "
+                 f"falls.)\n")
 
     # ---- people left out of training
     half = len(people) // 2
