@@ -190,3 +190,24 @@ def test_a_jpeg_file_is_turned_as_its_exif_orientation_says(empty_scene, tmp_pat
     assert plain.shape[:2] == (h, w) and turned.shape[:2] == (w, h)
     np.testing.assert_allclose(turned, np.rot90(plain, k=-1), atol=1e-6)
     assert turned[:, -3:].mean() < 0.05 < turned[:, :-3].mean()   # the top band is now on the right
+
+
+def test_undo_restores_the_scene_before_training_and_recognition(empty_scene, galleries, tmp_path, shared_data):
+    settings = empty_scene.facesynth_eigenfaces
+    settings.gallery_dir = str(galleries / "pgm")
+    bpy.ops.ed.undo_push(message="start")
+    assert bpy.ops.facesynth.eigenfaces_train("EXEC_DEFAULT", True) == {"FINISHED"}
+    settings = bpy.context.scene.facesynth_eigenfaces
+    assert settings.model_path                      # training filled in the default model path
+    bpy.ops.ed.undo()
+    settings = bpy.context.scene.facesynth_eigenfaces
+    assert settings.model_path == "" and settings.gallery_dir == str(galleries / "pgm")
+    bpy.ops.ed.redo()
+    settings = bpy.context.scene.facesynth_eigenfaces
+    settings.source = "FILE"
+    settings.image_path = str(shared_data("orl_dev") / "s1" / "5.pgm")
+    bpy.ops.ed.undo_push(message="before recognise")
+    assert bpy.ops.facesynth.eigenfaces_recognize("EXEC_DEFAULT", True) == {"FINISHED"}
+    assert bpy.context.scene.facesynth_eigenfaces.has_result
+    bpy.ops.ed.undo()
+    assert not bpy.context.scene.facesynth_eigenfaces.has_result
