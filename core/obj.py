@@ -401,13 +401,12 @@ def obj_text(mesh, vertices=None, header=None):
     out.extend("v " + " ".join(_fmt(row)) for row in verts.tolist())
     if mesh.uvs is not None:
         out.extend("vt " + " ".join(_fmt(row)) for row in mesh.uvs.tolist())
-    fv = (mesh.face_vertices + 1).astype(str)
+    fv = (mesh.face_vertices + 1).tolist()
     if mesh.face_uvs is not None:
-        ft = np.where(mesh.face_uvs >= 0, (mesh.face_uvs + 1).astype(str), "")
-        corners = np.char.add(np.char.add(fv, np.where(mesh.face_uvs >= 0, "/", "")), ft)
+        ft = (mesh.face_uvs + 1).tolist()          # 0 where a corner has no texture coordinate
+        corners = [f"{a}/{b}" if b else str(a) for a, b in zip(fv, ft)]
     else:
-        corners = fv
-    corners = corners.tolist()
+        corners = list(map(str, fv))
     offsets = mesh.face_offsets.tolist()
     materials = mesh.face_materials.tolist() if mesh.face_materials is not None else None
     current = -1
