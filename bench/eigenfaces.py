@@ -188,8 +188,6 @@ def _eer(genuine, impostor):
 
 
 def run(quick=False):
-    import warnings
-
     from sklearn import __version__ as sklearn_version
     from sklearn.decomposition import PCA
 

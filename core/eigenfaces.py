@@ -70,7 +70,7 @@ Example
 >>> recognise(model, X[:1])[0].nearest
 'a'
 """
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 import warnings
 
 import numpy as np
