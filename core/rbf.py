@@ -220,8 +220,15 @@ class RBFWarp:
         if sv[2] < 1e-9 * sv[0]:
             raise InputError(f"the {K} feature points are coplanar: the deformation needs at least 4 "
                              "non-coplanar ones", source)
-        diff = Pn[:, None, :] - Pn[None, :, :]
-        r2 = np.einsum("ijk,ijk->ij", diff, diff)
+        sq = np.einsum("ij,ij->i", Pn, Pn)
+        r2 = Pn @ Pn.T
+        r2 *= -2.0
+        r2 += sq[:, None]
+        r2 += sq[None, :]
+        np.maximum(r2, 0.0, out=r2)
+        close = np.nonzero(r2 < _EXACT_BELOW)       # includes the diagonal: recomputed as exact 0
+        d = Pn[close[0]] - Pn[close[1]]
+        r2[close] = np.einsum("ij,ij->i", d, d)
         np.fill_diagonal(r2, np.inf)
         i, j = np.unravel_index(int(np.argmin(r2)), r2.shape)
         if r2[i, j] < 1e-14:
@@ -245,7 +252,9 @@ class RBFWarp:
         A[K + 1:, :K] = Pn.T
         rhs = np.zeros((K + 4, 3))
         rhs[:K] = U
-        condition = np.linalg.cond(A) if K <= 2000 else 0.0
+        # (an SVD: cheap for the ~100 features of a face; skipped beyond 1000 centres, where the
+        # residual check below still catches a singular system)
+        condition = np.linalg.cond(A) if K <= 1000 else 0.0
         if not condition < MAX_CONDITION:
             raise InputError(f"the interpolation system is ill-conditioned (condition number {condition:.1e}): "
                              "features nearly coincide, or the kernel is too wide; try a smaller scale or "
