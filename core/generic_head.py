@@ -211,23 +211,28 @@ EAR_Y, EAR_Z = 1.2, -0.6      # ear centre: behind the tragion, from brow level 
 
 
 def _ear_relief(y, z):
-    """A simple ear: an oval flap with a raised rim (helix) around a hollow (concha)."""
+    """A simple ear: an oval standing out from the side of the head, further at its free back
+    rim than at its front attachment, with a raised rim (helix), an inner ridge (antihelix),
+    a hollow (concha) in front of it and the tragus before the ear opening."""
     ry = F["ear_width"] / 2
     rz = F["ear_length"] / 2
-    u = np.sqrt(((y - EAR_Y) / ry) ** 2 + ((z - EAR_Z) / rz) ** 2)
+    dy, dz = (y - EAR_Y) / ry, (z - EAR_Z) / rz
+    u = np.hypot(dy, dz)
     outline = 1 - _smoothstep(0.6, 1.1, u)
-    rim = 0.35 * np.exp(-((u - 0.78) / 0.14) ** 2)
-    concha = 0.6 * np.exp(-((u - 0.15) / 0.35) ** 2) * (y > EAR_Y - 0.8)
-    # Further from the head at the back than at the front (the ear is open toward the front).
-    lean = 0.6 + 0.4 * _smoothstep(EAR_Y - ry, EAR_Y + ry, y)
-    return (F["ear_protrusion"] * lean * outline + rim - concha) * outline
+    stand = F["ear_protrusion"] * (0.35 + 0.65 * _smoothstep(-0.9, 0.8, dy))
+    helix = 0.3 * np.exp(-((u - 0.82) / 0.11) ** 2)
+    antihelix = 0.2 * np.exp(-((u - 0.52) / 0.1) ** 2) * _smoothstep(-0.4, 0.1, dy)
+    concha = 0.8 * np.exp(-((dy + 0.25) / 0.35) ** 2 - ((dz + 0.05) / 0.3) ** 2)
+    tragus = 0.35 * np.exp(-((dy + 0.85) / 0.15) ** 2 - ((dz + 0.05) / 0.14) ** 2)
+    return (stand + helix + antihelix - concha) * outline + tragus
 
 
-def head_surface(theta, z):
+def head_surface(theta, z, ears=False):
     """3D points of the head's skin for angles ``theta`` and heights ``z`` (arrays).
 
     ``theta`` is measured around the vertical axis from the front (-Y) toward the person's
-    left (+X); returns (N, 3) Blender coordinates in cm.
+    left (+X); returns (N, 3) Blender coordinates in cm. The ears are separate flaps added by
+    ``build_generic_head``; ``ears=True`` adds the old radial ear relief instead (unused).
     """
     theta = np.asarray(theta, dtype=np.float64)
     z = np.asarray(z, dtype=np.float64)
@@ -235,7 +240,8 @@ def head_surface(theta, z):
     s, c = np.sin(theta), np.cos(theta)
     xb, yb = r * s, -r * c
     r = r + _face_relief(xb, z) * (c > 0) * np.clip(c * 3, 0, 1)
-    r = r + _ear_relief(yb, z) * _smoothstep(0.6, 0.9, np.abs(s))
+    if ears:
+        r = r + _ear_relief(yb, z) * _smoothstep(0.6, 0.9, np.abs(s))
     return np.column_stack([r * s, -r * c, z])
 
 
@@ -290,6 +296,7 @@ class _Hole:
     inner: list            # further rings into the opening: [(depth cm, shrink), ...]
     close: bool            # True: end in a blind cavity (a fan), False: leave an opening
     upper_weight: float = 1.0   # shape of the opening's upper half (eyelid arch)
+    flap: list = None           # ears: [(radius, height), ...] rings of a flap standing out
 
 
 @dataclass
@@ -331,6 +338,8 @@ def _holes():
     ex = s_of_x(EYE_X, 0.0)
     mx = s_of_x(MOUTH_HALF_W, Z_STO)
     nose_s = s_of_x(0.55, Z_SN + 0.3)
+    ear_s = _s_of_side_y(EAR_Y, EAR_Z)
+    ry, rz = F["ear_width"] / 2, F["ear_length"] / 2
     return [
         _Hole("eye_r", (-ex, 0.05), (-ex - 2.55, -ex + 2.35, -1.9, 1.75),
               (EYE_HALF_W * 1.03, F["ps_pi"] / 2), 5, [(0.25, 0.96), (0.55, 0.9)], False, 1.25),
@@ -342,7 +351,28 @@ def _holes():
               (0.2, 0.12), 1, [(0.3, 0.8)], True, 1.0),
         _Hole("nostril_l", (nose_s, Z_SN + 0.3), (nose_s - 0.35, nose_s + 0.35, Z_SN + 0.05, Z_SN + 0.6),
               (0.2, 0.12), 1, [(0.3, 0.8)], True, 1.0),
+    ] + [
+        _Hole(f"ear_{side}", (sign * ear_s, EAR_Z),
+              (sign * ear_s - ry - 0.5, sign * ear_s + ry + 0.5, EAR_Z - rz - 0.5, EAR_Z + rz + 0.5),
+              (0.7 * ry, 0.7 * rz), 2, [], True, 1.0, flap=EAR_FLAP)
+        for side, sign in (("r", -1.0), ("l", 1.0))
     ]
+
+
+# The ear as a flap (radius as a fraction of the ear's half-width/half-length, height above
+# the side of the head in cm): out from the attachment to the rim (helix), back in over the
+# antihelix into the hollow (concha); the flap ends in the ear opening.
+EAR_FLAP = [(0.8, 0.3), (0.93, 0.85), (1.0, 1.4), (0.99, 1.75), (0.92, 1.7), (0.8, 1.35),
+            (0.63, 1.1), (0.45, 0.75), (0.27, 0.4)]
+
+
+def _s_of_side_y(y, z):
+    """Parameter ``s`` (> 0, the person's left) of the point on the side of the head at y, z."""
+    theta = np.linspace(0.5, 2.6, 2001)
+    ys = np.maximum.accumulate(head_surface(theta, np.full_like(theta, z), ears=False)[:, 1])
+    t = np.interp(y, ys, theta)
+    th, ss = _arc_table()
+    return float(np.interp(t, th, ss))
 
 
 def _snap(values, grid):
@@ -433,7 +463,7 @@ def build_generic_head():
                 i2 = (i + 1) % NC
                 faces.append([grid_id[j, i], grid_id[j, i2], grid_id[j + 1, i2], grid_id[j + 1, i]])
 
-    openings, nostrils, ring_params = {}, {}, {}
+    openings, nostrils, ring_params, flaps = {}, {}, {}, {}
     for h, (j0, j1, i0, i1) in zip(holes, blocks):
         border = [grid_id[j, i] for j, i in _rect_loop(j0, j1, i0, i1)]
         b = np.array([params[v] for v in border])
@@ -466,6 +496,16 @@ def build_generic_head():
             offsets3d.extend([0.0] * len(p))
             inward_dir.extend([0] * len(p))
             loops.append(ring)
+        flap_vertices = []
+        for ring_index, (radius, height) in enumerate(h.flap or []):
+            shrink = 0.92 - 0.8 * ring_index / len(h.flap)
+            p = np.array([cs, cz]) + (e - np.array([cs, cz])) * shrink
+            ring = list(range(len(params), len(params) + len(p)))
+            params.extend(map(tuple, p))
+            offsets3d.extend([0.0] * len(p))
+            inward_dir.extend([3] * len(p))
+            flap_vertices.extend(zip(ring, phi, [radius] * len(p), [height] * len(p)))
+            loops.append(ring)
         for depth, shrink in h.inner:
             p = np.array([cs, cz]) + (e - np.array([cs, cz])) * shrink
             ring = list(range(len(params), len(params) + len(p)))
@@ -481,8 +521,14 @@ def build_generic_head():
         if h.close:
             c = len(params)
             params.append((cs, cz))
-            offsets3d.append(h.inner[-1][0] + 0.3)
-            inward_dir.append(2)
+            if h.flap:
+                offsets3d.append(0.0)
+                inward_dir.append(3)
+                flap_vertices.append((c, 0.0, 0.0, 0.2))
+                flaps[h.name] = flap_vertices
+            else:
+                offsets3d.append(h.inner[-1][0] + 0.3)
+                inward_dir.append(2)
             last = loops[-1]
             for m in range(M):
                 faces.append([last[m], last[(m + 1) % M], c])
@@ -501,6 +547,27 @@ def build_generic_head():
     verts[kind == 1] -= radial[kind == 1] * off[kind == 1, None]
     nose_in = np.array([0.0, 0.45, 1.0]) / np.linalg.norm([0.0, 0.45, 1.0])
     verts[kind == 2] += nose_in[None, :] * off[kind == 2, None]
+    # Ear flaps, in the frame of the side of the head at the ear's centre.
+    ry, rz = F["ear_width"] / 2, F["ear_length"] / 2
+    for h in holes:
+        if not h.flap:
+            continue
+        cs, cz = h.centre
+        eps = 1e-3
+        c3, cs3, cz3 = head_surface(theta_of_s(np.array([cs, cs + eps, cs])), np.array([cz, cz, cz + eps]))
+        t_s = (cs3 - c3) / np.linalg.norm(cs3 - c3)
+        t_z = cz3 - c3
+        t_z -= t_s * (t_z @ t_s)
+        t_z /= np.linalg.norm(t_z)
+        normal = np.cross(t_s, t_z)
+        back = np.sign(cs)              # +s is toward the back on the left ear, the front on the right
+        for vid, ph, radius, height in flaps[h.name]:
+            tilt = 0.45 + 0.55 * _smoothstep(-1.0, 1.0, back * np.cos(ph))
+            # wider at the top than at the lobe, its long axis leaning back by 15 degrees
+            a_s, a_z = ry * np.cos(ph) * (0.85 + 0.15 * np.sin(ph)), rz * np.sin(ph)
+            lean = np.radians(15.0) * back
+            a_s, a_z = a_s * np.cos(lean) + a_z * np.sin(lean), -a_s * np.sin(lean) + a_z * np.cos(lean)
+            verts[vid] = c3 + radius * (a_s * t_s + a_z * t_z) + normal * height * tilt
 
     # The crown: a Coons patch on the top row of the side grid, lifted into a dome.
     top_ids = grid_id[NR]
