@@ -268,6 +268,10 @@ class PointsFile:
         return self.base_dir / photo.image
 
 
+_WHAT = {"image": "the image's path", "width": "the photo's width in pixels",
+         "height": "the photo's height in pixels", "points": "an object of feature name -> [x, y]",
+         "R": "a 3 x 3 rotation matrix", "t": "[tx, ty, tz]"}
+
 _PHOTO_KEYS = {"image", "width", "height", "focal_px", "focal_mm", "sensor_width_mm", "principal_point", "points"}
 
 
@@ -281,8 +285,8 @@ def parse_points(data, source="points.json", base_dir=None):
     """Validate decoded points.json content -> ``PointsFile``.
 
     Requires at least one photo; each needs ``image``, ``width``, ``height`` and ``points``
-    (feature -> [x, y], finite). ``initial`` (optional) must be distinct names; one that occurs
-    in no photo only warns. How many photos and shared features a fit needs is the fit's check.
+    (feature -> [x, y], finite). ``initial`` (optional) is a list of names; a repeated one, or
+    one that occurs in no photo, only warns. How many photos and shared features a fit needs is the fit's check.
     """
     ctx = _Ctx(source)
     _object(ctx, "", data, "a JSON object {\"photos\": [...]} at the top level")
@@ -305,7 +309,8 @@ def parse_points(data, source="points.json", base_dir=None):
         for j, name in enumerate(raw):
             _name(ctx, f"initial[{j}]", name)
             if name in initial:
-                ctx.fail(f"initial[{j}]", f"{_show(name)} is listed twice")
+                ctx.warn(f"initial[{j}]: {_show(name)} is listed twice")
+                continue
             if name not in known:
                 # The add-on exports every feature marked initial, placed or not: not an error.
                 ctx.warn(f"initial[{j}]: {_show(name)} is in no photo's points")
@@ -319,7 +324,7 @@ def _parse_photo_points(ctx, path, raw):
     ctx.unknown(path, raw, _PHOTO_KEYS)
     for key in ("image", "width", "height", "points"):
         if key not in raw:
-            ctx.fail(_join(path, key), "missing")
+            ctx.fail(_join(path, key), f"missing: expected {_WHAT[key]}")
     image = raw["image"]
     if not isinstance(image, str) or not image:
         ctx.fail(_join(path, "image"), "expected the image's path (a non-empty string)", image)
@@ -479,7 +484,7 @@ def parse_cameras(data, source="cameras.json", base_dir=None):
         ctx.unknown(path, raw, _CAMERA_KEYS)
         for key in ("width", "height", "R", "t"):
             if key not in raw:
-                ctx.fail(_join(path, key), "missing")
+                ctx.fail(_join(path, key), f"missing: expected {_WHAT[key]}")
         image = raw.get("image")
         if image is not None and (not isinstance(image, str) or not image):
             ctx.fail(_join(path, "image"), "expected the image's path (a non-empty string) or null", image)
@@ -627,7 +632,7 @@ def parse_features(data, source="features.json"):
         ctx.unknown(path, raw, {"name", *_FEATURE_DEFAULTS})
         feature = dict(_FEATURE_DEFAULTS)
         if "name" not in raw:
-            ctx.fail(_join(path, "name"), "missing")
+            ctx.fail(_join(path, "name"), "missing: expected the feature's name")
         name = raw["name"]
         if not isinstance(name, str) or not FEATURE_NAME.fullmatch(name):
             ctx.fail(_join(path, "name"), "expected a name of lower-case letters, digits and underscores", name)

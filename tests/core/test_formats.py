@@ -77,7 +77,7 @@ def mutate(data, path, value=None, delete=False):
     (["photos", 0, "width"], -5, False, "photos[0].width: expected a whole number of pixels"),
     (["photos", 0, "height"], 10**12, False, "photos[0].height: expected a whole number of pixels"),
     (["photos", 0, "height"], 12.5, False, "photos[0].height: expected a whole number of pixels"),
-    (["photos", 0, "width"], None, True, "photos[0].width: missing"),
+    (["photos", 0, "width"], None, True, "photos[0].width: missing: expected the photo's width in pixels"),
     (["photos", 0, "image"], 3, False, "photos[0].image: expected the image's path"),
     (["photos", 1, "focal_px"], 0, False, "photos[1].focal_px: expected a positive focal length"),
     (["photos", 0, "sensor_width_mm"], None, True, "photos[0].sensor_width_mm: missing: focal_mm needs"),
@@ -85,7 +85,6 @@ def mutate(data, path, value=None, delete=False):
     (["photos", 0, "points"], [], False, "photos[0].points: expected an object"),
     (["photos"], [], False, "photos: expected a non-empty list"),
     (["photos"], None, True, "photos: missing"),
-    (["initial"], ["nose_tip", "nose_tip"], False, 'initial[1]: "nose_tip" is listed twice'),
     (["initial"], "nose_tip", False, "initial: expected a list"),
 ])
 def test_points_rejections_name_file_path_and_expectation(path, value, delete, message):
@@ -95,9 +94,10 @@ def test_points_rejections_name_file_path_and_expectation(path, value, delete, m
 def test_initial_features_not_placed_yet_only_warn():
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        points = parse_points(mutate(POINTS, ["initial"], ["nose_tip", "chin"]), "points.json")
+        points = parse_points(mutate(POINTS, ["initial"], ["nose_tip", "chin", "nose_tip"]), "points.json")
     assert points.initial == ["nose_tip", "chin"]
-    assert [str(w.message) for w in caught] == ['points.json: initial[1]: "chin" is in no photo\'s points']
+    assert [str(w.message) for w in caught] == ['points.json: initial[1]: "chin" is in no photo\'s points',
+                                                'points.json: initial[2]: "nose_tip" is listed twice']
 
 
 def test_unknown_keys_warn_and_are_kept_out():
