@@ -164,19 +164,35 @@ def _object(ctx, path, value, what="a JSON object {...}"):
     return value
 
 
+class _Duplicated(dict):
+    """A decoded JSON object in which ``key`` appeared more than once."""
+
+    duplicate = None
+
+
 def _no_duplicates(pairs):
     seen = {}
     for key, value in pairs:
         if key in seen:
-            raise _DuplicateKey(key)
+            seen = _Duplicated(seen)
+            seen.duplicate = key
+            break
         seen[key] = value
     return seen
 
 
-class _DuplicateKey(ValueError):
-    def __init__(self, key):
-        super().__init__(key)
-        self.key = key
+def _find_duplicate(node, path=""):
+    """(JSON path, key) of the first object that had a key twice, or None."""
+    stack = [(node, path)]
+    while stack:
+        node, path = stack.pop()
+        if isinstance(node, _Duplicated):
+            return path, node.duplicate
+        if isinstance(node, dict):
+            stack.extend((v, _join(path, k)) for k, v in reversed(list(node.items())))
+        elif isinstance(node, list):
+            stack.extend((v, f"{path}[{i}]") for i, v in reversed(list(enumerate(node))))
+    return None
 
 
 def _reject_constant(name):
@@ -207,9 +223,7 @@ def loads_json(data, source):
     elif data.startswith("\ufeff"):
         data = data[1:]
     try:
-        return json.loads(data, object_pairs_hook=_no_duplicates, parse_constant=_reject_constant)
-    except _DuplicateKey as error:
-        raise InputError(f"duplicate key {_show(error.key)} in a JSON object", source=source) from None
+        value = json.loads(data, object_pairs_hook=_no_duplicates, parse_constant=_reject_constant)
     except json.JSONDecodeError as error:
         raise InputError(f"not valid JSON: {error.msg} at line {error.lineno} column {error.colno}",
                          source=source) from None
@@ -218,6 +232,12 @@ def loads_json(data, source):
     except ValueError as error:  # NaN/Infinity constants, integers beyond Python's digit limit
         text = "an integer with too many digits" if "digits" in str(error) else str(error)
         raise InputError(f"not valid JSON: {text}", source=source) from None
+    found = _find_duplicate(value)
+    if found is not None:
+        path, key = found
+        raise InputError(f"{path + ': ' if path else ''}the key {_show(key)} appears twice (which one is meant?)",
+                         source=source)
+    return value
 
 
 # --------------------------------------------------------------------------- points.json

@@ -119,7 +119,9 @@ def test_messages_stay_on_one_line_whatever_the_names():
 
 def test_strict_json_decoding(tmp_path):
     cases = {
-        "dup.json": ('{"photos": [], "photos": []}', "duplicate key \"photos\""),
+        "dup.json": ('{"photos": [], "photos": []}', 'dup.json: the key "photos" appears twice'),
+        "dup2.json": ('{"photos": [{"points": {"a": [1, 2], "b": [3, 4], "a": [5, 6]}}]}',
+                      'dup2.json: photos[0].points: the key "a" appears twice'),
         "nan.json": ('{"a": [NaN, 1]}', "NaN is not a number JSON allows"),
         "syntax.json": ('{"a": [1, 2}', "not valid JSON"),
         "bytes.json": (b"\xff\xfe\x00{", "not UTF-8"),
