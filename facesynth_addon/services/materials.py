@@ -5,12 +5,17 @@ View-dependent blending (Pighin et al. 1998, section 4.2; the seed's V^k): photo
 a shading point is w_k = a_k max(0, d . c_k)^p, with d the direction from the point toward
 the viewer (Geometry > Incoming, world space), c_k the unit direction from the head toward
 photo k's camera, a_k photo k's coverage (its texture's alpha) and p a sharpness; the colour
-is sum_k w_k C_k / sum_k w_k (the blended texture where the sum is zero).
+is sum_k w_k C_k / sum_k w_k (the blended texture where the sum is zero). This is a smooth
+stand-in for the seed's V^k (``core.view_dependent.view_weights``, barycentric over the
+nearest photo directions), which a shader node tree cannot express compactly.
 """
 import bpy
 import numpy as np
 
 GROUP = "FaceSynth View Blend"
+#: p in w_k = max(0, d . c_k)^p: photos 35 degrees apart then weigh 10 : 1 when the view is
+#: along one of them, and the blend still changes smoothly between them.
+SHARPNESS = 12.0
 
 
 def textured_material(name, image, uv_map=""):
@@ -61,7 +66,7 @@ def assign_material(obj, mat):
     return slots
 
 
-def view_blend_group(directions, sharpness=4.0):
+def view_blend_group(directions, sharpness=SHARPNESS):
     """The node group: inputs "Blended" and "Photo k" colours and "Alpha k" coverages, output
     "Color". ``directions`` (K, 3): unit world directions from the head toward each camera."""
     directions = np.asarray(directions, dtype=np.float64)

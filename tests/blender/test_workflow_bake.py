@@ -33,6 +33,22 @@ def test_bake_makes_an_image_of_the_right_size_and_a_material_using_it(project, 
     assert np.mean(d < 0.08) > 0.4, np.mean(d < 0.08)
 
 
+@pytest.mark.xfail(reason="known weakness of core.texture at this commit: on the ICT head only ~30 % of the "
+                          "face texels pass its visibility test from a frontal photo (the rest is push-pull "
+                          "filled), so the baked checker comes out mostly one colour", strict=False)
+def test_bake_reproduces_both_checker_colours_of_the_photos(project):
+    scene, head = run_fit(project)
+    assert bpy.ops.facesynth.bake_texture(resolution=128) == {"FINISHED"}
+    image = bpy.context.scene.facesynth.texture
+    pixels = np.empty(128 * 128 * 4, dtype=np.float32)
+    image.pixels.foreach_get(pixels)
+    rgb = pixels.reshape(-1, 4)[:, :3]
+    srgb = addon("core.colour").linear_to_srgb
+    checker = np.array([srgb(np.array(c)) for c in ((0.8, 0.5, 0.3), (0.2, 0.4, 0.7))])
+    near = np.linalg.norm(rgb[:, None] - checker[None], axis=2) < 0.08
+    assert near[:, 0].mean() > 0.2 and near[:, 1].mean() > 0.2, near.mean(axis=0)
+
+
 def test_bake_view_dependent_builds_the_node_group_and_packs_when_unsaved(project):
     scene, head = run_fit(project)
     assert bpy.ops.facesynth.bake_texture(resolution=64, view_dependent="ON") == {"FINISHED"}
@@ -94,3 +110,38 @@ def test_the_texture_material_goes_on_the_faces_of_the_baked_uv_tile_only(projec
     assert bpy.ops.facesynth.bake_texture(resolution=32) == {"FINISHED"}
     after = [s.material.name for s in head.material_slots]
     assert "FaceSynth Head" in after and "M_BackHead" in after
+
+
+def test_view_dependent_blend_favours_the_photo_taken_from_where_the_render_looks(project):
+    """The node group's blend, rendered with Cycles: each photo's texture replaced by one flat
+    colour (front red, left green, right blue), the material shown unlit. Through each photo's
+    fitted camera the face is mostly that photo's colour."""
+    from test_workflow import H, W, cycles_settings, render
+
+    scene, head = run_fit(project)
+    assert bpy.ops.facesynth.bake_texture(resolution=32, view_dependent="ON") == {"FINISHED"}
+    colours = {"front.png": (1.0, 0.0, 0.0), "left.png": (0.0, 1.0, 0.0), "right.png": (0.0, 0.0, 1.0)}
+    for name, colour in colours.items():
+        image = bpy.data.images[f"FaceSynth Texture {name}"]
+        image.pixels.foreach_set(np.tile(np.array([*colour, 1.0], dtype=np.float32), 32 * 32))
+    mat = bpy.data.materials["FaceSynth Head"]
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    group = next(n for n in nodes if n.type == "GROUP")
+    emission = nodes.new("ShaderNodeEmission")
+    links.new(group.outputs["Color"], emission.inputs["Color"])
+    links.new(emission.outputs["Emission"], next(n for n in nodes if n.type == "OUTPUT_MATERIAL").inputs["Surface"])
+    cycles_settings(scene, samples=2)
+    settings = scene.facesynth
+    for index, photo in enumerate(settings.photos):
+        bpy.ops.facesynth.view_photo(index=index)
+        path = project["folder"] / f"view_dependent_{photo.name}"
+        render(scene, photo.camera, path, W // 4, H // 4)
+        image = bpy.data.images.load(str(path))
+        data = np.empty(image.size[0] * image.size[1] * image.channels, dtype=np.float32)
+        image.pixels.foreach_get(data)
+        rgb = data.reshape(-1, image.channels)[:, :3]
+        lit = rgb[rgb.sum(axis=1) > 0.3]
+        assert len(lit) > 50
+        own = int(np.argmax(colours[photo.name]))
+        share = lit[:, own] / lit.sum(axis=1)
+        assert np.median(share) > 0.5, (photo.name, np.median(share))  # a clear majority of 3
