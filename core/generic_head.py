@@ -169,16 +169,20 @@ def _nose_relief(x, z):
     # Height profile along the midline (cm above the base), through n, tip and sn.
     zk = np.array([Z_N + 0.8, Z_N, -1.0, Z_PRN + 0.4, Z_PRN, Z_SN + 0.35, Z_SN])
     hk = np.array([0.0, 0.45, 1.2, 2.05, 2.2, 1.0, 0.0])
-    wk = np.array([0.9, 0.8, 0.85, 1.15, 1.3, 1.15, 0.9])      # half-width of the dorsum
+    wn = np.array([0.7, 0.6, 0.6, 0.8, 0.9, 0.8, 0.7])        # the ridge's half-width ...
+    ww = np.array([1.3, 1.4, 1.7, 1.8, 1.6, 1.3, 1.0])        # ... and the side walls'
     inside = (z <= zk[0]) & (z >= zk[-1])
     h = np.interp(-z, -zk, hk) * inside
-    w = np.interp(-z, -zk, wk)
-    across = np.clip(1 - (ax / w) ** 2, 0, None) ** 1.5
-    dorsum = h * across
-    # Alae: the wings of the nose either side of the tip.
+    ridge = np.clip(1 - (ax / np.interp(-z, -zk, wn)) ** 2, 0, None) ** 2
+    walls = np.clip(1 - (ax / np.interp(-z, -zk, ww)) ** 2, 0, None) ** 2
+    dorsum = h * (0.45 * ridge + 0.55 * walls)
+    # Alae: the wings of the nose either side of the tip, merged by a smooth maximum.
     al_x = F["al_al"] / 2 - 0.45
     alae = 1.15 * _bump(ax, z, al_x, Z_SN + 0.6, 0.55, 0.55)
-    return np.maximum(dorsum, alae) + 0.35 * _bump(ax, z, 0.0, -1.0, 0.9, 1.6)
+    k = 8.0
+    top = np.maximum(dorsum, alae)
+    merged = top + np.log(np.exp(k * (dorsum - top)) + np.exp(k * (alae - top))) / k - np.log(2) / k
+    return np.maximum(merged, 0) + 0.35 * _bump(ax, z, 0.0, -1.0, 0.9, 1.6)
 
 
 def _face_relief(x, z):
@@ -337,7 +341,7 @@ FACE_Z0 = -12.6              # ... and z from under the chin to the top of the s
 def _holes():
     ex = s_of_x(EYE_X, 0.0)
     mx = s_of_x(MOUTH_HALF_W, Z_STO)
-    nose_s = s_of_x(0.55, Z_SN + 0.3)
+    nose_s = s_of_x(0.62, Z_SN + 0.35)
     ear_s = _s_of_side_y(EAR_Y, EAR_Z)
     ry, rz = F["ear_width"] / 2, F["ear_length"] / 2
     return [
@@ -347,10 +351,10 @@ def _holes():
               (EYE_HALF_W * 1.03, F["ps_pi"] / 2), 5, [(0.25, 0.96), (0.55, 0.9)], False, 1.25),
         _Hole("mouth", (0.0, Z_STO), (-mx - 1.3, mx + 1.3, Z_STO - 1.55, Z_STO + 1.75),
               (mx * 1.0, 0.05), 6, [(0.35, 0.97), (0.8, 0.93)], False, 1.0),
-        _Hole("nostril_r", (-nose_s, Z_SN + 0.3), (-nose_s - 0.35, -nose_s + 0.35, Z_SN + 0.05, Z_SN + 0.6),
-              (0.2, 0.12), 1, [(0.3, 0.8)], True, 1.0),
-        _Hole("nostril_l", (nose_s, Z_SN + 0.3), (nose_s - 0.35, nose_s + 0.35, Z_SN + 0.05, Z_SN + 0.6),
-              (0.2, 0.12), 1, [(0.3, 0.8)], True, 1.0),
+        _Hole("nostril_r", (-nose_s, Z_SN + 0.35), (-nose_s - 0.4, -nose_s + 0.4, Z_SN - 0.05, Z_SN + 0.75),
+              (0.27, 0.19), 1, [(0.22, 0.7)], True, 1.0),
+        _Hole("nostril_l", (nose_s, Z_SN + 0.35), (nose_s - 0.4, nose_s + 0.4, Z_SN - 0.05, Z_SN + 0.75),
+              (0.27, 0.19), 1, [(0.22, 0.7)], True, 1.0),
     ] + [
         _Hole(f"ear_{side}", (sign * ear_s, EAR_Z),
               (sign * ear_s - ry - 0.5, sign * ear_s + ry + 0.5, EAR_Z - rz - 0.5, EAR_Z + rz + 0.5),
@@ -440,7 +444,9 @@ def build_generic_head():
 
     alive = np.ones((NR + 1, NC), dtype=bool)
     cell = np.ones((NR, NC), dtype=bool)
-    for j0, j1, i0, i1 in blocks:
+    for (j0, j1, i0, i1), h in zip(blocks, holes):
+        if not cell[j0:j1, i0:i1].all():
+            raise RuntimeError(f"the {h.name} block overlaps another one")
         alive[j0 + 1:j1, i0 + 1:i1] = False
         cell[j0:j1, i0:i1] = False
 
@@ -527,7 +533,7 @@ def build_generic_head():
                 flap_vertices.append((c, 0.0, 0.0, 0.2))
                 flaps[h.name] = flap_vertices
             else:
-                offsets3d.append(h.inner[-1][0] + 0.3)
+                offsets3d.append(h.inner[-1][0] + 0.2)
                 inward_dir.append(2)
             last = loops[-1]
             for m in range(M):
