@@ -3,8 +3,9 @@ points.json, landmarks.json, cameras.json and OBJ files (dropped, retyped, dupli
 keys, NaN, infinities, negative or huge sizes, bad indices, truncated lines, random bytes). Each
 must end in a clean ``InputError`` or a valid result; never another exception, never a hang.
 
-Deterministic (``derandomize=True``) so that CI sees the same cases every run; 3,900
-examples in all (800 + 500 + 800 + 300 JSON, 1,200 OBJ, 300 random byte strings), about 20 s.
+Deterministic (``derandomize=True``) so that CI sees the same cases every run; 4,200
+examples in all (800 points + 500 landmarks + 800 cameras + 300 targets + 300 features JSON,
+1,200 OBJ, 300 random byte strings), about 20 s of CPU.
 """
 import copy
 import json
@@ -20,7 +21,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from core.errors import InputError
-from core.formats import loads_json, parse_cameras, parse_landmarks, parse_points, parse_targets
+from core.formats import loads_json, parse_cameras, parse_features, parse_landmarks, parse_points, parse_targets
 from core.obj import parse_obj
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
@@ -202,6 +203,28 @@ def test_targets_reader(data):
         assert result and all(finite(p) and p.shape == (3,) for p in result.values())
 
 
+FEATURES = {"features": [
+    {"name": "eye_outer_l", "description": "outer corner of the left eye", "side": "left", "initial": True,
+     "ibug68": 46, "mediapipe468": 263, "curve": "eye_l_upper_lid", "curve_order": 0},
+    {"name": "nose_tip", "side": "centre", "initial": True, "ibug68": 31, "mediapipe468": 1},
+    {"name": "lid_l_1", "side": "left", "curve": "eye_l_upper_lid", "curve_order": 1},
+]}
+
+
+@settings(FUZZ, max_examples=300)
+@given(mutated_json(FEATURES))
+def test_features_reader(data):
+    result = parses_cleanly(parse_features, data)
+    if result is not None:
+        names = [f["name"] for f in result]
+        assert result and len(set(names)) == len(names)
+        for f in result:
+            assert f["side"] in (None, "left", "right", "centre") and isinstance(f["initial"], bool)
+            assert f["ibug68"] is None or 1 <= f["ibug68"] <= 68
+        slots = [(f["curve"], f["curve_order"]) for f in result if f["curve"] is not None]
+        assert len(set(slots)) == len(slots)
+
+
 TOKENS = ["0", "-1", "-99", "4000", "99999999999999999999999", "nan", "inf", "-inf", "1e999", "x", "",
           "1/", "/1", "1//", "1/2/3/4", "//", "1.5", "+2", "\x00", "\\", "#", "v", "f", "vt", "٣"]
 
@@ -259,7 +282,7 @@ def test_obj_reader(data):
 @settings(deadline=None, derandomize=True, database=None, max_examples=300)
 @given(st.binary(max_size=200))
 def test_random_bytes(data):
-    for function in (parse_points, parse_landmarks, parse_cameras, parse_targets):
+    for function in (parse_points, parse_landmarks, parse_cameras, parse_targets, parse_features):
         parses_cleanly(function, data)
     try:
         parse_obj(data, "fuzz.obj")
