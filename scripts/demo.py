@@ -14,8 +14,20 @@ median surface distance is above 2 mm (so a regression cannot hide behind a pret
 With ``--photos DIR --points points.json`` it runs the same workflow on real photos (no truth:
 the checks are skipped).
 
+Outputs in ``--out``: ``photos/*.png`` (synthetic mode), ``points.json`` and ``landmarks.json``
+(what the operators imported), ``truth_cameras.json`` (the true cameras and feature positions),
+``fit_report.json`` (facesynth.fit's report), ``pictures/wireframe_<view>.png`` (the fitted mesh's
+front-facing edges projected by the fitted cameras; green: the clicks, red: the fitted features
+reprojected), ``pictures/texture.png`` (the baked texture), ``pictures/new_view_fitted_vs_subject.png``
+(left: the fitted head with its baked texture, right: the subject, from a view no photo was
+taken from), ``demo.blend`` and ``report.json``.
+
+Extending it (expressions, ...): write ``stage_<name>(demo) -> dict`` (what it returns goes
+into report.json; raise ``Unavailable`` when a part it needs is missing; add truth checks with
+``demo.check``) and insert a ``Stage`` into ``STAGES``.
+
 Exit codes: 0 all stages ran and the checks passed; 1 a check failed or a stage failed or
-could not run; 2 bad arguments or input.
+could not run; 2 bad arguments.
 """
 import argparse
 import dataclasses
@@ -673,6 +685,8 @@ def main(argv=None):
         parser.error("--photos and --points go together")
     if args.points and not pathlib.Path(args.points).is_file():
         parser.error(f"--points {args.points}: no such file")
+    if args.photos and not pathlib.Path(args.photos).is_dir():
+        parser.error(f"--photos {args.photos}: no such folder")
     args.views = min(args.views, len(geo.VIEWS))
     out = pathlib.Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)

@@ -196,3 +196,48 @@ def test_framing_keeps_the_whole_head_in_every_view():
         assert np.all(uv >= 0) and np.all(uv[:, 0] <= 600) and np.all(uv[:, 1] <= 800)
         spans.append(max(np.ptp(uv[:, 0]) / 600, np.ptp(uv[:, 1]) / 800))
     assert max(spans) > 0.8                 # and it fills the frame, not a speck in the middle
+
+
+def _fake_demo(tmp_path):
+    import argparse
+
+    import demo
+
+    args = argparse.Namespace(out=str(tmp_path), photos=None, seed=0)
+    return demo, demo.Demo(args)
+
+
+def test_stage_runner_reports_unavailable_failed_and_failed_checks(tmp_path):
+    demo, state = _fake_demo(tmp_path)
+
+    def ok(d):
+        d.check("error", 0.5, 1.0, "deg")
+        return {"figure": 1}
+
+    def missing(d):
+        raise demo.Unavailable("part X has not landed")
+
+    def broken(d):
+        raise ValueError("boom")
+
+    ran = []
+    stages = [demo.Stage("a", ok), demo.Stage("b", missing), demo.Stage("c", broken),
+              demo.Stage("d", lambda d: ran.append("d") or {})]
+    report = demo.run(state, stages)
+    status = {s["name"]: s["status"] for s in report["stages"]}
+    assert status == {"a": "ok", "b": "unavailable", "c": "failed", "d": "ok"}
+    assert ran == ["d"]                        # an optional failure does not stop the others
+    assert report["stages"][0]["figure"] == 1 and "boom" in report["stages"][2]["error"]
+    assert report["complete"] is False and report["passed"] is False
+
+
+def test_stage_runner_stops_after_a_required_failure_and_fails_on_a_poor_result(tmp_path):
+    demo, state = _fake_demo(tmp_path)
+    stages = [demo.Stage("a", lambda d: 1 / 0, required=True), demo.Stage("b", lambda d: {}),
+              demo.Stage("save", lambda d: {})]
+    report = demo.run(state, stages)
+    assert [s["status"] for s in report["stages"]] == ["failed", "skipped", "ok"]
+    demo, state = _fake_demo(tmp_path)
+    report = demo.run(state, [demo.Stage("a", lambda d: d.check("surface", 2.5, 2.0, "mm") and {})])
+    assert report["complete"] is True and report["passed"] is False
+    assert state.checks[0]["passed"] is False
