@@ -948,8 +948,31 @@ def feature_table(mp_mirror=None):
                 ib_r if s == "r" else ib_l, mp, c, o, (s,) + binding)
     for name, desc, initial, ib, mp, curve, order, binding in _CENTRE:
         add(name, desc, "centre", initial, ib, mp, curve, order, ("c",) + binding)
-    order_key = {"eye": 0, "bro": 1}
-    return rows
+    # The placement order: region by region, each outline followed along its curve, then the
+    # region's other points in the order of the tables above.
+    def region(name):
+        for k, prefixes in enumerate(_REGIONS):
+            if name.startswith(prefixes):
+                return k
+        return len(_REGIONS)
+
+    curves = []
+    for f, _ in rows:
+        if f["curve"] and f["curve"] not in curves:
+            curves.append(f["curve"])
+    keyed = [((region(f["name"]), curves.index(f["curve"]) if f["curve"] else len(curves),
+               f["curve_order"] if f["curve"] else 0, i), (f, b)) for i, (f, b) in enumerate(rows)]
+    return [row for _, row in sorted(keyed, key=lambda item: item[0])]
+
+
+_REGIONS = [
+    ("eye_", "below_eye"), ("brow_",), ("glabella", "forehead", "hairline", "temple"),
+    ("nasion", "nose_bridge", "nose_tip", "columella", "subnasale", "nose_base", "alar"),
+    ("philtrum", "mouth_corner", "upper_lip", "lower_lip", "inner_", "modiolus", "nasolabial",
+     "sublabiale"),
+    ("chin", "menton", "jaw", "gonion", "throat"), ("cheek",), ("tragus", "ear_"),
+    ("head_top", "occiput"),
+]
 
 
 def _bind(head, table, ibug):
