@@ -25,6 +25,9 @@ The face (the front part of the grid and all the rings in it) is mapped to the U
 with one uniform scale and takes more than half of it; the rest of the scalp and neck and
 the crown have their own islands.
 
+Sides: "left" and "right" are always the photographed person's own (the left eye is on the
+right of a frontal photo), in feature names (``_l`` / ``_r``), ``side`` and descriptions.
+
 Axes and units: Blender's, Z up, the face looking toward -Y, the person's left at +X;
 centimetres. The origin is on the midline, level with the inner eye corners (endocanthion),
 above the ear openings (y = 0 is the tragion's plane).
@@ -32,12 +35,16 @@ above the ear openings (y = 0 is the tragion's plane).
 Sources of the proportions
 --------------------------
 Farkas, L. G. (ed.), *Anthropometry of the Head and Face*, 2nd ed., Raven Press, 1994,
-norms for North American Caucasian young adults; the figures in ``FARKAS_CM`` are the
-mean of the male and female means, rounded to a millimetre (e.g. exocanthion-exocanthion
-8.9 cm, cheilion-cheilion 5.2 cm, alare-alare 3.3 cm, nasion-subnasale 5.2 cm,
-subnasale-stomion 2.1 cm, nasion-gnathion 11.7 cm, ear length 6.1 cm). Depths toward the
-front, which the tables give as tragion distances, were turned into horizontal offsets by
-us; the shape of the relief between landmarks (Gaussian bumps) is our own modelling choice.
+norms for North American Caucasian young adults. ``FARKAS_CM`` holds the average of the
+male and female means, rounded to a millimetre (e.g. exocanthion-exocanthion 8.9 cm,
+cheilion-cheilion 5.2 cm, alare-alare 3.3 cm, nasion-subnasale 5.2 cm, subnasale-stomion
+2.1 cm, nasion-gnathion 11.7 cm, ear length 6.1 cm). They are the commonly quoted values and
+were not re-read from the printed tables when this module was written: correct them here if
+they differ, and the head, its feature bindings and ``core/data`` follow on a rebuild.
+Depths (how far features stand forward of the ears) and the shape of the relief between
+landmarks (superellipses, Gaussian bumps) are our own modelling choices, checked against the
+ICT-FaceKit neutral head by ``tests/core/test_generic_head.py`` (median distance after the
+landmark RBF about 1 mm) but not fitted to it.
 
 Examples
 --------
@@ -407,7 +414,7 @@ def _coons(bottom, top, left, right):
 
 
 def build_generic_head():
-    """Build the default generic head (deterministic; about 0.5 s).
+    """Build the default generic head (deterministic; a few seconds).
 
     Returns
     -------
@@ -676,8 +683,6 @@ class _Binder:
         self.params = head.params
         n = len(self.params)
         inner = np.zeros(n, dtype=bool)
-        for loops in list(head.openings.values()) + list(head.nostrils.values()):
-            hole = [h for h in _holes() if h.rings < len(loops)]
         for name, (phi, loops) in head.ring_params.items():
             h = [x for x in _holes() if x.name == name][0]
             for ring in loops[h.rings + 1:]:
@@ -781,8 +786,8 @@ def _lip_line(x, side):
 # the right of a frontal photograph and at +X on the head. Each entry: name, where to click,
 # initial, 300-W index (1-based) or None, MediaPipe index (0-based) or None, curve, order,
 # and how the generic head binds it (see ``_bind``). Names ending in "_r" / "_l" are made for
-# both sides from one entry; the MediaPipe index given is the person's right one (x < 0 in
-# the canonical face) and the left one is its mirror, found by geometry at build time.
+# both sides from one entry; MediaPipe indices are (right, left) pairs, the left one the right
+# one's mirror on the canonical face (x < 0 is the person's right there).
 
 _T3 = np.pi / 3
 # (name, description, initial, ibug_right, ibug_left, mp_right, curve, order, binding)
@@ -915,21 +920,12 @@ _PHI = {"outer": 0.0, "upper_outer": _T3, "upper": np.pi / 2, "upper_inner": 2 *
 _LIP_CURVE_LENGTH = {"nose_base": 5, "lip_upper_outer": 7, "lip_lower_outer": 5, "lip_upper_inner": 5, "lip_lower_inner": 3}
 
 
-def _mp_mirror(index):
-    """The MediaPipe canonical face's mirror vertex of ``index`` (x -> -x), by geometry."""
-    return _MP_MIRRORS.get(index, index)
-
-
-_MP_MIRRORS = {}     # filled by scripts/build_generic_head.py's check (see _feature_table)
-
-
-def feature_table(mp_mirror=None):
+def feature_table():
     """The default features as (feature dict for features.json, binding spec) pairs, in the
     order the placement tool steps through them.
 
-    ``mp_mirror`` maps a right-side MediaPipe index to its left-side mirror (required for
-    the left features; ``scripts/build_generic_head.py`` finds it on the canonical face)."""
-    mp_mirror = mp_mirror or {}
+    MediaPipe indices come in (right, left) pairs: the left one is the right one's mirror
+    (x -> -x) on MediaPipe's canonical face, as ``tests/core/test_features.py`` checks."""
     rows = []
 
     def add(name, description, side, initial, ibug, mp, curve, order, binding):

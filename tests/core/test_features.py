@@ -146,6 +146,13 @@ def test_mediapipe_map_matches_the_canonical_face(features, head, shared_data):
     for f in mapped:
         if f["side"] != "centre":
             assert np.sign(mp_xyz[f["mediapipe468"], 0]) == (1 if f["side"] == "left" else -1), f["name"]
+    # Left and right equivalents are mirror images on the canonical face (x -> -x).
+    by_name = {f["name"]: f["mediapipe468"] for f in mapped}
+    pairs = [(n, n[:-2] + "_l") for n in by_name if n.endswith("_r") and n[:-2] + "_l" in by_name]
+    assert len(pairs) >= 30
+    for right, left in pairs:
+        mirrored = mp_xyz[by_name[right]] * np.array([-1.0, 1.0, 1.0])
+        assert np.linalg.norm(mirrored - mp_xyz[by_name[left]]) < 1e-3, (right, left)
     # And a wrong map would fail: shuffling the indices pushes the median well past 5 %.
     rng = np.random.default_rng(0)
     shuffled = dst[rng.permutation(len(dst))]
