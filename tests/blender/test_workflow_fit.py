@@ -212,3 +212,18 @@ def test_render_resolution_follows_the_photo_whose_camera_is_made_active(project
     scene.camera = photo.camera  # not through the panel: as Ctrl+Numpad 0 would
     bpy.context.view_layer.update()
     assert (scene.render.resolution_x, scene.render.resolution_y) == (photo.width, photo.height)
+
+
+def test_a_bad_click_shows_as_the_worst_point_and_a_refit_after_fixing_it_recovers(project):
+    scene, head = run_inputs(project)
+    settings = scene.facesynth
+    photo = settings.photos["front.png"]
+    point = photo.points["Studio.Point-31"]
+    good = tuple(point.co)
+    point.co = (good[0] + 25.0, good[1] - 20.0)  # a slip of the mouse
+    assert bpy.ops.facesynth.fit() == {"FINISHED"}
+    assert photo.worst_feature == "Studio.Point-31" and photo.worst_px > 5.0
+    assert max(settings.features, key=lambda f: f.rms_px).name == "Studio.Point-31"
+    point.co = good
+    assert bpy.ops.facesynth.fit() == {"FINISHED"}
+    assert photo.worst_px < 2.0 and settings.fit_rms_px < 1.0
