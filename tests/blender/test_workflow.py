@@ -421,3 +421,14 @@ def test_packed_photos_survive_save_and_reload_without_their_files(project, tmp_
     for photo in bpy.context.scene.facesynth.photos:
         assert photo.image.packed_file is not None
         assert photo.image.size[:] == (W, H) and photo.image.pixels[0] >= 0.0
+
+
+def test_remove_photo_takes_its_plane_and_points_and_view_photo_waits_for_a_fit(project):
+    scene, head = run_inputs(project)
+    settings = scene.facesynth
+    assert not bpy.ops.facesynth.view_photo.poll()  # no cameras before the fit
+    settings.active_photo = 1
+    name, plane = settings.photos[1].name, settings.photos[1].plane.name
+    assert bpy.ops.facesynth.remove_photo() == {"FINISHED"}
+    assert name not in [p.name for p in settings.photos] and plane not in bpy.data.objects
+    assert len(settings.photos) == 2
