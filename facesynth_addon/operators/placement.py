@@ -175,17 +175,37 @@ def remove_by_ray(settings, origin, direction, radius_px=PICK_RADIUS_PX):
     return index, name
 
 
-def bind_by_ray(settings, head, origin, direction, name, depsgraph=None):
-    """Bind ``name`` to the head vertex nearest where the ray hits the head: the vertex or None."""
-    inv = np.linalg.inv(np.array(head.matrix_world))
+def head_ray_hit(head, origin, direction):
+    """Where a world-space ray first hits the head's own mesh (its Basis shape, without
+    modifiers, so face indices are the mesh's): (world distance, polygon index, local point)
+    or None."""
+    from mathutils import Vector
+    from mathutils.bvhtree import BVHTree
+
+    from ..services.head import base_vertices
+
+    M = np.array(head.matrix_world)
+    inv = np.linalg.inv(M)
     o = inv[:3, :3] @ np.asarray(origin, dtype=np.float64) + inv[:3, 3]
     d = inv[:3, :3] @ np.asarray(direction, dtype=np.float64)
-    ok, location, _normal, face = head.ray_cast(tuple(o), tuple(d / np.linalg.norm(d)))
-    if not ok or face < 0 or face >= len(head.data.polygons):
+    polygons = [tuple(p.vertices) for p in head.data.polygons]
+    tree = BVHTree.FromPolygons([tuple(v) for v in base_vertices(head)], polygons)
+    location, _normal, face, _ = tree.ray_cast(Vector(tuple(o)), Vector(tuple(d / np.linalg.norm(d))))
+    if location is None or face is None:
+        return None
+    world = M[:3, :3] @ np.array(location) + M[:3, 3]
+    return float(np.linalg.norm(world - np.asarray(origin, dtype=np.float64))), int(face), np.array(location)
+
+
+def bind_by_ray(settings, head, origin, direction, name):
+    """Bind ``name`` to the head vertex nearest where the ray hits the head: the vertex or None."""
+    hit = head_ray_hit(head, origin, direction)
+    if hit is None:
         return None
     from ..services.head import base_vertices
 
-    vertex = nearest_vertex(base_vertices(head), list(head.data.polygons[face].vertices), tuple(location))
+    _, face, location = hit
+    vertex = nearest_vertex(base_vertices(head), list(head.data.polygons[face].vertices), location)
     point_service.bind(settings, name, vertex)
     return vertex
 
@@ -311,13 +331,9 @@ class FACESYNTH_OT_place_points(bpy.types.Operator):
                 plane_hit = pick_plane(origin, direction, photo_planes(settings))
                 head = settings.head
                 head_hit = None
-                if head is not None and head.name in bpy.data.objects:
-                    inv = np.linalg.inv(np.array(head.matrix_world))
-                    ok, loc, _, _ = head.ray_cast(tuple(inv[:3, :3] @ origin + inv[:3, 3]),
-                                                  tuple(inv[:3, :3] @ direction))
-                    if ok:
-                        world = np.array(head.matrix_world) @ np.array([*loc, 1.0])
-                        head_hit = float(np.linalg.norm(world[:3] - origin))
+                if head is not None and head.name in bpy.data.objects and head.type == "MESH":
+                    hit = head_ray_hit(head, origin, direction)
+                    head_hit = hit[0] if hit is not None else None
                 if head_hit is not None and (plane_hit is None or head_hit < plane_hit[2]):
                     vertex = bind_by_ray(settings, head, origin, direction, feature.name)
                     self.report({"INFO"}, strings.PLACE_BOUND.format(name=feature.name, vertex=vertex))

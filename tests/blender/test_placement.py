@@ -164,3 +164,15 @@ def test_unplaced_features_are_listed(two_photos):
     points.set_point(settings.photos[0], "nose", (1.0, 2.0))
     assert points.unplaced_features(settings) == ["brow_1", "brow_2", "brow_3", "brow_4"]
     assert "nose" in points.unplaced_features(settings, settings.photos[1])
+
+
+def test_binding_ignores_modifiers_and_uses_the_meshs_own_faces(empty_scene):
+    p = placement()
+    bpy.ops.mesh.primitive_plane_add(size=2.0)
+    head = bpy.context.active_object
+    head.modifiers.new("Subdivide", "SUBSURF").levels = 2  # would renumber faces if evaluated
+    vertex = p.bind_by_ray(empty_scene.facesynth, head, (-0.95, -0.95, 1.0), (0.0, 0.0, -1.0), "corner")
+    corner = np.array([v.co[:] for v in head.data.vertices])
+    assert vertex == int(np.argmin(np.linalg.norm(corner - (-1.0, -1.0, 0.0), axis=1)))
+    hit = p.head_ray_hit(head, (0.2, 0.3, 5.0), (0.0, 0.0, -1.0))
+    assert hit[0] == pytest.approx(5.0) and hit[1] == 0
