@@ -235,16 +235,24 @@ def sample_bilinear(image, x, y):
     """
     image = np.asarray(image)
     h, w = image.shape[:2]
-    fx = np.clip(np.asarray(x, dtype=np.float64) - 0.5, 0.0, w - 1.0)
-    fy = np.clip(np.asarray(y, dtype=np.float64) - 0.5, 0.0, h - 1.0)
-    ix = np.minimum(fx.astype(np.int64), w - 2) if w > 1 else np.zeros(len(fx), np.int64)
-    iy = np.minimum(fy.astype(np.int64), h - 2) if h > 1 else np.zeros(len(fy), np.int64)
-    ax = (fx - ix).astype(np.float32)
-    ay = (fy - iy).astype(np.float32)
-    ix1 = np.minimum(ix + 1, w - 1)
-    iy1 = np.minimum(iy + 1, h - 1)
-    if image.ndim == 3:
-        ax, ay = ax[:, None], ay[:, None]
-    top = image[iy, ix] * (1 - ax) + image[iy, ix1] * ax
-    bottom = image[iy1, ix] * (1 - ax) + image[iy1, ix1] * ax
-    return (top * (1 - ay) + bottom * ay).astype(np.float32, copy=False)
+    flat = image.reshape(h * w, -1)
+    fx = np.clip(np.asarray(x, dtype=np.float32) - np.float32(0.5), 0.0, w - 1.0)
+    fy = np.clip(np.asarray(y, dtype=np.float32) - np.float32(0.5), 0.0, h - 1.0)
+    ix = fx.astype(np.int32)
+    iy = fy.astype(np.int32)
+    if w > 1:
+        np.minimum(ix, w - 2, out=ix)
+    if h > 1:
+        np.minimum(iy, h - 2, out=iy)
+    ax = (fx - ix)[:, None]
+    ay = (fy - iy)[:, None]
+    i00 = iy.astype(np.int64) * w + ix
+    dx = 1 if w > 1 else 0
+    dy = w if h > 1 else 0
+    top = np.take(flat, i00, axis=0)
+    top += (np.take(flat, i00 + dx, axis=0) - top) * ax
+    bottom = np.take(flat, i00 + dy, axis=0)
+    bottom += (np.take(flat, i00 + dy + dx, axis=0) - bottom) * ay.dtype.type(1) * ax
+    top += (bottom - top) * ay
+    out = top.astype(np.float32, copy=False)
+    return out[:, 0] if image.ndim == 2 else out

@@ -319,6 +319,29 @@ def push_pull(values, known, levels=None):
     return out
 
 
+def _fill(image, known, region, max_side=512):
+    """Push-pull fill of ``image`` where ``known`` < 1 inside ``region``; for maps larger than
+    ``max_side`` the pyramid starts from block averages at that size and its result is
+    interpolated bilinearly (the fill is smooth, so nothing is lost)."""
+    size = image.shape[0]
+    block = size // max_side if size % max_side == 0 and image.shape[0] == image.shape[1] else 1
+    if block <= 1:
+        return push_pull(image, known)
+    w = np.asarray(known, dtype=np.float32)
+    s = size // block
+    ws = w.reshape(s, block, s, block).sum(axis=(1, 3))
+    vs = (image * w[..., None]).reshape(s, block, s, block, 3).sum(axis=(1, 3))
+    colour = np.divide(vs, ws[..., None], out=np.zeros_like(vs), where=ws[..., None] > 0)
+    coarse = push_pull(colour, np.minimum(ws / (block * block) * 4.0, 1.0))
+    need = np.flatnonzero((region & (w < 1)).reshape(-1))
+    rows, cols = np.divmod(need, size)
+    filled = sample_bilinear(coarse, (cols + 0.5) / block, (rows + 0.5) / block)
+    out = image.reshape(-1, 3).copy()
+    wn = w.reshape(-1)[need][:, None]
+    out[need] = out[need] * wn + filled * (1.0 - wn)
+    return out.reshape(image.shape)
+
+
 def pad_islands(image, island, padding):
     """Copy each island's border texels outward by ``padding`` texels (nearest island texel)."""
     from scipy import ndimage
@@ -393,6 +416,30 @@ def estimate_gains(samples, weights, reference=None, min_common=50):
 # The bake
 
 
+def _parallel(function, items, progress, start, stop, text):
+    """``function`` over ``items`` on up to os.cpu_count() threads (numpy releases the GIL in
+    the heavy parts), yielding the results in order; progress is reported from this thread."""
+    import concurrent.futures
+    import os
+
+    items = list(items)
+    workers = max(1, min(len(items), os.cpu_count() or 1, 4))
+    if workers == 1:
+        for i, item in enumerate(items):
+            report_progress(progress, start + (stop - start) * i / len(items), f"{text} {i + 1} of {len(items)}")
+            yield function(item)
+        return
+    with concurrent.futures.ThreadPoolExecutor(workers) as pool:
+        futures = [pool.submit(function, item) for item in items]
+        try:
+            for i, future in enumerate(futures):
+                report_progress(progress, start + (stop - start) * i / len(items), f"{text} {i + 1} of {len(items)}")
+                yield future.result()
+        finally:
+            for future in futures:
+                future.cancel()
+
+
 def select_faces(tri_uvs, tile=1001, face_mask=None):
     """Which triangles to bake and their UVs moved into [0, 1].
 
@@ -451,7 +498,7 @@ def _check_images(cameras, images):
 
 def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, per_view=False,
                  equalise=True, strictness=1.0, min_certainty=0.0, feather=0.04,
-                 depth_tolerance=0.01, zbuffer_size=1024, edge_margin=1.5, soft_weight=0.1,
+                 depth_tolerance=0.005, zbuffer_size=1024, edge_margin=1.5, soft_weight=0.1,
                  padding=4, fill=True, tile=1001,
                  face_mask=None, normals=None, progress=None):
     """Bake one texture map from photos through their cameras (module docstring for the maths).
@@ -520,18 +567,29 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
     src_tri = selected[geo.triangle]  # triangle in the input mesh
     N = vertex_normals(V, tris) if normals is None else np.asarray(normals, dtype=np.float64)
     corner = tris[src_tri]
-    b = geo.bary
-    points = np.einsum("ij,ijk->ik", b, V[corner]).astype(np.float32)
-    normal = np.einsum("ij,ijk->ik", b, N[corner])
-    length = np.linalg.norm(normal, axis=1, keepdims=True)
-    normal = np.divide(normal, length, out=np.zeros_like(normal), where=length > 0).astype(np.float32)
+    b = geo.bary.astype(np.float32)
+    V32, N32 = V.astype(np.float32), N.astype(np.float32)
+    points = V32[corner[:, 0]] * b[:, :1]
+    normal = N32[corner[:, 0]] * b[:, :1]
+    for j in (1, 2):
+        points += V32[corner[:, j]] * b[:, j:j + 1]
+        normal += N32[corner[:, j]] * b[:, j:j + 1]
+    del b
+    length = np.sqrt(np.einsum("ij,ij->i", normal, normal))[:, None]
+    normal /= np.where(length > 0, length, 1.0)
     diagonal = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0))) or 1.0
     tolerance = depth_tolerance * diagonal
     n = len(points)
     weights = np.zeros((K, n), dtype=np.float32)
     seen_by = []
-    for k, cam in enumerate(cameras):
-        report_progress(progress, 0.05 + 0.5 * k / K, f"visibility in photo {k + 1} of {K}")
+    island = geo.mask()
+    # Front faces only occlude: a back face can only be in front of a front-facing texel
+    # seen through an opening of the mesh, where the depth jump keeps weights low anyway.
+    face_normal = np.cross(V[tris[:, 1]] - V[tris[:, 0]], V[tris[:, 2]] - V[tris[:, 0]])
+    face_centre = V[tris].mean(axis=1)
+
+    def visibility(k):
+        cam = cameras[k]
         scale = min(1.0, zbuffer_size / max(cam.width, cam.height))
         bw, bh = max(1, int(round(cam.width * scale))), max(1, int(round(cam.height * scale)))
         sx, sy = bw / cam.width, bh / cam.height
@@ -539,15 +597,16 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         with np.errstate(divide="ignore", invalid="ignore"):
             pix_v = cam.focal_px * xc_v[:, :2] / xc_v[:, 2:3] + cam.principal_point
         pix_v = pix_v * [sx, sy]
-        zbuf = depth_buffer(np.nan_to_num(pix_v), xc_v[:, 2], tris, bw, bh)
+        front = np.einsum("ij,ij->i", face_normal, cam.center - face_centre) >= 0
+        zbuf = depth_buffer(np.nan_to_num(pix_v), xc_v[:, 2], tris[front], bw, bh)
         # Margin: ``edge_margin`` photo pixels plus one z-buffer pixel (its quantisation).
         edge_dist = _edge_distance(zbuf, tolerance)
         margin = edge_margin * scale + 1.0
         # Cull by triangle first: a texel can only be seen if its triangle has a corner in
-        # front of the camera facing it (generous: cos > -0.2), so most work is on a subset.
+        # front of the camera facing it (generous: cos > -0.05), so most work is on a subset.
         to_cam_v = cam.center - V
         cos_v = np.einsum("ij,ij->i", N, to_cam_v) / np.maximum(np.linalg.norm(to_cam_v, axis=1), 1e-30)
-        tri_ok = (xc_v[tris, 2] > 0).all(axis=1) & (cos_v[tris] > -0.2).any(axis=1)
+        tri_ok = (xc_v[tris, 2] > 0).all(axis=1) & (cos_v[tris] > -0.05).any(axis=1)
         cand = np.flatnonzero(tri_ok[src_tri])
         p_c = points[cand]
         xc = p_c @ cam.R.T.astype(np.float32) + cam.t.astype(np.float32)
@@ -569,7 +628,7 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         visible = z[ok] <= zbuf[by, bx] + bias
         ok = ok[visible]
         # Not too close to a silhouette, depth jump or the photo's border.
-        clear = sample_bilinear(edge_dist, px[ok, 0] * sx, px[ok, 1] * sy) > margin
+        clear = edge_dist[by[visible], bx[visible]] > margin
         ok = ok[clear]
         idx = cand[ok]
         px = px[ok]
@@ -578,14 +637,14 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
             certainty = np.maximum(0.0, (certainty - min_certainty) / (1.0 - min_certainty))
         if strictness != 1.0:
             certainty = certainty ** strictness
-        seen_by.append((idx, px, certainty))
-    report_progress(progress, 0.55, "feathering the weight maps")
-    island = geo.mask()
-    where_px = []
-    for k, (idx, px, certainty) in enumerate(seen_by):
         smooth = _texture_feather(size, island, geo.index[idx], feather * size)
-        weights[k, idx] = certainty * smooth
-        keep = weights[k, idx] > 0
+        return idx, px, (certainty * smooth).astype(np.float32)
+
+    where_px = []
+    for k, (idx, px, w) in enumerate(_parallel(visibility, range(K), progress, 0.05, 0.55,
+                                               "visibility and weights of photo")):
+        weights[k, idx] = w
+        keep = w > 0
         where_px.append((idx[keep], px[keep]))
     # Colours, gains, blending.
     gains = np.ones((K, 3))
@@ -608,10 +667,12 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         gains = estimate_gains(samples, sub_w)
     acc = np.zeros((n, 3), dtype=np.float32)
     per_view_colours = []
-    for k in range(K):
-        report_progress(progress, 0.65 + 0.25 * k / K, f"sampling photo {k + 1} of {K}")
+    def colours(k):
         idx, pk = where_px[k]
-        colour = sample_bilinear(images[k], pk[:, 0], pk[:, 1]) * gains[k].astype(np.float32)
+        return sample_bilinear(images[k], pk[:, 0], pk[:, 1]) * gains[k].astype(np.float32)
+
+    for k, colour in enumerate(_parallel(colours, range(K), progress, 0.65, 0.9, "sampling photo")):
+        idx = where_px[k][0]
         acc[idx] += weights[k, idx, None] * colour
         if per_view:
             per_view_colours.append((idx, colour))
@@ -622,6 +683,12 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
     report_progress(progress, 0.9, "filling and padding")
     S2 = size * size
 
+    padded = island
+    if padding > 0:
+        from scipy import ndimage
+
+        padded = ndimage.binary_dilation(island, iterations=int(padding))
+
     def to_map(index, values, known):
         img = np.zeros((S2, 3), dtype=np.float32)
         img[index] = values
@@ -629,9 +696,12 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         kmap = np.zeros(S2, dtype=np.float32 if known.dtype != bool else bool)
         kmap[index] = known
         kmap = kmap.reshape(size, size)
-        if fill and kmap.any() and not (kmap[island] >= 1).all():
-            img = push_pull(img, kmap)
-            img[~island] = 0.0
+        if fill and kmap.any():
+            # Push-pull fills the islands' unseen texels and continues the colours smoothly
+            # outward, which gives the padding ring too.
+            img = _fill(img, kmap, padded)
+            img[~padded] = 0.0
+            return img
         return pad_islands(img, island, padding)
 
     confidence = np.clip(total / soft_weight, 0.0, 1.0) if soft_weight > 0 else seen
