@@ -19,27 +19,30 @@ Because of the side conditions, f reproduces any affine displacement field exact
 
 Kernels (r = |p - p_i^0|, s = ``scale``):
 
-================  =====================  =============================================
-``exponential``   exp(-r / s)            the seed's (Pighin used s = 64 model units)
-``gaussian``      exp(-(r / s)^2)
-``multiquadric``  sqrt(1 + (r / s)^2)
-``inverse_multiquadric``  1 / sqrt(1 + (r / s)^2)
-``linear``        r                      biharmonic spline in 3D (scale-free)
-``thin_plate``    r^2 log r              scipy's ``thin_plate_spline`` (scale-free)
-``cubic``         r^3                    triharmonic spline in 3D (scale-free)
-================  =====================  =============================================
+==========================  =====================  ==========================================
+``exponential`` (default)   exp(-r / s)            the seed's (Pighin used s = 64 model units)
+``gaussian``                exp(-(r / s)^2)
+``multiquadric``            sqrt(1 + (r / s)^2)
+``inverse_multiquadric``    1 / sqrt(1 + (r / s)^2)
+``linear``                  r                      biharmonic spline in 3D (scale-free)
+``thin_plate``              r^2 log r              scipy's ``thin_plate_spline`` (scale-free)
+``cubic``                   r^3                    triharmonic spline in 3D (scale-free)
+==========================  =====================  ==========================================
 
-The scale-free kernels ignore ``scale``: with the side conditions a change of units only adds
-a constant that the affine part absorbs. In 3D the polyharmonic splines proper are r and r^3;
-r^2 log r is offered to match ``scipy.interpolate.RBFInterpolator(kernel="thin_plate_spline")``.
+The scale-free kernels ignore ``scale``: with the side conditions a change of units only scales
+the coefficients or adds a constant that the affine part absorbs. In 3D the polyharmonic
+splines proper are r and r^3; r^2 log r is offered to match
+``scipy.interpolate.RBFInterpolator(kernel="thin_plate_spline")``. ``default_scale`` documents
+the default s; ``bench/rbf.py`` measures every kernel on real ICT heads.
 
 Numerics: all coordinates are first shifted to the centres' centroid and divided by their
 extent, so that the polynomial block is well scaled and the squared distances
 |a|^2 + |b|^2 - 2 a.b, evaluated with one matrix product per chunk of points, lose little to
-cancellation; they are clamped at zero, and the few entries within 1 % of the extent of a
-centre are recomputed from the exact differences (so the interpolant is exact at the centres
-even for kernels with a kink there). 100k points cost a handful of BLAS calls, chunked to bound
-memory.
+cancellation; they are clamped at zero, and for the kernels with a kink at r = 0 (exponential,
+linear) the few entries within 1 % of the extent of a centre are recomputed from the exact
+differences, so that the interpolant stays exact at and near the centres. 100k points cost a
+handful of BLAS calls and array loops per chunk of 4096 rows (bounded memory); the system is
+checked for coincident or coplanar centres and for its condition number before it is solved.
 
 Examples
 --------
