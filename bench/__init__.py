@@ -11,6 +11,7 @@ import importlib
 BENCHMARKS = [
     "eigenfaces",
     "rbf",
+    "generic_head",
     "texture",
 ]
 
