@@ -11,7 +11,7 @@ import importlib
 BENCHMARKS = [
     "eigenfaces",
     "rbf",
-    "generic_head",
+    "fit",
     "texture",
 ]
 

@@ -5,7 +5,10 @@ five-step alternation on the initial features, all features with the cameras fix
 optional joint refinement, then the RBF deformation of the whole mesh (``core.rbf``). Writes
 ``DIR/cameras.json``, ``DIR/fitted.obj`` (the input's vertex order, faces and UVs) and
 ``DIR/report.json`` (FORMATS.md); exit 3 (outputs still written) when the fit did not converge.
+``--bake --size N`` also bakes ``DIR/texture.png`` and ``DIR/coverage.png`` from the photos
+(``core.texture``, as ``python -m core bake`` does on the fitted mesh).
 """
+import json
 import os
 import pathlib
 import sys
@@ -26,11 +29,13 @@ def add_arguments(parser):
                         help="most passes of the five-step alternation per stage (default 100)")
     parser.add_argument("--kernel", default=None, help="RBF kernel of the deformation (default core.rbf's)")
     parser.add_argument("--scale", type=float, default=None, help="RBF kernel scale in mesh units")
-    # --bake --size N: the texture step (core.texture) is the `bake` command for now.
+    parser.add_argument("--bake", action="store_true",
+                        help="also bake the texture map from the photos (texture.png, coverage.png; core.texture)")
+    parser.add_argument("--size", type=int, default=2048, help="texture side in texels with --bake (default 2048)")
 
 
 class _Progress:
-    """Progress on stderr, at most one line per tenth."""
+    """Progress on stderr (a terminal only), at most one line per tenth."""
 
     def __init__(self):
         self.shown = -1
@@ -59,9 +64,15 @@ def run(args):
         landmarks = read_landmarks(args.landmarks, n_vertices=mesh.n_vertices)
         if len(mesh.face_offsets) < 2:
             raise InputError("the mesh has no faces", source=args.mesh)
+        if args.bake:  # fail before the fit, not after it
+            for i, photo in enumerate(points.photos):
+                if not (pathlib.Path(points.base_dir) / photo.image).is_file():
+                    raise InputError(f"photos[{i}].image: photo file {photo.image!r} not found (--bake needs it)",
+                                     source=args.points)
         result, deformed = fit_and_deform(points, mesh, landmarks, kernel=args.kernel, scale=args.scale,
                                           refine=not args.no_refine, max_passes=args.max_passes,
-                                          progress=_Progress(), source=args.points)
+                                          progress=_Progress() if sys.stderr.isatty() else None,
+                                          source=args.points)
     notes = [f"warning: {w.message}" for w in caught if issubclass(w.category, (FormatWarning, UserWarning))]
 
     out_dir = pathlib.Path(args.out)
@@ -77,8 +88,16 @@ def run(args):
               f"{len(result.points3d)} features, {len(points.photos)} photos")
     try:
         with StagedOutputs() as out:
-            out.write_json(out_dir / "cameras.json", cameras_json)
+            cameras_tmp = out.path_for(out_dir / "cameras.json")
+            cameras_tmp.write_text(json.dumps(cameras_json, indent=2, allow_nan=False) + "\n")
             out.write_text(out_dir / "fitted.obj", obj_text(mesh, deformed, header=header))
+            if args.bake:
+                from .bake import bake_files
+
+                # the staged cameras.json sits in out_dir, so its photo paths resolve as the final one's
+                summary = bake_files(cameras_tmp, args.mesh, out_dir, size=args.size, staged=out, mesh=mesh,
+                                     vertices=deformed)
+                result.report["bake"] = summary
             out.write_json(out_dir / "report.json", result.report)
     except OSError as error:
         raise InputError(f"cannot write the outputs ({error.strerror or error})", source=str(out_dir)) from None

@@ -91,3 +91,33 @@ def test_unconverged_fit_is_exit_3_with_outputs(tmp_path, scene):
     report = json.loads((out / "report.json").read_text())
     assert report["converged"] is False
     assert (out / "cameras.json").exists() and (out / "fitted.obj").exists()
+
+
+def test_fit_bake_writes_the_texture_too(tmp_path, scene):
+    from PIL import Image
+
+    paths = scene.write(tmp_path / "in")
+    for k, cam in enumerate(scene.cameras):
+        Image.new("RGB", (cam.width, cam.height), (200, 120, 90)).save(tmp_path / "in" / f"photo_{k}.png")
+    out = tmp_path / "out"
+    result = run_fit(paths, out, "--bake", "--size", "32")
+    assert result.returncode == 0, result.stderr
+    texture = Image.open(out / "texture.png")
+    assert texture.size == (32, 32)
+    report = json.loads((out / "report.json").read_text())
+    assert report["bake"]["size"] == 32 and report["bake"]["photos"] == len(scene.cameras)
+    # the one colour of every photo comes back where the photos see the mesh
+    pixels = np.asarray(texture.convert("RGB"), dtype=float).reshape(-1, 3)
+    coverage = np.asarray(Image.open(out / "coverage.png"), dtype=float).reshape(-1)
+    seen = coverage > 0.5 * coverage.max()
+    assert seen.any()
+    np.testing.assert_allclose(np.median(pixels[seen], axis=0), [200, 120, 90], atol=3)
+
+
+def test_fit_bake_without_the_photos_is_exit_2_and_writes_nothing(tmp_path, scene):
+    paths = scene.write(tmp_path / "in")
+    out = tmp_path / "out"
+    result = run_fit(paths, out, "--bake", "--size", "32")
+    assert result.returncode == 2
+    assert len(result.stderr.strip().splitlines()) == 1 and "not found" in result.stderr
+    assert not (out / "cameras.json").exists() and not (out / "fitted.obj").exists()
