@@ -12,6 +12,7 @@ BENCHMARKS = [
     "eigenfaces",
     "rbf",
     "fit",
+    "generic_head",
     "texture",
 ]
 
