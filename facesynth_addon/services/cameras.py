@@ -16,6 +16,8 @@ import bpy
 import mathutils
 import numpy as np
 
+from .. import strings
+
 COLLECTION = "FaceSynth Cameras"
 SENSOR_WIDTH_MM = 36.0
 
@@ -31,11 +33,10 @@ def head_transform(obj):
     A = M[:3, :3]
     scales = np.linalg.norm(A, axis=0)
     if np.ptp(scales) > 1e-6 * max(scales.max(), 1e-12):
-        raise TransformError(f"{obj.name} has a non-uniform scale {tuple(np.round(scales, 6))}: "
-                             "apply the scale (Ctrl+A > Scale) first")
+        raise TransformError(strings.HEAD_NON_UNIFORM.format(name=obj.name, scale=tuple(np.round(scales, 6))))
     rot = A / scales
     if np.abs(rot.T @ rot - np.eye(3)).max() > 1e-5 or np.linalg.det(rot) < 0:
-        raise TransformError(f"{obj.name} has a sheared or mirrored transform: apply it first")
+        raise TransformError(strings.HEAD_SHEARED.format(name=obj.name))
     return rot, M[:3, 3].copy(), float(scales[0])
 
 

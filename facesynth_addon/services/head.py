@@ -8,6 +8,7 @@ import bpy
 import numpy as np
 
 from .. import bridge
+from .. import strings
 
 SHAPE_KEY = "FaceSynth Fit"
 
@@ -19,15 +20,15 @@ class HeadError(ValueError):
 def check_head(obj):
     """Raise HeadError unless ``obj`` is a usable mesh object; return notes for the artist."""
     if obj is None:
-        raise HeadError("no generic head: choose a mesh object as the head (or make it active)")
+        raise HeadError(strings.HEAD_NONE)
     if obj.type != "MESH":
-        raise HeadError(f"{obj.name} is a {obj.type.lower()}, not a mesh: choose a mesh object as the head")
+        raise HeadError(strings.HEAD_NOT_MESH.format(name=obj.name, kind=obj.type.lower()))
     if len(obj.data.vertices) == 0:
-        raise HeadError(f"{obj.name} has no vertices")
+        raise HeadError(strings.HEAD_EMPTY.format(name=obj.name))
     notes = []
     if len(obj.modifiers):
         names = ", ".join(m.name for m in obj.modifiers)
-        notes.append(f"{obj.name} has modifiers ({names}): FaceSynth uses the mesh without them")
+        notes.append(strings.HEAD_MODIFIERS_NOTE.format(name=obj.name, modifiers=names))
     return notes
 
 
@@ -116,7 +117,7 @@ def resolve_head(context, name=""):
     if name:
         obj = bpy.data.objects.get(name)
         if obj is None:
-            raise HeadError(f"no object named {name!r}")
+            raise HeadError(strings.NO_SUCH_OBJECT.format(name=name))
     else:
         obj = context.view_layer.objects.active if context.view_layer else None
         planes = {p.plane.name for p in settings.photos if p.plane is not None}

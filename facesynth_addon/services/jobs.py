@@ -13,6 +13,8 @@ import traceback
 
 import bpy
 
+from .. import strings
+
 
 class UserError(Exception):
     """A failure whose message is for the artist."""
@@ -24,10 +26,10 @@ def user_message(error):
     from ...core.errors import Cancelled, InputError
 
     if isinstance(error, Cancelled):
-        return "cancelled"
+        return strings.JOB_CANCELLED
     if isinstance(error, (UserError, InputError, ValueError)):
         return str(error)
-    return f"{type(error).__name__}: {error} (unexpected; please report it)"
+    return strings.JOB_UNEXPECTED.format(kind=type(error).__name__, error=error)
 
 
 class JobOperator:
@@ -49,7 +51,7 @@ class JobOperator:
         from ...core.errors import Cancelled
 
         if isinstance(error, Cancelled):
-            self.report({"WARNING"}, "Cancelled: nothing was changed")
+            self.report({"WARNING"}, strings.JOB_CANCELLED)
             return {"CANCELLED"}
         if not isinstance(error, (UserError, ValueError)):
             traceback.print_exc()
@@ -118,7 +120,7 @@ class JobOperator:
             context.window_manager.progress_update(int(1000 * self._state["fraction"]))
             if context.area:
                 context.area.header_text_set(
-                    f"FaceSynth: {self._state['text']} {100 * self._state['fraction']:.0f}%  (Esc to cancel)")
+                    strings.JOB_PROGRESS.format(text=self._state["text"], percent=100 * self._state["fraction"]))
             return {"RUNNING_MODAL"}
         self._finish_modal(context)
         if self._state["error"] is not None:

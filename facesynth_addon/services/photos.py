@@ -13,6 +13,8 @@ import os
 import bpy
 import numpy as np
 
+from .. import strings
+
 COLLECTION = "FaceSynth Photos"
 
 
@@ -24,15 +26,15 @@ def load_image(path, pack=False):
     """Load ``path`` as a Blender image, or raise PhotoError if it is not an image."""
     path = os.path.abspath(path)
     if not os.path.isfile(path):
-        raise PhotoError(f"{path}: no such file")
+        raise PhotoError(strings.PHOTO_NO_FILE.format(path=path))
     try:
         image = bpy.data.images.load(path, check_existing=True)
     except RuntimeError as error:
-        raise PhotoError(f"{os.path.basename(path)}: not an image Blender can read ({error})") from None
+        raise PhotoError(strings.PHOTO_NOT_IMAGE.format(name=os.path.basename(path)) + f" ({error})") from None
     width, height = image.size
     if width == 0 or height == 0:
         bpy.data.images.remove(image)
-        raise PhotoError(f"{os.path.basename(path)}: not an image Blender can read")
+        raise PhotoError(strings.PHOTO_NOT_IMAGE.format(name=os.path.basename(path)))
     if pack and not image.packed_file:
         image.pack()
     return image
