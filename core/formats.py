@@ -483,10 +483,9 @@ def read_cameras(path):
 def parse_cameras(data, source="cameras.json", base_dir=None):
     """Validate decoded cameras.json content -> ``CamerasFile``.
 
-    Each photo needs ``width``, ``height``, ``focal_px`` (or ``focal_mm`` with
+    Each photo needs ``image``, ``width``, ``height``, ``focal_px`` (or ``focal_mm`` with
     ``sensor_width_mm``), ``R`` (a proper rotation, see ``proper_rotation``) and ``t``;
-    ``image`` is optional here (only texturing needs it; None when absent), ``principal_point``
-    defaults to the image centre and ``rms_px`` is optional (null or >= 0).
+    ``principal_point`` defaults to the image centre and ``rms_px`` is optional (null or >= 0).
     ``points3d`` (optional) maps feature names to [x, y, z].
     """
     ctx = _Ctx(source)
@@ -502,12 +501,12 @@ def parse_cameras(data, source="cameras.json", base_dir=None):
         path = f"photos[{i}]"
         _object(ctx, path, raw, "a camera object")
         ctx.unknown(path, raw, _CAMERA_KEYS)
-        for key in ("width", "height", "R", "t"):
+        for key in ("image", "width", "height", "R", "t"):
             if key not in raw:
                 ctx.fail(_join(path, key), f"missing: expected {_WHAT[key]}")
-        image = raw.get("image")
-        if image is not None and (not isinstance(image, str) or not image):
-            ctx.fail(_join(path, "image"), "expected the image's path (a non-empty string) or null", image)
+        image = raw["image"]
+        if not isinstance(image, str) or not image:
+            ctx.fail(_join(path, "image"), "expected the image's path (a non-empty string)", image)
         width = _size(ctx, _join(path, "width"), raw["width"])
         height = _size(ctx, _join(path, "height"), raw["height"])
         focal_px, _, _ = _focal(ctx, path, raw, width)
@@ -554,8 +553,9 @@ def _points3d(ctx, path, raw):
 def cameras_to_json(cameras_file):
     """``CamerasFile`` -> JSON-ready dict in FORMATS.md's layout.
 
-    Raises ``ValueError`` (a programming error, not bad input) if a camera's R is not a proper
-    rotation or a value is not finite; R is written as the nearest exact rotation.
+    Raises ``ValueError`` (a programming error, not bad input) if a camera has no image path,
+    its R is not a proper rotation or a value is not finite; R is written as the nearest exact
+    rotation.
     """
     photos = []
     rms_list = list(cameras_file.rms_px) + [None] * (len(cameras_file.cameras) - len(cameras_file.rms_px))
@@ -566,7 +566,9 @@ def cameras_to_json(cameras_file):
         values = [cam.focal_px, *cam.principal_point, *cam.t]
         if not all(math.isfinite(v) for v in values) or cam.focal_px <= 0:
             raise ValueError(f"camera {cam.image!r}: focal length, principal point and t must be finite")
-        entry = {"image": cam.image} if cam.image is not None else {}
+        if not isinstance(cam.image, str) or not cam.image:
+            raise ValueError("every camera written to a cameras.json needs its image path (Camera.image)")
+        entry = {"image": cam.image}
         entry.update({"width": int(cam.width), "height": int(cam.height), "focal_px": float(cam.focal_px),
                  "principal_point": [float(v) for v in cam.principal_point],
                       "R": R.tolist(), "t": [float(v) for v in cam.t]})

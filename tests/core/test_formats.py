@@ -165,9 +165,10 @@ def test_cameras_read_and_write(tmp_path):
     np.testing.assert_allclose(back.cameras[0].R, R, atol=1e-12)
     np.testing.assert_allclose(back.cameras[0].t, t)
     assert back.rms_px == [None, 0.5] and back.points3d["chin"].tolist() == [0.0, -1.0, -8.0]
-    # A camera without an image (e.g. made in Blender) round-trips as None.
+    # cameras.json names each camera's photo (texturing needs it): the writer insists.
     out.cameras[0].image = None
-    assert parse_cameras(cameras_to_json(out)).cameras[0].image is None
+    with pytest.raises(ValueError, match="image path"):
+        cameras_to_json(out)
     assert np.linalg.det(back.cameras[0].R) == pytest.approx(1.0)
 
 
