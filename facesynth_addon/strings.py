@@ -125,6 +125,7 @@ FIT_BAD_BINDINGS = "Bindings outside {head}'s {n} vertices (another mesh's landm
 FIT_UNBOUND = "Placed but not bound to the head, left out of the fit: {names}"
 FIT_TOO_FEW = ("{photo}: only {n} of the bound features are placed, the fit needs at least {need}; "
                "missing there: {missing}")
+FIT_SKIPPED = "No points on these photos yet, left out of the fit: {names}"
 FIT_DONE = "Fitted {n} cameras, RMS {rms:.2f} px"
 FIT_NOT_CONVERGED = "The fit did not converge (RMS {rms:.2f} px): check the worst points and refit"
 BAKE_LABEL = "Bake Texture"

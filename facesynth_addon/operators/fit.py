@@ -89,9 +89,12 @@ class FACESYNTH_OT_fit(JobOperator, bpy.types.Operator):
         if unbound:
             self.report({"WARNING"}, strings.FIT_UNBOUND.format(names=", ".join(unbound)))
         vertices = head_service.base_vertices(head)
-        photos = []
-        for photo in settings.photos:
+        photos, indices, skipped = [], [], []
+        for index, photo in enumerate(settings.photos):
             points = {p.name: np.array(p.co, dtype=np.float64) for p in photo.points if p.name in bound}
+            if not points:  # a photo nobody clicked on yet: left out of this fit
+                skipped.append(photo.name)
+                continue
             if len(points) < MIN_POINTS_PER_PHOTO:
                 missing = [n for n in bound if n not in points]
                 raise UserError(strings.FIT_TOO_FEW.format(
@@ -99,13 +102,16 @@ class FACESYNTH_OT_fit(JobOperator, bpy.types.Operator):
                     missing=", ".join(missing[:12]) + (" ..." if len(missing) > 12 else "")))
             photos.append(PhotoPoints(photo.name, photo.width, photo.height, point_service.photo_focal_px(photo),
                                       point_service.photo_principal_point(photo), points))
+            indices.append(index)
+        if skipped:
+            self.report({"WARNING"}, strings.FIT_SKIPPED.format(names=", ".join(skipped)))
         initial = [f.name for f in settings.features if f.initial and f.name in bound] or None
         points_file = PointsFile(photos, initial)
         triangles, _ = head_service.triangles(head.data)
         deform = self.deform and settings.deform
         target = settings.deform_target if self.deform_target == "SETTINGS" else self.deform_target
         used = sorted({n for p in photos for n in p.points})
-        return {"head": head.name, "points": points_file, "vertices": vertices, "triangles": triangles,
+        return {"head": head.name, "points": points_file, "indices": indices, "vertices": vertices, "triangles": triangles,
                 "landmarks": {n: bound[n] for n in used}, "deform": deform, "target": target,
                 "refine": self.refine and settings.refine}
 
@@ -133,7 +139,11 @@ class FACESYNTH_OT_fit(JobOperator, bpy.types.Operator):
         head = bpy.data.objects[job["head"]]
         report = result.report or {}
         photo_reports = report.get("photos") or []
-        for i, (photo, camera) in enumerate(zip(settings.photos, result.cameras)):
+        for photo in settings.photos:
+            photo.fitted = False
+            photo.rms_px, photo.worst_px, photo.worst_feature = -1.0, -1.0, ""
+        for i, (index, camera) in enumerate(zip(job["indices"], result.cameras)):
+            photo = settings.photos[index]
             photo.fitted = True
             photo.fit_R = tuple(float(v) for v in np.asarray(camera.R).reshape(-1))
             photo.fit_t = tuple(float(v) for v in camera.t)
@@ -196,7 +206,7 @@ class FACESYNTH_OT_fit(JobOperator, bpy.types.Operator):
             else:
                 head_service.set_fit_shape_key(head, deformed)
                 settings.fitted_object = head
-        index = settings.active_photo if 0 <= settings.active_photo < len(settings.photos) else 0
+        index = settings.active_photo if settings.active_photo in job["indices"] else job["indices"][0]
         photo = settings.photos[index]
         scene.camera = photo.camera
         camera_service.set_render_resolution(scene, photo.width, photo.height)

@@ -227,3 +227,26 @@ def test_a_bad_click_shows_as_the_worst_point_and_a_refit_after_fixing_it_recove
     point.co = good
     assert bpy.ops.facesynth.fit() == {"FINISHED"}
     assert photo.worst_px < 2.0 and settings.fit_rms_px < 1.0
+
+
+def test_a_photo_without_points_yet_is_left_out_with_a_warning(project, tmp_path, capfd):
+    import shutil
+
+    scene, head = run_inputs(project)
+    shutil.copy(project["photos"] / "front.png", tmp_path / "unclicked.png")
+    assert bpy.ops.facesynth.import_photos(directory=str(tmp_path), files=[{"name": "unclicked.png"}]) == {"FINISHED"}
+    bpy.context.view_layer.objects.active = head
+    capfd.readouterr()
+    assert bpy.ops.facesynth.fit() == {"FINISHED"}
+    out, err = capfd.readouterr()
+    assert "unclicked.png" in out + err
+    settings = scene.facesynth
+    assert not settings.photos["unclicked.png"].fitted and settings.photos["unclicked.png"].camera is None
+    assert all(settings.photos[n].fitted and settings.photos[n].camera for n in project["names"])
+    # The cameras went to the right photos: each still lands its own photo's clicks.
+    fit_module = addon("facesynth_addon.operators.fit")
+    for name in project["names"]:
+        photo = settings.photos[name]
+        local = np.array([settings.features[p.name].empty.location[:] for p in photo.points])
+        clicks = np.array([p.co[:] for p in photo.points])
+        assert np.abs(fit_module.core_camera(photo).project(local) - clicks).max() < 2.0
