@@ -1,5 +1,4 @@
 """``python -m core features``: print the default feature set as features.json (FORMATS.md)."""
-import json
 import sys
 
 NAME = "features"
