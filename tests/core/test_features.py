@@ -167,3 +167,37 @@ def test_command_prints_the_default_set(repo_root, features):
     names = subprocess.run([sys.executable, "-m", "core", "features", "--names"], cwd=repo_root,
                            capture_output=True, text=True, check=True).stdout.split()
     assert names == [f["name"] for f in features]
+
+
+def test_initial_features_alone_place_profile_cameras(features, head):
+    """The fit's first stage works from the initial subset only: with clicks (the visible
+    initial features' projections plus 0.5 px noise) on a front, two three-quarter and two full
+    profile photos, every camera is found within 1 degree of the truth."""
+    from core.camera import Camera, look_at, rotation_angle_deg
+    from core.fitting import fit
+    from core.formats import parse_points
+
+    mesh, lm = head
+    initial = [f["name"] for f in features if f["initial"]]
+    p = mesh.vertices[[lm[n] for n in initial]]
+    normals = generic_head.vertex_normals(mesh.vertices, mesh.triangles())[[lm[n] for n in initial]]
+    rng = np.random.default_rng(7)
+    photos, truth = [], []
+    for k, azimuth in enumerate([0.0, 40.0, -40.0, 90.0, -90.0]):
+        a = np.radians(azimuth)
+        centre = np.array([70 * np.sin(a), -70 * np.cos(a), 0.0])
+        R, t = look_at(centre, np.array([0.0, 0.0, -2.0]))
+        camera = Camera(R, t, 3000.0, np.array([600.0, 800.0]), 1200, 1600)
+        view = centre / np.linalg.norm(centre)
+        seen = _unoccluded(mesh, p, view) & (normals @ view > -0.3)
+        uv = camera.project(p) + rng.normal(0, 0.5, p.shape[:1] + (2,))
+        photos.append({"image": f"photo{k}.png", "width": 1200, "height": 1600, "focal_px": 3000.0,
+                       "points": {n: [float(x), float(y)] for n, (x, y), ok in zip(initial, uv, seen) if ok}})
+        truth.append(R)
+    points = parse_points({"photos": photos, "initial": initial})
+    generic = {n: mesh.vertices[lm[n]] for n in initial}
+    result = fit(points, generic)
+    found = [c.R for c in result.cameras]
+    for k in range(1, len(truth)):
+        error = rotation_angle_deg(found[k] @ found[0].T, truth[k] @ truth[0].T)
+        assert error < 1.0, (photos[k]["image"], error)
