@@ -71,17 +71,38 @@ def _observations(scene, names):
     return np.array(cam), np.array(pt), np.array(xy)
 
 
+def _skew_rows(q):
+    S = np.zeros(q.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -q[..., 2], q[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = q[..., 2], -q[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -q[..., 1], q[..., 0]
+    return S
+
+
+def _left_jacobian(rvecs):
+    """SO(3) left Jacobians J_l(v) = I + (1 - cos t)/t^2 [v]x + (t - sin t)/t^3 [v]x^2, so that
+    d(R(v) p)/dv = -[R(v) p]x J_l(v)."""
+    theta = np.linalg.norm(rvecs, axis=1)
+    small = theta < 1e-8
+    th = np.where(small, 1.0, theta)
+    a = np.where(small, 0.5, (1.0 - np.cos(th)) / th ** 2)
+    b = np.where(small, 1.0 / 6.0, (th - np.sin(th)) / th ** 3)
+    S = _skew_rows(rvecs)
+    return np.eye(3) + a[:, None, None] * S + b[:, None, None] * (S @ S)
+
+
 def bundle_adjust(R, t, f, P, cam, pt, xy, tol=1e-12):
     """scipy least_squares over (rotation vector, t, f) per camera and every point.
 
-    MINPACK's Levenberg-Marquardt (``method="lm"``, finite-difference Jacobian, ``x_scale="jac"``):
-    for a few hundred unknowns it is far faster than the sparse trust-region solver at these
-    tolerances (which took minutes per scene here)."""
+    MINPACK's Levenberg-Marquardt (``method="lm"``) with the analytic Jacobian and
+    ``x_scale="jac"``, tolerances 1e-12: for a few hundred unknowns far faster than the sparse
+    trust-region solver at these tolerances (minutes per scene here) or finite differences."""
     from scipy.optimize import least_squares
 
     from core.camera import rodrigues, rotation_vector
 
     K, N = len(R), len(P)
+    n = len(cam)
     x0 = np.concatenate([np.concatenate([rotation_vector(R[k]), t[k], [f[k]]]) for k in range(K)] + [P.reshape(-1)])
 
     def unpack(x):
@@ -93,7 +114,27 @@ def bundle_adjust(R, t, f, P, cam, pt, xy, tol=1e-12):
         X = _rotate(pts[pt], c[cam, :3]) + c[cam, 3:6]
         return (c[cam, 6:7] * X[:, :2] / X[:, 2:3] - xy).reshape(-1)
 
-    sol = least_squares(fun, x0, x_scale="jac", method="lm", ftol=tol, xtol=tol, gtol=tol)
+    rows = np.arange(2 * n).reshape(n, 2)
+
+    def jac(x):
+        c, pts = unpack(x)
+        Rk = np.array([rodrigues(c[k, :3]) for k in range(K)])
+        q = np.einsum("nij,nj->ni", Rk[cam], pts[pt])
+        X = q + c[cam, 3:6]
+        z = X[:, 2]
+        fz = c[cam, 6] / z
+        dX = np.zeros((n, 2, 3))
+        dX[:, 0, 0], dX[:, 0, 2] = fz, -fz * X[:, 0] / z
+        dX[:, 1, 1], dX[:, 1, 2] = fz, -fz * X[:, 1] / z
+        J = np.zeros((2 * n, len(x)))
+        d_rot = -np.einsum("nij,njk,nkl->nil", dX, _skew_rows(q), _left_jacobian(c[:, :3])[cam])
+        block = np.concatenate([d_rot, dX, (X[:, :2] / z[:, None])[:, :, None]], axis=2)  # (n, 2, 7)
+        J[rows[:, :, None], (7 * cam)[:, None, None] + np.arange(7)[None, None, :]] = block
+        J[rows[:, :, None], (7 * K + 3 * pt)[:, None, None] + np.arange(3)[None, None, :]] = \
+            np.einsum("nij,njk->nik", dX, Rk[cam])
+        return J
+
+    sol = least_squares(fun, x0, jac=jac, x_scale="jac", method="lm", ftol=tol, xtol=tol, gtol=tol)
     c, pts = unpack(sol.x)
     R2 = np.array([rodrigues(c[k, :3]) for k in range(K)])
     return R2, c[:, 3:6].copy(), c[:, 6].copy(), pts, sol

@@ -523,9 +523,12 @@ def fit(points, generic, *, mesh_vertices=None, mesh_triangles=None, initial=Non
 
     # --- stage 3: joint refinement
     if refine:
+        def refine_step(iteration):
+            report_progress(progress, 0.7 + 0.25 * min(iteration / 50.0, 1.0), f"fit: refining, step {iteration}")
+
         Rr, t, f, P, info3 = adjust(Rr, t, f, P, obs_multi.cam, obs_multi.pt, obs_multi.xy,
                                     focal_free=~np.isfinite(known_focal), point_free=multi,
-                                    max_iterations=MAX_REFINE_ITERATIONS)
+                                    max_iterations=MAX_REFINE_ITERATIONS, progress_step=refine_step)
         c, Q, d = umeyama(P[shared_idx], G[shared_idx])
         P = apply_similarity(P, c, Q, d)
         for k in range(K):

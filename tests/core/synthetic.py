@@ -68,8 +68,10 @@ class Scene:
                      "points": {n: [float(v[0]), float(v[1])] for n, v in sorted(self.observations[k].items())}}
             if self.known_focal:
                 entry["focal_px"] = cam.focal_px
+            if cam.extra.get("principal_point_given"):
+                entry["principal_point"] = [float(v) for v in cam.principal_point]
             photos.append(entry)
-        return {"photos": photos, "initial": list(self.initial)}
+        return {"photos": photos, "initial": list(self.initial)} if self.initial else {"photos": photos}
 
     def points_file(self, order=None):
         from core.formats import parse_points
@@ -194,12 +196,14 @@ def _tiny_warp(unit, radii, bump):
 
 
 def tiny_scene(seed=0, n_photos=4, n_features=50, noise_px=0.0, known_focal=False, roll_deg=0.0,
-               max_yaw=60.0, elevation_deg=15.0):
+               max_yaw=60.0, elevation_deg=15.0, sizes=None):
     """A synthetic ellipsoid "head" (no data needed); see the module docstring.
 
     The generic is a UV-sphere mesh of an ellipsoid; the features are ``n_features`` of its
     vertices on the front (-Y) side (``landmarks``); the subject is a smoothly different
-    ellipsoid with bumps (``true_vertices``, same topology).
+    ellipsoid with bumps (``true_vertices``, same topology). ``sizes``: (width, height) per
+    photo (default 1500 x 2000 each); a photo's principal point is then moved off centre by
+    5 % of its size, as the optional ``principal_point`` of points.json allows.
     """
     rng = np.random.default_rng(seed)
     radii = np.array([7.5, 9.0, 11.0])
@@ -214,10 +218,15 @@ def tiny_scene(seed=0, n_photos=4, n_features=50, noise_px=0.0, known_focal=Fals
     generic = {n: verts[v] for n, v in landmarks.items()}
     normals = vertex_normals(truth_v, tris)
     cams = []
-    for yaw in _yaws(rng, n_photos, max_yaw):
-        cams.append(_camera(rng, yaw, rng.uniform(-elevation_deg, elevation_deg),
-                            rng.uniform(-roll_deg, roll_deg) if roll_deg else 0.0,
-                            rng.uniform(35.0, 100.0), rng.normal(scale=0.5, size=3), 28.0))
+    for k, yaw in enumerate(_yaws(rng, n_photos, max_yaw)):
+        w, h = (WIDTH, HEIGHT) if sizes is None else sizes[k]
+        cam = _camera(rng, yaw, rng.uniform(-elevation_deg, elevation_deg),
+                      rng.uniform(-roll_deg, roll_deg) if roll_deg else 0.0,
+                      rng.uniform(35.0, 100.0), rng.normal(scale=0.5, size=3), 28.0, w, h)
+        if sizes is not None:
+            cam.principal_point = cam.principal_point + 0.05 * np.array([w, -h])
+            cam.extra["principal_point_given"] = True
+        cams.append(cam)
     obs = _observe(rng, cams, truth, {n: normals[v] for n, v in landmarks.items()}, noise_px,
                    (truth_v, tris))
     # initial: the 13 features seen most often, then by name; every photo shows at least 7
@@ -334,3 +343,32 @@ def errors_against_truth(scene, cameras, points3d, names=None):
     P = apply_similarity(np.array([points3d[n] for n in names]), c, Q, d)
     err3d = np.linalg.norm(P - np.array([scene.points3d[n] for n in names]), axis=1)
     return rot, foc, err3d, (c, Q, d)
+
+
+def default_head_scene(seed=0, n_photos=4, noise_px=0.0, max_yaw=75.0):
+    """FaceSynth's own default generic head (``core.generic_head``, no data needed) photographed
+    as a smoothly different person; points.json carries no ``initial``, so the fit must pick the
+    default feature set's initial subset by name."""
+    from core.generic_head import load_generic_head
+
+    rng = np.random.default_rng(seed)
+    mesh, landmarks = load_generic_head()
+    verts = np.asarray(mesh.vertices, dtype=np.float64)
+    tris = mesh.triangles()
+    centre = verts.mean(axis=0)
+    size = float(np.ptp(verts, axis=0).max())
+    rel = (verts - centre) / size
+    subject = centre + (verts - centre) * (1.0 + rng.uniform(-0.05, 0.05, 3)) \
+        + 0.01 * size * np.column_stack([np.sin(3 * rel[:, 2]), np.cos(2 * rel[:, 0]), np.sin(2 * rel[:, 1])])
+    truth = {n: subject[v] for n, v in landmarks.items()}
+    generic = {n: verts[v] for n, v in landmarks.items()}
+    normals = vertex_normals(subject, tris)
+    cams = []
+    for yaw in _yaws(rng, n_photos, max_yaw):
+        cams.append(_camera(rng, yaw, rng.uniform(-10, 10), 0.0, rng.uniform(35.0, 100.0),
+                            subject.mean(axis=0), 1.2 * size))
+    obs = _observe(rng, cams, truth, {n: normals[v] for n, v in landmarks.items()}, noise_px, (subject, tris))
+    scene = Scene(cams, truth, generic, obs, [], landmarks=dict(landmarks), generic_vertices=verts,
+                  true_vertices=subject, triangles=tris,
+                  info={"face_offsets": mesh.face_offsets, "face_vertices": mesh.face_vertices})
+    return scene

@@ -10,7 +10,7 @@ from core.errors import Cancelled, InputError
 from core.fitting import _Observations, _from_rtf, fit, fit_and_deform, five_step
 from core.formats import parse_points
 
-from synthetic import errors_against_truth, ict_scene, tiny_scene
+from synthetic import default_head_scene, errors_against_truth, ict_scene, tiny_scene
 
 
 def _fit(scene, **options):
@@ -116,6 +116,19 @@ def test_profile_views_with_roll_and_elevation():
     assert rot.max() < 1e-3 and err3d.max() < 1e-6
 
 
+def test_photos_of_different_sizes_orientations_and_principal_points():
+    sizes = [(1500, 2000), (2000, 1500), (1024, 1024), (3000, 4000)]
+    scene = tiny_scene(3, noise_px=0.0, sizes=sizes)
+    data = scene.points_json()
+    assert [(p["width"], p["height"]) for p in data["photos"]] == sizes
+    result = _fit(scene)
+    rot, foc, err3d, _ = errors_against_truth(scene, result.cameras, result.points3d)
+    assert rot.max() < 1e-3 and foc.max() < 1e-6
+    for cam, true in zip(result.cameras, scene.cameras):
+        assert (cam.width, cam.height) == (true.width, true.height)
+        np.testing.assert_allclose(cam.principal_point, true.principal_point)
+
+
 def test_known_focal_is_kept_by_the_whole_fit():
     scene = tiny_scene(7, noise_px=1.0, known_focal=True)
     result = _fit(scene)
@@ -177,6 +190,18 @@ def test_progress_is_reported_and_can_cancel():
     with pytest.raises(Cancelled):
         _fit(scene, progress=stop)
     assert len(calls) == 5
+
+
+def test_default_head_without_initial_uses_the_default_sets_initial_features():
+    from core.generic_head import default_features
+
+    scene = default_head_scene(1)
+    assert "initial" not in scene.points_json()
+    result = _fit(scene)
+    expected = {f["name"] for f in default_features() if f["initial"]}
+    assert result.report["stages"][0]["features"] == len(expected)
+    rot, foc, err3d, _ = errors_against_truth(scene, result.cameras, result.points3d)
+    assert result.converged and rot.max() < 1e-3 and err3d.max() < 1e-6
 
 
 # --------------------------------------------------------------------------- bad input
