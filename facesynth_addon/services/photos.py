@@ -35,9 +35,36 @@ def load_image(path, pack=False):
     if width == 0 or height == 0:
         bpy.data.images.remove(image)
         raise PhotoError(strings.PHOTO_NOT_IMAGE.format(name=os.path.basename(path)))
+    upright = _upright(image, path)
+    if upright is not None:
+        return upright
     if pack and not image.packed_file:
         image.pack()
     return image
+
+
+def _upright(image, path):
+    """Blender ignores a JPEG's EXIF orientation; FORMATS.md's pixels are the photo as
+    displayed. A photo stored turned or mirrored becomes a packed upright copy (named after the
+    file, which the original keeps as its ``filepath`` for reference); None if it is upright."""
+    from ...core.gallery import apply_orientation, exif_orientation
+
+    try:
+        with open(path, "rb") as handle:
+            orientation = exif_orientation(handle.read(256 * 1024))
+    except OSError:
+        return None
+    if orientation == 1:
+        return None
+    pixels = apply_orientation(image_pixels(image), orientation)
+    name = image.name
+    bpy.data.images.remove(image)
+    upright = bpy.data.images.new(name, pixels.shape[1], pixels.shape[0], alpha=True)
+    set_image_pixels(upright, pixels)
+    upright.filepath_raw = path
+    upright.pack()
+    upright["facesynth_exif_orientation"] = int(orientation)
+    return upright
 
 
 def image_is_available(image):

@@ -432,3 +432,30 @@ def test_remove_photo_takes_its_plane_and_points_and_view_photo_waits_for_a_fit(
     assert bpy.ops.facesynth.remove_photo() == {"FINISHED"}
     assert name not in [p.name for p in settings.photos] and plane not in bpy.data.objects
     assert len(settings.photos) == 2
+
+
+def test_a_photo_stored_turned_comes_in_upright_as_displayed(installed, tmp_path):
+    """Blender ignores EXIF orientation; FORMATS.md's pixels are the photo as displayed."""
+    import struct
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    w, h = 64, 32  # stored landscape, with a red left half and a blue right half
+    image = bpy.data.images.new("stored", w, h)
+    pixels = np.zeros((h, w, 4), dtype=np.float32)
+    pixels[..., 3] = 1.0
+    pixels[:, : w // 2, 0] = 1.0
+    pixels[:, w // 2:, 2] = 1.0
+    image.pixels.foreach_set(pixels.reshape(-1))
+    image.filepath_raw = str(tmp_path / "stored.jpg")
+    image.file_format = "JPEG"
+    image.save()
+    data = (tmp_path / "stored.jpg").read_bytes()
+    ifd = struct.pack("<H", 1) + struct.pack("<HHIHH", 0x0112, 3, 1, 6, 0) + struct.pack("<I", 0)
+    app1 = b"Exif\x00\x00" + b"II*\x00" + struct.pack("<I", 8) + ifd
+    (tmp_path / "phone.jpg").write_bytes(data[:2] + b"\xff\xe1" + struct.pack(">H", len(app1) + 2) + app1 + data[2:])
+    assert bpy.ops.facesynth.import_photos(directory=str(tmp_path), files=[{"name": "phone.jpg"}]) == {"FINISHED"}
+    photo = bpy.context.scene.facesynth.photos["phone.jpg"]
+    assert (photo.width, photo.height) == (h, w)  # orientation 6: displayed turned 90 degrees clockwise
+    shown = addon("facesynth_addon.services.photos").image_pixels(photo.image)
+    assert shown[2, h // 2, 0] > 0.8 and shown[-3, h // 2, 2] > 0.8  # red on top, blue below
+    assert photo.image.packed_file is not None
