@@ -211,6 +211,25 @@ def _anchors(head, vertices):
             "nose_tip": point([31]), "brow_r": chain(range(18, 23)), "brow_l": chain(range(23, 28))}
 
 
+def _move_to(collection_name, objects):
+    """Keep the demo's own objects (the truth, the new view) apart from the workflow's in the
+    .blend: move them from the scene's collection into a child collection."""
+    import bpy
+
+    scene = bpy.context.scene
+    coll = bpy.data.collections.get(collection_name) or bpy.data.collections.new(collection_name)
+    if coll.name not in scene.collection.children:
+        scene.collection.children.link(coll)
+    for obj in objects:
+        if obj.name not in coll.objects:
+            coll.objects.link(obj)
+        if obj.name in scene.collection.objects:
+            scene.collection.objects.unlink(obj)
+
+
+TRUTH = "FaceSynth demo: subject and true cameras"
+
+
 def stage_subject(demo):
     import bpy
     import demo_render
@@ -241,6 +260,7 @@ def stage_subject(demo):
     skin = demo_render.Surface(vertices, head["offsets"], head["corners"])
     demo.subject = {"obj": obj, "vertices": vertices, "info": info, "occluders": surface, "skin": skin,
                     "eyes": eyes}
+    _move_to(TRUTH, [obj, *eyes])
     bpy.context.view_layer.update()
     return info
 
@@ -278,7 +298,8 @@ def stage_photographs(demo):
     views = geo.VIEWS[:demo.args.views]
     target, distance = _framing(subject["vertices"], anchors, focal_px, width, height, views)
     demo_render.setup_cycles(scene, samples=demo.args.samples, width=width, height=height)
-    demo_render.studio_lights(scene, target, distance)
+    light = demo_render.studio_lights(scene, target, distance)
+    _move_to(TRUTH, [light])
     photo_dir = demo.out / "photos"
     photo_dir.mkdir(parents=True, exist_ok=True)
     demo.truth, demo.photos = [], []
@@ -286,6 +307,7 @@ def stage_photographs(demo):
         camera = geo.orbit_camera(target, distance, azimuth, elevation, focal_px, width, height)
         camera["name"] = name
         cam_obj = demo_render.blender_camera(f"FaceSynth true camera {name}", camera, clip_end=distance * 10)
+        _move_to(TRUTH, [cam_obj])
         path = photo_dir / f"{name}.png"
         started = time.perf_counter()
         demo_render.render(scene, cam_obj, path, [subject["obj"], *subject["eyes"]])
@@ -578,6 +600,8 @@ def _new_view(demo, folder):
         camera = geo.orbit_camera(demo.target, demo.distance, azimuth, elevation, focal_px, width, height)
         clip = demo.distance * 10
     else:
+        # Real photos: no subject to render, and no photo shoot set the renderer up.
+        demo_render.setup_cycles(scene, samples=demo.args.samples, width=width, height=height)
         c0 = fitted["cameras"][0]
         centre = -np.asarray(c0["R"]).T @ np.asarray(c0["t"])
         target = np.mean(fitted["vertices"], axis=0)
@@ -585,6 +609,7 @@ def _new_view(demo, folder):
         camera = geo.orbit_camera(target, distance, azimuth, elevation, focal_px, width, height)
         clip = distance * 10
     cam_obj = demo_render.blender_camera(f"FaceSynth {name} camera", camera, clip_end=clip)
+    _move_to("FaceSynth demo: new view", [copy, cam_obj])
     tmp = folder / f".{name}_fitted.png"
     demo_render.render(scene, cam_obj, tmp, [copy])
     pictures = [demo_render.read_image(tmp)]
