@@ -111,6 +111,7 @@ Z_TOP = 8.5                                 # where the side grid meets the crow
 EYE_X = (F["en_en"] + (F["ex_ex"] - F["en_en"]) / 2) / 2   # eye centre, |x|
 EYE_HALF_W = (F["ex_ex"] - F["en_en"]) / 4                   # half fissure length
 MOUTH_HALF_W = F["ch_ch"] / 2
+CANTHAL_TILT = 4.0      # degrees: the outer eye corners sit a little higher than the inner ones
 
 # Superelliptic horizontal sections. For height z: half-width a (at the ears' plane), front
 # depth bf (midline, without relief, from the tragion plane), back depth bb, and the
@@ -289,6 +290,7 @@ class _Hole:
     close: bool            # True: end in a blind cavity (a fan), False: leave an opening
     upper_weight: float = 1.0   # shape of the opening's upper half (eyelid arch)
     flap: list = None           # ears: [(radius, height), ...] rings of a flap standing out
+    tilt: float = 0.0           # degrees the opening turns counter-clockwise in (s, z)
 
 
 @dataclass
@@ -339,9 +341,11 @@ def _holes():
     ry, rz = F["ear_width"] / 2, F["ear_length"] / 2
     return [
         _Hole("eye_r", (-ex, 0.05), (-ex - 2.55, -ex + 2.35, -1.9, 1.75),
-              (EYE_HALF_W * 1.03, F["ps_pi"] / 2), 5, [(0.25, 0.96), (0.55, 0.9)], False, 1.25),
+              (EYE_HALF_W * 1.03, F["ps_pi"] / 2), 5, [(0.25, 0.96), (0.55, 0.9)], False, 1.25,
+              tilt=-CANTHAL_TILT),
         _Hole("eye_l", (ex, 0.05), (ex - 2.35, ex + 2.55, -1.9, 1.75),
-              (EYE_HALF_W * 1.03, F["ps_pi"] / 2), 5, [(0.25, 0.96), (0.55, 0.9)], False, 1.25),
+              (EYE_HALF_W * 1.03, F["ps_pi"] / 2), 5, [(0.25, 0.96), (0.55, 0.9)], False, 1.25,
+              tilt=CANTHAL_TILT),
         _Hole("mouth", (0.0, Z_STO), (-mx - 1.3, mx + 1.3, Z_STO - 1.55, Z_STO + 1.75),
               (mx * 1.0, 0.05), 6, [(0.35, 0.97), (0.8, 0.93)], False, 1.0),
         _Hole("nostril_r", (-nose_s, Z_SN + 0.35), (-nose_s - 0.4, -nose_s + 0.4, Z_SN - 0.05, Z_SN + 0.75),
@@ -475,11 +479,14 @@ def build_generic_head():
         up = np.sin(phi) > 0
         w = h.upper_weight
         bz = np.where(up, Bh * 2 * w / (1 + w), Bh * 2 / (1 + w))
-        e = np.column_stack([cs + A * np.cos(phi), cz + bz * np.sin(phi)])
+        c_t, s_t = np.cos(np.radians(h.tilt)), np.sin(np.radians(h.tilt))
+        ox, oz = A * np.cos(phi), bz * np.sin(phi)
+        ox, oz = c_t * ox - s_t * oz, s_t * ox + c_t * oz
+        e = np.column_stack([cs + ox, cz + oz])
         loops = [border]
         prev = border
         n_out = h.rings
-        opening = np.column_stack([A * np.cos(phi), bz * np.sin(phi)])
+        opening = e - np.array([cs, cz])
         inscribed = np.column_stack([0.94 * hs * np.cos(phi), 0.94 * hz * np.sin(phi)])
         for k in range(1, n_out + 1):
             # Ring k: from the block's border toward concentric ellipses (the sphincter
