@@ -338,7 +338,7 @@ def stage_clicks(demo):
         clicks = geo.noisy_clicks(pixels[keep], demo.args.noise_px, demo.rng)
         photos_json.append({
             "image": f"photos/{photo['path'].name}", "width": photo["width"], "height": photo["height"],
-            "focal_mm": demo.args.focal_mm, "sensor_width_mm": 36.0,
+            **({} if demo.args.unknown_focal else {"focal_mm": demo.args.focal_mm, "sensor_width_mm": 36.0}),
             "points": {n: [round(float(x), 3), round(float(y), 3)]
                        for n, (x, y) in zip(np.array(names)[keep], clicks)}})
         counts.append(int(keep.sum()))
@@ -384,7 +384,8 @@ def stage_import(demo):
     names = [pathlib.Path(p.image).name for p in demo.points.photos]
     on_disk = [n for n in names if (photo_dir / n).is_file()]
     _operator("import_photos", directory=str(photo_dir) + os.sep, files=[{"name": n} for n in on_disk],
-              focal_mm=demo.args.focal_mm if demo.synthetic else 0.0, sensor_width_mm=36.0)
+              focal_mm=demo.args.focal_mm if demo.synthetic and not demo.args.unknown_focal else 0.0,
+              sensor_width_mm=36.0)
     _operator("import_points", filepath=str(points_path))
     head = demo.head
     settings = bpy.context.scene.facesynth
@@ -621,7 +622,8 @@ def _new_view(demo, folder):
         tmp.unlink()
     copy.hide_render = True
     copy.hide_set(True)
-    return demo_render.write_png(folder / f"{name}_fitted_vs_subject.png", side_by_side(pictures))
+    stem = f"{name}_fitted_vs_subject" if demo.synthetic else f"{name}_fitted"
+    return demo_render.write_png(folder / f"{stem}.png", side_by_side(pictures))
 
 
 def stage_save(demo):
@@ -703,6 +705,8 @@ def main(argv=None):
     parser.add_argument("--height", type=int, default=800)
     parser.add_argument("--samples", type=int, default=8, help="Cycles samples per pixel")
     parser.add_argument("--focal-mm", type=float, default=85.0, help="lens on a 36 mm wide sensor")
+    parser.add_argument("--unknown-focal", action="store_true",
+                        help="leave the focal length out of points.json: the fit estimates it")
     parser.add_argument("--noise-px", type=float, default=1.0, help="click noise, standard deviation per axis")
     parser.add_argument("--texture-size", type=int, default=1024)
     args = parser.parse_args(argv)
