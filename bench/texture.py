@@ -240,6 +240,9 @@ def run(quick=False):
              f"Targets: PSNR >= 35 dB {'met' if target_psnr else 'NOT met'}; seams <= 0.1 at 2048^2 "
              f"{'met' if target_seam else ('NOT met' if target_seam is not None else 'not measured (quick)')}; "
              f"faster than Blender {'met' if ratio < 1 else 'NOT met'}.\n")
+    import shutil
+
+    shutil.rmtree(work, ignore_errors=True)
     body += (f"\nThe machine was shared while this ran (load average {_load()}): wall-clock times are "
              "inflated for both sides alike; CPU times are the work each process did.\n")
     return body

@@ -3,9 +3,10 @@ Extraction" and "Weights").
 
 For every texel p of the UV map the colour is the weighted mean of the photos,
 
-    T(p) = sum_k m^k(p) I^k(x^k, y^k) / sum_k m^k(p),        m^k(p) = F^k(p) P^k(p) S^k(p),
+    T(p) = sum_k m^k(p) g^k I^k(x^k, y^k) / sum_k m^k(p),     m^k(p) = F^k(p) P^k(p) S^k(p),
 
-with (x^k, y^k) the projection of p's 3D point into photo k (``core.camera``), and
+with (x^k, y^k) the projection of p's 3D point into photo k (``core.camera``), g^k photo k's
+colour gain (below), and
 
 - F^k, visibility: 1 if p is front-facing in photo k (n . d^k > 0), inside the photo and not
   hidden by another part of the mesh. Hidden is decided by a depth test against the whole mesh
@@ -33,9 +34,14 @@ with ``core.colour.srgb_to_linear`` and writes the texture back with ``linear_to
 command line does both: blending is in linear light, files are sRGB). Before blending, a
 per-photo, per-channel gain is estimated from texels several photos see (median log ratios,
 least squares over photo pairs, the photo with the largest total weight keeping gain 1) and
-applied (``equalise``). Texels of a UV island no photo sees are filled by push-pull from their
-neighbours, and islands are padded by ``padding`` texels (nearest island texel) so bilinear
-filtering and mipmaps show no seams. ``coverage`` = 1 - prod_k (1 - m^k), 0 for unseen texels.
+applied (``equalise``, the reference gain being the weightiest photo in the overlaps).
+
+Texels of a UV island no photo sees are filled by push-pull (Gortler et al. 1996) from their
+neighbours; texels seen only faintly (total weight W = sum_k m^k below m0 = ``soft_weight``)
+get (sum_k m^k I^k + (m0 - W) fill) / m0, so the photos fade into the fill instead of
+switching abruptly. The same fill continues the colours ``padding`` texels beyond the islands
+so bilinear filtering and mipmaps show no seams (without ``fill``: nearest island texel).
+``coverage`` = 1 - prod_k (1 - m^k), 0 for unseen texels.
 
 View-dependent texturing (the seed's m^k = F^k P^k V^k): ``per_view=True`` also returns each
 photo's own texture (its colours wherever m^k > 0, push-pull filled elsewhere) beside its

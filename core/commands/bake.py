@@ -99,7 +99,12 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
             raise InputError(f"photos[{i}]: the photo {cam.image} is {w} x {h} pixels but cameras.json "
                              f"says {cam.width} x {cam.height}", source=str(cameras_path))
         paths.append(path)
-    images = [read_photo(p) for p in paths]
+    import concurrent.futures
+    import os
+
+    # Pillow decodes without holding the GIL: read the photos side by side.
+    with concurrent.futures.ThreadPoolExecutor(max(1, min(len(paths), os.cpu_count() or 1, 4))) as pool:
+        images = list(pool.map(read_photo, paths))
     out = pathlib.Path(out)
     summary = {"tiles": [], "size": size, "photos": len(cameras), "cylindrical": cylindrical}
     for t in tiles:
@@ -112,8 +117,11 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
             if error.source is None:
                 raise InputError(str(error), source=str(mesh_path)) from None
             raise
-        staged.write_bytes(out / f"texture{suffix}.png", encode_png(result.texture, srgb=True))
-        staged.write_bytes(out / f"coverage{suffix}.png", encode_png(result.coverage, srgb=False))
+        with concurrent.futures.ThreadPoolExecutor(2) as pool:
+            texture_png = pool.submit(encode_png, result.texture, True)
+            coverage_png = pool.submit(encode_png, result.coverage, False)
+            staged.write_bytes(out / f"texture{suffix}.png", texture_png.result())
+            staged.write_bytes(out / f"coverage{suffix}.png", coverage_png.result())
         if per_view:
             for k, cam in enumerate(cameras):
                 stem = pathlib.Path(cam.image).stem

@@ -197,6 +197,22 @@ def test_push_pull_fills_smoothly_and_keeps_known_values():
     assert np.abs(np.diff(hole, axis=0)).max() < 0.05 and np.abs(np.diff(hole, axis=1)).max() < 0.05
 
 
+def test_large_maps_fill_from_a_coarse_pyramid():
+    from core.texture import _fill
+
+    size = 1024  # above 512: the pyramid starts from 2 x 2 block averages
+    uv = texel_uvs(size)
+    truth = np.stack([0.2 + 0.5 * uv[..., 0], 0.7 - 0.4 * uv[..., 1], np.full((size, size), 0.5)], -1)
+    truth = truth.astype(np.float32)
+    known = np.ones((size, size), np.float32)
+    known[300:500, 100:400] = 0.0
+    known[600:700, 600:700] = 0.5  # partly seen: half photo colour, half fill
+    region = np.ones((size, size), bool)
+    filled = _fill(np.where(known[..., None] > 0, truth, 0), known, region)
+    assert np.array_equal(filled[known == 1], truth[known == 1])
+    assert np.abs(filled[known < 1] - truth[known < 1]).max() < 0.08
+
+
 def test_padding_copies_the_island_border_outward():
     island = np.zeros((32, 32), bool)
     island[8:24, 8:24] = True
