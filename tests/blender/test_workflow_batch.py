@@ -1,4 +1,4 @@
-"""The README's batch script (docs/batch_script.md), run as it is: a separate `python` process
+"""The README's batch script (its one ```python block), run as it is: a separate `python` process
 with the bpy module, a folder of photos, the ICT mesh, its landmarks.json and a points.json
 -> a saved .blend and a render."""
 import os
@@ -15,7 +15,7 @@ from test_workflow import H, W, project  # noqa: F401  (the photographed head)
 
 
 def batch_script(repo_root):
-    text = (repo_root / "docs" / "batch_script.md").read_text()
+    text = (repo_root / "README.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
     assert len(blocks) == 1
     return blocks[0]
