@@ -161,3 +161,58 @@ def test_read_photo_16_bit_and_exif_orientation(tmp_path):
     shown = read_photo(tmp_path / "rot.jpg")
     assert shown.shape == (50, 20, 3)
     assert shown[:8, :, 0].mean() > 0.8 and shown[-8:, :, 0].mean() < 0.1  # left became top
+
+
+def _obj_with(folder, name, uv_shift_right=False, materials=False, duplicate=False):
+    """The scene's sphere written with UDIM tiles (right half shifted to tile 1002), two
+    materials (left / right half), or every face twice (overlapping UVs)."""
+    V, T, UV = sphere_band(12, 24)
+    corner_uv = UV[T].reshape(-1, 3, 2).copy()
+    right = corner_uv[..., 0].mean(axis=1) > 0.5
+    if uv_shift_right:
+        corner_uv[right, :, 0] += 1.0
+    tris = np.concatenate([T, T]) if duplicate else T
+    corner_uv = np.concatenate([corner_uv, corner_uv]) if duplicate else corner_uv
+    lines = [f"v {x} {y} {z}" for x, y, z in V]
+    lines += [f"vt {u} {v}" for u, v in corner_uv.reshape(-1, 2)]
+    order = np.argsort(right, kind="stable") if materials else np.arange(len(tris))
+    current = None
+    for f in order:
+        if materials and current != bool(right[f]):
+            current = bool(right[f])
+            lines.append(f"usemtl {'right' if current else 'left'}")
+        a, b, c = tris[f] + 1
+        t0 = 3 * f + 1
+        lines.append(f"f {a}/{t0} {b}/{t0 + 1} {c}/{t0 + 2}")
+    path = folder / name
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_udim_bakes_one_image_per_tile(scene, tmp_path):
+    cameras, _ = scene
+    mesh = _obj_with(tmp_path, "udim.obj", uv_shift_right=True)
+    out = tmp_path / "udim"
+    run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", out, "--size", 32, "--udim")
+    assert run.returncode == 0, run.stderr
+    assert (out / "texture.1001.png").is_file() and (out / "texture.1002.png").is_file()
+    assert (out / "coverage.1002.png").is_file() and not (out / "texture.png").exists()
+
+
+def test_material_selects_faces_and_overlaps_are_reported(scene, tmp_path):
+    cameras, _ = scene
+    mesh = _obj_with(tmp_path, "mat.obj", materials=True)
+    out = tmp_path / "mat"
+    run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", out, "--size", 32, "--material", "left")
+    assert run.returncode == 0, run.stderr
+    from core.colour import linear_to_srgb
+
+    coverage = linear_to_srgb(_decode(out / "coverage.png")[..., 0])
+    assert coverage[:, 20:].max() == 0 and coverage[:, :12].max() > 0  # only the left half (u < 0.5)
+    line = _one_error_line(_core("bake", "--cameras", cameras, "--mesh", mesh, "--out", out,
+                                 "--material", "nose"))
+    assert "no material 'nose'" in line and "mat.obj" in line
+    twice = _obj_with(tmp_path, "twice.obj", duplicate=True)
+    run = _core("bake", "--cameras", cameras, "--mesh", twice, "--out", tmp_path / "tw", "--size", 32)
+    assert run.returncode == 0, run.stderr
+    assert "overlap in UV space" in run.stderr
