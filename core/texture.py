@@ -273,11 +273,17 @@ def _texture_feather(size, island, visible_index, width_texels, max_side=512):
         inv = inv[: s * block, : s * block].reshape(s, block, s, block).any(axis=(1, 3))
     dist = ndimage.distance_transform_edt(~inv).astype(np.float32) * block
     rows, cols = np.divmod(visible_index, size)
-    d = sample_bilinear(dist, (cols + 0.5) / block, (rows + 0.5) / block)
+    out = np.ones(len(visible_index), dtype=np.float32)
+    # Most texels lie far from any boundary (weight 1): interpolate only near ones.
+    s = dist.shape[0]
+    coarse = dist[np.minimum(rows // block, s - 1), np.minimum(cols // block, s - 1)]
+    near = np.flatnonzero(coarse < width_texels + 2.0 * block)
+    d = sample_bilinear(dist, (cols[near] + 0.5) / block, (rows[near] + 0.5) / block)
     # Within a block of an invisible texel the coarse distance says 0: subtract the block's
     # half-diagonal so the ramp starts at the boundary, not one block inside.
     d = np.maximum(d - 0.5 * block, 0.0) if block > 1 else d
-    return _smoothstep(d / max(width_texels, 1e-9)).astype(np.float32)
+    out[near] = _smoothstep(d / max(width_texels, 1e-9))
+    return out
 
 
 def push_pull(values, known, levels=None):
