@@ -9,7 +9,9 @@ Layout (``scene.facesynth``):
   FORMATS.md convention: origin top-left, y down) and, after a fit, its fitted camera (R, t,
   focal_px) and reprojection errors.
 - ``features``: the feature list the placement tool steps through (names are free), with each
-  feature's fit result (3D position as an empty, rms error).
+  feature's description of where to click it and its side ("left", "right", "centre" as the
+  photographed person sees it; both empty when a feature set gives none: features.json,
+  FORMATS.md), and its fit result (3D position as an empty, rms error).
 - ``bindings``: feature name -> vertex index of the generic head (``landmarks.json``).
 - ``head``: the generic head object; settings for fit and bake; the last fit's summary.
 """
@@ -64,6 +66,8 @@ class FaceSynthPhoto(bpy.types.PropertyGroup):
 class FaceSynthFeature(bpy.types.PropertyGroup):
     """One feature of the feature list; ``name`` is free (a studio's own names work)."""
 
+    description: StringProperty(name=strings.PROP_DESCRIPTION, description=strings.PROP_DESCRIPTION_TIP)
+    side: StringProperty(name=strings.PROP_SIDE, description=strings.PROP_SIDE_TIP)
     curve: StringProperty(name=strings.PROP_CURVE, description=strings.PROP_CURVE_TIP)
     curve_order: IntProperty(name=strings.PROP_CURVE_ORDER, default=0)
     initial: BoolProperty(name=strings.PROP_INITIAL, default=False)

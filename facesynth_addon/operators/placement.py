@@ -4,15 +4,18 @@ The logic is plain functions, testable without a window: ray <-> image plane hit
 plane coordinates (``services.photos``), picking the point under the cursor, stepping through
 the feature list, spreading a polyline's points by arc length over a curve's features (Pighin
 et al. 1998 section 3: feature curves on the lips, eyelids and eyebrows), binding a feature to
-the head vertex under the cursor, and placing / moving / removing points through a ray. Only
-the modal operator itself (events, drawing) needs a window.
+the head vertex under the cursor, placing / moving / removing points through a ray, and the
+text the tool shows (``status_text`` / ``scene_status_text``: the active feature with its side
+and its description of where to click, and how many and which features are not placed yet on
+the photo under the cursor). Only the modal operator itself (events, drawing) needs a window.
 
 Keys in the tool: left click places or moves the active feature on the photo under the cursor
 (or binds it to the nearest vertex when the click hits the generic head); right click or X
 removes the point under the cursor; Tab / Shift+Tab or the arrows step through the features;
 P starts a polyline for the active feature's curve (clicks add its corners, Enter spreads the
 curve's features along it, Backspace removes the last corner); Enter or Esc ends the tool.
-Navigation (middle mouse, wheel) passes through.
+Navigation (middle mouse, wheel) passes through. The header shows the active feature and what is
+left to place; the status bar shows the keys.
 """
 import bpy
 import numpy as np
@@ -111,6 +114,74 @@ def nearest_vertex(vertices, candidates, point):
     candidates = np.asarray(candidates, dtype=np.int64)
     d = np.linalg.norm(np.asarray(vertices, dtype=np.float64)[candidates] - np.asarray(point), axis=1)
     return int(candidates[int(np.argmin(d))])
+
+
+UNPLACED_SHOWN = 8
+
+
+def feature_line(name, description="", side="", index=None, count=None):
+    """The active feature as the artist reads it: ``Feature 3/101: eye_outer_r (right) - outer
+    corner of the person's right eye, ...`` (side and description left out when empty)."""
+    if not name:
+        return strings.PLACE_NO_FEATURE
+    text = strings.PLACE_FEATURE.format(index=(index or 0) + 1, count=count or 1, name=name)
+    if side:
+        text += strings.PLACE_FEATURE_SIDE.format(side=strings.SIDE_NAMES.get(side, side))
+    if description:
+        text += strings.PLACE_FEATURE_DESCRIPTION.format(description=description)
+    return text
+
+
+def unplaced_line(unplaced, count, photo=None, shown=UNPLACED_SHOWN):
+    """How many and which of ``count`` features are not placed yet on ``photo`` (a name; None:
+    on any photo), naming the first ``shown`` in list order."""
+    unplaced = list(unplaced)
+    if not unplaced:
+        if photo is None:
+            return strings.PLACE_ALL_PLACED_ANY.format(count=count)
+        return strings.PLACE_ALL_PLACED_ON_PHOTO.format(photo=photo, count=count)
+    if photo is None:
+        text = strings.PLACE_UNPLACED_ANY.format(n=len(unplaced), count=count)
+    else:
+        text = strings.PLACE_UNPLACED_ON_PHOTO.format(photo=photo, n=len(unplaced), count=count)
+    if shown > 0:
+        text += strings.PLACE_UNPLACED_NAMES.format(names=", ".join(unplaced[:shown]))
+        if len(unplaced) > shown:
+            text += strings.PLACE_UNPLACED_MORE.format(n=len(unplaced) - shown)
+    return text
+
+
+def status_lines(name, description="", side="", unplaced=(), count=0, index=None, photo=None,
+                 shown=UNPLACED_SHOWN):
+    """The placement tool's text, plain values in: [active feature line, unplaced line]."""
+    return [feature_line(name, description, side, index, count), unplaced_line(unplaced, count, photo, shown)]
+
+
+def status_text(name, description="", side="", unplaced=(), count=0, index=None, photo=None,
+                shown=UNPLACED_SHOWN):
+    """The viewport header of the placement tool: ``status_lines`` on one line."""
+    return strings.PLACE_SEPARATOR.join(status_lines(name, description, side, unplaced, count, index, photo, shown))
+
+
+def scene_status_lines(settings, photo_index=None, shown=UNPLACED_SHOWN):
+    """``status_lines`` of the scene: the active feature and the features not placed yet on photo
+    ``photo_index`` (None or out of range: not placed on any photo)."""
+    features = settings.features
+    if not len(features):
+        return [strings.PLACE_NO_FEATURE]
+    index = min(settings.active_feature, len(features) - 1)
+    feature = features[index]
+    photo = None
+    if photo_index is not None and 0 <= photo_index < len(settings.photos):
+        photo = settings.photos[photo_index]
+    unplaced = point_service.unplaced_features(settings, photo)
+    return status_lines(feature.name, feature.description, feature.side, unplaced, len(features), index,
+                        photo.name if photo is not None else None, shown)
+
+
+def scene_status_text(settings, photo_index=None, shown=UNPLACED_SHOWN):
+    """``scene_status_lines`` on one line (the header text the tool shows)."""
+    return strings.PLACE_SEPARATOR.join(scene_status_lines(settings, photo_index, shown))
 
 
 # -- the scene through rays (no window needed) -------------------------------------------------
@@ -247,6 +318,8 @@ class FACESYNTH_OT_place_points(bpy.types.Operator):
     def invoke(self, context, event):
         self._polyline = None
         self._mouse = (0, 0)
+        settings = context.scene.facesynth
+        self._photo = settings.active_photo if len(settings.photos) else None
         args = (self, context)
         self._handle = bpy.types.SpaceView3D.draw_handler_add(_draw, args, "WINDOW", "POST_PIXEL")
         context.window_manager.modal_handler_add(self)
@@ -274,12 +347,25 @@ class FACESYNTH_OT_place_points(bpy.types.Operator):
         return settings.features[settings.active_feature]
 
     def _status(self, context):
+        """Header: the active feature with its description and what is not placed yet on the
+        photo under the cursor (or the last one clicked); status bar: the keys."""
         feature = self._active(context)
-        text = strings.PLACE_STATUS.format(name=feature.name if feature else "-")
-        if self._polyline is not None:
-            text = strings.PLACE_POLYLINE_STATUS.format(curve=feature.curve, n=len(self._polyline))
+        text = scene_status_text(context.scene.facesynth, self._photo)
+        keys = strings.PLACE_KEYS
+        if self._polyline is not None and feature is not None:
+            keys = strings.PLACE_POLYLINE_STATUS.format(curve=feature.curve, n=len(self._polyline))
         if context.area:
             context.area.header_text_set(text)
+        if context.workspace is not None:
+            context.workspace.status_text_set(keys)
+
+    def _hover(self, context, event):
+        """Follow the photo under the cursor; True if it changed."""
+        hit = pick_plane(*self._ray(context, event), photo_planes(context.scene.facesynth))
+        if hit is None or hit[0] == self._photo:
+            return False
+        self._photo = hit[0]
+        return True
 
     def _finish(self, context):
         if self._handle is not None:
@@ -288,6 +374,8 @@ class FACESYNTH_OT_place_points(bpy.types.Operator):
         if context.area:
             context.area.header_text_set(None)
             context.area.tag_redraw()
+        if context.workspace is not None:
+            context.workspace.status_text_set(None)
 
     def modal(self, context, event):
         settings = context.scene.facesynth
@@ -298,6 +386,8 @@ class FACESYNTH_OT_place_points(bpy.types.Operator):
             return {"PASS_THROUGH"}
         if event.type == "MOUSEMOVE":
             self._mouse = (event.mouse_region_x, event.mouse_region_y)
+            if context.region_data is not None and self._hover(context, event):
+                self._status(context)
             return {"RUNNING_MODAL"}
         if event.value != "PRESS":
             return {"RUNNING_MODAL"}
@@ -338,7 +428,9 @@ class FACESYNTH_OT_place_points(bpy.types.Operator):
                     vertex = bind_by_ray(settings, head, origin, direction, feature.name)
                     self.report({"INFO"}, strings.PLACE_BOUND.format(name=feature.name, vertex=vertex))
                 elif plane_hit is not None:
-                    place_by_ray(settings, origin, direction, feature.name)
+                    placed = place_by_ray(settings, origin, direction, feature.name)
+                    if placed is not None:
+                        self._photo = settings.active_photo = placed[0]
         elif event.type in {"RIGHTMOUSE", "X", "DEL"}:
             origin, direction = self._ray(context, event)
             remove_by_ray(settings, origin, direction)
@@ -385,14 +477,12 @@ def _draw(op, context):
         if pts:
             shader.uniform_float("color", colour)
             batch_for_shader(shader, "POINTS", {"pos": pts}).draw(shader)
-    unplaced = point_service.unplaced_features(settings)
     blf.color(font, 1.0, 1.0, 1.0, 1.0)
     y = region.height - 60
-    blf.position(font, 20, y, 0)
-    blf.draw(font, strings.PLACE_ACTIVE.format(name=active))
-    if unplaced:
-        blf.position(font, 20, y - 16, 0)
-        blf.draw(font, strings.PLACE_UNPLACED.format(names=", ".join(unplaced[:10]) + (" ..." if len(unplaced) > 10 else "")))
+    for line in scene_status_lines(settings, getattr(op, "_photo", None), shown=12):
+        blf.position(font, 20, y, 0)
+        blf.draw(font, line)
+        y -= 16
 
 
 CLASSES = [FACESYNTH_OT_place_points]

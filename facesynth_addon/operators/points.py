@@ -182,4 +182,59 @@ class FACESYNTH_OT_import_landmarks(bpy.types.Operator):
         return {"FINISHED"}
 
 
-CLASSES = [FACESYNTH_OT_import_points, FACESYNTH_OT_export_points, FACESYNTH_OT_import_landmarks]
+class FACESYNTH_OT_load_features(bpy.types.Operator):
+    """Fill the feature list from a features.json (FORMATS.md), FaceSynth's default set when no
+    file is given: every feature with its description of where to click and its side, for any
+    head mesh (the bindings are the artist's: landmarks.json or clicks on the head)."""
+
+    bl_idname = "facesynth.load_features"
+    bl_label = strings.LOAD_FEATURES_LABEL
+    bl_description = strings.LOAD_FEATURES_TIP
+    bl_options = {"REGISTER", "UNDO"}
+
+    filepath: StringProperty(subtype="FILE_PATH", options={"SKIP_SAVE"})
+    filter_glob: _json_filter()
+    replace: BoolProperty(name=strings.PROP_REPLACE_BINDINGS, default=False,
+                          description=strings.LOAD_FEATURES_REPLACE_TIP)
+    browse: BoolProperty(default=False, options={"HIDDEN", "SKIP_SAVE"})
+
+    def invoke(self, context, event):
+        if self.browse:  # the panel's file button: a studio's own features.json
+            context.window_manager.fileselect_add(self)
+            return {"RUNNING_MODAL"}
+        return self.execute(context)
+
+    def execute(self, context):
+        import warnings
+
+        from ...core import formats, generic_head
+        from ...core.errors import InputError
+
+        settings = context.scene.facesynth
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", formats.FormatWarning)
+            try:
+                if self.filepath:
+                    path = bpy.path.abspath(self.filepath)
+                    features = formats.read_features(path)
+                    source = os.path.basename(path)
+                else:
+                    features = generic_head.default_features()
+                    source = strings.LOAD_FEATURES_DEFAULT
+            except InputError as error:
+                self.report({"ERROR"}, str(error))
+                return {"CANCELLED"}
+        before = {f.name for f in settings.features}
+        kept = point_service.set_features(settings, features, replace=self.replace)
+        new = sum(1 for f in features if f["name"] not in before)
+        self.report({"INFO"}, strings.LOAD_FEATURES_DONE.format(n=len(features), source=source, new=new))
+        for warning in caught:
+            if issubclass(warning.category, formats.FormatWarning):
+                self.report({"WARNING"}, str(warning.message))
+        if kept:
+            self.report({"WARNING"}, strings.LOAD_FEATURES_KEPT.format(names=", ".join(kept)))
+        return {"FINISHED"}
+
+
+CLASSES = [FACESYNTH_OT_import_points, FACESYNTH_OT_export_points, FACESYNTH_OT_import_landmarks,
+           FACESYNTH_OT_load_features]

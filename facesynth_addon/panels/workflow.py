@@ -1,9 +1,12 @@
 """The workflow panels of the sidebar tab, in workflow order: Photos, Generic Head, Features,
 Fit, Bake. They only draw ``scene.facesynth`` and offer the operators; the operators' poll()
 greys out what cannot run yet and says why in the tooltip."""
+import textwrap
+
 import bpy
 
 from .. import strings
+from ..operators import placement
 from ..services import points as point_service
 
 #: Errors above this many pixels are drawn in red in the Fit panel.
@@ -44,7 +47,8 @@ class FACESYNTH_UL_features(bpy.types.UIList):
         row = layout.row(align=True)
         bound = settings.bindings.get(item.name) is not None
         placed = sum(1 for p in settings.photos if p.points.get(item.name) is not None)
-        row.label(text=item.name, icon="CHECKMARK" if bound else "DOT")
+        side = strings.SIDE_NAMES.get(item.side, item.side)
+        row.label(text=item.name + (f" ({side})" if side else ""), icon="CHECKMARK" if bound else "DOT")
         row.label(text=strings.FEATURE_PLACED.format(n=placed, m=len(settings.photos)))
         if item.rms_px >= 0:
             sub = row.row()
@@ -110,12 +114,35 @@ class FACESYNTH_PT_features(_Panel, bpy.types.Panel):
         layout = self.layout
         layout.operator("facesynth.place_points", icon="RESTRICT_SELECT_OFF")
         layout.template_list("FACESYNTH_UL_features", "", settings, "features", settings, "active_feature", rows=5)
+        row = layout.row(align=True)
+        row.operator("facesynth.load_features", icon="PRESET")
+        row.operator("facesynth.load_features", text="", icon="FILEBROWSER").browse = True
+        if 0 <= settings.active_feature < len(settings.features):
+            self._draw_active(context, layout.box(), settings.features[settings.active_feature])
         unplaced = point_service.unplaced_features(settings)
         if unplaced:
             layout.label(text=strings.FEATURES_UNPLACED.format(n=len(unplaced)), icon="INFO")
+        if 0 <= settings.active_photo < len(settings.photos):
+            photo = settings.photos[settings.active_photo]
+            layout.label(text=placement.unplaced_line(point_service.unplaced_features(settings, photo),
+                                                      len(settings.features), photo.name, shown=0))
         row = layout.row(align=True)
         row.operator("facesynth.import_points", icon="IMPORT")
         row.operator("facesynth.export_points", icon="EXPORT")
+
+    @staticmethod
+    def _draw_active(context, box, feature):
+        """The active feature: its name and side, and where to click it (wrapped to the panel)."""
+        col = box.column(align=True)
+        col.label(text=feature.name, icon="RESTRICT_SELECT_OFF")
+        if feature.side:
+            col.label(text=strings.FEATURES_ACTIVE_SIDE.format(side=strings.SIDE_NAMES.get(feature.side, feature.side)))
+        if not feature.description:
+            col.label(text=strings.FEATURES_ACTIVE_NONE)
+            return
+        width = context.region.width if context.region is not None else 300
+        for line in textwrap.wrap(feature.description, max(20, int(width / 7))):
+            col.label(text=line)
 
 
 class FACESYNTH_PT_fit(_Panel, bpy.types.Panel):

@@ -66,14 +66,47 @@ def ensure_feature(settings, name, curve="", curve_order=0, initial=None):
     return feature
 
 
-def set_features(settings, feature_dicts):
-    """Add the features of a features.json list (name, curve, curve_order, initial)."""
+def set_features(settings, feature_dicts, replace=False):
+    """Add the features of a features.json list (``core.formats.read_features`` dicts: name,
+    description, side, curve, curve_order, initial) to the feature list, or update the ones of
+    the same name: what the dicts give wins (a feature the file describes gets its description
+    and side; keys a dict lacks leave the feature's value as it is). Names are free: a feature
+    without a description simply has none.
+
+    ``replace``: the list becomes the file's features in the file's order; features not in the
+    file are dropped unless they are still in use (placed on a photo or bound to a vertex), which
+    stay after the file's so that nothing the artist did is lost. Returns the names kept that way.
+    """
+    names = []
     for f in feature_dicts:
-        feature = ensure_feature(settings, f["name"], f.get("curve") or "", f.get("curve_order") or 0)
-        feature.initial = bool(f.get("initial", False))
-        if f.get("curve"):
-            feature.curve = f["curve"]
-            feature.curve_order = int(f.get("curve_order") or 0)
+        feature = ensure_feature(settings, f["name"])
+        names.append(feature.name)
+        if "description" in f:
+            feature.description = f["description"] or ""
+        if "side" in f:
+            feature.side = f["side"] or ""
+        if "initial" in f:
+            feature.initial = bool(f["initial"])
+        if "curve" in f:
+            feature.curve = f["curve"] or ""
+            feature.curve_order = int(f.get("curve_order") or 0) if f["curve"] else 0
+    kept = []
+    if replace:
+        in_file = set(names)
+        used = placed_names(settings) | {b.name for b in settings.bindings}
+        for i in reversed(range(len(settings.features))):
+            name = settings.features[i].name
+            if name not in in_file:
+                if name in used:
+                    kept.append(name)
+                else:
+                    settings.features.remove(i)
+        for target, name in enumerate(names):  # the file's order first
+            settings.features.move(settings.features.find(name), target)
+        kept.reverse()
+    if len(settings.features):
+        settings.active_feature = min(settings.active_feature, len(settings.features) - 1)
+    return kept
 
 
 def bindings(settings):
