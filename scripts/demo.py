@@ -53,6 +53,7 @@ from demo_draw import draw_crosses, draw_segments, side_by_side  # noqa: E402
 EXTENSION = "bl_ext.user_default.facesynth"
 LIMIT_CAMERA_DEG = 1.0
 LIMIT_SURFACE_MM = 2.0
+CLICK_TOLERANCE_MM = 2.0
 ICT = "ict_facekit"
 
 
@@ -326,7 +327,10 @@ def stage_clicks(demo):
     names = list(head["landmarks"])
     indices = np.array([head["landmarks"][n] for n in names])
     positions = subject["vertices"][indices]
-    tolerance = 1.0 / head["unit_mm"]                     # 1 mm
+    # A feature is clicked where the ray to it hits nothing more than 2 mm before it, so that
+    # points on the silhouette (the nose tip and chin in a profile), where the ray grazes the
+    # skin, are clicked as a person would click them.
+    tolerance = CLICK_TOLERANCE_MM / head["unit_mm"]
     photos_json, counts = [], []
     for photo, camera in zip(demo.photos, demo.truth):
         pixels, depth = geo.project(camera, positions)
