@@ -172,3 +172,14 @@ def test_a_bad_features_json_is_reported_and_changes_nothing(empty_scene, tmp_pa
     with pytest.raises(RuntimeError, match="cannot read"):
         bpy.ops.facesynth.load_features(filepath=str(tmp_path / "missing.json"))
     assert features_of(settings) == before
+
+
+def test_undo_after_loading_features_restores_the_list(empty_scene):
+    settings = empty_scene.facesynth
+    point_service().ensure_feature(settings, "studio_mole")
+    bpy.ops.ed.undo_push(message="start")
+    before = features_of(bpy.context.scene.facesynth)
+    assert bpy.ops.facesynth.load_features("EXEC_DEFAULT", True, replace=True) == {"FINISHED"}
+    assert features_of(bpy.context.scene.facesynth) != before
+    bpy.ops.ed.undo()
+    assert features_of(bpy.context.scene.facesynth) == before
