@@ -559,6 +559,8 @@ def stage_pictures(demo):
     if demo.baked is not None:
         written.append(demo_render.write_png(folder / "texture.png", demo.baked["srgb"]))
         written.append(_new_view(demo, folder))
+        if demo.synthetic:
+            result["new_view_difference"] = demo.new_view_error
     else:
         result["missing"] = "texture.png and the new view: there is no baked texture"
         log(f"  {result['missing']}")
@@ -626,6 +628,8 @@ def _new_view(demo, folder):
         tmp.unlink()
     copy.hide_render = True
     copy.hide_set(True)
+    if demo.synthetic:
+        demo.new_view_error = geo.image_difference(pictures[0], pictures[1])
     stem = f"{name}_fitted_vs_subject" if demo.synthetic else f"{name}_fitted"
     return demo_render.write_png(folder / f"{stem}.png", side_by_side(pictures))
 

@@ -311,3 +311,23 @@ def front_facing_edges(vertices, face_offsets, face_vertices, camera_center):
     keep = facing[face_of_corner]
     edges = np.sort(np.column_stack([corners[keep], corners[nxt][keep]]), axis=1)
     return np.unique(edges, axis=0)
+
+
+def image_difference(a, b, threshold=0.02):
+    """How far two renders of the same view differ where both show the head.
+
+    The background is the colour of the top-left pixel; a pixel is "head" where it differs
+    from it by more than ``threshold`` in some channel. Returns mean absolute difference per
+    channel over the pixels that are head in both (in 8-bit sRGB steps), the fraction of
+    such pixels, and the intersection over union of the two head masks (silhouette agreement).
+    """
+    a = np.asarray(a, dtype=np.float64)[..., :3]
+    b = np.asarray(b, dtype=np.float64)[..., :3]
+    mask_a = np.any(np.abs(a - a[0, 0]) > threshold, axis=2)
+    mask_b = np.any(np.abs(b - b[0, 0]) > threshold, axis=2)
+    both = mask_a & mask_b
+    union = mask_a | mask_b
+    mean = float(np.mean(np.abs(a[both] - b[both]))) * 255.0 if both.any() else None
+    return {"mean_abs_srgb_8bit": None if mean is None else round(mean, 2),
+            "head_pixels": round(float(both.mean()), 4),
+            "silhouette_iou": round(float(both.sum() / max(union.sum(), 1)), 4)}

@@ -241,3 +241,16 @@ def test_stage_runner_stops_after_a_required_failure_and_fails_on_a_poor_result(
     report = demo.run(state, [demo.Stage("a", lambda d: d.check("surface", 2.5, 2.0, "mm") and {})])
     assert report["complete"] is True and report["passed"] is False
     assert state.checks[0]["passed"] is False
+
+
+def test_image_difference_measures_colour_and_silhouette_agreement():
+    a = np.full((10, 10, 3), 0.5)
+    a[2:8, 2:8] = (0.8, 0.6, 0.5)
+    same = geo.image_difference(a, a)
+    assert same["mean_abs_srgb_8bit"] == 0.0 and same["silhouette_iou"] == 1.0
+    b = a.copy()
+    b[2:8, 2:8] += 0.1
+    b[2:8, 7] = 0.5                       # one column of the head missing
+    diff = geo.image_difference(a, b)
+    assert diff["mean_abs_srgb_8bit"] == pytest.approx(25.5)
+    assert diff["silhouette_iou"] == pytest.approx(30 / 36, abs=1e-4)
