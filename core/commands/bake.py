@@ -54,7 +54,7 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
     from ..formats import read_cameras
     from ..imageio import encode_png, photo_size, read_photo
     from ..obj import ObjMesh, obj_text, read_obj
-    from ..texture import bake_texture, cylindrical_tri_uvs, udim_tiles
+    from ..texture import bake_texture, cylindrical_tri_uvs, udim_tile, udim_tiles
 
     size = int(size)
     if not 16 <= size <= 16384:
@@ -131,11 +131,20 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
                                    encode_png(np.clip(result.weights[k], 0, 1), srgb=False, bits=16))
         island = result.island
         seen = result.coverage > 0
+        suggestion = None
+        if result.overlap_texels and not materials and mesh.face_materials is not None:
+            # The material with the most triangles in the tile (the ICT head: M_Face, not the eyes).
+            tri_mat = mesh.face_materials[mesh.triangle_faces()]
+            in_tile = udim_tile(tri_uvs) == t if t is not None else np.ones(len(tri_mat), bool)
+            counts = np.bincount(tri_mat[in_tile & (tri_mat >= 0)], minlength=len(mesh.material_names))
+            if counts.sum():
+                suggestion = mesh.material_names[int(np.argmax(counts))]
         summary["tiles"].append({
             "tile": t, "island_texels": int(island.sum()),
             "seen_share": float(seen.sum() / max(island.sum(), 1)),
             "overlap_texels": int(result.overlap_texels),
             "overlap_triangles": int(len(result.overlap_triangles)),
+            "suggested_material": suggestion,
             "gains": np.round(result.gains, 4).tolist()})
     if cylindrical:
         uv_list = tri_uvs.reshape(-1, 2)
@@ -173,8 +182,9 @@ def run(args):
         print(f"bake: {name}: {tile['seen_share']:.1%} of {tile['island_texels']} island texels seen by a photo",
               file=sys.stderr)
         if tile["overlap_texels"]:
+            hint = f" (e.g. --material {tile['suggested_material']})" if tile.get("suggested_material") else ""
             print(f"warning: {args.mesh}: {name}: {tile['overlap_texels']} texels covered by more than one face "
-                  f"({tile['overlap_triangles']} triangles overlap in UV space); choose faces with --material",
+                  f"({tile['overlap_triangles']} triangles overlap in UV space); choose faces with --material{hint}",
                   file=sys.stderr)
     print(f"bake: {summary['photos']} photos -> {args.out} ({args.size} x {args.size}, "
           f"{time.perf_counter() - start:.1f} s)", file=sys.stderr)
