@@ -54,7 +54,6 @@ EXTENSION = "bl_ext.user_default.facesynth"
 LIMIT_CAMERA_DEG = 1.0
 LIMIT_SURFACE_MM = 2.0
 CLICK_TOLERANCE_MM = 2.0
-ICT = "ict_facekit"
 
 
 class Unavailable(RuntimeError):
@@ -90,9 +89,8 @@ class Demo:
         self.points = None        # core.formats.PointsFile
         self.images = None        # linear float32 arrays, one per photo
         self.fitted = None        # dict: cameras (dicts), points3d, vertices, obj, converged, rms
-        self.baked = None         # dict: texture (linear), coverage
+        self.baked = None         # dict: image (the Blender image), srgb (H, W, 3) array
         self.checks = []
-        self.results = {}
 
     def module(self, name):
         """A core module of the installed extension, or None while it does not exist."""
@@ -137,17 +135,18 @@ def stage_generic_head(demo):
     import bpy
     import demo_render
 
-    if has_operator("add_generic_head"):
-        before = set(bpy.data.objects)
-        assert bpy.ops.facesynth.add_generic_head() == {"FINISHED"}
-        obj = next(o for o in bpy.data.objects if o not in before and o.type == "MESH")
-        generic = demo.module("generic_head")
-        _, landmarks = generic.load_generic_head()
-        features = generic.default_features()
-        source = "facesynth.add_generic_head"
+    if not has_operator("add_generic_head"):
+        raise Unavailable("facesynth.add_generic_head does not exist")
+    before = set(bpy.data.objects)
+    _operator("add_generic_head")
+    obj = next(o for o in bpy.data.objects if o not in before and o.type == "MESH")
+    generic = demo.module("generic_head")
+    if "facesynth_landmarks" in obj:          # the bindings the operator made, as it stored them
+        landmarks = {name: int(v) for name, v in obj["facesynth_landmarks"].items()}
     else:
-        obj, landmarks, features = _ict_stand_in(demo)
-        source = f"stand-in: ICT-FaceKit neutral mesh (../shared/data/{ICT}); the default head has not landed"
+        _, landmarks = generic.load_generic_head()
+    features = generic.default_features()     # for the iBUG-68 equivalents and the initial subset
+    source = "facesynth.add_generic_head"
     vertices, offsets, corners = demo_render.mesh_arrays(obj)
     extent = float(np.ptp(vertices[:, 2]))
     unit_mm = 1000.0 if extent < 2.0 else (10.0 if extent < 200.0 else 1.0)
@@ -158,37 +157,6 @@ def stage_generic_head(demo):
     obj.name = "FaceSynth generic head"
     return {"source": source, "vertices": len(vertices), "faces": len(offsets) - 1,
             "features": len(landmarks), "unit_mm": unit_mm, "height_mm": round(extent * unit_mm, 1)}
-
-
-def _ict_stand_in(demo):
-    """The ICT neutral head (face, head and neck; no eyes, teeth or mouth socket), in Blender axes
-    and metres, with the 51 non-jaw iBUG-68 landmarks as features. Only until HEAD's default
-    head lands."""
-    import demo_render
-
-    folder = pathlib.Path(os.environ.get("FACESYNTH_SHARED_DATA", SCRIPTS.parents[1] / "shared" / "data")) / ICT
-    if not folder.is_dir():
-        raise Unavailable(f"no default head yet and no stand-in at {folder}")
-    obj_module = demo.module("obj")
-    mesh = obj_module.read_obj(folder / "generic_neutral_mesh.obj")
-    keep_vertices = 11248                                    # face 0-9408, head and neck 9409-11247
-    sizes = np.diff(mesh.face_offsets)
-    face_of_corner = np.repeat(np.arange(len(sizes)), sizes)
-    bad = np.zeros(len(sizes), dtype=bool)
-    np.logical_or.at(bad, face_of_corner, mesh.face_vertices >= keep_vertices)
-    keep_corner = ~bad[face_of_corner]
-    offsets = np.concatenate([[0], np.cumsum(sizes[~bad])])
-    corners = mesh.face_vertices[keep_corner]
-    uvs = mesh.uvs[mesh.face_uvs[keep_corner]].copy()
-    uvs[:, 0] = np.where(uvs[:, 0] > 1.0, 0.5 + (uvs[:, 0] - 1.0) / 2.0, uvs[:, 0] / 2.0)  # two tiles -> one
-    vertices = obj_module.ict_to_blender(mesh.vertices[:keep_vertices]) * 0.01       # cm -> m
-    obj = demo_render.mesh_object("FaceSynth generic head", vertices, offsets, corners, uvs)
-    indices = json.loads((folder / "vertex_indices.json").read_text())["idx_to_landmark_verts"]
-    landmarks = {f"ibug_{i + 1:02d}": int(v) for i, v in enumerate(indices) if i >= 17}
-    initial = {37, 40, 43, 46, 31, 32, 36, 34, 49, 55, 18, 27, 52}
-    features = [{"name": name, "ibug68": int(name[5:]), "initial": int(name[5:]) in initial,
-                 "side": "centre"} for name in landmarks]
-    return obj, landmarks, features
 
 
 def _anchors(head, vertices):
