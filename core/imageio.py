@@ -2,8 +2,10 @@
 
 ``read_photo`` returns what ``core.texture`` wants: an (H, W, 3) float32 array in LINEAR light,
 oriented as displayed (EXIF orientation applied, FORMATS.md "Image coordinates"). 8-bit images
-are taken as sRGB-encoded; 16-bit PNG/TIFF (Pillow modes I;16*, I, RGB;16) likewise, scaled by
-65535; 32-bit float TIFFs (mode F) are taken as linear already. ``write_png`` writes 8-bit sRGB
+are taken as sRGB-encoded; 16-bit greyscale PNG/TIFF (Pillow modes I;16*, I) likewise, at full
+precision, scaled by 65535; 32-bit float TIFFs (mode F) are taken as linear already. 16-bit
+RGB files are read, but Pillow (11.x) hands them over reduced to 8 bits per channel: their
+extra precision is lost (a limitation of the reader, not of the texture code). ``write_png`` writes 8-bit sRGB
 from linear values (``srgb=True``) or a [0, 1] map as is (coverage, weights), 16-bit on request.
 """
 import numpy as np
