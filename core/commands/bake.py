@@ -10,7 +10,8 @@ With ``--per-view``, also ``texture_<photo>.png`` (that photo's own texture, for
 view-dependent texturing) and ``weight_<photo>.png`` (its weight map m^k, grey, linear).
 UDIM: ``--tile 1002`` bakes another tile, ``--udim`` every tile the faces use
 (``texture.1001.png``, ``texture.1002.png``, ...). ``--material NAME`` keeps the faces of that
-``usemtl`` material only (repeatable). A mesh without UVs gets a cylindrical map around
+``usemtl`` material only (repeatable); ``--faces FACES.json`` (a JSON list of 0-based face
+indices) keeps those faces only. A mesh without UVs gets a cylindrical map around
 ``--up-axis`` and the mesh is written beside the texture with those UVs (``textured.obj``).
 """
 import pathlib
@@ -34,6 +35,8 @@ def add_arguments(parser):
     parser.add_argument("--udim", action="store_true", help="bake every UDIM tile the faces use, one image each")
     parser.add_argument("--material", action="append", default=None, metavar="NAME",
                         help="only the faces of this material (usemtl name; repeatable)")
+    parser.add_argument("--faces", default=None, metavar="FACES.json",
+                        help="only these faces: a JSON list of 0-based face indices (OBJ f order)")
     parser.add_argument("--no-equalise", action="store_true", help="do not equalise the photos' colour gains")
     parser.add_argument("--strictness", type=float, default=1.0,
                         help="exponent on the positional certainty n.d (higher: sharper, less coverage)")
@@ -44,7 +47,7 @@ def add_arguments(parser):
 
 def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis="z", tile=1001, udim=False,
                materials=None, equalise=True, strictness=1.0, min_certainty=0.0, padding=4, staged=None,
-               mesh=None, vertices=None, progress=None):
+               mesh=None, vertices=None, progress=None, faces=None):
     """Read the photos of ``cameras_path``, bake ``mesh_path`` (or ``mesh`` with ``vertices``)
     and stage the images into ``staged`` (a ``StagedOutputs``). Returns a summary dict.
     Shared by ``bake`` and ``fit --bake``."""
@@ -87,6 +90,10 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
                              source=str(mesh_path))
         wanted = [mesh.material_names.index(m) for m in materials]
         face_mask = np.isin(mesh.face_materials[mesh.triangle_faces()], wanted)
+    if faces is not None:
+        chosen = _read_faces(faces, mesh.n_faces)
+        by_face = np.isin(mesh.triangle_faces(), chosen)
+        face_mask = by_face if face_mask is None else face_mask & by_face
     # Photos: check every file and size before reading any pixels.
     cameras = cams_file.cameras
     paths = []
@@ -157,6 +164,29 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
     return summary
 
 
+def _read_faces(path, n_faces):
+    """A face mask file: a JSON list of 0-based face indices -> (k,) int64 array."""
+    import json
+
+    import numpy as np
+
+    from ..errors import InputError
+
+    try:
+        data = json.loads(pathlib.Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError("face list not found", source=str(path)) from None
+    except (OSError, ValueError) as error:
+        raise InputError(f"not valid JSON ({error})", source=str(path)) from None
+    if not isinstance(data, list) or not data:
+        raise InputError("expected a non-empty JSON list of 0-based face indices", source=str(path))
+    for i, value in enumerate(data):
+        if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < n_faces:
+            raise InputError(f"[{i}]: expected a face index from 0 to {n_faces - 1}, got {value!r}",
+                             source=str(path))
+    return np.asarray(data, dtype=np.int64)
+
+
 def run(args):
     from ..errors import InputError
     from ..outputs import StagedOutputs
@@ -172,6 +202,7 @@ def run(args):
                                  up_axis=args.up_axis, tile=args.tile, udim=args.udim, materials=args.material,
                                  equalise=not args.no_equalise, strictness=args.strictness,
                                  min_certainty=args.min_certainty, padding=args.padding, staged=staged,
+                                 faces=args.faces,
                                  progress=progress if sys.stderr.isatty() else None)
     except OSError as error:
         raise InputError(f"cannot write the output ({error.strerror or error})", source=str(args.out)) from None

@@ -216,3 +216,21 @@ def test_material_selects_faces_and_overlaps_are_reported(scene, tmp_path):
     run = _core("bake", "--cameras", cameras, "--mesh", twice, "--out", tmp_path / "tw", "--size", 32)
     assert run.returncode == 0, run.stderr
     assert "overlap in UV space" in run.stderr
+
+
+def test_face_mask_file_selects_faces(scene, tmp_path):
+    cameras, mesh = scene
+    V, T, UV = sphere_band(12, 24)
+    left = np.flatnonzero(UV[T][..., 0].mean(axis=1) < 0.5).tolist()
+    faces = tmp_path / "faces.json"
+    faces.write_text(json.dumps(left))
+    out = tmp_path / "mask"
+    run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", out, "--size", 32, "--faces", faces)
+    assert run.returncode == 0, run.stderr
+    from core.colour import linear_to_srgb
+
+    coverage = linear_to_srgb(_decode(out / "coverage.png")[..., 0])
+    assert coverage[:, 20:].max() == 0 and coverage[:, :12].max() > 0
+    faces.write_text(json.dumps([0, 5, 100000]))
+    line = _one_error_line(_core("bake", "--cameras", cameras, "--mesh", mesh, "--out", out, "--faces", faces))
+    assert "faces.json" in line and "[2]" in line and "100000" in line
