@@ -37,6 +37,9 @@ QUICK_SCENES = 3
 FACE = 9409
 LOST_ROTATION_DEG = 10.0
 LOST_3D_CM = 1.0
+#: Function evaluations allowed to each scipy bundle adjustment (MINPACK's default, 100 x the
+#: number of unknowns, lets a baseline that crawls from a poor DLT start run for an hour).
+MAX_NFEV = 400
 
 
 def _synthetic():
@@ -95,8 +98,9 @@ def bundle_adjust(R, t, f, P, cam, pt, xy, tol=1e-12):
     """scipy least_squares over (rotation vector, t, f) per camera and every point.
 
     MINPACK's Levenberg-Marquardt (``method="lm"``) with the analytic Jacobian and
-    ``x_scale="jac"``, tolerances 1e-12: for a few hundred unknowns far faster than the sparse
-    trust-region solver at these tolerances (minutes per scene here) or finite differences."""
+    ``x_scale="jac"``, tolerances 1e-12, at most ``MAX_NFEV`` evaluations: for a few hundred
+    unknowns far faster than the sparse trust-region solver at these tolerances (minutes per
+    scene here) or finite differences."""
     from scipy.optimize import least_squares
 
     from core.camera import rodrigues, rotation_vector
@@ -134,7 +138,8 @@ def bundle_adjust(R, t, f, P, cam, pt, xy, tol=1e-12):
             np.einsum("nij,njk->nik", dX, Rk[cam])
         return J
 
-    sol = least_squares(fun, x0, jac=jac, x_scale="jac", method="lm", ftol=tol, xtol=tol, gtol=tol)
+    sol = least_squares(fun, x0, jac=jac, x_scale="jac", method="lm", ftol=tol, xtol=tol, gtol=tol,
+                        max_nfev=MAX_NFEV)
     c, pts = unpack(sol.x)
     R2 = np.array([rodrigues(c[k, :3]) for k in range(K)])
     return R2, c[:, 3:6].copy(), c[:, 6].copy(), pts, sol
@@ -193,8 +198,8 @@ def baseline_fit(scene, names):
     for k in range(K):
         mine = cam == k
         R[k], t[k], f[k] = dlt_pose(G[pt[mine]], xy[mine])
-    R, t, f, P, _ = bundle_adjust(R, t, f, G, cam, pt, xy)
-    return R, t, f, P, time.perf_counter() - start
+    R, t, f, P, sol = bundle_adjust(R, t, f, G, cam, pt, xy)
+    return R, t, f, P, time.perf_counter() - start, sol.status == 0
 
 
 def truth_ba(scene, names):
@@ -236,6 +241,7 @@ def run(quick=False):
     times = {m: [] for m in methods}
     mesh_after, mesh_before = [], []
     sizes = []
+    capped_scenes = 0
     for seed in range(n_scenes):
         scene = synthetic.ict_scene(1000 + seed)
         names = sorted(n for n in scene.points3d if sum(n in o for o in scene.observations) >= 2)
@@ -254,9 +260,10 @@ def run(quick=False):
         times["truth-started BA"].append(dt)
         results["truth-started BA"].append(score(scene, names, R, t, f, P))
         try:
-            R, t, f, P, dt = baseline_fit(scene, names)
+            R, t, f, P, dt, capped = baseline_fit(scene, names)
             times["baseline DLT + BA"].append(dt)
             results["baseline DLT + BA"].append(score(scene, names, R, t, f, P))
+            capped_scenes += int(capped)
         except (np.linalg.LinAlgError, ValueError):
             times["baseline DLT + BA"].append(np.nan)
             results["baseline DLT + BA"].append({"lost": True})
@@ -269,7 +276,7 @@ def run(quick=False):
         mesh_before.append(np.median(np.linalg.norm(apply_similarity(scene.generic_vertices[:FACE], c, Q, d) - truth,
                                                     axis=1)))
         print(f"[bench fit] scene {seed + 1}/{n_scenes}: {len(scene.cameras)} photos", file=sys.stderr)
-    return _table(results, times, mesh_after, mesh_before, sizes, n_scenes)
+    return _table(results, times, mesh_after, mesh_before, sizes, n_scenes, capped_scenes)
 
 
 def _median_of(results, key):
@@ -277,7 +284,7 @@ def _median_of(results, key):
     return float(np.median(np.concatenate(values))) if values else float("nan")
 
 
-def _table(results, times, mesh_after, mesh_before, sizes, n_scenes):
+def _table(results, times, mesh_after, mesh_before, sizes, n_scenes, capped_scenes=0):
     rows = []
     summary = {}
     for method, res in results.items():
@@ -327,7 +334,8 @@ def _table(results, times, mesh_after, mesh_before, sizes, n_scenes):
     lines = [
         f"{n_scenes} seeded ICT scenes (seeds 1000-{999 + n_scenes}), {min(photos)}-{max(photos)} photos each "
         f"({sum(photos)} in all), {sum(s[1] for s in sizes)} clicks, 1 px noise, every focal length unknown. "
-        "Errors after a 7-DoF alignment to the truth; medians over scenes not lost.",
+        "Errors after a 7-DoF alignment to the truth; medians over scenes not lost. "
+        f"The baseline's bundle adjustment hit its {MAX_NFEV}-evaluation cap in {capped_scenes} scene(s).",
         "",
         "| method | rotation error (deg) | relative focal error | 3D feature error (mm) | reprojection rms (px) "
         "| scenes lost | median time (s) | total time (s) |",
