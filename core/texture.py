@@ -488,6 +488,24 @@ def select_faces(tri_uvs, tile=1001, face_mask=None):
     return idx, sel
 
 
+def main_material(tri_materials, tri_uvs, tile=1001):
+    """The material with the most triangles in UV ``tile`` (None: all), or None without any.
+
+    Where other parts reuse the face's UV tile (the ICT head's eyes), baking only this
+    material's faces avoids the overlap: ``face_mask = tri_materials == main_material(...)``.
+
+    >>> main_material(np.array([0, 0, 1]), np.zeros((3, 3, 2)) + 0.5)
+    0
+    """
+    mats = np.asarray(tri_materials, dtype=np.int64)
+    keep = mats >= 0
+    if tile is not None:
+        keep &= udim_tile(tri_uvs) == int(tile)
+    if not keep.any():
+        return None
+    return int(np.argmax(np.bincount(mats[keep])))
+
+
 def _check_images(cameras, images):
     if len(cameras) != len(images):
         raise InputError(f"{len(cameras)} cameras but {len(images)} images")

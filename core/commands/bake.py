@@ -57,7 +57,7 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
     from ..formats import read_cameras
     from ..imageio import encode_png, photo_size, read_photo
     from ..obj import ObjMesh, obj_text, read_obj
-    from ..texture import bake_texture, cylindrical_tri_uvs, udim_tile, udim_tiles
+    from ..texture import bake_texture, cylindrical_tri_uvs, main_material, udim_tiles
 
     size = int(size)
     if not 16 <= size <= 16384:
@@ -141,11 +141,9 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
         suggestion = None
         if result.overlap_texels and not materials and mesh.face_materials is not None:
             # The material with the most triangles in the tile (the ICT head: M_Face, not the eyes).
-            tri_mat = mesh.face_materials[mesh.triangle_faces()]
-            in_tile = udim_tile(tri_uvs) == t if t is not None else np.ones(len(tri_mat), bool)
-            counts = np.bincount(tri_mat[in_tile & (tri_mat >= 0)], minlength=len(mesh.material_names))
-            if counts.sum():
-                suggestion = mesh.material_names[int(np.argmax(counts))]
+            best = main_material(mesh.face_materials[mesh.triangle_faces()], tri_uvs, t)
+            if best is not None:
+                suggestion = mesh.material_names[best]
         summary["tiles"].append({
             "tile": t, "island_texels": int(island.sum()),
             "seen_share": float(seen.sum() / max(island.sum(), 1)),

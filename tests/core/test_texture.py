@@ -251,6 +251,17 @@ def test_udim_tiles_and_face_selection():
     assert idx.tolist() == [0]
 
 
+def test_main_material_picks_the_face_over_parts_reusing_its_tile():
+    from core.texture import main_material
+
+    sq = np.array([[[0, 0], [1, 0], [1, 1]], [[0, 0], [1, 1], [0, 1]]], float) * 0.9 + 0.05
+    tri_uvs = np.concatenate([sq] * 5 + [sq + [1.0, 0.0]] * 9)
+    mats = np.array([0] * 6 + [3] * 4 + [2] * 18)  # 2 has most faces, but in tile 1002
+    assert main_material(mats, tri_uvs, 1001) == 0
+    assert main_material(mats, tri_uvs, 1002) == 2 and main_material(mats, tri_uvs, None) == 2
+    assert main_material(mats, tri_uvs, 1011) is None
+
+
 def test_bad_input_raises_input_error(sphere_scene):
     V, T, UV, cams, images = sphere_scene
     with pytest.raises(InputError, match="no faces"):
