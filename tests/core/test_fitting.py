@@ -129,6 +129,28 @@ def test_photos_of_different_sizes_orientations_and_principal_points():
         np.testing.assert_allclose(cam.principal_point, true.principal_point)
 
 
+@pytest.mark.parametrize("seed", [20, 21])
+def test_views_from_well_above_or_below_with_roll(seed):
+    scene = tiny_scene(seed, noise_px=0.0, elevation_deg=50.0, roll_deg=30.0)
+    result = _fit(scene)
+    rot, foc, err3d, _ = errors_against_truth(scene, result.cameras, result.points3d)
+    assert rot.max() < 1e-3 and err3d.max() < 1e-6
+
+
+def test_a_photo_short_of_initial_features_borrows_shared_ones():
+    scene = tiny_scene(4, noise_px=0.0)
+    data = scene.points_json()
+    # the busiest photo keeps only 3 of the initial features (plus all the others)
+    k = int(np.argmax([len(o) for o in scene.observations]))
+    drop = [n for n in scene.initial if n in data["photos"][k]["points"]][3:]
+    for n in drop:
+        del data["photos"][k]["points"][n]
+    result = fit(parse_points(data), scene.generic)
+    added = result.report["stages"][0]["added_features"]
+    assert len(added) >= 3 and not set(added) & set(scene.initial)
+    assert result.converged and result.report["stages"][-1]["rms_px"] < 1e-6
+
+
 def test_known_focal_is_kept_by_the_whole_fit():
     scene = tiny_scene(7, noise_px=1.0, known_focal=True)
     result = _fit(scene)
@@ -174,6 +196,8 @@ def test_missing_features_and_report_layout():
     assert all(len(o) < len(scene.points3d) for o in scene.observations)
     seen = set().union(*scene.observations)
     assert set(result.points3d) == seen
+    for cam, obs in zip(result.cameras, scene.observations):  # every point in front of its cameras
+        assert np.all(cam.to_camera(np.array([result.points3d[n] for n in obs]))[:, 2] > 0)
 
 
 def test_progress_is_reported_and_can_cancel():
