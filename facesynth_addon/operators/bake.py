@@ -109,19 +109,29 @@ class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
             names.append(photo.name)
         triangles, corners = head_service.triangles(mesh)
         tri_uvs = head_service.triangle_uvs(mesh, corners)
+        # Parts that reuse the face's UV tile (the ICT head's eyeballs) would take texels from
+        # the face: with several materials, bake only the material that has most of the tile.
+        from ...core.texture import main_material
+
+        main_slot = None
+        if len(obj.material_slots) > 1:
+            tri_materials = head_service.triangle_materials(mesh)
+            main_slot = main_material(tri_materials, tri_uvs)
+        face_mask = None if main_slot is None else head_service.triangle_materials(mesh) == main_slot
         size = self.resolution or settings.bake_resolution
         view_dependent = settings.view_dependent if self.view_dependent == "SETTINGS" else self.view_dependent == "ON"
         pack = settings.bake_pack if self.pack == "SETTINGS" else self.pack == "PACK"
         return {"object": obj.name, "vertices": head_service.fitted_vertices(obj), "triangles": triangles,
                 "tri_uvs": tri_uvs, "cameras": cameras, "images": images, "names": names, "size": int(size),
-                "view_dependent": view_dependent, "pack": pack, "uv_map": mesh.uv_layers.active.name}
+                "view_dependent": view_dependent, "pack": pack, "uv_map": mesh.uv_layers.active.name,
+                "face_mask": face_mask, "main_slot": main_slot}
 
     def compute(self, job, progress):
         from ...core import texture
 
         return texture.bake_texture(job["vertices"], job["triangles"], job["tri_uvs"], job["cameras"],
                                     job["images"], size=job["size"], per_view=job["view_dependent"],
-                                    progress=progress)
+                                    face_mask=job["face_mask"], progress=progress)
 
     def apply(self, context, job, result):
         settings = context.scene.facesynth
@@ -149,7 +159,7 @@ class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
             mat = materials.view_dependent_material(MATERIAL, image, per_view, directions, job["uv_map"])
         else:
             mat = materials.textured_material(MATERIAL, image, job["uv_map"])
-        materials.assign_material(obj, mat)
+        materials.assign_material(obj, mat, slot=job["main_slot"])
         covered = float(np.mean(np.asarray(result.coverage) > 0)) if result.coverage is not None else 0.0
         self.report({"INFO"}, strings.BAKE_DONE.format(size=job["size"], cover=100 * covered, name=image.name))
         return {"FINISHED"}

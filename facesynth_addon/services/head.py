@@ -40,15 +40,29 @@ def base_vertices(obj):
     return bridge.mesh_vertices(mesh)
 
 
-def triangles(mesh):
-    """(M, 3) vertex indices and (M, 3) loop indices of the polygons split as fans."""
+def _fans(mesh):
+    """The polygons split as fans: (M, 3) loop indices and (M,) the polygon of each triangle."""
     starts, totals, loops = bridge.mesh_faces(mesh)
     counts = np.maximum(totals - 2, 0)
     poly = np.repeat(np.arange(len(starts)), counts)
     k = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
     s = starts[poly]
     corner = np.column_stack([s, s + k + 1, s + k + 2]).astype(np.int64)
+    return loops, corner, poly
+
+
+def triangles(mesh):
+    """(M, 3) vertex indices and (M, 3) loop indices of the polygons split as fans."""
+    loops, corner, _ = _fans(mesh)
     return loops[corner].astype(np.int64), corner
+
+
+def triangle_materials(mesh):
+    """(M,) the material slot index of each fan triangle (same order as ``triangles``)."""
+    _, _, poly = _fans(mesh)
+    index = np.empty(len(mesh.polygons), dtype=np.int32)
+    mesh.polygons.foreach_get("material_index", index)
+    return index[poly].astype(np.int64)
 
 
 def triangle_uvs(mesh, corner):

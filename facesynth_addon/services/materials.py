@@ -39,15 +39,19 @@ def textured_material(name, image, uv_map=""):
     return mat
 
 
-def assign_material(obj, mat):
-    """Use ``mat`` on the faces the texture covers: the material slots whose faces lie in the
-    UV square [0, 1]^2 (UDIM tile 1001, the tile the core bakes), or every slot if none does
-    (meshes with one material). Slot assignments are kept; other tiles keep their materials.
-    Returns the slot indices given ``mat``."""
+def assign_material(obj, mat, slot=None):
+    """Use ``mat`` on the faces the texture covers: material slot ``slot`` when the bake was
+    limited to it, else the slots whose faces lie in the UV square [0, 1]^2 (UDIM tile 1001,
+    the tile the core bakes), or every slot if none does (meshes with one material). Slot
+    assignments are kept; other tiles keep their materials. Returns the slot indices given
+    ``mat``."""
     mesh = obj.data
     if len(obj.material_slots) == 0:
         mesh.materials.append(mat)
         return [0]
+    if slot is not None:
+        obj.material_slots[slot].material = mat
+        return [slot]
     from .. import bridge
 
     uvs = bridge.mesh_loop_uvs(mesh)

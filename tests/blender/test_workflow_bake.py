@@ -33,9 +33,6 @@ def test_bake_makes_an_image_of_the_right_size_and_a_material_using_it(project, 
     assert np.mean(d < 0.08) > 0.4, np.mean(d < 0.08)
 
 
-@pytest.mark.xfail(reason="known weakness of core.texture at this commit: on the ICT head only ~30 % of the "
-                          "face texels pass its visibility test from a frontal photo (the rest is push-pull "
-                          "filled), so the baked checker comes out mostly one colour", strict=False)
 def test_bake_reproduces_both_checker_colours_of_the_photos(project):
     scene, head = run_fit(project)
     assert bpy.ops.facesynth.bake_texture(resolution=128) == {"FINISHED"}
