@@ -4,8 +4,8 @@
 oriented as displayed (EXIF orientation applied, FORMATS.md "Image coordinates"). 8-bit images
 are taken as sRGB-encoded; 16-bit greyscale PNG/TIFF (Pillow modes I;16*, I) likewise, at full
 precision, scaled by 65535; 32-bit float TIFFs (mode F) are taken as linear already. 16-bit
-RGB files are read, but Pillow (11.x) hands them over reduced to 8 bits per channel: their
-extra precision is lost (a limitation of the reader, not of the texture code). ``write_png`` writes 8-bit sRGB
+colour PNG/TIFF files are sRGB-encoded too and read at full precision through OpenCV, because
+Pillow hands them over reduced to 8 bits per channel. ``write_png`` writes 8-bit sRGB
 from linear values (``srgb=True``) or a [0, 1] map as is (coverage, weights), 16-bit on request.
 """
 import numpy as np
@@ -31,6 +31,9 @@ def read_photo(path):
     try:
         with Image.open(path) as img:
             img.load()
+            if _is_16_bit_colour(img, path):  # before exif_transpose, whose copy forgets the format
+                a = _read_16_bit_colour(path, img.getexif().get(0x0112, 1))
+                return srgb_to_linear(a / 65535.0).astype(np.float32)
             img = ImageOps.exif_transpose(img)
             mode = img.mode
             if mode in ("I;16", "I;16B", "I;16L", "I"):
@@ -41,15 +44,49 @@ def read_photo(path):
             if mode == "F":
                 grey = np.asarray(img, dtype=np.float32)
                 return np.repeat(grey[..., None], 3, axis=2)
-            if mode in ("RGB;16", "RGBA;16") or getattr(img, "bits", 8) == 16:  # pragma: no cover
-                a = np.asarray(img, dtype=np.float64)[..., :3]
-                return srgb_to_linear(a / 65535.0).astype(np.float32)
             rgb = np.asarray(img.convert("RGB"), dtype=np.uint8)
             return srgb8_to_linear(rgb)
     except FileNotFoundError:
         raise InputError("photo file not found", source=str(path)) from None
     except OSError as error:
         raise InputError(f"cannot read the image ({error})", source=str(path)) from None
+
+
+def _is_16_bit_colour(img, path):
+    """Whether a colour image has 16 bits per channel (Pillow shows it as 8-bit "RGB")."""
+    if img.mode not in ("RGB", "RGBA"):
+        return False
+    if img.format == "PNG":
+        with open(path, "rb") as handle:
+            header = handle.read(26)
+        return len(header) == 26 and header[24] == 16  # IHDR bit depth
+    if img.format == "TIFF":
+        bits = img.tag_v2.get(258, (8,))
+        return max(bits if isinstance(bits, tuple) else (bits,)) == 16
+    return False
+
+
+# The transposes of EXIF orientations 2-8 (Pillow's ImageOps.exif_transpose), on (H, W, C) arrays.
+_ORIENT = {
+    2: lambda a: a[:, ::-1], 3: lambda a: a[::-1, ::-1], 4: lambda a: a[::-1],
+    5: lambda a: a.transpose(1, 0, 2), 6: lambda a: a.transpose(1, 0, 2)[:, ::-1],
+    7: lambda a: a.transpose(1, 0, 2)[::-1, ::-1], 8: lambda a: a.transpose(1, 0, 2)[::-1],
+}
+
+
+def _read_16_bit_colour(path, orientation=1):
+    """(H, W, 3) float64 values 0..65535 of a 16-bit colour PNG/TIFF, as displayed."""
+    try:
+        import cv2
+    except ImportError:  # pragma: no cover - a core command-line dependency
+        raise InputError("16-bit colour photos need OpenCV (pip install opencv-python-headless)",
+                         source=str(path)) from None
+    data = np.fromfile(str(path), dtype=np.uint8)
+    a = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+    if a is None or a.ndim != 3 or a.dtype != np.uint16:
+        raise InputError("cannot read the 16-bit colour image", source=str(path))
+    rgb = a[..., 2::-1] if a.shape[2] >= 3 else np.repeat(a[..., :1], 3, axis=2)
+    return _ORIENT.get(orientation, lambda x: x)(rgb).astype(np.float64)
 
 
 def photo_size(path):

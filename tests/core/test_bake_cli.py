@@ -234,3 +234,34 @@ def test_face_mask_file_selects_faces(scene, tmp_path):
     faces.write_text(json.dumps([0, 5, 100000]))
     line = _one_error_line(_core("bake", "--cameras", cameras, "--mesh", mesh, "--out", out, "--faces", faces))
     assert "faces.json" in line and "[2]" in line and "100000" in line
+
+
+@pytest.mark.parametrize("suffix", [".png", ".tif"])
+def test_read_photo_16_bit_colour_keeps_full_precision(tmp_path, suffix):
+    import cv2
+
+    rng = np.random.default_rng(7)
+    rgb16 = rng.integers(0, 65536, size=(24, 32, 3), dtype=np.uint16)
+    path = tmp_path / f"c16{suffix}"
+    assert cv2.imwrite(str(path), rgb16[..., ::-1])  # OpenCV writes BGR
+    img = read_photo(path)
+    from core.colour import srgb_to_linear
+
+    np.testing.assert_allclose(img, srgb_to_linear(rgb16 / 65535.0), atol=1e-6)
+    # Full precision: values 1/65535 apart stay apart (8 bits would merge them).
+    assert len(np.unique(img[..., 0])) > 600
+
+
+@pytest.mark.parametrize("orientation", range(2, 9))
+def test_16_bit_orientation_matches_pillows_exif_transpose(orientation):
+    from PIL import Image, ImageOps
+
+    from core.imageio import _ORIENT
+
+    a = np.arange(5 * 7 * 3, dtype=np.uint8).reshape(5, 7, 3)
+    img = Image.fromarray(a)
+    exif = img.getexif()
+    exif[0x0112] = orientation
+    img.info["exif"] = exif.tobytes()
+    expected = np.asarray(ImageOps.exif_transpose(img))
+    np.testing.assert_array_equal(_ORIENT[orientation](a), expected)
