@@ -483,14 +483,23 @@ def fit(points, generic, *, mesh_vertices=None, mesh_triangles=None, initial=Non
         _check_spread(obs.xy[own], f"photos[{k}] ({photo.image}): the initial feature points", 2, source)
     report_progress(progress, 0.0, "fit: initial poses")
 
+    # Work with the world origin at the initial features' centroid: the s / eta form needs
+    # t_z > 0 (the origin in front of every camera), which a mesh's own origin (at the feet,
+    # say) need not give. A change of coordinates only: undone after the refinement.
+    origin = G[shared_idx].mean(axis=0)
+    G_world, G = G, G - origin
+
     # --- per-photo initial poses from the generic mesh alone
     R0 = np.zeros((K, 3, 3))
     t0 = np.zeros((K, 3))
     f0 = np.zeros(K)
     for k, photo in enumerate(photos):
         own = (obs.cam == k) & in_init[obs.pt]
-        R0[k], t0[k], f0[k], _ = initial_pose(G[obs.pt[own]], obs.xy[own], photo.width, photo.height,
-                                              focal_px=photo.focal_px or None)
+        R0[k], t0[k], f0[k], err = initial_pose(G[obs.pt[own]], obs.xy[own], photo.width, photo.height,
+                                                focal_px=photo.focal_px or None)
+        if not (np.isfinite(err) and t0[k, 2] > 0):
+            raise InputError(f"photos[{k}] ({photo.image}): no camera puts the generic mesh's features in "
+                             f"front of it where they were clicked: check the points", source=source)
         report_progress(progress, 0.1 * (k + 1) / K, "fit: initial poses")
 
     # --- stage 1: initial features, cameras and points
@@ -538,6 +547,13 @@ def fit(points, generic, *, mesh_vertices=None, mesh_triangles=None, initial=Non
         converged = info3["converged"] and np.isfinite(info3["rms_px"])
         iterations += info3["iterations"]
     report_progress(progress, 0.95, "fit: single-view features")
+    # back to the mesh's own coordinates: p = p' + origin, x_c = R p' + t' = R p + (t' - R origin)
+    P = P + origin
+    t = t - np.einsum("kij,j->ki", Rr, origin)
+    G = G_world
+    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(t)) and np.all(np.isfinite(f)) and np.all(f > 0)):
+        raise InputError("the fit diverged (a camera or point went to infinity): the points do not fit the "
+                         "generic mesh; check them", source=source)
 
     # --- features seen in one photo only
     single = [names[i] for i in np.nonzero(n_seen == 1)[0]]

@@ -151,6 +151,19 @@ def test_a_photo_short_of_initial_features_borrows_shared_ones():
     assert result.converged and result.report["stages"][-1]["rms_px"] < 1e-6
 
 
+def test_a_mesh_origin_far_from_the_head_changes_nothing():
+    # The same photos of a mesh moved by D: points move by D, rotations and focals stay.
+    scene = tiny_scene(2, noise_px=0.5)
+    D = np.array([40.0, -300.0, 250.0])
+    a = _fit(scene)
+    b = fit(scene.points_file(), {n: p + D for n, p in scene.generic.items()})
+    for ca, cb in zip(a.cameras, b.cameras):
+        assert rotation_angle_deg(ca.R, cb.R) < 1e-5
+        assert cb.focal_px == pytest.approx(ca.focal_px, rel=1e-6)
+    for n in a.points3d:
+        np.testing.assert_allclose(b.points3d[n], a.points3d[n] + D, atol=1e-4)
+
+
 def test_known_focal_is_kept_by_the_whole_fit():
     scene = tiny_scene(7, noise_px=1.0, known_focal=True)
     result = _fit(scene)
