@@ -1,6 +1,6 @@
 """Step 3, feature points in and out: ``facesynth.import_points``, ``facesynth.export_points``
-(points.json) and ``facesynth.import_landmarks`` (landmarks.json: binds features to vertices of
-the generic head). Files are read and validated by ``core.formats``; a file that does not match
+(points.json), ``facesynth.import_landmarks`` and ``facesynth.export_landmarks`` (landmarks.json:
+features bound to vertices of the generic head). Files are read and validated by ``core.formats``; a file that does not match
 is reported and nothing in the scene changes."""
 import os
 import pathlib
@@ -182,6 +182,52 @@ class FACESYNTH_OT_import_landmarks(bpy.types.Operator):
         return {"FINISHED"}
 
 
+class FACESYNTH_OT_export_landmarks(bpy.types.Operator):
+    bl_idname = "facesynth.export_landmarks"
+    bl_label = strings.EXPORT_LANDMARKS_LABEL
+    bl_description = strings.EXPORT_LANDMARKS_TIP
+    bl_options = {"REGISTER"}
+
+    filepath: StringProperty(subtype="FILE_PATH", options={"SKIP_SAVE"})
+    filter_glob: _json_filter()
+    check_existing: BoolProperty(default=True, options={"HIDDEN"})
+
+    @classmethod
+    def poll(cls, context):
+        if not len(context.scene.facesynth.bindings):
+            cls.poll_message_set(strings.POLL_NO_BINDINGS)
+            return False
+        return True
+
+    def invoke(self, context, event):
+        if not self.filepath:
+            self.filepath = bpy.path.abspath("//landmarks.json") if bpy.data.filepath else "landmarks.json"
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def execute(self, context):
+        from ...core import outputs
+
+        if not self.filepath:
+            self.report({"ERROR"}, strings.NO_FILEPATH)
+            return {"CANCELLED"}
+        path = pathlib.Path(bpy.path.abspath(self.filepath))
+        if path.suffix.lower() != ".json":
+            path = path.with_suffix(".json")
+        # In the feature list's order, so the file reads like the list the artist stepped through.
+        settings = context.scene.facesynth
+        bound = point_service.bindings(settings)
+        order = [f.name for f in settings.features if f.name in bound]
+        data = {name: bound[name] for name in order + sorted(set(bound) - set(order))}
+        try:
+            outputs.atomic_write_json(path, data)
+        except OSError as error:
+            self.report({"ERROR"}, f"{path}: cannot write ({error.strerror or error})")
+            return {"CANCELLED"}
+        self.report({"INFO"}, strings.EXPORT_LANDMARKS_DONE.format(n=len(data), path=path))
+        return {"FINISHED"}
+
+
 class FACESYNTH_OT_load_features(bpy.types.Operator):
     """Fill the feature list from a features.json (FORMATS.md), FaceSynth's default set when no
     file is given: every feature with its description of where to click and its side, for any
@@ -237,4 +283,4 @@ class FACESYNTH_OT_load_features(bpy.types.Operator):
 
 
 CLASSES = [FACESYNTH_OT_import_points, FACESYNTH_OT_export_points, FACESYNTH_OT_import_landmarks,
-           FACESYNTH_OT_load_features]
+           FACESYNTH_OT_export_landmarks, FACESYNTH_OT_load_features]

@@ -94,7 +94,9 @@ class FACESYNTH_PT_head(_Panel, bpy.types.Panel):
         layout = self.layout
         layout.prop(settings, "head")
         _op(layout, "facesynth.add_generic_head", icon="USER")
-        layout.operator("facesynth.import_landmarks", icon="IMPORT")
+        row = layout.row(align=True)
+        row.operator("facesynth.import_landmarks", icon="IMPORT")
+        row.operator("facesynth.export_landmarks", icon="EXPORT")
         head = settings.head
         if head is not None:
             layout.label(text=strings.HEAD_BINDINGS.format(n=len(settings.bindings), v=len(head.data.vertices)))

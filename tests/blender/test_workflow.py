@@ -282,6 +282,18 @@ def test_export_points_round_trips(project, tmp_path):
             np.testing.assert_allclose(a.points[name], b.points[name], atol=1e-4)
 
 
+def test_export_landmarks_round_trips_through_the_core_reader(project, tmp_path):
+    scene, head = run_inputs(project)
+    out = tmp_path / "exported_landmarks.json"
+    assert bpy.ops.facesynth.export_landmarks(filepath=str(out)) == {"FINISHED"}
+    formats = addon("core.formats")
+    assert formats.read_landmarks(out, n_vertices=len(head.data.vertices)) == project["landmark_map"]
+    scene.facesynth.bindings.clear()
+    assert not bpy.ops.facesynth.export_landmarks.poll()
+    assert bpy.ops.facesynth.import_landmarks(filepath=str(out)) == {"FINISHED"}
+    assert {b.name: b.vertex for b in scene.facesynth.bindings} == project["landmark_map"]
+
+
 def test_points_json_that_does_not_match_is_an_error_and_changes_nothing(project, tmp_path):
     scene, head = run_inputs(project)
     settings = scene.facesynth
