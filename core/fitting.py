@@ -51,7 +51,11 @@ Stages (paper section 3.1)
 --------------------------
 1. "initial": the initial features (about 13) estimate the cameras and their 3D positions,
    starting from the generic mesh's positions and, per photo, a pose found from the generic
-   mesh alone (``core.pose_init``).
+   mesh alone (``core.pose_init``). Only features seen in two or more photos take part. A photo
+   that shows fewer than ``MIN_FEATURES_PER_PHOTO`` of them lends the stage its own features
+   seen in the most photos (then by name; reported as ``added_features``). The work is done
+   with the world origin moved to the initial features' centroid (t_z > 0 for every camera
+   then, as the s / eta form needs), and moved back at the end.
 2. "all": every feature seen in two or more photos is placed with the cameras fixed (steps 2
    only, reweighted until it settles).
 3. "refine" (optional, default on): all cameras (and unknown focal lengths) and points
