@@ -27,7 +27,10 @@ def add_arguments(parser):
                         help="skip the joint Levenberg-Marquardt refinement (the paper's two stages only)")
     parser.add_argument("--max-passes", type=int, default=100,
                         help="most passes of the five-step alternation per stage (default 100)")
-    parser.add_argument("--kernel", default=None, help="RBF kernel of the deformation (default core.rbf's)")
+    from ..rbf import DEFAULT_KERNEL, KERNELS
+
+    parser.add_argument("--kernel", default=DEFAULT_KERNEL, choices=sorted(KERNELS),
+                        help=f"RBF kernel of the deformation (default {DEFAULT_KERNEL}, the seed's exp(-r/s))")
     parser.add_argument("--scale", type=float, default=None, help="RBF kernel scale in mesh units")
     parser.add_argument("--bake", action="store_true",
                         help="also bake the texture map from the photos (texture.png, coverage.png; core.texture)")

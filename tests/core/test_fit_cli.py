@@ -121,3 +121,17 @@ def test_fit_bake_without_the_photos_is_exit_2_and_writes_nothing(tmp_path, scen
     assert result.returncode == 2
     assert len(result.stderr.strip().splitlines()) == 1 and "not found" in result.stderr
     assert not (out / "cameras.json").exists() and not (out / "fitted.obj").exists()
+
+
+def test_fit_with_another_kernel_and_a_bad_one(tmp_path, scene):
+    paths = scene.write(tmp_path / "in")
+    out = tmp_path / "out"
+    result = run_fit(paths, out, "--kernel", "thin_plate")
+    assert result.returncode == 0, result.stderr
+    fitted = read_obj(out / "fitted.obj")
+    cams = read_cameras(out / "cameras.json")
+    for name, p in cams.points3d.items():
+        np.testing.assert_allclose(fitted.vertices[scene.landmarks[name]], p, atol=1e-5)
+    bad = run_fit(paths, tmp_path / "out2", "--kernel", "no_such_kernel")
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "out2").exists()
