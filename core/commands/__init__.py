@@ -15,6 +15,7 @@ COMMANDS = [
     "deform",
     "eigenfaces",
     "bake",
+    "import_points",
 ]
 
 
