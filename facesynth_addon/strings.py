@@ -263,3 +263,13 @@ HEAD_SHEARED = "{name} has a sheared or mirrored transform: apply it first"
 NO_SUCH_OBJECT = "No object named {name!r}"
 PHOTO_NO_FILE = "{path}: no such file"
 PHOTO_NOT_IMAGE = "{name}: not an image Blender can read"
+
+# --- detector points (operators/detector_points.py) -------------------------------------------
+IMPORT_DETECTOR_POINTS_LABEL = "Import Detector Points"
+IMPORT_DETECTOR_POINTS_TIP = ("Place the active photo's features from a landmark detector's file: iBUG 300-W .pts, "
+                              "dlib XML (.xml) or MediaPipe Face Mesh JSON (.json), named through the default "
+                              "feature set's ibug68 / mediapipe468 equivalents")
+PROP_DETECTOR_FACE = "Face"
+PROP_DETECTOR_FACE_TIP = "dlib XML: the 0-based face (box) of the photo's image; -1: the largest"
+IMPORT_DETECTOR_POINTS_DONE = "Placed {n} features on {photo} from {source}"
+IMPORT_DETECTOR_POINTS_KIND = "{path}: expected a .pts, .xml (dlib) or .json (MediaPipe) file"

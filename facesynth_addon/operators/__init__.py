@@ -15,6 +15,7 @@ _MODULES = [
     "fit",
     "bake",
     "eigenfaces",
+    "detector_points",
 ]
 
 CLASSES = [cls for name in _MODULES for cls in importlib.import_module(f".{name}", __name__).CLASSES]
