@@ -71,7 +71,7 @@ import warnings
 import numpy as np
 
 from .bundle import adjust
-from .camera import Camera, rodrigues
+from .camera import Camera
 from .errors import InputError, report_progress
 from .pose_init import focal_guesses, initial_pose
 from .similarity import apply_similarity, transform_camera, umeyama
@@ -134,14 +134,6 @@ class _Observations:
 
     def subset(self, mask):
         return _Observations(self.cam[mask], self.pt[mask], self.xy[mask])
-
-
-def _sums(index, values, n):
-    """Sum ``values`` (m, ...) into n bins by ``index``."""
-    out = np.zeros((n,) + values.shape[1:])
-    np.add.at(out, index, values)
-    return out
-
 
 
 def _rodrigues_batch(m):
@@ -353,12 +345,6 @@ def _from_rtf(R, t, f):
 def _residuals(R, t, f, P, obs):
     X = np.einsum("nij,nj->ni", R[obs.cam], P[obs.pt]) + t[obs.cam]
     return f[obs.cam, None] * X[:, :2] / X[:, 2:3] - obs.xy
-
-
-def _rms(R, tx, ty, eta, s, P, obs):
-    Rr, t, f = _to_rtf(R, tx, ty, eta, s)
-    res = _residuals(Rr, t, f, P, obs)
-    return float(np.sqrt(np.mean(np.sum(res ** 2, axis=1)))) if len(res) else 0.0
 
 
 # --------------------------------------------------------------------------- the fit
