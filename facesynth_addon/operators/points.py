@@ -108,26 +108,20 @@ class FACESYNTH_OT_import_points(bpy.types.Operator):
         return plan
 
 
-class FACESYNTH_OT_export_points(bpy.types.Operator):
-    bl_idname = "facesynth.export_points"
-    bl_label = strings.EXPORT_POINTS_LABEL
-    bl_description = strings.EXPORT_POINTS_TIP
-    bl_options = {"REGISTER"}
+class _JsonExport:
+    """What the JSON exporters share: a file browser with a default name beside the .blend, the
+    ``.json`` suffix, an atomic write (a failed write leaves the old file), and the reports.
+    Subclasses set ``default_name`` and define ``data(context, folder) -> (json value, message)``."""
 
     filepath: StringProperty(subtype="FILE_PATH", options={"SKIP_SAVE"})
     filter_glob: _json_filter()
     check_existing: BoolProperty(default=True, options={"HIDDEN"})
-
-    @classmethod
-    def poll(cls, context):
-        if not len(context.scene.facesynth.photos):
-            cls.poll_message_set(strings.POLL_NO_PHOTOS)
-            return False
-        return True
+    default_name = "export.json"
 
     def invoke(self, context, event):
         if not self.filepath:
-            self.filepath = bpy.path.abspath("//points.json") if bpy.data.filepath else "points.json"
+            name = self.default_name
+            self.filepath = bpy.path.abspath("//" + name) if bpy.data.filepath else name
         context.window_manager.fileselect_add(self)
         return {"RUNNING_MODAL"}
 
@@ -140,14 +134,33 @@ class FACESYNTH_OT_export_points(bpy.types.Operator):
         path = pathlib.Path(bpy.path.abspath(self.filepath))
         if path.suffix.lower() != ".json":
             path = path.with_suffix(".json")
-        data = point_service.points_json(context.scene.facesynth, str(path.parent))
+        data, message = self.data(context, path)
         try:
             outputs.atomic_write_json(path, data)
         except OSError as error:
             self.report({"ERROR"}, f"{path}: cannot write ({error.strerror or error})")
             return {"CANCELLED"}
-        self.report({"INFO"}, strings.EXPORT_POINTS_DONE.format(path=path))
+        self.report({"INFO"}, message)
         return {"FINISHED"}
+
+
+class FACESYNTH_OT_export_points(_JsonExport, bpy.types.Operator):
+    bl_idname = "facesynth.export_points"
+    bl_label = strings.EXPORT_POINTS_LABEL
+    bl_description = strings.EXPORT_POINTS_TIP
+    bl_options = {"REGISTER"}
+    default_name = "points.json"
+
+    @classmethod
+    def poll(cls, context):
+        if not len(context.scene.facesynth.photos):
+            cls.poll_message_set(strings.POLL_NO_PHOTOS)
+            return False
+        return True
+
+    def data(self, context, path):
+        data = point_service.points_json(context.scene.facesynth, str(path.parent))
+        return data, strings.EXPORT_POINTS_DONE.format(path=path)
 
 
 class FACESYNTH_OT_import_landmarks(bpy.types.Operator):
@@ -182,15 +195,12 @@ class FACESYNTH_OT_import_landmarks(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class FACESYNTH_OT_export_landmarks(bpy.types.Operator):
+class FACESYNTH_OT_export_landmarks(_JsonExport, bpy.types.Operator):
     bl_idname = "facesynth.export_landmarks"
     bl_label = strings.EXPORT_LANDMARKS_LABEL
     bl_description = strings.EXPORT_LANDMARKS_TIP
     bl_options = {"REGISTER"}
-
-    filepath: StringProperty(subtype="FILE_PATH", options={"SKIP_SAVE"})
-    filter_glob: _json_filter()
-    check_existing: BoolProperty(default=True, options={"HIDDEN"})
+    default_name = "landmarks.json"
 
     @classmethod
     def poll(cls, context):
@@ -199,33 +209,13 @@ class FACESYNTH_OT_export_landmarks(bpy.types.Operator):
             return False
         return True
 
-    def invoke(self, context, event):
-        if not self.filepath:
-            self.filepath = bpy.path.abspath("//landmarks.json") if bpy.data.filepath else "landmarks.json"
-        context.window_manager.fileselect_add(self)
-        return {"RUNNING_MODAL"}
-
-    def execute(self, context):
-        from ...core import outputs
-
-        if not self.filepath:
-            self.report({"ERROR"}, strings.NO_FILEPATH)
-            return {"CANCELLED"}
-        path = pathlib.Path(bpy.path.abspath(self.filepath))
-        if path.suffix.lower() != ".json":
-            path = path.with_suffix(".json")
+    def data(self, context, path):
         # In the feature list's order, so the file reads like the list the artist stepped through.
         settings = context.scene.facesynth
         bound = point_service.bindings(settings)
         order = [f.name for f in settings.features if f.name in bound]
         data = {name: bound[name] for name in order + sorted(set(bound) - set(order))}
-        try:
-            outputs.atomic_write_json(path, data)
-        except OSError as error:
-            self.report({"ERROR"}, f"{path}: cannot write ({error.strerror or error})")
-            return {"CANCELLED"}
-        self.report({"INFO"}, strings.EXPORT_LANDMARKS_DONE.format(n=len(data), path=path))
-        return {"FINISHED"}
+        return data, strings.EXPORT_LANDMARKS_DONE.format(n=len(data), path=path)
 
 
 class FACESYNTH_OT_load_features(bpy.types.Operator):
