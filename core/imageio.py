@@ -66,14 +66,6 @@ def _is_16_bit_colour(img, path):
     return False
 
 
-# The transposes of EXIF orientations 2-8 (Pillow's ImageOps.exif_transpose), on (H, W, C) arrays.
-_ORIENT = {
-    2: lambda a: a[:, ::-1], 3: lambda a: a[::-1, ::-1], 4: lambda a: a[::-1],
-    5: lambda a: a.transpose(1, 0, 2), 6: lambda a: a.transpose(1, 0, 2)[:, ::-1],
-    7: lambda a: a.transpose(1, 0, 2)[::-1, ::-1], 8: lambda a: a.transpose(1, 0, 2)[::-1],
-}
-
-
 def _read_16_bit_colour(path, orientation=1):
     """(H, W, 3) float64 values 0..65535 of a 16-bit colour PNG/TIFF, as displayed."""
     try:
@@ -86,7 +78,9 @@ def _read_16_bit_colour(path, orientation=1):
     if a is None or a.ndim != 3 or a.dtype != np.uint16:
         raise InputError("cannot read the 16-bit colour image", source=str(path))
     rgb = a[..., 2::-1] if a.shape[2] >= 3 else np.repeat(a[..., :1], 3, axis=2)
-    return _ORIENT.get(orientation, lambda x: x)(rgb).astype(np.float64)
+    from .gallery import apply_orientation
+
+    return apply_orientation(rgb, orientation).astype(np.float64)
 
 
 def photo_size(path):

@@ -253,10 +253,10 @@ def test_read_photo_16_bit_colour_keeps_full_precision(tmp_path, suffix):
 
 
 @pytest.mark.parametrize("orientation", range(2, 9))
-def test_16_bit_orientation_matches_pillows_exif_transpose(orientation):
+def test_orientation_used_for_16_bit_photos_matches_pillows_exif_transpose(orientation):
     from PIL import Image, ImageOps
 
-    from core.imageio import _ORIENT
+    from core.gallery import apply_orientation
 
     a = np.arange(5 * 7 * 3, dtype=np.uint8).reshape(5, 7, 3)
     img = Image.fromarray(a)
@@ -264,4 +264,4 @@ def test_16_bit_orientation_matches_pillows_exif_transpose(orientation):
     exif[0x0112] = orientation
     img.info["exif"] = exif.tobytes()
     expected = np.asarray(ImageOps.exif_transpose(img))
-    np.testing.assert_array_equal(_ORIENT[orientation](a), expected)
+    np.testing.assert_array_equal(apply_orientation(a, orientation), expected)
