@@ -78,7 +78,8 @@ def import_mesh(path, keep_material=None):
 def emission_material(name, image, uv_map):
     mat = bpy.data.materials.new(name)
     if not mat.node_tree:  # Blender < 5 builds node trees only on request
-        mat.use_nodes = True
+        if mat.node_tree is None:  # Blender 5.0 makes it already; 4.x on use_nodes
+            mat.use_nodes = True
     nodes, links = mat.node_tree.nodes, mat.node_tree.links
     nodes.clear()
     out = nodes.new("ShaderNodeOutputMaterial")
@@ -109,7 +110,8 @@ def common_scene(samples):
     scene.view_settings.gamma = 1.0
     scene.display_settings.display_device = "sRGB"
     world = bpy.data.worlds.new("black")
-    world.use_nodes = True
+    if world.node_tree is None:  # Blender 5.0 makes it already; 4.x on use_nodes
+        world.use_nodes = True
     world.node_tree.nodes["Background"].inputs["Color"].default_value = (0, 0, 0, 1)
     scene.world = world
     return scene

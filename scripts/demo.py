@@ -549,7 +549,8 @@ def _new_view(demo, folder):
     scene = bpy.context.scene
     fitted = demo.fitted
     material = bpy.data.materials.new("FaceSynth demo baked (emission)")
-    material.use_nodes = True
+    if material.node_tree is None:  # Blender 5.0 makes it already; 4.x on use_nodes
+        material.use_nodes = True
     nodes, links = material.node_tree.nodes, material.node_tree.links
     nodes.clear()
     tex = nodes.new("ShaderNodeTexImage")

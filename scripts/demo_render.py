@@ -172,7 +172,8 @@ def studio_lights(scene, target, distance, background=(0.55, 0.57, 0.6)):
     """Even portrait lighting: a grey world (ambient) and a large soft key light above the
     camera axis, so that the texture taken from the photos is mostly the skin's own colour."""
     world = bpy.data.worlds.new("FaceSynthDemoWorld")
-    world.use_nodes = True
+    if world.node_tree is None:  # Blender 5.0 makes it already; 4.x on use_nodes
+        world.use_nodes = True
     bg = world.node_tree.nodes["Background"]
     bg.inputs["Color"].default_value = (*background, 1.0)
     bg.inputs["Strength"].default_value = 0.5

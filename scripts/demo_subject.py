@@ -23,7 +23,8 @@ class _Tree:
     """Tiny helper to build a node tree left to right."""
 
     def __init__(self, material):
-        material.use_nodes = True
+        if material.node_tree is None:  # Blender 5.0 makes it already; 4.x on use_nodes
+            material.use_nodes = True
         self.nodes = material.node_tree.nodes
         self.links = material.node_tree.links
         self.nodes.clear()

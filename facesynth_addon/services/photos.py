@@ -131,7 +131,8 @@ def photo_collection(scene):
 def image_material(name, image):
     """A material showing ``image`` unlit (emission), for image planes."""
     mat = bpy.data.materials.new(name)
-    mat.use_nodes = True
+    if bpy.app.version < (5, 0, 0):  # 5.0 always uses nodes and deprecates the switch
+        mat.use_nodes = True
     nodes, links = mat.node_tree.nodes, mat.node_tree.links
     nodes.clear()
     out = nodes.new("ShaderNodeOutputMaterial")

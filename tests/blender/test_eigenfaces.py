@@ -96,7 +96,8 @@ def test_recognise_the_selected_image_plane(empty_scene, galleries, tmp_path, sh
     _save_png(gallery.read_pnm((shared_data("orl_dev") / "s2" / "6.pgm").read_bytes()), probe)
     image = bpy.data.images.load(str(probe))
     material = bpy.data.materials.new("probe")
-    material.use_nodes = True
+    if material.node_tree is None:  # Blender 5.0 makes it already; 4.x on use_nodes
+        material.use_nodes = True
     material.node_tree.nodes.new("ShaderNodeTexImage").image = image
     mesh = bpy.data.meshes.new("plane")
     mesh.from_pydata([(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)], [], [(0, 1, 2, 3)])

@@ -67,7 +67,8 @@ def local_vertices(obj):
 
 def emission_world(colour=(0.0, 0.0, 0.0)):
     world = bpy.data.worlds.new("FS World")
-    world.use_nodes = True
+    if world.node_tree is None:  # Blender 5.0 makes it already; 4.x on use_nodes
+        world.use_nodes = True
     world.node_tree.nodes["Background"].inputs["Color"].default_value = (*colour, 1.0)
     world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.0
     return world
@@ -108,7 +109,8 @@ def project(tmp_path_factory, installed, shared_data):
     head = import_head(ict / "generic_neutral_mesh.obj")
     # A procedural emission pattern, so that the photos (and the bake) have something to show.
     mat = bpy.data.materials.new("Skin")
-    mat.use_nodes = True
+    if mat.node_tree is None:  # Blender 5.0 makes it already; 4.x on use_nodes
+        mat.use_nodes = True
     nodes, links = mat.node_tree.nodes, mat.node_tree.links
     nodes.clear()
     out = nodes.new("ShaderNodeOutputMaterial")

@@ -150,7 +150,8 @@ def test_cycles_render_from_a_fitted_camera_puts_markers_where_the_core_projects
             chosen.append(i)
     assert len(chosen) >= 6
     mat = bpy.data.materials.new("Marker")
-    mat.use_nodes = True
+    if mat.node_tree is None:  # Blender 5.0 makes it already; 4.x on use_nodes
+        mat.use_nodes = True
     nodes = mat.node_tree.nodes
     nodes.clear()
     emission = nodes.new("ShaderNodeEmission")
