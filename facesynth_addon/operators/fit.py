@@ -17,20 +17,12 @@ from bpy.props import BoolProperty, EnumProperty, StringProperty
 from .. import strings
 from ..services import cameras as camera_service, head as head_service, points as point_service
 from ..services.jobs import JobOperator, UserError
+from ..services.collections import ensure_collection
 
 #: Fewest bound features a photo needs before the fit is tried (a pose with an unknown focal
 #: length has 7 unknowns; 4 points give 8 equations). The core checks what it needs as well.
 MIN_POINTS_PER_PHOTO = 4
 FEATURE_COLLECTION = "FaceSynth Features"
-
-
-def _collection(scene, name):
-    coll = bpy.data.collections.get(name)
-    if coll is None:
-        coll = bpy.data.collections.new(name)
-    if coll.name not in scene.collection.children:
-        scene.collection.children.link(coll)
-    return coll
 
 
 def core_camera(photo):
@@ -167,7 +159,7 @@ class FACESYNTH_OT_fit(JobOperator, bpy.types.Operator):
             photo.worst_px, photo.worst_feature = worst
             photo.camera = camera_service.make_or_update_camera(
                 scene, photo.name, camera, head, existing=photo.camera, image=photo.image)
-        features_coll = _collection(scene, FEATURE_COLLECTION)
+        features_coll = ensure_collection(scene, FEATURE_COLLECTION)
         feature_reports = report.get("features") or {}
         for name, X in result.points3d.items():
             feature = point_service.ensure_feature(settings, name)

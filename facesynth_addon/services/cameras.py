@@ -17,6 +17,7 @@ import mathutils
 import numpy as np
 
 from .. import strings
+from .collections import ensure_collection
 
 COLLECTION = "FaceSynth Cameras"
 SENSOR_WIDTH_MM = 36.0
@@ -66,12 +67,7 @@ def set_intrinsics(cam_data, camera, sensor_width=SENSOR_WIDTH_MM):
 
 
 def camera_collection(scene):
-    coll = bpy.data.collections.get(COLLECTION)
-    if coll is None:
-        coll = bpy.data.collections.new(COLLECTION)
-    if coll.name not in scene.collection.children:
-        scene.collection.children.link(coll)
-    return coll
+    return ensure_collection(scene, COLLECTION)
 
 
 def make_or_update_camera(scene, name, camera, head_obj=None, existing=None, image=None):

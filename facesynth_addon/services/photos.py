@@ -14,6 +14,7 @@ import bpy
 import numpy as np
 
 from .. import strings
+from .collections import ensure_collection
 
 COLLECTION = "FaceSynth Photos"
 
@@ -120,12 +121,7 @@ def plane_to_pixel(local_xy, width, height, plane_height):
 
 
 def photo_collection(scene):
-    coll = bpy.data.collections.get(COLLECTION)
-    if coll is None:
-        coll = bpy.data.collections.new(COLLECTION)
-    if coll.name not in scene.collection.children:
-        scene.collection.children.link(coll)
-    return coll
+    return ensure_collection(scene, COLLECTION)
 
 
 def image_material(name, image):
