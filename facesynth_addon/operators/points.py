@@ -132,7 +132,9 @@ class _JsonExport:
             self.report({"ERROR"}, strings.NO_FILEPATH)
             return {"CANCELLED"}
         path = pathlib.Path(bpy.path.abspath(self.filepath))
-        if path.suffix.lower() != ".json":
+        if self.filepath.endswith(("/", "\\")) or path.is_dir():  # a folder: the default name in it
+            path = path / self.default_name
+        elif path.suffix.lower() != ".json":
             path = path.with_suffix(".json")
         data, message = self.data(context, path)
         try:

@@ -284,6 +284,18 @@ def test_export_points_round_trips(project, tmp_path):
             np.testing.assert_allclose(a.points[name], b.points[name], atol=1e-4)
 
 
+def test_export_to_a_folder_writes_the_default_name_inside_it(project, tmp_path):
+    run_inputs(project)
+    folder = tmp_path / "exports"
+    folder.mkdir()
+    assert bpy.ops.facesynth.export_points(filepath=str(folder) + "/") == {"FINISHED"}
+    assert bpy.ops.facesynth.export_landmarks(filepath=str(folder)) == {"FINISHED"}
+    assert sorted(p.name for p in folder.iterdir()) == ["landmarks.json", "points.json"]
+    assert not (tmp_path / "exports.json").exists()   # not a sibling named after the folder
+    formats = addon("core.formats")
+    assert len(formats.read_points(folder / "points.json").photos) == len(project["names"])
+
+
 def test_export_landmarks_round_trips_through_the_core_reader(project, tmp_path):
     scene, head = run_inputs(project)
     out = tmp_path / "exported_landmarks.json"
