@@ -653,7 +653,8 @@ def run(demo, stages=STAGES):
         except Exception as error:  # noqa: BLE001 - the report must say what broke
             entry["status"] = "failed"
             entry["error"] = f"{type(error).__name__}: {error}"
-            traceback.print_exc()
+            if type(error).__name__ != "InputError":  # bad input: the one line below says it all
+                traceback.print_exc()
             failed = failed or stage.required
         entry["seconds"] = round(time.perf_counter() - t0, 3)
         entry["cpu_seconds"] = round(time.process_time() - c0, 3)

@@ -243,6 +243,24 @@ def test_stage_runner_stops_after_a_required_failure_and_fails_on_a_poor_result(
     assert state.checks[0]["passed"] is False
 
 
+def test_bad_input_is_one_line_without_a_traceback(tmp_path, capfd, installed):
+    from blender_session import EXTENSION_MODULE
+    import importlib
+
+    errors = importlib.import_module(f"{EXTENSION_MODULE}.core.errors")
+    demo, state = _fake_demo(tmp_path)
+
+    def bad_points(d):
+        raise errors.InputError("photos[0].width: missing", source="points.json")
+
+    report = demo.run(state, [demo.Stage("import", bad_points, required=True), demo.Stage("b", lambda d: 1 / 0)])
+    err = capfd.readouterr()
+    assert [s["status"] for s in report["stages"]] == ["failed", "skipped"]
+    assert "photos[0].width: missing" in err.err and "Traceback" not in err.out + err.err
+    report = demo.run(state, [demo.Stage("a", lambda d: 1 / 0)])
+    assert "Traceback" in capfd.readouterr().err   # a bug still shows where it is
+
+
 def test_image_difference_measures_colour_and_silhouette_agreement():
     a = np.full((10, 10, 3), 0.5)
     a[2:8, 2:8] = (0.8, 0.6, 0.5)
