@@ -3,22 +3,40 @@
 Every output goes to a temporary name in the same folder and is renamed into place only
 once all of a command's outputs are complete (``../shared/FORMATS.md``, command-line
 conventions).
+
+Temporary files are created private (mode 0600); before the rename each gets the mode the
+destination already has, or, for a new file, the usual ``0666 & ~umask``, as ``open`` would
+give it.
 """
 import contextlib
 import json
 import os
 import pathlib
+import stat
 import tempfile
+
+from .errors import InputError
+
+
+def _final_mode(path):
+    """The mode a file written at ``path`` should have: the existing file's, else 0666 & ~umask."""
+    try:
+        return stat.S_IMODE(os.stat(path).st_mode)
+    except OSError:
+        mask = os.umask(0)
+        os.umask(mask)
+        return 0o666 & ~mask
 
 
 def atomic_write_bytes(path, data):
-    """Write ``data`` to ``path`` through a temporary file and a rename."""
+    """Write ``data`` to ``path`` through a temporary file and a rename (``OSError`` if it cannot)."""
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as handle:
             handle.write(data)
+        os.chmod(tmp, _final_mode(path))
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
@@ -43,7 +61,9 @@ class StagedOutputs:
     ... # both appear only here, when the block ends without an exception
 
     Each file is first written to a temporary name beside its destination; on an exception
-    they are all removed and nothing at the destinations changes.
+    they are all removed and nothing at the destinations changes. A destination that cannot be
+    written (its folder cannot be made, it is a folder, no permission) is an ``InputError``
+    naming it, raised before any output is moved into place where that can be known.
     """
 
     def __init__(self):
@@ -55,8 +75,13 @@ class StagedOutputs:
     def path_for(self, path):
         """A temporary path to write ``path``'s content to (e.g. for Pillow's ``save``)."""
         path = pathlib.Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+        if path.is_dir():
+            raise InputError("cannot write the output: it is a folder", source=str(path))
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+        except OSError as error:
+            raise InputError(f"cannot write the output ({error.strerror or error})", source=str(path)) from None
         os.close(fd)
         self._staged.append((pathlib.Path(tmp), path))
         return pathlib.Path(tmp)
@@ -72,10 +97,28 @@ class StagedOutputs:
 
     def __exit__(self, kind, value, traceback):
         if kind is None:
-            for tmp, final in self._staged:
-                os.replace(tmp, final)
+            current = None
+            try:
+                for tmp, final in self._staged:
+                    current = final
+                    if final.is_dir():
+                        raise InputError("cannot write the output: it is a folder", source=str(final))
+                    os.chmod(tmp, _final_mode(final))
+                for tmp, final in self._staged:
+                    current = final
+                    os.replace(tmp, final)
+            except OSError as error:
+                self._remove_temporaries()
+                raise InputError(f"cannot write the output ({error.strerror or error})",
+                                 source=str(current)) from None
+            except BaseException:
+                self._remove_temporaries()
+                raise
         else:
-            for tmp, _ in self._staged:
-                with contextlib.suppress(FileNotFoundError):
-                    tmp.unlink()
+            self._remove_temporaries()
         return False
+
+    def _remove_temporaries(self):
+        for tmp, _ in self._staged:
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()

@@ -22,3 +22,62 @@ def test_failed_run_leaves_previous_results_and_no_temporaries(tmp_path):
             raise RuntimeError("boom")
     assert (tmp_path / "a.txt").read_text() == "old"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt"]
+
+
+def test_outputs_get_the_usual_file_mode_not_the_temporaries_0600(tmp_path):
+    import os
+    import stat
+
+    from core.outputs import atomic_write_text
+
+    mask = os.umask(0o022)
+    try:
+        with StagedOutputs() as out:
+            out.write_text(tmp_path / "new.txt", "x")
+        atomic_write_text(tmp_path / "atomic.txt", "y")
+        (tmp_path / "kept.txt").write_text("old")
+        os.chmod(tmp_path / "kept.txt", 0o640)
+        with StagedOutputs() as out:
+            out.write_text(tmp_path / "kept.txt", "new")
+    finally:
+        os.umask(mask)
+    mode = lambda name: stat.S_IMODE(os.stat(tmp_path / name).st_mode)  # noqa: E731
+    assert mode("new.txt") == 0o644 and mode("atomic.txt") == 0o644
+    assert mode("kept.txt") == 0o640 and (tmp_path / "kept.txt").read_text() == "new"
+
+
+def test_an_output_that_is_a_folder_is_an_input_error_and_nothing_is_moved(tmp_path):
+    from core.errors import InputError
+
+    (tmp_path / "a.txt").write_text("old")
+    (tmp_path / "folder").mkdir()
+    with pytest.raises(InputError, match="folder"):
+        with StagedOutputs() as out:
+            out.write_text(tmp_path / "a.txt", "new")
+            out.write_text(tmp_path / "folder", "x")
+    assert (tmp_path / "a.txt").read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "folder"]
+    assert list((tmp_path / "folder").iterdir()) == []
+
+
+def test_a_destination_that_becomes_a_folder_before_the_rename_leaves_nothing_behind(tmp_path):
+    from core.errors import InputError
+
+    (tmp_path / "a.txt").write_text("old")
+    with pytest.raises(InputError, match=str(tmp_path / "b.txt")):
+        with StagedOutputs() as out:
+            out.write_text(tmp_path / "a.txt", "new")
+            out.write_text(tmp_path / "b.txt", "x")
+            (tmp_path / "b.txt").mkdir()
+    assert (tmp_path / "a.txt").read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "b.txt"]
+
+
+def test_an_output_folder_that_cannot_be_made_is_an_input_error(tmp_path):
+    from core.errors import InputError
+
+    (tmp_path / "file").write_text("not a folder")
+    with pytest.raises(InputError, match="cannot write"):
+        with StagedOutputs() as out:
+            out.write_text(tmp_path / "file" / "sub" / "x.txt", "x")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
