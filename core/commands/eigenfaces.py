@@ -128,8 +128,13 @@ def _train(args):
     percentile = ef.DEFAULT_PERCENTILE if args.percentile is None else args.percentile
     if aligned:
         spec = dataclasses.replace(spec, alignment="eyes")
-    model = ef.train(vectors, gallery.labels, spec, components=args.components, variance=args.variance,
-                     percentile=percentile)
+    try:
+        model = ef.train(vectors, gallery.labels, spec, components=args.components, variance=args.variance,
+                         percentile=percentile)
+    except InputError as error:
+        if error.source is not None:
+            raise
+        raise InputError(str(error), source=args.gallery) from None   # e.g. a single image: name the gallery
     with StagedOutputs() as out:
         with open(out.path_for(args.out), "wb") as handle:
             ef.save(model, handle)

@@ -135,3 +135,17 @@ def test_eye_points_beside_the_gallery_align_training_and_are_asked_for_at_recog
     given = run_core("recognize", "--model", model, "--eyes", probe_eyes, probe)
     assert given.returncode == 0 and given.stderr == ""
     assert json.loads(given.stdout)["nearest"] == "s2"
+
+
+def test_exit_2_naming_the_gallery_for_a_single_image_and_naming_an_output_that_is_a_folder(orl_gallery, trained, tmp_path):
+    one = tmp_path / "one"
+    (one / "s1").mkdir(parents=True)
+    shutil.copy(orl_gallery / "gallery" / "s1" / "1.pgm", one / "s1" / "1.pgm")
+    assert_one_line_error(run_core("train", "--gallery", one, "--out", tmp_path / "m.npz"), str(one), "two images")
+    folder = tmp_path / "taken"
+    folder.mkdir()
+    assert_one_line_error(run_core("train", "--gallery", orl_gallery / "gallery", "--out", folder), str(folder))
+    (tmp_path / "file").write_text("x")
+    assert_one_line_error(run_core("show", "--model", trained, "--out", tmp_path / "file"), "cannot write")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "one", "taken"]    # no temporaries left
+    assert list(folder.iterdir()) == []
