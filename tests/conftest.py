@@ -3,7 +3,8 @@
 Real assets live outside the repository in ``../shared/data`` (each folder has a SOURCE.md).
 A test that needs one asks ``shared_data("ict_facekit")``: on a user's machine without that
 folder the test skips with the reason; with ``CI`` set it fails instead, so that CI can never
-pass by skipping.
+pass by skipping. Every test that uses the ``shared_data`` fixture is marked ``shared_data``
+(``pytest -m "not shared_data"`` runs the rest).
 """
 import os
 import pathlib
@@ -33,3 +34,9 @@ def shared_data():
 @pytest.fixture(scope="session")
 def repo_root():
     return REPO
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if "shared_data" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.shared_data)
