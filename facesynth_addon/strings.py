@@ -171,6 +171,7 @@ POLL_NO_BINDINGS = "Bind features to the head first (Import Landmarks, or click 
 POLL_NO_POINTS = "Place feature points on the photos first"
 POLL_NO_CAMERAS = "No fitted cameras yet: run Fit first"
 POLL_NOT_FITTED = "Run Fit first"
+POLL_EDIT_MODE = "Leave Edit Mode first (Tab): the mesh is read and written as Object Mode has it"
 POLL_NEEDS_VIEWPORT = "Needs the 3D Viewport"
 POLL_NO_FEATURES = "No features yet: load a feature set, import landmarks or points, or add the generic head"
 LOAD_FEATURES_LABEL = "Load Feature Set"

@@ -75,6 +75,9 @@ class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         settings = context.scene.facesynth
+        if context.mode.startswith("EDIT"):  # the mesh's UVs are empty while it is edited
+            cls.poll_message_set(strings.POLL_EDIT_MODE)
+            return False
         if not settings.fitted or not any(p.fitted for p in settings.photos):
             cls.poll_message_set(strings.POLL_NOT_FITTED)
             return False
@@ -173,6 +176,13 @@ class FACESYNTH_OT_cylindrical_uvs(bpy.types.Operator):
 
     object: StringProperty(name=strings.PROP_OBJECT, description=strings.PROP_OBJECT_TIP)
     up_axis: EnumProperty(name=strings.PROP_UP_AXIS, items=[("z", "Z", ""), ("y", "Y", "")], default="z")
+
+    @classmethod
+    def poll(cls, context):
+        if context.mode.startswith("EDIT"):  # UVs written now would be lost on leaving Edit Mode
+            cls.poll_message_set(strings.POLL_EDIT_MODE)
+            return False
+        return True
 
     def execute(self, context):
         from ...core import texture

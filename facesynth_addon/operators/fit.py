@@ -52,6 +52,9 @@ class FACESYNTH_OT_fit(JobOperator, bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         settings = context.scene.facesynth
+        if context.mode.startswith("EDIT"):  # edits not yet in the mesh; a shape key written now is lost
+            cls.poll_message_set(strings.POLL_EDIT_MODE)
+            return False
         if not len(settings.photos):
             cls.poll_message_set(strings.POLL_NO_PHOTOS)
             return False

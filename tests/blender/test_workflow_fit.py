@@ -251,3 +251,18 @@ def test_a_photo_without_points_yet_is_left_out_with_a_warning(project, tmp_path
         local = np.array([settings.features[p.name].empty.location[:] for p in photo.points])
         clicks = np.array([p.co[:] for p in photo.points])
         assert np.abs(fit_module.core_camera(photo).project(local) - clicks).max() < 2.0
+
+
+def test_fit_bake_and_cylindrical_uvs_wait_for_object_mode(project):
+    """In Edit Mode the mesh's data lag behind the edit (its UVs read as empty) and a shape key
+    or UVs written then are overwritten on leaving it: the operators say so instead."""
+    scene, head = run_fit(project)
+    bpy.context.view_layer.objects.active = head
+    assert bpy.ops.object.mode_set(mode="EDIT") == {"FINISHED"}
+    for op in (bpy.ops.facesynth.fit, bpy.ops.facesynth.bake_texture, bpy.ops.facesynth.cylindrical_uvs):
+        assert not op.poll()
+        with pytest.raises(RuntimeError, match="Leave Edit Mode"):
+            op()
+    assert bpy.ops.object.mode_set(mode="OBJECT") == {"FINISHED"}
+    assert [k.name for k in head.data.shape_keys.key_blocks] == ["Basis", "FaceSynth Fit"]
+    assert bpy.ops.facesynth.fit.poll() and bpy.ops.facesynth.bake_texture.poll()
