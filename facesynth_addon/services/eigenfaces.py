@@ -3,9 +3,10 @@
 Blender has no Pillow, so files are read by content: PGM/PPM and GIF with the core's numpy
 readers (Blender reads neither), everything else through ``bpy.data.images.load`` and
 ``foreach_get`` (the temporary image is removed again), turned as its EXIF orientation says
-(Blender ignores it; Pillow on the command line applies it). Pixel values are taken as Blender
-holds them, which for 8-bit files are the file's own (sRGB-encoded) levels, as Pillow gives
-them on the command line.
+(Blender ignores it; Pillow on the command line applies it). Pixel values are the file's own
+levels, as Pillow gives them on the command line: Blender holds 8-bit files that way, but
+linearises the float buffers of 16-bit and float files in the sRGB colour space, so those are
+encoded back to sRGB (``core.colour.linear_to_srgb``).
 """
 import os
 
@@ -22,7 +23,12 @@ def image_array(image):
     if image is None or image.size[0] == 0 or image.size[1] == 0:
         raise InputError("the image has no pixels (is its file missing?)",
                          source=image.name if image is not None else None)
-    return photos.image_pixels(image)[..., :3].astype(np.float64)
+    pixels = photos.image_pixels(image)[..., :3].astype(np.float64)
+    if image.is_float and image.colorspace_settings.name == "sRGB":
+        from ...core.colour import linear_to_srgb
+
+        pixels = linear_to_srgb(pixels)
+    return pixels
 
 
 def read_image_file(path):

@@ -212,3 +212,38 @@ def test_undo_restores_the_scene_before_training_and_recognition(empty_scene, ga
     assert bpy.context.scene.facesynth_eigenfaces.has_result
     bpy.ops.ed.undo()
     assert not bpy.context.scene.facesynth_eigenfaces.has_result
+
+
+def _png16(grey, path):
+    """Write an (H, W) array in [0, 1] as a 16-bit grey PNG (standard library only)."""
+    import struct
+    import zlib
+
+    h, w = grey.shape
+    levels = np.round(np.clip(grey, 0, 1) * 65535).astype(">u2")
+    raw = b"".join(b"\x00" + row.tobytes() for row in levels)
+    chunk = lambda kind, data: (struct.pack(">I", len(data)) + kind + data  # noqa: E731
+                                + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF))
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 16, 0, 0, 0, 0))
+                     + chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b""))
+
+
+def test_a_16_bit_png_gives_the_files_levels_as_pillow_does(empty_scene, galleries, tmp_path, shared_data):
+    """Blender linearises 16-bit PNGs (float buffers); the add-on encodes them back, so the
+    vectors are those of the same picture as an 8-bit PGM (and of Pillow on the command line)."""
+    service = importlib.import_module(f"{EXTENSION_MODULE}.facesynth_addon.services.eigenfaces")
+    grey = _core("gallery").read_pnm((shared_data("orl_dev") / "s1" / "5.pgm").read_bytes())
+    _png16(grey, tmp_path / "deep.png")
+    pixels = service.read_image_file(tmp_path / "deep.png")
+    assert pixels.shape[:2] == grey.shape
+    np.testing.assert_allclose(_core("eigenfaces").to_grey(pixels), grey, atol=1e-3)
+    assert _train(empty_scene, galleries / "pgm", tmp_path / "m.npz") == {"FINISHED"}
+    settings = empty_scene.facesynth_eigenfaces
+    settings.source = "FILE"
+    distances = []
+    for name in ("deep.png", "5.pgm"):
+        settings.image_path = str(tmp_path / name) if name == "deep.png" else str(shared_data("orl_dev") / "s1" / name)
+        assert bpy.ops.facesynth.eigenfaces_recognize("EXEC_DEFAULT") == {"FINISHED"}
+        distances.append((settings.result_label, settings.result_distance, settings.result_face_space))
+    assert distances[0][0] == distances[1][0]
+    np.testing.assert_allclose(distances[0][1:], distances[1][1:], rtol=1e-3)
