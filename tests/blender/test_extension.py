@@ -27,12 +27,23 @@ def test_zip_passes_blenders_validate(extension_zip):
 
 
 def test_zip_holds_the_addon_core_and_wheels_but_no_dev_files(extension_zip):
-    names = zipfile.ZipFile(extension_zip).namelist()
+    """Also for one of ``make extension-split``'s zips: the builder then writes the zip's own
+    platform and wheels under ``[build.generated]`` in the zip's manifest."""
+    archive = zipfile.ZipFile(extension_zip)
+    names = archive.namelist()
     assert "blender_manifest.toml" in names and "__init__.py" in names
     assert "core/__init__.py" in names and "facesynth_addon/__init__.py" in names
     manifest = tomllib.loads((REPO / "blender_manifest.toml").read_text())
-    for wheel in manifest["wheels"]:
+    generated = tomllib.loads(archive.read("blender_manifest.toml").decode()).get("build", {}).get("generated", {})
+    platforms = generated.get("platforms", manifest["platforms"])
+    wheels = generated.get("wheels", manifest["wheels"])
+    assert set(wheels) <= set(manifest["wheels"]) and set(platforms) <= set(manifest["platforms"])
+    tags = {"linux-x64": "manylinux", "windows-x64": "win_amd64", "macos-arm64": "macosx"}
+    for platform in platforms:   # every platform the zip is for carries its scipy
+        assert any(tags[platform] in wheel and "/scipy-" in wheel for wheel in wheels), (platform, wheels)
+    for wheel in wheels:
         assert wheel.removeprefix("./") in names, f"{wheel} missing from {extension_zip.name}"
+    assert sorted(n for n in names if n.endswith(".whl")) == sorted(w.removeprefix("./") for w in wheels)
     leaked = [n for n in names if re.match(r"(tests|bench|docs|scripts|\.venv[^/]*|dist|out)/", n) or "__pycache__" in n]
     assert not leaked, leaked
 
