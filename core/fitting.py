@@ -42,6 +42,10 @@ refinement then no longer imposes. Gauge: after each pass the similarity (Umeyam
 onto the generic mesh's positions of them is applied to all points and, inversely, to the
 cameras (``core.similarity``), so the points stay in the mesh's coordinates and scale.
 
+Before any of this, photos that all show the head from one viewpoint (the same photo twice,
+or the camera only turned: every pair's clicks related by a homography) are refused as bad
+input (``_check_parallax``): they measure no depth, and the alternation would return a guess.
+
 Stopping rule: the pass's reprojection rms (pixels) is recorded; the alternation stops when
 it changed by less than ``tolerance`` (relative) over the last ``PATIENCE`` passes and the
 largest rotation increment is below ``tolerance`` radians, or after ``max_passes`` (then it did
@@ -92,6 +96,11 @@ MAX_REFINE_ITERATIONS = 500
 PATIENCE = 3
 #: Smallest allowed 1 + eta r_z . p (= Z_c / t_z): a point must stay in front of the camera.
 MIN_DEPTH_RATIO = 0.05
+#: Pairs of photos sharing at least this many features are checked for parallax ...
+PARALLAX_MIN_SHARED = 8
+#: ... and count as seen from one viewpoint when a homography maps the clicks of one onto the
+#: other's to within this fraction of the photo's diagonal (rms; 2.5 px for 1500 x 2000).
+PARALLAX_FRACTION = 1e-3
 #: Relative size of the smallest singular value of a point set below which it counts as
 #: coplanar (3D) or collinear (image points).
 DEGENERACY = 1e-3
@@ -429,6 +438,7 @@ def fit(points, generic, *, mesh_vertices=None, mesh_triangles=None, initial=Non
     if not np.all(np.isfinite(G)):
         raise InputError("a generic feature position is NaN or infinite", source=source)
     n_seen = np.bincount(obs.pt, minlength=N)
+    _check_parallax(photos, obs, N, source)
 
     # --- the initial features
     if initial is None:
@@ -563,6 +573,59 @@ def fit(points, generic, *, mesh_vertices=None, mesh_triangles=None, initial=Non
     return FitResult(cameras, points3d, bool(converged), int(iterations), report, set(single))
 
 
+def _homography_rms(a, b):
+    """rms distance (pixels) from b to the best homography image of a (normalised DLT)."""
+    def normalise(x):
+        c = x.mean(axis=0)
+        d = np.sqrt(np.mean(np.sum((x - c) ** 2, axis=1)))
+        k = np.sqrt(2.0) / d if d > 0 else 1.0
+        return np.array([[k, 0, -k * c[0]], [0, k, -k * c[1]], [0, 0, 1.0]])
+
+    Ta, Tb = normalise(a), normalise(b)
+    ah = np.column_stack([a, np.ones(len(a))]) @ Ta.T
+    bh = np.column_stack([b, np.ones(len(b))]) @ Tb.T
+    zero = np.zeros_like(ah)
+    rows = np.concatenate([np.hstack([zero, -ah, bh[:, 1:2] * ah]), np.hstack([ah, zero, -bh[:, 0:1] * ah])])
+    H = np.linalg.svd(rows)[2][-1].reshape(3, 3)
+    H = np.linalg.inv(Tb) @ H @ Ta
+    mapped = np.column_stack([a, np.ones(len(a))]) @ H.T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        err = mapped[:, :2] / mapped[:, 2:3] - b
+    rms = np.sqrt(np.mean(np.sum(err ** 2, axis=1)))
+    return float(rms) if np.isfinite(rms) else np.inf
+
+
+def _check_parallax(photos, obs, N, source):
+    """Refuse photos that all show the head from one viewpoint (no parallax, so no depth).
+
+    When two photos are taken from the same camera centre (the same photo twice, or the camera
+    only turned), the clicks of one are a homography of the other's. If every pair of photos
+    that shares ``PARALLAX_MIN_SHARED`` or more features is explained by a homography to within
+    ``PARALLAX_FRACTION`` of the photo's diagonal (and no pair shares fewer, which could not be
+    judged), nothing measures the features' depths and the fit would return a guess.
+    """
+    K = len(photos)
+    table = np.full((K, N, 2), np.nan)
+    table[obs.cam, obs.pt] = obs.xy
+    judged = False
+    for i in range(K):
+        for j in range(i + 1, K):
+            both = np.all(np.isfinite(table[i]), axis=1) & np.all(np.isfinite(table[j]), axis=1)
+            n = int(both.sum())
+            if n < MIN_FEATURES_PER_PHOTO:
+                continue
+            if n < PARALLAX_MIN_SHARED:
+                return
+            limit = PARALLAX_FRACTION * np.hypot(photos[j].width, photos[j].height)
+            if not _homography_rms(table[i][both], table[j][both]) < limit:
+                return
+            judged = True
+    if judged:
+        raise InputError("the photos all show the head from the same viewpoint (the points of each pair of photos "
+                         "differ only by a homography: no parallax, so no depth); use photos from different angles",
+                         source=source)
+
+
 def _rms_of(R, t, f, P, obs):
     res = _residuals(R, t, f, P, obs)
     return float(np.sqrt(np.mean(np.sum(res ** 2, axis=1)))) if len(res) else 0.0
@@ -643,7 +706,7 @@ def _r(value, digits=4):
     return round(value, digits) if np.isfinite(value) else None
 
 
-def fit_and_deform(points, mesh, landmarks, *, kernel=None, scale=None, **options):
+def fit_and_deform(points, mesh, landmarks, *, kernel=None, scale=None, landmarks_source=None, **options):
     """``fit`` with the generic taken from a mesh and its landmarks, then the whole mesh deformed.
 
     Parameters
@@ -654,6 +717,8 @@ def fit_and_deform(points, mesh, landmarks, *, kernel=None, scale=None, **option
         Feature name -> vertex index (landmarks.json).
     kernel, scale :
         Passed to ``core.rbf.deform_landmarks`` (defaults: its own).
+    landmarks_source : str, optional
+        The landmarks file's name, for error messages about the landmarks.
     **options :
         Passed to ``fit``.
 
@@ -676,8 +741,18 @@ def fit_and_deform(points, mesh, landmarks, *, kernel=None, scale=None, **option
     n = len(vertices)
     for name, i in landmarks.items():
         if not 0 <= int(i) < n:
-            raise InputError(f"landmark {name!r}: vertex index {i} outside 0..{n - 1}")
+            raise InputError(f"landmark {name!r}: vertex index {i} outside 0..{n - 1}", source=landmarks_source)
+    # two features on vertices at one position: the deformation could not move them apart (say so
+    # before the fit, not after it)
+    seen = {}
+    for name, i in landmarks.items():
+        key = tuple(vertices[int(i)])
+        if key in seen:
+            raise InputError(f"{name}: vertex {int(i)} is at the same position as vertex {landmarks[seen[key]]} "
+                             f"(feature {seen[key]!r}): each feature needs its own point", source=landmarks_source)
+        seen[key] = name
     generic = {name: vertices[int(i)] for name, i in landmarks.items()}
     result = fit(points, generic, mesh_vertices=vertices, mesh_triangles=triangles, **options)
-    deformed, _ = deform_landmarks(vertices, landmarks, result.points3d, kernel or DEFAULT_KERNEL, scale)
+    deformed, _ = deform_landmarks(vertices, landmarks, result.points3d, kernel or DEFAULT_KERNEL, scale,
+                                   source=landmarks_source)
     return result, deformed

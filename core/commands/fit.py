@@ -75,7 +75,7 @@ def run(args):
         result, deformed = fit_and_deform(points, mesh, landmarks, kernel=args.kernel, scale=args.scale,
                                           refine=not args.no_refine, max_passes=args.max_passes,
                                           progress=_Progress() if sys.stderr.isatty() else None,
-                                          source=args.points)
+                                          source=args.points, landmarks_source=args.landmarks)
     notes = [f"warning: {w.message}" for w in caught if issubclass(w.category, (FormatWarning, UserWarning))]
 
     out_dir = pathlib.Path(args.out)

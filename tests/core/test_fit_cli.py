@@ -135,3 +135,21 @@ def test_fit_with_another_kernel_and_a_bad_one(tmp_path, scene):
     bad = run_fit(paths, tmp_path / "out2", "--kernel", "no_such_kernel")
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "out2").exists()
+
+
+def test_landmarks_on_coincident_vertices_are_exit_2_before_the_fit(tmp_path, scene):
+    paths = scene.write(tmp_path / "in")
+    landmarks = json.loads(paths["landmarks"].read_text())
+    first, second = sorted(landmarks)[:2]
+    mesh = read_obj(paths["mesh"])
+    mesh.vertices[landmarks[second]] = mesh.vertices[landmarks[first]]
+    from core.obj import obj_text
+
+    paths["mesh"].write_text(obj_text(mesh))
+    out = tmp_path / "out"
+    result = run_fit(paths, out)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in result.stderr
+    assert "landmarks.json" in lines[0] and "same position" in lines[0] and repr(first) in lines[0]
+    assert not out.exists()

@@ -5,7 +5,7 @@ The tiny scenes need no data; the ICT scenes use ../shared/data/ict_facekit.
 import numpy as np
 import pytest
 
-from core.camera import rotation_angle_deg
+from core.camera import Camera, rodrigues, rotation_angle_deg
 from core.errors import Cancelled, InputError
 from core.fitting import _Observations, _from_rtf, fit, fit_and_deform, five_step
 from core.formats import parse_points
@@ -278,6 +278,30 @@ def test_collinear_clicks_are_degenerate():
         data["photos"][0]["points"][name] = [x, 1000.0]
     with pytest.raises(InputError, match="collinear"):
         fit(parse_points(data), scene.generic)
+
+
+@pytest.mark.parametrize("turn_deg", [0.0, 20.0])
+def test_photos_from_one_viewpoint_are_degenerate(turn_deg):
+    # Two photos from one camera centre (the same photo again with some features left out, or
+    # the camera turned about its centre): no parallax, so no depth was measured; the fit must
+    # say so rather than return a guess.
+    scene = tiny_scene(0)
+    cam = scene.cameras[0]
+    turn = rodrigues(np.radians([0.0, 0.1 * turn_deg, turn_deg]))  # mostly a roll: the head stays in view
+    other = Camera(turn @ cam.R, turn @ cam.t, cam.focal_px, cam.principal_point, cam.width, cam.height)
+    data = scene.points_json()
+    first = data["photos"][0]
+    names = sorted(first["points"])
+    keep = names[::2] + names[1:6:2]
+    second = dict(first, image="again.png", points={n: other.project(scene.points3d[n][None])[0].tolist()
+                                                    for n in keep})
+    data["photos"] = [first, second]
+    data["initial"] = None
+    with pytest.raises(InputError, match="same viewpoint"):
+        fit(parse_points(data), scene.generic)
+    # the same photo with a real second view passes the check
+    data["photos"] = [first, scene.points_json()["photos"][1]]
+    assert len(fit(parse_points(data), scene.generic).cameras) == 2
 
 
 def test_features_without_a_mesh_position_are_ignored_and_listed():
