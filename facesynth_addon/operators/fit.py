@@ -79,7 +79,7 @@ class FACESYNTH_OT_fit(JobOperator, bpy.types.Operator):
         n_vertices = len(head.data.vertices)
         bad = [n for n, v in bound.items() if v >= n_vertices]
         if bad:
-            raise UserError(strings.FIT_BAD_BINDINGS.format(head=head.name, n=n_vertices, names=", ".join(bad)))
+            raise UserError(strings.FIT_BAD_BINDINGS.format(head=head.name, n=n_vertices, names=_some(bad)))
         unbound = sorted(point_service.placed_names(settings) - set(bound))
         if unbound:
             self.report({"WARNING"}, strings.FIT_UNBOUND.format(names=", ".join(unbound)))
@@ -94,7 +94,7 @@ class FACESYNTH_OT_fit(JobOperator, bpy.types.Operator):
                 missing = [n for n in bound if n not in points]
                 raise UserError(strings.FIT_TOO_FEW.format(
                     photo=photo.name, n=len(points), need=MIN_POINTS_PER_PHOTO,
-                    missing=", ".join(missing[:12]) + (" ..." if len(missing) > 12 else "")))
+                    missing=_some(missing)))
             photos.append(PhotoPoints(photo.name, photo.width, photo.height, point_service.photo_focal_px(photo),
                                       point_service.photo_principal_point(photo), points))
             indices.append(index)
@@ -210,6 +210,12 @@ class FACESYNTH_OT_fit(JobOperator, bpy.types.Operator):
         else:
             self.report({"WARNING"}, strings.FIT_NOT_CONVERGED.format(rms=settings.fit_rms_px))
         return {"FINISHED"}
+
+
+def _some(names, at_most=12):
+    """Names for a one-line report: the first ``at_most``, then how many in all."""
+    names = list(names)
+    return ", ".join(names[:at_most]) + (f" ... ({len(names)} in all)" if len(names) > at_most else "")
 
 
 def _json_default(value):
