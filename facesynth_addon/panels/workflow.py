@@ -131,6 +131,7 @@ class FACESYNTH_PT_features(_Panel, bpy.types.Panel):
         row = layout.row(align=True)
         row.operator("facesynth.import_points", icon="IMPORT")
         row.operator("facesynth.export_points", icon="EXPORT")
+        layout.operator("facesynth.import_detector_points", icon="IMPORT")  # .pts, dlib XML, MediaPipe
 
     @staticmethod
     def _draw_active(context, box, feature):
