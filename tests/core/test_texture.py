@@ -286,3 +286,24 @@ def test_progress_can_cancel(sphere_scene):
     with pytest.raises(Cancelled):
         bake_texture(V, T, UV[T], cams, images, size=32, progress=progress)
     assert seen == sorted(seen)
+
+
+def test_texels_outside_the_islands_and_their_padding_stay_empty():
+    # A plane whose UVs fill only the square [0.25, 0.75]^2 of the tile, seen head-on.
+    V, T, UV = _plane(-1, 1, -1, 1, 0.0, n=4)
+    R, t = look_at([0, -6, 0], [0, 0, 0])
+    cam = Camera(R, t, 200.0, [64, 64], 128, 128)
+    img = np.full((128, 128, 3), 0.5, np.float32)
+    size, padding = 64, 3
+    r = bake_texture(V, T, 0.25 + 0.5 * UV[T], [cam], [img], size=size, padding=padding)
+    c = texel_uvs(size)
+    inside = np.all((c > 0.25) & (c < 0.75), axis=-1)
+    margin = (padding + 1.5) / size
+    far = np.any((c < 0.25 - margin) | (c > 0.75 + margin), axis=-1)
+    assert r.island[inside].all() and not r.island[far].any()
+    assert np.all(r.texture[far] == 0) and np.all(r.coverage[far] == 0)
+    # the island itself is the photo's colour, and so is its padding ring (no dark seam)
+    np.testing.assert_allclose(r.texture[inside], 0.5, atol=1e-3)
+    ring = ~inside & ~far & np.all((c > 0.25 - 1.0 / size) & (c < 0.75 + 1.0 / size), axis=-1)
+    assert ring.any()
+    np.testing.assert_allclose(r.texture[ring], 0.5, atol=1e-3)
