@@ -107,6 +107,14 @@ def test_photo_order_does_not_matter():
         assert b.cameras[j].focal_px == pytest.approx(a.cameras[k].focal_px, rel=1e-6)
     for n in a.points3d:
         np.testing.assert_allclose(a.points3d[n], b.points3d[n], atol=1e-5)
+    # nor do the photos' names: the same photos under other names give the same fit
+    data = scene.points_json()
+    for k, photo in enumerate(data["photos"]):
+        photo["image"] = f"z_{len(data['photos']) - k}_{photo['image']}"
+    c = fit(parse_points(data), scene.generic)
+    for k in range(len(scene.cameras)):
+        assert rotation_angle_deg(a.cameras[k].R, c.cameras[k].R) < 1e-9
+        assert c.cameras[k].focal_px == pytest.approx(a.cameras[k].focal_px, rel=1e-9)
 
 
 def test_profile_views_with_roll_and_elevation():
