@@ -83,15 +83,27 @@ def _facesynth_classes():
     return sorted(name for name in dir(bpy.types) if name.startswith("FACESYNTH_"))
 
 
+def _facesynth_properties():
+    """Our properties on the ID types an add-on hangs them on (Scene.facesynth, ...)."""
+    found = {}
+    for type_name in ("Scene", "Object", "Mesh", "Image", "Material", "Camera", "Collection", "WindowManager"):
+        names = sorted(p for p in dir(getattr(bpy.types, type_name)) if p.lower().startswith("facesynth"))
+        if names:
+            found[type_name] = names
+    return found
+
+
 def test_register_unregister_register_leaves_nothing_behind(installed, capfd):
     capfd.readouterr()
     classes = _facesynth_classes()
     assert classes, "no FACESYNTH_ class registered"
+    properties = _facesynth_properties()
+    assert {"facesynth", "facesynth_eigenfaces"} <= set(properties.get("Scene", ()))
     handlers_before = {name: len(getattr(bpy.app.handlers, name)) for name in dir(bpy.app.handlers)
                        if isinstance(getattr(bpy.app.handlers, name), list)}
     addon_utils.disable(EXTENSION_MODULE, default_set=True)
     assert _facesynth_classes() == []
-    assert not hasattr(bpy.types.Scene, "facesynth")
+    assert _facesynth_properties() == {}, "properties left on Blender types after disabling"
     handlers_off = {name: len(getattr(bpy.app.handlers, name)) for name in handlers_before}
     assert all(handlers_off[n] <= handlers_before[n] for n in handlers_before)
     addon_utils.enable(EXTENSION_MODULE, default_set=True)
@@ -99,6 +111,7 @@ def test_register_unregister_register_leaves_nothing_behind(installed, capfd):
     addon_utils.disable(EXTENSION_MODULE, default_set=True)
     addon_utils.enable(EXTENSION_MODULE, default_set=True)
     assert _facesynth_classes() == classes
+    assert _facesynth_properties() == properties
     handlers_after = {name: len(getattr(bpy.app.handlers, name)) for name in handlers_before}
     assert handlers_after == handlers_before
     out, err = capfd.readouterr()
