@@ -103,6 +103,26 @@ def test_mouth_can_open(stored, openings):
     assert np.sum(v[middle, 2] > np.median(v[:, 2])) >= 2 and np.sum(v[middle, 2] < np.median(v[:, 2])) >= 2
 
 
+def test_nostrils_are_blind_cavities_under_the_nose(head):
+    """Each nostril: rings on the nose's underside, on its own side, between the subnasale and
+    the tip, narrowing as they go up into the nose (the last ring is closed by a fan: the skin
+    stays closed there, see the manifold test)."""
+    v, lm = head.mesh.vertices, head.landmarks
+    nostrils = {k: loops for k, loops in head.nostrils.items() if k.startswith("nostril")}  # ears too
+    assert sorted(nostrils) == ["nostril_l", "nostril_r"]
+    tip, sn = v[lm["nose_tip"]], v[lm["subnasale"]]
+    for name, loops in nostrils.items():
+        assert len(loops) >= 2
+        rings = [v[loop] for loop in loops]
+        first = rings[0].mean(0)
+        assert np.sign(first[0]) == (1 if name.endswith("_l") else -1), "the person's left is +X"
+        assert tip[1] < first[1] < sn[1] + 0.3 and first[2] < tip[2]
+        widths = [np.ptp(r[:, 1]) for r in rings]
+        assert 0.4 < widths[0] < 1.5, "about a centimetre long (cm)"
+        assert all(b < a for a, b in zip(widths, widths[1:])), "the rings narrow"
+        assert rings[-1].mean(0)[2] > first[2] + 0.1, "and go up into the nose"
+
+
 def test_uv_map_clean_and_face_gets_most_of_it(stored, faces, openings):
     mesh, lm = stored
     assert mesh.has_full_uvs
