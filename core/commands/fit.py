@@ -60,6 +60,8 @@ def run(args):
 
     if args.max_passes < 1:
         raise InputError(f"--max-passes must be at least 1, got {args.max_passes}")
+    if args.bake and not 16 <= args.size <= 16384:  # as bake checks it, but before the fit
+        raise InputError(f"--size must be between 16 and 16384 texels, got {args.size}")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         points = read_points(args.points)

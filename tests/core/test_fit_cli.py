@@ -123,6 +123,15 @@ def test_fit_bake_without_the_photos_is_exit_2_and_writes_nothing(tmp_path, scen
     assert not (out / "cameras.json").exists() and not (out / "fitted.obj").exists()
 
 
+def test_fit_bake_with_a_bad_size_is_exit_2_before_the_fit(tmp_path, scene):
+    paths = scene.write(tmp_path / "in")
+    out = tmp_path / "out"
+    result = run_fit(paths, out, "--bake", "--size", "8")  # (the photos are missing too: checked later)
+    assert result.returncode == 2
+    assert len(result.stderr.strip().splitlines()) == 1 and "--size must be between 16 and 16384" in result.stderr
+    assert not out.exists()
+
+
 def test_fit_with_another_kernel_and_a_bad_one(tmp_path, scene):
     paths = scene.write(tmp_path / "in")
     out = tmp_path / "out"
