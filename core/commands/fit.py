@@ -70,10 +70,17 @@ def run(args):
         if len(mesh.face_offsets) < 2:
             raise InputError("the mesh has no faces", source=args.mesh)
         if args.bake:  # fail before the fit, not after it
+            from ..imageio import photo_size
+
             for i, photo in enumerate(points.photos):
-                if not (pathlib.Path(points.base_dir) / photo.image).is_file():
+                path = pathlib.Path(points.base_dir) / photo.image
+                if not path.is_file():
                     raise InputError(f"photos[{i}].image: photo file {photo.image!r} not found (--bake needs it)",
                                      source=args.points)
+                w, h = photo_size(path)
+                if (w, h) != (photo.width, photo.height):
+                    raise InputError(f"photos[{i}]: the photo {photo.image} is {w} x {h} pixels but points.json "
+                                     f"says {photo.width} x {photo.height}", source=args.points)
         result, deformed = fit_and_deform(points, mesh, landmarks, kernel=args.kernel, scale=args.scale,
                                           refine=not args.no_refine, max_passes=args.max_passes,
                                           progress=_Progress() if sys.stderr.isatty() else None,

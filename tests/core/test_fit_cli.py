@@ -132,6 +132,22 @@ def test_fit_bake_with_a_bad_size_is_exit_2_before_the_fit(tmp_path, scene):
     assert not out.exists()
 
 
+def test_fit_bake_with_a_photo_of_another_size_is_exit_2_before_the_fit(tmp_path, scene):
+    from PIL import Image
+
+    paths = scene.write(tmp_path / "in")
+    for k, cam in enumerate(scene.cameras):
+        size = (cam.width, cam.height) if k else (cam.width // 2, cam.height // 2)
+        Image.new("RGB", size, (200, 120, 90)).save(tmp_path / "in" / f"photo_{k}.png")
+    out = tmp_path / "out"
+    result = run_fit(paths, out, "--bake", "--size", "32")
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "points.json: photos[0]" in lines[0]
+    assert f"is {scene.cameras[0].width // 2} x {scene.cameras[0].height // 2} pixels" in lines[0]
+    assert not out.exists()
+
+
 def test_fit_with_another_kernel_and_a_bad_one(tmp_path, scene):
     paths = scene.write(tmp_path / "in")
     out = tmp_path / "out"
