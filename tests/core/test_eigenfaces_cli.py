@@ -149,3 +149,31 @@ def test_exit_2_naming_the_gallery_for_a_single_image_and_naming_an_output_that_
     assert_one_line_error(run_core("show", "--model", trained, "--out", tmp_path / "file"), "cannot write")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "one", "taken"]    # no temporaries left
     assert list(folder.iterdir()) == []
+
+
+def test_variance_chooses_k_and_method_metric_options_reach_recognition(orl_gallery, trained, shared_data, tmp_path):
+    from core import eigenfaces as ef
+    from core.gallery import read_image
+
+    model_path = tmp_path / "v.npz"
+    result = run_core("train", "--gallery", orl_gallery / "gallery", "--out", model_path, "--variance", "0.8")
+    assert result.returncode == 0, result.stderr
+    model = ef.load(model_path)
+    cumulative = np.cumsum(model.eigenvalues) / model.eigenvalues.sum()
+    k = model.n_components
+    assert cumulative[k - 1] >= 0.8 and (k == 1 or cumulative[k - 2] < 0.8) and k < model.eigenvalues.size
+    assert f"K = {k} of {model.eigenvalues.size}" in result.stderr
+    assert_one_line_error(run_core("train", "--gallery", orl_gallery / "gallery", "--out", model_path,
+                                   "--variance", "1.5"), "--variance")
+    probe = shared_data("orl_dev") / "s3" / "5.pgm"
+    reference = ef.load(trained)
+    vector = ef.preprocess(read_image(probe), reference.preprocessing)
+    for method, metric in (("mean", "l1"), ("nearest", "l2")):
+        result = run_core("recognize", "--model", trained, "--method", method, "--metric", metric, probe)
+        assert result.returncode == 0, result.stderr
+        record = json.loads(result.stdout)
+        expected = ef.recognise(reference, vector, method=method, metric=metric)[0]
+        assert record["distance"] == pytest.approx(expected.distance) and record["nearest"] == expected.nearest
+    l1, l2 = (json.loads(run_core("recognize", "--model", trained, "--metric", m, probe).stdout)["distance"]
+              for m in ("l1", "l2"))
+    assert l1 > l2          # an L1 distance in K > 1 dimensions exceeds the L2 one: the option is used
