@@ -2,6 +2,7 @@
 errors reported, the model path kept through save and reload. No Pillow here: PGM and GIF files
 are read by the core's numpy readers, PNG through bpy."""
 import importlib
+import pathlib
 import shutil
 
 import bpy
@@ -247,3 +248,22 @@ def test_a_16_bit_png_gives_the_files_levels_as_pillow_does(empty_scene, galleri
         distances.append((settings.result_label, settings.result_distance, settings.result_face_space))
     assert distances[0][0] == distances[1][0]
     np.testing.assert_allclose(distances[0][1:], distances[1][1:], rtol=1e-3)
+
+
+def test_recognise_a_photo_plane_made_by_import_photos(empty_scene, galleries, tmp_path, shared_data):
+    """The workflow's own image planes (facesynth.import_photos) are what 'selected' reads."""
+    assert _train(empty_scene, galleries / "png", tmp_path / "m.npz") == {"FINISHED"}
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    for person in ("s3", "s1"):
+        _save_png(_core("gallery").read_pnm((shared_data("orl_dev") / person / "7.pgm").read_bytes()),
+                  photos / f"{person}.png")
+    assert bpy.ops.facesynth.import_photos(directory=str(photos), files=[{"name": "s3.png"}, {"name": "s1.png"}]) \
+        == {"FINISHED"}
+    settings = empty_scene.facesynth_eigenfaces
+    settings.source = "SELECTED"
+    for photo in empty_scene.facesynth.photos:
+        bpy.context.view_layer.objects.active = photo.plane
+        assert bpy.ops.facesynth.eigenfaces_recognize("EXEC_DEFAULT") == {"FINISHED"}
+        assert settings.result_image == photo.image.name
+        assert settings.result_label == pathlib.Path(photo.image.filepath).stem
