@@ -185,6 +185,9 @@ class FACESYNTH_OT_fit(JobOperator, bpy.types.Operator):
             if feature.name not in result.points3d:
                 feature.rms_px = -1.0
                 feature.photos = 0
+                if feature.empty is not None and feature.empty.name in bpy.data.objects:
+                    bpy.data.objects.remove(feature.empty)  # no stale position from an earlier fit
+                feature.empty = None
         settings.head = head
         settings.fitted = True
         settings.fit_converged = bool(result.converged)

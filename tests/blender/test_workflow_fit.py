@@ -230,6 +230,20 @@ def test_a_bad_click_shows_as_the_worst_point_and_a_refit_after_fixing_it_recove
     assert photo.worst_px < 2.0 and settings.fit_rms_px < 1.0
 
 
+def test_a_refit_without_a_features_clicks_drops_its_empty(project):
+    scene, head = run_fit(project)
+    settings = scene.facesynth
+    name = "Studio.Point-31"
+    assert settings.features[name].empty is not None
+    n_objects = len(bpy.data.objects)
+    for photo in settings.photos:
+        photo.points.remove(photo.points.find(name))
+    assert bpy.ops.facesynth.fit() == {"FINISHED"}
+    assert settings.features[name].empty is None and settings.features[name].rms_px < 0
+    assert f"FaceSynth Feature {name}" not in bpy.data.objects and len(bpy.data.objects) == n_objects - 1
+    assert all(f.empty is not None for f in settings.features if f.name != name and f.rms_px >= 0)
+
+
 def test_a_photo_without_points_yet_is_left_out_with_a_warning(project, tmp_path, capfd):
     import shutil
 
