@@ -4,6 +4,7 @@ Exit 0 on success; 2 for bad input or arguments, with one line on stderr naming 
 the problem and no traceback; 3 when a fit ran but did not converge. Progress goes to stderr.
 """
 import argparse
+import os
 import sys
 
 from .commands import load_commands
@@ -31,7 +32,14 @@ def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return args._run(args) or 0
+        code = args._run(args) or 0
+        sys.stdout.flush()          # here, so that a closed pipe is caught below
+        return code
+    except BrokenPipeError:
+        # stdout was closed early (``... | head -1``): stop quietly, as Unix tools do, and keep
+        # the interpreter's final flush from printing a traceback.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     except InputError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

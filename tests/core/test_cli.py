@@ -25,3 +25,18 @@ def test_unknown_command_is_exit_2_one_line():
     assert result.returncode == 2
     assert len(result.stderr.strip().splitlines()) == 1
     assert "Traceback" not in result.stderr
+
+
+def test_a_closed_stdout_pipe_is_no_traceback():
+    """``python -m core eigenfaces recognize ... | head -1`` must not end in a BrokenPipeError."""
+    import os
+
+    read_end, write_end = os.pipe()
+    os.close(read_end)                               # nobody reads: the first write fails
+    try:
+        result = subprocess.run([sys.executable, "-m", "core", "info"], cwd=REPO, stdout=write_end,
+                                stderr=subprocess.PIPE, text=True)
+    finally:
+        os.close(write_end)
+    assert result.returncode == 1
+    assert "Traceback" not in result.stderr and "BrokenPipe" not in result.stderr, result.stderr
