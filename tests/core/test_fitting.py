@@ -83,6 +83,20 @@ def test_noise_free_clicks_give_exact_recovery(seed):
     assert result.report["stages"][-1]["rms_px"] < 1e-6
 
 
+def test_two_photos_are_enough():
+    # The fewest photos the issue allows, with known focal lengths (two views of unknown focal
+    # length are a weak geometry: see the report of issue 3's review).
+    scene = tiny_scene(1, n_photos=2, known_focal=True, noise_px=0.0)
+    result = _fit(scene)
+    assert result.converged and len(result.cameras) == 2
+    rot, foc, err3d, _ = errors_against_truth(scene, result.cameras, result.points3d)
+    assert rot.max() < 1e-3 and err3d.max() < 1e-6
+    noisy = tiny_scene(1, n_photos=2, known_focal=True, noise_px=0.5)
+    result = _fit(noisy)
+    rot, foc, err3d, _ = errors_against_truth(noisy, result.cameras, result.points3d)
+    assert result.converged and rot.max() < 2.0
+
+
 def test_gauge_keeps_the_initial_features_on_the_generic():
     scene = tiny_scene(1, noise_px=0.5)
     result = _fit(scene)
