@@ -397,6 +397,24 @@ def test_undo_restores_the_state_before_each_input_step(project):
         bpy.ops.ed.redo()
 
 
+def test_undo_restores_the_state_before_remove_photo_and_cylindrical_uvs(project):
+    scene, head = run_inputs(project)
+    bpy.ops.ed.undo_push(message="inputs")
+    before = _state(scene)
+    scene.facesynth.active_photo = 1
+    assert bpy.ops.facesynth.remove_photo("EXEC_DEFAULT", True) == {"FINISHED"}
+    assert _state(bpy.context.scene) != before
+    bpy.ops.ed.undo()
+    assert _state(bpy.context.scene) == before
+    head = bpy.data.objects["Head"]
+    layers = [uv.name for uv in head.data.uv_layers]
+    assert bpy.ops.facesynth.cylindrical_uvs("EXEC_DEFAULT", True, object="Head") == {"FINISHED"}
+    assert [uv.name for uv in bpy.data.objects["Head"].data.uv_layers] != layers
+    bpy.ops.ed.undo()
+    assert [uv.name for uv in bpy.data.objects["Head"].data.uv_layers] == layers
+    assert _state(bpy.context.scene) == before
+
+
 def _state(scene):
     s = scene.facesynth
     return (tuple((p.name, p.width, tuple((q.name, tuple(q.co)) for q in p.points)) for p in s.photos),
