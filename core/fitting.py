@@ -43,7 +43,7 @@ onto the generic mesh's positions of them is applied to all points and, inversel
 cameras (``core.similarity``), so the points stay in the mesh's coordinates and scale.
 
 Before any of this, photos that all show the head from one viewpoint (the same photo twice,
-or the camera only turned: every pair's clicks related by a homography) are refused as bad
+or the camera only turned: every pair's clicks related by a rotation about the camera centre) are refused as bad
 input (``_check_parallax``): they measure no depth, and the alternation would return a guess.
 
 Stopping rule: the pass's reprojection rms (pixels) is recorded; the alternation stops when
@@ -98,7 +98,7 @@ PATIENCE = 3
 MIN_DEPTH_RATIO = 0.05
 #: Pairs of photos sharing at least this many features are checked for parallax ...
 PARALLAX_MIN_SHARED = 8
-#: ... and count as seen from one viewpoint when a homography maps the clicks of one onto the
+#: ... and count as seen from one viewpoint when a turn of the camera (``_rotation_rms``) maps the clicks of one onto the
 #: other's to within this fraction of the photo's diagonal (rms; 2.5 px for 1500 x 2000).
 PARALLAX_FRACTION = 1e-3
 #: Relative size of the smallest singular value of a point set below which it counts as
@@ -573,36 +573,59 @@ def fit(points, generic, *, mesh_vertices=None, mesh_triangles=None, initial=Non
     return FitResult(cameras, points3d, bool(converged), int(iterations), report, set(single))
 
 
-def _homography_rms(a, b):
-    """rms distance (pixels) from b to the best homography image of a (normalised DLT)."""
-    def normalise(x):
-        c = x.mean(axis=0)
-        d = np.sqrt(np.mean(np.sum((x - c) ** 2, axis=1)))
-        k = np.sqrt(2.0) / d if d > 0 else 1.0
-        return np.array([[k, 0, -k * c[0]], [0, k, -k * c[1]], [0, 0, 1.0]])
+def _rotation_rms(a, b, fa, fb):
+    """rms distance (pixels) from b to a seen by a camera only turned (and zoomed) about its centre.
 
-    Ta, Tb = normalise(a), normalise(b)
-    ah = np.column_stack([a, np.ones(len(a))]) @ Ta.T
-    bh = np.column_stack([b, np.ones(len(b))]) @ Tb.T
-    zero = np.zeros_like(ah)
-    rows = np.concatenate([np.hstack([zero, -ah, bh[:, 1:2] * ah]), np.hstack([ah, zero, -bh[:, 0:1] * ah])])
-    H = np.linalg.svd(rows)[2][-1].reshape(3, 3)
-    H = np.linalg.inv(Tb) @ H @ Ta
-    mapped = np.column_stack([a, np.ones(len(a))]) @ H.T
-    with np.errstate(divide="ignore", invalid="ignore"):
-        err = mapped[:, :2] / mapped[:, 2:3] - b
-    rms = np.sqrt(np.mean(np.sum(err ** 2, axis=1)))
-    return float(rms) if np.isfinite(rms) else np.inf
+    Photo a's rays [x / fa, y / fa, 1] are turned by the best rotation (Kabsch) onto photo b's
+    rays and projected with focal fb: b ~ K_b R K_a^-1 a, the infinite homography.
+    """
+    A = np.column_stack([a / fa, np.ones(len(a))])
+    B = np.column_stack([b / fb, np.ones(len(b))])
+    A /= np.linalg.norm(A, axis=1, keepdims=True)
+    B /= np.linalg.norm(B, axis=1, keepdims=True)
+    U, _, Vt = np.linalg.svd(B.T @ A)
+    R = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+    q = A @ R.T
+    if not np.all(q[:, 2] > 1e-9):
+        return np.inf
+    err = fb * q[:, :2] / q[:, 2:3] - b
+    return float(np.sqrt(np.mean(np.sum(err ** 2, axis=1))))
+
+
+def _one_viewpoint_rms(a, b, photo_a, photo_b, known_a, known_b):
+    """Smallest ``_rotation_rms`` over the focal lengths (known ones held), in pixels."""
+    from scipy.optimize import minimize
+
+    grid_a = [known_a] if known_a else list(focal_guesses(photo_a.width, photo_a.height))
+    grid_b = [known_b] if known_b else list(focal_guesses(photo_b.width, photo_b.height))
+    best = min((_rotation_rms(a, b, fa, fb), fa, fb) for fa in grid_a for fb in grid_b)
+    if not np.isfinite(best[0]):
+        return np.inf
+    free = [not known_a, not known_b]
+    if not any(free):
+        return best[0]
+    start = np.log([best[1], best[2]])
+
+    def cost(z):
+        full = start.copy()
+        full[np.array(free)] = z
+        return _rotation_rms(a, b, *np.exp(full))
+
+    found = minimize(cost, start[np.array(free)], method="Nelder-Mead",
+                     options={"xatol": 1e-4, "fatol": 1e-3, "maxiter": 300})
+    return float(min(best[0], found.fun))
 
 
 def _check_parallax(photos, obs, N, source):
     """Refuse photos that all show the head from one viewpoint (no parallax, so no depth).
 
     When two photos are taken from the same camera centre (the same photo twice, or the camera
-    only turned), the clicks of one are a homography of the other's. If every pair of photos
-    that shares ``PARALLAX_MIN_SHARED`` or more features is explained by a homography to within
-    ``PARALLAX_FRACTION`` of the photo's diagonal (and no pair shares fewer, which could not be
-    judged), nothing measures the features' depths and the fit would return a guess.
+    only turned or zoomed), the clicks of one are the other's under the infinite homography
+    K_b R K_a^-1 (a rotation between focal lengths; not a general homography, which coplanar
+    features seen from two places also give). If every pair of photos that shares
+    ``PARALLAX_MIN_SHARED`` or more features fits that model to within ``PARALLAX_FRACTION`` of
+    the photo's diagonal (and no pair shares fewer, which could not be judged), nothing measures
+    the features' depths and the fit would return a guess.
     """
     K = len(photos)
     table = np.full((K, N, 2), np.nan)
@@ -617,12 +640,14 @@ def _check_parallax(photos, obs, N, source):
             if n < PARALLAX_MIN_SHARED:
                 return
             limit = PARALLAX_FRACTION * np.hypot(photos[j].width, photos[j].height)
-            if not _homography_rms(table[i][both], table[j][both]) < limit:
+            rms = _one_viewpoint_rms(table[i][both], table[j][both], photos[i], photos[j],
+                                     photos[i].focal_px or None, photos[j].focal_px or None)
+            if not rms < limit:
                 return
             judged = True
     if judged:
         raise InputError("the photos all show the head from the same viewpoint (the points of each pair of photos "
-                         "differ only by a homography: no parallax, so no depth); use photos from different angles",
+                         "differ only by a turn of the camera: no parallax, so no depth); use photos from different angles",
                          source=source)
 
 

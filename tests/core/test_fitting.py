@@ -5,7 +5,7 @@ The tiny scenes need no data; the ICT scenes use ../shared/data/ict_facekit.
 import numpy as np
 import pytest
 
-from core.camera import Camera, rodrigues, rotation_angle_deg
+from core.camera import Camera, look_at, rodrigues, rotation_angle_deg
 from core.errors import Cancelled, InputError
 from core.fitting import _Observations, _from_rtf, fit, fit_and_deform, five_step
 from core.formats import parse_points
@@ -324,6 +324,22 @@ def test_photos_from_one_viewpoint_are_degenerate(turn_deg):
     # the same photo with a real second view passes the check
     data["photos"] = [first, scene.points_json()["photos"][1]]
     assert len(fit(parse_points(data), scene.generic).cameras) == 2
+
+
+def test_coplanar_features_seen_from_two_places_are_not_one_viewpoint():
+    # Coplanar points seen from two places are related by a (plane) homography too, but not by
+    # a turn of the camera: the parallax check must let them through to the coplanarity check.
+    rng = np.random.default_rng(3)
+    plane = {f"p{i}": np.array([x, y, 0.0]) for i, (x, y) in enumerate(rng.uniform(-5, 5, size=(20, 2)))}
+    photos = []
+    for k, centre in enumerate(([-15.0, -30.0, 8.0], [18.0, -28.0, 4.0])):
+        R, t = look_at(centre, [0.0, 0.0, 0.0])
+        cam = Camera(R, t, 2500.0, [750.0, 1000.0], 1500, 2000)
+        photos.append({"image": f"p{k}.png", "width": 1500, "height": 2000,
+                       "points": {n: cam.project(p[None])[0].tolist() for n, p in plane.items()}})
+    with pytest.raises(InputError) as error:
+        fit(parse_points({"photos": photos}), plane)
+    assert "coplanar" in str(error.value) and "same viewpoint" not in str(error.value)
 
 
 def test_features_without_a_mesh_position_are_ignored_and_listed():
