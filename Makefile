@@ -24,7 +24,10 @@ test-core: .venv-core/.done
 test-numpy2: .venv-numpy2/.done
 	$(NUMPY2_PY) -m pytest tests/core
 
-test-blender: $(ZIP)
+# The Linux zip of `make extension-split` is installed and checked on its own first, then the
+# whole add-on suite runs against the all-platform zip.
+test-blender: $(ZIP) extension-split
+	FACESYNTH_ZIP=dist/facesynth-$(VERSION)-linux_x64.zip $(BLENDER_PY) -m pytest tests/blender/test_extension.py
 	FACESYNTH_ZIP=$(ZIP) $(BLENDER_PY) -m pytest tests/blender
 
 extension: $(ZIP)
@@ -49,6 +52,7 @@ bench: .venv-core/.done .venv-blender/.done $(ZIP)
 	$(CORE_PY) -m bench
 
 .venv-%/.done: requirements/%.txt
+	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info[:2] == (3, 11) else "$(PYTHON) is Python %d.%d: bpy==5.0.1 needs CPython 3.11 (make PYTHON=/path/to/python3.11 ...)" % sys.version_info[:2])'
 	rm -rf .venv-$*
 	$(PYTHON) -m venv .venv-$*
 	.venv-$*/bin/python -m pip install -q --upgrade pip
