@@ -35,6 +35,9 @@ def run(args):
     from ..outputs import StagedOutputs
     from ..rbf import SCALED_KERNELS, deform_landmarks
 
+    if args.scale is not None and args.kernel in SCALED_KERNELS and not (args.scale > 0 and args.scale < float("inf")):
+        # an argument mistake: say so before reading anything, without blaming a file
+        raise InputError(f"--scale: the RBF scale must be a positive number, got {args.scale:g}")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", FormatWarning)
         mesh = read_obj(args.mesh)

@@ -112,7 +112,7 @@ def test_bad_input_is_exit_2_one_line_and_nothing_written(files, case):
         expect = "nowhere.obj: cannot read"
     elif case == "bad_scale":
         extra = ["--scale", "-2"]
-        expect = "scale must be a positive number"
+        expect = "error: --scale: the RBF scale must be a positive number, got -2"
     elif case == "duplicate_vertex":
         args["landmarks"] = bad_case(folder, "L.json", json.dumps({**landmarks, "f9": 0}))
         expect = "L.json: f9: vertex 0 is already feature \"f0\""
