@@ -60,6 +60,10 @@ def run(args):
 
     if args.max_passes < 1:
         raise InputError(f"--max-passes must be at least 1, got {args.max_passes}")
+    from ..rbf import SCALED_KERNELS
+
+    if args.scale is not None and args.kernel in SCALED_KERNELS and not (args.scale > 0 and args.scale < float("inf")):
+        raise InputError(f"--scale: the RBF scale must be a positive number, got {args.scale:g}")
     if args.bake and not 16 <= args.size <= 16384:  # as bake checks it, but before the fit
         raise InputError(f"--size must be between 16 and 16384 texels, got {args.size}")
     with warnings.catch_warnings(record=True) as caught:

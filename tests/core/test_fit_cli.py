@@ -160,6 +160,9 @@ def test_fit_with_another_kernel_and_a_bad_one(tmp_path, scene):
     bad = run_fit(paths, tmp_path / "out2", "--kernel", "no_such_kernel")
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "out2").exists()
+    bad = run_fit(paths, tmp_path / "out3", "--scale", "0")
+    assert bad.returncode == 2 and bad.stderr.strip() == "error: --scale: the RBF scale must be a positive number, got 0"
+    assert not (tmp_path / "out3").exists()
 
 
 def test_landmarks_on_coincident_vertices_are_exit_2_before_the_fit(tmp_path, scene):
