@@ -301,6 +301,20 @@ def read_points(path):
     return parse_points(load_json(path), source=str(path), base_dir=path.parent)
 
 
+
+def _top_level_list(ctx, data, key, what, shape, other_keys=()):
+    """The non-empty list under ``key`` of a file whose top level is the object ``shape``;
+    warns of keys other than ``key`` and ``other_keys``."""
+    _object(ctx, "", data, f"a JSON object {shape} at the top level")
+    ctx.unknown("", data, {key, *other_keys})
+    if key not in data:
+        ctx.fail(key, f"missing: expected a list of {what}")
+    items = data[key]
+    if not isinstance(items, list) or not items:
+        ctx.fail(key, f"expected a non-empty list of {what}", items)
+    return items
+
+
 def parse_points(data, source="points.json", base_dir=None):
     """Validate decoded points.json content -> ``PointsFile``.
 
@@ -309,13 +323,7 @@ def parse_points(data, source="points.json", base_dir=None):
     one that occurs in no photo, only warns. How many photos and shared features a fit needs is the fit's check.
     """
     ctx = _Ctx(source)
-    _object(ctx, "", data, "a JSON object {\"photos\": [...]} at the top level")
-    ctx.unknown("", data, {"photos", "initial"})
-    if "photos" not in data:
-        ctx.fail("photos", "missing: expected a list of photos")
-    photos_raw = data["photos"]
-    if not isinstance(photos_raw, list) or not photos_raw:
-        ctx.fail("photos", "expected a non-empty list of photos", photos_raw)
+    photos_raw = _top_level_list(ctx, data, "photos", "photos", "{\"photos\": [...]}", {"initial"})
     photos = []
     for i, raw in enumerate(photos_raw):
         photos.append(_parse_photo_points(ctx, f"photos[{i}]", raw))
@@ -489,13 +497,8 @@ def parse_cameras(data, source="cameras.json", base_dir=None):
     ``points3d`` (optional) maps feature names to [x, y, z].
     """
     ctx = _Ctx(source)
-    _object(ctx, "", data, "a JSON object {\"photos\": [...], \"points3d\": {...}} at the top level")
-    ctx.unknown("", data, {"photos", "points3d"})
-    if "photos" not in data:
-        ctx.fail("photos", "missing: expected a list of cameras")
-    photos_raw = data["photos"]
-    if not isinstance(photos_raw, list) or not photos_raw:
-        ctx.fail("photos", "expected a non-empty list of cameras", photos_raw)
+    photos_raw = _top_level_list(ctx, data, "photos", "cameras", "{\"photos\": [...], \"points3d\": {...}}",
+                                 {"points3d"})
     cameras, rms = [], []
     for i, raw in enumerate(photos_raw):
         path = f"photos[{i}]"
@@ -640,13 +643,7 @@ def parse_features(data, source="features.json"):
     integer, required with ``curve``, and unique along each curve.
     """
     ctx = _Ctx(source)
-    _object(ctx, "", data, "a JSON object {\"features\": [...]} at the top level")
-    ctx.unknown("", data, {"features"})
-    if "features" not in data:
-        ctx.fail("features", "missing: expected a list of features")
-    raw_list = data["features"]
-    if not isinstance(raw_list, list) or not raw_list:
-        ctx.fail("features", "expected a non-empty list of features", raw_list)
+    raw_list = _top_level_list(ctx, data, "features", "features", "{\"features\": [...]}")
     out, names, ibug, mp, curve_slots = [], {}, {}, {}, {}
     for i, raw in enumerate(raw_list):
         path = f"features[{i}]"
