@@ -16,6 +16,8 @@ _MODULES = [
     "bake",
     "eigenfaces",
     "detector_points",
+    "animation",
+    "export",
 ]
 
 CLASSES = [cls for name in _MODULES for cls in importlib.import_module(f".{name}", __name__).CLASSES]

@@ -1,0 +1,187 @@
+"""Export a head with its expressions as morph targets: glTF 2.0 and FBX through Blender's own
+exporters (``bpy.ops.export_scene.gltf`` with ``export_morph``, ``bpy.ops.export_scene.fbx``).
+
+Each shape key but the Basis becomes a morph target (glTF) or blend shape (FBX) of the same
+name, or, on request, of its ARKit 52 name (``core.arkit``: ``smile_L`` -> ``mouthSmileLeft``
+or ``mouthSmile_L``); keys that are no ARKit shape keep their names. The renaming is done on
+the head for the export and undone right after, so the scene is left as it was.
+
+Neither format can carry FaceSynth's texture blend (the colour of an expression blended with
+the same weight as its shape, Pighin et al. 1998 section 6): the export carries the neutral's
+texture in the head's material, and each expression's texture is written beside the exported
+file as ``<file stem>_<target name>.png``, listed in ``<file stem>_expressions.json`` with the
+rule to blend them (linear RGB, N + sum_i w_i (E_i - N)), for an engine to do it in a shader.
+
+Which image is an expression's texture is the caller's to say (``textures``: expression name ->
+``bpy.types.Image``); ``expression_textures`` reads it from the object's
+``facesynth_expression_textures`` custom property (expression name -> image name) meanwhile.
+"""
+import json
+import os
+import pathlib
+
+import bpy
+
+TEXTURES_PROPERTY = "facesynth_expression_textures"
+FORMATS = ("GLTF", "FBX")
+
+
+class ExportError(ValueError):
+    pass
+
+
+def expression_textures(obj):
+    """Expression name -> image, from the object's ``facesynth_expression_textures`` property
+    (expression name -> image name); images that do not exist are left out."""
+    table = obj.get(TEXTURES_PROPERTY) if obj is not None else None
+    if not table:
+        return {}
+    found = {}
+    for name, image_name in dict(table).items():
+        image = bpy.data.images.get(str(image_name))
+        if image is not None:
+            found[str(name)] = image
+    return found
+
+
+def arkit_renames(obj, style, mapping=None):
+    """{key name: ARKit name} for the expression keys that are one ARKit shape, in ``style``.
+
+    Raises ExportError when two keys would get the same name, or a key's ARKit name is already
+    another (unrenamed) key's name.
+    """
+    from ...core.arkit import arkit_name
+
+    key = obj.data.shape_keys
+    if key is None:
+        return {}
+    names = [b.name for b in key.key_blocks if b != key.reference_key]
+    renames = {}
+    for name in names:
+        new = arkit_name(name, style, mapping)
+        if new is not None and new != name:
+            renames[name] = new
+    targets = {}
+    for old, new in renames.items():
+        if new in targets:
+            raise ExportError(f"shape keys {targets[new]!r} and {old!r} would both be exported as {new!r}")
+        targets[new] = old
+    kept = set(names) - set(renames) | {key.reference_key.name}
+    clash = sorted(set(targets) & kept)
+    if clash:
+        raise ExportError(f"the ARKit name {clash[0]!r} of shape key {targets[clash[0]]!r} is already another key's")
+    return renames
+
+
+def _rename(key, renames):
+    """Rename key blocks (through temporary names, so that swaps cannot collide)."""
+    blocks = [(key.key_blocks[old], new) for old, new in renames.items()]
+    for i, (block, _) in enumerate(blocks):
+        block.name = f"\x01facesynth-export-{i}"
+    for block, new in blocks:
+        block.name = new
+
+
+def _select_only(context, obj):
+    state = ([o for o in context.view_layer.objects if o.select_get()], context.view_layer.objects.active)
+    for o in state[0]:
+        o.select_set(False)
+    obj.select_set(True)
+    context.view_layer.objects.active = obj
+    return state
+
+
+def _restore_selection(context, obj, state):
+    selected, active = state
+    obj.select_set(False)
+    for o in selected:
+        if o.name in context.view_layer.objects:
+            o.select_set(True)
+    context.view_layer.objects.active = active
+
+
+def _run_exporter(fmt, filepath):
+    path = str(filepath)
+    if fmt == "GLTF":
+        kind = "GLB" if path.lower().endswith(".glb") else "GLTF_SEPARATE"
+        return bpy.ops.export_scene.gltf(filepath=path, export_format=kind, use_selection=True, export_morph=True,
+                                         export_apply=False, export_yup=True)
+    return bpy.ops.export_scene.fbx(filepath=path, use_selection=True, object_types={"MESH"},
+                                    use_mesh_modifiers=False, add_leaf_bones=False)
+
+
+def export_head(context, obj, filepath, fmt="GLTF", textures=None, arkit_style=None, mapping=None):
+    """Export ``obj`` (a mesh, its shape keys as morph targets) to ``filepath``.
+
+    Parameters
+    ----------
+    fmt : "GLTF" (``.glb`` binary or ``.gltf`` with separate files) or "FBX"
+    textures : dict, optional
+        Expression (shape key) name -> ``bpy.types.Image``, written beside the file
+        (default: ``expression_textures(obj)``).
+    arkit_style : None, "camel" or "suffix"
+        Export the keys that are ARKit shapes under their ARKit names.
+    mapping : dict, optional
+        ``core.arkit.read_mapping``'s table (default: the bundled one).
+
+    Returns
+    -------
+    dict
+        ``file``, ``targets`` (exported name per key name), ``textures`` (target name -> file
+        written), ``manifest`` (the JSON beside it, or None without textures).
+    """
+    if fmt not in FORMATS:
+        raise ExportError(f"format must be one of {FORMATS}, got {fmt!r}")
+    if obj is None or obj.type != "MESH":
+        raise ExportError("the head to export must be a mesh object")
+    key = obj.data.shape_keys
+    if key is None or len(key.key_blocks) < 2:
+        raise ExportError(f"{obj.name} has no expression keys to export as morph targets")
+    filepath = pathlib.Path(bpy.path.abspath(str(filepath)))
+    if filepath.is_dir() or not filepath.name:
+        raise ExportError(f"{filepath}: not a file name")
+    filepath.parent.mkdir(parents=True, exist_ok=True)
+    renames = arkit_renames(obj, arkit_style, mapping) if arkit_style else {}
+    textures = expression_textures(obj) if textures is None else dict(textures)
+    unknown = sorted(set(textures) - {b.name for b in key.key_blocks})
+    if unknown:
+        raise ExportError(f"textures given for {', '.join(map(repr, unknown))}: {obj.name} has no such shape key")
+    targets = {b.name: renames.get(b.name, b.name) for b in key.key_blocks if b != key.reference_key}
+
+    state = _select_only(context, obj)
+    try:
+        _rename(key, renames)
+        try:
+            result = _run_exporter(fmt, filepath)
+        finally:
+            _rename(key, {new: old for old, new in renames.items()})
+    finally:
+        _restore_selection(context, obj, state)
+    if "FINISHED" not in result:
+        raise ExportError(f"{filepath}: Blender's {fmt} exporter did not finish ({', '.join(result)})")
+
+    written = {}
+    for name, image in textures.items():
+        target = targets[name]
+        out = filepath.with_name(f"{filepath.stem}_{bpy.path.clean_name(target)}.png")
+        try:
+            image.save(filepath=str(out), save_copy=True)
+        except RuntimeError as error:
+            raise ExportError(f"{out}: cannot write the texture of {name!r} from image {image.name!r} "
+                              f"({str(error).strip()})") from None
+        written[target] = out.name
+    manifest = None
+    if written:
+        manifest = filepath.with_name(f"{filepath.stem}_expressions.json")
+        data = {
+            "file": filepath.name,
+            "blend": "per texel, in linear RGB: N + sum_i w_i (E_i - N), w_i the morph target's weight, "
+                     "N the neutral's texture (the material's), E_i the expression's (Pighin et al. 1998, section 6)",
+            "expressions": {target: {"shape_key": name, "texture": written.get(target)}
+                            for name, target in targets.items()},
+        }
+        tmp = manifest.with_name(f".{manifest.name}.tmp")
+        tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+        os.replace(tmp, manifest)
+    return {"file": str(filepath), "targets": targets, "textures": written,
+            "manifest": str(manifest) if manifest else None}
