@@ -1,0 +1,122 @@
+"""``facesynth.export_gltf`` / ``facesynth.export_fbx``: the head's expressions as morph targets,
+checked by re-importing the file with Blender's own importers (real headless Blender)."""
+import json
+
+import bpy
+import numpy as np
+import pytest
+from mathutils import kdtree
+
+from expression_heads import add_head, evaluated_world_vertices
+
+KEYS = ("smile_L", "jaw_drop")
+# Of the head's size (the diagonal of its bounding box). The issue asks for 1e-5; measured on
+# this head: glTF 0 (float32 positions and exact axis swaps), FBX 1.9e-7 (its unit scaling).
+TOLERANCE = {"GLTF": 1e-7, "FBX": 3e-7}
+
+
+def _tree(points):
+    tree = kdtree.KDTree(len(points))
+    for i, p in enumerate(points.tolist()):
+        tree.insert(p, i)
+    tree.balance()
+    return tree
+
+
+def _farthest(points, tree):
+    """The largest distance from one of ``points`` to its nearest point in ``tree``."""
+    return max(tree.find(p)[2] for p in points.tolist())
+
+
+def _images():
+    """Two flat-coloured expression textures, as the bake would give (byte images, sRGB)."""
+    images = {}
+    for name, rgba in (("smile_L", (0.8, 0.2, 0.1, 1.0)), ("jaw_drop", (0.1, 0.3, 0.9, 1.0))):
+        image = bpy.data.images.new(f"{name} texture", 8, 8)
+        image.pixels.foreach_set(np.tile(rgba, 64).astype(np.float32))
+        images[name] = image
+    return images
+
+
+def _imported_mesh(before):
+    new = [o for o in bpy.data.objects if o.name not in before and o.type == "MESH"]
+    assert len(new) == 1, [o.name for o in new]
+    return new[0]
+
+
+def _check_round_trip(head, imported, names, fmt):
+    """Same morph targets; at weight 1 every vertex within TOLERANCE (the issue's 1e-5 at most) of a
+    re-imported vertex and back (exporters split vertices at UV seams and convert axes, so match by nearest point)."""
+    key = imported.data.shape_keys
+    assert key is not None
+    assert sorted(b.name for b in key.key_blocks if b != key.reference_key) == sorted(names.values())
+    size = float(np.linalg.norm(np.ptp(evaluated_world_vertices(head, {}), axis=0)))
+    worst = {}
+    for original, exported in [(None, None)] + list(names.items()):
+        ours = evaluated_world_vertices(head, {original: 1.0} if original else {})
+        theirs = evaluated_world_vertices(imported, {exported: 1.0} if exported else {})
+        assert len(theirs) >= len(ours)
+        there, back = _farthest(ours, _tree(theirs)), _farthest(theirs, _tree(ours))
+        worst[original or "Basis"] = max(there, back) / size
+    print("worst relative distance", worst)
+    assert max(worst.values()) <= TOLERANCE[fmt], worst
+    # and the expression really moved (so that a lost morph target could not pass)
+    for original in names:
+        moved = evaluated_world_vertices(head, {original: 1.0}) - evaluated_world_vertices(head, {})
+        assert np.linalg.norm(moved, axis=1).max() / size > 1e-3
+
+
+@pytest.fixture
+def head(empty_scene):
+    return add_head()
+
+
+def test_gltf_round_trip_with_expression_textures(head, tmp_path):
+    images = _images()
+    from bl_ext.user_default.facesynth.facesynth_addon.services import export
+
+    result = export.export_head(bpy.context, head, tmp_path / "head.glb", "GLTF", textures=images)
+    assert (tmp_path / "head.glb").is_file()
+    assert result["targets"] == {"smile_L": "smile_L", "jaw_drop": "jaw_drop"}
+    # The expressions' textures beside the file, listed with the blend rule.
+    manifest = json.loads((tmp_path / "head_expressions.json").read_text())
+    assert manifest["expressions"]["smile_L"] == {"shape_key": "smile_L", "texture": "head_smile_L.png"}
+    written = bpy.data.images.load(str(tmp_path / "head_jaw_drop.png"))
+    pixels = np.empty(8 * 8 * 4, dtype=np.float32)
+    written.pixels.foreach_get(pixels)
+    assert np.abs(pixels.reshape(-1, 4)[:, :3] - (0.1, 0.3, 0.9)).max() < 1 / 255
+    assert images["smile_L"].filepath == ""            # saved as a copy: the image itself unchanged
+    assert head.data.shape_keys.key_blocks[1].name == "smile_L"
+
+    before = {o.name for o in bpy.data.objects}
+    assert bpy.ops.import_scene.gltf(filepath=str(tmp_path / "head.glb")) == {"FINISHED"}
+    _check_round_trip(head, _imported_mesh(before), result["targets"], "GLTF")
+
+
+def test_fbx_round_trip(head, tmp_path):
+    bpy.context.view_layer.objects.active = head
+    assert bpy.ops.facesynth.export_fbx(filepath=str(tmp_path / "head.fbx")) == {"FINISHED"}
+    before = {o.name for o in bpy.data.objects}
+    assert bpy.ops.import_scene.fbx(filepath=str(tmp_path / "head.fbx")) == {"FINISHED"}
+    _check_round_trip(head, _imported_mesh(before), {k: k for k in KEYS}, "FBX")
+
+
+@pytest.mark.parametrize("style, smile", [("camel", "mouthSmileLeft"), ("suffix", "mouthSmile_L")])
+def test_arkit_names_on_export_leave_the_scene_as_it_was(head, tmp_path, style, smile):
+    bpy.context.view_layer.objects.active = head
+    assert bpy.ops.facesynth.export_gltf(filepath=str(tmp_path / "head.gltf"), arkit=style) == {"FINISHED"}
+    assert [b.name for b in head.data.shape_keys.key_blocks] == ["Basis", *KEYS]
+    gltf = json.loads((tmp_path / "head.gltf").read_text())
+    names = gltf["meshes"][0]["extras"]["targetNames"]
+    assert names == [smile, "jawOpen"]
+
+
+def test_refused_exports(head, tmp_path):
+    bpy.context.view_layer.objects.active = head
+    head.data.shape_keys.key_blocks["jaw_drop"].name = "mouthSmileLeft"
+    with pytest.raises(RuntimeError, match="'mouthSmileLeft' of shape key 'smile_L' is already another key's"):
+        bpy.ops.facesynth.export_gltf(filepath=str(tmp_path / "head.glb"), arkit="camel")
+    assert not (tmp_path / "head.glb").exists()
+    bpy.ops.mesh.primitive_cube_add()
+    with pytest.raises(RuntimeError):                  # no shape keys: the operator does not run
+        bpy.ops.facesynth.export_gltf(filepath=str(tmp_path / "cube.glb"))
