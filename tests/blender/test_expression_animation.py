@@ -123,3 +123,23 @@ def test_sharing_reports_keys_the_other_head_lacks(empty_scene):
     assert animation.share_action(first, [second]) == {"Bob": ["jaw_drop"]}
     bpy.context.scene.frame_set(13)
     assert second.data.shape_keys.key_blocks["smile_L"].value == pytest.approx(1.0)
+
+
+def test_palette_rows(head):
+    from bl_ext.user_default.facesynth.facesynth_addon.services import palette
+
+    image = bpy.data.images.new("smile texture", 4, 4)
+    head["facesynth_expression_textures"] = {"smile_L": image.name}
+    bpy.ops.facesynth.key_expression(expression="jaw_drop")
+    rows = palette.palette_rows(head)
+    assert [r.name for r in rows] == ["smile_L", "jaw_drop"]
+    assert rows[0].image == image and rows[1].image is None
+    assert [r.animated for r in rows] == [False, True]
+    assert (rows[0].slider_min, rows[0].slider_max) == (-1.0, 2.0)
+    key = head.data.shape_keys
+    key.key_blocks["smile_L"].value = 0.25
+    assert key.path_resolve(rows[0].data_path) == pytest.approx(0.25)     # the slider is the key's value
+    for idname, arguments in rows[0].buttons:
+        group, op = idname.split(".")
+        assert getattr(getattr(bpy.ops, group), op)(**arguments) == {"FINISHED"}
+    assert palette.palette_rows(None) == []
