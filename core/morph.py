@@ -40,7 +40,7 @@ import numpy as np
 from .errors import InputError
 
 __all__ = ["OTHER_HEAD_MEDIAN", "check_same_head", "blend_vertices", "blend_texture",
-           "texel_region_weights", "extrapolation"]
+           "texel_region_weights", "soft_region", "extrapolation"]
 
 # A captured expression moves part of the face and leaves most of the head (skull, neck, ears)
 # where it was: on the ICT FaceKit's expression shapes the median vertex moves at most 0.03 % of
@@ -206,6 +206,25 @@ def texel_region_weights(mesh, vertex_weights, height, width=None):
         c = np.minimum(((np.arange(width) + 0.5) * side / width).astype(np.int64), side - 1)
         grid = grid[r[:, None], c[None, :]]
     return grid.astype(np.float32)
+
+
+def soft_region(heights, edge, width):
+    """Region weights with a soft falloff across a boundary: 0 below it, 1 above it.
+
+        r = s((h - edge) / width + 1/2),    s(t) = 3t^2 - 2t^3 on [0, 1] (smoothstep), clipped
+
+    so the weight rises from 0 at ``edge - width/2`` to 1 at ``edge + width/2`` with zero slope
+    at both ends (no crease in the blended face). The paper's regions are painted; this gives
+    the usual presets: the upper face (``heights`` the vertical coordinate, ``edge`` about the
+    nose) and the lower face (``1 - soft_region(...)``).
+
+    >>> soft_region(np.array([-1.0, 0.0, 1.0]), 0.0, 1.0).tolist()
+    [0.0, 0.5, 1.0]
+    """
+    if not width > 0:
+        raise ValueError(f"the falloff width must be positive, got {width}")
+    t = np.clip((np.asarray(heights, dtype=np.float64) - edge) / width + 0.5, 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
 
 
 def extrapolation(weights, names, regions=None):

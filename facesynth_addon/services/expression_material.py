@@ -169,6 +169,7 @@ def expression_material(obj, neutral, expressions, name=None, shader="PRINCIPLED
         group_name = key.key_blocks[e].vertex_group
         if group_name:
             region = nodes.new("ShaderNodeAttribute")
+            region.name = region.label = f"FaceSynth Region {e}"   # services.expression_regions finds it
             region.attribute_type = "GEOMETRY"
             region.attribute_name = group_name
             region.location = (-650, y - 160)

@@ -52,13 +52,15 @@ def plane_head():
     return obj
 
 
-def render(scene, path):
+def render(scene, path, samples=4, filter_width=0.01):
+    """A SIZE x SIZE Cycles frame (sRGB values, row 0 at the top). A box filter one pixel wide
+    with many samples averages a pixel, which for a colour varying linearly is its centre's."""
     scene.render.engine = "CYCLES"
     scene.cycles.device = "CPU"
-    scene.cycles.samples = 4
+    scene.cycles.samples = samples
     scene.cycles.use_denoising = False
     scene.cycles.pixel_filter_type = "BOX"
-    scene.cycles.filter_width = 0.01
+    scene.cycles.filter_width = filter_width
     scene.view_settings.view_transform = "Standard"
     scene.view_settings.look = "None"
     scene.render.resolution_x = scene.render.resolution_y = SIZE

@@ -1,0 +1,84 @@
+"""Local blending (Pighin et al. 1998, section 6): an expression confined to a region of the face
+with a soft falloff, in geometry and texture alike, through one vertex group.
+
+Geometry: the shape key's ``vertex_group`` (Blender scales the key's offsets by the group's
+weight per vertex: N + w r_v (E_v - N_v)). Texture: the head's expression material reads the
+same group through an Attribute node (``services.expression_material``), interpolated over each
+face as any vertex attribute, so weight painting the group (the paper's "painting" of an
+expression onto the face) changes shape and colour live.
+"""
+import numpy as np
+
+from . import expression_material
+
+REGION_NODE_PREFIX = "FaceSynth Region "
+#: Weights are written in groups of equal value (one ``VertexGroup.add`` call each, no loop
+#: over vertices); more distinct values than this are rounded to this many levels.
+LEVELS = 4096
+
+
+def set_vertex_group(obj, name, weights):
+    """Create (or overwrite) vertex group ``name`` with per-vertex ``weights`` (N,) in [0, 1];
+    vertices of weight 0 are left out of the group. Returns the group."""
+    weights = np.clip(np.asarray(weights, dtype=np.float64).reshape(-1), 0.0, 1.0)
+    if len(weights) != len(obj.data.vertices):
+        raise ValueError(f"expected {len(obj.data.vertices)} weights, got {len(weights)}")
+    group = obj.vertex_groups.get(name)
+    if group is not None:
+        obj.vertex_groups.remove(group)
+    group = obj.vertex_groups.new(name=name)
+    values, inverse = np.unique(weights, return_inverse=True)
+    if len(values) > LEVELS:
+        weights = np.round(weights * (LEVELS - 1)) / (LEVELS - 1)
+        values, inverse = np.unique(weights, return_inverse=True)
+    order = np.argsort(inverse, kind="stable")
+    bounds = np.searchsorted(inverse[order], np.arange(len(values) + 1))
+    for k, value in enumerate(values.tolist()):
+        if value > 0.0:
+            group.add(order[bounds[k]:bounds[k + 1]].tolist(), value, "REPLACE")
+    return group
+
+
+def confine(obj, expression, group_name, weights=None):
+    """Confine ``expression`` to vertex group ``group_name`` in geometry and in the head's
+    expression materials (made with ``services.expression_material``); with ``weights``,
+    (re)write the group first. An empty ``group_name`` frees the expression again."""
+    key = obj.data.shape_keys
+    if key is None or expression not in key.key_blocks:
+        raise ValueError(f"{obj.name} has no expression key {expression!r}")
+    if weights is not None:
+        set_vertex_group(obj, group_name, weights)
+    if group_name and group_name not in obj.vertex_groups:
+        raise ValueError(f"{obj.name} has no vertex group {group_name!r}")
+    key.key_blocks[expression].vertex_group = group_name
+    for slot in obj.material_slots:
+        if slot.material is not None and slot.material.node_tree is not None:
+            link_region(slot.material, expression, group_name)
+
+
+def link_region(mat, expression, group_name):
+    """Feed vertex group ``group_name`` (or nothing, for "") into the blend group's
+    "<expression> Region" input of ``mat``, if ``mat`` is an expression material."""
+    tree = mat.node_tree
+    blend = next((n for n in tree.nodes if n.type == "GROUP" and n.node_tree is not None
+                  and n.node_tree.name.startswith(expression_material.GROUP_PREFIX)
+                  and f"{expression} Region" in n.inputs), None)
+    if blend is None:
+        return False
+    socket = blend.inputs[f"{expression} Region"]
+    for link in list(socket.links):
+        tree.links.remove(link)
+    name = f"{REGION_NODE_PREFIX}{expression}"
+    node = tree.nodes.get(name)
+    if not group_name:
+        if node is not None:
+            tree.nodes.remove(node)
+        return True
+    if node is None:
+        node = tree.nodes.new("ShaderNodeAttribute")
+        node.name = node.label = name
+        node.location = (blend.location[0] - 450, blend.location[1] - 200)
+    node.attribute_type = "GEOMETRY"
+    node.attribute_name = group_name
+    tree.links.new(node.outputs["Fac"], socket)
+    return True

@@ -1,0 +1,66 @@
+"""Local blending: an expression confined to a vertex group, in geometry (the shape key's vertex
+group) and in texture (the material reads the same group), repainting the group changing both."""
+import bpy
+import numpy as np
+import pytest
+
+from expression_heads import add_head, displacements, evaluated_world_vertices
+from test_expression_material import JAW, NEUTRAL, SIZE, flat_image, linear, plane_head, render, srgb
+
+
+# Measured: 1.12/255 at worst along the gradient (64 samples' noise), 1/255 where the region is 1
+# (the vertex group reaches the shader as 0.999); the issue's bound for the blend is 2/255.
+TOLERANCE = 1.5 / 255
+
+
+def _modules():
+    from bl_ext.user_default.facesynth.core import morph
+    from bl_ext.user_default.facesynth.facesynth_addon.services import (expression_material, expression_regions,
+                                                                        materials)
+    return morph, expression_material, expression_regions, materials
+
+
+def test_a_lower_face_region_confines_the_shape(empty_scene):
+    morph, _, regions, _ = _modules()
+    head = add_head()
+    co = evaluated_world_vertices(head, {})
+    lower = 1.0 - morph.soft_region(co[:, 2], edge=-9.0, width=4.0)   # soft edge from z = -11 to -7 cm
+    regions.confine(head, "jaw_drop", "lower face", lower)
+    assert head.data.shape_keys.key_blocks["jaw_drop"].vertex_group == "lower face"
+    got = evaluated_world_vertices(head, {"jaw_drop": 0.8})
+    want = co + 0.8 * lower[:, None] * displacements(co)["jaw_drop"]   # N + w r (E - N), per vertex
+    assert np.abs(got - want).max() < 1e-5                             # cm, float32 positions and weights
+    partly = (lower > 0.05) & (lower < 0.95) & (np.linalg.norm(displacements(co)["jaw_drop"], axis=1) > 0.1)
+    assert partly.sum() > 50                  # the falloff is really there, on moving vertices
+    regions.confine(head, "jaw_drop", "")     # freed again
+    free = evaluated_world_vertices(head, {"jaw_drop": 0.8})
+    assert np.abs(free - (co + 0.8 * displacements(co)["jaw_drop"])).max() < 1e-5
+
+
+@pytest.mark.cycles
+def test_the_texture_follows_the_region_and_its_repainting(installed, tmp_path):
+    morph, expression_material, regions, materials = _modules()
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    obj = plane_head()
+    mat = expression_material.expression_material(
+        obj, flat_image("neutral", NEUTRAL), {"jaw": (flat_image("jaw", JAW), None)}, shader="EMISSION")
+    materials.assign_material(obj, mat)
+    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    scene.collection.objects.link(camera)
+    camera.data.type, camera.data.ortho_scale, camera.location = "ORTHO", 2.0, (0.0, 0.0, 5.0)
+    scene.camera = camera
+    co = evaluated_world_vertices(obj, {})
+    weights = (co[:, 0] < 0).astype(float)         # the left edge 1, the right edge 0: linear between
+    regions.confine(obj, "jaw", "left", weights)
+    obj.data.shape_keys.key_blocks["jaw"].value = 1.0
+    # The colour varies across each pixel: average it (box filter, many samples) = its centre's.
+    picture = render(scene, tmp_path / "left.png", samples=64, filter_width=1.0)
+    worst = max(np.abs(picture[SIZE // 2, c] - srgb(linear(NEUTRAL) + (1.0 - (c + 0.5) / SIZE)
+                                                    * (linear(JAW) - linear(NEUTRAL)))).max() for c in range(SIZE))
+    print("worst error (1/255):", worst * 255)
+    assert worst <= TOLERANCE
+    # Repaint the group (weight paint would): the material follows without being rebuilt.
+    regions.set_vertex_group(obj, "left", np.ones(len(co)))
+    picture = render(scene, tmp_path / "all.png")
+    assert np.abs(picture[SIZE // 2, 13] - np.array(JAW)).max() <= TOLERANCE
