@@ -5,6 +5,8 @@ import numpy as np
 
 from blender_session import REPO
 
+SIZE = 16          # side of the flat textures and of the test renders, pixels
+
 # name -> displacement (N, 3) of the head's vertices (centimetres; the head is about 30 cm tall)
 def displacements(co):
     """A left smile (the person's left cheek, +X, lifted and pulled out) and a jaw drop (the
@@ -59,3 +61,59 @@ def evaluated_world_vertices(obj, values):
         evaluated.to_mesh_clear()
     matrix = np.array(obj.matrix_world, dtype=np.float64)
     return co @ matrix[:3, :3].T + matrix[:3, 3]
+
+
+def linear(c):
+    c = np.asarray(c, dtype=np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def srgb(x):
+    x = np.clip(np.asarray(x, dtype=np.float64), 0.0, 1.0)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055)
+
+
+def flat_image(name, rgb, coverage_left_only=False):
+    image = bpy.data.images.new(name, SIZE, SIZE)
+    pixels = np.empty((SIZE, SIZE, 4), dtype=np.float32)
+    pixels[...] = (*rgb, 1.0)
+    if coverage_left_only:        # a coverage map: 1 on the left half (u < 0.5), 0 on the right
+        pixels[..., :3] = 0.0
+        pixels[:, : SIZE // 2, :3] = 1.0
+    image.pixels.foreach_set(pixels.ravel())
+    image.pack()
+    return image
+
+
+def plane_head():
+    """A 2 x 2 plane with UVs (0..1) and two expression keys that do not move it."""
+    bpy.ops.mesh.primitive_plane_add(size=2.0)
+    obj = bpy.context.active_object
+    obj.name = "Plane Head"
+    obj.shape_key_add(name="Basis")
+    for name in ("smile", "jaw"):
+        obj.shape_key_add(name=name).value = 0.0
+    return obj
+
+
+def render(scene, path, samples=4, filter_width=0.01):
+    """A SIZE x SIZE Cycles frame (sRGB values, row 0 at the top). A box filter one pixel wide
+    with many samples averages a pixel, which for a colour varying linearly is its centre's."""
+    scene.render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    scene.cycles.samples = samples
+    scene.cycles.use_denoising = False
+    scene.cycles.pixel_filter_type = "BOX"
+    scene.cycles.filter_width = filter_width
+    scene.view_settings.view_transform = "Standard"
+    scene.view_settings.look = "None"
+    scene.render.resolution_x = scene.render.resolution_y = SIZE
+    scene.render.resolution_percentage = 100
+    scene.render.image_settings.file_format = "PNG"
+    scene.render.filepath = str(path)
+    bpy.ops.render.render(write_still=True)
+    image = bpy.data.images.load(str(path))
+    pixels = np.empty(SIZE * SIZE * 4, dtype=np.float32)
+    image.pixels.foreach_get(pixels)
+    bpy.data.images.remove(image)
+    return pixels.reshape(SIZE, SIZE, 4)[::-1, :, :3]      # row 0 at the top

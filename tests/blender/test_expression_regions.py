@@ -4,8 +4,11 @@ import bpy
 import numpy as np
 import pytest
 
-from expression_heads import add_head, displacements, evaluated_world_vertices
-from test_expression_material import JAW, NEUTRAL, SIZE, flat_image, linear, plane_head, render, srgb
+from expression_heads import SIZE, add_head, displacements, evaluated_world_vertices, flat_image, linear, plane_head, \
+    render, srgb
+
+NEUTRAL = tuple(c / 255 for c in (204, 140, 102))     # sRGB colours of the flat textures, in 8-bit steps
+JAW = tuple(c / 255 for c in (26, 26, 230))
 
 
 # Measured: 1.12/255 at worst along the gradient (64 samples' noise), 1/255 where the region is 1
