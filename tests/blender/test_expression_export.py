@@ -103,12 +103,25 @@ def test_fbx_round_trip(head, tmp_path):
 
 @pytest.mark.parametrize("style, smile", [("camel", "mouthSmileLeft"), ("suffix", "mouthSmile_L")])
 def test_arkit_names_on_export_leave_the_scene_as_it_was(head, tmp_path, style, smile):
+    from bl_ext.user_default.facesynth.facesynth_addon.services import materials
+
+    neutral = bpy.data.images.new("neutral texture", 8, 8)
+    neutral.pixels.foreach_set(np.tile((0.5, 0.4, 0.3, 1.0), 64).astype(np.float32))
+    materials.assign_material(head, materials.textured_material("Head material", neutral))
+    head["facesynth_expression_textures"] = {"jaw_drop": _images()["jaw_drop"].name}
     bpy.context.view_layer.objects.active = head
     assert bpy.ops.facesynth.export_gltf(filepath=str(tmp_path / "head.gltf"), arkit=style) == {"FINISHED"}
     assert [b.name for b in head.data.shape_keys.key_blocks] == ["Basis", *KEYS]
     gltf = json.loads((tmp_path / "head.gltf").read_text())
     names = gltf["meshes"][0]["extras"]["targetNames"]
     assert names == [smile, "jawOpen"]
+    # The file carries the neutral's texture (the material's); the expression's lies beside it,
+    # named by its exported (ARKit) name, found through the object's property.
+    assert [image["name"] for image in gltf["images"]] == ["neutral texture"]
+    assert (tmp_path / "head_jawOpen.png").is_file()
+    manifest = json.loads((tmp_path / "head_expressions.json").read_text())
+    assert manifest["expressions"]["jawOpen"] == {"shape_key": "jaw_drop", "texture": "head_jawOpen.png"}
+    assert manifest["expressions"][smile] == {"shape_key": "smile_L", "texture": None}
 
 
 def test_refused_exports(head, tmp_path):
