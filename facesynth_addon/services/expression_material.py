@@ -100,7 +100,7 @@ def add_weight_driver(socket, key, expression):
     return curve
 
 
-def _image_node(nodes, image, colorspace, location, uv):
+def _image_node(nodes, image, colorspace, location):
     node = nodes.new("ShaderNodeTexImage")
     node.image = image
     node.location = location
@@ -153,17 +153,17 @@ def expression_material(obj, neutral, expressions, name=None, shader="PRINCIPLED
     blend = nodes.new("ShaderNodeGroup")
     blend.node_tree = group
     blend.location = (-200, 0)
-    neutral_node = _image_node(nodes, neutral, None, (-900, 300), uv)
+    neutral_node = _image_node(nodes, neutral, None, (-900, 300))
     links.new(uv.outputs["UV"], neutral_node.inputs["Vector"])
     links.new(neutral_node.outputs["Color"], blend.inputs["Neutral"])
     for i, e in enumerate(names):
         image, coverage = expressions[e]
         y = -300 * i
-        colour = _image_node(nodes, image, None, (-900, y), uv)
+        colour = _image_node(nodes, image, None, (-900, y))
         links.new(uv.outputs["UV"], colour.inputs["Vector"])
         links.new(colour.outputs["Color"], blend.inputs[e])
         if coverage is not None:
-            cov = _image_node(nodes, coverage, "Non-Color", (-650, y - 60), uv)
+            cov = _image_node(nodes, coverage, "Non-Color", (-650, y - 60))
             links.new(uv.outputs["UV"], cov.inputs["Vector"])
             links.new(cov.outputs["Color"], blend.inputs[f"{e} Coverage"])
         group_name = key.key_blocks[e].vertex_group
