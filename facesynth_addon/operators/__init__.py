@@ -18,6 +18,7 @@ _MODULES = [
     "detector_points",
     "animation",
     "export",
+    "expressions",
 ]
 
 CLASSES = [cls for name in _MODULES for cls in importlib.import_module(f".{name}", __name__).CLASSES]

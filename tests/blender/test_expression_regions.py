@@ -67,3 +67,40 @@ def test_the_texture_follows_the_region_and_its_repainting(installed, tmp_path):
     regions.set_vertex_group(obj, "left", np.ones(len(co)))
     picture = render(scene, tmp_path / "all.png")
     assert np.abs(picture[SIZE // 2, 13] - np.array(JAW)).max() <= TOLERANCE
+
+
+def test_confine_operator_lower_face_preset_and_undo(empty_scene):
+    head = add_head()
+    co = evaluated_world_vertices(head, {})
+    bpy.ops.ed.undo_push(message="before")
+    assert bpy.ops.facesynth.confine_expression("EXEC_DEFAULT", True, expression="jaw_drop", preset="LOWER",
+                                                edge=0.3, width=0.1) == {"FINISHED"}
+    head = bpy.data.objects["Head"]
+    assert head.data.shape_keys.key_blocks["jaw_drop"].vertex_group == "jaw_drop lower face"
+    # Smoothstep across [edge - width/2, edge + width/2] of the head's height, written out here.
+    low, height = co[:, 2].min(), np.ptp(co[:, 2])
+    t = np.clip((co[:, 2] - (low + 0.3 * height)) / (0.1 * height) + 0.5, 0, 1)
+    lower = 1 - t * t * (3 - 2 * t)
+    got = evaluated_world_vertices(head, {"jaw_drop": 1.0})
+    assert np.abs(got - (co + lower[:, None] * displacements(co)["jaw_drop"])).max() < 1e-5
+    bpy.ops.ed.undo()
+    head = bpy.data.objects["Head"]
+    assert head.data.shape_keys.key_blocks["jaw_drop"].vertex_group == ""
+    assert "jaw_drop lower face" not in head.vertex_groups
+
+
+def test_expression_material_operator(installed):
+    bpy.ops.wm.read_homefile(use_empty=True)
+    obj = plane_head()
+    jaw = flat_image("jaw", JAW)
+    obj["facesynth_expression_textures"] = {"jaw": jaw.name}
+    with pytest.raises(RuntimeError, match="has no texture in its material"):
+        bpy.ops.facesynth.expression_material()
+    neutral = flat_image("neutral", NEUTRAL)
+    assert bpy.ops.facesynth.expression_material(neutral_image=neutral.name) == {"FINISHED"}
+    mat = obj.material_slots[0].material
+    assert [d.driver.variables[0].targets[0].data_path for d in mat.node_tree.animation_data.drivers] == \
+        ['key_blocks["jaw"].value']
+    # Again, now finding the neutral in the material itself: the same material rebuilt.
+    assert bpy.ops.facesynth.expression_material() == {"FINISHED"}
+    assert obj.material_slots[0].material == mat and len(mat.node_tree.animation_data.drivers) == 1

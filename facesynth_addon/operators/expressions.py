@@ -1,0 +1,137 @@
+"""The expressions' texture blend and regions on the head: ``facesynth.expression_material``
+(a material whose colour is the neutral's texture blended with each expression's by its shape
+key's value, through drivers) and ``facesynth.confine_expression`` (local blending: an expression
+confined to a vertex group, in shape and colour).
+
+Which image is an expression's texture (and its coverage) is read from the object's
+``facesynth_expression_textures`` / ``facesynth_expression_coverages`` custom properties
+(expression name -> image name) until the head's photo sets provide it.
+"""
+import bpy
+from bpy.props import EnumProperty, FloatProperty, StringProperty
+
+from .. import strings
+from ..services import animation, expression_material, expression_regions, export, head as head_service
+from ..services import materials
+
+COVERAGES_PROPERTY = "facesynth_expression_coverages"
+
+
+def _expression_search(self, context, edit_text):
+    return [n for n in animation.expression_names(context.active_object) if edit_text.lower() in n.lower()]
+
+
+def _image_search(self, context, edit_text):
+    return [i.name for i in bpy.data.images if edit_text.lower() in i.name.lower()]
+
+
+def _group_search(self, context, edit_text):
+    obj = context.active_object
+    return [g.name for g in obj.vertex_groups if edit_text.lower() in g.name.lower()] if obj else []
+
+
+def _material_image(obj):
+    """The first image of an Image Texture node in the object's materials (its baked texture)."""
+    for slot in obj.material_slots:
+        mat = slot.material
+        if mat is not None and mat.node_tree is not None:
+            for node in mat.node_tree.nodes:
+                if node.type == "TEX_IMAGE" and node.image is not None:
+                    return node.image
+    return None
+
+
+def _has_keys(context):
+    return animation.shape_keys(context.active_object) is not None
+
+
+class FACESYNTH_OT_expression_material(bpy.types.Operator):
+    bl_idname = "facesynth.expression_material"
+    bl_label = strings.EXPRESSION_MATERIAL_LABEL
+    bl_description = strings.EXPRESSION_MATERIAL_TIP
+    bl_options = {"REGISTER", "UNDO"}
+
+    neutral_image: StringProperty(name=strings.PROP_NEUTRAL_IMAGE, description=strings.PROP_NEUTRAL_IMAGE_TIP,
+                                  search=_image_search)
+    shader: EnumProperty(name=strings.PROP_SHADER, items=[("PRINCIPLED", "Principled BSDF", ""),
+                                                          ("EMISSION", "Emission", "")], default="PRINCIPLED")
+
+    @classmethod
+    def poll(cls, context):
+        return _has_keys(context)
+
+    def execute(self, context):
+        obj = context.active_object
+        neutral = bpy.data.images.get(self.neutral_image) if self.neutral_image else _material_image(obj)
+        if neutral is None:
+            self.report({"ERROR"}, strings.EXPRESSION_NO_NEUTRAL.format(name=obj.name))
+            return {"CANCELLED"}
+        textures = export.expression_textures(obj)
+        coverages = {str(k): bpy.data.images.get(str(v)) for k, v in dict(obj.get(COVERAGES_PROPERTY, {})).items()}
+        names = [n for n in animation.expression_names(obj) if n in textures]
+        if not names:
+            self.report({"ERROR"}, strings.EXPRESSION_NO_TEXTURES.format(name=obj.name,
+                                                                         prop=export.TEXTURES_PROPERTY))
+            return {"CANCELLED"}
+        try:
+            mat = expression_material.expression_material(
+                obj, neutral, {n: (textures[n], coverages.get(n)) for n in names}, shader=self.shader)
+        except ValueError as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        materials.assign_material(obj, mat)
+        for name in names:
+            group = obj.data.shape_keys.key_blocks[name].vertex_group
+            expression_regions.link_region(mat, name, group)
+        self.report({"INFO"}, strings.EXPRESSION_MATERIAL_DONE.format(n=len(names), material=mat.name))
+        return {"FINISHED"}
+
+
+class FACESYNTH_OT_confine_expression(bpy.types.Operator):
+    bl_idname = "facesynth.confine_expression"
+    bl_label = strings.CONFINE_EXPRESSION_LABEL
+    bl_description = strings.CONFINE_EXPRESSION_TIP
+    bl_options = {"REGISTER", "UNDO"}
+
+    expression: StringProperty(name=strings.PROP_EXPRESSION, description=strings.PROP_EXPRESSION_TIP,
+                               search=_expression_search)
+    vertex_group: StringProperty(name=strings.PROP_REGION_GROUP, description=strings.PROP_REGION_GROUP_TIP,
+                                 search=_group_search)
+    preset: EnumProperty(name=strings.PROP_REGION_PRESET, description=strings.PROP_REGION_PRESET_TIP,
+                         items=[("GROUP", strings.REGION_GROUP, strings.REGION_GROUP_TIP),
+                                ("UPPER", strings.REGION_UPPER, strings.REGION_UPPER_TIP),
+                                ("LOWER", strings.REGION_LOWER, strings.REGION_LOWER_TIP)], default="GROUP")
+    edge: FloatProperty(name=strings.PROP_REGION_EDGE, description=strings.PROP_REGION_EDGE_TIP,
+                        default=0.5, min=0.0, max=1.0, subtype="FACTOR")
+    width: FloatProperty(name=strings.PROP_REGION_WIDTH, description=strings.PROP_REGION_WIDTH_TIP,
+                         default=0.15, min=0.001, max=1.0, subtype="FACTOR")
+
+    @classmethod
+    def poll(cls, context):
+        return _has_keys(context)
+
+    def execute(self, context):
+        from ...core.morph import soft_region
+
+        obj = context.active_object
+        group, weights = self.vertex_group, None
+        if self.preset != "GROUP":
+            z = head_service.base_vertices(obj)[:, 2]
+            low, high = float(z.min()), float(z.max())
+            height = max(high - low, 1e-12)
+            upper = soft_region(z, low + self.edge * height, self.width * height)
+            weights = upper if self.preset == "UPPER" else 1.0 - upper
+            group = group or f"{self.expression} {self.preset.lower()} face"
+        try:
+            expression_regions.confine(obj, self.expression, group, weights)
+        except ValueError as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        if group:
+            self.report({"INFO"}, strings.CONFINED.format(name=self.expression, group=group))
+        else:
+            self.report({"INFO"}, strings.UNCONFINED.format(name=self.expression))
+        return {"FINISHED"}
+
+
+CLASSES = [FACESYNTH_OT_expression_material, FACESYNTH_OT_confine_expression]
