@@ -133,6 +133,8 @@ def run(args):
 
     specs = [parse_expression(text) for text in args.expression]
     neutral = read_obj(args.neutral)
+    if not pathlib.Path(args.texture).is_file():
+        raise InputError("the neutral's texture file not found", source=args.texture)
     neutral_texture = read_photo(args.texture)
     shape = neutral_texture.shape[:2]
     notes = []

@@ -255,6 +255,9 @@ def test_bad_expressions_are_refused_naming_the_file(scene):
 
 def test_bad_weights_and_regions_are_refused(scene):
     d = scene["dir"]
+    result = run_core("morph", "--neutral", d / "neutral.obj", "--texture", d / "nope.png",
+                      "--expression", f"{d / 'jaw' / 'jaw.obj'}=1", "--out", d / "out")
+    assert result.returncode == 2 and "nope.png: the neutral's texture file not found" in result.stderr
     smile = d / "smile" / "smile.obj"
     assert "is not a number" in _refused(scene, f"{smile}=lots")
     assert "MESH[:TEXTURE][:REGION]=WEIGHT" in _refused(scene, str(smile))
