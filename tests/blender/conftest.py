@@ -46,6 +46,16 @@ def installed(extension_zip):
     yield sys.modules[EXTENSION_MODULE]
 
 
+@pytest.fixture(scope="session")
+def project(tmp_path_factory, installed, shared_data):
+    """The photographed person (``workflow_scene``): three Cycles photos of the ICT identity000
+    head from known cameras, points.json (their noisy projected landmarks) and landmarks.json.
+    Session scope, defined here only: every module that asks for it shares the one render."""
+    import workflow_scene
+
+    return workflow_scene.build_project(tmp_path_factory.mktemp("workflow"), shared_data("ict_facekit"))
+
+
 @pytest.fixture
 def empty_scene(installed):
     """A fresh empty scene with the extension enabled."""

@@ -1,14 +1,14 @@
 """The artist's workflow in real headless bpy (issue 6), run as a batch script would.
 
-A real head (the ICT generic neutral mesh, imported with Blender's OBJ importer: Y-up
-centimetres, the importer's default axes put its Y up along Blender's Z through the object's
-transform) is photographed with Cycles from three known cameras at a small resolution. The
-known cameras project the landmark vertices, plus a little noise, as the "clicks"
-(points.json); landmarks.json names the vertices with a studio's own feature names. Then the
-operators run: import_photos, import_landmarks, import_points, fit (deforms), bake_texture.
-The checks compare Blender's own camera projection (``world_to_camera_view``) with the core's.
+The session's ``project`` (conftest.py, built by ``workflow_scene``): a person who is not the
+generic head, photographed with Cycles from three known cameras at a small resolution, the
+known cameras' projections of the person's landmark vertices plus a little noise as the
+"clicks" (points.json), and landmarks.json naming the vertices with a studio's own feature
+names. The generic ICT head is imported with Blender's OBJ importer (Y-up centimetres, the
+importer's default axes put its Y up along Blender's Z through the object's transform); then
+the operators run: import_photos, import_landmarks, import_points. The checks here compare
+Blender's own camera projection (``world_to_camera_view``) with the core's.
 """
-import importlib
 import json
 import pathlib
 
@@ -16,167 +16,10 @@ import numpy as np
 import pytest
 
 import bpy
-from bpy_extras.object_utils import world_to_camera_view
 import mathutils
 
-from blender_session import EXTENSION_MODULE
-
-W, H = 384, 480          # photo size (small: three Cycles renders in a few seconds; the bake's
-FOCAL_PX = 720.0         # z-buffers are at photo resolution, so much smaller loses coverage)
-NOISE_PX = 0.3
-# iBUG-68 numbers (1-based) of the features used; vertex indices from vertex_indices.json.
-IBUG = [1, 4, 9, 14, 17, 18, 20, 22, 23, 25, 27, 28, 31, 32, 34, 36, 37, 40, 43, 46, 49, 52, 55, 58]
-# Cameras in the head's local (OBJ, Y-up) space: centre, principal point.
-CAMERAS = {
-    "front.png": ((0.0, 0.0, 70.0), (W / 2, H / 2)),
-    "left.png": ((70.0 * np.sin(0.6), 5.0, 70.0 * np.cos(0.6)), (W / 2 + 17.0, H / 2 - 12.0)),
-    "right.png": ((-70.0 * np.sin(0.6), -5.0, 70.0 * np.cos(0.6)), (W / 2, H / 2)),
-}
-TARGET = (0.0, -2.0, 2.0)
-
-
-def addon(name):
-    return importlib.import_module(f"{EXTENSION_MODULE}.{name}")
-
-
-def core_camera_cls():
-    return addon("core.camera")
-
-
-def truth_cameras():
-    cam = core_camera_cls()
-    out = {}
-    for name, (centre, pp) in CAMERAS.items():
-        R, t = cam.look_at(centre, TARGET, up=(0.0, 1.0, 0.0))
-        out[name] = cam.Camera(R, t, FOCAL_PX, np.array(pp), W, H, image=name)
-    return out
-
-
-def import_head(path):
-    bpy.ops.wm.obj_import(filepath=str(path))  # default axes: -Z forward, Y up -> Blender Z up
-    head = bpy.context.view_layer.objects.active
-    head.name = "Head"
-    return head
-
-
-def local_vertices(obj):
-    co = np.empty(len(obj.data.vertices) * 3, dtype=np.float32)
-    obj.data.vertices.foreach_get("co", co)
-    return co.reshape(-1, 3).astype(np.float64)
-
-
-def emission_world(colour=(0.0, 0.0, 0.0)):
-    world = bpy.data.worlds.new("FS World")
-    if world.node_tree is None:  # Blender 5.0 makes it already; 4.x on use_nodes
-        world.use_nodes = True
-    world.node_tree.nodes["Background"].inputs["Color"].default_value = (*colour, 1.0)
-    world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.0
-    return world
-
-
-def cycles_settings(scene, samples=4):
-    scene.render.engine = "CYCLES"
-    scene.cycles.samples = samples
-    scene.cycles.use_denoising = False
-    scene.cycles.device = "CPU"
-    scene.cycles.pixel_filter_type = "BOX"
-    scene.cycles.filter_width = 1.0
-    scene.view_settings.view_transform = "Standard"
-    scene.render.film_transparent = False
-    scene.world = emission_world()
-
-
-def render(scene, camera_obj, path, width, height):
-    scene.camera = camera_obj
-    scene.render.resolution_x, scene.render.resolution_y = width, height
-    scene.render.resolution_percentage = 100
-    scene.render.image_settings.file_format = "PNG"
-    scene.render.filepath = str(path)
-    bpy.ops.render.render(write_still=True)
-
-
-@pytest.fixture(scope="session")
-def project(tmp_path_factory, installed, shared_data):
-    """Photos rendered with Cycles from the known cameras, points.json and landmarks.json."""
-    ict = shared_data("ict_facekit")
-    folder = tmp_path_factory.mktemp("workflow")
-    photos = folder / "photos"
-    photos.mkdir()
-    ibug = json.loads((ict / "vertex_indices.json").read_text())["idx_to_landmark_verts"]
-    landmarks = {f"Studio.Point-{n:02d}": int(ibug[n - 1]) for n in IBUG}  # a studio's own names
-    bpy.ops.wm.read_homefile(use_empty=True)
-    scene = bpy.context.scene
-    head = import_head(ict / "generic_neutral_mesh.obj")
-    # A procedural emission pattern, so that the photos (and the bake) have something to show.
-    mat = bpy.data.materials.new("Skin")
-    if mat.node_tree is None:  # Blender 5.0 makes it already; 4.x on use_nodes
-        mat.use_nodes = True
-    nodes, links = mat.node_tree.nodes, mat.node_tree.links
-    nodes.clear()
-    out = nodes.new("ShaderNodeOutputMaterial")
-    emission = nodes.new("ShaderNodeEmission")
-    checker = nodes.new("ShaderNodeTexChecker")
-    coords = nodes.new("ShaderNodeTexCoord")
-    checker.inputs["Scale"].default_value = 0.25
-    checker.inputs["Color1"].default_value = (0.8, 0.5, 0.3, 1.0)
-    checker.inputs["Color2"].default_value = (0.2, 0.4, 0.7, 1.0)
-    links.new(coords.outputs["Object"], checker.inputs["Vector"])
-    links.new(checker.outputs["Color"], emission.inputs["Color"])
-    links.new(emission.outputs["Emission"], out.inputs["Surface"])
-    head.data.materials.clear()
-    head.data.materials.append(mat)
-    cycles_settings(scene)
-    cams = addon("facesynth_addon.services.cameras")
-    truth = truth_cameras()
-    V = local_vertices(head)
-    rng = np.random.default_rng(6)
-    entries = []
-    for name, camera in truth.items():
-        obj = cams.make_or_update_camera(scene, name, camera, head)
-        render(scene, obj, photos / name, W, H)
-        clicks = camera.project(V[list(landmarks.values())]) + rng.normal(0.0, NOISE_PX, (len(landmarks), 2))
-        entries.append({"image": f"photos/{name}", "width": W, "height": H, "focal_px": FOCAL_PX,
-                        "principal_point": [float(v) for v in camera.principal_point],
-                        "points": {n: [float(x), float(y)] for n, (x, y) in zip(landmarks, clicks)}})
-    (folder / "points.json").write_text(json.dumps({"photos": entries}, indent=1))
-    (folder / "landmarks.json").write_text(json.dumps(landmarks))
-    return {"folder": folder, "photos": photos, "mesh": ict / "generic_neutral_mesh.obj",
-            "points": folder / "points.json", "landmarks": folder / "landmarks.json",
-            "names": sorted(CAMERAS), "landmark_map": landmarks, "truth": truth}
-
-
-def start(project):
-    """A fresh scene with the head imported and active, as a batch script begins."""
-    bpy.ops.wm.read_homefile(use_empty=True)
-    head = import_head(project["mesh"])
-    return bpy.context.scene, head
-
-
-def run_inputs(project):
-    scene, head = start(project)
-    assert bpy.ops.facesynth.import_photos(directory=str(project["photos"]),
-                                           files=[{"name": n} for n in project["names"]]) == {"FINISHED"}
-    bpy.context.view_layer.objects.active = head
-    assert bpy.ops.facesynth.import_landmarks(filepath=str(project["landmarks"])) == {"FINISHED"}
-    assert bpy.ops.facesynth.import_points(filepath=str(project["points"])) == {"FINISHED"}
-    return scene, head
-
-
-def blender_pixels(scene, camera_obj, world_points, width, height):
-    """Blender's own projection (world_to_camera_view at the photo's resolution) in FORMATS.md
-    pixels (origin top-left, y down)."""
-    scene.render.resolution_x, scene.render.resolution_y = width, height
-    scene.render.resolution_percentage = 100
-    out = []
-    for p in world_points:
-        v = world_to_camera_view(scene, camera_obj, mathutils.Vector(tuple(p)))
-        out.append((v.x * width, (1.0 - v.y) * height))
-    return np.array(out)
-
-
-def to_world(obj, local):
-    M = np.array(obj.matrix_world)
-    return np.asarray(local) @ M[:3, :3].T + M[:3, 3]
+from workflow_scene import (CAMERAS, FOCAL_PX, H, W, addon, blender_pixels, local_vertices, run_inputs,
+                            scene_state as _state, start, to_world)
 
 
 # -- photos -------------------------------------------------------------------------------
@@ -263,8 +106,12 @@ def test_import_points_and_landmarks_fill_the_properties(project):
         for name, xy in entry["points"].items():
             assert got[name] == pytest.approx(tuple(xy), abs=1e-4)
         assert photo.focal_px == pytest.approx(FOCAL_PX)
-        assert tuple(photo.principal_point) == pytest.approx(tuple(entry["principal_point"])) or \
-            not photo.use_principal_point
+        # Only the left photo's principal point is off centre: it is used, the others stay at the centre.
+        off_centre = tuple(CAMERAS[photo.name][1]) != (W / 2, H / 2)
+        assert photo.use_principal_point == off_centre, photo.name
+        if off_centre:
+            assert tuple(photo.principal_point) == pytest.approx(CAMERAS[photo.name][1])
+    assert sum(p.use_principal_point for p in settings.photos) == 1
     assert set(project["landmark_map"]) <= {f.name for f in settings.features}
 
 
@@ -415,12 +262,6 @@ def test_undo_restores_the_state_before_remove_photo_and_cylindrical_uvs(project
     assert _state(bpy.context.scene) == before
 
 
-def _state(scene):
-    s = scene.facesynth
-    return (tuple((p.name, p.width, tuple((q.name, tuple(q.co)) for q in p.points)) for p in s.photos),
-            tuple((b.name, b.vertex) for b in s.bindings), tuple(sorted(o.name for o in bpy.data.objects)))
-
-
 def test_import_points_alone_brings_in_the_photos_it_names(project, tmp_path):
     scene, _ = start(project)
     assert bpy.ops.facesynth.import_points(filepath=str(project["points"])) == {"FINISHED"}
@@ -478,7 +319,14 @@ def test_packed_photos_survive_save_and_reload_without_their_files(project, tmp_
     bpy.ops.wm.open_mainfile(filepath=str(blend))
     for photo in bpy.context.scene.facesynth.photos:
         assert photo.image.packed_file is not None
-        assert photo.image.size[:] == (W, H) and photo.image.pixels[0] >= 0.0
+        assert photo.image.size[:] == (W, H)
+        # The packed copy is the photo itself: the same pixels as the render on disk.
+        original = bpy.data.images.load(str(project["photos"] / photo.name))
+        a, b = (np.empty(W * H * 4, dtype=np.float32) for _ in range(2))
+        photo.image.pixels.foreach_get(a)
+        original.pixels.foreach_get(b)
+        assert b.std() > 0.05
+        np.testing.assert_allclose(a, b, atol=1e-6)
 
 
 def test_remove_photo_takes_its_plane_and_points_and_view_photo_waits_for_a_fit(project):

@@ -1,13 +1,12 @@
-"""The workflow's bake step in real headless bpy (issue 6): the photographed ICT head of
-``test_workflow`` fitted, then facesynth.bake_texture: the image, its size, where it is stored,
+"""The workflow's bake step in real headless bpy (issue 6): the session's photographed person
+(``workflow_scene``) fitted with the generic head, then facesynth.bake_texture: the image, its size, where it is stored,
 the material, the view-dependent node group, and bad input (no UVs, a missing photo)."""
 import numpy as np
 import pytest
 
 import bpy
 
-from test_workflow import _state, addon, project, run_inputs, start  # noqa: F401
-from test_workflow_fit import run_fit
+from workflow_scene import CHECKER, H, W, addon, cycles_settings, render, run_fit, start
 
 
 def test_bake_makes_an_image_of_the_right_size_and_a_material_using_it(project, tmp_path):
@@ -113,8 +112,6 @@ def test_view_dependent_blend_favours_the_photo_taken_from_where_the_render_look
     """The node group's blend, rendered with Cycles: each photo's texture replaced by one flat
     colour (front red, left green, right blue), the material shown unlit. Through each photo's
     fitted camera the face is mostly that photo's colour."""
-    from test_workflow import H, W, cycles_settings, render
-
     scene, head = run_fit(project)
     assert bpy.ops.facesynth.bake_texture(resolution=32, view_dependent="ON") == {"FINISHED"}
     colours = {"front.png": (1.0, 0.0, 0.0), "left.png": (0.0, 1.0, 0.0), "right.png": (0.0, 0.0, 1.0)}

@@ -11,7 +11,7 @@ import numpy as np
 
 import bpy
 
-from test_workflow import H, W, project  # noqa: F401  (the photographed head)
+from workflow_scene import H, W
 
 
 def batch_script(repo_root):

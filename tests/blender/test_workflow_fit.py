@@ -1,15 +1,65 @@
-"""The workflow's fit, deform and bake steps in real headless bpy (issue 6): the scene of
-``test_workflow`` (Cycles photos of the ICT head from known cameras, noisy projected clicks)
-run through facesynth.fit and facesynth.bake_texture, checked against the core and Cycles."""
+"""The workflow's fit and deform steps in real headless bpy (issue 6): the session's photographed
+person (``workflow_scene``: Cycles photos of a head that is not the generic one, from known
+cameras, noisy projected clicks) fitted with the *generic* head through facesynth.fit, checked
+against the person's true surface and the cameras that took the photos."""
 import json
+import re
 
 import numpy as np
 import pytest
 
 import bpy
 
-from test_workflow import (H, W, _state, addon, blender_pixels, cycles_settings, local_vertices,  # noqa: F401
-                           project, render, run_inputs, start)
+from workflow_scene import (FIT_KEY, FOCAL_PX, H, W, addon, blender_pixels, camera_errors, cycles_settings,
+                            fitted_frame_to_truth, local_vertices, render, run_fit, run_inputs,
+                            scene_state as _state, surface_error_cm)
+
+# What the fit achieves on this fixture (measured once: 24 features, 0.3 px noise, known focal
+# lengths, the person generic + 3 x (identity000 - generic)), each tolerance at most 1.5x it:
+# - the shape key's median distance to the person over the face area (vertices 0-9408), after the
+#   fit-to-truth similarity: 0.093 cm (the Basis, i.e. no deformation at all: 0.185 cm);
+SURFACE_CM = 0.135
+# - each camera's rotation against the true one, after the same similarity: front 0.332, left
+#   0.053, right 0.161 degrees (cameras left at their initial pose from the generic mesh: 0.53,
+#   1.04, 1.04); its centre: 0.371, 0.078, 0.264 cm (initial pose: 0.57, 1.21, 1.12);
+ROTATION_DEG = {"front.png": 0.49, "left.png": 0.078, "right.png": 0.24}
+CENTRE_CM = {"front.png": 0.55, "left.png": 0.11, "right.png": 0.39}
+# - the focal length is given (points.json): the camera's lens must say it, to float32 rounding.
+FOCAL_REL = 1e-5
+
+
+def check_surface(scene, head, project):
+    """The fitted shape key is the person's surface (within SURFACE_CM)."""
+    error = surface_error_cm(head, project, fitted_frame_to_truth(scene, project))
+    assert error < SURFACE_CM, f"median {error:.4f} cm from the person's surface"
+    return error
+
+
+def check_cameras(scene, head, project):
+    """Each Blender camera is the camera that took its photo (ROTATION_DEG, CENTRE_CM, FOCAL_REL)."""
+    errors = camera_errors(scene, head, project, fitted_frame_to_truth(scene, project))
+    assert sorted(errors) == project["names"]
+    for name, (angle, centre, focal) in errors.items():
+        assert angle < ROTATION_DEG[name], (name, angle)
+        assert centre < CENTRE_CM[name], (name, centre)
+        assert focal < FOCAL_REL, (name, focal)
+    return errors
+
+
+def initial_pose_cameras(scene, head, project):
+    """Sabotage: put every Blender camera back at the fit's starting pose, the pose that the
+    generic mesh's own features give for the clicks (``core.pose_init``, as the fit begins)."""
+    pose_init, camera = addon("core.pose_init"), addon("core.camera")
+    cams = addon("facesynth_addon.services.cameras")
+    V = local_vertices(head)
+    for photo in scene.facesynth.photos:
+        X = V[[project["landmark_map"][p.name] for p in photo.points]]
+        origin = X.mean(axis=0)  # the fit works about the features' centroid too
+        pp = np.array(photo.principal_point[:]) if photo.use_principal_point else np.array([W / 2, H / 2])
+        xy = np.array([p.co[:] for p in photo.points]) - pp
+        R, t, f, _ = pose_init.initial_pose(X - origin, xy, photo.width, photo.height, focal_px=FOCAL_PX)
+        cams.make_or_update_camera(scene, photo.name, camera.Camera(R, t - R @ origin, f, pp, W, H), head,
+                                   existing=photo.camera)
 
 
 # -- fit and deform --------------------------------------------------------------------------
@@ -17,11 +67,37 @@ from test_workflow import (H, W, _state, addon, blender_pixels, cycles_settings,
 WINDOW = 9  # half side, in pixels, of the window around each marker (its radius is ~4 px)
 
 
-def run_fit(project, **kwargs):
-    scene, head = run_inputs(project)
-    assert bpy.ops.facesynth.fit.poll()
-    assert bpy.ops.facesynth.fit(**kwargs) == {"FINISHED"}
-    return scene, head
+def test_fitted_shape_key_is_the_persons_surface(project):
+    scene, head = run_fit(project)
+    assert [k.name for k in head.data.shape_keys.key_blocks] == ["Basis", FIT_KEY]
+    check_surface(scene, head, project)
+
+
+def test_fitted_cameras_are_the_cameras_that_took_the_photos(project):
+    scene, head = run_fit(project)
+    check_cameras(scene, head, project)
+
+
+def test_the_surface_check_rejects_a_fit_that_deforms_nothing(project):
+    """Sabotage from the test side: the shape key set equal to the Basis (the generic head)."""
+    scene, head = run_fit(project)
+    keys = head.data.shape_keys.key_blocks
+    basis = np.empty(len(keys["Basis"].data) * 3, dtype=np.float32)
+    keys["Basis"].data.foreach_get("co", basis)
+    keys[FIT_KEY].data.foreach_set("co", basis)
+    head.data.update()
+    with pytest.raises(AssertionError, match="from the person's surface"):
+        check_surface(scene, head, project)
+    check_cameras(scene, head, project)  # the cameras are still right: only the shape is wrong
+
+
+def test_the_camera_check_rejects_cameras_left_at_their_initial_pose(project):
+    scene, head = run_fit(project)
+    initial_pose_cameras(scene, head, project)
+    bpy.context.view_layer.update()
+    with pytest.raises(AssertionError):
+        check_cameras(scene, head, project)
+    check_surface(scene, head, project)  # the shape is still right: only the cameras are wrong
 
 
 def test_fit_cameras_project_like_the_core_and_land_features_on_the_clicks(project):
@@ -43,6 +119,8 @@ def test_fit_cameras_project_like_the_core_and_land_features_on_the_clicks(proje
 
 
 def test_fit_shape_key_equals_the_cores_output(project):
+    """A consistency check only (the same code path): the operator passes the scene's inputs to
+    ``fit_and_deform`` unchanged. The accuracy checks are the ones against the person above."""
     scene, head = run_fit(project)
     keys = head.data.shape_keys.key_blocks
     assert [k.name for k in keys] == ["Basis", "FaceSynth Fit"]
@@ -57,7 +135,6 @@ def test_fit_shape_key_equals_the_cores_output(project):
     _, deformed = fitting.fit_and_deform(points, (original, tris), project["landmark_map"])
     got = bridge.shape_key_coordinates(keys["FaceSynth Fit"])
     np.testing.assert_allclose(got, deformed, atol=1e-4 * np.ptp(original))
-    assert np.abs(got - original).max() > 1e-3  # it did deform
 
 
 def test_fit_into_a_new_object_leaves_the_head_alone(project):
@@ -72,14 +149,17 @@ def test_fit_with_too_few_points_names_the_missing_ones(project, tmp_path):
     scene, head = run_inputs(project)
     photo = scene.facesynth.photos["left.png"]
     keep = [p.name for p in photo.points][:2]
-    for name in [p.name for p in photo.points][2:]:
+    removed = [p.name for p in photo.points][2:]
+    for name in removed:
         photo.points.remove(photo.points.find(name))
     objects = sorted(o.name for o in bpy.data.objects)
-    with pytest.raises(RuntimeError, match=r"left.png: only 2 .* missing there: .*Studio.Point-"):
+    with pytest.raises(RuntimeError, match=r"left.png: only 2 .* missing there: .*Studio.Point-") as error:
         bpy.ops.facesynth.fit()
+    named = set(re.findall(r"Studio\.Point-\d\d", str(error.value).split("missing there:")[1]))
+    assert named and named <= set(removed)  # the missing ones, not the two still placed
     assert sorted(o.name for o in bpy.data.objects) == objects  # nothing half-made
     assert not scene.facesynth.fitted and head.data.shape_keys is None
-    assert keep
+    assert [p.name for p in photo.points] == keep
 
 
 def test_fit_reports_modifiers_and_uses_the_mesh_without_them(project, capfd):
@@ -183,9 +263,12 @@ def test_cycles_render_from_a_fitted_camera_puts_markers_where_the_core_projects
 
 
 def test_fit_without_deform_makes_cameras_but_leaves_the_mesh(project):
-    scene, head = run_fit(project, deform=False)
+    scene, head = run_inputs(project)
+    before = local_vertices(head)
+    assert bpy.ops.facesynth.fit(deform=False) == {"FINISHED"}
     assert head.data.shape_keys is None and scene.facesynth.fitted
-    assert all(p.camera is not None for p in scene.facesynth.photos)
+    assert np.array_equal(local_vertices(head), before)  # not one vertex written
+    check_cameras(scene, head, project)                  # the cameras are fitted all the same
 
 
 def test_fit_refuses_a_non_uniform_scale_before_any_work(project, capfd):
