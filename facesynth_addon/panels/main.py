@@ -2,6 +2,8 @@
 import bpy
 
 from .. import strings
+from . import content
+from .layout import draw
 
 
 class FACESYNTH_PT_main(bpy.types.Panel):
@@ -12,7 +14,7 @@ class FACESYNTH_PT_main(bpy.types.Panel):
     bl_category = strings.CATEGORY
 
     def draw(self, context):
-        self.layout.operator("facesynth.system_info", icon="INFO")
+        draw(self.layout, content.main_panel(context.scene))
 
 
 CLASSES = [FACESYNTH_PT_main]

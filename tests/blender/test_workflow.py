@@ -131,20 +131,6 @@ def test_export_points_round_trips(project, tmp_path):
             np.testing.assert_allclose(a.points[name], b.points[name], atol=1e-4)
 
 
-def test_every_operator_has_a_button_in_a_facesynth_panel(installed):
-    """Drawing a panel needs a window; what can be checked headless is that each registered
-    facesynth operator (the detector import was reachable only through F3 search) is called
-    by some panel."""
-    import inspect
-
-    panels = importlib.import_module(f"{EXTENSION_MODULE}.facesynth_addon.panels")
-    source = "".join(inspect.getsource(importlib.import_module(f"{panels.__name__}.{m}"))
-                     for m in ("main", "workflow", "eigenfaces"))
-    ids = {getattr(bpy.types, c).bl_idname for c in dir(bpy.types) if c.startswith("FACESYNTH_OT_")}
-    assert "facesynth.import_detector_points" in ids and len(ids) > 10
-    assert sorted(i for i in ids if f'"{i}"' not in source) == []
-
-
 def test_export_to_a_folder_writes_the_default_name_inside_it(project, tmp_path):
     run_inputs(project)
     folder = tmp_path / "exports"

@@ -1,0 +1,264 @@
+"""What each FaceSynth panel shows, as plain data: no ``UILayout`` here, so it runs headless.
+
+A panel's ``draw()`` only lays out what the function of the same name here returns
+(``layout.py``), so the tests can read every label, property and button a panel would show for
+a real scene (a ``UILayout`` exists only while a window draws). The items:
+
+- ``Label(text, icon, alert)``: a line of text;
+- ``Prop(data, name, text, expand)``: a property of ``data`` (its own label unless ``text``);
+- ``Op(idname, text, icon, props)``: an operator button, ``props`` set on it (name, value pairs);
+  its ``poll()`` greys it out when it cannot run, as usual;
+- ``UIList(list_type, data, prop, active_data, active_prop, rows)``: a list widget;
+- ``Group(kind, items, align, enabled, alert)``: a ``row``, ``column`` or ``box`` of items;
+  ``enabled=False`` greys the whole group out.
+"""
+import os
+import textwrap
+from dataclasses import dataclass, field
+
+import bpy
+
+from .. import strings
+from ..operators import placement
+from ..services import points as point_service
+
+#: Errors above this many pixels are drawn in red in the Fit panel.
+WORST_PX = 3.0
+
+
+@dataclass(frozen=True)
+class Label:
+    text: str
+    icon: str = "NONE"
+    alert: bool = False
+
+
+@dataclass(frozen=True)
+class Prop:
+    data: object
+    name: str
+    text: str = None
+    expand: bool = False
+
+
+@dataclass(frozen=True)
+class Op:
+    idname: str
+    text: str = None
+    icon: str = "NONE"
+    props: tuple = ()
+
+
+@dataclass(frozen=True)
+class UIList:
+    list_type: str
+    data: object
+    prop: str
+    active_data: object
+    active_prop: str
+    rows: int = 5
+
+
+@dataclass(frozen=True)
+class Group:
+    kind: str                    # "row", "column" or "box"
+    items: tuple = field(default_factory=tuple)
+    align: bool = False
+    enabled: bool = True
+    alert: bool = False
+
+
+def row(*items, **kwargs):
+    return Group("row", tuple(i for i in items if i is not None), **kwargs)
+
+
+def column(*items, **kwargs):
+    return Group("column", tuple(i for i in items if i is not None), **kwargs)
+
+
+def box(*items, **kwargs):
+    return Group("box", tuple(i for i in items if i is not None), **kwargs)
+
+
+def op(idname, **kwargs):
+    """An operator button, or a note when the operator is not registered (another part)."""
+    module, name = idname.split(".")
+    if not hasattr(bpy.types, f"{module.upper()}_OT_{name}"):
+        return Label(strings.NOT_AVAILABLE.format(op=idname), icon="INFO")
+    return Op(idname, **kwargs)
+
+
+def walk(items, enabled=True):
+    """(item, enabled) for every item, groups opened depth first; ``enabled`` is False inside a
+    group that is greyed out."""
+    for item in items:
+        yield item, enabled
+        if isinstance(item, Group):
+            yield from walk(item.items, enabled and item.enabled)
+
+
+def buttons(items):
+    """The operator buttons among ``items``: (idname, dict of the properties set, enabled)."""
+    return [(i.idname, dict(i.props), on) for i, on in walk(items) if isinstance(i, Op)]
+
+
+# -- the workflow panels ---------------------------------------------------------------------
+
+def main_panel(scene):
+    return [Op("facesynth.system_info", icon="INFO")]
+
+
+def photo_item(photo):
+    """One line of the photo list: name, size and focal length, fit error (red above WORST_PX)."""
+    focal = point_service.photo_focal_px(photo)
+    items = [Label(photo.name, icon="ERROR" if photo.image is None else "IMAGE_DATA"),
+             Label(f"{photo.width}x{photo.height}" + (f"  f {focal:.0f}px" if focal else ""))]
+    if photo.rms_px >= 0:
+        items.append(row(Label(f"{photo.rms_px:.2f}px", alert=photo.rms_px > WORST_PX)))
+    return [row(*items, align=True)]
+
+
+def feature_item(settings, feature):
+    """One line of the feature list: name and side, bound or not, on how many photos, error."""
+    bound = settings.bindings.get(feature.name) is not None
+    placed = sum(1 for p in settings.photos if p.points.get(feature.name) is not None)
+    side = strings.SIDE_NAMES.get(feature.side, feature.side)
+    items = [Label(feature.name + (f" ({side})" if side else ""), icon="CHECKMARK" if bound else "DOT"),
+             Label(strings.FEATURE_PLACED.format(n=placed, m=len(settings.photos)))]
+    if feature.rms_px >= 0:
+        items.append(row(Label(f"{feature.rms_px:.2f}px", alert=feature.rms_px > WORST_PX)))
+    return [row(*items, align=True)]
+
+
+def photos_panel(scene):
+    settings = scene.facesynth
+    items = [Op("facesynth.import_photos", icon="FILE_IMAGE"),
+             row(UIList("FACESYNTH_UL_photos", settings, "photos", settings, "active_photo", rows=3),
+                 Op("facesynth.remove_photo", text="", icon="REMOVE"))]
+    if 0 <= settings.active_photo < len(settings.photos):
+        photo = settings.photos[settings.active_photo]
+        missing = None
+        if photo.image is not None and not photo.image.packed_file \
+                and not os.path.isfile(bpy.path.abspath(photo.image.filepath)):
+            missing = Label(strings.PHOTO_MISSING.format(path=photo.image.filepath), icon="ERROR")
+        items.append(column(Prop(photo, "focal_mm"), Prop(photo, "sensor_width_mm"), Prop(photo, "focal_px"),
+                            missing, align=True))
+        items.append(Op("facesynth.view_photo", icon="CAMERA_DATA", props=(("index", settings.active_photo),)))
+    items.append(row(Prop(settings, "auto_plane_size"),
+                     row(Prop(settings, "plane_height", text=""), enabled=not settings.auto_plane_size),
+                     align=True))
+    return items
+
+
+def head_panel(scene):
+    settings = scene.facesynth
+    items = [Prop(settings, "head"), op("facesynth.add_generic_head", icon="USER"),
+             row(Op("facesynth.import_landmarks", icon="IMPORT"), Op("facesynth.export_landmarks", icon="EXPORT"),
+                 align=True)]
+    head = settings.head
+    if head is not None:
+        n_vertices = len(head.data.vertices) if head.type == "MESH" else 0
+        items.append(Label(strings.HEAD_BINDINGS.format(n=len(settings.bindings), v=n_vertices)))
+        if len(head.modifiers):
+            items.append(Label(strings.HEAD_MODIFIERS, icon="MODIFIER"))
+        if head.type == "MESH" and head.data.uv_layers.active is None:
+            items.append(Label(strings.HEAD_NO_UVS, icon="ERROR"))
+            items.append(Op("facesynth.cylindrical_uvs", icon="UV"))
+    return items
+
+
+def active_feature(feature, width=300):
+    """The active feature: its name and side, and where to click it (wrapped to ``width`` px)."""
+    items = [Label(feature.name, icon="RESTRICT_SELECT_OFF")]
+    if feature.side:
+        items.append(Label(strings.FEATURES_ACTIVE_SIDE.format(side=strings.SIDE_NAMES.get(feature.side, feature.side))))
+    if not feature.description:
+        items.append(Label(strings.FEATURES_ACTIVE_NONE))
+    else:
+        items.extend(Label(line) for line in textwrap.wrap(feature.description, max(20, int(width / 7))))
+    return column(*items, align=True)
+
+
+def features_panel(scene, width=300):
+    settings = scene.facesynth
+    items = [Op("facesynth.place_points", icon="RESTRICT_SELECT_OFF"),
+             UIList("FACESYNTH_UL_features", settings, "features", settings, "active_feature", rows=5),
+             row(Op("facesynth.load_features", icon="PRESET"),
+                 Op("facesynth.load_features", text="", icon="FILEBROWSER", props=(("browse", True),)), align=True)]
+    if 0 <= settings.active_feature < len(settings.features):
+        items.append(box(active_feature(settings.features[settings.active_feature], width)))
+    unplaced = point_service.unplaced_features(settings)
+    if unplaced:
+        items.append(Label(strings.FEATURES_UNPLACED.format(n=len(unplaced)), icon="INFO"))
+    if 0 <= settings.active_photo < len(settings.photos):
+        photo = settings.photos[settings.active_photo]
+        items.append(Label(placement.unplaced_line(point_service.unplaced_features(settings, photo),
+                                                   len(settings.features), photo.name, shown=0)))
+    items.append(row(Op("facesynth.import_points", icon="IMPORT"), Op("facesynth.export_points", icon="EXPORT"),
+                     align=True))
+    items.append(Op("facesynth.import_detector_points", icon="IMPORT"))  # .pts, dlib XML, MediaPipe
+    return items
+
+
+def fit_panel(scene):
+    settings = scene.facesynth
+    items = [column(Prop(settings, "refine"), Prop(settings, "deform"),
+                    row(Prop(settings, "deform_target", expand=True), enabled=settings.deform)),
+             Op("facesynth.fit", icon="CON_CAMERASOLVER")]
+    if settings.fitted:
+        lines = [row(Label(strings.FIT_SUMMARY.format(
+            rms=settings.fit_rms_px, it=settings.fit_iterations,
+            state=strings.CONVERGED if settings.fit_converged else strings.NOT_CONVERGED)),
+            alert=not settings.fit_converged)]
+        for photo in settings.photos:
+            lines.append(row(Label(strings.FIT_PHOTO_LINE.format(
+                name=photo.name, rms=photo.rms_px, worst=photo.worst_feature, px=photo.worst_px)),
+                alert=photo.rms_px > WORST_PX))
+        worst = sorted((f for f in settings.features if f.rms_px >= 0), key=lambda f: -f.rms_px)[:5]
+        if worst:
+            lines.append(Label(strings.FIT_WORST_FEATURES))
+            for f in worst:
+                lines.append(row(Label(f"{f.name}: {f.rms_px:.2f}px ({f.photos})" + (" *" if f.single_view else "")),
+                                 alert=f.rms_px > WORST_PX))
+        items.append(box(*lines))
+    return items
+
+
+def bake_panel(scene):
+    settings = scene.facesynth
+    items = [Prop(settings, "bake_resolution"), Prop(settings, "bake_pack"), Prop(settings, "view_dependent"),
+             Op("facesynth.bake_texture", icon="TEXTURE")]
+    if settings.texture is not None:
+        items.append(Label(settings.texture.name, icon="IMAGE_DATA"))
+    return items
+
+
+# -- eigenfaces --------------------------------------------------------------------------------
+
+def eigenfaces_panel(scene):
+    settings = getattr(scene, "facesynth_eigenfaces", None)
+    if settings is None:
+        return []
+    recognise = [Label(strings.EIGENFACES_RECOGNIZE_HEADING, icon="VIEWZOOM"),
+                 row(Prop(settings, "method", text=""), Prop(settings, "metric", text="")),
+                 Prop(settings, "source", expand=True)]
+    if settings.source == "FILE":
+        recognise.append(Prop(settings, "image_path"))
+    recognise.append(Op("facesynth.eigenfaces_recognize", icon="VIEWZOOM"))
+    if settings.has_result:
+        known = settings.result_known
+        text = (strings.EIGENFACES_UI_KNOWN if known else strings.EIGENFACES_UI_UNKNOWN).format(
+            label=settings.result_label)
+        top = [Label(strings.EIGENFACES_UI_TOP)] + [Label(f"{i + 1}. {item.name}: {item.distance:.4g}")
+                                                   for i, item in enumerate(settings.result_top)]
+        recognise.append(box(
+            Label(text, icon="CHECKMARK" if known else "QUESTION"),
+            Label(strings.EIGENFACES_UI_IMAGE.format(image=settings.result_image)),
+            Label(strings.EIGENFACES_UI_DISTANCE.format(distance=settings.result_distance)),
+            Label(strings.EIGENFACES_UI_FACE_SPACE.format(distance=settings.result_face_space)),
+            column(*top, align=True)))
+    return [box(Label(strings.EIGENFACES_TRAIN_HEADING, icon="FILE_FOLDER"), Prop(settings, "gallery_dir"),
+                Prop(settings, "components"), Op("facesynth.eigenfaces_train", icon="PLAY")),
+            Prop(settings, "model_path"),
+            box(*recognise),
+            Op("facesynth.eigenfaces_show", icon="IMAGE_DATA")]
