@@ -6,7 +6,29 @@ import pytest
 
 import bpy
 
-from workflow_scene import CHECKER, H, W, addon, cycles_settings, render, run_fit, start
+from workflow_scene import CHECKER, H, W, cycles_settings, key_vertices, render, run_fit, start, to_world
+
+
+def srgb(linear):
+    """The sRGB encoding (IEC 61966-2-1), written out here rather than taken from the core."""
+    c = np.asarray(linear, dtype=np.float64)
+    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1.0 / 2.4) - 0.055)
+
+
+#: The photos' two checker colours as stored in an 8-bit (sRGB) image.
+CHECKER_SRGB = srgb(np.array(CHECKER))
+
+
+def image_rgba(image):
+    """(height, width, 4) pixels of a Blender image, bottom row first (Blender's order)."""
+    pixels = np.empty(image.size[0] * image.size[1] * 4, dtype=np.float32)
+    image.pixels.foreach_get(pixels)
+    return pixels.reshape(image.size[1], image.size[0], 4)
+
+
+def near_checker(rgb, tolerance=0.08):
+    """(n, 2) booleans: which texels are within ``tolerance`` of each checker colour."""
+    return np.linalg.norm(np.asarray(rgb).reshape(-1, 1, 3) - CHECKER_SRGB[None], axis=2) < tolerance
 
 
 def test_bake_makes_an_image_of_the_right_size_and_a_material_using_it(project, tmp_path):
@@ -26,23 +48,11 @@ def test_bake_makes_an_image_of_the_right_size_and_a_material_using_it(project, 
     assert rgb.std() > 0.02  # the photos' pattern came through, not a flat colour
     # The photos show a checker of two colours: most texels must be one of them (a texture
     # sampled wrongly, or mostly filled in from its neighbours, is blends of the two instead).
-    srgb = addon("core.colour").linear_to_srgb
-    checker = np.array([srgb(np.array(c)) for c in ((0.8, 0.5, 0.3), (0.2, 0.4, 0.7))])
-    d = np.linalg.norm(rgb.reshape(-1, 1, 3) - checker[None], axis=2).min(axis=1)
-    assert np.mean(d < 0.08) > 0.4, np.mean(d < 0.08)
-
-
-def test_bake_reproduces_both_checker_colours_of_the_photos(project):
-    scene, head = run_fit(project)
-    assert bpy.ops.facesynth.bake_texture(resolution=128) == {"FINISHED"}
-    image = bpy.context.scene.facesynth.texture
-    pixels = np.empty(128 * 128 * 4, dtype=np.float32)
-    image.pixels.foreach_get(pixels)
-    rgb = pixels.reshape(-1, 4)[:, :3]
-    srgb = addon("core.colour").linear_to_srgb
-    checker = np.array([srgb(np.array(c)) for c in ((0.8, 0.5, 0.3), (0.2, 0.4, 0.7))])
-    near = np.linalg.norm(rgb[:, None] - checker[None], axis=2) < 0.08
-    assert near[:, 0].mean() > 0.2 and near[:, 1].mean() > 0.2, near.mean(axis=0)
+    # Measured: 80.3 % of all 128^2 texels (41.0 % the one, 39.3 % the other); the 19.7 % that
+    # are neither (edges of squares, the unseen margin) may grow to 1.5x that.
+    near = near_checker(rgb)
+    assert 1.0 - near.any(axis=1).mean() < 0.295, near.any(axis=1).mean()
+    assert near[:, 0].mean() > 0.3 and near[:, 1].mean() > 0.3, near.mean(axis=0)  # both colours
 
 
 def test_bake_view_dependent_builds_the_node_group_and_packs_when_unsaved(project):
@@ -53,6 +63,19 @@ def test_bake_view_dependent_builds_the_node_group_and_packs_when_unsaved(projec
     images = [bpy.data.images.get(f"FaceSynth Texture {n}") for n in project["names"]]
     assert all(i is not None and i.packed_file for i in images)
     assert scene.facesynth.texture.packed_file is not None
+    # Each photo's own texture: what that photo saw (alpha > 0), in the photos' colours.
+    # Measured: 52-55 % of the 64^2 texels seen by each photo, 89.2 / 90.5 / 89.5 % of those
+    # within 0.08 of a checker colour (the rest at the squares' edges: at most 1.5x 10.8 %).
+    seen = {}
+    for name, image in zip(project["names"], images):
+        rgba = image_rgba(image)
+        seen[name] = rgba[..., 3] > 0
+        assert 0.4 < seen[name].mean() < 0.7, (name, seen[name].mean())
+        assert 1.0 - near_checker(rgba[..., :3][seen[name]]).any(axis=1).mean() < 0.16, name
+    # ... and what each saw differs: the left and right photos share 17 % of the texels and
+    # each saw about 34 % that the other did not (the two sides of the face).
+    left, right = seen["left.png"], seen["right.png"]
+    assert (left & right).mean() < 0.26 and (left & ~right).mean() > 0.23 and (right & ~left).mean() > 0.23
 
 
 def test_bake_needs_uvs_and_offers_the_cylindrical_map(project):
@@ -100,12 +123,30 @@ def test_undo_restores_the_scene_before_the_bake(project):
 
 
 def test_the_texture_material_goes_on_the_faces_of_the_baked_uv_tile_only(project):
+    """Face by face: the faces of the ICT face material (UV tile [0, 1]) get the baked material,
+    every other face keeps its own, including the eyeballs that reuse the same tile."""
     scene, head = run_fit(project)
-    before = {s.material.name for s in head.material_slots}
-    assert "M_BackHead" in before  # the ICT head's back of head lies in UV tile [1, 2]
+    mesh = head.data
+
+    def face_materials():
+        index = np.empty(len(mesh.polygons), dtype=np.int32)
+        mesh.polygons.foreach_get("material_index", index)
+        return np.array([head.material_slots[i].material.name for i in index])
+
+    starts = np.empty(len(mesh.polygons), dtype=np.int32)
+    mesh.polygons.foreach_get("loop_start", starts)
+    uv = np.empty(len(mesh.loops) * 2, dtype=np.float32)
+    mesh.uv_layers.active.data.foreach_get("uv", uv)
+    first_u = uv.reshape(-1, 2)[starts, 0]
+    before = face_materials()
+    assert "M_BackHead" in set(before)  # the ICT head's back of head lies in UV tile [1, 2]
     assert bpy.ops.facesynth.bake_texture(resolution=32) == {"FINISHED"}
-    after = [s.material.name for s in head.material_slots]
-    assert "FaceSynth Head" in after and "M_BackHead" in after
+    after = face_materials()
+    baked = after == "FaceSynth Head"
+    assert np.array_equal(baked, before == "M_Face"), (baked.sum(), (before == "M_Face").sum())
+    assert np.all((first_u[baked] >= 0.0) & (first_u[baked] <= 1.0))
+    assert np.array_equal(after[~baked], before[~baked])
+    assert {"M_ScleraLeft", "M_IrisLeft"} <= set(after)  # in tile [0, 1] too, and kept
 
 
 def test_view_dependent_blend_favours_the_photo_taken_from_where_the_render_looks(project):
@@ -139,3 +180,64 @@ def test_view_dependent_blend_favours_the_photo_taken_from_where_the_render_look
         own = int(np.argmax(colours[photo.name]))
         share = lit[:, own] / lit.sum(axis=1)
         assert np.median(share) > 0.5, (photo.name, np.median(share))  # a clear majority of 3
+
+
+def test_view_dependent_weights_at_a_known_view_are_the_cosine_power_blend(project, tmp_path):
+    """The node group's weights, rendered with Cycles (linear EXR) from a view halfway between
+    the front and left cameras, each photo's texture one flat colour: every pixel's colour is
+    w_k = max(d_view . d_k, 0)^12 normalised (d_view toward the camera through that pixel, d_k
+    toward photo k's camera from the head's centre), computed here from the cameras."""
+    import mathutils
+
+    scene, head = run_fit(project)
+    assert bpy.ops.facesynth.bake_texture(resolution=32, view_dependent="ON") == {"FINISHED"}
+    names = project["names"]           # front, left, right: red, green, blue
+    for k, name in enumerate(names):
+        colour = np.zeros(4, dtype=np.float32)
+        colour[[k, 3]] = 1.0
+        bpy.data.images[f"FaceSynth Texture {name}"].pixels.foreach_set(np.tile(colour, 32 * 32))
+    mat = bpy.data.materials["FaceSynth Head"]
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    emission = nodes.new("ShaderNodeEmission")
+    links.new(next(n for n in nodes if n.type == "GROUP").outputs["Color"], emission.inputs["Color"])
+    links.new(emission.outputs["Emission"], next(n for n in nodes if n.type == "OUTPUT_MATERIAL").inputs["Surface"])
+    # The photos' directions, from the Blender cameras and the fitted head's centre.
+    centre = to_world(head, key_vertices(head).mean(axis=0)[None])[0]
+    D = np.array([np.array(scene.facesynth.photos[n].camera.matrix_world.translation) - centre for n in names])
+    D /= np.linalg.norm(D, axis=1, keepdims=True)
+    group = bpy.data.node_groups["FaceSynth View Blend"]
+    stored = [tuple(n.inputs[1].default_value) for n in group.nodes
+              if n.type == "VECT_MATH" and n.operation == "DOT_PRODUCT"]
+    np.testing.assert_allclose(np.array(stored), D, atol=1e-5)  # one per photo, in photo order
+    # A camera 70 cm from the head's centre, halfway between the front and left directions.
+    view = (D[0] + D[1]) / np.linalg.norm(D[0] + D[1])
+    camera = bpy.data.objects.new("Probe", bpy.data.cameras.new("Probe"))
+    scene.collection.objects.link(camera)
+    camera.location = tuple(centre + 70.0 * view)
+    camera.rotation_euler = mathutils.Vector(tuple(-view)).to_track_quat("-Z", "Z").to_euler()
+    camera.data.sensor_fit, camera.data.lens = "HORIZONTAL", 50.0
+    bpy.context.view_layer.update()
+    cycles_settings(scene, samples=4)
+    w, h = W // 4, H // 4
+    scene.render.image_settings.file_format = "OPEN_EXR"  # linear: the colour is the weights
+    scene.camera = camera
+    scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = w, h, 100
+    scene.render.filepath = str(tmp_path / "probe.exr")
+    bpy.ops.render.render(write_still=True)
+    rgb = image_rgba(bpy.data.images.load(str(tmp_path / "probe.exr")))[::-1, :, :3]  # top row first
+    # Each pixel's viewing direction (toward the camera), from the camera's own data.
+    f = camera.data.lens / camera.data.sensor_width * w
+    ys, xs = np.mgrid[0:h, 0:w] + 0.5
+    rays = np.stack([(xs - w / 2) / f, -(ys - h / 2) / f, -np.ones_like(xs)], axis=-1) @ \
+        np.array(camera.matrix_world)[:3, :3].T
+    toward = -rays / np.linalg.norm(rays, axis=-1, keepdims=True)
+    weights = np.maximum(toward @ D.T, 0.0) ** 12.0
+    expected = weights / weights.sum(axis=-1, keepdims=True)
+    face = rgb.sum(axis=-1) > 0.5     # the baked material (others render black, unlit)
+    assert face.sum() > 800, face.sum()
+    error = np.abs(rgb - expected).max(axis=-1)[face]
+    # Measured: median 0.00093, 90th percentile 0.0021 (the silhouette's mixed pixels are more);
+    # a blend that ignored the view (a third each) would be off by 0.33.
+    assert np.median(error) < 0.0014 and np.percentile(error, 90) < 0.0031, \
+        (np.median(error), np.percentile(error, 90))
+    assert 0.4 < np.median(rgb[face][:, 0]) < 0.7 and np.median(rgb[face][:, 2]) < 0.01  # front and left share it
