@@ -76,7 +76,6 @@ def test_recognise_a_chosen_file_reports_label_distance_and_top_three(empty_scen
     assert _train(empty_scene, galleries / "pgm", tmp_path / "m.npz") == {"FINISHED"}
     settings = empty_scene.facesynth_eigenfaces
     settings.source = "FILE"
-    right = 0
     for person in PEOPLE:
         settings.image_path = str(shared_data("orl_dev") / person / "5.pgm")    # not in the gallery
         assert bpy.ops.facesynth.eigenfaces_recognize("EXEC_DEFAULT") == {"FINISHED"}
@@ -86,8 +85,8 @@ def test_recognise_a_chosen_file_reports_label_distance_and_top_three(empty_scen
         assert settings.result_top[0].distance == pytest.approx(settings.result_distance, rel=1e-6)
         assert settings.result_top[0].distance <= settings.result_top[1].distance <= settings.result_top[2].distance
         assert settings.result_face_space > 0
-        right += settings.result_label == person
-    assert right >= 2
+        assert settings.result_label in PEOPLE
+    # How often it is right: test_ten_people_are_recognised_far_above_chance_and_near_plain_eigenfaces.
 
 
 def test_recognise_the_selected_image_plane(empty_scene, galleries, tmp_path, shared_data):
@@ -267,3 +266,74 @@ def test_recognise_a_photo_plane_made_by_import_photos(empty_scene, galleries, t
         assert bpy.ops.facesynth.eigenfaces_recognize("EXEC_DEFAULT") == {"FINISHED"}
         assert settings.result_image == photo.image.name
         assert settings.result_label == pathlib.Path(photo.image.filepath).stem
+
+
+def read_pgm(path):
+    """A binary PGM (P5, 8-bit) read here, not by the core: (H, W) floats in [0, 1]."""
+    data = path.read_bytes()
+    fields, pos = [], 0
+    while len(fields) < 4:  # magic, width, height, maxval; '#' comments to the end of the line
+        while data[pos:pos + 1].isspace():
+            pos += 1
+        if data[pos:pos + 1] == b"#":
+            pos = data.index(b"\n", pos) + 1
+            continue
+        end = pos
+        while not data[end:end + 1].isspace():
+            end += 1
+        fields.append(data[pos:end])
+        pos = end
+    assert fields[0] == b"P5" and int(fields[3]) == 255
+    w, h = int(fields[1]), int(fields[2])
+    return np.frombuffer(data[pos + 1:pos + 1 + w * h], dtype=np.uint8).reshape(h, w) / 255.0
+
+
+def plain_pca_nearest(train, labels, probes, k):
+    """Turk and Pentland's eigenfaces in a few lines of numpy: the k leading principal
+    directions of the training images, each probe given the label of the nearest training
+    image in face space."""
+    X = np.array([t.reshape(-1) for t in train])
+    mean = X.mean(axis=0)
+    _, _, Vt = np.linalg.svd(X - mean, full_matrices=False)
+    basis = Vt[:k]
+    W = (X - mean) @ basis.T
+    out = []
+    for p in probes:
+        w = (p.reshape(-1) - mean) @ basis.T
+        out.append(labels[int(np.argmin(np.linalg.norm(W - w, axis=1)))])
+    return out
+
+
+def test_ten_people_are_recognised_far_above_chance_and_near_plain_eigenfaces(empty_scene, shared_data, tmp_path):
+    """All ten ORL people of the shared subset, images 1-4 each as the gallery, images 5-10 as
+    probes (60; chance is 1 in 10), through the operators, next to plain eigenfaces written out
+    here (numpy PCA with the model's number of components, nearest training image) on the same
+    split as the reference."""
+    orl = shared_data("orl_dev")
+    people = sorted((p.name for p in orl.iterdir() if p.is_dir()), key=lambda n: int(n[1:]))
+    assert len(people) == 10
+    for person in people:
+        (tmp_path / "g" / person).mkdir(parents=True)
+        for i in range(1, 5):
+            shutil.copy(orl / person / f"{i}.pgm", tmp_path / "g" / person / f"{i}.pgm")
+    assert _train(empty_scene, tmp_path / "g", tmp_path / "m.npz") == {"FINISHED"}
+    model = _core("eigenfaces").load(tmp_path / "m.npz")
+    settings = empty_scene.facesynth_eigenfaces
+    settings.source = "FILE"
+    probes = [(person, orl / person / f"{i}.pgm") for person in people for i in range(5, 11)]
+    got = []
+    for person, path in probes:
+        settings.image_path = str(path)
+        assert bpy.ops.facesynth.eigenfaces_recognize("EXEC_DEFAULT") == {"FINISHED"}
+        got.append(settings.result_label)
+    truth = [person for person, _ in probes]
+    right = sum(g == t for g, t in zip(got, truth))
+    train = [read_pgm(orl / person / f"{i}.pgm") for person in people for i in range(1, 5)]
+    labels = [person for person in people for _ in range(1, 5)]
+    plain = plain_pca_nearest(train, labels, [read_pgm(p) for _, p in probes], model.n_components)
+    right_plain = sum(g == t for g, t in zip(plain, truth))
+    # Measured: the add-on 56 of 60 (its default per-image normalisation), plain eigenfaces 59
+    # of 60 (issue 10, item 6, is about that gap); at most 1.5x the add-on's 4 misses allowed.
+    assert 60 - right <= 6, (right, right_plain)
+    assert 60 - right_plain <= 2, right_plain  # the reference itself works on this split
+    assert len(set(got)) == 10  # every person is recognised somewhere, not one label for all
