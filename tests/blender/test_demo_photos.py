@@ -58,7 +58,8 @@ def test_demo_runs_on_given_photos_and_points(installed, extension_zip, tmp_path
     stages = {s["name"]: s for s in report["stages"]}
     assert "subject" not in stages and "evaluate" not in stages   # nothing synthetic about it
     assert stages["import"]["photos"] == 3 and stages["fit"]["converged"]
-    assert stages["fit"]["rms_px"] < 0.5                            # exact clicks: a near-exact fit
+    # Exact clicks: the report says 0.0 (it rounds to 4 decimals); 0.5 px passed a poor fit.
+    assert stages["fit"]["rms_px"] <= 1e-4
     assert (out / "demo.blend").is_file() and (out / "pictures" / "texture.png").is_file()
     assert sorted(p.name for p in (out / "pictures").glob("wireframe_*.png")) == \
         [f"wireframe_photo{k}.png" for k in range(3)]

@@ -113,9 +113,11 @@ def test_fit_cameras_project_like_the_core_and_land_features_on_the_clicks(proje
         blender = blender_pixels(scene, photo.camera, world, photo.width, photo.height)
         np.testing.assert_allclose(blender, camera.project(local), atol=0.01)
         clicks = np.array([p.co[:] for p in photo.points])
-        assert np.abs(blender - clicks).max() < 2.0, photo.name
+        # Measured: at most 0.61 px off the clicks along x or y (0.3 px click noise), rms
+        # 0.26-0.28 px per photo.
+        assert np.abs(blender - clicks).max() < 0.91, photo.name
         assert photo.camera.data.background_images[0].image == photo.image
-        assert 0 <= photo.rms_px < 2.0
+        assert 0 <= photo.rms_px < 0.42
 
 
 def test_fit_shape_key_equals_the_cores_output(project):
@@ -310,7 +312,7 @@ def test_a_bad_click_shows_as_the_worst_point_and_a_refit_after_fixing_it_recove
     assert max(settings.features, key=lambda f: f.rms_px).name == "Studio.Point-31"
     point.co = good
     assert bpy.ops.facesynth.fit() == {"FINISHED"}
-    assert photo.worst_px < 2.0 and settings.fit_rms_px < 1.0
+    assert photo.worst_px < 0.94 and settings.fit_rms_px < 0.40  # as without the slip: 0.627 px, 0.270 px
 
 
 def test_a_refit_without_a_features_clicks_drops_its_empty(project):
@@ -347,7 +349,7 @@ def test_a_photo_without_points_yet_is_left_out_with_a_warning(project, tmp_path
         photo = settings.photos[name]
         local = np.array([settings.features[p.name].empty.location[:] for p in photo.points])
         clicks = np.array([p.co[:] for p in photo.points])
-        assert np.abs(fit_module.core_camera(photo).project(local) - clicks).max() < 2.0
+        assert np.abs(fit_module.core_camera(photo).project(local) - clicks).max() < 0.91  # 0.61 measured
 
 
 def test_fit_bake_and_cylindrical_uvs_wait_for_object_mode(project):
