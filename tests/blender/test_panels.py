@@ -175,3 +175,32 @@ def test_the_eigenfaces_panel_asks_for_a_file_only_when_the_source_is_a_file(emp
     assert not settings.has_result
     assert {b[0] for b in c.buttons(c.eigenfaces_panel(empty_scene))} == {
         "facesynth.eigenfaces_train", "facesynth.eigenfaces_recognize", "facesynth.eigenfaces_show"}
+
+
+def test_every_item_names_a_real_property_icon_and_layout_argument(project):
+    """What draw() will pass to the UILayout, checked against Blender's own RNA description of
+    it: each property exists on its data, each icon is one of Blender's, each operator property
+    set on a button exists on the operator."""
+    c = content()
+    label_icons = {i.identifier for i in bpy.types.UILayout.bl_rna.functions["label"].parameters["icon"].enum_items}
+    scene, head = run_fit(project)
+    assert bpy.ops.facesynth.bake_texture(resolution=32) == {"FINISHED"}
+    scene.facesynth.active_photo = scene.facesynth.active_feature = 0
+    items = [i for panel in shown(scene).values() for i, _ in c.walk(panel)]
+    items += [i for photo in scene.facesynth.photos for i, _ in c.walk(c.photo_item(photo))]
+    items += [i for f in scene.facesynth.features for i, _ in c.walk(c.feature_item(scene.facesynth, f))]
+    kinds = {type(i).__name__ for i in items}
+    assert kinds == {"Label", "Prop", "Op", "UIList", "Group"}, kinds
+    for item in items:
+        if isinstance(item, (c.Label, c.Op)):
+            assert item.icon in label_icons, item
+        if isinstance(item, c.Prop):
+            assert item.name in item.data.bl_rna.properties, item
+        if isinstance(item, c.Op):
+            module, name = item.idname.split(".")
+            rna = getattr(getattr(bpy.ops, module), name).get_rna_type()
+            assert all(p in rna.properties for p, _ in item.props), item
+        if isinstance(item, c.UIList):
+            assert hasattr(bpy.types, item.list_type) and item.prop in item.data.bl_rna.properties, item
+        if isinstance(item, c.Group):
+            assert item.kind in ("row", "column", "box"), item

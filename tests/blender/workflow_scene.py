@@ -1,10 +1,13 @@
 """The photographed person the workflow tests fit, and the checks against that person's truth.
 
-A person who is *not* the generic head (the ICT identity mode ``identity000``: the same
-topology as ``generic_neutral_mesh.obj``, up to 1.5 cm away from it, all 26,719 vertices moved)
-is photographed with Cycles from three known cameras at a small resolution. The clicks
-(points.json) are the known cameras' projections of that person's landmark vertices plus a
-little noise; landmarks.json names the vertices with a studio's own feature names. The tests
+A person who is *not* the generic head: the generic head moved three times along the ICT
+identity mode ``identity000`` (the same topology as ``generic_neutral_mesh.obj``). At weight 1
+the mode moves the face area by 0.33 cm in the median, but mostly as a change of size, which
+no fit can see (the fit's frame has a free scale); at weight 3 the generic head, taken to the
+person by the fit's similarity, is 0.185 cm off in the median over the face, twice what the fit
+leaves. The person is photographed with Cycles from three known cameras at a small resolution.
+The clicks (points.json) are the known cameras' projections of that person's landmark vertices
+plus a little noise; landmarks.json names the vertices with a studio's own feature names. The tests
 then fit the *generic* head through the add-on's operators, so a fit that deforms nothing, or
 cameras that stay where they started, are measurably wrong against the person's true surface
 and the true cameras.
@@ -43,9 +46,9 @@ CAMERAS = {
     "right.png": ((-70.0 * np.sin(0.6), -5.0, 70.0 * np.cos(0.6)), (W / 2, H / 2)),
 }
 TARGET = (0.0, -2.0, 2.0)
-PERSON = "identity000.obj"   # who the photos show
+IDENTITY_MODE = "identity000.obj"   # the person = generic + MODE_WEIGHT x (this - generic)
 GENERIC = "generic_neutral_mesh.obj"   # what is fitted
-MODE_WEIGHT = 3.0            # the person: generic + MODE_WEIGHT * (identity000 - generic)
+MODE_WEIGHT = 3.0
 FACE = slice(0, 9409)        # the ICT face area (UV tile [0, 1]), SOURCE.md
 FIT_KEY = "FaceSynth Fit"
 
@@ -145,7 +148,7 @@ def build_project(folder, ict, mode_weight=MODE_WEIGHT, ibug_numbers=IBUG):
     landmarks = {f"Studio.Point-{n:02d}": int(ibug[n - 1]) for n in ibug_numbers}  # a studio's own names
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
-    person = import_head(ict / PERSON, "Person")
+    person = import_head(ict / IDENTITY_MODE, "Person")
     if mode_weight != 1.0:
         generic = import_head(ict / GENERIC, "Generic")
         G = local_vertices(generic)
@@ -170,8 +173,7 @@ def build_project(folder, ict, mode_weight=MODE_WEIGHT, ibug_numbers=IBUG):
                         "points": {n: [float(x), float(y)] for n, (x, y) in zip(landmarks, clicks)}})
     (folder / "points.json").write_text(json.dumps({"photos": entries}, indent=1))
     (folder / "landmarks.json").write_text(json.dumps(landmarks))
-    return {"folder": folder, "photos": photos, "mesh": ict / GENERIC, "person": ict / PERSON,
-            "person_vertices": V, "points": folder / "points.json", "landmarks": folder / "landmarks.json",
+    return {"folder": folder, "photos": photos, "mesh": ict / GENERIC, "person_vertices": V, "points": folder / "points.json", "landmarks": folder / "landmarks.json",
             "names": sorted(CAMERAS), "landmark_map": landmarks, "truth": truth}
 
 
