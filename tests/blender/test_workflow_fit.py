@@ -40,9 +40,9 @@ def check_cameras(scene, head, project):
     errors = camera_errors(scene, head, project, fitted_frame_to_truth(scene, project))
     assert sorted(errors) == project["names"]
     for name, (angle, centre, focal) in errors.items():
-        assert angle < ROTATION_DEG[name], (name, angle)
-        assert centre < CENTRE_CM[name], (name, centre)
-        assert focal < FOCAL_REL, (name, focal)
+        assert angle < ROTATION_DEG[name], f"{name}: camera rotation off by {angle:.3f} degrees"
+        assert centre < CENTRE_CM[name], f"{name}: camera centre off by {centre:.3f} cm"
+        assert focal < FOCAL_REL, f"{name}: focal length off by {focal:.2e}"
     return errors
 
 
@@ -95,7 +95,7 @@ def test_the_camera_check_rejects_cameras_left_at_their_initial_pose(project):
     scene, head = run_fit(project)
     initial_pose_cameras(scene, head, project)
     bpy.context.view_layer.update()
-    with pytest.raises(AssertionError):
+    with pytest.raises(AssertionError, match="camera rotation off"):
         check_cameras(scene, head, project)
     check_surface(scene, head, project)  # the shape is still right: only the cameras are wrong
 
