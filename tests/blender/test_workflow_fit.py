@@ -145,6 +145,8 @@ def test_fit_into_a_new_object_leaves_the_head_alone(project):
     assert head.data.shape_keys is None
     new = settings.fitted_object
     assert new is not None and new != head and len(new.data.vertices) == len(head.data.vertices)
+    error = surface_error_cm(head, project, fitted_frame_to_truth(scene, project), local_vertices(new))
+    assert error < SURFACE_CM, error  # the same fitted shape as the shape key's
 
 
 def test_fit_with_too_few_points_names_the_missing_ones(project, tmp_path):

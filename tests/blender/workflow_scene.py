@@ -250,11 +250,12 @@ def fitted_frame_to_truth(scene, project):
     return similarity(fitted, truth)
 
 
-def surface_error_cm(head, project, gauge):
-    """Median distance (cm) over the face area between the head's "FaceSynth Fit" shape key,
-    taken to the person's frame by ``gauge``, and the person's own vertices (same topology)."""
+def surface_error_cm(head, project, gauge, vertices=None):
+    """Median distance (cm) over the face area between the head's "FaceSynth Fit" shape key (or
+    ``vertices``, head-local), taken to the person's frame by ``gauge``, and the person's own
+    vertices (same topology)."""
     s, Q, d = gauge
-    fitted = key_vertices(head)[FACE] @ (s * Q).T + d
+    fitted = (key_vertices(head) if vertices is None else np.asarray(vertices))[FACE] @ (s * Q).T + d
     return float(np.median(np.linalg.norm(fitted - project["person_vertices"][FACE], axis=1)))
 
 
