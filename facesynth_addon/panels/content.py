@@ -60,6 +60,12 @@ class UIList:
 
 
 @dataclass(frozen=True)
+class Thumb:
+    """A small picture of ``image`` (an expression's texture in the palette)."""
+    image: object
+
+
+@dataclass(frozen=True)
 class Group:
     kind: str                    # "row", "column" or "box"
     items: tuple = field(default_factory=tuple)
@@ -230,6 +236,34 @@ def bake_panel(scene):
              Op("facesynth.bake_texture", icon="TEXTURE")]
     if settings.texture is not None:
         items.append(Label(settings.texture.name, icon="IMAGE_DATA"))
+    return items
+
+
+def expressions_panel(scene):
+    """The expression palette of the head: per expression shape key a thumbnail (its texture), its
+    slider and a button keying it; then the animation, material, region and export tools."""
+    from ..services import palette
+
+    head = scene.facesynth.head
+    rows = palette.palette_rows(head) if head is not None and head.type == "MESH" else []
+    items = [] if rows else [Label(strings.EXPRESSIONS_NONE, icon="INFO")]
+    for line in rows:
+        items.append(row(Thumb(line.image) if line.image is not None else None,
+                         Prop(line.key.key_blocks[line.name], "value", text=line.name),
+                         Op("facesynth.key_expression", text="", icon="KEY_HLT",
+                            props=(("expression", line.name),)), align=True))
+    items.append(box(Label(strings.EXPRESSIONS_ANIMATE, icon="ANIM"),
+                     row(Op("facesynth.key_mix", icon="KEYINGSET"), Op("facesynth.key_pose", icon="OBJECT_ORIGIN"),
+                         align=True),
+                     Op("facesynth.key_expression", icon="KEY_HLT"),
+                     Op("facesynth.key_transition", icon="NEXT_KEYFRAME"),
+                     Op("facesynth.share_expression_action", icon="LINKED")))
+    items.append(box(Label(strings.EXPRESSIONS_LOOK, icon="MATERIAL"),
+                     Op("facesynth.expression_material", icon="NODE_MATERIAL"),
+                     Op("facesynth.confine_expression", icon="GROUP_VERTEX")))
+    items.append(box(Label(strings.EXPRESSIONS_EXPORT, icon="EXPORT"),
+                     row(Op("facesynth.export_gltf", icon="EXPORT"), Op("facesynth.export_fbx", icon="EXPORT"),
+                         align=True)))
     return items
 
 

@@ -3,7 +3,7 @@ from . import content
 
 
 def draw(layout, items):
-    """Add ``items`` (``content.Label``, ``Prop``, ``Op``, ``UIList``, ``Group``) to ``layout``."""
+    """Add ``items`` (``content.Label``, ``Prop``, ``Op``, ``Thumb``, ``UIList``, ``Group``) to ``layout``."""
     for item in items:
         if isinstance(item, content.Group):
             sub = getattr(layout, item.kind)(align=item.align) if item.kind != "box" else layout.box()
@@ -29,6 +29,8 @@ def draw(layout, items):
             button = layout.operator(item.idname, **kwargs)
             for name, value in item.props:
                 setattr(button, name, value)
+        elif isinstance(item, content.Thumb):
+            layout.template_icon(icon_value=item.image.preview_ensure().icon_id, scale=2.0)
         elif isinstance(item, content.UIList):
             layout.template_list(item.list_type, "", item.data, item.prop, item.active_data, item.active_prop,
                                  rows=item.rows)

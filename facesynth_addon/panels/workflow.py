@@ -1,5 +1,5 @@
 """The workflow panels of the sidebar tab, in workflow order: Photos, Generic Head, Features,
-Fit, Bake. What each shows comes from ``content.py`` (plain data, tested headless); ``draw()``
+Fit, Bake, Expressions. What each shows comes from ``content.py`` (plain data, tested headless); ``draw()``
 only lays it out. The operators' poll() greys out what cannot run yet and says why in the
 tooltip."""
 import bpy
@@ -66,5 +66,14 @@ class FACESYNTH_PT_bake(_Panel, bpy.types.Panel):
         draw(self.layout, content.bake_panel(context.scene))
 
 
+class FACESYNTH_PT_expressions(_Panel, bpy.types.Panel):
+    bl_idname = "FACESYNTH_PT_expressions"
+    bl_label = strings.PANEL_EXPRESSIONS
+
+    def draw(self, context):
+        draw(self.layout, content.expressions_panel(context.scene))
+
+
 CLASSES = [FACESYNTH_UL_photos, FACESYNTH_UL_features, FACESYNTH_PT_photos, FACESYNTH_PT_head,
-           FACESYNTH_PT_features, FACESYNTH_PT_fit, FACESYNTH_PT_bake]
+           FACESYNTH_PT_features, FACESYNTH_PT_fit, FACESYNTH_PT_bake,
+           FACESYNTH_PT_expressions]

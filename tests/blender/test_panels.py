@@ -10,7 +10,7 @@ from blender_session import EXTENSION_MODULE
 from workflow_scene import FOCAL_PX, H, W, run_fit, run_inputs
 
 PANELS = ("main_panel", "photos_panel", "head_panel", "features_panel", "fit_panel", "bake_panel",
-          "eigenfaces_panel")
+          "expressions_panel", "eigenfaces_panel")
 
 
 def content():
@@ -204,3 +204,24 @@ def test_every_item_names_a_real_property_icon_and_layout_argument(project):
             assert hasattr(bpy.types, item.list_type) and item.prop in item.data.bl_rna.properties, item
         if isinstance(item, c.Group):
             assert item.kind in ("row", "column", "box"), item
+
+
+def test_the_expression_palette_shows_a_slider_and_key_button_per_expression(installed):
+    """A head with two expression shape keys: the palette offers each key's value as a slider and
+    a button keying that expression; without keys it says there are none."""
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.mesh.primitive_uv_sphere_add()
+    head = bpy.context.view_layer.objects.active
+    scene = bpy.context.scene
+    scene.facesynth.head = head
+    c = content()
+    assert any(text.startswith("No expression") for text in labels(c.expressions_panel(scene)))
+    assert not [p for p in props(c.expressions_panel(scene)) if p[1] == "value"]
+    head.shape_key_add(name="Basis")
+    for name in ("smile", "jaw_open"):
+        head.shape_key_add(name=name, from_mix=False)
+    items = c.expressions_panel(scene)
+    sliders = {data.name for data, name in props(items) if name == "value"}
+    assert sliders == {"smile", "jaw_open"}
+    keyed = {p.get("expression") for idname, p, _ in c.buttons(items) if idname == "facesynth.key_expression"}
+    assert {"smile", "jaw_open"} <= keyed
