@@ -12,6 +12,7 @@ COMMANDS = [
     "info",
     "features",
     "fit",
+    "expression",
     "deform",
     "eigenfaces",
     "bake",
