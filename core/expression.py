@@ -261,7 +261,8 @@ def _check_neutral(neutral_vertices, triangles, landmarks, neutral_points3d, mes
 def capture_expression(points, neutral_cameras, neutral_points3d, neutral_vertices, triangles, landmarks, *,
                        name="expression", same_cameras=False, rigid_features=None, kernel=None, scale=None,
                        progress=None, source="points.json", mesh_source="fitted.obj",
-                       neutral_source="cameras.json", landmarks_source="landmarks.json", **fit_options):
+                       neutral_source="cameras.json", landmarks_source="landmarks.json", neutral_single_view=(),
+                       **fit_options):
     """Fit one expression session against the person's fitted neutral (module docstring).
 
     Parameters
@@ -291,6 +292,9 @@ def capture_expression(points, neutral_cameras, neutral_points3d, neutral_vertic
     source, mesh_source, neutral_source, landmarks_source : str
         File names for error messages: the session's points, the neutral mesh, the neutral's
         cameras.json, the landmarks.
+    neutral_single_view : iterable of str
+        Features the neutral fit saw in one photo only (its report.json's ``single_view``): their
+        depth was guessed, so they are no evidence of where the head went.
     **fit_options :
         Passed to ``core.fitting.fit`` (new cameras only), e.g. ``max_passes``.
 
@@ -341,8 +345,8 @@ def capture_expression(points, neutral_cameras, neutral_points3d, neutral_vertic
                       source)
         names = sorted({n for photo in photos for n in photo.points if n in generic})
         if len(names) < MIN_STABLE_FEATURES:
-            _fail(f"{len(names)} of the session's features have a landmark; at least {MIN_STABLE_FEATURES} are "
-                  "needed", source)
+            _fail(f"the session shares {len(names)} features with the neutral fit ({', '.join(names) or 'none'}); "
+                  f"at least {MIN_STABLE_FEATURES} are needed to find the head's motion", source)
         rig = [Camera(c.R, c.t, c.focal_px, c.principal_point, c.width, c.height, image=p.image)
                for c, p in zip(neutral_cameras, photos)]
         tri = _triangulate(rig, points, names)
@@ -359,7 +363,8 @@ def capture_expression(points, neutral_cameras, neutral_points3d, neutral_vertic
     report_progress(progress, 0.87, f"{name}: stable features")
 
     # --- the stable features and the alignment onto the neutral
-    shared = sorted(n for n in multi if n in neutral)
+    guessed = set(neutral_single_view)
+    shared = sorted(n for n in multi if n in neutral and n not in guessed)
     if rigid_features is not None:
         rigid_features = list(dict.fromkeys(rigid_features))
         unknown = [n for n in rigid_features if n not in shared]

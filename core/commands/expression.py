@@ -60,6 +60,16 @@ def _same_topology(mesh, neutral_mesh, mesh_path, neutral_path):
                          "texture would not match the neutral's", source=mesh_path)
 
 
+def _neutral_single_view(path):
+    """The features the neutral fit saw in one photo only, from its report.json where there is
+    one (optional: a hand-made neutral has none)."""
+    try:
+        features = json.loads(path.read_text(encoding="utf-8")).get("features", {})
+        return sorted(n for n, entry in features.items() if isinstance(entry, dict) and entry.get("single_view"))
+    except (OSError, ValueError, AttributeError):
+        return []
+
+
 def run(args):
     from ..errors import InputError
     from ..expression import capture_expression
@@ -90,11 +100,12 @@ def run(args):
             raise InputError("the mesh has no faces", source=args.mesh)
         landmarks = read_landmarks(args.landmarks)
         points = read_points(args.points)
+        single = _neutral_single_view(pathlib.Path(args.neutral).parent / "report.json")
         result = capture_expression(
             points, neutral.cameras, neutral.points3d, mesh.vertices, mesh.triangles(), landmarks, name=name,
             same_cameras=args.same_cameras, rigid_features=rigid, kernel=args.kernel, scale=args.scale,
             progress=_Progress() if sys.stderr.isatty() else None, source=args.points, mesh_source=args.mesh,
-            neutral_source=args.neutral, landmarks_source=args.landmarks)
+            neutral_source=args.neutral, landmarks_source=args.landmarks, neutral_single_view=single)
     notes = [f"warning: {w.message}" for w in caught if issubclass(w.category, (FormatWarning, UserWarning))]
 
     out_dir = pathlib.Path(args.out)

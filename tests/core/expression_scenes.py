@@ -61,8 +61,9 @@ def head_motion(rng, centre, angle_deg, shift):
 
 def session(neutral, true_expression, *, seed, angle_deg, shift, same_cameras=False, n_photos=None,
             noise_px=1.0, size_cm=28.0, max_yaw=60.0, head_triangles=None, moving_threshold=0.1,
-            occlusion=True):
-    """The expression session of ``neutral`` (a synthetic.Scene with ``true_vertices``)."""
+            occlusion=True, photo_size=(synthetic.WIDTH, synthetic.HEIGHT)):
+    """The expression session of ``neutral`` (a synthetic.Scene with ``true_vertices``); new
+    cameras of ``photo_size`` pixels unless ``same_cameras``."""
     rng = np.random.default_rng(seed)
     centre = neutral.true_vertices.mean(axis=0)
     R, t = head_motion(rng, centre, angle_deg, shift)
@@ -72,12 +73,12 @@ def session(neutral, true_expression, *, seed, angle_deg, shift, same_cameras=Fa
     else:
         n = n_photos or len(neutral.cameras)
         cams = [synthetic._camera(rng, yaw, rng.uniform(-12.0, 12.0), 0.0, rng.uniform(35.0, 100.0),
-                                  posed.mean(axis=0) + rng.normal(scale=0.5, size=3), size_cm)
+                                  posed.mean(axis=0) + rng.normal(scale=0.5, size=3), size_cm, *photo_size)
                 for yaw in synthetic._yaws(rng, n, max_yaw)]
     lm = neutral.landmarks
     truth = {n: posed[v] for n, v in lm.items()}
     tris = neutral.triangles if head_triangles is None else head_triangles
-    normals_all = synthetic.vertex_normals(posed, neutral.triangles)
+    normals_all = outward_normals(posed, neutral.triangles)
     normals = {n: normals_all[v] for n, v in lm.items()}
     obs = synthetic._observe(rng, cams, truth, normals, noise_px, (posed, tris) if occlusion else None)
     moved = np.linalg.norm(true_expression - neutral.true_vertices, axis=1)
@@ -107,20 +108,67 @@ def smile(vertices, amount=0.5):
     return out
 
 
+def outward_normals(vertices, triangles):
+    """Vertex normals pointing out of the head (``synthetic.vertex_normals`` follows the winding,
+    and the tiny ellipsoid's triangles wind inward)."""
+    normals = synthetic.vertex_normals(vertices, triangles)
+    if np.mean(np.einsum("ij,ij->i", normals, vertices - vertices.mean(axis=0))) < 0:
+        normals = -normals
+    return normals
+
+
 @functools.lru_cache(maxsize=8)
 def tiny_neutral(seed=3, noise_px=0.5, n_photos=5):
-    """A tiny neutral session (60 features) and its fit: (scene, FitResult, fitted vertices)."""
+    """A tiny neutral session (60 features) and its fit: (scene, FitResult, fitted vertices).
+
+    ``synthetic.tiny_scene``'s head, cameras and truth, its clicks re-drawn with the surface's
+    outward normals (a feature is seen where it faces the camera)."""
+    import dataclasses
+
     from core.fitting import fit_and_deform
 
     scene = synthetic.tiny_scene(seed, n_photos=n_photos, n_features=60, noise_px=noise_px)
+    rng = np.random.default_rng(seed + 1000)
+    normals = outward_normals(scene.true_vertices, scene.triangles)
+    obs = synthetic._observe(rng, scene.cameras, scene.points3d,
+                             {n: normals[v] for n, v in scene.landmarks.items()}, noise_px,
+                             (scene.true_vertices, scene.triangles))
+    counts = {n: sum(n in o for o in obs) for n in scene.landmarks}
+    initial = sorted(sorted(counts), key=lambda n: -counts[n])[:13]
+    scene = dataclasses.replace(scene, observations=obs, initial=sorted(initial))
     result, fitted = fit_and_deform(scene.points_file(), (scene.generic_vertices, scene.triangles),
                                     scene.landmarks)
     return scene, result, fitted
 
 
-def write_neutral(folder, scene, result, fitted):
-    """The neutral fit's outputs as ``python -m core fit`` writes them: cameras.json, fitted.obj,
-    landmarks.json -> their paths."""
+def outward_faces(scene):
+    """The tiny head's polygons wound outward: (face_offsets, face_vertices)."""
+    offsets, corners = scene.info["face_offsets"], scene.info["face_vertices"]
+    flipped = np.concatenate([corners[offsets[f]:offsets[f + 1]][::-1] for f in range(len(offsets) - 1)])
+    return offsets, flipped
+
+
+def tiny_uvs(scene):
+    """Lat-long texture coordinates of the tiny ellipsoid head: per vertex (V, 2), u = 0.5 at the
+    front (-Y), the seam at the back; and per face corner (C,) indices into a UV list (C, 2) where
+    the faces across the seam get their own copies (u + 1 on the seam's far side: outside the
+    [0, 1] tile, so no face spans the whole texture)."""
+    unit = scene.generic_vertices / np.abs(scene.generic_vertices).max(axis=0)
+    unit /= np.linalg.norm(unit, axis=1, keepdims=True)
+    per_vertex = np.column_stack([0.5 + np.arctan2(unit[:, 0], -unit[:, 1]) / (2 * np.pi),
+                                  0.5 + np.arcsin(np.clip(unit[:, 2], -1, 1)) / np.pi])
+    offsets, corners = outward_faces(scene)
+    uv = per_vertex[corners].copy()
+    for f in range(len(offsets) - 1):
+        u = uv[offsets[f]:offsets[f + 1], 0]
+        if np.ptp(u) > 0.5:
+            u[u < 0.5] += 1.0
+    return per_vertex, uv
+
+
+def write_neutral(folder, scene, result, fitted, uvs=False):
+    """The neutral fit's outputs as ``python -m core fit`` writes them: cameras.json, fitted.obj
+    (with ``tiny_uvs`` if ``uvs``), landmarks.json, report.json -> their paths."""
     from core.formats import CamerasFile, cameras_to_json
     from core.obj import ObjMesh, obj_text
 
@@ -133,12 +181,16 @@ def write_neutral(folder, scene, result, fitted):
     (folder / "cameras.json").write_text(json.dumps(cameras_to_json(CamerasFile(cams, [None] * len(cams),
                                                                                  result.points3d))))
     if "face_offsets" in scene.info:
-        mesh = ObjMesh(fitted, scene.info["face_offsets"], scene.info["face_vertices"])
+        mesh = ObjMesh(fitted, *outward_faces(scene))
+        if uvs:
+            corner_uvs = tiny_uvs(scene)[1]
+            mesh.uvs, mesh.face_uvs = corner_uvs, np.arange(len(corner_uvs), dtype=np.int64)
     else:
         tris = scene.triangles
         mesh = ObjMesh(fitted, np.arange(0, 3 * len(tris) + 1, 3, dtype=np.int64), tris.reshape(-1).astype(np.int64))
     (folder / "fitted.obj").write_text(obj_text(mesh))
     (folder / "landmarks.json").write_text(json.dumps(scene.landmarks))
+    (folder / "report.json").write_text(json.dumps(result.report))
     return {"cameras": folder / "cameras.json", "mesh": folder / "fitted.obj", "landmarks": folder / "landmarks.json"}
 
 
