@@ -118,16 +118,18 @@ def outward_normals(vertices, triangles):
 
 
 @functools.lru_cache(maxsize=8)
-def tiny_neutral(seed=3, noise_px=0.5, n_photos=5):
+def tiny_neutral(seed=3, noise_px=0.5, n_photos=5, photo_size=None):
     """A tiny neutral session (60 features) and its fit: (scene, FitResult, fitted vertices).
 
-    ``synthetic.tiny_scene``'s head, cameras and truth, its clicks re-drawn with the surface's
-    outward normals (a feature is seen where it faces the camera)."""
+    ``synthetic.tiny_scene``'s head, cameras and truth (photos of ``photo_size`` pixels, default
+    1500 x 2000), its clicks re-drawn with the surface's outward normals (a feature is seen where it
+    faces the camera)."""
     import dataclasses
 
     from core.fitting import fit_and_deform
 
-    scene = synthetic.tiny_scene(seed, n_photos=n_photos, n_features=60, noise_px=noise_px)
+    scene = synthetic.tiny_scene(seed, n_photos=n_photos, n_features=60, noise_px=noise_px,
+                                 sizes=None if photo_size is None else [tuple(photo_size)] * n_photos)
     rng = np.random.default_rng(seed + 1000)
     normals = outward_normals(scene.true_vertices, scene.triangles)
     obs = synthetic._observe(rng, scene.cameras, scene.points3d,

@@ -18,6 +18,8 @@ from texture_scenes import band_texture, psnr, render, texel_uvs
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 PHOTO_SIZE = (240, 320)
+#: measured 39.7 and 42.6 dB; the neutral mesh instead of the rig's expression gives 34.4
+PSNR_SMILE, PSNR_RIG = 37.0, 39.5
 
 
 def _core(*args):
@@ -29,22 +31,24 @@ def _core(*args):
 def files(tmp_path_factory):
     """The neutral fit's folder and a smile session with rendered photos (the band texture on the
     true, moved expression)."""
-    scene, fit, fitted = es.tiny_neutral()
+    scene, fit, fitted = es.tiny_neutral(noise_px=0.1, photo_size=PHOTO_SIZE)
     root = tmp_path_factory.mktemp("expression")
     neutral = es.write_neutral(root / "neutral", scene, fit, fitted, uvs=True)
     sess = es.session(scene, es.smile(scene.true_vertices), seed=21, angle_deg=5.0, shift=1.2, noise_px=0.1,
                       n_photos=7, max_yaw=75.0, photo_size=PHOTO_SIZE)
-    posed = sess.true_expression @ sess.head_R.T + sess.head_t
-    per_vertex_uv = es.tiny_uvs(scene)[0]
-    data = sess.points_json()
-    for cam, photo in zip(sess.cameras, data["photos"]):
-        image, _ = render(posed, scene.triangles, per_vertex_uv, cam, band_texture)
-        (root / photo["image"]).write_bytes(encode_png(image, srgb=True))
-    (root / "smile.json").write_text(json.dumps(data))
     rig = es.session(scene, es.brow_raise(scene.true_vertices), seed=22, angle_deg=5.0, shift=1.2,
-                     noise_px=0.5, same_cameras=True)
-    (root / "brow_rig.json").write_text(json.dumps(rig.points_json()))
-    return {"root": root, "points": root / "smile.json", "rig": root / "brow_rig.json", "sess": sess,
+                     noise_px=0.1, same_cameras=True)
+    per_vertex_uv = es.tiny_uvs(scene)[0]
+    for name, sess_ in (("smile.json", sess), ("brow_rig.json", rig)):
+        posed = sess_.true_expression @ sess_.head_R.T + sess_.head_t
+        data = sess_.points_json()
+        folder = root / name[:-5]
+        folder.mkdir()
+        for cam, photo in zip(sess_.cameras, data["photos"]):
+            image, _ = render(posed, scene.triangles, per_vertex_uv, cam, band_texture)
+            (folder / photo["image"]).write_bytes(encode_png(image, srgb=True))
+        (folder / name).write_text(json.dumps(data))
+    return {"root": root, "points": root / "smile" / "smile.json", "rig": root / "brow_rig" / "brow_rig.json", "sess": sess,
             "rig_sess": rig, **neutral}
 
 
@@ -71,18 +75,25 @@ def test_round_trip_and_bake_in_the_neutral_uv_layout(files, tmp_path):
     assert set(report["head_motion"]) >= {"R", "t", "angle_deg"}
     cams = read_cameras(out / "cameras.json")
     assert len(cams.cameras) == 7 and set(cams.points3d) == set(report["features"])
-    assert (out / cams.cameras[0].image).resolve() == (files["root"] / "expr_0.png").resolve()
+    assert (out / cams.cameras[0].image).resolve() == (files["root"] / "smile" / "expr_0.png").resolve()
 
-    bake = _core("bake", "--cameras", out / "cameras.json", "--mesh", out / "expression.obj", "--out",
-                 tmp_path / "tex", "--size", 64)
-    assert bake.returncode == 0, bake.stderr
+    texture_psnr, coverage = _bake_psnr(out, tmp_path / "tex")
+    assert coverage > 0.4
+    assert texture_psnr > PSNR_SMILE
+
+
+def _bake_psnr(out, tex):
+    """``python -m core bake`` on an expression's outputs -> (PSNR against the band texture in its own
+    UV layout over the texels a photo sees, the fraction seen): the photos were rendered with it on
+    the true expression, moved."""
     from core.colour import linear_to_srgb
 
-    texture = read_photo(tmp_path / "tex" / "texture.png")
-    seen = linear_to_srgb(read_photo(tmp_path / "tex" / "coverage.png")[..., 0]) > 0.5
-    assert seen.mean() > 0.4
-    # the band texture's own UV layout: the photos were rendered with it on the true expression
-    assert psnr(texture, band_texture(texel_uvs(64)), seen) > 37.0     # 39.7 measured; the neutral mesh: 35.8
+    bake = _core("bake", "--cameras", out / "cameras.json", "--mesh", out / "expression.obj", "--out", tex,
+                 "--size", 64)
+    assert bake.returncode == 0, bake.stderr
+    texture = read_photo(tex / "texture.png")
+    seen = linear_to_srgb(read_photo(tex / "coverage.png")[..., 0]) > 0.5
+    return psnr(texture, band_texture(texel_uvs(64)), seen), float(seen.mean())
 
 
 def test_same_cameras_and_rigid_override_at_the_command_line(files, tmp_path):
@@ -91,6 +102,8 @@ def test_same_cameras_and_rigid_override_at_the_command_line(files, tmp_path):
     report = json.loads((tmp_path / "rig" / "report.json").read_text())
     assert report["same_cameras"] is True and report["head_motion"]["angle_deg"] == pytest.approx(5.0, abs=0.02)
     assert report["name"] == "brow_rig"       # the points file's name by default
+    texture_psnr, coverage = _bake_psnr(tmp_path / "rig", tmp_path / "rig_tex")
+    assert coverage > 0.3 and texture_psnr > PSNR_RIG
     chosen = sorted(report["rigid_features"])[:8]
     run = _expression(files, tmp_path / "given", "--same-cameras", "--rigid", ",".join(chosen), points=files["rig"])
     assert run.returncode == 0, run.stderr
