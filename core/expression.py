@@ -176,12 +176,9 @@ def stable_alignment(source, target, *, with_scale=True, seed=0):
 
 # --------------------------------------------------------------------------- a fixed rig
 
-def _triangulate(cameras, points, names):
-    """Features through fixed cameras: DLT per feature seen twice or more, then LM on all of them.
-
-    Returns (points3d {name: (3,)} of the multi-view features, observations (cam, pt, xy) relative
-    to the principal points, names, info of the adjustment).
-    """
+def _observations(cameras, points, names):
+    """(photo index, feature index into ``names``, pixel relative to the principal point) of every
+    click of a feature in ``names``."""
     cam_l, pt_l, xy_l = [], [], []
     index = {n: i for i, n in enumerate(names)}
     for k, photo in enumerate(points.photos):
@@ -190,9 +187,18 @@ def _triangulate(cameras, points, names):
                 cam_l.append(k)
                 pt_l.append(index[name])
                 xy_l.append(np.asarray(uv, dtype=np.float64) - cameras[k].principal_point)
-    cam = np.array(cam_l, dtype=np.int64)
-    pt = np.array(pt_l, dtype=np.int64)
-    xy = np.array(xy_l, dtype=np.float64).reshape(-1, 2)
+    return (np.array(cam_l, dtype=np.int64), np.array(pt_l, dtype=np.int64),
+            np.array(xy_l, dtype=np.float64).reshape(-1, 2))
+
+
+def _triangulate(cameras, points, names):
+    """Features through fixed cameras: DLT per feature seen twice or more, then LM on all of them.
+
+    Returns (points (N, 3) in ``names`` order, observations (cam, pt, xy) relative to the principal
+    points, how many photos see each feature (N,), info of the adjustment), or None when the
+    features do not triangulate in front of the cameras.
+    """
+    cam, pt, xy = _observations(cameras, points, names)
     N = len(names)
     n_seen = np.bincount(pt, minlength=N)
     P = np.zeros((N, 3))
@@ -332,7 +338,8 @@ def capture_expression(points, neutral_cameras, neutral_points3d, neutral_vertic
         raw_points, raw_cameras = result.points3d, result.cameras
         multi = {n for n, entry in result.report["features"].items() if not entry["single_view"]}
         single = set(result.single_view)
-        report = result.report
+        stages, iterations = result.report["stages"], result.iterations
+        extra = {k: result.report[k] for k in ("ignored_features",) if k in result.report}
         converged = result.converged
     else:
         if len(photos) != len(neutral_cameras):
@@ -353,13 +360,15 @@ def capture_expression(points, neutral_cameras, neutral_points3d, neutral_vertic
         if tri is None:
             _fail("the points do not triangulate in front of the neutral's cameras: is this the same rig, the "
                   "photos in the same order?", source)
-        P, (cam, pt, xy), n_seen, rig_info = tri
+        P, _, n_seen, rig_info = tri
         raw_points = {names[i]: P[i] for i in range(len(names)) if n_seen[i] >= 2}
         raw_cameras = rig
         multi = set(raw_points)
         single = {names[i] for i in range(len(names)) if n_seen[i] == 1}
         converged = bool(rig_info["converged"])
-        report = None
+        stages = [{"name": "triangulate", "features": len(multi), "rms_px": _r(rig_info["rms_px"]),
+                   "iterations": int(rig_info["iterations"]), "converged": converged}]
+        iterations, extra = int(rig_info["iterations"]), {}
     report_progress(progress, 0.87, f"{name}: stable features")
 
     # --- the stable features and the alignment onto the neutral
@@ -412,7 +421,7 @@ def capture_expression(points, neutral_cameras, neutral_points3d, neutral_vertic
     for n in single:
         points3d.pop(n, None)
     if single:
-        points3d.update(_place_on_rays(single, cameras, points, V, landmarks, points3d, neutral, kernel, scale))
+        points3d.update(_place_on_rays(single, cameras, points, V, landmarks, points3d, kernel, scale))
     report_progress(progress, 0.92, f"{name}: deforming the neutral")
     vertices, used = deform_landmarks(V, landmarks, points3d, kernel or DEFAULT_KERNEL, scale, source=source)
 
@@ -420,18 +429,12 @@ def capture_expression(points, neutral_cameras, neutral_points3d, neutral_vertic
     t_head = -(Q.T @ d) / c
     head_motion = {"R": R_head.tolist(), "t": [float(v) for v in t_head],
                    "angle_deg": round(rotation_angle_deg(R_head, np.eye(3)), 6), "scale": float(1.0 / c)}
-    if report is None:
-        order = sorted(points3d)
-        index = {n: i for i, n in enumerate(order)}
-        keep = np.array([names[i] in index for i in pt], bool)
-        obs = _Observations(cam[keep], np.array([index[names[i]] for i in pt[keep]], dtype=np.int64), xy[keep])
-        stages = [{"name": "triangulate", "features": len(multi), "rms_px": rig_info["rms_px"],
-                   "iterations": int(rig_info["iterations"]), "converged": converged}]
-        report = build_report(photos, cameras, points3d, order, obs, single, stages, converged,
-                              int(rig_info["iterations"]), time.perf_counter() - started)
-    else:
-        report = dict(report)
-        report["seconds"] = round(time.perf_counter() - started, 4)
+    # the fit report's keys (FORMATS.md), on the final cameras and features
+    order = sorted(points3d)
+    cam, pt, xy = _observations(cameras, points, order)
+    report = build_report(photos, cameras, points3d, order, _Observations(cam, pt, xy), single, stages, converged,
+                          iterations, time.perf_counter() - started)
+    report.update(extra)
     residuals = info["residuals"]
     report.update({
         "name": name,
@@ -452,7 +455,7 @@ def capture_expression(points, neutral_cameras, neutral_points3d, neutral_vertic
     return ExpressionResult(name, vertices, cameras, points3d, rigid, head_motion, bool(converged), report)
 
 
-def _place_on_rays(single, cameras, points, V, landmarks, points3d, neutral, kernel, scale):
+def _place_on_rays(single, cameras, points, V, landmarks, points3d, kernel, scale):
     """Single-view features of a fixed-rig session: the point of their ray nearest to where the
     neutral deformed onto the session's multi-view features puts them."""
     from .rbf import DEFAULT_KERNEL, deform

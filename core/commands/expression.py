@@ -34,6 +34,10 @@ def add_arguments(parser):
                              "the head's motion")
     parser.add_argument("--rigid", default=None, metavar="F1,F2,...",
                         help="the features that do not move with this expression (default: chosen from the data)")
+    parser.add_argument("--no-refine", action="store_true",
+                        help="new cameras: skip the fit's joint Levenberg-Marquardt refinement (as fit --no-refine)")
+    parser.add_argument("--max-passes", type=int, default=100,
+                        help="new cameras: most passes of the five-step alternation per stage (default 100)")
     parser.add_argument("--kernel", default=DEFAULT_KERNEL, choices=sorted(KERNELS),
                         help=f"RBF kernel of the deformation (default {DEFAULT_KERNEL}, as the fit's)")
     parser.add_argument("--scale", type=float, default=None, help="RBF kernel scale in mesh units")
@@ -81,6 +85,8 @@ def run(args):
 
     if args.scale is not None and args.kernel in SCALED_KERNELS and not (args.scale > 0 and args.scale < float("inf")):
         raise InputError(f"--scale: the RBF scale must be a positive number, got {args.scale:g}")
+    if args.max_passes < 1:
+        raise InputError(f"--max-passes must be at least 1, got {args.max_passes}")
     name = args.name if args.name is not None else pathlib.Path(args.points).stem
     if not name.strip() or any(ch in name for ch in "\r\n\t"):
         raise InputError(f"--name: expected a name for the expression, got {name!r}")
@@ -105,7 +111,8 @@ def run(args):
             points, neutral.cameras, neutral.points3d, mesh.vertices, mesh.triangles(), landmarks, name=name,
             same_cameras=args.same_cameras, rigid_features=rigid, kernel=args.kernel, scale=args.scale,
             progress=_Progress() if sys.stderr.isatty() else None, source=args.points, mesh_source=args.mesh,
-            neutral_source=args.neutral, landmarks_source=args.landmarks, neutral_single_view=single)
+            neutral_source=args.neutral, landmarks_source=args.landmarks, neutral_single_view=single,
+            **({} if args.same_cameras else {"refine": not args.no_refine, "max_passes": args.max_passes}))
     notes = [f"warning: {w.message}" for w in caught if issubclass(w.category, (FormatWarning, UserWarning))]
 
     out_dir = pathlib.Path(args.out)

@@ -111,6 +111,15 @@ def test_same_cameras_and_rigid_override_at_the_command_line(files, tmp_path):
     assert given["rigid_features"] == chosen and given["alignment"]["chosen_by"] == "user"
 
 
+def test_a_fit_that_did_not_converge_is_exit_3_with_its_outputs(files, tmp_path):
+    out = tmp_path / "unconverged"
+    run = _expression(files, out, "--no-refine", "--max-passes", "2")
+    assert run.returncode == 3, run.stderr
+    assert "NOT converged" in run.stderr
+    assert json.loads((out / "report.json").read_text())["converged"] is False
+    assert read_obj(out / "expression.obj").n_vertices == read_obj(files["mesh"]).n_vertices
+
+
 def _refused(run, out, name):
     assert run.returncode == 2
     assert run.stderr.count("\n") == 1 and run.stderr.startswith(f"error: {name}: "), run.stderr
