@@ -36,7 +36,9 @@ The capture, step by step
    the inverse: X_session = Q^T (X_neutral - d) / c, reported as R = Q^T, t = -Q^T d / c (and
    the scale 1 / c). With a fixed rig it is the head's real motion in the rig; with new cameras
    the session's frame is only the one its own fit chose (its initial features fitted onto the
-   neutral's), so it is the motion relative to that choice.
+   neutral's), so it is the motion relative to that choice. A feature seen in one photo only is
+   then put on its ray where it passes nearest to the neutral deformed onto the session's other
+   features (its depth is not measured; the undeformed neutral would be a worse guess).
 4. The expression mesh: the neutral mesh deformed by ``core.rbf`` (the fit's default kernel and
    scale) from the neutral's feature positions (its landmark vertices) to the session's aligned
    features, every feature of the session taking part. Vertex count, order, faces and UVs are the
@@ -379,7 +381,7 @@ def capture_expression(points, neutral_cameras, neutral_points3d, neutral_vertic
         unknown = [n for n in rigid_features if n not in shared]
         if unknown:
             _fail(f"rigid feature(s) {', '.join(map(repr, unknown))} not among the {len(shared)} features this "
-                  f"session (seen in 2 or more photos) and the neutral fit share", source)
+                  f"session and the neutral fit both saw in 2 or more photos", source)
         if len(rigid_features) < MIN_STABLE_FEATURES:
             _fail(f"{len(rigid_features)} rigid features given ({', '.join(rigid_features)}); at least "
                   f"{MIN_STABLE_FEATURES} are needed", source)
