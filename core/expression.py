@@ -329,6 +329,11 @@ def capture_expression(points, neutral_cameras, neutral_points3d, neutral_vertic
     generic = {n: V[int(i)].copy() for n, i in landmarks.items()}
     generic.update({n: p for n, p in neutral.items() if n in landmarks})
     photos = list(points.photos)
+    if rigid_features is not None:   # names the neutral never fitted: say so before the session's fit
+        unknown = [n for n in dict.fromkeys(rigid_features) if n not in neutral]
+        if unknown:
+            _fail(f"rigid feature(s) {', '.join(map(repr, unknown))} not among the neutral fit's features "
+                  f"({neutral_source})", source)
     report_progress(progress, 0.0, f"{name}: fitting the session")
 
     if not same_cameras:

@@ -94,9 +94,10 @@ def test_the_rigid_set_leaves_out_the_features_a_brow_raise_moves(neutral):
     assert len(set(out.rigid_features) & static) >= 0.75 * len(static)
     assert set(out.report["alignment"]["moved"]) >= moving
     # a smile moves other features: the set adapts to the expression
-    smile = _capture(neutral, _session(neutral, "smile"))
+    smile_session = _session(neutral, "smile")
+    smile = _capture(neutral, smile_session)
     assert set(smile.rigid_features) != set(out.rigid_features)
-    assert not set(smile.rigid_features) & _session(neutral, "smile").moving
+    assert not set(smile.rigid_features) & smile_session.moving
 
 
 def test_the_user_can_give_the_rigid_features(neutral):
@@ -165,5 +166,16 @@ def test_same_cameras_with_another_rig_is_refused(neutral):
 
 def test_rigid_features_not_in_the_session_are_refused(neutral):
     sess = _session(neutral, "brow")
-    with pytest.raises(InputError, match=r"'nose_tip' not among"):
+    with pytest.raises(InputError, match=r"'nose_tip' not among the neutral fit's features"):
         _capture(neutral, sess, rigid_features=["nose_tip", "f50", "f51"])
+    # a feature of the neutral that this session saw in one photo only
+    from core.formats import parse_points
+
+    scene, fit, fitted = neutral
+    data = sess.points_json()
+    once = [photo for photo in data["photos"] if "f55" in photo["points"]]
+    for photo in once[1:]:
+        del photo["points"]["f55"]
+    with pytest.raises(InputError, match=r"'f55' not among the \d+ features this session and the neutral"):
+        capture_expression(parse_points(data), fit.cameras, fit.points3d, fitted, scene.triangles, scene.landmarks,
+                           rigid_features=["f55", "f50", "f51"])
