@@ -371,8 +371,9 @@ def _indices(tokens, count_before, n_total, what, source, face_lines, face_of_to
 
 
 def _fmt(values):
-    # repr of Python floats: the shortest text that reads back to the same float64.
-    return [repr(x) for x in values]
+    # repr of Python floats: the shortest text that reads back to the same float64; + 0.0 turns
+    # -0.0 into 0.0, whose sign differs between processors for the same computation (issue 10).
+    return [repr(x + 0.0) for x in values]
 
 
 def obj_text(mesh, vertices=None, header=None):
@@ -387,7 +388,8 @@ def obj_text(mesh, vertices=None, header=None):
         A comment written at the top (each line prefixed with ``#``).
 
     Positions and UVs are written with the shortest text that reads back to the same float64,
-    so ``parse_obj(obj_text(m))`` reproduces ``m`` exactly.
+    so ``parse_obj(obj_text(m))`` reproduces ``m`` exactly (except that ``-0.0`` is written
+    ``0``-signed, as ``0.0``: no negative zero in any output text, issue 10).
     """
     verts = mesh.vertices if vertices is None else np.asarray(vertices, dtype=np.float64)
     if verts.shape != (mesh.n_vertices, 3):

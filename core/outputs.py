@@ -18,6 +18,30 @@ import tempfile
 from .errors import InputError
 
 
+def plain_zeros(value):
+    """``value`` (JSON-like: dicts, lists, tuples, floats ...) with every ``-0.0`` made ``0.0``.
+
+    A computed zero's sign depends on the last bits of the arithmetic, which differ between
+    processors (``../shared/NOTES.md``, "Determinism across machines"); writing it would make
+    one machine's output text differ from another's for the same number (issue 10). Adding
+    ``0.0`` turns ``-0.0`` into ``0.0`` (IEEE 754, round to nearest) and leaves every other
+    float as it is.
+    """
+    if isinstance(value, float):
+        return value + 0.0
+    if isinstance(value, dict):
+        return {key: plain_zeros(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain_zeros(item) for item in value]
+    return value
+
+
+def json_text(value, indent=2):
+    """The JSON text every FaceSynth output uses: no NaN or infinity, no negative zero, a final
+    newline. ``indent=None`` gives one line (for printing one result per line)."""
+    return json.dumps(plain_zeros(value), indent=indent, allow_nan=False) + ("\n" if indent is not None else "")
+
+
 def _final_mode(path):
     """The mode a file written at ``path`` should have: the existing file's, else 0666 & ~umask."""
     try:
@@ -62,7 +86,7 @@ def atomic_write_text(path, text):
 
 
 def atomic_write_json(path, value):
-    atomic_write_text(path, json.dumps(value, indent=2, allow_nan=False) + "\n")
+    atomic_write_text(path, json_text(value))
 
 
 class StagedOutputs:
@@ -106,7 +130,7 @@ class StagedOutputs:
         self.write_bytes(path, text.encode("utf-8"))
 
     def write_json(self, path, value):
-        self.write_text(path, json.dumps(value, indent=2, allow_nan=False) + "\n")
+        self.write_text(path, json_text(value))
 
     def __exit__(self, kind, value, traceback):
         if kind is None:

@@ -3,6 +3,9 @@
     .venv-core/bin/python scripts/build_generic_head.py          # (re)write the files
     .venv-core/bin/python scripts/build_generic_head.py --check  # exit 1 if they are stale
 
+"Stale" is decided on the numbers, not the bytes (``core.generic_head.stale_files``): another
+processor may print a rounded coordinate one unit off in its last digit.
+
 Writes generic_head.obj (the mesh, cm, Blender axes), generic_head_landmarks.json (every
 default feature bound to a vertex), generic_head_ibug68.json (the 300-W 68 points, for tests
 and importers) and features.json (the default feature set, FORMATS.md format).
@@ -23,12 +26,10 @@ def main(argv=None):
     parser.add_argument("--check", action="store_true", help="only check that the files are current")
     args = parser.parse_args(argv)
     files = generic_head.generated_files()
-    stale = [name for name, text in files.items()
-             if not (generic_head.DATA_DIR / name).is_file()
-             or (generic_head.DATA_DIR / name).read_text(encoding="utf-8") != text]
     if args.check:
-        for name in stale:
-            print(f"stale: core/data/{name}", file=sys.stderr)
+        stale = generic_head.stale_files(files)
+        for name, why in stale.items():
+            print(f"stale: core/data/{name}: {why}", file=sys.stderr)
         return 1 if stale else 0
     with StagedOutputs() as out:
         for name, text in files.items():

@@ -152,6 +152,7 @@ def _recognize(args):
     from .. import eigenfaces as ef
     from ..errors import InputError
     from ..gallery import read_eyes, read_image
+    from ..outputs import plain_zeros
 
     model = ef.load(args.model)
     eyes = read_eyes(args.eyes) if args.eyes else {}
@@ -163,7 +164,7 @@ def _recognize(args):
         except ValueError as error:
             raise InputError(f"cannot preprocess ({error})", source=name) from None
     for name, result in zip(args.images, ef.recognise(model, vectors, method=args.method, metric=args.metric)):
-        print(json.dumps(result.as_json(name)))
+        print(json.dumps(plain_zeros(result.as_json(name))))
     return 0
 
 

@@ -8,7 +8,6 @@ optional joint refinement, then the RBF deformation of the whole mesh (``core.rb
 ``--bake --size N`` also bakes ``DIR/texture.png`` and ``DIR/coverage.png`` from the photos
 (``core.texture``, as ``python -m core bake`` does on the fitted mesh).
 """
-import json
 import os
 import pathlib
 import sys
@@ -56,7 +55,7 @@ def run(args):
     from ..fitting import fit_and_deform
     from ..formats import CamerasFile, FormatWarning, cameras_to_json, read_landmarks, read_points
     from ..obj import obj_text, read_obj
-    from ..outputs import StagedOutputs
+    from ..outputs import StagedOutputs, json_text
 
     if args.max_passes < 1:
         raise InputError(f"--max-passes must be at least 1, got {args.max_passes}")
@@ -105,7 +104,7 @@ def run(args):
     try:
         with StagedOutputs() as out:
             cameras_tmp = out.path_for(out_dir / "cameras.json")
-            cameras_tmp.write_text(json.dumps(cameras_json, indent=2, allow_nan=False) + "\n")
+            cameras_tmp.write_text(json_text(cameras_json))
             out.write_text(out_dir / "fitted.obj", obj_text(mesh, deformed, header=header))
             if args.bake:
                 from .bake import bake_files

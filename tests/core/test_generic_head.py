@@ -1,13 +1,15 @@
 """The default generic head (core/generic_head.py, core/data/generic_head.obj): a whole human
 head with the topology, UV map and shape issue 4 asks for, checked on the mesh itself."""
 import json
+import re
 
 import numpy as np
 import pytest
 
 from core import generic_head
 from core.generic_head import FARKAS_CM, build_generic_head, load_generic_head, load_ibug68
-from core.obj import ict_to_blender, read_obj
+from core.obj import ObjMesh, ict_to_blender, obj_text, parse_obj, read_obj
+from core.outputs import atomic_write_json, json_text
 
 from head_checks import (boundary_loops, concentric_quad_rings, faces_of, polygon_areas_2d,
                          similarity, surface_distance, uv_overlap_pixels)
@@ -49,10 +51,73 @@ def openings(stored, faces):
 
 
 def test_stored_files_are_what_the_generator_makes(head):
+    # numerically, not byte for byte: another processor may round a coordinate the other way
+    # in its last printed digit (issue 10); generic_head.stale_files says what it accepts
+    stale = generic_head.stale_files(generic_head.generated_files(head))
+    assert not stale, f"stale, run scripts/build_generic_head.py: {stale}"
+
+
+def _stored_obj_with(tmp_path, head, vertices=None, uvs=None, face_vertices=None):
+    """core/data's files in tmp_path, the mesh written with some of its arrays replaced."""
     files = generic_head.generated_files(head)
+    m = head.mesh
+    changed = ObjMesh(m.vertices, m.face_offsets, m.face_vertices if face_vertices is None else face_vertices,
+                      m.uvs if uvs is None else uvs, m.face_uvs, m.face_materials, m.material_names, m.mtllib)
+    header = "\n".join(line[2:] for line in files["generic_head.obj"].splitlines() if line.startswith("# "))
     for name, text in files.items():
-        stored = (generic_head.DATA_DIR / name).read_text(encoding="utf-8")
-        assert stored == text, f"core/data/{name} is stale: run scripts/build_generic_head.py"
+        (tmp_path / name).write_text(text, encoding="utf-8")
+    (tmp_path / "generic_head.obj").write_text(obj_text(changed, vertices, header=header), encoding="utf-8")
+    return generic_head.stale_files(files, tmp_path)
+
+
+def test_the_stored_versus_generated_comparison_accepts_the_last_digit_and_rejects_1e_3(tmp_path, head):
+    # Issue 10's "done when": one unit in the last printed digit (positions are printed to 5
+    # decimals of a cm, UVs to 7) is what another machine may print; 1e-3 is a real change.
+    files = generic_head.generated_files(head)
+    assert generic_head.stale_files(files, tmp_path) == {name: "missing" for name in files}
+    v, uv = head.mesh.vertices, head.mesh.uvs
+    assert _stored_obj_with(tmp_path, head) == {}
+    # the same files with every zero written as -0.0, as the issue's machine did: still current
+    text = files["generic_head.obj"]
+    negative = re.sub(r" 0\.0(?=[ \n])", " -0.0", text)
+    (tmp_path / "generic_head.obj").write_text(negative, encoding="utf-8")
+    assert negative.count(" -0.0") > 20 and generic_head.stale_files(files, tmp_path) == {}
+    rng = np.random.default_rng(10)
+    some = rng.choice(len(v), 500, replace=False)
+    one_unit = v.copy()
+    one_unit[some, rng.integers(0, 3, 500)] += rng.choice([-1e-5, 1e-5], 500)
+    assert not np.array_equal(np.round(one_unit, 5), v)
+    assert _stored_obj_with(tmp_path, head, vertices=np.round(one_unit, 5)) == {}
+    uv_unit = uv.copy()
+    uv_unit[rng.choice(len(uv), 200, replace=False), 1] += 1e-7
+    assert _stored_obj_with(tmp_path, head, uvs=np.round(uv_unit, 7)) == {}
+    offset = v.copy()
+    offset[1234, 2] += 1e-3
+    assert "vertex 1235" in _stored_obj_with(tmp_path, head, vertices=offset)["generic_head.obj"]
+    uv_offset = uv.copy()
+    uv_offset[77, 0] += 1e-3
+    assert "UV differs by 0.001" in _stored_obj_with(tmp_path, head, uvs=uv_offset)["generic_head.obj"]
+    swapped = head.mesh.face_vertices.copy()
+    swapped[[0, 1]] = swapped[[1, 0]]
+    assert "face 1" in _stored_obj_with(tmp_path, head, face_vertices=swapped)["generic_head.obj"]
+    # the JSON files: a binding moved to another vertex is stale, however small the number
+    landmarks = json.loads(files["generic_head_landmarks.json"])
+    landmarks["nose_tip"] += 1
+    (tmp_path / "generic_head_landmarks.json").write_text(json.dumps(landmarks, indent=1), encoding="utf-8")
+    assert "nose_tip" in generic_head.stale_files(files, tmp_path)["generic_head_landmarks.json"]
+
+
+def test_no_negative_zero_in_written_text(tmp_path):
+    # A zero's sign differs between machines for the same computation: writers print 0.0.
+    mesh = ObjMesh(np.array([[-0.0, 0.0, -1e-300 * 1e-300], [1.0, -0.0, 2.0], [0.0, 1.0, -0.0]]),
+                   np.array([0, 3]), np.array([0, 1, 2]), np.array([[-0.0, 0.5]]), np.array([0, 0, 0]))
+    text = obj_text(mesh)
+    assert "-0" not in text and text.count("0.0") >= 6
+    assert np.array_equal(parse_obj(text).vertices, mesh.vertices)       # -0.0 == 0.0
+    atomic_write_json(tmp_path / "a.json", {"x": -0.0, "y": [-0.0, {"z": (-0.0, -1.5)}], "n": 0})
+    written = (tmp_path / "a.json").read_text()
+    assert "-0.0" not in written and json.loads(written) == {"x": 0.0, "y": [0.0, {"z": [0.0, -1.5]}], "n": 0}
+    assert json_text({"a": -0.0}, indent=None) == '{"a": 0.0}'
 
 
 def test_size_and_quads(stored):

@@ -85,7 +85,10 @@ def test_threaded_evaluation_equals_the_serial_one(scene, monkeypatch):
     callers = set()
     threaded = warp.displacement(points, workers=3,
                                  progress=lambda f, m: callers.add(threading.get_ident()))
-    np.testing.assert_array_equal(threaded, warp.displacement(points))
+    serial = warp.displacement(points)
+    # equal up to rounding, not bit for bit: each thread's work buffers sit at other addresses,
+    # and numpy's SIMD loops may take a scalar path for unaligned heads (issue 10)
+    np.testing.assert_allclose(threaded, serial, rtol=0, atol=1e-12 * np.abs(serial).max())
     assert callers == {threading.get_ident()}
     with pytest.raises(Cancelled):
         warp.displacement(points, workers=2, progress=lambda f, m: False)
