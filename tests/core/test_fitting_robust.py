@@ -1,5 +1,6 @@
 """Odd but valid inputs end in a result or a clean InputError, never a traceback or a hang."""
 import copy
+import os
 
 import numpy as np
 import pytest
@@ -55,7 +56,8 @@ CHOICES = ["drop_features", "same_pixel", "far_away_pixels", "swap_photos_points
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
-@settings(max_examples=int(__import__("os").environ.get("FIT_FUZZ_EXAMPLES", 25)), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# derandomised, no example database (tests/core/conftest.py's profile): a failure reproduces
+@settings(max_examples=int(__import__("os").environ.get("FIT_FUZZ_EXAMPLES", 25)), suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(st.sampled_from(CHOICES), min_size=1, max_size=3), st.integers(0, 2**31 - 1))
 def test_odd_inputs_give_a_result_or_a_clean_error(choices, seed):
     rng = np.random.default_rng(seed)
@@ -77,3 +79,10 @@ def test_odd_inputs_give_a_result_or_a_clean_error(choices, seed):
         assert cam.focal_px > 0
     for p in result.points3d.values():
         assert np.all(np.isfinite(p))
+
+
+def test_hypothesis_runs_reproducibly():
+    # tests/core/conftest.py's profile (issue 10): a failure here is a failure everywhere
+    if os.environ.get("HYPOTHESIS_PROFILE", "ci") == "ci":
+        used = test_odd_inputs_give_a_result_or_a_clean_error._hypothesis_internal_use_settings
+        assert used.derandomize and used.database is None

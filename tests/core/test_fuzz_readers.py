@@ -28,8 +28,8 @@ REPO = pathlib.Path(__file__).resolve().parents[2]
 # Unknown keys warn by design; thousands of them would only flood the summary.
 pytestmark = pytest.mark.filterwarnings("ignore::core.formats.FormatWarning")
 
-FUZZ = settings(max_examples=800, deadline=None, derandomize=True, database=None,
-                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+# derandomised, no example database: the profile tests/core/conftest.py loads
+FUZZ = settings(max_examples=800, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 
 POINTS = {
     "photos": [
@@ -279,7 +279,7 @@ def test_obj_reader(data):
     assert tris.size == 0 or tris.max() < n
 
 
-@settings(deadline=None, derandomize=True, database=None, max_examples=300)
+@settings(max_examples=300)
 @given(st.binary(max_size=200))
 def test_random_bytes(data):
     for function in (parse_points, parse_landmarks, parse_cameras, parse_targets, parse_features):
