@@ -117,9 +117,18 @@ def rotation_vector(R):
 
 
 def rotation_angle_deg(R_a, R_b):
-    """Angle in degrees of the rotation R_a R_b^T (0 when equal)."""
-    cos_theta = (np.trace(np.asarray(R_a) @ np.asarray(R_b).T) - 1.0) / 2.0
-    return float(np.degrees(np.arccos(np.clip(cos_theta, -1.0, 1.0))))
+    """Angle in degrees of the rotation M = R_a R_b^T (0 when equal), in [0, 180].
+
+    theta = atan2(|vee(M - M^T)| / 2, (tr M - 1) / 2): sin and cos of the angle from the
+    skew-symmetric and the symmetric part of M (Rodrigues: M - M^T = 2 sin(theta) [n]_x,
+    tr M = 1 + 2 cos(theta)). The arccos of the cosine alone loses half the digits near 0 and
+    180 degrees (an error of ~2e-6 degrees at either end); the atan2 stays within a few ulp of
+    the angle everywhere, which the accuracy tests and benchmarks rely on (issue 10).
+    """
+    M = np.asarray(R_a, dtype=np.float64) @ np.asarray(R_b, dtype=np.float64).T
+    sin_theta = 0.5 * np.linalg.norm([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]])
+    cos_theta = 0.5 * (np.trace(M) - 1.0)
+    return float(np.degrees(np.arctan2(sin_theta, cos_theta)))
 
 
 def look_at(center, target, up=(0.0, 0.0, 1.0)):

@@ -26,7 +26,34 @@ def test_projection_follows_formats_md():
     # A point to the world's +x is to the image's right for a camera looking along +y.
     assert cam.project(np.array([[1.0, 0.0, 0.0]]))[0, 0] == pytest.approx(150.0)
     np.testing.assert_allclose(cam.center, [0.0, -10.0, 0.0], atol=1e-12)
-    assert rotation_angle_deg(R, R) == pytest.approx(0.0, abs=1e-6)
+    assert rotation_angle_deg(R, R) == pytest.approx(0.0, abs=1e-12)
+
+
+def _quaternion_rotation(axis, degrees):
+    """The rotation by ``degrees`` about ``axis`` from the unit quaternion (cos h, sin h n),
+    h = angle / 2 (Shoemake 1985): a construction independent of core.camera's Rodrigues."""
+    n = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
+    h = np.radians(degrees) / 2.0
+    w, (x, y, z) = np.cos(h), np.sin(h) * n
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+@pytest.mark.parametrize("degrees", [1e-9, 1e-6, 1e-4, 0.01, 0.1, 1.0, 30.0, 90.0, 150.0, 179.0, 179.99,
+                                     179.9999, 180.0])
+def test_rotation_angle_of_known_rotations(degrees):
+    # Every accuracy test and benchmark measures camera errors with this angle, down to 0.01
+    # degrees and less. Relative rotations of known angle about random axes, composed with a
+    # random rotation: measured worst error 7.1e-14 degrees over 1000 draws per angle (a few ulp
+    # of 90 or 180); the arccos of the trace alone was 2.7e-6 degrees off at 1e-9 degrees and
+    # 2.1e-6 at 180, and fails here.
+    rng = np.random.default_rng(int(degrees * 1e4) % 2**32)
+    for _ in range(200):
+        R_b = _quaternion_rotation(rng.normal(size=3), rng.uniform(0.0, 360.0))
+        R_a = _quaternion_rotation(rng.normal(size=3), degrees) @ R_b
+        assert abs(rotation_angle_deg(R_a, R_b) - degrees) <= 1e-13
+        assert abs(rotation_angle_deg(R_b, R_a) - degrees) <= 1e-13      # the inverse: same angle
 
 
 def test_rays_pass_through_projected_points():
