@@ -101,7 +101,25 @@ def test_default_scale_is_relative_to_the_extent(scene):
     a = deform(points, centres, centres + u)
     b = deform(points * 10.0, centres * 10.0, (centres + u) * 10.0)
     np.testing.assert_allclose(b, a * 10.0, rtol=1e-9, atol=1e-9)
-    assert SCALED_KERNELS < set(KERNELS)
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_what_the_scale_means_for_each_kernel(scene, kernel):
+    # A scaled kernel's shape depends on s: 1.5 s moves the deformed points by 6.9 % (exponential,
+    # the least) to 50 % (gaussian) of the largest displacement. A scale-free kernel ignores s.
+    # Either way s is a length: scaling points, features and s by 10 scales the result by 10
+    # (measured within 2.7e-14 of the largest coordinate, cubic the worst).
+    centres, u, points = scene
+    s = default_scale(centres, kernel)
+    a = deform(points, centres, centres + u, kernel, scale=s)
+    wider = deform(points, centres, centres + u, kernel, scale=1.5 * s)
+    moved = np.abs(wider - a).max() / np.abs(u).max()
+    if kernel in SCALED_KERNELS:
+        assert moved > 0.04, f"{kernel}: the scale changed the result by only {moved:.2g}"
+    else:
+        assert moved <= 1e-12, f"{kernel} is scale-free but the scale changed the result by {moved:.2g}"
+    ten = deform(points * 10.0, centres * 10.0, (centres + u) * 10.0, kernel, scale=10.0 * s)
+    assert np.abs(ten - 10.0 * a).max() <= 4e-14 * np.abs(10.0 * a).max()
 
 
 def test_progress_and_cancel(scene):
