@@ -9,11 +9,26 @@ Gaussian noise on every click). On the same scenes:
 - ``five-step``: ``core.fitting.fit(refine=False)``, the paper's two stages alone;
 - ``five-step + LM``: ``core.fitting.fit`` as shipped (the joint refinement on);
 - ``truth-started BA``: ``scipy.optimize.least_squares`` over every camera (rotation vector, t,
-  focal) and every feature seen twice or more, tolerances 1e-12, started from the truth: the
-  statistical limit;
+  focal) and every feature seen twice or more, MINPACK LM with the analytic Jacobian, tolerances
+  1e-12, started from the truth: the statistical limit (an accuracy reference, not timed
+  against anything);
 - ``baseline``: what a user would otherwise run: a per-photo DLT pose from the generic's feature
   positions (normalised DLT, RQ decomposition), the generic positions as starting points, then
-  the same bundle adjustment.
+  a bundle adjustment as scipy's own bundle-adjustment example runs it:
+  ``least_squares(method="trf", jac_sparsity=..., x_scale="jac")`` (finite differences over
+  the sparsity pattern, the LSMR trust-region solver), stopped by the rule FaceSynth's
+  refinement stops by (``core.bundle.adjust``: a relative cost decrease below its ``ftol``,
+  1e-10; scipy's ``ftol`` is the same test, ``xtol`` and ``gtol`` off), without an evaluation cap
+  (scipy's default, 100 x the unknowns, is never reached here; the table says so).
+
+Both FaceSynth and the baseline minimise the same reprojection error over the same unknowns, so
+they must end at the same rms: the table gives the largest difference per scene (issue 10 asks
+for 1e-4 px). Times: in-process (the fit call / DLT + BA, data in memory) and whole process
+(``python -m core fit`` on the scene's points.json, generic OBJ and landmarks.json, against
+``python -m bench.fit_baseline`` on the same files, each a fresh interpreter, imports and file
+reading included; FaceSynth's process also deforms and writes the mesh, the baseline's does not).
+BLAS runs on one thread on both sides (``threadpoolctl`` in-process, ``OPENBLAS_NUM_THREADS``
+and friends for the processes).
 
 Every estimate is compared with the truth after the 7-DoF similarity that best maps its
 multi-view feature points onto the true ones. Rotation errors are per camera, focal errors
@@ -37,9 +52,30 @@ QUICK_SCENES = 3
 FACE = 9409
 LOST_ROTATION_DEG = 10.0
 LOST_3D_CM = 1.0
-#: Function evaluations allowed to each scipy bundle adjustment (MINPACK's default, 100 x the
-#: number of unknowns, lets a baseline that crawls from a poor DLT start run for an hour).
+#: Function evaluations allowed to the truth-started reference (it needs a few tens).
 MAX_NFEV = 400
+#: BLAS threads on both sides of every timing.
+BLAS_THREADS = 1
+RMS_AGREEMENT_PX = 1e-4
+
+
+def facesynth_ftol():
+    """The relative cost decrease below which FaceSynth's refinement stops (``core.bundle.adjust``)."""
+    import inspect
+
+    from core.bundle import adjust
+
+    return inspect.signature(adjust).parameters["ftol"].default
+
+
+def blas_environment():
+    """The environment of a timed subprocess: BLAS pinned to ``BLAS_THREADS`` threads."""
+    import os
+
+    env = dict(os.environ)
+    for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        env[name] = str(BLAS_THREADS)
+    return env
 
 
 def _synthetic():
@@ -145,6 +181,38 @@ def bundle_adjust(R, t, f, P, cam, pt, xy, tol=1e-12):
     return R2, c[:, 3:6].copy(), c[:, 6].copy(), pts, sol
 
 
+def baseline_bundle_adjust(R, t, f, P, cam, pt, xy, ftol=None):
+    """The bundle adjustment a user would write with scipy (its "Large-scale bundle adjustment"
+    example): ``least_squares(method="trf", jac_sparsity=A, x_scale="jac")``, finite differences
+    over the sparsity pattern A (each residual pair depends on its camera's 7 and its point's 3
+    unknowns), stopped when the cost decreases by less than ``ftol`` relatively (default:
+    FaceSynth's refinement's ``ftol``), no other stopping test, scipy's default evaluation limit."""
+    from scipy.optimize import least_squares
+    from scipy.sparse import coo_matrix
+
+    from core.camera import rodrigues, rotation_vector
+
+    ftol = facesynth_ftol() if ftol is None else ftol
+    K, N = len(R), len(P)
+    n = len(cam)
+    x0 = np.concatenate([np.concatenate([rotation_vector(R[k]), t[k], [f[k]]]) for k in range(K)] + [P.reshape(-1)])
+
+    def fun(x):
+        c, pts = x[:7 * K].reshape(K, 7), x[7 * K:].reshape(N, 3)
+        X = _rotate(pts[pt], c[cam, :3]) + c[cam, 3:6]
+        return (c[cam, 6:7] * X[:, :2] / X[:, 2:3] - xy).reshape(-1)
+
+    rows = np.repeat(np.arange(2 * n), 10)
+    cols = np.concatenate([(7 * cam)[:, None] + np.arange(7), (7 * K + 3 * pt)[:, None] + np.arange(3)], axis=1)
+    cols = np.repeat(cols, 2, axis=0).reshape(-1)
+    sparsity = coo_matrix((np.ones(rows.size, dtype=np.int8), (rows, cols)), shape=(2 * n, len(x0))).tocsr()
+    sol = least_squares(fun, x0, jac_sparsity=sparsity, x_scale="jac", method="trf", ftol=ftol, xtol=None,
+                        gtol=None)
+    c, pts = sol.x[:7 * K].reshape(K, 7), sol.x[7 * K:].reshape(N, 3)
+    R2 = np.array([rodrigues(c[k, :3]) for k in range(K)])
+    return R2, c[:, 3:6].copy(), c[:, 6].copy(), pts, sol
+
+
 def dlt_pose(X, xy):
     """Normalised DLT: P (3 x 4) from 3D X and image xy (relative to the principal point),
     decomposed into (R, t, f) with f the mean of K's diagonal focal entries."""
@@ -189,17 +257,22 @@ def dlt_pose(X, xy):
     return U @ Vt2, t, f
 
 
-def baseline_fit(scene, names):
-    start = time.perf_counter()
-    cam, pt, xy = _observations(scene, names)
-    G = np.array([scene.generic[n] for n in names])
-    K = len(scene.cameras)
+def baseline_from_observations(cam, pt, xy, G):
+    """DLT per photo from the generic positions G, then ``baseline_bundle_adjust``."""
+    K = int(cam.max()) + 1
     R, t, f = np.zeros((K, 3, 3)), np.zeros((K, 3)), np.zeros(K)
     for k in range(K):
         mine = cam == k
         R[k], t[k], f[k] = dlt_pose(G[pt[mine]], xy[mine])
-    R, t, f, P, sol = bundle_adjust(R, t, f, G, cam, pt, xy)
-    return R, t, f, P, time.perf_counter() - start, sol.status == 0
+    return baseline_bundle_adjust(R, t, f, G, cam, pt, xy)
+
+
+def baseline_fit(scene, names):
+    start = time.perf_counter()
+    cam, pt, xy = _observations(scene, names)
+    G = np.array([scene.generic[n] for n in names])
+    R, t, f, P, sol = baseline_from_observations(cam, pt, xy, G)
+    return R, t, f, P, time.perf_counter() - start, sol
 
 
 def truth_ba(scene, names):
@@ -209,8 +282,8 @@ def truth_ba(scene, names):
     f = np.array([c.focal_px for c in scene.cameras])
     P = np.array([scene.points3d[n] for n in names])
     start = time.perf_counter()
-    R, t, f, P, _ = bundle_adjust(R, t, f, P, cam, pt, xy)
-    return R, t, f, P, time.perf_counter() - start
+    R, t, f, P, sol = bundle_adjust(R, t, f, P, cam, pt, xy)
+    return R, t, f, P, time.perf_counter() - start, sol.status == 0
 
 
 # --------------------------------------------------------------------------- scoring
@@ -230,53 +303,86 @@ def score(scene, names, R, t, f, P):
     return {"rot": rot, "foc": foc, "err3d": err3d, "rms": rms, "lost": lost, "align": align}
 
 
+def _process_seconds(command, cwd):
+    import subprocess
+
+    start = time.perf_counter()
+    done = subprocess.run(command, cwd=cwd, env=blas_environment(), capture_output=True, text=True)
+    seconds = time.perf_counter() - start
+    if done.returncode not in (0, 3):
+        raise RuntimeError(f"{' '.join(map(str, command))} failed ({done.returncode}): {done.stderr[-400:]}")
+    return seconds
+
+
 def run(quick=False):
+    import json
+    import tempfile
+
+    from threadpoolctl import threadpool_limits
+
     from core.fitting import fit, fit_and_deform
     from core.similarity import apply_similarity
 
     synthetic = _synthetic()
+    repo = pathlib.Path(__file__).resolve().parents[1]
     n_scenes = QUICK_SCENES if quick else N_SCENES
     methods = ["five-step", "five-step + LM", "truth-started BA", "baseline DLT + BA"]
     results = {m: [] for m in methods}
     times = {m: [] for m in methods}
+    process = {"ours": [], "baseline": []}
     mesh_after, mesh_before = [], []
     sizes = []
-    capped_scenes = 0
+    extra = {"truth_capped": 0, "baseline_status": [], "baseline_nfev": [], "rms_gap": [], "max_nfev": []}
+    work = pathlib.Path(tempfile.mkdtemp(prefix="facesynth-bench-fit-"))
     for seed in range(n_scenes):
         scene = synthetic.ict_scene(1000 + seed)
         names = sorted(n for n in scene.points3d if sum(n in o for o in scene.observations) >= 2)
         sizes.append((len(scene.cameras), sum(len(o) for o in scene.observations)))
         points = scene.points_file()
-        for method, refine in (("five-step", False), ("five-step + LM", True)):
-            start = time.perf_counter()
-            out = fit(points, scene.generic, refine=refine)
-            times[method].append(time.perf_counter() - start)
-            R = np.array([c.R for c in out.cameras])
-            t = np.array([c.t for c in out.cameras])
-            f = np.array([c.focal_px for c in out.cameras])
-            P = np.array([out.points3d[n] for n in names])
-            results[method].append(score(scene, names, R, t, f, P))
-        R, t, f, P, dt = truth_ba(scene, names)
-        times["truth-started BA"].append(dt)
-        results["truth-started BA"].append(score(scene, names, R, t, f, P))
-        try:
-            R, t, f, P, dt, capped = baseline_fit(scene, names)
-            times["baseline DLT + BA"].append(dt)
-            results["baseline DLT + BA"].append(score(scene, names, R, t, f, P))
-            capped_scenes += int(capped)
-        except (np.linalg.LinAlgError, ValueError):
-            times["baseline DLT + BA"].append(np.nan)
-            results["baseline DLT + BA"].append({"lost": True})
-        # the deformed mesh against the true head
-        result, deformed = fit_and_deform(points, (scene.generic_vertices, scene.triangles), scene.landmarks)
-        P = np.array([result.points3d[n] for n in names])
+        with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
+            for method, refine in (("five-step", False), ("five-step + LM", True)):
+                start = time.perf_counter()
+                out = fit(points, scene.generic, refine=refine)
+                times[method].append(time.perf_counter() - start)
+                R = np.array([c.R for c in out.cameras])
+                t = np.array([c.t for c in out.cameras])
+                f = np.array([c.focal_px for c in out.cameras])
+                P = np.array([out.points3d[n] for n in names])
+                results[method].append(score(scene, names, R, t, f, P))
+            R, t, f, P, dt, capped = truth_ba(scene, names)
+            times["truth-started BA"].append(dt)
+            results["truth-started BA"].append(score(scene, names, R, t, f, P))
+            extra["truth_capped"] += int(capped)
+            try:
+                R, t, f, P, dt, sol = baseline_fit(scene, names)
+                times["baseline DLT + BA"].append(dt)
+                results["baseline DLT + BA"].append(score(scene, names, R, t, f, P))
+                extra["baseline_status"].append(int(sol.status))
+                extra["baseline_nfev"].append(int(sol.nfev))
+                extra["max_nfev"].append(100 * sol.x.size)
+                extra["rms_gap"].append(abs(results["baseline DLT + BA"][-1]["rms"] - results["five-step + LM"][-1]["rms"]))
+            except (np.linalg.LinAlgError, ValueError):
+                times["baseline DLT + BA"].append(np.nan)
+                results["baseline DLT + BA"].append({"lost": True})
+            # the deformed mesh against the true head
+            result, deformed = fit_and_deform(points, (scene.generic_vertices, scene.triangles), scene.landmarks)
         c, Q, d = synthetic.align_to_truth(result.points3d, scene.points3d, names)
         truth = scene.true_vertices[:FACE]
         mesh_after.append(np.median(np.linalg.norm(apply_similarity(deformed[:FACE], c, Q, d) - truth, axis=1)))
         mesh_before.append(np.median(np.linalg.norm(apply_similarity(scene.generic_vertices[:FACE], c, Q, d) - truth,
                                                     axis=1)))
-        print(f"[bench fit] scene {seed + 1}/{n_scenes}: {len(scene.cameras)} photos", file=sys.stderr)
-    return _table(results, times, mesh_after, mesh_before, sizes, n_scenes, capped_scenes)
+        # whole processes on the same files
+        paths = scene.write(work / f"scene_{seed}")
+        inputs = ["--points", paths["points"], "--mesh", paths["mesh"], "--landmarks", paths["landmarks"]]
+        process["ours"].append(_process_seconds(
+            [sys.executable, "-m", "core", "fit", *inputs, "--out", work / f"ours_{seed}"], repo))
+        process["baseline"].append(_process_seconds(
+            [sys.executable, "-m", "bench.fit_baseline", *inputs, "--out", work / f"baseline_{seed}.json"], repo))
+        json.loads((work / f"baseline_{seed}.json").read_text())      # it wrote its cameras
+        print(f"[bench fit] scene {seed + 1}/{n_scenes}: {len(scene.cameras)} photos; fit {times['five-step + LM'][-1]:.2f} s, "
+              f"baseline {times['baseline DLT + BA'][-1]:.2f} s; processes {process['ours'][-1]:.2f} / "
+              f"{process['baseline'][-1]:.2f} s", file=sys.stderr)
+    return _table(results, times, mesh_after, mesh_before, sizes, n_scenes, extra, process)
 
 
 def _median_of(results, key):
@@ -284,7 +390,7 @@ def _median_of(results, key):
     return float(np.median(np.concatenate(values))) if values else float("nan")
 
 
-def _table(results, times, mesh_after, mesh_before, sizes, n_scenes, capped_scenes=0):
+def _table(results, times, mesh_after, mesh_before, sizes, n_scenes, extra, process):
     rows = []
     summary = {}
     for method, res in results.items():
@@ -321,8 +427,13 @@ def _table(results, times, mesh_after, mesh_before, sizes, n_scenes, capped_scen
          f"{after_mm:.3f} vs {before_mm:.3f} mm"),
         ("no scene lost that the baseline solves", not lost_ours,
          f"ours lost {ours['lost']}, baseline lost {base['lost']}" + (f"; ours only: {lost_ours}" if lost_ours else "")),
-        ("fitting time at most the baseline's (median per scene)", ours["time"] <= base["time"],
+        ("same final reprojection rms as the baseline, every scene (within 1e-4 px)",
+         bool(extra["rms_gap"]) and max(extra["rms_gap"]) <= RMS_AGREEMENT_PX,
+         f"largest difference {max(extra['rms_gap'] or [np.nan]):.1e} px over {len(extra['rms_gap'])} scenes"),
+        ("fitting time at most the baseline's (median per scene, in process)", ours["time"] <= base["time"],
          f"{ours['time']:.2f} s vs {base['time']:.2f} s"),
+        ("... and as whole processes (median per scene)", np.median(process["ours"]) <= np.median(process["baseline"]),
+         f"{np.median(process['ours']):.2f} s vs {np.median(process['baseline']):.2f} s"),
     ]
     five_alone = [
         ("five-step alone: rotation within 10 % of the limit", within(alone["rot"], limit["rot"], 0.10),
@@ -335,12 +446,29 @@ def _table(results, times, mesh_after, mesh_before, sizes, n_scenes, capped_scen
         f"{n_scenes} seeded ICT scenes (seeds 1000-{999 + n_scenes}), {min(photos)}-{max(photos)} photos each "
         f"({sum(photos)} in all), {sum(s[1] for s in sizes)} clicks, 1 px noise, every focal length unknown. "
         "Errors after a 7-DoF alignment to the truth; medians over scenes not lost. "
-        f"The baseline's bundle adjustment hit its {MAX_NFEV}-evaluation cap in {capped_scenes} scene(s).",
+        f"BLAS on {BLAS_THREADS} thread(s) on both sides. The baseline's trust-region BA (`method=\"trf\"`, "
+        f"sparse finite-difference Jacobian, `ftol` = {facesynth_ftol():g} as FaceSynth's refinement) took "
+        f"{min(extra['baseline_nfev'] or [0])}-{max(extra['baseline_nfev'] or [0])} evaluations "
+        f"(median {int(np.median(extra['baseline_nfev'] or [0]))}; scipy's limit, 100 x the unknowns, is "
+        f"{min(extra['max_nfev'] or [0])} or more) and stopped by its `ftol` test in "
+        f"{sum(s_ == 2 for s_ in extra['baseline_status'])} of {len(extra['baseline_status'])} scenes; "
+        f"the truth-started reference (MINPACK LM, 1e-12) hit its {MAX_NFEV}-evaluation cap in "
+        f"{extra['truth_capped']} scene(s).",
         "",
         "| method | rotation error (deg) | relative focal error | 3D feature error (mm) | reprojection rms (px) "
-        "| scenes lost | median time (s) | total time (s) |",
+        "| scenes lost | median time in process (s) | total time in process (s) |",
         "|---|---|---|---|---|---|---|---|",
         *rows,
+        "",
+        "Whole processes on the same files (points.json, the generic OBJ: the ICT neutral head, landmarks.json), "
+        "a fresh interpreter each, per scene:",
+        "",
+        "| process | median (s) | total (s) |",
+        "|---|---|---|",
+        f"| `python -m core fit` (fit + deform + write cameras.json, fitted.obj, report.json) | "
+        f"{np.median(process['ours']):.2f} | {np.sum(process['ours']):.1f} |",
+        f"| `python -m bench.fit_baseline` (DLT + trf BA, write the cameras) | {np.median(process['baseline']):.2f} | "
+        f"{np.sum(process['baseline']):.1f} |",
         "",
         f"Deformed mesh (`fit_and_deform`, default RBF) vs the true head over the face area, per vertex, median: "
         f"**{after_mm:.3f} mm**; the undeformed generic after the same alignment: {before_mm:.3f} mm.",
