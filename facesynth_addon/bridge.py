@@ -49,3 +49,33 @@ def mesh_loop_uvs(mesh, layer=None):
     data = np.empty(len(mesh.loops) * 2, dtype=np.float32)
     uv.data.foreach_get("uv", data)
     return data.reshape(-1, 2).astype(np.float64)
+
+
+# -- the core's expression capture (``core.expression``), the add-on's one call into it ----------
+
+def capture_expression(points, neutral_cameras, neutral_points3d, neutral_vertices, triangles, landmarks, **options):
+    """``core.expression.capture_expression`` on plain arrays (see its docstring): the expression
+    session's points fitted from the person's fitted neutral, the head's motion factored out."""
+    from ..core import expression
+
+    return expression.capture_expression(points, neutral_cameras, neutral_points3d, neutral_vertices,
+                                         triangles, landmarks, **options)
+
+
+def split_weights(vertices, point, normal, width):
+    """``core.regions.split_weights``: the left key's share per vertex."""
+    from ..core import regions
+
+    return regions.split_weights(vertices, point, normal, width)
+
+
+def midline_plane(left, right):
+    from ..core import regions
+
+    return regions.midline_plane(left, right)
+
+
+def feature_pairs(sides):
+    from ..core import regions
+
+    return regions.feature_pairs(sides)

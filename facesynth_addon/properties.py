@@ -1,25 +1,68 @@
-"""FaceSynth's data stored in the .blend: ``Scene.facesynth`` (settings and workflow state).
+"""FaceSynth's data stored in the .blend: the state of each head (``Object.facesynth``) and the
+scene's settings (``Scene.facesynth``).
 
 Data kept here survives save and reload and takes part in undo, unlike Python globals.
 
-Layout (``scene.facesynth``):
+Per head (``head.facesynth``, a ``FaceSynthHeadState`` on the head mesh object), so that several
+people's heads live in one .blend without sharing anything:
 
-- ``photos``: one ``FaceSynthPhoto`` per photograph: its image, size as displayed, known focal
-  length, principal point, the image plane and camera objects, its feature points (pixels,
-  FORMATS.md convention: origin top-left, y down) and, after a fit, its fitted camera (R, t,
-  focal_px) and reprojection errors.
-- ``features``: the feature list the placement tool steps through (names are free), with each
-  feature's description of where to click it and its side ("left", "right", "centre" as the
-  photographed person sees it; both empty when a feature set gives none: features.json,
-  FORMATS.md), and its fit result (3D position as an empty, rms error).
+- ``photo_sets``: one ``FaceSynthPhotoSet`` per photo session of the person: the neutral one
+  (``kind`` NEUTRAL, named "neutral") and one per expression (``kind`` EXPRESSION, named after it:
+  "smile", ...). A set holds its ``photos`` (``FaceSynthPhoto``: image, size, known focal length,
+  principal point, image plane, camera, feature points in pixels with the FORMATS.md convention
+  (origin top-left, y down) and each point's ``source``, and after a fit its camera and errors),
+  ``active_photo``, ``same_cameras`` (an expression taken with the neutral's camera rig), its
+  ``collection`` (its planes and cameras), its fit summary (``fitted``, ``fit_converged``,
+  ``fit_iterations``, ``fit_rms_px``, ``fit_report``, ``fit_points3d``), its ``texture`` and
+  ``material``, and for an expression the rigid features chosen (``rigid_features``; the
+  artist's override ``rigid_override``) and the head's motion since the neutral session.
+- ``active_set``: the set placing, fitting and baking work on; switching it hides the other
+  sets' collections (``facesynth.set_active_photo_set`` or setting ``active_set``).
+- ``features`` / ``active_feature``: the feature list the placement tool steps through (names
+  are free), each feature's description, side ("left", "right", "centre" as the photographed
+  person sees it) and its last fit result (3D position as an empty, rms error).
 - ``bindings``: feature name -> vertex index of the generic head (``landmarks.json``).
-- ``head``: the generic head object; settings for fit and bake; the last fit's summary.
+- ``collection``: "FaceSynth <head>", holding one collection per set and the feature empties.
+- ``fitted_object``: the object the neutral fit wrote (the head itself with the "FaceSynth Fit"
+  key, or a new object).
+- The generic head once the head has expressions: the head's Basis is then the person's fitted
+  neutral and the generic shape is kept as the shape key "FaceSynth Generic" (value 0,
+  ``services.expressions``).
+
+Per scene (``scene.facesynth``): ``head`` (the active head), the photo and fit and bake settings,
+``pending`` (a ``FaceSynthHeadState`` for photos, points and features given while no head is
+active: the README's batch order imports photos before it binds the head) and read-only
+compatibility views of the active head's active set (``photos``, ``active_photo``,
+``features``, ``bindings``, ``fitted``, ``fit_converged``, ``fit_iterations``, ``fit_rms_px``,
+``fit_report``, ``texture``, ``fitted_object``), so that scripts written for one head per scene
+(the README's batch script prints ``settings.fit_rms_px``) keep working.
+
+Pending state: while ``scene.facesynth.head`` is empty, ``import_photos``, ``import_points``,
+``load_features`` and placing work on ``scene.facesynth.pending``. The next head that becomes the
+active head by ``import_landmarks``, ``add_generic_head`` or ``fit`` adopts it: when that head
+has no photos of its own, the pending sets, features and bindings move to the head (its planes,
+cameras and collections renamed after it) and the pending state is emptied; a head that already
+has photos keeps its own and the pending state stays for the next head.
+
+Old files (version 0: everything in ``scene.facesynth``) are migrated on load by
+``services.migrate`` (a persistent ``load_post`` handler): the old values stay readable as raw ID
+properties (``scene.facesynth.get("photos")``) but the RNA no longer defines them.
 """
 import bpy
 from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty,
                        FloatVectorProperty, IntProperty, PointerProperty, StringProperty)
 
 from . import strings
+
+#: The layout of the stored data: 0 is everything in ``scene.facesynth`` (before photo sets).
+LAYOUT_VERSION = 2
+
+POINT_SOURCES = [
+    ("clicked", strings.SOURCE_CLICKED, strings.SOURCE_CLICKED_TIP),
+    ("detected", strings.SOURCE_DETECTED, strings.SOURCE_DETECTED_TIP),
+    ("projected", strings.SOURCE_PROJECTED, strings.SOURCE_PROJECTED_TIP),
+    ("mirrored", strings.SOURCE_MIRRORED, strings.SOURCE_MIRRORED_TIP),
+]
 
 
 def _is_mesh(self, obj):
@@ -32,6 +75,8 @@ class FaceSynthPoint(bpy.types.PropertyGroup):
     co: FloatVectorProperty(name=strings.PROP_POINT_CO, size=2, description=strings.PROP_POINT_CO_TIP)
     error_px: FloatProperty(name=strings.PROP_ERROR_PX, default=-1.0,
                             description=strings.PROP_ERROR_PX_TIP)
+    source: EnumProperty(name=strings.PROP_SOURCE, items=POINT_SOURCES, default="clicked",
+                         description=strings.PROP_SOURCE_TIP)
 
 
 class FaceSynthPhoto(bpy.types.PropertyGroup):
@@ -63,6 +108,37 @@ class FaceSynthPhoto(bpy.types.PropertyGroup):
     worst_px: FloatProperty(default=-1.0)
 
 
+class FaceSynthPhotoSet(bpy.types.PropertyGroup):
+    """One photo session of a person (``name``: "neutral", "smile", ...)."""
+
+    kind: EnumProperty(name=strings.PROP_SET_KIND, items=[
+        ("NEUTRAL", strings.SET_NEUTRAL, strings.SET_NEUTRAL_TIP),
+        ("EXPRESSION", strings.SET_EXPRESSION, strings.SET_EXPRESSION_TIP)], default="NEUTRAL")
+    photos: CollectionProperty(type=FaceSynthPhoto)
+    active_photo: IntProperty(name=strings.PROP_ACTIVE_PHOTO, default=0, min=0)
+    same_cameras: BoolProperty(name=strings.PROP_SAME_CAMERAS, default=False,
+                               description=strings.PROP_SAME_CAMERAS_TIP)
+    collection: PointerProperty(type=bpy.types.Collection)
+    # Fit summary (the neutral's fit, or the expression's capture)
+    fitted: BoolProperty(default=False)
+    fit_converged: BoolProperty(default=False)
+    fit_iterations: IntProperty(default=0)
+    fit_rms_px: FloatProperty(default=-1.0)
+    fit_report: StringProperty(description="report.json of the last fit (FORMATS.md)")
+    fit_points3d: StringProperty(description="the fitted 3D features, JSON {name: [x, y, z]}, head-local")
+    # Bake
+    texture: PointerProperty(type=bpy.types.Image)
+    material: PointerProperty(type=bpy.types.Material)
+    view_group: PointerProperty(type=bpy.types.NodeTree)
+    # Expressions
+    rigid_override: StringProperty(name=strings.PROP_RIGID_OVERRIDE, description=strings.PROP_RIGID_OVERRIDE_TIP)
+    rigid_features: StringProperty(description="the features the capture held rigid (comma separated)")
+    head_motion_R: FloatVectorProperty(size=9, default=(1, 0, 0, 0, 1, 0, 0, 0, 1))
+    head_motion_t: FloatVectorProperty(size=3)
+    head_motion_deg: FloatProperty(default=0.0)
+    captured: BoolProperty(default=False, description="the expression is a shape key of the head")
+
+
 class FaceSynthFeature(bpy.types.PropertyGroup):
     """One feature of the feature list; ``name`` is free (a studio's own names work)."""
 
@@ -83,16 +159,38 @@ class FaceSynthBinding(bpy.types.PropertyGroup):
     vertex: IntProperty(name=strings.PROP_VERTEX, min=0)
 
 
-class FaceSynthSettings(bpy.types.PropertyGroup):
-    """Per-scene settings and state of the FaceSynth workflow."""
+def _set_index_changed(self, context):
+    from .services import state
 
-    photos: CollectionProperty(type=FaceSynthPhoto)
-    active_photo: IntProperty(name=strings.PROP_ACTIVE_PHOTO, default=0, min=0)
+    state.show_active_set(self)
+
+
+class FaceSynthHeadState(bpy.types.PropertyGroup):
+    """Everything FaceSynth keeps about one head (see the module docstring)."""
+
+    photo_sets: CollectionProperty(type=FaceSynthPhotoSet)
+    active_set: IntProperty(name=strings.PROP_ACTIVE_SET, default=0, min=0, update=_set_index_changed)
     features: CollectionProperty(type=FaceSynthFeature)
     active_feature: IntProperty(name=strings.PROP_ACTIVE_FEATURE, default=0, min=0)
     bindings: CollectionProperty(type=FaceSynthBinding)
+    collection: PointerProperty(type=bpy.types.Collection)
+    features_collection: PointerProperty(type=bpy.types.Collection)
+    fitted_object: PointerProperty(type=bpy.types.Object)
+
+
+def _active_set(settings):
+    from .services import state
+
+    return state.set_of(state.state_of_settings(settings))
+
+
+class FaceSynthSettings(bpy.types.PropertyGroup):
+    """Per-scene settings, the active head, and views of that head's active set."""
+
     head: PointerProperty(type=bpy.types.Object, poll=_is_mesh, name=strings.PROP_HEAD,
                           description=strings.PROP_HEAD_TIP)
+    pending: PointerProperty(type=FaceSynthHeadState)
+    layout_version: IntProperty(default=0)
     # Photos
     plane_height: FloatProperty(name=strings.PROP_PLANE_HEIGHT, default=1.0, min=1e-4,
                                 description=strings.PROP_PLANE_HEIGHT_TIP)
@@ -103,32 +201,89 @@ class FaceSynthSettings(bpy.types.PropertyGroup):
         ("SHAPE_KEY", strings.DEFORM_SHAPE_KEY, strings.DEFORM_SHAPE_KEY_TIP),
         ("NEW_OBJECT", strings.DEFORM_NEW_OBJECT, strings.DEFORM_NEW_OBJECT_TIP)], default="SHAPE_KEY")
     refine: BoolProperty(name=strings.PROP_REFINE, default=True, description=strings.PROP_REFINE_TIP)
-    fitted: BoolProperty(default=False)
-    fit_converged: BoolProperty(default=False)
-    fit_iterations: IntProperty(default=0)
-    fit_rms_px: FloatProperty(default=-1.0)
-    fit_report: StringProperty(description="report.json of the last fit (FORMATS.md)")
-    fitted_object: PointerProperty(type=bpy.types.Object)
+    # Expressions
+    split_falloff: FloatProperty(name=strings.PROP_SPLIT_FALLOFF, default=0.1, min=1e-4, max=2.0,
+                                 description=strings.PROP_SPLIT_FALLOFF_TIP)
     # Bake
     bake_resolution: IntProperty(name=strings.PROP_RESOLUTION, default=1024, min=16, max=16384)
     bake_pack: BoolProperty(name=strings.PROP_PACK, default=False, description=strings.PROP_PACK_TIP)
     view_dependent: BoolProperty(name=strings.PROP_VIEW_DEPENDENT, default=False,
                                  description=strings.PROP_VIEW_DEPENDENT_TIP)
-    texture: PointerProperty(type=bpy.types.Image)
+
+    # -- compatibility: one head per scene, as scripts written before photo sets see it ----------
+    @property
+    def state(self):
+        """The active head's ``FaceSynthHeadState`` (the pending one while no head is active)."""
+        from .services import state
+
+        return state.state_of_settings(self)
+
+    @property
+    def photo_set(self):
+        return _active_set(self)
+
+    @property
+    def photos(self):
+        photo_set = _active_set(self)
+        return photo_set.photos if photo_set is not None else ()
+
+    @property
+    def active_photo(self):
+        photo_set = _active_set(self)
+        return photo_set.active_photo if photo_set is not None else 0
+
+    @active_photo.setter
+    def active_photo(self, value):
+        from .services import state
+
+        state.ensure_set(state.state_of_settings(self)).active_photo = value
+
+    @property
+    def features(self):
+        return self.state.features
+
+    @property
+    def active_feature(self):
+        return self.state.active_feature
+
+    @active_feature.setter
+    def active_feature(self, value):
+        self.state.active_feature = value
+
+    @property
+    def bindings(self):
+        return self.state.bindings
+
+    @property
+    def fitted_object(self):
+        return self.state.fitted_object
+
+    def _set_value(self, name, default):
+        photo_set = _active_set(self)
+        return getattr(photo_set, name) if photo_set is not None else default
+
+    fitted = property(lambda self: self._set_value("fitted", False))
+    fit_converged = property(lambda self: self._set_value("fit_converged", False))
+    fit_iterations = property(lambda self: self._set_value("fit_iterations", 0))
+    fit_rms_px = property(lambda self: self._set_value("fit_rms_px", -1.0))
+    fit_report = property(lambda self: self._set_value("fit_report", ""))
+    texture = property(lambda self: self._set_value("texture", None))
 
 
-CLASSES = [FaceSynthPoint, FaceSynthPhoto, FaceSynthFeature, FaceSynthBinding, FaceSynthSettings]
+CLASSES = [FaceSynthPoint, FaceSynthPhoto, FaceSynthPhotoSet, FaceSynthFeature, FaceSynthBinding,
+           FaceSynthHeadState, FaceSynthSettings]
 
 
 @bpy.app.handlers.persistent
 def follow_active_photo(scene, depsgraph=None):
     """A Blender camera has no resolution of its own: when the scene camera is a photo's fitted
     camera, the render resolution follows that photo (whichever way the camera was made active)."""
-    settings = getattr(scene, "facesynth", None)
     camera = scene.camera
-    if settings is None or camera is None or not len(settings.photos):
+    if getattr(scene, "facesynth", None) is None or camera is None:
         return
-    for photo in settings.photos:
+    from .services import state
+
+    for photo in state.all_photos(scene):
         if photo.camera == camera and photo.width > 0 and photo.height > 0:
             render = scene.render
             if (render.resolution_x, render.resolution_y) != (photo.width, photo.height):
@@ -136,15 +291,31 @@ def follow_active_photo(scene, depsgraph=None):
             return
 
 
+@bpy.app.handlers.persistent
+def migrate_on_load(*_args):
+    """Old .blend files (everything in ``scene.facesynth``) get the per-head layout on load."""
+    from .services import migrate
+
+    migrate.migrate_all()
+
+
+def _remove_handler(handlers, name):
+    for handler in list(handlers):
+        if getattr(handler, "__name__", "") == name and getattr(handler, "__module__", "") == __name__:
+            handlers.remove(handler)
+
+
 def register_extra():
     bpy.types.Scene.facesynth = bpy.props.PointerProperty(type=FaceSynthSettings)
+    bpy.types.Object.facesynth = bpy.props.PointerProperty(type=FaceSynthHeadState)
     if follow_active_photo not in bpy.app.handlers.depsgraph_update_post:
         bpy.app.handlers.depsgraph_update_post.append(follow_active_photo)
+    if migrate_on_load not in bpy.app.handlers.load_post:
+        bpy.app.handlers.load_post.append(migrate_on_load)
 
 
 def unregister_extra():
-    for handler in list(bpy.app.handlers.depsgraph_update_post):
-        if getattr(handler, "__name__", "") == "follow_active_photo" and \
-                getattr(handler, "__module__", "") == __name__:
-            bpy.app.handlers.depsgraph_update_post.remove(handler)
+    _remove_handler(bpy.app.handlers.depsgraph_update_post, "follow_active_photo")
+    _remove_handler(bpy.app.handlers.load_post, "migrate_on_load")
+    del bpy.types.Object.facesynth
     del bpy.types.Scene.facesynth

@@ -13,6 +13,7 @@ _MODULES = [
     "generic_head",
     "placement",
     "fit",
+    "expressions",
     "bake",
     "eigenfaces",
     "detector_points",

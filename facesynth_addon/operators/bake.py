@@ -1,9 +1,12 @@
 """Step 6, texture: ``facesynth.bake_texture`` (``resolution``) and ``facesynth.cylindrical_uvs``.
 
-The core blends the photos into one texture in the head's UV space (``core.texture``,
-Pighin et al. 1998 section 4). The result becomes a Blender image, saved as a PNG next to the
-.blend (or packed into it when the .blend is unsaved or ``pack`` is set), and a material on
-the fitted head that uses it. ``view_dependent`` also keeps one texture per photo and builds
+The core blends the active photo set's photos into one texture in the head's UV space
+(``core.texture``, Pighin et al. 1998 section 4), on the shape those photos saw (the neutral fit,
+or the expression's captured key). The result becomes the set's Blender image "FaceSynth <head>
+<set> Texture", saved as ``facesynth_<head>_<set>_texture.png`` next to the .blend (or packed
+into it when the .blend is unsaved or ``pack`` is set), and the set's material "FaceSynth <head>
+<set>", which the neutral set's bake puts on the fitted head (an expression's waits for the
+expression blend). ``view_dependent`` also keeps one texture per photo and builds
 the view-dependent material (per-photo textures blended by view direction in a node group).
 """
 import os
@@ -13,19 +16,36 @@ import numpy as np
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
 from .. import strings
-from ..services import head as head_service, materials, photos as photo_service
+from ..services import head as head_service, materials, photos as photo_service, state as state_service
 from ..services.jobs import JobOperator, UserError
 from .fit import core_camera
 
-MATERIAL = "FaceSynth Head"
-IMAGE = "FaceSynth Texture"
-
 
 def _bake_target(settings):
+    """The object a bake textures: the head's fitted object (the head itself or its fitted copy)."""
     obj = settings.fitted_object or settings.head
     if obj is None or obj.name not in bpy.data.objects:
         return None
     return obj
+
+
+def _file_stem(head_state, photo_set):
+    """"facesynth_<head>_<set>_texture" (pending: "facesynth_<set>_texture"), safe as a file name."""
+    head = state_service.owner(head_state)
+    parts = ["facesynth"] + ([head.name] if head is not None else []) + [photo_set.name, "texture"]
+    return bpy.path.clean_name("_".join(parts))
+
+
+def set_vertices(obj, photo_set):
+    """The shape a set's photos saw: the neutral fit, or the expression's captured key."""
+    keys = obj.data.shape_keys
+    if photo_set.kind == "EXPRESSION":
+        if keys is None or photo_set.name not in keys.key_blocks:
+            raise UserError(strings.BAKE_NOT_CAPTURED.format(name=photo_set.name, object=obj.name))
+        from .. import bridge
+
+        return bridge.shape_key_coordinates(keys.key_blocks[photo_set.name])
+    return head_service.fitted_vertices(obj)
 
 
 def _to_blender_image(name, rgb_linear, alpha, existing=None):
@@ -56,6 +76,18 @@ def _store(image, filename, pack):
         image.pack()
 
 
+def _view_image(photo_set, photo_name):
+    """The per-photo texture this set made earlier for ``photo_name`` (through its material)."""
+    material = photo_set.material
+    if material is None or material.node_tree is None:
+        return None
+    for node in material.node_tree.nodes:
+        image = getattr(node, "image", None)
+        if image is not None and image.get("facesynth_view_of") == photo_name:
+            return image
+    return None
+
+
 class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
     bl_idname = "facesynth.bake_texture"
     bl_label = strings.BAKE_LABEL
@@ -74,18 +106,22 @@ class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        settings = context.scene.facesynth
+        photo_set = state_service.active_set(context)
         if context.mode.startswith("EDIT"):  # the mesh's UVs are empty while it is edited
             cls.poll_message_set(strings.POLL_EDIT_MODE)
             return False
-        if not settings.fitted or not any(p.fitted for p in settings.photos):
+        if photo_set is None or not photo_set.fitted or not any(p.fitted for p in photo_set.photos):
             cls.poll_message_set(strings.POLL_NOT_FITTED)
             return False
         return True
 
     def prepare(self, context):
         settings = context.scene.facesynth
-        obj = bpy.data.objects.get(self.object) if self.object else _bake_target(settings)
+        work = state_service.workspace(context)
+        photo_set = work.photo_set
+        if photo_set is None:
+            raise UserError(strings.POLL_NOT_FITTED)
+        obj = bpy.data.objects.get(self.object) if self.object else _bake_target(work)
         if obj is None:
             raise UserError(strings.BAKE_NO_OBJECT)
         head_service.check_head(obj)
@@ -95,7 +131,7 @@ class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
         cameras, images, names = [], [], []
         from ...core.colour import srgb_to_linear
 
-        for photo in settings.photos:
+        for photo in photo_set.photos:
             if not photo.fitted:
                 continue
             if not photo_service.image_is_available(photo.image):
@@ -124,7 +160,8 @@ class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
         size = self.resolution or settings.bake_resolution
         view_dependent = settings.view_dependent if self.view_dependent == "SETTINGS" else self.view_dependent == "ON"
         pack = settings.bake_pack if self.pack == "SETTINGS" else self.pack == "PACK"
-        return {"object": obj.name, "vertices": head_service.fitted_vertices(obj), "triangles": triangles,
+        return {"object": obj.name, "set": work.state.active_set, "vertices": set_vertices(obj, photo_set),
+                "triangles": triangles,
                 "tri_uvs": tri_uvs, "cameras": cameras, "images": images, "names": names, "size": int(size),
                 "view_dependent": view_dependent, "pack": pack, "uv_map": mesh.uv_layers.active.name,
                 "face_mask": face_mask, "main_slot": main_slot}
@@ -137,20 +174,24 @@ class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
                                     face_mask=job["face_mask"], progress=progress)
 
     def apply(self, context, job, result):
-        settings = context.scene.facesynth
+        head_state = state_service.head_state(context)
+        photo_set = head_state.photo_sets[job["set"]]
+        start = state_service.prefix(head_state, photo_set)
+        stem = _file_stem(head_state, photo_set)
         obj = bpy.data.objects[job["object"]]
         texture = np.asarray(result.texture)
-        image = _to_blender_image(IMAGE, texture, None, settings.texture)
-        _store(image, "facesynth_texture.png", job["pack"])
-        settings.texture = image
+        image = _to_blender_image(f"{start} Texture", texture, None, photo_set.texture)
+        _store(image, f"{stem}.png", job["pack"])
+        photo_set.texture = image
         if job["view_dependent"] and result.per_view_textures is not None:
             per_view = []
             weights = np.asarray(result.weights) if result.weights is not None else None
             for k, (name, tex) in enumerate(zip(job["names"], result.per_view_textures)):
                 alpha = None if weights is None else (weights[k] > 0).astype(np.float32)
-                existing = bpy.data.images.get(f"{IMAGE} {name}")
-                view_image = _to_blender_image(f"{IMAGE} {name}", np.asarray(tex), alpha, existing)
-                _store(view_image, f"facesynth_texture_{os.path.splitext(name)[0]}.png", job["pack"])
+                existing = _view_image(photo_set, name)
+                view_image = _to_blender_image(f"{start} Texture {name}", np.asarray(tex), alpha, existing)
+                view_image["facesynth_view_of"] = name
+                _store(view_image, f"{stem}_{bpy.path.clean_name(os.path.splitext(name)[0])}.png", job["pack"])
                 per_view.append(view_image)
             directions = []
             M = np.array(obj.matrix_world)
@@ -159,10 +200,16 @@ class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
                 centre = M[:3, :3] @ camera.center + M[:3, 3]
                 d = centre - centre_world
                 directions.append(d / np.linalg.norm(d))
-            mat = materials.view_dependent_material(MATERIAL, image, per_view, directions, job["uv_map"])
+            mat = materials.view_dependent_material(start, image, per_view, directions, job["uv_map"],
+                                                    existing=photo_set.material, group_name=f"{start} View Blend",
+                                                    existing_group=photo_set.view_group)
+            group = next(n.node_tree for n in mat.node_tree.nodes if n.type == "GROUP")
+            photo_set.view_group = group
         else:
-            mat = materials.textured_material(MATERIAL, image, job["uv_map"])
-        materials.assign_material(obj, mat, slot=job["main_slot"])
+            mat = materials.textured_material(start, image, job["uv_map"], existing=photo_set.material)
+        photo_set.material = mat
+        if photo_set.kind == "NEUTRAL":  # an expression's texture waits for the blend (issue 12)
+            materials.assign_material(obj, mat, slot=job["main_slot"])
         covered = float(np.mean(np.asarray(result.coverage) > 0)) if result.coverage is not None else 0.0
         self.report({"INFO"}, strings.BAKE_DONE.format(size=job["size"], cover=100 * covered, name=image.name))
         return {"FINISHED"}
@@ -187,7 +234,7 @@ class FACESYNTH_OT_cylindrical_uvs(bpy.types.Operator):
     def execute(self, context):
         from ...core import texture
 
-        settings = context.scene.facesynth
+        settings = state_service.workspace(context)
         try:
             obj = bpy.data.objects.get(self.object) if self.object else (_bake_target(settings) or
                                                                          head_service.resolve_head(context))

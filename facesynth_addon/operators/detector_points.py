@@ -14,7 +14,7 @@ import bpy
 from bpy.props import IntProperty, StringProperty
 
 from .. import strings
-from ..services import points as point_service
+from ..services import points as point_service, state as state_service
 
 
 class FACESYNTH_OT_import_detector_points(bpy.types.Operator):
@@ -30,7 +30,7 @@ class FACESYNTH_OT_import_detector_points(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        settings = context.scene.facesynth
+        settings = state_service.workspace(context)
         if not len(settings.photos):
             cls.poll_message_set(strings.POLL_NO_PHOTOS)
             return False
@@ -44,7 +44,7 @@ class FACESYNTH_OT_import_detector_points(bpy.types.Operator):
         from ...core import generic_head, landmark_import
         from ...core.errors import InputError
 
-        settings = context.scene.facesynth
+        settings = state_service.workspace(context)
         if not self.filepath:
             self.report({"ERROR"}, strings.NO_FILEPATH)
             return {"CANCELLED"}
@@ -76,7 +76,7 @@ class FACESYNTH_OT_import_detector_points(bpy.types.Operator):
         if missing:
             point_service.set_features(settings, missing)
         for name, xy in named.items():
-            point_service.set_point(photo, name, xy)
+            point_service.set_point(photo, name, xy, source="detected")
         self.report({"INFO"}, strings.IMPORT_DETECTOR_POINTS_DONE.format(
             n=len(named), photo=photo.name, source=os.path.basename(path)))
         return {"FINISHED"}

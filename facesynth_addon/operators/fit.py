@@ -2,11 +2,13 @@
 
 Runs the core's two-stage fit (``core.fitting``: pose from the initial features, then all of
 them, Pighin et al. 1998 section 3.1) on the generic head in its local coordinates, with the
-features bound to its vertices (``scene.facesynth.bindings``) and the points placed on the
-photos. Results: one Blender camera per photo (focal, sensor, shift, the photo as background),
+features bound to its vertices (the head's ``bindings``) and the points placed on the
+photos of its active (neutral) photo set (clicked or detected points; proposals are left out). Results: one Blender camera per photo (focal, sensor, shift, the photo as background),
 the 3D feature positions as empties parented to the head, the per-photo and per-feature
 reprojection errors in the panel, and (unless ``deform`` is off) the fitted shape as the shape
-key "FaceSynth Fit" on the head (the original stays the Basis) or as a new object.
+key "FaceSynth Fit" on the head (the original stays the Basis) or as a new object. A head that
+has expressions gets its refitted neutral as its Basis, each expression keeping its offsets
+from it (``services.expressions``).
 """
 import json
 
@@ -16,13 +18,12 @@ from bpy.props import BoolProperty, EnumProperty, StringProperty
 
 from .. import strings
 from ..services import cameras as camera_service, head as head_service, points as point_service
+from ..services import expressions as expression_service, state as state_service
 from ..services.jobs import JobOperator, UserError
-from ..services.collections import ensure_collection
 
 #: Fewest bound features a photo needs before the fit is tried (a pose with an unknown focal
 #: length has 7 unknowns; 4 points give 8 equations). The core checks what it needs as well.
 MIN_POINTS_PER_PHOTO = 4
-FEATURE_COLLECTION = "FaceSynth Features"
 
 
 def core_camera(photo):
@@ -51,7 +52,7 @@ class FACESYNTH_OT_fit(JobOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        settings = context.scene.facesynth
+        settings = state_service.workspace(context)
         if context.mode.startswith("EDIT"):  # edits not yet in the mesh; a shape key written now is lost
             cls.poll_message_set(strings.POLL_EDIT_MODE)
             return False
@@ -68,45 +69,39 @@ class FACESYNTH_OT_fit(JobOperator, bpy.types.Operator):
 
     # -- main thread: read the scene -------------------------------------------------------
     def prepare(self, context):
-        from ...core.formats import PhotoPoints, PointsFile
+        from ...core.formats import PointsFile
 
-        settings = context.scene.facesynth
+        scene = context.scene
+        settings = scene.facesynth
         head = head_service.resolve_head(context, self.object)
         for note in head_service.check_head(head):
             self.report({"WARNING"}, note)
         camera_service.head_transform(head)  # refuse a non-uniform scale before the work
-        bound = point_service.bindings(settings)
+        head_state = state_service.state_for_head(scene, head)
+        work = state_service.Workspace(head_state)
+        photo_set = work.photo_set
+        if photo_set is None or not len(photo_set.photos):
+            raise UserError(strings.POLL_NO_PHOTOS)
+        if photo_set.kind == "EXPRESSION":
+            raise UserError(strings.FIT_EXPRESSION_SET.format(name=photo_set.name))
+        bound = point_service.bindings(work)
         n_vertices = len(head.data.vertices)
         bad = [n for n, v in bound.items() if v >= n_vertices]
         if bad:
             raise UserError(strings.FIT_BAD_BINDINGS.format(head=head.name, n=n_vertices, names=_some(bad)))
-        unbound = sorted(point_service.placed_names(settings) - set(bound))
+        unbound = sorted(point_service.placed_names(work) - set(bound))
         if unbound:
             self.report({"WARNING"}, strings.FIT_UNBOUND.format(names=", ".join(unbound)))
         vertices = head_service.base_vertices(head)
-        photos, indices, skipped = [], [], []
-        for index, photo in enumerate(settings.photos):
-            points = {p.name: np.array(p.co, dtype=np.float64) for p in photo.points if p.name in bound}
-            if not points:  # a photo nobody clicked on yet: left out of this fit
-                skipped.append(photo.name)
-                continue
-            if len(points) < MIN_POINTS_PER_PHOTO:
-                missing = [n for n in bound if n not in points]
-                raise UserError(strings.FIT_TOO_FEW.format(
-                    photo=photo.name, n=len(points), need=MIN_POINTS_PER_PHOTO,
-                    missing=_some(missing)))
-            photos.append(PhotoPoints(photo.name, photo.width, photo.height, point_service.photo_focal_px(photo),
-                                      point_service.photo_principal_point(photo), points))
-            indices.append(index)
-        if skipped:
-            self.report({"WARNING"}, strings.FIT_SKIPPED.format(names=", ".join(skipped)))
-        initial = [f.name for f in settings.features if f.initial and f.name in bound] or None
+        photos, indices = photo_points(photo_set, bound, self.report)
+        initial = [f.name for f in work.features if f.initial and f.name in bound] or None
         points_file = PointsFile(photos, initial)
         triangles, _ = head_service.triangles(head.data)
         deform = self.deform and settings.deform
         target = settings.deform_target if self.deform_target == "SETTINGS" else self.deform_target
         used = sorted({n for p in photos for n in p.points})
-        return {"head": head.name, "points": points_file, "indices": indices, "vertices": vertices, "triangles": triangles,
+        return {"head": head.name, "set": head_state.active_set, "points": points_file, "indices": indices,
+                "vertices": vertices, "triangles": triangles,
                 "landmarks": {n: bound[n] for n in used}, "deform": deform, "target": target,
                 "refine": self.refine and settings.refine}
 
@@ -130,89 +125,154 @@ class FACESYNTH_OT_fit(JobOperator, bpy.types.Operator):
     def apply(self, context, job, outcome):
         result, deformed = outcome
         scene = context.scene
-        settings = scene.facesynth
         head = bpy.data.objects[job["head"]]
+        head_state = state_service.bind_head(scene, head)  # adopts the pending photos it fitted
+        photo_set = head_state.photo_sets[job["set"]]
         report = result.report or {}
-        photo_reports = report.get("photos") or []
-        for photo in settings.photos:
-            photo.fitted = False
-            photo.rms_px, photo.worst_px, photo.worst_feature = -1.0, -1.0, ""
-        for i, (index, camera) in enumerate(zip(job["indices"], result.cameras)):
-            photo = settings.photos[index]
-            photo.fitted = True
-            photo.fit_R = tuple(float(v) for v in np.asarray(camera.R).reshape(-1))
-            photo.fit_t = tuple(float(v) for v in camera.t)
-            photo.fit_focal_px = float(camera.focal_px)
-            photo.fit_principal_point = tuple(float(v) for v in camera.principal_point)
-            clicks = {p.name: p for p in photo.points}
-            errors = []
-            for name, point in clicks.items():
-                if name in result.points3d:
-                    e = float(np.linalg.norm(camera.project(np.asarray(result.points3d[name])[None])[0]
-                                             - np.array(point.co)))
-                    point.error_px = e
-                    errors.append((e, name))
-                else:
-                    point.error_px = -1.0
-            entry = photo_reports[i] if i < len(photo_reports) else {}
-            rms = entry.get("rms_px")
-            photo.rms_px = float(rms) if rms is not None else (
-                float(np.sqrt(np.mean([e * e for e, _ in errors]))) if errors else -1.0)
-            worst = max(errors) if errors else (-1.0, "")
-            photo.worst_px, photo.worst_feature = worst
-            photo.camera = camera_service.make_or_update_camera(
-                scene, photo.name, camera, head, existing=photo.camera, image=photo.image)
-        features_coll = ensure_collection(scene, FEATURE_COLLECTION)
-        feature_reports = report.get("features") or {}
-        for name, X in result.points3d.items():
-            feature = point_service.ensure_feature(settings, name)
-            empty = feature.empty
-            if empty is None or empty.name not in bpy.data.objects:
-                empty = bpy.data.objects.new(f"FaceSynth Feature {name}", None)
-                empty.empty_display_type = "SPHERE"
-                features_coll.objects.link(empty)
-                feature.empty = empty
-            empty.empty_display_size = 0.005 * max(head.dimensions) / max(head.matrix_world.to_scale()[0], 1e-12) \
-                if max(head.dimensions) > 0 else 0.01
-            empty.parent = head
-            empty.matrix_parent_inverse.identity()
-            empty.location = tuple(float(v) for v in X)
-            info = feature_reports.get(name, {})
-            feature.rms_px = float(info.get("rms_px", -1.0) if info.get("rms_px") is not None else -1.0)
-            feature.photos = int(info.get("photos", 0) or 0)
-            feature.single_view = bool(info.get("single_view", name in (result.single_view or ())))
-        for feature in settings.features:
-            if feature.name not in result.points3d:
-                feature.rms_px = -1.0
-                feature.photos = 0
-                if feature.empty is not None and feature.empty.name in bpy.data.objects:
-                    bpy.data.objects.remove(feature.empty)  # no stale position from an earlier fit
-                feature.empty = None
-        settings.head = head
-        settings.fitted = True
-        settings.fit_converged = bool(result.converged)
-        settings.fit_iterations = int(result.iterations)
-        stages = report.get("stages") or []
-        rms_all = [p.rms_px for p in settings.photos if p.rms_px >= 0]
-        settings.fit_rms_px = float(stages[-1]["rms_px"]) if stages and stages[-1].get("rms_px") is not None \
-            else (float(np.sqrt(np.mean(np.square(rms_all)))) if rms_all else -1.0)
-        settings.fit_report = json.dumps(report, default=_json_default)
+        write_photo_results(scene, head_state, photo_set, job["indices"], result.cameras, result.points3d,
+                            report.get("photos") or [], head)
+        write_feature_results(scene, head_state, head, result, report)
+        write_set_summary(photo_set, result.converged, result.iterations, report, result.points3d)
         if deformed is not None:
             deformed = np.asarray(deformed, dtype=np.float64)
-            if job["target"] == "NEW_OBJECT":
-                settings.fitted_object = head_service.new_fitted_object(head, deformed, settings.fitted_object)
+            existing = head_state.fitted_object
+            if job["target"] == "NEW_OBJECT" and existing is not None and existing != head \
+                    and len(existing.data.vertices) == len(deformed) and expression_service.has_expressions(existing):
+                expression_service.set_neutral(existing, deformed)  # its expressions keep their offsets
+            elif job["target"] == "NEW_OBJECT":
+                head_state.fitted_object = head_service.new_fitted_object(head, deformed, head_state.fitted_object)
             else:
                 head_service.set_fit_shape_key(head, deformed)
-                settings.fitted_object = head
-        index = settings.active_photo if settings.active_photo in job["indices"] else job["indices"][0]
-        photo = settings.photos[index]
-        scene.camera = photo.camera
-        camera_service.set_render_resolution(scene, photo.width, photo.height)
+                head_state.fitted_object = head
+        view_fitted_photo(scene, photo_set, job["indices"])
         if result.converged:
-            self.report({"INFO"}, strings.FIT_DONE.format(n=len(result.cameras), rms=settings.fit_rms_px))
+            self.report({"INFO"}, strings.FIT_DONE.format(n=len(result.cameras), rms=photo_set.fit_rms_px))
         else:
-            self.report({"WARNING"}, strings.FIT_NOT_CONVERGED.format(rms=settings.fit_rms_px))
+            self.report({"WARNING"}, strings.FIT_NOT_CONVERGED.format(rms=photo_set.fit_rms_px))
         return {"FINISHED"}
+
+
+def photo_points(photo_set, bound, report=None):
+    """The set's photos as ``core.formats.PhotoPoints`` with their bound, fit-worthy points
+    (clicked or detected), and their indices in the set; photos nobody clicked on are left out
+    (with a warning). Raises UserError for a photo with too few points."""
+    from ...core.formats import PhotoPoints
+
+    photos, indices, skipped = [], [], []
+    for index, photo in enumerate(photo_set.photos):
+        points = {n: xy for n, xy in point_service.fit_points(photo).items() if n in bound}
+        if not points:  # a photo nobody clicked on yet: left out of this fit
+            skipped.append(photo.name)
+            continue
+        if len(points) < MIN_POINTS_PER_PHOTO:
+            missing = [n for n in bound if n not in points]
+            raise UserError(strings.FIT_TOO_FEW.format(
+                photo=photo.name, n=len(points), need=MIN_POINTS_PER_PHOTO, missing=_some(missing)))
+        photos.append(PhotoPoints(photo.name, photo.width, photo.height, point_service.photo_focal_px(photo),
+                                  point_service.photo_principal_point(photo), points))
+        indices.append(index)
+    if skipped and report is not None:
+        report({"WARNING"}, strings.FIT_SKIPPED.format(names=", ".join(skipped)))
+    return photos, indices
+
+
+def write_photo_results(scene, head_state, photo_set, indices, result_cameras, points3d, photo_reports, head):
+    """Each fitted photo's camera (head-local R, t, focal), its errors, and its Blender camera in
+    the set's collection; the set's other photos are marked not fitted."""
+    for photo in photo_set.photos:
+        photo.fitted = False
+        photo.rms_px, photo.worst_px, photo.worst_feature = -1.0, -1.0, ""
+    collection = state_service.set_collection(scene, head_state, photo_set)
+    start = state_service.prefix(head_state, photo_set)
+    for i, (index, camera) in enumerate(zip(indices, result_cameras)):
+        photo = photo_set.photos[index]
+        photo.fitted = True
+        photo.fit_R = tuple(float(v) for v in np.asarray(camera.R).reshape(-1))
+        photo.fit_t = tuple(float(v) for v in camera.t)
+        photo.fit_focal_px = float(camera.focal_px)
+        photo.fit_principal_point = tuple(float(v) for v in camera.principal_point)
+        errors = []
+        for point in photo.points:
+            if point.name in points3d:
+                e = float(np.linalg.norm(camera.project(np.asarray(points3d[point.name])[None])[0]
+                                         - np.array(point.co)))
+                point.error_px = e
+                errors.append((e, point.name))
+            else:
+                point.error_px = -1.0
+        entry = photo_reports[i] if i < len(photo_reports) else {}
+        rms = entry.get("rms_px")
+        photo.rms_px = float(rms) if rms is not None else (
+            float(np.sqrt(np.mean([e * e for e, _ in errors]))) if errors else -1.0)
+        worst = max(errors) if errors else (-1.0, "")
+        photo.worst_px, photo.worst_feature = worst
+        photo.camera = camera_service.make_or_update_camera(
+            scene, photo.name, camera, head, existing=photo.camera, image=photo.image,
+            collection=collection, prefix=start)
+
+
+def write_feature_results(scene, head_state, head, result, report):
+    """The 3D features as empties parented to the head (in "FaceSynth <head> Features") and each
+    feature's errors; a feature no longer placed loses its empty."""
+    features_coll = state_service.features_collection(scene, head_state)
+    feature_reports = report.get("features") or {}
+    for name, X in result.points3d.items():
+        feature = point_service.ensure_feature(head_state, name)
+        empty = feature.empty
+        if empty is None or empty.name not in bpy.data.objects:
+            empty = bpy.data.objects.new(f"{state_service.prefix(head_state)} Feature {name}", None)
+            empty.empty_display_type = "SPHERE"
+            features_coll.objects.link(empty)
+            feature.empty = empty
+        empty.empty_display_size = 0.005 * max(head.dimensions) / max(head.matrix_world.to_scale()[0], 1e-12) \
+            if max(head.dimensions) > 0 else 0.01
+        empty.parent = head
+        empty.matrix_parent_inverse.identity()
+        empty.location = tuple(float(v) for v in X)
+        info = feature_reports.get(name, {})
+        feature.rms_px = float(info.get("rms_px", -1.0) if info.get("rms_px") is not None else -1.0)
+        feature.photos = int(info.get("photos", 0) or 0)
+        feature.single_view = bool(info.get("single_view", name in (getattr(result, "single_view", None) or ())))
+    for feature in head_state.features:
+        if feature.name not in result.points3d:
+            feature.rms_px = -1.0
+            feature.photos = 0
+            if feature.empty is not None and feature.empty.name in bpy.data.objects:
+                bpy.data.objects.remove(feature.empty)  # no stale position from an earlier fit
+            feature.empty = None
+
+
+def write_set_summary(photo_set, converged, iterations, report, points3d):
+    """The set's fit summary: converged, iterations, rms (the last stage's, else the photos'),
+    report.json and the 3D features."""
+    photo_set.fitted = True
+    photo_set.fit_converged = bool(converged)
+    photo_set.fit_iterations = int(iterations or 0)
+    stages = report.get("stages") or []
+    rms_all = [p.rms_px for p in photo_set.photos if p.rms_px >= 0]
+    if stages and stages[-1].get("rms_px") is not None:
+        photo_set.fit_rms_px = float(stages[-1]["rms_px"])
+    elif report.get("rms_px") is not None:
+        photo_set.fit_rms_px = float(report["rms_px"])
+    else:
+        photo_set.fit_rms_px = float(np.sqrt(np.mean(np.square(rms_all)))) if rms_all else -1.0
+    photo_set.fit_report = json.dumps(report, default=_json_default)
+    photo_set.fit_points3d = json.dumps({n: [float(v) for v in X] for n, X in points3d.items()})
+
+
+def set_points3d(photo_set):
+    """{name: (3,) array} of the set's fitted 3D features (head-local)."""
+    if not photo_set.fit_points3d:
+        return {}
+    return {n: np.asarray(X, dtype=np.float64) for n, X in json.loads(photo_set.fit_points3d).items()}
+
+
+def view_fitted_photo(scene, photo_set, indices):
+    """Look through the active photo's camera (or the first fitted one's)."""
+    index = photo_set.active_photo if photo_set.active_photo in indices else indices[0]
+    photo = photo_set.photos[index]
+    scene.camera = photo.camera
+    camera_service.set_render_resolution(scene, photo.width, photo.height)
 
 
 def _some(names, at_most=12):

@@ -3,16 +3,17 @@
 The head comes from the core (``core/data/generic_head.obj``, built by
 ``scripts/build_generic_head.py``): a whole head with neck, ears, eye and mouth openings and
 one UV map. The operator makes it a mesh object in the active collection, stores the default
-features' vertex bindings (``landmarks.json``) in ``scene.facesynth.bindings`` (and, so that
+features' vertex bindings (``landmarks.json``) in the head's state (``head.facesynth.bindings``) (and, so that
 they travel with the object, as the object's custom property ``facesynth_landmarks``), fills
-the feature list the placement tool steps through, and makes it the workflow's head.
+the feature list the placement tool steps through, and makes it the active head (it adopts
+the photos imported while no head was active, ``services.state.bind_head``).
 """
 import bpy
 import numpy as np
 from bpy.props import BoolProperty, EnumProperty
 
 from .. import strings
-from ..services import points as point_service
+from ..services import points as point_service, state as state_service
 
 # The core's head is in centimetres; Blender scenes are in metres by default.
 _UNIT_SCALE = {"METRES": 0.01, "CENTIMETRES": 1.0}
@@ -72,12 +73,12 @@ class FACESYNTH_OT_add_generic_head(bpy.types.Operator):
         obj.select_set(True)
         context.view_layer.objects.active = obj
 
-        settings = context.scene.facesynth
-        if self.replace_features:
-            settings.features.clear()
+        pending = context.scene.facesynth.pending
+        if self.replace_features:  # the new head does not adopt a pending feature list
+            pending.features.clear()
+        settings = state_service.Workspace(state_service.bind_head(context.scene, obj))
         point_service.set_features(settings, features)
         point_service.set_bindings(settings, landmarks, replace=True)
-        settings.head = obj
         self.report({"INFO"}, strings.ADD_HEAD_DONE.format(
             vertices=len(mesh.vertices), features=len(landmarks), unit=self.unit.lower()))
         return {"FINISHED"}

@@ -1,12 +1,15 @@
 """Step 1, photos: ``facesynth.import_photos`` (``directory`` + ``files``), ``facesynth.view_photo``
-(make a photo's camera active; the render resolution follows the photo), ``facesynth.remove_photo``."""
+(make a photo's camera active; the render resolution follows the photo), ``facesynth.remove_photo``.
+
+Photos go into the active head's active photo set (a "neutral" set is made when the head has
+none; the scene's pending state when no head is active, ``services.state``)."""
 import os
 
 import bpy
 from bpy.props import BoolProperty, CollectionProperty, FloatProperty, IntProperty, StringProperty
 
 from .. import strings
-from ..services import cameras, exif, photos as photo_service
+from ..services import cameras, exif, photos as photo_service, state as state_service
 
 IMAGE_EXTENSIONS = {".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp", ".exr", ".hdr", ".tga", ".webp"}
 
@@ -35,7 +38,8 @@ class FACESYNTH_OT_import_photos(bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
     def execute(self, context):
-        settings = context.scene.facesynth
+        head_state = state_service.head_state(context)
+        photo_set = state_service.active_set(context)
         directory = bpy.path.abspath(self.directory)
         names = [f.name for f in self.files if f.name]
         if not names and directory and os.path.isdir(directory):  # a whole folder (batch use)
@@ -48,10 +52,10 @@ class FACESYNTH_OT_import_photos(bpy.types.Operator):
         loaded = []
         try:
             for path in paths:
-                if settings.photos.get(os.path.basename(path)) is not None:
+                if photo_set is not None and photo_set.photos.get(os.path.basename(path)) is not None:
                     raise photo_service.PhotoError(strings.IMPORT_PHOTOS_DUPLICATE.format(name=os.path.basename(path)))
                 existed = bpy.data.images.get(os.path.basename(path))
-                image = photo_service.load_image(path, pack=self.pack)
+                image = photo_service.load_image(path, pack=self.pack, reuse=image_reusable(path, photo_set))
                 loaded.append((path, image, existed is None))
         except photo_service.PhotoError as error:
             for _, image, new in loaded:  # nothing half-done: drop what this call loaded
@@ -60,15 +64,32 @@ class FACESYNTH_OT_import_photos(bpy.types.Operator):
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
         for path, image, _ in loaded:
-            add_photo(context.scene, path, image, self.focal_mm, self.sensor_width_mm)
+            add_photo(context.scene, path, image, self.focal_mm, self.sensor_width_mm, state=head_state)
         self.report({"INFO"}, strings.IMPORT_PHOTOS_DONE.format(n=len(loaded)))
         return {"FINISHED"}
 
 
-def add_photo(scene, path, image, focal_mm=0.0, sensor_width_mm=36.0, width=None, height=None):
-    """Add one photo entry (and its image plane) to ``scene.facesynth``."""
+def image_reusable(path, photo_set):
+    """Whether an image already loaded from ``path`` may be used: not when a photo of another set
+    or head shows it (each set keeps its own images)."""
+    target = os.path.normcase(os.path.abspath(path))
+    ours = {p.image for p in photo_set.photos} if photo_set is not None else set()
+    for photo in state_service.all_photos():
+        image = photo.image
+        if image is None or image in ours or not image.filepath:
+            continue
+        if os.path.normcase(os.path.abspath(bpy.path.abspath(image.filepath))) == target:
+            return False
+    return True
+
+
+def add_photo(scene, path, image, focal_mm=0.0, sensor_width_mm=36.0, width=None, height=None, state=None):
+    """Add one photo entry (and its image plane, in its set's collection) to the active set of
+    ``state`` (default: the active head's, or the pending state)."""
     settings = scene.facesynth
-    photo = settings.photos.add()
+    state = state if state is not None else state_service.state_of_settings(settings)
+    photo_set = state_service.ensure_set(state)
+    photo = photo_set.photos.add()
     photo.name = os.path.basename(path)
     photo.image = image
     if image is not None:
@@ -82,15 +103,17 @@ def add_photo(scene, path, image, focal_mm=0.0, sensor_width_mm=36.0, width=None
         found = exif.focal_from_file(path, photo.width, photo.height)
         if found is not None:
             photo.focal_mm, photo.sensor_width_mm = found
-    head = settings.head
+    head = state_service.owner(state)
     if head is None:
         active = bpy.context.view_layer.objects.active if bpy.context.view_layer else None
-        planes = {p.plane.name for p in settings.photos if p.plane is not None}
+        planes = {p.plane.name for p in state_service.all_photos() if p.plane is not None}
         head = active if active is not None and active.type == "MESH" and active.name not in planes else None
-    photo.plane = photo_service.make_image_plane(scene, photo.name, image, photo.width, photo.height,
-                                                 settings.plane_height, len(settings.photos) - 1,
-                                                 beside=head if settings.auto_plane_size else None)
-    settings.active_photo = len(settings.photos) - 1
+    photo.plane = photo_service.make_image_plane(
+        scene, photo.name, image, photo.width, photo.height, settings.plane_height, len(photo_set.photos) - 1,
+        beside=head if settings.auto_plane_size else None,
+        collection=state_service.set_collection(scene, state, photo_set),
+        prefix=state_service.prefix(state, photo_set))
+    photo_set.active_photo = len(photo_set.photos) - 1
     return photo
 
 
@@ -104,14 +127,14 @@ class FACESYNTH_OT_view_photo(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        settings = context.scene.facesynth
+        settings = state_service.workspace(context)
         if not any(p.camera for p in settings.photos):
             cls.poll_message_set(strings.POLL_NO_CAMERAS)
             return False
         return True
 
     def execute(self, context):
-        settings = context.scene.facesynth
+        settings = state_service.workspace(context)
         index = settings.active_photo if self.index < 0 else self.index
         if not 0 <= index < len(settings.photos):
             self.report({"ERROR"}, strings.NO_SUCH_PHOTO.format(index=index, n=len(settings.photos)))
@@ -134,19 +157,19 @@ class FACESYNTH_OT_remove_photo(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        settings = context.scene.facesynth
+        settings = state_service.workspace(context)
         if not 0 <= settings.active_photo < len(settings.photos):
             cls.poll_message_set(strings.POLL_NO_PHOTOS)
             return False
         return True
 
     def execute(self, context):
-        settings = context.scene.facesynth
+        settings = state_service.workspace(context)
         photo = settings.photos[settings.active_photo]
         for obj in (photo.plane, photo.camera):
             if obj is not None:
                 bpy.data.objects.remove(obj)
-        settings.photos.remove(settings.active_photo)
+        settings.photo_set.photos.remove(settings.active_photo)
         settings.active_photo = max(0, min(settings.active_photo, len(settings.photos) - 1))
         return {"FINISHED"}
 

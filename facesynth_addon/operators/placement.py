@@ -21,7 +21,7 @@ import bpy
 import numpy as np
 
 from .. import strings
-from ..services import points as point_service
+from ..services import points as point_service, state as state_service
 
 PICK_RADIUS_PX = 12.0
 
@@ -303,7 +303,7 @@ class FACESYNTH_OT_place_points(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        settings = context.scene.facesynth
+        settings = state_service.workspace(context)
         if context.area is None or context.area.type != "VIEW_3D":
             cls.poll_message_set(strings.POLL_NEEDS_VIEWPORT)
             return False
@@ -318,7 +318,7 @@ class FACESYNTH_OT_place_points(bpy.types.Operator):
     def invoke(self, context, event):
         self._polyline = None
         self._mouse = (0, 0)
-        settings = context.scene.facesynth
+        settings = state_service.workspace(context)
         self._photo = settings.active_photo if len(settings.photos) else None
         args = (self, context)
         self._handle = bpy.types.SpaceView3D.draw_handler_add(_draw, args, "WINDOW", "POST_PIXEL")
@@ -340,7 +340,7 @@ class FACESYNTH_OT_place_points(bpy.types.Operator):
         return np.array(origin), np.array(direction)
 
     def _active(self, context):
-        settings = context.scene.facesynth
+        settings = state_service.workspace(context)
         if not len(settings.features):
             return None
         settings.active_feature = min(settings.active_feature, len(settings.features) - 1)
@@ -350,7 +350,7 @@ class FACESYNTH_OT_place_points(bpy.types.Operator):
         """Header: the active feature with its description and what is not placed yet on the
         photo under the cursor (or the last one clicked); status bar: the keys."""
         feature = self._active(context)
-        text = scene_status_text(context.scene.facesynth, self._photo)
+        text = scene_status_text(state_service.workspace(context), self._photo)
         keys = strings.PLACE_KEYS
         if self._polyline is not None and feature is not None:
             keys = strings.PLACE_POLYLINE_STATUS.format(curve=feature.curve, n=len(self._polyline))
@@ -361,7 +361,7 @@ class FACESYNTH_OT_place_points(bpy.types.Operator):
 
     def _hover(self, context, event):
         """Follow the photo under the cursor; True if it changed."""
-        hit = pick_plane(*self._ray(context, event), photo_planes(context.scene.facesynth))
+        hit = pick_plane(*self._ray(context, event), photo_planes(state_service.workspace(context)))
         if hit is None or hit[0] == self._photo:
             return False
         self._photo = hit[0]
@@ -378,7 +378,7 @@ class FACESYNTH_OT_place_points(bpy.types.Operator):
             context.workspace.status_text_set(None)
 
     def modal(self, context, event):
-        settings = context.scene.facesynth
+        settings = state_service.workspace(context)
         if context.area:
             context.area.tag_redraw()
         if event.type in {"MIDDLEMOUSE", "WHEELUPMOUSE", "WHEELDOWNMOUSE", "TRACKPADPAN", "TRACKPADZOOM"} \
@@ -430,7 +430,8 @@ class FACESYNTH_OT_place_points(bpy.types.Operator):
                 elif plane_hit is not None:
                     placed = place_by_ray(settings, origin, direction, feature.name)
                     if placed is not None:
-                        self._photo = settings.active_photo = placed[0]
+                        self._photo = placed[0]
+                        settings.active_photo = placed[0]
         elif event.type in {"RIGHTMOUSE", "X", "DEL"}:
             origin, direction = self._ray(context, event)
             remove_by_ray(settings, origin, direction)
@@ -448,7 +449,7 @@ def _draw(op, context):
     from bpy_extras import view3d_utils
     from gpu_extras.batch import batch_for_shader
 
-    settings = context.scene.facesynth
+    settings = state_service.workspace(context)
     region, rv3d = context.region, context.region_data
     active = settings.features[settings.active_feature].name if len(settings.features) else ""
     shader = gpu.shader.from_builtin("UNIFORM_COLOR")

@@ -11,6 +11,7 @@ from bpy.props import BoolProperty, StringProperty
 
 from .. import strings
 from ..services import head as head_service, photos as photo_service, points as point_service
+from ..services import state as state_service
 from .photos import add_photo
 
 
@@ -36,10 +37,11 @@ class FACESYNTH_OT_import_points(bpy.types.Operator):
         from ...core import formats
         from ...core.errors import InputError
 
-        settings = context.scene.facesynth
+        settings = state_service.workspace(context)
         path = bpy.path.abspath(self.filepath)
         try:
             points_file = formats.read_points(path)
+            sources = _sources(formats.load_json(path), len(points_file.photos))
             plan = self._plan(settings, points_file, os.path.basename(path))
         except (InputError, photo_service.PhotoError) as error:
             self.report({"ERROR"}, str(error))
@@ -47,7 +49,8 @@ class FACESYNTH_OT_import_points(bpy.types.Operator):
         missing = []
         for i, (entry, photo, image) in enumerate(plan):
             if photo is None:
-                photo = add_photo(context.scene, entry.image, image, width=entry.width, height=entry.height)
+                photo = add_photo(context.scene, entry.image, image, width=entry.width, height=entry.height,
+                                  state=settings.state)
                 photo.name = os.path.basename(entry.image)
                 if image is None:
                     missing.append(entry.image)
@@ -64,7 +67,7 @@ class FACESYNTH_OT_import_points(bpy.types.Operator):
                 photo.principal_point = tuple(float(v) for v in entry.principal_point)
             for name, xy in entry.points.items():
                 point_service.ensure_feature(settings, name)
-                point_service.set_point(photo, name, xy)
+                point_service.set_point(photo, name, xy, source=sources[i].get(name, "clicked"))
         if points_file.initial:
             for feature in settings.features:
                 feature.initial = feature.name in points_file.initial
@@ -106,6 +109,21 @@ class FACESYNTH_OT_import_points(bpy.types.Operator):
                     bpy.data.images.remove(image)
             raise
         return plan
+
+
+_SOURCES = {"clicked", "detected", "projected", "mirrored"}
+
+
+def _sources(data, n_photos):
+    """Per photo {feature: source} from a points.json's optional ``sources`` (FORMATS.md); values
+    that are not one of the four known sources are left as clicked."""
+    photos = data.get("photos") if isinstance(data, dict) else None
+    out = []
+    for k in range(n_photos):
+        entry = photos[k] if isinstance(photos, list) and k < len(photos) and isinstance(photos[k], dict) else {}
+        raw = entry.get("sources")
+        out.append({str(n): v for n, v in raw.items() if v in _SOURCES} if isinstance(raw, dict) else {})
+    return out
 
 
 class _JsonExport:
@@ -155,13 +173,13 @@ class FACESYNTH_OT_export_points(_JsonExport, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if not len(context.scene.facesynth.photos):
+        if not len(state_service.workspace(context).photos):
             cls.poll_message_set(strings.POLL_NO_PHOTOS)
             return False
         return True
 
     def data(self, context, path):
-        data = point_service.points_json(context.scene.facesynth, str(path.parent))
+        data = point_service.points_json(state_service.workspace(context), str(path.parent))
         return data, strings.EXPORT_POINTS_DONE.format(path=path)
 
 
@@ -184,14 +202,13 @@ class FACESYNTH_OT_import_landmarks(bpy.types.Operator):
         from ...core import formats
         from ...core.errors import InputError
 
-        settings = context.scene.facesynth
         try:
             obj = head_service.resolve_head(context, self.object)
             landmarks = formats.read_landmarks(bpy.path.abspath(self.filepath), n_vertices=len(obj.data.vertices))
         except (InputError, head_service.HeadError) as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
-        settings.head = obj
+        settings = state_service.Workspace(state_service.bind_head(context.scene, obj))
         point_service.set_bindings(settings, landmarks, replace=self.replace)
         self.report({"INFO"}, strings.IMPORT_LANDMARKS_DONE.format(n=len(landmarks), head=obj.name))
         return {"FINISHED"}
@@ -206,14 +223,14 @@ class FACESYNTH_OT_export_landmarks(_JsonExport, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if not len(context.scene.facesynth.bindings):
+        if not len(state_service.workspace(context).bindings):
             cls.poll_message_set(strings.POLL_NO_BINDINGS)
             return False
         return True
 
     def data(self, context, path):
         # In the feature list's order, so the file reads like the list the artist stepped through.
-        settings = context.scene.facesynth
+        settings = state_service.workspace(context)
         bound = point_service.bindings(settings)
         order = [f.name for f in settings.features if f.name in bound]
         data = {name: bound[name] for name in order + sorted(set(bound) - set(order))}
@@ -248,7 +265,7 @@ class FACESYNTH_OT_load_features(bpy.types.Operator):
         from ...core import formats, generic_head
         from ...core.errors import InputError
 
-        settings = context.scene.facesynth
+        settings = state_service.workspace(context)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", formats.FormatWarning)
             try:

@@ -1,5 +1,5 @@
 """The workflow panels of the sidebar tab, in workflow order: Photos, Generic Head, Features,
-Fit, Bake. They only draw ``scene.facesynth`` and offer the operators; the operators' poll()
+Fit, Bake. They only draw the active head's state (``services.state``) and offer the operators; the operators' poll()
 greys out what cannot run yet and says why in the tooltip."""
 import textwrap
 
@@ -7,7 +7,7 @@ import bpy
 
 from .. import strings
 from ..operators import placement
-from ..services import points as point_service
+from ..services import points as point_service, state as state_service
 
 #: Errors above this many pixels are drawn in red in the Fit panel.
 WORST_PX = 3.0
@@ -43,7 +43,7 @@ class FACESYNTH_UL_photos(bpy.types.UIList):
 
 class FACESYNTH_UL_features(bpy.types.UIList):
     def draw_item(self, context, layout, data, item, icon, active_data, active_property, index=0, flt_flag=0):
-        settings = context.scene.facesynth
+        settings = state_service.workspace(context)
         row = layout.row(align=True)
         bound = settings.bindings.get(item.name) is not None
         placed = sum(1 for p in settings.photos if p.points.get(item.name) is not None)
@@ -61,11 +61,14 @@ class FACESYNTH_PT_photos(_Panel, bpy.types.Panel):
     bl_label = strings.PANEL_PHOTOS
 
     def draw(self, context):
-        settings = context.scene.facesynth
+        settings = state_service.workspace(context)
+        scene_settings = context.scene.facesynth
         layout = self.layout
         layout.operator("facesynth.import_photos", icon="FILE_IMAGE")
         row = layout.row()
-        row.template_list("FACESYNTH_UL_photos", "", settings, "photos", settings, "active_photo", rows=3)
+        if settings.photo_set is not None:
+            row.template_list("FACESYNTH_UL_photos", "", settings.photo_set, "photos", settings.photo_set,
+                              "active_photo", rows=3)
         row.operator("facesynth.remove_photo", text="", icon="REMOVE")
         if 0 <= settings.active_photo < len(settings.photos):
             photo = settings.photos[settings.active_photo]
@@ -79,10 +82,10 @@ class FACESYNTH_PT_photos(_Panel, bpy.types.Panel):
                     col.label(text=strings.PHOTO_MISSING.format(path=photo.image.filepath), icon="ERROR")
             layout.operator("facesynth.view_photo", icon="CAMERA_DATA").index = settings.active_photo
         row = layout.row(align=True)
-        row.prop(settings, "auto_plane_size")
+        row.prop(scene_settings, "auto_plane_size")
         sub = row.row()
-        sub.enabled = not settings.auto_plane_size
-        sub.prop(settings, "plane_height", text="")
+        sub.enabled = not scene_settings.auto_plane_size
+        sub.prop(scene_settings, "plane_height", text="")
 
 
 class FACESYNTH_PT_head(_Panel, bpy.types.Panel):
@@ -90,9 +93,9 @@ class FACESYNTH_PT_head(_Panel, bpy.types.Panel):
     bl_label = strings.PANEL_HEAD
 
     def draw(self, context):
-        settings = context.scene.facesynth
+        settings = state_service.workspace(context)
         layout = self.layout
-        layout.prop(settings, "head")
+        layout.prop(context.scene.facesynth, "head")
         _op(layout, "facesynth.add_generic_head", icon="USER")
         row = layout.row(align=True)
         row.operator("facesynth.import_landmarks", icon="IMPORT")
@@ -112,10 +115,11 @@ class FACESYNTH_PT_features(_Panel, bpy.types.Panel):
     bl_label = strings.PANEL_FEATURES
 
     def draw(self, context):
-        settings = context.scene.facesynth
+        settings = state_service.workspace(context)
         layout = self.layout
         layout.operator("facesynth.place_points", icon="RESTRICT_SELECT_OFF")
-        layout.template_list("FACESYNTH_UL_features", "", settings, "features", settings, "active_feature", rows=5)
+        layout.template_list("FACESYNTH_UL_features", "", settings.state, "features", settings.state,
+                             "active_feature", rows=5)
         row = layout.row(align=True)
         row.operator("facesynth.load_features", icon="PRESET")
         row.operator("facesynth.load_features", text="", icon="FILEBROWSER").browse = True
@@ -154,6 +158,7 @@ class FACESYNTH_PT_fit(_Panel, bpy.types.Panel):
 
     def draw(self, context):
         settings = context.scene.facesynth
+        photo_set = state_service.active_set(context)
         layout = self.layout
         col = layout.column()
         col.prop(settings, "refine")
@@ -162,19 +167,20 @@ class FACESYNTH_PT_fit(_Panel, bpy.types.Panel):
         sub.enabled = settings.deform
         sub.prop(settings, "deform_target", expand=True)
         layout.operator("facesynth.fit", icon="CON_CAMERASOLVER")
-        if settings.fitted:
+        if photo_set is not None and photo_set.fitted:
             box = layout.box()
             row = box.row()
-            row.alert = not settings.fit_converged
+            row.alert = not photo_set.fit_converged
             row.label(text=strings.FIT_SUMMARY.format(
-                rms=settings.fit_rms_px, it=settings.fit_iterations,
-                state=strings.CONVERGED if settings.fit_converged else strings.NOT_CONVERGED))
-            for photo in settings.photos:
+                rms=photo_set.fit_rms_px, it=photo_set.fit_iterations,
+                state=strings.CONVERGED if photo_set.fit_converged else strings.NOT_CONVERGED))
+            for photo in photo_set.photos:
                 row = box.row()
                 row.alert = photo.rms_px > WORST_PX
                 row.label(text=strings.FIT_PHOTO_LINE.format(
                     name=photo.name, rms=photo.rms_px, worst=photo.worst_feature, px=photo.worst_px))
-            worst = sorted((f for f in settings.features if f.rms_px >= 0), key=lambda f: -f.rms_px)[:5]
+            worst = sorted((f for f in state_service.head_state(context).features if f.rms_px >= 0),
+                           key=lambda f: -f.rms_px)[:5]
             if worst:
                 box.label(text=strings.FIT_WORST_FEATURES)
                 for f in worst:
@@ -194,8 +200,9 @@ class FACESYNTH_PT_bake(_Panel, bpy.types.Panel):
         layout.prop(settings, "bake_pack")
         layout.prop(settings, "view_dependent")
         layout.operator("facesynth.bake_texture", icon="TEXTURE")
-        if settings.texture is not None:
-            layout.label(text=settings.texture.name, icon="IMAGE_DATA")
+        photo_set = state_service.active_set(context)
+        if photo_set is not None and photo_set.texture is not None:
+            layout.label(text=photo_set.texture.name, icon="IMAGE_DATA")
 
 
 CLASSES = [FACESYNTH_UL_photos, FACESYNTH_UL_features, FACESYNTH_PT_photos, FACESYNTH_PT_head,

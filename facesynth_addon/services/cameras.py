@@ -70,14 +70,16 @@ def camera_collection(scene):
     return ensure_collection(scene, COLLECTION)
 
 
-def make_or_update_camera(scene, name, camera, head_obj=None, existing=None, image=None):
-    """Create (or update ``existing``) the Blender camera object of a core camera; the photo
+def make_or_update_camera(scene, name, camera, head_obj=None, existing=None, image=None,
+                          collection=None, prefix="FaceSynth"):
+    """Create (or update ``existing``) the Blender camera object of a core camera, named
+    "<prefix> Camera <name>" in ``collection`` (default "FaceSynth Cameras"); the photo
     ``image`` becomes its background image."""
     if existing is not None and existing.type == "CAMERA" and existing.name in bpy.data.objects:
         obj = existing
     else:
-        obj = bpy.data.objects.new(f"FaceSynth Camera {name}", bpy.data.cameras.new(f"FaceSynth Camera {name}"))
-        camera_collection(scene).objects.link(obj)
+        obj = bpy.data.objects.new(f"{prefix} Camera {name}", bpy.data.cameras.new(f"{prefix} Camera {name}"))
+        (collection or camera_collection(scene)).objects.link(obj)
     set_intrinsics(obj.data, camera)
     obj.matrix_world = camera_matrix_world(camera, head_obj)
     obj.data.clip_start = 0.01

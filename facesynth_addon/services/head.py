@@ -1,8 +1,10 @@
 """The generic head's mesh data as arrays, shape keys and result objects.
 
 The fit works on the head in its local coordinates, on the mesh itself: modifiers are not
-applied (their names are reported), and when the mesh has shape keys the reference key
-(Basis) is the generic shape, so a refit starts from the original again.
+applied (their names are reported). The generic shape a fit starts from is the key "FaceSynth
+Generic" once the head has expressions (its Basis is then the person's fitted neutral,
+``services.expressions``), else the reference key (Basis) when the mesh has shape keys, so a
+refit starts from the original again.
 """
 import bpy
 import numpy as np
@@ -11,6 +13,7 @@ from .. import bridge
 from .. import strings
 
 SHAPE_KEY = "FaceSynth Fit"
+GENERIC_KEY = "FaceSynth Generic"
 
 
 class HeadError(ValueError):
@@ -33,10 +36,14 @@ def check_head(obj):
 
 
 def base_vertices(obj):
-    """Local (N, 3) coordinates of the generic shape: the Basis key if there are shape keys."""
+    """Local (N, 3) coordinates of the generic shape: the "FaceSynth Generic" key, else the
+    Basis key if there are shape keys, else the mesh's vertices."""
     mesh = obj.data
-    if mesh.shape_keys is not None and mesh.shape_keys.reference_key is not None:
-        return bridge.shape_key_coordinates(mesh.shape_keys.reference_key)
+    keys = mesh.shape_keys
+    if keys is not None and GENERIC_KEY in keys.key_blocks:
+        return bridge.shape_key_coordinates(keys.key_blocks[GENERIC_KEY])
+    if keys is not None and keys.reference_key is not None:
+        return bridge.shape_key_coordinates(keys.reference_key)
     return bridge.mesh_vertices(mesh)
 
 
@@ -73,7 +80,15 @@ def triangle_uvs(mesh, corner):
 
 
 def set_fit_shape_key(obj, vertices):
-    """Store ``vertices`` as the shape key "FaceSynth Fit" (value 1); the original stays Basis."""
+    """Store ``vertices`` as the shape key "FaceSynth Fit" (value 1); the original stays Basis.
+    A head with expressions (Basis = the fitted neutral) gets the new neutral as its Basis,
+    every expression keeping its offsets (``services.expressions.set_neutral``)."""
+    keys = obj.data.shape_keys
+    if keys is not None and GENERIC_KEY in keys.key_blocks:
+        from . import expressions
+
+        expressions.set_neutral(obj, vertices)
+        return keys.reference_key
     if obj.data.shape_keys is None:
         obj.shape_key_add(name="Basis", from_mix=False)
     key = obj.data.shape_keys.key_blocks.get(SHAPE_KEY)
@@ -86,10 +101,13 @@ def set_fit_shape_key(obj, vertices):
 
 
 def fitted_vertices(obj):
-    """The fitted shape of a head: its "FaceSynth Fit" key, or its vertices."""
+    """The fitted (neutral) shape of a head: its "FaceSynth Fit" key, its Basis once it has
+    expressions (the Basis is then the fitted neutral), or its vertices."""
     keys = obj.data.shape_keys
     if keys is not None and SHAPE_KEY in keys.key_blocks:
         return bridge.shape_key_coordinates(keys.key_blocks[SHAPE_KEY])
+    if keys is not None and GENERIC_KEY in keys.key_blocks:
+        return bridge.shape_key_coordinates(keys.reference_key)
     return bridge.mesh_vertices(obj.data)
 
 
@@ -125,8 +143,11 @@ def set_uvs(mesh, per_vertex_uvs, name="FaceSynth Cylindrical"):
 
 def resolve_head(context, name=""):
     """The generic head: the object ``name`` if given, else the active mesh object (not an
-    image plane), else ``scene.facesynth.head``. Raises HeadError for a missing or non-mesh
-    object."""
+    image plane; and not a mesh without FaceSynth state of its own while the active head has
+    some, such as a fitted copy), else ``scene.facesynth.head``. Raises HeadError for a missing
+    or non-mesh object."""
+    from . import state
+
     settings = context.scene.facesynth
     if name:
         obj = bpy.data.objects.get(name)
@@ -134,8 +155,12 @@ def resolve_head(context, name=""):
             raise HeadError(strings.NO_SUCH_OBJECT.format(name=name))
     else:
         obj = context.view_layer.objects.active if context.view_layer else None
-        planes = {p.plane.name for p in settings.photos if p.plane is not None}
-        if obj is None or obj.name in planes or (obj.type != "MESH" and settings.head is not None):
-            obj = settings.head
+        planes = {p.plane.name for p in state.all_photos() if p.plane is not None}
+        head = settings.head
+        if obj is None or obj.name in planes or (obj.type != "MESH" and head is not None):
+            obj = head
+        elif head is not None and obj != head and obj.type == "MESH" and not state.has_state(obj) \
+                and state.has_state(head):
+            obj = head
     check_head(obj)
     return obj

@@ -18,8 +18,10 @@ GROUP = "FaceSynth View Blend"
 SHARPNESS = 12.0
 
 
-def textured_material(name, image, uv_map=""):
-    mat = bpy.data.materials.get(name) or bpy.data.materials.new(name)
+def textured_material(name, image, uv_map="", existing=None):
+    """A material showing ``image`` through ``uv_map``: ``existing`` rebuilt, else a new one named
+    ``name`` (never another head's material found by its name)."""
+    mat = existing if existing is not None and existing.name in bpy.data.materials else bpy.data.materials.new(name)
     if bpy.app.version < (5, 0, 0):  # 5.0 always uses nodes and deprecates the switch
         mat.use_nodes = True
     nodes, links = mat.node_tree.nodes, mat.node_tree.links
@@ -71,14 +73,14 @@ def assign_material(obj, mat, slot=None):
     return slots
 
 
-def view_blend_group(directions, sharpness=SHARPNESS):
+def view_blend_group(directions, sharpness=SHARPNESS, name=GROUP, existing=None):
     """The node group: inputs "Blended" and "Photo k" colours and "Alpha k" coverages, output
-    "Color". ``directions`` (K, 3): unit world directions from the head toward each camera."""
+    "Color". ``directions`` (K, 3): unit world directions from the head toward each camera.
+    ``existing`` (this set's earlier group) is replaced; others are never looked up by name."""
     directions = np.asarray(directions, dtype=np.float64)
-    group = bpy.data.node_groups.get(GROUP)
-    if group is not None:
-        bpy.data.node_groups.remove(group)
-    group = bpy.data.node_groups.new(GROUP, "ShaderNodeTree")
+    if existing is not None and existing.name in bpy.data.node_groups:
+        bpy.data.node_groups.remove(existing)
+    group = bpy.data.node_groups.new(name, "ShaderNodeTree")
     iface = group.interface
     iface.new_socket("Blended", in_out="INPUT", socket_type="NodeSocketColor")
     for k in range(len(directions)):
@@ -148,15 +150,16 @@ def view_blend_group(directions, sharpness=SHARPNESS):
     return group
 
 
-def view_dependent_material(name, blended, per_view, directions, uv_map=""):
+def view_dependent_material(name, blended, per_view, directions, uv_map="", existing=None,
+                            group_name=GROUP, existing_group=None):
     """A material whose colour is the view-dependent blend of the per-photo textures."""
-    mat = textured_material(name, blended, uv_map)
+    mat = textured_material(name, blended, uv_map, existing)
     nodes, links = mat.node_tree.nodes, mat.node_tree.links
     bsdf = next(n for n in nodes if n.type == "BSDF_PRINCIPLED")
     base = next(n for n in nodes if n.type == "TEX_IMAGE")
     uv = next(n for n in nodes if n.type == "UVMAP")
     group_node = nodes.new("ShaderNodeGroup")
-    group_node.node_tree = view_blend_group(directions)
+    group_node.node_tree = view_blend_group(directions, name=group_name, existing=existing_group)
     group_node.location = (-100, 300)
     links.new(base.outputs["Color"], group_node.inputs["Blended"])
     for k, image in enumerate(per_view):

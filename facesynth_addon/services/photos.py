@@ -23,13 +23,15 @@ class PhotoError(ValueError):
     """A photo that cannot be used; the message is for the artist."""
 
 
-def load_image(path, pack=False):
-    """Load ``path`` as a Blender image, or raise PhotoError if it is not an image."""
+def load_image(path, pack=False, reuse=True):
+    """Load ``path`` as a Blender image, or raise PhotoError if it is not an image. ``reuse``:
+    an image already loaded from the same file is returned (False: always a new image, so that
+    another head's or set's photo of the same file is not shared)."""
     path = os.path.abspath(path)
     if not os.path.isfile(path):
         raise PhotoError(strings.PHOTO_NO_FILE.format(path=path))
     try:
-        image = bpy.data.images.load(path, check_existing=True)
+        image = bpy.data.images.load(path, check_existing=reuse)
     except RuntimeError as error:
         raise PhotoError(strings.PHOTO_NOT_IMAGE.format(name=os.path.basename(path)) + f" ({error})") from None
     width, height = image.size
@@ -142,27 +144,29 @@ def image_material(name, image):
     return mat
 
 
-def make_image_plane(scene, name, image, width, height, plane_height, index, beside=None):
+def make_image_plane(scene, name, image, width, height, plane_height, index, beside=None,
+                     collection=None, prefix="FaceSynth"):
     """Create the image plane of one photo, upright facing -Y (the front view), set in a row
     by ``index``: beside the object ``beside`` (the head; then as tall as it) or at the origin.
-    Planes are references for the artist: they do not render."""
+    Planes are references for the artist: they do not render. Named "<prefix> Photo <name>"
+    (its material too), linked into ``collection`` (default "FaceSynth Photos")."""
     origin = np.zeros(3)
     if beside is not None and max(beside.dimensions) > 0:
         corners = np.array([beside.matrix_world @ __import__("mathutils").Vector(c) for c in beside.bound_box])
         plane_height = float(np.ptp(corners[:, 2])) or plane_height
         origin = np.array([corners[:, 0].max() + 0.3 * plane_height, corners[:, 1].mean(), corners[:, 2].mean()])
     w, h = plane_size(width, height, plane_height)
-    mesh = bpy.data.meshes.new(f"FaceSynth Plane {name}")
+    mesh = bpy.data.meshes.new(f"{prefix} Plane {name}")
     verts = [(-w / 2, -h / 2, 0.0), (w / 2, -h / 2, 0.0), (w / 2, h / 2, 0.0), (-w / 2, h / 2, 0.0)]
     mesh.from_pydata(verts, [], [(0, 1, 2, 3)])
     uv = mesh.uv_layers.new(name="UVMap")
     uv.data.foreach_set("uv", np.array([0, 0, 1, 0, 1, 1, 0, 1], dtype=np.float32))
-    mesh.materials.append(image_material(f"FaceSynth Photo {name}", image) if image else None)
+    mesh.materials.append(image_material(f"{prefix} Photo {name}", image) if image else None)
     mesh.update()
-    obj = bpy.data.objects.new(f"FaceSynth Photo {name}", mesh)
+    obj = bpy.data.objects.new(f"{prefix} Photo {name}", mesh)
     obj.rotation_euler = (np.pi / 2, 0.0, 0.0)
     step = 1.1 * max(w, 1.5 * plane_height)  # room for photos up to 3:2 landscape
     obj.location = tuple(origin + np.array([w / 2 + index * step, 0.0, 0.0]))
     obj.hide_render = True
-    photo_collection(scene).objects.link(obj)
+    (collection or photo_collection(scene)).objects.link(obj)
     return obj

@@ -1,4 +1,8 @@
-"""Feature points, bindings and the feature list <-> ``scene.facesynth`` properties.
+"""Feature points, bindings and the feature list <-> the head's properties.
+
+The functions take a ``settings`` with ``photos`` (the active set's), ``features``, ``bindings``
+and ``active_feature``: ``services.state.workspace(context)`` (or ``scene.facesynth``, which
+shows the active head the same way).
 
 Points are kept in the FORMATS.md pixel convention (origin at the top-left corner of the photo
 as displayed, x right, y down, continuous). Reading and validating points.json and
@@ -34,15 +38,26 @@ def photo_points(photo):
     return {p.name: np.array(p.co, dtype=np.float64) for p in photo.points}
 
 
-def set_point(photo, name, xy):
-    """Place (or move) feature ``name`` on ``photo`` at pixel ``xy``."""
+def set_point(photo, name, xy, source="clicked"):
+    """Place (or move) feature ``name`` on ``photo`` at pixel ``xy``; ``source`` says how it got
+    there (FORMATS.md ``sources``: clicked, detected, projected, mirrored)."""
     point = photo.points.get(name)
     if point is None:
         point = photo.points.add()
         point.name = name
     point.co = (float(xy[0]), float(xy[1]))
     point.error_px = -1.0
+    point.source = source
     return point
+
+
+#: Sources a fit uses; projected and mirrored points are proposals until accepted (FORMATS.md).
+FIT_SOURCES = ("clicked", "detected")
+
+
+def fit_points(photo):
+    """{feature name: (2,) pixel array} of the points of ``photo`` a fit uses."""
+    return {p.name: np.array(p.co, dtype=np.float64) for p in photo.points if p.source in FIT_SOURCES}
 
 
 def remove_point(photo, name):
@@ -93,7 +108,8 @@ def set_features(settings, feature_dicts, replace=False):
     kept = []
     if replace:
         in_file = set(names)
-        used = placed_names(settings) | {b.name for b in settings.bindings}
+        used = {p.name for photo in getattr(settings, "all_photos", settings.photos) for p in photo.points} \
+            | {b.name for b in settings.bindings}
         for i in reversed(range(len(settings.features))):
             name = settings.features[i].name
             if name not in in_file:
@@ -163,7 +179,8 @@ def _relative_image_path(photo, json_dir):
 
 
 def points_json(settings, json_dir):
-    """The points.json content (FORMATS.md) of the scene's photos and points."""
+    """The points.json content (FORMATS.md) of the active set's photos and points (with each
+    point's ``sources`` entry where it was not clicked)."""
     photos = []
     for photo in settings.photos:
         entry = {"image": _relative_image_path(photo, json_dir), "width": photo.width, "height": photo.height}
@@ -175,6 +192,9 @@ def points_json(settings, json_dir):
         if photo.use_principal_point:
             entry["principal_point"] = [float(v) for v in photo.principal_point]
         entry["points"] = {p.name: [float(p.co[0]), float(p.co[1])] for p in photo.points}
+        sources = {p.name: p.source for p in photo.points if p.source != "clicked"}
+        if sources:
+            entry["sources"] = sources
         photos.append(entry)
     data = {"photos": photos}
     initial = [f.name for f in settings.features if f.initial]
