@@ -32,6 +32,10 @@ class FACESYNTH_PT_photo_sets(bpy.types.Panel):
         col = row.column(align=True)
         col.operator("facesynth.add_photo_set", text="", icon="ADD")
         col.operator("facesynth.remove_photo_set", text="", icon="REMOVE")
+        if len(head_state.photo_sets) > 1:  # one button per set: switch (the others' planes hide)
+            row = layout.row(align=True)
+            for photo_set in head_state.photo_sets:
+                row.operator("facesynth.set_active_photo_set", text=photo_set.name).name = photo_set.name
         photo_set = state_service.set_of(head_state)
         if photo_set is None or photo_set.kind != "EXPRESSION":
             return

@@ -188,7 +188,8 @@ def test_import_photos_makes_image_planes_in_a_collection(project):
     assert result == {"FINISHED"}
     settings = scene.facesynth
     assert [p.name for p in settings.photos] == project["names"]
-    coll = bpy.data.collections["FaceSynth Photos"]
+    coll = settings.photo_set.collection  # the pending neutral set's (no head bound yet)
+    assert coll.name == "FaceSynth neutral" and coll.name in scene.collection.children
     for photo in settings.photos:
         assert (photo.width, photo.height) == (W, H)
         assert photo.plane.name in coll.objects
@@ -292,7 +293,7 @@ def test_every_operator_has_a_button_in_a_facesynth_panel(installed):
 
     panels = importlib.import_module(f"{EXTENSION_MODULE}.facesynth_addon.panels")
     source = "".join(inspect.getsource(importlib.import_module(f"{panels.__name__}.{m}"))
-                     for m in ("main", "workflow", "eigenfaces"))
+                     for m in ("main", "workflow", "eigenfaces", "expressions"))
     ids = {getattr(bpy.types, c).bl_idname for c in dir(bpy.types) if c.startswith("FACESYNTH_OT_")}
     assert "facesynth.import_detector_points" in ids and len(ids) > 10
     assert sorted(i for i in ids if f'"{i}"' not in source) == []

@@ -17,8 +17,9 @@ def test_bake_makes_an_image_of_the_right_size_and_a_material_using_it(project, 
     settings = bpy.context.scene.facesynth
     image = settings.texture
     assert image is not None and image.size[:] == (128, 128)
-    png = tmp_path / "facesynth_texture.png"
-    assert png.is_file() and image.filepath == "//facesynth_texture.png"
+    png = tmp_path / "facesynth_Head_neutral_texture.png"  # named after the head and its photo set
+    assert png.is_file() and image.filepath == "//facesynth_Head_neutral_texture.png"
+    assert image.name == "FaceSynth Head neutral Texture" and head.active_material == settings.photo_set.material
     tex_nodes = [n for n in head.active_material.node_tree.nodes if n.type == "TEX_IMAGE"]
     assert any(n.image == image for n in tex_nodes)
     pixels = np.empty(128 * 128 * 4, dtype=np.float32)
@@ -49,9 +50,10 @@ def test_bake_reproduces_both_checker_colours_of_the_photos(project):
 def test_bake_view_dependent_builds_the_node_group_and_packs_when_unsaved(project):
     scene, head = run_fit(project)
     assert bpy.ops.facesynth.bake_texture(resolution=64, view_dependent="ON") == {"FINISHED"}
-    group = bpy.data.node_groups["FaceSynth View Blend"]
+    group = scene.facesynth.photo_set.view_group
+    assert group.name == "FaceSynth Head neutral View Blend"
     assert {s.name for s in group.interface.items_tree if s.in_out == "INPUT"} >= {"Blended", "Photo 0", "Alpha 2"}
-    images = [bpy.data.images.get(f"FaceSynth Texture {n}") for n in project["names"]]
+    images = [bpy.data.images.get(f"FaceSynth Head neutral Texture {n}") for n in project["names"]]
     assert all(i is not None and i.packed_file for i in images)
     assert scene.facesynth.texture.packed_file is not None
 
@@ -92,7 +94,7 @@ def test_undo_restores_the_scene_before_the_bake(project):
     images = {i.name for i in bpy.data.images}
     materials = [s.material.name if s.material else None for s in head.material_slots]
     assert bpy.ops.facesynth.bake_texture("EXEC_DEFAULT", True, resolution=32) == {"FINISHED"}
-    assert "FaceSynth Texture" in {i.name for i in bpy.data.images}
+    assert "FaceSynth Head neutral Texture" in {i.name for i in bpy.data.images}
     bpy.ops.ed.undo()
     assert {i.name for i in bpy.data.images} == images
     assert bpy.context.scene.facesynth.texture is None
@@ -106,7 +108,7 @@ def test_the_texture_material_goes_on_the_faces_of_the_baked_uv_tile_only(projec
     assert "M_BackHead" in before  # the ICT head's back of head lies in UV tile [1, 2]
     assert bpy.ops.facesynth.bake_texture(resolution=32) == {"FINISHED"}
     after = [s.material.name for s in head.material_slots]
-    assert "FaceSynth Head" in after and "M_BackHead" in after
+    assert "FaceSynth Head neutral" in after and "M_BackHead" in after
 
 
 def test_view_dependent_blend_favours_the_photo_taken_from_where_the_render_looks(project):
@@ -119,9 +121,9 @@ def test_view_dependent_blend_favours_the_photo_taken_from_where_the_render_look
     assert bpy.ops.facesynth.bake_texture(resolution=32, view_dependent="ON") == {"FINISHED"}
     colours = {"front.png": (1.0, 0.0, 0.0), "left.png": (0.0, 1.0, 0.0), "right.png": (0.0, 0.0, 1.0)}
     for name, colour in colours.items():
-        image = bpy.data.images[f"FaceSynth Texture {name}"]
+        image = bpy.data.images[f"FaceSynth Head neutral Texture {name}"]
         image.pixels.foreach_set(np.tile(np.array([*colour, 1.0], dtype=np.float32), 32 * 32))
-    mat = bpy.data.materials["FaceSynth Head"]
+    mat = scene.facesynth.photo_set.material
     nodes, links = mat.node_tree.nodes, mat.node_tree.links
     group = next(n for n in nodes if n.type == "GROUP")
     emission = nodes.new("ShaderNodeEmission")

@@ -32,7 +32,7 @@ def test_the_batch_script_goes_from_photos_to_a_saved_blend_and_a_render(project
                             capture_output=True, text=True, env=env, timeout=600)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     assert "Traceback" not in result.stderr
-    assert (out / "head.blend").is_file() and (out / "facesynth_texture.png").is_file()
+    assert (out / "head.blend").is_file() and (out / f"facesynth_{project['mesh'].stem}_neutral_texture.png").is_file()
     render = bpy.data.images.load(str(out / "render.png"))
     assert tuple(render.size) == (W // 2, H // 2)  # the first photo's size, at 50 %
     pixels = np.empty(render.size[0] * render.size[1] * render.channels, dtype=np.float32)

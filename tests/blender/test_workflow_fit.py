@@ -283,13 +283,15 @@ def test_fit_bake_and_cylindrical_uvs_wait_for_object_mode(project):
 
 
 def test_bindings_of_another_mesh_are_one_short_line(project):
-    """Landmarks of the ICT head with a cube as the head: refused, naming a few of the
+    """Landmarks of the ICT head with a cube's mesh in the head: refused, naming a few of the
     features and how many in all, not every one (a status-bar line)."""
     scene, head = run_inputs(project)
     bpy.ops.mesh.primitive_cube_add()
+    head.data = bpy.context.active_object.data  # the head's bindings, another mesh's vertices
+    bpy.context.view_layer.objects.active = head
     outside = sum(v >= 8 for v in project["landmark_map"].values())
     assert outside > 12
-    with pytest.raises(RuntimeError, match=rf"outside Cube's 8 vertices .*Studio\.Point-.* \.\.\. \({outside} in all\)") as error:
+    with pytest.raises(RuntimeError, match=rf"outside Head's 8 vertices .*Studio\.Point-.* \.\.\. \({outside} in all\)") as error:
         bpy.ops.facesynth.fit()
     assert str(error.value).count("Studio.Point-") == 12 and len(str(error.value)) < 400
     assert not scene.facesynth.fitted
