@@ -334,8 +334,6 @@ CAPTURE_OTHER_MESH = ("the fitted neutral {object} has {n} vertices but the head
                       "not the same mesh")
 CAPTURE_NO_POINTS = ("no photo of '{name}' has points on features bound to {head} (placed: {names}): are "
                      "they another mesh's points?")
-CAPTURE_RIGID_UNKNOWN = "rigid features {names} are not placed on the photos of '{name}'"
-CAPTURE_TOO_FEW_RIGID = "{n} rigid features ({names}): the alignment needs at least {need}"
 CAPTURE_DONE = ("'{name}' captured on {object}: {n} rigid features ({rigid}), head turned {angle:.1f} deg "
                 "between sessions, rms {rms:.2f}px")
 CAPTURE_NOT_CONVERGED = "the capture did not converge:"

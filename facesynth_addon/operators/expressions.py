@@ -11,6 +11,7 @@ the features that did not move, and the result becomes the shape key named after
 (``services.expressions``: the Basis is then the fitted neutral). ``split_expression`` makes
 ``<name>_L`` / ``<name>_R`` keys with a soft falloff across the face's midline (``core.regions``).
 """
+import json
 import re
 
 import bpy
@@ -26,8 +27,6 @@ from .fit import (core_camera, photo_points, set_points3d, view_fitted_photo, wr
 
 #: Names a set cannot take: they are the head's own shape keys.
 RESERVED = {"basis", head_service.SHAPE_KEY.lower(), head_service.GENERIC_KEY.lower()}
-#: Fewest rigid features the capture can align the sessions on (a rigid motion has 6 unknowns).
-MIN_RIGID = 4
 
 
 def _name_problem(head_state, name):
@@ -184,27 +183,26 @@ class FACESYNTH_OT_capture_expression(JobOperator, bpy.types.Operator):
             neutral_points3d = {f.name: np.array(f.empty.location, dtype=np.float64)
                                 for f in head_state.features if f.empty is not None}
         used = sorted({n for p in photos for n in p.points})
-        rigid = _rigid_names(photo_set.rigid_override) or None
-        if rigid is not None:
-            unknown = [n for n in rigid if n not in used]
-            if unknown:
-                raise UserError(strings.CAPTURE_RIGID_UNKNOWN.format(names=_some(unknown), name=photo_set.name))
-            if len(rigid) < MIN_RIGID:
-                raise UserError(strings.CAPTURE_TOO_FEW_RIGID.format(n=len(rigid), need=MIN_RIGID,
-                                                                     names=", ".join(rigid)))
+        rigid = _rigid_names(photo_set.rigid_override) or None  # the core checks them (known, enough)
+        neutral_report = json.loads(neutral.fit_report or "{}")
+        single_view = sorted(n for n, f in (neutral_report.get("features") or {}).items() if f.get("single_view"))
         triangles, _ = head_service.triangles(target.data)
         initial = [f.name for f in head_state.features if f.initial and f.name in bound] or None
         return {"head": head.name, "target": target.name, "set": head_state.active_set, "name": photo_set.name,
                 "points": PointsFile(photos, initial), "indices": indices, "neutral_cameras": neutral_cameras,
                 "neutral_points3d": neutral_points3d, "neutral_vertices": head_service.fitted_vertices(target),
                 "triangles": triangles, "landmarks": {n: bound[n] for n in used},
-                "same_cameras": bool(photo_set.same_cameras), "rigid": rigid}
+                "same_cameras": bool(photo_set.same_cameras), "rigid": rigid, "single_view": single_view,
+                "sources": {"source": f"{photo_set.name} (points of {head.name})", "mesh_source": target.name,
+                            "neutral_source": f"{head.name} neutral fit",
+                            "landmarks_source": f"{head.name} bindings"}}
 
     def compute(self, job, progress):
         return bridge.capture_expression(
             job["points"], job["neutral_cameras"], job["neutral_points3d"], job["neutral_vertices"],
             job["triangles"], job["landmarks"], name=job["name"], same_cameras=job["same_cameras"],
-            rigid_features=job["rigid"], progress=progress, source=f"{job['name']} (points)")
+            rigid_features=job["rigid"], progress=progress, neutral_single_view=job["single_view"],
+            **job["sources"])
 
     def apply(self, context, job, result):
         scene = context.scene

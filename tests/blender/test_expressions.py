@@ -1,0 +1,287 @@
+"""Expressions in real headless bpy (issue 11): photo sets per head, capture into shape keys with
+the fitted neutral as Basis, the L/R split, save / reload / switch / refit, undo, bad input.
+
+The person and their sessions are ``expression_scene``'s (ICT identity000 with FaceKit shapes,
+rendered with Cycles, the head moved between sessions). The captured keys are checked against the
+core run on the same files by the test itself, and against the person's true expressions.
+"""
+import json
+
+import numpy as np
+import pytest
+
+import bpy
+
+import expression_scene as es
+from expression_scene import addon, evaluated_vertices
+
+pytestmark = pytest.mark.shared_data
+
+#: Median error (cm) of the captured displacement over the vertices the expression moves by more
+#: than 1 mm: measured 0.214 (smile, median motion 0.295) and 0.508 (jaw, motion 1.975) with 68
+#: iBUG features, 3 photos a session, 0.5 px; held at about 1.4x. Sparse features see the mouth
+#: corners of a smile but little of the cheeks (issue 11's benchmark has the full comparison).
+ERROR_CM = {"smile": 0.30, "jaw": 0.75}
+
+
+@pytest.fixture(scope="session")
+def expression_project(tmp_path_factory, installed, shared_data):
+    return es.build(tmp_path_factory.mktemp("expressions"), shared_data("ict_facekit"))
+
+
+@pytest.fixture(scope="session")
+def core_results(expression_project):
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.wm.obj_import(filepath=str(expression_project["mesh"]))
+    head = bpy.context.view_layer.objects.active
+    return es.core_capture(expression_project, head)
+
+
+@pytest.fixture(scope="session")
+def captured_blend(expression_project, tmp_path_factory):
+    """The person fitted and both expressions captured, saved once."""
+    scene, head = es.fitted_person(expression_project)
+    path = tmp_path_factory.mktemp("captured") / "person.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    return path
+
+
+def open_captured(captured_blend):
+    bpy.ops.wm.open_mainfile(filepath=str(captured_blend))
+    return bpy.context.scene, bpy.data.objects["Head"]
+
+
+def key_values(head, **values):
+    for key in head.data.shape_keys.key_blocks[1:]:
+        key.value = values.get(key.name, 0.0)
+
+
+def test_each_expression_at_value_1_is_the_core_capture_and_the_basis_the_fitted_neutral(
+        captured_blend, core_results, expression_project):
+    scene, head = open_captured(captured_blend)
+    keys = head.data.shape_keys.key_blocks
+    assert [k.name for k in keys] == ["Basis", "FaceSynth Generic", "smile", "jaw"]
+    size = float(np.ptp(core_results["neutral"], axis=0).max())
+    key_values(head)
+    np.testing.assert_allclose(evaluated_vertices(head), core_results["neutral"], atol=1e-5 * size)
+    for name in ("smile", "jaw"):
+        assert (keys[name].slider_min, keys[name].slider_max) == (-1.0, 2.0)
+        assert keys[name].relative_key == keys["Basis"]
+        key_values(head, **{name: 1.0})
+        # the core on the same files; the add-on's cameras pass through float32 properties
+        np.testing.assert_allclose(evaluated_vertices(head), core_results[name].vertices, atol=2e-4 * size)
+    key_values(head, **{"FaceSynth Generic": 1.0})  # the generic head is kept
+    np.testing.assert_allclose(evaluated_vertices(head), es.obj_vertices(expression_project["mesh"]), atol=1e-4)
+    key_values(head)
+    smile = head.facesynth.photo_sets["smile"]
+    assert smile.captured and smile.kind == "EXPRESSION" and smile.rigid_features
+    # with new cameras the head's turn is the cameras' as well: only the cameras carry it
+    assert all(p.fitted and p.camera.name in smile.collection.objects for p in smile.photos)
+    assert smile.photos[0].camera.name == "FaceSynth Head smile Camera front.png"
+    assert scene.facesynth.head == head
+
+
+def test_captured_expressions_resemble_the_true_ones(captured_blend, expression_project):
+    """(captured - fitted neutral) against (true expression - true neutral), in the truth's frame
+    through the neutral fit's similarity only (no alignment of the expression itself)."""
+    scene, head = open_captured(captured_blend)
+    neutral_set = head.facesynth.photo_sets["neutral"]
+    points3d = {n: np.array(x) for n, x in json.loads(neutral_set.fit_points3d).items()}
+    c, Q, d = es.to_truth_frame(expression_project, points3d)
+    key_values(head)
+    fitted = evaluated_vertices(head)
+    truth = expression_project["truth"]
+    errors = {}
+    for name in ("smile", "jaw"):
+        key_values(head, **{name: 1.0})
+        captured = c * (evaluated_vertices(head) - fitted) @ Q.T
+        true = truth[name] - truth["neutral"]
+        moving = np.linalg.norm(true, axis=1) > 0.1
+        error = np.median(np.linalg.norm(captured - true, axis=1)[moving])
+        motion = np.median(np.linalg.norm(true, axis=1)[moving])
+        print(f"{name}: median error {error:.3f} cm over {moving.sum()} moving vertices (motion {motion:.3f} cm)")
+        errors[name] = (error, motion)
+    assert all(e < ERROR_CM[n] for n, (e, m) in errors.items()), errors
+    assert all(e < 0.8 * m for n, (e, m) in errors.items()), errors  # far better than no expression
+
+
+def test_save_reload_switch_sets_hides_the_others_and_refit_keeps_the_expressions(captured_blend):
+    scene, head = open_captured(captured_blend)
+    head_state = head.facesynth
+    assert [s.name for s in head_state.photo_sets] == ["neutral", "smile", "jaw"]
+    assert head_state.photo_sets["jaw"].collection.hide_viewport is False  # the last captured is active
+    assert bpy.ops.facesynth.set_active_photo_set(name="neutral") == {"FINISHED"}
+    shown = {s.name: not s.collection.hide_viewport for s in head_state.photo_sets}
+    assert shown == {"neutral": True, "smile": False, "jaw": False}
+    assert scene.camera in {p.camera for p in head_state.photo_sets["neutral"].photos}
+    assert all(p.plane.name in head_state.photo_sets["neutral"].collection.objects
+               for p in head_state.photo_sets["neutral"].photos)
+    keys = head.data.shape_keys.key_blocks
+    bridge = addon("facesynth_addon.bridge")
+    offsets = {n: bridge.shape_key_coordinates(keys[n]) - bridge.shape_key_coordinates(keys["Basis"])
+               for n in ("smile", "jaw")}
+    generic = bridge.shape_key_coordinates(keys["FaceSynth Generic"])
+    photo = head_state.photo_sets["neutral"].photos[0]
+    photo.points[0].co = (photo.points[0].co[0] + 2.0, photo.points[0].co[1])  # refit with one click moved
+    before = bridge.shape_key_coordinates(keys["Basis"])
+    assert bpy.ops.facesynth.fit() == {"FINISHED"}
+    after = bridge.shape_key_coordinates(keys["Basis"])
+    assert np.abs(after - before).max() > 1e-4  # the neutral did change
+    assert [k.name for k in keys] == ["Basis", "FaceSynth Generic", "smile", "jaw"]
+    for name, offset in offsets.items():  # each expression keeps its offsets from the Basis
+        np.testing.assert_allclose(bridge.shape_key_coordinates(keys[name]) - after, offset, atol=1e-4)
+    np.testing.assert_allclose(bridge.shape_key_coordinates(keys["FaceSynth Generic"]), generic, atol=1e-6)
+    # the refit started from the generic head, not from the earlier fit
+    assert bpy.ops.facesynth.set_active_photo_set(name="smile") == {"FINISHED"}
+    assert head_state.photo_sets["smile"].collection.hide_viewport is False
+    assert scene.facesynth.photo_set == head_state.photo_sets["smile"]
+    assert bpy.ops.facesynth.capture_expression() == {"FINISHED"}  # recapture on the new neutral
+    assert [k.name for k in keys] == ["Basis", "FaceSynth Generic", "smile", "jaw"]
+
+
+def test_split_sums_to_the_expression_and_falls_off_across_the_midline(captured_blend):
+    scene, head = open_captured(captured_blend)
+    scene.facesynth.split_falloff = 0.2
+    assert bpy.ops.facesynth.split_expression(name="smile") == {"FINISHED"}
+    keys = head.data.shape_keys.key_blocks
+    bridge = addon("facesynth_addon.bridge")
+    basis = bridge.shape_key_coordinates(keys["Basis"])
+    full, left, right = (bridge.shape_key_coordinates(keys[n]) - basis for n in ("smile", "smile_L", "smile_R"))
+    np.testing.assert_allclose(left + right, full, atol=1e-5)
+    assert (keys["smile_L"].slider_min, keys["smile_L"].slider_max) == (-1.0, 2.0)
+    # No left/right pairs among the iBUG names: the midline is the head's local x = 0 and the
+    # person's left is +x (the ICT head looks along +z, y up); the falloff is 0.2 of its width.
+    width = 0.2 * np.ptp(basis[:, 0])
+    x = basis[:, 0]
+    moving = np.linalg.norm(full, axis=1) > 1e-3
+    far_left, far_right = moving & (x > width / 2), moving & (x < -width / 2)
+    assert far_left.sum() > 100 and far_right.sum() > 100
+    np.testing.assert_allclose(left[far_left], full[far_left], atol=1e-5)
+    np.testing.assert_allclose(left[far_right], 0.0, atol=1e-5)
+    np.testing.assert_allclose(right[far_left], 0.0, atol=1e-5)
+    middle = moving & (np.abs(x) < width / 2)
+    share = np.linalg.norm(left[middle], axis=1) / np.linalg.norm(full[middle], axis=1)
+    order = np.argsort(x[middle])
+    assert np.all(np.diff(share[order]) > -1e-3)  # rises across the midline, left of the person
+    assert share[order][0] < 0.2 and share[order][-1] > 0.8
+    assert abs(np.interp(0.0, x[middle][order], share[order]) - 0.5) < 0.1
+
+
+def test_two_heads_in_one_blend_share_no_generated_data(expression_project, tmp_path):
+    scene, first = es.fitted_person(expression_project, expressions=("smile",), head_name="Ann")
+    assert bpy.ops.facesynth.bake_texture(resolution=32) == {"FINISHED"}  # the smile's texture
+    assert first.active_material.name != "FaceSynth Ann smile"  # waits for the blend (issue 12)
+    assert bpy.ops.facesynth.set_active_photo_set(name="neutral") == {"FINISHED"}
+    assert bpy.ops.facesynth.bake_texture(resolution=32, view_dependent="ON") == {"FINISHED"}
+    bpy.ops.wm.obj_import(filepath=str(expression_project["mesh"]))
+    second = bpy.context.view_layer.objects.active
+    second.name = "Bob"
+    scene.facesynth.head = second  # the artist picks the head to work on (the panel's Head field)
+    es.add_session(expression_project, "neutral", second)  # the same file names (front.png, ...)
+    assert bpy.ops.facesynth.import_landmarks(filepath=str(expression_project["landmarks_path"]),
+                                              object="Bob") == {"FINISHED"}
+    assert len(second.facesynth.photo_sets[0].photos) == 3 and len(first.facesynth.photo_sets) == 2
+    assert bpy.ops.facesynth.fit() == {"FINISHED"}
+    assert bpy.ops.facesynth.bake_texture(resolution=32, view_dependent="ON") == {"FINISHED"}
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "two.blend"))
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "two.blend"))
+    ann, bob = bpy.data.objects["Ann"].facesynth, bpy.data.objects["Bob"].facesynth
+
+    def generated(head_state):
+        out = {"objects": set(), "materials": set(), "images": set(), "groups": set(), "collections": set()}
+        for photo_set in head_state.photo_sets:
+            out["collections"].add(photo_set.collection.name)
+            for photo in photo_set.photos:
+                out["objects"] |= {o.name for o in (photo.plane, photo.camera) if o is not None}
+                out["materials"] |= {m.name for m in photo.plane.data.materials}
+                out["images"].add(photo.image.name)
+            if photo_set.material is not None:
+                out["materials"].add(photo_set.material.name)
+                out["images"] |= {n.image.name for n in photo_set.material.node_tree.nodes
+                                  if getattr(n, "image", None) is not None}
+            if photo_set.view_group is not None:
+                out["groups"].add(photo_set.view_group.name)
+        out["objects"] |= {f.empty.name for f in head_state.features if f.empty is not None}
+        return out
+
+    a, b = generated(ann), generated(bob)
+    for kind in a:
+        assert a[kind] and b[kind], kind
+        assert not a[kind] & b[kind], (kind, a[kind] & b[kind])
+    assert len(a["objects"]) == 2 * 6 + 68 and len(b["objects"]) == 6 + 68
+    assert bpy.data.objects["Ann"].data.shape_keys.key_blocks.get("smile") is not None
+    assert bpy.data.objects["Bob"].data.shape_keys.key_blocks.get("smile") is None
+    assert bpy.data.materials["FaceSynth Ann neutral"] != bpy.data.materials["FaceSynth Bob neutral"]
+    # each head's neutral photos are its own, though read from the same files
+    assert {p.image for p in ann.photo_sets["neutral"].photos}.isdisjoint({p.image for p in bob.photo_sets[0].photos})
+
+
+def _undo_check(operator, state_of, **kwargs):
+    bpy.ops.ed.undo_push(message="before")
+    before = state_of()
+    assert operator("EXEC_DEFAULT", True, **kwargs) == {"FINISHED"}
+    assert state_of() != before
+    bpy.ops.ed.undo()
+    assert state_of() == before
+
+
+def test_undo_of_each_new_operator(captured_blend):
+    scene, head = open_captured(captured_blend)
+
+    def sets():
+        head_state = bpy.data.objects["Head"].facesynth
+        return ([(s.name, len(s.photos), s.collection.hide_viewport if s.collection else None)
+                 for s in head_state.photo_sets], head_state.active_set)
+
+    def keys():
+        obj = bpy.data.objects["Head"]
+        bridge = addon("facesynth_addon.bridge")
+        return {k.name: round(float(np.abs(bridge.shape_key_coordinates(k)).sum()), 3)
+                for k in obj.data.shape_keys.key_blocks}
+
+    _undo_check(bpy.ops.facesynth.add_photo_set, sets, name="surprise")
+    _undo_check(bpy.ops.facesynth.remove_photo_set, sets, index=1)
+    _undo_check(bpy.ops.facesynth.set_active_photo_set, sets, name="neutral")
+    _undo_check(bpy.ops.facesynth.split_expression, keys, name="jaw")
+    photo = bpy.data.objects["Head"].facesynth.photo_sets["jaw"].photos[0]
+    photo.points[3].co = (photo.points[3].co[0] + 3.0, photo.points[3].co[1])
+    _undo_check(bpy.ops.facesynth.capture_expression, keys)
+
+
+def test_capture_without_a_neutral_fit_is_refused(expression_project):
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.wm.obj_import(filepath=str(expression_project["mesh"]))
+    head = bpy.context.view_layer.objects.active
+    assert bpy.ops.facesynth.import_landmarks(filepath=str(expression_project["landmarks_path"])) == {"FINISHED"}
+    assert bpy.ops.facesynth.add_photo_set(name="smile") == {"FINISHED"}
+    es.add_session(expression_project, "smile", head)
+    with pytest.raises(RuntimeError, match="has no fitted neutral: fit its neutral photo set before capturing 'smile'"):
+        bpy.ops.facesynth.capture_expression()
+    assert head.data.shape_keys is None
+
+
+def test_another_meshs_points_and_too_few_stable_features_are_refused(captured_blend, expression_project, tmp_path):
+    scene, head = open_captured(captured_blend)
+    before = [k.name for k in head.data.shape_keys.key_blocks]
+    assert bpy.ops.facesynth.add_photo_set(name="other") == {"FINISHED"}
+    data = json.loads((expression_project["folder"] / "smile" / "points.json").read_text())
+    for entry in data["photos"]:  # points named for another mesh's feature list
+        entry["points"] = {f"Other.{n}": xy for n, xy in entry["points"].items()}
+    other = tmp_path / "points.json"
+    other.write_text(json.dumps(data))
+    directory, files, _ = es.photos_of(expression_project, "smile")
+    assert bpy.ops.facesynth.import_photos(directory=directory, files=files) == {"FINISHED"}
+    assert bpy.ops.facesynth.import_points(filepath=str(other)) == {"FINISHED"}
+    with pytest.raises(RuntimeError, match="no photo of 'other' has points on features bound to Head"):
+        bpy.ops.facesynth.capture_expression()
+    # the smile's own points, with the artist's rigid set too small
+    assert bpy.ops.facesynth.import_points(filepath=str(expression_project["folder"] / "smile" / "points.json")) \
+        == {"FINISHED"}
+    head.facesynth.photo_sets["other"].rigid_override = "ibug_37, ibug_46"
+    with pytest.raises(RuntimeError, match="(?i)stable|rigid"):
+        bpy.ops.facesynth.capture_expression()
+    assert [k.name for k in head.data.shape_keys.key_blocks] == before
+    with pytest.raises(RuntimeError, match="reserved"):
+        bpy.ops.facesynth.add_photo_set(name="Basis")
+    with pytest.raises(RuntimeError, match="already has a photo set 'smile'"):
+        bpy.ops.facesynth.add_photo_set(name="smile")
