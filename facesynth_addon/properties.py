@@ -39,7 +39,8 @@ compatibility views of the active head's active set (``photos``, ``active_photo`
 
 Pending state: while ``scene.facesynth.head`` is empty, ``import_photos``, ``import_points``,
 ``load_features`` and placing work on ``scene.facesynth.pending``. The next head that becomes the
-active head by ``import_landmarks``, ``add_generic_head`` or ``fit`` adopts it: when that head
+active head by ``import_landmarks``, ``add_generic_head``, ``fit`` or being picked as
+``scene.facesynth.head`` (the panel's Head field) adopts it: when that head
 has no photos of its own, the pending sets, features and bindings move to the head (its planes,
 cameras and collections renamed after it) and the pending state is emptied; a head that already
 has photos keeps its own and the pending state stays for the next head.
@@ -178,6 +179,16 @@ class FaceSynthHeadState(bpy.types.PropertyGroup):
     fitted_object: PointerProperty(type=bpy.types.Object)
 
 
+def _head_changed(self, context):
+    """A head picked in the panel adopts the photos waiting for one and shows its active set."""
+    from .services import state
+
+    head = self.head
+    if head is not None and head.type == "MESH":
+        state.adopt_pending(self.id_data, head)
+        state.show_active_set(head.facesynth)
+
+
 def _active_set(settings):
     from .services import state
 
@@ -188,7 +199,7 @@ class FaceSynthSettings(bpy.types.PropertyGroup):
     """Per-scene settings, the active head, and views of that head's active set."""
 
     head: PointerProperty(type=bpy.types.Object, poll=_is_mesh, name=strings.PROP_HEAD,
-                          description=strings.PROP_HEAD_TIP)
+                          description=strings.PROP_HEAD_TIP, update=_head_changed)
     pending: PointerProperty(type=FaceSynthHeadState)
     layout_version: IntProperty(default=0)
     # Photos

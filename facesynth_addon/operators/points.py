@@ -67,7 +67,10 @@ class FACESYNTH_OT_import_points(bpy.types.Operator):
                 photo.principal_point = tuple(float(v) for v in entry.principal_point)
             for name, xy in entry.points.items():
                 point_service.ensure_feature(settings, name)
-                point_service.set_point(photo, name, xy, source=sources[i].get(name, "clicked"))
+                # core.formats parses ``sources`` once it knows them (PhotoPoints.sources); until then
+                # they are read from the file here
+                found = getattr(entry, "sources", None) or sources[i]
+                point_service.set_point(photo, name, xy, source=found.get(name, "clicked"))
         if points_file.initial:
             for feature in settings.features:
                 feature.initial = feature.name in points_file.initial

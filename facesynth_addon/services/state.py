@@ -373,7 +373,15 @@ def bind_head(scene, obj):
     """Make ``obj`` the active head; it adopts the scene's pending state when it has no photos of
     its own (properties.py). Returns the head's state."""
     settings = scene.facesynth
-    settings.head = obj
+    if settings.head != obj:
+        settings.head = obj  # its update adopts (``adopt_pending``)
+    return adopt_pending(scene, obj)
+
+
+def adopt_pending(scene, obj):
+    """Move the scene's pending photo sets, features and bindings to head ``obj`` when it has no
+    photos of its own; its generated data is renamed after it. Returns the head's state."""
+    settings = scene.facesynth
     state = obj.facesynth
     pending = settings.pending
     if _has_content(pending) and not any(len(s.photos) for s in state.photo_sets):

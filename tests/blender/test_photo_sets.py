@@ -86,3 +86,13 @@ def test_point_sources_survive_import_and_export_of_points_json(empty_scene, tmp
     services = __import__("importlib").import_module(
         "bl_ext.user_default.facesynth.facesynth_addon.services.points")
     assert set(services.fit_points(photo)) == {"nose_tip", "chin"}  # a mirrored proposal is not fitted
+
+
+def test_picking_a_head_in_the_panel_adopts_the_waiting_photos(empty_scene, tmp_path):
+    settings = empty_scene.facesynth
+    assert bpy.ops.facesynth.import_photos(directory=write_photos(tmp_path, ["a.png"])) == {"FINISHED"}
+    bpy.ops.mesh.primitive_cube_add()
+    cube = bpy.context.active_object
+    settings.head = cube  # the Head field: its update adopts
+    assert [p.name for p in cube.facesynth.photo_sets[0].photos] == ["a.png"] and not settings.pending.photo_sets
+    assert cube.facesynth.photo_sets[0].photos[0].plane.name == "FaceSynth Cube neutral Photo a.png"
