@@ -13,7 +13,7 @@ _MODULES = [
     "generic_head",
     "placement",
     "fit",
-    "expressions",
+    "capture",
     "bake",
     "eigenfaces",
     "detector_points",
