@@ -17,6 +17,7 @@ COMMANDS = [
     "eigenfaces",
     "bake",
     "import_points",
+    "morph",
 ]
 
 

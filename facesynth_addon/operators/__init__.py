@@ -17,6 +17,9 @@ _MODULES = [
     "bake",
     "eigenfaces",
     "detector_points",
+    "animation",
+    "export",
+    "expressions",
 ]
 
 CLASSES = [cls for name in _MODULES for cls in importlib.import_module(f".{name}", __name__).CLASSES]

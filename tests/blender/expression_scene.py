@@ -72,25 +72,6 @@ def evaluated_vertices(obj):
     return co.reshape(-1, 3).astype(np.float64)
 
 
-def checker_material():
-    mat = bpy.data.materials.new("Skin")
-    if mat.node_tree is None:
-        mat.use_nodes = True
-    nodes, links = mat.node_tree.nodes, mat.node_tree.links
-    nodes.clear()
-    out = nodes.new("ShaderNodeOutputMaterial")
-    emission = nodes.new("ShaderNodeEmission")
-    checker = nodes.new("ShaderNodeTexChecker")
-    coords = nodes.new("ShaderNodeTexCoord")
-    checker.inputs["Scale"].default_value = 0.25
-    checker.inputs["Color1"].default_value = (0.8, 0.5, 0.3, 1.0)
-    checker.inputs["Color2"].default_value = (0.2, 0.4, 0.7, 1.0)
-    links.new(coords.outputs["Object"], checker.inputs["Vector"])
-    links.new(checker.outputs["Color"], emission.inputs["Color"])
-    links.new(emission.outputs["Emission"], out.inputs["Surface"])
-    return mat
-
-
 def session_cameras(name):
     """{photo: core Camera} of a session as they see the moved head, in the head's own frame:
     a camera (Rc, tc) looking at the head moved by X' = Rm X + tm is (Rc Rm, Rc tm + tc)."""
@@ -107,7 +88,7 @@ def session_cameras(name):
 def build(folder, ict):
     """Render the three sessions into ``folder/<session>/`` and write their points.json and one
     landmarks.json; returns the project dict (paths, truth)."""
-    from test_workflow import cycles_settings, render
+    from workflow_scene import checker_material, cycles_settings, render
 
     ibug = json.loads((ict / "vertex_indices.json").read_text())["idx_to_landmark_verts"]
     landmarks = {f"ibug_{n + 1:02d}": int(v) for n, v in enumerate(ibug)}
@@ -121,7 +102,7 @@ def build(folder, ict):
     bpy.ops.wm.obj_import(filepath=str(ict / "identity000.obj"))
     subject = bpy.context.view_layer.objects.active
     subject.data.materials.clear()
-    subject.data.materials.append(checker_material())
+    subject.data.materials.append(checker_material())  # workflow_scene's pattern
     cycles_settings(scene, samples=1)
     cams = addon("facesynth_addon.services.cameras")
     rng = np.random.default_rng(11)

@@ -25,11 +25,6 @@ ERROR_CM = {"smile": 0.30, "jaw": 0.75}
 
 
 @pytest.fixture(scope="session")
-def expression_project(tmp_path_factory, installed, shared_data):
-    return es.build(tmp_path_factory.mktemp("expressions"), shared_data("ict_facekit"))
-
-
-@pytest.fixture(scope="session")
 def core_results(expression_project):
     bpy.ops.wm.read_homefile(use_empty=True)
     bpy.ops.wm.obj_import(filepath=str(expression_project["mesh"]))
