@@ -76,6 +76,33 @@ def _store(image, filename, pack):
         image.pack()
 
 
+def _register_expression_texture(obj, name, image, coverage, start, pack, stem):
+    """Tell the expression blend (``facesynth.expression_material``) this expression's texture and
+    where its bake saw the face: the object's ``facesynth_expression_textures`` and
+    ``facesynth_expression_coverages`` (expression name -> image name)."""
+    from ..services.export import TEXTURES_PROPERTY
+    from .expressions import COVERAGES_PROPERTY
+
+    table = dict(obj.get(TEXTURES_PROPERTY) or {})
+    table[name] = image.name
+    obj[TEXTURES_PROPERTY] = table
+    if coverage is None:
+        return
+    seen = np.clip(np.asarray(coverage, dtype=np.float32), 0.0, 1.0)  # c_i of the blend, 0 unseen
+    existing = bpy.data.images.get(str(dict(obj.get(COVERAGES_PROPERTY) or {}).get(name, "")))
+    if existing is not None and tuple(existing.size) != (seen.shape[1], seen.shape[0]):
+        existing = None
+    cover = existing or bpy.data.images.new(f"{start} Coverage", seen.shape[1], seen.shape[0], alpha=False)
+    cover.colorspace_settings.name = "Non-Color"
+    rgba = np.ones(seen.shape + (4,), dtype=np.float32)
+    rgba[..., :3] = seen[..., None]
+    photo_service.set_image_pixels(cover, rgba)
+    _store(cover, f"{stem}_coverage.png", pack)
+    table = dict(obj.get(COVERAGES_PROPERTY) or {})
+    table[name] = cover.name
+    obj[COVERAGES_PROPERTY] = table
+
+
 def _view_image(photo_set, photo_name):
     """The per-photo texture this set made earlier for ``photo_name`` (through its material)."""
     material = photo_set.material
@@ -210,6 +237,8 @@ class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
         photo_set.material = mat
         if photo_set.kind == "NEUTRAL":  # an expression's texture waits for the blend (issue 12)
             materials.assign_material(obj, mat, slot=job["main_slot"])
+        else:
+            _register_expression_texture(obj, photo_set.name, image, result.coverage, start, job["pack"], stem)
         covered = float(np.mean(np.asarray(result.coverage) > 0)) if result.coverage is not None else 0.0
         self.report({"INFO"}, strings.BAKE_DONE.format(size=job["size"], cover=100 * covered, name=image.name))
         return {"FINISHED"}

@@ -262,6 +262,15 @@ class FACESYNTH_OT_split_expression(bpy.types.Operator):
     falloff: FloatProperty(name=strings.PROP_SPLIT_FALLOFF, default=0.0, min=0.0, max=2.0,
                            description=strings.SPLIT_FALLOFF_TIP)
 
+    @classmethod
+    def poll(cls, context):
+        head = state_service.active_head(context)
+        target = (head.facesynth.fitted_object or head) if head is not None else None
+        if target is None or not expression_service.has_expressions(target):
+            cls.poll_message_set(strings.POLL_NO_EXPRESSIONS)
+            return False
+        return True
+
     def execute(self, context):
         head = state_service.active_head(context)
         if head is None:

@@ -264,20 +264,20 @@ def photo_sets_panel(scene):
     items = [row(UIList("FACESYNTH_UL_photo_sets", head_state, "photo_sets", head_state, "active_set", rows=3),
                  column(Op("facesynth.add_photo_set", text="", icon="ADD"),
                         Op("facesynth.remove_photo_set", text="", icon="REMOVE"), align=True))]
-    if len(head_state.photo_sets) > 1:
+    if len(head_state.photo_sets):
         items.append(row(*[Op("facesynth.set_active_photo_set", text=s.name, props=(("name", s.name),))
                            for s in head_state.photo_sets], align=True))
     photo_set = state_service.set_of(head_state)
-    if photo_set is None or photo_set.kind != "EXPRESSION":
-        return items
-    lines = [Prop(photo_set, "same_cameras"), Prop(photo_set, "rigid_override"),
-             Op("facesynth.capture_expression", icon="SHAPEKEY_DATA")]
-    if photo_set.captured:
+    lines = []
+    if photo_set is not None and photo_set.kind == "EXPRESSION":
+        lines += [Prop(photo_set, "same_cameras"), Prop(photo_set, "rigid_override")]
+    lines.append(Op("facesynth.capture_expression", icon="SHAPEKEY_DATA"))  # its poll greys it out
+    if photo_set is not None and photo_set.captured:
         rigid = [n for n in photo_set.rigid_features.split(",") if n.strip()]
         lines.append(Label(strings.SET_CAPTURED.format(n=len(rigid), rms=photo_set.fit_rms_px)))
-        lines.append(row(Prop(scene.facesynth, "split_falloff"),
-                         Op("facesynth.split_expression", icon="MOD_MIRROR", props=(("name", photo_set.name),)),
-                         align=True))
+    name = photo_set.name if photo_set is not None and photo_set.kind == "EXPRESSION" else ""
+    lines.append(row(Prop(scene.facesynth, "split_falloff"),
+                     Op("facesynth.split_expression", icon="MOD_MIRROR", props=(("name", name),)), align=True))
     items.append(column(*lines))
     return items
 
@@ -298,7 +298,8 @@ def expressions_panel(scene):
                          *[Op(idname, text="", icon="DECORATE_KEYFRAME", props=tuple(props.items()))
                            for idname, props in entry.buttons if idname == "facesynth.key_expression"],
                          align=True))
-    items.append(row(Op("facesynth.key_mix", icon="KEYINGSET"), Op("facesynth.key_pose", icon="OBJECT_ORIGIN"),
+    items.append(row(Op("facesynth.key_expression", icon="DECORATE_KEYFRAME"),
+                     Op("facesynth.key_mix", icon="KEYINGSET"), Op("facesynth.key_pose", icon="OBJECT_ORIGIN"),
                      align=True))
     items.append(row(Op("facesynth.key_transition", icon="IPO_EASE_IN_OUT"),
                      Op("facesynth.share_expression_action", icon="LINKED"), align=True))

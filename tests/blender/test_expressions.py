@@ -166,6 +166,9 @@ def test_two_heads_in_one_blend_share_no_generated_data(expression_project, tmp_
     scene, first = es.fitted_person(expression_project, expressions=("smile",), head_name="Ann")
     assert bpy.ops.facesynth.bake_texture(resolution=32) == {"FINISHED"}  # the smile's texture
     assert first.active_material.name != "FaceSynth Ann smile"  # waits for the blend (issue 12)
+    textures, coverages = first["facesynth_expression_textures"], first["facesynth_expression_coverages"]
+    assert textures["smile"] == "FaceSynth Ann smile Texture"  # what facesynth.expression_material reads
+    assert bpy.data.images[coverages["smile"]].colorspace_settings.name == "Non-Color"
     assert bpy.ops.facesynth.set_active_photo_set(name="neutral") == {"FINISHED"}
     assert bpy.ops.facesynth.bake_texture(resolution=32, view_dependent="ON") == {"FINISHED"}
     bpy.ops.wm.obj_import(filepath=str(expression_project["mesh"]))
@@ -280,3 +283,19 @@ def test_another_meshs_points_and_too_few_stable_features_are_refused(captured_b
         bpy.ops.facesynth.add_photo_set(name="Basis")
     with pytest.raises(RuntimeError, match="already has a photo set 'smile'"):
         bpy.ops.facesynth.add_photo_set(name="smile")
+
+
+def test_the_panels_offer_the_sets_capture_split_and_a_palette_of_the_expressions(captured_blend):
+    scene, head = open_captured(captured_blend)
+    c = addon("facesynth_addon.panels.content")
+    sets = c.photo_sets_panel(scene)
+    buttons = c.buttons(sets)
+    assert [p["name"] for i, p, _ in buttons if i == "facesynth.set_active_photo_set"] == ["neutral", "smile", "jaw"]
+    assert ("facesynth.split_expression", {"name": "jaw"}, True) in buttons
+    assert any(i == "facesynth.capture_expression" for i, _, _ in buttons)
+    jaw = head.facesynth.photo_sets["jaw"]
+    shown = {(i.data, i.name) for i, _ in c.walk(sets) if isinstance(i, c.Prop)}
+    assert (jaw, "rigid_override") in shown and (jaw, "same_cameras") in shown
+    palette = [i for i, _ in c.walk(c.expressions_panel(scene)) if isinstance(i, c.Prop)]
+    assert [p.text for p in palette] == ["smile", "jaw"]  # not the generic head's key
+    assert all(p.name == "value" and p.data.id_data == head.data.shape_keys for p in palette)
