@@ -34,7 +34,11 @@ SESSIONS = {
                         "right.png": (-70 * np.sin(0.5), -2.0, 70 * np.cos(0.5))},
             "motion": ((1.0, 0.4, -0.2), 5.0, (-0.9, 1.1, 0.5))},
 }
+#: A fixed camera rig: the smile again, through the neutral session's own cameras, the head
+#: turned 7 degrees and moved 1.5 cm (``same_cameras``: the head's motion is then observable).
+SESSIONS["rig"] = {"cameras": SESSIONS["neutral"]["cameras"], "motion": ((0.2, 1.0, -0.3), 7.0, (1.0, 0.8, -0.7))}
 EXPRESSIONS = {"smile": ("mouthSmile_L", "mouthSmile_R"), "jaw": ("jawOpen",)}
+TRUTH_OF = {"rig": "smile"}
 
 
 def addon(name):
@@ -110,13 +114,14 @@ def build(folder, ict):
     for name in SESSIONS:
         photos = folder / name
         photos.mkdir(parents=True)
-        subject.data.vertices.foreach_set("co", truth[name].astype(np.float32).reshape(-1))
+        shape = truth[TRUTH_OF.get(name, name)]
+        subject.data.vertices.foreach_set("co", shape.astype(np.float32).reshape(-1))
         subject.data.update()
         entries = []
         for photo, camera in session_cameras(name).items():
             obj = cams.make_or_update_camera(scene, f"{name} {photo}", camera, subject)
             render(scene, obj, photos / photo, W, H)
-            clicks = camera.project(truth[name][ids]) + rng.normal(0.0, NOISE_PX, (len(ids), 2))
+            clicks = camera.project(shape[ids]) + rng.normal(0.0, NOISE_PX, (len(ids), 2))
             clicks = clicks.astype(np.float32).astype(np.float64)
             entries.append({"image": photo, "width": W, "height": H, "focal_px": FOCAL_PX,
                             "points": {n: [float(x), float(y)] for n, (x, y) in zip(landmarks, clicks)}})

@@ -22,6 +22,10 @@ pytestmark = pytest.mark.shared_data
 #: iBUG features, 3 photos a session, 0.5 px; held at about 1.4x. Sparse features see the mouth
 #: corners of a smile but little of the cheeks (issue 11's benchmark has the full comparison).
 ERROR_CM = {"smile": 0.30, "jaw": 0.75}
+#: ... and over the vertices that do not move (within 1 mm): measured 0.249 (smile), 0.157 (jaw),
+#: 0.261 (the smile through the fixed rig): feature noise (0.5 px is about 0.6 mm at 70 cm, more
+#: in depth with three views) spread by the deformation. Held at about 1.5x.
+STATIC_CM = {"smile": 0.37, "jaw": 0.24, "rig": 0.39}
 
 
 @pytest.fixture(scope="session")
@@ -94,10 +98,12 @@ def test_captured_expressions_resemble_the_true_ones(captured_blend, expression_
         moving = np.linalg.norm(true, axis=1) > 0.1
         error = np.median(np.linalg.norm(captured - true, axis=1)[moving])
         motion = np.median(np.linalg.norm(true, axis=1)[moving])
-        print(f"{name}: median error {error:.3f} cm over {moving.sum()} moving vertices (motion {motion:.3f} cm)")
-        errors[name] = (error, motion)
-    assert all(e < ERROR_CM[n] for n, (e, m) in errors.items()), errors
-    assert all(e < 0.8 * m for n, (e, m) in errors.items()), errors  # far better than no expression
+        static = np.median(np.linalg.norm(captured - true, axis=1)[~moving])
+        print(f"{name}: median error {error:.3f} cm over {moving.sum()} moving vertices (motion {motion:.3f} cm), "
+              f"{static:.3f} cm over the {(~moving).sum()} static ones")
+        errors[name] = (error, motion, static)
+    assert all(e < ERROR_CM[n] and s < STATIC_CM[n] for n, (e, m, s) in errors.items()), errors
+    assert all(e < 0.8 * m for n, (e, m, s) in errors.items()), errors  # far better than no expression
 
 
 def test_save_reload_switch_sets_hides_the_others_and_refit_keeps_the_expressions(captured_blend):
@@ -299,3 +305,30 @@ def test_the_panels_offer_the_sets_capture_split_and_a_palette_of_the_expression
     palette = [i for i, _ in c.walk(c.expressions_panel(scene)) if isinstance(i, c.Prop)]
     assert [p.text for p in palette] == ["smile", "jaw"]  # not the generic head's key
     assert all(p.name == "value" and p.data.id_data == head.data.shape_keys for p in palette)
+
+
+def test_a_fixed_camera_rig_recovers_the_heads_turn_and_factors_it_out(captured_blend, expression_project):
+    """The smile again through the neutral's own cameras (``same_cameras``), the head turned 7
+    degrees: the capture reports that turn, and the key holds the smile without it."""
+    scene, head = open_captured(captured_blend)
+    assert bpy.ops.facesynth.add_photo_set(name="rig", same_cameras=True) == {"FINISHED"}
+    es.add_session(expression_project, "rig", head)
+    assert bpy.ops.facesynth.capture_expression() == {"FINISHED"}
+    rig = head.facesynth.photo_sets["rig"]
+    print(f"rig: head turned {rig.head_motion_deg:.2f} deg (true 7)")
+    assert abs(rig.head_motion_deg - 7.0) < 0.3, rig.head_motion_deg  # measured 7.17
+    neutral_set = head.facesynth.photo_sets["neutral"]
+    points3d = {n: np.array(x) for n, x in json.loads(neutral_set.fit_points3d).items()}
+    c, Q, d = es.to_truth_frame(expression_project, points3d)
+    key_values(head)
+    fitted = evaluated_vertices(head)
+    key_values(head, rig=1.0)
+    captured = c * (evaluated_vertices(head) - fitted) @ Q.T
+    truth = expression_project["truth"]
+    true = truth["smile"] - truth["neutral"]
+    moving = np.linalg.norm(true, axis=1) > 0.1
+    error = np.median(np.linalg.norm(captured - true, axis=1)[moving])
+    static = np.median(np.linalg.norm(captured - true, axis=1)[~moving])
+    print(f"rig: median error {error:.3f} cm moving, {static:.3f} cm static")
+    # measured 0.185 moving, 0.261 static: a 7 degree turn left in the key would be ~1.2 cm
+    assert error < ERROR_CM["smile"] and static < STATIC_CM["rig"], (error, static)
