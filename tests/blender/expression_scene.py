@@ -9,7 +9,6 @@ fits is the ICT generic neutral. Three sessions (neutral, smile, jaw) with three
 vertices plus 0.5 px noise, rounded to float32 (what Blender stores), written as points.json.
 """
 import json
-import pathlib
 
 import numpy as np
 

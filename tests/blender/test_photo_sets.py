@@ -1,6 +1,7 @@
 """Photo sets and the per-head state without renders (issue 11): the pending state photos wait in
 until a head is bound, adding / switching / removing sets, each set's own images and planes, and
 the points' ``source`` through points.json."""
+import importlib
 import json
 
 import bpy
@@ -83,8 +84,7 @@ def test_point_sources_survive_import_and_export_of_points_json(empty_scene, tmp
     assert bpy.ops.facesynth.export_points(filepath=str(out)) == {"FINISHED"}
     data = json.loads(out.read_text())
     assert data["photos"][0]["sources"] == {"chin": "detected", "eye_outer_l": "mirrored"}
-    services = __import__("importlib").import_module(
-        "bl_ext.user_default.facesynth.facesynth_addon.services.points")
+    services = importlib.import_module("bl_ext.user_default.facesynth.facesynth_addon.services.points")
     assert set(services.fit_points(photo)) == {"nose_tip", "chin"}  # a mirrored proposal is not fitted
 
 
