@@ -20,7 +20,7 @@ import bpy
 
 from .. import strings
 from ..operators import placement
-from ..services import points as point_service
+from ..services import points as point_service, state as state_service
 
 #: Errors above this many pixels are drawn in red in the Fit panel.
 WORST_PX = 3.0
@@ -125,7 +125,8 @@ def photo_item(photo):
 
 
 def feature_item(settings, feature):
-    """One line of the feature list: name and side, bound or not, on how many photos, error."""
+    """One line of the feature list: name and side, bound or not, on how many photos, error.
+    ``settings``: the active head's ``services.state.workspace`` (or ``scene.facesynth``)."""
     bound = settings.bindings.get(feature.name) is not None
     placed = sum(1 for p in settings.photos if p.points.get(feature.name) is not None)
     side = strings.SIDE_NAMES.get(feature.side, feature.side)
@@ -136,11 +137,20 @@ def feature_item(settings, feature):
     return [row(*items, align=True)]
 
 
+def _workspace(scene):
+    return state_service.Workspace(state_service.state_of_settings(scene.facesynth))
+
+
 def photos_panel(scene):
-    settings = scene.facesynth
-    items = [Op("facesynth.import_photos", icon="FILE_IMAGE"),
-             row(UIList("FACESYNTH_UL_photos", settings, "photos", settings, "active_photo", rows=3),
-                 Op("facesynth.remove_photo", text="", icon="REMOVE"))]
+    """The active head's active photo set: its photos (the set's name above them)."""
+    scene_settings = scene.facesynth
+    settings = _workspace(scene)
+    photo_set = settings.photo_set
+    items = [Op("facesynth.import_photos", icon="FILE_IMAGE")]
+    if photo_set is not None:
+        items.append(Label(strings.PHOTOS_OF_SET.format(name=photo_set.name), icon="OUTLINER_COLLECTION"))
+        items.append(row(UIList("FACESYNTH_UL_photos", photo_set, "photos", photo_set, "active_photo", rows=3),
+                         Op("facesynth.remove_photo", text="", icon="REMOVE")))
     if 0 <= settings.active_photo < len(settings.photos):
         photo = settings.photos[settings.active_photo]
         missing = None
@@ -150,18 +160,18 @@ def photos_panel(scene):
         items.append(column(Prop(photo, "focal_mm"), Prop(photo, "sensor_width_mm"), Prop(photo, "focal_px"),
                             missing, align=True))
         items.append(Op("facesynth.view_photo", icon="CAMERA_DATA", props=(("index", settings.active_photo),)))
-    items.append(row(Prop(settings, "auto_plane_size"),
-                     row(Prop(settings, "plane_height", text=""), enabled=not settings.auto_plane_size),
+    items.append(row(Prop(scene_settings, "auto_plane_size"),
+                     row(Prop(scene_settings, "plane_height", text=""), enabled=not scene_settings.auto_plane_size),
                      align=True))
     return items
 
 
 def head_panel(scene):
-    settings = scene.facesynth
-    items = [Prop(settings, "head"), op("facesynth.add_generic_head", icon="USER"),
+    settings = _workspace(scene)
+    items = [Prop(scene.facesynth, "head"), op("facesynth.add_generic_head", icon="USER"),
              row(Op("facesynth.import_landmarks", icon="IMPORT"), Op("facesynth.export_landmarks", icon="EXPORT"),
                  align=True)]
-    head = settings.head
+    head = scene.facesynth.head
     if head is not None:
         n_vertices = len(head.data.vertices) if head.type == "MESH" else 0
         items.append(Label(strings.HEAD_BINDINGS.format(n=len(settings.bindings), v=n_vertices)))
@@ -186,9 +196,9 @@ def active_feature(feature, width=300):
 
 
 def features_panel(scene, width=300):
-    settings = scene.facesynth
+    settings = _workspace(scene)
     items = [Op("facesynth.place_points", icon="RESTRICT_SELECT_OFF"),
-             UIList("FACESYNTH_UL_features", settings, "features", settings, "active_feature", rows=5),
+             UIList("FACESYNTH_UL_features", settings.state, "features", settings.state, "active_feature", rows=5),
              row(Op("facesynth.load_features", icon="PRESET"),
                  Op("facesynth.load_features", text="", icon="FILEBROWSER", props=(("browse", True),)), align=True)]
     if 0 <= settings.active_feature < len(settings.features):
@@ -208,19 +218,21 @@ def features_panel(scene, width=300):
 
 def fit_panel(scene):
     settings = scene.facesynth
+    work = _workspace(scene)
+    photo_set = work.photo_set
     items = [column(Prop(settings, "refine"), Prop(settings, "deform"),
                     row(Prop(settings, "deform_target", expand=True), enabled=settings.deform)),
              Op("facesynth.fit", icon="CON_CAMERASOLVER")]
-    if settings.fitted:
+    if photo_set is not None and photo_set.fitted:
         lines = [row(Label(strings.FIT_SUMMARY.format(
-            rms=settings.fit_rms_px, it=settings.fit_iterations,
-            state=strings.CONVERGED if settings.fit_converged else strings.NOT_CONVERGED)),
-            alert=not settings.fit_converged)]
-        for photo in settings.photos:
+            rms=photo_set.fit_rms_px, it=photo_set.fit_iterations,
+            state=strings.CONVERGED if photo_set.fit_converged else strings.NOT_CONVERGED)),
+            alert=not photo_set.fit_converged)]
+        for photo in photo_set.photos:
             lines.append(row(Label(strings.FIT_PHOTO_LINE.format(
                 name=photo.name, rms=photo.rms_px, worst=photo.worst_feature, px=photo.worst_px)),
                 alert=photo.rms_px > WORST_PX))
-        worst = sorted((f for f in settings.features if f.rms_px >= 0), key=lambda f: -f.rms_px)[:5]
+        worst = sorted((f for f in work.features if f.rms_px >= 0), key=lambda f: -f.rms_px)[:5]
         if worst:
             lines.append(Label(strings.FIT_WORST_FEATURES))
             for f in worst:
@@ -232,31 +244,71 @@ def fit_panel(scene):
 
 def bake_panel(scene):
     settings = scene.facesynth
+    photo_set = _workspace(scene).photo_set
     items = [Prop(settings, "bake_resolution"), Prop(settings, "bake_pack"), Prop(settings, "view_dependent"),
              Op("facesynth.bake_texture", icon="TEXTURE")]
-    if settings.texture is not None:
-        items.append(Label(settings.texture.name, icon="IMAGE_DATA"))
+    if photo_set is not None and photo_set.texture is not None:
+        items.append(Label(photo_set.texture.name, icon="IMAGE_DATA"))
+    return items
+
+
+# -- photo sets and expressions -----------------------------------------------------------------
+
+def photo_set_item(photo_set):
+    """One line of the photo-set list: name and kind, how many photos, the fit's error."""
+    items = [Label(photo_set.name, icon="USER" if photo_set.kind == "NEUTRAL" else "SHAPEKEY_DATA"),
+             Label(strings.SET_PHOTOS.format(n=len(photo_set.photos)))]
+    if photo_set.fitted:
+        items.append(row(Label(f"{photo_set.fit_rms_px:.2f}px", alert=not photo_set.fit_converged)))
+    return [row(*items, align=True)]
+
+
+def photo_sets_panel(scene):
+    """The active head's photo sets (switching hides the others' planes and cameras), capturing
+    the active expression set and splitting it left / right."""
+    head_state = state_service.state_of_settings(scene.facesynth)
+    items = [row(UIList("FACESYNTH_UL_photo_sets", head_state, "photo_sets", head_state, "active_set", rows=3),
+                 column(Op("facesynth.add_photo_set", text="", icon="ADD"),
+                        Op("facesynth.remove_photo_set", text="", icon="REMOVE"), align=True))]
+    if len(head_state.photo_sets):
+        items.append(row(*[Op("facesynth.set_active_photo_set", text=s.name, props=(("name", s.name),))
+                           for s in head_state.photo_sets], align=True))
+    photo_set = state_service.set_of(head_state)
+    lines = []
+    if photo_set is not None and photo_set.kind == "EXPRESSION":
+        lines += [Prop(photo_set, "same_cameras"), Prop(photo_set, "rigid_override")]
+    lines.append(Op("facesynth.capture_expression", icon="SHAPEKEY_DATA"))  # its poll greys it out
+    if photo_set is not None and photo_set.captured:
+        rigid = [n for n in photo_set.rigid_features.split(",") if n.strip()]
+        lines.append(Label(strings.SET_CAPTURED.format(n=len(rigid), rms=photo_set.fit_rms_px)))
+    name = photo_set.name if photo_set is not None and photo_set.kind == "EXPRESSION" else ""
+    lines.append(row(Prop(scene.facesynth, "split_falloff"),
+                     Op("facesynth.split_expression", icon="MOD_MIRROR", props=(("name", name),)), align=True))
+    items.append(column(*lines))
     return items
 
 
 def expressions_panel(scene):
-    """The expression palette of the head: per expression shape key a thumbnail (its texture), its
-    slider and a button keying it; then the animation, material, region and export tools."""
+    """The palette of the active head's expressions (per expression shape key a thumbnail of its
+    texture, its slider and a key button), then the animation, texture blend, region and export
+    tools (issue 12's operators)."""
     from ..services import palette
 
-    head = scene.facesynth.head
-    rows = palette.palette_rows(head) if head is not None and head.type == "MESH" else []
+    head_state = state_service.state_of_settings(scene.facesynth)
+    head = state_service.owner(head_state)
+    target = (head_state.fitted_object or head) if head is not None else None
+    rows = palette.palette_rows(target) if target is not None and target.type == "MESH" else []
     items = [] if rows else [Label(strings.EXPRESSIONS_NONE, icon="INFO")]
     for line in rows:
         items.append(row(Thumb(line.image) if line.image is not None else None,
                          Prop(line.key.key_blocks[line.name], "value", text=line.name),
-                         Op("facesynth.key_expression", text="", icon="KEY_HLT",
+                         Op("facesynth.key_expression", text="", icon="DECORATE_KEYFRAME",
                             props=(("expression", line.name),)), align=True))
     items.append(box(Label(strings.EXPRESSIONS_ANIMATE, icon="ANIM"),
                      row(Op("facesynth.key_mix", icon="KEYINGSET"), Op("facesynth.key_pose", icon="OBJECT_ORIGIN"),
                          align=True),
-                     Op("facesynth.key_expression", icon="KEY_HLT"),
-                     Op("facesynth.key_transition", icon="NEXT_KEYFRAME"),
+                     Op("facesynth.key_expression", icon="DECORATE_KEYFRAME"),
+                     Op("facesynth.key_transition", icon="IPO_EASE_IN_OUT"),
                      Op("facesynth.share_expression_action", icon="LINKED")))
     items.append(box(Label(strings.EXPRESSIONS_LOOK, icon="MATERIAL"),
                      Op("facesynth.expression_material", icon="NODE_MATERIAL"),

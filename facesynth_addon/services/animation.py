@@ -30,12 +30,18 @@ def shape_keys(obj):
     return obj.data.shape_keys
 
 
+#: Keys that are the head's own, not expressions: the fit's result before expressions and the
+#: generic head kept once the Basis is the person's neutral (services.head).
+NOT_EXPRESSIONS = ("FaceSynth Fit", "FaceSynth Generic")
+
+
 def expression_names(obj):
-    """Names of the object's expression keys: every key block but the reference (Basis)."""
+    """Names of the object's expression keys: every key block but the reference (Basis) and
+    FaceSynth's own fit and generic-head keys."""
     key = shape_keys(obj)
     if key is None:
         return []
-    return [block.name for block in key.key_blocks if block != key.reference_key]
+    return [block.name for block in key.key_blocks if block != key.reference_key and block.name not in NOT_EXPRESSIONS]
 
 
 def _expression(obj, name):

@@ -65,3 +65,13 @@ def empty_scene(installed):
 
 def pytest_sessionfinish(session, exitstatus):
     shutil.rmtree(USER_RESOURCES, ignore_errors=True)
+
+
+@pytest.fixture(scope="session")
+def expression_project(tmp_path_factory, installed, shared_data):
+    """The person with expressions (``expression_scene``): ICT identity000 with FaceKit smile and
+    jaw drop, three sessions of three Cycles photos each, the head moved between sessions.
+    Session scope, defined here only."""
+    import expression_scene
+
+    return expression_scene.build(tmp_path_factory.mktemp("expressions"), shared_data("ict_facekit"))

@@ -10,7 +10,7 @@ from blender_session import EXTENSION_MODULE
 from workflow_scene import FOCAL_PX, H, W, run_fit, run_inputs
 
 PANELS = ("main_panel", "photos_panel", "head_panel", "features_panel", "fit_panel", "bake_panel",
-          "expressions_panel", "eigenfaces_panel")
+          "eigenfaces_panel", "photo_sets_panel", "expressions_panel")
 
 
 def content():

@@ -31,7 +31,8 @@ def test_import_photos_makes_image_planes_in_a_collection(project):
     assert result == {"FINISHED"}
     settings = scene.facesynth
     assert [p.name for p in settings.photos] == project["names"]
-    coll = bpy.data.collections["FaceSynth Photos"]
+    coll = settings.photo_set.collection  # the pending neutral set's (no head bound yet)
+    assert coll.name == "FaceSynth neutral" and coll.name in scene.collection.children
     for photo in settings.photos:
         assert (photo.width, photo.height) == (W, H)
         assert photo.plane.name in coll.objects

@@ -38,8 +38,9 @@ def test_bake_makes_an_image_of_the_right_size_and_a_material_using_it(project, 
     settings = bpy.context.scene.facesynth
     image = settings.texture
     assert image is not None and image.size[:] == (128, 128)
-    png = tmp_path / "facesynth_texture.png"
-    assert png.is_file() and image.filepath == "//facesynth_texture.png"
+    png = tmp_path / "facesynth_Head_neutral_texture.png"  # named after the head and its photo set
+    assert png.is_file() and image.filepath == "//facesynth_Head_neutral_texture.png"
+    assert image.name == "FaceSynth Head neutral Texture" and head.active_material == settings.photo_set.material
     tex_nodes = [n for n in head.active_material.node_tree.nodes if n.type == "TEX_IMAGE"]
     assert any(n.image == image for n in tex_nodes)
     pixels = np.empty(128 * 128 * 4, dtype=np.float32)
@@ -58,9 +59,10 @@ def test_bake_makes_an_image_of_the_right_size_and_a_material_using_it(project, 
 def test_bake_view_dependent_builds_the_node_group_and_packs_when_unsaved(project):
     scene, head = run_fit(project)
     assert bpy.ops.facesynth.bake_texture(resolution=64, view_dependent="ON") == {"FINISHED"}
-    group = bpy.data.node_groups["FaceSynth View Blend"]
+    group = scene.facesynth.photo_set.view_group
+    assert group.name == "FaceSynth Head neutral View Blend"
     assert {s.name for s in group.interface.items_tree if s.in_out == "INPUT"} >= {"Blended", "Photo 0", "Alpha 2"}
-    images = [bpy.data.images.get(f"FaceSynth Texture {n}") for n in project["names"]]
+    images = [bpy.data.images.get(f"FaceSynth Head neutral Texture {n}") for n in project["names"]]
     assert all(i is not None and i.packed_file for i in images)
     assert scene.facesynth.texture.packed_file is not None
     # Each photo's own texture: what that photo saw (alpha > 0), in the photos' colours.
@@ -114,7 +116,7 @@ def test_undo_restores_the_scene_before_the_bake(project):
     images = {i.name for i in bpy.data.images}
     materials = [s.material.name if s.material else None for s in head.material_slots]
     assert bpy.ops.facesynth.bake_texture("EXEC_DEFAULT", True, resolution=32) == {"FINISHED"}
-    assert "FaceSynth Texture" in {i.name for i in bpy.data.images}
+    assert "FaceSynth Head neutral Texture" in {i.name for i in bpy.data.images}
     bpy.ops.ed.undo()
     assert {i.name for i in bpy.data.images} == images
     assert bpy.context.scene.facesynth.texture is None
@@ -142,7 +144,7 @@ def test_the_texture_material_goes_on_the_faces_of_the_baked_uv_tile_only(projec
     assert "M_BackHead" in set(before)  # the ICT head's back of head lies in UV tile [1, 2]
     assert bpy.ops.facesynth.bake_texture(resolution=32) == {"FINISHED"}
     after = face_materials()
-    baked = after == "FaceSynth Head"
+    baked = after == "FaceSynth Head neutral"
     assert np.array_equal(baked, before == "M_Face"), (baked.sum(), (before == "M_Face").sum())
     assert np.all((first_u[baked] >= 0.0) & (first_u[baked] <= 1.0))
     assert np.array_equal(after[~baked], before[~baked])
@@ -157,9 +159,9 @@ def test_view_dependent_blend_favours_the_photo_taken_from_where_the_render_look
     assert bpy.ops.facesynth.bake_texture(resolution=32, view_dependent="ON") == {"FINISHED"}
     colours = {"front.png": (1.0, 0.0, 0.0), "left.png": (0.0, 1.0, 0.0), "right.png": (0.0, 0.0, 1.0)}
     for name, colour in colours.items():
-        image = bpy.data.images[f"FaceSynth Texture {name}"]
+        image = bpy.data.images[f"FaceSynth Head neutral Texture {name}"]
         image.pixels.foreach_set(np.tile(np.array([*colour, 1.0], dtype=np.float32), 32 * 32))
-    mat = bpy.data.materials["FaceSynth Head"]
+    mat = scene.facesynth.photo_set.material
     nodes, links = mat.node_tree.nodes, mat.node_tree.links
     group = next(n for n in nodes if n.type == "GROUP")
     emission = nodes.new("ShaderNodeEmission")
@@ -195,8 +197,8 @@ def test_view_dependent_weights_at_a_known_view_are_the_cosine_power_blend(proje
     for k, name in enumerate(names):
         colour = np.zeros(4, dtype=np.float32)
         colour[[k, 3]] = 1.0
-        bpy.data.images[f"FaceSynth Texture {name}"].pixels.foreach_set(np.tile(colour, 32 * 32))
-    mat = bpy.data.materials["FaceSynth Head"]
+        bpy.data.images[f"FaceSynth Head neutral Texture {name}"].pixels.foreach_set(np.tile(colour, 32 * 32))
+    mat = scene.facesynth.photo_set.material
     nodes, links = mat.node_tree.nodes, mat.node_tree.links
     emission = nodes.new("ShaderNodeEmission")
     links.new(next(n for n in nodes if n.type == "GROUP").outputs["Color"], emission.inputs["Color"])
@@ -205,7 +207,7 @@ def test_view_dependent_weights_at_a_known_view_are_the_cosine_power_blend(proje
     centre = to_world(head, key_vertices(head).mean(axis=0)[None])[0]
     D = np.array([np.array(scene.facesynth.photos[n].camera.matrix_world.translation) - centre for n in names])
     D /= np.linalg.norm(D, axis=1, keepdims=True)
-    group = bpy.data.node_groups["FaceSynth View Blend"]
+    group = scene.facesynth.photo_set.view_group
     stored = [tuple(n.inputs[1].default_value) for n in group.nodes
               if n.type == "VECT_MATH" and n.operation == "DOT_PRODUCT"]
     np.testing.assert_allclose(np.array(stored), D, atol=1e-5)  # one per photo, in photo order
