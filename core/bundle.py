@@ -193,3 +193,157 @@ def _apply(R, t, f, P, delta, cam_col, focal_col, pt_col):
     if len(sel):
         P2[sel] = P[sel] + delta[pt_col[sel][:, None] + np.arange(3)]
     return R2, t2, f2, P2
+
+
+def _rodrigues_rows(m):
+    """Rodrigues rotations (K, 3, 3) of rotation vectors m (K, 3), as ``core.camera.rodrigues``."""
+    theta = np.linalg.norm(m, axis=1)
+    small = theta < 1e-12
+    n = m / np.where(small, 1.0, theta)[:, None]
+    X = np.zeros((len(m), 3, 3))
+    X[:, 0, 1], X[:, 0, 2] = -n[:, 2], n[:, 1]
+    X[:, 1, 0], X[:, 1, 2] = n[:, 2], -n[:, 0]
+    X[:, 2, 0], X[:, 2, 1] = -n[:, 1], n[:, 0]
+    sin, cos = np.sin(theta)[:, None, None], np.cos(theta)[:, None, None]
+    out = np.eye(3) + sin * X + (1.0 - cos) * (X @ X)
+    if small.any():  # first order, as rodrigues() does below 1e-12
+        S = np.zeros((int(small.sum()), 3, 3))
+        q = m[small]
+        S[:, 0, 1], S[:, 0, 2] = -q[:, 2], q[:, 1]
+        S[:, 1, 0], S[:, 1, 2] = q[:, 2], -q[:, 0]
+        S[:, 2, 0], S[:, 2, 1] = -q[:, 1], q[:, 0]
+        out[small] = np.eye(3) + S
+    return out
+
+
+def adjust_schur(R, t, f, P, cam, pt, xy, *, focal_free=None, point_free=None, max_iterations=100,
+                 ftol=1e-10):
+    """``adjust`` with every camera free, solved through the reduced camera system.
+
+    The same Levenberg-Marquardt iteration as ``adjust`` (Marquardt's scaling, Nielsen's damping
+    rule, the same acceptance and stopping rules), but the normal equations are never formed
+    densely: with the unknowns split into cameras c (7 per photo: rotation increment,
+    translation, focal length) and points p (3 each), H = J^T J is
+
+        [ H_cc    H_cp ]                      H_pp block diagonal (3 x 3 per point),
+        [ H_cp^T  H_pp ],
+
+    so the damped step follows from the Schur complement (Triggs et al., "Bundle Adjustment: a
+    Modern Synthesis", 2000, section 6.1)
+
+        (H_cc' - H_cp H_pp'^-1 H_cp^T) d_c = -g_c + H_cp H_pp'^-1 g_p,
+        d_p = H_pp'^-1 (-g_p - H_cp^T d_c),
+
+    where ' marks the damping lambda diag(H) added. For 5 photos and 100 points that is a 35 x 35
+    solve instead of a 332 x 332 one, about a fifth of the time per iteration; the minimum found is
+    the same. A fixed focal length (or point) has a zero Jacobian column, so its step is 0.
+
+    Parameters and returns as ``adjust`` (all cameras' poses are unknowns).
+    """
+    R, t, f, P = (np.array(a, dtype=np.float64) for a in (R, t, f, P))
+    K, N = len(R), len(P)
+    focal_free = np.zeros(K, bool) if focal_free is None else np.asarray(focal_free, bool)
+    point_free = np.ones(N, bool) if point_free is None else np.asarray(point_free, bool)
+    n = len(cam)
+    res, z = _residuals_fast(R, t, f, P, cam, pt, xy)
+    start_rms = rms(res)
+    cost = 0.5 * float(np.sum(res ** 2))
+    info = {"iterations": 0, "converged": True, "rms_px_start": start_rms, "rms_px": start_rms}
+    if n == 0 or K == 0:
+        return R, t, f, P, info
+    info["converged"] = False
+    by_cam = np.zeros((K, n))
+    by_cam[cam, np.arange(n)] = 1.0
+    by_pt = np.zeros((N, n))
+    by_pt[pt, np.arange(n)] = 1.0
+    pair = cam * N + pt
+    fmask = focal_free[cam].astype(np.float64)
+    pmask = point_free[pt].astype(np.float64)
+    lam, nu = 1e-3, 2.0
+    for iteration in range(1, max_iterations + 1):
+        info["iterations"] = iteration
+        X = (R[cam] @ P[pt][:, :, None])[:, :, 0] + t[cam]
+        x, y, zz = X[:, 0], X[:, 1], X[:, 2]
+        fz = f[cam] / zz
+        dX = np.zeros((n, 2, 3))
+        dX[:, 0, 0] = fz
+        dX[:, 0, 2] = -fz * x / zz
+        dX[:, 1, 1] = fz
+        dX[:, 1, 2] = -fz * y / zz
+        q = X - t[cam]
+        Sq = np.zeros((n, 3, 3))
+        Sq[:, 0, 1], Sq[:, 0, 2] = -q[:, 2], q[:, 1]
+        Sq[:, 1, 0], Sq[:, 1, 2] = q[:, 2], -q[:, 0]
+        Sq[:, 2, 0], Sq[:, 2, 1] = -q[:, 1], q[:, 0]
+        Jc = np.empty((n, 2, 7))
+        Jc[:, :, :3] = -(dX @ Sq)
+        Jc[:, :, 3:6] = dX
+        Jc[:, 0, 6] = fmask * x / zz
+        Jc[:, 1, 6] = fmask * y / zz
+        Jp = (dX @ R[cam]) * pmask[:, None, None]
+        e = res
+        Hcc = (by_cam @ (Jc.transpose(0, 2, 1) @ Jc).reshape(n, 49)).reshape(K, 7, 7)
+        Hpp = (by_pt @ (Jp.transpose(0, 2, 1) @ Jp).reshape(n, 9)).reshape(N, 3, 3)
+        Hcp = np.zeros((K * N, 7, 3))
+        np.add.at(Hcp, pair, Jc.transpose(0, 2, 1) @ Jp)
+        Hcp = Hcp.reshape(K, N, 7, 3).transpose(0, 2, 1, 3).reshape(7 * K, 3 * N)
+        gc = (by_cam @ (Jc * e[:, :, None]).sum(axis=1)).reshape(7 * K)
+        gp = (by_pt @ (Jp * e[:, :, None]).sum(axis=1)).reshape(3 * N)
+        dc = np.diagonal(Hcc, axis1=1, axis2=2).reshape(-1)
+        dp = np.diagonal(Hpp, axis1=1, axis2=2).reshape(-1)
+        big = max(1.0, float(max(dc.max(), dp.max() if N else 0.0)))
+        dc = np.where(dc > 0, dc, 1.0) + 1e-12 * big
+        dp = np.where(dp > 0, dp, 1.0) + 1e-12 * big
+        Hcc_full = np.zeros((7 * K, 7 * K))
+        for k in range(K):
+            Hcc_full[7 * k:7 * k + 7, 7 * k:7 * k + 7] = Hcc[k]
+        accepted = False
+        while lam < 1e16:
+            try:
+                Hpp_d = Hpp + lam * dp.reshape(N, 3)[:, :, None] * np.eye(3)
+                inv = np.linalg.inv(Hpp_d)
+                Y = (Hcp.reshape(7 * K, N, 3).transpose(1, 0, 2) @ inv).transpose(1, 0, 2).reshape(7 * K, 3 * N)
+                S = Hcc_full + np.diag(lam * dc) - Y @ Hcp.T
+                delta_c = np.linalg.solve(S, -gc + Y @ gp)
+            except np.linalg.LinAlgError:
+                lam *= nu
+                nu *= 2.0
+                continue
+            rhs_p = (-gp - Hcp.T @ delta_c).reshape(N, 3)
+            delta_p = (inv @ rhs_p[:, :, None]).reshape(-1)
+            dcam = delta_c.reshape(K, 7)
+            R2 = _rodrigues_rows(dcam[:, :3]) @ R
+            t2 = t + dcam[:, 3:6]
+            f2 = f + np.where(focal_free, dcam[:, 6], 0.0)
+            P2 = P + np.where(point_free[:, None], delta_p.reshape(N, 3), 0.0)
+            res2, z2 = _residuals_fast(R2, t2, f2, P2, cam, pt, xy)
+            cost2 = 0.5 * float(np.sum(res2 ** 2))
+            Hd_c = Hcc_full @ delta_c + Hcp @ delta_p
+            Hd_p = Hcp.T @ delta_c + (Hpp @ delta_p.reshape(N, 3, 1)).reshape(-1)
+            predicted = -float(gc @ delta_c + gp @ delta_p + 0.5 * (delta_c @ Hd_c + delta_p @ Hd_p))
+            if np.all(z2 > 0) and np.isfinite(cost2) and cost2 <= cost and np.all(f2 > 0):
+                accepted = True
+                break
+            lam *= nu
+            nu *= 2.0
+        if not accepted:
+            info["converged"] = True
+            break
+        decrease = cost - cost2
+        R, t, f, P, res, cost = R2, t2, f2, P2, res2, cost2
+        rho = decrease / predicted if predicted > 0 else 0.0
+        lam = max(lam * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3), 1e-15)
+        nu = 2.0
+        if decrease <= ftol * max(cost, 1e-300):
+            info["converged"] = True
+            break
+    info["rms_px"] = rms(res)
+    return R, t, f, P, info
+
+
+def _residuals_fast(R, t, f, P, cam, pt, xy):
+    """``residuals`` with a batched matrix product in place of einsum (faster for few points)."""
+    X = (R[cam] @ P[pt][:, :, None])[:, :, 0] + t[cam]
+    z = X[:, 2]
+    safe = np.where(np.abs(z) > 1e-12, z, 1e-12)
+    return f[cam, None] * X[:, :2] / safe[:, None] - xy, z

@@ -67,14 +67,31 @@ Stages (paper section 3.1)
    is fixed again.
 A feature seen in one photo only is placed on its ray at the depth where the ray first meets
 the generic mesh deformed (``core.rbf``) onto the multi-view features, and flagged single_view.
+
+Warm start (issue 14)
+---------------------
+``fit(..., start=previous)`` (and ``fit_and_deform``) refits after a small change of the points,
+such as one point dragged by a few pixels, at interactive rate: stages 1 and 2 only bring the
+unknowns into the basin of the minimum that stage 3 finds, and the previous result already
+lies in it. So the warm path (``_warm_fit``) starts stage 3 from the previous cameras and points
+(what the start lacks initialised as in a cold fit), solves it through the reduced camera
+system (``core.bundle.adjust_schur``: the same minimum, a 7K x 7K solve per step instead of a
+dense one over every unknown), fixes the same gauge, and reuses the factorised RBF systems of
+the single-view placement and of the deformation (``core.rbf.FixedCentresWarp``, kept in
+``FitResult.cache``). The result equals a cold fit's up to the refinement's stopping rule
+(``tests/core/test_fitting_warm.py``, ``bench/warm_refit.py``). It falls back to a cold fit
+when the start cannot serve (none of its photos, a point behind a camera, no convergence;
+``report["warm_start"]`` says which), and the parallax check is left out only when the start
+has every photo (it passed it, and a drag of a few pixels cannot take a set's parallax away).
 """
 from dataclasses import dataclass, field
+import functools
 import time
 import warnings
 
 import numpy as np
 
-from .bundle import adjust
+from .bundle import adjust, adjust_schur
 from .camera import Camera
 from .errors import InputError, report_progress
 from .pose_init import focal_guesses, initial_pose
@@ -131,6 +148,9 @@ class FitResult:
     iterations: int
     report: dict
     single_view: set = field(default_factory=set)
+    #: What a warm start (``fit(..., start=this)``) reuses: the RBF systems of the single-view
+    #: placement and of ``fit_and_deform``'s deformation, factorised for their centres.
+    cache: dict = field(default_factory=dict, repr=False, compare=False)
 
 
 # --------------------------------------------------------------------------- the alternation
@@ -358,13 +378,20 @@ def _residuals(R, t, f, P, obs):
 
 # --------------------------------------------------------------------------- the fit
 
-def _default_initial(names):
-    """The default feature set's initial subset, where its names match (FORMATS.md)."""
+@functools.lru_cache(maxsize=1)
+def _default_initial_names():
+    """The default feature set's initial features (read once: a warm refit runs many times a second)."""
     try:
         from .generic_head import default_features
-        chosen = [f["name"] for f in default_features() if f.get("initial") and f["name"] in names]
+        return tuple(f["name"] for f in default_features() if f.get("initial"))
     except Exception:  # the default feature set is optional for the fit
-        chosen = []
+        return ()
+
+
+def _default_initial(names):
+    """The default feature set's initial subset, where its names match (FORMATS.md)."""
+    present = set(names)
+    chosen = [name for name in _default_initial_names() if name in present]
     return chosen if len(chosen) >= MIN_SHARED_FEATURES else list(names)
 
 
@@ -377,7 +404,7 @@ def _check_spread(points, what, dims, source):
 
 
 def fit(points, generic, *, mesh_vertices=None, mesh_triangles=None, initial=None, refine=True,
-        progress=None, max_passes=100, tolerance=1e-6, source="points.json"):
+        progress=None, max_passes=100, tolerance=1e-6, source="points.json", start=None):
     """Cameras and 3D feature positions from features clicked on two or more photos.
 
     Parameters
@@ -398,6 +425,11 @@ def fit(points, generic, *, mesh_vertices=None, mesh_triangles=None, initial=Non
         Run the joint Levenberg-Marquardt refinement after the two stages.
     progress : callable(fraction, text) -> bool or None, optional
         Returning False cancels (``core.errors.Cancelled``).
+    start : FitResult, optional
+        A previous fit of (nearly) the same points, to start from (a warm start, for a point
+        being dragged): see ``_warm_fit``. Needs ``refine`` (the refinement's minimum is what a
+        cold fit lands on; without it the start is ignored). Photos are matched by image name
+        (by position when names repeat) and size, features by name.
 
     Returns
     -------
@@ -438,7 +470,13 @@ def fit(points, generic, *, mesh_vertices=None, mesh_triangles=None, initial=Non
     if not np.all(np.isfinite(G)):
         raise InputError("a generic feature position is NaN or infinite", source=source)
     n_seen = np.bincount(obs.pt, minlength=N)
-    _check_parallax(photos, obs, N, source)
+    match, warm_reason = _match_photos(start, photos) if start is not None and refine else (None, None)
+    if start is not None and not refine:
+        warm_reason = "refine is off: a warm start lands where a cold fit does only with the refinement"
+    # a start that has every photo passed this check (a drag of a few pixels cannot remove the
+    # parallax of a whole set of photos); with a new photo it is checked again
+    if match is None or any(j is None for j in match):
+        _check_parallax(photos, obs, N, source)
 
     # --- the initial features
     if initial is None:
@@ -481,14 +519,65 @@ def fit(points, generic, *, mesh_vertices=None, mesh_triangles=None, initial=Non
     for k, photo in enumerate(photos):
         own = (obs.cam == k) & in_init[obs.pt]
         _check_spread(obs.xy[own], f"photos[{k}] ({photo.image}): the initial feature points", 2, source)
-    report_progress(progress, 0.0, "fit: initial poses")
-
     # Work with the world origin at the initial features' centroid: the s / eta form needs
     # t_z > 0 (the origin in front of every camera), which a mesh's own origin (at the feet,
     # say) need not give. A change of coordinates only: undone after the refinement.
     origin = G[shared_idx].mean(axis=0)
     G_world, G = G, G - origin
+    multi = n_seen >= 2
+    warm = None
+    if match is not None:
+        warm, warm_reason = _warm_fit(start, match, photos, G, origin, names, obs, multi, in_init, shared_idx,
+                                      known_focal, max_passes, tolerance)
+    if warm is not None:
+        Rr, t, f, P, stages, converged, iterations = warm
+    else:
+        Rr, t, f, P, stages, converged, iterations = _cold_stages(
+            photos, G, obs, n_seen, in_init, shared_idx, known_focal, added, init_names, refine, progress,
+            max_passes, tolerance, source)
 
+    report_progress(progress, 0.95, "fit: single-view features")
+    # back to the mesh's own coordinates: p = p' + origin, x_c = R p' + t' = R p + (t' - R origin)
+    P = P + origin
+    t = t - np.einsum("kij,j->ki", Rr, origin)
+    G = G_world
+    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(t)) and np.all(np.isfinite(f)) and np.all(f > 0)):
+        raise InputError("the fit diverged (a camera or point went to infinity): the points do not fit the "
+                         "generic mesh; check them", source=source)
+
+    # --- features seen in one photo only
+    single = [names[i] for i in np.nonzero(n_seen == 1)[0]]
+    cache = getattr(start, "cache", None) if warm is not None else None
+    cache = cache if isinstance(cache, dict) else {}
+    if single:
+        if warm is not None:
+            P = _place_single_view_warm(P, Rr, t, f, obs, n_seen, G, mesh_vertices, mesh_triangles, cache)
+        else:
+            P = _place_single_view(P, Rr, t, f, obs, n_seen, G, names, mesh_vertices, mesh_triangles, generic)
+
+    cameras = []
+    for k, photo in enumerate(photos):
+        cameras.append(Camera(Rr[k], t[k], f[k], photo.principal_point, photo.width, photo.height,
+                              image=photo.image))
+    points3d = {names[i]: P[i].copy() for i in range(N) if n_seen[i] >= 1}
+    report = build_report(photos, cameras, points3d, names, obs, set(single), stages, converged, iterations,
+                          time.perf_counter() - started)
+    if ignored:
+        report["ignored_features"] = ignored
+    if start is not None:
+        report["warm_start"] = {"used": warm is not None, **({"reason": warm_reason} if warm is None else {})}
+    report_progress(progress, 1.0, "fit: done")
+    return FitResult(cameras, points3d, bool(converged), int(iterations), report, set(single), cache)
+
+
+def _cold_stages(photos, G, obs, n_seen, in_init, shared_idx, known_focal, added, init_names, refine, progress,
+                 max_passes, tolerance, source):
+    """The cold fit's stages (module docstring), in the coordinates centred on the initial features.
+
+    Returns (R, t, f, P, stages, converged, iterations).
+    """
+    K = len(photos)
+    report_progress(progress, 0.0, "fit: initial poses")
     # --- per-photo initial poses from the generic mesh alone
     R0 = np.zeros((K, 3, 3))
     t0 = np.zeros((K, 3))
@@ -546,31 +635,114 @@ def fit(points, generic, *, mesh_vertices=None, mesh_triangles=None, initial=Non
                        "iterations": info3["iterations"], "converged": info3["converged"]})
         converged = info3["converged"] and np.isfinite(info3["rms_px"])
         iterations += info3["iterations"]
-    report_progress(progress, 0.95, "fit: single-view features")
-    # back to the mesh's own coordinates: p = p' + origin, x_c = R p' + t' = R p + (t' - R origin)
-    P = P + origin
-    t = t - np.einsum("kij,j->ki", Rr, origin)
-    G = G_world
-    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(t)) and np.all(np.isfinite(f)) and np.all(f > 0)):
-        raise InputError("the fit diverged (a camera or point went to infinity): the points do not fit the "
-                         "generic mesh; check them", source=source)
+    return Rr, t, f, P, stages, converged, iterations
 
-    # --- features seen in one photo only
-    single = [names[i] for i in np.nonzero(n_seen == 1)[0]]
-    if single:
-        P = _place_single_view(P, Rr, t, f, obs, n_seen, G, names, mesh_vertices, mesh_triangles, generic)
 
-    cameras = []
+def _match_photos(start, photos):
+    """Index of each photo's camera in ``start`` (None for a photo it does not have), and why not.
+
+    Photos are matched by image name when the names are unique on both sides, else by position;
+    a camera of another image size is no match (the photo was replaced).
+    """
+    cameras = list(getattr(start, "cameras", None) or [])
+    if not cameras or not isinstance(getattr(start, "points3d", None), dict):
+        return None, "the start has no cameras or points"
+    images = [getattr(c, "image", None) for c in cameras]
+    mine = [p.image for p in photos]
+    by_name = all(images) and len(set(images)) == len(images) and all(mine) and len(set(mine)) == len(mine)
+    lookup = {image: j for j, image in enumerate(images)} if by_name else {}
+    match = []
     for k, photo in enumerate(photos):
-        cameras.append(Camera(Rr[k], t[k], f[k], photo.principal_point, photo.width, photo.height,
-                              image=photo.image))
-    points3d = {names[i]: P[i].copy() for i in range(N) if n_seen[i] >= 1}
-    report = build_report(photos, cameras, points3d, names, obs, set(single), stages, converged, iterations,
-                          time.perf_counter() - started)
-    if ignored:
-        report["ignored_features"] = ignored
-    report_progress(progress, 1.0, "fit: done")
-    return FitResult(cameras, points3d, bool(converged), int(iterations), report, set(single))
+        j = lookup.get(photo.image) if by_name else (k if k < len(cameras) else None)
+        if j is not None and (int(cameras[j].width) != int(photo.width) or int(cameras[j].height) != int(photo.height)):
+            j = None
+        match.append(j)
+    if all(j is None for j in match):
+        return None, "the start has none of these photos"
+    return match, None
+
+
+def _warm_fit(start, match, photos, G, origin, names, obs, multi, in_init, shared_idx, known_focal, max_passes,
+              tolerance):
+    """The fit started from a previous result: the joint refinement alone, from the start's state.
+
+    A cold fit's stages (initial poses, the five-step alternation) only bring the unknowns into
+    the basin of the reprojection error's minimum that the refinement then finds. After a small
+    change of the points (one dragged by a few pixels) the previous result is already in that
+    basin, so the refinement alone (``core.bundle.adjust_schur``: the same minimisation as the
+    cold fit's ``adjust``) lands on the same minimum, and the same gauge (the similarity onto
+    the generic's initial features) makes the results equal up to the refinement's tolerance.
+
+    What the start lacks is initialised as in a cold fit: a new photo's camera by
+    ``core.pose_init.initial_pose`` from the generic mesh's positions of its initial features
+    (then its pose refined against the start's points, held), a new feature seen twice or more
+    from its generic position by the five-step point step with the cameras held (the cold fit's
+    stage "all").
+
+    Returns ((R, t, f, P, stages, converged, iterations) or None, reason): None (with the
+    reason) falls back to a cold fit: a start point behind a camera that sees it, or a
+    refinement that does not converge.
+    """
+    K, N = len(photos), len(names)
+    index = {n: i for i, n in enumerate(names)}
+    R = np.zeros((K, 3, 3))
+    t = np.zeros((K, 3))
+    f = np.zeros(K)
+    have_cam = np.array([j is not None for j in match])
+    for k, j in enumerate(match):
+        if j is not None:
+            c = start.cameras[j]
+            R[k] = np.asarray(c.R, dtype=np.float64)
+            t[k] = np.asarray(c.t, dtype=np.float64) + R[k] @ origin
+            f[k] = known_focal[k] if np.isfinite(known_focal[k]) else float(c.focal_px)
+    P = G.copy()
+    have_pt = np.zeros(N, bool)
+    for name, p in start.points3d.items():
+        i = index.get(name)
+        if i is not None:
+            P[i] = np.asarray(p, dtype=np.float64).reshape(3) - origin
+            have_pt[i] = True
+    if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t)) and np.all(np.isfinite(P))):
+        return None, "the start is not finite"
+    for k in np.nonzero(~have_cam)[0]:
+        photo = photos[k]
+        own = (obs.cam == k) & in_init[obs.pt]
+        R0, t0, f0, err = initial_pose(G[obs.pt[own]], obs.xy[own], photo.width, photo.height,
+                                       focal_px=photo.focal_px or None)
+        if not (np.isfinite(err) and t0[2] > 0):
+            return None, f"no initial pose for the new photo {photo.image}"
+        R[k], t[k], f[k] = R0, t0, f0
+        held = (obs.cam == k) & have_pt[obs.pt] & multi[obs.pt]
+        if held.sum() >= MIN_FEATURES_PER_PHOTO:
+            R1, t1, _, _, _ = adjust(R[k][None], t[k][None], f[k:k + 1], P, np.zeros(int(held.sum()), np.int64),
+                                     obs.pt[held], obs.xy[held], focal_free=[False],
+                                     point_free=np.zeros(N, bool), max_iterations=40, ftol=1e-8)
+            R[k], t[k] = R1[0], t1[0]
+    new_points = multi & ~have_pt
+    if new_points.any():
+        (R5, tx, ty, eta, s5, P), _ = five_step(*_from_rtf(R, t, f), P, obs, known_focal=known_focal,
+                                                update_points=new_points, update_cameras=False,
+                                                max_passes=max_passes, tolerance=tolerance)
+        R, t, f = _to_rtf(R5, tx, ty, eta, s5)
+    obs_multi = obs.subset(multi[obs.pt])
+    X = np.einsum("nij,nj->ni", R[obs_multi.cam], P[obs_multi.pt]) + t[obs_multi.cam]
+    if not np.all(X[:, 2] > 0):
+        return None, "a start point is behind a camera that sees it"
+    before = _rms_of(R, t, f, P, obs_multi)
+    R, t, f, P, info = adjust_schur(R, t, f, P, obs_multi.cam, obs_multi.pt, obs_multi.xy,
+                                    focal_free=~np.isfinite(known_focal), point_free=multi,
+                                    max_iterations=MAX_REFINE_ITERATIONS)
+    if not (info["converged"] and np.isfinite(info["rms_px"])):
+        return None, "the refinement from the start did not converge"
+    c, Q, d = umeyama(P[shared_idx], G[shared_idx])
+    P = apply_similarity(P, c, Q, d)
+    for k in range(K):
+        R[k], t[k] = transform_camera(R[k], t[k], c, Q, d)
+    stages = [{"name": "warm", "features": int(multi.sum()), "rms_px": before, "iterations": 0, "converged": True,
+               "new_photos": int((~have_cam).sum()), "new_features": int(new_points.sum())},
+              {"name": "refine", "features": int(multi.sum()), "rms_px": _rms_of(R, t, f, P, obs_multi),
+               "iterations": info["iterations"], "converged": info["converged"]}]
+    return (R, t, f, P, stages, True, info["iterations"]), None
 
 
 def _rotation_rms(a, b, fa, fb):
@@ -696,6 +868,55 @@ def _place_single_view(P, R, t, f, obs, n_seen, G, names, mesh_vertices, mesh_tr
     return P
 
 
+def _place_single_view_warm(P, R, t, f, obs, n_seen, G, mesh_vertices, mesh_triangles, cache):
+    """``_place_single_view`` with the deformation's system kept in ``cache`` and the rays culled.
+
+    The same placement: the RBF field taking the multi-view features' generic positions onto
+    their fitted ones (``core.rbf.FixedCentresWarp``: factorised once per set of those features,
+    its rows at the mesh's vertices kept), and each ray's first hit on the deformed mesh among
+    the triangles whose bounding sphere the ray's line meets (``core.raycast.first_hits_culled``).
+    """
+    from .raycast import first_hits_culled
+    from .rbf import DEFAULT_KERNEL, FixedCentresWarp
+
+    P = P.copy()
+    multi = np.nonzero(n_seen >= 2)[0]
+    single = np.nonzero(n_seen == 1)[0]
+    predicted = G[single].copy()
+    deformed_mesh = None
+    warp = cache.get("single_view_warp")
+    try:
+        if warp is None or not warp.matches(G[multi], DEFAULT_KERNEL, None):
+            warp = cache["single_view_warp"] = FixedCentresWarp(G[multi], DEFAULT_KERNEL, None)
+        U = P[multi] - G[multi]
+        predicted = G[single] + warp.displacement(G[single], U)
+        if mesh_vertices is not None:
+            V = np.asarray(mesh_vertices, dtype=np.float64)
+            kept = cache.get("single_view_mesh")
+            if kept is None or kept.shape != V.shape or not np.array_equal(kept, V):
+                cache["single_view_mesh"] = V.copy()
+                warp._rows.pop("mesh", None)
+            deformed_mesh = V + warp.displacement(V, U, key="mesh")
+    except ImportError:
+        pass
+    except InputError:
+        cache.pop("single_view_warp", None)
+    for i in single:
+        j = int(np.nonzero(obs.pt == i)[0][0])
+        k = int(obs.cam[j])
+        centre = -R[k].T @ t[k]
+        d = np.array([obs.xy[j, 0] / f[k], obs.xy[j, 1] / f[k], 1.0]) @ R[k]
+        d /= np.linalg.norm(d)
+        guess = predicted[np.searchsorted(single, i)]
+        depth = float(np.dot(guess - centre, d))
+        if deformed_mesh is not None and mesh_triangles is not None:
+            hit = first_hits_culled(centre[None], d[None], deformed_mesh, mesh_triangles)[0]
+            if np.isfinite(hit) and abs(hit - depth) < 0.25 * max(depth, 1e-12):
+                depth = float(hit)
+        P[i] = centre + max(depth, 1e-9) * d
+    return P
+
+
 def build_report(photos, cameras, points3d, names, obs, single, stages, converged, iterations, seconds):
     """report.json content (FORMATS.md) for a finished fit."""
     index = {n: i for i, n in enumerate(names)}
@@ -731,7 +952,8 @@ def _r(value, digits=4):
     return round(value, digits) if np.isfinite(value) else None
 
 
-def fit_and_deform(points, mesh, landmarks, *, kernel=None, scale=None, landmarks_source=None, **options):
+def fit_and_deform(points, mesh, landmarks, *, kernel=None, scale=None, landmarks_source=None, start=None,
+                   **options):
     """``fit`` with the generic taken from a mesh and its landmarks, then the whole mesh deformed.
 
     Parameters
@@ -744,6 +966,10 @@ def fit_and_deform(points, mesh, landmarks, *, kernel=None, scale=None, landmark
         Passed to ``core.rbf.deform_landmarks`` (defaults: its own).
     landmarks_source : str, optional
         The landmarks file's name, for error messages about the landmarks.
+    start : FitResult, optional
+        A previous result of ``fit_and_deform`` (a warm start, ``fit``'s ``start``): its cached
+        RBF system is reused while the features with a landmark stay the same, so only the
+        right-hand side is solved and the kept kernel rows multiplied (``core.rbf.FixedCentresWarp``).
     **options :
         Passed to ``fit``.
 
@@ -777,7 +1003,26 @@ def fit_and_deform(points, mesh, landmarks, *, kernel=None, scale=None, landmark
                              f"(feature {seen[key]!r}): each feature needs its own point", source=landmarks_source)
         seen[key] = name
     generic = {name: vertices[int(i)] for name, i in landmarks.items()}
-    result = fit(points, generic, mesh_vertices=vertices, mesh_triangles=triangles, **options)
-    deformed, _ = deform_landmarks(vertices, landmarks, result.points3d, kernel or DEFAULT_KERNEL, scale,
-                                   source=landmarks_source)
+    result = fit(points, generic, mesh_vertices=vertices, mesh_triangles=triangles, start=start, **options)
+    used = [name for name in landmarks if name in result.points3d]
+    if start is None or len(used) < 4:
+        deformed, _ = deform_landmarks(vertices, landmarks, result.points3d, kernel or DEFAULT_KERNEL, scale,
+                                       source=landmarks_source)
+        return result, deformed
+    # warm: the same deformation (deform_landmarks) with its system kept for the next refit
+    from .rbf import FixedCentresWarp
+
+    index = np.array([int(landmarks[name]) for name in used], dtype=np.int64)
+    centres = vertices[index]
+    goal = np.array([result.points3d[name] for name in used])
+    cache = result.cache
+    warp = cache.get("mesh_warp")
+    kept = cache.get("mesh_vertices")
+    if (warp is None or not warp.matches(centres, kernel or DEFAULT_KERNEL, scale) or kept is None
+            or kept.shape != vertices.shape or not np.array_equal(kept, vertices)):
+        warp = cache["mesh_warp"] = FixedCentresWarp(centres, kernel or DEFAULT_KERNEL, scale, names=used,
+                                                     source=landmarks_source)
+        cache["mesh_vertices"] = vertices.copy()
+    deformed = vertices + warp.displacement(vertices, goal - centres, key="mesh")
+    deformed[index] = goal
     return result, deformed

@@ -57,3 +57,32 @@ def first_hits(origins, directions, vertices, triangles, *, chunk=65536, eps=1e-
         s = np.where(hit, s, np.inf)
         best[start:start + rays_per_chunk] = s.min(axis=1)
     return best
+
+
+def first_hits_culled(origins, directions, vertices, triangles):
+    """``first_hits``, each ray tested only against the triangles it can meet.
+
+    A triangle's points v0 + a e1 + b e2 (a, b >= 0, a + b <= 1) lie within r = max(|e1|, |e2|)
+    of its corner v0, so a ray whose line passes farther than r from v0 cannot hit it. The
+    distances of every vertex to each ray's line are one cross product over the vertices; the
+    few triangles left go through Moeller-Trumbore as in ``first_hits``: the same distances, at
+    a fraction of the cost on a 30k-triangle head.
+
+    Parameters and returns as ``first_hits``.
+    """
+    directions = np.atleast_2d(np.asarray(directions, dtype=np.float64))
+    origins = np.broadcast_to(np.asarray(origins, dtype=np.float64), directions.shape)
+    vertices = np.asarray(vertices, dtype=np.float64)
+    triangles = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+    v0 = vertices[triangles[:, 0]]
+    e1 = vertices[triangles[:, 1]] - v0
+    e2 = vertices[triangles[:, 2]] - v0
+    reach2 = np.maximum(np.einsum("ij,ij->i", e1, e1), np.einsum("ij,ij->i", e2, e2)) * (1.0 + 1e-9) + 1e-18
+    best = np.full(len(directions), np.inf)
+    for r, (o, d) in enumerate(zip(origins, directions)):
+        w = np.cross(vertices - o, d)
+        line2 = np.einsum("ij,ij->i", w, w) / float(d @ d)
+        near = line2[triangles[:, 0]] <= reach2
+        if near.any():
+            best[r] = first_hits(o[None], d[None], vertices, triangles[near])[0]
+    return best

@@ -60,7 +60,7 @@ import numpy as np
 
 from .errors import InputError, report_progress
 
-__all__ = ["KERNELS", "SCALED_KERNELS", "default_scale", "RBFWarp", "deform", "deform_landmarks",
+__all__ = ["KERNELS", "SCALED_KERNELS", "default_scale", "RBFWarp", "FixedCentresWarp", "deform", "deform_landmarks",
            "DEFAULT_KERNEL", "DEFAULT_SCALE_FACTOR", "SCALE_FACTORS"]
 
 DEFAULT_KERNEL = "exponential"
@@ -271,6 +271,7 @@ class RBFWarp:
         if not np.all(np.isfinite(sol)) or residual > 1e-6 * max(1.0, np.abs(U).max()):
             raise InputError("the interpolation system is too ill-conditioned for these feature points "
                              f"(residual {residual:.2g}); try another kernel or scale", source)
+        self._A = A                    # kept for ``FixedCentresWarp`` (same centres, new displacements)
         self._coef = sol[:K]
         self._poly = sol[K:]           # rows: constant, then x, y, z of normalised coordinates
         self.centres = P.copy()
@@ -344,6 +345,81 @@ class RBFWarp:
         """The warped points p + f(p)."""
         X = np.asarray(points, dtype=np.float64)
         return X + self.displacement(X, progress)
+
+
+class FixedCentresWarp:
+    """RBF warps that keep their centres while their displacements change (a warm refit).
+
+    The system matrix A of ``RBFWarp.fit`` depends on the centres, the kernel and the scale only;
+    the displacements u_i enter the right-hand side alone. So A is checked and LU-factorised once
+    (scipy.linalg.lu_factor), and for a fixed set of points to move (a mesh's vertices) the rows
+    [phi(|x - p_i^0|), 1, x_n] of the interpolant are kept: a new field is then one small solve
+    (K + 4 unknowns per coordinate) and one (V, K + 4) x (K + 4, 3) product, instead of the
+    kernel evaluation over V x K distances. The result is ``RBFWarp``'s up to rounding.
+
+    Parameters
+    ----------
+    centres : (K, 3) array
+    kernel, scale, names, source :
+        As ``RBFWarp.fit`` (which checks the centres the same way).
+    """
+
+    def __init__(self, centres, kernel=DEFAULT_KERNEL, scale=None, *, names=None, source=None):
+        from scipy.linalg import lu_factor
+
+        self.centres = np.array(centres, dtype=np.float64)
+        self.kernel, self.requested_scale = kernel, scale
+        self._warp = RBFWarp().fit(self.centres, np.zeros_like(self.centres), kernel, scale, names=names,
+                                   source=source)
+        self._lu = lu_factor(self._warp._A)
+        self._source = source
+        self._rows = {}
+
+    def matches(self, centres, kernel, scale):
+        """Whether this warp serves these centres, kernel and requested scale."""
+        centres = np.asarray(centres, dtype=np.float64)
+        return (kernel == self.kernel and scale == self.requested_scale and centres.shape == self.centres.shape
+                and np.array_equal(centres, self.centres))
+
+    def solve(self, displacements):
+        """The (K + 4, 3) solution [c; a] of the interpolation system for displacements u (K, 3)."""
+        from scipy.linalg import lu_solve
+
+        U = np.asarray(displacements, dtype=np.float64)
+        if not np.all(np.isfinite(U)):
+            raise InputError("a feature displacement is not finite", self._source)
+        rhs = np.zeros((len(U) + 4, 3))
+        rhs[:len(U)] = U
+        return lu_solve(self._lu, rhs, check_finite=False)  # U checked above; A was checked by fit
+
+    def rows(self, points):
+        """(n, K + 4) rows [phi(|x - p_i^0|), 1, x_n] of the interpolant at points (n, 3)."""
+        w = self._warp
+        X = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        K = len(w._Pn)
+        out = np.empty((len(X), K + 4))
+        for start in range(0, len(X), _CHUNK):
+            stop = min(len(X), start + _CHUNK)
+            m = stop - start
+            Xn = (X[start:stop] - w._centroid) / w._extent
+            out[start:stop, :K] = w._kernel_block(Xn, np.empty((m, 5)), np.empty((m, K)), np.empty((m, K)))
+            out[start:stop, K] = 1.0
+            out[start:stop, K + 1:] = Xn
+        return out
+
+    def displacement(self, points, displacements, key=None):
+        """f(x) at points (n, 3) for the centres' displacements (K, 3).
+
+        With ``key`` (any hashable) the rows of ``points`` are kept under it and reused when the
+        same key comes again (the caller promises the same points).
+        """
+        sol = self.solve(displacements)
+        if key is None:
+            return self.rows(points) @ sol
+        rows = self._rows.get(key)
+        if rows is None:
+            rows = self._rows[key] = self.rows(points)
+        return rows @ sol
 
 
 def deform(vertices, centres, targets, kernel=DEFAULT_KERNEL, scale=None, *, names=None, source=None,
