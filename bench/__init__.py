@@ -12,6 +12,7 @@ BENCHMARKS = [
     "eigenfaces",
     "rbf",
     "fit",
+    "warm_refit",
     "generic_head",
     "texture",
 ]
