@@ -1,12 +1,22 @@
 """The focal length from a JPEG's EXIF block, without Pillow (Blender does not ship it).
 
-Reads FocalLength (tag 0x920A, mm) and FocalLengthIn35mmFilm (0xA405). The sensor width
-along the image's x axis follows from the 35 mm equivalent: a 36 x 24 mm frame has the same
-diagonal, so the sensor's long side is 36 * f / f35 mm and its x extent is the long side for a
-landscape photo and the short side (2/3 of it, for a 3:2 frame) for a portrait one. Without
-the 35 mm value the focal length in pixels is unknown and the fit estimates it.
+Reads FocalLength (tag 0x920A, mm) and FocalLengthIn35mmFilm (0xA405). The 35 mm equivalent
+is defined on the diagonal (CIPA DC-008, Exif 2.3: the focal length a 36 x 24 mm frame, of
+diagonal 43.27 mm, would need for the same angle of view across the diagonal), whatever the
+photo's aspect ratio, so its focal length in pixels is
+
+    f_px = f35 * (image diagonal in px) / 43.27,
+
+and the sensor width along the image's x axis that gives it (Blender: lens / sensor_width =
+f_px / width) is sensor_x = f * width * 43.27 / (f35 * diagonal px). (Taking the long side as
+36 mm is right only for 3:2 photos: 4-8 % off for 4:3 phone photos.) Without the 35 mm value
+the focal length in pixels is unknown and the fit estimates it.
 """
+import math
 import struct
+
+#: Diagonal of the 36 x 24 mm frame the 35 mm equivalent refers to (43.27 mm).
+FULL_FRAME_DIAGONAL_MM = math.hypot(36.0, 24.0)
 
 
 def _exif_block(data):
@@ -71,8 +81,7 @@ def focal_from_file(path, width, height):
         return None
     if not mm:
         return None
-    if f35:
-        long_side = 36.0 * mm / f35
-        sensor_x = long_side if width >= height else long_side * 2.0 / 3.0
+    if f35 and width > 0 and height > 0:
+        sensor_x = mm * width * FULL_FRAME_DIAGONAL_MM / (f35 * math.hypot(width, height))
         return mm, sensor_x
     return None  # a focal length without the sensor's size says nothing in pixels

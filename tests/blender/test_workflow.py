@@ -458,9 +458,10 @@ def test_exif_focal_length_and_sensor_width_from_the_35mm_equivalent(installed, 
     path = tmp_path / "photo.jpg"
     path.write_bytes(_jpeg_with_exif(4.2, 28))
     mm, sensor = exif.focal_from_file(str(path), 4000, 3000)
-    assert mm == pytest.approx(4.2) and sensor == pytest.approx(36.0 * 4.2 / 28)
+    # the 35 mm equivalent is on the diagonal: f_px = 28 * 5000 / 43.27 = 3235.6 px, = 4.2 / sensor * 4000
+    assert mm == pytest.approx(4.2) and 4.2 / sensor * 4000 == pytest.approx(28 * 5000 / 43.2666, rel=1e-5)
     _, portrait = exif.focal_from_file(str(path), 3000, 4000)
-    assert portrait == pytest.approx(24.0 * 4.2 / 28)
+    assert 4.2 / portrait * 3000 == pytest.approx(28 * 5000 / 43.2666, rel=1e-5)
     path.write_bytes(b"\xff\xd8\xff\xd9")
     assert exif.focal_from_file(str(path), 10, 10) is None
 
