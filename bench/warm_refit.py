@@ -20,6 +20,7 @@ every click (computed from the returned cameras with ``core.camera``). BLAS runs
 (threadpoolctl) for both, in this process: what the add-on's modal operator would do.
 """
 import copy
+import os
 import pathlib
 import sys
 import time
@@ -74,6 +75,7 @@ def run(quick=False):
     from core.formats import parse_points
 
     synthetic = _synthetic()
+    load_before = os.getloadavg()[0]
     n_scenes = QUICK_SCENES if quick else N_SCENES
     moves = QUICK_MOVES if quick else MOVES
     warm_ms, cold_ms, first_ms, ratio = [], [], [], []
@@ -145,7 +147,9 @@ def run(quick=False):
         + (f", {refused} refused by the cold fit" if refused else "") + f"), {PHOTOS} photos each, "
         f"{min(features)}-{max(features)} fitted features ({min(single)}-{max(single)} seen in one photo only), "
         f"{moves} moves of 2-10 px per scene, each refit warm from the previous one and cold on the same points; "
-        "one BLAS thread; times in ms per refit (`fit_and_deform`: cameras, features and the deformed mesh).",
+        "one BLAS thread; times in ms per refit (`fit_and_deform`: cameras, features and the deformed mesh). "
+        f"The machine is shared: load average {load_before:.1f} before the run, {os.getloadavg()[0]:.1f} after "
+        f"(on {os.cpu_count()} cores); both columns ran under the same load, interleaved.",
         "",
         "| refit | median (ms) | 95th percentile (ms) | refits |",
         "|---|---|---|---|",
