@@ -105,11 +105,23 @@ class JobOperator:
         return {"RUNNING_MODAL"}
 
     def _finish_modal(self, context):
+        """Remove the timer, the progress bar and the header text (once; safe to call again)."""
         wm = context.window_manager
-        wm.event_timer_remove(self._timer)
-        wm.progress_end()
+        if self._timer is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+            wm.progress_end()
         if context.area:
             context.area.header_text_set(None)
+
+    def cancel(self, context):
+        """Blender cancels the modal operator (the window closes, a file is loaded, the add-on is
+        disabled): tell the computation to stop at its next progress report, drop its result
+        unapplied, and remove the timer, progress bar and header text it would otherwise leak."""
+        state = getattr(self, "_state", None)
+        if state is not None:
+            state["cancel"] = True
+        self._finish_modal(context)
 
     def modal(self, context, event):
         if event.type == "ESC":

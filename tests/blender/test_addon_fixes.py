@@ -1,0 +1,73 @@
+"""Small add-on fixes of issue 14, on the real ``bpy`` headless with the extension installed:
+a job's cancel(), the placement overlay on unregister, the System Info panel's place, "Look
+Through Photo Camera" entering camera view, the render size following photos only until the
+artist sets their own, and image planes visible in the default Solid shading.
+
+``read_homefile()`` (not ``use_empty``) loads the default startup file, whose screens hold real
+3D View areas with their ``region_3d``, and a window: what the artist's UI has.
+"""
+import importlib
+import threading
+
+import addon_utils
+import bpy
+import numpy as np
+import pytest
+
+from blender_session import EXTENSION_MODULE
+
+
+def addon(name):
+    return importlib.import_module(f"{EXTENSION_MODULE}.{name}")
+
+
+@pytest.fixture
+def startup(installed):
+    """The default startup file (its screens have 3D Views) with the extension enabled."""
+    bpy.ops.wm.read_homefile()
+    return bpy.context.scene
+
+
+def _views(screen):
+    return [a for a in screen.areas if a.type == "VIEW_3D"]
+
+
+# --------------------------------------------------------------------------- JobOperator.cancel
+
+def test_a_cancelled_job_stops_its_computation_and_removes_its_timer(startup):
+    jobs = addon("facesynth_addon.services.jobs")
+    errors = addon("core.errors")
+    applied = []
+
+    class Probe(jobs.JobOperator):
+        def compute(self, job, progress):
+            while progress(0.5, "working"):
+                threading.Event().wait(0.005)
+            raise errors.Cancelled("stopped")
+
+        def apply(self, context, job, result):
+            applied.append(result)
+
+    # what invoke() starts (a modal handler itself cannot be added headless)
+    probe = Probe()
+    probe._state = {"fraction": 0.0, "text": "", "cancel": False, "result": None, "error": None}
+    wm = bpy.context.window_manager
+
+    def work():
+        try:
+            probe._state["result"] = probe.compute(None, lambda f, t="": not probe._state["cancel"])
+        except Exception as error:  # noqa: BLE001
+            probe._state["error"] = error
+
+    probe._thread = threading.Thread(target=work, daemon=True)
+    probe._thread.start()
+    timer = probe._timer = wm.event_timer_add(0.1, window=bpy.context.window)
+    wm.progress_begin(0, 1000)
+    assert probe._thread.is_alive()
+    probe.cancel(bpy.context)
+    assert probe._timer is None
+    probe._thread.join(timeout=5.0)
+    assert not probe._thread.is_alive() and isinstance(probe._state["error"], errors.Cancelled)
+    assert applied == []
+    probe.cancel(bpy.context)  # a second cancel (or a finish after it) is harmless
+    assert timer is not None
