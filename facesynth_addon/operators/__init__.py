@@ -19,3 +19,11 @@ _MODULES = [
 ]
 
 CLASSES = [cls for name in _MODULES for cls in importlib.import_module(f".{name}", __name__).CLASSES]
+
+
+def unregister_extra():
+    """What the operator modules add besides classes (the placement tool's draw handler)."""
+    for name in _MODULES:
+        module = importlib.import_module(f".{name}", __name__)
+        if hasattr(module, "unregister_extra"):
+            module.unregister_extra()

@@ -293,6 +293,30 @@ def spread_polyline_on_photo(settings, photo_index, polyline_px, curve):
 
 # -- the modal tool (needs a window) ----------------------------------------------------------
 
+#: The tool's live draw handlers: a running tool's overlay must not outlive the add-on.
+_DRAW_HANDLES = []
+
+
+def add_draw_handler(op, context):
+    """Add the tool's overlay (``_draw``) to the 3D Views; the handle is kept until removed."""
+    handle = bpy.types.SpaceView3D.draw_handler_add(_draw, (op, context), "WINDOW", "POST_PIXEL")
+    _DRAW_HANDLES.append(handle)
+    return handle
+
+
+def remove_draw_handler(handle):
+    if handle in _DRAW_HANDLES:
+        _DRAW_HANDLES.remove(handle)
+        bpy.types.SpaceView3D.draw_handler_remove(handle, "WINDOW")
+
+
+def unregister_extra():
+    """Disabling the add-on while the tool runs: remove its overlay (Blender would keep calling
+    a draw function of an unloaded module)."""
+    for handle in list(_DRAW_HANDLES):
+        remove_draw_handler(handle)
+
+
 class FACESYNTH_OT_place_points(bpy.types.Operator):
     bl_idname = "facesynth.place_points"
     bl_label = strings.PLACE_LABEL
@@ -320,8 +344,7 @@ class FACESYNTH_OT_place_points(bpy.types.Operator):
         self._mouse = (0, 0)
         settings = context.scene.facesynth
         self._photo = settings.active_photo if len(settings.photos) else None
-        args = (self, context)
-        self._handle = bpy.types.SpaceView3D.draw_handler_add(_draw, args, "WINDOW", "POST_PIXEL")
+        self._handle = add_draw_handler(self, context)
         context.window_manager.modal_handler_add(self)
         self._status(context)
         return {"RUNNING_MODAL"}
@@ -369,7 +392,7 @@ class FACESYNTH_OT_place_points(bpy.types.Operator):
 
     def _finish(self, context):
         if self._handle is not None:
-            bpy.types.SpaceView3D.draw_handler_remove(self._handle, "WINDOW")
+            remove_draw_handler(self._handle)
             self._handle = None
         if context.area:
             context.area.header_text_set(None)

@@ -71,3 +71,16 @@ def test_a_cancelled_job_stops_its_computation_and_removes_its_timer(startup):
     assert applied == []
     probe.cancel(bpy.context)  # a second cancel (or a finish after it) is harmless
     assert timer is not None
+
+
+# --------------------------------------------------------------------------- placement overlay
+
+def test_disabling_the_add_on_removes_a_running_placement_overlay(startup):
+    placement = addon("facesynth_addon.operators.placement")
+    handle = placement.add_draw_handler(None, bpy.context)
+    addon_utils.disable(EXTENSION_MODULE, default_set=True)
+    try:
+        with pytest.raises(ValueError):   # already removed: Blender refuses a second removal
+            bpy.types.SpaceView3D.draw_handler_remove(handle, "WINDOW")
+    finally:
+        addon_utils.enable(EXTENSION_MODULE, default_set=True)
