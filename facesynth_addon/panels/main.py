@@ -10,6 +10,9 @@ class FACESYNTH_PT_main(bpy.types.Panel):
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"
     bl_category = strings.CATEGORY
+    # last in the tab, after the workflow panels (it is registered first, which alone would put it
+    # first; Blender orders a region's panels by bl_order, then by registration)
+    bl_order = 100
 
     def draw(self, context):
         self.layout.operator("facesynth.system_info", icon="INFO")

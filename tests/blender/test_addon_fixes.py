@@ -84,3 +84,14 @@ def test_disabling_the_add_on_removes_a_running_placement_overlay(startup):
             bpy.types.SpaceView3D.draw_handler_remove(handle, "WINDOW")
     finally:
         addon_utils.enable(EXTENSION_MODULE, default_set=True)
+
+
+# --------------------------------------------------------------------------- panel order
+
+def test_system_info_comes_after_the_workflow_panels(startup):
+    tab = [cls for cls in bpy.types.Panel.__subclasses__()
+           if getattr(cls, "bl_category", "") == addon("facesynth_addon.strings").CATEGORY and not getattr(cls, "bl_parent_id", "")]
+    tab = [cls for cls in tab if cls.__name__.startswith("FACESYNTH_PT_")]
+    info = [cls for cls in tab if cls.__name__ == "FACESYNTH_PT_main"]
+    assert len(info) == 1 and len(tab) >= 4
+    assert all(getattr(cls, "bl_order", 0) < info[0].bl_order for cls in tab if cls is not info[0])
