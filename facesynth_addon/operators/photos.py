@@ -123,6 +123,7 @@ class FACESYNTH_OT_view_photo(bpy.types.Operator):
         settings.active_photo = index
         context.scene.camera = photo.camera
         cameras.set_render_resolution(context.scene, photo.width, photo.height)
+        cameras.look_through_camera(context.screen)
         return {"FINISHED"}
 
 

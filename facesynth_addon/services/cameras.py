@@ -96,3 +96,16 @@ def set_render_resolution(scene, width, height):
     scene.render.resolution_y = int(height)
     scene.render.resolution_percentage = 100
     scene.render.pixel_aspect_x = scene.render.pixel_aspect_y = 1.0
+
+
+def look_through_camera(screen):
+    """Put the 3D Views of ``screen`` into camera view (Numpad 0) of the scene camera; a screen
+    without a 3D View (or none, in a batch script) is left as it is. Returns how many."""
+    count = 0
+    for area in getattr(screen, "areas", ()):
+        if area.type == "VIEW_3D":
+            space = area.spaces.active
+            if space.region_3d is not None:
+                space.region_3d.view_perspective = "CAMERA"
+                count += 1
+    return count

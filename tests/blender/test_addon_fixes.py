@@ -95,3 +95,24 @@ def test_system_info_comes_after_the_workflow_panels(startup):
     info = [cls for cls in tab if cls.__name__ == "FACESYNTH_PT_main"]
     assert len(info) == 1 and len(tab) >= 4
     assert all(getattr(cls, "bl_order", 0) < info[0].bl_order for cls in tab if cls is not info[0])
+
+
+# --------------------------------------------------------------------------- photo cameras
+
+def _photo_with_camera(scene, name="front.png", width=640, height=480):
+    cam = bpy.data.objects.new(f"cam {name}", bpy.data.cameras.new(f"cam {name}"))
+    scene.collection.objects.link(cam)
+    photo = scene.facesynth.photos.add()
+    photo.name, photo.width, photo.height, photo.camera = name, width, height, cam
+    return photo
+
+
+def test_look_through_photo_camera_enters_camera_view(startup):
+    scene = startup
+    photo = _photo_with_camera(scene)
+    views = _views(bpy.context.screen)
+    assert views and all(v.spaces.active.region_3d.view_perspective != "CAMERA" for v in views)
+    assert bpy.ops.facesynth.view_photo(index=0) == {"FINISHED"}
+    assert scene.camera == photo.camera
+    assert all(v.spaces.active.region_3d.view_perspective == "CAMERA" for v in views)
+    assert (scene.render.resolution_x, scene.render.resolution_y) == (640, 480)
