@@ -128,16 +128,27 @@ def follow_active_photo(scene, depsgraph=None):
     camera = scene.camera
     if settings is None or camera is None or not len(settings.photos):
         return
+    if not getattr(scene, "facesynth_follow_resolution", True):
+        return
+    from .services.cameras import set_render_resolution
+
     for photo in settings.photos:
         if photo.camera == camera and photo.width > 0 and photo.height > 0:
-            render = scene.render
-            if (render.resolution_x, render.resolution_y) != (photo.width, photo.height):
-                render.resolution_x, render.resolution_y = photo.width, photo.height
+            set_render_resolution(scene, photo.width, photo.height)  # off once the artist sets their own
             return
+
+
+def _follow_resolution_changed(scene, context):
+    # turned (back) on: the next photo camera takes over again, whatever the size is now
+    if scene.facesynth_follow_resolution and "facesynth_followed_resolution" in scene:
+        del scene["facesynth_followed_resolution"]
 
 
 def register_extra():
     bpy.types.Scene.facesynth = bpy.props.PointerProperty(type=FaceSynthSettings)
+    bpy.types.Scene.facesynth_follow_resolution = BoolProperty(
+        name=strings.PROP_FOLLOW_RESOLUTION, description=strings.PROP_FOLLOW_RESOLUTION_TIP, default=True,
+        update=_follow_resolution_changed)
     if follow_active_photo not in bpy.app.handlers.depsgraph_update_post:
         bpy.app.handlers.depsgraph_update_post.append(follow_active_photo)
 
@@ -147,4 +158,5 @@ def unregister_extra():
         if getattr(handler, "__name__", "") == "follow_active_photo" and \
                 getattr(handler, "__module__", "") == __name__:
             bpy.app.handlers.depsgraph_update_post.remove(handler)
+    del bpy.types.Scene.facesynth_follow_resolution
     del bpy.types.Scene.facesynth

@@ -105,7 +105,11 @@ IMPORT_PHOTOS_NONE = "No photos chosen: give 'directory' and 'files' (or a folde
 IMPORT_PHOTOS_DUPLICATE = "{name} is already imported"
 IMPORT_PHOTOS_DONE = "Imported {n} photos"
 VIEW_PHOTO_LABEL = "Look Through Photo Camera"
-VIEW_PHOTO_TIP = "Make this photo's fitted camera the scene camera; the render resolution follows the photo"
+VIEW_PHOTO_TIP = ("Make this photo's fitted camera the scene camera and look through it; the render resolution "
+                  "follows the photo (while Render Size Follows Photo is on)")
+PROP_FOLLOW_RESOLUTION = "Render Size Follows Photo"
+PROP_FOLLOW_RESOLUTION_TIP = ("Set the render resolution to the photo's when its fitted camera becomes the scene "
+                              "camera; turns itself off when you change the resolution yourself")
 REMOVE_PHOTO_LABEL = "Remove Photo"
 REMOVE_PHOTO_TIP = "Remove the active photo, its image plane, camera and points"
 NO_SUCH_PHOTO = "No photo {index}: there are {n}"

@@ -161,6 +161,7 @@ class FACESYNTH_PT_fit(_Panel, bpy.types.Panel):
         sub = col.row()
         sub.enabled = settings.deform
         sub.prop(settings, "deform_target", expand=True)
+        col.prop(context.scene, "facesynth_follow_resolution")
         layout.operator("facesynth.fit", icon="CON_CAMERASOLVER")
         if settings.fitted:
             box = layout.box()

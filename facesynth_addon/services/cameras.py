@@ -90,12 +90,33 @@ def make_or_update_camera(scene, name, camera, head_obj=None, existing=None, ima
     return obj
 
 
+#: ID property of the scene: the render size FaceSynth last set, to tell the artist's own change.
+FOLLOWED_SIZE = "facesynth_followed_resolution"
+
+
 def set_render_resolution(scene, width, height):
-    """A Blender camera has no resolution of its own: the scene's follows the active photo."""
-    scene.render.resolution_x = int(width)
-    scene.render.resolution_y = int(height)
-    scene.render.resolution_percentage = 100
-    scene.render.pixel_aspect_x = scene.render.pixel_aspect_y = 1.0
+    """A Blender camera has no resolution of its own: the scene's follows the active photo.
+
+    Only while ``scene.facesynth_follow_resolution`` is on; a render size that differs from the
+    one set here last means the artist chose their own, which turns the option off (and the size
+    is left alone). Returns whether the size now follows the photo.
+    """
+    if not getattr(scene, "facesynth_follow_resolution", True):
+        return False
+    render = scene.render
+    current = (int(render.resolution_x), int(render.resolution_y))
+    last = scene.get(FOLLOWED_SIZE)
+    if last is not None and tuple(int(v) for v in last) != current:
+        scene.facesynth_follow_resolution = False
+        return False
+    size = (int(width), int(height))
+    if current != size:
+        render.resolution_x, render.resolution_y = size
+        render.resolution_percentage = 100
+        render.pixel_aspect_x = render.pixel_aspect_y = 1.0
+    if last is None or tuple(int(v) for v in last) != size:
+        scene[FOLLOWED_SIZE] = size
+    return True
 
 
 def look_through_camera(screen):

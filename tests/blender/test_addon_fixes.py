@@ -116,3 +116,24 @@ def test_look_through_photo_camera_enters_camera_view(startup):
     assert scene.camera == photo.camera
     assert all(v.spaces.active.region_3d.view_perspective == "CAMERA" for v in views)
     assert (scene.render.resolution_x, scene.render.resolution_y) == (640, 480)
+
+
+
+def test_render_size_follows_photo_cameras_until_the_artist_sets_one(startup):
+    scene = startup
+    front = _photo_with_camera(scene, "front.png", 640, 480)
+    side = _photo_with_camera(scene, "side.png", 480, 640)
+    scene.camera = front.camera
+    bpy.context.view_layer.update()
+    assert (scene.render.resolution_x, scene.render.resolution_y) == (640, 480)
+    scene.camera = side.camera          # FaceSynth's own size is followed photo to photo
+    bpy.context.view_layer.update()
+    assert (scene.render.resolution_x, scene.render.resolution_y) == (480, 640)
+    scene.render.resolution_x, scene.render.resolution_y = 1920, 1080   # the artist's own
+    scene.camera = front.camera
+    bpy.context.view_layer.update()
+    assert (scene.render.resolution_x, scene.render.resolution_y) == (1920, 1080)
+    assert not scene.facesynth_follow_resolution
+    scene.facesynth_follow_resolution = True
+    bpy.context.view_layer.update()
+    assert (scene.render.resolution_x, scene.render.resolution_y) == (640, 480)

@@ -206,13 +206,24 @@ def test_points_not_bound_to_the_head_are_left_out_with_a_warning(project, capfd
     assert "only_in_this_studio" not in json.loads(scene.facesynth.fit_report).get("features", {})
 
 
-def test_render_resolution_follows_the_photo_whose_camera_is_made_active(project):
+def test_render_resolution_follows_the_photo_until_the_artist_sets_their_own(project):
     scene, head = run_fit(project)
     photo = scene.facesynth.photos["left.png"]
+    assert scene.facesynth_follow_resolution
+    assert (scene.render.resolution_x, scene.render.resolution_y) == (photo.width, photo.height)
+    # the artist's own size: kept when another photo's camera becomes active, and the option goes off
     scene.render.resolution_x, scene.render.resolution_y = 1920, 1080
     scene.camera = photo.camera  # not through the panel: as Ctrl+Numpad 0 would
     bpy.context.view_layer.update()
+    assert (scene.render.resolution_x, scene.render.resolution_y) == (1920, 1080)
+    assert not scene.facesynth_follow_resolution
+    assert bpy.ops.facesynth.view_photo(index=0) == {"FINISHED"}
+    assert (scene.render.resolution_x, scene.render.resolution_y) == (1920, 1080)
+    # turned back on, the photo camera's size takes over again (whichever way it was made active)
+    scene.facesynth_follow_resolution = True
+    bpy.context.view_layer.update()
     assert (scene.render.resolution_x, scene.render.resolution_y) == (photo.width, photo.height)
+    assert scene.facesynth_follow_resolution
 
 
 def test_a_bad_click_shows_as_the_worst_point_and_a_refit_after_fixing_it_recovers(project):
