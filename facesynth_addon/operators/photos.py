@@ -90,6 +90,8 @@ def add_photo(scene, path, image, focal_mm=0.0, sensor_width_mm=36.0, width=None
     photo.plane = photo_service.make_image_plane(scene, photo.name, image, photo.width, photo.height,
                                                  settings.plane_height, len(settings.photos) - 1,
                                                  beside=head if settings.auto_plane_size else None)
+    if image is not None:
+        photo_service.show_textures_in_solid(bpy.context.screen)
     settings.active_photo = len(settings.photos) - 1
     return photo
 

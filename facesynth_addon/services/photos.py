@@ -139,7 +139,23 @@ def image_material(name, image):
     emission.location = (-150, 0)
     links.new(tex.outputs["Color"], emission.inputs["Color"])
     links.new(emission.outputs["Emission"], out.inputs["Surface"])
+    nodes.active = tex  # what Solid shading's "Texture" colour shows
     return mat
+
+
+def show_textures_in_solid(screen):
+    """Solid shading colours objects by their material's viewport colour by default, which
+    leaves image planes blank: switch the screen's 3D Views in Solid mode from "Material" to
+    "Texture" colour (the material's active image node, ``image_material``), so the photos show
+    without the artist changing modes. Other colour choices are the artist's and stay."""
+    count = 0
+    for area in getattr(screen, "areas", ()):
+        if area.type == "VIEW_3D":
+            shading = area.spaces.active.shading
+            if shading.type == "SOLID" and shading.color_type == "MATERIAL":
+                shading.color_type = "TEXTURE"
+                count += 1
+    return count
 
 
 def make_image_plane(scene, name, image, width, height, plane_height, index, beside=None):

@@ -137,3 +137,46 @@ def test_render_size_follows_photo_cameras_until_the_artist_sets_one(startup):
     scene.facesynth_follow_resolution = True
     bpy.context.view_layer.update()
     assert (scene.render.resolution_x, scene.render.resolution_y) == (640, 480)
+
+
+# --------------------------------------------------------------------------- image planes in Solid
+
+def test_imported_photos_show_on_their_planes_in_solid_shading(startup, tmp_path):
+    scene = startup
+    for obj in list(scene.objects):
+        if obj.type == "MESH":
+            bpy.data.objects.remove(obj)
+    image = bpy.data.images.new("red photo", 40, 30)
+    image.pixels.foreach_set(np.tile([0.9, 0.05, 0.05, 1.0], 40 * 30).astype(np.float32))
+    image.filepath_raw = str(tmp_path / "red.png")
+    image.file_format = "PNG"
+    image.save()
+    bpy.data.images.remove(image)
+    views = _views(bpy.context.screen)
+    assert all(v.spaces.active.shading.color_type == "MATERIAL" for v in views)  # Blender's default
+    assert bpy.ops.facesynth.import_photos(directory=str(tmp_path)) == {"FINISHED"}
+    plane = scene.facesynth.photos[0].plane
+    assert plane.type == "MESH"
+    assert all(v.spaces.active.shading.color_type == "TEXTURE" for v in views)
+    # what those views show: a Workbench render with their shading, through an orthographic
+    # camera filling the frame with the plane (planes do not render by default: this one does)
+    shading = views[0].spaces.active.shading
+    scene.render.engine = "BLENDER_WORKBENCH"
+    scene.display.shading.light = shading.light
+    scene.display.shading.color_type = shading.color_type
+    plane.hide_render = False
+    cam = scene.camera
+    cam.data.type = "ORTHO"
+    cam.data.ortho_scale = 0.5 * min(plane.dimensions[0], plane.dimensions[1])
+    cam.location = plane.matrix_world.translation + plane.matrix_world.to_3x3() @ __import__("mathutils").Vector(
+        (0.0, 0.0, 3.0 * max(plane.dimensions)))
+    cam.rotation_euler = plane.matrix_world.to_euler()
+    scene.render.resolution_x = scene.render.resolution_y = 16
+    scene.render.resolution_percentage = 100
+    scene.render.filepath = str(tmp_path / "solid.png")
+    bpy.ops.render.render(write_still=True)
+    shot = bpy.data.images.load(str(tmp_path / "solid.png"))
+    pix = np.empty(16 * 16 * shot.channels, dtype=np.float32)
+    shot.pixels.foreach_get(pix)
+    r, g, b = pix.reshape(16 * 16, shot.channels)[:, :3].mean(axis=0)
+    assert r > 2.5 * g and r > 2.5 * b, (r, g, b)   # the photo's red, not the grey of a blank plane
