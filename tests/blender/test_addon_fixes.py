@@ -118,7 +118,6 @@ def test_look_through_photo_camera_enters_camera_view(startup):
     assert (scene.render.resolution_x, scene.render.resolution_y) == (640, 480)
 
 
-
 def test_render_size_follows_photo_cameras_until_the_artist_sets_one(startup):
     scene = startup
     front = _photo_with_camera(scene, "front.png", 640, 480)
