@@ -351,8 +351,11 @@ class FixedCentresWarp:
     """RBF warps that keep their centres while their displacements change (a warm refit).
 
     The system matrix A of ``RBFWarp.fit`` depends on the centres, the kernel and the scale only;
-    the displacements u_i enter the right-hand side alone. So A is checked and LU-factorised once
-    (scipy.linalg.lu_factor), and for a fixed set of points to move (a mesh's vertices) the rows
+    the displacements u_i enter the right-hand side alone. So A is checked and inverted once
+    (K + 4 is about a hundred: a new solution is then one small product, with no LAPACK call
+    whose thread start-up would cost more than the product; its residual is checked, and an LU
+    solve (scipy.linalg.lu_factor, also kept) takes over where it is not small), and for a fixed
+    set of points to move (a mesh's vertices) the rows
     [phi(|x - p_i^0|), 1, x_n] of the interpolant are kept: a new field is then one small solve
     (K + 4 unknowns per coordinate) and one (V, K + 4) x (K + 4, 3) product, instead of the
     kernel evaluation over V x K distances. The result is ``RBFWarp``'s up to rounding.
@@ -372,6 +375,7 @@ class FixedCentresWarp:
         self._warp = RBFWarp().fit(self.centres, np.zeros_like(self.centres), kernel, scale, names=names,
                                    source=source)
         self._lu = lu_factor(self._warp._A)
+        self._inverse = np.linalg.inv(self._warp._A)
         self._source = source
         self._rows = {}
 
@@ -390,7 +394,11 @@ class FixedCentresWarp:
             raise InputError("a feature displacement is not finite", self._source)
         rhs = np.zeros((len(U) + 4, 3))
         rhs[:len(U)] = U
-        return lu_solve(self._lu, rhs, check_finite=False)  # U checked above; A was checked by fit
+        sol = self._inverse @ rhs
+        # the same acceptance as RBFWarp.fit's, far below it in practice (~1e-15 relative)
+        if np.abs(self._warp._A @ sol - rhs).max() > 1e-9 * max(1.0, np.abs(U).max()):
+            sol = lu_solve(self._lu, rhs, check_finite=False)  # U checked above; A was checked by fit
+        return sol
 
     def rows(self, points):
         """(n, K + 4) rows [phi(|x - p_i^0|), 1, x_n] of the interpolant at points (n, 3)."""
