@@ -106,18 +106,29 @@ def plane_size(width, height, plane_height):
     return plane_height * width / height, plane_height
 
 
-def pixel_to_plane(pixels, width, height, plane_height):
-    """Pixel coordinates (N, 2) -> plane-local (N, 2) (x, y)."""
+def pixel_to_plane(pixels, width, height, plane_height, plane_width=None):
+    """Pixel coordinates (N, 2) -> plane-local (N, 2) (x, y); the plane's width defaults to the
+    photo's aspect (``plane_size``)."""
     w, h = plane_size(width, height, plane_height)
+    w = w if plane_width is None else plane_width
     p = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
     return np.column_stack([(p[:, 0] / width - 0.5) * w, (0.5 - p[:, 1] / height) * h])
 
 
-def plane_to_pixel(local_xy, width, height, plane_height):
-    """Plane-local (N, 2) (x, y) -> pixel coordinates (N, 2)."""
+def plane_to_pixel(local_xy, width, height, plane_height, plane_width=None):
+    """Plane-local (N, 2) (x, y) -> pixel coordinates (N, 2) (the inverse of ``pixel_to_plane``)."""
     w, h = plane_size(width, height, plane_height)
+    w = w if plane_width is None else plane_width
     q = np.asarray(local_xy, dtype=np.float64).reshape(-1, 2)
     return np.column_stack([(q[:, 0] / w + 0.5) * width, (0.5 - q[:, 1] / h) * height])
+
+
+def plane_half_size(plane):
+    """(half width, half height) of an image plane's mesh, in its local x and y."""
+    co = np.empty(3 * len(plane.data.vertices), dtype=np.float64)
+    plane.data.vertices.foreach_get("co", co)
+    co = co.reshape(-1, 3)
+    return float(co[:, 0].max()), float(co[:, 1].max())
 
 
 def photo_collection(scene):
