@@ -217,7 +217,7 @@ def _rodrigues_rows(m):
 
 
 def adjust_schur(R, t, f, P, cam, pt, xy, *, focal_free=None, point_free=None, max_iterations=100,
-                 ftol=1e-10):
+                 ftol=1e-10, initial_damping=1e-3):
     """``adjust`` with every camera free, solved through the reduced camera system.
 
     The same Levenberg-Marquardt iteration as ``adjust`` (Marquardt's scaling, Nielsen's damping
@@ -238,7 +238,9 @@ def adjust_schur(R, t, f, P, cam, pt, xy, *, focal_free=None, point_free=None, m
     solve instead of a 332 x 332 one, about a fifth of the time per iteration; the minimum found is
     the same. A fixed focal length (or point) has a zero Jacobian column, so its step is 0.
 
-    Parameters and returns as ``adjust`` (all cameras' poses are unknowns).
+    Parameters and returns as ``adjust`` (all cameras' poses are unknowns), and
+    ``initial_damping``, the first lambda (``adjust``'s 1e-3): started next to the minimum (a warm
+    start) a small one takes Gauss-Newton steps at once (3 iterations instead of 8 there).
     """
     R, t, f, P = (np.array(a, dtype=np.float64) for a in (R, t, f, P))
     K, N = len(R), len(P)
@@ -259,7 +261,7 @@ def adjust_schur(R, t, f, P, cam, pt, xy, *, focal_free=None, point_free=None, m
     pair = cam * N + pt
     fmask = focal_free[cam].astype(np.float64)
     pmask = point_free[pt].astype(np.float64)
-    lam, nu = 1e-3, 2.0
+    lam, nu = float(initial_damping), 2.0
     for iteration in range(1, max_iterations + 1):
         info["iterations"] = iteration
         X = (R[cam] @ P[pt][:, :, None])[:, :, 0] + t[cam]

@@ -109,6 +109,9 @@ MAX_ROTATION_STEP = 0.1
 MAX_ETA_FACTOR = 1.5
 #: Most Levenberg-Marquardt iterations of the joint refinement.
 MAX_REFINE_ITERATIONS = 500
+#: First Levenberg-Marquardt damping of a warm start: the start is next to the minimum, so
+#: (nearly) Gauss-Newton steps from the first one (3 iterations where 1e-3 takes 8).
+WARM_DAMPING = 1e-7
 #: Passes over which the rms must have settled for the alternation to stop.
 PATIENCE = 3
 #: Smallest allowed 1 + eta r_z . p (= Z_c / t_z): a point must stay in front of the camera.
@@ -731,7 +734,7 @@ def _warm_fit(start, match, photos, G, origin, names, obs, multi, in_init, share
     before = _rms_of(R, t, f, P, obs_multi)
     R, t, f, P, info = adjust_schur(R, t, f, P, obs_multi.cam, obs_multi.pt, obs_multi.xy,
                                     focal_free=~np.isfinite(known_focal), point_free=multi,
-                                    max_iterations=MAX_REFINE_ITERATIONS)
+                                    max_iterations=MAX_REFINE_ITERATIONS, initial_damping=WARM_DAMPING)
     if not (info["converged"] and np.isfinite(info["rms_px"])):
         return None, "the refinement from the start did not converge"
     c, Q, d = umeyama(P[shared_idx], G[shared_idx])
