@@ -22,13 +22,13 @@ from core.rbf import FixedCentresWarp, deform
 from synthetic import default_head_scene
 
 #: Largest warm-vs-cold difference of any 3D feature or vertex, as a fraction of the head's size
-#: (measured: at most 2.7e-9 over the cases below, numpy 1.26 and 2; the refinement's own
+#: (measured: at most 1.3e-9 over the cases below, numpy 1.26 and 2; the refinement's own
 #: stopping rule sets it). Issue 14 asks for 1e-4.
-AGREE = 4e-9
+AGREE = 2e-9
 #: ... of a camera's centre (fraction of its distance to the head) and focal length (fraction;
-#: measured at most 1.8e-7).
-AGREE_CAMERA = 3e-7
-#: Largest warm-vs-cold difference of the reprojection rms (pixels; measured 4e-14, rounding;
+#: measured at most 3.8e-8).
+AGREE_CAMERA = 6e-8
+#: Largest warm-vs-cold difference of the reprojection rms (pixels; measured 2e-14, rounding;
 #: issue 14 asks for 1e-3).
 AGREE_RMS_PX = 1e-12
 
@@ -77,7 +77,8 @@ def _assert_agree(cold, warm, size, points):
         distance = np.linalg.norm(cc.center - np.mean(list(rc.points3d.values()), axis=0))
         assert np.linalg.norm(cc.center - cw.center) <= AGREE_CAMERA * distance
         assert abs(cc.focal_px - cw.focal_px) <= AGREE_CAMERA * cc.focal_px
-
+    assert abs(_rms(rc, points) - _rms(rw, points)) <= AGREE_RMS_PX
+    assert rc.single_view == rw.single_view
 
 
 @pytest.mark.parametrize("key", ["five", "three"])
