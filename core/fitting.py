@@ -478,7 +478,8 @@ def fit(points, generic, *, mesh_vertices=None, mesh_triangles=None, initial=Non
         warm_reason = "refine is off: a warm start lands where a cold fit does only with the refinement"
     # a start that has every photo passed this check (a drag of a few pixels cannot remove the
     # parallax of a whole set of photos); with a new photo it is checked again
-    if match is None or any(j is None for j in match):
+    parallax_checked = match is None or any(j is None for j in match)
+    if parallax_checked:
         _check_parallax(photos, obs, N, source)
 
     # --- the initial features
@@ -535,6 +536,8 @@ def fit(points, generic, *, mesh_vertices=None, mesh_triangles=None, initial=Non
     if warm is not None:
         Rr, t, f, P, stages, converged, iterations = warm
     else:
+        if not parallax_checked:  # the start did not serve after all: a cold fit checks everything
+            _check_parallax(photos, obs, N, source)
         Rr, t, f, P, stages, converged, iterations = _cold_stages(
             photos, G, obs, n_seen, in_init, shared_idx, known_focal, added, init_names, refine, progress,
             max_passes, tolerance, source)

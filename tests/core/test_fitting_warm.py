@@ -220,3 +220,31 @@ def test_culled_ray_casting_finds_the_same_hits(scenes):
     assert np.isfinite(expected).sum() >= 20 and np.isinf(expected).any()
     np.testing.assert_array_equal(first_hits_culled(origins, directions, V, T), expected)
 
+
+
+def test_photos_from_one_viewpoint_are_refused_even_with_a_start():
+    # The start passed the parallax check once; when it cannot serve (here: its points behind
+    # the cameras), the cold fit that takes over checks again and refuses the one-viewpoint pair.
+    from core.camera import rodrigues
+    from core.errors import InputError
+
+    from synthetic import tiny_scene
+
+    scene = tiny_scene(0)
+    cam = scene.cameras[0]
+    turn = rodrigues(np.radians([0.0, 2.0, 20.0]))
+    other = Camera(turn @ cam.R, turn @ cam.t, cam.focal_px, cam.principal_point, cam.width, cam.height)
+    data = scene.points_json()
+    first = data["photos"][0]
+    names = sorted(first["points"])
+    keep = names[::2] + names[1:6:2]
+    data["photos"] = [first, dict(first, image="again.png",
+                                  points={n: other.project(scene.points3d[n][None])[0].tolist() for n in keep})]
+    data["initial"] = None
+    good = copy.deepcopy(data)
+    good["photos"][1] = dict(scene.points_json()["photos"][1], image="again.png")
+    start = fit(parse_points(good), scene.generic)
+    centre = np.mean([c.center for c in start.cameras], axis=0)
+    start.points3d = {n: 2.0 * centre - p for n, p in start.points3d.items()}
+    with pytest.raises(InputError, match="same viewpoint"):
+        fit(parse_points(data), scene.generic, start=start)
