@@ -292,13 +292,14 @@ def follow_active_photo(scene, depsgraph=None):
     camera = scene.camera
     if getattr(scene, "facesynth", None) is None or camera is None:
         return
+    if not getattr(scene, "facesynth_follow_resolution", True):
+        return
     from .services import state
+    from .services.cameras import set_render_resolution
 
     for photo in state.all_photos(scene):
         if photo.camera == camera and photo.width > 0 and photo.height > 0:
-            render = scene.render
-            if (render.resolution_x, render.resolution_y) != (photo.width, photo.height):
-                render.resolution_x, render.resolution_y = photo.width, photo.height
+            set_render_resolution(scene, photo.width, photo.height)  # off once the artist sets their own
             return
 
 
@@ -316,9 +317,18 @@ def _remove_handler(handlers, name):
             handlers.remove(handler)
 
 
+def _follow_resolution_changed(scene, context):
+    # turned (back) on: the next photo camera takes over again, whatever the size is now
+    if scene.facesynth_follow_resolution and "facesynth_followed_resolution" in scene:
+        del scene["facesynth_followed_resolution"]
+
+
 def register_extra():
     bpy.types.Scene.facesynth = bpy.props.PointerProperty(type=FaceSynthSettings)
     bpy.types.Object.facesynth = bpy.props.PointerProperty(type=FaceSynthHeadState)
+    bpy.types.Scene.facesynth_follow_resolution = BoolProperty(
+        name=strings.PROP_FOLLOW_RESOLUTION, description=strings.PROP_FOLLOW_RESOLUTION_TIP, default=True,
+        update=_follow_resolution_changed)
     if follow_active_photo not in bpy.app.handlers.depsgraph_update_post:
         bpy.app.handlers.depsgraph_update_post.append(follow_active_photo)
     if migrate_on_load not in bpy.app.handlers.load_post:
@@ -329,4 +339,5 @@ def unregister_extra():
     _remove_handler(bpy.app.handlers.depsgraph_update_post, "follow_active_photo")
     _remove_handler(bpy.app.handlers.load_post, "migrate_on_load")
     del bpy.types.Object.facesynth
+    del bpy.types.Scene.facesynth_follow_resolution
     del bpy.types.Scene.facesynth

@@ -113,6 +113,8 @@ def add_photo(scene, path, image, focal_mm=0.0, sensor_width_mm=36.0, width=None
         beside=head if settings.auto_plane_size else None,
         collection=state_service.set_collection(scene, state, photo_set),
         prefix=state_service.prefix(state, photo_set))
+    if image is not None:
+        photo_service.show_textures_in_solid(bpy.context.screen)
     photo_set.active_photo = len(photo_set.photos) - 1
     return photo
 
@@ -146,6 +148,7 @@ class FACESYNTH_OT_view_photo(bpy.types.Operator):
         settings.active_photo = index
         context.scene.camera = photo.camera
         cameras.set_render_resolution(context.scene, photo.width, photo.height)
+        cameras.look_through_camera(context.screen)
         return {"FINISHED"}
 
 

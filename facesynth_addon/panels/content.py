@@ -221,7 +221,8 @@ def fit_panel(scene):
     work = _workspace(scene)
     photo_set = work.photo_set
     items = [column(Prop(settings, "refine"), Prop(settings, "deform"),
-                    row(Prop(settings, "deform_target", expand=True), enabled=settings.deform)),
+                    row(Prop(settings, "deform_target", expand=True), enabled=settings.deform),
+                    Prop(scene, "facesynth_follow_resolution")),
              Op("facesynth.fit", icon="CON_CAMERASOLVER")]
     if photo_set is not None and photo_set.fitted:
         lines = [row(Label(strings.FIT_SUMMARY.format(

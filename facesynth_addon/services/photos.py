@@ -108,18 +108,29 @@ def plane_size(width, height, plane_height):
     return plane_height * width / height, plane_height
 
 
-def pixel_to_plane(pixels, width, height, plane_height):
-    """Pixel coordinates (N, 2) -> plane-local (N, 2) (x, y)."""
+def pixel_to_plane(pixels, width, height, plane_height, plane_width=None):
+    """Pixel coordinates (N, 2) -> plane-local (N, 2) (x, y); the plane's width defaults to the
+    photo's aspect (``plane_size``)."""
     w, h = plane_size(width, height, plane_height)
+    w = w if plane_width is None else plane_width
     p = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
     return np.column_stack([(p[:, 0] / width - 0.5) * w, (0.5 - p[:, 1] / height) * h])
 
 
-def plane_to_pixel(local_xy, width, height, plane_height):
-    """Plane-local (N, 2) (x, y) -> pixel coordinates (N, 2)."""
+def plane_to_pixel(local_xy, width, height, plane_height, plane_width=None):
+    """Plane-local (N, 2) (x, y) -> pixel coordinates (N, 2) (the inverse of ``pixel_to_plane``)."""
     w, h = plane_size(width, height, plane_height)
+    w = w if plane_width is None else plane_width
     q = np.asarray(local_xy, dtype=np.float64).reshape(-1, 2)
     return np.column_stack([(q[:, 0] / w + 0.5) * width, (0.5 - q[:, 1] / h) * height])
+
+
+def plane_half_size(plane):
+    """(half width, half height) of an image plane's mesh, in its local x and y."""
+    co = np.empty(3 * len(plane.data.vertices), dtype=np.float64)
+    plane.data.vertices.foreach_get("co", co)
+    co = co.reshape(-1, 3)
+    return float(co[:, 0].max()), float(co[:, 1].max())
 
 
 def photo_collection(scene):
@@ -141,7 +152,23 @@ def image_material(name, image):
     emission.location = (-150, 0)
     links.new(tex.outputs["Color"], emission.inputs["Color"])
     links.new(emission.outputs["Emission"], out.inputs["Surface"])
+    nodes.active = tex  # what Solid shading's "Texture" colour shows
     return mat
+
+
+def show_textures_in_solid(screen):
+    """Solid shading colours objects by their material's viewport colour by default, which
+    leaves image planes blank: switch the screen's 3D Views in Solid mode from "Material" to
+    "Texture" colour (the material's active image node, ``image_material``), so the photos show
+    without the artist changing modes. Other colour choices are the artist's and stay."""
+    count = 0
+    for area in getattr(screen, "areas", ()):
+        if area.type == "VIEW_3D":
+            shading = area.spaces.active.shading
+            if shading.type == "SOLID" and shading.color_type == "MATERIAL":
+                shading.color_type = "TEXTURE"
+                count += 1
+    return count
 
 
 def make_image_plane(scene, name, image, width, height, plane_height, index, beside=None,
