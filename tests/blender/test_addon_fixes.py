@@ -102,7 +102,11 @@ def test_system_info_comes_after_the_workflow_panels(startup):
 def _photo_with_camera(scene, name="front.png", width=640, height=480):
     cam = bpy.data.objects.new(f"cam {name}", bpy.data.cameras.new(f"cam {name}"))
     scene.collection.objects.link(cam)
-    photo = scene.facesynth.photos.add()
+    pending = scene.facesynth.pending   # no head yet: photos wait in the pending state's neutral set
+    if not len(pending.photo_sets):
+        neutral = pending.photo_sets.add()
+        neutral.name, neutral.kind = "neutral", "NEUTRAL"
+    photo = pending.photo_sets[0].photos.add()
     photo.name, photo.width, photo.height, photo.camera = name, width, height, cam
     return photo
 
