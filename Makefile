@@ -2,27 +2,32 @@
 #   .venv-core     numpy 1.26 (Blender 5.0's), scipy, Pillow, pytest: the core and its tests
 #   .venv-numpy2   the same under numpy 2: the core as users run it outside Blender
 #   .venv-blender  bpy==5.0.1 and pytest only, like a stock Blender: the add-on tests
+#   .venv-detect   the core with MediaPipe's face mesh (numpy 1.26): `python -m core detect` (make .venv-detect)
 PYTHON ?= python3.11
 CORE_PY    := .venv-core/bin/python
 NUMPY2_PY  := .venv-numpy2/bin/python
 BLENDER_PY := .venv-blender/bin/python
+DETECT_PY  := .venv-detect/bin/python
 BLENDER_EXT = $(BLENDER_PY) scripts/blender_ext.py
 VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' blender_manifest.toml)
 ZIP := dist/facesynth-$(VERSION).zip
 SOURCES := $(shell find core facesynth_addon -name '*.py' -o -name '*.json' -o -name '*.obj') __init__.py blender_manifest.toml
 
-.PHONY: demo test test-core test-numpy2 test-blender extension extension-split bench clean
+.PHONY: demo test test-core test-numpy2 test-blender test-detect extension extension-split bench clean .venv-detect
 
 demo: $(ZIP)
 	$(BLENDER_PY) scripts/demo.py --zip $(ZIP) --out out $(if $(PHOTOS),--photos $(PHOTOS)) $(if $(POINTS),--points $(POINTS))
 
-test: test-core test-numpy2 test-blender
+test: test-core test-numpy2 test-blender test-detect
 
 test-core: .venv-core/.done
 	$(CORE_PY) -m pytest tests/core
 
 test-numpy2: .venv-numpy2/.done
 	$(NUMPY2_PY) -m pytest tests/core
+
+test-detect: .venv-detect/.done
+	$(DETECT_PY) -m pytest tests/detect
 
 # The Linux zip of `make extension-split` is installed and checked on its own first, then the
 # whole add-on suite runs against the all-platform zip.
@@ -59,5 +64,16 @@ bench: .venv-core/.done .venv-blender/.done $(ZIP)
 	.venv-$*/bin/python -m pip install -q -r requirements/$*.txt
 	touch $@
 
+# The detector's environment: requirements/detect.txt is its whole set, installed with --no-deps
+# (mediapipe declares jax, sounddevice ... that its face mesh never imports).
+.venv-detect: .venv-detect/.done
+
+.venv-detect/.done: requirements/detect.txt
+	rm -rf .venv-detect
+	$(PYTHON) -m venv .venv-detect
+	.venv-detect/bin/python -m pip install -q --upgrade pip
+	.venv-detect/bin/python -m pip install -q --no-deps -r requirements/detect.txt
+	touch $@
+
 clean:
-	rm -rf dist wheels out build .venv-core .venv-numpy2 .venv-blender
+	rm -rf dist wheels out build .venv-core .venv-numpy2 .venv-blender .venv-detect

@@ -259,6 +259,12 @@ class PhotoPoints:
     points: dict
     focal_mm: float = None
     sensor_width_mm: float = None
+    sources: dict = field(default_factory=dict)      # name -> source, the points not clicked only
+    confidence: dict = field(default_factory=dict)   # name -> [0, 1]
+
+    def source(self, name):
+        """How the point got there (FORMATS.md ``sources``): "clicked" unless listed."""
+        return self.sources.get(name, "clicked")
 
     def names(self):
         return list(self.points)
@@ -292,7 +298,12 @@ _WHAT = {"image": "the image's path", "width": "the photo's width in pixels",
          "height": "the photo's height in pixels", "points": "an object of feature name -> [x, y]",
          "R": "a 3 x 3 rotation matrix", "t": "[tx, ty, tz]"}
 
-_PHOTO_KEYS = {"image", "width", "height", "focal_px", "focal_mm", "sensor_width_mm", "principal_point", "points"}
+_PHOTO_KEYS = {"image", "width", "height", "focal_px", "focal_mm", "sensor_width_mm", "principal_point", "points",
+               "sources", "confidence"}
+#: FORMATS.md ``sources``: how a point got there ("clicked" when not listed).
+POINT_SOURCES = ("clicked", "detected", "projected", "mirrored")
+#: The sources a fit uses; "projected" and "mirrored" points are proposals until accepted.
+FIT_SOURCES = ("clicked", "detected")
 
 
 def read_points(path):
@@ -373,7 +384,51 @@ def _parse_photo_points(ctx, path, raw):
         x, y = points[name]
         if not (-width <= x <= 2 * width and -height <= y <= 2 * height):
             ctx.warn(f"{where}: [{x:g}, {y:g}] lies far outside the {width} x {height} image")
-    return PhotoPoints(image, width, height, focal_px, pp, points, focal_mm, sensor)
+    sources, confidence = _point_annotations(ctx, path, raw, points)
+    return PhotoPoints(image, width, height, focal_px, pp, points, focal_mm, sensor, sources, confidence)
+
+
+def _point_annotations(ctx, path, raw, points):
+    """The optional ``sources`` (name -> one of POINT_SOURCES) and ``confidence`` (name -> [0, 1])
+    of a photo; names not in its points only warn. ``sources`` keeps the non-clicked ones."""
+    sources, confidence = {}, {}
+    if raw.get("sources") is not None:
+        for name, value in _object(ctx, _join(path, "sources"), raw["sources"],
+                                   "an object of feature name -> source").items():
+            where = _join(_join(path, "sources"), name)
+            if value not in POINT_SOURCES:
+                ctx.fail(where, f"expected one of {', '.join(repr(v) for v in POINT_SOURCES)}", value)
+            if name not in points:
+                ctx.warn(f"{where}: no point of that name in this photo")
+            elif value != "clicked":
+                sources[name] = value
+    if raw.get("confidence") is not None:
+        for name, value in _object(ctx, _join(path, "confidence"), raw["confidence"],
+                                   "an object of feature name -> a number in [0, 1]").items():
+            where = _join(_join(path, "confidence"), name)
+            if not _is_number(value) or not 0.0 <= value <= 1.0:
+                ctx.fail(where, "expected a number in [0, 1]", value)
+            if name not in points:
+                ctx.warn(f"{where}: no point of that name in this photo")
+            else:
+                confidence[name] = float(value)
+    return sources, confidence
+
+
+def fit_points(points):
+    """The ``PointsFile`` a fit uses: each photo's clicked and detected points only (FORMATS.md:
+    projected and mirrored points are proposals until accepted). The same object when no photo
+    has a proposal."""
+    import dataclasses
+
+    if not any(s not in FIT_SOURCES for p in points.photos for s in p.sources.values()):
+        return points
+    photos = []
+    for p in points.photos:
+        keep = {n: xy for n, xy in p.points.items() if p.source(n) in FIT_SOURCES}
+        photos.append(dataclasses.replace(p, points=keep, sources={n: s for n, s in p.sources.items() if n in keep},
+                                          confidence={n: c for n, c in p.confidence.items() if n in keep}))
+    return dataclasses.replace(points, photos=photos)
 
 
 def _focal(ctx, path, raw, width):
@@ -404,6 +459,10 @@ def points_to_json(points):
             entry["focal_px"] = float(p.focal_px)
         entry["principal_point"] = [float(v) for v in p.principal_point]
         entry["points"] = {name: [float(v) for v in xy] for name, xy in p.points.items()}
+        if p.sources:
+            entry["sources"] = dict(p.sources)
+        if p.confidence:
+            entry["confidence"] = {name: float(v) for name, v in p.confidence.items()}
         photos.append(entry)
     out = {"photos": photos}
     if points.initial is not None:

@@ -16,6 +16,7 @@ COMMANDS = [
     "eigenfaces",
     "bake",
     "import_points",
+    "detect",
 ]
 
 

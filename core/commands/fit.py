@@ -4,7 +4,10 @@ Pighin et al. 1998, section 3 (``core.fitting``): a pose per photo from the gene
 five-step alternation on the initial features, all features with the cameras fixed, an
 optional joint refinement, then the RBF deformation of the whole mesh (``core.rbf``). Writes
 ``DIR/cameras.json``, ``DIR/fitted.obj`` (the input's vertex order, faces and UVs) and
-``DIR/report.json`` (FORMATS.md); exit 3 (outputs still written) when the fit did not converge.
+``DIR/report.json`` (FORMATS.md); without ``--mesh`` and ``--landmarks``, the default head
+(``core/data/generic_head.obj``, whose UVs ``fitted.obj`` keeps, so ``bake`` takes it as it is)
+and its feature bindings. Points whose ``sources`` say "projected" or "mirrored" (proposals) are
+left out of the fit. Exit 3 (outputs still written) when the fit did not converge.
 ``--bake --size N`` also bakes ``DIR/texture.png`` and ``DIR/coverage.png`` from the photos
 (``core.texture``, as ``python -m core bake`` does on the fitted mesh).
 """
@@ -20,8 +23,10 @@ HELP = "fit cameras and 3D features to points clicked on photos, deform the mesh
 
 def add_arguments(parser):
     parser.add_argument("--points", required=True, help="points.json: features clicked on 2 or more photos")
-    parser.add_argument("--mesh", required=True, help="the generic head (OBJ)")
-    parser.add_argument("--landmarks", required=True, help="landmarks.json: feature name -> vertex index")
+    parser.add_argument("--mesh", help="the generic head (OBJ; default: FaceSynth's default head, with its UVs)")
+    parser.add_argument("--landmarks",
+                        help="landmarks.json: feature name -> vertex index (default: the default head's, with --mesh "
+                             "not given)")
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--no-refine", action="store_true",
                         help="skip the joint Levenberg-Marquardt refinement (the paper's two stages only)")
@@ -54,10 +59,17 @@ class _Progress:
 def run(args):
     from ..errors import InputError
     from ..fitting import fit_and_deform
-    from ..formats import CamerasFile, FormatWarning, cameras_to_json, read_landmarks, read_points
+    from ..formats import CamerasFile, FormatWarning, cameras_to_json, fit_points, read_landmarks, read_points
     from ..obj import obj_text, read_obj
     from ..outputs import StagedOutputs
 
+    if (args.mesh is None) != (args.landmarks is None):
+        raise InputError("give both --mesh and --landmarks (a mesh's own feature bindings), or neither for the "
+                         "default head", source=args.mesh or args.landmarks)
+    if args.mesh is None:
+        from ..generic_head import GENERIC_HEAD_LANDMARKS, GENERIC_HEAD_OBJ
+
+        args.mesh, args.landmarks = str(GENERIC_HEAD_OBJ), str(GENERIC_HEAD_LANDMARKS)
     if args.max_passes < 1:
         raise InputError(f"--max-passes must be at least 1, got {args.max_passes}")
     from ..rbf import SCALED_KERNELS
@@ -68,7 +80,7 @@ def run(args):
         raise InputError(f"--size must be between 16 and 16384 texels, got {args.size}")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        points = read_points(args.points)
+        points = fit_points(read_points(args.points))   # proposals (projected, mirrored) left out
         mesh = read_obj(args.mesh)
         landmarks = read_landmarks(args.landmarks, n_vertices=mesh.n_vertices)
         if len(mesh.face_offsets) < 2:
