@@ -204,8 +204,10 @@ def camera_keys(photo, focal_mm=None, sensor_width_mm=None):
 def triangles_from_edges(edges, n_vertices):
     """The triangles of a triangulated surface given by its edges -> (T, 3) int array.
 
-    Every 3-cycle of the edge graph (vertices a < b < c pairwise joined). On a triangulated
-    surface these are its faces, plus any rare separating triangle, harmless for normals.
+    Every 3-cycle of the edge graph (vertices a < b < c pairwise joined) is a face, except a
+    separating triangle: three edges that close a cycle around faces without being one. Each of
+    its edges then borders three 3-cycles, while a face has at least one edge that borders two
+    or fewer (on MediaPipe's canonical face, the 3-cycles are its 898 faces plus 2 such).
     """
     neighbours = [set() for _ in range(n_vertices)]
     for a, b in edges:
@@ -220,14 +222,20 @@ def triangles_from_edges(edges, n_vertices):
             for c in neighbours[a] & neighbours[b]:
                 if c > b:
                     triangles.append((a, b, c))
-    return np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+    count = {}
+    for a, b, c in triangles:
+        for edge in ((a, b), (b, c), (a, c)):
+            count[edge] = count.get(edge, 0) + 1
+    faces = [(a, b, c) for a, b, c in triangles if min(count[(a, b)], count[(b, c)], count[(a, c)]) < 3]
+    return np.asarray(faces, dtype=np.int64).reshape(-1, 3)
 
 
 def orient_triangles(triangles):
     """Give a triangulated surface one consistent winding -> (T, 3) int array.
 
-    Breadth-first over the triangles sharing an edge: a neighbour must run through the shared
-    edge in the opposite direction (as two faces of an oriented surface do), else it is flipped.
+    Breadth-first over the triangles sharing an edge with exactly one other (a manifold edge): a
+    neighbour must run through the shared edge in the opposite direction (as two faces of an
+    oriented surface do), else it is flipped.
     Each connected piece starts from its first triangle's winding; ``vertex_normals`` then picks
     the outward side by the centroid.
     """
@@ -248,7 +256,10 @@ def orient_triangles(triangles):
             t = queue.popleft()
             a, b, c = T[t]
             for u, v in ((a, b), (b, c), (c, a)):
-                for other in by_edge[(min(u, v), max(u, v))]:
+                sharing = by_edge[(min(u, v), max(u, v))]
+                if len(sharing) != 2:
+                    continue
+                for other in sharing:
                     if done[other]:
                         continue
                     o = T[other]

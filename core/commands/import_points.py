@@ -6,9 +6,12 @@ convention (FORMATS.md "Image coordinates": ``.pts`` minus 0.5, dlib plus 0.5, M
 ``x * width``, ``y * height``), names them through a feature set's ``ibug68`` /
 ``mediapipe468`` equivalents (default: the default set, ``python -m core features``) and
 writes one photo's entry of a points.json. Jaw-line points and features without an
-equivalent are left out. ``--append`` adds the photo to an existing points.json, or updates
-its entry (matched by the image's path): imported features replace those of the same name,
-the entry's other features and keys are kept.
+equivalent are left out. The points are written with ``sources`` "detected" (``--source
+clicked`` for a human's annotations, which then count as clicked). ``--append`` adds the photo
+to an existing points.json, or updates its entry (matched by the image's path) by
+``core.merge``'s rule: an imported point replaces one of the same name only where its source
+ranks as high (detected points never replace clicked ones); the entry's other features and keys
+are kept.
 """
 import os
 import pathlib
@@ -44,6 +47,9 @@ def add_arguments(parser):
                         help="an existing points.json to add this photo to (or whose entry for it to update)")
     parser.add_argument("--out", metavar="points.json",
                         help="the points.json to write (default: the --append file)")
+    parser.add_argument("--source", choices=("detected", "clicked"), default="detected",
+                        help="what the points count as (FORMATS.md sources; default detected: they never replace "
+                             "clicked points; clicked: a human's annotations)")
 
 
 def _relative(path, folder):
@@ -53,6 +59,14 @@ def _relative(path, folder):
     except ValueError:  # another drive on Windows
         rel = os.path.abspath(path)
     return pathlib.PurePath(rel).as_posix()
+
+
+def _new_entry(image, width, height, points, source):
+    """A points.json photo entry of imported points (their ``sources`` listed unless clicked)."""
+    entry = {"image": image, "width": width, "height": height, "points": points}
+    if source != "clicked":
+        entry["sources"] = {name: source for name in points}
+    return entry
 
 
 def _size(args, parser_source):
@@ -152,7 +166,7 @@ def run(args):
             if base.resolve() != out_dir.resolve():
                 raw["image"] = _relative(base / photo.image, out_dir)
         if entry is None:
-            data["photos"].append({"image": image_rel, "width": width, "height": height, "points": new_points})
+            data["photos"].append(_new_entry(image_rel, width, height, new_points, args.source))
             action = "added to"
         else:
             if (entry["width"], entry["height"]) != (width, height):
@@ -160,11 +174,16 @@ def run(args):
                              f"its old points are dropped")
                 entry["points"] = {}
             entry["width"], entry["height"] = width, height
-            kept = [name for name in entry["points"] if name not in new_points]
-            entry["points"] = {**{n: entry["points"][n] for n in kept}, **new_points}
-            action = f"updated in ({len(kept)} other features kept)"
+            from ..merge import merge_entry
+
+            merged = merge_entry(entry, new_points, args.source)
+            others = len(entry["points"]) - len(merged["added"]) - len(merged["replaced"]) - len(merged["kept"])
+            action = f"updated in ({others} other features kept"
+            if merged["kept"]:
+                action += f"; {len(merged['kept'])} clicked points not replaced"
+            action += ")"
     else:
-        data = {"photos": [{"image": image_rel, "width": width, "height": height, "points": new_points}]}
+        data = {"photos": [_new_entry(image_rel, width, height, new_points, args.source)]}
         action = "written to"
 
     with warnings.catch_warnings(record=True) as caught:
