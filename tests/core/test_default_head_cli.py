@@ -1,0 +1,78 @@
+"""``python -m core fit`` without ``--mesh``/``--landmarks``: the bundled default head and its
+bindings; ``fitted.obj`` keeps the default head's UVs so that ``bake`` takes it as it is.
+
+The photos are synthetic (``synthetic.default_head_scene``: the default head made a smoothly
+different person, photographed by known cameras, points = projections of the true landmark
+positions): the fit's cameras are checked against those true cameras.
+"""
+import json
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from core.formats import read_cameras
+from core.generic_head import GENERIC_HEAD_OBJ, load_generic_head
+from core.obj import read_obj
+
+from synthetic import default_head_scene, errors_against_truth
+
+REPO = pathlib.Path(__file__).resolve().parents[2]
+
+
+def run_core(*args, cwd=REPO):
+    return subprocess.run([sys.executable, "-m", "core", *map(str, args)], cwd=cwd, capture_output=True,
+                          text=True, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def fitted(tmp_path_factory):
+    scene = default_head_scene(2, n_photos=3, noise_px=0.5)
+    folder = tmp_path_factory.mktemp("default_head")
+    data = scene.points_json()
+    for k, entry in enumerate(data["photos"]):            # smooth photos: colour = position in the image
+        from PIL import Image
+
+        w, h = entry["width"] // 8, entry["height"] // 8
+        x, y = np.meshgrid(np.linspace(0, 255, w), np.linspace(0, 255, h))
+        rgb = np.dstack([x, y, np.full_like(x, 80.0 * k)]).astype(np.uint8)
+        Image.fromarray(rgb).resize((entry["width"], entry["height"])).save(folder / entry["image"])
+    (folder / "points.json").write_text(json.dumps(data))
+    out = folder / "fit"
+    result = run_core("fit", "--points", folder / "points.json", "--out", out)
+    return scene, folder, out, result
+
+
+def test_fit_uses_the_default_head(fitted):
+    scene, folder, out, result = fitted
+    assert result.returncode == 0, result.stderr
+    cams = read_cameras(out / "cameras.json")
+    rot, foc, err3d, _ = errors_against_truth(scene, cams.cameras, cams.points3d)
+    # measured (seed 2, 3 photos, 0.5 px noise): rotations 0.29-0.34 degrees, focal lengths 0.2-5.3 % off
+    assert rot.max() < 0.5 and foc.max() < 0.08
+    head, landmarks = load_generic_head()
+    mesh = read_obj(out / "fitted.obj")
+    assert mesh.n_vertices == head.n_vertices
+    np.testing.assert_array_equal(mesh.face_vertices, head.face_vertices)
+    np.testing.assert_array_equal(mesh.uvs, head.uvs)                    # the default head's own UVs
+    np.testing.assert_array_equal(mesh.face_uvs, head.face_uvs)
+    for name, p in cams.points3d.items():                               # bound by the default landmarks
+        np.testing.assert_allclose(mesh.vertices[landmarks[name]], p, atol=1e-4)
+
+
+def test_bake_takes_the_fitted_head_directly(fitted):
+    scene, folder, out, result = fitted
+    assert result.returncode == 0, result.stderr
+    baked = run_core("bake", "--cameras", out / "cameras.json", "--mesh", out / "fitted.obj", "--out", out,
+                     "--size", 256)
+    assert baked.returncode == 0, baked.stderr
+    assert (out / "texture.png").is_file() and (out / "coverage.png").is_file()
+    assert not (out / "textured.obj").exists()          # no cylindrical fallback: the UVs were used
+
+
+def test_mesh_without_landmarks_is_an_argument_error(tmp_path):
+    result = run_core("fit", "--points", tmp_path / "p.json", "--mesh", GENERIC_HEAD_OBJ, "--out", tmp_path / "o")
+    assert result.returncode == 2
+    assert "give both --mesh and --landmarks" in result.stderr and len(result.stderr.strip().splitlines()) == 1
