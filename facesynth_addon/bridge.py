@@ -49,3 +49,18 @@ def mesh_loop_uvs(mesh, layer=None):
     data = np.empty(len(mesh.loops) * 2, dtype=np.float32)
     uv.data.foreach_get("uv", data)
     return data.reshape(-1, 2).astype(np.float64)
+
+
+def merge_detected_points(existing, detected, sources=None):
+    """Which detected points to place on a photo, by the core's one merge rule (``core.merge``,
+    FORMATS.md ``sources``: a detection never replaces a clicked point).
+
+    ``existing``: the photo's points (name -> xy); ``sources``: name -> source for those not
+    clicked (None: all clicked, as the add-on records no source per point yet); ``detected``:
+    name -> xy. Returns (name -> xy to place, names kept against the detector).
+    """
+    from ..core.merge import merge_points
+
+    merged = merge_points(existing, sources, detected, "detected")
+    place = {name: merged["points"][name] for name in merged["added"] + merged["replaced"]}
+    return place, merged["kept"]

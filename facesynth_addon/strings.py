@@ -273,4 +273,5 @@ IMPORT_DETECTOR_POINTS_TIP = ("Place the active photo's features from a landmark
 PROP_DETECTOR_FACE = "Face"
 PROP_DETECTOR_FACE_TIP = "dlib XML: the 0-based face (box) of the photo's image; -1: the largest"
 IMPORT_DETECTOR_POINTS_DONE = "Placed {n} features on {photo} from {source}"
+IMPORT_DETECTOR_POINTS_KEPT = "; {n} points already placed were kept (a detection never replaces them)"
 IMPORT_DETECTOR_POINTS_KIND = "{path}: expected a .pts, .xml (dlib) or .json (MediaPipe) file"

@@ -5,15 +5,17 @@ active photo, or the file's only image; ``face`` -1 takes the largest box) or Me
 Mesh JSON (``.json``, normalised by the photo's width and height) with ``core.landmark_import``,
 which converts them to FORMATS.md's pixel convention (.pts - 0.5, dlib + 0.5, MediaPipe x * W,
 y * H), and names them through the default feature set's ``ibug68`` / ``mediapipe468``
-equivalents. The features found are placed (or moved) on the active photo; its other points
-stay. A bad file is reported and nothing changes.
+equivalents. The features found are placed on the active photo where it has no point of that
+name yet: a detection never replaces a point the artist placed (``core.merge``'s rule, through
+``bridge.merge_detected_points``); its other points stay. A bad file is reported and nothing
+changes.
 """
 import os
 
 import bpy
 from bpy.props import IntProperty, StringProperty
 
-from .. import strings
+from .. import bridge, strings
 from ..services import points as point_service
 
 
@@ -71,14 +73,19 @@ class FACESYNTH_OT_import_detector_points(bpy.types.Operator):
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
         named = landmark_import.map_to_features(points, features, scheme)
+        # The add-on records no source per point yet: every existing point counts as clicked.
+        named, kept = bridge.merge_detected_points(point_service.photo_points(photo), named)
         # Features new to the list come with their description and side; existing ones are left as they are.
         missing = [f for f in features if f["name"] in named and settings.features.get(f["name"]) is None]
         if missing:
             point_service.set_features(settings, missing)
         for name, xy in named.items():
             point_service.set_point(photo, name, xy)
-        self.report({"INFO"}, strings.IMPORT_DETECTOR_POINTS_DONE.format(
-            n=len(named), photo=photo.name, source=os.path.basename(path)))
+        message = strings.IMPORT_DETECTOR_POINTS_DONE.format(n=len(named), photo=photo.name,
+                                                             source=os.path.basename(path))
+        if kept:
+            message += strings.IMPORT_DETECTOR_POINTS_KEPT.format(n=len(kept))
+        self.report({"INFO"}, message)
         return {"FINISHED"}
 
 
