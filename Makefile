@@ -13,7 +13,7 @@ VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' blender_manifest.toml)
 ZIP := dist/facesynth-$(VERSION).zip
 SOURCES := $(shell find core facesynth_addon -name '*.py' -o -name '*.json' -o -name '*.obj') __init__.py blender_manifest.toml
 
-.PHONY: demo test test-core test-numpy2 test-blender test-detect extension extension-split bench clean .venv-detect
+.PHONY: demo test test-core test-numpy2 test-blender test-detect extension extension-split wheel bench clean .venv-detect
 
 demo: $(ZIP)
 	$(BLENDER_PY) scripts/demo.py --zip $(ZIP) --out out $(if $(PHOTOS),--photos $(PHOTOS)) $(if $(POINTS),--points $(POINTS))
@@ -47,6 +47,12 @@ extension-split: .venv-blender/.done wheels/.done
 	mkdir -p dist
 	$(BLENDER_EXT) build --source-dir . --output-dir dist --split-platforms
 	for z in dist/facesynth-$(VERSION)-*.zip; do $(BLENDER_EXT) validate $$z || exit 1; done
+
+# The core as a Python distribution (pyproject.toml): dist/facesynth-<version>-py3-none-any.whl,
+# the `facesynth` command (= python -m core) and the import package facesynth_core.
+wheel: .venv-core/.done
+	mkdir -p dist
+	$(CORE_PY) -m pip wheel -q --no-deps -w dist .
 
 wheels/.done: requirements/wheels.txt .venv-core/.done
 	$(CORE_PY) scripts/fetch_wheels.py requirements/wheels.txt wheels

@@ -17,8 +17,14 @@ class _ArgumentParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: {message}\n")
 
 
+def _prog():
+    """How the user called us: the installed ``facesynth`` command, or ``python -m core``."""
+    name = os.path.basename(sys.argv[0] or "")
+    return "facesynth" if name.lower().startswith("facesynth") else "python -m core"
+
+
 def build_parser():
-    parser = _ArgumentParser(prog="python -m core", description=__doc__.splitlines()[0])
+    parser = _ArgumentParser(prog=_prog(), description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_ArgumentParser)
     sub.required = True
     for module in load_commands():
