@@ -52,6 +52,7 @@ extension-split: .venv-blender/.done wheels/.done
 # the `facesynth` command (= python -m core) and the import package facesynth_core.
 wheel: .venv-core/.done
 	mkdir -p dist
+	rm -rf build  # setuptools builds in the tree: no stale files from an older build
 	$(CORE_PY) -m pip wheel -q --no-deps -w dist .
 
 wheels/.done: requirements/wheels.txt .venv-core/.done

@@ -23,8 +23,15 @@ REPO = pathlib.Path(__file__).resolve().parents[2]
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory):
     work = tmp_path_factory.mktemp("wheel")
+    # built from a copy of what the distribution is made of, so that no stale build/ folder of the
+    # repository can slip old files in (setuptools builds in the source tree)
+    import shutil
+
+    source = work / "source"
+    shutil.copytree(REPO / "core", source / "core", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy(REPO / "pyproject.toml", source / "pyproject.toml")
     build = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(work / "dist"),
-                            str(REPO)], capture_output=True, text=True, timeout=600, cwd=work)
+                            str(source)], capture_output=True, text=True, timeout=600, cwd=work)
     assert build.returncode == 0, build.stderr
     (wheel,) = (work / "dist").glob("facesynth-*.whl")
     env = work / "env"
