@@ -151,6 +151,101 @@ def measure_multiview(work):
     return out
 
 
+def _demo_photos(work):
+    """The demo's rendered photos of its subject (scripts/demo.py: five views from front to both
+    full profiles, 600 x 800, with ``truth_cameras.json``): ``$FACESYNTH_BENCH_DEMO`` if it names a
+    finished demo output, else a fresh demo run (Cycles, a few minutes)."""
+    given = os.environ.get("FACESYNTH_BENCH_DEMO")
+    if given and (pathlib.Path(given) / "truth_cameras.json").is_file():
+        return pathlib.Path(given)
+    blender_py = REPO / ".venv-blender" / "bin" / "python"
+    zips = sorted((REPO / "dist").glob("facesynth-*[0-9].zip"))
+    if not blender_py.exists() or not zips:
+        return None
+    out = work / "demo"
+    subprocess.run([str(blender_py), str(REPO / "scripts" / "demo.py"), "--zip", str(zips[-1]), "--out", str(out)],
+                   capture_output=True, text=True)
+    return out if (out / "truth_cameras.json").is_file() else None
+
+
+def _project(camera, points):
+    R, t = np.array(camera["R"]), np.array(camera["t"])
+    xc = points @ R.T + t
+    return camera["focal_px"] * xc[:, :2] / xc[:, 2:3] + np.array(camera["principal_point"])
+
+
+def _fit_errors(work, points_path, truth, label):
+    """Fit the default head to ``points_path``; cameras and features against the truth."""
+    from core.camera import rotation_angle_deg
+    from core.similarity import apply_similarity, umeyama
+
+    out = work / f"fit_{label}"
+    proc, seconds = _run(["fit", "--points", points_path, "--out", out], work)
+    if not (out / "cameras.json").is_file():
+        return {"error": (proc.stderr.strip().splitlines() or ["?"])[-1]}
+    cams = json.loads((out / "cameras.json").read_text())
+    fitted = cams["points3d"]
+    names = sorted(set(fitted) & set(truth["points3d"]))
+    c, Q, d = umeyama(np.array([fitted[n] for n in names]), np.array([truth["points3d"][n] for n in names]))
+    err3d = np.linalg.norm(apply_similarity(np.array([fitted[n] for n in names]), c, Q, d)
+                           - np.array([truth["points3d"][n] for n in names]), axis=1)
+    by_image = {pathlib.PurePath(p["image"]).name: p for p in truth["photos"]}
+    photos = []
+    for cam in cams["photos"]:
+        true = by_image[pathlib.PurePath(cam["image"]).name]
+        photos.append({"image": pathlib.PurePath(cam["image"]).stem,
+                       "rotation_deg": float(rotation_angle_deg(np.array(cam["R"]) @ Q.T, np.array(true["R"]))),
+                       "focal_rel": abs(cam["focal_px"] - true["focal_px"]) / true["focal_px"],
+                       "rms_px": cam["rms_px"]})
+    return {"photos": photos, "features": len(names), "median_3d": float(np.median(err3d)),
+            "p90_3d": float(np.percentile(err3d, 90)), "exit": proc.returncode, "seconds": seconds}
+
+
+def measure_rendered(work, features):
+    """Detection on the demo's renders against the true projections, and the fit from detected
+    points beside the fit from the demo's clicks (true projections + 1 px noise)."""
+    demo = _demo_photos(work)
+    if demo is None:
+        return {"error": "no demo renders (needs .venv-blender and the extension zip: make extension)"}
+    truth = json.loads((demo / "truth_cameras.json").read_text())
+    clicks = json.loads((demo / "points.json").read_text())
+    photos = work / "rendered"
+    photos.mkdir()
+    import shutil
+
+    for p in truth["photos"]:
+        shutil.copy(demo / p["image"], photos / pathlib.PurePath(p["image"]).name)
+    proc, seconds = _run(["detect", "--photos", photos, "--out", "points.json"], work)
+    detected = json.loads((work / "points.json").read_text()) if (work / "points.json").is_file() else {"photos": []}
+    found = {pathlib.PurePath(p["image"]).name: p for p in detected["photos"]}
+    clicked = {pathlib.PurePath(p["image"]).name: p for p in clicks["photos"]}
+    names = [f["name"] for f in features if f.get("mediapipe468") is not None]
+    views = []
+    for p in truth["photos"]:
+        name = pathlib.PurePath(p["image"]).name
+        true_px = dict(zip(truth["points3d"], _project(p, np.array(list(truth["points3d"].values())))))
+        row = {"view": pathlib.PurePath(name).stem, "clicked": len(clicked[name]["points"]) if name in clicked else 0}
+        if name in found:
+            pts = found[name]["points"]
+            errors = [float(np.linalg.norm(np.subtract(xy, true_px[n]))) for n, xy in pts.items() if n in true_px]
+            # points the detector kept that the demo's visibility test (a ray to the point) hides
+            hidden = sorted(set(pts) - set(clicked.get(name, {}).get("points", {})))
+            row.update({"detected": len(pts), "of": len(names), "median_px": float(np.median(errors)),
+                        "p90_px": float(np.percentile(errors, 90)), "hidden_kept": len(hidden)})
+        views.append(row)
+    eye = np.linalg.norm(np.subtract(*[_project(truth["photos"][0], np.array([truth["points3d"][n]]))[0]
+                                       for n in ("eye_outer_r", "eye_outer_l")]))
+    result = {"views": views, "front_eye_px": float(eye), "detect_exit": proc.returncode,
+              "size": f"{truth['photos'][0]['width']} x {truth['photos'][0]['height']}"}
+    if proc.returncode == 0:
+        result["fit_detected"] = _fit_errors(work, work / "points.json", truth, "detected")
+    # the baseline: the demo's own clicks (true projections + 1 px noise; its points.json names photos/...)
+    (work / "clicks.json").write_text(json.dumps({**clicks, "photos": [
+        {**p, "image": "rendered/" + pathlib.PurePath(p["image"]).name} for p in clicks["photos"]]}))
+    result["fit_clicked"] = _fit_errors(work, work / "clicks.json", truth, "clicked")
+    return result
+
+
 def measure_times(detector):
     from core import detect
 
@@ -188,11 +283,12 @@ def measure(quick=False):
             finally:
                 detector.close()
         work = pathlib.Path(tempfile.mkdtemp(prefix="facesynth-bench-detect-"))
-        multiview = measure_multiview(work)
+        multiview = measure_multiview(work / "multiview")
+        rendered = measure_rendered(work, features)
     import mediapipe
 
     return {"annotations": annotations, "times": times, "load_s": load_s, "multiview": multiview,
-            "mediapipe": mediapipe.__version__}
+            "rendered": rendered, "mediapipe": mediapipe.__version__}
 
 
 def _stats(values):
@@ -251,13 +347,45 @@ def report(result):
                   f"| detect (3 photos, with Python start and model loading) | {m['detect_s']:.2f} |",
                   f"| fit | {m['fit_s']:.2f} |", f"| bake (1024^2) | {m['bake_s']:.2f} |",
                   f"| **photos to textured head** | **{m['detect_s'] + m['fit_s'] + m['bake_s']:.2f}** |"]
+    r = result.get("rendered", {})
+    lines += ["", "**Rendered photos of the demo's subject** (scripts/demo.py: the default head varied, procedural "
+              f"skin, Cycles, {r.get('size', '?')} px, front to both full profiles; truth: its cameras and feature "
+              "positions). Detected points against the true projections (px; the front view's outer eye corners are "
+              f"{r.get('front_eye_px', float('nan')):.0f} px apart); \"clicked\": the demo's clicks (features a ray "
+              "reaches), \"hidden kept\": detected points the demo's ray test hides:", ""]
+    if "error" in r:
+        lines.append(f"not measured: {r['error']}")
+    else:
+        lines += ["| view | detected | clicked | median error (px) | 90th percentile (px) | hidden kept |",
+                  "|---|---|---|---|---|---|"]
+        for v in r["views"]:
+            if "detected" in v:
+                lines.append(f"| {v['view']} | {v['detected']}/{v['of']} | {v['clicked']} | {v['median_px']:.1f} | "
+                             f"{v['p90_px']:.1f} | {v['hidden_kept']} |")
+            else:
+                lines.append(f"| {v['view']} | no face | {v['clicked']} | - | - | - |")
+        lines += ["", "The fit (default head) from the detected points alone, beside the fit from the demo's clicks "
+                  "(true projections + 1 px noise, every visible feature, profiles included): camera rotation error "
+                  "(degrees, after the similarity that best maps the fitted features onto the true ones), relative "
+                  "focal error, feature position error (the truth's units are Blender metres; shown in mm).", "",
+                  "| points | photos fitted | rotation error per photo (deg) | focal error per photo | features | "
+                  "median 3D error (mm) | 90th percentile (mm) |", "|---|---|---|---|---|---|---|"]
+        for label, key in (("detected", "fit_detected"), ("clicked (baseline)", "fit_clicked")):
+            f = r.get(key)
+            if f is None or "error" in f:
+                lines.append(f"| {label} | fit failed: {f and f.get('error')} | | | | | |")
+                continue
+            rot = ", ".join(f"{p['image']} {p['rotation_deg']:.2f}" for p in f["photos"])
+            foc = ", ".join(f"{100 * p['focal_rel']:.1f} %" for p in f["photos"])
+            lines.append(f"| {label} | {len(f['photos'])} | {rot} | {foc} | {f['features']} | "
+                         f"{1000 * f['median_3d']:.1f} | {1000 * f['p90_3d']:.1f} |")
     lines += ["", f"**Detection time per photo** (face detector + face mesh, median of {REPEATS}; loading the models "
               f"once: {result['load_s'] * 1000:.0f} ms):", "", "| photo | size | ms |", "|---|---|---|"]
     for t in result["times"]:
         lines.append(f"| {t['photo']} | {t['size']} | {t['ms']:.1f} |")
-    lines += ["", "**Profiles**: MediaPipe's face mesh finds no face on full profiles (../shared/NOTES.md: 8 of 10 "
-              "multi-view photos, not the two profiles); `detect` names such photos on stderr and writes no points "
-              "for them: nothing is guessed. Proposing the projections of the fit from the other photos "
-              "(`sources` \"projected\", which the fit leaves out until accepted) is not implemented yet, and "
-              "rendered profiles were not measured."]
+    lines += ["", "**Profiles**: where the face mesh finds no face (full profiles, ../shared/NOTES.md: 8 of 10 "
+              "real multi-view photos, not the two profiles), `detect` names the photo on stderr and writes no "
+              "points for it: nothing is guessed; the artist clicks a few points there. Proposing the projections "
+              "of the fit from the other photos (`sources` \"projected\", which the fit leaves out until accepted) "
+              "is not implemented yet."]
     return "\n".join(lines)
