@@ -239,6 +239,12 @@ def measure_rendered(work, features):
               "size": f"{truth['photos'][0]['width']} x {truth['photos'][0]['height']}"}
     if proc.returncode == 0:
         result["fit_detected"] = _fit_errors(work, work / "points.json", truth, "detected")
+    known = clicks["photos"][0]
+    if "focal_mm" in known:                  # the demo's lens, as a user who knows it would give it
+        proc, _ = _run(["detect", "--photos", photos, "--out", "known.json", "--focal-mm", known["focal_mm"],
+                        "--sensor-width-mm", known["sensor_width_mm"]], work)
+        if proc.returncode == 0:
+            result["fit_detected_known"] = _fit_errors(work, work / "known.json", truth, "detected_known")
     # the baseline: the demo's own clicks (true projections + 1 px noise; its points.json names photos/...)
     (work / "clicks.json").write_text(json.dumps({**clicks, "photos": [
         {**p, "image": "rendered/" + pathlib.PurePath(p["image"]).name} for p in clicks["photos"]]}))
@@ -370,9 +376,13 @@ def report(result):
                   "focal error, feature position error (the truth's units are Blender metres; shown in mm).", "",
                   "| points | photos fitted | rotation error per photo (deg) | focal error per photo | features | "
                   "median 3D error (mm) | 90th percentile (mm) |", "|---|---|---|---|---|---|---|"]
-        for label, key in (("detected", "fit_detected"), ("clicked (baseline)", "fit_clicked")):
+        for label, key in (("detected, focal unknown", "fit_detected"),
+                           ("detected, focal known (--focal-mm)", "fit_detected_known"),
+                           ("clicked, focal known (baseline)", "fit_clicked")):
             f = r.get(key)
-            if f is None or "error" in f:
+            if f is None:
+                continue
+            if "error" in f:
                 lines.append(f"| {label} | fit failed: {f and f.get('error')} | | | | | |")
                 continue
             rot = ", ".join(f"{p['image']} {p['rotation_deg']:.2f}" for p in f["photos"])

@@ -186,16 +186,14 @@ def exif_camera(photo):
 def camera_keys(photo, focal_mm=None, sensor_width_mm=None):
     """The known camera of one photo as points.json keys (FORMATS.md), or {} if unknown.
 
-    ``focal_mm`` and ``sensor_width_mm`` (the command line's, both or neither; the sensor's
-    width is its long side, as camera makers give it) win; ``sensor_width_mm`` alone is used
-    with the photo's EXIF ``FocalLength``; otherwise EXIF ``FocalLengthIn35mmFilm``
-    (``exif_camera``). points.json's ``sensor_width_mm`` is the extent along the displayed
-    x axis: for a photo shown upright (taller than wide) it is the long side times W / H.
+    ``focal_mm`` and ``sensor_width_mm`` (the command line's, both or neither) win;
+    ``sensor_width_mm`` alone is used with the photo's EXIF ``FocalLength``; otherwise EXIF
+    ``FocalLengthIn35mmFilm`` (``exif_camera``). ``sensor_width_mm`` is, as in points.json, the
+    sensor's extent along the photo's x axis as displayed (a portrait photo's is the short side).
     """
     focal = focal_mm if focal_mm is not None else photo.focal_mm
     if sensor_width_mm is not None and focal is not None:
-        along_x = sensor_width_mm if photo.width >= photo.height else sensor_width_mm * photo.width / photo.height
-        return {"focal_mm": float(focal), "sensor_width_mm": float(along_x)}
+        return {"focal_mm": float(focal), "sensor_width_mm": float(sensor_width_mm)}
     return exif_camera(photo)
 
 

@@ -28,8 +28,8 @@ def add_arguments(parser):
     parser.add_argument("--focal-mm", type=float, help="the lens's focal length in mm, for every photo "
                                                         "(with --sensor-width-mm)")
     parser.add_argument("--sensor-width-mm", type=float,
-                        help="the sensor's width (its long side) in mm: with --focal-mm, or with each photo's EXIF "
-                             "focal length")
+                        help="the sensor's width in mm along the photos' x axis as displayed (FORMATS.md; a portrait "
+                             "photo's is the short side): with --focal-mm, or with each photo's EXIF focal length")
     parser.add_argument("--append", metavar="points.json",
                         help="an existing points.json to merge into (detected points never replace clicked ones)")
 

@@ -122,9 +122,8 @@ def test_exif_focal_and_orientation(tmp_path):
     assert photo.focal_35mm == 50 and photo.focal_mm == 8.0
     # 50 mm on the 36 x 24 mm frame's 43.2666 mm diagonal; the image's diagonal is 721.11 px
     assert detect.exif_camera(photo)["focal_px"] == pytest.approx(50 * 721.110255 / 43.266615, rel=1e-6)
-    # a sensor width (its long side, 6.4 mm) with the EXIF focal length; upright photo: x is the short side
-    assert detect.camera_keys(photo, sensor_width_mm=6.4) == {"focal_mm": 8.0,
-                                                               "sensor_width_mm": pytest.approx(6.4 * 400 / 600)}
+    # a sensor width (along x as displayed, FORMATS.md) with the EXIF focal length
+    assert detect.camera_keys(photo, sensor_width_mm=4.8) == {"focal_mm": 8.0, "sensor_width_mm": 4.8}
     assert detect.camera_keys(photo, 35.0, 36.0)["focal_mm"] == 35.0
     plain = detect.read_photo_rgb8(jpeg(tmp_path / "b.jpg", (64, 48)))
     assert detect.camera_keys(plain) == {} and (plain.width, plain.height) == (64, 48)
