@@ -11,9 +11,10 @@ DETECT_PY  := .venv-detect/bin/python
 BLENDER_EXT = $(BLENDER_PY) scripts/blender_ext.py
 VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' blender_manifest.toml)
 ZIP := dist/facesynth-$(VERSION).zip
+DETECTOR_ZIP := dist/facesynth_detector-$(VERSION)-linux_x64.zip
 SOURCES := $(shell find core facesynth_addon -name '*.py' -o -name '*.json' -o -name '*.obj') __init__.py blender_manifest.toml
 
-.PHONY: demo test test-core test-numpy2 test-blender test-detect extension extension-split wheel bench clean .venv-detect
+.PHONY: demo test test-core test-numpy2 test-blender test-detect extension extension-split extension-detector wheel bench clean .venv-detect
 
 demo: $(ZIP)
 	$(BLENDER_PY) scripts/demo.py --zip $(ZIP) --out out $(if $(PHOTOS),--photos $(PHOTOS)) $(if $(POINTS),--points $(POINTS))
@@ -31,9 +32,9 @@ test-detect: .venv-detect/.done
 
 # The Linux zip of `make extension-split` is installed and checked on its own first, then the
 # whole add-on suite runs against the all-platform zip.
-test-blender: $(ZIP) extension-split
+test-blender: $(ZIP) extension-split $(DETECTOR_ZIP)
 	FACESYNTH_ZIP=dist/facesynth-$(VERSION)-linux_x64.zip $(BLENDER_PY) -m pytest tests/blender/test_extension.py
-	FACESYNTH_ZIP=$(ZIP) $(BLENDER_PY) -m pytest tests/blender
+	FACESYNTH_ZIP=$(ZIP) FACESYNTH_DETECTOR_ZIP=$(DETECTOR_ZIP) $(BLENDER_PY) -m pytest tests/blender
 
 extension: $(ZIP)
 
@@ -54,6 +55,19 @@ wheel: .venv-core/.done
 	mkdir -p dist
 	rm -rf build  # setuptools builds in the tree: no stale files from an older build
 	$(CORE_PY) -m pip wheel -q --no-deps -w dist .
+
+# The detector extension (detector_extension/, id facesynth_detector): MediaPipe's face mesh as
+# wheels for FaceSynth's "Detect Features"; Linux x64 only so far (requirements/detector_wheels.txt).
+extension-detector: $(DETECTOR_ZIP)
+
+$(DETECTOR_ZIP): .venv-blender/.done detector_extension/wheels/.done detector_extension/__init__.py detector_extension/blender_manifest.toml
+	mkdir -p dist
+	$(BLENDER_EXT) build --source-dir detector_extension --output-dir dist --split-platforms
+	$(BLENDER_EXT) validate $@
+
+detector_extension/wheels/.done: requirements/detector_wheels.txt .venv-core/.done
+	$(CORE_PY) scripts/fetch_wheels.py requirements/detector_wheels.txt detector_extension/wheels
+	touch $@
 
 wheels/.done: requirements/wheels.txt .venv-core/.done
 	$(CORE_PY) scripts/fetch_wheels.py requirements/wheels.txt wheels
