@@ -97,4 +97,4 @@ bench: .venv-core/.done .venv-blender/.done $(ZIP)
 	touch $@
 
 clean:
-	rm -rf dist wheels out build .venv-core .venv-numpy2 .venv-blender .venv-detect
+	rm -rf dist wheels out build .venv-core .venv-numpy2 .venv-blender .venv-detect detector_extension/wheels

@@ -16,6 +16,7 @@ _MODULES = [
     "bake",
     "eigenfaces",
     "detector_points",
+    "detect_features",
 ]
 
 CLASSES = [cls for name in _MODULES for cls in importlib.import_module(f".{name}", __name__).CLASSES]

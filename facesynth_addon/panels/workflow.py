@@ -132,6 +132,7 @@ class FACESYNTH_PT_features(_Panel, bpy.types.Panel):
         row.operator("facesynth.import_points", icon="IMPORT")
         row.operator("facesynth.export_points", icon="EXPORT")
         layout.operator("facesynth.import_detector_points", icon="IMPORT")  # .pts, dlib XML, MediaPipe
+        layout.operator("facesynth.detect_features", icon="VIEWZOOM")      # needs the detector extension
 
     @staticmethod
     def _draw_active(context, box, feature):
