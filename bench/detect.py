@@ -230,7 +230,9 @@ def measure_rendered(work, features):
             errors = [float(np.linalg.norm(np.subtract(xy, true_px[n]))) for n, xy in pts.items() if n in true_px]
             # points the detector kept that the demo's visibility test (a ray to the point) hides
             hidden = sorted(set(pts) - set(clicked.get(name, {}).get("points", {})))
-            row.update({"detected": len(pts), "of": len(names), "median_px": float(np.median(errors)),
+            worst = sorted(((n, float(np.linalg.norm(np.subtract(xy, true_px[n])))) for n, xy in pts.items()
+                            if n in true_px), key=lambda item: -item[1])[:5]
+            row.update({"detected": len(pts), "of": len(names), "median_px": float(np.median(errors)), "worst": worst,
                         "p90_px": float(np.percentile(errors, 90)), "hidden_kept": len(hidden)})
         views.append(row)
     eye = np.linalg.norm(np.subtract(*[_project(truth["photos"][0], np.array([truth["points3d"][n]]))[0]
@@ -245,6 +247,15 @@ def measure_rendered(work, features):
                         "--sensor-width-mm", known["sensor_width_mm"]], work)
         if proc.returncode == 0:
             result["fit_detected_known"] = _fit_errors(work, work / "known.json", truth, "detected_known")
+    # what an artist does with profiles: detected points where a face was found, clicks on the rest
+    if (work / "known.json").is_file():
+        mixed = json.loads((work / "known.json").read_text())
+        have = {pathlib.PurePath(p["image"]).name for p in mixed["photos"]}
+        for p in clicks["photos"]:
+            if pathlib.PurePath(p["image"]).name not in have:
+                mixed["photos"].append({**p, "image": "rendered/" + pathlib.PurePath(p["image"]).name})
+        (work / "mixed.json").write_text(json.dumps(mixed))
+        result["fit_mixed"] = _fit_errors(work, work / "mixed.json", truth, "mixed")
     # the baseline: the demo's own clicks (true projections + 1 px noise; its points.json names photos/...)
     (work / "clicks.json").write_text(json.dumps({**clicks, "photos": [
         {**p, "image": "rendered/" + pathlib.PurePath(p["image"]).name} for p in clicks["photos"]]}))
@@ -378,6 +389,7 @@ def report(result):
                   "median 3D error (mm) | 90th percentile (mm) |", "|---|---|---|---|---|---|---|"]
         for label, key in (("detected, focal unknown", "fit_detected"),
                            ("detected, focal known (--focal-mm)", "fit_detected_known"),
+                           ("detected + the profiles clicked, focal known", "fit_mixed"),
                            ("clicked, focal known (baseline)", "fit_clicked")):
             f = r.get(key)
             if f is None:
@@ -389,6 +401,13 @@ def report(result):
             foc = ", ".join(f"{100 * p['focal_rel']:.1f} %" for p in f["photos"])
             lines.append(f"| {label} | {len(f['photos'])} | {rot} | {foc} | {f['features']} | "
                          f"{1000 * f['median_3d']:.1f} | {1000 * f['p90_3d']:.1f} |")
+    if "error" not in r:
+        lines += ["", "Where the detected points differ most from the true projections: the "
+                  "features without a sharp image location, whose MediaPipe equivalents sit elsewhere on this bald "
+                  "subject (hairline, forehead, cheeks, the jaw angle): the worst five per view:", ""]
+        for v in r["views"]:
+            if v.get("worst"):
+                lines.append(f"- {v['view']}: " + ", ".join(f"{n} {e:.0f} px" for n, e in v["worst"]))
     lines += ["", f"**Detection time per photo** (face detector + face mesh, median of {REPEATS}; loading the models "
               f"once: {result['load_s'] * 1000:.0f} ms):", "", "| photo | size | ms |", "|---|---|---|"]
     for t in result["times"]:
