@@ -17,6 +17,7 @@ COMMANDS = [
     "bake",
     "import_points",
     "detect",
+    "propose",
 ]
 
 
