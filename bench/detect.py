@@ -201,6 +201,44 @@ def _fit_errors(work, points_path, truth, label):
             "p90_3d": float(np.percentile(err3d, 90)), "exit": proc.returncode, "seconds": seconds}
 
 
+def _profile_proposals(work, truth, clicks):
+    from core.generic_head import default_features
+
+    initial = {f["name"] for f in default_features() if f["initial"]}
+    data = json.loads((work / "known.json").read_text())
+    have = {pathlib.PurePath(p["image"]).name for p in data["photos"]}
+    hand = {}
+    for p in clicks["photos"]:
+        name = pathlib.PurePath(p["image"]).name
+        if name not in have:
+            points = {n: xy for n, xy in p["points"].items() if n in initial}
+            hand[name] = (set(points), set(p["points"]))
+            data["photos"].append({**p, "image": "rendered/" + name, "points": points})
+    (work / "hand.json").write_text(json.dumps(data))
+    fit, _ = _run(["fit", "--points", "hand.json", "--out", "fit_hand"], work)
+    if not (work / "fit_hand" / "cameras.json").is_file():
+        return {"error": (fit.stderr.strip().splitlines() or ["?"])[-1]}
+    proc, _ = _run(["propose", "--points", "hand.json", "--fit", "fit_hand", "--out", "proposed.json"], work)
+    if proc.returncode != 0:
+        return {"error": (proc.stderr.strip().splitlines() or ["?"])[-1]}
+    proposed = json.loads((work / "proposed.json").read_text())
+    rows = []
+    for p in proposed["photos"]:
+        name = pathlib.PurePath(p["image"]).name
+        if name not in hand:
+            continue
+        cam = next(c for c in truth["photos"] if pathlib.PurePath(c["image"]).name == name)
+        names = [n for n, s in p.get("sources", {}).items() if s == "projected"]
+        errors = np.linalg.norm(_project(cam, np.array([truth["points3d"][n] for n in names]))
+                                - np.array([p["points"][n] for n in names]), axis=1) if names else np.array([])
+        clicked, visible = hand[name]
+        rows.append({"view": pathlib.PurePath(name).stem, "clicked": len(clicked), "proposed": len(names),
+                     "visible": len(visible - clicked), "hidden_proposed": len(set(names) - visible),
+                     "median_px": float(np.median(errors)) if len(errors) else None,
+                     "p90_px": float(np.percentile(errors, 90)) if len(errors) else None})
+    return {"rows": rows}
+
+
 def measure_rendered(work, features):
     """Detection on the demo's renders against the true projections, and the fit from detected
     points beside the fit from the demo's clicks (true projections + 1 px noise)."""
@@ -256,6 +294,10 @@ def measure_rendered(work, features):
                 mixed["photos"].append({**p, "image": "rendered/" + pathlib.PurePath(p["image"]).name})
         (work / "mixed.json").write_text(json.dumps(mixed))
         result["fit_mixed"] = _fit_errors(work, work / "mixed.json", truth, "mixed")
+    # profiles as FaceSynth proposes to handle them: the detected points, the initial features clicked
+    # on the photos without a face, fit, then `propose` the rest there (sources "projected")
+    if (work / "known.json").is_file():
+        result["proposed"] = _profile_proposals(work, truth, clicks)
     # the baseline: the demo's own clicks (true projections + 1 px noise; its points.json names photos/...)
     (work / "clicks.json").write_text(json.dumps({**clicks, "photos": [
         {**p, "image": "rendered/" + pathlib.PurePath(p["image"]).name} for p in clicks["photos"]]}))
@@ -412,9 +454,24 @@ def report(result):
               f"once: {result['load_s'] * 1000:.0f} ms):", "", "| photo | size | ms |", "|---|---|---|"]
     for t in result["times"]:
         lines.append(f"| {t['photo']} | {t['size']} | {t['ms']:.1f} |")
-    lines += ["", "**Profiles**: where the face mesh finds no face (full profiles, ../shared/NOTES.md: 8 of 10 "
-              "real multi-view photos, not the two profiles), `detect` names the photo on stderr and writes no "
-              "points for it: nothing is guessed; the artist clicks a few points there. Proposing the projections "
-              "of the fit from the other photos (`sources` \"projected\", which the fit leaves out until accepted) "
-              "is not implemented yet."]
+    lines += ["", "**Profiles**: where the face mesh finds no face (full profiles; on real photos too, "
+              "../shared/NOTES.md: 8 of 10 multi-view photos, not the two profiles), `detect` names the photo on "
+              "stderr and writes no points for it: nothing is guessed. The artist clicks the initial features "
+              "there, `fit` places that photo's camera from them, and `python -m core propose` projects every other "
+              "fitted feature the photo can see (`sources` \"projected\": moved or accepted by the artist, left out "
+              "of the fit until then). On the renders above (detected points on three views, lens known, the "
+              "initial features clicked on the profiles; truth: the true projections):", ""]
+    p = r.get("proposed") if isinstance(r, dict) else None
+    if not p:
+        lines.append("not measured")
+    elif "error" in p:
+        lines.append(f"not measured: {p['error']}")
+    else:
+        lines += ["| view | clicked by hand | proposed | visible and not clicked | proposed but hidden | "
+                  "median error (px) | 90th percentile (px) |", "|---|---|---|---|---|---|---|"]
+        for row in p["rows"]:
+            med = "-" if row["median_px"] is None else f"{row['median_px']:.1f}"
+            p90 = "-" if row["p90_px"] is None else f"{row['p90_px']:.1f}"
+            lines.append(f"| {row['view']} | {row['clicked']} | {row['proposed']} | {row['visible']} | "
+                         f"{row['hidden_proposed']} | {med} | {p90} |")
     return "\n".join(lines)
