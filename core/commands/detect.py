@@ -89,8 +89,7 @@ def run(args):
         progress = lambda fraction, text: print(f"detect: {fraction * 100:3.0f}% {text}", file=sys.stderr)
     result = detect.detect_folder(photos, features, image_path=lambda p: _relative(p, out_dir),
                                   focal_mm=args.focal_mm, sensor_width_mm=args.sensor_width_mm, progress=progress)
-    for path in result.no_face:
-        print(f"{path}: no face found", file=sys.stderr)
+    no_face = [f"{path}: no face found" for path in result.no_face]
 
     summary = []
     if existing is not None:
@@ -110,17 +109,18 @@ def run(args):
                 raise InputError(f"{target['image']!r} is {target['width']} x {target['height']} there, but the photo "
                                  f"is {entry['width']} x {entry['height']}", source=args.append)
             merged = merge_entry(target, entry["points"], "detected", entry["confidence"])
-            for key in ("focal_px", "focal_mm", "sensor_width_mm"):
-                if key in entry and not any(k in target for k in ("focal_px", "focal_mm")):
-                    target[key] = entry[key]
+            if not any(k in target for k in ("focal_px", "focal_mm")):   # a camera already given stays
+                target.update({k: entry[k] for k in ("focal_px", "focal_mm", "sensor_width_mm") if k in entry})
             if merged["kept"]:
                 summary.append(f"{target['image']}: {len(merged['kept'])} clicked points kept")
     else:
         data = {"photos": result.entries}
     with_points = sum(1 for entry in data["photos"] if entry.get("points"))
     if with_points < 2:
-        raise InputError(f"faces found on {len(result.entries)} of {len(photos)} photos: a fit needs points on two "
-                         "or more (nothing written)", source=args.photos)
+        missing = ", ".join(p.name for p in result.no_face[:5]) + (", ..." if len(result.no_face) > 5 else "")
+        raise InputError(f"faces found on {len(result.entries)} of {len(photos)} photos"
+                         f"{f' (none on {missing})' if missing else ''}: a fit needs points on two or more "
+                         "(nothing written)", source=args.photos)
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", FormatWarning)
@@ -133,7 +133,7 @@ def run(args):
             out.write_json(out_path, data)
     except OSError as error:
         raise InputError(f"cannot write the output ({error.strerror or error})", source=out_path) from None
-    for note in notes + summary:
+    for note in no_face + notes + summary:
         print(note, file=sys.stderr)
     counts = ", ".join(f"{pathlib.PurePath(e['image']).name} {len(e['points'])}" for e in result.entries)
     print(f"detect: features on {len(result.entries)} of {len(photos)} photos ({counts}) -> {out_path}",

@@ -155,7 +155,8 @@ def test_photos_without_a_face_are_named(multiview, tmp_path):
     out.write_text("previous")
     result = run_core("detect", "--photos", multiview, "--out", out)
     assert result.returncode == 2
-    assert "faces found on 1 of 2 photos" in result.stderr.strip().splitlines()[-1]
+    (line,) = result.stderr.strip().splitlines()
+    assert "faces found on 1 of 2 photos (none on wall.png)" in line
     assert out.read_text() == "previous"
 
 
@@ -211,6 +212,17 @@ def test_known_camera_is_recorded(multiview, tmp_path):
     assert result.returncode == 0, result.stderr
     for photo in read_points(out).photos:
         assert photo.focal_px == pytest.approx(50 / 36 * 224)
+    # --append keeps a camera already given, and adds one (both keys) where there was none
+    data = json.loads(out.read_text())
+    data["photos"][0].update({"focal_mm": 35.0})
+    for key in ("focal_mm", "sensor_width_mm"):
+        del data["photos"][1][key]
+    out.write_text(json.dumps(data))
+    again = run_core("detect", "--photos", multiview, "--append", out, "--focal-mm", 70, "--sensor-width-mm", 36)
+    assert again.returncode == 0, again.stderr
+    photos = read_points(out).photos
+    assert photos[0].focal_px == pytest.approx(35 / 36 * 224)
+    assert photos[1].focal_px == pytest.approx(70 / 36 * 224)
     bad = run_core("detect", "--photos", multiview, "--out", out, "--focal-mm", 50)
     assert bad.returncode == 2 and "--focal-mm needs --sensor-width-mm" in bad.stderr
 
