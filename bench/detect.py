@@ -19,6 +19,11 @@ subprocess and only the table is made here. BLAS threads pinned to 1 (``threadpo
 - **Multi-view photos** (``../shared/data/multiview_dev``, three 224 px views of one man):
   ``detect``, ``fit`` (the default head, no --mesh) and ``bake`` as the command line runs them,
   each timed as a whole process; the fit's reprojection rms and focal length per photo.
+- **Rendered photos of the demo's subject** (scripts/demo.py, front to both full profiles, true
+  cameras and features known; ``$FACESYNTH_BENCH_DEMO`` reuses a finished demo output): the
+  detected points against the true projections; the default-head fit from detected points
+  (lens unknown, lens known, profiles clicked by hand) beside the fit from the demo's clicks; and
+  the profiles as FaceSynth handles them: initial features clicked, fit, ``propose``.
 - **Time**: detection per photo (face detector + mesh, model loading excluded, median of 5) on
   each size of photo used, and the model loading once.
 """
