@@ -2,21 +2,24 @@
 #   .venv-core     numpy 1.26 (Blender 5.0's), scipy, Pillow, pytest: the core and its tests
 #   .venv-numpy2   the same under numpy 2: the core as users run it outside Blender
 #   .venv-blender  bpy==5.0.1 and pytest only, like a stock Blender: the add-on tests
+#   .venv-detect   the core with MediaPipe's face mesh (numpy 1.26): `python -m core detect` (make .venv-detect)
 PYTHON ?= python3.11
 CORE_PY    := .venv-core/bin/python
 NUMPY2_PY  := .venv-numpy2/bin/python
 BLENDER_PY := .venv-blender/bin/python
+DETECT_PY  := .venv-detect/bin/python
 BLENDER_EXT = $(BLENDER_PY) scripts/blender_ext.py
 VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' blender_manifest.toml)
 ZIP := dist/facesynth-$(VERSION).zip
+DETECTOR_ZIP := dist/facesynth_detector-$(VERSION)-linux_x64.zip
 SOURCES := $(shell find core facesynth_addon -name '*.py' -o -name '*.json' -o -name '*.obj') __init__.py blender_manifest.toml
 
-.PHONY: demo test test-core test-numpy2 test-blender extension extension-split bench clean
+.PHONY: demo test test-core test-numpy2 test-blender test-detect extension extension-split extension-detector wheel bench clean .venv-detect
 
 demo: $(ZIP)
 	$(BLENDER_PY) scripts/demo.py --zip $(ZIP) --out out $(if $(PHOTOS),--photos $(PHOTOS)) $(if $(POINTS),--points $(POINTS))
 
-test: test-core test-numpy2 test-blender
+test: test-core test-numpy2 test-blender test-detect
 
 test-core: .venv-core/.done
 	$(CORE_PY) -m pytest tests/core
@@ -24,11 +27,14 @@ test-core: .venv-core/.done
 test-numpy2: .venv-numpy2/.done
 	$(NUMPY2_PY) -m pytest tests/core
 
+test-detect: .venv-detect/.done
+	$(DETECT_PY) -m pytest tests/detect
+
 # The Linux zip of `make extension-split` is installed and checked on its own first, then the
 # whole add-on suite runs against the all-platform zip.
-test-blender: $(ZIP) extension-split
+test-blender: $(ZIP) extension-split $(DETECTOR_ZIP)
 	FACESYNTH_ZIP=dist/facesynth-$(VERSION)-linux_x64.zip $(BLENDER_PY) -m pytest tests/blender/test_extension.py
-	FACESYNTH_ZIP=$(ZIP) $(BLENDER_PY) -m pytest tests/blender
+	FACESYNTH_ZIP=$(ZIP) FACESYNTH_DETECTOR_ZIP=$(DETECTOR_ZIP) $(BLENDER_PY) -m pytest tests/blender
 
 extension: $(ZIP)
 
@@ -42,6 +48,26 @@ extension-split: .venv-blender/.done wheels/.done
 	mkdir -p dist
 	$(BLENDER_EXT) build --source-dir . --output-dir dist --split-platforms
 	for z in dist/facesynth-$(VERSION)-*.zip; do $(BLENDER_EXT) validate $$z || exit 1; done
+
+# The core as a Python distribution (pyproject.toml): dist/facesynth-<version>-py3-none-any.whl,
+# the `facesynth` command (= python -m core) and the import package facesynth_core.
+wheel: .venv-core/.done
+	mkdir -p dist
+	rm -rf build  # setuptools builds in the tree: no stale files from an older build
+	$(CORE_PY) -m pip wheel -q --no-deps -w dist .
+
+# The detector extension (detector_extension/, id facesynth_detector): MediaPipe's face mesh as
+# wheels for FaceSynth's "Detect Features"; Linux x64 only so far (requirements/detector_wheels.txt).
+extension-detector: $(DETECTOR_ZIP)
+
+$(DETECTOR_ZIP): .venv-blender/.done detector_extension/wheels/.done detector_extension/__init__.py detector_extension/blender_manifest.toml
+	mkdir -p dist
+	$(BLENDER_EXT) build --source-dir detector_extension --output-dir dist --split-platforms
+	$(BLENDER_EXT) validate $@
+
+detector_extension/wheels/.done: requirements/detector_wheels.txt .venv-core/.done
+	$(CORE_PY) scripts/fetch_wheels.py requirements/detector_wheels.txt detector_extension/wheels
+	touch $@
 
 wheels/.done: requirements/wheels.txt .venv-core/.done
 	$(CORE_PY) scripts/fetch_wheels.py requirements/wheels.txt wheels
@@ -59,5 +85,16 @@ bench: .venv-core/.done .venv-blender/.done $(ZIP)
 	.venv-$*/bin/python -m pip install -q -r requirements/$*.txt
 	touch $@
 
+# The detector's environment: requirements/detect.txt is its whole set, installed with --no-deps
+# (mediapipe declares jax, sounddevice ... that its face mesh never imports).
+.venv-detect: .venv-detect/.done
+
+.venv-detect/.done: requirements/detect.txt
+	rm -rf .venv-detect
+	$(PYTHON) -m venv .venv-detect
+	.venv-detect/bin/python -m pip install -q --upgrade pip
+	.venv-detect/bin/python -m pip install -q --no-deps -r requirements/detect.txt
+	touch $@
+
 clean:
-	rm -rf dist wheels out build .venv-core .venv-numpy2 .venv-blender
+	rm -rf dist wheels out build .venv-core .venv-numpy2 .venv-blender .venv-detect detector_extension/wheels

@@ -16,6 +16,7 @@ BENCHMARKS = [
     "generic_head",
     "texture",
     "expression",
+    "detect",
 ]
 
 

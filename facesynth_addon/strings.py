@@ -282,6 +282,19 @@ IMPORT_DETECTOR_POINTS_TIP = ("Place the active photo's features from a landmark
 PROP_DETECTOR_FACE = "Face"
 PROP_DETECTOR_FACE_TIP = "dlib XML: the 0-based face (box) of the photo's image; -1: the largest"
 IMPORT_DETECTOR_POINTS_DONE = "Placed {n} features on {photo} from {source}"
+IMPORT_DETECTOR_POINTS_KEPT = "; {n} points already placed were kept (a detection never replaces them)"
+DETECT_FEATURES_LABEL = "Detect Features"
+DETECT_FEATURES_TIP = ("Find the features on the selected photos (or all) with MediaPipe's face mesh, offline; "
+                       "points already placed are kept. Needs the FaceSynth Detector extension")
+PROP_DETECT_ALL = "All Photos"
+PROP_DETECT_ALL_TIP = "Detect on every photo, not only those whose image planes are selected"
+DETECT_FEATURES_MISSING = ("The face detector is not installed: install the FaceSynth Detector extension "
+                           "(facesynth_detector-<version>-<platform>.zip) from Edit > Preferences > Get Extensions > "
+                           "Install from Disk, then try again")
+DETECT_FEATURES_DONE = "Detected {n} feature points on {k} photos"
+DETECT_FEATURES_NONE = "No face found on {photos}: place the points by hand there"
+DETECT_FEATURES_NO_FACE = "; no face found on {photos} (place those by hand)"
+DETECT_FEATURES_UNREADABLE = "; no pixels for {photos} (image file missing)"
 IMPORT_DETECTOR_POINTS_KIND = "{path}: expected a .pts, .xml (dlib) or .json (MediaPipe) file"
 
 # -- photo sets and expressions (operators/expressions.py) --------------------------------------

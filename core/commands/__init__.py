@@ -18,6 +18,8 @@ COMMANDS = [
     "bake",
     "import_points",
     "morph",
+    "detect",
+    "propose",
 ]
 
 

@@ -20,6 +20,7 @@ _MODULES = [
     "animation",
     "export",
     "expressions",
+    "detect_features",
 ]
 
 CLASSES = [cls for name in _MODULES for cls in importlib.import_module(f".{name}", __name__).CLASSES]

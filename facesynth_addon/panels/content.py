@@ -213,6 +213,7 @@ def features_panel(scene, width=300):
     items.append(row(Op("facesynth.import_points", icon="IMPORT"), Op("facesynth.export_points", icon="EXPORT"),
                      align=True))
     items.append(Op("facesynth.import_detector_points", icon="IMPORT"))  # .pts, dlib XML, MediaPipe
+    items.append(Op("facesynth.detect_features", icon="VIEWZOOM"))     # needs the detector extension
     return items
 
 
