@@ -52,6 +52,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import InputError, report_progress
+from .labelling import (band_weights, label_cost, label_triangles, low_pass, triangle_adjacency,
+                        triangle_statistics, wide_weights)
 from .raster import depth_buffer, rasterise_uv, sample_bilinear
 from .view_dependent import view_weights  # noqa: F401  (re-exported: the contract's name)
 from .colour import linear_to_srgb, srgb_to_linear  # noqa: F401  (re-exported)
@@ -74,6 +76,10 @@ class BakeResult:
     overlap_triangles : (m,) int64, triangles involved in overlaps
     tile : int or None, the UDIM tile baked
     soft_weight : float, m0 of ``blend_weights``
+    labels : (S, S) int64 or None, the photo each seen texel takes its detail from
+        (``blend="select"``), -1 elsewhere
+    reference : int or None, the photo the colour gains level the others to
+    blend : "select" or "mean"
     """
 
     texture: np.ndarray
@@ -87,6 +93,9 @@ class BakeResult:
     overlap_triangles: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     tile: int = None
     soft_weight: float = 0.0
+    labels: np.ndarray = None
+    reference: int = None
+    blend: str = "mean"
 
     def blend_weights(self):
         """(K, S, S): each photo's normalised weight m^k / sum_l m^l (0 where no photo sees).
@@ -526,11 +535,63 @@ def _check_images(cameras, images):
     return out
 
 
+def _check_masks(cameras, masks):
+    if masks is None:
+        return [None] * len(cameras)
+    if len(masks) != len(cameras):
+        raise InputError(f"{len(cameras)} cameras but {len(masks)} masks")
+    out = []
+    for k, (cam, m) in enumerate(zip(cameras, masks)):
+        if m is None:
+            out.append(None)
+            continue
+        m = np.asarray(m)
+        if m.shape != (cam.height, cam.width):
+            raise InputError(f"mask of photo {k} ({cam.image}) is {m.shape[1] if m.ndim > 1 else '?'} x "
+                             f"{m.shape[0]} pixels, but the photo is {cam.width} x {cam.height}")
+        out.append(m.astype(bool))
+    return out
+
+
+def _mask_clearance(mask, margin):
+    """True where the photo may be used and more than ``margin`` pixels from where it may not."""
+    from scipy import ndimage
+
+    if mask.all():
+        return mask
+    return ndimage.distance_transform_edt(mask) > margin
+
+
+def _choose_photos(V, tris, selected, uv, geo, cameras, images, gains, weights, where_px, size,
+                   smoothness, contrast):
+    """Labels (m,) of the selected triangles: the photo each takes its detail from
+    (``core.labelling``, Waechter et al. 2014), from the texture weights, the photos' pixels per
+    texel and colour statistics over a subsample of the texels."""
+    K, n = weights.shape
+    m = len(selected)
+    stride = max(1, n // 300_000)
+    sub = np.arange(0, n, stride)
+    sub_colours = np.full((K, len(sub), 3), np.nan, dtype=np.float32)
+    for k in range(K):
+        idx, pk = where_px[k]
+        if len(idx) == 0:
+            continue
+        pos = np.minimum(np.searchsorted(idx, sub), len(idx) - 1)
+        hit = idx[pos] == sub
+        sub_colours[k, hit] = sample_bilinear(images[k], pk[pos[hit], 0], pk[pos[hit], 1]) * gains[k].astype(np.float32)
+    mean_w, visible, spread, disagreement = triangle_statistics(geo.triangle, m, weights, sub, sub_colours)
+    density = np.column_stack([pixels_per_texel(V, tris[selected], uv, cam, size) for cam in cameras])
+    cost = label_cost(mean_w, visible, density, spread)
+    pairs = triangle_adjacency(tris[selected])
+    return label_triangles(cost, pairs, disagreement, smoothness=smoothness, contrast=contrast)
+
+
 def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, per_view=False,
                  equalise=True, strictness=1.0, min_certainty=0.0, feather=0.04,
                  depth_tolerance=0.005, zbuffer_size=1024, edge_margin=1.5, soft_weight=0.1,
                  padding=4, fill=True, tile=1001,
-                 face_mask=None, normals=None, progress=None):
+                 face_mask=None, normals=None, progress=None, blend="select", reference="frontal",
+                 masks=None, smoothness=0.3, seam_contrast=10.0, band=1.0, low_sigma=None):
     """Bake one texture map from photos through their cameras (module docstring for the maths).
 
     Parameters
@@ -557,6 +618,22 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
     face_mask : (M,) bool, only these triangles (e.g. by material)
     normals : (N, 3) vertex normals (default: area-weighted from the triangles)
     progress : ``progress(fraction, text)``, may return False to cancel
+    blend : "select" (default): one photo per triangle, chosen by ``core.labelling`` (no double
+        edges where the photos disagree by a few pixels), blended over a narrow band at the
+        seams and with all photos' weighted mean in the low frequencies; "mean": the weighted
+        mean of all photos (Pighin et al. 1998, the bake before issue 15)
+    reference : the photo whose colour the others are levelled to (``equalise``): an index,
+        or "frontal" (default), the photo with the largest sum of n.d over the texels it
+        sees (the one facing most of the surface), or "weightiest" (the largest total weight
+        where photos overlap: the choice before issue 15)
+    masks : list of K (H, W) bool arrays or None (True: the photo may be used there; hair,
+        glasses or a hand painted False are not baked from that photo); None entries: whole
+        photo. Texels within ``edge_margin`` photo pixels of a masked-out region count as
+        not visible (like a silhouette)
+    smoothness, seam_contrast : lambda and beta of the labelling's seam term (``core.labelling``)
+    band : the seam's blending band, a Gaussian's standard deviation in texels
+    low_sigma : the low band's Gaussian width in texels (default: S / 256, at least 4); its
+        blending weights are the labels blurred over twice that
 
     Returns
     -------
@@ -586,6 +663,9 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
     size = int(size)
     images = _check_images(cameras, images)
     K = len(cameras)
+    if blend not in ("select", "mean"):
+        raise InputError(f"blend must be 'select' or 'mean', got {blend!r}")
+    masks = _check_masks(cameras, masks)
     report_progress(progress, 0.0, "rasterising UVs")
     selected, uv = select_faces(tri_uvs, tile=tile, face_mask=face_mask)
     if len(selected) == 0:
@@ -660,22 +740,39 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         # Not too close to a silhouette, depth jump or the photo's border.
         clear = edge_dist[by[visible], bx[visible]] > margin
         ok = ok[clear]
+        if masks[k] is not None:
+            # Nor to a region the photo's mask excludes (hair, glasses, a hand).
+            allowed = _mask_clearance(masks[k], edge_margin)
+            mx = np.clip(px[ok, 0].astype(np.int64), 0, cam.width - 1)
+            my = np.clip(px[ok, 1].astype(np.int64), 0, cam.height - 1)
+            ok = ok[allowed[my, mx]]
         idx = cand[ok]
         px = px[ok]
         certainty = cos[ok]
+        facing = float(certainty.sum())
         if min_certainty > 0:
             certainty = np.maximum(0.0, (certainty - min_certainty) / (1.0 - min_certainty))
         if strictness != 1.0:
             certainty = certainty ** strictness
         smooth = _texture_feather(size, island, geo.index[idx], feather * size)
-        return idx, px, (certainty * smooth).astype(np.float32)
+        return idx, px, (certainty * smooth).astype(np.float32), facing
 
     where_px = []
-    for k, (idx, px, w) in enumerate(_parallel(visibility, range(K), progress, 0.05, 0.55,
-                                               "visibility and weights of photo")):
+    facing = np.zeros(K)
+    for k, (idx, px, w, f) in enumerate(_parallel(visibility, range(K), progress, 0.05, 0.55,
+                                                  "visibility and weights of photo")):
         weights[k, idx] = w
         keep = w > 0
         where_px.append((idx[keep], px[keep]))
+        facing[k] = f
+    if isinstance(reference, str):
+        if reference not in ("frontal", "weightiest"):
+            raise InputError(f"reference must be a photo index, 'frontal' or 'weightiest', got {reference!r}")
+        ref = int(np.argmax(facing)) if reference == "frontal" else None
+    else:
+        ref = int(reference)
+        if not 0 <= ref < K:
+            raise InputError(f"reference photo {ref} out of range (there are {K} photos)")
     # Colours, gains, blending.
     gains = np.ones((K, 3))
     if equalise and K > 1:
@@ -694,8 +791,23 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
                 s[hit] = sample_bilinear(images[k], pk[pos[hit], 0], pk[pos[hit], 1])
             samples.append(s)
         sub_w = weights[:, multi] * (weights[:, multi] > 0.05)
-        gains = estimate_gains(samples, sub_w)
+        gains = estimate_gains(samples, sub_w, reference=ref)
+    labels = None
+    if blend == "select" and K > 1:
+        report_progress(progress, 0.62, "choosing a photo per triangle")
+        labels = _choose_photos(V, tris, selected, uv, geo, cameras, images, gains, weights, where_px,
+                                size, smoothness, seam_contrast)
+        texel_label = labels[geo.triangle]
+        sigma = max(4.0, size / 256.0) if low_sigma is None else float(low_sigma)
+        select_w = band_weights(size, geo.index, texel_label, K, band)
+        low_w = wide_weights(size, geo.index, texel_label, K, 2.0 * sigma)
+        # Only where the photo sees the texel; a faint share of the mean where no label does.
+        for w_ in (select_w, low_w):
+            w_ *= weights > 0
+            w_ += 1e-4 * weights
     acc = np.zeros((n, 3), dtype=np.float32)
+    acc_select = np.zeros((n, 3), dtype=np.float32) if labels is not None else None
+    acc_low = np.zeros((n, 3), dtype=np.float32) if labels is not None else None
     per_view_colours = []
     def colours(k):
         idx, pk = where_px[k]
@@ -704,11 +816,22 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
     for k, colour in enumerate(_parallel(colours, range(K), progress, 0.65, 0.9, "sampling photo")):
         idx = where_px[k][0]
         acc[idx] += weights[k, idx, None] * colour
+        if acc_select is not None:
+            acc_select[idx] += select_w[k, idx, None] * colour
+            acc_low[idx] += low_w[k, idx, None] * colour
         if per_view:
             per_view_colours.append((idx, colour))
     total = weights.sum(axis=0)
     seen = total > 0
     acc[seen] /= total[seen, None]
+    if acc_select is not None:
+        # Two bands: the detail from the narrow-band blend of the chosen photos, the low
+        # frequencies from their wide-band blend.
+        acc_select[seen] /= select_w.sum(axis=0)[seen, None]
+        acc_low[seen] /= low_w.sum(axis=0)[seen, None]
+        acc_select[seen] += low_pass(size, geo.index, acc_low - acc_select, seen, sigma)[seen]
+        acc = acc_select
+        del select_w, low_w, acc_low
     coverage_t = 1.0 - np.prod(1.0 - np.clip(weights, 0.0, 1.0), axis=0)
     report_progress(progress, 0.9, "filling and padding")
     S2 = size * size
@@ -746,13 +869,18 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
                              for idx, colour in per_view_colours]
     tri_map = np.full(S2, -1, dtype=np.int64)
     tri_map[geo.index] = src_tri
+    label_map = None
+    if labels is not None:
+        label_map = np.full(S2, -1, dtype=np.int64)
+        label_map[geo.index] = np.where(seen, labels[geo.triangle], -1)
+        label_map = label_map.reshape(size, size)
     report_progress(progress, 1.0, "done")
     return BakeResult(
         texture=texture, coverage=coverage.reshape(size, size),
         weights=weight_maps.reshape(K, size, size), per_view_textures=per_view_textures,
         gains=gains, island=island, triangle_map=tri_map.reshape(size, size),
         overlap_texels=geo.overlap_texels, overlap_triangles=np.unique(selected[geo.overlap_triangles]),
-        tile=tile, soft_weight=float(soft_weight))
+        tile=tile, soft_weight=float(soft_weight), labels=label_map, reference=ref, blend=blend)
 
 
 def max_weight_step(result, min_total=None):

@@ -1,0 +1,381 @@
+"""One photo per region of the texture, blended only near the seams (issue 15, "No ghosting").
+
+Why not the weighted mean. With real clicks or detections the fitted geometry is a few pixels
+off, so the photos' copies of an eye, a lip line or a brow land a few texels apart in texture
+space; the weighted mean of ``core.texture`` (Pighin et al. 1998) then shows both copies at
+half strength (a double edge) and smears the skin. Two known cures:
+
+(a) choose one photo per region ("Let There Be Color!", Waechter, Moehrle and Goesele,
+    ECCV 2014) and hide the seams between the regions by levelling the colours and blending
+    over a narrow band (multi-band blending, Burt and Adelson 1983);
+(b) warp every photo's contribution onto a reference by optical flow in texture space before
+    blending ("Floating Textures", Eisemann et al. 2008).
+
+We use (a). Its failure is bounded: a seam shows at worst one photo's edge next to another's,
+never two copies of one edge on top of each other, and a label choice is cheap with numpy
+(about a tenth of a second for 20,000 triangles). Flow (b) needs a dense, reliable flow
+between photos that differ in exposure, shading and sampling density, is only as good as its
+regularisation on smooth skin (where there is nothing to match), costs several dense flow
+solves per photo pair per bake, and fails silently (a wrong flow is a new distortion, not a
+seam). The ghosting test (``tests/core/test_texture_ghosting.py``) and the benchmarks
+(``bench/texture_select.py``, ``bench/leave_one_out.py``) measure the choice.
+
+The labelling (per triangle t of the baked faces, label l_t = the photo it takes its detail
+from) minimises, as in Waechter et al.,
+
+    E(l) = sum_t D_t(l_t) + lambda sum_{(t, u) adjacent, l_t != l_u} (1 + beta c_tu(l_t, l_u))
+
+- data term D_t(k) = 1 - q_t(k) / max_j q_t(j), with the quality
+
+      q_t(k) = mean_{p in t} m^k(p) * min(r_t^k, 2) * (1/2 + s_t^k / 2),
+
+  m^k the texture weight of ``core.texture`` (visibility x positional certainty n.d x feather:
+  frontal, unoccluded views away from the photo's boundaries), r_t^k photo pixels per texel
+  (close views; beyond two pixels per texel more resolution does not help) and s_t^k the
+  photo's colour standard deviation over t relative to the largest over the photos (sharp
+  views: a defocused or moving photo has less contrast over the same surface; Waechter et al.
+  use the gradient magnitude integral for the same reason). A photo seeing less than
+  ``min_visible`` of t's texels cannot be t's label (D = inf).
+- seam term: a Potts penalty lambda per edge between triangles of different labels, raised
+  by beta times the photos' disagreement c_tu(a, b) = (d_t(a, b) + d_u(a, b)) / 2 with
+  d_t(a, b) the mean absolute difference of photos a and b over t's texels relative to their
+  mean brightness: a seam through an eye (where misregistered photos disagree) costs more than
+  one through plain skin (Lempitsky and Ivanov 2007 use the same colour-difference seam cost).
+
+A graph cut (alpha expansion, as Waechter et al.) is not in numpy or scipy; we minimise E by
+iterated conditional modes (Besag 1986) from the per-triangle best photo: in every sweep, half
+of the triangles (a fixed pseudo-random half, so runs are repeatable) take the label of least
+local energy given their neighbours' labels; updating half at a time stops two neighbours
+from swapping labels forever. ICM finds a local minimum; it is what removes the speckle of
+single triangles whose best photo differs from their neighbours'.
+
+The blend (``select_blend``), a two-band Burt-Adelson blend in texture space:
+
+    T = S + G_sigma * (B - S),
+
+S the selected composite (each texel the colour of its label's photo; within ``band``
+texels of a label boundary a Gaussian-weighted mix of the labels around, so a seam is a
+narrow ramp and not a step), B the weighted mean of all photos (``core.texture``'s blend) and
+G_sigma * a normalised Gaussian low-pass of width ``low_sigma`` texels over the seen texels. S
+gives the high frequencies (one photo's: no double edges), B the low ones (all photos, blended
+widely by the feathered weights: the photos' remaining differences in exposure and shading
+fade over the low-pass width instead of stepping at the seams; Waechter et al.'s local
+colour adjustment does the same with a Poisson solve). A misregistration of s texels leaves
+at most a smooth halo of relative height about s / (2.5 sigma) from the low band, spread over
+sigma, never a second edge.
+"""
+import numpy as np
+
+from .raster import sample_bilinear
+
+
+def triangle_adjacency(triangles):
+    """Pairs (E, 2) of triangle indices sharing an edge (both orders not repeated).
+
+    >>> triangle_adjacency(np.array([[0, 1, 2], [2, 1, 3], [4, 5, 6]])).tolist()
+    [[0, 1]]
+    """
+    t = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+    if len(t) == 0:
+        return np.zeros((0, 2), np.int64)
+    edges = np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]])
+    edges.sort(axis=1)
+    owner = np.tile(np.arange(len(t), dtype=np.int64), 3)
+    key = edges[:, 0] * (int(t.max()) + 1) + edges[:, 1]
+    order = np.argsort(key, kind="stable")
+    key, owner = key[order], owner[order]
+    same = np.flatnonzero(key[1:] == key[:-1])
+    # A non-manifold edge (3+ triangles) links consecutive owners only: enough for a seam cost.
+    pairs = np.sort(np.column_stack([owner[same], owner[same + 1]]), axis=1)
+    return pairs[pairs[:, 0] != pairs[:, 1]]
+
+
+def _seam_costs(pairs, labels_a, labels_b, disagreement, smoothness, contrast):
+    """V(a, b) = lambda (1 + beta (d_t(a, b) + d_u(a, b)) / 2) for a != b, 0 for a = b, per pair."""
+    t, u = pairs[:, 0], pairs[:, 1]
+    if disagreement is None:
+        c = np.zeros(len(pairs))
+    else:
+        c = 0.5 * (disagreement[t, labels_a, labels_b] + disagreement[u, labels_a, labels_b])
+    return np.where(labels_a == labels_b, 0.0, smoothness * (1.0 + contrast * c))
+
+
+def labelling_energy(labels, cost, pairs, disagreement=None, smoothness=0.3, contrast=10.0):
+    """E(l) of the module docstring (labels -1 count as no seam and no data)."""
+    ok = labels >= 0
+    data = float(cost[np.flatnonzero(ok), labels[ok]].sum())
+    both = ok[pairs[:, 0]] & ok[pairs[:, 1]]
+    p = pairs[both]
+    return data + float(_seam_costs(p, labels[p[:, 0]], labels[p[:, 1]], disagreement, smoothness, contrast).sum())
+
+
+def _expand(labels, alpha, cost, pairs, disagreement, smoothness, contrast, scale=1000.0):
+    """One alpha-expansion move (Boykov, Veksler and Zabih 2001) by an s-t minimum cut:
+    every triangle keeps its label or takes ``alpha``, whichever lowers E the most overall.
+    Pairwise terms are made submodular by truncation (Rother et al. 2005) where the seam
+    costs break the triangle inequality."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import breadth_first_order, maximum_flow
+
+    M = len(labels)
+    big = 1e6
+    can = np.isfinite(cost[:, alpha]) & (labels >= 0)
+    e0 = np.where(labels >= 0, np.where(np.isfinite(cost[np.arange(M), np.maximum(labels, 0)]),
+                                        cost[np.arange(M), np.maximum(labels, 0)], big), 0.0)
+    e1 = np.where(can, cost[:, alpha], big)
+    e0 = np.where(labels == alpha, big, e0)  # already alpha: stays alpha
+    keep = (labels >= 0)[pairs[:, 0]] & (labels >= 0)[pairs[:, 1]]
+    p = pairs[keep]
+    t, u = p[:, 0], p[:, 1]
+    lt, lu = labels[t], labels[u]
+    al = np.full(len(p), alpha)
+    A = _seam_costs(p, lt, lu, disagreement, smoothness, contrast)   # keep, keep
+    B = _seam_costs(p, lt, al, disagreement, smoothness, contrast)   # keep, alpha
+    C = _seam_costs(p, al, lu, disagreement, smoothness, contrast)   # alpha, keep
+    D = np.zeros(len(p))                                              # alpha, alpha
+    # E = A + (C - A) x_t + (D - C) x_u + (B + C - A - D) (1 - x_t) x_u
+    w = np.maximum(B + C - A - D, 0.0)
+    for node, coef in ((t, C - A), (u, D - C)):
+        np.add.at(e1, node, np.maximum(coef, 0.0))
+        np.add.at(e0, node, np.maximum(-coef, 0.0))
+    shift = np.minimum(e0, e1)
+    e0, e1 = e0 - shift, e1 - shift
+    src, snk = M, M + 1
+    rows = np.concatenate([np.full(M, src), np.arange(M), t])
+    cols = np.concatenate([np.arange(M), np.full(M, snk), u])
+    caps = np.concatenate([e1, e0, w]) * scale
+    caps = np.minimum(np.rint(caps), 2**30).astype(np.int32)
+    good = (caps > 0) & (rows != cols)
+    graph = csr_matrix((caps[good], (rows[good], cols[good])), shape=(M + 2, M + 2))
+    graph.sum_duplicates()
+    flow = maximum_flow(graph, src, snk, method="dinic").flow
+    residual = (graph - flow).tocsr()
+    residual.data = np.where(residual.data > 0, residual.data, 0)
+    residual.eliminate_zeros()
+    reached = breadth_first_order(residual, src, directed=True, return_predecessors=False)
+    source_side = np.zeros(M + 2, bool)
+    source_side[reached] = True
+    new = labels.copy()
+    switch = ~source_side[:M] & can
+    new[switch] = alpha
+    return new
+
+
+def label_triangles(cost, pairs, disagreement=None, smoothness=0.3, contrast=10.0, cycles=2):
+    """Photo labels per triangle minimising E (module docstring) by alpha expansion.
+
+    Parameters
+    ----------
+    cost : (M, K) data term D_t(k), ``np.inf`` where photo k may not be triangle t's label
+    pairs : (E, 2) adjacent triangles (``triangle_adjacency``)
+    disagreement : (M, K, K) d_t(a, b) or None (plain Potts)
+    smoothness : lambda, contrast : beta
+    cycles : passes over all labels (stops early when a pass lowers E by less than 0.1 %)
+
+    Returns
+    -------
+    (M,) int64 labels, -1 where no photo may be the label
+    """
+    cost = np.asarray(cost, dtype=np.float64)
+    M, K = cost.shape
+    valid = np.isfinite(cost)
+    labels = np.where(valid.any(axis=1), np.argmin(np.where(valid, cost, np.inf), axis=1), -1)
+    if K < 2 or len(pairs) == 0 or smoothness <= 0:
+        return labels.astype(np.int64)
+    pairs = np.asarray(pairs, dtype=np.int64)
+    energy = labelling_energy(labels, cost, pairs, disagreement, smoothness, contrast)
+    for _ in range(int(cycles)):
+        before = energy
+        for alpha in range(K):
+            trial = _expand(labels, alpha, cost, pairs, disagreement, smoothness, contrast)
+            e = labelling_energy(trial, cost, pairs, disagreement, smoothness, contrast)
+            if e < energy:
+                labels, energy = trial, e
+        if before - energy <= 1e-3 * abs(before):
+            break
+    return labels.astype(np.int64)
+
+
+def triangle_statistics(texel_triangle, n_triangles, weights, sub, sub_colours):
+    """Per triangle and photo: mean weight, visible share, colour std and pairwise disagreement.
+
+    texel_triangle : (n,) triangle of each covered texel (0 .. n_triangles - 1)
+    weights : (K, n) the texture weights m^k
+    sub : (s,) indices into the n texels of a subsample (for the colour statistics)
+    sub_colours : (K, s, 3) linear colours of the photos at ``sub`` (NaN where unseen)
+
+    Returns mean_weight (M, K), visible (M, K), spread (M, K), disagreement (M, K, K).
+    """
+    K = weights.shape[0]
+    M = int(n_triangles)
+    count = np.maximum(np.bincount(texel_triangle, minlength=M), 1).astype(np.float64)
+    mean_w = np.empty((M, K))
+    visible = np.empty((M, K))
+    for k in range(K):
+        mean_w[:, k] = np.bincount(texel_triangle, weights=weights[k], minlength=M) / count
+        visible[:, k] = np.bincount(texel_triangle, weights=(weights[k] > 0).astype(np.float64),
+                                    minlength=M) / count
+    tri_s = texel_triangle[sub]
+    seen = ~np.isnan(sub_colours[..., 0])  # (K, s)
+    lum = np.where(seen, np.nan_to_num(sub_colours).mean(axis=2), 0.0)
+    spread = np.zeros((M, K))
+    for k in range(K):
+        n_k = np.bincount(tri_s, weights=seen[k], minlength=M)
+        s1 = np.bincount(tri_s, weights=lum[k], minlength=M)
+        s2 = np.bincount(tri_s, weights=lum[k] ** 2, minlength=M)
+        mean = np.divide(s1, n_k, out=np.zeros(M), where=n_k > 0)
+        var = np.divide(s2, n_k, out=np.zeros(M), where=n_k > 0) - mean ** 2
+        spread[:, k] = np.sqrt(np.maximum(var, 0.0)) / (mean + 0.02)
+    disagreement = np.ones((M, K, K))
+    disagreement[:, np.arange(K), np.arange(K)] = 0.0
+    colours = np.nan_to_num(sub_colours)
+    for a in range(K):
+        for b in range(a + 1, K):
+            both = seen[a] & seen[b]
+            n_ab = np.bincount(tri_s, weights=both, minlength=M)
+            diff = np.abs(colours[a] - colours[b]).sum(axis=1) * both
+            level = (colours[a] + colours[b]).sum(axis=1) / 2.0 * both
+            d = np.bincount(tri_s, weights=diff, minlength=M)
+            m = np.bincount(tri_s, weights=level, minlength=M)
+            rel = np.divide(d, m + 0.06 * n_ab, out=np.ones(M), where=n_ab > 0)
+            disagreement[:, a, b] = disagreement[:, b, a] = np.minimum(rel, 1.0)
+    return mean_w, visible, spread, disagreement
+
+
+def photo_sharpness(spread):
+    """s^k (K,): the median over triangles seen by two or more photos of photo k's colour
+    spread relative to the largest photo's there. One figure per photo: a defocused or moving
+    photo is blurred all over, while per triangle the spreads compare where each photo's copy
+    of an edge falls (a misregistration), not how sharp it is."""
+    top = spread.max(axis=1)
+    several = ((spread > 0).sum(axis=1) >= 2) & (top > 0)
+    if not several.any():
+        return np.ones(spread.shape[1])
+    rel = spread[several] / top[several, None]
+    out = np.ones(spread.shape[1])
+    for k in range(spread.shape[1]):
+        seen = spread[several, k] > 0
+        if seen.any():
+            out[k] = float(np.median(rel[seen, k]))
+    return out / out.max()
+
+
+def label_cost(mean_weight, visible, pixels_per_texel, spread, min_visible=0.75, max_density=2.0):
+    """The data term D_t(k) = 1 - q_t(k) / max_j q_t(j) (module docstring), inf where invalid."""
+    q = mean_weight * np.minimum(pixels_per_texel, max_density) * (0.5 + 0.5 * photo_sharpness(spread))
+    q = np.where(visible >= min_visible, q, 0.0)
+    top = q.max(axis=1, keepdims=True)
+    cost = np.where(q > 0, 1.0 - np.divide(q, top, out=np.zeros_like(q), where=top > 0), np.inf)
+    return cost
+
+
+def band_weights(size, index, texel_label, K, band=1.0):
+    """(K, n) narrow-band weights h^k of the covered texels ``index`` (flat, S x S map).
+
+    h^k(p) = sum_q g(p - q) [l(q) = k] / sum_q g(p - q) [l(q) >= 0] over a (2r+1)^2 window,
+    r = ceil(2 band), g a Gaussian of standard deviation ``band`` texels: 1 for the label's
+    photo inside a region, a ramp about 2.5 ``band`` texels wide across a seam (computed only
+    at texels within r of a label boundary).
+    """
+    from scipy import ndimage
+
+    n = len(index)
+    h = np.zeros((K, n), dtype=np.float32)
+    own = texel_label >= 0
+    h[texel_label[own], np.flatnonzero(own)] = 1.0
+    if band <= 0:
+        return h
+    r = int(np.ceil(2.0 * band))
+    lmap = np.full(size * size, -1, dtype=np.int64)
+    lmap[index] = texel_label
+    lmap = lmap.reshape(size, size)
+    win = 2 * r + 1
+    hi = ndimage.maximum_filter(lmap, size=win, mode="nearest")
+    # Minimum over labelled texels only: unlabelled (-1) neighbours are no seam.
+    lo = -ndimage.maximum_filter(np.where(lmap >= 0, -lmap, -K - 1), size=win, mode="nearest")
+    near = np.flatnonzero((hi.reshape(-1)[index] != lo.reshape(-1)[index]) & (lo.reshape(-1)[index] <= K))
+    if len(near) == 0:
+        return h
+    rows, cols = np.divmod(index[near], size)
+    acc = np.zeros((len(near), K), dtype=np.float64)
+    total = np.zeros(len(near))
+    for dy in range(-r, r + 1):
+        for dx in range(-r, r + 1):
+            g = np.exp(-0.5 * (dx * dx + dy * dy) / (band * band))
+            rr, cc = rows + dy, cols + dx
+            inside = (rr >= 0) & (rr < size) & (cc >= 0) & (cc < size)
+            lab = np.full(len(near), -1, np.int64)
+            lab[inside] = lmap[rr[inside], cc[inside]]
+            ok = lab >= 0
+            acc[np.flatnonzero(ok), lab[ok]] += g
+            total[ok] += g
+    acc /= np.maximum(total, 1e-12)[:, None]
+    h[:, near] = acc.T.astype(np.float32)
+    return h
+
+
+def wide_weights(size, index, texel_label, K, sigma, max_side=512):
+    """(K, n) the low band's weights: the labels' indicators blurred by a Gaussian of ``sigma``
+    texels (normalised over labelled texels), at most at ``max_side`` squared, interpolated.
+    1 for the label's photo farther than about 2 sigma from a seam, a wide ramp across it."""
+    from scipy import ndimage
+
+    block = max(1, size // max_side) if size % max(1, size // max_side) == 0 else 1
+    s = size // block
+    n = len(index)
+    rows, cols = np.divmod(index, size)
+    w = np.zeros((K, n), dtype=np.float32)
+    own = texel_label >= 0
+    w[texel_label[own], np.flatnonzero(own)] = 1.0
+    onehot = np.zeros((K, size * size), dtype=np.float32)
+    onehot[texel_label[own], index[own]] = 1.0
+    if block > 1:
+        onehot = onehot.reshape(K, s, block, s, block).mean(axis=(2, 4))
+    else:
+        onehot = onehot.reshape(K, s, s)
+    sig = max(sigma / block, 0.3)
+    blurred = np.stack([ndimage.gaussian_filter(onehot[k], sig, mode="constant", truncate=3.0)
+                        for k in range(K)])
+    total = blurred.sum(axis=0)
+    # Texels whose coarse cell is all one label (most) keep the indicator; the rest interpolate.
+    mixed = (blurred.max(axis=0) < total - 1e-6)
+    mixed = ndimage.binary_dilation(mixed, iterations=1)
+    near = np.flatnonzero(mixed[np.minimum(rows // block, s - 1), np.minimum(cols // block, s - 1)])
+    if len(near) == 0:
+        return w
+    x, y = (cols[near] + 0.5) / block, (rows[near] + 0.5) / block
+    den = sample_bilinear(total, x, y)
+    for k in range(K):
+        num = sample_bilinear(blurred[k], x, y)
+        w[k, near] = np.divide(num, den, out=w[k, near].copy(), where=den > 1e-6)
+    return w
+
+
+def low_pass(size, index, values, known, sigma, max_side=512):
+    """Normalised Gaussian low-pass of per-texel ``values`` (n, C) over the texels ``known``
+    (n,) bool of an S x S map: G * (values known) / G * known, computed at most at
+    ``max_side`` squared (block means) and interpolated bilinearly back at the texels."""
+    from scipy import ndimage
+
+    C = values.shape[1]
+    block = max(1, size // max_side) if size % max(1, size // max_side) == 0 else 1
+    s = size // block
+    flat_v = np.zeros((size * size, C), dtype=np.float32)
+    flat_w = np.zeros(size * size, dtype=np.float32)
+    flat_v[index[known]] = values[known]
+    flat_w[index[known]] = 1.0
+    if block > 1:
+        vs = flat_v.reshape(s, block, s, block, C).sum(axis=(1, 3))
+        ws = flat_w.reshape(s, block, s, block).sum(axis=(1, 3))
+    else:
+        vs, ws = flat_v.reshape(s, s, C), flat_w.reshape(s, s)
+    sig = max(sigma / block, 0.3)
+    vs = ndimage.gaussian_filter(vs, (sig, sig, 0), mode="constant", truncate=3.0)
+    ws = ndimage.gaussian_filter(ws, sig, mode="constant", truncate=3.0)
+    # Interpolate numerator and denominator apart: near the islands' borders a cell's mean
+    # must not be pulled toward the zeros outside.
+    rows, cols = np.divmod(index, size)
+    x, y = (cols + 0.5) / block, (rows + 0.5) / block
+    num = sample_bilinear(vs, x, y)
+    den = sample_bilinear(ws, x, y)
+    return np.divide(num, den[:, None], out=np.zeros_like(num), where=den[:, None] > 1e-6)
