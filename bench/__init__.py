@@ -14,6 +14,8 @@ BENCHMARKS = [
     "fit",
     "generic_head",
     "texture",
+    "texture_select",
+    "leave_one_out",
 ]
 
 

@@ -269,16 +269,29 @@ def label_cost(mean_weight, visible, pixels_per_texel, spread, min_visible=0.75,
     return cost
 
 
-def band_weights(size, index, texel_label, K, band=1.0):
+def seam_triangles(tri_vertices, labels):
+    """(M,) bool: triangles with a vertex that a triangle of another label shares (the only
+    ones with texels near a seam, for bands narrower than a triangle)."""
+    tv = np.asarray(tri_vertices, dtype=np.int64)
+    n_v = int(tv.max()) + 1 if tv.size else 0
+    lab = np.repeat(np.asarray(labels, dtype=np.int64), 3)
+    lo = np.full(n_v, np.iinfo(np.int64).max)
+    hi = np.full(n_v, np.iinfo(np.int64).min)
+    np.minimum.at(lo, tv.ravel(), lab)
+    np.maximum.at(hi, tv.ravel(), lab)
+    return (lo[tv] != hi[tv]).any(axis=1)
+
+
+def band_weights(size, index, texel_label, K, band=1.0, candidates=None):
     """(K, n) narrow-band weights h^k of the covered texels ``index`` (flat, S x S map).
 
     h^k(p) = sum_q g(p - q) [l(q) = k] / sum_q g(p - q) [l(q) >= 0] over a (2r+1)^2 window,
     r = ceil(2 band), g a Gaussian of standard deviation ``band`` texels: 1 for the label's
-    photo inside a region, a ramp about 2.5 ``band`` texels wide across a seam (computed only
-    at texels within r of a label boundary).
+    photo inside a region, a ramp about 2.5 ``band`` texels wide across a seam. Computed at the
+    texels ``candidates`` ((n,) bool, e.g. those of ``seam_triangles``; default: every texel
+    within r of a label boundary) that are within r of another label; the rest keep the
+    indicator of their own label.
     """
-    from scipy import ndimage
-
     n = len(index)
     h = np.zeros((K, n), dtype=np.float32)
     own = texel_label >= 0
@@ -286,32 +299,42 @@ def band_weights(size, index, texel_label, K, band=1.0):
     if band <= 0:
         return h
     r = int(np.ceil(2.0 * band))
-    lmap = np.full(size * size, -1, dtype=np.int64)
+    lmap = np.full(size * size, -1, dtype=np.int16 if K < 32000 else np.int64)
     lmap[index] = texel_label
     lmap = lmap.reshape(size, size)
-    win = 2 * r + 1
-    hi = ndimage.maximum_filter(lmap, size=win, mode="nearest")
-    # Minimum over labelled texels only: unlabelled (-1) neighbours are no seam.
-    lo = -ndimage.maximum_filter(np.where(lmap >= 0, -lmap, -K - 1), size=win, mode="nearest")
-    near = np.flatnonzero((hi.reshape(-1)[index] != lo.reshape(-1)[index]) & (lo.reshape(-1)[index] <= K))
+    near = np.arange(n) if candidates is None else np.flatnonzero(candidates)
     if len(near) == 0:
         return h
     rows, cols = np.divmod(index[near], size)
-    acc = np.zeros((len(near), K), dtype=np.float64)
-    total = np.zeros(len(near))
+    acc = np.zeros((len(near), K), dtype=np.float32)
+    total = np.zeros(len(near), dtype=np.float32)
+    mine = texel_label[near]
+    differs = np.zeros(len(near), dtype=bool)
     for dy in range(-r, r + 1):
         for dx in range(-r, r + 1):
-            g = np.exp(-0.5 * (dx * dx + dy * dy) / (band * band))
-            rr, cc = rows + dy, cols + dx
-            inside = (rr >= 0) & (rr < size) & (cc >= 0) & (cc < size)
-            lab = np.full(len(near), -1, np.int64)
-            lab[inside] = lmap[rr[inside], cc[inside]]
-            ok = lab >= 0
-            acc[np.flatnonzero(ok), lab[ok]] += g
+            g = np.float32(np.exp(-0.5 * (dx * dx + dy * dy) / (band * band)))
+            rr = np.clip(rows + dy, 0, size - 1)
+            cc = np.clip(cols + dx, 0, size - 1)
+            lab = lmap[rr, cc].astype(np.int64)
+            ok = np.flatnonzero(lab >= 0)
+            acc[ok, lab[ok]] += g
             total[ok] += g
-    acc /= np.maximum(total, 1e-12)[:, None]
-    h[:, near] = acc.T.astype(np.float32)
+            differs |= (lab >= 0) & (lab != mine)
+    sel = np.flatnonzero(differs)
+    acc = acc[sel] / np.maximum(total[sel], 1e-12)[:, None]
+    h[:, near[sel]] = acc.T
     return h
+
+
+def _grid(size, index, max_side):
+    """Block size, coarse side, and per covered texel its row, column and coarse cell."""
+    block = max(1, size // max_side)
+    if size % block:
+        block = 1
+    s = size // block
+    rows, cols = np.divmod(index, size)
+    cell = (rows // block) * s + cols // block
+    return block, s, rows, cols, cell
 
 
 def wide_weights(size, index, texel_label, K, sigma, max_side=512):
@@ -320,27 +343,21 @@ def wide_weights(size, index, texel_label, K, sigma, max_side=512):
     1 for the label's photo farther than about 2 sigma from a seam, a wide ramp across it."""
     from scipy import ndimage
 
-    block = max(1, size // max_side) if size % max(1, size // max_side) == 0 else 1
-    s = size // block
+    block, s, rows, cols, cell = _grid(size, index, max_side)
     n = len(index)
-    rows, cols = np.divmod(index, size)
     w = np.zeros((K, n), dtype=np.float32)
-    own = texel_label >= 0
-    w[texel_label[own], np.flatnonzero(own)] = 1.0
-    onehot = np.zeros((K, size * size), dtype=np.float32)
-    onehot[texel_label[own], index[own]] = 1.0
-    if block > 1:
-        onehot = onehot.reshape(K, s, block, s, block).mean(axis=(2, 4))
-    else:
-        onehot = onehot.reshape(K, s, s)
+    own = np.flatnonzero(texel_label >= 0)
+    w[texel_label[own], own] = 1.0
     sig = max(sigma / block, 0.3)
-    blurred = np.stack([ndimage.gaussian_filter(onehot[k], sig, mode="constant", truncate=3.0)
-                        for k in range(K)])
+    blurred = np.empty((K, s, s), dtype=np.float32)
+    for k in range(K):
+        counts = np.bincount(cell[own[texel_label[own] == k]], minlength=s * s).astype(np.float32)
+        blurred[k] = ndimage.gaussian_filter(counts.reshape(s, s), sig, mode="constant", truncate=3.0)
     total = blurred.sum(axis=0)
     # Texels whose coarse cell is all one label (most) keep the indicator; the rest interpolate.
-    mixed = (blurred.max(axis=0) < total - 1e-6)
+    mixed = blurred.max(axis=0) < total * (1 - 1e-4)
     mixed = ndimage.binary_dilation(mixed, iterations=1)
-    near = np.flatnonzero(mixed[np.minimum(rows // block, s - 1), np.minimum(cols // block, s - 1)])
+    near = np.flatnonzero(mixed.reshape(-1)[cell])
     if len(near) == 0:
         return w
     x, y = (cols[near] + 0.5) / block, (rows[near] + 0.5) / block
@@ -354,28 +371,31 @@ def wide_weights(size, index, texel_label, K, sigma, max_side=512):
 def low_pass(size, index, values, known, sigma, max_side=512):
     """Normalised Gaussian low-pass of per-texel ``values`` (n, C) over the texels ``known``
     (n,) bool of an S x S map: G * (values known) / G * known, computed at most at
-    ``max_side`` squared (block means) and interpolated bilinearly back at the texels."""
+    ``max_side`` squared (block sums) and interpolated bilinearly back at the texels; 0 (not
+    computed) where the low-passed values all vanish (``values`` is mostly 0 here: the two
+    bands differ only near the seams)."""
     from scipy import ndimage
 
     C = values.shape[1]
-    block = max(1, size // max_side) if size % max(1, size // max_side) == 0 else 1
-    s = size // block
-    flat_v = np.zeros((size * size, C), dtype=np.float32)
-    flat_w = np.zeros(size * size, dtype=np.float32)
-    flat_v[index[known]] = values[known]
-    flat_w[index[known]] = 1.0
-    if block > 1:
-        vs = flat_v.reshape(s, block, s, block, C).sum(axis=(1, 3))
-        ws = flat_w.reshape(s, block, s, block).sum(axis=(1, 3))
-    else:
-        vs, ws = flat_v.reshape(s, s, C), flat_w.reshape(s, s)
+    block, s, rows, cols, cell = _grid(size, index, max_side)
     sig = max(sigma / block, 0.3)
-    vs = ndimage.gaussian_filter(vs, (sig, sig, 0), mode="constant", truncate=3.0)
+    ws = np.bincount(cell[known], minlength=s * s).astype(np.float32).reshape(s, s)
     ws = ndimage.gaussian_filter(ws, sig, mode="constant", truncate=3.0)
+    nonzero = np.flatnonzero(known & np.any(values != 0, axis=1))
+    out = np.zeros((len(index), C), dtype=np.float32)
+    if len(nonzero) == 0:
+        return out
+    vs = np.empty((s, s, C), dtype=np.float32)
+    for c in range(C):
+        vs[..., c] = ndimage.gaussian_filter(
+            np.bincount(cell[nonzero], weights=values[nonzero, c], minlength=s * s).reshape(s, s).astype(np.float32),
+            sig, mode="constant", truncate=3.0)
+    active = ndimage.binary_dilation(np.abs(vs).max(axis=2) > 1e-7 * max(1.0, float(np.abs(vs).max())), iterations=1)
+    near = np.flatnonzero(active.reshape(-1)[cell])
     # Interpolate numerator and denominator apart: near the islands' borders a cell's mean
     # must not be pulled toward the zeros outside.
-    rows, cols = np.divmod(index, size)
-    x, y = (cols + 0.5) / block, (rows + 0.5) / block
+    x, y = (cols[near] + 0.5) / block, (rows[near] + 0.5) / block
     num = sample_bilinear(vs, x, y)
     den = sample_bilinear(ws, x, y)
-    return np.divide(num, den[:, None], out=np.zeros_like(num), where=den[:, None] > 1e-6)
+    out[near] = np.divide(num, den[:, None], out=np.zeros_like(num), where=den[:, None] > 1e-6)
+    return out

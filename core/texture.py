@@ -53,7 +53,7 @@ import numpy as np
 
 from .errors import InputError, report_progress
 from .labelling import (band_weights, label_cost, label_triangles, low_pass, triangle_adjacency,
-                        triangle_statistics, wide_weights)
+                        triangle_statistics, seam_triangles, wide_weights)
 from .raster import depth_buffer, rasterise_uv, sample_bilinear
 from .view_dependent import view_weights  # noqa: F401  (re-exported: the contract's name)
 from .colour import linear_to_srgb, srgb_to_linear  # noqa: F401  (re-exported)
@@ -535,6 +535,27 @@ def _check_images(cameras, images):
     return out
 
 
+def frontal_photo(vertices, triangles, cameras, facing=None):
+    """The most frontal photo: the one whose camera lies most squarely in front of the baked
+    surface. The front is the area-weighted mean normal of the triangles where that is
+    distinct (|mean| > 0.3: a face, not a whole head), else the mean direction of the cameras
+    from the surface's centre (a rig around the front: its middle camera), else (a rig all
+    around) the photo with the largest ``facing`` (sum of n.d over the texels it sees)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    t = np.asarray(triangles, dtype=np.int64)
+    fn = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
+    area = np.linalg.norm(fn, axis=1).sum()
+    centre = v[np.unique(t)].mean(axis=0)
+    directions = np.array([c.center - centre for c in cameras])
+    directions /= np.maximum(np.linalg.norm(directions, axis=1, keepdims=True), 1e-30)
+    front = fn.sum(axis=0) / max(area, 1e-30)
+    if np.linalg.norm(front) <= 0.3:
+        front = directions.mean(axis=0)
+        if np.linalg.norm(front) <= 0.3 and facing is not None:
+            return int(np.argmax(facing))
+    return int(np.argmax(directions @ front))
+
+
 def _check_masks(cameras, masks):
     if masks is None:
         return [None] * len(cameras)
@@ -623,9 +644,9 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         seams and with all photos' weighted mean in the low frequencies; "mean": the weighted
         mean of all photos (Pighin et al. 1998, the bake before issue 15)
     reference : the photo whose colour the others are levelled to (``equalise``): an index,
-        or "frontal" (default), the photo with the largest sum of n.d over the texels it
-        sees (the one facing most of the surface), or "weightiest" (the largest total weight
-        where photos overlap: the choice before issue 15)
+        or "frontal" (default, ``frontal_photo``: the camera most squarely in front of the
+        baked surface), or "weightiest" (the largest total weight where photos overlap: the
+        choice before issue 15)
     masks : list of K (H, W) bool arrays or None (True: the photo may be used there; hair,
         glasses or a hand painted False are not baked from that photo); None entries: whole
         photo. Texels within ``edge_margin`` photo pixels of a masked-out region count as
@@ -768,7 +789,7 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
     if isinstance(reference, str):
         if reference not in ("frontal", "weightiest"):
             raise InputError(f"reference must be a photo index, 'frontal' or 'weightiest', got {reference!r}")
-        ref = int(np.argmax(facing)) if reference == "frontal" else None
+        ref = frontal_photo(V, tris[selected], cameras, facing) if reference == "frontal" else None
     else:
         ref = int(reference)
         if not 0 <= ref < K:
@@ -799,7 +820,8 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
                                 size, smoothness, seam_contrast)
         texel_label = labels[geo.triangle]
         sigma = max(4.0, size / 256.0) if low_sigma is None else float(low_sigma)
-        select_w = band_weights(size, geo.index, texel_label, K, band)
+        near_seam = seam_triangles(tris[selected], labels)[geo.triangle]
+        select_w = band_weights(size, geo.index, texel_label, K, band, candidates=near_seam)
         low_w = wide_weights(size, geo.index, texel_label, K, 2.0 * sigma)
         # Only where the photo sees the texel; a faint share of the mean where no label does.
         for w_ in (select_w, low_w):

@@ -43,11 +43,21 @@ def add_arguments(parser):
     parser.add_argument("--min-certainty", type=float, default=0.0,
                         help="n.d below which a photo does not count (0 to 1, default 0)")
     parser.add_argument("--padding", type=int, default=4, help="texels of island padding (default 4)")
+    parser.add_argument("--blend", choices=("select", "mean"), default="select",
+                        help="select (default): one photo per region, blended only at the seams (no double "
+                             "edges where photos disagree); mean: the weighted mean of all photos (before issue 15)")
+    parser.add_argument("--reference", default=None, metavar="PHOTO",
+                        help="level every photo's colour to this one (its image name in cameras.json; "
+                             "default: the most frontal photo)")
+    parser.add_argument("--masks", default=None, metavar="DIR",
+                        help="per-photo masks: DIR/<photo stem>.png, white = use, black = leave out "
+                             "(hair, glasses, a hand); photos without one are used whole")
 
 
 def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis="z", tile=1001, udim=False,
                materials=None, equalise=True, strictness=1.0, min_certainty=0.0, padding=4, staged=None,
-               mesh=None, vertices=None, progress=None, faces=None):
+               mesh=None, vertices=None, progress=None, faces=None, blend="select", reference=None,
+               masks_dir=None):
     """Read the photos of ``cameras_path``, bake ``mesh_path`` (or ``mesh`` with ``vertices``)
     and stage the images into ``staged`` (a ``StagedOutputs``). Returns a summary dict.
     Shared by ``bake`` and ``fit --bake``."""
@@ -110,6 +120,18 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
     import os
 
     # Pillow decodes without holding the GIL: read the photos side by side.
+    ref = "frontal"
+    if reference is not None:
+        names = [c.image for c in cameras]
+        stems = [pathlib.Path(c.image).stem for c in cameras]
+        if reference in names:
+            ref = names.index(reference)
+        elif reference in stems:
+            ref = stems.index(reference)
+        else:
+            raise InputError(f"--reference {reference!r} is not a photo of cameras.json (photos: {', '.join(names)})",
+                             source=str(cameras_path))
+    masks = read_masks(masks_dir, cameras) if masks_dir is not None else None
     with concurrent.futures.ThreadPoolExecutor(max(1, min(len(paths), os.cpu_count() or 1, 4))) as pool:
         images = list(pool.map(read_photo, paths))
     out = pathlib.Path(out)
@@ -119,7 +141,8 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
         try:
             result = bake_texture(V, triangles, tri_uvs, cameras, images, size, per_view=per_view,
                                   equalise=equalise, strictness=strictness, min_certainty=min_certainty,
-                                  padding=padding, tile=t, face_mask=face_mask, progress=progress)
+                                  padding=padding, tile=t, face_mask=face_mask, progress=progress,
+                                  blend=blend, reference=ref, masks=masks)
         except InputError as error:
             if error.source is None:
                 raise InputError(str(error), source=str(mesh_path)) from None
@@ -150,7 +173,7 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
             "overlap_texels": int(result.overlap_texels),
             "overlap_triangles": int(len(result.overlap_triangles)),
             "suggested_material": suggestion,
-            "gains": np.round(result.gains, 4).tolist()})
+            "gains": np.round(result.gains, 4).tolist(), "reference": result.reference})
     if cylindrical:
         uv_list = tri_uvs.reshape(-1, 2)
         corners = mesh.triangle_corners()
@@ -160,6 +183,39 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
                            np.arange(len(uv_list), dtype=np.int64))
         staged.write_text(out / "textured.obj", obj_text(tri_mesh, header="cylindrical UVs by FaceSynth bake"))
     return summary
+
+
+def read_masks(folder, cameras):
+    """Per-photo masks from ``folder``: for photo ``front.jpg`` the file ``front.png`` (any image
+    Pillow reads; grey, or the first channel, or the alpha channel where there is one: >= 128
+    means the photo may be used there). A photo without a file is used whole. Returns a list of
+    (H, W) bool arrays or None; a mask of another size than its photo is an ``InputError``."""
+    import numpy as np
+    from PIL import Image
+
+    from ..errors import InputError
+
+    folder = pathlib.Path(folder)
+    if not folder.is_dir():
+        raise InputError("--masks: not a folder", source=str(folder))
+    masks = []
+    for cam in cameras:
+        path = folder / (pathlib.Path(cam.image).stem + ".png")
+        if not path.is_file():
+            masks.append(None)
+            continue
+        try:
+            with Image.open(path) as im:
+                im.load()
+                band = im.getchannel("A") if "A" in im.getbands() else im.convert("L")
+                values = np.asarray(band)
+        except (OSError, ValueError) as error:
+            raise InputError(f"cannot read the mask ({error})", source=str(path)) from None
+        if values.shape != (cam.height, cam.width):
+            raise InputError(f"the mask is {values.shape[1]} x {values.shape[0]} pixels but its photo "
+                             f"{cam.image} is {cam.width} x {cam.height}", source=str(path))
+        masks.append(values >= 128)
+    return masks
 
 
 def _read_faces(path, n_faces):
@@ -200,7 +256,8 @@ def run(args):
                                  up_axis=args.up_axis, tile=args.tile, udim=args.udim, materials=args.material,
                                  equalise=not args.no_equalise, strictness=args.strictness,
                                  min_certainty=args.min_certainty, padding=args.padding, staged=staged,
-                                 faces=args.faces,
+                                 faces=args.faces, blend=args.blend, reference=args.reference,
+                                 masks_dir=args.masks,
                                  progress=progress if sys.stderr.isatty() else None)
     except OSError as error:
         raise InputError(f"cannot write the output ({error.strerror or error})", source=str(args.out)) from None

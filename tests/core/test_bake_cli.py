@@ -265,3 +265,50 @@ def test_orientation_used_for_16_bit_photos_matches_pillows_exif_transpose(orien
     img.info["exif"] = exif.tobytes()
     expected = np.asarray(ImageOps.exif_transpose(img))
     np.testing.assert_array_equal(apply_orientation(a, orientation), expected)
+
+
+def test_masks_folder_leaves_regions_out_and_bad_masks_are_exit_2(scene, tmp_path):
+    from PIL import Image
+
+    cameras, mesh = scene
+    photos = json.loads(cameras.read_text())["photos"]
+    masks = tmp_path / "masks"
+    masks.mkdir()
+    w, h = photos[1]["width"], photos[1]["height"]
+    # photo1 entirely masked out: the texels only it saw are no longer seen.
+    Image.fromarray(np.zeros((h, w), np.uint8)).save(masks / "photo1.png")
+    plain, masked = tmp_path / "plain", tmp_path / "masked"
+    assert _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", plain, "--size", 64).returncode == 0
+    run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", masked, "--size", 64, "--masks", masks)
+    assert run.returncode == 0, run.stderr
+    seen_plain = (_decode(plain / "coverage.png")[..., 0] > 0).sum()
+    seen_masked = (_decode(masked / "coverage.png")[..., 0] > 0).sum()
+    assert seen_masked < 0.9 * seen_plain
+    Image.fromarray(np.zeros((h // 2, w), np.uint8)).save(masks / "photo1.png")
+    run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", tmp_path / "bad", "--size", 64,
+                "--masks", masks)
+    assert run.returncode == 2 and "photo1.png" in run.stderr and len(run.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "bad").exists()
+
+
+def test_reference_photo_by_name_and_unknown_name_is_exit_2(scene, tmp_path):
+    cameras, mesh = scene
+    run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", tmp_path / "a", "--size", 64,
+                "--reference", "photo2.png")
+    assert run.returncode == 0, run.stderr
+    run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", tmp_path / "b", "--size", 64,
+                "--reference", "nobody.png")
+    assert run.returncode == 2 and "nobody.png" in run.stderr and len(run.stderr.strip().splitlines()) == 1
+
+
+def test_blend_mean_is_the_weighted_mean(scene, tmp_path):
+    cameras, mesh = scene
+    for blend in ("mean", "select"):
+        run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", tmp_path / blend, "--size", 64,
+                    "--blend", blend)
+        assert run.returncode == 0, run.stderr
+    truth = band_texture(texel_uvs(64))
+    seen = _decode(tmp_path / "select" / "coverage.png")[..., 0] > 0.5
+    # Exact renders: both blends reproduce the texture (measured 53.5 dB each).
+    for blend in ("mean", "select"):
+        assert psnr(_decode(tmp_path / blend / "texture.png"), truth, seen) > 45.0
