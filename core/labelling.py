@@ -285,12 +285,11 @@ def seam_triangles(tri_vertices, labels):
 def band_weights(size, index, texel_label, K, band=1.0, candidates=None):
     """(K, n) narrow-band weights h^k of the covered texels ``index`` (flat, S x S map).
 
-    h^k(p) = sum_q g(p - q) [l(q) = k] / sum_q g(p - q) [l(q) >= 0] over a (2r+1)^2 window,
-    r = ceil(2 band), g a Gaussian of standard deviation ``band`` texels: 1 for the label's
-    photo inside a region, a ramp about 2.5 ``band`` texels wide across a seam. Computed at the
-    texels ``candidates`` ((n,) bool, e.g. those of ``seam_triangles``; default: every texel
-    within r of a label boundary) that are within r of another label; the rest keep the
-    indicator of their own label.
+    h^k(p) = sum_q g(p - q) [l(q) = k] / sum_q g(p - q) [l(q) >= 0], g a Gaussian of standard
+    deviation ``band`` texels truncated at 2 ``band``: 1 for the label's photo inside a region,
+    a ramp about 2.5 ``band`` texels wide across a seam. Evaluated at the texels
+    ``candidates`` ((n,) bool, e.g. those of ``seam_triangles``; default: all) that see
+    another label; the rest keep the indicator of their own label.
     """
     n = len(index)
     h = np.zeros((K, n), dtype=np.float32)
@@ -298,31 +297,25 @@ def band_weights(size, index, texel_label, K, band=1.0, candidates=None):
     h[texel_label[own], np.flatnonzero(own)] = 1.0
     if band <= 0:
         return h
-    r = int(np.ceil(2.0 * band))
-    lmap = np.full(size * size, -1, dtype=np.int16 if K < 32000 else np.int64)
-    lmap[index] = texel_label
-    lmap = lmap.reshape(size, size)
+    from scipy import ndimage
+
     near = np.arange(n) if candidates is None else np.flatnonzero(candidates)
     if len(near) == 0:
         return h
-    rows, cols = np.divmod(index[near], size)
-    acc = np.zeros((len(near), K), dtype=np.float32)
-    total = np.zeros(len(near), dtype=np.float32)
-    mine = texel_label[near]
-    differs = np.zeros(len(near), dtype=bool)
-    for dy in range(-r, r + 1):
-        for dx in range(-r, r + 1):
-            g = np.float32(np.exp(-0.5 * (dx * dx + dy * dy) / (band * band)))
-            rr = np.clip(rows + dy, 0, size - 1)
-            cc = np.clip(cols + dx, 0, size - 1)
-            lab = lmap[rr, cc].astype(np.int64)
-            ok = np.flatnonzero(lab >= 0)
-            acc[ok, lab[ok]] += g
-            total[ok] += g
-            differs |= (lab >= 0) & (lab != mine)
-    sel = np.flatnonzero(differs)
-    acc = acc[sel] / np.maximum(total[sel], 1e-12)[:, None]
-    h[:, near[sel]] = acc.T
+    at = index[near]
+    acc = np.zeros((K, len(near)), dtype=np.float32)
+    onehot = np.zeros(size * size, dtype=np.float32)
+    for k in range(K):
+        mine = np.flatnonzero(texel_label == k)
+        if len(mine) == 0:
+            continue
+        onehot[:] = 0.0
+        onehot[index[mine]] = 1.0
+        acc[k] = ndimage.gaussian_filter(onehot.reshape(size, size), band, mode="constant",
+                                         truncate=2.0).reshape(-1)[at]
+    total = acc.sum(axis=0)
+    mixed = np.flatnonzero((acc.max(axis=0) < total * (1 - 1e-6)) & (total > 0))
+    h[:, near[mixed]] = acc[:, mixed] / total[mixed]
     return h
 
 

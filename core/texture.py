@@ -823,36 +823,45 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         near_seam = seam_triangles(tris[selected], labels)[geo.triangle]
         select_w = band_weights(size, geo.index, texel_label, K, band, candidates=near_seam)
         low_w = wide_weights(size, geo.index, texel_label, K, 2.0 * sigma)
-        # Only where the photo sees the texel; a faint share of the mean where no label does.
-        for w_ in (select_w, low_w):
-            w_ *= weights > 0
-            w_ += 1e-4 * weights
+        # Only where the photo sees the texel; the weighted mean where no label's photo does.
+        visible = weights > 0
+        select_w *= visible
+        low_w *= visible
+        total = weights.sum(axis=0)
+        fallback = np.flatnonzero((total > 0) & ((select_w.sum(axis=0) <= 0) | (low_w.sum(axis=0) <= 0)))
+        select_w[:, fallback] = weights[:, fallback]
+        low_w[:, fallback] = weights[:, fallback]
+        del visible
     acc = np.zeros((n, 3), dtype=np.float32)
-    acc_select = np.zeros((n, 3), dtype=np.float32) if labels is not None else None
     acc_low = np.zeros((n, 3), dtype=np.float32) if labels is not None else None
     per_view_colours = []
+
     def colours(k):
         idx, pk = where_px[k]
-        return sample_bilinear(images[k], pk[:, 0], pk[:, 1]) * gains[k].astype(np.float32)
+        if labels is not None and not per_view:
+            # Only the texels this photo contributes to (most texels take one photo).
+            use = np.flatnonzero((select_w[k, idx] > 0) | (low_w[k, idx] > 0))
+            idx, pk = idx[use], pk[use]
+        return idx, sample_bilinear(images[k], pk[:, 0], pk[:, 1]) * gains[k].astype(np.float32)
 
-    for k, colour in enumerate(_parallel(colours, range(K), progress, 0.65, 0.9, "sampling photo")):
-        idx = where_px[k][0]
-        acc[idx] += weights[k, idx, None] * colour
-        if acc_select is not None:
-            acc_select[idx] += select_w[k, idx, None] * colour
+    for k, (idx, colour) in enumerate(_parallel(colours, range(K), progress, 0.65, 0.9, "sampling photo")):
+        if labels is None:
+            acc[idx] += weights[k, idx, None] * colour
+        else:
+            acc[idx] += select_w[k, idx, None] * colour
             acc_low[idx] += low_w[k, idx, None] * colour
         if per_view:
             per_view_colours.append((idx, colour))
     total = weights.sum(axis=0)
     seen = total > 0
-    acc[seen] /= total[seen, None]
-    if acc_select is not None:
+    if labels is None:
+        acc[seen] /= total[seen, None]
+    else:
         # Two bands: the detail from the narrow-band blend of the chosen photos, the low
         # frequencies from their wide-band blend.
-        acc_select[seen] /= select_w.sum(axis=0)[seen, None]
+        acc[seen] /= select_w.sum(axis=0)[seen, None]
         acc_low[seen] /= low_w.sum(axis=0)[seen, None]
-        acc_select[seen] += low_pass(size, geo.index, acc_low - acc_select, seen, sigma)[seen]
-        acc = acc_select
+        acc[seen] += low_pass(size, geo.index, acc_low - acc, seen, sigma)[seen]
         del select_w, low_w, acc_low
     coverage_t = 1.0 - np.prod(1.0 - np.clip(weights, 0.0, 1.0), axis=0)
     report_progress(progress, 0.9, "filling and padding")
