@@ -1,0 +1,81 @@
+"""core.labelling: the photo labelling's optimiser against brute force, and its parts."""
+import itertools
+
+import numpy as np
+import pytest
+
+from core.labelling import (band_weights, label_triangles, labelling_energy, seam_triangles,
+                            triangle_adjacency)
+
+
+def _strip(n):
+    """Triangles of a 1 x n strip of quads (2n triangles), vertices (0..n) x (0, 1)."""
+    tris = []
+    for i in range(n):
+        a, b, c, d = i, i + 1, n + 2 + i, n + 1 + i
+        tris += [[a, b, c], [a, c, d]]
+    return np.array(tris)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_two_photo_labelling_is_the_global_minimum(seed):
+    # With two photos the seam term is submodular, so one expansion is an exact minimum cut:
+    # compare with every one of the 2^12 labellings.
+    rng = np.random.default_rng(seed)
+    T = _strip(6)
+    pairs = triangle_adjacency(T)
+    M = len(T)
+    cost = rng.uniform(0, 1, (M, 2))
+    cost[rng.random((M, 2)) < 0.1] = np.inf
+    cost[np.isinf(cost).all(axis=1), 0] = 0.5
+    dis = rng.uniform(0, 1, (M, 2, 2))
+    dis = (dis + dis.transpose(0, 2, 1)) / 2
+    dis[:, [0, 1], [0, 1]] = 0.0
+    labels = label_triangles(cost, pairs, dis, smoothness=0.4, contrast=2.0)
+    best = min(labelling_energy(np.array(l), cost, pairs, dis, 0.4, 2.0)
+               for l in itertools.product((0, 1), repeat=M)
+               if np.isfinite(cost[np.arange(M), list(l)]).all())
+    assert labelling_energy(labels, cost, pairs, dis, 0.4, 2.0) == pytest.approx(best, abs=1e-2)
+
+
+def test_seam_avoids_where_the_photos_disagree():
+    # Photo 0 is better on the left, photo 1 on the right, about equally good in the middle;
+    # the photos disagree (a misregistered eye) over the middle four triangles.
+    T = _strip(10)
+    pairs = triangle_adjacency(T)
+    x = np.repeat(np.arange(10), 2)
+    cost = np.column_stack([np.clip((x - 4.5) * 0.05, 0, None), np.clip((4.5 - x) * 0.05, 0, None)])
+    dis = np.zeros((20, 2, 2))
+    middle = (x >= 4) & (x <= 5)
+    dis[middle, 0, 1] = dis[middle, 1, 0] = 0.5
+    plain = label_triangles(cost, pairs, None, smoothness=0.3)
+    aware = label_triangles(cost, pairs, dis, smoothness=0.3, contrast=10.0)
+    seam = lambda l: {int(x[t]) for t, u in pairs if l[t] != l[u]} | {int(x[u]) for t, u in pairs if l[t] != l[u]}
+    assert seam(plain) & {4, 5}  # without the contrast term the seam runs through the middle
+    assert not seam(aware) & {4, 5}
+    assert len({(t, u) for t, u in pairs if aware[t] != aware[u]}) == 1  # one seam edge, no speckle
+
+
+def test_triangles_no_photo_may_take_stay_unlabelled():
+    cost = np.array([[0.0, np.inf], [np.inf, np.inf], [np.inf, 0.0]])
+    labels = label_triangles(cost, np.array([[0, 1], [1, 2]]))
+    assert labels.tolist() == [0, -1, 1]
+
+
+def test_seam_band_is_a_narrow_ramp():
+    size = 32
+    index = np.arange(size * size)
+    cols = index % size
+    label = (cols >= 16).astype(np.int64)
+    h = band_weights(size, index, label, 2, band=1.0)
+    row = h[1].reshape(size, size)[10]
+    assert np.allclose(h.sum(axis=0), 1.0, atol=1e-5)
+    assert row[:13].max() == 0 and row[19:].min() == 1  # only within 2 texels of the seam
+    assert 0.2 < row[15] < 0.5 and 0.5 < row[16] < 0.8
+
+
+def test_seam_triangles_share_a_vertex_with_another_label():
+    T = _strip(4)
+    labels = np.array([0, 0, 0, 0, 1, 1, 1, 1])
+    near = seam_triangles(T, labels)
+    assert near.tolist() == [False, False, True, True, True, True, False, False]
