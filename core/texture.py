@@ -33,8 +33,8 @@ Colours are sampled bilinearly from LINEAR-light float arrays; the caller conver
 with ``core.colour.srgb_to_linear`` and writes the texture back with ``linear_to_srgb`` (the
 command line does both: blending is in linear light, files are sRGB). Before blending, a
 per-photo, per-channel gain is estimated from texels several photos see (median log ratios,
-least squares over photo pairs, the photo with the largest total weight keeping gain 1) and
-applied (``equalise``, the reference gain being the weightiest photo in the overlaps).
+least squares over photo pairs, the reference photo keeping gain 1) and applied
+(``equalise``; the reference is below).
 
 Texels of a UV island no photo sees are filled by push-pull (Gortler et al. 1996) from their
 neighbours; texels seen only faintly (total weight W = sum_k m^k below m0 = ``soft_weight``)
@@ -42,6 +42,20 @@ get (sum_k m^k I^k + (m0 - W) fill) / m0, so the photos fade into the fill inste
 switching abruptly. The same fill continues the colours ``padding`` texels beyond the islands
 so bilinear filtering and mipmaps show no seams (without ``fill``: nearest island texel).
 ``coverage`` = 1 - prod_k (1 - m^k), 0 for unseen texels.
+
+Photo selection (issue 15, the default ``blend="select"``): with real clicks or detections the
+photos' copies of an eye or a lip line land a few texels apart, and the weighted mean above
+shows them twice. So the weights m^k are not blended directly: they are the input of a
+labelling that gives every triangle one photo (frontal, sharp, close, few seams and none where
+the photos disagree; ``core.labelling``, after Waechter, Moehrle and Goesele 2014), and the
+texture takes its detail from that photo, blended with its neighbours' photos only within a
+narrow band (``band`` texels) at the seams, and its low frequencies from the same labels blurred
+widely (a two-band Burt-Adelson blend, ``low_sigma``). ``blend="mean"`` is the weighted mean.
+
+Colour levelling: the gains level every photo to one reference photo, per channel, the most
+frontal by default (``frontal_photo``; ``reference`` to choose another), so the texture has
+that photo's exposure and white balance. Masks (``masks``, one per photo) leave regions of a
+photo out (hair, glasses, a hand): there the photo counts as not seeing the surface.
 
 View-dependent texturing (the seed's m^k = F^k P^k V^k): ``per_view=True`` also returns each
 photo's own texture (its colours wherever m^k > 0, push-pull filled elsewhere) beside its

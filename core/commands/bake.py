@@ -1,5 +1,17 @@
 """``python -m core bake``: extract the texture map of a fitted mesh from its photos.
 
+By default (``--blend select``) each region of the texture comes from one photo, blended with
+the others only in a narrow band at the seams, so photos that disagree by a few pixels give
+no double edges (``core.labelling``); ``--blend mean`` is the weighted mean of all photos.
+Colours are levelled to one photo, the most frontal or ``--reference PHOTO``.
+
+Masks (``--masks DIR``): for the photo ``front.jpg`` of cameras.json the file
+``DIR/front.png`` (same stem, PNG), the photo's size, grey or colour (its first channel), or
+with an alpha channel (then the alpha): values >= 128 (of 255) mark where the photo may be
+used, darker ones regions it must not give colour to (hair, glasses, a hand). Photos without
+a mask file are used whole. Masks are not rotated by the photo's EXIF orientation: paint them
+on the photo as it is displayed.
+
 Pighin et al. 1998, section 4 (``core.texture``): every texel's colour is the weighted mean of
 the photos that see it, weights = visibility x positional certainty x feathering. Photos are
 read as sRGB (8-bit or 16-bit) and turned into linear light; blending is done in linear light
