@@ -18,7 +18,18 @@ between photos that differ in exposure, shading and sampling density, is only as
 regularisation on smooth skin (where there is nothing to match), costs several dense flow
 solves per photo pair per bake, and fails silently (a wrong flow is a new distortion, not a
 seam). The ghosting test (``tests/core/test_texture_ghosting.py``) and the benchmarks
-(``bench/texture_select.py``, ``bench/leave_one_out.py``) measure the choice.
+(``bench/texture_select.py``, ``bench/leave_one_out.py``; docs/benchmarks.md) measure the
+choice. Measured: two photos 3 px apart give one edge 0.9 texel wide (10-90 %) where the
+weighted mean gives two steps 4.3 texels wide; on the Cycles ground truth the selection is
+within 0.5-0.7 dB of the weighted mean over every seen texel; predicting a left-out photo it
+is 0.5-0.8 dB better with exact geometry (the sharpest photo, not a mean of resampled ones)
+and 0.5-0.7 dB worse with geometry 3 px off. The last is the price of one sharp copy: for a
+view between two photos, the mean of their two misplaced copies lies, blurred, between them,
+where the left-out photo has it, and PSNR prefers that blur to one sharp copy 1.5-3 px off.
+Flow warping (b) would move the copies to the middle and win there; it is the next step if
+the left-out figures on real photos ask for it. A low band taken from the mean of all photos
+instead of the labels was tried: +0.1-0.2 dB there, at the cost of a halo around every
+misregistered edge, so not kept.
 
 The labelling (per triangle t of the baked faces, label l_t = the photo it takes its detail
 from) minimises, as in Waechter et al.,

@@ -9,8 +9,8 @@ Masks (``--masks DIR``): for the photo ``front.jpg`` of cameras.json the file
 ``DIR/front.png`` (same stem, PNG), the photo's size, grey or colour (its first channel), or
 with an alpha channel (then the alpha): values >= 128 (of 255) mark where the photo may be
 used, darker ones regions it must not give colour to (hair, glasses, a hand). Photos without
-a mask file are used whole. Masks are not rotated by the photo's EXIF orientation: paint them
-on the photo as it is displayed.
+a mask file are used whole. A mask is read as stored (an EXIF orientation tag of its own is
+ignored) and matches the photo as displayed (after the photo's EXIF orientation).
 
 Pighin et al. 1998, section 4 (``core.texture``): every texel's colour is the weighted mean of
 the photos that see it, weights = visibility x positional certainty x feathering. Photos are
