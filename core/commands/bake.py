@@ -6,7 +6,7 @@ no double edges (``core.labelling``); ``--blend mean`` is the weighted mean of a
 Colours are levelled to one photo, the most frontal or ``--reference PHOTO``.
 
 Masks (``--masks DIR``): for the photo ``front.jpg`` of cameras.json the file
-``DIR/front.png`` (same stem, PNG), the photo's size, grey or colour (its first channel), or
+``DIR/front.png`` (same stem, PNG), the photo's size, grey or colour (taken as grey), or
 with an alpha channel (then the alpha): values >= 128 (of 255) mark where the photo may be
 used, darker ones regions it must not give colour to (hair, glasses, a hand). Photos without
 a mask file are used whole. A mask is read as stored (an EXIF orientation tag of its own is
@@ -199,7 +199,7 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
 
 def read_masks(folder, cameras):
     """Per-photo masks from ``folder``: for photo ``front.jpg`` the file ``front.png`` (any image
-    Pillow reads; grey, or the first channel, or the alpha channel where there is one: >= 128
+    Pillow reads; grey (colour is converted to grey), or the alpha channel where there is one: >= 128
     means the photo may be used there). A photo without a file is used whole. Returns a list of
     (H, W) bool arrays or None; a mask of another size than its photo is an ``InputError``."""
     import numpy as np
