@@ -7,9 +7,9 @@ Colours are levelled to one photo, the most frontal or ``--reference PHOTO``.
 
 Masks (``--masks DIR``): for the photo ``front.jpg`` of cameras.json the file
 ``DIR/front.png`` (same stem, PNG), the photo's size, grey or colour (taken as grey), or
-with an alpha channel (then the alpha): values >= 128 (of 255) mark where the photo may be
-used, darker ones regions it must not give colour to (hair, glasses, a hand). Photos without
-a mask file are used whole. A mask is read as stored (an EXIF orientation tag of its own is
+with an alpha channel that is not opaque throughout (then the alpha): values >= 128 (of 255)
+mark where the photo may be used, darker ones regions it must not give colour to (hair,
+glasses, a hand). Photos without a mask file are used whole. A mask is read as stored (an EXIF orientation tag of its own is
 ignored) and matches the photo as displayed (after the photo's EXIF orientation).
 
 Pighin et al. 1998, section 4 (``core.texture``): every texel's colour is the weighted mean of
@@ -199,7 +199,8 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
 
 def read_masks(folder, cameras):
     """Per-photo masks from ``folder``: for photo ``front.jpg`` the file ``front.png`` (any image
-    Pillow reads; grey (colour is converted to grey), or the alpha channel where there is one: >= 128
+    Pillow reads; grey (colour is converted to grey), or the alpha channel where it is not
+    opaque throughout: >= 128
     means the photo may be used there). A photo without a file is used whole. Returns a list of
     (H, W) bool arrays or None; a mask of another size than its photo is an ``InputError``."""
     import numpy as np
@@ -219,8 +220,12 @@ def read_masks(folder, cameras):
         try:
             with Image.open(path) as im:
                 im.load()
-                band = im.getchannel("A") if "A" in im.getbands() else im.convert("L")
-                values = np.asarray(band)
+                values = np.asarray(im.convert("L"))
+                if "A" in im.getbands():
+                    # A painted alpha says it; an opaque one (a paint program's default) does not.
+                    alpha = np.asarray(im.getchannel("A"))
+                    if alpha.min() < 255:
+                        values = alpha
         except (OSError, ValueError) as error:
             raise InputError(f"cannot read the mask ({error})", source=str(path)) from None
         if values.shape != (cam.height, cam.width):

@@ -312,3 +312,23 @@ def test_blend_mean_is_the_weighted_mean(scene, tmp_path):
     # Exact renders: both blends reproduce the texture (measured 53.5 dB each).
     for blend in ("mean", "select"):
         assert psnr(_decode(tmp_path / blend / "texture.png"), truth, seen) > 45.0
+
+
+def test_mask_alpha_is_used_unless_it_is_opaque_throughout(tmp_path):
+    from PIL import Image
+
+    from core.camera import Camera
+    from core.commands.bake import read_masks
+
+    cam = Camera(np.eye(3), np.zeros(3), 10.0, np.array([4.0, 3.0]), 8, 6, image="front.jpg")
+    grey = np.zeros((6, 8), np.uint8)
+    grey[:, 4:] = 255
+    rgba = np.zeros((6, 8, 4), np.uint8)
+    rgba[..., :3] = grey[..., None]
+    rgba[..., 3] = 255  # opaque: the grey decides
+    Image.fromarray(rgba).save(tmp_path / "front.png")
+    assert read_masks(tmp_path, [cam])[0].tolist() == (grey >= 128).tolist()
+    rgba[..., 3] = 0
+    rgba[:3, :, 3] = 200  # painted alpha: it decides
+    Image.fromarray(rgba).save(tmp_path / "front.png")
+    assert read_masks(tmp_path, [cam])[0].tolist() == (rgba[..., 3] >= 128).tolist()
