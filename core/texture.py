@@ -655,8 +655,8 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
     progress : ``progress(fraction, text)``, may return False to cancel
     blend : "select" (default): one photo per triangle, chosen by ``core.labelling`` (no double
         edges where the photos disagree by a few pixels), blended over a narrow band at the
-        seams and with all photos' weighted mean in the low frequencies; "mean": the weighted
-        mean of all photos (Pighin et al. 1998, the bake before issue 15)
+        seams, and over a wide one in the low frequencies; "mean": the weighted mean of all
+        photos (Pighin et al. 1998, the bake before issue 15)
     reference : the photo whose colour the others are levelled to (``equalise``): an index,
         or "frontal" (default, ``frontal_photo``: the camera most squarely in front of the
         baked surface), or "weightiest" (the largest total weight where photos overlap: the
