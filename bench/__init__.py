@@ -17,6 +17,8 @@ BENCHMARKS = [
     "texture",
     "expression",
     "detect",
+    "texture_select",
+    "leave_one_out",
 ]
 
 
