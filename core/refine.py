@@ -268,16 +268,17 @@ def _silhouette_targets(V, N_fit, cameras, masks, visible, cos, pix, zinfo, sear
         outside = ndimage.distance_transform_edt(~mask)
         inside = ndimage.distance_transform_edt(mask)
         signed = (outside - inside).astype(np.float32)  # pixels, > 0 outside the foreground
-        s = sample_bilinear(signed, pix[idx, 0], pix[idx, 1]).astype(np.float64)
+        p = pix[k, idx]
+        s = sample_bilinear(signed, p[:, 0], p[:, 1]).astype(np.float64)
         # Image speed of the point along its normal: finite difference of the projection.
         eps = 1e-3 * search
         moved = cam.project(V[idx] + eps * N_fit[idx])
-        g = (moved - pix[idx]) / eps
+        g = (moved - p) / eps
         # The rate of change of the signed distance along the normal (its gradient . g), so the
         # linearised step -D / (grad D . g) moves the point onto the border from either side.
         gy, gx = np.gradient(signed)
-        grad = np.column_stack([sample_bilinear(gx, pix[idx, 0], pix[idx, 1]),
-                                sample_bilinear(gy, pix[idx, 0], pix[idx, 1])]).astype(np.float64)
+        grad = np.column_stack([sample_bilinear(gx, p[:, 0], p[:, 1]),
+                                sample_bilinear(gy, p[:, 0], p[:, 1])]).astype(np.float64)
         speed = np.einsum("ij,ij->i", g, grad)  # d(signed distance)/d delta
         ok = np.abs(speed) > 1e-6 * np.linalg.norm(g, axis=1).clip(1e-12)
         d = np.zeros(len(idx))

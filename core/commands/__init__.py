@@ -15,6 +15,7 @@ COMMANDS = [
     "deform",
     "eigenfaces",
     "bake",
+    "refine",
     "import_points",
     "morph",
 ]

@@ -1,0 +1,111 @@
+"""``python -m core refine``: move a fitted mesh along its normals to agree with its photos.
+
+``core.refine`` (photo-consistency of reprojected patches, coarse to fine, smoothed): reads the
+fitted mesh and the photos of ``cameras.json`` (only those: a photo left out of it is not
+used), and writes ``DIR/refined.obj``, the input's vertex order, faces and UVs with refined
+positions (FORMATS.md, "Bake outputs": a new view renders ``refined.obj`` when it is there;
+``python -m core bake --mesh DIR/refined.obj`` bakes its texture). ``--landmarks`` keeps the
+features' vertices where the fit put them. ``--background R,G,B`` (sRGB 0-255) marks the
+photos' pixels of that colour as background, which adds the silhouette term.
+"""
+import pathlib
+import sys
+import time
+
+NAME = "refine"
+HELP = "refine a fitted mesh to agree with the photos in cameras.json (refined.obj)"
+
+
+def add_arguments(parser):
+    parser.add_argument("--cameras", required=True, help="cameras.json (photos relative to it)")
+    parser.add_argument("--mesh", required=True, help="the fitted OBJ mesh")
+    parser.add_argument("--out", required=True, help="output folder (refined.obj)")
+    parser.add_argument("--landmarks", default=None,
+                        help="landmarks.json: the features' vertices, which keep their fitted position")
+    parser.add_argument("--search", type=float, default=None,
+                        help="largest offset along the normal, mesh units (default 1.5%% of the mesh's diagonal)")
+    parser.add_argument("--smoothness", type=float, default=0.5, help="weight of the smoothness term (default 0.5)")
+    parser.add_argument("--levels", type=int, default=3, help="coarse-to-fine passes (default 3)")
+    parser.add_argument("--background", default=None, metavar="R,G,B",
+                        help="the photos' known background colour (sRGB 0-255): adds the silhouette term")
+    parser.add_argument("--background-tolerance", type=float, default=10.0,
+                        help="largest sRGB 0-255 difference still counted as background (default 10)")
+
+
+def _background(text):
+    from ..errors import InputError
+
+    try:
+        values = [float(x) for x in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 3 or not all(0 <= x <= 255 for x in values):
+        raise InputError(f"--background: expected R,G,B with values 0 to 255, got {text!r}")
+    return values
+
+
+def read_photos(cameras_path):
+    """The cameras of ``cameras_path`` and their photos (linear light), sizes checked first."""
+    from ..errors import InputError
+    from ..formats import read_cameras
+    from ..imageio import photo_size, read_photo
+
+    cams_file = read_cameras(cameras_path)
+    paths = []
+    for i, cam in enumerate(cams_file.cameras):
+        path = cams_file.base_dir / cam.image
+        if not path.is_file():
+            raise InputError(f"photos[{i}].image: photo file {str(path)!r} not found", source=str(cameras_path))
+        w, h = photo_size(path)
+        if (w, h) != (cam.width, cam.height):
+            raise InputError(f"photos[{i}]: the photo {cam.image} is {w} x {h} pixels but cameras.json "
+                             f"says {cam.width} x {cam.height}", source=str(cameras_path))
+        paths.append(path)
+    return cams_file.cameras, [read_photo(p) for p in paths]
+
+
+def run(args):
+    import numpy as np
+
+    from ..colour import linear_to_srgb
+    from ..errors import InputError
+    from ..formats import read_landmarks
+    from ..obj import obj_text, read_obj
+    from ..outputs import StagedOutputs
+    from ..refine import refine_surface
+
+    start = time.perf_counter()
+    if args.search is not None and not 0 < args.search < float("inf"):
+        raise InputError(f"--search must be a positive number, got {args.search:g}")
+    if not 0 < args.smoothness < float("inf"):
+        raise InputError(f"--smoothness must be a positive number, got {args.smoothness:g}")
+    if not 1 <= args.levels <= 6:
+        raise InputError(f"--levels must be between 1 and 6, got {args.levels}")
+    background = _background(args.background) if args.background is not None else None
+    mesh = read_obj(args.mesh)
+    triangles = mesh.triangles()
+    if len(triangles) == 0:
+        raise InputError("the mesh has no faces with three or more corners", source=str(args.mesh))
+    fixed = None
+    if args.landmarks is not None:
+        fixed = sorted(read_landmarks(args.landmarks, n_vertices=mesh.n_vertices).values())
+    cameras, images = read_photos(args.cameras)
+    masks = None
+    if background is not None:
+        colour = np.asarray(background, dtype=np.float32)
+        masks = [np.abs(linear_to_srgb(img) * np.float32(255) - colour).max(axis=2) > args.background_tolerance
+                 for img in images]
+    result = refine_surface(mesh.vertices, triangles, cameras, images, fixed=fixed, masks=masks,
+                            search=args.search, smoothness=args.smoothness, levels=args.levels)
+    out = pathlib.Path(args.out)
+    header = (f"refined to agree with {len(cameras)} photos by FaceSynth (python -m core refine) from {args.mesh}")
+    try:
+        with StagedOutputs() as staged:
+            staged.write_text(out / "refined.obj", obj_text(mesh, result.vertices, header=header))
+    except OSError as error:
+        raise InputError(f"cannot write the output ({error.strerror or error})", source=str(args.out)) from None
+    moved = np.abs(result.offsets)
+    print(f"refine: {len(cameras)} photos, {int((result.confidence > 0).sum())} of {mesh.n_vertices} vertices "
+          f"scored; offsets median {np.median(moved):.3g}, largest {moved.max():.3g} -> {out / 'refined.obj'} "
+          f"({time.perf_counter() - start:.1f} s)", file=sys.stderr)
+    return 0

@@ -1,0 +1,201 @@
+"""``core.refine`` and ``python -m core refine``: a sphere with a structured known texture,
+photographed through known cameras by the independent renderer of ``texture_scenes``; the
+refinement starts from the sphere with a low-frequency normal displacement (standing for a
+fit's misregistration) and must come back toward the true sphere (radius 1: the distance of a
+vertex to the truth is | |x| - 1 |, independent of the refinement's own code)."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from core.imageio import encode_png, read_photo
+from core.obj import ObjMesh, obj_text, read_obj
+from core.refine import refine_surface, vertex_normals
+
+from texture_scenes import render, ring_cameras, sphere_band
+
+REPO = __import__("pathlib").Path(__file__).resolve().parents[2]
+AMPLITUDE = 0.03  # 3 % of the radius: 3 mm on a 10 cm head, ~3 px in these photos
+
+
+def structured_texture(uv):
+    """Grey detail at several scales (9 to 53 cycles around), tinted: ZNCC needs structure."""
+    u, v = uv[..., 0], uv[..., 1]
+    g = (0.5 + 0.15 * np.sin(2 * np.pi * (9 * u + 0.2)) * np.sin(2 * np.pi * 7 * v)
+         + 0.12 * np.sin(2 * np.pi * (23 * u + 11 * v)) + 0.1 * np.cos(2 * np.pi * (37 * u - 29 * v) + 0.4)
+         + 0.08 * np.sin(2 * np.pi * 53 * u) * np.cos(2 * np.pi * 41 * v))
+    return np.stack([g, 0.8 * g + 0.1, 0.6 * g + 0.2], axis=-1)
+
+
+def flat_texture(uv):
+    return np.full(uv.shape[:-1] + (3,), 0.5)
+
+
+def _front_triangles(V, T, cam):
+    """The triangles facing ``cam`` (the renderer loops over triangles: half the work)."""
+    fn = np.cross(V[T[:, 1]] - V[T[:, 0]], V[T[:, 2]] - V[T[:, 0]])
+    return T[np.einsum("ij,ij->i", fn, cam.center - V[T].mean(axis=1)) > 0]
+
+
+def _radial_error(X):
+    return np.abs(np.linalg.norm(X, axis=1) - 1.0)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    V, T, UV = sphere_band(24, 48, lat_max=75.0)
+    cams = ring_cameras(4, size=(256, 256), focal=420.0, start=-80, stop=80)
+    shots = [render(V, _front_triangles(V, T, c), UV, c, texture=structured_texture) for c in cams]
+    N = vertex_normals(V, T)
+    lat = np.arcsin(np.clip(V[:, 2], -1, 1))
+    lon = np.arctan2(V[:, 0], V[:, 1])
+    bump = np.cos(2 * lon + 0.3) * np.cos(1.5 * lat) + 0.5 * np.sin(2 * lat)
+    start = V + AMPLITUDE * bump[:, None] * N
+    # Seen: a camera faces the vertex (cos > 0.25, the refinement's own threshold is not used).
+    facing = np.stack([np.einsum("ij,ij->i", N, (c.center - V) / np.linalg.norm(c.center - V, axis=1)[:, None])
+                       for c in cams])
+    return {"V": V, "T": T, "UV": UV, "cams": cams, "images": [s[0] for s in shots],
+            "masks": [s[1] for s in shots], "start": start, "seen": (facing > 0.25).sum(axis=0) >= 2,
+            "unseen": (facing < 0.0).all(axis=0)}
+
+
+@pytest.fixture(scope="module")
+def refined(scene):
+    return refine_surface(scene["start"], scene["T"], scene["cams"], scene["images"])
+
+
+def test_refinement_brings_the_seen_surface_closer_to_the_truth(scene, refined):
+    seen = scene["seen"]
+    before = np.median(_radial_error(scene["start"])[seen])
+    after = np.median(_radial_error(refined.vertices)[seen])
+    # Measured: 0.0165 -> 0.0016 (10x closer); allow 1.5x that error.
+    assert before > 0.012
+    assert after < 1.5 * 0.0016, (before, after)
+
+
+def test_unseen_vertices_do_not_move_wildly(scene, refined):
+    unseen = scene["unseen"]
+    assert unseen.sum() > 100
+    moved = np.abs(refined.offsets)
+    # The smoothed offsets stay within the range of the seen ones and fade back to the fit.
+    assert moved[unseen].max() <= moved[scene["seen"]].max()
+    before = np.median(_radial_error(scene["start"])[unseen])
+    after = np.median(_radial_error(refined.vertices)[unseen])
+    assert after < 1.05 * before, (before, after)  # measured 0.0139 -> 0.0133
+
+
+def test_fixed_vertices_stay_where_the_fit_put_them(scene):
+    seen = np.flatnonzero(scene["seen"])
+    fixed = seen[::7]
+    r = refine_surface(scene["start"], scene["T"], scene["cams"], scene["images"], fixed=fixed, levels=1)
+    assert np.array_equal(r.vertices[fixed], scene["start"][fixed])
+    others = np.setdiff1d(seen, fixed)
+    assert np.median(np.abs(r.offsets[others])) > 0.003  # the rest still moves
+
+
+def test_silhouettes_pull_a_textureless_surface_onto_the_outline(scene):
+    """No texture, so no photo-consistency: only the masks' outlines can move the surface."""
+    V, T, UV, cams = scene["V"], scene["T"], scene["UV"], scene["cams"]
+    flat = [render(V, _front_triangles(V, T, c), UV, c, texture=flat_texture) for c in cams]
+    start = V * 1.03  # 3 % too large everywhere
+    images = [f[0] for f in flat]
+    plain = refine_surface(start, T, cams, images)
+    with_masks = refine_surface(start, T, cams, images, masks=[f[1] for f in flat])
+    assert np.abs(plain.offsets).max() == 0.0
+    before = np.median(_radial_error(start))
+    after = np.median(_radial_error(with_masks.vertices)[with_masks.confidence > 0])
+    assert after < 1.5 * 0.0040, (before, after)  # measured 0.030 -> 0.0040 where outlines gave data
+
+
+# ---- the command line ------------------------------------------------------------------------
+
+
+def _core(*args):
+    return subprocess.run([sys.executable, "-m", "core", *map(str, args)], cwd=REPO,
+                          capture_output=True, text=True, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def files(scene, tmp_path_factory):
+    """Photos 0-2 in cameras.json; photo 3 lies in the same folder but is left out of it, and is
+    noise, so that using it would show."""
+    folder = tmp_path_factory.mktemp("refine")
+    photos = []
+    for k, (cam, img) in enumerate(zip(scene["cams"], scene["images"])):
+        name = f"photo{k}.png"
+        if k == 3:
+            img = np.random.default_rng(3).random(img.shape).astype(np.float32)
+        (folder / name).write_bytes(encode_png(img, srgb=True))
+        photos.append({"image": name, "width": cam.width, "height": cam.height, "focal_px": cam.focal_px,
+                       "principal_point": cam.principal_point.tolist(), "R": cam.R.tolist(), "t": cam.t.tolist()})
+    (folder / "cameras.json").write_text(json.dumps({"photos": photos[:3]}))
+    T = scene["T"]
+    mesh = ObjMesh(scene["start"], np.arange(0, 3 * len(T) + 1, 3, dtype=np.int64), T.reshape(-1).astype(np.int64),
+                   scene["UV"], T.reshape(-1).astype(np.int64))
+    (folder / "fitted.obj").write_text(obj_text(mesh))
+    return folder
+
+
+def test_cli_writes_refined_obj_with_the_inputs_topology_and_uvs(files, scene):
+    out = files / "out"
+    run = _core("refine", "--cameras", files / "cameras.json", "--mesh", files / "fitted.obj", "--out", out)
+    assert run.returncode == 0, run.stderr
+    fitted = read_obj(files / "fitted.obj")
+    refined = read_obj(out / "refined.obj")
+    assert np.array_equal(refined.face_offsets, fitted.face_offsets)
+    assert np.array_equal(refined.face_vertices, fitted.face_vertices)
+    assert np.array_equal(refined.face_uvs, fitted.face_uvs)
+    assert np.array_equal(refined.uvs, fitted.uvs)
+    seen = scene["seen"]
+    assert np.median(_radial_error(refined.vertices)[seen]) < 0.5 * np.median(_radial_error(fitted.vertices)[seen])
+
+
+def test_cli_uses_only_the_photos_in_cameras_json(files, scene):
+    out = files / "only"
+    run = _core("refine", "--cameras", files / "cameras.json", "--mesh", files / "fitted.obj", "--out", out)
+    assert run.returncode == 0, run.stderr
+    got = read_obj(out / "refined.obj").vertices
+    photos = [read_photo(files / f"photo{k}.png") for k in range(4)]
+    start = read_obj(files / "fitted.obj").vertices
+    three = refine_surface(start, scene["T"], scene["cams"][:3], photos[:3]).vertices
+    four = refine_surface(start, scene["T"], scene["cams"], photos).vertices
+    assert np.abs(got - three).max() < 1e-9
+    assert np.abs(got - four).max() > 1e-3  # the noise photo would have changed it
+
+
+def test_cli_landmarks_keep_their_vertices(files, scene):
+    fixed = np.flatnonzero(scene["seen"])[::11][:20]
+    (files / "landmarks.json").write_text(json.dumps({f"f{i}": int(v) for i, v in enumerate(fixed)}))
+    out = files / "fixed"
+    run = _core("refine", "--cameras", files / "cameras.json", "--mesh", files / "fitted.obj", "--out", out,
+                "--landmarks", files / "landmarks.json", "--levels", "1")
+    assert run.returncode == 0, run.stderr
+    fitted = read_obj(files / "fitted.obj").vertices
+    refined = read_obj(out / "refined.obj").vertices
+    assert np.abs(refined[fixed] - fitted[fixed]).max() < 1e-12
+
+
+@pytest.mark.parametrize("extra, expected", [
+    (["--background", "0,0"], "--background"),
+    (["--smoothness", "0"], "--smoothness"),
+    (["--levels", "9"], "--levels"),
+])
+def test_cli_bad_arguments_exit_2_with_one_line(files, tmp_path, extra, expected):
+    run = _core("refine", "--cameras", files / "cameras.json", "--mesh", files / "fitted.obj",
+                "--out", tmp_path / "out", *extra)
+    assert run.returncode == 2
+    assert expected in run.stderr and len(run.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_missing_photo_exit_2_naming_it(files, tmp_path):
+    data = json.loads((files / "cameras.json").read_text())
+    data["photos"][0]["image"] = "absent.png"
+    (tmp_path / "cameras.json").write_text(json.dumps(data))
+    run = _core("refine", "--cameras", tmp_path / "cameras.json", "--mesh", files / "fitted.obj",
+                "--out", tmp_path / "out")
+    assert run.returncode == 2
+    assert "absent.png" in run.stderr and len(run.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
