@@ -14,6 +14,7 @@ BENCHMARKS = [
     "fit",
     "generic_head",
     "texture",
+    "refine",
 ]
 
 
