@@ -356,3 +356,13 @@ PROP_REGION_WIDTH = "Falloff"
 PROP_REGION_WIDTH_TIP = "Width of the soft edge, as a fraction of the head's height"
 CONFINED = "{name} confined to the vertex group {group}"
 UNCONFINED = "{name} acts on the whole face again"
+REFINE_LABEL = "Refine to Photos"
+REFINE_TIP = ("Move the fitted head along its normals until the photos agree where they see it "
+              "(the features stay put); kept as the shape key 'FaceSynth Refined' on top of the fit")
+PROP_REFINE_SMOOTHNESS = "Smoothness"
+PROP_REFINE_SMOOTHNESS_TIP = "How strongly neighbouring vertices move together (higher: smoother, less detail)"
+PROP_REFINE_LEVELS = "Passes"
+PROP_REFINE_LEVELS_TIP = "Coarse-to-fine passes (each halves the search range and the patch spacing)"
+REFINE_TOO_FEW_PHOTOS = "Refine to Photos needs at least two fitted photos (there are {n})"
+REFINE_DONE = ("{name}: refined to {photos} photos ({scored} vertices scored; offsets median {median:.3g}, "
+               "largest {largest:.3g}) in the shape key {key}")

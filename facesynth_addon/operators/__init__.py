@@ -14,6 +14,7 @@ _MODULES = [
     "placement",
     "fit",
     "bake",
+    "refine",
     "eigenfaces",
     "detector_points",
     "animation",

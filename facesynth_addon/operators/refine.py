@@ -1,0 +1,71 @@
+"""Refine to Photos: ``facesynth.refine_to_photos`` moves the fitted head along its normals to
+agree with the fitted photos (``core.refine``: photo-consistency of reprojected patches, coarse
+to fine, smoothed; the features' vertices stay put) and keeps the result as its own shape key,
+"FaceSynth Refined", on top of "FaceSynth Fit" (``services.refine``), so a refit keeps working.
+Undoable; the fit itself is not changed.
+"""
+import bpy
+from bpy.props import FloatProperty, IntProperty
+
+from .. import strings
+from ..services import head as head_service, refine as refine_service
+from ..services.jobs import JobOperator, UserError
+
+
+class FACESYNTH_OT_refine_to_photos(JobOperator, bpy.types.Operator):
+    bl_idname = "facesynth.refine_to_photos"
+    bl_label = strings.REFINE_LABEL
+    bl_description = strings.REFINE_TIP
+    bl_options = {"REGISTER", "UNDO"}
+
+    smoothness: FloatProperty(name=strings.PROP_REFINE_SMOOTHNESS, default=0.5, min=0.01, max=100.0,
+                              description=strings.PROP_REFINE_SMOOTHNESS_TIP)
+    levels: IntProperty(name=strings.PROP_REFINE_LEVELS, default=3, min=1, max=6,
+                        description=strings.PROP_REFINE_LEVELS_TIP)
+
+    @classmethod
+    def poll(cls, context):
+        settings = context.scene.facesynth
+        if context.mode.startswith("EDIT"):
+            cls.poll_message_set(strings.POLL_EDIT_MODE)
+            return False
+        if not settings.fitted or not any(p.fitted for p in settings.photos):
+            cls.poll_message_set(strings.POLL_NOT_FITTED)
+            return False
+        return True
+
+    def prepare(self, context):
+        try:
+            obj, cameras, images, names, fixed = refine_service.scene_inputs(context.scene.facesynth)
+        except ValueError as error:
+            raise UserError(str(error)) from None
+        if obj is None or obj.name not in bpy.data.objects:
+            raise UserError(strings.BAKE_NO_OBJECT)
+        head_service.check_head(obj)
+        if len(cameras) < 2:
+            raise UserError(strings.REFINE_TOO_FEW_PHOTOS.format(n=len(cameras)))
+        triangles, _ = head_service.triangles(obj.data)
+        n = len(obj.data.vertices)
+        return {"object": obj.name, "vertices": head_service.fitted_vertices(obj), "triangles": triangles,
+                "cameras": cameras, "images": images, "fixed": [v for v in fixed if v < n],
+                "smoothness": self.smoothness, "levels": self.levels}
+
+    def compute(self, job, progress):
+        from ...core.refine import refine_surface
+
+        return refine_surface(job["vertices"], job["triangles"], job["cameras"], job["images"], fixed=job["fixed"],
+                              smoothness=job["smoothness"], levels=job["levels"], progress=progress)
+
+    def apply(self, context, job, result):
+        import numpy as np
+
+        obj = bpy.data.objects[job["object"]]
+        refine_service.set_refined_key(obj, result.vertices - job["vertices"])
+        moved = np.abs(result.offsets)
+        self.report({"INFO"}, strings.REFINE_DONE.format(
+            name=obj.name, photos=len(job["cameras"]), scored=int((result.confidence > 0).sum()),
+            median=float(np.median(moved)), largest=float(moved.max()), key=refine_service.SHAPE_KEY))
+        return {"FINISHED"}
+
+
+CLASSES = [FACESYNTH_OT_refine_to_photos]

@@ -1,0 +1,80 @@
+"""The refinement to the photos as a shape key: "FaceSynth Refined", on top of the fit.
+
+``core.refine`` moves the fitted head along its normals to agree with the photos. The result is
+kept as its own shape key holding only the refinement's displacement d_i n_i: its coordinates
+are Basis + d_i n_i and its reference is Basis, so the head shows
+
+    Basis + 1 (Fit - Basis) + 1 (Refined - Basis) = Fit + d_i n_i.
+
+A key whose reference is the "FaceSynth Fit" key itself would store Fit + d n and subtract the
+Fit key of the moment: a later (live) refit would then be cancelled by it. Stored this way, a
+refit rewrites "FaceSynth Fit" and the refinement stays on top of the new fit; muting or
+deleting "FaceSynth Refined" shows the fit alone.
+"""
+import numpy as np
+
+from .. import bridge
+from . import head as head_service
+from . import photos as photo_service
+
+SHAPE_KEY = "FaceSynth Refined"
+
+
+def scene_inputs(settings):
+    """What the refinement reads from the add-on's state, in one place (the state is being
+    reorganised): the head, its fitted cameras and photos (linear light), their names, and the
+    features' vertices (they stay where the fit put them). Raises ``ValueError`` with the
+    artist's message; the caller formats it."""
+    from .. import strings
+    from ...core.colour import srgb_to_linear
+    from ..operators.fit import core_camera
+
+    obj = settings.fitted_object or settings.head
+    cameras, images, names = [], [], []
+    for photo in settings.photos:
+        if not photo.fitted:
+            continue
+        if not photo_service.image_is_available(photo.image):
+            raise ValueError(strings.BAKE_MISSING_PHOTO.format(
+                name=photo.name, path=photo.image.filepath if photo.image else "(no image)"))
+        if tuple(photo.image.size) != (photo.width, photo.height):
+            raise ValueError(strings.BAKE_PHOTO_SIZE.format(
+                name=photo.name, w=photo.image.size[0], h=photo.image.size[1], pw=photo.width, ph=photo.height))
+        pixels = photo_service.image_pixels(photo.image)[..., :3]
+        if not photo.image.is_float and photo.image.colorspace_settings.name != "Non-Color":
+            pixels = srgb_to_linear(pixels).astype(np.float32)
+        cameras.append(core_camera(photo))
+        images.append(np.ascontiguousarray(pixels, dtype=np.float32))
+        names.append(photo.name)
+    fixed = sorted({b.vertex for b in settings.bindings})
+    return obj, cameras, images, names, fixed
+
+
+def set_refined_key(obj, displacement):
+    """Store the (N, 3) displacement as the shape key "FaceSynth Refined" (value 1) on Basis."""
+    if obj.data.shape_keys is None:
+        obj.shape_key_add(name="Basis", from_mix=False)
+    keys = obj.data.shape_keys
+    basis = keys.reference_key
+    key = keys.key_blocks.get(SHAPE_KEY)
+    if key is None:
+        key = obj.shape_key_add(name=SHAPE_KEY, from_mix=False)
+    key.relative_key = basis
+    bridge.set_shape_key_coordinates(key, bridge.shape_key_coordinates(basis) + np.asarray(displacement))
+    key.value = 1.0
+    key.mute = False
+    obj.data.update()
+    return key
+
+
+def refined_displacement(obj):
+    """The stored displacement (N, 3), zeros without a "FaceSynth Refined" key."""
+    keys = obj.data.shape_keys
+    if keys is None or SHAPE_KEY not in keys.key_blocks:
+        return np.zeros((len(obj.data.vertices), 3))
+    return bridge.shape_key_coordinates(keys.key_blocks[SHAPE_KEY]) - bridge.shape_key_coordinates(keys.reference_key)
+
+
+def refined_vertices(obj):
+    """The refined shape: the fit plus the refinement's displacement (local coordinates)."""
+    return head_service.fitted_vertices(obj) + refined_displacement(obj)
