@@ -16,7 +16,7 @@ to the nearest true vertex's tangent plane; exact to ~0.01 mm at these curvature
 90th percentile, before and after ``python -m core refine`` with all five photos, as a process.
 (b) A left-out photo: refine with four photos (cameras.json without photo 1, the -30 degree
 view from above), bake the texture (``core.texture.bake_texture``, M_Face, 1024^2) from the
-same four onto the perturbed, the refined and the true head, render each through the left-out
+same four onto the perturbed, the refined and the true head (1024^2 with --quick, else 2048^2), render each through the left-out
 camera (a z-buffered rasteriser: per pixel the nearest triangle, perspective-correct UVs,
 bilinear texture) and compare with its Cycles render: PSNR in sRGB over the pixels of the true
 face (eroded by 3 pixels, away from silhouettes) where the texture was seen.
@@ -122,7 +122,8 @@ def psnr_srgb(a, b, mask):
 
 def _run(cmd):
     start = time.perf_counter()
-    proc = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, cwd=REPO)
+    env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    proc = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, cwd=REPO, env=env)
     if proc.returncode != 0:
         raise RuntimeError(f"{cmd[:3]} failed ({proc.returncode}): {proc.stderr[-2000:]}")
     return proc, time.perf_counter() - start
@@ -198,7 +199,8 @@ def run(quick=False):
         true_face = ndimage.binary_erosion(true_face, iterations=3)
         preds = {}
         for name, V in (("perturbed", fitted), ("refined", refined4), ("true", truth)):
-            preds[name] = predict(V, tris, tri_uvs, face, [cams[k] for k in others], [photos[k] for k in others], held)
+            preds[name] = predict(V, tris, tri_uvs, face, [cams[k] for k in others], [photos[k] for k in others],
+                                  held, size=1024 if quick else 2048)
     mask = true_face & preds["perturbed"][1] & preds["refined"][1] & preds["true"][1]
     p = {name: psnr_srgb(img, photos[LEFT_OUT], mask) for name, (img, _) in preds.items()}
     rows.append((f"left-out photo 1: PSNR over {int(mask.sum())} face pixels (sRGB)",
@@ -211,7 +213,7 @@ def run(quick=False):
     body = "\n".join(lines)
     body += (f"\n\n{len(evaluated)} face vertices evaluated; photos {width} x {height}; misregistration up to "
              f"{10 * np.abs(np.linalg.norm(fitted - truth, axis=1)).max():.1f} mm. `python -m core refine` "
-             f"(default settings, as a process, BLAS threads as the process sets them): {refine_s:.1f} s with five "
+             f"(default settings, as a process, BLAS threads pinned to 1): {refine_s:.1f} s with five "
              f"photos, {refine4_s:.1f} s with four; Cycles renders {render_s:.1f} s in all.\n"
              f"Picture: `docs/refine_left_out.png` (left to right: the left-out photo, predicted on the perturbed "
              f"fit, on the refined head, on the true head).\n")

@@ -124,7 +124,10 @@ class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
         size = self.resolution or settings.bake_resolution
         view_dependent = settings.view_dependent if self.view_dependent == "SETTINGS" else self.view_dependent == "ON"
         pack = settings.bake_pack if self.pack == "SETTINGS" else self.pack == "PACK"
-        return {"object": obj.name, "vertices": head_service.fitted_vertices(obj), "triangles": triangles,
+        # The refined shape where Refine to Photos ran (the fit plus its key), else the fit.
+        from ..services.refine import refined_vertices
+
+        return {"object": obj.name, "vertices": refined_vertices(obj), "triangles": triangles,
                 "tri_uvs": tri_uvs, "cameras": cameras, "images": images, "names": names, "size": int(size),
                 "view_dependent": view_dependent, "pack": pack, "uv_map": mesh.uv_layers.active.name,
                 "face_mask": face_mask, "main_slot": main_slot}

@@ -40,6 +40,10 @@ def test_refine_writes_its_own_key_on_top_of_the_fit_and_keeps_the_features(proj
     bound = [b.vertex for b in scene.facesynth.bindings]
     assert moved[bound].max() < 1e-5  # the features stay where the fit put them
     np.testing.assert_allclose(_evaluated(head), fit + displacement, atol=1e-4)
+    # The bake reads the refined shape (what the head shows), not the fit under it.
+    bake = addon("facesynth_addon.services.refine")
+    np.testing.assert_allclose(bake.refined_vertices(head), fit + displacement, atol=1e-5)
+    assert bpy.ops.facesynth.bake_texture(resolution=64) == {"FINISHED"}
 
 
 def test_a_refit_keeps_showing_under_the_refinement(project):
