@@ -15,9 +15,9 @@ for a fit whose features are right but whose surface between them is not.
 to the nearest true vertex's tangent plane; exact to ~0.01 mm at these curvatures), median and
 90th percentile, before and after ``python -m core refine`` with all five photos, as a process.
 (b) A left-out photo: refine with four photos (cameras.json without photo 1, the -30 degree
-view from above), bake the texture (``core.texture.bake_texture``, M_Face, 1024^2) from the
-same four onto the perturbed, the refined and the true head (1024^2 with --quick, else 2048^2), render each through the left-out
-camera (a z-buffered rasteriser: per pixel the nearest triangle, perspective-correct UVs,
+view from above), bake the texture (``core.texture.bake_texture``, M_Face, 2048^2; 1024^2 with
+--quick) from the same four onto the perturbed, the refined and the true head, render each
+through the left-out camera (a z-buffered rasteriser: per pixel the nearest triangle, perspective-correct UVs,
 bilinear texture) and compare with its Cycles render: PSNR in sRGB over the pixels of the true
 face (eroded by 3 pixels, away from silhouettes) where the texture was seen.
 """
@@ -215,8 +215,9 @@ def run(quick=False):
              f"{10 * np.abs(np.linalg.norm(fitted - truth, axis=1)).max():.1f} mm. `python -m core refine` "
              f"(default settings, as a process, BLAS threads pinned to 1): {refine_s:.1f} s with five "
              f"photos, {refine4_s:.1f} s with four; Cycles renders {render_s:.1f} s in all.\n"
-             f"Picture: `docs/refine_left_out.png` (left to right: the left-out photo, predicted on the perturbed "
-             f"fit, on the refined head, on the true head).\n")
+             f"Picture: `docs/refine_left_out.png`, full-resolution crops of the cheek and eye (left to right: the "
+             f"left-out photo, predicted on the perturbed fit, on the refined head, on the true head; below, "
+             f"each prediction's absolute error x4).\n")
     body += f"\nLoad average while this ran: {_load()} (2 cores shared).\n"
     import shutil
 
@@ -225,19 +226,26 @@ def run(quick=False):
 
 
 def _save_picture(work, preds, photo, mask, quick):
-    """A side-by-side crop of the face: the photo, then the three predictions."""
+    """Full-resolution crops of the face's centre: top, the left-out photo and the three
+    predictions (perturbed fit, refined, true geometry); bottom, each prediction's absolute
+    error against the photo, x4."""
     if quick:
         return
+    from core.colour import linear_to_srgb
     from core.imageio import encode_png
 
     rows, cols = np.nonzero(mask)
-    r0, r1 = max(rows.min() - 10, 0), rows.max() + 10
-    c0, c1 = max(cols.min() - 10, 0), cols.max() + 10
-    tiles = [photo[r0:r1, c0:c1]] + [np.where(mask[r0:r1, c0:c1, None], preds[n][0][r0:r1, c0:c1], 0)
-                                     for n in ("perturbed", "refined", "true")]
-    picture = np.concatenate(tiles, axis=1)
-    step = max(1, picture.shape[1] // 1600 + 1)
-    (REPO / "docs" / "refine_left_out.png").write_bytes(encode_png(picture[::step, ::step], srgb=True))
+    r, c = int(np.median(rows)), int(np.median(cols))
+    h, w = 240, 320
+    r0, c0 = max(r - h // 2, 0), max(c - w // 2, 0)
+    window = (slice(r0, r0 + h), slice(c0, c0 + w))
+    shown = mask[window][..., None]
+    target = linear_to_srgb(photo[window])
+    top = [target] + [np.where(shown, linear_to_srgb(preds[n][0][window]), 0) for n in ("perturbed", "refined", "true")]
+    bottom = [np.zeros_like(target)] + [np.where(shown, np.clip(4 * np.abs(t - target), 0, 1), 0) for t in top[1:]]
+    picture = np.concatenate([np.concatenate(top, axis=1), np.concatenate(bottom, axis=1)], axis=0)
+    # encode_png(srgb=False) writes the values as they are: they are sRGB already.
+    (REPO / "docs" / "refine_left_out.png").write_bytes(encode_png(picture.astype(np.float32), srgb=False))
 
 
 def _load():

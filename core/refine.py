@@ -3,14 +3,15 @@
 The fit (RBF deformation of the generic head, ``core.rbf``) places the clicked features; between
 them the surface is only interpolated. This step moves every vertex along the fitted surface's
 normal so that the photos reprojected through the surface agree, as in multi-view-stereo mesh
-refinement. We follow the discrete form of Vu, Labatut, Pons and Keriven 2012, "High accuracy
-and visibility-consistent dense multiview stereo" (PAMI 34(5)), section 5: the photo-consistency
-of a surface point is the zero-mean normalised cross-correlation (ZNCC) of small image patches
-reprojected through the local tangent plane, with the mesh's own visibility; and of Furukawa and
-Ponce 2010, "Accurate, dense and robust multiview stereopsis" (PAMI 32(8)), section 3.1, for the
-patch model (a reference view per point, the score the mean ZNCC of the other visible views
-against it). Instead of their gradient flow we search the offset exhaustively on a few
-candidates and regularise afterwards with a sparse least-squares solve, coarse to fine.
+refinement. We follow the photo-consistency of Vu, Labatut, Pons and Keriven 2012, "High
+accuracy and visibility-consistent dense multiview stereo" (IEEE PAMI 34(5)): the zero-mean
+normalised cross-correlation (ZNCC) of image patches reprojected through the surface, with the
+mesh's own visibility; and the patch model of Furukawa and Ponce 2010, "Accurate, dense and
+robust multiview stereopsis" (IEEE PAMI 32(8)): a reference view per surface point, its score
+the mean ZNCC of the other visible views against it, the patch on the tangent plane. Instead of
+Vu et al.'s gradient flow we search each vertex's offset on a few candidates and regularise
+afterwards with one sparse least-squares solve, coarse to fine: fewer iterations, no step size
+to tune, and the smoothness and the fixed features enter as exact constraints.
 
 The maths
 ---------
@@ -46,10 +47,12 @@ Silhouettes (optional, where a foreground mask of a photo is known: a matte, or 
 background). A vertex on the current mesh's outline in photo k (|cos theta_ik| < ``rim_cos``
 and its pixel on the border of the mesh's z-buffer footprint) should project onto the mask's
 border. With D_k the signed distance to that border in pixels (positive outside the
-foreground) and g = |d pi_k(x_i + delta n_i) / d delta| the speed of its image along the
-normal, the target is d*_i = d_i - D_k(pi_k(x_i)) / g with weight ``silhouette_weight``
-(Delaunoy and Pollefeys 2014, "Photometric bundle adjustment for dense multi-view 3D
-modeling", CVPR, use the same contour-generator constraint inside their gradient flow).
+foreground) and g = d pi_k(x_i + delta n_i) / d delta the image velocity of the point moving
+along its normal, the linearisation D_k(pi_k(x_i)) + (grad D_k . g) delta = 0 gives the target
+d*_i = d_i - D_k / (grad D_k . g) (the mean over the photos whose outline the vertex is on),
+with weight ``silhouette_weight``; it is combined with the photo target by their weights. This
+is the silhouette force of Hernandez and Schmitt 2004, "Silhouette and stereo fusion for 3D
+object modeling" (CVIU 96(3)), in the same discrete form as the photo term.
 
 Regularisation. The offsets minimise
 
@@ -73,6 +76,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .raster import depth_buffer, sample_bilinear
+from .texture import vertex_normals  # noqa: F401  (area-weighted unit normals; re-exported)
 
 
 @dataclass
@@ -95,19 +99,6 @@ class RefineResult:
     passes: list
 
 
-def vertex_normals(vertices, triangles):
-    """Area-weighted unit vertex normals (N, 3) (zero for unused vertices)."""
-    v = np.asarray(vertices, dtype=np.float64)
-    t = np.asarray(triangles, dtype=np.int64)
-    fn = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
-    n = np.zeros_like(v)
-    for j in range(3):
-        for c in range(3):
-            n[:, c] += np.bincount(t[:, j], weights=fn[:, c], minlength=len(v))
-    length = np.linalg.norm(n, axis=1, keepdims=True)
-    return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
-
-
 def edge_laplacian(n_vertices, triangles):
     """The graph Laplacian L = D - A of the triangles' edges (scipy CSR, N x N)."""
     from scipy import sparse
@@ -128,7 +119,7 @@ def grey(image):
     return image[..., :3] @ np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
 
 
-def _visibility(V, N, tris, cam, tolerance, min_cos, zbuffer_size):
+def _visibility(V, N, tris, cam, tolerance, zbuffer_size):
     """Per vertex: visible in ``cam`` (bool), cos theta, pixels, depth; and the z-buffer
     (at ``scale``) for the outline test."""
     scale = min(1.0, zbuffer_size / max(cam.width, cam.height))
@@ -170,7 +161,7 @@ def _tangent_basis(N, cam):
     return t1, t2
 
 
-def _photo_targets(V, N_fit, N_now, tris, cameras, greys, visible, cos, depth, search, candidates, patch,
+def _photo_targets(V, N_fit, N_now, cameras, greys, visible, cos, depth, search, candidates, patch,
                    step, min_score, min_contrast, chunk=2048):
     """Per vertex the best offset delta* in [-search, search] along N_fit and its confidence."""
     K = len(cameras)
@@ -388,12 +379,11 @@ def refine_surface(vertices, triangles, cameras, images, *, fixed=None, masks=No
         depth = np.ones((K, n))
         zinfo = []
         for k, cam in enumerate(cameras):
-            vis_k, cos[k], pix[k], depth[k], zbuf, where = _visibility(V, N_now, tris, cam, tolerance, min_cos,
-                                                                       zbuffer_size)
+            vis_k, cos[k], pix[k], depth[k], zbuf, where = _visibility(V, N_now, tris, cam, tolerance, zbuffer_size)
             visible[k] = vis_k & used
             zinfo.append((zbuf, where))
         seen = visible & (cos >= min_cos)
-        delta, w = _photo_targets(V, N_fit, N_now, tris, cameras, greys, seen, cos, depth, s, candidates, patch,
+        delta, w = _photo_targets(V, N_fit, N_now, cameras, greys, seen, cos, depth, s, candidates, patch,
                                   step, min_score, min_contrast)
         target = D + delta
         if masks is not None:
