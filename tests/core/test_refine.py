@@ -152,6 +152,21 @@ def test_cli_writes_refined_obj_with_the_inputs_topology_and_uvs(files, scene):
     assert np.median(_radial_error(refined.vertices)[seen]) < 0.5 * np.median(_radial_error(fitted.vertices)[seen])
 
 
+def test_cli_background_adds_the_silhouette_term(files, scene):
+    """The photos' background is black: --background 0,0,0 makes masks, whose outlines move the
+    rim vertices too (a different result), and the surface still comes closer to the truth."""
+    plain, masked = files / "plain", files / "masked"
+    args = ("refine", "--cameras", files / "cameras.json", "--mesh", files / "fitted.obj")
+    assert _core(*args, "--out", plain).returncode == 0
+    run = _core(*args, "--out", masked, "--background", "0,0,0")
+    assert run.returncode == 0, run.stderr
+    a = read_obj(plain / "refined.obj").vertices
+    b = read_obj(masked / "refined.obj").vertices
+    assert np.abs(a - b).max() > 1e-3
+    seen = scene["seen"]
+    assert np.median(_radial_error(b)[seen]) < 0.5 * np.median(_radial_error(scene["start"])[seen])
+
+
 def test_cli_uses_only_the_photos_in_cameras_json(files, scene):
     out = files / "only"
     run = _core("refine", "--cameras", files / "cameras.json", "--mesh", files / "fitted.obj", "--out", out)
