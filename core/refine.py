@@ -40,8 +40,10 @@ offset delta is the mean over the other visible photos k of
 invariant to each photo's exposure and white balance. The best of ``candidates`` offsets evenly
 spaced in [-s, s] (refined by a parabola through its neighbours) gives a target offset
 d*_i = d_i + delta*_i and a confidence w_i = max(0, (score - min_score) / (1 - min_score)),
-halved when the best is at the end of the range. Patches with no texture (the reference
-patch's standard deviation below ``min_contrast``) give no data.
+halved when the best is at the end of the range, and scaled by
+min(1, (score - median score of the candidates) / ``peak``), so that an ambiguous match (a
+flat score curve: an edge along the epipolar line, a repeated pattern) counts less. Patches
+with no texture (the reference patch's standard deviation below ``min_contrast``) give no data.
 
 Silhouettes (optional, where a foreground mask of a photo is known: a matte, or a known
 background). A vertex on the current mesh's outline in photo k (|cos theta_ik| < ``rim_cos``
@@ -162,7 +164,7 @@ def _tangent_basis(N, cam):
 
 
 def _photo_targets(V, N_fit, N_now, cameras, greys, visible, cos, depth, search, candidates, patch,
-                   step, min_score, min_contrast, chunk=2048):
+                   step, min_score, min_contrast, peak, chunk=2048):
     """Per vertex the best offset delta* in [-search, search] along N_fit and its confidence."""
     K = len(cameras)
     n = len(V)
@@ -232,6 +234,10 @@ def _photo_targets(V, N_fit, N_now, cameras, greys, visible, cos, depth, search,
         delta[idx] = offsets[best] + np.clip(sub, -0.5, 0.5) * spacing
         w = np.clip((s_best - min_score) / (1.0 - min_score), 0.0, 1.0)
         w = np.where(inner, w, 0.5 * w)
+        if peak > 0:
+            # Ambiguous matches (a score curve without a clear maximum: an edge along the
+            # epipolar line, a repeated pattern) count less.
+            w = w * np.clip((s_best - np.median(score, axis=1)) / peak, 0.0, 1.0)
         weight[idx] = np.where(textured, w, 0.0)
     return delta, weight
 
@@ -282,7 +288,7 @@ def _silhouette_targets(V, N_fit, cameras, masks, visible, cos, pix, zinfo, sear
 
 
 def refine_surface(vertices, triangles, cameras, images, *, fixed=None, masks=None, search=None,
-                   levels=3, candidates=9, patch=5, smoothness=0.5, min_score=0.3, min_contrast=2e-3,
+                   levels=3, candidates=9, patch=5, smoothness=0.5, min_score=0.3, min_contrast=2e-3, peak=0.3,
                    min_cos=0.25, rim_cos=0.2, silhouette_weight=1.0, prior=0.02, depth_tolerance=0.003,
                    zbuffer_size=1024, progress=None):
     """Move the vertices along their normals to agree with the photos (module docstring).
@@ -306,6 +312,8 @@ def refine_surface(vertices, triangles, cameras, images, *, fixed=None, masks=No
         return to the fit within about sqrt(1 / prior) edges of the seen ones
     min_score, min_contrast : ZNCC below ``min_score`` gives no data; nor does a reference
         patch whose grey standard deviation is below ``min_contrast`` (linear light)
+    peak : a match counts fully only when its score exceeds the median score of the
+        candidates by ``peak`` (0: no such test)
     min_cos : a photo sees a vertex only from at least this cos theta
     rim_cos : |cos theta| below which a vertex on the outline counts for the silhouette term
     silhouette_weight : data weight of a silhouette target
@@ -384,7 +392,7 @@ def refine_surface(vertices, triangles, cameras, images, *, fixed=None, masks=No
             zinfo.append((zbuf, where))
         seen = visible & (cos >= min_cos)
         delta, w = _photo_targets(V, N_fit, N_now, cameras, greys, seen, cos, depth, s, candidates, patch,
-                                  step, min_score, min_contrast)
+                                  step, min_score, min_contrast, peak)
         target = D + delta
         if masks is not None:
             d_sil, has_sil = _silhouette_targets(V, N_fit, cameras, masks, visible, cos, pix, zinfo, s, rim_cos)

@@ -46,6 +46,28 @@ def test_refine_writes_its_own_key_on_top_of_the_fit_and_keeps_the_features(proj
     assert bpy.ops.facesynth.bake_texture(resolution=64) == {"FINISHED"}
 
 
+def test_a_fit_that_is_already_right_stays_close_to_the_photographed_head(project):
+    """The photos show the generic head itself (its Basis), so the fit is already within
+    ~0.1 mm; the refinement, on these small photos of a coarse checker, must stay close."""
+    from scipy.spatial import cKDTree
+
+    scene, head = run_fit(project)
+    truth = _key(head, "Basis")
+    fit = _key(head, "FaceSynth Fit")
+    assert bpy.ops.facesynth.refine_to_photos() == {"FINISHED"}
+    refined = fit + _key(head, "FaceSynth Refined") - truth
+    triangles, _ = addon("facesynth_addon.services.head").triangles(head.data)
+    normals = addon("core.texture").vertex_normals(truth, triangles)
+
+    def distance(points):  # to the true surface: the nearest true vertex's tangent plane
+        _, j = cKDTree(truth).query(points)
+        return np.abs(np.einsum("ij,ij->i", points - truth[j], normals[j]))
+
+    # Measured (cm): the fit 0.0074 median / 0.023 90th percentile; refined 0.0123 / 0.045.
+    assert np.median(distance(refined)) < 1.5 * 0.0123
+    assert np.percentile(distance(refined), 90) < 1.5 * 0.045
+
+
 def test_a_refit_keeps_showing_under_the_refinement(project):
     scene, head = run_fit(project)
     assert bpy.ops.facesynth.refine_to_photos(levels=1) == {"FINISHED"}
