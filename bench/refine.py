@@ -10,7 +10,7 @@ Misregistration: the fitted geometry is the true head moved along its normals by
 displacement (wavelengths 18-25 cm, up to 3 mm, rms ~1.5 mm: several photo pixels), standing
 for a fit whose features are right but whose surface between them is not.
 
-(a) Surface error: for every face vertex (material M_Face) that two photos see frontally
+(a) Surface error (and, started from the true head, the noise floor): for every face vertex (material M_Face) that two photos see frontally
 (cos > 0.25 on the true head), its distance to the true surface (the point-to-plane distance
 to the nearest true vertex's tangent plane; exact to ~0.01 mm at these curvatures), median and
 90th percentile, before and after ``python -m core refine`` with all five photos, as a process.
@@ -179,6 +179,13 @@ def run(quick=False):
                  f"{np.median(before):.2f} / {np.percentile(before, 90):.2f} mm",
                  f"{np.median(after):.2f} / {np.percentile(after, 90):.2f} mm",
                  f"{np.median(before) / np.median(after):.1f}x closer"))
+    # The noise floor: starting from the true head, how far does the refinement move it?
+    write_obj(work / "true.obj", mesh, truth)
+    _run([sys.executable, "-m", "core", "refine", "--cameras", work / "cameras.json", "--mesh", work / "true.obj",
+          "--out", work / "from_truth"])
+    drift = surface_distance(read_obj(work / "from_truth" / "refined.obj").vertices[evaluated], truth, N) * 10
+    rows.append(("5 photos, starting from the true head: distance, median / 90th percentile", "0 / 0 mm",
+                 f"{np.median(drift):.2f} / {np.percentile(drift, 90):.2f} mm", "noise floor"))
     # (b) photo 1 left out
     _, refine4_s = _run([sys.executable, "-m", "core", "refine", "--cameras", work / "cameras_4.json",
                          "--mesh", work / "fitted.obj", "--out", work / "all4"])
