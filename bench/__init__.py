@@ -19,6 +19,7 @@ BENCHMARKS = [
     "detect",
     "texture_select",
     "leave_one_out",
+    "refine",
 ]
 
 

@@ -453,3 +453,13 @@ PHOTOS_OF_SET = "Photo set: {name}"
 SET_PHOTOS = "{n} photos"
 SET_CAPTURED = "captured: {n} rigid features, rms {rms:.2f}px"
 POLL_NO_EXPRESSIONS = "The active head has no captured expressions yet"
+REFINE_LABEL = "Refine to Photos"
+REFINE_TIP = ("Move the fitted head along its normals until the photos agree where they see it "
+              "(the features stay put); kept as the shape key 'FaceSynth Refined' on top of the fit")
+PROP_REFINE_SMOOTHNESS = "Smoothness"
+PROP_REFINE_SMOOTHNESS_TIP = "How strongly neighbouring vertices move together (higher: smoother, less detail)"
+PROP_REFINE_LEVELS = "Passes"
+PROP_REFINE_LEVELS_TIP = "Coarse-to-fine passes (each halves the search range and the patch spacing)"
+REFINE_TOO_FEW_PHOTOS = "Refine to Photos needs at least two fitted photos (there are {n})"
+REFINE_DONE = ("{name}: refined to {photos} photos ({scored} vertices scored; offsets median {median:.3g}, "
+               "largest {largest:.3g}) in the shape key {key}")

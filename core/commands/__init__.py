@@ -16,6 +16,7 @@ COMMANDS = [
     "deform",
     "eigenfaces",
     "bake",
+    "refine",
     "import_points",
     "morph",
     "detect",

@@ -15,6 +15,7 @@ _MODULES = [
     "fit",
     "capture",
     "bake",
+    "refine",
     "eigenfaces",
     "detector_points",
     "animation",

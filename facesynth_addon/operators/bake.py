@@ -45,7 +45,10 @@ def set_vertices(obj, photo_set):
         from .. import bridge
 
         return bridge.shape_key_coordinates(keys.key_blocks[photo_set.name])
-    return head_service.fitted_vertices(obj)
+    # the refined shape where Refine to Photos ran (the fit plus its key), else the fit
+    from ..services.refine import refined_vertices
+
+    return refined_vertices(obj)
 
 
 def _to_blender_image(name, rgb_linear, alpha, existing=None):

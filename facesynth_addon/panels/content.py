@@ -247,7 +247,8 @@ def fit_panel(scene):
 def bake_panel(scene):
     settings = scene.facesynth
     photo_set = _workspace(scene).photo_set
-    items = [Prop(settings, "bake_resolution"), Prop(settings, "bake_pack"), Prop(settings, "view_dependent"),
+    items = [Op("facesynth.refine_to_photos", icon="MOD_SMOOTH"),  # optional, between fit and bake
+             Prop(settings, "bake_resolution"), Prop(settings, "bake_pack"), Prop(settings, "view_dependent"),
              Op("facesynth.bake_texture", icon="TEXTURE")]
     if photo_set is not None and photo_set.texture is not None:
         items.append(Label(photo_set.texture.name, icon="IMAGE_DATA"))
