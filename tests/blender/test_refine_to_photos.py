@@ -1,12 +1,11 @@
-"""Refine to Photos in real headless bpy (issue 15): the photographed ICT head of
-``test_workflow`` fitted, then facesynth.refine_to_photos: its own shape key on top of the fit,
+"""Refine to Photos in real headless bpy (issue 15): the photographed person of
+``workflow_scene`` fitted, then facesynth.refine_to_photos: its own shape key on top of the fit,
 the features kept, the fit untouched, a refit still showing, undo, save and reload."""
 import numpy as np
 
 import bpy
 
-from test_workflow import _state, addon, project, run_inputs, start  # noqa: F401
-from test_workflow_fit import run_fit
+from workflow_scene import addon, fitted_frame_to_truth, run_fit, surface_error_cm
 
 
 def _key(head, name):
@@ -46,26 +45,20 @@ def test_refine_writes_its_own_key_on_top_of_the_fit_and_keeps_the_features(proj
     assert bpy.ops.facesynth.bake_texture(resolution=64) == {"FINISHED"}
 
 
-def test_a_fit_that_is_already_right_stays_close_to_the_photographed_head(project):
-    """The photos show the generic head itself (its Basis), so the fit is already within
-    ~0.1 mm; the refinement, on these small photos of a coarse checker, must stay close."""
-    from scipy.spatial import cKDTree
-
+def test_refining_a_good_fit_stays_close_to_the_photographed_person(project):
+    """The fit is already close to the person (``workflow_scene``: 0.093 cm median over the face);
+    on these small photos of a coarse checker the refinement must not take it away."""
     scene, head = run_fit(project)
-    truth = _key(head, "Basis")
+    gauge = fitted_frame_to_truth(scene, project)
     fit = _key(head, "FaceSynth Fit")
+    before = surface_error_cm(head, project, gauge, fit)
     assert bpy.ops.facesynth.refine_to_photos() == {"FINISHED"}
-    refined = fit + _key(head, "FaceSynth Refined") - truth
-    triangles, _ = addon("facesynth_addon.services.head").triangles(head.data)
-    normals = addon("core.texture").vertex_normals(truth, triangles)
-
-    def distance(points):  # to the true surface: the nearest true vertex's tangent plane
-        _, j = cKDTree(truth).query(points)
-        return np.abs(np.einsum("ij,ij->i", points - truth[j], normals[j]))
-
-    # Measured (cm): the fit 0.0074 median / 0.023 90th percentile; refined 0.0123 / 0.045.
-    assert np.median(distance(refined)) < 1.5 * 0.0123
-    assert np.percentile(distance(refined), 90) < 1.5 * 0.045
+    refined = fit + _key(head, "FaceSynth Refined") - _key(head, "Basis")
+    after = surface_error_cm(head, project, gauge, refined)
+    # Measured (cm, median over the face area, after the fit-to-truth similarity): the fit 0.0928,
+    # refined 0.0817: the photos bring it closer to the person, never farther.
+    assert after < before, (before, after)
+    assert after < 1.5 * 0.0817, after
 
 
 def test_a_refit_keeps_showing_under_the_refinement(project):
