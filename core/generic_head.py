@@ -65,6 +65,7 @@ GENERIC_HEAD_OBJ = DATA_DIR / "generic_head.obj"
 GENERIC_HEAD_LANDMARKS = DATA_DIR / "generic_head_landmarks.json"
 GENERIC_HEAD_IBUG68 = DATA_DIR / "generic_head_ibug68.json"
 FEATURES_JSON = DATA_DIR / "features.json"
+GENERIC_HEAD_PARTS = DATA_DIR / "generic_head_parts.json"
 # Decimals the stored mesh's positions (cm) and UVs are rounded to; a stored file may differ from
 # a fresh build by one unit in that last digit (another processor's last bits can round the other
 # way), so ``stale_files`` accepts 1.5 units and no more.
@@ -331,6 +332,8 @@ class GenericHead:
     nostrils: dict = field(default_factory=dict)
     ring_params: dict = field(default_factory=dict)
     grid: tuple = None
+    n_skin: int = None
+    parts: dict = None
 
 
 FACE_S = 8.2                 # the face island spans s in [-FACE_S, FACE_S] ...
@@ -407,8 +410,11 @@ def _coons(bottom, top, left, right):
             - ((1 - u) * (1 - v) * P00 + u * (1 - v) * P10 + (1 - u) * v * P01 + u * v * P11))
 
 
-def build_generic_head():
+def build_generic_head(with_parts=True):
     """Build the default generic head (deterministic; a few seconds).
+
+    ``with_parts=False`` leaves out the eyeballs and the mouth's backing (``_append_parts``),
+    which come after the skin's vertices, faces and UVs: the skin alone, as before issue 15.
 
     Returns
     -------
@@ -653,8 +659,132 @@ def build_generic_head():
     head = GenericHead(mesh=mesh, landmarks={}, ibug68={}, openings=openings,
                        face_region=region == 0, params=all_params, nostrils=nostrils,
                        ring_params=ring_params, grid=(cols, rows, grid_id))
+    # bind on the skin alone, then append the parts after it: the skin's vertex ids, faces and
+    # UVs (and so every binding) are the same with or without them
     head.landmarks, head.ibug68 = bind_features(head)
+    if with_parts:
+        _append_parts(head, half, L)
     return head
+
+
+# --------------------------------------------------------------------------------------
+# Eyeballs and the mouth's backing, after the skin (core.head_parts)
+
+# Eyeball diameter 24 mm: Bekerman, Gottlieb and Vaiman, "Variations in eyeball diameters of the
+# healthy adults", Journal of Ophthalmology 2014, article 503645 (axial 23.7 mm, transverse 24.2,
+# sagittal 23.5 mm, means over 250 adults); the emmetropic adult eye is 24 mm in the textbooks.
+EYEBALL_RADIUS = 1.2
+# The fissure (2.8 cm, Farkas) is wider than the globe and its inner end is 1.2 cm forward of the
+# outer: centred on the fissure's middle the globe leaves the inner corner's tunnel open to
+# views from the other side (rays through the opening reach the head's inside: 10 % of the
+# opening from 40 degrees, 3 % on average over 15 views, tests/core/test_head_parts.py's
+# check); 3 mm toward the nose closes it to 1.7 % at worst, 0.4 % on average.
+EYEBALL_MEDIAL_SHIFT = 0.3
+LID_CLEARANCE = 0.02        # cm between the globe and the lids' skin (the lids rest on it)
+MOUTH_BACKING_DEPTH = 1.1   # cm behind the skin: 0.3 cm behind the lips' innermost ring (0.8)
+UV_PAD = 0.005              # UV units between the parts' islands and everything else
+
+
+def _parts_uv_layout(half, L):
+    """The parts' UV islands, in the side island's empty rectangle (where the face would be in the
+    scalp's (z, s) map: u for heights FACE_Z0..Z_TOP, v for s in [-FACE_S, FACE_S]).
+
+    Returns {"eye_r" / "eye_l": ((u, v, R) front disc, (u, v, R) back disc), "mouth": (u0, v0,
+    u1, v1)}: the front discs as large as the rectangle allows (two stacked), the backs and the
+    mouth's backing in the column beside them."""
+    u0 = 0.79
+    u1 = 0.79 + 0.19 * (Z_TOP - FACE_Z0) / (Z_TOP - Z_NECK)
+    v0 = 0.25 + 0.73 * (half - FACE_S) / L
+    v1 = 0.25 + 0.73 * (half + FACE_S) / L
+    p = UV_PAD
+    rf = min((u1 - u0) * 0.68 - 1.5 * p, (v1 - v0 - 3 * p) / 4) // 0.001 * 0.001
+    uf = u0 + p + rf
+    c0, c1 = uf + rf + p, u1 - p                     # the column beside the front discs
+    rb = min(0.0125, (c1 - c0) / 2)
+    ub = (c0 + c1) / 2
+    return {"eye_r": ((uf, v0 + p + rf, rf), (ub, v0 + p + rb, rb)),
+            "eye_l": ((uf, v1 - p - rf, rf), (ub, v0 + 2 * p + 3 * rb, rb)),
+            "mouth": (c0, v0 + 3 * p + 4 * rb, c1, v1 - p)}
+
+
+def _eyeball_centre(head, name, radius=EYEBALL_RADIUS, clearance=LID_CLEARANCE):
+    """Centre of the eyeball behind the ``name`` opening: level with the opening's middle
+    (halfway between its corners across, then ``EYEBALL_MEDIAL_SHIFT`` toward the nose; the lid
+    margin's mean height), looking straight ahead
+    (-Y), as far forward as it goes without coming nearer than ``clearance`` to the lids' skin
+    (the rings from the block's border to the lid margin): the lids rest on the globe."""
+    v = head.mesh.vertices
+    loops = head.openings[name]
+    margin_ring = [h for h in _holes() if h.name == name][0].rings
+    margin = v[loops[margin_ring]]
+    lids = np.concatenate([v[loop] for loop in loops[:margin_ring + 1]])
+    cx = (margin[:, 0].min() + margin[:, 0].max()) / 2
+    cx -= np.sign(cx) * EYEBALL_MEDIAL_SHIFT
+    cz = float(margin[:, 2].mean())
+    reach = radius + clearance
+    d2 = (lids[:, 0] - cx) ** 2 + (lids[:, 2] - cz) ** 2
+    near = d2 < reach ** 2
+    cy = float(np.max(lids[near, 1] + np.sqrt(reach ** 2 - d2[near])))
+    return np.array([cx, cy, cz])
+
+
+EYE_FEATURES = ("eye_outer", "eye_upper_outer", "eye_upper", "eye_upper_inner", "eye_inner",
+                "eye_lower_inner", "eye_lower", "eye_lower_outer")
+
+
+def _append_parts(head, half, L):
+    """Append the eyeballs and the mouth's backing to ``head.mesh`` (vertices, faces and UVs
+    after the skin's) and record them in ``head.parts`` (the parts file's content)."""
+    from .head_parts import eyeball, grid_sheet
+    from .obj import ObjMesh
+
+    mesh = head.mesh
+    layout = _parts_uv_layout(half, L)
+    n_skin = mesh.n_vertices
+    new_v, new_f, new_uv, parts = [], [], [], []
+    start = n_skin
+    for name in ("eye_r", "eye_l"):
+        centre = _eyeball_centre(head, name)
+        front, back = layout[name]
+        v, f, uv = eyeball(centre, EYEBALL_RADIUS, (0.0, -1.0, 0.0), (0.0, 0.0, 1.0), front, back)
+        side = name[-1]
+        parts.append({"name": f"eyeball_{side}", "kind": "eyeball", "rigid": True, "first": start,
+                      "count": len(v), "features": [f"{n}_{side}" for n in EYE_FEATURES],
+                      "centre": [round(float(x), VERTEX_DECIMALS) for x in centre],
+                      "radius": EYEBALL_RADIUS,
+                      "uv_front_disc": [round(float(x), UV_DECIMALS) for x in front]})
+        new_v.append(v), new_f.append(f + start), new_uv.append(uv)
+        start += len(v)
+    # the mouth's backing: parallel to the skin, MOUTH_BACKING_DEPTH inside it, a little wider
+    # and taller than the opening
+    mx = s_of_x(MOUTH_HALF_W, Z_STO)
+    s = np.linspace(-mx - 0.6, mx + 0.6, 23)
+    z = np.linspace(Z_STO - 0.7, Z_STO + 0.7, 7)
+    S, Zs = np.meshgrid(s, z, indexing="ij")
+    theta = theta_of_s(S.ravel())
+    skin = head_surface(theta, Zs.ravel())
+    radial = np.column_stack([np.sin(theta), -np.cos(theta), np.zeros_like(theta)])
+    points = (skin - MOUTH_BACKING_DEPTH * radial).reshape(S.shape + (3,))
+    v, f, uv = grid_sheet(points, layout["mouth"])
+    parts.append({"name": "mouth_backing", "kind": "backing", "rigid": False, "first": start,
+                  "count": len(v), "features": []})
+    new_v.append(v), new_f.append(f + start), new_uv.append(uv)
+
+    faces = np.concatenate(new_f)
+    corner_uv = np.round(np.concatenate(new_uv).reshape(-1, 2), UV_DECIMALS)
+    part_uvs, part_face_uvs = np.unique(corner_uv, axis=0, return_inverse=True)
+    n_uv = len(mesh.uvs)
+    sizes = np.full(len(faces), 4)
+    offsets = np.concatenate([mesh.face_offsets, mesh.face_offsets[-1] + np.cumsum(sizes)])
+    head.mesh = ObjMesh(np.vstack([mesh.vertices, np.round(np.concatenate(new_v), VERTEX_DECIMALS)]),
+                        offsets.astype(np.int64),
+                        np.concatenate([mesh.face_vertices, faces.reshape(-1)]).astype(np.int64),
+                        np.vstack([mesh.uvs, part_uvs]),
+                        np.concatenate([mesh.face_uvs, n_uv + part_face_uvs.reshape(-1)]).astype(np.int64))
+    head.face_region = np.concatenate([head.face_region, np.zeros(len(faces), dtype=bool)])
+    head.params = np.vstack([head.params, np.full((head.mesh.n_vertices - n_skin, 2), np.nan)])
+    head.n_skin = n_skin
+    head.parts = {"n_skin": n_skin, "parts": parts}
 
 
 # --------------------------------------------------------------------------------------
@@ -1048,6 +1178,7 @@ def generated_files(head=None):
         GENERIC_HEAD_LANDMARKS.name: dump(landmarks),
         GENERIC_HEAD_IBUG68.name: dump(ibug),
         FEATURES_JSON.name: dump(default_feature_dicts()),
+        GENERIC_HEAD_PARTS.name: dump(head.parts),
     }
 
 
@@ -1096,6 +1227,16 @@ def load_generic_head():
 
     mesh = read_obj(GENERIC_HEAD_OBJ)
     return mesh, read_landmarks(GENERIC_HEAD_LANDMARKS, n_vertices=mesh.n_vertices)
+
+
+def load_generic_head_parts():
+    """The stored head's parts (``core/data/generic_head_parts.json``, ``core.head_parts``): the
+    skin's vertex count ``n_skin`` and the eyeballs (rigid, placed from their eye's features) and
+    the mouth's backing appended after it. Pass it as ``rigid_parts`` to
+    ``core.fitting.fit_and_deform`` when deforming the default head."""
+    from .head_parts import read_parts
+
+    return read_parts(GENERIC_HEAD_PARTS)
 
 
 def load_ibug68():
