@@ -731,7 +731,8 @@ def _r(value, digits=4):
     return round(value, digits) if np.isfinite(value) else None
 
 
-def fit_and_deform(points, mesh, landmarks, *, kernel=None, scale=None, landmarks_source=None, **options):
+def fit_and_deform(points, mesh, landmarks, *, kernel=None, scale=None, landmarks_source=None, rigid_parts=None,
+                   **options):
     """``fit`` with the generic taken from a mesh and its landmarks, then the whole mesh deformed.
 
     Parameters
@@ -744,13 +745,19 @@ def fit_and_deform(points, mesh, landmarks, *, kernel=None, scale=None, landmark
         Passed to ``core.rbf.deform_landmarks`` (defaults: its own).
     landmarks_source : str, optional
         The landmarks file's name, for error messages about the landmarks.
+    rigid_parts : dict, optional
+        The mesh's parts (``core.head_parts``: ``generic_head_parts.json`` for the default head,
+        ``core.head_parts.parts_if_default_head`` recognises it): each rigid part (an eyeball)
+        is then moved by the similarity taking its features from the generic to the fitted
+        positions instead of by the RBF (``core.head_parts.place_rigid_parts``).
     **options :
         Passed to ``fit``.
 
     Returns
     -------
     (FitResult, deformed vertices (V, 3)): the RBF deformation (seed, "Interpolation") takes
-    the landmark vertex of every fitted feature onto its fitted position; vertex order kept.
+    the landmark vertex of every fitted feature onto its fitted position; vertex order kept;
+    rigid parts moved rigidly (with a uniform scale).
 
     Examples
     --------
@@ -780,4 +787,8 @@ def fit_and_deform(points, mesh, landmarks, *, kernel=None, scale=None, landmark
     result = fit(points, generic, mesh_vertices=vertices, mesh_triangles=triangles, **options)
     deformed, _ = deform_landmarks(vertices, landmarks, result.points3d, kernel or DEFAULT_KERNEL, scale,
                                    source=landmarks_source)
+    if rigid_parts:
+        from .head_parts import place_rigid_parts
+
+        deformed, _ = place_rigid_parts(vertices, deformed, rigid_parts, landmarks, result.points3d)
     return result, deformed

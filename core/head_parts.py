@@ -234,3 +234,35 @@ def place_rigid_parts(generic_vertices, deformed_vertices, parts, landmarks, tar
         out[first:first + count] = apply_similarity(G[first:first + count], c, Q, d)
         placed[part["name"]] = (c, Q, d)
     return out, placed
+
+
+def parts_if_default_head(vertices, parts=None, tolerance=1e-3):
+    """The default head's parts when ``vertices`` are the default head's (in any unit, place or
+    fitted shape), else None.
+
+    Recognised by the vertex count (the skin's and the parts' together) and by each eyeball's
+    vertices lying on a sphere: their distances from their mean vary by less than ``tolerance``
+    of their mean. A mesh that merely has as many vertices is not taken for the default head.
+
+    Parameters
+    ----------
+    vertices : (V, 3) array_like
+    parts : dict, optional
+        The parts to check against (default: ``core.generic_head.load_generic_head_parts()``).
+    """
+    if parts is None:
+        from .generic_head import load_generic_head_parts
+
+        parts = load_generic_head_parts()
+    v = np.asarray(vertices, dtype=np.float64)
+    total = max(int(p["first"]) + int(p["count"]) for p in parts["parts"])
+    if v.ndim != 2 or len(v) != total:
+        return None
+    for p in parts["parts"]:
+        if p.get("kind") != "eyeball":
+            continue
+        ball = v[int(p["first"]):int(p["first"]) + int(p["count"])]
+        r = np.linalg.norm(ball - ball.mean(axis=0), axis=1)
+        if not r.mean() > 0 or np.ptp(r) > tolerance * r.mean():
+            return None
+    return parts

@@ -22,6 +22,9 @@ def add_arguments(parser):
     parser.add_argument("--mesh", required=True, help="the generic head (OBJ)")
     parser.add_argument("--landmarks", required=True, help="landmarks.json: feature name -> vertex index")
     parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--parts", default=None,
+                        help="parts.json: the mesh's rigid parts, moved rigidly by the fit (default: the default "
+                             "head's eyeballs when --mesh is the default head, core/data/generic_head_parts.json)")
     parser.add_argument("--no-refine", action="store_true",
                         help="skip the joint Levenberg-Marquardt refinement (the paper's two stages only)")
     parser.add_argument("--max-passes", type=int, default=100,
@@ -72,6 +75,9 @@ def run(args):
         landmarks = read_landmarks(args.landmarks, n_vertices=mesh.n_vertices)
         if len(mesh.face_offsets) < 2:
             raise InputError("the mesh has no faces", source=args.mesh)
+        from ..head_parts import parts_if_default_head, read_parts
+
+        parts = read_parts(args.parts, mesh.n_vertices) if args.parts else parts_if_default_head(mesh.vertices)
         if args.bake:  # fail before the fit, not after it
             from ..imageio import photo_size
 
@@ -87,7 +93,7 @@ def run(args):
         result, deformed = fit_and_deform(points, mesh, landmarks, kernel=args.kernel, scale=args.scale,
                                           refine=not args.no_refine, max_passes=args.max_passes,
                                           progress=_Progress() if sys.stderr.isatty() else None,
-                                          source=args.points, landmarks_source=args.landmarks)
+                                          source=args.points, landmarks_source=args.landmarks, rigid_parts=parts)
     notes = [f"warning: {w.message}" for w in caught if issubclass(w.category, (FormatWarning, UserWarning))]
 
     out_dir = pathlib.Path(args.out)

@@ -112,14 +112,16 @@ class FACESYNTH_OT_fit(JobOperator, bpy.types.Operator):
 
     # -- any thread: the core ----------------------------------------------------------------
     def compute(self, job, progress):
-        from ...core import fitting
+        from ...core import fitting, head_parts
 
         landmarks = job["landmarks"]
         generic = {n: job["vertices"][v] for n, v in landmarks.items()}
         if job["deform"]:
+            # the default head's eyeballs move rigidly (issue 15); any other head: none known
             result, deformed = fitting.fit_and_deform(
                 job["points"], (job["vertices"], job["triangles"]), landmarks,
-                refine=job["refine"], progress=progress)
+                refine=job["refine"], progress=progress,
+                rigid_parts=head_parts.parts_if_default_head(job["vertices"]))
         else:
             result = fitting.fit(job["points"], generic, mesh_vertices=job["vertices"],
                                  mesh_triangles=job["triangles"], refine=job["refine"], progress=progress)

@@ -178,3 +178,39 @@ def surface_distance(points, vertices, triangles, k=16):
         c = cand[:, j]
         best = np.minimum(best, point_triangle_distance(points, A[c], B[c], C[c]))
     return best
+
+
+def vertex_components(mesh):
+    """(V,) label of each vertex's connected component (through the faces' edges), labels
+    numbered by first vertex: the component of vertex 0 is 0."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    o, fv = mesh.face_offsets, mesh.face_vertices
+    nxt = fv.copy()
+    starts, ends = o[:-1], o[1:]
+    nxt[:-1] = fv[1:]
+    nxt[ends - 1] = fv[starts]                      # each polygon's last corner joins its first
+    n = mesh.n_vertices
+    graph = coo_matrix((np.ones(len(fv)), (fv, nxt)), shape=(n, n))
+    _, labels = connected_components(graph, directed=False)
+    _, first = np.unique(labels, return_index=True)
+    order = np.argsort(np.argsort(first))
+    return order[labels]
+
+
+def submesh(mesh, keep):
+    """The faces of ``mesh`` whose vertices are all in ``keep`` ((V,) bool, a prefix of the
+    vertices: vertex ids are kept), with the UVs they use (UV ids kept too)."""
+    from core.obj import ObjMesh
+
+    keep = np.asarray(keep, dtype=bool)
+    n = int(keep.sum())
+    assert keep[:n].all(), "the kept vertices must be a prefix"
+    o, fv = mesh.face_offsets, mesh.face_vertices
+    face_ok = np.logical_and.reduceat(keep[fv], o[:-1])
+    sizes = np.diff(o)[face_ok]
+    corner_ok = np.repeat(face_ok, np.diff(o))
+    uvs = mesh.uvs[:mesh.face_uvs[corner_ok].max() + 1]
+    return ObjMesh(mesh.vertices[:n], np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64), fv[corner_ok],
+                   uvs, mesh.face_uvs[corner_ok])

@@ -12,7 +12,7 @@ from core.obj import ObjMesh, ict_to_blender, obj_text, parse_obj, read_obj
 from core.outputs import atomic_write_json, json_text
 
 from head_checks import (boundary_loops, concentric_quad_rings, faces_of, polygon_areas_2d,
-                         similarity, surface_distance, uv_overlap_pixels)
+                         similarity, submesh, surface_distance, uv_overlap_pixels, vertex_components)
 
 
 @pytest.fixture(scope="module")
@@ -21,8 +21,20 @@ def head():
 
 
 @pytest.fixture(scope="module")
-def stored():
+def whole():
+    """The stored head as it is: the skin, then the eyeballs and the mouth's backing (issue 15)."""
     return load_generic_head()
+
+
+@pytest.fixture(scope="module")
+def stored(whole):
+    """The stored head's skin: the connected component of its landmarks (the separate parts,
+    eyeballs and mouth backing, are checked in test_head_parts.py)."""
+    mesh, lm = whole
+    labels = vertex_components(mesh)
+    skin = labels == labels[lm["nose_tip"]]
+    assert all(skin[v] for v in lm.values())
+    return submesh(mesh, skin), lm
 
 
 @pytest.fixture(scope="module")
@@ -188,7 +200,11 @@ def test_nostrils_are_blind_cavities_under_the_nose(head):
         assert rings[-1].mean(0)[2] > first[2] + 0.1, "and go up into the nose"
 
 
-def test_uv_map_clean_and_face_gets_most_of_it(stored, faces, openings):
+def test_uv_map_clean_and_face_gets_most_of_it(whole, stored, faces, openings):
+    # the whole map, parts included: clean and without overlaps
+    full = whole[0]
+    assert full.has_full_uvs and full.uvs.min() >= 0 and full.uvs.max() <= 1
+    assert uv_overlap_pixels(full.triangle_uvs(), 1024) == 0, "overlapping UV faces"
     mesh, lm = stored
     assert mesh.has_full_uvs
     assert mesh.uvs.min() >= 0 and mesh.uvs.max() <= 1
