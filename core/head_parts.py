@@ -262,7 +262,11 @@ def parts_if_default_head(vertices, parts=None, tolerance=1e-3):
         if p.get("kind") != "eyeball":
             continue
         ball = v[int(p["first"]):int(p["first"]) + int(p["count"])]
-        r = np.linalg.norm(ball - ball.mean(axis=0), axis=1)
+        # the least-squares sphere |x|^2 = 2 c.x + k (linear in c and k), about the part's mean
+        # for conditioning
+        x = ball - ball.mean(axis=0)
+        sol = np.linalg.lstsq(np.column_stack([2 * x, np.ones(len(x))]), np.sum(x ** 2, axis=1), rcond=None)[0]
+        r = np.linalg.norm(x - sol[:3], axis=1)
         if not r.mean() > 0 or np.ptp(r) > tolerance * r.mean():
             return None
     return parts
