@@ -254,15 +254,16 @@ def test_after_a_fit_the_eyeballs_are_still_spheres_in_their_openings(fitted):
         ratio = _distances(rigid, pairs) / _distances(G, pairs)
         # rigid with a uniform scale: every distance scaled by the same factor
         assert np.ptp(ratio) < 1e-9 * ratio.mean() and 0.8 < ratio.mean() < 1.25
-        # the RBF alone bends it (measured: ratio spread 0.034): the step is what keeps it a sphere
+        # the RBF alone bends it (measured: ratio spread 0.084): the step is what keeps it a sphere
         plain_ratio = _distances(plain, pairs) / _distances(G, pairs)
         assert np.ptp(plain_ratio) > 0.01
         # in the fitted opening: the eyeball's centre, in the person's frame, where the person's
         # eyeball centre is (the person is a smooth warp of the whole head, eyes included);
-        # measured 0.09-0.10 cm off (the warp is not a similarity)
+        # measured 0.05-0.06 cm off (the person's warp bends the eyeball too, which the RBF
+        # follows to 0.004 cm: the price of keeping it a sphere)
         centre = (c * Q @ rigid[first:first + count].mean(axis=0)) + d
         truth = scene.true_vertices[first:first + count].mean(axis=0)
-        assert np.linalg.norm(centre - truth) < 0.15
+        assert np.linalg.norm(centre - truth) < 0.09
         # and between the fitted lids as seen along the eye's axis (x, z within the margin)
         side = part["name"][-1]
         margin = np.array([result.points3d[f"eye_{n}_{side}"] for n in ("outer", "inner", "upper", "lower")])
@@ -291,3 +292,145 @@ def test_place_rigid_parts_is_the_similarity_of_the_features():
     # fewer than 3 of its features fitted: the part keeps the RBF's positions
     out, placed = place_rigid_parts(G, garbage, parts, landmarks, {"f0": targets["f0"], "f1": targets["f1"]})
     np.testing.assert_array_equal(out, garbage) and not placed
+
+
+IRIS = np.array([0.15, 0.3, 0.7])
+SCLERA = np.array([0.85, 0.82, 0.78])
+
+
+def _eye_texture(parts):
+    """A known texture: the skin's band pattern, and on each eyeball's front disc a white with a
+    blue iris (UV radius below 0.3 of the disc's: about 20 degrees of the globe's front)."""
+    from texture_scenes import band_texture
+
+    discs = [p["uv_front_disc"] for p in parts["parts"] if p["kind"] == "eyeball"]
+
+    def texture(uv):
+        out = band_texture(uv)
+        for u, v, r in discs:
+            rho = np.hypot(uv[..., 0] - u, uv[..., 1] - v) / r
+            out = np.where((rho < 1)[..., None], SCLERA, out)
+            out = np.where((rho < 0.3)[..., None], IRIS, out)
+        return out
+
+    return texture, discs
+
+
+def _front_cameras(target, yaws, pitch=0.0, size=240, distance=40.0, focal=560.0):
+    from core.camera import Camera, look_at
+
+    cams = []
+    for yaw in yaws:
+        a, b = np.radians(yaw), np.radians(pitch)
+        centre = target + distance * np.array([np.sin(a) * np.cos(b), -np.cos(a) * np.cos(b), np.sin(b)])
+        R, t = look_at(centre, target)
+        cams.append(Camera(R, t, focal, [size / 2.0, size / 2.0], size, size))
+    return cams
+
+
+def _face_triangles(mesh):
+    """The unwelded triangles of the front of the face (per-corner UVs become per-vertex): what
+    front cameras see of the eyes, lids, nose and mouth (texture_scenes.render takes vertex UVs)."""
+    tri, tri_uv = mesh.triangles(), mesh.triangle_uvs()
+    c = mesh.vertices[tri].mean(axis=1)
+    front = (c[:, 1] < -5.0) & (np.abs(c[:, 0]) < 7.0) & (c[:, 2] > -8.0) & (c[:, 2] < 4.0)
+    V = mesh.vertices[tri[front]].reshape(-1, 3)
+    return V, np.arange(len(V)).reshape(-1, 3), tri_uv[front].reshape(-1, 2)
+
+
+@pytest.fixture(scope="module")
+def eye_bake(stored, parts):
+    from core.texture import bake_texture
+    from texture_scenes import render
+
+    mesh, _ = stored
+    texture, discs = _eye_texture(parts)
+    V, T, UV = _face_triangles(mesh)
+    target = np.array([0.0, -8.0, -1.0])
+    cams = _front_cameras(target, (-25.0, 0.0, 25.0))
+    images = [render(V, T, UV, cam, texture)[0] for cam in cams]
+    result = bake_texture(mesh.vertices, mesh.triangles(), mesh.triangle_uvs(), cams, images, size=512,
+                          equalise=False)
+    return result, texture, discs, (V, T, UV), target, cams
+
+
+def _disc_texels(size, disc, r_max):
+    u, v, r = disc
+    c = (np.arange(size) + 0.5) / size
+    U, Vv = np.meshgrid(c, 1.0 - c)                   # row 0 = v near 1
+    return np.hypot(U - u, Vv - v) < r_max * r
+
+
+def test_bake_fills_the_eyeballs_uv_discs_with_the_photos_eyes(eye_bake):
+    """Photos of the head with a known eye texture, baked by the core (nothing eye-specific): the
+    eyeballs' front discs are seen and get the photos' iris and sclera colours where the photos
+    show the eyeball. Measured: iris texels all covered, mean colour off by at most 0.004 per
+    channel; the sclera the photos show (pixels 3 px inside the lids), 0.001-0.004. Texels of the
+    disc under the lids take the lids' colour (the bake's depth tolerance, 0.005 of the mesh's
+    diagonal = 2 mm, is more than the 0.2 mm between lid and globe): not checked here."""
+    from texture_scenes import render
+
+    result, texture, discs, (V, T, UV), _, _ = eye_bake
+    S = result.texture.shape[0]
+    for disc in discs:
+        iris = _disc_texels(S, disc, 0.2)
+        assert result.coverage[iris].min() > 0, "every iris texel is seen by some photo"
+        err = np.abs(result.texture[iris].mean(axis=0) - IRIS)
+        assert err.max() < 0.01, err
+    # the sclera where a photo sees it: the UVs the renderer shows in the disc, away from the lids
+    errors = []
+    for cam in result_cameras(eye_bake):
+        uv_image, hit = render(V, T, UV, cam, lambda uv: np.concatenate([uv, np.zeros_like(uv[..., :1])], -1))
+        for u, v, r in discs:
+            rho = np.hypot(uv_image[..., 0] - u, uv_image[..., 1] - v) / r
+            on = hit & (rho < 1)
+            inner = on.copy()
+            for dy in range(-3, 4):
+                for dx in range(-3, 4):
+                    inner &= np.roll(np.roll(on, dy, 0), dx, 1)
+            sclera = inner & (rho > 0.35)
+            uv = uv_image[sclera][:, :2]
+            col = np.clip((uv[:, 0] * S).astype(int), 0, S - 1)
+            row = np.clip(((1 - uv[:, 1]) * S).astype(int), 0, S - 1)
+            if sclera.sum() > 20:
+                errors.append(np.abs(result.texture[row, col].mean(axis=0) - SCLERA).max())
+    print("sclera errors", np.round(errors, 4))
+    assert len(errors) >= 4 and max(errors) < 0.006
+
+
+def result_cameras(eye_bake):
+    return eye_bake[5]
+
+
+def test_a_new_view_shows_the_baked_eyes(eye_bake):
+    """The fitted-head view problem of issue 15 on known geometry: render a view between the
+    photos with the baked map; around the eyes it matches the truth. Measured: 22.6 dB over the
+    eye boxes (the error: lid colour baked onto the globe's rim under the lids, seen at the
+    corners); the same view with the eyeballs removed from the render: 7.8 dB (the hole shows
+    the black background)."""
+    from texture_scenes import psnr, render
+
+    result, texture, discs, (V, T, UV), target, _ = eye_bake
+    baked = result.texture
+
+    def lookup(uv):
+        S = baked.shape[0]
+        col = np.clip((uv[..., 0] * S).astype(int), 0, S - 1)
+        row = np.clip(((1 - uv[..., 1]) * S).astype(int), 0, S - 1)
+        return baked[row, col]
+
+    cam = _front_cameras(target, (12.0,), pitch=8.0)[0]
+    truth, _ = render(V, T, UV, cam, texture)
+    got, _ = render(V, T, UV, cam, lookup)
+    eyes = [np.asarray(p) for p in (cam.project(np.array([[-2.7, -8.9, 0.1], [2.7, -8.9, 0.1]])))]
+    box = np.zeros(truth.shape[:2], dtype=bool)
+    for x, y in eyes[0] if eyes[0].ndim == 2 else eyes:
+        box[int(y) - 10:int(y) + 10, int(x) - 22:int(x) + 22] = True
+    quality = psnr(got, truth, box)
+    # without the eyeballs (their triangles: UVs in the parts' islands, u > 0.79, v 0.50-0.73)
+    tri_uv = UV.reshape(-1, 3, 2)
+    keep = ~((tri_uv[:, :, 0].min(axis=1) > 0.79) & (np.abs(tri_uv[:, :, 1].mean(axis=1) - 0.615) < 0.11))
+    holes, _ = render(V, T[keep], UV, cam, texture)
+    print(f"new view around the eyes: {quality:.1f} dB; without eyeballs {psnr(holes, truth, box):.1f} dB")
+    assert quality > 20
+    assert psnr(holes, truth, box) < quality - 8
