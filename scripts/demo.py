@@ -151,9 +151,21 @@ def stage_generic_head(demo):
     extent = float(np.ptp(vertices[:, 2]))
     unit_mm = 1000.0 if extent < 2.0 else (10.0 if extent < 200.0 else 1.0)
     by_ibug = {f["ibug68"]: f["name"] for f in features if f.get("ibug68") and f["name"] in landmarks}
+    # The default head's skin comes first, then its eyeballs and mouth backing (issue 15): the
+    # subject is made from the skin alone (it gets the demo's own eyeballs) and the surface
+    # checks are over the skin's vertices.
+    n_skin = len(vertices)
+    if hasattr(generic, "load_generic_head_parts"):
+        parts = generic.load_generic_head_parts()
+        if len(vertices) == max(p["first"] + p["count"] for p in parts["parts"]):
+            n_skin = int(parts["n_skin"])
+    face_max = np.maximum.reduceat(np.asarray(corners), np.asarray(offsets[:-1]))
+    skin_faces = int(np.argmin(face_max < n_skin)) if (face_max >= n_skin).any() else len(face_max)
     demo.head = {"obj": obj, "vertices": vertices, "offsets": offsets, "corners": corners,
                  "landmarks": dict(landmarks), "features": features, "unit_mm": unit_mm,
-                 "by_ibug": by_ibug, "source": source}
+                 "by_ibug": by_ibug, "source": source, "n_skin": n_skin,
+                 "skin_offsets": np.asarray(offsets[:skin_faces + 1]),
+                 "skin_corners": np.asarray(corners[:offsets[skin_faces]])}
     obj.name = "FaceSynth generic head"
     return {"source": source, "vertices": len(vertices), "faces": len(offsets) - 1,
             "features": len(landmarks), "unit_mm": unit_mm, "height_mm": round(extent * unit_mm, 1)}
@@ -208,7 +220,7 @@ def stage_subject(demo):
     anchors = _anchors(head, head["vertices"])
     vertices, info = geo.vary_head(head["vertices"], {k: anchors[k] for k in ("eye_r", "eye_l", "mouth", "nose_tip")},
                                    head["unit_mm"], demo.rng)
-    obj = demo_render.mesh_object("FaceSynth demo subject", vertices, head["offsets"], head["corners"])
+    obj = demo_render.mesh_object("FaceSynth demo subject", vertices, head["skin_offsets"], head["skin_corners"])
     for poly in obj.data.polygons:
         poly.use_smooth = True
     subject_anchors = _anchors(head, vertices)
@@ -218,7 +230,7 @@ def stage_subject(demo):
         eye.parent = obj
     head["obj"].hide_render = True
     # Occluders for the clicks' visibility: the skin and the eyeballs.
-    parts = [(vertices, head["offsets"], head["corners"])] + eye_arrays
+    parts = [(vertices, head["skin_offsets"], head["skin_corners"])] + eye_arrays
     all_v, all_off, all_c, base = [], [0], [], 0
     for v, off, c in parts:
         all_v.append(v)
@@ -226,7 +238,7 @@ def stage_subject(demo):
         all_off.extend((np.asarray(off[1:]) + all_off[-1]).tolist())
         base += len(v)
     surface = demo_render.Surface(np.vstack(all_v), np.array(all_off), np.concatenate(all_c))
-    skin = demo_render.Surface(vertices, head["offsets"], head["corners"])
+    skin = demo_render.Surface(vertices, head["skin_offsets"], head["skin_corners"])
     demo.subject = {"obj": obj, "vertices": vertices, "info": info, "occluders": surface, "skin": skin,
                     "eyes": eyes}
     _move_to(TRUTH, [obj, *eyes])
@@ -456,13 +468,15 @@ def stage_evaluate(demo):
                        "focal_rel_error": round(aligned["focal_rel_error"], 5)})
     # Surface distance: the fitted mesh, brought into the subject's frame by the similarity of
     # the features, against the subject's skin; over the vertices seen in at least one photo.
-    fitted_true = s * fitted["vertices"] @ Q.T + u
-    seen = _seen_vertices(demo)
+    # Over the skin's vertices only: the head's eyeballs and mouth backing are not skin.
+    n_skin = head.get("n_skin", len(head["vertices"]))
+    fitted_true = s * fitted["vertices"][:n_skin] @ Q.T + u
+    seen = _seen_vertices(demo)[:n_skin]
     distance = subject["skin"].distances(fitted_true) * unit_mm
     generic_sim = geo.similarity_transform(head["vertices"][[head["landmarks"][n] for n in names]], true_pts)
-    generic_true = generic_sim[0] * head["vertices"] @ generic_sim[1].T + generic_sim[2]
+    generic_true = generic_sim[0] * head["vertices"][:n_skin] @ generic_sim[1].T + generic_sim[2]
     baseline = subject["skin"].distances(generic_true) * unit_mm
-    correspondence = np.linalg.norm(fitted_true - subject["vertices"], axis=1) * unit_mm
+    correspondence = np.linalg.norm(fitted_true - subject["vertices"][:n_skin], axis=1) * unit_mm
     demo.similarity = similarity
     worst = max(e["rotation_deg"] for e in errors)
     median_seen = float(np.median(distance[seen]))

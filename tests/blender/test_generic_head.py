@@ -1,10 +1,11 @@
 """``facesynth.add_generic_head`` in real headless Blender, from the installed extension zip."""
+import importlib
 import json
 
 import bpy
 import numpy as np
 
-from blender_session import REPO
+from blender_session import EXTENSION_MODULE, REPO
 
 
 def _stored_obj_counts():
@@ -46,6 +47,16 @@ def test_adds_the_head_with_uvs_and_bindings(empty_scene):
     # The nose tip is the most forward vertex (-Y) and the person's left eye is at +X.
     assert co[landmarks["nose_tip"], 1] <= co[:, 1].min() + 1e-4
     assert co[landmarks["eye_outer_l"], 0] > 0 > co[landmarks["eye_outer_r"], 0]
+    # The eyeballs and the mouth backing come along after the skin (issue 15), and the fit will
+    # recognise this object's vertices (float32, metres) as the default head's and keep them rigid.
+    parts = json.loads((REPO / "core" / "data" / "generic_head_parts.json").read_text())
+    assert len(mesh.vertices) == max(p["first"] + p["count"] for p in parts["parts"]) > parts["n_skin"]
+    head_parts = importlib.import_module(f"{EXTENSION_MODULE}.core.head_parts")
+    assert head_parts.parts_if_default_head(co) == parts
+    eye = parts["parts"][0]
+    ball = co[eye["first"]:eye["first"] + eye["count"]]
+    radius = np.linalg.norm(ball - 0.01 * np.array(eye["centre"]), axis=1)
+    assert np.allclose(radius, 0.012, atol=1e-6)
 
 
 def test_centimetres_and_undo(empty_scene):
