@@ -175,7 +175,6 @@ def test_a_new_view_into_the_eyes_and_mouth_sees_no_hole(stored, skin_only, open
     mesh, landmarks = stored
     holes = _see_through(mesh, landmarks, opening)
     without = _see_through(skin_only, landmarks, opening)
-    print(opening, holes.max(), holes.mean(), without.mean())
     worst, mean = (0.06, 0.01) if opening == "mouth" else (0.026, 0.007)
     assert holes.max() <= worst and holes.mean() <= mean, holes.round(3)
     assert without.mean() > 0.2, "the check sees a hole where there is one"
@@ -434,3 +433,39 @@ def test_a_new_view_shows_the_baked_eyes(eye_bake):
     print(f"new view around the eyes: {quality:.1f} dB; without eyeballs {psnr(holes, truth, box):.1f} dB")
     assert quality > 20
     assert psnr(holes, truth, box) < quality - 8
+
+
+def _sphere_spread(points):
+    """Relative spread of the distances from the least-squares sphere's centre."""
+    x = points - points.mean(axis=0)
+    sol = np.linalg.lstsq(np.column_stack([2 * x, np.ones(len(x))]), np.sum(x ** 2, axis=1), rcond=None)[0]
+    r = np.linalg.norm(x - sol[:3], axis=1)
+    return np.ptp(r) / r.mean()
+
+
+def test_fit_command_keeps_the_default_heads_eyeballs_rigid_and_reads_parts(tmp_path, parts):
+    """``python -m core fit`` on the default head (here a copy of it, not the stored path) keeps
+    its eyeballs spheres; ``--parts`` names another parts file; a bad one exits 2 with one line."""
+    from core.obj import read_obj
+    from test_fit_cli import run_fit
+
+    scene = default_head_scene(1)
+    paths = scene.write(tmp_path / "in")
+    result = run_fit(paths, tmp_path / "out")
+    assert result.returncode == 0, result.stderr
+    fitted = read_obj(tmp_path / "out" / "fitted.obj").vertices
+    for p in parts["parts"][:2]:
+        assert _sphere_spread(fitted[p["first"]:p["first"] + p["count"]]) < 1e-4
+    # an empty parts file: nothing rigid, the RBF bends the eyeballs (measured spread 0.08)
+    empty = tmp_path / "none.json"
+    empty.write_text('{"parts": []}')
+    result = run_fit(paths, tmp_path / "out2", "--parts", str(empty))
+    assert result.returncode == 0, result.stderr
+    bent = read_obj(tmp_path / "out2" / "fitted.obj").vertices
+    assert _sphere_spread(bent[parts["parts"][0]["first"]:parts["parts"][0]["first"] + 458]) > 0.01
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"parts": [{"name": "x", "first": 99999, "count": 5}]}')
+    result = run_fit(paths, tmp_path / "out3", "--parts", str(bad))
+    assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1
+    assert "bad.json" in result.stderr and "outside the mesh" in result.stderr
+    assert not (tmp_path / "out3").exists()
