@@ -25,6 +25,13 @@ The face (the front part of the grid and all the rings in it) is mapped to the U
 with one uniform scale and takes more than half of it; the rest of the scalp and neck and
 the crown have their own islands.
 
+4. After the skin's vertices, faces and UVs (so that every id the bindings use stays valid), two
+   eyeballs (24 mm quad spheres resting behind the lids) and a backing sheet behind the lips
+   close the openings for new views (issue 15). Their UV islands fill the scalp island's empty
+   rectangle (where the face would be in its (z, s) map): each eyeball's front cap a disc,
+   its back a small disc, the backing a strip. ``core/data/generic_head_parts.json`` lists
+   them; a fit keeps the eyeballs rigid (``core.head_parts``).
+
 Sides: "left" and "right" are always the photographed person's own (the left eye is on the
 right of a frontal photo), in feature names (``_l`` / ``_r``), ``side`` and descriptions.
 
@@ -678,7 +685,7 @@ EYEBALL_RADIUS = 1.2
 # outer: centred on the fissure's middle the globe leaves the inner corner's tunnel open to
 # views from the other side (rays through the opening reach the head's inside: 10 % of the
 # opening from 40 degrees, 3 % on average over 15 views, tests/core/test_head_parts.py's
-# check); 3 mm toward the nose closes it to 1.7 % at worst, 0.4 % on average.
+# check); 3 mm toward the nose closes it to 1.8 % at worst, 0.4 % on average.
 EYEBALL_MEDIAL_SHIFT = 0.3
 LID_CLEARANCE = 0.02        # cm between the globe and the lids' skin (the lids rest on it)
 MOUTH_BACKING_DEPTH = 1.1   # cm behind the skin: 0.3 cm behind the lips' innermost ring (0.8)

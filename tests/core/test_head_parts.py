@@ -170,12 +170,12 @@ def skin_only():
 def test_a_new_view_into_the_eyes_and_mouth_sees_no_hole(stored, skin_only, opening):
     """Rays from 15 views (yaw +-40, pitch +-20 degrees) through the opening between the lids: with
     the parts, almost none sees the head's inside; without them (the skin alone) most do.
-    Measured: eyes worst 1.7 %, mean 0.4 %; mouth worst 4.0 %, mean 0.6 % (at 40 degrees the ray
-    grazes the lips' corner); the skin alone 67 % (eyes), 28 % (mouth)."""
+    Measured: eyes worst 1.8 %, mean 0.4 %; mouth worst 2.9 %, mean 0.5 % (at 40 degrees the rays
+    graze the lips' corner); the skin alone 68 % (eyes), 30 % (mouth)."""
     mesh, landmarks = stored
     holes = _see_through(mesh, landmarks, opening)
     without = _see_through(skin_only, landmarks, opening)
-    worst, mean = (0.06, 0.01) if opening == "mouth" else (0.026, 0.007)
+    worst, mean = (0.043, 0.007) if opening == "mouth" else (0.027, 0.0057)
     assert holes.max() <= worst and holes.mean() <= mean, holes.round(3)
     assert without.mean() > 0.2, "the check sees a hole where there is one"
 
