@@ -270,7 +270,7 @@ def capture_expression(points, neutral_cameras, neutral_points3d, neutral_vertic
                        name="expression", same_cameras=False, rigid_features=None, kernel=None, scale=None,
                        progress=None, source="points.json", mesh_source="fitted.obj",
                        neutral_source="cameras.json", landmarks_source="landmarks.json", neutral_single_view=(),
-                       **fit_options):
+                       rigid_parts=None, **fit_options):
     """Fit one expression session against the person's fitted neutral (module docstring).
 
     Parameters
@@ -296,6 +296,11 @@ def capture_expression(points, neutral_cameras, neutral_points3d, neutral_vertic
         The features that do not move with this expression (default: chosen from the data).
     kernel, scale :
         ``core.rbf`` kernel and scale of the deformation (default: its defaults, as the fit's).
+    rigid_parts : dict, optional
+        The mesh's parts (``core.head_parts``; ``parts_if_default_head`` recognises the default
+        head's): the rigid ones (eyeballs) keep the neutral's vertices, since the expression is
+        expressed in the neutral's frame (the head's motion is taken out) and an eyeball moves
+        with the skull, not with the lids (a blink must not squash it as the RBF would).
     progress : callable(fraction, text) -> bool or None
     source, mesh_source, neutral_source, landmarks_source : str
         File names for error messages: the session's points, the neutral mesh, the neutral's
@@ -431,6 +436,10 @@ def capture_expression(points, neutral_cameras, neutral_points3d, neutral_vertic
         points3d.update(_place_on_rays(single, cameras, points, V, landmarks, points3d, kernel, scale))
     report_progress(progress, 0.92, f"{name}: deforming the neutral")
     vertices, used = deform_landmarks(V, landmarks, points3d, kernel or DEFAULT_KERNEL, scale, source=source)
+    for part in (rigid_parts or {}).get("parts", []):
+        if part.get("rigid"):
+            first, count = int(part["first"]), int(part["count"])
+            vertices[first:first + count] = V[first:first + count]
 
     R_head = Q.T
     t_head = -(Q.T @ d) / c

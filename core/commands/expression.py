@@ -107,8 +107,11 @@ def run(args):
         landmarks = read_landmarks(args.landmarks)
         points = read_points(args.points)
         single = _neutral_single_view(pathlib.Path(args.neutral).parent / "report.json")
+        from ..head_parts import parts_if_default_head
+
         result = capture_expression(
             points, neutral.cameras, neutral.points3d, mesh.vertices, mesh.triangles(), landmarks, name=name,
+            rigid_parts=parts_if_default_head(mesh.vertices),
             same_cameras=args.same_cameras, rigid_features=rigid, kernel=args.kernel, scale=args.scale,
             progress=_Progress() if sys.stderr.isatty() else None, source=args.points, mesh_source=args.mesh,
             neutral_source=args.neutral, landmarks_source=args.landmarks, neutral_single_view=single,

@@ -179,3 +179,22 @@ def test_rigid_features_not_in_the_session_are_refused(neutral):
     with pytest.raises(InputError, match=r"'f55' not among the \d+ features this session and the neutral"):
         capture_expression(parse_points(data), fit.cameras, fit.points3d, fitted, scene.triangles, scene.landmarks,
                            rigid_features=["f55", "f50", "f51"])
+
+
+def test_rigid_parts_keep_the_neutrals_vertices_in_an_expression(neutral):
+    """Issue 15: an eyeball moves with the skull, not with the lids: a rigid part of the mesh keeps
+    the neutral fit's vertices in the expression (which is written in the neutral's frame), while
+    the RBF moves the same vertices when they are not marked rigid."""
+    scene, fit, fitted = neutral
+    sess = _session(neutral, "smile")
+    # the vertices the smile moves most, marked as one rigid part (any range works)
+    plain = _capture(neutral, sess, name="smile")
+    moved = np.linalg.norm(plain.vertices - fitted, axis=1)
+    first = int(np.argmax(moved)) // 10 * 10
+    parts = {"parts": [{"name": "p", "rigid": True, "first": first, "count": 10, "features": ["a", "b", "c"]}]}
+    out = _capture(neutral, sess, name="smile", rigid_parts=parts)
+    np.testing.assert_array_equal(out.vertices[first:first + 10], fitted[first:first + 10])
+    assert moved[first:first + 10].max() > 0.05
+    others = np.ones(len(fitted), bool)
+    others[first:first + 10] = False
+    np.testing.assert_allclose(out.vertices[others], plain.vertices[others], atol=1e-9)
