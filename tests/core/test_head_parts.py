@@ -365,8 +365,7 @@ def test_bake_fills_the_eyeballs_uv_discs_with_the_photos_eyes(eye_bake):
     eyeballs' front discs are seen and get the photos' iris and sclera colours where the photos
     show the eyeball. Measured: iris texels all covered, mean colour off by at most 0.004 per
     channel; the sclera the photos show (pixels 3 px inside the lids), 0.001-0.004. Texels of the
-    disc under the lids take the lids' colour (the bake's depth tolerance, 0.005 of the mesh's
-    diagonal = 2 mm, is more than the 0.2 mm between lid and globe): not checked here."""
+    disc under the lids, which no photo shows, get colours near the lids' (not checked here)."""
     from texture_scenes import render
 
     result, texture, discs, (V, T, UV), _, _ = eye_bake
@@ -404,9 +403,10 @@ def result_cameras(eye_bake):
 def test_a_new_view_shows_the_baked_eyes(eye_bake):
     """The fitted-head view problem of issue 15 on known geometry: render a view between the
     photos with the baked map; around the eyes it matches the truth. Measured: 22.6 dB over the
-    eye boxes (the error: lid colour baked onto the globe's rim under the lids, seen at the
-    corners); the same view with the eyeballs removed from the render: 7.8 dB (the hole shows
-    the black background)."""
+    eye boxes (the error is along the lids' edges and the corners, where the new view sees
+    parts of the globe the photos hardly show; a stricter bake depth tolerance, 0.001 instead of
+    0.005, does not help: 20.6 dB); the same view with the eyeballs removed from the render:
+    7.8 dB (the hole shows the black background)."""
     from texture_scenes import psnr, render
 
     result, texture, discs, (V, T, UV), target, _ = eye_bake
