@@ -68,3 +68,49 @@ def test_centimetres_and_undo(empty_scene):
     assert 25 < np.ptp(co.reshape(-1, 3)[:, 2]) < 40
     bpy.ops.ed.undo()
     assert not [o for o in bpy.data.objects if o.type == "MESH"]
+
+
+def test_the_fit_operator_keeps_the_added_heads_eyeballs_rigid(empty_scene):
+    """The add-on's fit (``FACESYNTH_OT_fit.compute``, the core call the operator makes off the main
+    thread) on the added default head: its eyeballs come out spheres (issue 15), as the head's
+    vertices are recognised as the default head's. The photos: the head itself, enlarged by 6 %
+    and bent a little, its features projected into three cameras."""
+    assert bpy.ops.facesynth.add_generic_head() == {"FINISHED"}
+    obj = bpy.context.view_layer.objects.active
+    mesh = obj.data
+    co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+    mesh.vertices.foreach_get("co", co)
+    vertices = co.reshape(-1, 3).astype(np.float64)
+    landmarks = dict(obj["facesynth_landmarks"].to_dict())
+    core = lambda name: importlib.import_module(f"{EXTENSION_MODULE}.core.{name}")
+    camera, formats = core("camera"), core("formats")
+    head_service = importlib.import_module(f"{EXTENSION_MODULE}.facesynth_addon.services.head")
+    fit_op = importlib.import_module(f"{EXTENSION_MODULE}.facesynth_addon.operators.fit")
+    person = 1.06 * vertices + 0.002 * np.sin(40 * vertices[:, [2, 0, 1]])
+    centre = person[[landmarks["nose_tip"]]].mean(axis=0)
+    photos = []
+    for k, yaw in enumerate((-35.0, 0.0, 35.0)):
+        a = np.radians(yaw)
+        R, t = camera.look_at(centre + 0.6 * np.array([np.sin(a), -np.cos(a), 0.1]), centre)
+        cam = camera.Camera(R, t, 900.0, [300.0, 400.0], 600, 800)
+        xy = cam.project(np.array([person[v] for v in landmarks.values()]))
+        points = {n: p for n, p in zip(landmarks, xy.tolist())
+                  if ("_l" not in n[-2:] or yaw >= 0) and ("_r" not in n[-2:] or yaw <= 0)}
+        photos.append(formats.PhotoPoints(f"p{k}.png", 600, 800, 900.0, np.array([300.0, 400.0]), points))
+    triangles, _ = head_service.triangles(mesh)
+    job = {"points": formats.PointsFile(photos), "vertices": vertices, "triangles": triangles,
+           "landmarks": landmarks, "deform": True, "refine": True}
+    _, deformed = fit_op.FACESYNTH_OT_fit.compute(None, job, None)
+    parts = json.loads((REPO / "core" / "data" / "generic_head_parts.json").read_text())
+    # the same fit without the rigid step bends them: what the check below would see
+    _, bent = core("fitting").fit_and_deform(job["points"], (vertices, triangles), landmarks)
+    for part in parts["parts"][:2]:
+        for shape, rigid in ((deformed, True), (bent, False)):
+            ball = shape[part["first"]:part["first"] + part["count"]]
+            generic = vertices[part["first"]:part["first"] + part["count"]]
+            pairs = np.random.default_rng(0).integers(0, part["count"], size=(500, 2))
+            pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+            ratio = (np.linalg.norm(ball[pairs[:, 0]] - ball[pairs[:, 1]], axis=1)
+                     / np.linalg.norm(generic[pairs[:, 0]] - generic[pairs[:, 1]], axis=1))
+            # rigid with a uniform scale (float32 input); the RBF alone: measured spread > 1e-3
+            assert (np.ptp(ratio) < 1e-5 * ratio.mean()) == rigid, (rigid, np.ptp(ratio))
