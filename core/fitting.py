@@ -959,6 +959,7 @@ def _r(value, digits=4):
 
 
 def fit_and_deform(points, mesh, landmarks, *, kernel=None, scale=None, landmarks_source=None, start=None,
+                   rigid_parts=None,
                    **options):
     """``fit`` with the generic taken from a mesh and its landmarks, then the whole mesh deformed.
 
@@ -976,13 +977,19 @@ def fit_and_deform(points, mesh, landmarks, *, kernel=None, scale=None, landmark
         A previous result of ``fit_and_deform`` (a warm start, ``fit``'s ``start``): its cached
         RBF system is reused while the features with a landmark stay the same, so only the
         right-hand side is solved and the kept kernel rows multiplied (``core.rbf.FixedCentresWarp``).
+    rigid_parts : dict, optional
+        The mesh's parts (``core.head_parts``: ``generic_head_parts.json`` for the default head,
+        ``core.head_parts.parts_if_default_head`` recognises it): each rigid part (an eyeball)
+        is then moved by the similarity taking its features from the generic to the fitted
+        positions instead of by the RBF (``core.head_parts.place_rigid_parts``).
     **options :
         Passed to ``fit``.
 
     Returns
     -------
     (FitResult, deformed vertices (V, 3)): the RBF deformation (seed, "Interpolation") takes
-    the landmark vertex of every fitted feature onto its fitted position; vertex order kept.
+    the landmark vertex of every fitted feature onto its fitted position; vertex order kept;
+    rigid parts moved rigidly (with a uniform scale).
 
     Examples
     --------
@@ -1014,7 +1021,7 @@ def fit_and_deform(points, mesh, landmarks, *, kernel=None, scale=None, landmark
     if start is None or len(used) < 4:
         deformed, _ = deform_landmarks(vertices, landmarks, result.points3d, kernel or DEFAULT_KERNEL, scale,
                                        source=landmarks_source)
-        return result, deformed
+        return result, _place_rigid(vertices, deformed, rigid_parts, landmarks, result)
     # warm: the same deformation (deform_landmarks) with its system kept for the next refit
     from .rbf import FixedCentresWarp
 
@@ -1031,4 +1038,15 @@ def fit_and_deform(points, mesh, landmarks, *, kernel=None, scale=None, landmark
         cache["mesh_vertices"] = vertices.copy()
     deformed = vertices + warp.displacement(vertices, goal - centres, key="mesh")
     deformed[index] = goal
-    return result, deformed
+    return result, _place_rigid(vertices, deformed, rigid_parts, landmarks, result)
+
+
+def _place_rigid(vertices, deformed, rigid_parts, landmarks, result):
+    """The rigid parts (``core.head_parts``: the default head's eyeballs) moved by their features'
+    similarity instead of the RBF; ``deformed`` as it is without parts."""
+    if not rigid_parts:
+        return deformed
+    from .head_parts import place_rigid_parts
+
+    placed, _ = place_rigid_parts(vertices, deformed, rigid_parts, landmarks, result.points3d)
+    return placed

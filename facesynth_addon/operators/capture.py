@@ -198,11 +198,14 @@ class FACESYNTH_OT_capture_expression(JobOperator, bpy.types.Operator):
                             "landmarks_source": f"{head.name} bindings"}}
 
     def compute(self, job, progress):
+        from ...core import head_parts
+
+        # the default head's eyeballs stay where the neutral fit put them (they move with the skull)
         return bridge.capture_expression(
             job["points"], job["neutral_cameras"], job["neutral_points3d"], job["neutral_vertices"],
             job["triangles"], job["landmarks"], name=job["name"], same_cameras=job["same_cameras"],
             rigid_features=job["rigid"], progress=progress, neutral_single_view=job["single_view"],
-            **job["sources"])
+            rigid_parts=head_parts.parts_if_default_head(job["neutral_vertices"]), **job["sources"])
 
     def apply(self, context, job, result):
         scene = context.scene
