@@ -12,6 +12,7 @@ _MODULES = [
     "points",
     "generic_head",
     "placement",
+    "tool",
     "fit",
     "capture",
     "bake",
@@ -23,6 +24,14 @@ _MODULES = [
 ]
 
 CLASSES = [cls for name in _MODULES for cls in importlib.import_module(f".{name}", __name__).CLASSES]
+
+
+def register_extra():
+    """What the operator modules add besides classes (the placement tools in the toolbar)."""
+    for name in _MODULES:
+        module = importlib.import_module(f".{name}", __name__)
+        if hasattr(module, "register_extra"):
+            module.register_extra()
 
 
 def unregister_extra():

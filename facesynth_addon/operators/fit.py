@@ -69,87 +69,112 @@ class FACESYNTH_OT_fit(JobOperator, bpy.types.Operator):
 
     # -- main thread: read the scene -------------------------------------------------------
     def prepare(self, context):
-        from ...core.formats import PointsFile
-
-        scene = context.scene
-        settings = scene.facesynth
+        settings = context.scene.facesynth
         head = head_service.resolve_head(context, self.object)
-        for note in head_service.check_head(head):
-            self.report({"WARNING"}, note)
-        camera_service.head_transform(head)  # refuse a non-uniform scale before the work
-        head_state = state_service.state_for_head(scene, head)
-        work = state_service.Workspace(head_state)
-        photo_set = work.photo_set
-        if photo_set is None or not len(photo_set.photos):
-            raise UserError(strings.POLL_NO_PHOTOS)
-        if photo_set.kind == "EXPRESSION":
-            raise UserError(strings.FIT_EXPRESSION_SET.format(name=photo_set.name))
-        bound = point_service.bindings(work)
-        n_vertices = len(head.data.vertices)
-        bad = [n for n, v in bound.items() if v >= n_vertices]
-        if bad:
-            raise UserError(strings.FIT_BAD_BINDINGS.format(head=head.name, n=n_vertices, names=_some(bad)))
-        unbound = sorted(point_service.placed_names(work) - set(bound))
-        if unbound:
-            self.report({"WARNING"}, strings.FIT_UNBOUND.format(names=", ".join(unbound)))
-        vertices = head_service.base_vertices(head)
-        photos, indices = photo_points(photo_set, bound, self.report)
-        initial = [f.name for f in work.features if f.initial and f.name in bound] or None
-        points_file = PointsFile(photos, initial)
-        triangles, _ = head_service.triangles(head.data)
-        deform = self.deform and settings.deform
         target = settings.deform_target if self.deform_target == "SETTINGS" else self.deform_target
-        used = sorted({n for p in photos for n in p.points})
-        return {"head": head.name, "set": head_state.active_set, "points": points_file, "indices": indices,
-                "vertices": vertices, "triangles": triangles,
-                "landmarks": {n: bound[n] for n in used}, "deform": deform, "target": target,
-                "refine": self.refine and settings.refine}
+        return fit_job(context, head, self.deform and settings.deform, target, self.refine and settings.refine,
+                       self.report)
 
     # -- any thread: the core ----------------------------------------------------------------
     def compute(self, job, progress):
-        from ...core import fitting
-
-        landmarks = job["landmarks"]
-        generic = {n: job["vertices"][v] for n, v in landmarks.items()}
-        if job["deform"]:
-            result, deformed = fitting.fit_and_deform(
-                job["points"], (job["vertices"], job["triangles"]), landmarks,
-                refine=job["refine"], progress=progress)
-        else:
-            result = fitting.fit(job["points"], generic, mesh_vertices=job["vertices"],
-                                 mesh_triangles=job["triangles"], refine=job["refine"], progress=progress)
-            deformed = None
-        return result, deformed
+        return compute_fit(job, progress)
 
     # -- main thread: write the results ------------------------------------------------------
     def apply(self, context, job, outcome):
-        result, deformed = outcome
-        scene = context.scene
-        head = bpy.data.objects[job["head"]]
-        head_state = state_service.bind_head(scene, head)  # adopts the pending photos it fitted
-        photo_set = head_state.photo_sets[job["set"]]
-        report = result.report or {}
-        write_photo_results(scene, head_state, photo_set, job["indices"], result.cameras, result.points3d,
-                            report.get("photos") or [], head)
-        write_feature_results(scene, head_state, head, result, report)
-        write_set_summary(photo_set, result.converged, result.iterations, report, result.points3d)
-        if deformed is not None:
-            deformed = np.asarray(deformed, dtype=np.float64)
-            existing = head_state.fitted_object
-            if job["target"] == "NEW_OBJECT" and existing is not None and existing != head \
-                    and len(existing.data.vertices) == len(deformed) and expression_service.has_expressions(existing):
-                expression_service.set_neutral(existing, deformed)  # its expressions keep their offsets
-            elif job["target"] == "NEW_OBJECT":
-                head_state.fitted_object = head_service.new_fitted_object(head, deformed, head_state.fitted_object)
-            else:
-                head_service.set_fit_shape_key(head, deformed)
-                head_state.fitted_object = head
-        view_fitted_photo(scene, photo_set, job["indices"])
+        photo_set = apply_fit(context, job, outcome)
+        result = outcome[0]
         if result.converged:
             self.report({"INFO"}, strings.FIT_DONE.format(n=len(result.cameras), rms=photo_set.fit_rms_px))
         else:
             self.report({"WARNING"}, strings.FIT_NOT_CONVERGED.format(rms=photo_set.fit_rms_px))
         return {"FINISHED"}
+
+
+def fit_job(context, head, deform, target, refine, report=None, start=None):
+    """The fit's input read from the scene (main thread): the head's active (neutral) set's
+    fit-worthy points, its bindings and mesh, as plain values. ``start``: a previous
+    ``FitResult`` to warm-start from (``services.live``). Raises UserError."""
+    from ...core.formats import PointsFile
+
+    scene = context.scene
+    report = report or (lambda *_args: None)
+    for note in head_service.check_head(head):
+        report({"WARNING"}, note)
+    camera_service.head_transform(head)  # refuse a non-uniform scale before the work
+    head_state = state_service.state_for_head(scene, head)
+    work = state_service.Workspace(head_state)
+    photo_set = work.photo_set
+    if photo_set is None or not len(photo_set.photos):
+        raise UserError(strings.POLL_NO_PHOTOS)
+    if photo_set.kind == "EXPRESSION":
+        raise UserError(strings.FIT_EXPRESSION_SET.format(name=photo_set.name))
+    bound = point_service.bindings(work)
+    n_vertices = len(head.data.vertices)
+    bad = [n for n, v in bound.items() if v >= n_vertices]
+    if bad:
+        raise UserError(strings.FIT_BAD_BINDINGS.format(head=head.name, n=n_vertices, names=_some(bad)))
+    unbound = sorted(point_service.placed_names(work) - set(bound))
+    if unbound:
+        report({"WARNING"}, strings.FIT_UNBOUND.format(names=", ".join(unbound)))
+    vertices = head_service.base_vertices(head)
+    photos, indices = photo_points(photo_set, bound, report)
+    initial = [f.name for f in work.features if f.initial and f.name in bound] or None
+    points_file = PointsFile(photos, initial)
+    triangles, _ = head_service.triangles(head.data)
+    used = sorted({n for p in photos for n in p.points})
+    return {"head": head.name, "set": head_state.active_set, "points": points_file, "indices": indices,
+            "vertices": vertices, "triangles": triangles,
+            "landmarks": {n: bound[n] for n in used}, "deform": deform, "target": target,
+            "refine": refine, "start": start}
+
+
+def compute_fit(job, progress=None):
+    """The core's fit of a ``fit_job`` (any thread): (FitResult, deformed vertices or None)."""
+    from ...core import fitting
+
+    landmarks = job["landmarks"]
+    start = job.get("start")
+    if job["deform"]:
+        return fitting.fit_and_deform(
+            job["points"], (job["vertices"], job["triangles"]), landmarks,
+            refine=job["refine"], progress=progress, start=start)
+    generic = {n: job["vertices"][v] for n, v in landmarks.items()}
+    result = fitting.fit(job["points"], generic, mesh_vertices=job["vertices"],
+                         mesh_triangles=job["triangles"], refine=job["refine"], progress=progress, start=start)
+    return result, None
+
+
+def apply_fit(context, job, outcome):
+    """Write a fit's results into the scene (main thread): cameras, errors, feature empties, the
+    fitted shape (``foreach_set``), proposals for the features not placed on a photo; the result
+    is kept for the next warm start (``services.live``). Returns the fitted photo set."""
+    from ..services import live, proposals
+
+    result, deformed = outcome
+    scene = context.scene
+    head = bpy.data.objects[job["head"]]
+    head_state = state_service.bind_head(scene, head)  # adopts the pending photos it fitted
+    photo_set = head_state.photo_sets[job["set"]]
+    report = result.report or {}
+    write_photo_results(scene, head_state, photo_set, job["indices"], result.cameras, result.points3d,
+                        report.get("photos") or [], head)
+    write_feature_results(scene, head_state, head, result, report)
+    write_set_summary(photo_set, result.converged, result.iterations, report, result.points3d)
+    if deformed is not None:
+        deformed = np.asarray(deformed, dtype=np.float64)
+        existing = head_state.fitted_object
+        if job["target"] == "NEW_OBJECT" and existing is not None and existing != head \
+                and len(existing.data.vertices) == len(deformed) and expression_service.has_expressions(existing):
+            expression_service.set_neutral(existing, deformed)  # its expressions keep their offsets
+        elif job["target"] == "NEW_OBJECT":
+            head_state.fitted_object = head_service.new_fitted_object(head, deformed, head_state.fitted_object)
+        else:
+            head_service.set_fit_shape_key(head, deformed)
+            head_state.fitted_object = head
+    view_fitted_photo(scene, photo_set, job["indices"])
+    proposals.propose_projected(state_service.Workspace(head_state), head, photo_set)
+    live.remember(head, job["set"], job, result)
+    return photo_set
 
 
 def photo_points(photo_set, bound, report=None):

@@ -4,7 +4,8 @@ Thin: events in, calls of the placement logic (``services/placement.py``, re-exp
 drawing by ``overlays/placement.py``. Only this operator needs a window.
 
 Keys in the tool: left click places or moves the active feature on the photo under the cursor
-(or binds it to the nearest vertex when the click hits the generic head); right click or X
+(binding is the toolbar's Bind tool, ``operators/tool.py``; the toolbar's Place tool is the
+recommended way to place points, this keyboard modal is kept for polylines); right click or X
 removes the point under the cursor; Tab / Shift+Tab or the arrows step through the features;
 P starts a polyline for the active feature's curve (clicks add its corners, Enter spreads the
 curve's features along it, Backspace removes the last corner); Enter or Esc ends the tool.
@@ -50,6 +51,20 @@ def unregister_extra():
     remove_draw_handlers()
 
 
+def _over_view(context, event):
+    """True when the event is over a 3D View's main (WINDOW) region: the modal keeps the region it
+    was started in (the sidebar, from the panel button), so the region under the pointer is
+    looked up and made the one the ray goes through."""
+    area = context.area
+    if area is None or area.type != "VIEW_3D":
+        return False
+    for region in area.regions:
+        if region.type == "WINDOW" and region.x <= event.mouse_x < region.x + region.width \
+                and region.y <= event.mouse_y < region.y + region.height:
+            return context.region is not None and context.region.type == "WINDOW" and context.region_data is not None
+    return False
+
+
 class FACESYNTH_OT_place_points(bpy.types.Operator):
     bl_idname = "facesynth.place_points"
     bl_label = strings.PLACE_LABEL
@@ -73,6 +88,8 @@ class FACESYNTH_OT_place_points(bpy.types.Operator):
         return True
 
     def invoke(self, context, event):
+        if context.region is None or context.region.type != "WINDOW":
+            return self.execute(context)  # from the panel (the sidebar region): the toolbar's tool
         self._polyline = None
         self._mouse = (0, 0)
         settings = state_service.workspace(context)
@@ -83,8 +100,14 @@ class FACESYNTH_OT_place_points(bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
     def execute(self, context):
-        self.report({"ERROR"}, strings.PLACE_NEEDS_WINDOW)
-        return {"CANCELLED"}
+        """Not over the view's main region (the panel's button, a script): switch the 3D View to
+        the toolbar's FaceSynth Place tool, which is what clicks in the view."""
+        try:
+            bpy.ops.wm.tool_set_by_id(name="facesynth.place_tool", space_type="VIEW_3D")
+        except RuntimeError as error:
+            self.report({"ERROR"}, f"{strings.PLACE_NEEDS_WINDOW}: {error}")
+            return {"CANCELLED"}
+        return {"FINISHED"}
 
     def _ray(self, context, event):
         from bpy_extras import view3d_utils
@@ -148,6 +171,8 @@ class FACESYNTH_OT_place_points(bpy.types.Operator):
         if event.value != "PRESS":
             return {"RUNNING_MODAL"}
         feature = self._active(context)
+        if event.type in {"LEFTMOUSE", "RIGHTMOUSE", "X", "DEL"} and not _over_view(context, event):
+            return {"PASS_THROUGH"}  # a click over the sidebar, header or another area is not ours
         if event.type == "ESC" or (event.type in {"RET", "NUMPAD_ENTER"} and self._polyline is None):
             self._finish(context)
             return {"FINISHED"}
@@ -173,21 +198,11 @@ class FACESYNTH_OT_place_points(bpy.types.Operator):
                 if hit is not None and (self._polyline_photo in (None, hit[0])):
                     self._polyline_photo = hit[0]
                     self._polyline.append(tuple(plane_pixel(settings.photos[hit[0]], hit[1])))
-            else:
-                plane_hit = pick_plane(origin, direction, photo_planes(settings))
-                head = settings.head
-                head_hit = None
-                if head is not None and head.name in bpy.data.objects and head.type == "MESH":
-                    hit = head_ray_hit(head, origin, direction)
-                    head_hit = hit[0] if hit is not None else None
-                if head_hit is not None and (plane_hit is None or head_hit < plane_hit[2]):
-                    vertex = bind_by_ray(settings, head, origin, direction, feature.name)
-                    self.report({"INFO"}, strings.PLACE_BOUND.format(name=feature.name, vertex=vertex))
-                elif plane_hit is not None:
-                    placed = place_by_ray(settings, origin, direction, feature.name)
-                    if placed is not None:
-                        self._photo = placed[0]
-                        settings.active_photo = placed[0]
+            else:  # binding is the Bind tool's (facesynth.bind_vertex), never a side effect of a click
+                placed = place_by_ray(settings, origin, direction, feature.name)
+                if placed is not None:
+                    self._photo = placed[0]
+                    settings.active_photo = placed[0]
         elif event.type in {"RIGHTMOUSE", "X", "DEL"}:
             origin, direction = self._ray(context, event)
             remove_by_ray(settings, origin, direction)

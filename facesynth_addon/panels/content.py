@@ -20,7 +20,7 @@ import bpy
 
 from .. import strings
 from ..operators import placement
-from ..services import points as point_service, state as state_service
+from ..services import points as point_service, reprojection, state as state_service
 
 #: Errors above this many pixels are drawn in red in the Fit panel.
 WORST_PX = 3.0
@@ -210,6 +210,17 @@ def features_panel(scene, width=300):
         photo = settings.photos[settings.active_photo]
         items.append(Label(placement.unplaced_line(point_service.unplaced_features(settings, photo),
                                                    len(settings.features), photo.name, shown=0)))
+    items.append(box(Label(strings.FEATURES_TOOL, icon="TOOL_SETTINGS"),
+                     row(Op("facesynth.place_point", icon="ADD"), Op("facesynth.select_point", icon="RESTRICT_SELECT_OFF"),
+                         align=True),
+                     row(Op("facesynth.move_point", icon="VIEW_PAN"), Op("facesynth.remove_point", icon="X"),
+                         Op("facesynth.bind_vertex", icon="VERTEXSEL"), align=True),
+                     Op("facesynth.next_feature", icon="FORWARD"),
+                     row(Op("facesynth.accept_proposal", icon="CHECKMARK"),
+                         Op("facesynth.accept_proposal", text=strings.ACCEPT_ALL_LABEL, icon="CHECKBOX_HLT",
+                            props=(("all", True),)), align=True),
+                     row(Op("facesynth.mirror_point", icon="MOD_MIRROR"),
+                         Op("facesynth.mirror_binding", icon="MOD_MIRROR"), align=True)))
     items.append(row(Op("facesynth.import_points", icon="IMPORT"), Op("facesynth.export_points", icon="EXPORT"),
                      align=True))
     items.append(Op("facesynth.import_detector_points", icon="IMPORT"))  # .pts, dlib XML, MediaPipe
@@ -239,6 +250,13 @@ def fit_panel(scene):
             for f in worst:
                 lines.append(row(Label(f"{f.name}: {f.rms_px:.2f}px ({f.photos})" + (" *" if f.single_view else "")),
                                  alert=f.rms_px > WORST_PX))
+        worst_points = reprojection.worst_points(photo_set)
+        if worst_points:
+            lines.append(Label(strings.FIT_WORST_POINTS))
+            for error, index, name in worst_points:
+                lines.append(row(Op("facesynth.go_to_point", text=f"{photo_set.photos[index].name} {name}: {error:.2f}px",
+                                    icon="ZOOM_SELECTED", props=(("photo", index), ("name", name))),
+                                 alert=error > WORST_PX))
         items.append(box(*lines))
     return items
 

@@ -277,3 +277,76 @@ def spread_polyline_on_photo(settings, photo_index, polyline_px, curve):
     for name, xy in placed.items():
         point_service.set_point(photo, name, xy)
     return placed
+
+
+# -- the tool in a 3D View region (issue 14) ------------------------------------------------------
+
+def region_ray(region, rv3d, xy):
+    """(origin, direction) of the view ray through region pixel ``xy`` (``bpy_extras.view3d_utils``)."""
+    from bpy_extras import view3d_utils
+
+    origin = view3d_utils.region_2d_to_origin_3d(region, rv3d, tuple(xy))
+    direction = view3d_utils.region_2d_to_vector_3d(region, rv3d, tuple(xy))
+    return np.array(origin), np.array(direction)
+
+
+def photo_under(settings, origin, direction):
+    """(photo index, photo pixel) where the ray hits a photo plane, or None."""
+    hit = pick_plane(origin, direction, photo_planes(settings))
+    if hit is None:
+        return None
+    return hit[0], plane_pixel(settings.photos[hit[0]], hit[1])
+
+
+def point_under(settings, origin, direction, radius_px=PICK_RADIUS_PX):
+    """(photo index, feature name) of the placed point (or proposal) under the ray, or None."""
+    hit = photo_under(settings, origin, direction)
+    if hit is None:
+        return None
+    index, pixel = hit
+    name = nearest_point(point_service.photo_points(settings.photos[index]), pixel, radius_px)
+    return (index, name) if name is not None else None
+
+
+#: The loupe: its radius on screen (pixels) and its magnification over the view's own.
+LOUPE_RADIUS = 80.0
+LOUPE_ZOOM = 4.0
+
+
+def loupe_patch(pixel, width, height, screen_per_photo_px, pointer, radius=LOUPE_RADIUS, zoom=LOUPE_ZOOM):
+    """The zoom loupe's geometry: the patch of the photo around ``pixel`` shown magnified in a
+    square of half-side ``radius`` screen pixels centred on the region point ``pointer``.
+
+    The view shows one photo pixel as ``screen_per_photo_px`` screen pixels; the loupe shows it
+    ``zoom`` times larger, so its patch has half-side h = radius / (zoom * screen_per_photo_px)
+    photo pixels. The patch is clipped to the photo and the screen square clipped alike, so the
+    magnification stays exact at the photo's border.
+
+    Returns ``((u0, v0, u1, v1), (x0, y0, x1, y1))``: texture coordinates (u = x / width, v = 1 -
+    y / height, the texture's origin bottom-left) and the screen rectangle (region pixels, y up),
+    or None when the patch lies outside the photo.
+    """
+    scale = zoom * float(screen_per_photo_px)  # screen pixels per photo pixel in the loupe
+    if scale <= 0 or width <= 0 or height <= 0:
+        return None
+    h = radius / scale
+    px, py = float(pixel[0]), float(pixel[1])
+    x0, x1 = max(px - h, 0.0), min(px + h, float(width))
+    y0, y1 = max(py - h, 0.0), min(py + h, float(height))
+    if x0 >= x1 or y0 >= y1:
+        return None
+    cx, cy = float(pointer[0]), float(pointer[1])
+    screen = (cx + (x0 - px) * scale, cy - (y1 - py) * scale, cx + (x1 - px) * scale, cy - (y0 - py) * scale)
+    uv = (x0 / width, 1.0 - y1 / height, x1 / width, 1.0 - y0 / height)
+    return uv, screen
+
+
+def screen_per_photo_px(region, rv3d, photo, pixel):
+    """How many region pixels one photo pixel covers at ``pixel`` in this view (along x)."""
+    from bpy_extras import view3d_utils
+
+    a = view3d_utils.location_3d_to_region_2d(region, rv3d, tuple(pixel_world(photo, pixel)))
+    b = view3d_utils.location_3d_to_region_2d(region, rv3d, tuple(pixel_world(photo, (pixel[0] + 1.0, pixel[1]))))
+    if a is None or b is None:
+        return 0.0
+    return float((b - a).length)

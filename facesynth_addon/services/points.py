@@ -154,13 +154,15 @@ def unbind(settings, name):
 
 
 def placed_names(settings):
-    """Names placed on at least one photo."""
-    return {p.name for photo in settings.photos for p in photo.points}
+    """Names placed (clicked or detected: proposals do not count) on at least one photo."""
+    return {p.name for photo in settings.photos for p in photo.points if p.source in FIT_SOURCES}
 
 
 def unplaced_features(settings, photo=None):
-    """Feature names (in list order) not yet placed on ``photo`` (or on any photo)."""
-    placed = {p.name for p in photo.points} if photo is not None else placed_names(settings)
+    """Feature names (in list order) not yet placed on ``photo`` (or on any photo); a proposal
+    (projected, mirrored) is not placed until accepted."""
+    placed = {p.name for p in photo.points if p.source in FIT_SOURCES} if photo is not None \
+        else placed_names(settings)
     return [f.name for f in settings.features if f.name not in placed]
 
 
