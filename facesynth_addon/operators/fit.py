@@ -90,10 +90,11 @@ class FACESYNTH_OT_fit(JobOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
-def fit_job(context, head, deform, target, refine, report=None, start=None):
+def fit_job(context, head, deform, target, refine, report=None, start=None, mesh=None):
     """The fit's input read from the scene (main thread): the head's active (neutral) set's
     fit-worthy points, its bindings and mesh, as plain values. ``start``: a previous
-    ``FitResult`` to warm-start from (``services.live``). Raises UserError."""
+    ``FitResult`` to warm-start from, ``mesh``: the head's (Basis vertices, triangles) already
+    read (both from ``services.live`` during a drag). Raises UserError."""
     from ...core.formats import PointsFile
 
     scene = context.scene
@@ -116,11 +117,14 @@ def fit_job(context, head, deform, target, refine, report=None, start=None):
     unbound = sorted(point_service.placed_names(work) - set(bound))
     if unbound:
         report({"WARNING"}, strings.FIT_UNBOUND.format(names=", ".join(unbound)))
-    vertices = head_service.base_vertices(head)
     photos, indices = photo_points(photo_set, bound, report)
     initial = [f.name for f in work.features if f.initial and f.name in bound] or None
     points_file = PointsFile(photos, initial)
-    triangles, _ = head_service.triangles(head.data)
+    if mesh is None:
+        vertices = head_service.base_vertices(head)
+        triangles, _ = head_service.triangles(head.data)
+    else:
+        vertices, triangles = mesh
     used = sorted({n for p in photos for n in p.points})
     return {"head": head.name, "set": head_state.active_set, "points": points_file, "indices": indices,
             "vertices": vertices, "triangles": triangles,

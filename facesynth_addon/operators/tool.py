@@ -203,6 +203,7 @@ class FACESYNTH_OT_move_point(_ViewOperator, bpy.types.Operator):
             s = k / (self.steps + 1)
             self._step(context, (start[0] + s * (end[0] - start[0]), start[1] + s * (end[1] - start[1])))
         DRAG.clear()
+        live.end_drag()
         return {"FINISHED"}
 
     def invoke(self, context, event):
@@ -224,6 +225,7 @@ class FACESYNTH_OT_move_point(_ViewOperator, bpy.types.Operator):
         if event.type == "LEFTMOUSE" and event.value == "RELEASE":
             self.end = _event_mouse(event)
             DRAG.clear()
+            live.end_drag()
             return {"FINISHED"}
         if event.type in {"ESC", "RIGHTMOUSE"} and event.value == "PRESS":
             self.cancel(context)
@@ -233,6 +235,7 @@ class FACESYNTH_OT_move_point(_ViewOperator, bpy.types.Operator):
     def cancel(self, context):
         """Esc or Blender cancelling: the point goes back where it was (and the fit with it)."""
         DRAG.clear()
+        live.end_drag()
         work = state_service.workspace(context)
         if getattr(self, "_name", None) is None or self._photo >= len(work.photos):
             return

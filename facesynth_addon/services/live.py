@@ -12,8 +12,12 @@ import time
 
 #: (head session uid, set index) -> FitResult of the last fit of that head's set.
 _RESULTS = {}
+#: (head session uid) -> (Basis vertices, triangles) read once per drag (``end_drag`` drops it).
+_MESHES = {}
 #: Seconds of the last live refit steps (the tool's status line shows the latest).
 TIMINGS = []
+#: (read the scene, the core's fit, write the results) seconds of the same steps.
+PHASES = []
 
 
 def _key(head, set_index):
@@ -33,11 +37,26 @@ def previous(head, set_index):
 
 def forget(head=None):
     """Drop the kept fits (of one head, or all: a file loaded, the add-on disabled)."""
+    _MESHES.clear()
     if head is None:
         _RESULTS.clear()
         return
     for key in [k for k in _RESULTS if k[0] == int(head.session_uid)]:
         del _RESULTS[key]
+
+
+def end_drag():
+    """A drag ended: the head's mesh is read again by the next refit (it may be edited now)."""
+    _MESHES.clear()
+
+
+def _mesh(head):
+    from . import head as head_service
+
+    key = int(head.session_uid)
+    if key not in _MESHES:
+        _MESHES[key] = (head_service.base_vertices(head), head_service.triangles(head.data)[0])
+    return _MESHES[key]
 
 
 def refit(context, head):
@@ -52,10 +71,15 @@ def refit(context, head):
     settings = context.scene.facesynth
     head_state = state_service.state_for_head(context.scene, head)
     start = previous(head, head_state.active_set)
-    job = fit_op.fit_job(context, head, settings.deform, settings.deform_target, settings.refine, start=start)
+    job = fit_op.fit_job(context, head, settings.deform, settings.deform_target, settings.refine, start=start,
+                         mesh=_mesh(head))
+    read = time.perf_counter()
     outcome = fit_op.compute_fit(job)
+    computed = time.perf_counter()
     fit_op.apply_fit(context, job, outcome)
     seconds = time.perf_counter() - started
+    PHASES.append((read - started, computed - read, started + seconds - computed))
+    del PHASES[:-50]
     TIMINGS.append(seconds)
     del TIMINGS[:-50]
     return seconds

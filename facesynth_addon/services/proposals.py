@@ -142,17 +142,19 @@ def view_side(work, photo, points3d=None):
     return visibility.side_from_name(photo.name)
 
 
-def visible_features(work, head, photo_set, photo):
+def visible_features(work, head, photo_set, photo, normals=None, points3d=None):
     """Names of the features ``photo`` shows (``services.visibility``): by the fit where the
-    photo and the feature are fitted, by the photo's view side for the rest."""
-    points3d = fitted_points3d(photo_set)
+    photo and the feature are fitted, by the photo's view side for the rest. ``normals`` and
+    ``points3d``: ``feature_normals`` and ``fitted_points3d`` when already read."""
+    points3d = fitted_points3d(photo_set) if points3d is None else points3d
     names = {f.name for f in work.features}
     camera = photo_camera(photo)
     by_side = visibility.visible_by_side(sides(work), view_side(work, photo, points3d))
     if camera is None:
         return by_side
     fitted = {n: X for n, X in points3d.items() if n in names}
-    seen = visibility.visible_by_fit(fitted, feature_normals(head, work), *camera, photo.width, photo.height)
+    normals = feature_normals(head, work) if normals is None else normals
+    seen = visibility.visible_by_fit(fitted, normals, *camera, photo.width, photo.height)
     return seen | (by_side - set(fitted))
 
 
@@ -161,6 +163,7 @@ def propose_projected(work, head, photo_set):
     photo of ``photo_set`` at its projection; earlier projected proposals are refreshed (or
     removed when no longer visible). Returns how many were proposed."""
     points3d = fitted_points3d(photo_set)
+    normals = feature_normals(head, work)
     count = 0
     for photo in photo_set.photos:
         camera = photo_camera(photo)
@@ -169,7 +172,7 @@ def propose_projected(work, head, photo_set):
         stale = [p.name for p in photo.points if p.source == "projected"]
         for name in stale:
             point_service.remove_point(photo, name)
-        visible = visible_features(work, head, photo_set, photo)
+        visible = visible_features(work, head, photo_set, photo, normals, points3d)
         names = [n for n in points3d if n in visible and photo.points.get(n) is None]
         if not names:
             continue

@@ -26,7 +26,7 @@ FACING_COS = 0.1
 #: A camera more than ~53 degrees from the face's front (cos 0.6 towards one side) is a profile.
 PROFILE_COS = 0.6
 
-_NAME_SIDE = re.compile(r"(?:^|[^a-z])(left|right)(?:[^a-z]|$)")
+_NAME_SIDE = re.compile(r"(?<![a-z])(left|right)(?![a-z])")
 
 
 def camera_centre(R, t):

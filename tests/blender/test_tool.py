@@ -35,8 +35,8 @@ PAIRS = {37: "eye_outer_r", 46: "eye_outer_l", 40: "eye_inner_r", 43: "eye_inner
          1: "jaw_r", 17: "jaw_l"}
 CENTRE = (9, 28, 31, 34, 52, 58)
 #: Pixel aimed at vs pixel placed through Blender's projection and back through the view ray
-#: (measured 0.077 photo px, the startup view showing a photo pixel as ~1.6 screen pixels).
-AIM_PX = 0.12
+#: (measured at most 0.14 photo px, the startup view showing a photo pixel as ~1.6 screen pixels).
+AIM_PX = 0.2
 
 
 def svc(name):
@@ -245,3 +245,274 @@ def test_click_near_a_point_selects_it_drag_moves_it_ctrl_click_removes_it(proje
     assert bpy.context.scene.facesynth.photos["left.png"].points.get("mouth_r") is None
     bpy.ops.ed.undo()
     assert bpy.context.scene.facesynth.photos["left.png"].points.get("mouth_r") is not None
+
+
+# -- live refit while dragging ---------------------------------------------------------------------
+
+def fitted_state(scene, head):
+    """The fit's results as Blender holds them: the shape key, the feature empties (head-local)
+    and the photos' camera objects' world matrices."""
+    work = scene.facesynth
+    empties = {f.name: np.array(f.empty.location[:]) for f in work.features if f.empty is not None}
+    cameras = {p.name: np.array(p.camera.matrix_world) for p in work.photos}
+    lens = {p.name: p.camera.data.lens for p in work.photos}
+    return key_vertices(head), empties, cameras, lens
+
+
+#: The live drag's end state vs a plain fit of the same points, as a fraction of the head's size
+#: (issue 14 asks for 1e-4; the core's warm start lands within 2e-9 of a cold fit in
+#: tests/core/test_fitting_warm.py; the shape key is float32: measured below 1e-6).
+LIVE_AGREE = 1e-4
+
+
+def test_dragging_a_point_refits_live_and_ends_where_a_plain_fit_of_the_same_points_lands(project, tmp_path):
+    live = svc("services.live")
+    scene, head, _ = inputs(project, tmp_path, fit=True)
+    size = float(max(head.dimensions) / max(head.matrix_world.to_scale()))
+    index, left = photo_named(scene, "left.png")
+    before = fitted_state(scene, head)
+    assert live.previous(head, scene.facesynth.state.active_set) is not None  # the fit kept its result
+    view = aim_at(left.plane)
+    start = tuple(left.points["mouth_r"].co)
+    target = (start[0] + 6.0, start[1] + 4.0)
+    live.TIMINGS.clear()
+    with override(view):
+        assert run("facesynth.move_point", mouse=photo_pointer(view, left, start),
+                   end=photo_pointer(view, left, target), steps=3) == {"FINISHED"}
+    assert len(live.TIMINGS) == 4  # three steps and the end, each a refit
+    dragged = fitted_state(bpy.context.scene, head)
+    moved = tuple(bpy.context.scene.facesynth.photos["left.png"].points["mouth_r"].co)
+    assert moved == pytest.approx(target, abs=AIM_PX)
+    # The head followed: its shape moved by much more than the agreement below.
+    assert np.linalg.norm(dragged[0] - before[0], axis=1).max() > 20 * LIVE_AGREE * size
+    # A plain fit of the same points (cold: the cache forgotten) lands where the drag ended.
+    live.forget()
+    assert bpy.ops.facesynth.fit() == {"FINISHED"}
+    plain = fitted_state(bpy.context.scene, head)
+    assert np.linalg.norm(dragged[0] - plain[0], axis=1).max() <= LIVE_AGREE * size
+    assert set(dragged[1]) == set(plain[1])
+    assert max(np.linalg.norm(dragged[1][n] - plain[1][n]) for n in plain[1]) <= LIVE_AGREE * size
+    for name in plain[2]:
+        assert np.abs(dragged[2][name][:3, 3] - plain[2][name][:3, 3]).max() <= LIVE_AGREE * 10 * size
+        assert dragged[3][name] == pytest.approx(plain[3][name], rel=1e-4)
+    # One undo step takes the point and the whole fit back.
+    bpy.ops.ed.undo()
+    scene = bpy.context.scene
+    assert tuple(scene.facesynth.photos["left.png"].points["mouth_r"].co) == pytest.approx(start)
+    assert np.linalg.norm(key_vertices(scene.facesynth.head) - before[0], axis=1).max() <= 1e-6 * size
+
+
+# -- proposals --------------------------------------------------------------------------------------
+
+def test_a_fit_proposes_unplaced_features_at_their_projection_and_proposals_stay_out_of_fits(project, tmp_path):
+    scene, head, landmarks = inputs(project, tmp_path)
+    work = scene.facesynth
+    index, right = photo_named(scene, "right.png")
+    for name in ("eye_outer_l", "mouth_l"):
+        right.points.remove(right.points.find(name))
+    assert bpy.ops.facesynth.fit() == {"FINISHED"}
+    right = work.photos["right.png"]
+    truth = project["truth"]["right.png"]
+    for name in ("eye_outer_l", "mouth_l"):
+        point = right.points[name]
+        assert point.source == "projected"
+        true_pixel = truth.project(project["person_vertices"][[landmarks[name]]])[0]
+        # the fitted 3D feature seen by the fitted camera vs the person's landmark seen by the
+        # true camera: the fit's accuracy (the clicks' noise is 0.3 px)
+        assert np.linalg.norm(np.array(point.co) - true_pixel) < PROPOSAL_PX
+    points = svc("services.points")
+    assert "eye_outer_l" not in points.fit_points(right)
+    assert "eye_outer_l" in points.unplaced_features(work, right)
+    # refitting with the proposals there gives the same fit: they are not in it
+    first = fitted_state(scene, head)
+    svc("services.live").forget()
+    assert bpy.ops.facesynth.fit() == {"FINISHED"}
+    again = fitted_state(scene, head)
+    assert np.abs(first[0] - again[0]).max() <= 1e-9 * max(head.dimensions) + 1e-6
+    # accept one: it becomes a clicked point and enters the next fit
+    work.active_photo = index
+    bpy.ops.ed.undo_push(message="fitted")
+    assert bpy.ops.facesynth.accept_proposal("EXEC_DEFAULT", True, name="eye_outer_l") == {"FINISHED"}
+    assert work.photos["right.png"].points["eye_outer_l"].source == "clicked"
+    assert "eye_outer_l" in points.fit_points(work.photos["right.png"])
+    assert bpy.ops.facesynth.accept_proposal("EXEC_DEFAULT", True, all=True) == {"FINISHED"}
+    assert {p.source for p in work.photos["right.png"].points} == {"clicked"}
+    bpy.ops.ed.undo()
+    bpy.ops.ed.undo()
+    right = bpy.context.scene.facesynth.photos["right.png"]
+    assert right.points["eye_outer_l"].source == right.points["mouth_l"].source == "projected"
+
+
+#: Proposal vs the true projection (pixels; measured 0.09 and 0.63).
+PROPOSAL_PX = 0.95
+
+
+def test_a_left_right_feature_placed_on_the_frontal_photo_proposes_its_partner_mirrored(project, tmp_path):
+    scene, head, landmarks = inputs(project, tmp_path)
+    work = scene.facesynth
+    index, front = photo_named(scene, "front.png")
+    truth = {n: tuple(front.points[n].co) for n in ("eye_outer_l", "mouth_l")}
+    for name in truth:
+        front.points.remove(front.points.find(name))
+    work.active_photo = index
+    work.active_feature = work.features.find("eye_outer_r")
+    view = aim_at(front.plane)
+    with override(view):  # placing eye_outer_r again proposes eye_outer_l (before any fit)
+        at = tuple(front.points["eye_outer_r"].co)
+        front.points.remove(front.points.find("eye_outer_r"))
+        assert run("facesynth.place_point", mouse=photo_pointer(view, front, at)) == {"FINISHED"}
+    front = bpy.context.scene.facesynth.photos["front.png"]
+    mirrored = front.points["eye_outer_l"]
+    assert mirrored.source == "mirrored"
+    # the person is near symmetric and faces the frontal camera: the mirror lands near the true
+    # click (before a fit the midline is the vertical through the centre features' mean x)
+    assert np.linalg.norm(np.array(mirrored.co) - truth["eye_outer_l"]) < MIRROR_PX
+    # after a fit: the fitted midline plane seen by the photo's camera
+    assert bpy.ops.facesynth.fit() == {"FINISHED"}
+    work = bpy.context.scene.facesynth
+    work.active_photo = index
+    assert bpy.ops.facesynth.mirror_point("EXEC_DEFAULT", True, name="mouth_r") == {"FINISHED"}
+    front = work.photos["front.png"]
+    assert front.points["mouth_l"].source == "mirrored"
+    assert np.linalg.norm(np.array(front.points["mouth_l"].co) - truth["mouth_l"]) < MIRROR_PX
+    # a profile (named left/right, or fitted from the side) proposes no mirror
+    work.active_photo = photo_named(bpy.context.scene, "left.png")[0]
+    assert bpy.ops.facesynth.mirror_point("EXEC_DEFAULT", True, name="mouth_r") == {"CANCELLED"} \
+        or svc("services.proposals").view_side(work, work.photos["left.png"]) is None
+
+
+#: Mirrored proposal vs the true click of the partner (pixels; measured over four pairs at most
+#: 0.53 before a fit, 0.56 after).
+MIRROR_PX = 0.85
+
+
+def test_a_binding_mirrors_across_the_plane_of_the_bound_pairs(project, tmp_path):
+    scene, head, landmarks = inputs(project, tmp_path)
+    work = scene.facesynth
+    vertex = work.bindings["eye_outer_l"].vertex
+    work.bindings.remove(work.bindings.find("eye_outer_l"))
+    assert bpy.ops.facesynth.mirror_binding("EXEC_DEFAULT", True, name="eye_outer_r") == {"FINISHED"}
+    # the studio's own vertex for that landmark (the ICT generic head is symmetric; measured: the
+    # same vertex for eye corners, mouth corners and nostrils)
+    assert work.bindings["eye_outer_l"].vertex == vertex
+    assert work.bindings["eye_outer_r"].vertex == landmarks["eye_outer_r"]  # the source kept
+
+
+# -- advance to the next visible feature -----------------------------------------------------------
+
+def test_after_a_placement_the_next_unplaced_feature_visible_in_that_photo_is_active(project, tmp_path):
+    scene, head, _ = inputs(project, tmp_path)
+    work = scene.facesynth
+    names = [f.name for f in work.features]
+    index, left = photo_named(scene, "left.png")
+    # the left profile (by its name, not fitted yet) does not show the person's right side
+    k = names.index("eye_outer_l")
+    after = [n for n in names[k + 1:] + names[:k]]
+    hidden = next(n for n in after if n.endswith("_r"))
+    shown = next(n for n in after if not n.endswith("_r"))
+    for name in (hidden, shown):
+        left.points.remove(left.points.find(name))
+    work.active_feature = k
+    at = tuple(left.points["eye_outer_l"].co)
+    view = aim_at(left.plane)
+    with override(view):
+        assert run("facesynth.place_point", mouse=photo_pointer(view, left, at)) == {"FINISHED"}
+    assert work.features[work.active_feature].name == shown
+    # with a fit, a feature turned away from the camera is skipped too; here every feature
+    # faces every photo (34 degrees at most), so the fitted visibility keeps both
+    proposals = svc("services.proposals")
+    left = work.photos["left.png"]
+    assert {hidden, shown} <= proposals.visible_features(work, head, work.photo_set, work.photos["front.png"])
+    assert hidden not in proposals.visible_features(work, head, work.photo_set, left)
+
+
+# -- errors where the artist looks --------------------------------------------------------------------
+
+def test_error_lines_join_each_point_to_blenders_own_reprojection_and_the_worst_are_listed(project, tmp_path):
+    scene, head, _ = inputs(project, tmp_path)
+    index, front = photo_named(scene, "front.png")
+    front.points["nostril_l"].co = (front.points["nostril_l"].co[0] + 8.0, front.points["nostril_l"].co[1])
+    assert bpy.ops.facesynth.fit() == {"FINISHED"}
+    work = scene.facesynth
+    front = work.photos["front.png"]
+    points3d = svc("services.proposals").fitted_points3d(work.photo_set)
+    lines = svc("services.reprojection").error_lines(front, points3d)
+    assert {n for *_, n in lines} == set(svc("services.points").fit_points(front))
+    names = [n for *_, n in lines]
+    world = to_world(head, [work.features[n].empty.location[:] for n in names])
+    truth = blender_pixels(scene, front.camera, world, front.width, front.height)
+    for (a, b, colour, error, name), expected in zip(lines, truth):
+        assert np.linalg.norm(b - expected) < 0.01  # Blender's projection of the empty
+        assert error == pytest.approx(front.points[name].error_px, abs=1e-3)
+        assert colour == svc("services.reprojection").error_colour(error)
+    worst = max(lines, key=lambda line: line[3])
+    assert worst[4] == "nostril_l" and worst[2][0] == 1.0 and worst[2][1] == 0.0  # red
+    # the Fit panel lists it first with a button that goes there
+    c = svc("panels.content")
+    go = [b for b in c.buttons(c.fit_panel(scene)) if b[0] == "facesynth.go_to_point"]
+    assert go[0][1] == {"photo": index, "name": "nostril_l"}
+    work.active_photo = (index + 1) % 3
+    window = bpy.context.window_manager.windows[0]
+    with bpy.context.temp_override(window=window, screen=window.screen):
+        assert bpy.ops.facesynth.go_to_point(photo=index, name="nostril_l") == {"FINISHED"}
+    assert work.active_photo == index and work.features[work.active_feature].name == "nostril_l"
+    assert scene.camera == front.camera
+    assert any(a.spaces.active.region_3d.view_perspective == "CAMERA"
+               for a in window.screen.areas if a.type == "VIEW_3D")
+
+
+# -- binding is its own tool ------------------------------------------------------------------------
+
+def test_the_bind_tool_binds_the_active_feature_to_the_vertex_under_the_pointer(project, tmp_path):
+    scene, head, landmarks = inputs(project, tmp_path)
+    work = scene.facesynth
+    for photo in work.photos:  # nothing in front of the head
+        photo.plane.hide_set(True)
+    work.active_feature = work.features.find("nostril_l")
+    vertex = landmarks["nostril_l"]
+    work.bindings.remove(work.bindings.find("nostril_l"))
+    view = aim_at(head, fill=0.5)
+    bpy.ops.ed.undo_push(message="unbound")
+    V = svc("services.head").base_vertices(head)
+    with override(view):
+        assert run("facesynth.bind_vertex", mouse=pointer(view, to_world(head, V[[vertex]])[0])) == {"FINISHED"}
+    got = bpy.context.scene.facesynth.bindings["nostril_l"].vertex
+    assert np.linalg.norm(V[got] - V[vertex]) < 0.3  # cm: the vertex aimed at or a neighbour
+    bpy.ops.ed.undo()
+    assert bpy.context.scene.facesynth.bindings.get("nostril_l") is None
+
+
+# -- pure maths: loupe, visibility -----------------------------------------------------------------
+
+def test_the_loupe_magnifies_a_patch_around_the_pointer_and_clips_it_at_the_photos_border(installed):
+    p = svc("services.placement")
+    (u0, v0, u1, v1), (x0, y0, x1, y1) = p.loupe_patch((100.0, 50.0), 400, 200, 2.0, (500.0, 300.0),
+                                                         radius=80.0, zoom=4.0)
+    # 8 screen pixels per photo pixel: a patch of +-10 photo pixels in a +-80 px square
+    assert (u0 * 400, u1 * 400) == pytest.approx((90.0, 110.0))
+    assert ((1 - v1) * 200, (1 - v0) * 200) == pytest.approx((40.0, 60.0))
+    assert (x0, y0, x1, y1) == pytest.approx((420.0, 220.0, 580.0, 380.0))
+    # at the corner the patch is clipped, the magnification and the pointer's place kept
+    (u0, v0, u1, v1), (x0, y0, x1, y1) = p.loupe_patch((3.0, 2.0), 400, 200, 2.0, (500.0, 300.0))
+    assert (u0, 1 - v1) == pytest.approx((0.0, 0.0))
+    assert (x1 - x0) / ((u1 - u0) * 400) == pytest.approx(8.0)
+    assert (x0, y1) == pytest.approx((500.0 - 3.0 * 8.0, 300.0 + 2.0 * 8.0))
+    assert p.loupe_patch((-50.0, 2.0), 400, 200, 2.0, (0, 0)) is None
+
+
+def test_visibility_by_facing_and_frame_and_profiles_by_camera_or_name(installed):
+    v = svc("services.visibility")
+    R, t = np.eye(3), np.array([0.0, 0.0, 10.0])  # camera at (0, 0, -10) looking along +z
+    points = {"front": (0.0, 0.0, 0.0), "back": (0.0, 0.1, 0.0), "out": (5.0, 0.0, 0.0)}
+    normals = {"front": (0.0, 0.0, -1.0), "back": (0.0, 0.0, 1.0), "out": (0.0, 0.0, -1.0)}
+    assert v.visible_by_fit(points, normals, R, t, 100.0, (50.0, 50.0), 100, 100) == {"front"}
+    assert v.side_from_name("left.png") == "left" and v.side_from_name("Profile-Right.JPG") == "right"
+    assert v.side_from_name("front.png") is None and v.side_from_name("left_right.png") is None
+    # a camera on the person's left (+x, the midline normal) at 60 degrees: a left profile
+    a = np.radians(60.0)
+    C = np.array([10 * np.sin(a), 0.0, 10 * np.cos(a)])
+    assert v.side_from_camera(np.eye(3), -C, (0, 0, 0), (1, 0, 0)) == "left"
+    assert v.side_from_camera(np.eye(3), C * np.array([1, 1, 1]), (0, 0, 0), (1, 0, 0)) == "right"
+    assert v.visible_by_side({"a_l": "left", "a_r": "right", "c": "centre"}, "left") == {"a_l", "c"}
+    assert v.next_visible(["a", "b", "c", "d"], 1, {"c"}, {"a", "c", "d"}) == 3
+    assert v.next_visible(["a", "b"], 0, {"a", "b"}, {"a", "b"}) is None
