@@ -254,9 +254,10 @@ def fit_panel(scene):
         if worst_points:
             lines.append(Label(strings.FIT_WORST_POINTS))
             for error, index, name in worst_points:
-                lines.append(row(Op("facesynth.go_to_point", text=f"{photo_set.photos[index].name} {name}: {error:.2f}px",
+                lines.append(row(Label(f"{error:.2f}px"),
+                                 Op("facesynth.go_to_point", text=f"{photo_set.photos[index].name}: {name}",
                                     icon="ZOOM_SELECTED", props=(("photo", index), ("name", name))),
-                                 alert=error > WORST_PX))
+                                 alert=error > WORST_PX, align=True))
         items.append(box(*lines))
     return items
 

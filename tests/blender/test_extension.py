@@ -93,6 +93,22 @@ def _facesynth_properties():
     return found
 
 
+def _facesynth_tools():
+    """The FaceSynth tools in the 3D View's toolbar and their keymaps (``bpy.utils.register_tool``)."""
+    from bl_ui.space_toolsystem_common import ToolSelectPanelHelper
+
+    cls = ToolSelectPanelHelper._tool_class_from_space_type("VIEW_3D")
+    ids = []
+    for item in cls._tools["OBJECT"]:
+        for tool in (item if type(item) is tuple else (item,)):  # a ToolDef is a namedtuple itself
+            if tool is not None and str(getattr(tool, "idname", "")).startswith("facesynth."):
+                ids.append(tool.idname)
+    keyconfigs = bpy.context.window_manager.keyconfigs
+    keymaps = [km.name for kc in (keyconfigs.default, keyconfigs.addon) if kc is not None
+               for km in kc.keymaps if "facesynth" in km.name.lower()]
+    return sorted(ids), sorted(keymaps)
+
+
 def test_register_unregister_register_leaves_nothing_behind(installed, capfd):
     capfd.readouterr()
     classes = _facesynth_classes()
@@ -101,9 +117,12 @@ def test_register_unregister_register_leaves_nothing_behind(installed, capfd):
     assert {"facesynth", "facesynth_eigenfaces"} <= set(properties.get("Scene", ()))
     handlers_before = {name: len(getattr(bpy.app.handlers, name)) for name in dir(bpy.app.handlers)
                        if isinstance(getattr(bpy.app.handlers, name), list)}
+    tools = _facesynth_tools()
+    assert tools[0] == ["facesynth.bind_tool", "facesynth.place_tool"] and len(tools[1]) == 4, tools  # default and add-on keyconfigs
     addon_utils.disable(EXTENSION_MODULE, default_set=True)
     assert _facesynth_classes() == []
     assert _facesynth_properties() == {}, "properties left on Blender types after disabling"
+    assert _facesynth_tools() == ([], []), "tools or their keymaps left in the toolbar after disabling"
     handlers_off = {name: len(getattr(bpy.app.handlers, name)) for name in handlers_before}
     assert all(handlers_off[n] <= handlers_before[n] for n in handlers_before)
     addon_utils.enable(EXTENSION_MODULE, default_set=True)
@@ -112,6 +131,7 @@ def test_register_unregister_register_leaves_nothing_behind(installed, capfd):
     addon_utils.enable(EXTENSION_MODULE, default_set=True)
     assert _facesynth_classes() == classes
     assert _facesynth_properties() == properties
+    assert _facesynth_tools() == tools
     handlers_after = {name: len(getattr(bpy.app.handlers, name)) for name in handlers_before}
     assert handlers_after == handlers_before
     out, err = capfd.readouterr()
