@@ -440,6 +440,18 @@ class FACESYNTH_TL_place(bpy.types.WorkSpaceTool):
     bl_icon = "ops.gpencil.draw"
     bl_widget = None
     # Order matters: an item whose operator cancels passes the event to the next one.
+    @staticmethod
+    def draw_settings(context, layout, tool):
+        """The tool header: the active feature, its side and where to click it."""
+        from ..services.placement import feature_line
+
+        work = state_service.workspace(context)
+        if len(work.features):
+            index = min(work.active_feature, len(work.features) - 1)
+            feature = work.features[index]
+            layout.label(text=feature_line(feature.name, feature.description, feature.side, index,
+                                           len(work.features)))
+
     bl_keymap = (
         ("facesynth.remove_point", {"type": "LEFTMOUSE", "value": "CLICK", "ctrl": True}, None),
         ("facesynth.select_point", {"type": "LEFTMOUSE", "value": "CLICK"}, None),

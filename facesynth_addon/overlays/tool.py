@@ -124,4 +124,4 @@ def _draw_loupe(region, rv3d, photo, drag):
     cx, cy = drag["mouse"]
     cross.uniform_float("color", ACTIVE_COLOUR)
     batch_for_shader(cross, "LINES", {"pos": ((cx - 8, cy), (cx + 8, cy), (cx, cy - 8), (cx, cy + 8))}).draw(cross)
-    batch_for_shader(cross, "LINE_LOOP", {"pos": ((x0, y0), (x1, y0), (x1, y1), (x0, y1))}).draw(cross)
+    batch_for_shader(cross, "LINE_STRIP", {"pos": ((x0, y0), (x1, y0), (x1, y1), (x0, y1), (x0, y0))}).draw(cross)

@@ -114,14 +114,13 @@ def fitted_midline(work, points3d):
 
 
 def feature_normals(head, work):
-    """{feature name: the head's vertex normal (head-local) at its bound vertex}."""
+    """{feature name: the head's vertex normal (head-local) at its bound vertex} (one lookup per
+    bound feature, ~100: the whole mesh's normals are not read)."""
     if head is None:
         return {}
-    mesh = head.data
-    normals = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
-    mesh.vertex_normals.foreach_get("vector", normals)
-    normals = normals.reshape(-1, 3).astype(np.float64)
-    return {b.name: normals[b.vertex] for b in work.bindings if b.vertex < len(normals)}
+    normals = head.data.vertex_normals
+    n = len(normals)
+    return {b.name: np.array(normals[b.vertex].vector) for b in work.bindings if b.vertex < n}
 
 
 def photo_camera(photo):
