@@ -341,6 +341,13 @@ def test_a_fit_proposes_unplaced_features_at_their_projection_and_proposals_stay
     bpy.ops.ed.undo()
     right = bpy.context.scene.facesynth.photos["right.png"]
     assert right.points["eye_outer_l"].source == right.points["mouth_l"].source == "projected"
+    # moving a proposal makes it the artist's point
+    at = tuple(right.points["mouth_l"].co)
+    view = aim_at(right.plane)
+    with override(view):
+        assert run("facesynth.move_point", mouse=photo_pointer(view, right, at),
+                   end=photo_pointer(view, right, (at[0] + 3.0, at[1])), live=False) == {"FINISHED"}
+    assert bpy.context.scene.facesynth.photos["right.png"].points["mouth_l"].source == "clicked"
 
 
 #: Proposal vs the true projection (pixels; measured 0.09 and 0.63).
@@ -417,6 +424,14 @@ def test_after_a_placement_the_next_unplaced_feature_visible_in_that_photo_is_ac
     view = aim_at(left.plane)
     with override(view):
         assert run("facesynth.place_point", mouse=photo_pointer(view, left, at)) == {"FINISHED"}
+    assert work.features[work.active_feature].name == shown
+    # Next Visible Feature: with the shown one placed too, nothing visible is left on this photo
+    left = work.photos["left.png"]
+    svc("services.points").set_point(left, shown, (10.0, 10.0))
+    assert bpy.ops.facesynth.next_feature() == {"CANCELLED"}
+    left.points.remove(left.points.find(shown))
+    work.active_feature = 0
+    assert bpy.ops.facesynth.next_feature() == {"FINISHED"}
     assert work.features[work.active_feature].name == shown
     # with a fit, a feature turned away from the camera is skipped too; here every feature
     # faces every photo (34 degrees at most), so the fitted visibility keeps both
