@@ -49,7 +49,7 @@ def _head(context):
 def advance(context, photo):
     """Make the next feature not yet placed and visible in ``photo`` the active one; returns its
     name or None (all placed)."""
-    from . import fit as fit_op  # noqa: F401
+    from ..services.visibility import next_visible
 
     work = state_service.workspace(context)
     order = [f.name for f in work.features]
@@ -57,8 +57,6 @@ def advance(context, photo):
         return None
     placed = {p.name for p in photo.points if p.source in point_service.FIT_SOURCES}
     visible = proposals.visible_features(work, _head(context), work.photo_set, photo)
-    from ..services.visibility import next_visible
-
     k = next_visible(order, min(work.active_feature, len(order) - 1), placed, visible)
     if k is None:
         return None
@@ -179,7 +177,6 @@ class FACESYNTH_OT_move_point(_ViewOperator, bpy.types.Operator):
         work = state_service.workspace(context)
         photo = work.photos[self._photo]
         origin, direction = _ray(context, mouse)
-        half_w, half_h = placement.photo_service.plane_half_size(photo.plane)
         hit = placement.ray_hit_plane(origin, direction, photo.plane.matrix_world, float("inf"), float("inf"))
         if hit is None:
             return

@@ -23,7 +23,7 @@ from bpy_extras import view3d_utils
 import mathutils
 
 from blender_session import EXTENSION_MODULE
-from workflow_scene import FIT_KEY, blender_pixels, import_head, key_vertices, to_world
+from workflow_scene import blender_pixels, import_head, key_vertices, to_world
 
 pytestmark = pytest.mark.shared_data
 
@@ -106,7 +106,7 @@ def run(idname, **props):
 
 def renamed_project(project, tmp_path):
     """The session's points.json and landmarks.json with the pairs and centre features renamed
-    (the same clicks and vertices, new names) and a features.json giving their sides."""
+    (the same clicks and vertices, new names), and the features' sides."""
     rename = {f"Studio.Point-{n:02d}": name for n, name in PAIRS.items()}
     rename.update({f"Studio.Point-{n:02d}": f"centre_{n}" for n in CENTRE})
     points = json.loads(project["points"].read_text())
@@ -116,17 +116,16 @@ def renamed_project(project, tmp_path):
     landmarks = {rename.get(k, k): v for k, v in json.loads(project["landmarks"].read_text()).items()}
     (tmp_path / "points.json").write_text(json.dumps(points))
     (tmp_path / "landmarks.json").write_text(json.dumps(landmarks))
-    sides = [{"name": n, "side": "right" if n.endswith("_r") else ("left" if n.endswith("_l") else
-                                                                   ("centre" if n.startswith("centre") else ""))}
-             for n in landmarks]
-    (tmp_path / "features.json").write_text(json.dumps({"features": sides}))
-    return tmp_path, landmarks
+    sides = {n: "right" if n.endswith("_r") else ("left" if n.endswith("_l") else
+                                                  ("centre" if n.startswith("centre") else ""))
+             for n in landmarks}
+    return tmp_path, landmarks, sides
 
 
 def inputs(project, tmp_path, fit=False):
     """The startup file (3D Views) with the person's photos, the renamed points and landmarks,
     the sides, and optionally fitted."""
-    folder, landmarks = renamed_project(project, tmp_path)
+    folder, landmarks, sides = renamed_project(project, tmp_path)
     bpy.ops.wm.read_homefile()
     for obj in list(bpy.data.objects):
         bpy.data.objects.remove(obj)
@@ -137,7 +136,6 @@ def inputs(project, tmp_path, fit=False):
     bpy.context.view_layer.objects.active = head
     assert bpy.ops.facesynth.import_landmarks(filepath=str(folder / "landmarks.json")) == {"FINISHED"}
     assert bpy.ops.facesynth.import_points(filepath=str(folder / "points.json")) == {"FINISHED"}
-    sides = {f["name"]: f["side"] for f in json.loads((folder / "features.json").read_text())["features"]}
     for feature in scene.facesynth.features:
         feature.side = sides.get(feature.name, "")
     if fit:
