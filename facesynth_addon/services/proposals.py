@@ -141,6 +141,17 @@ def view_side(work, photo, points3d=None):
     return visibility.side_from_name(photo.name)
 
 
+def is_frontal(work, photo, points3d=None):
+    """A frontal photo (mirroring needs one): by the fitted camera (``visibility.FRONTAL_SIN``),
+    else by its name (no "left" / "right" in it)."""
+    camera = photo_camera(photo)
+    if camera is not None and points3d:
+        plane = fitted_midline(work, points3d)
+        if plane is not None:
+            return visibility.frontal_by_camera(camera[0], camera[1], *plane)
+    return visibility.side_from_name(photo.name) is None
+
+
 def visible_features(work, head, photo_set, photo, normals=None, points3d=None):
     """Names of the features ``photo`` shows (``services.visibility``): by the fit where the
     photo and the feature are fitted, by the photo's view side for the rest. ``normals`` and
@@ -207,7 +218,7 @@ def propose_mirrored(work, photo_set, photo, name):
     Returns the partner's name or None."""
     other = partner(work, name)
     point = photo.points.get(name)
-    if other is None or point is None or view_side(work, photo, fitted_points3d(photo_set)) is not None:
+    if other is None or point is None or not is_frontal(work, photo, fitted_points3d(photo_set)):
         return None
     existing = photo.points.get(other)
     if existing is not None and existing.source not in PROPOSALS:

@@ -13,9 +13,10 @@ visible; a frontal photo shows every feature. How a profile is recognised:
 - fitted: from the camera, the direction d = (C - m) / |C - m| from the midline plane's point m
   towards the camera against the plane's normal n_m (towards the person's left,
   ``core.regions.midline_plane``): d . n_m > PROFILE_COS is a left profile, < -PROFILE_COS a
-  right profile;
+  right profile; it is frontal (for mirroring) within FRONTAL_SIN of the plane;
 - not fitted: from the photo's name, a word "left" / "right" in it ("left.png",
-  "profile_right.jpg"; the person's side the camera is on, as FORMATS.md's feature sides).
+  "profile_right.jpg"; the person's side the camera is on, as FORMATS.md's feature sides); any
+  other name is frontal.
 """
 import re
 
@@ -23,8 +24,11 @@ import numpy as np
 
 #: A surface turned away by more than ~84 degrees from the camera is not clicked on.
 FACING_COS = 0.1
-#: A camera more than ~53 degrees from the face's front (cos 0.6 towards one side) is a profile.
+#: A camera more than ~37 degrees from the face's front (0.6 = sin 37 towards one side) is a profile.
 PROFILE_COS = 0.6
+#: A camera within ~20 degrees of the face's front (0.34 = sin 20) is frontal: mirroring across
+#: the midline seen in the photo needs a nearly straight-on view.
+FRONTAL_SIN = 0.34
 
 _NAME_SIDE = re.compile(r"(?<![a-z])(left|right)(?![a-z])")
 
@@ -53,14 +57,23 @@ def side_from_name(name):
     return found[0] if len(sides) == 1 else None
 
 
-def side_from_camera(R, t, midline_point, midline_normal, cos=PROFILE_COS):
-    """"left" / "right" for a camera looking at that side of the face, None for a frontal one."""
+def sideways(R, t, midline_point, midline_normal):
+    """s = d . n_m: the sine of the camera's angle from the midline plane (+ on the left)."""
     d = camera_centre(R, t) - np.asarray(midline_point, dtype=np.float64)
     length = np.linalg.norm(d)
-    if length <= 0:
-        return None
-    s = float(np.dot(d / length, np.asarray(midline_normal, dtype=np.float64)))
+    n = np.asarray(midline_normal, dtype=np.float64)
+    return float(np.dot(d / length, n / np.linalg.norm(n))) if length > 0 else 0.0
+
+
+def side_from_camera(R, t, midline_point, midline_normal, cos=PROFILE_COS):
+    """"left" / "right" for a camera looking at that side of the face, None for a frontal one."""
+    s = sideways(R, t, midline_point, midline_normal)
     return "left" if s > cos else ("right" if s < -cos else None)
+
+
+def frontal_by_camera(R, t, midline_point, midline_normal, sin=FRONTAL_SIN):
+    """True for a camera within ~20 degrees of straight in front of the face."""
+    return abs(sideways(R, t, midline_point, midline_normal)) < sin
 
 
 def visible_by_side(sides, view_side):

@@ -380,10 +380,9 @@ def test_a_left_right_feature_placed_on_the_frontal_photo_proposes_its_partner_m
     front = work.photos["front.png"]
     assert front.points["mouth_l"].source == "mirrored"
     assert np.linalg.norm(np.array(front.points["mouth_l"].co) - truth["mouth_l"]) < MIRROR_PX
-    # a profile (named left/right, or fitted from the side) proposes no mirror
+    # a photo from the side (left.png: 34 degrees, fitted) is not frontal: no mirror there
     work.active_photo = photo_named(bpy.context.scene, "left.png")[0]
-    assert bpy.ops.facesynth.mirror_point("EXEC_DEFAULT", True, name="mouth_r") == {"CANCELLED"} \
-        or svc("services.proposals").view_side(work, work.photos["left.png"]) is None
+    assert bpy.ops.facesynth.mirror_point("EXEC_DEFAULT", True, name="mouth_r") == {"CANCELLED"}
 
 
 #: Mirrored proposal vs the true click of the partner (pixels; measured over four pairs at most
@@ -526,6 +525,8 @@ def test_visibility_by_facing_and_frame_and_profiles_by_camera_or_name(installed
     C = np.array([10 * np.sin(a), 0.0, 10 * np.cos(a)])
     assert v.side_from_camera(np.eye(3), -C, (0, 0, 0), (1, 0, 0)) == "left"
     assert v.side_from_camera(np.eye(3), C * np.array([1, 1, 1]), (0, 0, 0), (1, 0, 0)) == "right"
+    assert v.frontal_by_camera(np.eye(3), -np.array([0.0, 0.0, 10.0]), (0, 0, 0), (1, 0, 0))
+    assert not v.frontal_by_camera(np.eye(3), -C, (0, 0, 0), (1, 0, 0))
     assert v.visible_by_side({"a_l": "left", "a_r": "right", "c": "centre"}, "left") == {"a_l", "c"}
     assert v.next_visible(["a", "b", "c", "d"], 1, {"c"}, {"a", "c", "d"}) == 3
     assert v.next_visible(["a", "b"], 0, {"a", "b"}, {"a", "b"}) is None
