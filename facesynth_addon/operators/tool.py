@@ -5,8 +5,9 @@ small operators, one undo step each.
 (``place_point``; the next feature not yet placed and visible in that photo becomes active,
 ``services.visibility``; a left/right feature on a frontal photo proposes its partner), click
 near a point selects it (``select_point``, tried first: it passes the click on when no point is
-near), drag moves it (``move_point``: once fitted, every pointer step refits warm from the last
-fit, ``services.live``), Ctrl+click or X removes (``remove_point``), A accepts the proposal under
+near), drag moves it (``move_point``: once fitted, the fit follows warm from the last fit,
+``services.live``, on a 30 Hz timer that coalesces the pointer's moves; on release it refits the
+last position), Ctrl+click or X removes (``remove_point``), A accepts the proposal under
 the pointer (``accept_proposal``). "FaceSynth Bind" (``facesynth.bind_tool``): click binds the
 active feature to the head vertex under the pointer (``bind_vertex``) - binding is its own
 tool, never a side effect of a click meant for a photo.
@@ -26,6 +27,8 @@ from ..services import proposals, state as state_service
 
 #: What the overlay draws while a point is dragged: {"photo", "name", "mouse"} or empty.
 DRAG = {}
+#: How often a drag refits (seconds): moves in between are coalesced.
+LIVE_INTERVAL_S = 1.0 / 30.0
 
 
 def in_view_region(context):
@@ -164,6 +167,7 @@ class FACESYNTH_OT_move_point(_ViewOperator, bpy.types.Operator):
         photo = work.photos[self._photo]
         point = photo.points[self._name]
         self._original = (tuple(point.co), point.source)
+        self._dirty = False
         work.active_photo = self._photo
         if work.features.find(self._name) >= 0:
             work.active_feature = work.features.find(self._name)
@@ -171,9 +175,9 @@ class FACESYNTH_OT_move_point(_ViewOperator, bpy.types.Operator):
             and _head(context) is not None
         return True
 
-    def _step(self, context, mouse):
+    def _step(self, context, mouse, refit=True):
         """Move the grabbed point to the photo pixel under ``mouse`` (on its own photo's plane,
-        even past its border) and refit live."""
+        even past its border) and refit live (``refit``; else it is left for ``_refit``)."""
         work = state_service.workspace(context)
         photo = work.photos[self._photo]
         origin, direction = _ray(context, mouse)
@@ -183,7 +187,13 @@ class FACESYNTH_OT_move_point(_ViewOperator, bpy.types.Operator):
         pixel = placement.plane_pixel(photo, hit[1])
         point_service.set_point(photo, self._name, pixel)  # a moved proposal is the artist's point
         DRAG.update(photo=self._photo, name=self._name, mouse=tuple(mouse), pixel=tuple(pixel))
-        if self._live_ok:
+        self._dirty = True
+        if refit:
+            self._refit(context)
+
+    def _refit(self, context):
+        if self._live_ok and self._dirty:
+            self._dirty = False
             try:
                 live.refit(context, _head(context))
             except Exception as error:  # noqa: BLE001  (too few points mid-drag: keep dragging)
@@ -210,17 +220,30 @@ class FACESYNTH_OT_move_point(_ViewOperator, bpy.types.Operator):
         if not self._grab(context):
             return {"PASS_THROUGH"}
         DRAG.update(photo=self._photo, name=self._name, mouse=tuple(self.mouse))
+        # pointer moves only move the point; the refit runs on a timer, so that moves arriving
+        # faster than refits are coalesced instead of queued behind each other
+        self._timer = context.window_manager.event_timer_add(LIVE_INTERVAL_S, window=context.window)
         context.window_manager.modal_handler_add(self)
         return {"RUNNING_MODAL"}
+
+    def _remove_timer(self, context):
+        if getattr(self, "_timer", None) is not None:
+            context.window_manager.event_timer_remove(self._timer)
+            self._timer = None
 
     def modal(self, context, event):
         if context.area is not None:
             context.area.tag_redraw()
         if event.type == "MOUSEMOVE":
-            self._step(context, _event_mouse(event))
+            self._step(context, _event_mouse(event), refit=False)
+            return {"RUNNING_MODAL"}
+        if event.type == "TIMER":
+            self._refit(context)
             return {"RUNNING_MODAL"}
         if event.type == "LEFTMOUSE" and event.value == "RELEASE":
             self.end = _event_mouse(event)
+            self._step(context, self.end)  # the last position, refitted
+            self._remove_timer(context)
             DRAG.clear()
             live.end_drag()
             return {"FINISHED"}
@@ -231,6 +254,7 @@ class FACESYNTH_OT_move_point(_ViewOperator, bpy.types.Operator):
 
     def cancel(self, context):
         """Esc or Blender cancelling: the point goes back where it was (and the fit with it)."""
+        self._remove_timer(context)
         DRAG.clear()
         live.end_drag()
         work = state_service.workspace(context)
@@ -239,10 +263,8 @@ class FACESYNTH_OT_move_point(_ViewOperator, bpy.types.Operator):
         photo = work.photos[self._photo]
         point_service.set_point(photo, self._name, self._original[0], source=self._original[1])
         if getattr(self, "_live_ok", False):
-            try:
-                live.refit(context, _head(context))
-            except Exception:  # noqa: BLE001
-                pass
+            self._dirty = True
+            self._refit(context)
 
 
 class FACESYNTH_OT_bind_vertex(_ViewOperator, bpy.types.Operator):
