@@ -80,6 +80,10 @@ class FaceSynthPoint(bpy.types.PropertyGroup):
                          description=strings.PROP_SOURCE_TIP)
 
 
+def _focal_typed(photo, context):
+    photo.focal_source = "TYPED" if photo.focal_px > 0 or photo.focal_mm > 0 else "NONE"
+
+
 class FaceSynthPhoto(bpy.types.PropertyGroup):
     """One photograph of the person; ``name`` is the photo's file name (points.json ``image``)."""
 
@@ -87,11 +91,16 @@ class FaceSynthPhoto(bpy.types.PropertyGroup):
     width: IntProperty(name=strings.PROP_WIDTH, min=0)
     height: IntProperty(name=strings.PROP_HEIGHT, min=0)
     focal_px: FloatProperty(name=strings.PROP_FOCAL_PX, min=0.0, default=0.0,
-                            description=strings.PROP_FOCAL_PX_TIP)
+                            description=strings.PROP_FOCAL_PX_TIP, update=_focal_typed)
     focal_mm: FloatProperty(name=strings.PROP_FOCAL_MM, min=0.0, default=0.0,
-                            description=strings.PROP_FOCAL_MM_TIP)
+                            description=strings.PROP_FOCAL_MM_TIP, update=_focal_typed)
     sensor_width_mm: FloatProperty(name=strings.PROP_SENSOR_MM, min=0.0, default=36.0,
-                                   description=strings.PROP_SENSOR_MM_TIP)
+                                   description=strings.PROP_SENSOR_MM_TIP, update=_focal_typed)
+    # Where the known focal length came from, shown in the Photos panel. Whoever sets the focal
+    # length from a file (EXIF, points.json, the import dialog) sets this after it; any other change
+    # of the three values above (the artist typing) makes it "TYPED".
+    focal_source: EnumProperty(name=strings.PROP_FOCAL_SOURCE, default="NONE", items=[
+        (key, key.title(), text) for key, text in strings.PHOTO_FOCAL_SOURCES.items()])
     use_principal_point: BoolProperty(name=strings.PROP_USE_PP, default=False,
                                       description=strings.PROP_USE_PP_TIP)
     principal_point: FloatVectorProperty(name=strings.PROP_PP, size=2)

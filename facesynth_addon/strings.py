@@ -20,6 +20,17 @@ EXPRESSIONS_ANIMATE = "Animate"
 EXPRESSIONS_LOOK = "Look and regions"
 EXPRESSIONS_EXPORT = "Export"
 NOT_AVAILABLE = "{op} is not installed in this build"
+PHOTO_FOCAL_SOURCES = {
+    "NONE": "unknown: the fit estimates it",
+    "IMPORT": "typed at import",
+    "EXIF": "from the photo's EXIF",
+    "POINTS": "from points.json",
+    "TYPED": "typed in this panel",
+}
+PHOTO_FOCAL_FROM = "Focal length: {source}"
+PHOTO_FOCAL_KNOWN = "known (where from was not recorded)"
+PHOTO_FOCAL_FITTED = "Fitted focal length: {px:.0f} px"
+PROP_FOCAL_SOURCE = "Focal Length Source"
 PHOTO_MISSING = "Photo file missing: {path} (File > External Data > Find Missing Files)"
 HEAD_BINDINGS = "{n} features bound to vertices (mesh: {v} vertices)"
 HEAD_MODIFIERS = "The head has modifiers: FaceSynth uses the mesh without them"

@@ -99,10 +99,12 @@ def add_photo(scene, path, image, focal_mm=0.0, sensor_width_mm=36.0, width=None
     photo.sensor_width_mm = sensor_width_mm if sensor_width_mm > 0 else 36.0
     if focal_mm > 0:
         photo.focal_mm = focal_mm
+        photo.focal_source = "IMPORT"
     elif image is not None:
         found = exif.focal_from_file(path, photo.width, photo.height)
         if found is not None:
             photo.focal_mm, photo.sensor_width_mm = found
+            photo.focal_source = "EXIF"
     head = state_service.owner(state)
     if head is None:
         active = bpy.context.view_layer.objects.active if bpy.context.view_layer else None

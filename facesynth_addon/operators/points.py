@@ -61,6 +61,7 @@ class FACESYNTH_OT_import_points(bpy.types.Operator):
                 if entry.focal_mm is not None:
                     photo.focal_mm = entry.focal_mm
                     photo.sensor_width_mm = entry.sensor_width_mm or photo.sensor_width_mm
+                photo.focal_source = "POINTS"
             centre = np.array([entry.width / 2.0, entry.height / 2.0])
             if np.abs(np.asarray(entry.principal_point) - centre).max() > 1e-9:
                 photo.use_principal_point = True

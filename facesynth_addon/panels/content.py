@@ -157,8 +157,14 @@ def photos_panel(scene):
         if photo.image is not None and not photo.image.packed_file \
                 and not os.path.isfile(bpy.path.abspath(photo.image.filepath)):
             missing = Label(strings.PHOTO_MISSING.format(path=photo.image.filepath), icon="ERROR")
+        source = strings.PHOTO_FOCAL_SOURCES[photo.focal_source]
+        if photo.focal_source == "NONE" and point_service.photo_focal_px(photo):  # a file from before
+            source = strings.PHOTO_FOCAL_KNOWN
+        focal = [Label(strings.PHOTO_FOCAL_FROM.format(source=source), icon="CAMERA_DATA")]
+        if photo.fitted and photo.focal_source == "NONE":
+            focal.append(Label(strings.PHOTO_FOCAL_FITTED.format(px=photo.fit_focal_px)))
         items.append(column(Prop(photo, "focal_mm"), Prop(photo, "sensor_width_mm"), Prop(photo, "focal_px"),
-                            missing, align=True))
+                            *focal, missing, align=True))
         items.append(Op("facesynth.view_photo", icon="CAMERA_DATA", props=(("index", settings.active_photo),)))
     items.append(row(Prop(scene_settings, "auto_plane_size"),
                      row(Prop(scene_settings, "plane_height", text=""), enabled=not scene_settings.auto_plane_size),

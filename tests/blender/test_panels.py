@@ -4,6 +4,8 @@ while a window draws) for real scenes: empty, with the session's photos and poin
 fitted, baked, a head without UVs, a photo whose file went missing."""
 import importlib
 
+import pytest
+
 import bpy
 
 from blender_session import EXTENSION_MODULE
@@ -225,3 +227,52 @@ def test_the_expression_palette_shows_a_slider_and_key_button_per_expression(ins
     assert sliders == {"smile", "jaw_open"}
     keyed = {p.get("expression") for idname, p, _ in c.buttons(items) if idname == "facesynth.key_expression"}
     assert {"smile", "jaw_open"} <= keyed
+
+
+def _jpeg_with_exif_from(jpeg, focal_mm, focal_35):
+    """A real JPEG (written by Blender) with an EXIF block holding FocalLength and
+    FocalLengthIn35mmFilm spliced in after its start marker."""
+    from test_workflow import _jpeg_with_exif
+
+    exif = _jpeg_with_exif(focal_mm, focal_35)[2:-2]   # the APP1 segment alone
+    return jpeg[:2] + exif + jpeg[2:]
+
+
+def test_the_photos_panel_says_where_each_focal_length_came_from(empty_scene, tmp_path):
+    """EXIF, typed at import, points.json, typed in the panel, or unknown (the fit estimates it):
+    the Photos panel names the source of the active photo's focal length (issue 14)."""
+    image = bpy.data.images.new("grey", 64, 48)
+    image.pixels.foreach_set([0.5] * (64 * 48 * 4))
+    image.filepath_raw = str(tmp_path / "plain.jpg")
+    image.file_format = "JPEG"
+    image.save()
+    plain = (tmp_path / "plain.jpg").read_bytes()
+    (tmp_path / "exif.jpg").write_bytes(_jpeg_with_exif_from(plain, 4.2, 28))
+    (tmp_path / "typed.jpg").write_bytes(plain)
+    c = content()
+
+    def focal_line():
+        settings = bpy.context.scene.facesynth
+        lines = [t for t in labels(c.photos_panel(bpy.context.scene)) if t.startswith("Focal length")]
+        return settings.photos[settings.active_photo], lines
+
+    assert bpy.ops.facesynth.import_photos(directory=str(tmp_path), files=[{"name": "exif.jpg"}]) == {"FINISHED"}
+    photo, lines = focal_line()
+    assert photo.focal_source == "EXIF" and photo.focal_mm == pytest.approx(4.2) and lines == [
+        "Focal length: from the photo's EXIF"]
+    photo.focal_mm = 5.0                                  # the artist types another value
+    assert focal_line()[1] == ["Focal length: typed in this panel"]
+    assert bpy.ops.facesynth.import_photos(directory=str(tmp_path), files=[{"name": "plain.jpg"}]) == {"FINISHED"}
+    photo, lines = focal_line()
+    assert photo.name == "plain.jpg" and photo.focal_source == "NONE"
+    assert lines == ["Focal length: unknown: the fit estimates it"]
+    assert bpy.ops.facesynth.import_photos(directory=str(tmp_path), files=[{"name": "typed.jpg"}],
+                                           focal_mm=35.0) == {"FINISHED"}
+    assert focal_line()[1] == ["Focal length: typed at import"]
+    points = {"photos": [{"image": "plain.jpg", "width": 64, "height": 48, "focal_px": 80.0,
+                          "points": {"nose_tip": [30.0, 20.0]}}]}
+    (tmp_path / "points.json").write_text(__import__("json").dumps(points))
+    settings = bpy.context.scene.facesynth
+    plain_index = [p.name for p in settings.photos].index("plain.jpg")
+    assert bpy.ops.facesynth.import_points(filepath=str(tmp_path / "points.json")) == {"FINISHED"}
+    assert settings.photos[plain_index].focal_source == "POINTS"
