@@ -109,3 +109,127 @@ def view_weights(direction, photo_directions, up=(0.0, 0.0, 1.0)):
         w[:] = 0.0
         w[nearest] = 1.0
     return w / w.sum()
+
+
+# --- The same rule as a fixed list of cells, for renderers without loops (Blender's nodes) ---
+
+
+def _triangle_candidates(D):
+    """(corners, inverse, s, size) of every non-degenerate photo triple, smallest first, in the
+    order ``_triangle_weights`` would prefer them (stable on its combination order)."""
+    out = []
+    for i, j, m in itertools.combinations(range(len(D)), 3):
+        M = np.column_stack([D[i], D[j], D[m]])
+        if abs(np.linalg.det(M)) < 1e-3:
+            continue
+        dots = [D[i] @ D[j], D[i] @ D[m], D[j] @ D[m]]
+        out.append(((i, j, m), np.linalg.inv(M), float(max(dots)), float(-min(dots))))
+    out.sort(key=lambda c: c[3])
+    return out
+
+
+def _reachable(candidates, samples=40000, subdivisions=12):
+    """The triangles that are the smallest containing one for some direction, found by
+    sampling: ``samples`` directions spread evenly over the sphere (a Fibonacci lattice) and a
+    barycentric grid inside each triangle (``subdivisions`` steps a side). A triangle chosen
+    only in a region smaller than both would be dropped (the cells then pick the next rule
+    there); ``cell_weights`` against ``view_weights`` measures that."""
+    if not candidates:
+        return []
+    n = subdivisions
+    grid = np.array([(a, b, n - a - b) for a in range(1, n) for b in range(1, n - a)], dtype=np.float64) / n
+    i = np.arange(samples) + 0.5
+    z = 1.0 - 2.0 * i / samples
+    phi = np.pi * (1.0 + 5.0 ** 0.5) * i
+    r = np.sqrt(1.0 - z * z)
+    points = [np.column_stack([r * np.cos(phi), r * np.sin(phi), z])]
+    points += [grid @ np.linalg.inv(inverse).T for _, inverse, _, _ in candidates]
+    points = np.vstack(points)
+    inverses = np.stack([c[1] for c in candidates])               # (T, 3, 3)
+    coef = (points @ inverses.reshape(-1, 3).T).reshape(len(points), len(candidates), 3)
+    inside = coef.min(axis=2) >= -1e-12
+    first = np.argmax(inside, axis=1)[inside.any(axis=1)]        # smallest containing triangle
+    kept = np.unique(first)
+    return [candidates[k] for k in kept]
+
+
+def _frame(up):
+    up = _unit(up)
+    e1 = np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(up, e1)
+
+
+def view_cells(photo_directions, up=(0.0, 0.0, 1.0)):
+    """``view_weights`` as a list of cells that a loop-free evaluator (a shader node tree) can
+    follow: the first cell containing the view direction d gives the weights.
+
+    Returns
+    -------
+    dict with
+    ``directions`` (K, 3) the unit photo directions; ``frame`` (e1, e2) the azimuth axes
+    (azimuth = atan2(d . e2, d . e1)); ``triangles``: list of dicts, smallest first, with
+    ``corners`` (i, j, m), ``inverse`` (3, 3) (rows r: coefficients r . d, all >= 0 inside) and
+    ``s`` (V^k = max(0, d . d^k - s), or the coefficients where all three are 0); ``pairs``:
+    list of dicts with ``corners`` (a, b), azimuth bounds ``low`` <= az < ``high`` (``wraps``:
+    az >= low or az < high) and ``c`` = d^a . d^b (V = max(0, d . d^k - c)). Where no cell
+    gives a positive weight the nearest photo counts alone. ``cell_weights`` evaluates it;
+    it equals ``view_weights`` except at a triangle dropped by ``_reachable``'s sampling and
+    exactly at a photo's direction under an obtuse triangle.
+    """
+    D = _unit(np.asarray(photo_directions, dtype=np.float64).reshape(-1, 3))
+    K = len(D)
+    e1, e2 = _frame(up)
+    cells = {"directions": D, "frame": (e1, e2), "triangles": [], "pairs": []}
+    if K < 2:
+        return cells
+    if K >= 3:
+        cells["triangles"] = [{"corners": c, "inverse": inv, "s": s}
+                              for c, inv, s, _ in _reachable(_triangle_candidates(D))]
+    az = np.arctan2(D @ e2, D @ e1)
+    order = np.argsort(az)
+    sorted_az = az[order]
+    gaps = np.diff(np.concatenate([sorted_az, sorted_az[:1] + 2 * np.pi]))
+    widest = int(np.argmax(gaps))
+    for i in range(K):
+        if gaps[i] >= np.pi and i == widest:   # the photos do not go round: no pair across it
+            continue
+        a, b = int(order[i]), int(order[(i + 1) % K])
+        cells["pairs"].append({"corners": (a, b), "low": float(sorted_az[i]),
+                               "high": float(sorted_az[(i + 1) % K]), "wraps": i == K - 1,
+                               "c": float(D[a] @ D[b])})
+    return cells
+
+
+def cell_weights(direction, cells):
+    """Blend weights (K,) from ``view_cells``, evaluated the way the node tree does (numpy
+    reference of ``facesynth_addon.services.materials.view_blend_group``)."""
+    D = cells["directions"]
+    K = len(D)
+    d = _unit(direction)
+    if K == 1:
+        return np.ones(1)
+    dots = D @ d
+    w = np.zeros(K)
+    for tri in cells["triangles"]:
+        coef = tri["inverse"] @ d
+        if coef.min() < -1e-12:
+            continue
+        idx = list(tri["corners"])
+        w[idx] = np.maximum(0.0, dots[idx] - tri["s"])
+        if w.sum() <= 0:
+            w[idx] = np.maximum(coef, 0.0)
+        break
+    else:
+        e1, e2 = cells["frame"]
+        az = np.arctan2(d @ e2, d @ e1)
+        for pair in cells["pairs"]:
+            inside = (az >= pair["low"] or az < pair["high"]) if pair["wraps"] else pair["low"] <= az < pair["high"]
+            if inside:
+                idx = list(pair["corners"])
+                w[idx] = np.maximum(0.0, dots[idx] - pair["c"])
+                break
+    if w.sum() <= 0:
+        w[:] = 0.0
+        w[int(np.argmax(dots))] = 1.0
+    return w / w.sum()

@@ -40,3 +40,19 @@ def test_views_from_above_use_the_spherical_triangle():
     w = view_weights(d, dirs)
     assert w[3] > 0
     assert np.count_nonzero(w) <= 3
+
+
+@pytest.mark.parametrize("dirs", [ring(5), ring(8, start=0, stop=315), np.vstack([ring(4), [[0, -0.5, 0.87]]]),
+                                  np.vstack([ring(5, elevation=3.0), ring(3, elevation=-20.0, start=-60, stop=60),
+                                             [[0.1, -0.4, 0.9]]])])
+def test_the_loop_free_cells_give_the_same_weights(dirs):
+    """view_cells + cell_weights (what the Blender node tree evaluates) against view_weights,
+    at random directions and at directions near the photos."""
+    from core.view_dependent import cell_weights, view_cells
+
+    cells = view_cells(dirs)
+    rng = np.random.default_rng(1)
+    probes = np.vstack([rng.normal(size=(2000, 3)), dirs[rng.integers(0, len(dirs), 500)] +
+                        0.05 * rng.normal(size=(500, 3))])
+    worst = max(np.abs(cell_weights(d, cells) - view_weights(d, dirs)).max() for d in probes)
+    assert worst < 1e-9, worst
