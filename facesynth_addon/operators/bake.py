@@ -6,8 +6,10 @@ or the expression's captured key). The result becomes the set's Blender image "F
 <set> Texture", saved as ``facesynth_<head>_<set>_texture.png`` next to the .blend (or packed
 into it when the .blend is unsaved or ``pack`` is set), and the set's material "FaceSynth <head>
 <set>", which the neutral set's bake puts on the fitted head (an expression's waits for the
-expression blend). ``view_dependent`` also keeps one texture per photo and builds
-the view-dependent material (per-photo textures blended by view direction in a node group).
+expression blend). ``view_dependent`` also keeps each photo's own texture ("... Texture <photo>")
+and its per-texel weight m^k ("... Weight <photo>", float, Non-Color, a 16-bit PNG) and builds the
+view-dependent material (``services.materials``: the paper's m^k V^k blend, the photo
+directions in the head's object space, azimuths around the world up at bake time).
 """
 import os
 
@@ -103,16 +105,53 @@ def _register_expression_texture(obj, name, image, coverage, start, pack, stem):
     obj[COVERAGES_PROPERTY] = table
 
 
-def _view_image(photo_set, photo_name):
-    """The per-photo texture this set made earlier for ``photo_name`` (through its material)."""
+#: The custom property naming the photo a per-photo weight image (m^k) belongs to.
+WEIGHT_TAG = "facesynth_weight_of"
+
+
+def _view_image(photo_set, photo_name, tag="facesynth_view_of"):
+    """The per-photo texture (or, with ``WEIGHT_TAG``, weight image) this set made earlier for
+    ``photo_name`` (through its material)."""
     material = photo_set.material
     if material is None or material.node_tree is None:
         return None
     for node in material.node_tree.nodes:
         image = getattr(node, "image", None)
-        if image is not None and image.get("facesynth_view_of") == photo_name:
+        if image is not None and image.get(tag) == photo_name:
             return image
     return None
+
+
+def _weight_image(name, weight, existing=None):
+    """A float, Non-Color image of a photo's per-texel weight m^k (row 0 of ``weight`` the top),
+    saved as a 16-bit PNG: the view-dependent material multiplies it with V^k."""
+    weight = np.clip(np.asarray(weight, dtype=np.float32), 0.0, 1.0)
+    size_y, size_x = weight.shape
+    image = existing if existing is not None and existing.name in bpy.data.images else None
+    if image is not None and (tuple(image.size) != (size_x, size_y) or not image.is_float):
+        image = None
+    if image is None:
+        image = bpy.data.images.new(name, size_x, size_y, alpha=False, float_buffer=True)
+    image.colorspace_settings.name = "Non-Color"
+    rgba = np.ones((size_y, size_x, 4), dtype=np.float32)
+    rgba[..., :3] = weight[..., None]
+    photo_service.set_image_pixels(image, rgba)
+    return image
+
+
+def photo_directions(vertices, cameras):
+    """(K, 3) unit directions from the head's centre (the mean of ``vertices``) toward each
+    camera's centre, in the head's object space (where the fitted cameras live)."""
+    centre = np.asarray(vertices, dtype=np.float64).mean(axis=0)
+    D = np.array([np.asarray(camera.center, dtype=np.float64) - centre for camera in cameras])
+    return D / np.linalg.norm(D, axis=1, keepdims=True)
+
+
+def _object_up(obj):
+    """World up (+Z) in ``obj``'s object space at bake time: the axis the photos' azimuths are
+    measured around (an OBJ imported Y-up carries its turn in the object's transform)."""
+    up = np.linalg.inv(np.array(obj.matrix_world)[:3, :3]) @ np.array([0.0, 0.0, 1.0])
+    return up / np.linalg.norm(up)
 
 
 class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
@@ -211,25 +250,26 @@ class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
         _store(image, f"{stem}.png", job["pack"])
         photo_set.texture = image
         if job["view_dependent"] and result.per_view_textures is not None:
-            per_view = []
-            weights = np.asarray(result.weights) if result.weights is not None else None
+            per_view, weight_images = [], []
             for k, (name, tex) in enumerate(zip(job["names"], result.per_view_textures)):
-                alpha = None if weights is None else (weights[k] > 0).astype(np.float32)
-                existing = _view_image(photo_set, name)
-                view_image = _to_blender_image(f"{start} Texture {name}", np.asarray(tex), alpha, existing)
+                file_stem = f"{stem}_{bpy.path.clean_name(os.path.splitext(name)[0])}"
+                view_image = _to_blender_image(f"{start} Texture {name}", np.asarray(tex), None,
+                                               _view_image(photo_set, name))
                 view_image["facesynth_view_of"] = name
-                _store(view_image, f"{stem}_{bpy.path.clean_name(os.path.splitext(name)[0])}.png", job["pack"])
+                _store(view_image, f"{file_stem}.png", job["pack"])
                 per_view.append(view_image)
-            directions = []
-            M = np.array(obj.matrix_world)
-            centre_world = M[:3, :3] @ job["vertices"].mean(axis=0) + M[:3, 3]
-            for camera in job["cameras"]:
-                centre = M[:3, :3] @ camera.center + M[:3, 3]
-                d = centre - centre_world
-                directions.append(d / np.linalg.norm(d))
-            mat = materials.view_dependent_material(start, image, per_view, directions, job["uv_map"],
+                weight = _weight_image(f"{start} Weight {name}", result.weights[k],
+                                       _view_image(photo_set, name, WEIGHT_TAG))
+                weight[WEIGHT_TAG] = name
+                _store(weight, f"{file_stem}_weight.png", job["pack"])
+                weight_images.append(weight)
+            from ...core.view_dependent import view_cells
+
+            cells = view_cells(photo_directions(job["vertices"], job["cameras"]), up=_object_up(obj))
+            mat = materials.view_dependent_material(start, image, per_view, weight_images, cells, job["uv_map"],
                                                     existing=photo_set.material, group_name=f"{start} View Blend",
-                                                    existing_group=photo_set.view_group)
+                                                    existing_group=photo_set.view_group,
+                                                    soft_weight=result.soft_weight)
             group = next(n.node_tree for n in mat.node_tree.nodes if n.type == "GROUP")
             photo_set.view_group = group
         else:

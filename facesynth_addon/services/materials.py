@@ -1,21 +1,34 @@
 """Materials for the baked texture: a plain textured material and the view-dependent one
 (per-photo textures blended by view direction in a node group).
 
-View-dependent blending (Pighin et al. 1998, section 4.2; the seed's V^k): photo k's weight at
-a shading point is w_k = a_k max(0, d . c_k)^p, with d the direction from the point toward
-the viewer (Geometry > Incoming, world space), c_k the unit direction from the head toward
-photo k's camera, a_k photo k's coverage (its texture's alpha) and p a sharpness; the colour
-is sum_k w_k C_k / sum_k w_k (the blended texture where the sum is zero). This is a smooth
-stand-in for the seed's V^k (``core.view_dependent.view_weights``, barycentric over the
-nearest photo directions), which a shader node tree cannot express compactly.
+View-dependent texture mapping (Pighin et al. 1998, section 4.2; the seed's slide: m^k(u, v) =
+F^k P^k V^k(d)): at a shading point the colour is
+
+    C = sum_k m^k V^k(d) C^k / sum_k m^k V^k(d),
+
+with C^k photo k's own texture, m^k = F^k P^k S^k its per-texel weight map from the bake
+(visibility x positional certainty x feathering, ``core.texture.bake_texture(per_view=True)``,
+stored as the "Weight k" image), and V^k(d) the seed's view similarity
+(``core.view_dependent.view_weights``: only the photos bracketing the view direction d count,
+V^k = d . d^k - d^l . d^(l+1), normalised to sum 1). The node tree evaluates V^k as the
+fixed list of cells of ``core.view_dependent.view_cells`` (the smallest spherical triangle of
+photo directions containing d, else the pair of photos whose azimuths bracket d's, else the
+nearest photo), one chain of "first cell that contains d" selections, with plain Math and
+Vector Math nodes: no OSL, no drivers. Everything is in the head's object space: d is
+Geometry > Incoming turned by a Vector Transform (world to object), the photo directions d^k
+(from the head's centre toward each camera) are stored in object space, so moving, turning or
+animating the head object keeps the same photos for the same view of the face.
+Where the weights of the chosen photos are faint (sum_k m^k V^k under m0, ``SOFT_WEIGHT``,
+as the core bake's ``soft_weight``) the blend fades into the view-independent texture:
+C = (sum_k m^k V^k C^k + max(0, m0 - W) B) / max(W, m0), W = sum_k m^k V^k.
 """
 import bpy
 import numpy as np
 
 GROUP = "FaceSynth View Blend"
-#: p in w_k = max(0, d . c_k)^p: photos 35 degrees apart then weigh 10 : 1 when the view is
-#: along one of them, and the blend still changes smoothly between them.
-SHARPNESS = 12.0
+#: m0 of the fade into the view-independent texture (``core.texture.bake_texture``'s default
+#: ``soft_weight``).
+SOFT_WEIGHT = 0.1
 
 
 def textured_material(name, image, uv_map="", existing=None):
@@ -73,101 +86,175 @@ def assign_material(obj, mat, slot=None):
     return slots
 
 
-def view_blend_group(directions, sharpness=SHARPNESS, name=GROUP, existing=None):
-    """The node group: inputs "Blended" and "Photo k" colours and "Alpha k" coverages, output
-    "Color". ``directions`` (K, 3): unit world directions from the head toward each camera.
-    ``existing`` (this set's earlier group) is replaced; others are never looked up by name."""
-    directions = np.asarray(directions, dtype=np.float64)
+class _Builder:
+    """Small helpers that add Math / Vector Math nodes to a node tree and return output sockets;
+    an argument is a socket or a constant."""
+
+    def __init__(self, tree):
+        self.nodes, self.links = tree.nodes, tree.links
+
+    def _node(self, kind, operation, inputs, clamp=False):
+        node = self.nodes.new(kind)
+        node.operation = operation
+        if clamp:
+            node.use_clamp = True
+        for socket, value in zip(node.inputs, inputs):
+            if isinstance(value, bpy.types.NodeSocket):
+                self.links.new(value, socket)
+            elif value is not None:
+                socket.default_value = tuple(float(v) for v in value) if np.ndim(value) else float(value)
+        return node
+
+    def math(self, operation, a, b=None, c=None, clamp=False):
+        return self._node("ShaderNodeMath", operation, [a, b, c], clamp).outputs[0]
+
+    def dot(self, a, b):
+        return self._node("ShaderNodeVectorMath", "DOT_PRODUCT", [a, b]).outputs["Value"]
+
+    def vector(self, operation, a, b=None, scale=None):
+        node = self._node("ShaderNodeVectorMath", operation, [a, b])
+        if scale is not None:
+            value = node.inputs["Scale"]
+            if isinstance(scale, bpy.types.NodeSocket):
+                self.links.new(scale, value)
+            else:
+                value.default_value = float(scale)
+        return node.outputs["Vector"]
+
+    def total(self, values):
+        out = values[0]
+        for v in values[1:]:
+            out = self.math("ADD", out, v)
+        return out
+
+    def largest(self, values):
+        out = values[0]
+        for v in values[1:]:
+            out = self.math("MAXIMUM", out, v)
+        return out
+
+
+def _view_similarity(b, d, cells):
+    """Sockets V^k (unnormalised, sum > 0) of ``cells`` (``core.view_dependent.view_cells``) at
+    the unit object-space direction socket ``d``: the first cell containing d gives them.
+    Clamps use Math's own clamp to [0, 1] on (x / 2), exact for x in [-2, 2]: the weights are
+    halved, which the normalisation undoes."""
+    D = cells["directions"]
+    K = len(D)
+    dots = [b.dot(d, D[k]) for k in range(K)]
+    V = [0.0] * K
+    taken = None                      # 1 once a cell has claimed d
+
+    def claim(inside):
+        nonlocal taken
+        if taken is None:
+            selected, taken = inside, inside
+        else:
+            selected = b.math("MULTIPLY", inside, b.math("SUBTRACT", 1.0, taken))
+            taken = b.math("MAXIMUM", taken, inside)
+        return selected
+
+    def add(k, weight, selected):
+        V[k] = b.math("MULTIPLY_ADD", weight, selected, V[k]) if isinstance(V[k], bpy.types.NodeSocket) \
+            else b.math("MULTIPLY", weight, selected)
+
+    for tri in cells["triangles"]:
+        coef = [b.dot(d, row) for row in tri["inverse"]]
+        inside = b.math("GREATER_THAN", b.math("MINIMUM", b.math("MINIMUM", coef[0], coef[1]), coef[2]), -1e-7)
+        selected = claim(inside)
+        corner = [b.math("MULTIPLY_ADD", dots[k], 0.5, -0.5 * tri["s"], clamp=True) for k in tri["corners"]]
+        # Obtuse triangles where d . d^k <= s at all three corners: the coefficients instead.
+        none = b.math("LESS_THAN", b.total(corner), 1e-9)
+        for k, w, c in zip(tri["corners"], corner, coef):
+            add(k, b.math("MULTIPLY_ADD", b.math("MULTIPLY", c, 0.5, clamp=True), none, w), selected)
+    if cells["pairs"]:
+        e1, e2 = cells["frame"]
+        azimuth = b.math("ARCTAN2", b.dot(d, e2), b.dot(d, e1))
+        for pair in cells["pairs"]:
+            from_low = b.math("SUBTRACT", 1.0, b.math("LESS_THAN", azimuth, pair["low"]))  # az >= low
+            to_high = b.math("LESS_THAN", azimuth, pair["high"])                            # az < high
+            inside = b.math("MAXIMUM" if pair["wraps"] else "MULTIPLY", from_low, to_high)
+            selected = claim(inside)
+            for k in pair["corners"]:
+                add(k, b.math("MULTIPLY_ADD", dots[k], 0.5, -0.5 * pair["c"], clamp=True), selected)
+    # Nothing left (outside the photos' range, far above the bracketing arc): the nearest photo.
+    live = [v for v in V if isinstance(v, bpy.types.NodeSocket)]
+    empty = b.math("LESS_THAN", b.total(live), 1e-9) if live else 1.0
+    best = b.largest(dots)
+    for k in range(K):
+        nearest = b.math("GREATER_THAN", b.math("SUBTRACT", dots[k], best), -1e-7)
+        V[k] = b.math("MULTIPLY_ADD", nearest, empty, V[k]) if isinstance(V[k], bpy.types.NodeSocket) \
+            else b.math("MULTIPLY", nearest, empty)
+    return V
+
+
+def view_blend_group(cells, soft_weight=SOFT_WEIGHT, name=GROUP, existing=None):
+    """The node group: inputs "Blended" (the view-independent texture), "Photo k" colours and
+    "Weight k" (m^k, the bake's per-texel weight of photo k); output "Color", and "Weight" (the
+    normalised W = sum_k m^k V^k). ``cells``: ``core.view_dependent.view_cells`` of the photo
+    directions in the head's object space. ``existing`` (this set's earlier group) is replaced;
+    others are never looked up by name."""
     if existing is not None and existing.name in bpy.data.node_groups:
         bpy.data.node_groups.remove(existing)
+    K = len(cells["directions"])
     group = bpy.data.node_groups.new(name, "ShaderNodeTree")
     iface = group.interface
     iface.new_socket("Blended", in_out="INPUT", socket_type="NodeSocketColor")
-    for k in range(len(directions)):
+    for k in range(K):
         iface.new_socket(f"Photo {k}", in_out="INPUT", socket_type="NodeSocketColor")
-        iface.new_socket(f"Alpha {k}", in_out="INPUT", socket_type="NodeSocketFloat")
+        iface.new_socket(f"Weight {k}", in_out="INPUT", socket_type="NodeSocketFloat")
     iface.new_socket("Color", in_out="OUTPUT", socket_type="NodeSocketColor")
-    nodes, links = group.nodes, group.links
+    iface.new_socket("Weight", in_out="OUTPUT", socket_type="NodeSocketFloat")
+    group["facesynth_directions"] = [float(v) for v in np.ravel(cells["directions"])]
+    nodes = group.nodes
     gin = nodes.new("NodeGroupInput")
     gout = nodes.new("NodeGroupOutput")
+    b = _Builder(group)
     geo = nodes.new("ShaderNodeNewGeometry")
-    colour_sum = weight_sum = None
-    for k, c in enumerate(directions):
-        dot = nodes.new("ShaderNodeVectorMath")
-        dot.operation = "DOT_PRODUCT"
-        links.new(geo.outputs["Incoming"], dot.inputs[0])
-        dot.inputs[1].default_value = tuple(float(v) for v in c)
-        clamp = nodes.new("ShaderNodeMath")
-        clamp.operation = "MAXIMUM"
-        links.new(dot.outputs["Value"], clamp.inputs[0])
-        clamp.inputs[1].default_value = 0.0
-        power = nodes.new("ShaderNodeMath")
-        power.operation = "POWER"
-        links.new(clamp.outputs[0], power.inputs[0])
-        power.inputs[1].default_value = sharpness
-        weight = nodes.new("ShaderNodeMath")
-        weight.operation = "MULTIPLY"
-        links.new(power.outputs[0], weight.inputs[0])
-        links.new(gin.outputs[f"Alpha {k}"], weight.inputs[1])
-        scaled = nodes.new("ShaderNodeVectorMath")
-        scaled.operation = "SCALE"
-        links.new(gin.outputs[f"Photo {k}"], scaled.inputs[0])
-        links.new(weight.outputs[0], scaled.inputs["Scale"])
-        if colour_sum is None:
-            colour_sum, weight_sum = scaled.outputs[0], weight.outputs[0]
-        else:
-            add_c = nodes.new("ShaderNodeVectorMath")
-            add_c.operation = "ADD"
-            links.new(colour_sum, add_c.inputs[0])
-            links.new(scaled.outputs[0], add_c.inputs[1])
-            add_w = nodes.new("ShaderNodeMath")
-            add_w.operation = "ADD"
-            links.new(weight_sum, add_w.inputs[0])
-            links.new(weight.outputs[0], add_w.inputs[1])
-            colour_sum, weight_sum = add_c.outputs[0], add_w.outputs[0]
-    safe = nodes.new("ShaderNodeMath")
-    safe.operation = "MAXIMUM"
-    links.new(weight_sum, safe.inputs[0])
-    safe.inputs[1].default_value = 1e-6
-    divide = nodes.new("ShaderNodeVectorMath")
-    divide.operation = "SCALE"
-    inverse = nodes.new("ShaderNodeMath")
-    inverse.operation = "DIVIDE"
-    inverse.inputs[0].default_value = 1.0
-    links.new(safe.outputs[0], inverse.inputs[1])
-    links.new(colour_sum, divide.inputs[0])
-    links.new(inverse.outputs[0], divide.inputs["Scale"])
-    has = nodes.new("ShaderNodeMath")
-    has.operation = "GREATER_THAN"
-    links.new(weight_sum, has.inputs[0])
-    has.inputs[1].default_value = 1e-6
-    mix = nodes.new("ShaderNodeMix")
-    mix.data_type = "RGBA"
-    links.new(has.outputs[0], mix.inputs["Factor"])
-    links.new(gin.outputs["Blended"], mix.inputs[6])
-    links.new(divide.outputs[0], mix.inputs[7])
-    links.new(mix.outputs[2], gout.inputs["Color"])
+    to_object = nodes.new("ShaderNodeVectorTransform")
+    to_object.vector_type, to_object.convert_from, to_object.convert_to = "VECTOR", "WORLD", "OBJECT"
+    b.links.new(geo.outputs["Incoming"], to_object.inputs["Vector"])
+    d = b.vector("NORMALIZE", to_object.outputs["Vector"])
+    V = _view_similarity(b, d, cells)
+    norm = b.total(V)
+    m = [b.math("MULTIPLY", gin.outputs[f"Weight {k}"], V[k]) for k in range(K)]
+    colour = None
+    for k in range(K):
+        scaled = b.vector("SCALE", gin.outputs[f"Photo {k}"], scale=m[k])
+        colour = scaled if colour is None else b.vector("ADD", colour, scaled)
+    total = b.math("DIVIDE", b.total(m), norm)              # W, with V normalised to sum 1
+    fade = b.math("MAXIMUM", b.math("SUBTRACT", soft_weight, total), 0.0)
+    colour = b.vector("ADD", b.vector("SCALE", colour, scale=b.math("DIVIDE", 1.0, norm)),
+                      b.vector("SCALE", gin.outputs["Blended"], scale=fade))
+    colour = b.vector("SCALE", colour, scale=b.math("DIVIDE", 1.0, b.math("MAXIMUM", total, soft_weight)))
+    b.links.new(colour, gout.inputs["Color"])
+    b.links.new(total, gout.inputs["Weight"])
     return group
 
 
-def view_dependent_material(name, blended, per_view, directions, uv_map="", existing=None,
-                            group_name=GROUP, existing_group=None):
-    """A material whose colour is the view-dependent blend of the per-photo textures."""
+def view_dependent_material(name, blended, per_view, weights, cells, uv_map="", existing=None,
+                            group_name=GROUP, existing_group=None, soft_weight=SOFT_WEIGHT):
+    """A material whose colour is the view-dependent blend of the per-photo textures
+    ``per_view`` weighted by the per-photo weight images ``weights`` (m^k, Non-Color)."""
     mat = textured_material(name, blended, uv_map, existing)
     nodes, links = mat.node_tree.nodes, mat.node_tree.links
     bsdf = next(n for n in nodes if n.type == "BSDF_PRINCIPLED")
     base = next(n for n in nodes if n.type == "TEX_IMAGE")
     uv = next(n for n in nodes if n.type == "UVMAP")
     group_node = nodes.new("ShaderNodeGroup")
-    group_node.node_tree = view_blend_group(directions, name=group_name, existing=existing_group)
+    group_node.node_tree = view_blend_group(cells, soft_weight, name=group_name, existing=existing_group)
     group_node.location = (-100, 300)
     links.new(base.outputs["Color"], group_node.inputs["Blended"])
-    for k, image in enumerate(per_view):
+    for k, (image, weight) in enumerate(zip(per_view, weights)):
         tex = nodes.new("ShaderNodeTexImage")
         tex.image = image
-        tex.location = (-400, 300 - 250 * (k + 1))
+        tex.location = (-400, 300 - 500 * (k + 1))
         links.new(uv.outputs["UV"], tex.inputs["Vector"])
         links.new(tex.outputs["Color"], group_node.inputs[f"Photo {k}"])
-        links.new(tex.outputs["Alpha"], group_node.inputs[f"Alpha {k}"])
+        weight_tex = nodes.new("ShaderNodeTexImage")
+        weight_tex.image = weight
+        weight_tex.location = (-400, 50 - 500 * (k + 1))
+        links.new(uv.outputs["UV"], weight_tex.inputs["Vector"])
+        links.new(weight_tex.outputs["Color"], group_node.inputs[f"Weight {k}"])
     links.new(group_node.outputs["Color"], bsdf.inputs["Base Color"])
     return mat

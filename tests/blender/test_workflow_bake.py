@@ -61,7 +61,7 @@ def test_bake_view_dependent_builds_the_node_group_and_packs_when_unsaved(projec
     assert bpy.ops.facesynth.bake_texture(resolution=64, view_dependent="ON") == {"FINISHED"}
     group = scene.facesynth.photo_set.view_group
     assert group.name == "FaceSynth Head neutral View Blend"
-    assert {s.name for s in group.interface.items_tree if s.in_out == "INPUT"} >= {"Blended", "Photo 0", "Alpha 2"}
+    assert {s.name for s in group.interface.items_tree if s.in_out == "INPUT"} >= {"Blended", "Photo 0", "Weight 2"}
     images = [bpy.data.images.get(f"FaceSynth Head neutral Texture {n}") for n in project["names"]]
     assert all(i is not None and i.packed_file for i in images)
     assert scene.facesynth.texture.packed_file is not None
