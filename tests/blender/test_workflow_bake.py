@@ -65,13 +65,16 @@ def test_bake_view_dependent_builds_the_node_group_and_packs_when_unsaved(projec
     images = [bpy.data.images.get(f"FaceSynth Head neutral Texture {n}") for n in project["names"]]
     assert all(i is not None and i.packed_file for i in images)
     assert scene.facesynth.texture.packed_file is not None
-    # Each photo's own texture: what that photo saw (alpha > 0), in the photos' colours.
+    weights = [bpy.data.images.get(f"FaceSynth Head neutral Weight {n}") for n in project["names"]]
+    assert all(i is not None and i.packed_file and i.is_float for i in weights)
+    assert all(i.colorspace_settings.name == "Non-Color" for i in weights)
+    # Each photo's own texture: what that photo saw (its weight m^k > 0), in the photos' colours.
     # Measured: 52-55 % of the 64^2 texels seen by each photo, 89.2 / 90.5 / 89.5 % of those
     # within 0.08 of a checker colour (the rest at the squares' edges: at most 1.5x 10.8 %).
     seen = {}
-    for name, image in zip(project["names"], images):
+    for name, image, weight in zip(project["names"], images, weights):
         rgba = image_rgba(image)
-        seen[name] = rgba[..., 3] > 0
+        seen[name] = image_rgba(weight)[..., 0] > 0
         assert 0.4 < seen[name].mean() < 0.7, (name, seen[name].mean())
         assert 1.0 - near_checker(rgba[..., :3][seen[name]]).any(axis=1).mean() < 0.16, name
     # ... and what each saw differs: the left and right photos share 17 % of the texels and
@@ -184,12 +187,16 @@ def test_view_dependent_blend_favours_the_photo_taken_from_where_the_render_look
         assert np.median(share) > 0.5, (photo.name, np.median(share))  # a clear majority of 3
 
 
-def test_view_dependent_weights_at_a_known_view_are_the_cosine_power_blend(project, tmp_path):
+def test_view_dependent_weights_at_a_known_view_are_the_seeds_view_similarity(project, tmp_path):
     """The node group's weights, rendered with Cycles (linear EXR) from a view halfway between
-    the front and left cameras, each photo's texture one flat colour: every pixel's colour is
-    w_k = max(d_view . d_k, 0)^12 normalised (d_view toward the camera through that pixel, d_k
-    toward photo k's camera from the head's centre), computed here from the cameras."""
+    the front and left cameras, each photo's texture one flat colour and its weight image 1:
+    every pixel's colour is the seed's V^k (``core.view_dependent.view_weights``: the bracketing
+    photos only) at d_view, toward the camera through that pixel, with the photo directions d_k
+    toward each camera from the head's centre, all in the head's object space, computed here
+    from the Blender cameras."""
     import mathutils
+
+    from workflow_scene import addon
 
     scene, head = run_fit(project)
     assert bpy.ops.facesynth.bake_texture(resolution=32, view_dependent="ON") == {"FINISHED"}
@@ -198,24 +205,31 @@ def test_view_dependent_weights_at_a_known_view_are_the_cosine_power_blend(proje
         colour = np.zeros(4, dtype=np.float32)
         colour[[k, 3]] = 1.0
         bpy.data.images[f"FaceSynth Head neutral Texture {name}"].pixels.foreach_set(np.tile(colour, 32 * 32))
+        weight = bpy.data.images[f"FaceSynth Head neutral Weight {name}"]
+        weight.pixels.foreach_set(np.ones(4 * 32 * 32, dtype=np.float32))
     mat = scene.facesynth.photo_set.material
     nodes, links = mat.node_tree.nodes, mat.node_tree.links
     emission = nodes.new("ShaderNodeEmission")
     links.new(next(n for n in nodes if n.type == "GROUP").outputs["Color"], emission.inputs["Color"])
     links.new(emission.outputs["Emission"], next(n for n in nodes if n.type == "OUTPUT_MATERIAL").inputs["Surface"])
-    # The photos' directions, from the Blender cameras and the fitted head's centre.
-    centre = to_world(head, key_vertices(head).mean(axis=0)[None])[0]
-    D = np.array([np.array(scene.facesynth.photos[n].camera.matrix_world.translation) - centre for n in names])
+    # The photos' directions in the head's object space, from the Blender cameras and the fitted
+    # head's centre; world up there (the azimuths' axis).
+    to_local = np.linalg.inv(np.array(head.matrix_world))
+    centre = key_vertices(head).mean(axis=0)
+    D = np.array([to_local[:3, :3] @ np.array(scene.facesynth.photos[n].camera.matrix_world.translation) +
+                  to_local[:3, 3] - centre for n in names])
     D /= np.linalg.norm(D, axis=1, keepdims=True)
+    up = to_local[:3, :3] @ np.array([0.0, 0.0, 1.0])
     group = scene.facesynth.photo_set.view_group
-    stored = [tuple(n.inputs[1].default_value) for n in group.nodes
-              if n.type == "VECT_MATH" and n.operation == "DOT_PRODUCT"]
-    np.testing.assert_allclose(np.array(stored), D, atol=1e-5)  # one per photo, in photo order
+    stored = np.array(group["facesynth_directions"]).reshape(-1, 3)
+    np.testing.assert_allclose(stored, D, atol=1e-5)  # in photo order
     # A camera 70 cm from the head's centre, halfway between the front and left directions.
-    view = (D[0] + D[1]) / np.linalg.norm(D[0] + D[1])
+    M = np.array(head.matrix_world)
+    view = M[:3, :3] @ (D[0] + D[1])
+    view /= np.linalg.norm(view)
     camera = bpy.data.objects.new("Probe", bpy.data.cameras.new("Probe"))
     scene.collection.objects.link(camera)
-    camera.location = tuple(centre + 70.0 * view)
+    camera.location = tuple(M[:3, :3] @ centre + M[:3, 3] + 70.0 * view)
     camera.rotation_euler = mathutils.Vector(tuple(-view)).to_track_quat("-Z", "Z").to_euler()
     camera.data.sensor_fit, camera.data.lens = "HORIZONTAL", 50.0
     bpy.context.view_layer.update()
@@ -232,14 +246,17 @@ def test_view_dependent_weights_at_a_known_view_are_the_cosine_power_blend(proje
     ys, xs = np.mgrid[0:h, 0:w] + 0.5
     rays = np.stack([(xs - w / 2) / f, -(ys - h / 2) / f, -np.ones_like(xs)], axis=-1) @ \
         np.array(camera.matrix_world)[:3, :3].T
-    toward = -rays / np.linalg.norm(rays, axis=-1, keepdims=True)
-    weights = np.maximum(toward @ D.T, 0.0) ** 12.0
-    expected = weights / weights.sum(axis=-1, keepdims=True)
+    toward = -rays @ to_local[:3, :3].T
+    view_weights = addon("core.view_dependent").view_weights
     face = rgb.sum(axis=-1) > 0.5     # the baked material (others render black, unlit)
     assert face.sum() > 800, face.sum()
-    error = np.abs(rgb - expected).max(axis=-1)[face]
-    # Measured: median 0.00093, 90th percentile 0.0021 (the silhouette's mixed pixels are more);
-    # a blend that ignored the view (a third each) would be off by 0.33.
-    assert np.median(error) < 0.0014 and np.percentile(error, 90) < 0.0031, \
+    expected = np.array([view_weights(d, D, up=up) for d in toward[face]])
+    error = np.abs(rgb[face] - expected).max(axis=-1)
+    # Measured: median 0.00050, 90th percentile 0.00115 (four samples a pixel: the silhouette's
+    # mixed pixels are more); the cosine-power blend this replaced is off by 0.048 on average.
+    cosine = np.maximum(toward[face] / np.linalg.norm(toward[face], axis=-1, keepdims=True) @ D.T, 0.0) ** 12
+    cosine /= cosine.sum(axis=-1, keepdims=True)
+    assert np.abs(cosine - expected).max(axis=-1).mean() > 0.03   # the two rules differ here
+    assert np.median(error) < 0.00075 and np.percentile(error, 90) < 0.0017, \
         (np.median(error), np.percentile(error, 90))
-    assert 0.4 < np.median(rgb[face][:, 0]) < 0.7 and np.median(rgb[face][:, 2]) < 0.01  # front and left share it
+    assert np.all(expected[:, 2] == 0) and np.median(rgb[face][:, 2]) < 1e-4  # the right photo is out
