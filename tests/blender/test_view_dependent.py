@@ -274,6 +274,7 @@ def test_moving_and_turning_the_head_keeps_the_picture_of_the_same_view(baked):
         restore()
     face = (uv_before[..., 2] > 0.5) & (uv_after[..., 2] > 0.5)
     assert face.sum() > 800, face.sum()
+    assert np.median(np.sort(before[face], axis=-1)[:, -2]) > 0.2   # two photos share the view
     assert np.abs(uv_after[face] - uv_before[face]).max() < 1.2e-5  # the same points of the face
     difference = np.abs(after[face] - before[face]).max(axis=-1)
     # Measured: at most 3.5e-4 (the moved surface's hit points round differently: UVs within
