@@ -174,8 +174,9 @@ def view_cells(photo_directions, up=(0.0, 0.0, 1.0)):
     list of dicts with ``corners`` (a, b), azimuth bounds ``low`` <= az < ``high`` (``wraps``:
     az >= low or az < high) and ``c`` = d^a . d^b (V = max(0, d . d^k - c)). Where no cell
     gives a positive weight the nearest photo counts alone. ``cell_weights`` evaluates it;
-    it equals ``view_weights`` except at a triangle dropped by ``_reachable``'s sampling and
-    exactly at a photo's direction under an obtuse triangle.
+    it equals ``view_weights`` except in a triangle's region too small for ``_reachable``'s
+    sampling and exactly at a photo's own direction (the core's "that photo alone", a single
+    point, continuous with the cells' weights around it wherever a cell has it as a corner).
     """
     D = _unit(np.asarray(photo_directions, dtype=np.float64).reshape(-1, 3))
     K = len(D)

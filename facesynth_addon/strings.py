@@ -89,7 +89,8 @@ PROP_PACK_TIP = "Pack the texture into the .blend instead of saving a PNG next t
 PACK_PACK = "Pack"
 PACK_SAVE = "Save Next to .blend"
 PROP_VIEW_DEPENDENT = "View-Dependent"
-PROP_VIEW_DEPENDENT_TIP = "Also keep one texture per photo and blend them by view direction in a node group"
+PROP_VIEW_DEPENDENT_TIP = ("Also keep each photo's texture and weight map and blend the photos nearest the view "
+                           "(the paper's view-dependent texture mapping, in the head's object space)")
 PROP_OBJECT = "Object"
 PROP_OBJECT_TIP = "The generic head (empty: the active mesh object)"
 PROP_BAKE_OBJECT_TIP = "The object to texture (empty: the fitted head)"
