@@ -280,3 +280,26 @@ def test_moving_and_turning_the_head_keeps_the_picture_of_the_same_view(baked):
     # Measured: at most 3.5e-4 (the moved surface's hit points round differently: UVs within
     # 8.2e-6, and the weight images are steep at the photos' visibility edges).
     assert difference.max() < 5.2e-4, difference.max()
+
+
+def test_the_weight_maps_are_saved_beside_the_blend_and_come_back_on_reopening(project, tmp_path):
+    """A saved .blend: each photo's weight map m^k goes to a 16-bit PNG next to it and reopens
+    as the same float, Non-Color weights in the material."""
+    scene, head = run_fit(project)
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "head.blend"))
+    assert bpy.ops.facesynth.bake_texture(resolution=32, view_dependent="ON") == {"FINISHED"}
+    names = project["names"]
+    before = {n: image_rgba(bpy.data.images[f"{SET} Weight {n}"])[..., 0] for n in names}
+    assert all(0.3 < (m > 0).mean() < 0.8 and m.max() <= 1.0 for m in before.values())
+    bpy.ops.wm.save_mainfile()
+    png = tmp_path / "facesynth_Head_neutral_texture_front_weight.png"
+    assert png.is_file() and png.read_bytes()[24] == 16   # the PNG header's bit depth
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "head.blend"))
+    group = bpy.context.scene.facesynth.photo_set.view_group
+    node = next(n for n in bpy.context.scene.facesynth.photo_set.material.node_tree.nodes if n.type == "GROUP")
+    assert node.node_tree == group
+    for n in names:
+        image = bpy.data.images[f"{SET} Weight {n}"]
+        assert image.colorspace_settings.name == "Non-Color" and image.packed_file is None
+        # 16 bits: within half a step of 1/65535
+        assert np.abs(image_rgba(image)[..., 0] - before[n]).max() < 1e-5, n
