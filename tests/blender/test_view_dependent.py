@@ -11,6 +11,8 @@ m^k the per-photo weight image and C^k the per-photo texture at the pixel's UV (
 the same camera), B the view-independent texture, V^k = view_weights(d, d^k) with d toward the
 camera through the pixel and d^k toward each fitted camera from the head's centre, both in the
 head's object space. Moving and turning the head with the camera keeps the picture."""
+import itertools
+
 import numpy as np
 import pytest
 
@@ -303,3 +305,99 @@ def test_the_weight_maps_are_saved_beside_the_blend_and_come_back_on_reopening(p
         assert image.colorspace_settings.name == "Non-Color" and image.packed_file is None
         # 16 bits: within half a step of 1/65535
         assert np.abs(image_rgba(image)[..., 0] - before[n]).max() < 1e-5, n
+
+
+def test_the_node_tree_is_the_seeds_rule_over_the_whole_sphere_of_views(installed, tmp_path):
+    """Every branch of the rule (spherical triangles, obtuse ones, bracketing pairs, the nearest
+    photo outside their range) for eight photo directions around, above and below a head (two
+    of them 5 degrees apart): the
+    group on a sphere rendered from its centre by an equirectangular camera, so the pixels look
+    in every direction. One pass emits the shading point's object-space view direction d, the
+    others the weights of photos 3 at a time; view_weights(d) is the truth."""
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    materials = addon("facesynth_addon.services.materials")
+    vd = addon("core.view_dependent")
+    az = np.radians([-90.0, -35.0, 20.0, 80.0, -50.0, 40.0, 10.0, 24.0])
+    el = np.radians([5.0, 2.0, 6.0, 0.0, -25.0, -30.0, 60.0, 9.0])
+    D = np.column_stack([np.sin(az) * np.cos(el), -np.cos(az) * np.cos(el), np.sin(el)])
+    cells = vd.view_cells(D)
+    group = materials.view_blend_group(cells)
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=64, ring_count=32, radius=10.0)
+    sphere = bpy.context.active_object
+    sphere.rotation_euler = (0.3, -0.2, 0.7)   # object space is not world space
+    mat = bpy.data.materials.new("Probe")
+    sphere.data.materials.append(mat)
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    nodes.clear()
+    out = nodes.new("ShaderNodeOutputMaterial")
+    emission = nodes.new("ShaderNodeEmission")
+    links.new(emission.outputs["Emission"], out.inputs["Surface"])
+    node = nodes.new("ShaderNodeGroup")
+    node.node_tree = group
+    node.inputs["Blended"].default_value = (0.0, 0.0, 0.0, 1.0)
+    for k in range(len(D)):
+        node.inputs[f"Weight {k}"].default_value = 1.0
+    geo = nodes.new("ShaderNodeNewGeometry")
+    to_object = nodes.new("ShaderNodeVectorTransform")
+    to_object.vector_type, to_object.convert_from, to_object.convert_to = "VECTOR", "WORLD", "OBJECT"
+    links.new(geo.outputs["Incoming"], to_object.inputs["Vector"])
+    camera = bpy.data.objects.new("Pano", bpy.data.cameras.new("Pano"))
+    scene.collection.objects.link(camera)
+    camera.data.type = "PANO"
+    camera.data.panorama_type = "EQUIRECTANGULAR"
+    scene.camera = camera
+    cycles_settings(scene, samples=1)
+    scene.render.image_settings.file_format = "OPEN_EXR"
+    scene.render.image_settings.color_depth = "32"
+    scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = 64, 32, 100
+
+    def render_pass(socket, name):
+        links.new(socket, emission.inputs["Color"])
+        scene.render.filepath = str(tmp_path / f"{name}.exr")
+        bpy.ops.render.render(write_still=True)
+        image = bpy.data.images.load(scene.render.filepath)
+        rgb = image_rgba(image)[..., :3].reshape(-1, 3)
+        bpy.data.images.remove(image)
+        return rgb
+
+    d = render_pass(to_object.outputs["Vector"], "direction")   # unit: Incoming is
+    rendered = []
+    for first in range(0, len(D), 3):
+        for k in range(len(D)):
+            colour = np.zeros(4)
+            colour[3] = 1.0
+            if first <= k < first + 3:
+                colour[k - first] = 1.0
+            node.inputs[f"Photo {k}"].default_value = tuple(colour)
+        rendered.append(render_pass(node.outputs["Color"], f"weights_{first}"))
+    rendered = np.concatenate(rendered, axis=1)[:, :len(D)]
+    expected = np.array([vd.view_weights(v, D) for v in d])
+    error = np.abs(rendered - expected).max(axis=1)
+    rules = np.array([rule(v / np.linalg.norm(v), D) for v in d], dtype=object)
+    other = rules == "pair_or_nearest"
+    rules[other] = np.where((expected[other] > 0).sum(axis=1) == 1, "nearest", "pair")
+    shares = {r: float(np.mean(rules == r)) for r in ("triangle", "obtuse", "pair", "nearest")}
+    print("sphere: cells", len(cells["triangles"]), len(cells["pairs"]), "nodes", len(group.nodes), shares,
+          "largest", error.max())
+    # Measured: at most 4.5e-6 over the 2048 directions (float32 nodes against float64; 1.3e-5
+    # at 96 x 48), with 10 triangles and 7 pairs in 416 nodes; the pixels by rule: triangle
+    # 31.3 %, obtuse 0.6 %, pair 3.9 %, nearest 64.2 % (far above or below the ring, behind).
+    assert error.max() < 6.8e-6, error.max()
+    assert all(share > 0 for share in shares.values()), shares
+
+
+def rule(d, D):
+    """Which branch of view_weights decides direction d (written out from its docstring)."""
+    best = None
+    for corners in itertools.combinations(range(len(D)), 3):
+        M = D[list(corners)].T
+        if abs(np.linalg.det(M)) < 1e-3 or np.linalg.solve(M, d).min() < -1e-12:
+            continue
+        dots = [D[i] @ D[j] for i, j in itertools.combinations(corners, 2)]
+        if best is None or -min(dots) < best[0]:
+            best = (-min(dots), corners, max(dots))
+    if best is not None:
+        _, corners, s = best
+        return "triangle" if max(D[k] @ d - s for k in corners) > 0 else "obtuse"
+    return "pair_or_nearest"
