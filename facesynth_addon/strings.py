@@ -416,6 +416,7 @@ PROP_NEUTRAL_IMAGE_TIP = "The neutral's texture (empty: the first image texture 
 PROP_SHADER = "Shader"
 EXPRESSION_NO_NEUTRAL = "{name} has no texture in its material: bake it, or name the neutral's texture"
 EXPRESSION_NO_TEXTURES = "{name} has no expression textures (custom property {prop}: expression name -> image name)"
+EXPRESSION_TEXTURE_MISSING = "No texture for {names}: the neutral's ({neutral}) is used for them (bake their photo sets)"
 EXPRESSION_MATERIAL_DONE = "{material}: {n} expression textures driven by their shape keys"
 CONFINE_EXPRESSION_LABEL = "Confine Expression"
 CONFINE_EXPRESSION_TIP = ("Confine an expression to a region of the face (a vertex group, soft at its edge), "

@@ -47,17 +47,16 @@ sys.path.insert(0, str(SCRIPTS))
 
 import numpy as np  # noqa: E402  (bpy's numpy)
 
+import demo_expressions  # noqa: E402
 import demo_geometry as geo  # noqa: E402
 from demo_draw import draw_crosses, draw_segments, side_by_side  # noqa: E402
+from demo_ops import Unavailable, has_operator, log  # noqa: E402,F401  (Unavailable: the stages' API)
+from demo_ops import move_to as _move_to, operator as _operator  # noqa: E402
 
 EXTENSION = "bl_ext.user_default.facesynth"
 LIMIT_CAMERA_DEG = 1.0
 LIMIT_SURFACE_MM = 2.0
 CLICK_TOLERANCE_MM = 2.0
-
-
-class Unavailable(RuntimeError):
-    """A stage cannot run yet (a part of FaceSynth it needs is missing)."""
 
 
 @dataclasses.dataclass
@@ -66,10 +65,6 @@ class Stage:
     run: object                   # run(demo) -> dict of results for report.json
     synthetic_only: bool = False  # skipped with --photos (no ground truth)
     required: bool = False        # if it fails, the later stages are skipped (else they still run)
-
-
-def log(message):
-    print(f"[demo] {message}", file=sys.stderr, flush=True)
 
 
 class Demo:
@@ -107,11 +102,6 @@ class Demo:
                             "limit": limit, "unit": unit, "passed": passed})
         log(f"check {name}: {value:.3f} {unit} (limit {limit}) {'ok' if passed else 'FAILED'}")
         return passed
-
-
-def has_operator(name):
-    import bpy
-    return hasattr(bpy.types, f"FACESYNTH_OT_{name}")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -180,23 +170,8 @@ def _anchors(head, vertices):
             "nose_tip": point([31]), "brow_r": chain(range(18, 23)), "brow_l": chain(range(23, 28))}
 
 
-def _move_to(collection_name, objects):
-    """Keep the demo's own objects (the truth, the new view) apart from the workflow's in the
-    .blend: move them from the scene's collection into a child collection."""
-    import bpy
-
-    scene = bpy.context.scene
-    coll = bpy.data.collections.get(collection_name) or bpy.data.collections.new(collection_name)
-    if coll.name not in scene.collection.children:
-        scene.collection.children.link(coll)
-    for obj in objects:
-        if obj.name not in coll.objects:
-            coll.objects.link(obj)
-        if obj.name in scene.collection.objects:
-            scene.collection.objects.unlink(obj)
-
-
 TRUTH = "FaceSynth demo: subject and true cameras"
+REST_ATTRIBUTE = "facesynth_demo_rest"
 
 
 def stage_subject(demo):
@@ -212,23 +187,22 @@ def stage_subject(demo):
     for poly in obj.data.polygons:
         poly.use_smooth = True
     subject_anchors = _anchors(head, vertices)
-    obj.data.materials.append(demo_subject.skin_material(subject_anchors, head["unit_mm"]))
+    # The skin's pattern sits on the neutral's positions, so that it moves with the skin when an
+    # expression (a shape key, stage_expressions) moves the surface.
+    rest = obj.data.attributes.new(REST_ATTRIBUTE, "FLOAT_VECTOR", "POINT")
+    rest.data.foreach_set("vector", np.asarray(vertices, dtype=np.float32).ravel())
+    obj.data.materials.append(demo_subject.skin_material(subject_anchors, head["unit_mm"],
+                                                         rest_attribute=REST_ATTRIBUTE))
     eyes, eye_arrays = demo_subject.eyeballs(subject_anchors, head["unit_mm"])
     for eye in eyes:
         eye.parent = obj
     head["obj"].hide_render = True
     # Occluders for the clicks' visibility: the skin and the eyeballs.
-    parts = [(vertices, head["offsets"], head["corners"])] + eye_arrays
-    all_v, all_off, all_c, base = [], [0], [], 0
-    for v, off, c in parts:
-        all_v.append(v)
-        all_c.append(np.asarray(c) + base)
-        all_off.extend((np.asarray(off[1:]) + all_off[-1]).tolist())
-        base += len(v)
-    surface = demo_render.Surface(np.vstack(all_v), np.array(all_off), np.concatenate(all_c))
+    surface = demo_render.occluders([(vertices, head["offsets"], head["corners"])] + eye_arrays)
     skin = demo_render.Surface(vertices, head["offsets"], head["corners"])
     demo.subject = {"obj": obj, "vertices": vertices, "info": info, "occluders": surface, "skin": skin,
-                    "eyes": eyes}
+                    "eyes": eyes, "eye_arrays": eye_arrays, "anchors": subject_anchors}
+    head["anchors"] = anchors
     _move_to(TRUTH, [obj, *eyes])
     bpy.context.view_layer.update()
     return info
@@ -330,17 +304,6 @@ def stage_clicks(demo):
     return {"features": len(names), "clicks_per_photo": dict(zip([p["name"] for p in demo.photos], counts)),
             "initial": len(initial), "initial_visible_per_photo": in_profile, "noise_px": demo.args.noise_px,
             "points": str(demo.points_path)}
-
-
-def _operator(name, **kwargs):
-    """Run ``bpy.ops.facesynth.<name>`` as a batch script does; fail with its reports."""
-    import bpy
-
-    if not has_operator(name):
-        raise Unavailable(f"facesynth.{name} does not exist")
-    result = getattr(bpy.ops.facesynth, name)("EXEC_DEFAULT", **kwargs)
-    if result != {"FINISHED"}:
-        raise RuntimeError(f"facesynth.{name} returned {sorted(result)} (its report is printed above)")
 
 
 def stage_import(demo):
@@ -622,6 +585,10 @@ STAGES = [
     Stage("bake", stage_bake),
     Stage("evaluate", stage_evaluate, synthetic_only=True),
     Stage("pictures", stage_pictures),
+    Stage("expressions", demo_expressions.stage_expressions, synthetic_only=True),
+    Stage("expression_blend", demo_expressions.stage_expression_blend, synthetic_only=True),
+    Stage("animation", demo_expressions.stage_animation, synthetic_only=True),
+    Stage("export", demo_expressions.stage_export, synthetic_only=True),
     Stage("save", stage_save),
 ]
 
@@ -687,6 +654,10 @@ def main(argv=None):
                         help="leave the focal length out of points.json: the fit estimates it")
     parser.add_argument("--noise-px", type=float, default=1.0, help="click noise, standard deviation per axis")
     parser.add_argument("--texture-size", type=int, default=1024)
+    parser.add_argument("--expression-width", type=int, default=300, help="the expression sessions' photos")
+    parser.add_argument("--expression-height", type=int, default=400)
+    parser.add_argument("--expression-samples", type=int, default=4)
+    parser.add_argument("--expression-texture-size", type=int, default=512)
     args = parser.parse_args(argv)
     if (args.photos is None) != (args.points is None):
         parser.error("--photos and --points go together")
@@ -721,7 +692,8 @@ def _summary(report):
     """One line per stage on stderr: status, time, the figures that matter."""
     keys = {"generic_head": ("source", "vertices", "features"), "subject": ("nonrigid_rms_mm",),
             "clicks": ("clicks_per_photo",), "fit": ("converged", "rms_px"),
-            "evaluate": ("worst_rotation_deg", "surface_distance_mm"), "bake": ("size",)}
+            "evaluate": ("worst_rotation_deg", "surface_distance_mm"), "bake": ("size",),
+            "export": ("morph_targets",)}
     for stage in report["stages"]:
         extra = {k: stage[k] for k in keys.get(stage["name"], ()) if k in stage}
         log(f"  {stage['name']:<13} {stage['status']:<11} {stage.get('seconds', 0):7.1f} s  "

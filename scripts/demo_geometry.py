@@ -331,3 +331,131 @@ def image_difference(a, b, threshold=0.02):
     return {"mean_abs_srgb_8bit": None if mean is None else round(mean, 2),
             "head_pixels": round(float(both.mean()), 4),
             "silhouette_iou": round(float(both.sum() / max(union.sum(), 1)), 4)}
+
+
+# ---------------------------------------------------------------------------------------------
+# The subject's expressions: displacement fields on the default head
+# ---------------------------------------------------------------------------------------------
+#: The demo subject's expressions and how far they move the face (mm, degrees). Moderate
+#: everyday expressions, after the FACS action units they imitate (Ekman & Friesen 1978):
+#: AU12 lip-corner puller (smile), AU26/27 jaw drop, AU1+2 inner and outer brow raiser.
+EXPRESSION_PARAMETERS = {
+    "smile": {"corner_up_mm": 4.0, "corner_out_mm": 3.0, "corner_back_mm": 2.0, "corner_radius_mm": 13.0,
+              "cheek_up_mm": 2.0, "cheek_radius_mm": 16.0},
+    "jaw_open": {"angle_deg": 7.0, "hinge_back_mm": 80.0, "hinge_below_eyes_mm": 30.0, "lip_band_mm": 8.0},
+    "brow_raise": {"up_mm": 4.5, "radius_mm": 13.0, "forehead_up_mm": 1.5, "forehead_radius_mm": 26.0},
+}
+EXPRESSIONS = tuple(EXPRESSION_PARAMETERS)
+
+
+def _rotation_x(angle_deg):
+    a = math.radians(angle_deg)
+    return np.array([[1.0, 0.0, 0.0], [0.0, math.cos(a), -math.sin(a)], [0.0, math.sin(a), math.cos(a)]])
+
+
+def expression_fields(vertices, anchors, unit_mm, parameters=None):
+    """The subject's true expressions as displacement fields of the head's vertices.
+
+    All fields are smooth and placed from the head's own features, in the face frame
+    (``face_frame``: x toward the person's left, y into the head, z up):
+
+    - "smile": each mouth corner (iBUG 49 / 55) pulled up, outward and back by a Gaussian of
+      radius ``corner_radius_mm`` around it, and the cheek above it lifted by a wider Gaussian;
+    - "jaw_open": the lower face rotated by ``angle_deg`` about a left-right hinge axis behind
+      and below the eyes (the temporomandibular joints), weighted by a smooth step across the
+      lip line (the upper lip stays) that fades out behind the hinge and down the neck,
+      d = w (R (p - h) + h - p);
+    - "brow_raise": each eyebrow lifted by a Gaussian around its centre, the forehead above it a
+      little.
+
+    Parameters
+    ----------
+    vertices : (N, 3) the head (the default head's topology), head units.
+    anchors : dict with "eye_r", "eye_l", "mouth", "mouth_corner_r", "mouth_corner_l" (3,) and
+        "brow_r", "brow_l" ((K, 3) points along each eyebrow), head units.
+    unit_mm : millimetres per head unit.
+    parameters : dict like ``EXPRESSION_PARAMETERS`` (the default).
+
+    Returns
+    -------
+    dict name -> (N, 3) displacement in head units (world axes).
+    """
+    p = EXPRESSION_PARAMETERS if parameters is None else parameters
+    vertices = np.asarray(vertices, dtype=np.float64)
+    origin, axes, _ = face_frame(anchors["eye_r"], anchors["eye_l"], anchors["mouth"])
+
+    def local(points):
+        return (np.asarray(points, dtype=np.float64) - origin) @ axes.T
+
+    v = local(vertices)
+    mm = 1.0 / unit_mm
+    fields = {}
+
+    s = p["smile"]
+    d = np.zeros_like(v)
+    for corner in (local(anchors["mouth_corner_r"]), local(anchors["mouth_corner_l"])):
+        side = 1.0 if corner[0] > 0 else -1.0
+        w = _bump(v, corner, s["corner_radius_mm"] * mm)
+        d += w[:, None] * np.array([side * s["corner_out_mm"], s["corner_back_mm"], s["corner_up_mm"]]) * mm
+        cheek = corner + np.array([side * 10.0, 0.0, 20.0]) * mm
+        d[:, 2] += _bump(v, cheek, s["cheek_radius_mm"] * mm) * s["cheek_up_mm"] * mm
+    fields["smile"] = d @ axes
+
+    j = p["jaw_open"]
+    mouth = local(anchors["mouth"])
+    hinge = np.array([0.0, j["hinge_back_mm"] * mm, -j["hinge_below_eyes_mm"] * mm])
+    R = _rotation_x(j["angle_deg"])      # +x rotation: points in front of the hinge go down
+    rotated = (v - hinge) @ R.T + hinge
+    band = j["lip_band_mm"] * mm
+    chin = mouth[2] - 0.75 * (0.0 - mouth[2])          # as _framing: 0.75 eye-mouth below the mouth
+    w = _smoothstep(0.5 + (mouth[2] - v[:, 2]) / band)  # the lower lip and below
+    w *= _smoothstep((hinge[1] - 15.0 * mm - v[:, 1]) / (40.0 * mm))   # not behind the hinge
+    w *= _smoothstep((v[:, 2] - (chin - 60.0 * mm)) / (40.0 * mm))     # fading down the neck
+    fields["jaw_open"] = (w[:, None] * (rotated - v)) @ axes
+
+    b = p["brow_raise"]
+    d = np.zeros_like(v)
+    for brow in (local(anchors["brow_r"]), local(anchors["brow_l"])):
+        centre = brow.reshape(-1, 3).mean(axis=0)
+        d[:, 2] += _bump(v, centre, b["radius_mm"] * mm) * b["up_mm"] * mm
+        d[:, 2] += _bump(v, centre + np.array([0.0, 0.0, 25.0]) * mm, b["forehead_radius_mm"] * mm) \
+            * b["forehead_up_mm"] * mm
+    fields["brow_raise"] = d @ axes
+    return fields
+
+
+def head_motion(rng, centre, unit_mm, angle_deg=(4.0, 8.0), shift_mm=(10.0, 20.0)):
+    """A random rigid motion of the head between photo sessions: a turn of ``angle_deg``
+    (uniform in the range) about a random axis through ``centre`` and a shift of ``shift_mm``
+    in a random direction. Returns (R (3, 3), t (3,), angle in degrees, shift in mm), with
+    X' = R X + t."""
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    angle = float(rng.uniform(*angle_deg))
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    a = math.radians(angle)
+    R = np.eye(3) + math.sin(a) * K + (1 - math.cos(a)) * K @ K
+    direction = rng.normal(size=3)
+    direction /= np.linalg.norm(direction)
+    shift = float(rng.uniform(*shift_mm))
+    centre = np.asarray(centre, dtype=np.float64)
+    return R, centre - R @ centre + direction * shift / unit_mm, angle, shift
+
+
+def moving_vertex_error(captured, neutral, true_expression, true_neutral, similarity, moving_mm, unit_mm):
+    """Issue 11's benchmark measure on one expression: (captured - fitted neutral), mapped to
+    the truth's frame by the neutral fit's similarity (s, Q, u) only (the expression itself is
+    not aligned), against (true expression - true neutral).
+
+    Returns dict: median error (mm) over the vertices the expression moves by more than
+    ``moving_mm``, their median motion, their count, and the median error over the others."""
+    s, Q, _ = similarity
+    ours = s * (np.asarray(captured) - np.asarray(neutral)) @ np.asarray(Q).T
+    truth = np.asarray(true_expression) - np.asarray(true_neutral)
+    motion = np.linalg.norm(truth, axis=1) * unit_mm
+    error = np.linalg.norm(ours - truth, axis=1) * unit_mm
+    moving = motion > moving_mm
+    return {"median_error_moving_mm": float(np.median(error[moving])) if moving.any() else None,
+            "median_motion_mm": float(np.median(motion[moving])) if moving.any() else None,
+            "moving_vertices": int(moving.sum()),
+            "median_error_static_mm": float(np.median(error[~moving])) if (~moving).any() else None}

@@ -79,20 +79,28 @@ def _mix(tree, factor, a, b):
     return mix.outputs[2]
 
 
-def skin_material(anchors, unit_mm, name="FaceSynthDemoSkin"):
+def skin_material(anchors, unit_mm, name="FaceSynthDemoSkin", rest_attribute=None):
     """The subject's skin.
 
     ``anchors`` (object coordinates, head units): "eye_r", "eye_l", "mouth", "mouth_corner_r",
     "mouth_corner_l", "brow_r" and "brow_l" ((K, 3) points along each eyebrow, inner to outer),
-    "nose_tip".
+    "nose_tip". With ``rest_attribute`` (a point attribute holding the neutral's vertex
+    positions) the pattern is laid on those instead of the object coordinates, so that it moves
+    with the skin when an expression (a shape key) moves the surface.
     """
     mm = lambda p: np.asarray(p, dtype=np.float64) * unit_mm  # noqa: E731
     material = bpy.data.materials.new(name)
     tree = _Tree(material)
-    coords = tree.add("ShaderNodeTexCoord")
+    if rest_attribute:
+        coords = tree.add("ShaderNodeAttribute")
+        coords.attribute_type = "GEOMETRY"
+        coords.attribute_name = rest_attribute
+        position = coords.outputs["Vector"]
+    else:
+        position = tree.add("ShaderNodeTexCoord").outputs["Object"]
     scale = tree.add("ShaderNodeVectorMath")
     scale.operation = "SCALE"
-    tree.link(coords.outputs["Object"], scale.inputs[0])
+    tree.link(position, scale.inputs[0])
     scale.inputs["Scale"].default_value = float(unit_mm)
     p = scale.outputs["Vector"]                       # object coordinates in mm
 

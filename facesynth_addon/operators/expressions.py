@@ -3,9 +3,11 @@
 key's value, through drivers) and ``facesynth.confine_expression`` (local blending: an expression
 confined to a vertex group, in shape and colour).
 
-Which image is an expression's texture (and its coverage) is read from the object's
-``facesynth_expression_textures`` / ``facesynth_expression_coverages`` custom properties
-(expression name -> image name) until the head's photo sets provide it.
+Which image is an expression's texture is its photo set's baked texture (``services.export.
+expression_textures``: the head's state, else the object's ``facesynth_expression_textures``
+custom property); its coverage is read from ``facesynth_expression_coverages`` (expression name
+-> image name, written by the bake). An expression without a texture falls back to the
+neutral's, with a warning.
 """
 import bpy
 from bpy.props import EnumProperty, FloatProperty, StringProperty
@@ -68,14 +70,21 @@ class FACESYNTH_OT_expression_material(bpy.types.Operator):
             return {"CANCELLED"}
         textures = export.expression_textures(obj)
         coverages = {str(k): bpy.data.images.get(str(v)) for k, v in dict(obj.get(COVERAGES_PROPERTY, {})).items()}
-        names = [n for n in animation.expression_names(obj) if n in textures]
-        if not names:
+        names = animation.expression_names(obj)
+        if not any(n in textures for n in names):
             self.report({"ERROR"}, strings.EXPRESSION_NO_TEXTURES.format(name=obj.name,
                                                                          prop=export.TEXTURES_PROPERTY))
             return {"CANCELLED"}
+        # An expression without a texture keeps the neutral's colour (its share of the blend is
+        # then 0), and the artist is told which.
+        missing = [n for n in names if n not in textures]
+        if missing:
+            self.report({"WARNING"}, strings.EXPRESSION_TEXTURE_MISSING.format(
+                names=", ".join(missing), neutral=neutral.name))
         try:
             mat = expression_material.expression_material(
-                obj, neutral, {n: (textures[n], coverages.get(n)) for n in names}, shader=self.shader)
+                obj, neutral, {n: (textures[n], coverages.get(n)) if n in textures else (neutral, None)
+                               for n in names}, shader=self.shader)
         except ValueError as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}

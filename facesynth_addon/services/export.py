@@ -12,15 +12,27 @@ texture in the head's material, and each expression's texture is written beside 
 file as ``<file stem>_<target name>.png``, listed in ``<file stem>_expressions.json`` with the
 rule to blend them (linear RGB, N + sum_i w_i (E_i - N)), for an engine to do it in a shader.
 
+FaceSynth's own keys are not expressions and are never exported as morph targets: the generic
+head kept once the Basis is the person's neutral ("FaceSynth Generic") and the fit's key before
+any expression ("FaceSynth Fit", ``services.animation.NOT_EXPRESSIONS``). Blender's exporters
+write every key, so a head that has them is exported through a temporary copy without them
+(``_without_keys``), under the head's own object and mesh names; the head is left untouched.
+
 Which image is an expression's texture is the caller's to say (``textures``: expression name ->
-``bpy.types.Image``); ``expression_textures`` reads it from the object's
-``facesynth_expression_textures`` custom property (expression name -> image name) meanwhile.
+``bpy.types.Image``); by default ``expression_textures`` finds it: each captured expression's
+photo set's baked texture (the head's state, ``services.state``), else the object's
+``facesynth_expression_textures`` custom property (expression name -> image name), which
+scripts and heads from elsewhere use.
 """
+import contextlib
 import json
 import os
 import pathlib
 
 import bpy
+
+from . import state as state_service
+from .animation import NOT_EXPRESSIONS
 
 TEXTURES_PROPERTY = "facesynth_expression_textures"
 FORMATS = ("GLTF", "FBX")
@@ -30,18 +42,73 @@ class ExportError(ValueError):
     pass
 
 
-def expression_textures(obj):
-    """Expression name -> image, from the object's ``facesynth_expression_textures`` property
-    (expression name -> image name); images that do not exist are left out."""
-    table = obj.get(TEXTURES_PROPERTY) if obj is not None else None
-    if not table:
+def _state_textures(obj):
+    """Expression name -> baked texture of each expression photo set of the head whose fitted
+    object (or the head itself) is ``obj``, for the sets that have a key on ``obj``."""
+    keys = obj.data.shape_keys if obj.type == "MESH" else None
+    if keys is None:
         return {}
     found = {}
-    for name, image_name in dict(table).items():
+    for head_state in state_service.all_states():
+        head = state_service.owner(head_state)
+        target = head_state.fitted_object or head
+        if target is None or target != obj:
+            continue
+        for photo_set in head_state.photo_sets:
+            if photo_set.kind == "EXPRESSION" and photo_set.texture is not None and photo_set.name in keys.key_blocks:
+                found[photo_set.name] = photo_set.texture
+    return found
+
+
+def expression_textures(obj):
+    """Expression name -> image: the head's photo sets' baked textures (``_state_textures``),
+    then, for the names they do not cover, the object's ``facesynth_expression_textures``
+    property (expression name -> image name); images that do not exist are left out."""
+    if obj is None:
+        return {}
+    found = {}
+    for name, image_name in dict(obj.get(TEXTURES_PROPERTY) or {}).items():
         image = bpy.data.images.get(str(image_name))
         if image is not None:
             found[str(name)] = image
+    found.update(_state_textures(obj))
     return found
+
+
+def exported_keys(obj):
+    """The key blocks that become morph targets: all but the Basis and FaceSynth's own keys."""
+    key = obj.data.shape_keys
+    if key is None:
+        return []
+    return [b for b in key.key_blocks if b != key.reference_key and b.name not in NOT_EXPRESSIONS]
+
+
+@contextlib.contextmanager
+def _without_keys(context, obj, names):
+    """``obj`` itself, or while it has one of the keys ``names``, a temporary copy without them
+    that carries the object's and the mesh's names (the exporters name nodes and meshes after
+    them); the copy is removed and the names given back afterwards."""
+    keys = obj.data.shape_keys
+    present = [n for n in names if keys is not None and n in keys.key_blocks]
+    if not present:
+        yield obj
+        return
+    mesh = obj.data.copy()
+    copy = obj.copy()
+    copy.data = mesh
+    for collection in obj.users_collection:
+        collection.objects.link(copy)
+    for name in present:
+        copy.shape_key_remove(mesh.shape_keys.key_blocks[name])
+    names_back = (obj.name, obj.data.name)
+    obj.name, obj.data.name = "\x01facesynth-export-object", "\x01facesynth-export-mesh"
+    copy.name, mesh.name = names_back
+    try:
+        yield copy
+    finally:
+        bpy.data.objects.remove(copy)
+        bpy.data.meshes.remove(mesh)
+        obj.name, obj.data.name = names_back
 
 
 def arkit_renames(obj, style, mapping=None):
@@ -135,7 +202,7 @@ def export_head(context, obj, filepath, fmt="GLTF", textures=None, arkit_style=N
     if obj is None or obj.type != "MESH":
         raise ExportError("the head to export must be a mesh object")
     key = obj.data.shape_keys
-    if key is None or len(key.key_blocks) < 2:
+    if key is None or not exported_keys(obj):
         raise ExportError(f"{obj.name} has no expression keys to export as morph targets")
     filepath = pathlib.Path(bpy.path.abspath(str(filepath)))
     if filepath.is_dir() or not filepath.name:
@@ -146,17 +213,19 @@ def export_head(context, obj, filepath, fmt="GLTF", textures=None, arkit_style=N
     unknown = sorted(set(textures) - {b.name for b in key.key_blocks})
     if unknown:
         raise ExportError(f"textures given for {', '.join(map(repr, unknown))}: {obj.name} has no such shape key")
-    targets = {b.name: renames.get(b.name, b.name) for b in key.key_blocks if b != key.reference_key}
+    targets = {b.name: renames.get(b.name, b.name) for b in exported_keys(obj)}
 
-    state = _select_only(context, obj)
-    try:
-        _rename(key, renames)
+    with _without_keys(context, obj, NOT_EXPRESSIONS) as exported:
+        state = _select_only(context, exported)
         try:
-            result = _run_exporter(fmt, filepath)
+            key = exported.data.shape_keys
+            _rename(key, renames)
+            try:
+                result = _run_exporter(fmt, filepath)
+            finally:
+                _rename(key, {new: old for old, new in renames.items()})
         finally:
-            _rename(key, {new: old for old, new in renames.items()})
-    finally:
-        _restore_selection(context, obj, state)
+            _restore_selection(context, exported, state)
     if "FINISHED" not in result:
         raise ExportError(f"{filepath}: Blender's {fmt} exporter did not finish ({', '.join(result)})")
 

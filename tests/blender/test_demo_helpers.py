@@ -272,3 +272,77 @@ def test_image_difference_measures_colour_and_silhouette_agreement():
     diff = geo.image_difference(a, b)
     assert diff["mean_abs_srgb_8bit"] == pytest.approx(25.5)
     assert diff["silhouette_iou"] == pytest.approx(30 / 36, abs=1e-4)
+
+
+@pytest.fixture(scope="module")
+def default_head_fields(installed):
+    """The demo subject's expression fields on the default head (centimetres), as the demo
+    places them: from its features' iBUG-68 equivalents (demo._anchors)."""
+    import importlib
+
+    import demo
+    from blender_session import EXTENSION_MODULE
+
+    generic_head = importlib.import_module(f"{EXTENSION_MODULE}.core.generic_head")
+    mesh, landmarks = generic_head.load_generic_head()
+    by_ibug = {f["ibug68"]: f["name"] for f in generic_head.default_features()
+               if f.get("ibug68") and f["name"] in landmarks}
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    head = {"by_ibug": by_ibug, "landmarks": landmarks}
+    anchors = demo._anchors(head, vertices)
+    triangles = np.asarray(mesh.triangles())
+    edges = np.unique(np.sort(np.vstack([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]),
+                              axis=1), axis=0)
+    ibug = {n: landmarks[name] for n, name in by_ibug.items()}
+    return vertices, anchors, geo.expression_fields(vertices, anchors, 10.0), edges, ibug
+
+
+def test_expression_fields_are_smooth_local_and_anatomically_placed(default_head_fields):
+    vertices, anchors, fields, edges, ibug = default_head_fields
+    assert set(fields) == set(geo.EXPRESSIONS) == {"smile", "jaw_open", "brow_raise"}
+    mm = {n: np.linalg.norm(d, axis=1) * 10.0 for n, d in fields.items()}
+    # Smooth: the displacement changes along every mesh edge by at most a fraction of the edge's
+    # length (measured max 0.27 smile, 0.21 brow, 1.71 jaw: its lip line, an 8 mm smooth step).
+    slope = {n: (np.linalg.norm(d[edges[:, 0]] - d[edges[:, 1]], axis=1)
+                 / np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1)).max()
+             for n, d in fields.items()}
+    assert slope["smile"] < 0.4 and slope["brow_raise"] < 0.3 and slope["jaw_open"] < 2.5, slope
+    # Local: zero (below 0.1 mm) far from their region.
+    corner = np.minimum(*(np.linalg.norm(vertices - anchors[k], axis=1) * 10 for k in ("mouth_corner_r",
+                                                                                          "mouth_corner_l")))
+    assert mm["smile"][corner > 80].max() < 0.1
+    eyes_z = (anchors["eye_r"][2] + anchors["eye_l"][2]) / 2
+    assert mm["jaw_open"][vertices[:, 2] > eyes_z].max() == 0.0          # the upper face stays
+    assert mm["brow_raise"][vertices[:, 2] < anchors["mouth"][2]].max() < 0.1
+    # Placed: the mouth corners go up (z) and out (|x|) by about 4 and 3 mm; the lower lip down,
+    # the upper lip not; the brows up; magnitudes of everyday expressions (a few mm to ~1 cm).
+    smile_corners = fields["smile"][[ibug[49], ibug[55]]] * 10
+    assert np.all(smile_corners[:, 2] > 3.0) and smile_corners[0, 0] < -2.0 < 2.0 < smile_corners[1, 0]
+    assert fields["jaw_open"][ibug[58], 2] * 10 < -8.0 and mm["jaw_open"][ibug[52]] < 0.1
+    assert np.all(fields["brow_raise"][[ibug[20], ibug[25]], 2] * 10 > 4.0)
+    assert 4.0 < mm["smile"].max() < 8.0 and 8.0 < mm["jaw_open"].max() < 15.0 and 4.0 < mm["brow_raise"].max() < 7.0
+
+
+def test_jaw_drop_is_a_rotation_about_the_hinge_where_its_weight_is_one(default_head_fields):
+    vertices, anchors, fields, _, ibug = default_head_fields
+    origin, axes, _ = geo.face_frame(anchors["eye_r"], anchors["eye_l"], anchors["mouth"])
+    p = geo.EXPRESSION_PARAMETERS["jaw_open"]
+    hinge = origin + np.array([0.0, p["hinge_back_mm"], -p["hinge_below_eyes_mm"]]) / 10.0 @ axes
+    lip = vertices[ibug[58]]                                 # the lower lip, in the full-weight region
+    moved = lip + fields["jaw_open"][ibug[58]]
+    # distance to the hinge kept, turned by the angle about the face's left-right axis
+    assert np.linalg.norm(moved - hinge) == pytest.approx(np.linalg.norm(lip - hinge), rel=1e-9)
+    a, b = (lip - hinge) @ axes.T, (moved - hinge) @ axes.T
+    assert a[0] == pytest.approx(b[0], abs=1e-12)
+    angle = np.degrees(np.arctan2(b[2], b[1]) - np.arctan2(a[2], a[1]))
+    assert angle == pytest.approx(p["angle_deg"], abs=1e-6)
+
+
+def test_head_motion_between_sessions_is_in_the_asked_ranges():
+    rng = np.random.default_rng(3)
+    centre = np.array([0.0, -0.02, 0.05])
+    for _ in range(20):
+        R, t, angle, shift = geo.head_motion(rng, centre, 1000.0)
+        assert 4.0 <= angle <= 8.0 and 10.0 <= shift <= 20.0
+        assert geo.rotation_error_deg(R, np.eye(3)) == pytest.approx(angle)
+        assert np.linalg.norm(R @ centre + t - centre) * 1000.0 == pytest.approx(shift)
