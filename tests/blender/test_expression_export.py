@@ -133,3 +133,49 @@ def test_refused_exports(head, tmp_path):
     bpy.ops.mesh.primitive_cube_add()
     with pytest.raises(RuntimeError):                  # no shape keys: the operator does not run
         bpy.ops.facesynth.export_gltf(filepath=str(tmp_path / "cube.glb"))
+
+
+def _with_facesynth_keys(head):
+    """The head as a capture leaves it: FaceSynth's own keys beside the expressions."""
+    co = np.empty(len(head.data.vertices) * 3, dtype=np.float32)
+    head.data.vertices.foreach_get("co", co)
+    for name in ("FaceSynth Generic", "FaceSynth Fit"):
+        block = head.shape_key_add(name=name, from_mix=False)
+        block.data.foreach_set("co", co + 0.5)          # a shape of its own: it would export
+    return [b.name for b in head.data.shape_keys.key_blocks]
+
+
+@pytest.mark.parametrize("fmt", ["GLTF", "FBX"])
+def test_facesynth_own_keys_are_not_exported_and_the_head_is_left_as_it_was(head, tmp_path, fmt):
+    from bl_ext.user_default.facesynth.facesynth_addon.services import export
+
+    keys = _with_facesynth_keys(head)
+    objects, meshes = {o.name for o in bpy.data.objects}, {m.name for m in bpy.data.meshes}
+    path = tmp_path / ("head.glb" if fmt == "GLTF" else "head.fbx")
+    result = export.export_head(bpy.context, head, path, fmt, textures={})
+    assert result["targets"] == {k: k for k in KEYS}
+    assert [b.name for b in head.data.shape_keys.key_blocks] == keys and head.name == "Head"
+    assert {o.name for o in bpy.data.objects} == objects and {m.name for m in bpy.data.meshes} == meshes
+    before = {o.name for o in bpy.data.objects}
+    importer = bpy.ops.import_scene.gltf if fmt == "GLTF" else bpy.ops.import_scene.fbx
+    assert importer(filepath=str(path)) == {"FINISHED"}
+    imported = _imported_mesh(before)
+    assert imported.name.startswith("Head")             # exported under the head's own name
+    for name in ("FaceSynth Generic", "FaceSynth Fit"):
+        head.data.shape_keys.key_blocks[name].value = 0.0
+    _check_round_trip(head, imported, result["targets"], fmt)
+
+
+def test_expression_textures_come_from_the_heads_photo_sets(head, tmp_path):
+    from bl_ext.user_default.facesynth.facesynth_addon.services import export, state
+
+    images = _images()
+    photo_set = state.add_set(head.facesynth, "jaw_drop", "EXPRESSION")
+    photo_set.texture = images["jaw_drop"]
+    head["facesynth_expression_textures"] = {"smile_L": images["smile_L"].name, "jaw_drop": "no such image"}
+    assert export.expression_textures(head) == {"jaw_drop": images["jaw_drop"], "smile_L": images["smile_L"]}
+    bpy.context.view_layer.objects.active = head
+    assert bpy.ops.facesynth.export_gltf(filepath=str(tmp_path / "head.glb")) == {"FINISHED"}
+    manifest = json.loads((tmp_path / "head_expressions.json").read_text())
+    assert manifest["expressions"]["jaw_drop"]["texture"] == "head_jaw_drop.png"
+    assert manifest["expressions"]["smile_L"]["texture"] == "head_smile_L.png"

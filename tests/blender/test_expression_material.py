@@ -92,3 +92,27 @@ def test_one_node_group_per_head(installed):
     assert len(groups) == 2 and a != b
     with pytest.raises(ValueError, match="no expression key 'grin'"):
         expression_material.expression_material(first, image, {"grin": (image, None)})
+
+
+def test_an_expression_without_a_texture_falls_back_to_the_neutrals_with_a_warning(installed, capfd):
+    """Through the operator, as the panel runs it: "smile" has a texture, "jaw" none."""
+    bpy.ops.wm.read_homefile(use_empty=True)
+    obj = plane_head()
+    neutral = flat_image("neutral", NEUTRAL)
+    from bl_ext.user_default.facesynth.facesynth_addon.services import materials
+
+    materials.assign_material(obj, materials.textured_material("Neutral", neutral))
+    obj["facesynth_expression_textures"] = {"smile": flat_image("smile", SMILE).name}
+    capfd.readouterr()
+    assert bpy.ops.facesynth.expression_material() == {"FINISHED"}
+    out = capfd.readouterr()
+    assert "No texture for jaw: the neutral's (neutral) is used" in out.out + out.err
+    mat = obj.material_slots[0].material
+    group = next(n for n in mat.node_tree.nodes if n.type == "GROUP")
+    image_of = {link.to_socket.name: link.from_node.image.name for link in mat.node_tree.links
+                if link.to_node == group and link.from_node.type == "TEX_IMAGE"}
+    assert image_of == {"Neutral": "neutral", "smile": "smile", "jaw": "neutral"}
+    del obj["facesynth_expression_textures"]        # none at all: refused, the material kept
+    with pytest.raises(RuntimeError, match="has no expression textures"):
+        bpy.ops.facesynth.expression_material()
+    assert obj.material_slots[0].material == mat
