@@ -590,6 +590,7 @@ STAGES = [
     Stage("animation", demo_expressions.stage_animation, synthetic_only=True),
     Stage("export", demo_expressions.stage_export, synthetic_only=True),
     Stage("save", stage_save),
+    Stage("reload", demo_expressions.stage_reload, synthetic_only=True),
 ]
 
 

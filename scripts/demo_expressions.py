@@ -355,3 +355,34 @@ def stage_export(demo):
                         "unit": "", "passed": same})
     log(f"check glTF morph targets {targets}: {'ok' if same else 'FAILED'}")
     return {"file": path.name, "morph_targets": targets, "beside": beside, "via": "facesynth.export_gltf"}
+
+
+def stage_reload(demo):
+    """The saved out/demo.blend reopened with Auto Run off: at the blend frame the expression
+    material's weights are again the shape keys' values (its drivers need no Python)."""
+    import bpy
+
+    if not getattr(demo, "expressions", None):
+        raise Unavailable("needs the captured expressions")
+    path = demo.out / "demo.blend"
+    name = demo.fitted["obj"].name
+    preferences = bpy.context.preferences.filepaths
+    auto_run = preferences.use_scripts_auto_execute
+    preferences.use_scripts_auto_execute = False
+    try:
+        bpy.ops.wm.open_mainfile(filepath=str(path), use_scripts=False)
+    finally:
+        preferences.use_scripts_auto_execute = auto_run
+    obj = bpy.data.objects[name]
+    bpy.context.scene.frame_set(BLEND_FRAME)
+    material = obj.material_slots[0].material
+    values = {b.name: float(b.value) for b in obj.data.shape_keys.key_blocks[1:]}
+    weights = {n.name[len("FaceSynth Weight "):]: float(n.outputs[0].default_value)
+               for n in material.node_tree.nodes if n.type == "VALUE" and n.name.startswith("FaceSynth Weight ")}
+    worst = max(abs(weights[e] - values[e]) for e in demo.expressions) if set(demo.expressions) <= set(weights) \
+        else float("inf")
+    demo.check("reloaded .blend: material weight minus shape key value at the blend frame", worst, 1e-6, "")
+    demo.fitted["obj"] = obj          # the reopened file's objects are new Python objects
+    return {"blend": path.name, "frame": BLEND_FRAME, "values": {k: round(v, 4) for k, v in values.items()},
+            "weights": {k: round(v, 4) for k, v in weights.items()},
+            "driver_types": sorted({c.driver.type for c in material.node_tree.animation_data.drivers})}

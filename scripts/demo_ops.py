@@ -32,7 +32,7 @@ def move_to(collection_name, objects):
             scene.collection.objects.unlink(obj)
 
 
-def operator(name, **kwargs):
+def operator(name, /, **kwargs):
     """Run ``bpy.ops.facesynth.<name>`` as a batch script does; fail with its reports."""
     import bpy
 
