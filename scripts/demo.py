@@ -11,8 +11,20 @@ feature vertices projected by the true cameras plus 1 px noise. The results are 
 against the truth, and the demo exits 1 if a recovered camera is more than 1 degree off or the
 median surface distance is above 2 mm (so a regression cannot hide behind a pretty picture).
 
+Then the subject's expressions (scripts/demo_expressions.py, issue 12): a smile, a jaw drop and
+a brow raise, displacement fields on the default head placed from its features
+(``demo_geometry.expression_fields``), each photographed in its own small session (three Cycles
+photos, 300x400) with the head turned 4-8 degrees and moved 1-2 cm, and captured from those
+photos and their clicks alone through the operators (``add_photo_set``, ``import_photos``,
+``import_points``, ``capture_expression``, ``bake_texture``); the driven texture blend
+(``expression_material``), 96 frames of animation (``key_expression``, ``key_transition``,
+``key_mix``) and a glTF with the expressions as morph targets (``export_gltf``). Checked: per
+expression, the median error on the vertices it truly moves by more than 1 mm (issue 11's
+benchmark measure, limits in demo_expressions.LIMIT_MOVING_MM); the glTF's morph targets; the
+drivers after reopening the saved .blend with Auto Run off.
+
 With ``--photos DIR --points points.json`` it runs the same workflow on real photos (no truth:
-the checks are skipped).
+the checks are skipped, and so are the expressions).
 
 Outputs in ``--out``: ``photos/*.png`` (synthetic mode), ``points.json`` and ``landmarks.json``
 (what the operators imported), ``truth_cameras.json`` (the true cameras and feature positions),
@@ -20,7 +32,13 @@ Outputs in ``--out``: ``photos/*.png`` (synthetic mode), ``points.json`` and ``l
 front-facing edges projected by the fitted cameras; green: the clicks, red: the fitted features
 reprojected), ``pictures/texture.png`` (the baked texture), ``pictures/new_view_fitted_vs_subject.png``
 (left: the fitted head with its baked texture, right: the subject, from a view no photo was
-taken from), ``demo.blend`` and ``report.json``.
+taken from), ``expressions/<name>/`` (each expression session's photos and points.json),
+``pictures/expression_<name>_captured_vs_true.png`` (left: the fitted head with the captured
+expression's key at 1 and its texture through the blend; right: the subject's true expression),
+``pictures/animation_frame_67_blend_50_50_vs_true.png`` (the animation half-way through its
+brow raise -> smile transition beside the subject at the same true blend), ``demo.glb`` with
+``demo_<expression>.png`` and ``demo_expressions.json`` beside it, ``demo.blend`` and
+``report.json``.
 
 Extending it (expressions, ...): write ``stage_<name>(demo) -> dict`` (what it returns goes
 into report.json; raise ``Unavailable`` when a part it needs is missing; add truth checks with
