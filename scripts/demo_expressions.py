@@ -33,10 +33,15 @@ PICTURES = "FaceSynth demo: expression pictures"
 #: moved by up to 3 degrees (the photographer does not stand on the same spot twice).
 SESSION_VIEWS = ("front", "left_three_quarter", "right_three_quarter")
 MOVING_MM = 1.0
-#: Median error (mm) over the moving vertices, per expression; exit 1 beyond. Measured on the
-#: demo's subject (seed 1998, 300x400 session photos, 0.5 px clicks): see LIMIT_NOTE.
-LIMIT_MOVING_MM = {"smile": 2.0, "jaw_open": 2.0, "brow_raise": 2.0}
-LIMIT_NOTE = "about 2x the measured median error on moving vertices (docstring of demo_expressions)"
+#: Median error (mm) over the vertices an expression truly moves by more than 1 mm; exit 1
+#: beyond. Measured by ``make demo`` (seed 1998; neutral 5 photos 600x800, sessions 3 photos
+#: 300x400 at 4 samples, clicks with 0.5 px noise, the neutral's 1 px in mm): smile 0.575 mm
+#: (its median true motion 2.37 mm), jaw_open 1.140 (7.58), brow_raise 0.634 (1.60); the limits
+#: are about 2x those, each below the expression's own median motion (what capturing no
+#: expression at all would score).
+LIMIT_MOVING_MM = {"smile": 1.2, "jaw_open": 2.3, "brow_raise": 1.3}
+LIMIT_NOTE = ("about 2x the median errors measured by make demo (smile 0.575, jaw_open 1.140, brow_raise 0.634 mm), "
+              "each below the expression's median true motion (2.37, 7.58, 1.60 mm)")
 #: The animation: 96 frames through the three expressions (24 fps: 4 s).
 FRAME_END = 96
 BLEND_FRAME = 67      # half-way through the brow raise -> smile transition: 50 % each

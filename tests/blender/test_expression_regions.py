@@ -99,8 +99,9 @@ def test_expression_material_operator(installed):
     neutral = flat_image("neutral", NEUTRAL)
     assert bpy.ops.facesynth.expression_material(neutral_image=neutral.name) == {"FINISHED"}
     mat = obj.material_slots[0].material
+    # "smile" has no texture: it blends the neutral's (a warning says so), still driven
     assert [d.driver.variables[0].targets[0].data_path for d in mat.node_tree.animation_data.drivers] == \
-        ['key_blocks["jaw"].value']
+        ['key_blocks["smile"].value', 'key_blocks["jaw"].value']
     # Again, now finding the neutral in the material itself: the same material rebuilt.
     assert bpy.ops.facesynth.expression_material() == {"FINISHED"}
-    assert obj.material_slots[0].material == mat and len(mat.node_tree.animation_data.drivers) == 1
+    assert obj.material_slots[0].material == mat and len(mat.node_tree.animation_data.drivers) == 2
