@@ -18,10 +18,13 @@ photos, 300x400) with the head turned 4-8 degrees and moved 1-2 cm, and captured
 photos and their clicks alone through the operators (``add_photo_set``, ``import_photos``,
 ``import_points``, ``capture_expression``, ``bake_texture``); the driven texture blend
 (``expression_material``), 96 frames of animation (``key_expression``, ``key_transition``,
-``key_mix``) and a glTF with the expressions as morph targets (``export_gltf``). Checked: per
-expression, the median error on the vertices it truly moves by more than 1 mm (issue 11's
-benchmark measure, limits in demo_expressions.LIMIT_MOVING_MM); the glTF's morph targets; the
-drivers after reopening the saved .blend with Auto Run off.
+``key_mix``), a glTF and an FBX with the expressions as morph targets (``export_gltf``,
+``export_fbx``), and the jaw drop confined to the lower face (``confine_expression``). Checked:
+per expression, the median error on the vertices it truly moves by more than 1 mm (issue 11's
+benchmark measure, limits in demo_expressions.LIMIT_MOVING_MM); the animated shape against
+``core.morph``'s blend; the glTF's morph targets and the re-imported FBX's blend shapes; the
+region read by the material and followed live when repainted; the drivers after reopening the
+saved .blend with Auto Run off.
 
 With ``--photos DIR --points points.json`` it runs the same workflow on real photos (no truth:
 the checks are skipped, and so are the expressions).
@@ -37,7 +40,7 @@ taken from), ``expressions/<name>/`` (each expression session's photos and point
 expression's key at 1 and its texture through the blend; right: the subject's true expression),
 ``pictures/animation_frame_67_blend_50_50_vs_true.png`` (the animation half-way through its
 brow raise -> smile transition beside the subject at the same true blend), ``demo.glb`` with
-``demo_<expression>.png`` and ``demo_expressions.json`` beside it, ``demo.blend`` and
+``demo_<expression>.png`` and ``demo_expressions.json`` beside it, ``demo.fbx``, ``demo.blend`` and
 ``report.json``.
 
 Extending it (expressions, ...): write ``stage_<name>(demo) -> dict`` (what it returns goes
@@ -607,6 +610,7 @@ STAGES = [
     Stage("expression_blend", demo_expressions.stage_expression_blend, synthetic_only=True),
     Stage("animation", demo_expressions.stage_animation, synthetic_only=True),
     Stage("export", demo_expressions.stage_export, synthetic_only=True),
+    Stage("regions", demo_expressions.stage_regions, synthetic_only=True),
     Stage("save", stage_save),
     Stage("reload", demo_expressions.stage_reload, synthetic_only=True),
 ]

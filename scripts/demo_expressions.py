@@ -27,6 +27,8 @@ import demo_geometry as geo
 from demo_draw import side_by_side
 from demo_ops import Unavailable, log, move_to, operator
 
+EXTENSION = "bl_ext.user_default.facesynth"
+
 TRUTH = "FaceSynth demo: subject and true cameras"
 PICTURES = "FaceSynth demo: expression pictures"
 #: The session views: the front and both three-quarters of the neutral's rig, each azimuth
@@ -282,7 +284,11 @@ def stage_expression_blend(demo):
     _show_true(demo, {})
     view.hide_render = True
     demo.picture_camera, demo.picture_view = cam_obj, view
-    return {"material": material.name, "drivers": len(drivers),
+    import importlib
+
+    rows = importlib.import_module(f"{EXTENSION}.facesynth_addon.services.palette").palette_rows(fitted_obj)
+    return {"palette": [{"name": r.name, "thumbnail": r.image.name if r.image else None} for r in rows],
+            "material": material.name, "drivers": len(drivers),
             "driver_types": sorted({c.driver.type for c in drivers}),
             "pictures": [str(p.relative_to(demo.out)) for p in written],
             "via": "facesynth.expression_material (EMISSION)"}
@@ -313,6 +319,22 @@ def stage_animation(demo):
     scene.frame_start, scene.frame_end = 1, FRAME_END
     scene.frame_set(BLEND_FRAME)
     values = {b.name: round(float(b.value), 4) for b in fitted_obj.data.shape_keys.key_blocks[1:]}
+    # The shape Blender shows at that frame is the core's blend N + sum_i w_i (E_i - N) with the
+    # animated weights (core.morph, the formula of Pighin et al. 1998 section 6).
+    morph = demo.module("morph")
+    keys = fitted_obj.data.shape_keys
+    basis = _mesh_key_coordinates(fitted_obj, keys.reference_key.name)
+    blended = morph.blend_vertices(basis, [_mesh_key_coordinates(fitted_obj, e) for e in demo.expressions],
+                                   [float(keys.key_blocks[e].value) for e in demo.expressions])
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    evaluated = fitted_obj.evaluated_get(depsgraph)
+    mesh = evaluated.to_mesh()
+    shown = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+    mesh.vertices.foreach_get("co", shown)
+    evaluated.to_mesh_clear()
+    size = float(np.linalg.norm(np.ptp(basis, axis=0)))
+    geometry_error = float(np.abs(shown.reshape(-1, 3) - blended).max()) / size
+    demo.check("frame 67 shape minus core.morph's blend (of the head's size)", geometry_error, 1e-6, "")
     material = fitted_obj.material_slots[0].material
     weights = {n.name: round(float(n.outputs[0].default_value), 4) for n in material.node_tree.nodes
                if n.type == "VALUE"}
@@ -330,6 +352,7 @@ def stage_animation(demo):
     action = fitted_obj.data.shape_keys.animation_data.action
     scene.frame_set(1)
     return {"frames": [1, FRAME_END], "action": action.name, "blend_frame": BLEND_FRAME,
+            "shape_vs_core_morph_relative": geometry_error,
             "values_at_blend_frame": values, "material_weights_at_blend_frame": weights,
             "picture": str(path.relative_to(demo.out)),
             "via": "facesynth.key_expression, key_transition, key_mix"}
@@ -355,11 +378,76 @@ def stage_export(demo):
     operator("export_gltf", filepath=str(path))
     targets = _glb_targets(path)
     beside = sorted(p.name for p in demo.out.glob("demo_*.png")) + sorted(p.name for p in demo.out.glob("demo_*.json"))
-    same = sorted(targets) == sorted(demo.expressions)
-    demo.checks.append({"name": "glTF morph targets are the captured expressions", "value": int(same), "limit": 1,
-                        "unit": "", "passed": same})
-    log(f"check glTF morph targets {targets}: {'ok' if same else 'FAILED'}")
-    return {"file": path.name, "morph_targets": targets, "beside": beside, "via": "facesynth.export_gltf"}
+    fbx = demo.out / "demo.fbx"
+    operator("export_fbx", filepath=str(fbx))
+    before = set(bpy.data.objects)
+    bpy.ops.import_scene.fbx(filepath=str(fbx))
+    imported = [o for o in bpy.data.objects if o not in before]
+    fbx_targets = [b.name for o in imported if o.type == "MESH" and o.data.shape_keys is not None
+                   for b in o.data.shape_keys.key_blocks[1:]]
+    for obj in imported:
+        bpy.data.objects.remove(obj)
+    same = sorted(targets) == sorted(demo.expressions) == sorted(fbx_targets)
+    demo.checks.append({"name": "glTF morph targets and FBX blend shapes are the captured expressions",
+                        "value": int(same), "limit": 1, "unit": "", "passed": same})
+    log(f"check glTF morph targets {targets}, FBX blend shapes {fbx_targets}: {'ok' if same else 'FAILED'}")
+    return {"file": path.name, "morph_targets": targets, "fbx": fbx.name, "fbx_blend_shapes": fbx_targets,
+            "beside": beside, "via": "facesynth.export_gltf, facesynth.export_fbx (FBX re-imported)"}
+
+
+def stage_regions(demo):
+    """Local blending: the jaw drop confined to the lower face (``facesynth.confine_expression``,
+    a soft edge), in shape (the key's vertex group) and colour (the material reads the group);
+    then the group repainted as weight paint would (its weights rewritten) and the shape follows
+    live. Runs after the pictures and exports, so those show the expressions unconfined."""
+    import bpy
+
+    if not getattr(demo, "expressions", None):
+        raise Unavailable("needs the captured expressions")
+    fitted_obj = demo.fitted["obj"]
+    bpy.context.view_layer.objects.active = fitted_obj
+    name = "jaw_open"
+    operator("confine_expression", expression=name, preset="LOWER", edge=0.5, width=0.08)
+    key = fitted_obj.data.shape_keys.key_blocks[name]
+    group = fitted_obj.vertex_groups[key.vertex_group]
+    material = fitted_obj.material_slots[0].material
+    region = material.node_tree.nodes.get(f"FaceSynth Region {name}")
+    linked = region is not None and region.attribute_name == group.name and region.outputs["Fac"].is_linked
+
+    def moved():
+        _set_values(fitted_obj, {name: 1.0})
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        evaluated = fitted_obj.evaluated_get(depsgraph)
+        mesh = evaluated.to_mesh()
+        co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+        mesh.vertices.foreach_get("co", co)
+        evaluated.to_mesh_clear()
+        basis = _mesh_key_coordinates(fitted_obj, fitted_obj.data.shape_keys.reference_key.name)
+        return float(np.linalg.norm(co.reshape(-1, 3) - basis, axis=1).max()) * demo.head["unit_mm"]
+
+    # The animation would set the key's value on evaluation: set it aside while measuring.
+    anim = fitted_obj.data.shape_keys.animation_data
+    action, slot = (anim.action, anim.action_slot) if anim is not None else (None, None)
+    if action is not None:
+        anim.action = None
+    try:
+        confined = moved()
+        group.add(list(range(len(fitted_obj.data.vertices))), 0.0, "REPLACE")   # painted out everywhere
+        painted_out = moved()
+        fitted_obj.vertex_groups.remove(group)
+        operator("confine_expression", expression=name, preset="LOWER", edge=0.5, width=0.08)
+        _set_values(fitted_obj, {})
+    finally:
+        if action is not None:
+            anim.action = action
+            anim.action_slot = slot
+    bpy.context.scene.frame_set(1)
+    ok = linked and confined > 1.0 and painted_out < 1e-6
+    demo.checks.append({"name": "region: material reads the group, repainting moves the shape live",
+                        "value": int(ok), "limit": 1, "unit": "", "passed": ok})
+    return {"expression": name, "vertex_group": key.vertex_group, "material_reads_group": linked,
+            "max_motion_mm_confined": round(confined, 3), "max_motion_mm_group_painted_out": round(painted_out, 6),
+            "via": "facesynth.confine_expression (LOWER)"}
 
 
 def stage_reload(demo):
