@@ -22,7 +22,8 @@ photos and their clicks alone through the operators (``add_photo_set``, ``import
 ``export_fbx``), and the jaw drop confined to the lower face (``confine_expression``). Checked:
 per expression, the median error on the vertices it truly moves by more than 1 mm (issue 11's
 benchmark measure, limits in demo_expressions.LIMIT_MOVING_MM); the animated shape against
-``core.morph``'s blend; the glTF's morph targets and the re-imported FBX's blend shapes; the
+``core.morph``'s blend; the Cycles frame at the 50/50 blend against the texture blend computed
+from the photo sets' bakes at the texels its pixels see (within 2/255); the glTF's morph targets and the re-imported FBX's blend shapes; the
 region read by the material and followed live when repainted; the drivers after reopening the
 saved .blend with Auto Run off.
 

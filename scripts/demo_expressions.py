@@ -44,6 +44,10 @@ MOVING_MM = 1.0
 LIMIT_MOVING_MM = {"smile": 1.2, "jaw_open": 2.3, "brow_raise": 1.3}
 LIMIT_NOTE = ("about 2x the median errors measured by make demo (smile 0.575, jaw_open 1.140, brow_raise 0.634 mm), "
               "each below the expression's median true motion (2.37, 7.58, 1.60 mm)")
+#: The blend frame's render against the texture blend computed from the photo sets' bakes, in
+#: 8-bit steps: the issue's 2/255, held by 90 % of the face-on pixels where the blend differs
+#: from the neutral by more than 2/255 (measured: median 0.66, 90th percentile about 1.3).
+LIMIT_TEXEL_8BIT = 2.0
 #: The animation: 96 frames through the three expressions (24 fps: 4 s).
 FRAME_END = 96
 BLEND_FRAME = 67      # half-way through the brow raise -> smile transition: 50 % each
@@ -229,6 +233,7 @@ def _picture_camera(demo):
     focal_px = demo.args.focal_mm / demo_render.SENSOR_WIDTH_MM * width
     camera = geo.orbit_camera(demo.target, demo.distance, 20.0, 5.0, focal_px, width, height)
     cam_obj = demo_render.blender_camera("FaceSynth expression picture camera", camera, clip_end=demo.distance * 10)
+    demo.picture_camera_dict = camera
     move_to(PICTURES, [cam_obj])
     demo_render.setup_cycles(bpy.context.scene, samples=demo.args.expression_samples, width=width, height=height)
     return cam_obj
@@ -346,16 +351,132 @@ def stage_animation(demo):
     pictures = [_render(demo, demo.picture_camera, [view], folder / "blend.png"),
                 _render(demo, demo.picture_camera, [demo.subject["obj"], *demo.subject["eyes"]], folder / "blend.png")]
     _show_true(demo, {})
+    texel = _blend_texel_check(demo, view, pictures[0])
     view.hide_render = True
     path = demo_render.write_png(folder / f"animation_frame_{BLEND_FRAME}_blend_50_50_vs_true.png",
                                  side_by_side(pictures))
     action = fitted_obj.data.shape_keys.animation_data.action
     scene.frame_set(1)
     return {"frames": [1, FRAME_END], "action": action.name, "blend_frame": BLEND_FRAME,
-            "shape_vs_core_morph_relative": geometry_error,
+            "shape_vs_core_morph_relative": geometry_error, "texels": texel,
             "values_at_blend_frame": values, "material_weights_at_blend_frame": weights,
             "picture": str(path.relative_to(demo.out)),
             "via": "facesynth.key_expression, key_transition, key_mix"}
+
+
+def _image_linear(image):
+    """(H, W, 3) linear-light float array of a Blender image, row 0 at the bottom (v = 0)."""
+    import demo_render
+
+    width, height = image.size
+    pixels = np.empty(width * height * 4, dtype=np.float32)
+    image.pixels.foreach_get(pixels)
+    rgb = pixels.reshape(height, width, 4)[..., :3].astype(np.float64)
+    return rgb if image.colorspace_settings.name == "Non-Color" or image.is_float else demo_render.srgb_to_linear(rgb)
+
+
+def _bilinear(texture, uv):
+    """Sample (H, W, C) ``texture`` (row 0 at v = 0) at (N, 2) ``uv`` as Blender's Linear
+    interpolation does (texel centres at (i + 0.5) / W), clamped at the border."""
+    height, width = texture.shape[:2]
+    x = np.clip(uv[:, 0] * width - 0.5, 0, width - 1)
+    y = np.clip(uv[:, 1] * height - 0.5, 0, height - 1)
+    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+    x1, y1 = np.minimum(x0 + 1, width - 1), np.minimum(y0 + 1, height - 1)
+    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+    return ((1 - fx) * (1 - fy) * texture[y0, x0] + fx * (1 - fy) * texture[y0, x1]
+            + (1 - fx) * fy * texture[y1, x0] + fx * fy * texture[y1, x1])
+
+
+def _blend_texel_check(demo, view, picture, step=3):
+    """The rendered blend frame against the texture blend computed here: for every ``step``-th
+    pixel whose ray (through the picture camera) meets the head face-on, the surface point's UV
+    (ray cast on the evaluated mesh), the neutral's and each expression's texture and coverage
+    sampled there (the photo sets' bakes, not the material), T = N + sum_i w_i c_i (E_i - N) in
+    linear light, then sRGB; compared with the picture's pixel (emission, Standard view)."""
+    import bpy
+    from mathutils import Vector
+    from mathutils.bvhtree import BVHTree
+
+    import demo_render
+
+    obj = demo.fitted["obj"]
+    head_state = bpy.context.scene.facesynth.head.facesynth
+    sets = {s.name: s for s in head_state.photo_sets}
+    neutral = next(s for s in head_state.photo_sets if s.kind == "NEUTRAL").texture
+    coverages = dict(obj.get("facesynth_expression_coverages") or {})
+    keys = obj.data.shape_keys.key_blocks
+    weights = {e: float(keys[e].value) for e in demo.expressions if abs(keys[e].value) > 1e-6}
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    evaluated = view.evaluated_get(depsgraph)
+    mesh = evaluated.to_mesh()
+    try:
+        mesh.calc_loop_triangles()
+        n_tri = len(mesh.loop_triangles)
+        co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+        mesh.vertices.foreach_get("co", co)
+        tri_v = np.empty(n_tri * 3, dtype=np.int32)
+        mesh.loop_triangles.foreach_get("vertices", tri_v)
+        tri_l = np.empty(n_tri * 3, dtype=np.int32)
+        mesh.loop_triangles.foreach_get("loops", tri_l)
+        uv = np.empty(len(mesh.loops) * 2, dtype=np.float32)
+        mesh.uv_layers.active.data.foreach_get("uv", uv)
+    finally:
+        evaluated.to_mesh_clear()
+    M = np.array(view.matrix_world)
+    world = co.reshape(-1, 3).astype(np.float64) @ M[:3, :3].T + M[:3, 3]
+    tri_v, tri_l, uv = tri_v.reshape(-1, 3), tri_l.reshape(-1, 3), uv.reshape(-1, 2).astype(np.float64)
+    tree = BVHTree.FromPolygons(world.tolist(), tri_v.tolist(), all_triangles=True)
+    camera = demo.picture_camera_dict
+    R, t = np.asarray(camera["R"]), np.asarray(camera["t"])
+    centre = -R.T @ t
+    height, width = picture.shape[:2]
+    hits, pixels = [], []
+    for row in range(1, height - 1, step):
+        for col in range(1, width - 1, step):
+            ray = R.T @ np.array([(col + 0.5 - camera["principal_point"][0]) / camera["focal_px"],
+                                  (row + 0.5 - camera["principal_point"][1]) / camera["focal_px"], 1.0])
+            ray /= np.linalg.norm(ray)
+            location, normal, index, _ = tree.ray_cast(Vector(centre), Vector(ray))
+            if index is None or -float(np.dot(normal, ray)) < 0.6:
+                continue
+            hits.append((index, *location))
+            pixels.append((row, col))
+    if not hits:
+        return {"texels": 0}
+    hits = np.array(hits)
+    index, points = hits[:, 0].astype(int), hits[:, 1:]
+    a, b, c = (world[tri_v[index, k]] for k in range(3))
+    # barycentric coordinates of the hit points
+    v0, v1, v2 = b - a, c - a, points - a
+    d00, d01, d11 = (v0 * v0).sum(1), (v0 * v1).sum(1), (v1 * v1).sum(1)
+    d20, d21 = (v2 * v0).sum(1), (v2 * v1).sum(1)
+    denom = d00 * d11 - d01 * d01
+    beta, gamma = (d11 * d20 - d01 * d21) / denom, (d00 * d21 - d01 * d20) / denom
+    alpha = 1.0 - beta - gamma
+    at = alpha[:, None] * uv[tri_l[index, 0]] + beta[:, None] * uv[tri_l[index, 1]] + \
+        gamma[:, None] * uv[tri_l[index, 2]]
+    base = _bilinear(_image_linear(neutral), at)
+    expected = base.copy()
+    for name, w in weights.items():
+        colour = _bilinear(_image_linear(sets[name].texture), at)
+        cover_image = bpy.data.images.get(str(coverages.get(name, "")))
+        cover = _bilinear(_image_linear(cover_image), at)[:, :1] if cover_image is not None else 1.0
+        expected += w * cover * (colour - base)
+    expected = demo_render.linear_to_srgb(expected)
+    rows, cols = np.array(pixels).T
+    error = np.abs(picture[rows, cols] - expected).max(axis=1) * 255.0
+    differs = np.abs(expected - demo_render.linear_to_srgb(base)).max(axis=1) * 255.0
+    moved = differs > 2.0
+    result = {"texels": int(len(error)), "weights": weights,
+              "median_error_8bit": round(float(np.median(error)), 3),
+              "p90_error_8bit": round(float(np.percentile(error, 90)), 3),
+              "texels_where_blend_differs_from_neutral_by_2_8bit": int(moved.sum()),
+              "median_error_there_8bit": round(float(np.median(error[moved])), 3) if moved.any() else None,
+              "p90_error_there_8bit": round(float(np.percentile(error[moved], 90)), 3) if moved.any() else None}
+    demo.check("frame 67: rendered colour minus the texture blend, 90th percentile over the texels the blend "
+               "changes by > 2/255", result["p90_error_there_8bit"], LIMIT_TEXEL_8BIT, "/255")
+    return result
 
 
 def _glb_targets(path):
