@@ -14,17 +14,6 @@ from mathutils.bvhtree import BVHTree
 SENSOR_WIDTH_MM = 36.0
 
 
-def occluders(parts):
-    """One ``Surface`` of several meshes, each (vertices, face_offsets, face_vertices)."""
-    all_v, all_off, all_c, base = [], [0], [], 0
-    for v, off, c in parts:
-        all_v.append(np.asarray(v, dtype=np.float64))
-        all_c.append(np.asarray(c) + base)
-        all_off.extend((np.asarray(off[1:]) + all_off[-1]).tolist())
-        base += len(v)
-    return Surface(np.vstack(all_v), np.array(all_off), np.concatenate(all_c))
-
-
 # ---------------------------------------------------------------------------------------------
 # Meshes
 # ---------------------------------------------------------------------------------------------
@@ -124,6 +113,17 @@ class Surface:
         for i, p in enumerate(np.asarray(points, dtype=np.float64)):
             out[i] = self.tree.find_nearest(Vector(p))[3]
         return out
+
+
+def occluders(parts):
+    """One ``Surface`` of several meshes, each (vertices, face_offsets, face_vertices)."""
+    all_v, all_off, all_c, base = [], [0], [], 0
+    for v, off, c in parts:
+        all_v.append(np.asarray(v, dtype=np.float64))
+        all_c.append(np.asarray(c) + base)
+        all_off.extend((np.asarray(off[1:]) + all_off[-1]).tolist())
+        base += len(v)
+    return Surface(np.vstack(all_v), np.array(all_off), np.concatenate(all_c))
 
 
 # ---------------------------------------------------------------------------------------------
