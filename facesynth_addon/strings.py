@@ -431,6 +431,8 @@ ARKIT_CAMEL_TIP = "ARKit names as Apple's constants spell them (eyeBlinkLeft, mo
 ARKIT_SUFFIX = "mouthSmile_L"
 ARKIT_SUFFIX_TIP = "ARKit names as ARKit reports them and the ICT FaceKit spells them (eyeBlink_L, jawOpen)"
 EXPORTED = "Exported {name} with {n} morph targets to {path}"
+EXPORT_TEXTURE_MISSING = ("No texture for {names}: the exported (neutral) texture stands for them "
+                          "(bake their photo sets to export theirs)")
 EXPORTED_TEXTURES = "Wrote {n} expression textures beside it ({manifest})"
 
 EXPRESSION_MATERIAL_LABEL = "Expression Material"

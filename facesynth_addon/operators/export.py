@@ -39,6 +39,8 @@ class _ExportHead(ExportHelper):
         if result["textures"]:
             self.report({"INFO"}, strings.EXPORTED_TEXTURES.format(n=len(result["textures"]),
                                                                    manifest=result["manifest"]))
+        if result["missing"]:
+            self.report({"WARNING"}, strings.EXPORT_TEXTURE_MISSING.format(names=", ".join(result["missing"])))
         return {"FINISHED"}
 
 

@@ -252,5 +252,7 @@ def export_head(context, obj, filepath, fmt="GLTF", textures=None, arkit_style=N
         tmp = manifest.with_name(f".{manifest.name}.tmp")
         tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
         os.replace(tmp, manifest)
+    # expressions without a texture: the file's (neutral) texture stands for them; say which
+    missing = [name for name, target in targets.items() if target not in written]
     return {"file": str(filepath), "targets": targets, "textures": written,
-            "manifest": str(manifest) if manifest else None}
+            "manifest": str(manifest) if manifest else None, "missing": missing}

@@ -86,11 +86,24 @@ def test_gltf_round_trip_with_expression_textures(head, tmp_path):
     written.pixels.foreach_get(pixels)
     assert np.abs(pixels.reshape(-1, 4)[:, :3] - (0.1, 0.3, 0.9)).max() < 1 / 255
     assert images["smile_L"].filepath == ""            # saved as a copy: the image itself unchanged
+    assert result["missing"] == []
     assert head.data.shape_keys.key_blocks[1].name == "smile_L"
 
     before = {o.name for o in bpy.data.objects}
     assert bpy.ops.import_scene.gltf(filepath=str(tmp_path / "head.glb")) == {"FINISHED"}
     _check_round_trip(head, _imported_mesh(before), result["targets"], "GLTF")
+
+
+def test_an_expression_without_a_texture_is_named_and_the_neutral_stands_for_it(head, tmp_path):
+    """Only jaw_drop has a texture: the export names smile_L as missing (the operator warns with
+    it) and the manifest lists it without a texture; the file still carries the neutral's."""
+    from bl_ext.user_default.facesynth.facesynth_addon.services import export
+
+    images = {"jaw_drop": _images()["jaw_drop"]}
+    result = export.export_head(bpy.context, head, tmp_path / "head.glb", "GLTF", textures=images)
+    assert result["missing"] == ["smile_L"] and set(result["textures"]) == {"jaw_drop"}
+    manifest = json.loads((tmp_path / "head_expressions.json").read_text())
+    assert manifest["expressions"]["smile_L"]["texture"] is None
 
 
 def test_fbx_round_trip(head, tmp_path):
