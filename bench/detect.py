@@ -18,7 +18,12 @@ subprocess and only the table is made here. BLAS threads pinned to 1 (``threadpo
   eye distance to box width): what the box alone gives.
 - **Multi-view photos** (``../shared/data/multiview_dev``, three 224 px views of one man):
   ``detect``, ``fit`` (the default head, no --mesh) and ``bake`` as the command line runs them,
-  each timed as a whole process; the fit's reprojection rms and focal length per photo.
+  each timed as a whole process; the fit's reprojection rms and focal length per photo. Picture
+  (``docs/detect_multiview.png``): each photo above the textured head (``fitted.obj`` with the
+  baked ``texture.png``) rendered through that photo's fitted camera by the z-buffer rasteriser
+  of ``bench/leave_one_out.py``, and a new view: the front camera turned 20 degrees about the
+  head's vertical axis (the front camera's image-up direction through the fitted features'
+  centroid).
 - **Rendered photos of the demo's subject** (scripts/demo.py, front to both full profiles, true
   cameras and features known; ``$FACESYNTH_BENCH_DEMO`` reuses a finished demo output): the
   detected points against the true projections; the default-head fit from detected points
@@ -44,6 +49,8 @@ REPO = pathlib.Path(__file__).resolve().parents[1]
 DATA = pathlib.Path(os.environ.get("FACESYNTH_SHARED_DATA", REPO.parent / "shared" / "data"))
 DETECT_PY = REPO / ".venv-detect" / "bin" / "python"
 REPEATS = 5
+PICTURE = REPO / "docs" / "detect_multiview.png"
+NEW_VIEW_DEG = 20.0
 
 
 def _features():
@@ -153,7 +160,64 @@ def measure_multiview(work):
                      for p, c in zip(points["photos"], cameras["photos"])]
     out["rms_px"] = report["stages"][-1]["rms_px"]
     out["converged"] = report["converged"]
+    if out["bake_exit"] == 0:
+        out["picture_kb"] = _multiview_picture(work / "head", photos)
     return out
+
+
+def turned_camera(camera, centre, degrees):
+    """``camera`` turned by ``degrees`` about the axis through ``centre`` along the camera's own
+    image-up direction (world: -R^T e_y, FORMATS.md's y points down): a new view beside it.
+
+    With the turn Q (Rodrigues) about that axis, the centre C = -R^T t moves to
+    C' = centre + Q (C - centre) and the camera keeps looking at the same point of the head:
+    R' = R Q^T, t' = -R' C'.
+    """
+    from core.camera import Camera
+
+    axis = -camera.R.T @ np.array([0.0, 1.0, 0.0])
+    a = np.radians(degrees)
+    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    Q = np.eye(3) + np.sin(a) * K + (1.0 - np.cos(a)) * K @ K
+    C = -camera.R.T @ camera.t
+    C_new = centre + Q @ (C - centre)
+    R_new = camera.R @ Q.T
+    return Camera(R_new, -R_new @ C_new, camera.focal_px, camera.principal_point, camera.width, camera.height)
+
+
+def _multiview_picture(head, photos):
+    """docs/detect_multiview.png: top row the photos, bottom row the textured head through each
+    photo's fitted camera, and in a fourth column the new view (``turned_camera``), 8-bit sRGB,
+    quantised to 128 colours to stay under 150 KB. Returns its size in KB."""
+    import io
+
+    from PIL import Image
+
+    from bench.leave_one_out import render_texture_map
+    from core.colour import linear_to_srgb
+    from core.formats import read_cameras
+    from core.imageio import read_photo
+    from core.obj import read_obj
+
+    cameras = read_cameras(head / "cameras.json")
+    mesh = read_obj(head / "fitted.obj")
+    texture = read_photo(head / "texture.png")
+    V, T, tri_uvs = mesh.vertices, mesh.triangles(), mesh.triangle_uvs()
+    centre = np.mean(list(cameras.points3d.values()), axis=0)
+    front = next(c for c in cameras.cameras if pathlib.PurePath(c.image).stem == "front")
+    views = [*cameras.cameras, turned_camera(front, centre, NEW_VIEW_DEG)]
+    renders = [linear_to_srgb(render_texture_map(V, T, tri_uvs, cam, texture)[0]) for cam in views]
+    shots = [linear_to_srgb(read_photo(photos / pathlib.PurePath(c.image).name)) for c in cameras.cameras]
+    blank = np.full_like(renders[-1], 0.5)
+    pad = lambda img: np.pad(img, ((2, 2), (2, 2), (0, 0)), constant_values=1.0)
+    picture = np.concatenate([np.concatenate([pad(t) for t in (*shots, blank)], axis=1),
+                              np.concatenate([pad(t) for t in renders], axis=1)], axis=0)
+    img = Image.fromarray((np.clip(picture, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)).quantize(128)
+    buffer = io.BytesIO()
+    img.save(buffer, format="PNG", optimize=True)
+    PICTURE.parent.mkdir(exist_ok=True)
+    PICTURE.write_bytes(buffer.getvalue())
+    return len(buffer.getvalue()) / 1024
 
 
 def _demo_photos(work):
@@ -406,7 +470,15 @@ def report(result):
         for p in m["photos"]:
             lines.append(f"| {p['image']} | {p['points']} | {p['rms_px']:.3f} | {p['focal_px']:.0f} |")
         lines += ["", f"Fit rms {m['rms_px']:.3f} px, {'converged' if m['converged'] else 'NOT converged'} "
-                  f"(exit {m['fit_exit']}); bake exit {m['bake_exit']}.", "",
+                  f"(exit {m['fit_exit']}); bake exit {m['bake_exit']}.", ""]
+        if "picture_kb" in m:
+            lines += ["![the photos above the textured head rendered through each fitted camera, and a new view]"
+                      "(detect_multiview.png)", "",
+                      "`docs/detect_multiview.png`: top, the three photos; below each, the textured head (`fitted.obj`"
+                      " with the baked `texture.png`) rendered through that photo's fitted camera (z-buffer "
+                      f"rasteriser of bench/leave_one_out.py); right, a new view: the front camera turned "
+                      f"{NEW_VIEW_DEG:.0f} degrees about the head's vertical axis.", ""]
+        lines += [
                   "| step | seconds |", "|---|---|",
                   f"| detect (3 photos, with Python start and model loading) | {m['detect_s']:.2f} |",
                   f"| fit | {m['fit_s']:.2f} |", f"| bake (1024^2) | {m['bake_s']:.2f} |",
