@@ -14,7 +14,7 @@ ZIP := dist/facesynth-$(VERSION).zip
 DETECTOR_ZIP := dist/facesynth_detector-$(VERSION)-linux_x64.zip
 SOURCES := $(shell find core facesynth_addon -name '*.py' -o -name '*.json' -o -name '*.obj') __init__.py blender_manifest.toml
 
-.PHONY: demo test test-core test-numpy2 test-blender test-detect extension extension-split extension-detector wheel bench clean .venv-detect
+.PHONY: demo test test-core test-numpy2 test-blender test-detect extension extension-split extension-detector extension-detector-all wheel bench clean .venv-detect
 
 demo: $(ZIP)
 	$(BLENDER_PY) scripts/demo.py --zip $(ZIP) --out out $(if $(PHOTOS),--photos $(PHOTOS)) $(if $(POINTS),--points $(POINTS))
@@ -57,17 +57,20 @@ wheel: .venv-core/.done
 	$(CORE_PY) -m pip wheel -q --no-deps -w dist .
 
 # The detector extension (detector_extension/, id facesynth_detector): MediaPipe's face mesh as
-# wheels for FaceSynth's "Detect Features"; Linux x64 only so far (requirements/detector_wheels.txt).
+# wheels for FaceSynth's "Detect Features", one zip per platform (requirements/detector_wheels.txt).
+# scripts/build_detector.py fetches the platforms' wheels, builds with Blender's builder
+# (--split-platforms) and checks that each zip validates and holds exactly its platform's wheels.
+# `make extension-detector`: Linux x64 only (what `make test` and CI build);
+# `make extension-detector-all`: Linux x64, Windows x64 and macOS arm64 (about 350 MB of downloads).
+DETECTOR_SOURCES := detector_extension/__init__.py detector_extension/blender_manifest.toml requirements/detector_wheels.txt scripts/build_detector.py
+
 extension-detector: $(DETECTOR_ZIP)
 
-$(DETECTOR_ZIP): .venv-blender/.done detector_extension/wheels/.done detector_extension/__init__.py detector_extension/blender_manifest.toml
-	mkdir -p dist
-	$(BLENDER_EXT) build --source-dir detector_extension --output-dir dist --split-platforms
-	$(BLENDER_EXT) validate $@
+$(DETECTOR_ZIP): .venv-blender/.done $(DETECTOR_SOURCES)
+	$(BLENDER_PY) scripts/build_detector.py --platforms linux-x64 --out dist
 
-detector_extension/wheels/.done: requirements/detector_wheels.txt .venv-core/.done
-	$(CORE_PY) scripts/fetch_wheels.py requirements/detector_wheels.txt detector_extension/wheels
-	touch $@
+extension-detector-all: .venv-blender/.done $(DETECTOR_SOURCES)
+	$(BLENDER_PY) scripts/build_detector.py --out dist
 
 wheels/.done: requirements/wheels.txt .venv-core/.done
 	$(CORE_PY) scripts/fetch_wheels.py requirements/wheels.txt wheels
