@@ -2,10 +2,20 @@
 
 Protocol: the ORL/AT&T developer subset (``../shared/data/orl_dev``, people s1-s10), images 1-5
 of each person (by number) train, 6-10 test. Both systems get the same preprocessed vectors
-(``core.eigenfaces.preprocess``: grey, 92 x 112, per-image z-score) and the same classifier
-(nearest class mean of the training coefficients, L2); the baseline is
+(``core.eigenfaces.preprocess`` with the default settings: grey, 92 x 112, grey levels kept)
+and the same classifier (nearest class mean of the training coefficients, L2); the baseline is
 ``sklearn.decomposition.PCA(n_components=K)`` with its default solver choice, and its
-``transform`` for the coefficients.
+``transform`` for the coefficients. FaceSynth's default also z-scores each image for its
+face-space gate (a second PCA), which recognition does not use.
+
+A larger gallery (issue 10 asks for 40 people; the shared data hold 13): the 10 ORL people,
+the 3 Yale people (``../shared/data/yale_dev``, 11 photos each, centre-cropped to 92 x 112 by
+the same preprocessing, photos 1-5 in file-name order train) and the left-right mirror image of
+each of these 13 as a further "person": 26 classes, 130 training and 136 test images. A mirrored
+person is a hard impostor of the original (faces are nearly symmetric), real photographs only.
+
+Every timed comparison runs with BLAS pinned to ``BLAS_THREADS`` on both sides
+(``threadpoolctl``).
 
 Rejection: non-face images are cut from the shared photographs away from every annotated face
 (the dlib example photos of ``face_landmarks_68``, with their face boxes widened to the head;
@@ -32,6 +42,9 @@ TITLE = "Eigenfaces on ORL: accuracy, speed and rejection beside scikit-learn's 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 SHARED = pathlib.Path(os.environ.get("FACESYNTH_SHARED_DATA", REPO.parent / "shared" / "data"))
 SIZE = (92, 112)
+BLAS_THREADS = 1
+YALE_CONDITIONS = ("centerlight", "glasses", "happy", "leftlight", "noglasses", "normal", "rightlight", "sad",
+                   "sleepy", "surprised", "wink")
 
 
 def _median_time(function, repeats):
@@ -54,6 +67,38 @@ def _orl(spec):
     images = {(p, i): read_image(root / p / f"{i}.pgm") for p in people for i in range(1, 11)}
     vectors = {key: ef.preprocess(image, spec) for key, image in images.items()}
     return people, vectors
+
+
+def _large_gallery_images():
+    """{(person, number): image}: ORL s1-s10, Yale subjects 02-04 and every one's mirror image."""
+    from core.gallery import read_image
+
+    images = {}
+    orl = SHARED / "orl_dev"
+    for person in sorted((p.name for p in orl.iterdir() if p.is_dir()), key=lambda s: int(s[1:])):
+        for i in range(1, 11):
+            images[(person, i)] = read_image(orl / person / f"{i}.pgm")
+    yale = SHARED / "yale_dev"
+    for subject in ("subject02", "subject03", "subject04"):
+        for i, condition in enumerate(YALE_CONDITIONS, 1):
+            images[(subject, i)] = read_image(yale / f"{subject}.{condition}")
+    for (person, i), image in list(images.items()):
+        images[(person + "-mirrored", i)] = image[:, ::-1]
+    return images
+
+
+def _large_gallery(images, spec):
+    vectors = {key: ef_preprocess(image, spec) for key, image in images.items()}
+    train = [k for k in vectors if k[1] <= 5]
+    test = [k for k in vectors if k[1] > 5]
+    return (np.stack([vectors[k] for k in train]), [k[0] for k in train],
+            np.stack([vectors[k] for k in test]), [k[0] for k in test])
+
+
+def ef_preprocess(image, spec):
+    from core import eigenfaces as ef
+
+    return ef.preprocess(image, spec)
 
 
 def _split(people, vectors, train_numbers, test_numbers, train_people=None, test_people=None):
@@ -193,8 +238,10 @@ def run(quick=False):
 
     from core import eigenfaces as ef
 
+    from threadpoolctl import threadpool_limits
+
     repeats = 3 if quick else 15
-    spec = ef.Preprocessing(size=SIZE)
+    spec = ef.Preprocessing(size=SIZE)          # the defaults: recognition on grey levels, z-scored gate
     people, vectors = _orl(spec)
     Xtr, ytr, Xte, yte = _split(people, vectors, range(1, 6), range(6, 11))
     n_train = len(ytr)
@@ -245,31 +292,34 @@ def run(quick=False):
         w = pca.transform(Xtr)
         return np.stack([w[ytr_i == c].mean(axis=0) for c in range(len(names))])
 
-    lines.append(f"**Times** (median of {repeats} runs, same process, same vectors; training includes the class "
-                 f"means for both):\n")
-    lines.append("| step | FaceSynth | scikit-learn PCA, default solver | scikit-learn PCA, `svd_solver=\"full\"` |")
-    lines.append("|---|---|---|---|")
+    lines.append(f"**Times** (median of {repeats} runs, same process, same vectors, BLAS on {BLAS_THREADS} thread(s) "
+                 f"on both sides; training includes the class means for both; FaceSynth with its default settings: "
+                 f"the leave-one-out thresholds and the z-scored face-space gate):\n")
+    lines.append("| step | FaceSynth, default | scikit-learn PCA, default solver | scikit-learn PCA, "
+                 "`svd_solver=\"full\"` | FaceSynth without thresholds |")
+    lines.append("|---|---|---|---|---|")
     target_speed = True
-    for K in (k_max, min(20, k_max), 5):
-        t_ours = _median_time(lambda: ef.train(Xtr, ytr, spec, components=K, thresholds=False), repeats)
-        t_auto = _median_time(lambda: sklearn_fit_solver(K, "auto"), repeats)
-        t_full = _median_time(lambda: sklearn_fit_solver(K, "full"), repeats)
-        target_speed &= t_ours <= min(t_auto, t_full)
-        lines.append(f"| train, K = {K} | {1e3 * t_ours:.1f} ms | {1e3 * t_auto:.1f} ms | {1e3 * t_full:.1f} ms |")
-    K = k_max
-    t_ours_thr = _median_time(lambda: ef.train(Xtr, ytr, spec, components=K), repeats)
-    lines.append(f"| train, K = {K}, with the leave-one-out thresholds | {1e3 * t_ours_thr:.1f} ms | (has none) | |")
-    model = ef.train(Xtr, ytr, spec, components=K)
-    pca, means = sklearn_fit(K)
-    r_ours = _median_time(lambda: ef.recognise(model, Xte), repeats)
-    r_sk = _median_time(lambda: sklearn_predict(pca, means, Xte), repeats)
-    lines.append(f"| recognise {n_test} images, K = {K} (FaceSynth also: face-space distance, top 3) "
-                 f"| {1e3 * r_ours:.2f} ms | {1e3 * r_sk:.2f} ms | |")
-    raw = [ef.to_grey(np.random.default_rng(0).random((112, 92)))] * n_test
-    t_pre = _median_time(lambda: ef.preprocess_many(raw, spec), repeats)
-    lines.append(f"| preprocess {n_test} images of 92 x 112 | {1e3 * t_pre:.1f} ms | (given the same vectors) | |")
-    lines.append(f"\nTraining (without thresholds) at least as fast as the faster scikit-learn solver at every K "
-                 f"timed: **{'met' if target_speed else 'NOT met'}**.\n")
+    with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
+        for K in (k_max, min(20, k_max), 5):
+            t_ours = _median_time(lambda: ef.train(Xtr, ytr, spec, components=K), repeats)
+            t_bare = _median_time(lambda: ef.train(Xtr, ytr, spec, components=K, thresholds=False), repeats)
+            t_auto = _median_time(lambda: sklearn_fit_solver(K, "auto"), repeats)
+            t_full = _median_time(lambda: sklearn_fit_solver(K, "full"), repeats)
+            target_speed &= t_ours <= min(t_auto, t_full)
+            lines.append(f"| train, K = {K} | {1e3 * t_ours:.1f} ms | {1e3 * t_auto:.1f} ms | {1e3 * t_full:.1f} ms "
+                         f"| {1e3 * t_bare:.1f} ms |")
+        K = k_max
+        model = ef.train(Xtr, ytr, spec, components=K)
+        pca, means = sklearn_fit(K)
+        r_ours = _median_time(lambda: ef.recognise(model, Xte), repeats)
+        r_sk = _median_time(lambda: sklearn_predict(pca, means, Xte), repeats)
+        lines.append(f"| recognise {n_test} images, K = {K} (FaceSynth also: face-space distance in the gate, top 3) "
+                     f"| {1e3 * r_ours:.2f} ms | {1e3 * r_sk:.2f} ms | | |")
+        raw = [ef.to_grey(np.random.default_rng(0).random((112, 92)))] * n_test
+        t_pre = _median_time(lambda: ef.preprocess_many(raw, spec), repeats)
+        lines.append(f"| preprocess {n_test} images of 92 x 112 | {1e3 * t_pre:.1f} ms | (given the same vectors) | | |")
+    lines.append(f"\nTraining with the default settings (thresholds and gate included) at least as fast as the faster "
+                 f"scikit-learn solver at every K timed: **{'met' if target_speed else 'NOT met'}**.\n")
 
     # ---- rejection of non-faces
     rng = np.random.default_rng(7)
@@ -277,9 +327,11 @@ def run(quick=False):
     textures = _textures(rng, 12 if quick else 24)
     nonfaces_raw = crops + textures
     curves = {}
-    for intensity in ("zscore", "none"):
-        spec_i = ef.Preprocessing(size=SIZE, intensity=intensity)
-        people_i, vectors_i = (people, vectors) if intensity == "zscore" else _orl(spec_i)
+    settings = {"default (grey levels, z-scored gate)": ef.Preprocessing(size=SIZE),
+                "zscore (the old default)": ef.Preprocessing(size=SIZE, intensity="zscore"),
+                "none, gate on grey levels too": ef.Preprocessing(size=SIZE, gate_intensity="none")}
+    for intensity, spec_i in settings.items():
+        people_i, vectors_i = (people, vectors) if spec_i == spec else _orl(spec_i)
         Xtr_i, ytr_i2, Xte_i, yte_i2 = _split(people_i, vectors_i, range(1, 6), range(6, 11))
         N = ef.preprocess_many(nonfaces_raw, spec_i)
         for K_r in (20, k_max):
@@ -312,16 +364,22 @@ def run(quick=False):
             i, cell = None, ("(never 95 %)", "-")
         lines.append(f"| {intensity} | {K_r} | {cell[0]} | {cell[1]} | {100 * faces[at1]:.0f} % / "
                      f"{100 * rejected[at1]:.0f} % |")
-        if intensity == "zscore":
+        if spec_i == spec:
             target_rej &= i is not None and rejected[i] >= 0.5
-    scales, faces, correct, rejected, _ = curves[("zscore", 20)]
-    lines.append("\nThe whole curve (z-score, K = 20):\n")
+    default_key, old_key = list(settings)[:2]
+    no_drop = all(curves[(default_key, K_r)][3][int(np.argmin(np.abs(curves[(default_key, K_r)][0] - 1.0)))]
+                  >= curves[(old_key, K_r)][3][int(np.argmin(np.abs(curves[(old_key, K_r)][0] - 1.0)))]
+                  for K_r in (20, k_max))
+    scales, faces, correct, rejected, _ = curves[(default_key, 20)]
+    lines.append(f"\nNon-faces rejected at t = 1 by the default at least as often as by the old z-scored default "
+                 f"(both K): **{'met' if no_drop else 'NOT met'}**.\n")
+    lines.append("\nThe whole curve (default, K = 20):\n")
     lines.append("| t | test faces accepted | accepted and correct | non-faces rejected |")
     lines.append("|---|---|---|---|")
     for s, f, c, r in zip(scales, faces, correct, rejected):
         if abs(s * 10 - round(s * 10)) < 1e-9 and s <= 2.2 + 1e-9:
             lines.append(f"| {s:.1f} | {100 * f:.0f} % | {100 * c:.0f} % | {100 * r:.0f} % |")
-    lines.append(f"\nAt >= 95 % of test faces accepted, >= 50 % of non-faces unknown (z-score, both K): "
+    lines.append(f"\nAt >= 95 % of test faces accepted, >= 50 % of non-faces unknown (default, both K): "
                  f"**{'met' if target_rej else 'NOT met'}**. (A z-scored image has length sqrt(D) = "
                  f"{np.sqrt(SIZE[0] * SIZE[1]):.0f}, and a non-face, nearly orthogonal to the faces, lies about that "
                  f"far from face space: near t = 2 the face-space threshold reaches that distance and the curve "
@@ -344,5 +402,63 @@ def run(quick=False):
     for who, K_e, eer, t, ng, ni in eers:
         lines.append(f"| {who} | {K_e} | {100 * eer:.0f} % | {t:.2f} | {ng} / {ni} |")
     lines.append("\n(A figure to know, not a target: Eigenfaces tell faces from non-faces much better than "
-                 "known people from unknown ones.)")
+                 "known people from unknown ones.)\n")
+    lines += _large_gallery_section(quick, nonfaces_raw)
     return "\n".join(lines)
+
+
+def _large_gallery_section(quick, nonfaces_raw):
+    """Accuracy and rejection on the 26-class gallery: FaceSynth default and z-scored beside
+    scikit-learn's PCA + nearest class mean at K = 10, 20, 40 (issue 10, item 6)."""
+    from sklearn.decomposition import PCA
+
+    from core import eigenfaces as ef
+
+    images = _large_gallery_images()
+    settings = {"FaceSynth default": ef.Preprocessing(size=SIZE),
+                "FaceSynth `--intensity zscore` (the old default)": ef.Preprocessing(size=SIZE, intensity="zscore")}
+    data = {name: _large_gallery(images, spec) for name, spec in settings.items()}
+    Xtr, ytr, Xte, yte = data["FaceSynth default"]
+    names = list(dict.fromkeys(ytr))
+    ytr_i = np.array([names.index(y) for y in ytr])
+    yte_i = np.array([names.index(y) for y in yte])
+    n_test = len(yte)
+    rows, worse = [], []
+    for K in (10, 20, 40):
+        cells = []
+        ours = {}
+        for name, spec in settings.items():
+            Xa, ya, Xb, yb = data[name]
+            model = ef.train(Xa, ya, spec, components=K)
+            results = ef.recognise(model, Xb)
+            correct = sum(r.nearest == y for r, y in zip(results, yb))
+            faces = np.mean([r.known for r in results])
+            rejected = 1.0 - np.mean([r.known for r in ef.recognise(model, ef.preprocess_many(nonfaces_raw, spec))])
+            ours[name] = correct
+            cells.append(f"{correct}/{n_test} ({100 * correct / n_test:.1f} %); {100 * faces:.0f} % / {100 * rejected:.0f} %")
+        theirs = []
+        for solver in ("auto", "full"):
+            pca = PCA(n_components=K, svd_solver=solver, random_state=0).fit(Xtr)
+            w = pca.transform(Xtr)
+            means = np.stack([w[ytr_i == c].mean(axis=0) for c in range(len(names))])
+            guess = np.argmin(np.linalg.norm(pca.transform(Xte)[:, None, :] - means[None], axis=2), axis=1)
+            theirs.append(int(np.sum(guess == yte_i)))
+        worse.append(theirs[1] - ours["FaceSynth default"])      # against the exact PCA
+        rows.append(f"| {K} | {cells[0]} | {cells[1]} | {theirs[0]}/{n_test} ({100 * theirs[0] / n_test:.1f} %) | "
+                    f"{theirs[1]}/{n_test} ({100 * theirs[1] / n_test:.1f} %) |")
+    lines = [
+        f"**A 26-class gallery** (ORL s1-s10, Yale subjects 02-04 and the mirror image of each as a further class; "
+        f"photos 1-5 train, the rest test: {len(ytr)} training, {n_test} test images; {len(nonfaces_raw)} non-faces "
+        "as above). Each FaceSynth cell: correct (nearest class mean); test faces accepted / non-faces rejected at "
+        "the model's thresholds (t = 1).\n",
+        "| K | FaceSynth default | FaceSynth `--intensity zscore` (the old default) | scikit-learn PCA, default "
+        "solver | scikit-learn PCA, `svd_solver=\"full\"` |",
+        "|---|---|---|---|---|",
+        *rows,
+        "",
+        f"FaceSynth's default recognises at most 1 test image fewer than scikit-learn's exact PCA "
+        f"(`svd_solver=\"full\"`) at every K: **{'met' if max(worse) <= 1 else 'NOT met'}** (largest shortfall "
+        f"{max(worse)} image(s)). The default solver is randomised here (`random_state=0`; 130 x 10304 with K < 104), "
+        "so it can land an image either side of the exact one.",
+    ]
+    return lines

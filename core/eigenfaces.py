@@ -18,10 +18,14 @@ Preprocessing (:class:`Preprocessing`, :func:`preprocess`)
       the width, 40 % of the height; the eye further left in the image goes left), with a
       Gaussian prefilter when it shrinks.
 
-    Then each image's intensities are normalised (``intensity="zscore"``: mean 0 and standard
-    deviation 1 over the image; ``"none"`` keeps the grey levels), and the image is flattened
-    row by row to the vector u = (I(1,1), ..., I(1,N), I(2,1), ..., I(M,N))^T (seed).
-    The normalisation matters: raw distances from face space favour flat, low-contrast images.
+    The image is flattened row by row to the vector u = (I(1,1), ..., I(1,N), I(2,1), ...,
+    I(M,N))^T (seed), its grey levels kept (``intensity="none"``, the default: recognition is
+    plain PCA, the seed's method) or normalised per image (``"zscore"``: mean 0 and standard
+    deviation 1 over the image). The face-space gate (below) z-scores every image whatever
+    ``intensity`` says (``gate_intensity="zscore"``): raw distances from face space favour flat,
+    low-contrast images, so a gate on raw vectors lets more non-faces through. The default
+    recognition used to z-score too; on a 26-class gallery that cost accuracy against plain
+    PCA (issue 10; ``docs/benchmarks.md``).
 
 Training (:func:`train`)
     With the n training vectors u_j and their mean psi, A = [u_1 - psi, ..., u_n - psi]
@@ -48,7 +52,10 @@ Recognition (:func:`recognise`)
 
 Unknown images (thresholds)
     An image is *unknown* when its distance from face space, or its distance to the nearest
-    class, exceeds a threshold derived from the training gallery by leave-one-out: each
+    class, exceeds a threshold. The distance from face space is measured in the gate's own face
+    space: the same PCA (same K) of the training images z-scored per image, when
+    ``gate_intensity`` differs from ``intensity``; else in the recognition face space. Each
+    threshold is derived from the training gallery by leave-one-out: each
     training image is left out in turn (in galleries of more than ``max_folds`` = 50 images, each
     of 50 interleaved folds instead, which keeps the cost near 50 small eigendecompositions), the eigenfaces are recomputed from the others
     (with the same K), and the held-out image's distance from that face space and its distance
@@ -56,7 +63,8 @@ Unknown images (thresholds)
     exactly as recognition would measure a new image. The thresholds are the ``percentile``
     (default 97.5) of those held-out distances; the distances themselves are kept in the
     model, so that another percentile can be chosen later (:func:`set_thresholds`).
-    The leave-one-out models come cheaply from the Gram matrix of the training vectors.
+    The leave-one-out models come cheaply from the Gram matrix of the training vectors, all
+    folds' small eigendecompositions in one batched call.
 
 Example
 -------
@@ -78,7 +86,7 @@ import numpy as np
 from .errors import InputError
 
 FORMAT_NAME = "facesynth-eigenfaces"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2          # 2: the face-space gate's own mean and eigenfaces (1 still reads)
 LUMA = (0.299, 0.587, 0.114)
 INTENSITY_MODES = ("zscore", "none")
 METRICS = ("l2", "l1")
@@ -102,7 +110,11 @@ class Preprocessing:
     size : (int, int)
         (width, height) of the vectors' images.
     intensity : str
-        ``"zscore"`` (each image to mean 0, standard deviation 1) or ``"none"``.
+        What recognition compares: ``"none"`` (grey levels, plain PCA; default) or ``"zscore"``
+        (each image to mean 0, standard deviation 1).
+    gate_intensity : str
+        What the face-space gate (the distance from face space, rejecting non-faces) measures:
+        ``"zscore"`` (default) or ``"none"``; a gate of its own when it differs from ``intensity``.
     eye_positions : ((x, y), (x, y))
         Where eye points, when given, are put, as fractions of width and height.
     alignment : str
@@ -111,9 +123,10 @@ class Preprocessing:
     """
 
     size: tuple
-    intensity: str = "zscore"
+    intensity: str = "none"
     eye_positions: tuple = DEFAULT_EYES
     alignment: str = "crop"
+    gate_intensity: str = "zscore"
 
     def __post_init__(self):
         w, h = (int(v) for v in self.size)
@@ -121,6 +134,8 @@ class Preprocessing:
             raise ValueError(f"size must be positive, got {self.size}")
         if self.intensity not in INTENSITY_MODES:
             raise ValueError(f"intensity must be one of {INTENSITY_MODES}, got {self.intensity!r}")
+        if self.gate_intensity not in INTENSITY_MODES:
+            raise ValueError(f"gate_intensity must be one of {INTENSITY_MODES}, got {self.gate_intensity!r}")
         if self.alignment not in ("crop", "eyes"):
             raise ValueError(f"alignment must be 'crop' or 'eyes', got {self.alignment!r}")
         object.__setattr__(self, "size", (w, h))
@@ -129,6 +144,11 @@ class Preprocessing:
     @property
     def n_pixels(self):
         return self.size[0] * self.size[1]
+
+    @property
+    def separate_gate(self):
+        """Whether the face-space gate has a face space of its own (``gate_intensity`` differs)."""
+        return self.gate_intensity != self.intensity
 
 
 def default_size(width, height, max_side=MAX_SIDE):
@@ -307,6 +327,8 @@ class EigenfaceModel:
     heldout_face_space : (n,), heldout_distances : {key: (n,)}: the leave-one-out distances the
         thresholds are percentiles of (NaN where an image could not be held out).
     percentile : float the thresholds were taken at.
+    gate_mean : (D,), gate_eigenfaces : (K', D) or None: the face-space gate's own PCA (of the
+        training vectors under ``preprocessing.gate_intensity``), when it has one.
     """
 
     preprocessing: Preprocessing
@@ -322,6 +344,8 @@ class EigenfaceModel:
     heldout_face_space: np.ndarray = None
     heldout_distances: dict = None
     percentile: float = DEFAULT_PERCENTILE
+    gate_mean: np.ndarray = None
+    gate_eigenfaces: np.ndarray = None
 
     @property
     def n_components(self):
@@ -340,10 +364,17 @@ class EigenfaceModel:
         return self.mean + np.atleast_2d(coefficients) @ self.eigenfaces
 
     def face_space_distance(self, vectors):
-        """(m,) distances ||(u - psi) - E E^T (u - psi)|| from face space."""
-        centred = np.atleast_2d(vectors) - self.mean
-        w = centred @ self.eigenfaces.T
-        residual = np.sum(centred * centred, axis=1) - np.sum(w * w, axis=1)
+        """(m,) distances ||(u - psi) - E E^T (u - psi)|| from face space (the gate's, if it has one:
+        u z-scored, psi and E the gate's)."""
+        vectors = np.atleast_2d(vectors)
+        if self.gate_mean is None:
+            mean, eigenfaces = self.mean, self.eigenfaces
+        else:
+            vectors = normalise_intensity(vectors, self.preprocessing.gate_intensity)
+            mean, eigenfaces = self.gate_mean, self.gate_eigenfaces
+        centred = vectors - mean
+        w = centred @ eigenfaces.T
+        residual = np.einsum("ij,ij->i", centred, centred) - np.einsum("ij,ij->i", w, w)
         return np.sqrt(np.maximum(residual, 0.0))
 
     def variance_fraction(self):
@@ -442,15 +473,18 @@ def train(vectors, labels, preprocessing, *, components=None, variance=None, thr
     if not np.all(np.isfinite(X)):
         raise InputError("the training images contain non-finite values")
     report_progress(progress, 0.0, "training eigenfaces")
-    mean = X.mean(axis=0)
-    A = (X - mean).T                                   # D x n, mean subtracted
-    C = A.T @ A                                        # the small matrix C = A^T A
     tol_scale = max(D, n) * np.finfo(float).eps
-    values, vectors_c = _eig_small(C, tol_scale)
+    # C = A^T A, A = [u_j - psi] (D x n), is the centred Gram matrix: from X X^T, which the
+    # leave-one-out thresholds reuse, without forming A twice
+    gram = X @ X.T
+    mean = X.mean(axis=0)
+    values, vectors_c = _eig_small(_centre_gram(gram), tol_scale)
     if values.size == 0:
         raise InputError("the training images are all the same after preprocessing: no face space")
     K = _choose_k(values.size, components, variance, values)
-    eigenfaces = (A @ vectors_c[:, :K] / np.sqrt(values[:K])).T      # e_i = A l_i / sqrt(lambda_i)
+    # e_i = A l_i / sqrt(lambda_i) = (X^T - psi 1^T) l_i / sqrt(lambda_i)
+    basis = vectors_c[:, :K] / np.sqrt(values[:K])
+    eigenfaces = basis.T @ X - np.outer(basis.sum(axis=0), mean)
     class_names = list(dict.fromkeys(labels))
     classes = np.array([class_names.index(label) for label in labels], dtype=np.int64)
     # Training coefficients: E^T A = diag(sqrt(lambda)) L^T, no D-sized product needed.
@@ -458,63 +492,113 @@ def train(vectors, labels, preprocessing, *, components=None, variance=None, thr
     class_means = np.stack([coefficients[classes == c].mean(axis=0) for c in range(len(class_names))])
     model = EigenfaceModel(preprocessing, mean, eigenfaces, values.copy(), np.array(class_names),
                            class_means, coefficients, classes, percentile=float(percentile))
+    gate_gram, gate_k = gram, K
+    if preprocessing.separate_gate:
+        Z = normalise_intensity(X, preprocessing.gate_intensity)
+        gate_gram = Z @ Z.T
+        gate_values, gate_vectors = _eig_small(_centre_gram(gate_gram), tol_scale)
+        if gate_values.size == 0:
+            raise InputError("the training images are all the same after preprocessing: no face space")
+        gate_k = min(K, gate_values.size)
+        model.gate_mean = Z.mean(axis=0)
+        gate_basis = gate_vectors[:, :gate_k] / np.sqrt(gate_values[:gate_k])
+        model.gate_eigenfaces = gate_basis.T @ Z - np.outer(gate_basis.sum(axis=0), model.gate_mean)
     report_progress(progress, 0.3, "eigenfaces computed")
     if thresholds:
-        gram = X @ X.T
         model.heldout_face_space, model.heldout_distances = _heldout_distances(
-            gram, classes, K, tol_scale, max_folds, progress)
+            gram, classes, K, tol_scale, max_folds, progress, gate_gram=gate_gram, gate_k=gate_k)
         set_thresholds(model, percentile)
     report_progress(progress, 1.0, "trained")
     return model
 
 
-def _heldout_distances(gram, classes, K, tol_scale, max_folds, progress):
+def _heldout_distances(gram, classes, K, tol_scale, max_folds, progress, gate_gram=None, gate_k=None):
     """Leave-one-out (or interleaved-fold) distances of each training image, from the Gram matrix.
 
     For a fold F held out of the rest R: the rest's centred Gram matrix gives its eigenpairs
     (lambda', l'); a held-out u has coefficients w_k = l'_k^T A_R^T (u - psi_R) / sqrt(lambda'_k),
     where A_R^T (u - psi_R) and ||u - psi_R||^2 come from Gram entries, and the rest's training
-    coefficients are sqrt(lambda'_k) l'_k.
+    coefficients are sqrt(lambda'_k) l'_k. Class distances come from ``gram`` (the recognition
+    vectors), distances from face space from ``gate_gram`` (the gate's vectors, K = ``gate_k``;
+    default the same). Folds of one size are done together: one batched ``eigh`` of their
+    (F, r, r) centred Gram matrices and array operations over the F folds, instead of a Python
+    loop of small calls (which cost more than the arithmetic: issue 10).
     """
     from .errors import report_progress
 
+    gate_gram = gram if gate_gram is None else gate_gram
+    gate_k = K if gate_k is None else gate_k
     n = gram.shape[0]
     folds = n if n <= max_folds else max_folds
     fold_of = np.arange(n) % folds
+    sizes = np.bincount(fold_of, minlength=folds)
     face_space = np.full(n, np.nan)
     distances = {key: np.full(n, np.nan) for key in THRESHOLD_KEYS}
-    for f in range(folds):
-        out = np.flatnonzero(fold_of == f)
-        rest = np.flatnonzero(fold_of != f)
-        if rest.size < 2:
+    n_classes = int(classes.max()) + 1
+    done = 0
+    for size in np.unique(sizes):
+        group = np.flatnonzero(sizes == size)
+        out = np.stack([np.flatnonzero(fold_of == f) for f in group])         # (F, s)
+        rest = np.stack([np.flatnonzero(fold_of != f) for f in group])        # (F, r)
+        if rest.shape[1] < 2:
             continue
-        G_rr = gram[np.ix_(rest, rest)]
-        G_or = gram[np.ix_(out, rest)]
-        row_mean = G_rr.mean(axis=0)
-        all_mean = G_rr.mean()
-        values, vecs = _eig_small(_centre_gram(G_rr), tol_scale)
-        if values.size == 0:
-            continue
-        k = min(K, values.size)
-        values, vecs = values[:k], vecs[:, :k]
-        # A_R^T (u - psi_R) for each held-out u: <x_j - psi, u - psi>
-        proj = G_or - G_or.mean(axis=1, keepdims=True) - row_mean[None, :] + all_mean
-        w_out = proj @ vecs / np.sqrt(values)
-        norm2 = np.diag(gram)[out] - 2.0 * G_or.mean(axis=1) + all_mean
-        face_space[out] = np.sqrt(np.maximum(norm2 - np.sum(w_out * w_out, axis=1), 0.0))
-        w_rest = vecs * np.sqrt(values)
-        rest_classes = classes[rest]
-        present = np.unique(rest_classes)
-        means = np.stack([w_rest[rest_classes == c].mean(axis=0) for c in present])
-        for metric in METRICS:
-            to_means = _class_distances(w_out, means, metric)
-            to_images = _pairwise(w_out, w_rest, metric)
-            own = np.isin(classes[out], present)
-            distances[f"mean-{metric}"][out[own]] = to_means[own].min(axis=1)
-            distances[f"nearest-{metric}"][out[own]] = to_images[own].min(axis=1)
-        if progress is not None and (f % 10 == 0 or f == folds - 1):
-            report_progress(progress, 0.3 + 0.7 * (f + 1) / folds, "leave-one-out thresholds")
+        # chunks of folds, so that the (F, s, r, K) L1 distances to the rest's images stay small
+        step = max(1, int(4e6 // max(1, out.shape[1] * rest.shape[1] * K)))
+        for lo in range(0, len(group), step):
+            o, r_ = out[lo:lo + step], rest[lo:lo + step]
+            _, _, fs, ok = _fold_face_spaces(gate_gram, o, r_, gate_k, tol_scale)
+            face_space[o[ok]] = fs[ok]
+            w_out, w_rest, _, ok = _fold_face_spaces(gram, o, r_, K, tol_scale)
+            rest_classes = classes[r_]                                        # (F, r)
+            onehot = (rest_classes[:, :, None] == np.arange(n_classes)).astype(np.float64)
+            counts = onehot.sum(axis=1)                                       # (F, P)
+            means = np.einsum("frp,frk->fpk", onehot, w_rest) / np.maximum(counts, 1.0)[:, :, None]
+            own = (np.take_along_axis(counts, classes[o], axis=1) > 0) & ok[:, None]    # (F, s)
+            absent = counts[:, None, :] == 0
+            for metric in METRICS:
+                diff = w_out[:, :, None, :] - means[:, None, :, :]
+                to_means = np.abs(diff).sum(-1) if metric == "l1" else np.sqrt(np.einsum("fspk,fspk->fsp", diff, diff))
+                to_means[np.broadcast_to(absent, to_means.shape)] = np.inf
+                if metric == "l1":
+                    to_images = np.abs(w_out[:, :, None, :] - w_rest[:, None, :, :]).sum(-1)
+                else:
+                    d2 = (np.einsum("fsk,fsk->fs", w_out, w_out)[:, :, None]
+                          + np.einsum("frk,frk->fr", w_rest, w_rest)[:, None, :]
+                          - 2.0 * np.einsum("fsk,frk->fsr", w_out, w_rest))
+                    to_images = np.sqrt(np.maximum(d2, 0.0))
+                distances[f"mean-{metric}"][o[own]] = to_means.min(axis=2)[own]
+                distances[f"nearest-{metric}"][o[own]] = to_images.min(axis=2)[own]
+            done += len(o)
+            report_progress(progress, 0.3 + 0.7 * done / folds, "leave-one-out thresholds")
     return face_space, distances
+
+
+def _fold_face_spaces(gram, out, rest, K, tol_scale):
+    """Each fold's face space of its rest, batched: the held-out images' coefficients (F, s, K),
+    the rest's (F, r, K), the held-out distances from face space (F, s) and which folds have a
+    face space at all (F,). Coefficients of eigenvalues at numerical zero (``_eig_small``'s
+    rule, per fold) are 0, which is the same as leaving them out."""
+    r = rest.shape[1]
+    G_rr = gram[rest[:, :, None], rest[:, None, :]]                 # (F, r, r)
+    G_or = gram[out[:, :, None], rest[:, None, :]]                  # (F, s, r)
+    row_mean = G_rr.mean(axis=1)                                    # (F, r)
+    all_mean = row_mean.mean(axis=1)                                # (F,)
+    centred = G_rr - row_mean[:, None, :] - row_mean[:, :, None] + all_mean[:, None, None]
+    values, vecs = np.linalg.eigh(centred)
+    values, vecs = values[:, ::-1], vecs[:, :, ::-1]
+    keep = values > np.maximum(values[:, :1], 0.0) * tol_scale
+    keep[:, max(r - 1, 0):] = False                                 # at most r - 1 after the mean
+    k = min(K, r)
+    values, vecs, keep = values[:, :k], vecs[:, :, :k], keep[:, :k]
+    root = np.sqrt(np.where(keep, values, 1.0))
+    # A_R^T (u - psi_R) for each held-out u: <x_j - psi, u - psi>
+    proj = G_or - G_or.mean(axis=2, keepdims=True) - row_mean[:, None, :] + all_mean[:, None, None]
+    w_out = np.einsum("fsr,frk->fsk", proj, vecs) * np.where(keep, 1.0 / root, 0.0)[:, None, :]
+    diag = gram[out, out]                                           # (F, s)
+    norm2 = diag - 2.0 * G_or.mean(axis=2) + all_mean[:, None]
+    face_space = np.sqrt(np.maximum(norm2 - np.einsum("fsk,fsk->fs", w_out, w_out), 0.0))
+    w_rest = vecs * np.where(keep, root, 0.0)[:, None, :]
+    return w_out, w_rest, face_space, keep[:, 0]
 
 
 def _percentile(values, q):
@@ -602,7 +686,10 @@ def recognise(model, vectors, *, method="mean", metric="l2", top=3):
     centred = vectors - model.mean
     w = centred @ model.eigenfaces.T
     d = _distances_from_coefficients(model, w, method, metric)
-    fs = np.sqrt(np.maximum(np.einsum("ij,ij->i", centred, centred) - np.einsum("ij,ij->i", w, w), 0.0))
+    if model.gate_mean is None:
+        fs = np.sqrt(np.maximum(np.einsum("ij,ij->i", centred, centred) - np.einsum("ij,ij->i", w, w), 0.0))
+    else:
+        fs = model.face_space_distance(vectors)
     threshold = model.distance_thresholds[f"{method}-{metric}"]
     results = []
     for i in range(vectors.shape[0]):
@@ -649,6 +736,10 @@ def save_arrays(model):
         "heldout_distances": (np.stack([model.heldout_distances[k] for k in THRESHOLD_KEYS])
                               if has_heldout else np.full((len(THRESHOLD_KEYS), n), np.nan)),
         "has_thresholds": np.array(has_heldout),
+        "gate_intensity": np.array(spec.gate_intensity),
+        "gate_mean": model.gate_mean if model.gate_mean is not None else np.zeros(0),
+        "gate_eigenfaces": (model.gate_eigenfaces if model.gate_eigenfaces is not None
+                            else np.zeros((0, spec.n_pixels))),
     }
 
 
@@ -685,14 +776,17 @@ def load(path_or_file, source=None):
     if str(arrays.get("format", "")) != FORMAT_NAME:
         raise _not_ours(source, f"no '{FORMAT_NAME}' marker")
     version = int(arrays.get("format_version", -1))
-    if version != FORMAT_VERSION:
-        raise InputError(f"eigenfaces model version {version}, this FaceSynth reads version {FORMAT_VERSION}",
+    if version not in (1, FORMAT_VERSION):
+        raise InputError(f"eigenfaces model version {version}, this FaceSynth reads versions 1 to {FORMAT_VERSION}",
                          source=source)
     try:
         size = tuple(int(v) for v in arrays["size"])
-        spec = Preprocessing(size=size, intensity=str(arrays["intensity"]),
+        intensity = str(arrays["intensity"])
+        # version 1 had no gate of its own: it measured face space under its one intensity
+        spec = Preprocessing(size=size, intensity=intensity,
                              eye_positions=tuple(map(tuple, arrays["eye_positions"])),
-                             alignment=str(arrays.get("alignment", "crop")))
+                             alignment=str(arrays.get("alignment", "crop")),
+                             gate_intensity=str(arrays["gate_intensity"]) if version >= 2 else intensity)
         keys = [str(k) for k in arrays["threshold_keys"]]
         thresholds = dict(zip(keys, (float(v) for v in arrays["distance_thresholds"])))
         heldout = dict(zip(keys, arrays["heldout_distances"]))
@@ -709,6 +803,9 @@ def load(path_or_file, source=None):
             heldout_face_space=arrays["heldout_face_space"] if has else None,
             heldout_distances={k: heldout[k] for k in THRESHOLD_KEYS} if has else None,
             percentile=float(arrays["percentile"]))
+        if spec.separate_gate:
+            model.gate_mean = arrays["gate_mean"].astype(np.float64)
+            model.gate_eigenfaces = arrays["gate_eigenfaces"].astype(np.float64)
     except (KeyError, ValueError, TypeError) as error:
         raise _not_ours(source, f"missing or bad entry: {error}") from None
     D, K, P = spec.n_pixels, model.eigenfaces.shape[0], len(model.labels)
@@ -721,6 +818,9 @@ def load(path_or_file, source=None):
          "train_coefficients of the wrong shape"),
         (model.train_classes.shape == (model.train_coefficients.shape[0],), "train_classes of the wrong shape"),
         (P > 0 and K > 0, "no classes or no eigenfaces"),
+        (not spec.separate_gate or (model.gate_mean.shape == (D,) and model.gate_eigenfaces.ndim == 2
+                                    and model.gate_eigenfaces.shape[1] == D and 0 < model.gate_eigenfaces.shape[0] <= K),
+         "the face-space gate's arrays of the wrong shape"),
     ]
     for ok, why in checks:
         if not ok:

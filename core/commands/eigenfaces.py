@@ -74,8 +74,12 @@ def add_arguments(parser):
     k.add_argument("--variance", type=_fraction, help="choose K to hold this fraction of the variance")
     train.add_argument("--size", type=_size, help="image size WIDTHxHEIGHT (default: the first image's, "
                        "its longer side at most 128)")
-    train.add_argument("--intensity", choices=("zscore", "none"), default="zscore",
-                       help="per-image intensity normalisation (default zscore)")
+    train.add_argument("--intensity", choices=("zscore", "none"), default="none",
+                       help="per-image intensity normalisation of what recognition compares (default none: "
+                            "plain PCA, the seed's)")
+    train.add_argument("--gate-intensity", choices=("zscore", "none"), default="zscore",
+                       help="per-image intensity normalisation of the face-space gate that rejects non-faces "
+                            "(default zscore)")
     train.add_argument("--eyes", help="eye points of the gallery's images (default: GALLERY/eyes.json if present)")
     train.add_argument("--percentile", type=_percent, default=None,
                        help="percentile of the leave-one-out distances the unknown thresholds are set at "
@@ -114,7 +118,7 @@ def _train(args):
     gallery = read_gallery(args.gallery, eyes_path=args.eyes)
     first = ef.to_grey(gallery.images[0])
     size = args.size or ef.default_size(first.shape[1], first.shape[0])
-    spec = ef.Preprocessing(size=size, intensity=args.intensity)
+    spec = ef.Preprocessing(size=size, intensity=args.intensity, gate_intensity=args.gate_intensity)
     aligned = sum(e is not None for e in gallery.eyes) if gallery.eyes else 0
     if 0 < aligned < len(gallery.images):
         warnings.warn(f"eye points are given for {aligned} of {len(gallery.images)} images; "

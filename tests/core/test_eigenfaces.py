@@ -73,7 +73,8 @@ def test_align_eyes_puts_the_eye_points_at_the_target_positions():
 
 
 def test_zscore_normalisation_and_flat_images():
-    spec = ef.Preprocessing(size=(6, 5))
+    assert ef.Preprocessing(size=(6, 5)).intensity == "none"            # the default: plain PCA (issue 10)
+    spec = ef.Preprocessing(size=(6, 5), intensity="zscore")
     v = ef.preprocess(np.random.default_rng(2).random((10, 12)), spec)
     assert v.shape == (30,)
     assert abs(v.mean()) < 1e-12 and abs(v.std() - 1.0) < 1e-12
@@ -182,10 +183,19 @@ def test_leave_one_out_distances_equal_a_brute_force_retraining(small):
 
 
 def test_folds_instead_of_leave_one_out_for_large_galleries(small):
+    # interleaved folds (image i in fold i % 5), every distance, against retraining per fold
     X, labels, spec = small
     model = ef.train(X, labels, spec, components=6, max_folds=5)
     assert np.all(np.isfinite(model.heldout_face_space))
-    assert np.all(model.heldout_face_space > 0)
+    fold_of = np.arange(len(labels)) % 5
+    for f in range(5):
+        out, keep = np.flatnonzero(fold_of == f), np.flatnonzero(fold_of != f)
+        m = ef.train(X[keep], [labels[j] for j in keep], spec, components=6, thresholds=False)
+        np.testing.assert_allclose(model.heldout_face_space[out], m.face_space_distance(X[out]), rtol=1e-6)
+        for method in ef.METHODS:
+            for metric in ef.METRICS:
+                d = ef.class_distances(m, X[out], method, metric).min(axis=1)
+                np.testing.assert_allclose(model.heldout_distances[f"{method}-{metric}"][out], d, rtol=1e-6)
 
 
 def test_set_thresholds_percentile_100_accepts_every_held_out_image(small):
@@ -203,9 +213,13 @@ def test_recognition_distances_match_a_direct_computation(small):
     model = ef.train(X, labels, spec, components=8)
     rng = np.random.default_rng(5)
     probes = X[::3] + 0.2 * rng.standard_normal(X[::3].shape)
-    w = (probes - X.mean(axis=0)) @ model.eigenfaces.T
+    # plain PCA by an SVD of the centred training vectors (not the model's Gram route): the
+    # coefficients agree up to each axis's sign, which no distance sees
+    basis = np.linalg.svd(X - X.mean(axis=0), full_matrices=False)[2][:8]
+    w = (probes - X.mean(axis=0)) @ basis.T
+    train_w = (X - X.mean(axis=0)) @ basis.T
     names = list(dict.fromkeys(labels))
-    means = np.stack([model.train_coefficients[[l == name for l in labels]].mean(axis=0) for name in names])
+    means = np.stack([train_w[[l == name for l in labels]].mean(axis=0) for name in names])
     for metric, norm in (("l2", 2), ("l1", 1)):
         results = ef.recognise(model, probes, metric=metric)
         for r, wi in zip(results, w):
@@ -215,11 +229,17 @@ def test_recognition_distances_match_a_direct_computation(small):
             assert [t[0] for t in r.top] == [names[i] for i in np.argsort(d)[:3]]
     nn = ef.recognise(model, probes, method="nearest")
     for r, wi in zip(nn, w):
-        d = np.linalg.norm(model.train_coefficients - wi, axis=1)
+        d = np.linalg.norm(train_w - wi, axis=1)
         assert r.nearest == labels[int(np.argmin(d))] and r.distance == pytest.approx(d.min())
-    recon = model.reconstruct(w)
-    np.testing.assert_allclose([r.face_space_distance for r in results],
-                               np.linalg.norm(probes - recon, axis=1), rtol=1e-8)
+    # the face-space gate: the distance of the z-scored probe from the PCA (same K) of the
+    # z-scored training vectors
+    zscore = lambda V: (V - V.mean(1, keepdims=True)) / V.std(1, keepdims=True)
+    Z = zscore(X)
+    gate = np.linalg.svd(Z - Z.mean(axis=0), full_matrices=False)[2][:8]
+    centred = zscore(probes) - Z.mean(axis=0)
+    expected = np.linalg.norm(centred - (centred @ gate.T) @ gate, axis=1)
+    np.testing.assert_allclose([r.face_space_distance for r in results], expected, rtol=1e-8)
+    np.testing.assert_allclose(model.face_space_distance(probes), expected, rtol=1e-8)
 
 
 def test_noise_is_unknown_and_new_images_of_known_people_are_known():

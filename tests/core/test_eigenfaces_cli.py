@@ -48,21 +48,23 @@ def trained(orl_gallery):
 
 def test_train_then_recognize_prints_one_json_object_per_image(trained, shared_data, orl_gallery):
     orl = shared_data("orl_dev")
-    probes = [orl / f"s{s}" / "5.pgm" for s in range(1, 6)]
+    probes = [orl / f"s{s}" / f"{i}.pgm" for s in range(1, 6) for i in range(5, 11)]
     noise = orl_gallery / "noise.png"
     Image.fromarray((np.random.default_rng(0).random((112, 92)) * 255).astype(np.uint8)).save(noise)
     result = run_core("recognize", "--model", trained, *probes, noise)
     assert result.returncode == 0, result.stderr
     records = [json.loads(line) for line in result.stdout.splitlines()]
-    assert len(records) == 6
+    assert len(records) == 31
     for record, image in zip(records, [*probes, noise]):
         assert record["image"] == str(image)
         assert {"label", "distance", "face_space_distance", "known", "top"} <= set(record)
         assert len(record["top"]) == 3
         assert record["top"][0]["distance"] == record["distance"]
-    right = sum(r["nearest"] == f"s{s}" for r, s in zip(records[:5], range(1, 6)))
-    assert right >= 4
-    assert records[5]["known"] is False and records[5]["label"] is None
+    # 30 unseen photos of the 5 people (chance: 6 of 30); measured: all 30 recognised (K = 12,
+    # default settings), one miss allowed
+    right = sum(r["nearest"] == f"s{(k // 6) + 1}" for k, r in enumerate(records[:30]))
+    assert right >= 29, f"{right} of 30 recognised"
+    assert records[30]["known"] is False and records[30]["label"] is None
 
 
 def test_show_writes_the_grid_and_the_spectrum(trained, tmp_path):
