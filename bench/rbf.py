@@ -75,8 +75,13 @@ def _best(function, repeats):
     return best
 
 
+#: BLAS threads on both sides of the speed comparison (threadpoolctl).
+BLAS_THREADS = 1
+
+
 def run(quick=False):
     from scipy.interpolate import RBFInterpolator
+    from threadpoolctl import threadpool_limits
 
     from core.rbf import KERNELS, RBFWarp, default_scale
 
@@ -96,12 +101,15 @@ def run(quick=False):
     lines = [f"{len(centres)} centres ({len(landmarks)} ICT landmarks + {len(centres) - len(landmarks)} "
              f"farthest-point face vertices), {len(points):,} evaluation points, best of {repeats} "
              "(fit + evaluate, the two alternating, so that both see the same load on this shared "
-             "machine; single-run times vary by 2x here).", "",
+             f"machine; single-run times vary by 2x here), BLAS pinned to {BLAS_THREADS} thread(s) on both sides "
+             "(threadpoolctl); the last column adds FaceSynth's own evaluation threads (`workers`), each on "
+             "that one BLAS thread.", "",
              "| displacements | ours thin_plate (s) | RBFInterpolator thin_plate_spline (s) | speed-up | "
              f"max abs diff / max abs displacement | ours exponential, default scale (s) | "
              f"ours thin_plate, {os.cpu_count()} threads (s) |",
              "|---|---|---|---|---|---|---|"]
     worst_agreement, worst_ratio = 0.0, np.inf
+    limits = threadpool_limits(limits=BLAS_THREADS, user_api="blas")
     for label, u in fields:
         ours_time = base_time = np.inf
         for _ in range(repeats):
@@ -119,6 +127,7 @@ def run(quick=False):
         worst_ratio = min(worst_ratio, base_time / ours_time)
         lines.append(f"| {label} | {ours_time:.3f} | {base_time:.3f} | {base_time / ours_time:.2f}x | "
                      f"{agreement:.1e} | {exp_time:.3f} | {threaded:.3f} |")
+    limits.restore_original_limits()
     lines += ["", f"Targets: agreement <= 1e-9: **{'met' if worst_agreement <= 1e-9 else 'MISSED'}** "
               f"(worst {worst_agreement:.1e}); ours at least as fast: "
               f"**{'met' if worst_ratio >= 1.0 else 'MISSED'}** (smallest speed-up {worst_ratio:.2f}x).", ""]
