@@ -141,7 +141,8 @@ def test_mediapipe_map_matches_the_canonical_face(features, head, shared_data):
     s, R, t = similarity(src, dst)
     err = np.linalg.norm(src @ (s * R).T + t - dst, axis=1)
     width = np.ptp(mp_xyz[:, 0])
-    assert np.median(err) <= 0.05 * width, f"median {np.median(err) / width:.3f} of the face width"
+    # measured 2.81 % of the face width (issue 4's target was 5 %); 1.5x that
+    assert np.median(err) <= 0.042 * width, f"median {np.median(err) / width:.3f} of the face width"
     # Sides agree too: the person's left is +x in the canonical face.
     for f in mapped:
         if f["side"] != "centre":
@@ -200,4 +201,5 @@ def test_initial_features_alone_place_profile_cameras(features, head):
     found = [c.R for c in result.cameras]
     for k in range(1, len(truth)):
         error = rotation_angle_deg(found[k] @ found[0].T, truth[k] @ truth[0].T)
-        assert error < 1.0, (photos[k]["image"], error)
+        # measured: 0.134, 0.176, 0.135, 0.191 degrees (0.5 px noise); 1.5x the worst
+        assert error < 0.29, (photos[k]["image"], error)

@@ -34,7 +34,7 @@ def test_fit_writes_cameras_mesh_and_report(tmp_path, scene):
     cams = read_cameras(out / "cameras.json")
     assert len(cams.cameras) == len(scene.cameras)
     rot, foc, err3d, _ = errors_against_truth(scene, cams.cameras, cams.points3d)
-    assert np.median(rot) < 1.0
+    assert np.median(rot) < 0.6          # measured 0.398 degrees (0.5 px noise); 1.5x that
     # images are relative to cameras.json
     assert (out / cams.cameras[0].image).resolve() == (paths["points"].parent / "photo_0.png").resolve()
     generic, fitted = read_obj(paths["mesh"]), read_obj(out / "fitted.obj")

@@ -94,7 +94,8 @@ def test_two_photos_are_enough():
     noisy = tiny_scene(1, n_photos=2, known_focal=True, noise_px=0.5)
     result = _fit(noisy)
     rot, foc, err3d, _ = errors_against_truth(noisy, result.cameras, result.points3d)
-    assert result.converged and rot.max() < 2.0
+    # measured: worst camera 0.709 degrees off with 0.5 px noise on two photos; 1.5x that
+    assert result.converged and rot.max() < 1.06
 
 
 def test_gauge_keeps_the_initial_features_on_the_generic():
@@ -370,8 +371,9 @@ def test_ict_head_with_noise_profile_and_roll(shared_data):
     result = _fit(scene)
     rot, foc, err3d, _ = errors_against_truth(scene, result.cameras, result.points3d)
     assert result.converged
-    assert np.median(rot) < 0.5          # a fraction of a degree
-    assert np.median(err3d) < 0.1        # 1 mm (cm units)
+    # measured: median rotation error 0.154 degrees, median 3D error 0.214 mm; 1.5x each
+    assert np.median(rot) < 0.23
+    assert np.median(err3d) < 0.032      # cm
 
 
 def test_ict_deformed_mesh_is_closer_to_the_subject(shared_data):

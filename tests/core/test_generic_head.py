@@ -281,12 +281,14 @@ def test_plausible_human_head_against_ict(stored, shared_data):
         face[fv[o[f]:o[f + 1]]] = True
     assert face.sum() > 0.25 * mesh.n_vertices
     dist = surface_distance(warped[face], ict_v, ict_tri)
-    assert np.median(dist) <= 0.3, f"median {np.median(dist) * 10:.2f} mm"
+    # measured (cm): median 0.0914 after the RBF, 90th percentile 0.249, aligned only 0.1445;
+    # the medians at 1.5x that, the 90th percentile at issue 4's 3 mm (tighter than 1.5x)
+    assert np.median(dist) <= 0.137, f"median {np.median(dist) * 10:.2f} mm"
     # The issue's median alone does not rule out a bumpy ellipsoid: 68 landmarks and the RBF
     # bring one to about 1.1 mm median (``python -m bench generic_head``). What does: most
     # of the face within 3 mm after the RBF (the ellipsoid: 78 %, 90th percentile 4.2 mm),
     # and the head close to a real face before any warp, aligned only (the ellipsoid: 5.7 mm).
     assert np.percentile(dist, 90) <= 0.3, f"90th percentile {np.percentile(dist, 90) * 10:.2f} mm"
     rigid = surface_distance(aligned[face], ict_v, ict_tri)
-    assert np.median(rigid) <= 0.3, f"aligned only: median {np.median(rigid) * 10:.2f} mm"
+    assert np.median(rigid) <= 0.217, f"aligned only: median {np.median(rigid) * 10:.2f} mm"
     assert np.median(rigid) > np.median(dist), "the RBF brings it closer"
