@@ -6,13 +6,31 @@ import sys
 import numpy as np
 import pytest
 
-from core.colour import srgb_to_linear
-from core.imageio import encode_png, read_photo
+from core.imageio import read_photo
 from core.obj import ObjMesh, obj_text
 
 from texture_scenes import band_texture, psnr, render, ring_cameras, sphere_band, texel_uvs
 
 REPO = __import__("pathlib").Path(__file__).resolve().parents[2]
+
+
+def srgb_to_linear(c):
+    """IEC 61966-2-1 sRGB decoding, written here so that the checks do not use core.colour."""
+    c = np.asarray(c, dtype=np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def linear_to_srgb(c):
+    """IEC 61966-2-1 sRGB encoding (the inverse of the above)."""
+    c = np.clip(np.asarray(c, dtype=np.float64), 0.0, 1.0)
+    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055)
+
+
+def _write_srgb_png(path, linear):
+    """A linear image as an 8-bit sRGB PNG, by Pillow (not the core's encoder)."""
+    from PIL import Image
+
+    Image.fromarray(np.round(linear_to_srgb(linear) * 255).astype(np.uint8)).save(path)
 
 
 def _core(*args):
@@ -27,7 +45,7 @@ def _write_scene(folder, uvs=True, size=(112, 96)):
     for k, cam in enumerate(cams):
         img, _ = render(V, T, UV, cam)
         name = f"photo{k}.png"
-        (folder / name).write_bytes(encode_png(img, srgb=True))
+        _write_srgb_png(folder / name, img)
         photos.append({"image": name, "width": cam.width, "height": cam.height, "focal_px": cam.focal_px,
                        "principal_point": cam.principal_point.tolist(), "R": cam.R.tolist(),
                        "t": cam.t.tolist()})
@@ -46,7 +64,17 @@ def scene(tmp_path_factory):
 
 
 def _decode(path):
-    return read_photo(path)  # linear float32, (H, W, 3)
+    """A written texture, read by Pillow and decoded from sRGB here: (H, W, 3) linear."""
+    from PIL import Image
+
+    return srgb_to_linear(np.asarray(Image.open(path).convert("RGB"), dtype=np.float64) / 255.0)
+
+
+def _coverage(path):
+    """A written coverage map, read by Pillow: stored as is (not sRGB), values in [0, 1]."""
+    from PIL import Image
+
+    return np.asarray(Image.open(path).convert("L"), dtype=np.float64) / 255.0
 
 
 def test_bake_writes_texture_and_coverage(scene, tmp_path):
@@ -55,15 +83,13 @@ def test_bake_writes_texture_and_coverage(scene, tmp_path):
     run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", out, "--size", 64)
     assert run.returncode == 0, run.stderr
     tex = _decode(out / "texture.png")
-    cov = _decode(out / "coverage.png")
-    assert tex.shape == (64, 64, 3) and cov.shape == (64, 64, 3)
-    # coverage.png is written as is (not sRGB-encoded): undo the reader's sRGB decoding.
-    from core.colour import linear_to_srgb
-
-    coverage = linear_to_srgb(cov[..., 0])
+    coverage = _coverage(out / "coverage.png")
+    assert tex.shape == (64, 64, 3) and coverage.shape == (64, 64)
     seen = coverage > 0.5
-    assert seen.mean() > 0.3
-    assert psnr(tex, band_texture(texel_uvs(64)), seen) > 30.0  # 8-bit sRGB round trip
+    # measured: 58.2 % of the map seen, PSNR 53.8 dB against the known texture (8-bit sRGB both
+    # ways); the bound is 1.5x the measured squared error (53.8 - 10 log10 1.5 = 52.0 dB)
+    assert seen.mean() > 0.55
+    assert psnr(tex, band_texture(texel_uvs(64)), seen) > 52.0
     assert "texture" not in run.stdout and "bake:" in run.stderr
 
 
@@ -205,9 +231,7 @@ def test_material_selects_faces_and_overlaps_are_reported(scene, tmp_path):
     out = tmp_path / "mat"
     run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", out, "--size", 32, "--material", "left")
     assert run.returncode == 0, run.stderr
-    from core.colour import linear_to_srgb
-
-    coverage = linear_to_srgb(_decode(out / "coverage.png")[..., 0])
+    coverage = _coverage(out / "coverage.png")
     assert coverage[:, 20:].max() == 0 and coverage[:, :12].max() > 0  # only the left half (u < 0.5)
     line = _one_error_line(_core("bake", "--cameras", cameras, "--mesh", mesh, "--out", out,
                                  "--material", "nose"))
@@ -227,9 +251,7 @@ def test_face_mask_file_selects_faces(scene, tmp_path):
     out = tmp_path / "mask"
     run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", out, "--size", 32, "--faces", faces)
     assert run.returncode == 0, run.stderr
-    from core.colour import linear_to_srgb
-
-    coverage = linear_to_srgb(_decode(out / "coverage.png")[..., 0])
+    coverage = _coverage(out / "coverage.png")
     assert coverage[:, 20:].max() == 0 and coverage[:, :12].max() > 0
     faces.write_text(json.dumps([0, 5, 100000]))
     line = _one_error_line(_core("bake", "--cameras", cameras, "--mesh", mesh, "--out", out, "--faces", faces))
@@ -245,8 +267,6 @@ def test_read_photo_16_bit_colour_keeps_full_precision(tmp_path, suffix):
     path = tmp_path / f"c16{suffix}"
     assert cv2.imwrite(str(path), rgb16[..., ::-1])  # OpenCV writes BGR
     img = read_photo(path)
-    from core.colour import srgb_to_linear
-
     np.testing.assert_allclose(img, srgb_to_linear(rgb16 / 65535.0), atol=1e-6)
     # Full precision: values 1/65535 apart stay apart (8 bits would merge them).
     assert len(np.unique(img[..., 0])) > 600

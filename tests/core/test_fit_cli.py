@@ -93,25 +93,88 @@ def test_unconverged_fit_is_exit_3_with_outputs(tmp_path, scene):
     assert (out / "cameras.json").exists() and (out / "fitted.obj").exists()
 
 
-def test_fit_bake_writes_the_texture_too(tmp_path, scene):
+def _surface_uv(points, centre):
+    """Where the photos' texture is read for a surface point: its direction from ``centre``,
+    x and z (no seam, no pole; the test's own, not the bake's cylindrical map)."""
+    d = points - centre
+    d = d / np.linalg.norm(d, axis=-1, keepdims=True)
+    return np.stack([0.5 + 0.5 * d[..., 0], 0.5 + 0.5 * d[..., 2]], axis=-1)
+
+
+def _srgb_decode(values):
+    """IEC 61966-2-1 sRGB decoding of 8-bit values, written here (not core.colour)."""
+    c = np.asarray(values, dtype=np.float64) / 255.0
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def _texture_error(folder, scene, centre):
+    """Median colour error (linear) of the baked texture against the colour the photos show,
+    sampled at each textured triangle's centre (Pillow reads the PNGs)."""
     from PIL import Image
 
+    from texture_scenes import band_texture
+
+    texture = _srgb_decode(np.asarray(Image.open(folder / "texture.png").convert("RGB")))
+    coverage = np.asarray(Image.open(folder / "coverage.png").convert("L"), dtype=np.float64) / 255.0
+    mesh = read_obj(folder / "textured.obj")
+    size = texture.shape[0]
+    uv = mesh.uvs[mesh.face_uvs].reshape(-1, 3, 2).mean(axis=1)
+    tris = mesh.face_vertices.reshape(-1, 3)
+    inside = np.all((uv > 0) & (uv < 1), axis=1)
+    col = np.clip((uv[:, 0] * size).astype(int), 0, size - 1)
+    row = np.clip(((1 - uv[:, 1]) * size).astype(int), 0, size - 1)
+    seen = inside & (coverage[row, col] > 0.5)
+    truth = band_texture(_surface_uv(scene.true_vertices[tris].mean(axis=1), centre))
+    error = np.abs(texture[row, col] - truth).mean(axis=1)
+    return float(np.median(error[seen])), int(seen.sum())
+
+
+def test_fit_bake_writes_the_texture_the_photos_show(tmp_path, scene):
+    # The photos show the true head with a known, structured texture (rendered by the tests'
+    # own renderer through the true cameras), so only right cameras and a right mesh bring the
+    # colour back where it belongs; the texture is read with Pillow and decoded here.
+    from PIL import Image
+
+    from texture_scenes import band_texture, render
+
+    from core.obj import ObjMesh, obj_text
+
     paths = scene.write(tmp_path / "in")
+    # the synthetic ellipsoid is wound inward (signed volume < 0); the bake, as the paper, sees a
+    # face from the side its normal points to: write it outward, as a modelled head is
+    generic = read_obj(paths["mesh"])
+    o = generic.face_offsets
+    flipped = np.concatenate([generic.face_vertices[o[f]:o[f + 1]][::-1] for f in range(generic.n_faces)])
+    paths["mesh"].write_text(obj_text(ObjMesh(generic.vertices, o, flipped)))
+    centre = scene.true_vertices.mean(axis=0)
+    uv = _surface_uv(scene.true_vertices, centre)
     for k, cam in enumerate(scene.cameras):
-        Image.new("RGB", (cam.width, cam.height), (200, 120, 90)).save(tmp_path / "in" / f"photo_{k}.png")
+        small = type(cam)(cam.R, cam.t, cam.focal_px / 8, cam.principal_point / 8, cam.width // 8, cam.height // 8)
+        img, _ = render(scene.true_vertices, scene.triangles, uv, small, texture=band_texture, background=0.0)
+        encoded = np.where(img <= 0.0031308, 12.92 * img, 1.055 * np.power(np.maximum(img, 0), 1 / 2.4) - 0.055)
+        Image.fromarray(np.round(encoded * 255).astype(np.uint8)).resize((cam.width, cam.height), Image.BILINEAR) \
+            .save(tmp_path / "in" / f"photo_{k}.png")
     out = tmp_path / "out"
-    result = run_fit(paths, out, "--bake", "--size", "32")
+    result = run_fit(paths, out, "--bake", "--size", "64")
     assert result.returncode == 0, result.stderr
-    texture = Image.open(out / "texture.png")
-    assert texture.size == (32, 32)
+    assert Image.open(out / "texture.png").size == (64, 64)
     report = json.loads((out / "report.json").read_text())
-    assert report["bake"]["size"] == 32 and report["bake"]["photos"] == len(scene.cameras)
-    # the one colour of every photo comes back where the photos see the mesh
-    pixels = np.asarray(texture.convert("RGB"), dtype=float).reshape(-1, 3)
-    coverage = np.asarray(Image.open(out / "coverage.png"), dtype=float).reshape(-1)
-    seen = coverage > 0.5 * coverage.max()
-    assert seen.any()
-    np.testing.assert_allclose(np.median(pixels[seen], axis=0), [200, 120, 90], atol=3)
+    assert report["bake"]["size"] == 64 and report["bake"]["photos"] == len(scene.cameras)
+    error, n = _texture_error(out, scene, centre)
+    # measured: median error 0.0163 (linear, per channel) over 287 seen triangles; 1.5x that
+    assert n >= 200 and error < 0.0245, (error, n)
+    # the same photos baked through the wrong cameras (each photo given the next one's camera)
+    cams = json.loads((out / "cameras.json").read_text())
+    images = [photo["image"] for photo in cams["photos"]]
+    for photo, image in zip(cams["photos"], images[1:] + images[:1]):
+        photo["image"] = image
+    (out / "wrong.json").write_text(json.dumps(cams))
+    wrong = subprocess.run([sys.executable, "-m", "core", "bake", "--cameras", str(out / "wrong.json"),
+                            "--mesh", str(out / "fitted.obj"), "--out", str(tmp_path / "wrong"), "--size", "64"],
+                           cwd=REPO, capture_output=True, text=True)
+    assert wrong.returncode == 0, wrong.stderr
+    wrong_error, _ = _texture_error(tmp_path / "wrong", scene, centre)
+    assert wrong_error > 0.1, wrong_error          # measured 0.152: the structure shows it
 
 
 def test_fit_bake_without_the_photos_is_exit_2_and_writes_nothing(tmp_path, scene):
