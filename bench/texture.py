@@ -8,17 +8,30 @@ texture (``bench/blender_bake.py known_texture``) through an emission shader; Cy
 it (Standard view transform, no denoising, 0.01 px filter, 8-bit sRGB PNG) from five known
 cameras, 2000 x 1500, at azimuths -60..60 degrees around the head.
 
-(a) Correctness: FaceSynth bakes the five renders back through the same cameras; PSNR of the
-linear texture against the known one over texels seen with a total weight >= m0 (their colour
-comes entirely from the photos), excluding silhouette texels (the best photo sees them at
-n.d < 0.2) and texels a contributing photo (share >= 0.1) sees at less than one photo pixel per
-texel; the excluded share is reported. Seams: ``core.texture.max_weight_step`` at 2048 x 2048.
+(a) Correctness: FaceSynth bakes the five renders back through the same cameras. The headline
+is the PSNR of the linear texture against the known one over every seen texel (coverage > 0:
+total weight > 0), at 1024^2 and 2048^2. Beside it, for diagnosis: over texels seen with a total
+weight >= m0 (their colour comes entirely from the photos), and over those "kept" after also
+excluding silhouette texels (the best photo sees them at n.d < 0.2) and texels a contributing
+photo (share >= 0.1) sees at less than one photo pixel per texel.
+Seams: the largest change of a photo's blended weight between neighbouring seen texels of one
+UV island, per millimetre of surface between the two texel centres (the texel step in UV times
+the local surface length per UV unit, sqrt(3D area / UV area) of the triangle under each texel,
+averaged over the two). Per texel it halves when the map's side doubles; per mm of skin it does
+not. The target, <= 0.7 per mm (a photo's share changes by at most 70 % over a millimetre of
+skin), is the former "<= 0.1 per texel at 2048^2" carried over at that map's median texel on this
+head (0.141 mm), and now applies at every size. The per-texel maximum
+(``core.texture.max_weight_step``) is reported too.
+
+Both timed processes run with BLAS pinned to ``BLAS_THREADS`` (``OPENBLAS_NUM_THREADS`` and
+``MKL_NUM_THREADS``; Cycles' own threads are not BLAS and are left as Blender sets them).
 (b) Speed: ``python -m core bake --size 2048 --material M_Face`` as a process, against one
 Blender process (``bench/blender_bake.py project``) doing five Cycles EMIT bakes at 2048 x 2048
 of the photos projected through a UV Project modifier; both from files on disk to written
 PNGs, wall-clock, measured one after the other in this run.
 """
 import json
+import os
 import pathlib
 import subprocess
 import sys
@@ -31,7 +44,7 @@ NAME = "texture"
 TITLE = "Texture extraction: Cycles ground truth, seams, speed against Blender's projection bakes"
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
-DATA = REPO.parent / "shared" / "data" / "ict_facekit"
+DATA = pathlib.Path(os.environ.get("FACESYNTH_SHARED_DATA", REPO.parent / "shared" / "data")) / "ict_facekit"
 BLENDER_PY = REPO / ".venv-blender" / "bin" / "python"
 HELPER = REPO / "bench" / "blender_bake.py"
 
@@ -95,7 +108,10 @@ def _run(cmd, **kw):
 
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
-    proc = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, cwd=REPO, **kw)
+    import os
+
+    env = dict(os.environ, OPENBLAS_NUM_THREADS=str(BLAS_THREADS), MKL_NUM_THREADS=str(BLAS_THREADS))
+    proc = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, cwd=REPO, env=env, **kw)
     seconds = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
@@ -107,6 +123,40 @@ def _run(cmd, **kw):
 def _psnr(a, b, mask):
     err = ((np.asarray(a, np.float64) - b) ** 2)[mask]
     return float(10 * np.log10(1.0 / err.mean())) if err.size else float("nan")
+
+
+SEAM_TARGET_PER_MM = 0.7
+BLAS_THREADS = 1
+PSNR_TARGET_DB = 35.0
+
+
+def weight_change_per_mm(result, mesh_v, tris, tri_uvs, mm_per_unit=10.0):
+    """The seam measure in units independent of the map size: max over 4-neighbouring texel pairs
+    (same island, both seen with total weight >= m0, as ``max_weight_step``) of the change of any
+    photo's blended weight divided by the surface distance between the texel centres in mm
+    (mesh units x ``mm_per_unit``; ICT is in cm). Returns (max per mm, median texel size in mm)."""
+    from scipy import ndimage
+
+    size = result.triangle_map.shape[0]
+    a3 = np.linalg.norm(np.cross(mesh_v[tris[:, 1]] - mesh_v[tris[:, 0]], mesh_v[tris[:, 2]] - mesh_v[tris[:, 0]]), axis=1)
+    e1, e2 = tri_uvs[:, 1] - tri_uvs[:, 0], tri_uvs[:, 2] - tri_uvs[:, 0]
+    auv = np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    scale = np.sqrt(a3 / np.maximum(auv, 1e-30)) * mm_per_unit        # mm per UV unit, per triangle
+    tmap = result.triangle_map
+    texel_mm = np.where(tmap >= 0, scale[np.maximum(tmap, 0)] / size, np.nan)
+    blend = result.blend_weights()
+    seen = (result.weights.sum(axis=0) >= result.soft_weight) & (tmap >= 0)
+    labels, _ = ndimage.label(result.island)
+    worst = 0.0
+    for axis in (0, 1):
+        sl_a = (slice(None, -1), slice(None)) if axis == 0 else (slice(None), slice(0, -1))
+        sl_b = (slice(1, None), slice(None)) if axis == 0 else (slice(None), slice(1, None))
+        pair = seen[sl_a] & seen[sl_b] & (labels[sl_a] == labels[sl_b]) & (labels[sl_a] > 0)
+        if pair.any():
+            step = np.abs(blend[(slice(None),) + sl_a] - blend[(slice(None),) + sl_b])[:, pair].max(axis=0)
+            mm = 0.5 * (texel_mm[sl_a][pair] + texel_mm[sl_b][pair])
+            worst = max(worst, float(np.max(step / mm)))
+    return worst, float(np.nanmedian(texel_mm[seen]))
 
 
 def evaluate(result, mesh_v, tris, tri_uvs, cams, size):
@@ -154,6 +204,7 @@ def evaluate(result, mesh_v, tris, tri_uvs, cams, size):
         "psnr_seen": _psnr(result.texture, truth, seen),
         "psnr_seen_any": _psnr(result.texture, truth, seen_any),
         "max_weight_step": max_weight_step(result),
+        "seam_per_mm": weight_change_per_mm(result, mesh_v, tris, tri_uvs),
         "gains": np.round(result.gains, 4).tolist(),
     }
 
@@ -214,11 +265,13 @@ def run(quick=False):
             f"{ev['seen_any_share']:.1%} of {ev['island_texels']} | |",
             f"| {s}^2: excluded as silhouette / as < 1 px per texel | {ev['excluded_silhouette']:.1%} / "
             f"{ev['excluded_low_density']:.1%} of seen | reported |",
-            f"| {s}^2: PSNR over kept texels | {ev['psnr_kept']:.1f} dB | >= 35 dB |",
-            f"| {s}^2: PSNR over all seen (>= m0) / all seen at all | {ev['psnr_seen']:.1f} / "
-            f"{ev['psnr_seen_any']:.1f} dB | |",
-            f"| {s}^2: max blended-weight step between neighbours | {ev['max_weight_step']:.3f} | "
-            f"{'<= 0.1' if s == 2048 else ''} |",
+            f"| **{s}^2: PSNR over every seen texel (coverage > 0)** | **{ev['psnr_seen_any']:.1f} dB** | "
+            f">= {PSNR_TARGET_DB:g} dB |",
+            f"| {s}^2: PSNR over texels seen with weight >= m0 / over kept texels | {ev['psnr_seen']:.1f} / "
+            f"{ev['psnr_kept']:.1f} dB | (diagnosis) |",
+            f"| **{s}^2: seams: largest blended-weight change per mm of surface** | **{ev['seam_per_mm'][0]:.3f} / mm** "
+            f"| <= {SEAM_TARGET_PER_MM:g} / mm |",
+            f"| {s}^2: ... per texel (median texel {ev['seam_per_mm'][1]:.3f} mm) | {ev['max_weight_step']:.3f} | |",
             f"| {s}^2: in-process bake (5 photos) | {ev['bake_seconds_in_process']:.1f} s | |",
         ]
     ratio = fs_seconds / bl_seconds
@@ -229,16 +282,16 @@ def run(quick=False):
         f"{bl_cpu:.1f} s (bakes {', '.join(f'{x:.1f}' for x in bl['bake_seconds'])} s) | |",
         f"| speed ratio FaceSynth / Blender, wall (CPU) | {ratio:.2f} ({fs_cpu / bl_cpu:.2f}) | < 1 |",
     ]
-    target_psnr = all(ev["psnr_kept"] >= 35 for ev in evals)
-    seam = [ev for ev in evals if ev["size"] == 2048]
-    target_seam = all(ev["max_weight_step"] <= 0.1 for ev in seam) if seam else None
+    target_psnr = all(ev["psnr_seen_any"] >= PSNR_TARGET_DB for ev in evals)
+    target_seam = all(ev["seam_per_mm"][0] <= SEAM_TARGET_PER_MM for ev in evals)
     body = "\n".join(lines)
     body += (f"\n\nCycles renders of the ground truth: {', '.join(f'{x:.1f}' for x in render_times)} s "
              f"(4 samples each). Photo gains found: {evals[-1]['gains']} (all photos share one exposure, "
              "so 1 is right). Overlapping UVs among the M_Face triangles: "
              f"{evals[-1]['overlap_texels']} texels.\n\n"
-             f"Targets: PSNR >= 35 dB {'met' if target_psnr else 'NOT met'}; seams <= 0.1 at 2048^2 "
-             f"{'met' if target_seam else ('NOT met' if target_seam is not None else 'not measured (quick)')}; "
+             f"Targets (both sizes): PSNR over every seen texel >= {PSNR_TARGET_DB:g} dB "
+             f"{'met' if target_psnr else 'NOT met'}; seams <= {SEAM_TARGET_PER_MM:g} per mm "
+             f"{'met' if target_seam else 'NOT met'}; "
              f"faster than Blender {'met' if ratio < 1 else 'NOT met'}.\n")
     import shutil
 
