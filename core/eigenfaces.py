@@ -269,7 +269,8 @@ def normalise_intensity(vectors, mode="zscore"):
     if mode != "zscore":
         raise ValueError(f"intensity must be one of {INTENSITY_MODES}, got {mode!r}")
     centred = vectors - vectors.mean(axis=-1, keepdims=True)
-    std = centred.std(axis=-1, keepdims=True)
+    # the standard deviation from one pass of products (ndarray.std subtracts the mean again)
+    std = np.sqrt(np.einsum("...i,...i->...", centred, centred) / centred.shape[-1])[..., None]
     return np.divide(centred, std, out=np.zeros_like(centred), where=std > 1e-12)
 
 
