@@ -178,6 +178,9 @@ def ellipsoid_mesh(radii, n_lat=14, n_lon=24):
     base = 1 + (n_lat - 2) * n_lon
     for j in range(n_lon):
         faces.append([base + j, base + (j + 1) % n_lon, bottom])
+    # the loops above run clockwise seen from outside: reverse them, so that normals point
+    # outward (the features' visibility in ``_observe`` and the bake rely on it)
+    faces = [f[::-1] for f in faces]
     offsets = np.cumsum([0] + [len(f) for f in faces]).astype(np.int64)
     corners = np.concatenate(faces).astype(np.int64)
     tris = []

@@ -34,7 +34,7 @@ def test_fit_writes_cameras_mesh_and_report(tmp_path, scene):
     cams = read_cameras(out / "cameras.json")
     assert len(cams.cameras) == len(scene.cameras)
     rot, foc, err3d, _ = errors_against_truth(scene, cams.cameras, cams.points3d)
-    assert np.median(rot) < 0.6          # measured 0.398 degrees (0.5 px noise); 1.5x that
+    assert np.median(rot) < 0.14         # measured 0.0909 degrees (0.5 px noise); 1.5x that
     # images are relative to cameras.json
     assert (out / cams.cameras[0].image).resolve() == (paths["points"].parent / "photo_0.png").resolve()
     generic, fitted = read_obj(paths["mesh"]), read_obj(out / "fitted.obj")
@@ -137,15 +137,7 @@ def test_fit_bake_writes_the_texture_the_photos_show(tmp_path, scene):
 
     from texture_scenes import band_texture, render
 
-    from core.obj import ObjMesh, obj_text
-
     paths = scene.write(tmp_path / "in")
-    # the synthetic ellipsoid is wound inward (signed volume < 0); the bake, as the paper, sees a
-    # face from the side its normal points to: write it outward, as a modelled head is
-    generic = read_obj(paths["mesh"])
-    o = generic.face_offsets
-    flipped = np.concatenate([generic.face_vertices[o[f]:o[f + 1]][::-1] for f in range(generic.n_faces)])
-    paths["mesh"].write_text(obj_text(ObjMesh(generic.vertices, o, flipped)))
     centre = scene.true_vertices.mean(axis=0)
     uv = _surface_uv(scene.true_vertices, centre)
     for k, cam in enumerate(scene.cameras):
@@ -161,8 +153,8 @@ def test_fit_bake_writes_the_texture_the_photos_show(tmp_path, scene):
     report = json.loads((out / "report.json").read_text())
     assert report["bake"]["size"] == 64 and report["bake"]["photos"] == len(scene.cameras)
     error, n = _texture_error(out, scene, centre)
-    # measured: median error 0.0163 (linear, per channel) over 287 seen triangles; 1.5x that
-    assert n >= 200 and error < 0.0245, (error, n)
+    # measured: median error 0.0179 (linear, per channel) over 290 seen triangles; 1.5x that
+    assert n >= 200 and error < 0.027, (error, n)
     # the same photos baked through the wrong cameras (each photo given the next one's camera)
     cams = json.loads((out / "cameras.json").read_text())
     images = [photo["image"] for photo in cams["photos"]]
@@ -174,7 +166,7 @@ def test_fit_bake_writes_the_texture_the_photos_show(tmp_path, scene):
                            cwd=REPO, capture_output=True, text=True)
     assert wrong.returncode == 0, wrong.stderr
     wrong_error, _ = _texture_error(tmp_path / "wrong", scene, centre)
-    assert wrong_error > 0.1, wrong_error          # measured 0.152: the structure shows it
+    assert wrong_error > 0.1, wrong_error          # measured 0.148: the structure shows it
 
 
 def test_fit_bake_without_the_photos_is_exit_2_and_writes_nothing(tmp_path, scene):

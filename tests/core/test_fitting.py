@@ -94,8 +94,8 @@ def test_two_photos_are_enough():
     noisy = tiny_scene(1, n_photos=2, known_focal=True, noise_px=0.5)
     result = _fit(noisy)
     rot, foc, err3d, _ = errors_against_truth(noisy, result.cameras, result.points3d)
-    # measured: worst camera 0.709 degrees off with 0.5 px noise on two photos; 1.5x that
-    assert result.converged and rot.max() < 1.06
+    # measured: worst camera 0.583 degrees off with 0.5 px noise on two photos; 1.5x that
+    assert result.converged and rot.max() < 0.875
 
 
 def test_gauge_keeps_the_initial_features_on_the_generic():
