@@ -20,6 +20,7 @@ BENCHMARKS = [
     "texture_select",
     "leave_one_out",
     "refine",
+    "leave_one_out_real",
 ]
 
 
