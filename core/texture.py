@@ -552,9 +552,11 @@ def _check_images(cameras, images):
 def frontal_photo(vertices, triangles, cameras, facing=None):
     """The most frontal photo: the one whose camera lies most squarely in front of the baked
     surface. The front is the area-weighted mean normal of the triangles where that is
-    distinct (|mean| > 0.3: a face, not a whole head), else the mean direction of the cameras
-    from the surface's centre (a rig around the front: its middle camera), else (a rig all
-    around) the photo with the largest ``facing`` (sum of n.d over the texels it sees)."""
+    distinct (|mean| > 0.3: a face, not a whole head), else, with three or more cameras, the
+    mean direction of the cameras from the surface's centre (a rig around the front: its
+    middle camera), else (two cameras, whose mean direction is their bisector and so favours
+    neither, or a rig all around) the photo with the largest ``facing`` (sum of n.d over the
+    texels it sees: on a head, whose face has most of the texture space, the frontal one)."""
     v = np.asarray(vertices, dtype=np.float64)
     t = np.asarray(triangles, dtype=np.int64)
     fn = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
@@ -565,7 +567,7 @@ def frontal_photo(vertices, triangles, cameras, facing=None):
     front = fn.sum(axis=0) / max(area, 1e-30)
     if np.linalg.norm(front) <= 0.3:
         front = directions.mean(axis=0)
-        if np.linalg.norm(front) <= 0.3 and facing is not None:
+        if (np.linalg.norm(front) <= 0.3 or len(cameras) < 3) and facing is not None:
             return int(np.argmax(facing))
     return int(np.argmax(directions @ front))
 

@@ -84,3 +84,31 @@ def test_a_mask_leaves_a_region_of_a_photo_out(scene):
     assert psnr(masked.texture, truth, lost) > 60.0
     with pytest.raises(InputError):
         bake_texture(V, T, tri_uvs, cams, photos, SIZE, masks=[None, hand[:10], None])
+
+
+def test_of_two_photos_of_a_whole_head_the_frontal_one_is_the_reference():
+    """Two cameras (a left-out view leaves two of a three-photo set): their mean direction is
+    their bisector, equally far from both, so it cannot say which one is frontal. The default
+    head (a whole head: no distinct mean normal) seen from the front (azimuth 0) and from 30 to
+    50 degrees to either side, in either order: the frontal photo is the reference. (Before:
+    a tie broken by rounding, the side photo for some of these.)"""
+    import pathlib
+
+    from core.camera import Camera, look_at
+    from core.obj import read_obj
+
+    head = read_obj(pathlib.Path(__file__).resolve().parents[2] / "core" / "data" / "generic_head.obj")
+    T = head.triangles()
+
+    def camera(azimuth):
+        az = np.radians(azimuth)
+        R, t = look_at(70.0 * np.array([np.sin(az), -np.cos(az), 0.0]), [0.0, 0.0, -4.0])
+        return Camera(R, t, 300.0, [48.0, 48.0], 96, 96)
+
+    grey = np.full((96, 96, 3), 0.2, np.float32)
+    chosen = []
+    for side in (-50.0, -40.0, -30.0, 30.0, 35.0, 40.0, 45.0, 50.0):
+        for cams, front in (([camera(0.0), camera(side)], 0), ([camera(side), camera(0.0)], 1)):
+            result = bake_texture(head.vertices, T, head.triangle_uvs(), cams, [grey, grey], 32, blend="mean")
+            chosen.append((side, front, result.reference))
+    assert all(reference == front for _, front, reference in chosen), chosen
