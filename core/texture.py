@@ -549,14 +549,19 @@ def _check_images(cameras, images):
     return out
 
 
-def frontal_photo(vertices, triangles, cameras, facing=None):
+def frontal_photo(vertices, triangles, cameras, facing=None, tri_uvs=None):
     """The most frontal photo: the one whose camera lies most squarely in front of the baked
-    surface. The front is the area-weighted mean normal of the triangles where that is
-    distinct (|mean| > 0.3: a face, not a whole head), else, with three or more cameras, the
-    mean direction of the cameras from the surface's centre (a rig around the front: its
-    middle camera), else (two cameras, whose mean direction is their bisector and so favours
-    neither, or a rig all around) the photo with the largest ``facing`` (sum of n.d over the
-    texels it sees: on a head, whose face has most of the texture space, the frontal one)."""
+    surface. The front is, in this order, the first that is distinct (length > 0.3):
+
+    1. the area-weighted mean normal of the triangles (a face, not a whole head);
+    2. with ``tri_uvs``, the mean unit normal weighted by each triangle's area in texture
+       space, sum_t a_uv(t) n_t / sum_t a_uv(t): where the texture is densest (a whole head's
+       face, which has most of the texture space; the default head: 0.55 toward its face);
+    3. with three or more cameras, the mean direction of the cameras from the surface's centre
+       (a rig around the front: its middle camera; two cameras' mean direction is their
+       bisector, which favours neither);
+
+    else the photo with the largest ``facing`` (sum of n.d over the texels it sees)."""
     v = np.asarray(vertices, dtype=np.float64)
     t = np.asarray(triangles, dtype=np.int64)
     fn = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
@@ -565,6 +570,11 @@ def frontal_photo(vertices, triangles, cameras, facing=None):
     directions = np.array([c.center - centre for c in cameras])
     directions /= np.maximum(np.linalg.norm(directions, axis=1, keepdims=True), 1e-30)
     front = fn.sum(axis=0) / max(area, 1e-30)
+    if np.linalg.norm(front) <= 0.3 and tri_uvs is not None:
+        uv = np.asarray(tri_uvs, dtype=np.float64)
+        uv_area = 0.5 * np.abs(np.cross(uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]))
+        unit = fn / np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-30)
+        front = (uv_area[:, None] * unit).sum(axis=0) / max(uv_area.sum(), 1e-30)
     if np.linalg.norm(front) <= 0.3:
         front = directions.mean(axis=0)
         if (np.linalg.norm(front) <= 0.3 or len(cameras) < 3) and facing is not None:
@@ -805,7 +815,7 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
     if isinstance(reference, str):
         if reference not in ("frontal", "weightiest"):
             raise InputError(f"reference must be a photo index, 'frontal' or 'weightiest', got {reference!r}")
-        ref = frontal_photo(V, tris[selected], cameras, facing) if reference == "frontal" else None
+        ref = frontal_photo(V, tris[selected], cameras, facing, uv) if reference == "frontal" else None
     else:
         ref = int(reference)
         if not 0 <= ref < K:

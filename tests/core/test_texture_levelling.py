@@ -90,8 +90,9 @@ def test_of_two_photos_of_a_whole_head_the_frontal_one_is_the_reference():
     """Two cameras (a left-out view leaves two of a three-photo set): their mean direction is
     their bisector, equally far from both, so it cannot say which one is frontal. The default
     head (a whole head: no distinct mean normal) seen from the front (azimuth 0) and from 30 to
-    50 degrees to either side, in either order: the frontal photo is the reference. (Before:
-    a tie broken by rounding, the side photo for some of these.)"""
+    50 degrees to either side, in either order: the frontal photo is the reference (before: a
+    tie broken by rounding, the side photo for some of these); two side photos (the frontal one
+    left out): the one nearer the face's front (the texture-weighted normal; before: rounding)."""
     import pathlib
 
     from core.camera import Camera, look_at
@@ -111,4 +112,9 @@ def test_of_two_photos_of_a_whole_head_the_frontal_one_is_the_reference():
         for cams, front in (([camera(0.0), camera(side)], 0), ([camera(side), camera(0.0)], 1)):
             result = bake_texture(head.vertices, T, head.triangle_uvs(), cams, [grey, grey], 32, blend="mean")
             chosen.append((side, front, result.reference))
+    # Both to the side (the frontal photo left out): the one nearer the face's front.
+    for near, far in ((-25.0, 35.0), (25.0, -35.0), (30.0, 50.0)):
+        for cams, front in (([camera(near), camera(far)], 0), ([camera(far), camera(near)], 1)):
+            result = bake_texture(head.vertices, T, head.triangle_uvs(), cams, [grey, grey], 32, blend="mean")
+            chosen.append((near, front, result.reference))
     assert all(reference == front for _, front, reference in chosen), chosen
