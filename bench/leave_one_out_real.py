@@ -126,6 +126,7 @@ def measure(work, size=SIZE, refine=True):
             for label, blend in (("before", "mean"), ("after", "select")):
                 result = bake_texture(V, T, tri_uvs, ocams, oimgs, size, blend=blend)
                 variants[label] = (render_texture_map(V, T, tri_uvs, cam, result.texture)[0], result.gains)
+                reference, ref_index = names[others[result.reference]], result.reference
             if refine:
                 t1 = time.perf_counter()
                 refined = refine_surface(V, T, ocams, oimgs, fixed=fixed).vertices
@@ -134,13 +135,24 @@ def measure(work, size=SIZE, refine=True):
                 pred, rtid = render_texture_map(refined, T, tri_uvs, cam, result.texture)
                 # Pixels the refined head leaves uncovered count as black (a hole is an error).
                 variants["after + refine"] = (pred, result.gains)
-            row = {"photo": names[k], "pixels": int(face.sum())}
+            alternative = bake_texture(V, T, tri_uvs, ocams, oimgs, size, blend="select",
+                                       reference=1 - ref_index)
+            diagnostics = {
+                "other reference": render_texture_map(V, T, tri_uvs, cam, alternative.texture)[0],
+                "k in the bake": render_texture_map(V, T, tri_uvs, cam, bake_texture(
+                    V, T, tri_uvs, cameras, images, size, blend="select").texture)[0],
+                "k alone": render_texture_map(V, T, tri_uvs, cam, bake_texture(
+                    V, T, tri_uvs, [cam], [photo], size, blend="select").texture)[0]}
+            row = {"photo": names[k], "pixels": int(face.sum()), "reference": reference}
             photo_s = linear_to_srgb(photo)
             for label, (pred, _) in variants.items():
                 gain = channel_gain(pred, photo, face)
                 row[label] = psnr(linear_to_srgb(pred), photo_s, face)
                 row[label + " gain"] = psnr(linear_to_srgb(np.clip(pred * gain.astype(np.float32), 0, 1)), photo_s, face)
                 row[label + " gains"] = gain.tolist()
+            for label, pred in diagnostics.items():
+                row[label] = psnr(linear_to_srgb(pred), photo_s, face)
+            row["other reference name"] = names[others[1 - ref_index]]
             rows.append(row)
             pictures[names[k]] = [photo_s] + [linear_to_srgb(variants[label][0]) for label in variants]
     return rows, pictures, notes
@@ -160,14 +172,21 @@ def run(quick=False):
         shutil.rmtree(work, ignore_errors=True)
     _picture(pictures)
     labels = [label for label in ("before", "after", "after + refine") if label in rows[0]]
-    lines = ["| left out | face pixels | " + " | ".join(f"{lab}" for lab in labels) + " | "
+    lines = ["| left out | face pixels | colour reference | " + " | ".join(f"{lab}" for lab in labels) + " | "
              + " | ".join(f"{lab}, with gain" for lab in labels) + " |",
-             "|---|---|" + "---|" * (2 * len(labels))]
+             "|---|---|---|" + "---|" * (2 * len(labels))]
     for r in rows:
-        lines.append(f"| {r['photo']} | {r['pixels']} | " + " | ".join(f"{r[lab]:.2f} dB" for lab in labels) + " | "
+        lines.append(f"| {r['photo']} | {r['pixels']} | {r['reference']} | " + " | ".join(f"{r[lab]:.2f} dB" for lab in labels) + " | "
                      + " | ".join(f"{r[lab + ' gain']:.2f} dB" for lab in labels) + " |")
-    lines.append("| **median** | | " + " | ".join(f"**{np.median([r[lab] for r in rows]):.2f} dB**" for lab in labels)
+    lines.append("| **median** | | | " + " | ".join(f"**{np.median([r[lab] for r in rows]):.2f} dB**" for lab in labels)
                  + " | " + " | ".join(f"{np.median([r[lab + ' gain'] for r in rows]):.2f} dB" for lab in labels) + " |")
+    lines += ["", "Diagnostics (not predictions of the target; after = selection):", "",
+              "| left out | after, the other photo as colour reference | after, all three photos in the bake "
+              "(photo k included) | photo k alone baked and re-rendered (the floor) |",
+              "|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['photo']} | {r['other reference']:.2f} dB ({r['other reference name']}) | "
+                     f"{r['k in the bake']:.2f} dB | {r['k alone']:.2f} dB |")
     verdicts = []
     for lab in labels:
         values = [r[lab] for r in rows]
