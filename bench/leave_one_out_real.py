@@ -26,7 +26,10 @@ points ``detect`` found on photo k, eroded by 1 px (so the silhouette and the ha
 same pixels for every variant of one view). PSNR in sRGB in [0, 1]. "With gain": the prediction
 multiplied per channel (in linear light) by the least-squares gain to photo k over the face
 region, which shows how much of the error is colour (exposure / white balance) and not
-geometry or texture. Picture ``docs/leave_one_out_real.png``: per left-out view, photo |
+geometry or texture. Diagnostics beside the table: the other photo as the colour reference;
+prediction and photo both blurred (sigma 2 px: what is left is broad, not edges); all three
+photos in the bake, photo k included; photo k alone baked and re-rendered (the resampling
+floor). Picture ``docs/leave_one_out_real.png``: per left-out view, photo |
 before | after | after + refine.
 """
 import json
@@ -152,6 +155,10 @@ def measure(work, size=SIZE, refine=True):
                 row[label + " gains"] = gain.tolist()
             for label, pred in diagnostics.items():
                 row[label] = psnr(linear_to_srgb(pred), photo_s, face)
+            # Both blurred (Gaussian, sigma 2 px): what is left is broad (shading, colour), not
+            # edges a few pixels apart.
+            blur = lambda image: ndimage.gaussian_filter(image, (2, 2, 0))
+            row["after blurred"] = psnr(blur(linear_to_srgb(variants["after"][0])), blur(photo_s), face)
             row["other reference name"] = names[others[1 - ref_index]]
             rows.append(row)
             pictures[names[k]] = [photo_s] + [linear_to_srgb(variants[label][0]) for label in variants]
@@ -181,18 +188,29 @@ def run(quick=False):
     lines.append("| **median** | | | " + " | ".join(f"**{np.median([r[lab] for r in rows]):.2f} dB**" for lab in labels)
                  + " | " + " | ".join(f"{np.median([r[lab + ' gain'] for r in rows]):.2f} dB" for lab in labels) + " |")
     lines += ["", "Diagnostics (not predictions of the target; after = selection):", "",
-              "| left out | after, the other photo as colour reference | after, all three photos in the bake "
-              "(photo k included) | photo k alone baked and re-rendered (the floor) |",
-              "|---|---|---|---|"]
+              "| left out | after, the other photo as colour reference | after, prediction and photo both blurred "
+              "(sigma 2 px) | after, all three photos in the bake (photo k included) | photo k alone baked and "
+              "re-rendered (the floor) |",
+              "|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['photo']} | {r['other reference']:.2f} dB ({r['other reference name']}) | "
-                     f"{r['k in the bake']:.2f} dB | {r['k alone']:.2f} dB |")
+                     f"{r['after blurred']:.2f} dB | {r['k in the bake']:.2f} dB | {r['k alone']:.2f} dB |")
     verdicts = []
     for lab in labels:
         values = [r[lab] for r in rows]
         ok = np.median(values) >= TARGET_MEDIAN_DB and min(values) >= TARGET_MIN_DB
         verdicts.append(f"{lab}: median {np.median(values):.2f} dB, lowest {min(values):.2f} dB -> "
                         f"{'MET' if ok else 'NOT met'}")
+    med = lambda key: float(np.median([r[key] for r in rows]))
+    reading = (
+        f"What the numbers say: a global per-channel gain adds {med('after gain') - med('after'):.1f} dB (median) "
+        f"and blurring both images {med('after blurred') - med('after'):.1f} dB: in this run most of the error is "
+        f"neither one exposure nor edges a few pixels apart, but broad differences between the views (presumably "
+        f"the shading of a directional light on the cheeks and forehead, which changes as the head turns; the "
+        f"error maps show it spread over the skin); even with photo k itself in the bake "
+        f"the selection reaches only {med('k in the bake'):.1f} dB (median), while photo k alone re-rendered "
+        f"gives {med('k alone'):.1f} dB (the resampling floor). Choosing the colour reference matters: the other "
+        f"photo as reference costs {med('after') - med('other reference'):.1f} dB (median).")
     gains = "; ".join(f"{r['photo']} " + ", ".join(f"{g:.2f}" for g in r["after gains"]) for r in rows)
     body = "\n".join(lines)
     body += (f"\n\nTarget (issue 15: median over left-out views >= {TARGET_MEDIAN_DB:.0f} dB, none below "
@@ -201,6 +219,7 @@ def run(quick=False):
              f"Texture {256 if quick else SIZE}^2 from the two other photos. Gains fitted to the photo "
              f"(after, per channel R, G, B, linear): {gains}."
              + (f" Refinement {np.mean(notes['refine_s']):.1f} s per view." if notes.get("refine_s") else "")
+             + "\n\n" + reading
              + "\n\nPicture (`docs/leave_one_out_real.png`): per left-out view (rows front, left, right), the photo, "
                "then the prediction before (weighted mean), after (selection) and after + refine.\n")
     return body
