@@ -30,7 +30,7 @@ geometry or texture. Diagnostics beside the table: the other photo as the colour
 prediction and photo both blurred (sigma 2 px: what is left is broad, not edges); all three
 photos in the bake, photo k included; photo k alone baked and re-rendered (the resampling
 floor). Picture ``docs/leave_one_out_real.png``: per left-out view, photo |
-before | after | after + refine.
+before | after | after + refine | the error of after over the face region.
 """
 import json
 import os
@@ -161,7 +161,9 @@ def measure(work, size=SIZE, refine=True):
             row["after blurred"] = psnr(blur(linear_to_srgb(variants["after"][0])), blur(photo_s), face)
             row["other reference name"] = names[others[1 - ref_index]]
             rows.append(row)
-            pictures[names[k]] = [photo_s] + [linear_to_srgb(variants[label][0]) for label in variants]
+            error = np.sqrt(((linear_to_srgb(variants["after"][0]) - photo_s) ** 2).sum(axis=2)) * face
+            pictures[names[k]] = ([photo_s] + [linear_to_srgb(variants[label][0]) for label in variants]
+                                  + [np.repeat(np.clip(3.0 * error, 0, 1)[..., None], 3, axis=2)])
     return rows, pictures, notes
 
 
@@ -221,13 +223,14 @@ def run(quick=False):
              + (f" Refinement {np.mean(notes['refine_s']):.1f} s per view." if notes.get("refine_s") else "")
              + "\n\n" + reading
              + "\n\nPicture (`docs/leave_one_out_real.png`): per left-out view (rows front, left, right), the photo, "
-               "then the prediction before (weighted mean), after (selection) and after + refine.\n")
+               "then the prediction before (weighted mean), after (selection) and after + refine, and the error "
+               "of after over the face region (sRGB distance x 3, white = 0.33 or more).\n")
     return body
 
 
-def _picture(pictures, crop=((24, 208), (32, 192)), colours=128):
+def _picture(pictures, crop=((28, 204), (40, 184)), colours=112):
     """docs/leave_one_out_real.png: a row per left-out view: photo | before | after | ... (sRGB),
-    each tile cropped to the face (rows 24-208, columns 32-192 of 224) and the whole stored
+    each tile cropped to the face (rows 28-204, columns 40-184 of 224) and the whole stored
     with an adaptive palette of ``colours`` (to stay small in the repository)."""
     import io
 
