@@ -572,7 +572,8 @@ def frontal_photo(vertices, triangles, cameras, facing=None, tri_uvs=None):
     front = fn.sum(axis=0) / max(area, 1e-30)
     if np.linalg.norm(front) <= 0.3 and tri_uvs is not None:
         uv = np.asarray(tri_uvs, dtype=np.float64)
-        uv_area = 0.5 * np.abs(np.cross(uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]))
+        e1, e2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
+        uv_area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
         unit = fn / np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-30)
         front = (uv_area[:, None] * unit).sum(axis=0) / max(uv_area.sum(), 1e-30)
     if np.linalg.norm(front) <= 0.3:
