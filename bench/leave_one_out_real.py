@@ -209,7 +209,7 @@ def run(quick=False):
         f"and blurring both images {med('after blurred') - med('after'):.1f} dB: in this run most of the error is "
         f"neither one exposure nor edges a few pixels apart, but broad differences between the views (presumably "
         f"the shading of a directional light on the cheeks and forehead, which changes as the head turns; the "
-        f"error maps show it spread over the skin); even with photo k itself in the bake "
+        f"error map in the picture shows it spread over the skin); even with photo k itself in the bake "
         f"the selection reaches only {med('k in the bake'):.1f} dB (median), while photo k alone re-rendered "
         f"gives {med('k alone'):.1f} dB (the resampling floor). Choosing the colour reference matters: the other "
         f"photo as reference costs {med('after') - med('other reference'):.1f} dB (median).")
@@ -217,6 +217,10 @@ def run(quick=False):
     body = "\n".join(lines)
     body += (f"\n\nTarget (issue 15: median over left-out views >= {TARGET_MEDIAN_DB:.0f} dB, none below "
              f"{TARGET_MIN_DB:.0f} dB): " + "; ".join(verdicts) + ".\n\n"
+             f"Face region: the pixels the rendered fitted head covers inside the convex hull of the points "
+             f"detected on the left-out photo, eroded by 1 px (the same pixels for every column of a row). "
+             f"PSNR in sRGB [0, 1]; \"with gain\": the prediction times the per-channel least-squares gain to "
+             f"the photo over that region (linear light). "
              f"Detection and fit: `{notes['detect']}`; `{notes['fit']}` ({notes['pipeline_s']:.1f} s as processes). "
              f"Texture {256 if quick else SIZE}^2 from the two other photos. Gains fitted to the photo "
              f"(after, per channel R, G, B, linear): {gains}."
