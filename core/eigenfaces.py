@@ -479,7 +479,8 @@ def train(vectors, labels, preprocessing, *, components=None, variance=None, thr
     # leave-one-out thresholds reuse, without forming A twice
     gram = X @ X.T
     mean = X.mean(axis=0)
-    values, vectors_c = _eig_small(_centre_gram(gram), tol_scale)
+    centred_gram = _centre_gram(gram)
+    values, vectors_c = _eig_small(centred_gram, tol_scale)
     if values.size == 0:
         raise InputError("the training images are all the same after preprocessing: no face space")
     K = _choose_k(values.size, components, variance, values)
@@ -493,11 +494,14 @@ def train(vectors, labels, preprocessing, *, components=None, variance=None, thr
     class_means = np.stack([coefficients[classes == c].mean(axis=0) for c in range(len(class_names))])
     model = EigenfaceModel(preprocessing, mean, eigenfaces, values.copy(), np.array(class_names),
                            class_means, coefficients, classes, percentile=float(percentile))
-    gate_gram, gate_k = gram, K
+    spectrum = (values, vectors_c, np.diag(centred_gram).copy())
+    gate_gram, gate_k, gate_spectrum = gram, K, spectrum
     if preprocessing.separate_gate:
         Z = normalise_intensity(X, preprocessing.gate_intensity)
         gate_gram = Z @ Z.T
-        gate_values, gate_vectors = _eig_small(_centre_gram(gate_gram), tol_scale)
+        gate_centred = _centre_gram(gate_gram)
+        gate_values, gate_vectors = _eig_small(gate_centred, tol_scale)
+        gate_spectrum = (gate_values, gate_vectors, np.diag(gate_centred).copy())
         if gate_values.size == 0:
             raise InputError("the training images are all the same after preprocessing: no face space")
         gate_k = min(K, gate_values.size)
@@ -507,13 +511,15 @@ def train(vectors, labels, preprocessing, *, components=None, variance=None, thr
     report_progress(progress, 0.3, "eigenfaces computed")
     if thresholds:
         model.heldout_face_space, model.heldout_distances = _heldout_distances(
-            gram, classes, K, tol_scale, max_folds, progress, gate_gram=gate_gram, gate_k=gate_k)
+            gram, classes, K, tol_scale, max_folds, progress, gate_gram=gate_gram, gate_k=gate_k,
+            spectrum=spectrum, gate_spectrum=gate_spectrum)
         set_thresholds(model, percentile)
     report_progress(progress, 1.0, "trained")
     return model
 
 
-def _heldout_distances(gram, classes, K, tol_scale, max_folds, progress, gate_gram=None, gate_k=None):
+def _heldout_distances(gram, classes, K, tol_scale, max_folds, progress, gate_gram=None, gate_k=None,
+                       spectrum=None, gate_spectrum=None):
     """Leave-one-out (or interleaved-fold) distances of each training image, from the Gram matrix.
 
     For a fold F held out of the rest R: the rest's centred Gram matrix gives its eigenpairs
@@ -524,6 +530,10 @@ def _heldout_distances(gram, classes, K, tol_scale, max_folds, progress, gate_gr
     default the same). Folds of one size are done together: one batched ``eigh`` of their
     (F, r, r) centred Gram matrices and array operations over the F folds, instead of a Python
     loop of small calls (which cost more than the arithmetic: issue 10).
+
+    When each fold is one image and ``spectrum`` (and ``gate_spectrum``) give the full training
+    set's eigenpairs and centred Gram diagonal, the folds' eigenpairs come from a rank-one
+    downdate of those instead (:func:`_loo_face_spaces`): no eigenvectors are computed per fold.
     """
     from .errors import report_progress
 
@@ -547,9 +557,14 @@ def _heldout_distances(gram, classes, K, tol_scale, max_folds, progress, gate_gr
         step = max(1, int(4e6 // max(1, out.shape[1] * rest.shape[1] * K)))
         for lo in range(0, len(group), step):
             o, r_ = out[lo:lo + step], rest[lo:lo + step]
-            _, _, fs, ok = _fold_face_spaces(gate_gram, o, r_, gate_k, tol_scale)
-            face_space[o[ok]] = fs[ok]
-            w_out, w_rest, _, ok = _fold_face_spaces(gram, o, r_, K, tol_scale)
+            if o.shape[1] == 1 and spectrum is not None:
+                _, _, fs, ok = _loo_face_spaces(gate_gram, gate_spectrum, o, r_, gate_k, tol_scale)
+                face_space[o[ok]] = fs[ok]
+                w_out, w_rest, _, ok = _loo_face_spaces(gram, spectrum, o, r_, K, tol_scale)
+            else:
+                _, _, fs, ok = _fold_face_spaces(gate_gram, o, r_, gate_k, tol_scale)
+                face_space[o[ok]] = fs[ok]
+                w_out, w_rest, _, ok = _fold_face_spaces(gram, o, r_, K, tol_scale)
             rest_classes = classes[r_]                                        # (F, r)
             onehot = (rest_classes[:, :, None] == np.arange(n_classes)).astype(np.float64)
             counts = onehot.sum(axis=1)                                       # (F, P)
@@ -572,6 +587,65 @@ def _heldout_distances(gram, classes, K, tol_scale, max_folds, progress, gate_gr
             done += len(o)
             report_progress(progress, 0.3 + 0.7 * done / folds, "leave-one-out thresholds")
     return face_space, distances
+
+
+def _loo_face_spaces(gram, spectrum, out, rest, K, tol_scale):
+    """:func:`_fold_face_spaces` for folds of one image, by a rank-one downdate of the full PCA.
+
+    With A = [a_1, ..., a_n] the centred training vectors and U the full face space's orthonormal
+    basis (eigenvalues Lambda, coordinates W = L Lambda^(1/2): row j holds U^T a_j), leaving out
+    image o moves the mean by a_o / (n - 1), and the rest's scatter matrix is
+    S_R = sum_{j != o} (a_j + a_o/(n-1)) (...)^T = S - rho a_o a_o^T with rho = n / (n - 1)
+    (the usual leave-one-out downdate of a covariance matrix). In U's coordinates,
+    M = Lambda - rho w w^T with w = W_o, and the fold's eigenfaces are U v_i with M v_i = mu_i v_i.
+    M is diagonal plus rank one, so its eigenvectors are known from its eigenvalues:
+    v_i proportional to (Lambda - mu_i I)^(-1) w (Golub 1973; Bunch, Nielsen and Sorensen 1978).
+    Only the eigenvalues are computed per fold (batched ``eigvalsh``, several times cheaper
+    than ``eigh``); the held-out image is x_o - psi_R = rho a_o, so its coefficients are
+    rho V^T w and its squared length rho^2 C_oo; the rest's are V^T (W_j + w / (n - 1)).
+
+    The formula loses orthogonality where eigenvalues nearly coincide or w has a component at
+    numerical zero; every fold is checked (eigen-residual and orthonormality, relative to the
+    largest eigenvalue) and those failing it are computed again by :func:`_fold_face_spaces`.
+    """
+    values, vecs_c, centred_diag = spectrum
+    n = gram.shape[0]
+    o = out[:, 0]
+    F, r = rest.shape
+    m = values.size
+    rho = n / (n - 1.0)
+    W = vecs_c * np.sqrt(values)                                    # (n, m)
+    w = W[o]                                                        # (F, m)
+    M = -rho * w[:, :, None] * w[:, None, :]
+    M[:, np.arange(m), np.arange(m)] += values
+    mu = np.linalg.eigvalsh(M)[:, ::-1]                             # (F, m) descending
+    keep = mu > np.maximum(mu[:, :1], 0.0) * tol_scale
+    keep[:, max(r - 1, 0):] = False                                 # at most r - 1 after the mean
+    k = min(K, r, m)
+    mu, keep = mu[:, :k], keep[:, :k]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        V = w[:, :, None] / (values[None, :, None] - mu[:, None, :])  # (F, m, k)
+        V /= np.sqrt(np.einsum("fmk,fmk->fk", V, V))[:, None, :]
+        V = np.where(keep[:, None, :], V, 0.0)
+        residual = M @ V - V * mu[:, None, :]
+        orthonormal = np.swapaxes(V, 1, 2) @ V - keep[:, :, None] * np.eye(k)
+        scale = np.maximum(values[0], np.finfo(float).tiny)
+        good = ((np.abs(residual).max(axis=(1, 2), initial=0.0) <= 1e-10 * scale)
+                & (np.abs(orthonormal).max(axis=(1, 2), initial=0.0) <= 1e-10))
+    V = np.where(good[:, None, None], V, 0.0)
+    w_out = rho * (w[:, None, :] @ V)                               # (F, 1, k)
+    w_rest = (W[rest] + w[:, None, :] / (n - 1.0)) @ V              # (F, r, k)
+    norm2 = rho * rho * centred_diag[out]                           # (F, 1)
+    face_space = np.sqrt(np.maximum(norm2 - np.einsum("fsk,fsk->fs", w_out, w_out), 0.0))
+    ok = keep[:, 0]
+    if k < min(K, r):                                               # the layout _fold_face_spaces returns
+        pad = min(K, r) - k
+        w_out = np.concatenate([w_out, np.zeros((F, 1, pad))], axis=2)
+        w_rest = np.concatenate([w_rest, np.zeros((F, r, pad))], axis=2)
+    bad = np.flatnonzero(~good)
+    if bad.size:
+        w_out[bad], w_rest[bad], face_space[bad], ok[bad] = _fold_face_spaces(gram, out[bad], rest[bad], K, tol_scale)
+    return w_out, w_rest, face_space, ok
 
 
 def _fold_face_spaces(gram, out, rest, K, tol_scale):
