@@ -95,6 +95,7 @@ THRESHOLD_KEYS = tuple(f"{method}-{metric}" for method in METHODS for metric in 
 DEFAULT_EYES = ((0.30, 0.40), (0.70, 0.40))
 DEFAULT_PERCENTILE = 97.5
 MAX_SIDE = 128
+SECULAR_MAX_FRACTION = 0.5   # up to this fraction of the eigenvalues, solve the secular equation; beyond, eigvalsh is cheaper
 
 
 # --------------------------------------------------------------------------------------------
@@ -589,6 +590,50 @@ def _heldout_distances(gram, classes, K, tol_scale, max_folds, progress, gate_gr
     return face_space, distances
 
 
+def _secular_roots(values, w, rho, k):
+    """The k largest eigenvalues mu_i of Lambda - rho w w^T (F folds) and lambda_j - mu_i.
+
+    They are the roots of the secular equation f(mu) = 1 - rho sum_j w_j^2 / (lambda_j - mu) = 0,
+    one in each interval (lambda_{i+1}, lambda_i) (the last in (lambda_m - rho ||w||^2, lambda_m)),
+    where f falls from +inf to -inf. Each is found relative to the nearer end, mu = origin + tau,
+    so that lambda_j - mu = (lambda_j - origin) - tau keeps its relative precision near a pole
+    (Bunch, Nielsen and Sorensen 1978; LAPACK's dlaed4 does the same). Iteration: the zero of a
+    one-pole rational model a + s / tau of f matched in value and slope at tau (exact when one
+    pole dominates), kept inside a bisection bracket. Returns mu (F, k) and delta (F, m, k).
+    """
+    F, m = w.shape
+    z2 = rho * w * w                                                # (F, m)
+    hi = np.broadcast_to(values[:k], (F, k))
+    below = np.append(values[1:], 0.0)[:k]
+    lo = np.where(np.arange(k) + 1 < m, below[None, :], values[m - 1] - z2.sum(axis=1)[:, None])
+    gap = hi - lo
+    mid = lo + 0.5 * gap
+    f_mid = 1.0 - np.sum(z2[:, :, None] / (values[None, :, None] - mid[:, None, :]), axis=1)
+    right = f_mid > 0.0                                             # the root is in (mid, hi)
+    origin = np.where(right, hi, lo)
+    offsets = values[None, :, None] - origin[:, None, :]            # (F, m, k): lambda_j - origin
+    t_lo = np.where(right, -0.5 * gap, 0.0)
+    t_hi = np.where(right, 0.0, 0.5 * gap)
+    tau = 0.5 * (t_lo + t_hi)
+    eps = np.finfo(float).eps
+    z2_row = z2[:, None, :]
+    for _ in range(100):
+        inverse = 1.0 / (offsets - tau[:, None, :])
+        f = 1.0 - (z2_row @ inverse)[:, 0, :]
+        slope = -(z2_row @ (inverse * inverse))[:, 0, :]            # df/dtau < 0
+        t_lo = np.where(f > 0.0, tau, t_lo)
+        t_hi = np.where(f < 0.0, tau, t_hi)
+        s = -slope * tau * tau
+        new = -s / (f - s / tau)
+        done = ((np.abs(new - tau) <= 4.0 * eps * np.abs(tau)) | (f == 0.0)
+                | (t_hi - t_lo <= 4.0 * eps * np.maximum(np.abs(t_lo), np.abs(t_hi))))
+        outside = ~((new > t_lo) & (new < t_hi)) & ~done
+        tau = np.where(done, tau, np.where(outside, 0.5 * (t_lo + t_hi), new))
+        if done.all():
+            break
+    return origin + tau, offsets - tau[:, None, :]
+
+
 def _loo_face_spaces(gram, spectrum, out, rest, K, tol_scale):
     """:func:`_fold_face_spaces` for folds of one image, by a rank-one downdate of the full PCA.
 
@@ -616,24 +661,31 @@ def _loo_face_spaces(gram, spectrum, out, rest, K, tol_scale):
     rho = n / (n - 1.0)
     W = vecs_c * np.sqrt(values)                                    # (n, m)
     w = W[o]                                                        # (F, m)
-    M = -rho * w[:, :, None] * w[:, None, :]
-    M[:, np.arange(m), np.arange(m)] += values
-    mu = np.linalg.eigvalsh(M)[:, ::-1]                             # (F, m) descending
+    k = min(K, r, m)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        if k <= SECULAR_MAX_FRACTION * m:
+            mu, delta = _secular_roots(values, w, rho, k)
+        else:
+            M = -rho * w[:, :, None] * w[:, None, :]
+            M[:, np.arange(m), np.arange(m)] += values
+            mu = np.linalg.eigvalsh(M)[:, ::-1][:, :k]              # (F, k) descending
+            delta = values[None, :, None] - mu[:, None, :]
     keep = mu > np.maximum(mu[:, :1], 0.0) * tol_scale
     keep[:, max(r - 1, 0):] = False                                 # at most r - 1 after the mean
-    k = min(K, r, m)
-    mu, keep = mu[:, :k], keep[:, :k]
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        V = w[:, :, None] / (values[None, :, None] - mu[:, None, :])  # (F, m, k)
-        V /= np.sqrt(np.einsum("fmk,fmk->fk", V, V))[:, None, :]
+        V = w[:, :, None] / delta                                   # (F, m, k)
+        norm = np.sqrt(np.einsum("fmk,fmk->fk", V, V))
+        V /= norm[:, None, :]
         V = np.where(keep[:, None, :], V, 0.0)
-        residual = M @ V - V * mu[:, None, :]
+        # M v - mu v = (Lambda - mu) v - rho w (w.v) = w (1 / norm - rho w.v), as V = w / delta / norm
+        along_w = (w[:, None, :] @ V)[:, 0, :]                     # (F, k)
+        residual = np.abs(w).max(axis=1)[:, None] * np.where(keep, 1.0 / norm - rho * along_w, 0.0)
         orthonormal = np.swapaxes(V, 1, 2) @ V - keep[:, :, None] * np.eye(k)
         scale = np.maximum(values[0], np.finfo(float).tiny)
-        good = ((np.abs(residual).max(axis=(1, 2), initial=0.0) <= 1e-10 * scale)
+        good = ((np.abs(residual).max(axis=1, initial=0.0) <= 1e-10 * scale)
                 & (np.abs(orthonormal).max(axis=(1, 2), initial=0.0) <= 1e-10))
     V = np.where(good[:, None, None], V, 0.0)
-    w_out = rho * (w[:, None, :] @ V)                               # (F, 1, k)
+    w_out = rho * np.where(good[:, None], along_w, 0.0)[:, None, :]  # (F, 1, k)
     w_rest = (W[rest] + w[:, None, :] / (n - 1.0)) @ V              # (F, r, k)
     norm2 = rho * rho * centred_diag[out]                           # (F, 1)
     face_space = np.sqrt(np.maximum(norm2 - np.einsum("fsk,fsk->fs", w_out, w_out), 0.0))
