@@ -272,7 +272,13 @@ def normalise_intensity(vectors, mode="zscore"):
     centred = vectors - vectors.mean(axis=-1, keepdims=True)
     # the standard deviation from one pass of products (ndarray.std subtracts the mean again)
     std = np.sqrt(np.einsum("...i,...i->...", centred, centred) / centred.shape[-1])[..., None]
-    return np.divide(centred, std, out=np.zeros_like(centred), where=std > 1e-12)
+    # in place, and flat images zeroed afterwards: a masked divide into a zeroed array cost three
+    # times as much, most of the default training without thresholds (issue 10)
+    flat = std <= 1e-12
+    centred /= np.where(flat, 1.0, std)
+    if flat.any():
+        centred[np.broadcast_to(flat, centred.shape)] = 0.0
+    return centred
 
 
 def preprocess(image, spec, eyes=None):
