@@ -63,8 +63,12 @@ Unknown images (thresholds)
     exactly as recognition would measure a new image. The thresholds are the ``percentile``
     (default 97.5) of those held-out distances; the distances themselves are kept in the
     model, so that another percentile can be chosen later (:func:`set_thresholds`).
-    The leave-one-out models come cheaply from the Gram matrix of the training vectors, all
-    folds' small eigendecompositions in one batched call.
+    The leave-one-out models come cheaply from the full model: leaving image o out is a rank-one
+    downdate of the scatter matrix (S - n/(n-1) a_o a_o^T), diagonal plus rank one in the full
+    face space's coordinates, so each fold needs only its K largest eigenvalues (roots of a
+    secular equation, or a batched ``eigvalsh`` when K is more than half the spectrum) and its
+    eigenvectors follow in closed form, checked, with a batched ``eigh`` of the fold's Gram
+    matrix for any fold failing the check and for folds of several images (issue 10).
 
 Example
 -------
