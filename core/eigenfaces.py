@@ -66,7 +66,7 @@ Unknown images (thresholds)
     The leave-one-out models come cheaply from the full model: leaving image o out is a rank-one
     downdate of the scatter matrix (S - n/(n-1) a_o a_o^T), diagonal plus rank one in the full
     face space's coordinates, so each fold needs only its K largest eigenvalues (roots of a
-    secular equation, or a batched ``eigvalsh`` when K is more than half the spectrum) and its
+    secular equation, or a batched ``eigvalsh`` when K is nearly the whole spectrum) and its
     eigenvectors follow in closed form, checked, with a batched ``eigh`` of the fold's Gram
     matrix for any fold failing the check and for folds of several images (issue 10).
 
@@ -99,7 +99,7 @@ THRESHOLD_KEYS = tuple(f"{method}-{metric}" for method in METHODS for metric in 
 DEFAULT_EYES = ((0.30, 0.40), (0.70, 0.40))
 DEFAULT_PERCENTILE = 97.5
 MAX_SIDE = 128
-SECULAR_MAX_FRACTION = 0.5   # up to this fraction of the eigenvalues, solve the secular equation; beyond, eigvalsh is cheaper
+SECULAR_MAX_FRACTION = 0.9   # up to this fraction of the eigenvalues, solve the secular equation; beyond, eigvalsh is cheaper
 
 
 # --------------------------------------------------------------------------------------------
@@ -627,19 +627,23 @@ def _secular_roots(values, w, rho, k):
     tau = 0.5 * (t_lo + t_hi)
     eps = np.finfo(float).eps
     z2_row = z2[:, None, :]
+    active = np.arange(F)                      # folds with a root still moving: the rest stop early
     for _ in range(100):
-        inverse = 1.0 / (offsets - tau[:, None, :])
-        f = 1.0 - (z2_row @ inverse)[:, 0, :]
-        slope = -(z2_row @ (inverse * inverse))[:, 0, :]            # df/dtau < 0
-        t_lo = np.where(f > 0.0, tau, t_lo)
-        t_hi = np.where(f < 0.0, tau, t_hi)
-        s = -slope * tau * tau
-        new = -s / (f - s / tau)
-        done = ((np.abs(new - tau) <= 4.0 * eps * np.abs(tau)) | (f == 0.0)
-                | (t_hi - t_lo <= 4.0 * eps * np.maximum(np.abs(t_lo), np.abs(t_hi))))
-        outside = ~((new > t_lo) & (new < t_hi)) & ~done
-        tau = np.where(done, tau, np.where(outside, 0.5 * (t_lo + t_hi), new))
-        if done.all():
+        a_tau, a_lo, a_hi = tau[active], t_lo[active], t_hi[active]
+        inverse = 1.0 / (offsets[active] - a_tau[:, None, :])
+        f = 1.0 - (z2_row[active] @ inverse)[:, 0, :]
+        slope = -(z2_row[active] @ (inverse * inverse))[:, 0, :]    # df/dtau < 0
+        a_lo = np.where(f > 0.0, a_tau, a_lo)
+        a_hi = np.where(f < 0.0, a_tau, a_hi)
+        s = -slope * a_tau * a_tau
+        new = -s / (f - s / a_tau)
+        done = ((np.abs(new - a_tau) <= 4.0 * eps * np.abs(a_tau)) | (f == 0.0)
+                | (a_hi - a_lo <= 4.0 * eps * np.maximum(np.abs(a_lo), np.abs(a_hi))))
+        outside = ~((new > a_lo) & (new < a_hi)) & ~done
+        tau[active] = np.where(done, a_tau, np.where(outside, 0.5 * (a_lo + a_hi), new))
+        t_lo[active], t_hi[active] = a_lo, a_hi
+        active = active[~done.all(axis=1)]
+        if active.size == 0:
             break
     return origin + tau, offsets - tau[:, None, :]
 
@@ -655,8 +659,9 @@ def _loo_face_spaces(gram, spectrum, out, rest, K, tol_scale):
     M = Lambda - rho w w^T with w = W_o, and the fold's eigenfaces are U v_i with M v_i = mu_i v_i.
     M is diagonal plus rank one, so its eigenvectors are known from its eigenvalues:
     v_i proportional to (Lambda - mu_i I)^(-1) w (Golub 1973; Bunch, Nielsen and Sorensen 1978).
-    Only the eigenvalues are computed per fold (batched ``eigvalsh``, several times cheaper
-    than ``eigh``); the held-out image is x_o - psi_R = rho a_o, so its coefficients are
+    Only the K largest eigenvalues are computed per fold (:func:`_secular_roots`, or a batched
+    ``eigvalsh`` when K exceeds ``SECULAR_MAX_FRACTION`` of the spectrum, where it is cheaper;
+    both several times cheaper than ``eigh``); the held-out image is x_o - psi_R = rho a_o, so its coefficients are
     rho V^T w and its squared length rho^2 C_oo; the rest's are V^T (W_j + w / (n - 1)).
 
     The formula loses orthogonality where eigenvalues nearly coincide or w has a component at

@@ -1,7 +1,7 @@
 """The leave-one-out thresholds' fast path (core.eigenfaces._loo_face_spaces) against retraining.
 
 Each fold's eigenpairs come from a rank-one downdate of the full PCA: the secular equation for
-K up to half the spectrum, batched ``eigvalsh`` beyond, a checked closed form for the
+K up to 90 % of the spectrum (SECULAR_MAX_FRACTION), batched ``eigvalsh`` beyond, a checked closed form for the
 eigenvectors, and the old batched ``eigh`` for folds failing the check. Every branch is compared
 with retraining without the held-out image (an independent path: ``train`` on n - 1 images).
 """
@@ -47,13 +47,18 @@ def _worst_error(model, face_space, distances):
     return worst
 
 
-# K = 3 and 9 solve the secular equation (K <= 19 / 2), 10, 18 and 19 use eigvalsh.
-# Measured (numpy 1.26, x86-64): at most 1.4e-12 of each distance's scale, float rounding; the
+# K = 3, 9 and 17 solve the secular equation (K <= 0.9 x 19), 18 and 19 use eigvalsh.
+# Measured (numpy 1.26, x86-64): at most 7.8e-13 of each distance's scale, float rounding; the
 # tolerance is 1e-11, not 1.5x that, so that the test does not hang on the last bits of a machine.
-@pytest.mark.parametrize("K", [3, 9, 10, 18, 19])
-def test_every_held_out_distance_equals_retraining_without_the_image(K):
+@pytest.mark.parametrize("K", [3, 9, 17, 18, 19])
+def test_every_held_out_distance_equals_retraining_without_the_image(K, monkeypatch):
     X, labels, spec = _gallery()
+    fallbacks = []
+    fold_face_spaces = ef._fold_face_spaces
+    monkeypatch.setattr(ef, "_fold_face_spaces", lambda *args: fallbacks.append(1) or fold_face_spaces(*args))
     model = ef.train(X, labels, spec, components=K)
+    monkeypatch.undo()
+    assert not fallbacks                                      # the fast path itself, no fold recomputed
     assert _worst_error(model, *_retrained(X, labels, spec, K)) < 1e-11
 
 
