@@ -661,8 +661,9 @@ def _loo_face_spaces(gram, spectrum, out, rest, K, tol_scale):
     v_i proportional to (Lambda - mu_i I)^(-1) w (Golub 1973; Bunch, Nielsen and Sorensen 1978).
     Only the K largest eigenvalues are computed per fold (:func:`_secular_roots`, or a batched
     ``eigvalsh`` when K exceeds ``SECULAR_MAX_FRACTION`` of the spectrum, where it is cheaper;
-    both several times cheaper than ``eigh``); the held-out image is x_o - psi_R = rho a_o, so its coefficients are
-    rho V^T w and its squared length rho^2 C_oo; the rest's are V^T (W_j + w / (n - 1)).
+    both several times cheaper than ``eigh``). The held-out image is x_o - psi_R = rho a_o, so
+    its coefficients are rho V^T w and its squared length rho^2 C_oo; the rest's coefficients
+    are V^T (W_j + w / (n - 1)).
 
     The formula loses orthogonality where eigenvalues nearly coincide or w has a component at
     numerical zero; every fold is checked (eigen-residual and orthonormality, relative to the
