@@ -99,7 +99,7 @@ THRESHOLD_KEYS = tuple(f"{method}-{metric}" for method in METHODS for metric in 
 DEFAULT_EYES = ((0.30, 0.40), (0.70, 0.40))
 DEFAULT_PERCENTILE = 97.5
 MAX_SIDE = 128
-SECULAR_MAX_FRACTION = 0.9   # leave-one-out eigenvalues by the secular equation up to this share of K; eigvalsh beyond
+SECULAR_MAX_FRACTION = 0.9   # leave-one-out: secular equation while K <= this fraction of the spectrum, else eigvalsh
 
 
 # --------------------------------------------------------------------------------------------
