@@ -63,8 +63,12 @@ Unknown images (thresholds)
     exactly as recognition would measure a new image. The thresholds are the ``percentile``
     (default 97.5) of those held-out distances; the distances themselves are kept in the
     model, so that another percentile can be chosen later (:func:`set_thresholds`).
-    The leave-one-out models come cheaply from the Gram matrix of the training vectors, all
-    folds' small eigendecompositions in one batched call.
+    The leave-one-out models come cheaply from the full model: leaving image o out is a rank-one
+    downdate of the scatter matrix (S - n/(n-1) a_o a_o^T), diagonal plus rank one in the full
+    face space's coordinates, so each fold needs only its K largest eigenvalues (roots of a
+    secular equation, or a batched ``eigvalsh`` when K is nearly the whole spectrum) and its
+    eigenvectors follow in closed form, checked, with a batched ``eigh`` of the fold's Gram
+    matrix for any fold failing the check and for folds of several images (issue 10).
 
 Example
 -------
@@ -95,6 +99,7 @@ THRESHOLD_KEYS = tuple(f"{method}-{metric}" for method in METHODS for metric in 
 DEFAULT_EYES = ((0.30, 0.40), (0.70, 0.40))
 DEFAULT_PERCENTILE = 97.5
 MAX_SIDE = 128
+SECULAR_MAX_FRACTION = 0.9   # leave-one-out: secular equation while K <= this fraction of the spectrum, else eigvalsh
 
 
 # --------------------------------------------------------------------------------------------
@@ -271,7 +276,13 @@ def normalise_intensity(vectors, mode="zscore"):
     centred = vectors - vectors.mean(axis=-1, keepdims=True)
     # the standard deviation from one pass of products (ndarray.std subtracts the mean again)
     std = np.sqrt(np.einsum("...i,...i->...", centred, centred) / centred.shape[-1])[..., None]
-    return np.divide(centred, std, out=np.zeros_like(centred), where=std > 1e-12)
+    # in place, and flat images zeroed afterwards: a masked divide into a zeroed array cost three
+    # times as much, most of the default training without thresholds (issue 10)
+    flat = std <= 1e-12
+    centred /= np.where(flat, 1.0, std)
+    if flat.any():
+        centred[np.broadcast_to(flat, centred.shape)] = 0.0
+    return centred
 
 
 def preprocess(image, spec, eyes=None):
@@ -479,7 +490,8 @@ def train(vectors, labels, preprocessing, *, components=None, variance=None, thr
     # leave-one-out thresholds reuse, without forming A twice
     gram = X @ X.T
     mean = X.mean(axis=0)
-    values, vectors_c = _eig_small(_centre_gram(gram), tol_scale)
+    centred_gram = _centre_gram(gram)
+    values, vectors_c = _eig_small(centred_gram, tol_scale)
     if values.size == 0:
         raise InputError("the training images are all the same after preprocessing: no face space")
     K = _choose_k(values.size, components, variance, values)
@@ -493,11 +505,14 @@ def train(vectors, labels, preprocessing, *, components=None, variance=None, thr
     class_means = np.stack([coefficients[classes == c].mean(axis=0) for c in range(len(class_names))])
     model = EigenfaceModel(preprocessing, mean, eigenfaces, values.copy(), np.array(class_names),
                            class_means, coefficients, classes, percentile=float(percentile))
-    gate_gram, gate_k = gram, K
+    spectrum = (values, vectors_c, np.diag(centred_gram).copy())
+    gate_gram, gate_k, gate_spectrum = gram, K, spectrum
     if preprocessing.separate_gate:
         Z = normalise_intensity(X, preprocessing.gate_intensity)
         gate_gram = Z @ Z.T
-        gate_values, gate_vectors = _eig_small(_centre_gram(gate_gram), tol_scale)
+        gate_centred = _centre_gram(gate_gram)
+        gate_values, gate_vectors = _eig_small(gate_centred, tol_scale)
+        gate_spectrum = (gate_values, gate_vectors, np.diag(gate_centred).copy())
         if gate_values.size == 0:
             raise InputError("the training images are all the same after preprocessing: no face space")
         gate_k = min(K, gate_values.size)
@@ -507,13 +522,15 @@ def train(vectors, labels, preprocessing, *, components=None, variance=None, thr
     report_progress(progress, 0.3, "eigenfaces computed")
     if thresholds:
         model.heldout_face_space, model.heldout_distances = _heldout_distances(
-            gram, classes, K, tol_scale, max_folds, progress, gate_gram=gate_gram, gate_k=gate_k)
+            gram, classes, K, tol_scale, max_folds, progress, gate_gram=gate_gram, gate_k=gate_k,
+            spectrum=spectrum, gate_spectrum=gate_spectrum)
         set_thresholds(model, percentile)
     report_progress(progress, 1.0, "trained")
     return model
 
 
-def _heldout_distances(gram, classes, K, tol_scale, max_folds, progress, gate_gram=None, gate_k=None):
+def _heldout_distances(gram, classes, K, tol_scale, max_folds, progress, gate_gram=None, gate_k=None,
+                       spectrum=None, gate_spectrum=None):
     """Leave-one-out (or interleaved-fold) distances of each training image, from the Gram matrix.
 
     For a fold F held out of the rest R: the rest's centred Gram matrix gives its eigenpairs
@@ -524,6 +541,10 @@ def _heldout_distances(gram, classes, K, tol_scale, max_folds, progress, gate_gr
     default the same). Folds of one size are done together: one batched ``eigh`` of their
     (F, r, r) centred Gram matrices and array operations over the F folds, instead of a Python
     loop of small calls (which cost more than the arithmetic: issue 10).
+
+    When each fold is one image and ``spectrum`` (and ``gate_spectrum``) give the full training
+    set's eigenpairs and centred Gram diagonal, the folds' eigenpairs come from a rank-one
+    downdate of those instead (:func:`_loo_face_spaces`): no eigenvectors are computed per fold.
     """
     from .errors import report_progress
 
@@ -547,9 +568,14 @@ def _heldout_distances(gram, classes, K, tol_scale, max_folds, progress, gate_gr
         step = max(1, int(4e6 // max(1, out.shape[1] * rest.shape[1] * K)))
         for lo in range(0, len(group), step):
             o, r_ = out[lo:lo + step], rest[lo:lo + step]
-            _, _, fs, ok = _fold_face_spaces(gate_gram, o, r_, gate_k, tol_scale)
-            face_space[o[ok]] = fs[ok]
-            w_out, w_rest, _, ok = _fold_face_spaces(gram, o, r_, K, tol_scale)
+            if o.shape[1] == 1 and spectrum is not None:
+                _, _, fs, ok = _loo_face_spaces(gate_gram, gate_spectrum, o, r_, gate_k, tol_scale)
+                face_space[o[ok]] = fs[ok]
+                w_out, w_rest, _, ok = _loo_face_spaces(gram, spectrum, o, r_, K, tol_scale)
+            else:
+                _, _, fs, ok = _fold_face_spaces(gate_gram, o, r_, gate_k, tol_scale)
+                face_space[o[ok]] = fs[ok]
+                w_out, w_rest, _, ok = _fold_face_spaces(gram, o, r_, K, tol_scale)
             rest_classes = classes[r_]                                        # (F, r)
             onehot = (rest_classes[:, :, None] == np.arange(n_classes)).astype(np.float64)
             counts = onehot.sum(axis=1)                                       # (F, P)
@@ -572,6 +598,122 @@ def _heldout_distances(gram, classes, K, tol_scale, max_folds, progress, gate_gr
             done += len(o)
             report_progress(progress, 0.3 + 0.7 * done / folds, "leave-one-out thresholds")
     return face_space, distances
+
+
+def _secular_roots(values, w, rho, k):
+    """The k largest eigenvalues mu_i of Lambda - rho w w^T (F folds) and lambda_j - mu_i.
+
+    They are the roots of the secular equation f(mu) = 1 - rho sum_j w_j^2 / (lambda_j - mu) = 0,
+    one in each interval (lambda_{i+1}, lambda_i) (the last in (lambda_m - rho ||w||^2, lambda_m)),
+    where f falls from +inf to -inf. Each is found relative to the nearer end, mu = origin + tau,
+    so that lambda_j - mu = (lambda_j - origin) - tau keeps its relative precision near a pole
+    (Bunch, Nielsen and Sorensen 1978; LAPACK's dlaed4 does the same). Iteration: the zero of a
+    one-pole rational model a + s / tau of f matched in value and slope at tau (exact when one
+    pole dominates), kept inside a bisection bracket. Returns mu (F, k) and delta (F, m, k).
+    """
+    F, m = w.shape
+    z2 = rho * w * w                                                # (F, m)
+    hi = np.broadcast_to(values[:k], (F, k))
+    below = np.append(values[1:], 0.0)[:k]
+    lo = np.where(np.arange(k) + 1 < m, below[None, :], values[m - 1] - z2.sum(axis=1)[:, None])
+    gap = hi - lo
+    mid = lo + 0.5 * gap
+    f_mid = 1.0 - np.sum(z2[:, :, None] / (values[None, :, None] - mid[:, None, :]), axis=1)
+    right = f_mid > 0.0                                             # the root is in (mid, hi)
+    origin = np.where(right, hi, lo)
+    offsets = values[None, :, None] - origin[:, None, :]            # (F, m, k): lambda_j - origin
+    t_lo = np.where(right, -0.5 * gap, 0.0)
+    t_hi = np.where(right, 0.0, 0.5 * gap)
+    tau = 0.5 * (t_lo + t_hi)
+    eps = np.finfo(float).eps
+    z2_row = z2[:, None, :]
+    active = np.arange(F)                      # folds with a root still moving: the rest stop early
+    for _ in range(100):
+        a_tau, a_lo, a_hi = tau[active], t_lo[active], t_hi[active]
+        inverse = 1.0 / (offsets[active] - a_tau[:, None, :])
+        f = 1.0 - (z2_row[active] @ inverse)[:, 0, :]
+        slope = -(z2_row[active] @ (inverse * inverse))[:, 0, :]    # df/dtau < 0
+        a_lo = np.where(f > 0.0, a_tau, a_lo)
+        a_hi = np.where(f < 0.0, a_tau, a_hi)
+        s = -slope * a_tau * a_tau
+        new = -s / (f - s / a_tau)
+        done = ((np.abs(new - a_tau) <= 4.0 * eps * np.abs(a_tau)) | (f == 0.0)
+                | (a_hi - a_lo <= 4.0 * eps * np.maximum(np.abs(a_lo), np.abs(a_hi))))
+        outside = ~((new > a_lo) & (new < a_hi)) & ~done
+        tau[active] = np.where(done, a_tau, np.where(outside, 0.5 * (a_lo + a_hi), new))
+        t_lo[active], t_hi[active] = a_lo, a_hi
+        active = active[~done.all(axis=1)]
+        if active.size == 0:
+            break
+    return origin + tau, offsets - tau[:, None, :]
+
+
+def _loo_face_spaces(gram, spectrum, out, rest, K, tol_scale):
+    """:func:`_fold_face_spaces` for folds of one image, by a rank-one downdate of the full PCA.
+
+    With A = [a_1, ..., a_n] the centred training vectors and U the full face space's orthonormal
+    basis (eigenvalues Lambda, coordinates W = L Lambda^(1/2): row j holds U^T a_j), leaving out
+    image o moves the mean by a_o / (n - 1), and the rest's scatter matrix is
+    S_R = sum_{j != o} (a_j + a_o/(n-1)) (...)^T = S - rho a_o a_o^T with rho = n / (n - 1)
+    (the usual leave-one-out downdate of a covariance matrix). In U's coordinates,
+    M = Lambda - rho w w^T with w = W_o, and the fold's eigenfaces are U v_i with M v_i = mu_i v_i.
+    M is diagonal plus rank one, so its eigenvectors are known from its eigenvalues:
+    v_i proportional to (Lambda - mu_i I)^(-1) w (Golub 1973; Bunch, Nielsen and Sorensen 1978).
+    Only the K largest eigenvalues are computed per fold (:func:`_secular_roots`, or a batched
+    ``eigvalsh`` when K exceeds ``SECULAR_MAX_FRACTION`` of the spectrum, where it is cheaper;
+    both several times cheaper than ``eigh``). The held-out image is x_o - psi_R = rho a_o, so
+    its coefficients are rho V^T w and its squared length rho^2 C_oo; the rest's coefficients
+    are V^T (W_j + w / (n - 1)).
+
+    The formula loses orthogonality where eigenvalues nearly coincide or w has a component at
+    numerical zero; every fold is checked (eigen-residual and orthonormality, relative to the
+    largest eigenvalue) and those failing it are computed again by :func:`_fold_face_spaces`.
+    """
+    values, vecs_c, centred_diag = spectrum
+    n = gram.shape[0]
+    o = out[:, 0]
+    F, r = rest.shape
+    m = values.size
+    rho = n / (n - 1.0)
+    W = vecs_c * np.sqrt(values)                                    # (n, m)
+    w = W[o]                                                        # (F, m)
+    k = min(K, r, m)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        if k <= SECULAR_MAX_FRACTION * m:
+            mu, delta = _secular_roots(values, w, rho, k)
+        else:
+            M = -rho * w[:, :, None] * w[:, None, :]
+            M[:, np.arange(m), np.arange(m)] += values
+            mu = np.linalg.eigvalsh(M)[:, ::-1][:, :k]              # (F, k) descending
+            delta = values[None, :, None] - mu[:, None, :]
+    keep = mu > np.maximum(mu[:, :1], 0.0) * tol_scale
+    keep[:, max(r - 1, 0):] = False                                 # at most r - 1 after the mean
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        V = w[:, :, None] / delta                                   # (F, m, k)
+        norm = np.sqrt(np.einsum("fmk,fmk->fk", V, V))
+        V /= norm[:, None, :]
+        V = np.where(keep[:, None, :], V, 0.0)
+        # M v - mu v = (Lambda - mu) v - rho w (w.v) = w (1 / norm - rho w.v), as V = w / delta / norm
+        along_w = (w[:, None, :] @ V)[:, 0, :]                     # (F, k)
+        residual = np.abs(w).max(axis=1)[:, None] * np.where(keep, 1.0 / norm - rho * along_w, 0.0)
+        orthonormal = np.swapaxes(V, 1, 2) @ V - keep[:, :, None] * np.eye(k)
+        scale = np.maximum(values[0], np.finfo(float).tiny)
+        good = ((np.abs(residual).max(axis=1, initial=0.0) <= 1e-10 * scale)
+                & (np.abs(orthonormal).max(axis=(1, 2), initial=0.0) <= 1e-10))
+    V = np.where(good[:, None, None], V, 0.0)
+    w_out = rho * np.where(good[:, None], along_w, 0.0)[:, None, :]  # (F, 1, k)
+    w_rest = (W[rest] + w[:, None, :] / (n - 1.0)) @ V              # (F, r, k)
+    norm2 = rho * rho * centred_diag[out]                           # (F, 1)
+    face_space = np.sqrt(np.maximum(norm2 - np.einsum("fsk,fsk->fs", w_out, w_out), 0.0))
+    ok = keep[:, 0]
+    if k < min(K, r):                                               # the layout _fold_face_spaces returns
+        pad = min(K, r) - k
+        w_out = np.concatenate([w_out, np.zeros((F, 1, pad))], axis=2)
+        w_rest = np.concatenate([w_rest, np.zeros((F, r, pad))], axis=2)
+    bad = np.flatnonzero(~good)
+    if bad.size:
+        w_out[bad], w_rest[bad], face_space[bad], ok[bad] = _fold_face_spaces(gram, out[bad], rest[bad], K, tol_scale)
+    return w_out, w_rest, face_space, ok
 
 
 def _fold_face_spaces(gram, out, rest, K, tol_scale):
