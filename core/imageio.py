@@ -89,12 +89,39 @@ def photo_size(path):
     try:
         with Image.open(path) as img:
             w, h = img.size
-            orientation = img.getexif().get(0x0112, 1)
+            if img.format == "PNG" and "exif" not in img.info:
+                # Pillow's PNG getexif() decodes every pixel to look for an eXIf chunk after
+                # the image data; walking the chunk headers finds it without decoding.
+                orientation = _png_orientation(path)
+            else:
+                orientation = img.getexif().get(0x0112, 1)
     except FileNotFoundError:
         raise InputError("photo file not found", source=str(path)) from None
     except OSError as error:
         raise InputError(f"cannot read the image ({error})", source=str(path)) from None
     return (h, w) if orientation in (5, 6, 7, 8) else (w, h)
+
+
+def _png_orientation(path):
+    """The EXIF orientation (tag 0x0112) of a PNG's eXIf chunk, 1 without one; reads chunk
+    headers only (PNG: 8-byte signature, then chunks of length, type, data, CRC)."""
+    import struct
+
+    Image, _ = _pillow()
+    with open(path, "rb") as f:
+        f.seek(8)
+        while True:
+            head = f.read(8)
+            if len(head) < 8:
+                return exif.get(0x0112, 1)
+            length, kind = struct.unpack(">I4s", head)
+            if kind == b"eXIf":
+                exif = Image.Exif()
+                exif.load(f.read(length))
+                return 1
+            if kind == b"IEND":
+                return 1
+            f.seek(length + 4, 1)
 
 
 def encode_png(values, srgb=True, bits=8):
