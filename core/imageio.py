@@ -113,7 +113,7 @@ def _png_orientation(path):
         while True:
             head = f.read(8)
             if len(head) < 8:
-                return exif.get(0x0112, 1)
+                return 1
             length, kind = struct.unpack(">I4s", head)
             if kind == b"eXIf":
                 exif = Image.Exif()
