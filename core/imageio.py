@@ -118,7 +118,7 @@ def _png_orientation(path):
             if kind == b"eXIf":
                 exif = Image.Exif()
                 exif.load(f.read(length))
-                return 1
+                return exif.get(0x0112, 1)
             if kind == b"IEND":
                 return 1
             f.seek(length + 4, 1)
