@@ -45,6 +45,63 @@ def _chunks(x0, x1, y0, y1):
         start = stop
 
 
+def _spans(x0, x1, y0, y1, k, margin=1):
+    """Yield (triangle ids, x, y) of the pixels near each triangle, row by row: a superset of
+    the pixels ``_chunks`` yields whose barycentric coordinates (``k``) are all >= -1e-3.
+
+    For a pixel row with centres at height y, each barycentric coordinate b = a x + c(y) is
+    linear in x, so b >= 0 holds on a half-line; the three half-lines give the triangle's span
+    on that row. It is widened by ``margin`` pixels on both sides (so every pixel any inside
+    test with a tolerance below 1e-3 keeps is among them, rounding included) and clipped to the
+    box [x0, x1). Only the spans are enumerated: about half as many pixels as the boxes of
+    ``_chunks`` and no integer division. Degenerate triangles (k NaN) yield nothing.
+    """
+    h = np.maximum(y1 - y0, 0)
+    w = np.maximum(x1 - x0, 0)
+    tris = np.flatnonzero((h > 0) & (w > 0) & np.isfinite(k).all(axis=1))
+    if len(tris) == 0:
+        return
+    # One entry per (triangle, row).
+    hn = h[tris]
+    row_tri = np.repeat(tris, hn)
+    first = np.cumsum(hn) - hn
+    row_y = y0[row_tri] + (np.arange(int(hn.sum()), dtype=np.int64) - np.repeat(first, hn))
+    kt = k[row_tri]
+    yc = row_y + 0.5
+    # b1 = k0 x + k1 y + k2, b2 = k3 x + k4 y + k5, b0 = 1 - b1 - b2: slopes a and offsets c.
+    slopes = np.stack([-(kt[:, 0] + kt[:, 3]), kt[:, 0], kt[:, 3]])
+    offsets = np.stack([1.0 - (kt[:, 1] + kt[:, 4]) * yc - kt[:, 2] - kt[:, 5],
+                        kt[:, 1] * yc + kt[:, 2], kt[:, 4] * yc + kt[:, 5]])
+    lo = np.full(len(row_tri), -np.inf)
+    hi = np.full(len(row_tri), np.inf)
+    empty = np.zeros(len(row_tri), dtype=bool)
+    tol = 1e-3
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for a, c in zip(slopes, offsets):
+            bound = (-tol - c) / a
+            pos, neg = a > 0, a < 0
+            lo[pos] = np.maximum(lo[pos], bound[pos])
+            hi[neg] = np.minimum(hi[neg], bound[neg])
+            empty |= (a == 0) & (c < -tol)
+    # Pixel centres x + 0.5 in [lo, hi], widened by ``margin`` pixels.
+    xs = np.maximum(x0[row_tri], np.floor(np.maximum(lo, -1e18) - 0.5).astype(np.int64) + 1 - margin)
+    xe = np.minimum(x1[row_tri], np.floor(np.minimum(hi, 1e18) - 0.5).astype(np.int64) + 1 + margin)
+    n = np.where(empty, 0, np.maximum(xe - xs, 0))
+    keep = np.flatnonzero(n)
+    row_tri, row_y, xs, n = row_tri[keep], row_y[keep], xs[keep], n[keep]
+    cum = np.cumsum(n)
+    start = 0
+    while start < len(n):
+        base = cum[start - 1] if start else 0
+        stop = max(int(np.searchsorted(cum, base + _BUDGET, side="right")), start + 1)
+        m = n[start:stop]
+        rep = np.repeat(np.arange(stop - start), m)
+        local = np.arange(int(m.sum()), dtype=np.int64) - (np.cumsum(m) - m)[rep]
+        rows = start + rep
+        yield row_tri[rows], xs[rows] + local, row_y[rows]
+        start = stop
+
+
 def _affine_barycentric(corners):
     """Per triangle the affine maps (x, y) -> b1, b2 (barycentric coordinates of corners 1, 2).
 
@@ -63,10 +120,18 @@ def _affine_barycentric(corners):
 
 def _barycentric(k, tri, px, py):
     """(b0, b1, b2) of points (px, py) in triangles ``tri`` from ``_affine_barycentric``'s k."""
-    kt = k[tri]
-    b1 = kt[:, 0] * px + kt[:, 1] * py + kt[:, 2]
-    b2 = kt[:, 3] * px + kt[:, 4] * py + kt[:, 5]
-    return 1.0 - b1 - b2, b1, b2
+    # Gather each coefficient from a contiguous column (the same arithmetic as k[tri][:, j],
+    # without the strided (n, 6) temporary).
+    kc = np.ascontiguousarray(k.T)
+    b1 = np.take(kc[0], tri) * px
+    b1 += np.take(kc[1], tri) * py
+    b1 += np.take(kc[2], tri)
+    b2 = np.take(kc[3], tri) * px
+    b2 += np.take(kc[4], tri) * py
+    b2 += np.take(kc[5], tri)
+    b0 = 1.0 - b1
+    b0 -= b2
+    return b0, b1, b2
 
 
 def _boxes(corners, width, height):
@@ -148,7 +213,7 @@ def rasterise_uv(tri_uvs, size):
     overlaps = []
     edge = []
     k = _affine_barycentric(corners)
-    for tri, x, y in _chunks(x0, x1, y0, y1):
+    for tri, x, y in _spans(x0, x1, y0, y1, k):
         b0, b1, b2 = _barycentric(k, tri, x + 0.5, y + 0.5)
         bmin = np.minimum(np.minimum(b0, b1), b2)
         pix = y * size + x
@@ -217,7 +282,7 @@ def depth_buffer(pixels, depth, triangles, width, height, near=1e-9):
     zbuf = np.full(int(width) * int(height), np.inf)
     x0, x1, y0, y1 = _boxes(corners, int(width), int(height))
     k = _affine_barycentric(corners)
-    for t, x, y in _chunks(x0, x1, y0, y1):
+    for t, x, y in _spans(x0, x1, y0, y1, k):
         b0, b1, b2 = _barycentric(k, t, x + 0.5, y + 0.5)
         inside = (b0 >= -1e-6) & (b1 >= -1e-6) & (b2 >= -1e-6)
         t = t[inside]

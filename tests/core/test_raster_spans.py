@@ -1,0 +1,66 @@
+"""The scanline enumeration of ``core.raster`` (``_spans``) against the straightforward one
+(``_chunks``: every pixel of each triangle's bounding box): the rasterisers must give the same
+texels, triangles, barycentric coordinates, overlaps and depths with either."""
+import numpy as np
+import pytest
+
+from core import raster
+
+
+def _random_triangles(rng, n, scale):
+    centres = rng.uniform(-0.1, 1.1, size=(n, 1, 2))
+    tris = centres + rng.normal(scale=scale, size=(n, 3, 2))
+    # A few slivers, degenerate and axis-aligned triangles (zero slopes in x).
+    tris[0] = [[0.2, 0.2], [0.6, 0.2], [0.2, 0.7]]
+    tris[1] = [[0.3, 0.3], [0.3, 0.3], [0.5, 0.6]]
+    tris[2] = [[0.1, 0.5], [0.9, 0.5001], [0.5, 0.5]]
+    tris[3] = [[0.25, 0.25], [0.25, 0.75], [0.75, 0.75]]
+    return tris
+
+
+def _by_boxes(monkeypatch):
+    monkeypatch.setattr(raster, "_spans", lambda x0, x1, y0, y1, k: raster._chunks(x0, x1, y0, y1))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_uv_rasterisation_equals_the_bounding_box_reference(seed, monkeypatch):
+    rng = np.random.default_rng(seed)
+    uv = _random_triangles(rng, 400, 0.03)  # overlapping, partly outside the tile
+    fast = raster.rasterise_uv(uv, 97)
+    _by_boxes(monkeypatch)
+    ref = raster.rasterise_uv(uv, 97)
+    assert len(ref.index) > 3000 and ref.overlap_texels > 100
+    np.testing.assert_array_equal(fast.index, ref.index)
+    np.testing.assert_array_equal(fast.triangle, ref.triangle)
+    np.testing.assert_array_equal(fast.bary, ref.bary)
+    assert fast.overlap_texels == ref.overlap_texels
+    np.testing.assert_array_equal(fast.overlap_triangles, ref.overlap_triangles)
+
+
+def test_depth_buffer_equals_the_bounding_box_reference(monkeypatch):
+    rng = np.random.default_rng(2)
+    tris = _random_triangles(rng, 300, 0.05).reshape(-1, 2) * [120, 80]
+    depth = rng.uniform(1.0, 5.0, size=len(tris))
+    faces = np.arange(len(tris)).reshape(-1, 3)
+    fast = raster.depth_buffer(tris, depth, faces, 120, 80)
+    _by_boxes(monkeypatch)
+    ref = raster.depth_buffer(tris, depth, faces, 120, 80)
+    assert np.isfinite(ref).sum() > 2000
+    np.testing.assert_array_equal(fast, ref)
+
+
+def test_spans_cover_every_pixel_near_a_triangle():
+    rng = np.random.default_rng(3)
+    corners = _random_triangles(rng, 200, 0.04) * 64
+    x0, x1, y0, y1 = raster._boxes(corners, 64, 64)
+    k = raster._affine_barycentric(corners)
+    near = set()
+    for t, x, y in raster._chunks(x0, x1, y0, y1):
+        b = raster._barycentric(k, t, x + 0.5, y + 0.5)
+        keep = np.minimum(np.minimum(b[0], b[1]), b[2]) >= -1e-6
+        near.update(zip(t[keep].tolist(), x[keep].tolist(), y[keep].tolist()))
+    spans = set()
+    for t, x, y in raster._spans(x0, x1, y0, y1, k):
+        spans.update(zip(t.tolist(), x.tolist(), y.tolist()))
+    assert len(near) > 1000
+    assert near <= spans
