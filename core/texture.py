@@ -73,6 +73,9 @@ from .view_dependent import view_weights  # noqa: F401  (re-exported: the contra
 from .colour import linear_to_srgb, srgb_to_linear  # noqa: F401  (re-exported)
 
 
+_TEXEL_BLOCK = 1 << 18  # texels per block of the per-photo visibility arithmetic
+
+
 @dataclass
 class BakeResult:
     """What ``bake_texture`` returns (all maps S x S, row 0 = the top of the image, v = 1).
@@ -295,13 +298,16 @@ def _texture_feather(size, island, visible_index, width_texels, max_side=512):
         s = size // block
         inv = inv[: s * block, : s * block].reshape(s, block, s, block).any(axis=(1, 3))
     dist = ndimage.distance_transform_edt(~inv).astype(np.float32) * block
-    rows, cols = np.divmod(visible_index, size)
     out = np.ones(len(visible_index), dtype=np.float32)
-    # Most texels lie far from any boundary (weight 1): interpolate only near ones.
+    # Most texels lie far from any boundary (weight 1): interpolate only near ones. The coarse
+    # distance of texel (r, c) is dist[min(r // block, s - 1), min(c // block, s - 1)]; spread
+    # to the full map once, it is one flat gather per texel.
     s = dist.shape[0]
-    coarse = dist[np.minimum(rows // block, s - 1), np.minimum(cols // block, s - 1)]
+    cell = np.minimum(np.arange(size) // block, s - 1)
+    coarse = np.take(dist[cell][:, cell].reshape(-1), visible_index)
     near = np.flatnonzero(coarse < width_texels + 2.0 * block)
-    d = sample_bilinear(dist, (cols[near] + 0.5) / block, (rows[near] + 0.5) / block)
+    rows, cols = np.divmod(visible_index[near], size)
+    d = sample_bilinear(dist, (cols + 0.5) / block, (rows + 0.5) / block)
     # Within a block of an invisible texel the coarse distance says 0: subtract the block's
     # half-diagonal so the ramp starts at the boundary, not one block inside.
     d = np.maximum(d - 0.5 * block, 0.0) if block > 1 else d
@@ -752,38 +758,48 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         to_cam_v = cam.center - V
         cos_v = np.einsum("ij,ij->i", N, to_cam_v) / np.maximum(np.linalg.norm(to_cam_v, axis=1), 1e-30)
         tri_ok = (xc_v[tris, 2] > 0).all(axis=1) & (cos_v[tris] > -0.05).any(axis=1)
-        cand = np.flatnonzero(tri_ok[src_tri])
-        p_c = points[cand]
-        xc = p_c @ cam.R.T.astype(np.float32) + cam.t.astype(np.float32)
-        z = xc[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            px = np.float32(cam.focal_px) * xc[:, :2] / z[:, None] + cam.principal_point.astype(np.float32)
-        inside = (z > 0) & (px[:, 0] >= 0) & (px[:, 0] <= cam.width) & (px[:, 1] >= 0) & (px[:, 1] <= cam.height)
-        d = cam.center.astype(np.float32) - p_c
-        cos = np.einsum("ij,ij->i", normal[cand], d) / np.sqrt(np.einsum("ij,ij->i", d, d))
-        ok = np.flatnonzero(inside & (cos > 0))
-        bx = np.clip((px[ok, 0] * sx).astype(np.int64), 0, bw - 1)
-        by = np.clip((px[ok, 1] * sy).astype(np.int64), 0, bh - 1)
-        # Slope-scaled depth bias (as in shadow mapping): the z-buffer pixel a texel falls in
-        # samples the surface up to 1.5 buffer pixels away, whose depth differs by up to
-        # 1.5 * pixel size * tan(angle between the view ray and the normal).
-        c = np.clip(cos[ok], 0.1, 1.0)
-        pixel_world = z[ok] / (cam.focal_px * scale)
-        bias = tolerance + 1.5 * pixel_world * np.sqrt(1.0 - c * c) / c
-        visible = z[ok] <= zbuf[by, bx] + bias
-        ok = ok[visible]
-        # Not too close to a silhouette, depth jump or the photo's border.
-        clear = edge_dist[by[visible], bx[visible]] > margin
-        ok = ok[clear]
-        if masks[k] is not None:
-            # Nor to a region the photo's mask excludes (hair, glasses, a hand).
-            allowed = _mask_clearance(masks[k], edge_margin)
-            mx = np.clip(px[ok, 0].astype(np.int64), 0, cam.width - 1)
-            my = np.clip(px[ok, 1].astype(np.int64), 0, cam.height - 1)
-            ok = ok[allowed[my, mx]]
-        idx = cand[ok]
-        px = px[ok]
-        certainty = cos[ok]
+        cand_all = np.flatnonzero(tri_ok[src_tri])
+        R32, t32 = cam.R.T.astype(np.float32), cam.t.astype(np.float32)
+        centre32, pp32 = cam.center.astype(np.float32), cam.principal_point.astype(np.float32)
+        allowed = _mask_clearance(masks[k], edge_margin) if masks[k] is not None else None
+        parts = []
+        # In blocks of texels: the same element-wise arithmetic, on temporaries that stay in
+        # the cache and are reused instead of freshly mapped (page faults) for every step.
+        for begin in range(0, len(cand_all), _TEXEL_BLOCK):
+            cand = cand_all[begin:begin + _TEXEL_BLOCK]
+            p_c = points[cand]
+            xc = p_c @ R32 + t32
+            z = xc[:, 2]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                px = np.float32(cam.focal_px) * xc[:, :2] / z[:, None] + pp32
+            inside = (z > 0) & (px[:, 0] >= 0) & (px[:, 0] <= cam.width) & (px[:, 1] >= 0) & (px[:, 1] <= cam.height)
+            d = centre32 - p_c
+            nc = normal[cand]
+            cos = nc[:, 0] * d[:, 0] + nc[:, 1] * d[:, 1] + nc[:, 2] * d[:, 2]
+            cos /= np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
+            ok = np.flatnonzero(inside & (cos > 0))
+            bx = np.clip((px[ok, 0] * sx).astype(np.int64), 0, bw - 1)
+            by = np.clip((px[ok, 1] * sy).astype(np.int64), 0, bh - 1)
+            # Slope-scaled depth bias (as in shadow mapping): the z-buffer pixel a texel falls in
+            # samples the surface up to 1.5 buffer pixels away, whose depth differs by up to
+            # 1.5 * pixel size * tan(angle between the view ray and the normal).
+            c = np.clip(cos[ok], 0.1, 1.0)
+            pixel_world = z[ok] / (cam.focal_px * scale)
+            bias = tolerance + 1.5 * pixel_world * np.sqrt(1.0 - c * c) / c
+            visible = z[ok] <= zbuf[by, bx] + bias
+            ok = ok[visible]
+            # Not too close to a silhouette, depth jump or the photo's border.
+            clear = edge_dist[by[visible], bx[visible]] > margin
+            ok = ok[clear]
+            if allowed is not None:
+                # Nor to a region the photo's mask excludes (hair, glasses, a hand).
+                mx = np.clip(px[ok, 0].astype(np.int64), 0, cam.width - 1)
+                my = np.clip(px[ok, 1].astype(np.int64), 0, cam.height - 1)
+                ok = ok[allowed[my, mx]]
+            parts.append((cand[ok], px[ok], cos[ok]))
+        idx = np.concatenate([q[0] for q in parts]) if parts else np.zeros(0, np.int64)
+        px = np.concatenate([q[1] for q in parts]) if parts else np.zeros((0, 2), np.float32)
+        certainty = np.concatenate([q[2] for q in parts]) if parts else np.zeros(0, np.float32)
         facing = float(certainty.sum())
         if min_certainty > 0:
             certainty = np.maximum(0.0, (certainty - min_certainty) / (1.0 - min_certainty))
