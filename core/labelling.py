@@ -337,7 +337,8 @@ def _grid(size, index, max_side):
         block = 1
     s = size // block
     rows, cols = np.divmod(index, size)
-    cell = (rows // block) * s + cols // block
+    coarse = np.arange(size) // block  # a small table instead of two divisions per texel
+    cell = coarse[rows] * s + coarse[cols]
     return block, s, rows, cols, cell
 
 

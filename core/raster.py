@@ -19,6 +19,7 @@ import numpy as np
 _BUDGET = 1 << 21  # candidate pixels per chunk (memory ~ 100 bytes each)
 _INSIDE_EPS = -1e-7  # barycentric tolerance for "inside": no cracks along shared edges
 _STRICT_EPS = 1e-4  # "strictly inside", for the overlap report
+_SAMPLE_BLOCK = 1 << 17  # samples per block of sample_bilinear
 
 
 def _chunks(x0, x1, y0, y1):
@@ -301,6 +302,20 @@ def sample_bilinear(image, x, y):
     image = np.asarray(image)
     h, w = image.shape[:2]
     flat = image.reshape(h * w, -1)
+    x = np.asarray(x)
+    y = np.asarray(y)
+    if x.size > _SAMPLE_BLOCK and x.ndim == 1 and x.shape == y.shape:
+        # In blocks: the same arithmetic on cache-sized temporaries.
+        out = np.empty((x.size, flat.shape[1]), dtype=np.float32)
+        for begin in range(0, x.size, _SAMPLE_BLOCK):
+            part = slice(begin, begin + _SAMPLE_BLOCK)
+            out[part] = _sample_bilinear(flat, h, w, x[part], y[part])
+    else:
+        out = _sample_bilinear(flat, h, w, x, y)
+    return out[:, 0] if image.ndim == 2 else out
+
+
+def _sample_bilinear(flat, h, w, x, y):
     fx = np.clip(np.asarray(x, dtype=np.float32) - np.float32(0.5), 0.0, w - 1.0)
     fy = np.clip(np.asarray(y, dtype=np.float32) - np.float32(0.5), 0.0, h - 1.0)
     ix = fx.astype(np.int32)
@@ -319,5 +334,4 @@ def sample_bilinear(image, x, y):
     bottom = np.take(flat, i00 + dy, axis=0)
     bottom += (np.take(flat, i00 + dy + dx, axis=0) - bottom) * ay.dtype.type(1) * ax
     top += (bottom - top) * ay
-    out = top.astype(np.float32, copy=False)
-    return out[:, 0] if image.ndim == 2 else out
+    return top.astype(np.float32, copy=False)
