@@ -299,13 +299,13 @@ def _texture_feather(size, island, visible_index, width_texels, max_side=512):
         inv = inv[: s * block, : s * block].reshape(s, block, s, block).any(axis=(1, 3))
     dist = ndimage.distance_transform_edt(~inv).astype(np.float32) * block
     out = np.ones(len(visible_index), dtype=np.float32)
-    # Most texels lie far from any boundary (weight 1): interpolate only near ones. The coarse
-    # distance of texel (r, c) is dist[min(r // block, s - 1), min(c // block, s - 1)]; spread
-    # to the full map once, it is one flat gather per texel.
+    # Most texels lie far from any boundary (weight 1): interpolate only near ones, those whose
+    # coarse cell dist[min(r // block, s - 1), min(c // block, s - 1)] is within reach; the test
+    # is made per cell and spread to the full map once, one flat gather per texel.
     s = dist.shape[0]
     cell = np.minimum(np.arange(size) // block, s - 1)
-    coarse = np.take(dist[cell][:, cell].reshape(-1), visible_index)
-    near = np.flatnonzero(coarse < width_texels + 2.0 * block)
+    near_cell = dist < width_texels + 2.0 * block
+    near = np.flatnonzero(np.take(near_cell[cell][:, cell].reshape(-1), visible_index))
     rows, cols = np.divmod(visible_index[near], size)
     d = sample_bilinear(dist, (cols + 0.5) / block, (rows + 0.5) / block)
     # Within a block of an invisible texel the coarse distance says 0: subtract the block's
@@ -717,17 +717,22 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         raise InputError(f"the faces of UV tile {tile} cover no texel at {size} x {size}")
     src_tri = selected[geo.triangle]  # triangle in the input mesh
     N = vertex_normals(V, tris) if normals is None else np.asarray(normals, dtype=np.float64)
-    corner = tris[src_tri]
-    b = geo.bary.astype(np.float32)
     V32, N32 = V.astype(np.float32), N.astype(np.float32)
-    points = V32[corner[:, 0]] * b[:, :1]
-    normal = N32[corner[:, 0]] * b[:, :1]
-    for j in (1, 2):
-        points += V32[corner[:, j]] * b[:, j:j + 1]
-        normal += N32[corner[:, j]] * b[:, j:j + 1]
-    del b
-    length = np.sqrt(np.einsum("ij,ij->i", normal, normal))[:, None]
-    normal /= np.where(length > 0, length, 1.0)
+    points = np.empty((len(src_tri), 3), dtype=np.float32)
+    normal = np.empty((len(src_tri), 3), dtype=np.float32)
+    for begin in range(0, len(src_tri), _TEXEL_BLOCK):  # in cache-sized blocks
+        part = slice(begin, begin + _TEXEL_BLOCK)
+        corner = tris[src_tri[part]]
+        b = geo.bary[part].astype(np.float32)
+        pt = V32[corner[:, 0]] * b[:, :1]
+        nm = N32[corner[:, 0]] * b[:, :1]
+        for j in (1, 2):
+            pt += V32[corner[:, j]] * b[:, j:j + 1]
+            nm += N32[corner[:, j]] * b[:, j:j + 1]
+        length = np.sqrt(np.einsum("ij,ij->i", nm, nm))[:, None]
+        nm /= np.where(length > 0, length, 1.0)
+        points[part] = pt
+        normal[part] = nm
     diagonal = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0))) or 1.0
     tolerance = depth_tolerance * diagonal
     n = len(points)
