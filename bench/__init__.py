@@ -18,6 +18,7 @@ BENCHMARKS = [
     "expression",
     "detect",
     "texture_select",
+    "bake_speed",
     "leave_one_out",
     "refine",
 ]
