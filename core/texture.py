@@ -229,14 +229,41 @@ def _smoothstep(x):
 
 
 def _edge_distance(zbuf, tolerance):
-    """Distance in buffer pixels to the nearest silhouette, depth discontinuity or border pixel
-    of the mesh's image (Euclidean distance transform); inf if there is none.
+    """Distance in buffer pixels to the nearest edge pixel (``_edges``) of the mesh's image
+    (Euclidean distance transform); inf if there is none."""
+    from scipy import ndimage
+
+    edge = _edges(zbuf, tolerance)
+    if not edge.any():
+        return np.full(zbuf.shape, np.inf, dtype=np.float32)
+    return ndimage.distance_transform_edt(~edge).astype(np.float32)
+
+
+def _edge_clear(zbuf, tolerance, margin):
+    """(H, W) bool: pixels farther than ``margin`` buffer pixels from every edge pixel, i.e.
+    ``_edge_distance(zbuf, tolerance) > margin`` (float32, as there), without the distance
+    transform: the edges dilated by the disk of integer offsets whose float32 length is at
+    most ``margin`` (a few pixels), inverted."""
+    from scipy import ndimage
+
+    edge = _edges(zbuf, tolerance)
+    if not edge.any():
+        return np.ones(zbuf.shape, dtype=bool)
+    r = max(0, int(np.ceil(margin)))
+    dy, dx = np.mgrid[-r:r + 1, -r:r + 1]
+    disk = ~(np.sqrt(dy * dy + dx * dx).astype(np.float32) > np.float32(margin))
+    if not disk.any():
+        return np.ones(zbuf.shape, dtype=bool)
+    return ~ndimage.binary_dilation(edge, structure=disk)
+
+
+def _edges(zbuf, tolerance):
+    """(H, W) bool: silhouette, depth discontinuity and border pixels of the mesh's image.
 
     A depth discontinuity is a step between neighbouring pixels larger than ``tolerance`` and
     more than three times the smaller of the steps on either side of it: an oblique but smooth
     surface has large, similar steps and no edge, an occluding contour one isolated jump.
     """
-    from scipy import ndimage
 
     finite = np.isfinite(zbuf)
     edge = np.zeros_like(finite)
@@ -278,9 +305,7 @@ def _edge_distance(zbuf, tolerance):
     edge[-1, :] |= finite[-1, :]
     edge[:, 0] |= finite[:, 0]
     edge[:, -1] |= finite[:, -1]
-    if not edge.any():
-        return np.full(zbuf.shape, np.inf, dtype=np.float32)
-    return ndimage.distance_transform_edt(~edge).astype(np.float32)
+    return edge
 
 
 def _texture_feather(size, island, visible_index, width_texels, max_side=512):
@@ -756,8 +781,8 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         front = np.einsum("ij,ij->i", face_normal, cam.center - face_centre) >= 0
         zbuf = depth_buffer(np.nan_to_num(pix_v), xc_v[:, 2], tris[front], bw, bh)
         # Margin: ``edge_margin`` photo pixels plus one z-buffer pixel (its quantisation).
-        edge_dist = _edge_distance(zbuf, tolerance)
         margin = edge_margin * scale + 1.0
+        edge_clear = _edge_clear(zbuf, tolerance, margin)
         # Cull by triangle first: a texel can only be seen if its triangle has a corner in
         # front of the camera facing it (generous: cos > -0.05), so most work is on a subset.
         to_cam_v = cam.center - V
@@ -794,7 +819,7 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
             visible = z[ok] <= zbuf[by, bx] + bias
             ok = ok[visible]
             # Not too close to a silhouette, depth jump or the photo's border.
-            clear = edge_dist[by[visible], bx[visible]] > margin
+            clear = edge_clear[by[visible], bx[visible]]
             ok = ok[clear]
             if allowed is not None:
                 # Nor to a region the photo's mask excludes (hair, glasses, a hand).
