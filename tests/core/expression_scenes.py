@@ -109,8 +109,8 @@ def smile(vertices, amount=0.5):
 
 
 def outward_normals(vertices, triangles):
-    """Vertex normals pointing out of the head (``synthetic.vertex_normals`` follows the winding,
-    and the tiny ellipsoid's triangles wind inward)."""
+    """Vertex normals pointing out of the head, whichever way its triangles wind
+    (``synthetic.vertex_normals`` follows the winding)."""
     normals = synthetic.vertex_normals(vertices, triangles)
     if np.mean(np.einsum("ij,ij->i", normals, vertices - vertices.mean(axis=0))) < 0:
         normals = -normals
@@ -144,8 +144,11 @@ def tiny_neutral(seed=3, noise_px=0.5, n_photos=5, photo_size=None):
 
 
 def outward_faces(scene):
-    """The tiny head's polygons wound outward: (face_offsets, face_vertices)."""
+    """The tiny head's polygons wound outward (positive signed volume): (face_offsets, face_vertices)."""
     offsets, corners = scene.info["face_offsets"], scene.info["face_vertices"]
+    v, t = scene.generic_vertices, np.asarray(scene.triangles)   # the triangles follow the faces' winding
+    if np.einsum("ij,ij->i", v[t[:, 0]], np.cross(v[t[:, 1]], v[t[:, 2]])).sum() > 0:
+        return offsets, corners
     flipped = np.concatenate([corners[offsets[f]:offsets[f + 1]][::-1] for f in range(len(offsets) - 1)])
     return offsets, flipped
 
