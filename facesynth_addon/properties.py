@@ -54,6 +54,7 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
                        FloatVectorProperty, IntProperty, PointerProperty, StringProperty)
 
 from . import strings
+from .services.state import ActiveSetView
 
 #: The layout of the stored data: 0 is everything in ``scene.facesynth`` (before photo sets).
 LAYOUT_VERSION = 2
@@ -198,14 +199,9 @@ def _head_changed(self, context):
         state.show_active_set(head.facesynth)
 
 
-def _active_set(settings):
-    from .services import state
-
-    return state.set_of(state.state_of_settings(settings))
-
-
-class FaceSynthSettings(bpy.types.PropertyGroup):
-    """Per-scene settings, the active head, and views of that head's active set."""
+class FaceSynthSettings(ActiveSetView, bpy.types.PropertyGroup):
+    """Per-scene settings, the active head, and views of that head's active set (``ActiveSetView``:
+    ``photos``, ``features``, ``bindings``, ``active_photo`` ... as scripts written for one head see them)."""
 
     head: PointerProperty(type=bpy.types.Object, poll=_is_mesh, name=strings.PROP_HEAD,
                           description=strings.PROP_HEAD_TIP, update=_head_changed)
@@ -238,48 +234,8 @@ class FaceSynthSettings(bpy.types.PropertyGroup):
 
         return state.state_of_settings(self)
 
-    @property
-    def photo_set(self):
-        return _active_set(self)
-
-    @property
-    def photos(self):
-        photo_set = _active_set(self)
-        return photo_set.photos if photo_set is not None else ()
-
-    @property
-    def active_photo(self):
-        photo_set = _active_set(self)
-        return photo_set.active_photo if photo_set is not None else 0
-
-    @active_photo.setter
-    def active_photo(self, value):
-        from .services import state
-
-        state.ensure_set(state.state_of_settings(self)).active_photo = value
-
-    @property
-    def features(self):
-        return self.state.features
-
-    @property
-    def active_feature(self):
-        return self.state.active_feature
-
-    @active_feature.setter
-    def active_feature(self, value):
-        self.state.active_feature = value
-
-    @property
-    def bindings(self):
-        return self.state.bindings
-
-    @property
-    def fitted_object(self):
-        return self.state.fitted_object
-
     def _set_value(self, name, default):
-        photo_set = _active_set(self)
+        photo_set = self.photo_set
         return getattr(photo_set, name) if photo_set is not None else default
 
     fitted = property(lambda self: self._set_value("fitted", False))

@@ -98,12 +98,10 @@ def all_photos(scene=None):
     return [photo for state in all_states(scene) for photo_set in state.photo_sets for photo in photo_set.photos]
 
 
-class Workspace:
-    """The active head's state as the operators use it (see the module docstring)."""
-
-    def __init__(self, state):
-        self.state = state
-        self.head = owner(state)
+class ActiveSetView:
+    """What the older one-head-per-scene code called ``settings``, read through ``self.state`` (a
+    ``FaceSynthHeadState``): the active set's photos and active photo, the head's features and
+    bindings. Shared by ``Workspace`` and ``scene.facesynth`` (properties.py), so both see alike."""
 
     @property
     def photo_set(self):
@@ -115,20 +113,17 @@ class Workspace:
         return photo_set.photos if photo_set is not None else ()
 
     @property
-    def all_photos(self):
-        return [p for s in self.state.photo_sets for p in s.photos]
+    def active_photo(self):
+        photo_set = self.photo_set
+        return photo_set.active_photo if photo_set is not None else 0
+
+    @active_photo.setter
+    def active_photo(self, value):
+        ensure_set(self.state).active_photo = value
 
     @property
     def features(self):
         return self.state.features
-
-    @property
-    def bindings(self):
-        return self.state.bindings
-
-    @property
-    def fitted_object(self):
-        return self.state.fitted_object
 
     @property
     def active_feature(self):
@@ -139,13 +134,24 @@ class Workspace:
         self.state.active_feature = value
 
     @property
-    def active_photo(self):
-        photo_set = self.photo_set
-        return photo_set.active_photo if photo_set is not None else 0
+    def bindings(self):
+        return self.state.bindings
 
-    @active_photo.setter
-    def active_photo(self, value):
-        ensure_set(self.state).active_photo = value
+    @property
+    def fitted_object(self):
+        return self.state.fitted_object
+
+
+class Workspace(ActiveSetView):
+    """The active head's state as the operators use it (see the module docstring)."""
+
+    def __init__(self, state):
+        self.state = state
+        self.head = owner(state)
+
+    @property
+    def all_photos(self):
+        return [p for s in self.state.photo_sets for p in s.photos]
 
 
 def workspace(context):
