@@ -857,6 +857,13 @@ def _place_single_view(P, R, t, f, obs, n_seen, G, names, mesh_vertices, mesh_tr
         pass
     except InputError:
         pass
+    return _place_on_rays(P, R, t, f, obs, single, predicted, deformed_mesh, mesh_triangles, first_hits)
+
+
+def _place_on_rays(P, R, t, f, obs, single, predicted, deformed_mesh, mesh_triangles, hits):
+    """Each single-view feature ``single`` on its photo's ray: at the ray's first hit on
+    ``deformed_mesh`` (``hits``: ``core.raycast.first_hits`` or its culled form), unless that is far
+    from the ``predicted`` position, else at the predicted depth. Writes into and returns ``P``."""
     for i in single:
         j = int(np.nonzero(obs.pt == i)[0][0])
         k = int(obs.cam[j])
@@ -866,7 +873,7 @@ def _place_single_view(P, R, t, f, obs, n_seen, G, names, mesh_vertices, mesh_tr
         guess = predicted[np.searchsorted(single, i)]
         depth = float(np.dot(guess - centre, d))
         if deformed_mesh is not None and mesh_triangles is not None:
-            hit = first_hits(centre[None], d[None], deformed_mesh, mesh_triangles)[0]
+            hit = hits(centre[None], d[None], deformed_mesh, mesh_triangles)[0]
             # accept the first surface hit unless it is far from the predicted feature
             if np.isfinite(hit) and abs(hit - depth) < 0.25 * max(depth, 1e-12):
                 depth = float(hit)
@@ -907,20 +914,7 @@ def _place_single_view_warm(P, R, t, f, obs, n_seen, G, mesh_vertices, mesh_tria
         pass
     except InputError:
         cache.pop("single_view_warp", None)
-    for i in single:
-        j = int(np.nonzero(obs.pt == i)[0][0])
-        k = int(obs.cam[j])
-        centre = -R[k].T @ t[k]
-        d = np.array([obs.xy[j, 0] / f[k], obs.xy[j, 1] / f[k], 1.0]) @ R[k]
-        d /= np.linalg.norm(d)
-        guess = predicted[np.searchsorted(single, i)]
-        depth = float(np.dot(guess - centre, d))
-        if deformed_mesh is not None and mesh_triangles is not None:
-            hit = first_hits_culled(centre[None], d[None], deformed_mesh, mesh_triangles)[0]
-            if np.isfinite(hit) and abs(hit - depth) < 0.25 * max(depth, 1e-12):
-                depth = float(hit)
-        P[i] = centre + max(depth, 1e-9) * d
-    return P
+    return _place_on_rays(P, R, t, f, obs, single, predicted, deformed_mesh, mesh_triangles, first_hits_culled)
 
 
 def build_report(photos, cameras, points3d, names, obs, single, stages, converged, iterations, seconds):
