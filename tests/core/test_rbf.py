@@ -108,7 +108,9 @@ def test_what_the_scale_means_for_each_kernel(scene, kernel):
     # A scaled kernel's shape depends on s: 1.5 s moves the deformed points by 6.9 % (exponential,
     # the least) to 50 % (gaussian) of the largest displacement. A scale-free kernel ignores s.
     # Either way s is a length: scaling points, features and s by 10 scales the result by 10
-    # (measured within 2.7e-14 of the largest coordinate, cubic the worst).
+    # (measured within 2.7e-14 of the largest coordinate on an Intel Xeon and 8.2e-14 on an AMD
+    # EPYC, cubic the worst: the solve's rounding differs between processors, so the bound is
+    # kept well above it; a length that is not scaled with the points shows at 1e-3 or more).
     centres, u, points = scene
     s = default_scale(centres, kernel)
     a = deform(points, centres, centres + u, kernel, scale=s)
@@ -119,7 +121,7 @@ def test_what_the_scale_means_for_each_kernel(scene, kernel):
     else:
         assert moved <= 1e-12, f"{kernel} is scale-free but the scale changed the result by {moved:.2g}"
     ten = deform(points * 10.0, centres * 10.0, (centres + u) * 10.0, kernel, scale=10.0 * s)
-    assert np.abs(ten - 10.0 * a).max() <= 4e-14 * np.abs(10.0 * a).max()
+    assert np.abs(ten - 10.0 * a).max() <= 1e-11 * np.abs(10.0 * a).max()
 
 
 def test_progress_and_cancel(scene):
