@@ -47,13 +47,14 @@ def test_rotation_angle_of_known_rotations(degrees):
     # degrees and less. Relative rotations of known angle about random axes, composed with a
     # random rotation: measured worst error 7.1e-14 degrees over 1000 draws per angle (a few ulp
     # of 90 or 180); the arccos of the trace alone was 2.7e-6 degrees off at 1e-9 degrees and
-    # 2.1e-6 at 180, and fails here.
+    # 2.1e-6 at 180, and fails here. The bound sits between the two (1e-10), not at 1.5x the
+    # rounding, which differs between processors in the last bits.
     rng = np.random.default_rng(int(degrees * 1e4) % 2**32)
     for _ in range(200):
         R_b = _quaternion_rotation(rng.normal(size=3), rng.uniform(0.0, 360.0))
         R_a = _quaternion_rotation(rng.normal(size=3), degrees) @ R_b
-        assert abs(rotation_angle_deg(R_a, R_b) - degrees) <= 1e-13
-        assert abs(rotation_angle_deg(R_b, R_a) - degrees) <= 1e-13      # the inverse: same angle
+        assert abs(rotation_angle_deg(R_a, R_b) - degrees) <= 1e-10
+        assert abs(rotation_angle_deg(R_b, R_a) - degrees) <= 1e-10      # the inverse: same angle
 
 
 def test_rays_pass_through_projected_points():
