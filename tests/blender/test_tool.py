@@ -2,10 +2,13 @@
 
 ``bpy.ops.wm.read_homefile()`` (not ``use_empty``) gives the startup screens with 3D View areas
 and their ``region_3d``; each test points such a view straight at a photo plane and runs the
-tool's operators under ``bpy.context.temp_override(area=..., region=...)`` with explicit pointer
-coordinates (region pixels) found by Blender's own projection (``bpy_extras.view3d_utils``) of
-the place aimed at: the pointer-to-ray path runs as it does for a click. Undo steps are pushed as
-an artist's (``'EXEC_DEFAULT', True``) and undone with ``bpy.ops.ed.undo``.
+tool's operators under ``bpy.context.temp_override(window=..., screen=..., area=...,
+region=...)`` with explicit pointer coordinates (region pixels) found by Blender's own projection
+(``bpy_extras.view3d_utils``) of the place aimed at: the pointer-to-ray path runs as it does for a
+click. Each operator is called as a click calls it, ``'EXEC_DEFAULT', True`` (with undo), so the
+undo step checked is the one the operator's own ``UNDO`` option makes Blender push
+(``assert_undo_steps``: exactly one per placed, moved, selected ... point, none for a click that
+does nothing; ``ed.undo`` restores the state before it, ``ed.redo`` the state after).
 
 Truths: the pixel aimed at (placing, moving), the person's true cameras and landmark vertices of
 the session's photographed person (``workflow_scene``: proposals), a plain ``facesynth.fit`` of
@@ -88,19 +91,77 @@ def photo_pointer(view, photo, pixel):
     return pointer(view, svc("services.placement").pixel_world(photo, pixel))
 
 
-def run(idname, **props):
-    """An operator as the tool runs it, and the undo step its UNDO option makes Blender push.
+def ready_view():
+    """Make the startup window's 3D View able to take an undoable operator headless.
 
-    Headless, Blender 5.0 crashes when an operator with REGISTER and UNDO is called with
-    ``undo=True`` under a region override (checked with a minimal operator: REGISTER alone or
-    UNDO alone are fine), so the step is pushed here as Blender does after a FINISHED undoable
-    operator (``ed.undo_push`` with its label). Call inside ``override``."""
+    An operator with REGISTER and UNDO that finishes with an area in the context makes Blender
+    show its "Adjust Last Operation" panel in that area (``wm_operator_finished`` ->
+    ``ED_area_type_hud_ensure``). Headless, areas are never initialised (``ED_screen_refresh``
+    skips them in background mode), so ``area->type`` is NULL and Blender 5.0 segfaults in
+    ``BKE_regiontype_from_id``; a plain ``bpy.ops.object.add('EXEC_DEFAULT', True)`` under an area
+    override does the same (rc 139; tests/blender/README.md). Switching the area's type away and
+    back (``ED_area_newspace`` initialises it) gives it its SpaceType; the panel's layout would
+    then need a GPU context, which a headless session has not, so the panel is hidden as an
+    artist can (View > Adjust Last Operation: ``show_region_hud``), which makes Blender skip it.
+    The view (its ``region_3d``) is kept. Nothing of the add-on is involved: this is the
+    window Blender has not drawn."""
+    window = bpy.context.window_manager.windows[0]
+    area = next(a for a in window.screen.areas if a.type == "VIEW_3D")
+    with bpy.context.temp_override(window=window, screen=window.screen, area=area):
+        area.type = "IMAGE_EDITOR"
+        area.type = "VIEW_3D"
+    area.spaces.active.show_region_hud = False
+
+
+def run(idname, **props):
+    """An operator called as the tool's keymap calls it: with undo, so that its UNDO option makes
+    Blender push its step. Call inside ``override``."""
     module, name = idname.split(".")
     operator = getattr(getattr(bpy.ops, module), name)
     assert {"REGISTER", "UNDO"} <= set(getattr(bpy.types, operator.idname()).bl_options)
-    result = operator("EXEC_DEFAULT", False, **props)
-    if result == {"FINISHED"}:
-        bpy.ops.ed.undo_push(message=operator.get_rna_type().name)
+    result = operator("EXEC_DEFAULT", True, **props)
+    if result == {"FINISHED"}:  # registered, as Blender does for the redo panel
+        assert bpy.context.window_manager.operators[-1].bl_idname == operator.idname()
+    return result
+
+
+def tool_state():
+    """What the tool's operators change: the active photo and feature, every point (where, how
+    it got there) and every binding. Read anew each time (an undo replaces the scene's data)."""
+    work = bpy.context.scene.facesynth
+    points = {p.name: {q.name: (tuple(q.co), q.source) for q in p.points} for p in work.photos}
+    return work.active_photo, work.active_feature, points, {b.name: b.vertex for b in work.bindings}
+
+
+def assert_undo_steps(call, steps=1, state=tool_state):
+    """Run ``call`` (one operator call) and check the undo steps it pushed: exactly ``steps``
+    (1 or 0); one ``ed.undo`` goes back to the state before it (1) and no further, ``ed.redo``
+    to the state after it. Returns what ``call`` returned.
+
+    Two steps are pushed first, told apart by a scene property (2 then 3): with one step pushed
+    by the call, one undo lands on "3" with the state before, a second on "2"; with none, the
+    first undo already lands on "2"; with two, the second undo still lands on "3"."""
+    bpy.context.scene["undo_marker"] = 2
+    bpy.ops.ed.undo_push(message="marker 2")
+    bpy.context.scene["undo_marker"] = 3
+    bpy.ops.ed.undo_push(message="marker 3")
+    before = state()
+    result = call()
+    after = state()
+    if steps == 0:
+        assert after == before
+        bpy.ops.ed.undo()
+        assert bpy.context.scene["undo_marker"] == 2  # the call pushed nothing on "3"
+        bpy.ops.ed.redo()
+        return result
+    assert steps == 1 and after != before
+    bpy.ops.ed.undo()
+    assert bpy.context.scene["undo_marker"] == 3 and state() == before
+    bpy.ops.ed.undo()
+    assert bpy.context.scene["undo_marker"] == 2  # one undo took back the whole call: one step
+    bpy.ops.ed.redo()
+    bpy.ops.ed.redo()
+    assert bpy.context.scene["undo_marker"] == 3 and state() == after
     return result
 
 
@@ -127,6 +188,7 @@ def inputs(project, tmp_path, fit=False):
     the sides, and optionally fitted."""
     folder, landmarks, sides = renamed_project(project, tmp_path)
     bpy.ops.wm.read_homefile()
+    ready_view()
     for obj in list(bpy.data.objects):
         bpy.data.objects.remove(obj)
     head = import_head(project["mesh"])
@@ -195,54 +257,53 @@ def test_the_tool_operators_want_the_pointer_over_the_views_main_region(project,
 
 # -- place, select, move, remove, each one undo step ----------------------------------------------
 
-def test_click_places_the_active_feature_where_aimed_and_one_undo_removes_it(project, tmp_path):
+def test_click_places_the_active_feature_where_aimed_in_one_undo_step(project, tmp_path):
     scene, head, _ = inputs(project, tmp_path)
     work = scene.facesynth
     index, front = photo_named(scene, "front.png")
     original = tuple(front.points["nostril_l"].co)
     front.points.remove(front.points.find("nostril_l"))
     work.active_feature = work.features.find("nostril_l")
-    bpy.ops.ed.undo_push(message="before")
     view = aim_at(front.plane)
     aimed = (original[0] + 3.0, original[1] - 2.0)
+    at = photo_pointer(view, front, aimed)
     with override(view):
-        assert run("facesynth.place_point", mouse=photo_pointer(view, front, aimed)) == {"FINISHED"}
-    point = scene.facesynth.photos["front.png"].points["nostril_l"]
+        assert assert_undo_steps(lambda: run("facesynth.place_point", mouse=at)) == {"FINISHED"}
+    point = bpy.context.scene.facesynth.photos["front.png"].points["nostril_l"]
     assert tuple(point.co) == pytest.approx(aimed, abs=AIM_PX) and point.source == "clicked"
-    bpy.ops.ed.undo()
+    bpy.ops.ed.undo()  # the click's own step: the point goes
     assert bpy.context.scene.facesynth.photos["front.png"].points.get("nostril_l") is None
-    # a click off every photo plane places nothing (and would pass the click on)
+    # a click off every photo plane places nothing, pushes no step (and would pass the click on)
     with override(view):
-        assert run("facesynth.place_point", mouse=(2.0, 2.0)) == {"CANCELLED"}
+        assert assert_undo_steps(lambda: run("facesynth.place_point", mouse=(2.0, 2.0)), steps=0) == {"CANCELLED"}
 
 
-def test_click_near_a_point_selects_it_drag_moves_it_ctrl_click_removes_it(project, tmp_path):
+def test_click_near_a_point_selects_it_drag_moves_it_ctrl_click_removes_it_each_one_undo_step(project, tmp_path):
     scene, head, _ = inputs(project, tmp_path)
     index, left = photo_named(scene, "left.png")
-    work = scene.facesynth
-    work.active_feature = 0
+    scene.facesynth.active_feature = 0
     view = aim_at(left.plane)
     start = tuple(left.points["mouth_r"].co)
+    target = (start[0] + 6.0, start[1] - 4.0)
+    near = photo_pointer(view, left, (start[0] + 2.0, start[1] + 1.0))
+    end = photo_pointer(view, left, target)
+    on = photo_pointer(view, left, start)
     with override(view):
-        near = photo_pointer(view, left, (start[0] + 2.0, start[1] + 1.0))
-        assert run("facesynth.select_point", mouse=near) == {"FINISHED"}
+        assert assert_undo_steps(lambda: run("facesynth.select_point", mouse=near)) == {"FINISHED"}
+        work = bpy.context.scene.facesynth
         assert work.features[work.active_feature].name == "mouth_r" and work.active_photo == index
-        assert run("facesynth.select_point", mouse=(3.0, 3.0)) == {"CANCELLED"}
-        bpy.ops.ed.undo_push(message="selected")
-        target = (start[0] + 6.0, start[1] - 4.0)
-        assert run("facesynth.move_point", mouse=near, end=photo_pointer(view, left, target), steps=2,
-                   live=False) == {"FINISHED"}
-    moved = tuple(bpy.context.scene.facesynth.photos["left.png"].points["mouth_r"].co)
-    assert moved == pytest.approx(target, abs=AIM_PX)  # where the drag ends
-    bpy.ops.ed.undo()
-    assert tuple(bpy.context.scene.facesynth.photos["left.png"].points["mouth_r"].co) == pytest.approx(start)
-    view = aim_at(bpy.context.scene.facesynth.photos["left.png"].plane)
-    with override(view):
-        left = bpy.context.scene.facesynth.photos["left.png"]
-        assert run("facesynth.remove_point", mouse=photo_pointer(view, left, start)) == {"FINISHED"}
-    assert bpy.context.scene.facesynth.photos["left.png"].points.get("mouth_r") is None
-    bpy.ops.ed.undo()
-    assert bpy.context.scene.facesynth.photos["left.png"].points.get("mouth_r") is not None
+        assert assert_undo_steps(lambda: run("facesynth.select_point", mouse=(3.0, 3.0)), steps=0) == {"CANCELLED"}
+        # a whole drag (three pointer positions) is one step
+        assert assert_undo_steps(lambda: run("facesynth.move_point", mouse=near, end=end, steps=2,
+                                             live=False)) == {"FINISHED"}
+        moved = tuple(bpy.context.scene.facesynth.photos["left.png"].points["mouth_r"].co)
+        assert moved == pytest.approx(target, abs=AIM_PX)  # where the drag ends
+        bpy.ops.ed.undo()
+        assert tuple(bpy.context.scene.facesynth.photos["left.png"].points["mouth_r"].co) == pytest.approx(start)
+        assert assert_undo_steps(lambda: run("facesynth.remove_point", mouse=on)) == {"FINISHED"}
+        assert bpy.context.scene.facesynth.photos["left.png"].points.get("mouth_r") is None
+        bpy.ops.ed.undo()
+        assert bpy.context.scene.facesynth.photos["left.png"].points.get("mouth_r") is not None
 
 
 # -- live refit while dragging ---------------------------------------------------------------------
@@ -274,10 +335,16 @@ def test_dragging_a_point_refits_live_and_ends_where_a_plain_fit_of_the_same_poi
     start = tuple(left.points["mouth_r"].co)
     target = (start[0] + 6.0, start[1] + 4.0)
     live.TIMINGS.clear()
+    grab, end = photo_pointer(view, left, start), photo_pointer(view, left, target)
+
+    def state():  # the points and the fit's shape key: the drag and its refits are one step
+        return tool_state(), key_vertices(bpy.context.scene.facesynth.head).tobytes()
+
     with override(view):
-        assert run("facesynth.move_point", mouse=photo_pointer(view, left, start),
-                   end=photo_pointer(view, left, target), steps=3) == {"FINISHED"}
+        assert assert_undo_steps(lambda: run("facesynth.move_point", mouse=grab, end=end, steps=3),
+                                 state=state) == {"FINISHED"}
     assert len(live.TIMINGS) == 4  # three steps and the end, each a refit
+    head = bpy.context.scene.facesynth.head  # the undo and redo replaced the scene's data
     dragged = fitted_state(bpy.context.scene, head)
     moved = tuple(bpy.context.scene.facesynth.photos["left.png"].points["mouth_r"].co)
     assert moved == pytest.approx(target, abs=AIM_PX)
@@ -327,24 +394,29 @@ def test_a_fit_proposes_unplaced_features_at_their_projection_and_proposals_stay
     assert bpy.ops.facesynth.fit() == {"FINISHED"}
     again = fitted_state(scene, head)
     assert np.abs(first[0] - again[0]).max() <= 1e-9 * max(head.dimensions) + 1e-6
-    # accept one: it becomes a clicked point and enters the next fit
+    # A over a proposal (the tool's key) accepts it: it becomes a clicked point, enters the
+    # next fit, one undo step; by name and all at once likewise
     work.active_photo = index
-    bpy.ops.ed.undo_push(message="fitted")
-    assert bpy.ops.facesynth.accept_proposal("EXEC_DEFAULT", True, name="eye_outer_l") == {"FINISHED"}
-    assert work.photos["right.png"].points["eye_outer_l"].source == "clicked"
-    assert "eye_outer_l" in points.fit_points(work.photos["right.png"])
-    assert bpy.ops.facesynth.accept_proposal("EXEC_DEFAULT", True, all=True) == {"FINISHED"}
-    assert {p.source for p in work.photos["right.png"].points} == {"clicked"}
-    bpy.ops.ed.undo()
-    bpy.ops.ed.undo()
+    view = aim_at(work.photos["right.png"].plane)
+    over = photo_pointer(view, work.photos["right.png"], tuple(work.photos["right.png"].points["eye_outer_l"].co))
+    with override(view):
+        assert assert_undo_steps(lambda: run("facesynth.accept_proposal", at_mouse=True, mouse=over)) == {"FINISHED"}
+        right = bpy.context.scene.facesynth.photos["right.png"]
+        assert right.points["eye_outer_l"].source == "clicked" and "eye_outer_l" in points.fit_points(right)
+        assert right.points["mouth_l"].source == "projected"  # only the one under the pointer
+        bpy.ops.ed.undo()
+        assert assert_undo_steps(lambda: run("facesynth.accept_proposal", name="eye_outer_l")) == {"FINISHED"}
+        assert bpy.context.scene.facesynth.photos["right.png"].points["eye_outer_l"].source == "clicked"
+        assert assert_undo_steps(lambda: run("facesynth.accept_proposal", all=True)) == {"FINISHED"}
+        assert {p.source for p in bpy.context.scene.facesynth.photos["right.png"].points} == {"clicked"}
+        bpy.ops.ed.undo()  # "all" undone: mouth_l is a proposal again
     right = bpy.context.scene.facesynth.photos["right.png"]
-    assert right.points["eye_outer_l"].source == right.points["mouth_l"].source == "projected"
+    assert right.points["eye_outer_l"].source == "clicked" and right.points["mouth_l"].source == "projected"
     # moving a proposal makes it the artist's point
     at = tuple(right.points["mouth_l"].co)
-    view = aim_at(right.plane)
+    grab, end = photo_pointer(view, right, at), photo_pointer(view, right, (at[0] + 3.0, at[1]))
     with override(view):
-        assert run("facesynth.move_point", mouse=photo_pointer(view, right, at),
-                   end=photo_pointer(view, right, (at[0] + 3.0, at[1])), live=False) == {"FINISHED"}
+        assert assert_undo_steps(lambda: run("facesynth.move_point", mouse=grab, end=end, live=False)) == {"FINISHED"}
     assert bpy.context.scene.facesynth.photos["right.png"].points["mouth_l"].source == "clicked"
 
 
@@ -362,10 +434,10 @@ def test_a_left_right_feature_placed_on_the_frontal_photo_proposes_its_partner_m
     work.active_photo = index
     work.active_feature = work.features.find("eye_outer_r")
     view = aim_at(front.plane)
-    with override(view):  # placing eye_outer_r again proposes eye_outer_l (before any fit)
-        at = tuple(front.points["eye_outer_r"].co)
-        front.points.remove(front.points.find("eye_outer_r"))
-        assert run("facesynth.place_point", mouse=photo_pointer(view, front, at)) == {"FINISHED"}
+    at = photo_pointer(view, front, tuple(front.points["eye_outer_r"].co))
+    front.points.remove(front.points.find("eye_outer_r"))
+    with override(view):  # placing eye_outer_r again proposes eye_outer_l (before any fit): one step
+        assert assert_undo_steps(lambda: run("facesynth.place_point", mouse=at)) == {"FINISHED"}
     front = bpy.context.scene.facesynth.photos["front.png"]
     mirrored = front.points["eye_outer_l"]
     assert mirrored.source == "mirrored"
@@ -376,13 +448,15 @@ def test_a_left_right_feature_placed_on_the_frontal_photo_proposes_its_partner_m
     assert bpy.ops.facesynth.fit() == {"FINISHED"}
     work = bpy.context.scene.facesynth
     work.active_photo = index
-    assert bpy.ops.facesynth.mirror_point("EXEC_DEFAULT", True, name="mouth_r") == {"FINISHED"}
-    front = work.photos["front.png"]
+    with override(view):
+        assert assert_undo_steps(lambda: run("facesynth.mirror_point", name="mouth_r")) == {"FINISHED"}
+    front = bpy.context.scene.facesynth.photos["front.png"]
     assert front.points["mouth_l"].source == "mirrored"
     assert np.linalg.norm(np.array(front.points["mouth_l"].co) - truth["mouth_l"]) < MIRROR_PX
     # a photo from the side (left.png: 34 degrees, fitted) is not frontal: no mirror there
-    work.active_photo = photo_named(bpy.context.scene, "left.png")[0]
-    assert bpy.ops.facesynth.mirror_point("EXEC_DEFAULT", True, name="mouth_r") == {"CANCELLED"}
+    bpy.context.scene.facesynth.active_photo = photo_named(bpy.context.scene, "left.png")[0]
+    with override(view):
+        assert assert_undo_steps(lambda: run("facesynth.mirror_point", name="mouth_r"), steps=0) == {"CANCELLED"}
 
 
 #: Mirrored proposal vs the true click of the partner (pixels; measured over four pairs at most
@@ -395,9 +469,11 @@ def test_a_binding_mirrors_across_the_plane_of_the_bound_pairs(project, tmp_path
     work = scene.facesynth
     vertex = work.bindings["eye_outer_l"].vertex
     work.bindings.remove(work.bindings.find("eye_outer_l"))
-    assert bpy.ops.facesynth.mirror_binding("EXEC_DEFAULT", True, name="eye_outer_r") == {"FINISHED"}
+    with override(view_of()):
+        assert assert_undo_steps(lambda: run("facesynth.mirror_binding", name="eye_outer_r")) == {"FINISHED"}
     # the studio's own vertex for that landmark (the ICT generic head is symmetric; measured: the
     # same vertex for eye corners, mouth corners and nostrils)
+    work = bpy.context.scene.facesynth
     assert work.bindings["eye_outer_l"].vertex == vertex
     assert work.bindings["eye_outer_r"].vertex == landmarks["eye_outer_r"]  # the source kept
 
@@ -417,18 +493,23 @@ def test_after_a_placement_the_next_unplaced_feature_visible_in_that_photo_is_ac
     for name in (hidden, shown):
         left.points.remove(left.points.find(name))
     work.active_feature = k
-    at = tuple(left.points["eye_outer_l"].co)
     view = aim_at(left.plane)
+    at = photo_pointer(view, left, tuple(left.points["eye_outer_l"].co))
     with override(view):
-        assert run("facesynth.place_point", mouse=photo_pointer(view, left, at)) == {"FINISHED"}
+        assert assert_undo_steps(lambda: run("facesynth.place_point", mouse=at)) == {"FINISHED"}
+    work = bpy.context.scene.facesynth
     assert work.features[work.active_feature].name == shown
     # Next Visible Feature: with the shown one placed too, nothing visible is left on this photo
     left = work.photos["left.png"]
     svc("services.points").set_point(left, shown, (10.0, 10.0))
-    assert bpy.ops.facesynth.next_feature() == {"CANCELLED"}
-    left.points.remove(left.points.find(shown))
-    work.active_feature = 0
-    assert bpy.ops.facesynth.next_feature() == {"FINISHED"}
+    with override(view):
+        assert assert_undo_steps(lambda: run("facesynth.next_feature"), steps=0) == {"CANCELLED"}
+        work = bpy.context.scene.facesynth
+        left = work.photos["left.png"]
+        left.points.remove(left.points.find(shown))
+        work.active_feature = 0
+        assert assert_undo_steps(lambda: run("facesynth.next_feature")) == {"FINISHED"}
+    work = bpy.context.scene.facesynth
     assert work.features[work.active_feature].name == shown
     # with a fit, a feature turned away from the camera is skipped too; here every feature
     # faces every photo (34 degrees at most), so the fitted visibility keeps both
@@ -484,10 +565,10 @@ def test_the_bind_tool_binds_the_active_feature_to_the_vertex_under_the_pointer(
     vertex = landmarks["nostril_l"]
     work.bindings.remove(work.bindings.find("nostril_l"))
     view = aim_at(head, fill=0.5)
-    bpy.ops.ed.undo_push(message="unbound")
     V = svc("services.head").base_vertices(head)
+    at = pointer(view, to_world(head, V[[vertex]])[0])
     with override(view):
-        assert run("facesynth.bind_vertex", mouse=pointer(view, to_world(head, V[[vertex]])[0])) == {"FINISHED"}
+        assert assert_undo_steps(lambda: run("facesynth.bind_vertex", mouse=at)) == {"FINISHED"}
     got = bpy.context.scene.facesynth.bindings["nostril_l"].vertex
     assert np.linalg.norm(V[got] - V[vertex]) < 0.3  # cm: the vertex aimed at or a neighbour
     bpy.ops.ed.undo()
