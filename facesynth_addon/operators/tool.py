@@ -23,7 +23,7 @@ from bpy.props import BoolProperty, FloatVectorProperty, IntProperty, StringProp
 
 from .. import strings
 from ..services import cameras as camera_service, live, placement, points as point_service
-from ..services import proposals, state as state_service
+from ..services import head_pick, proposals, state as state_service
 
 #: What the overlay draws while a point is dragged: {"photo", "name", "mouse"} or empty.
 DRAG = {}
@@ -516,4 +516,5 @@ def unregister_extra():
     for tool in reversed(TOOLS):
         bpy.utils.unregister_tool(tool)
     live.forget()
+    head_pick.forget()
     DRAG.clear()

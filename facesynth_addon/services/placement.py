@@ -235,36 +235,25 @@ def remove_by_ray(settings, origin, direction, radius_px=PICK_RADIUS_PX):
 
 
 def head_ray_hit(head, origin, direction):
-    """Where a world-space ray first hits the head's own mesh (its Basis shape, without
-    modifiers, so face indices are the mesh's): (world distance, polygon index, local point)
-    or None."""
-    from mathutils import Vector
-    from mathutils.bvhtree import BVHTree
+    """Where a world-space ray first hits the head (``services.head_pick``: the head as shown
+    when it has the mesh's own faces, else its generic shape; the BVH tree kept between calls):
+    (world distance, polygon index of the mesh, local point) or None."""
+    from .head_pick import ray_hit
 
-    from .head import base_vertices
-
-    M = np.array(head.matrix_world)
-    inv = np.linalg.inv(M)
-    o = inv[:3, :3] @ np.asarray(origin, dtype=np.float64) + inv[:3, 3]
-    d = inv[:3, :3] @ np.asarray(direction, dtype=np.float64)
-    polygons = [tuple(p.vertices) for p in head.data.polygons]
-    tree = BVHTree.FromPolygons([tuple(v) for v in base_vertices(head)], polygons)
-    location, _normal, face, _ = tree.ray_cast(Vector(tuple(o)), Vector(tuple(d / np.linalg.norm(d))))
-    if location is None or face is None:
-        return None
-    world = M[:3, :3] @ np.array(location) + M[:3, 3]
-    return float(np.linalg.norm(world - np.asarray(origin, dtype=np.float64))), int(face), np.array(location)
+    hit = ray_hit(head, origin, direction)
+    return None if hit is None else hit[:3]
 
 
 def bind_by_ray(settings, head, origin, direction, name):
     """Bind ``name`` to the head vertex nearest where the ray hits the head: the vertex or None."""
-    hit = head_ray_hit(head, origin, direction)
+    from .head_pick import ray_hit
+
+    hit = ray_hit(head, origin, direction)
     if hit is None:
         return None
-    from .head import base_vertices
-
-    _, face, location = hit
-    vertex = nearest_vertex(base_vertices(head), list(head.data.polygons[face].vertices), location)
+    _, face, location, surface = hit
+    corners = surface.loops[surface.starts[face]:surface.starts[face] + surface.totals[face]]
+    vertex = nearest_vertex(surface.vertices, corners, location)
     point_service.bind(settings, name, vertex)
     return vertex
 
@@ -350,3 +339,4 @@ def screen_per_photo_px(region, rv3d, photo, pixel):
     if a is None or b is None:
         return 0.0
     return float((b - a).length)
+

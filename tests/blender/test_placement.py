@@ -176,3 +176,43 @@ def test_binding_ignores_modifiers_and_uses_the_meshs_own_faces(empty_scene):
     assert vertex == int(np.argmin(np.linalg.norm(corner - (-1.0, -1.0, 0.0), axis=1)))
     hit = p.head_ray_hit(head, (0.2, 0.3, 5.0), (0.0, 0.0, -1.0))
     assert hit[0] == pytest.approx(5.0) and hit[1] == 0
+
+
+def test_the_bind_tools_kept_bvh_follows_the_head_as_shown_when_its_mesh_or_keys_change(empty_scene):
+    """The Bind tool keeps the head's BVH tree between clicks (services.head_pick); a stale tree
+    would bind the vertex that was under the pointer before the mesh changed. Truth: the vertex
+    nearest the ray's foot among the coordinates the test itself gave the mesh."""
+    p = placement()
+    pick = importlib.import_module(f"{EXTENSION_MODULE}.facesynth_addon.services.head_pick")
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=10, y_subdivisions=10, size=2.0)  # 0.2 spacing
+    head = bpy.context.active_object
+    settings = empty_scene.facesynth
+    foot = np.array([0.33, 0.27, 0.0])  # where the ray along -z meets the plane z = 0
+
+    def bound():
+        return p.bind_by_ray(settings, head, tuple(foot + (0.0, 0.0, 3.0)), (0.0, 0.0, -1.0), "chin")
+
+    def nearest(vertices):
+        return int(np.argmin(np.linalg.norm(vertices - foot, axis=1)))
+
+    grid = np.array([v.co[:] for v in head.data.vertices])
+    first = bound()
+    assert first == nearest(grid)
+    kept = pick.surface(head)
+    assert pick.surface(head) is kept  # nothing changed: the same tree, not built again
+    # the mesh edited (every vertex 0.1 along x, 0.1 along y: another vertex is under the ray)
+    head.data.vertices.foreach_set("co", (grid + (0.1, 0.1, 0.0)).ravel().astype(np.float32))
+    head.data.update()
+    assert bound() == nearest(grid + (0.1, 0.1, 0.0)) != first
+    assert pick.surface(head) is not kept
+    # a shape key shown (the fitted key is one): the shape as shown, not the Basis
+    head.shape_key_add(name="Basis")
+    shifted = head.shape_key_add(name="Shifted", from_mix=False)
+    moved = grid + (0.1, 0.1, 0.0) + (-0.2, 0.0, 0.0)
+    shifted.data.foreach_set("co", moved.ravel().astype(np.float32))
+    shifted.value = 0.0  # (a new key starts at 1 in Blender 5.0)
+    assert bound() == nearest(grid + (0.1, 0.1, 0.0))  # the key's value is 0: not shown
+    shifted.value = 1.0
+    assert bound() == nearest(moved) != nearest(grid + (0.1, 0.1, 0.0))
+    shifted.value = 0.0
+    assert bound() == nearest(grid + (0.1, 0.1, 0.0))
