@@ -471,6 +471,13 @@ class FACESYNTH_TL_place(bpy.types.WorkSpaceTool):
             layout.label(text=feature_line(feature.name, feature.description, feature.side, index,
                                            len(work.features)))
 
+    @staticmethod
+    def draw_cursor(context, tool, xy):
+        """The zoom loupe around the pointer while hovering a photo (``overlays.tool``)."""
+        from ..overlays import tool as tool_overlay
+
+        tool_overlay.draw_cursor(context, tool, xy)
+
     bl_keymap = (
         ("facesynth.remove_point", {"type": "LEFTMOUSE", "value": "CLICK", "ctrl": True}, None),
         ("facesynth.select_point", {"type": "LEFTMOUSE", "value": "CLICK"}, None),

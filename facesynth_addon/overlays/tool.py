@@ -1,12 +1,14 @@
 """The placement tool's overlay (GPU drawing; the data comes from services): every point of the
 active set's photos coloured by how it got there (proposals in their own colours), the active
 feature highlighted, each placed point's line to its reprojection coloured by its error
-(``services.reprojection.error_lines``), and while a point is dragged a zoom loupe around the
-pointer (a magnified patch of the photo's image, ``services.placement.loupe_patch``).
+(``services.reprojection.error_lines``), and a zoom loupe around the pointer (a magnified
+patch of the photo's image, ``services.placement.loupe_patch``): at the dragged point while a
+point is dragged, and at the photo pixel under the pointer while the Place tool hovers a photo.
 
 One draw handler for the add-on's lifetime (added by ``add`` on register, removed by
 ``remove`` on unregister); it draws only while the active tool is the placement tool or a drag
-runs.
+runs. The hover loupe is the tool's cursor (``draw_cursor``, which Blender calls with the
+pointer while the tool is active and redraws as it moves).
 """
 import bpy
 
@@ -99,21 +101,51 @@ def draw(context, drag):
         shader.uniform_float("color", colour)
         batch_for_shader(shader, "POINTS", {"pos": pts}).draw(shader)
     if drag and "pixel" in drag and drag.get("photo", -1) < len(work.photos):
-        _draw_loupe(region, rv3d, work.photos[drag["photo"]], drag)
+        photo = work.photos[drag["photo"]]
+        if photo.image is not None:
+            scale = placement.screen_per_photo_px(region, rv3d, photo, drag["pixel"])
+            patch = placement.loupe_patch(drag["pixel"], photo.width, photo.height, scale, drag["mouse"])
+            if patch is not None:
+                _draw_loupe(photo, patch, drag["mouse"])
     gpu.state.blend_set("NONE")
 
 
-def _draw_loupe(region, rv3d, photo, drag):
+def draw_cursor(context, tool, xy):
+    """The Place tool's cursor (``WorkSpaceTool.draw_cursor``; ``xy``: the pointer in window
+    pixels, as Blender draws cursors): the loupe at the photo pixel under the pointer, while no
+    drag runs (a drag draws its own at the dragged point)."""
+    from ..operators.tool import DRAG
+
+    try:
+        region, rv3d = context.region, context.region_data
+        if DRAG or region is None or rv3d is None or region.type != "WINDOW":
+            return
+        work = state_service.workspace(context)
+        mouse = (xy[0] - region.x, xy[1] - region.y)  # region pixels, which the view ray needs
+        found = placement.loupe_at(work, region, rv3d, mouse)
+        if found is None:
+            return
+        import gpu
+
+        gpu.state.blend_set("ALPHA")
+        _draw_loupe(work.photos[found[0]], found[2], mouse, offset=(region.x, region.y))
+        gpu.state.blend_set("NONE")
+    except Exception:  # noqa: BLE001  (a drawing error must not break the viewport every redraw)
+        import traceback
+
+        traceback.print_exc()
+
+
+def _draw_loupe(photo, patch, mouse, offset=(0.0, 0.0)):
+    """The loupe: ``patch`` (``services.placement.loupe_patch``, region pixels) of the photo's
+    image, a cross at the pointer ``mouse`` and a frame; drawn ``offset`` further (the region's
+    place in the window, for a cursor drawn in window pixels)."""
     import gpu
     from gpu_extras.batch import batch_for_shader
 
-    if photo.image is None:
-        return
-    scale = placement.screen_per_photo_px(region, rv3d, photo, drag["pixel"])
-    patch = placement.loupe_patch(drag["pixel"], photo.width, photo.height, scale, drag["mouse"])
-    if patch is None:
-        return
     (u0, v0, u1, v1), (x0, y0, x1, y1) = patch
+    ox, oy = offset
+    x0, x1, y0, y1 = x0 + ox, x1 + ox, y0 + oy, y1 + oy
     texture = gpu.texture.from_image(photo.image)
     shader = gpu.shader.from_builtin("IMAGE")
     batch = batch_for_shader(shader, "TRI_FAN", {"pos": ((x0, y0), (x1, y0), (x1, y1), (x0, y1)),
@@ -121,7 +153,7 @@ def _draw_loupe(region, rv3d, photo, drag):
     shader.uniform_sampler("image", texture)
     batch.draw(shader)
     cross = gpu.shader.from_builtin("UNIFORM_COLOR")
-    cx, cy = drag["mouse"]
+    cx, cy = mouse[0] + ox, mouse[1] + oy
     cross.uniform_float("color", ACTIVE_COLOUR)
     batch_for_shader(cross, "LINES", {"pos": ((cx - 8, cy), (cx + 8, cy), (cx, cy - 8), (cx, cy + 8))}).draw(cross)
     batch_for_shader(cross, "LINE_STRIP", {"pos": ((x0, y0), (x1, y0), (x1, y1), (x0, y1), (x0, y0))}).draw(cross)

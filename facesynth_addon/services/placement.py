@@ -340,3 +340,17 @@ def screen_per_photo_px(region, rv3d, photo, pixel):
         return 0.0
     return float((b - a).length)
 
+
+def loupe_at(settings, region, rv3d, mouse):
+    """What the loupe shows with the pointer at region pixel ``mouse`` (hovering with the Place
+    tool): ``(photo index, photo pixel under the pointer, loupe_patch(...))`` for the nearest
+    photo plane under the pointer that has its image, or None."""
+    hit = photo_under(settings, *region_ray(region, rv3d, mouse))
+    if hit is None:
+        return None
+    index, pixel = hit
+    photo = settings.photos[index]
+    if photo.image is None:
+        return None
+    patch = loupe_patch(pixel, photo.width, photo.height, screen_per_photo_px(region, rv3d, photo, pixel), mouse)
+    return None if patch is None else (index, pixel, patch)

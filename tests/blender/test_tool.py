@@ -13,7 +13,12 @@ does nothing; ``ed.undo`` restores the state before it, ``ed.redo`` the state af
 Truths: the pixel aimed at (placing, moving), the person's true cameras and landmark vertices of
 the session's photographed person (``workflow_scene``: proposals), a plain ``facesynth.fit`` of
 the same points (the live refit's end state), Blender's own camera projection of the feature
-empties (the error lines), the landmark vertices the studio bound (mirrored bindings).
+empties (the error lines, computed and as drawn), the landmark vertices the studio bound
+(mirrored bindings), the photo's own pixels magnified as the loupe must show them.
+
+Drawing: the overlay and the tool's cursor draw into a ``gpu.types.GPUOffScreen`` (the GPU
+started by a tiny Workbench render, ``gpu_drawing``) with the projection Blender gives them, and
+the pixels are read back.
 """
 import importlib
 import json
@@ -552,6 +557,126 @@ def test_error_lines_join_each_point_to_blenders_own_reprojection_and_the_worst_
     assert scene.camera == front.camera
     assert any(a.spaces.active.region_3d.view_perspective == "CAMERA"
                for a in window.screen.areas if a.type == "VIEW_3D")
+
+
+# -- the overlay as drawn: into an offscreen buffer, read back ----------------------------------------
+
+@pytest.fixture(scope="module")
+def gpu_drawing(installed):
+    """Blender's GPU backend started headless: ``gpu`` refuses to draw ("not available in
+    background mode") until something starts it, and a Workbench render of an 8x8 frame does
+    (EGL, software GL here, about 1 s). Returns ``gpu``."""
+    bpy.ops.wm.read_homefile()
+    render = bpy.context.scene.render
+    render.engine, render.resolution_x, render.resolution_y = "BLENDER_WORKBENCH", 8, 8
+    bpy.ops.render.render()
+    import gpu
+
+    return gpu
+
+
+def drawn(gpu, view, draw, window_pixels=False):
+    """Run ``draw`` (under ``override(view)``) into an offscreen buffer the size of the view's
+    WINDOW region, with the projection Blender gives a POST_PIXEL handler (region pixels) or a
+    cursor (``window_pixels``: window pixels); returns the (h, w, 4) RGBA in [0, 1], row y is
+    region pixel row y (bottom-up). (``np.asarray`` of a ``gpu.types.Buffer`` repeats its first
+    channel in Blender 5.0; ``to_list`` reads it right.)"""
+    _, _, region, _ = view
+    w, h = region.width, region.height
+    x0, y0 = (region.x, region.y) if window_pixels else (0, 0)
+    ortho = mathutils.Matrix(((2.0 / w, 0, 0, -1.0 - 2.0 * x0 / w), (0, 2.0 / h, 0, -1.0 - 2.0 * y0 / h),
+                              (0, 0, -1.0, 0), (0, 0, 0, 1.0)))
+    offscreen = gpu.types.GPUOffScreen(w, h)
+    with offscreen.bind():
+        framebuffer = gpu.state.active_framebuffer_get()
+        framebuffer.clear(color=(0.0, 0.0, 0.0, 1.0))
+        with gpu.matrix.push_pop(), gpu.matrix.push_pop_projection():
+            gpu.matrix.load_matrix(mathutils.Matrix.Identity(4))
+            gpu.matrix.load_projection_matrix(ortho)
+            with override(view):
+                draw()
+        pixels = np.array(offscreen.texture_color.read().to_list(), dtype=np.float64) / 255.0
+    offscreen.free()
+    return pixels
+
+
+def redness(rgba):
+    return rgba[..., 0] - np.maximum(rgba[..., 1], rgba[..., 2])
+
+
+def test_the_overlay_draws_a_red_line_from_the_worst_point_to_blenders_reprojection(project, tmp_path, gpu_drawing):
+    scene, head, _ = inputs(project, tmp_path)
+    index, front = photo_named(scene, "front.png")
+    front.points["nostril_l"].co = (front.points["nostril_l"].co[0] + 25.0, front.points["nostril_l"].co[1])
+    assert bpy.ops.facesynth.fit() == {"FINISHED"}
+    work = scene.facesynth
+    front = work.photos["front.png"]
+    view = aim_at(front.plane)
+    # the truth: the clicked point, and the fitted empty through the fitted camera (Blender's projection)
+    empty = to_world(head, [work.features["nostril_l"].empty.location[:]])
+    reprojected = blender_pixels(scene, front.camera, empty, front.width, front.height)[0]
+    a = np.array(photo_pointer(view, front, tuple(front.points["nostril_l"].co)))
+    b = np.array(photo_pointer(view, front, tuple(reprojected)))
+    assert np.linalg.norm(b - a) > 12.0  # a line long enough to look along (screen pixels)
+    work.active_feature = work.features.find("eye_outer_r")  # the dot on nostril_l in its source colour
+    pixels = drawn(gpu_drawing, view, lambda: svc("overlays.tool").draw(bpy.context, {}))
+    along = [a + t * (b - a) for t in (0.35, 0.5, 0.65)]  # away from the dots at the ends
+    normal = np.array([a[1] - b[1], b[0] - a[0]]) / np.linalg.norm(b - a)
+
+    def red_near(xy, r=1):
+        x, y = int(round(xy[0])), int(round(xy[1]))
+        return redness(pixels[y - r:y + r + 1, x - r:x + r + 1]).max()
+
+    for xy in along:
+        assert red_near(xy) > 0.8  # red: the worst error (measured 1.0 along the line, 0.0 beside it)
+        assert red_near(xy + 6.0 * normal) < 0.2 and red_near(xy - 6.0 * normal) < 0.2  # a line, not a smear
+    # the clicked point's dot, white ("clicked"), where the point is
+    x, y = np.round(a).astype(int)
+    assert pixels[y - 1:y + 2, x - 1:x + 2, :3].min(axis=2).max() > 0.9
+
+
+def test_hovering_with_the_place_tool_shows_the_loupe_of_the_photo_under_the_pointer(project, tmp_path, gpu_drawing):
+    scene, head, _ = inputs(project, tmp_path)
+    index, front = photo_named(scene, "front.png")
+    view = aim_at(front.plane)
+    _, _, region, rv3d = view
+    placement = svc("services.placement")
+    aimed = (0.5 * front.width + 31.0, 0.45 * front.height)
+    mouse = np.array(photo_pointer(view, front, aimed))
+    found = placement.loupe_at(scene.facesynth, region, rv3d, tuple(mouse))
+    assert found is not None and found[0] == index
+    assert tuple(found[1]) == pytest.approx(aimed, abs=AIM_PX)  # the photo pixel under the pointer
+    assert placement.loupe_at(scene.facesynth, region, rv3d, (2.0, 2.0)) is None  # off every photo
+    # what the loupe shows: photo pixels (Blender's projection: one photo pixel is `scale` screen
+    # pixels here) magnified LOUPE_ZOOM times around the pointer
+    scale = np.linalg.norm(np.array(photo_pointer(view, front, (aimed[0] + 10.0, aimed[1]))) - mouse) / 10.0
+    zoom = placement.LOUPE_ZOOM * scale
+    xy = (region.x + mouse[0], region.y + mouse[1])  # a cursor is drawn in window pixels
+    pixels = drawn(gpu_drawing, view, lambda: svc("overlays.tool").draw_cursor(bpy.context, None, xy),
+                   window_pixels=True)
+    image = np.empty(front.width * front.height * 4, dtype=np.float32)
+    front.image.pixels.foreach_get(image)
+    image = image.reshape(front.height, front.width, 4)[::-1]  # rows top-down, as FORMATS.md's y
+    r = int(placement.LOUPE_RADIUS) - 12  # inside the frame
+    ys, xs = np.mgrid[-r:r, -r:r]
+    ys, xs = ys[(np.abs(xs) > 10) | (np.abs(ys) > 10)], xs[(np.abs(xs) > 10) | (np.abs(ys) > 10)]  # not the cross
+    shown = pixels[np.round(mouse[1]).astype(int) + ys, np.round(mouse[0]).astype(int) + xs, :3].mean(axis=1)
+    px = np.clip(np.floor(aimed[0] + xs / zoom).astype(int), 0, front.width - 1)
+    py = np.clip(np.floor(aimed[1] - ys / zoom).astype(int), 0, front.height - 1)  # screen y up, photo y down
+    photo = image[py, px, :3].mean(axis=1)
+    assert photo.std() > 0.02  # the patch has detail to compare (measured 0.035: the face)
+    # measured 0.989 (the GPU texture is linear where image.pixels is sRGB, and filtered)
+    assert np.corrcoef(shown, photo)[0, 1] > 0.97
+    # outside the loupe nothing is drawn; a drag draws its own loupe, so the cursor draws none
+    far = pixels[np.round(mouse[1]).astype(int), min(region.width - 1, int(mouse[0] + 3 * placement.LOUPE_RADIUS))]
+    assert far[:3].max() < 0.01
+    svc("operators.tool").DRAG.update(photo=index, name="x", mouse=tuple(mouse))
+    try:
+        blank = drawn(gpu_drawing, view, lambda: svc("overlays.tool").draw_cursor(bpy.context, None, xy),
+                      window_pixels=True)
+    finally:
+        svc("operators.tool").DRAG.clear()
+    assert blank[..., :3].max() < 0.01
 
 
 # -- binding is its own tool ------------------------------------------------------------------------
