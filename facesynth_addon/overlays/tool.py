@@ -67,6 +67,22 @@ def _to_region(region, rv3d, photo, pixels):
     return out
 
 
+LINE_WIDTH = 1.5
+POINT_SIZE = 6.0
+
+
+def _line_shader(colour, width=LINE_WIDTH):
+    """Blender 5.0's shader for lines wider than a pixel (UNIFORM_COLOR with a line width is
+    deprecated): it draws them as quads, so it needs the viewport's size."""
+    import gpu
+
+    shader = gpu.shader.from_builtin("POLYLINE_UNIFORM_COLOR")
+    shader.uniform_float("viewportSize", gpu.state.viewport_get()[2:])
+    shader.uniform_float("lineWidth", width)
+    shader.uniform_float("color", colour)
+    return shader
+
+
 def draw(context, drag):
     import gpu
     from gpu_extras.batch import batch_for_shader
@@ -75,7 +91,6 @@ def draw(context, drag):
     region, rv3d = context.region, context.region_data
     active = work.features[min(work.active_feature, len(work.features) - 1)].name if len(work.features) else ""
     points3d = proposals.fitted_points3d(work.photo_set)
-    shader = gpu.shader.from_builtin("UNIFORM_COLOR")
     lines = {}
     dots = {}
     for photo in work.photos:
@@ -92,11 +107,11 @@ def draw(context, drag):
                 colour = ACTIVE_COLOUR if name == active else SOURCE_COLOURS.get(point.source, (1, 1, 1, 1))
                 dots.setdefault(colour, []).append(xy)
     gpu.state.blend_set("ALPHA")
-    gpu.state.line_width_set(1.5)
     for colour, pts in lines.items():
-        shader.uniform_float("color", colour)
+        shader = _line_shader(colour)
         batch_for_shader(shader, "LINES", {"pos": pts}).draw(shader)
-    gpu.state.point_size_set(6.0)
+    gpu.state.point_size_set(POINT_SIZE)
+    shader = gpu.shader.from_builtin("POINT_UNIFORM_COLOR")
     for colour, pts in dots.items():
         shader.uniform_float("color", colour)
         batch_for_shader(shader, "POINTS", {"pos": pts}).draw(shader)
@@ -148,12 +163,11 @@ def _draw_loupe(photo, patch, mouse, offset=(0.0, 0.0)):
     x0, x1, y0, y1 = x0 + ox, x1 + ox, y0 + oy, y1 + oy
     texture = gpu.texture.from_image(photo.image)
     shader = gpu.shader.from_builtin("IMAGE")
-    batch = batch_for_shader(shader, "TRI_FAN", {"pos": ((x0, y0), (x1, y0), (x1, y1), (x0, y1)),
-                                                 "texCoord": ((u0, v0), (u1, v0), (u1, v1), (u0, v1))})
+    batch = batch_for_shader(shader, "TRI_STRIP", {"pos": ((x0, y0), (x1, y0), (x0, y1), (x1, y1)),
+                                                   "texCoord": ((u0, v0), (u1, v0), (u0, v1), (u1, v1))})
     shader.uniform_sampler("image", texture)
     batch.draw(shader)
-    cross = gpu.shader.from_builtin("UNIFORM_COLOR")
+    cross = _line_shader(ACTIVE_COLOUR)
     cx, cy = mouse[0] + ox, mouse[1] + oy
-    cross.uniform_float("color", ACTIVE_COLOUR)
     batch_for_shader(cross, "LINES", {"pos": ((cx - 8, cy), (cx + 8, cy), (cx, cy - 8), (cx, cy + 8))}).draw(cross)
     batch_for_shader(cross, "LINE_STRIP", {"pos": ((x0, y0), (x1, y0), (x1, y1), (x0, y1), (x0, y0))}).draw(cross)

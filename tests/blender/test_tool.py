@@ -628,7 +628,9 @@ def test_the_overlay_draws_a_red_line_from_the_worst_point_to_blenders_reproject
         return redness(pixels[y - r:y + r + 1, x - r:x + r + 1]).max()
 
     for xy in along:
-        assert red_near(xy) > 0.8  # red: the worst error (measured 1.0 along the line, 0.0 beside it)
+        # red (the worst error) over black: red minus the other channels is its coverage, measured
+        # 0.80-0.87 along the antialiased 1.5 px line and 0.0 beside it (a white line gives 0)
+        assert red_near(xy) > 0.55
         assert red_near(xy + 6.0 * normal) < 0.2 and red_near(xy - 6.0 * normal) < 0.2  # a line, not a smear
     # the clicked point's dot, white ("clicked"), where the point is
     x, y = np.round(a).astype(int)
