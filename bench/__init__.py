@@ -13,6 +13,7 @@ BENCHMARKS = [
     "rbf",
     "fit",
     "warm_refit",
+    "bind_click",
     "generic_head",
     "texture",
     "expression",

@@ -40,31 +40,40 @@ class Surface(NamedTuple):
     tree: object
 
 
-def shown_geometry(head, depsgraph=None):
-    """(vertices, (starts, totals, loops)) of the head as it is shown, in its local space, when the
-    evaluated mesh has the mesh's own polygons; else the mesh's generic shape with its polygons."""
+def shown_geometry(head, depsgraph):
+    """(vertices, (starts, totals, loops), shown) of the head in its local space: as it is shown
+    (``shown`` True) when the evaluated mesh has the mesh's own polygons, else the mesh's generic
+    shape with its polygons."""
     own = bridge.mesh_faces(head.data)
-    if depsgraph is None:
-        depsgraph = bpy.context.evaluated_depsgraph_get()
     evaluated = head.evaluated_get(depsgraph).data
     if len(evaluated.vertices) == len(head.data.vertices) and len(evaluated.polygons) == len(head.data.polygons):
         faces = bridge.mesh_faces(evaluated)
         if all(np.array_equal(a, b) for a, b in zip(faces, own)):
-            return bridge.mesh_vertices(evaluated), faces
-    return head_service.base_vertices(head), own
+            return bridge.mesh_vertices(evaluated), faces, True
+    return head_service.base_vertices(head), own, False
 
 
-def _build(vertices, starts, totals, loops):
+def _build(head, depsgraph, vertices, starts, totals, loops, shown):
+    """The BVH tree, its face indices the mesh's polygons. The head as shown: Blender's own
+    ``FromObject`` on the evaluated mesh (same polygons, checked; about 3x faster than handing it
+    Python lists); the generic shape: ``FromPolygons`` of the arrays."""
     from mathutils.bvhtree import BVHTree
 
-    polygons = np.split(loops, starts[1:]) if len(starts) else []
-    return BVHTree.FromPolygons(vertices.tolist(), [p.tolist() for p in polygons])
+    if shown:
+        return BVHTree.FromObject(head, depsgraph)
+    if len(totals) and np.all(totals == totals[0]):  # all triangles or all quads: one reshape
+        polygons = loops.reshape(-1, int(totals[0])).tolist()
+    else:
+        polygons = [p.tolist() for p in np.split(loops, starts[1:])] if len(starts) else []
+    return BVHTree.FromPolygons(vertices.tolist(), polygons)
 
 
 def surface(head, depsgraph=None):
     """The head's pickable surface with its BVH tree: the kept one while the geometry it was
     built from is exactly the same, else built anew (and kept)."""
-    vertices, (starts, totals, loops) = shown_geometry(head, depsgraph)
+    if depsgraph is None:
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+    vertices, (starts, totals, loops), shown = shown_geometry(head, depsgraph)
     key = int(head.session_uid)
     kept = _SURFACES.get(key)
     if kept is not None and all(np.array_equal(a, b) for a, b in
@@ -73,7 +82,8 @@ def surface(head, depsgraph=None):
         return kept
     if key not in _SURFACES and len(_SURFACES) >= KEPT_HEADS:  # heads of files closed since: their uids never come back
         _SURFACES.pop(next(iter(_SURFACES)))
-    _SURFACES[key] = Surface(vertices, starts, totals, loops, _build(vertices, starts, totals, loops))
+    tree = _build(head, depsgraph, vertices, starts, totals, loops, shown)
+    _SURFACES[key] = Surface(vertices, starts, totals, loops, tree)
     return _SURFACES[key]
 
 
