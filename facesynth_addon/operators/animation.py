@@ -10,6 +10,7 @@ from bpy.props import EnumProperty, FloatProperty, StringProperty
 
 from .. import strings
 from ..services import animation
+from .undoable import Undoable
 
 
 def _expression_search(self, context, edit_text):
@@ -32,19 +33,28 @@ def _has_keys(context):
     return animation.shape_keys(context.active_object) is not None
 
 
-class _AnimationOperator:
-    bl_options = {"REGISTER", "UNDO"}
+class _AnimationOperator(Undoable):
+    """An operator over ``services.animation``: its AnimationError is the operator's error."""
 
-    def fail(self, error):
-        self.report({"ERROR"}, str(error))
-        return {"CANCELLED"}
+    def keyed(self, key, message):
+        """Run ``key()``; an AnimationError is reported and cancels, else ``message(result)``
+        (one line, or several (level, line) pairs) is reported and the operator finishes."""
+        try:
+            result = key()
+        except animation.AnimationError as error:
+            return self.fail(error)
+        lines = message(result)
+        if isinstance(lines, str):
+            return self.done(lines)
+        for level, line in lines:
+            self.report({level}, line)
+        return {"FINISHED"}
 
 
 class FACESYNTH_OT_key_expression(_AnimationOperator, bpy.types.Operator):
     bl_idname = "facesynth.key_expression"
     bl_label = strings.KEY_EXPRESSION_LABEL
     bl_description = strings.KEY_EXPRESSION_TIP
-    bl_options = {"REGISTER", "UNDO"}
 
     expression: StringProperty(name=strings.PROP_EXPRESSION, description=strings.PROP_EXPRESSION_TIP,
                                search=_expression_search)
@@ -63,21 +73,16 @@ class FACESYNTH_OT_key_expression(_AnimationOperator, bpy.types.Operator):
     def execute(self, context):
         obj = context.active_object
         peak_frame = None if self.frame_peak < 0 else self.frame_peak
-        try:
-            animation.key_expression(obj, self.expression, self.frame_start, self.frame_end, self.peak, peak_frame,
-                                     self.interpolation, self.easing)
-        except animation.AnimationError as error:
-            return self.fail(error)
-        self.report({"INFO"}, strings.KEYED_EXPRESSION.format(name=self.expression, start=self.frame_start,
-                                                               end=self.frame_end))
-        return {"FINISHED"}
+        return self.keyed(lambda: animation.key_expression(obj, self.expression, self.frame_start, self.frame_end,
+                                                           self.peak, peak_frame, self.interpolation, self.easing),
+                          lambda _: strings.KEYED_EXPRESSION.format(name=self.expression, start=self.frame_start,
+                                                                    end=self.frame_end))
 
 
 class FACESYNTH_OT_key_transition(_AnimationOperator, bpy.types.Operator):
     bl_idname = "facesynth.key_transition"
     bl_label = strings.KEY_TRANSITION_LABEL
     bl_description = strings.KEY_TRANSITION_TIP
-    bl_options = {"REGISTER", "UNDO"}
 
     expression_from: StringProperty(name=strings.PROP_EXPRESSION_FROM, description=strings.PROP_EXPRESSION_FROM_TIP,
                                     search=_expression_search)
@@ -93,21 +98,17 @@ class FACESYNTH_OT_key_transition(_AnimationOperator, bpy.types.Operator):
         return _has_keys(context)
 
     def execute(self, context):
-        try:
-            animation.key_transition(context.active_object, self.expression_from, self.expression_to,
-                                     self.frame_start, self.frame_end, self.interpolation, self.easing)
-        except animation.AnimationError as error:
-            return self.fail(error)
-        self.report({"INFO"}, strings.KEYED_TRANSITION.format(a=self.expression_from, b=self.expression_to,
-                                                               start=self.frame_start, end=self.frame_end))
-        return {"FINISHED"}
+        return self.keyed(lambda: animation.key_transition(context.active_object, self.expression_from,
+                                                           self.expression_to, self.frame_start, self.frame_end,
+                                                           self.interpolation, self.easing),
+                          lambda _: strings.KEYED_TRANSITION.format(a=self.expression_from, b=self.expression_to,
+                                                                    start=self.frame_start, end=self.frame_end))
 
 
 class FACESYNTH_OT_key_mix(_AnimationOperator, bpy.types.Operator):
     bl_idname = "facesynth.key_mix"
     bl_label = strings.KEY_MIX_LABEL
     bl_description = strings.KEY_MIX_TIP
-    bl_options = {"REGISTER", "UNDO"}
 
     interpolation: _interpolation()
     easing: _easing()
@@ -118,19 +119,14 @@ class FACESYNTH_OT_key_mix(_AnimationOperator, bpy.types.Operator):
 
     def execute(self, context):
         frame = context.scene.frame_current
-        try:
-            names = animation.key_mix(context.active_object, frame, self.interpolation, self.easing)
-        except animation.AnimationError as error:
-            return self.fail(error)
-        self.report({"INFO"}, strings.KEYED_MIX.format(n=len(names), frame=frame))
-        return {"FINISHED"}
+        return self.keyed(lambda: animation.key_mix(context.active_object, frame, self.interpolation, self.easing),
+                          lambda names: strings.KEYED_MIX.format(n=len(names), frame=frame))
 
 
 class FACESYNTH_OT_key_pose(_AnimationOperator, bpy.types.Operator):
     bl_idname = "facesynth.key_pose"
     bl_label = strings.KEY_POSE_LABEL
     bl_description = strings.KEY_POSE_TIP
-    bl_options = {"REGISTER", "UNDO"}
 
     interpolation: _interpolation()
     easing: _easing()
@@ -141,19 +137,14 @@ class FACESYNTH_OT_key_pose(_AnimationOperator, bpy.types.Operator):
 
     def execute(self, context):
         obj, frame = context.active_object, context.scene.frame_current
-        try:
-            animation.key_pose(obj, frame, self.interpolation, self.easing)
-        except animation.AnimationError as error:
-            return self.fail(error)
-        self.report({"INFO"}, strings.KEYED_POSE.format(name=obj.name, frame=frame))
-        return {"FINISHED"}
+        return self.keyed(lambda: animation.key_pose(obj, frame, self.interpolation, self.easing),
+                          lambda _: strings.KEYED_POSE.format(name=obj.name, frame=frame))
 
 
 class FACESYNTH_OT_share_expression_action(_AnimationOperator, bpy.types.Operator):
     bl_idname = "facesynth.share_expression_action"
     bl_label = strings.SHARE_ACTION_LABEL
     bl_description = strings.SHARE_ACTION_TIP
-    bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
     def poll(cls, context):
@@ -164,16 +155,14 @@ class FACESYNTH_OT_share_expression_action(_AnimationOperator, bpy.types.Operato
         targets = [o for o in context.selected_objects if o != source and o.type == "MESH"]
         if not targets:
             return self.fail(strings.SHARE_NEEDS_TARGETS)
-        try:
-            missing = animation.share_action(source, targets)
-        except animation.AnimationError as error:
-            return self.fail(error)
-        action = source.data.shape_keys.animation_data.action
-        self.report({"INFO"}, strings.SHARED_ACTION.format(action=action.name, n=len(missing)))
-        for name, keys in missing.items():
-            if keys:
-                self.report({"WARNING"}, strings.SHARED_ACTION_MISSING.format(name=name, keys=", ".join(keys)))
-        return {"FINISHED"}
+
+        def shared(missing):
+            action = source.data.shape_keys.animation_data.action
+            return [("INFO", strings.SHARED_ACTION.format(action=action.name, n=len(missing)))] + [
+                ("WARNING", strings.SHARED_ACTION_MISSING.format(name=name, keys=", ".join(keys)))
+                for name, keys in missing.items() if keys]
+
+        return self.keyed(lambda: animation.share_action(source, targets), shared)
 
 
 CLASSES = [

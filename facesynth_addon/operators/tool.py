@@ -24,6 +24,7 @@ from bpy.props import BoolProperty, FloatVectorProperty, IntProperty, StringProp
 from .. import strings
 from ..services import cameras as camera_service, live, placement, points as point_service
 from ..services import head_pick, proposals, state as state_service
+from .undoable import Undoable
 
 #: What the overlay draws while a point is dragged: {"photo", "name", "mouse"} or empty.
 DRAG = {}
@@ -89,36 +90,32 @@ class _ViewOperator:
         return {"PASS_THROUGH"} if result == {"CANCELLED"} else result
 
 
-class FACESYNTH_OT_place_point(_ViewOperator, bpy.types.Operator):
+class FACESYNTH_OT_place_point(_ViewOperator, Undoable, bpy.types.Operator):
     bl_idname = "facesynth.place_point"
     bl_label = strings.PLACE_POINT_LABEL
     bl_description = strings.PLACE_POINT_TIP
-    bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
         work = state_service.workspace(context)
         if not len(work.features):
-            self.report({"ERROR"}, strings.POLL_NO_FEATURES)
-            return {"CANCELLED"}
+            return self.fail(strings.POLL_NO_FEATURES)
         hit = placement.photo_under(work, *_ray(context, self.mouse))
         if hit is None:
             return {"CANCELLED"}
         index, pixel = hit
         photo = work.photos[index]
-        name = work.features[min(work.active_feature, len(work.features) - 1)].name
+        name = active_name(work)
         point_service.set_point(photo, name, pixel)
         work.active_photo = index
         proposals.propose_mirrored(work, work.photo_set, photo, name)
         following = advance(context, photo)
-        self.report({"INFO"}, strings.TOOL_PLACED.format(name=name, photo=photo.name, next=following or "-"))
-        return {"FINISHED"}
+        return self.done(strings.TOOL_PLACED.format(name=name, photo=photo.name, next=following or "-"))
 
 
-class FACESYNTH_OT_select_point(_ViewOperator, bpy.types.Operator):
+class FACESYNTH_OT_select_point(_ViewOperator, Undoable, bpy.types.Operator):
     bl_idname = "facesynth.select_point"
     bl_label = strings.SELECT_POINT_LABEL
     bl_description = strings.SELECT_POINT_TIP
-    bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
         work = state_service.workspace(context)
@@ -133,24 +130,22 @@ class FACESYNTH_OT_select_point(_ViewOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
-class FACESYNTH_OT_remove_point(_ViewOperator, bpy.types.Operator):
+class FACESYNTH_OT_remove_point(_ViewOperator, Undoable, bpy.types.Operator):
     bl_idname = "facesynth.remove_point"
     bl_label = strings.REMOVE_POINT_LABEL
     bl_description = strings.REMOVE_POINT_TIP
-    bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
         removed = placement.remove_by_ray(state_service.workspace(context), *_ray(context, self.mouse))
         return {"FINISHED"} if removed is not None else {"CANCELLED"}
 
 
-class FACESYNTH_OT_move_point(_ViewOperator, bpy.types.Operator):
+class FACESYNTH_OT_move_point(_ViewOperator, Undoable, bpy.types.Operator):
     """Drag a point; ``execute`` runs a whole drag from ``mouse`` to ``end`` in ``steps`` steps."""
 
     bl_idname = "facesynth.move_point"
     bl_label = strings.MOVE_POINT_LABEL
     bl_description = strings.MOVE_POINT_TIP
-    bl_options = {"REGISTER", "UNDO"}
 
     end: FloatVectorProperty(name=strings.PROP_MOUSE_END, size=2, description=strings.PROP_MOUSE_END_TIP,
                              options={"SKIP_SAVE"})
@@ -267,11 +262,10 @@ class FACESYNTH_OT_move_point(_ViewOperator, bpy.types.Operator):
             self._refit(context)
 
 
-class FACESYNTH_OT_bind_vertex(_ViewOperator, bpy.types.Operator):
+class FACESYNTH_OT_bind_vertex(_ViewOperator, Undoable, bpy.types.Operator):
     bl_idname = "facesynth.bind_vertex"
     bl_label = strings.BIND_VERTEX_LABEL
     bl_description = strings.BIND_VERTEX_TIP
-    bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
     def poll(cls, context):
@@ -285,20 +279,22 @@ class FACESYNTH_OT_bind_vertex(_ViewOperator, bpy.types.Operator):
 
     def execute(self, context):
         work = state_service.workspace(context)
-        name = work.features[min(work.active_feature, len(work.features) - 1)].name
+        name = active_name(work)
         vertex = placement.bind_by_ray(work, _head(context), *_ray(context, self.mouse), name)
         if vertex is None:
             return {"CANCELLED"}
-        self.report({"INFO"}, strings.PLACE_BOUND.format(name=name, vertex=vertex))
-        return {"FINISHED"}
+        return self.done(strings.PLACE_BOUND.format(name=name, vertex=vertex))
 
 
-def _named(work, name):
-    if name:
-        return name
+def active_name(work):
+    """The active feature's name ("" without features; an index past the end: the last)."""
     if not len(work.features):
         return ""
     return work.features[min(work.active_feature, len(work.features) - 1)].name
+
+
+def _named(work, name):
+    return name or active_name(work)
 
 
 def _active_photo_poll(cls, context):
@@ -309,11 +305,10 @@ def _active_photo_poll(cls, context):
     return True
 
 
-class FACESYNTH_OT_next_feature(bpy.types.Operator):
+class FACESYNTH_OT_next_feature(Undoable, bpy.types.Operator):
     bl_idname = "facesynth.next_feature"
     bl_label = strings.NEXT_FEATURE_LABEL
     bl_description = strings.NEXT_FEATURE_TIP
-    bl_options = {"REGISTER", "UNDO"}
 
     poll = classmethod(_active_photo_poll)
 
@@ -321,16 +316,14 @@ class FACESYNTH_OT_next_feature(bpy.types.Operator):
         work = state_service.workspace(context)
         photo = work.photos[work.active_photo]
         if advance(context, photo) is None:
-            self.report({"INFO"}, strings.TOOL_ALL_VISIBLE_PLACED.format(photo=photo.name))
-            return {"CANCELLED"}
+            return self.fail(strings.TOOL_ALL_VISIBLE_PLACED.format(photo=photo.name), "INFO")
         return {"FINISHED"}
 
 
-class FACESYNTH_OT_accept_proposal(bpy.types.Operator):
+class FACESYNTH_OT_accept_proposal(Undoable, bpy.types.Operator):
     bl_idname = "facesynth.accept_proposal"
     bl_label = strings.ACCEPT_LABEL
     bl_description = strings.ACCEPT_TIP
-    bl_options = {"REGISTER", "UNDO"}
 
     name: StringProperty(name=strings.PROP_FEATURE_NAME, description=strings.PROP_FEATURE_NAME_TIP,
                          options={"SKIP_SAVE"})
@@ -361,17 +354,14 @@ class FACESYNTH_OT_accept_proposal(bpy.types.Operator):
             photo = work.photos[work.active_photo]
             n = proposals.accept_all(photo) if self.all else int(proposals.accept(photo, _named(work, self.name)))
         if not n:
-            self.report({"INFO"}, strings.TOOL_NO_PROPOSAL)
-            return {"CANCELLED"}
-        self.report({"INFO"}, strings.TOOL_ACCEPTED.format(n=n))
-        return {"FINISHED"}
+            return self.fail(strings.TOOL_NO_PROPOSAL, "INFO")
+        return self.done(strings.TOOL_ACCEPTED.format(n=n))
 
 
-class FACESYNTH_OT_mirror_point(bpy.types.Operator):
+class FACESYNTH_OT_mirror_point(Undoable, bpy.types.Operator):
     bl_idname = "facesynth.mirror_point"
     bl_label = strings.MIRROR_POINT_LABEL
     bl_description = strings.MIRROR_POINT_TIP
-    bl_options = {"REGISTER", "UNDO"}
 
     name: StringProperty(name=strings.PROP_FEATURE_NAME, description=strings.PROP_FEATURE_NAME_TIP,
                          options={"SKIP_SAVE"})
@@ -384,17 +374,14 @@ class FACESYNTH_OT_mirror_point(bpy.types.Operator):
         name = _named(work, self.name)
         other = proposals.propose_mirrored(work, work.photo_set, photo, name)
         if other is None:
-            self.report({"WARNING"}, strings.TOOL_NO_PARTNER.format(name=name))
-            return {"CANCELLED"}
-        self.report({"INFO"}, strings.TOOL_MIRRORED.format(name=other, photo=photo.name, source=name))
-        return {"FINISHED"}
+            return self.fail(strings.TOOL_NO_PARTNER.format(name=name), "WARNING")
+        return self.done(strings.TOOL_MIRRORED.format(name=other, photo=photo.name, source=name))
 
 
-class FACESYNTH_OT_mirror_binding(bpy.types.Operator):
+class FACESYNTH_OT_mirror_binding(Undoable, bpy.types.Operator):
     bl_idname = "facesynth.mirror_binding"
     bl_label = strings.MIRROR_BINDING_LABEL
     bl_description = strings.MIRROR_BINDING_TIP
-    bl_options = {"REGISTER", "UNDO"}
 
     name: StringProperty(name=strings.PROP_FEATURE_NAME, description=strings.PROP_FEATURE_NAME_TIP,
                          options={"SKIP_SAVE"})
@@ -411,17 +398,14 @@ class FACESYNTH_OT_mirror_binding(bpy.types.Operator):
         name = _named(work, self.name)
         done = proposals.mirror_binding(work, _head(context), name)
         if done is None:
-            self.report({"WARNING"}, strings.TOOL_NO_PARTNER.format(name=name))
-            return {"CANCELLED"}
-        self.report({"INFO"}, strings.TOOL_BOUND_MIRROR.format(name=done[0], vertex=done[1]))
-        return {"FINISHED"}
+            return self.fail(strings.TOOL_NO_PARTNER.format(name=name), "WARNING")
+        return self.done(strings.TOOL_BOUND_MIRROR.format(name=done[0], vertex=done[1]))
 
 
-class FACESYNTH_OT_go_to_point(bpy.types.Operator):
+class FACESYNTH_OT_go_to_point(Undoable, bpy.types.Operator):
     bl_idname = "facesynth.go_to_point"
     bl_label = strings.GO_TO_POINT_LABEL
     bl_description = strings.GO_TO_POINT_TIP
-    bl_options = {"REGISTER", "UNDO"}
 
     photo: IntProperty(name=strings.PROP_PHOTO_INDEX_GO, default=0, min=0)
     name: StringProperty(name=strings.PROP_FEATURE_NAME, description=strings.PROP_FEATURE_NAME_TIP)
@@ -436,8 +420,7 @@ class FACESYNTH_OT_go_to_point(bpy.types.Operator):
     def execute(self, context):
         work = state_service.workspace(context)
         if not self.photo < len(work.photos):
-            self.report({"ERROR"}, strings.NO_SUCH_PHOTO.format(index=self.photo, n=len(work.photos)))
-            return {"CANCELLED"}
+            return self.fail(strings.NO_SUCH_PHOTO.format(index=self.photo, n=len(work.photos)))
         work.active_photo = self.photo
         index = work.features.find(self.name)
         if index >= 0:
