@@ -669,6 +669,17 @@ def test_hovering_with_the_place_tool_shows_the_loupe_of_the_photo_under_the_poi
     assert photo.std() > 0.02  # the patch has detail to compare (measured 0.035: the face)
     # measured 0.989 (the GPU texture is linear where image.pixels is sRGB, and filtered)
     assert np.corrcoef(shown, photo)[0, 1] > 0.97
+    # its frame and cross (the active colour, yellow) centred on the pointer: the loupe is where
+    # the artist looks, whatever the region's place in the window (98 px up here)
+    cx, cy = np.round(mouse).astype(int)
+    R = int(placement.LOUPE_RADIUS)
+
+    def yellow_near(x, y):
+        box = pixels[y - 1:y + 2, x - 1:x + 2]
+        return (np.minimum(box[..., 0], box[..., 1]) - box[..., 2]).max()
+
+    for x, y in ((cx - R, cy), (cx + R, cy), (cx, cy - R), (cx, cy + R), (cx + 5, cy), (cx, cy - 5)):
+        assert yellow_near(x, y) > 0.35, (x - cx, y - cy)  # measured 0.59-0.60 (skin: below 0.2)
     # outside the loupe nothing is drawn; a drag draws its own loupe, so the cursor draws none
     far = pixels[np.round(mouse[1]).astype(int), min(region.width - 1, int(mouse[0] + 3 * placement.LOUPE_RADIUS))]
     assert far[:3].max() < 0.01
