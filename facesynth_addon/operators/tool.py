@@ -8,9 +8,11 @@ near a point selects it (``select_point``, tried first: it passes the click on w
 near), drag moves it (``move_point``: once fitted, the fit follows warm from the last fit,
 ``services.live``, on a 30 Hz timer that coalesces the pointer's moves; on release it refits the
 last position), Ctrl+click or X removes (``remove_point``), A accepts the proposal under
-the pointer (``accept_proposal``). "FaceSynth Bind" (``facesynth.bind_tool``): click binds the
+the pointer (``accept_proposal``); its cursor is the zoom loupe on the photo under the pointer
+(``overlays.tool.draw_cursor``). "FaceSynth Bind" (``facesynth.bind_tool``): click binds the
 active feature to the head vertex under the pointer (``bind_vertex``) - binding is its own
-tool, never a side effect of a click meant for a photo.
+tool, never a side effect of a click meant for a photo (the head's BVH tree is kept between
+clicks, ``services.head_pick``).
 
 The keymaps bind only these keys (without Alt, so "Emulate 3 Button Mouse" still orbits);
 navigation, undo, save and search stay Blender's. Every operator's poll wants the pointer in
