@@ -2,15 +2,23 @@
 
 ``bpy.ops.wm.read_homefile()`` (not ``use_empty``) gives the startup screens with 3D View areas
 and their ``region_3d``; each test points such a view straight at a photo plane and runs the
-tool's operators under ``bpy.context.temp_override(area=..., region=...)`` with explicit pointer
-coordinates (region pixels) found by Blender's own projection (``bpy_extras.view3d_utils``) of
-the place aimed at: the pointer-to-ray path runs as it does for a click. Undo steps are pushed as
-an artist's (``'EXEC_DEFAULT', True``) and undone with ``bpy.ops.ed.undo``.
+tool's operators under ``bpy.context.temp_override(window=..., screen=..., area=...,
+region=...)`` with explicit pointer coordinates (region pixels) found by Blender's own projection
+(``bpy_extras.view3d_utils``) of the place aimed at: the pointer-to-ray path runs as it does for a
+click. Each operator is called as a click calls it, ``'EXEC_DEFAULT', True`` (with undo), so the
+undo step checked is the one the operator's own ``UNDO`` option makes Blender push
+(``assert_undo_steps``: exactly one per placed, moved, selected ... point, none for a click that
+does nothing; ``ed.undo`` restores the state before it, ``ed.redo`` the state after).
 
 Truths: the pixel aimed at (placing, moving), the person's true cameras and landmark vertices of
 the session's photographed person (``workflow_scene``: proposals), a plain ``facesynth.fit`` of
 the same points (the live refit's end state), Blender's own camera projection of the feature
-empties (the error lines), the landmark vertices the studio bound (mirrored bindings).
+empties (the error lines, computed and as drawn), the landmark vertices the studio bound
+(mirrored bindings), the photo's own pixels magnified as the loupe must show them.
+
+Drawing: the overlay and the tool's cursor draw into a ``gpu.types.GPUOffScreen`` (the GPU
+started by a tiny Workbench render, ``gpu_drawing``) with the projection Blender gives them, and
+the pixels are read back.
 """
 import importlib
 import json
@@ -88,19 +96,77 @@ def photo_pointer(view, photo, pixel):
     return pointer(view, svc("services.placement").pixel_world(photo, pixel))
 
 
-def run(idname, **props):
-    """An operator as the tool runs it, and the undo step its UNDO option makes Blender push.
+def ready_view():
+    """Make the startup window's 3D View able to take an undoable operator headless.
 
-    Headless, Blender 5.0 crashes when an operator with REGISTER and UNDO is called with
-    ``undo=True`` under a region override (checked with a minimal operator: REGISTER alone or
-    UNDO alone are fine), so the step is pushed here as Blender does after a FINISHED undoable
-    operator (``ed.undo_push`` with its label). Call inside ``override``."""
+    An operator with REGISTER and UNDO that finishes with an area in the context makes Blender
+    show its "Adjust Last Operation" panel in that area (``wm_operator_finished`` ->
+    ``ED_area_type_hud_ensure``). Headless, areas are never initialised (``ED_screen_refresh``
+    skips them in background mode), so ``area->type`` is NULL and Blender 5.0 segfaults in
+    ``BKE_regiontype_from_id``; a plain ``bpy.ops.object.add('EXEC_DEFAULT', True)`` under an area
+    override does the same (rc 139; tests/blender/README.md). Switching the area's type away and
+    back (``ED_area_newspace`` initialises it) gives it its SpaceType; the panel's layout would
+    then need a GPU context, which a headless session has not, so the panel is hidden as an
+    artist can (View > Adjust Last Operation: ``show_region_hud``), which makes Blender skip it.
+    The view (its ``region_3d``) is kept. Nothing of the add-on is involved: this is the
+    window Blender has not drawn."""
+    window = bpy.context.window_manager.windows[0]
+    area = next(a for a in window.screen.areas if a.type == "VIEW_3D")
+    with bpy.context.temp_override(window=window, screen=window.screen, area=area):
+        area.type = "IMAGE_EDITOR"
+        area.type = "VIEW_3D"
+    area.spaces.active.show_region_hud = False
+
+
+def run(idname, **props):
+    """An operator called as the tool's keymap calls it: with undo, so that its UNDO option makes
+    Blender push its step. Call inside ``override``."""
     module, name = idname.split(".")
     operator = getattr(getattr(bpy.ops, module), name)
     assert {"REGISTER", "UNDO"} <= set(getattr(bpy.types, operator.idname()).bl_options)
-    result = operator("EXEC_DEFAULT", False, **props)
-    if result == {"FINISHED"}:
-        bpy.ops.ed.undo_push(message=operator.get_rna_type().name)
+    result = operator("EXEC_DEFAULT", True, **props)
+    if result == {"FINISHED"}:  # registered, as Blender does for the redo panel
+        assert bpy.context.window_manager.operators[-1].bl_idname == operator.idname()
+    return result
+
+
+def tool_state():
+    """What the tool's operators change: the active photo and feature, every point (where, how
+    it got there) and every binding. Read anew each time (an undo replaces the scene's data)."""
+    work = bpy.context.scene.facesynth
+    points = {p.name: {q.name: (tuple(q.co), q.source) for q in p.points} for p in work.photos}
+    return work.active_photo, work.active_feature, points, {b.name: b.vertex for b in work.bindings}
+
+
+def assert_undo_steps(call, steps=1, state=tool_state):
+    """Run ``call`` (one operator call) and check the undo steps it pushed: exactly ``steps``
+    (1 or 0); one ``ed.undo`` goes back to the state before it (1) and no further, ``ed.redo``
+    to the state after it. Returns what ``call`` returned.
+
+    Two steps are pushed first, told apart by a scene property (2 then 3): with one step pushed
+    by the call, one undo lands on "3" with the state before, a second on "2"; with none, the
+    first undo already lands on "2"; with two, the second undo still lands on "3"."""
+    bpy.context.scene["undo_marker"] = 2
+    bpy.ops.ed.undo_push(message="marker 2")
+    bpy.context.scene["undo_marker"] = 3
+    bpy.ops.ed.undo_push(message="marker 3")
+    before = state()
+    result = call()
+    after = state()
+    if steps == 0:
+        assert after == before
+        bpy.ops.ed.undo()
+        assert bpy.context.scene["undo_marker"] == 2  # the call pushed nothing on "3"
+        bpy.ops.ed.redo()
+        return result
+    assert steps == 1 and after != before
+    bpy.ops.ed.undo()
+    assert bpy.context.scene["undo_marker"] == 3 and state() == before
+    bpy.ops.ed.undo()
+    assert bpy.context.scene["undo_marker"] == 2  # one undo took back the whole call: one step
+    bpy.ops.ed.redo()
+    bpy.ops.ed.redo()
+    assert bpy.context.scene["undo_marker"] == 3 and state() == after
     return result
 
 
@@ -127,6 +193,7 @@ def inputs(project, tmp_path, fit=False):
     the sides, and optionally fitted."""
     folder, landmarks, sides = renamed_project(project, tmp_path)
     bpy.ops.wm.read_homefile()
+    ready_view()
     for obj in list(bpy.data.objects):
         bpy.data.objects.remove(obj)
     head = import_head(project["mesh"])
@@ -195,54 +262,53 @@ def test_the_tool_operators_want_the_pointer_over_the_views_main_region(project,
 
 # -- place, select, move, remove, each one undo step ----------------------------------------------
 
-def test_click_places_the_active_feature_where_aimed_and_one_undo_removes_it(project, tmp_path):
+def test_click_places_the_active_feature_where_aimed_in_one_undo_step(project, tmp_path):
     scene, head, _ = inputs(project, tmp_path)
     work = scene.facesynth
     index, front = photo_named(scene, "front.png")
     original = tuple(front.points["nostril_l"].co)
     front.points.remove(front.points.find("nostril_l"))
     work.active_feature = work.features.find("nostril_l")
-    bpy.ops.ed.undo_push(message="before")
     view = aim_at(front.plane)
     aimed = (original[0] + 3.0, original[1] - 2.0)
+    at = photo_pointer(view, front, aimed)
     with override(view):
-        assert run("facesynth.place_point", mouse=photo_pointer(view, front, aimed)) == {"FINISHED"}
-    point = scene.facesynth.photos["front.png"].points["nostril_l"]
+        assert assert_undo_steps(lambda: run("facesynth.place_point", mouse=at)) == {"FINISHED"}
+    point = bpy.context.scene.facesynth.photos["front.png"].points["nostril_l"]
     assert tuple(point.co) == pytest.approx(aimed, abs=AIM_PX) and point.source == "clicked"
-    bpy.ops.ed.undo()
+    bpy.ops.ed.undo()  # the click's own step: the point goes
     assert bpy.context.scene.facesynth.photos["front.png"].points.get("nostril_l") is None
-    # a click off every photo plane places nothing (and would pass the click on)
+    # a click off every photo plane places nothing, pushes no step (and would pass the click on)
     with override(view):
-        assert run("facesynth.place_point", mouse=(2.0, 2.0)) == {"CANCELLED"}
+        assert assert_undo_steps(lambda: run("facesynth.place_point", mouse=(2.0, 2.0)), steps=0) == {"CANCELLED"}
 
 
-def test_click_near_a_point_selects_it_drag_moves_it_ctrl_click_removes_it(project, tmp_path):
+def test_click_near_a_point_selects_it_drag_moves_it_ctrl_click_removes_it_each_one_undo_step(project, tmp_path):
     scene, head, _ = inputs(project, tmp_path)
     index, left = photo_named(scene, "left.png")
-    work = scene.facesynth
-    work.active_feature = 0
+    scene.facesynth.active_feature = 0
     view = aim_at(left.plane)
     start = tuple(left.points["mouth_r"].co)
+    target = (start[0] + 6.0, start[1] - 4.0)
+    near = photo_pointer(view, left, (start[0] + 2.0, start[1] + 1.0))
+    end = photo_pointer(view, left, target)
+    on = photo_pointer(view, left, start)
     with override(view):
-        near = photo_pointer(view, left, (start[0] + 2.0, start[1] + 1.0))
-        assert run("facesynth.select_point", mouse=near) == {"FINISHED"}
+        assert assert_undo_steps(lambda: run("facesynth.select_point", mouse=near)) == {"FINISHED"}
+        work = bpy.context.scene.facesynth
         assert work.features[work.active_feature].name == "mouth_r" and work.active_photo == index
-        assert run("facesynth.select_point", mouse=(3.0, 3.0)) == {"CANCELLED"}
-        bpy.ops.ed.undo_push(message="selected")
-        target = (start[0] + 6.0, start[1] - 4.0)
-        assert run("facesynth.move_point", mouse=near, end=photo_pointer(view, left, target), steps=2,
-                   live=False) == {"FINISHED"}
-    moved = tuple(bpy.context.scene.facesynth.photos["left.png"].points["mouth_r"].co)
-    assert moved == pytest.approx(target, abs=AIM_PX)  # where the drag ends
-    bpy.ops.ed.undo()
-    assert tuple(bpy.context.scene.facesynth.photos["left.png"].points["mouth_r"].co) == pytest.approx(start)
-    view = aim_at(bpy.context.scene.facesynth.photos["left.png"].plane)
-    with override(view):
-        left = bpy.context.scene.facesynth.photos["left.png"]
-        assert run("facesynth.remove_point", mouse=photo_pointer(view, left, start)) == {"FINISHED"}
-    assert bpy.context.scene.facesynth.photos["left.png"].points.get("mouth_r") is None
-    bpy.ops.ed.undo()
-    assert bpy.context.scene.facesynth.photos["left.png"].points.get("mouth_r") is not None
+        assert assert_undo_steps(lambda: run("facesynth.select_point", mouse=(3.0, 3.0)), steps=0) == {"CANCELLED"}
+        # a whole drag (three pointer positions) is one step
+        assert assert_undo_steps(lambda: run("facesynth.move_point", mouse=near, end=end, steps=2,
+                                             live=False)) == {"FINISHED"}
+        moved = tuple(bpy.context.scene.facesynth.photos["left.png"].points["mouth_r"].co)
+        assert moved == pytest.approx(target, abs=AIM_PX)  # where the drag ends
+        bpy.ops.ed.undo()
+        assert tuple(bpy.context.scene.facesynth.photos["left.png"].points["mouth_r"].co) == pytest.approx(start)
+        assert assert_undo_steps(lambda: run("facesynth.remove_point", mouse=on)) == {"FINISHED"}
+        assert bpy.context.scene.facesynth.photos["left.png"].points.get("mouth_r") is None
+        bpy.ops.ed.undo()
+        assert bpy.context.scene.facesynth.photos["left.png"].points.get("mouth_r") is not None
 
 
 # -- live refit while dragging ---------------------------------------------------------------------
@@ -274,10 +340,16 @@ def test_dragging_a_point_refits_live_and_ends_where_a_plain_fit_of_the_same_poi
     start = tuple(left.points["mouth_r"].co)
     target = (start[0] + 6.0, start[1] + 4.0)
     live.TIMINGS.clear()
+    grab, end = photo_pointer(view, left, start), photo_pointer(view, left, target)
+
+    def state():  # the points and the fit's shape key: the drag and its refits are one step
+        return tool_state(), key_vertices(bpy.context.scene.facesynth.head).tobytes()
+
     with override(view):
-        assert run("facesynth.move_point", mouse=photo_pointer(view, left, start),
-                   end=photo_pointer(view, left, target), steps=3) == {"FINISHED"}
+        assert assert_undo_steps(lambda: run("facesynth.move_point", mouse=grab, end=end, steps=3),
+                                 state=state) == {"FINISHED"}
     assert len(live.TIMINGS) == 4  # three steps and the end, each a refit
+    head = bpy.context.scene.facesynth.head  # the undo and redo replaced the scene's data
     dragged = fitted_state(bpy.context.scene, head)
     moved = tuple(bpy.context.scene.facesynth.photos["left.png"].points["mouth_r"].co)
     assert moved == pytest.approx(target, abs=AIM_PX)
@@ -327,24 +399,29 @@ def test_a_fit_proposes_unplaced_features_at_their_projection_and_proposals_stay
     assert bpy.ops.facesynth.fit() == {"FINISHED"}
     again = fitted_state(scene, head)
     assert np.abs(first[0] - again[0]).max() <= 1e-9 * max(head.dimensions) + 1e-6
-    # accept one: it becomes a clicked point and enters the next fit
+    # A over a proposal (the tool's key) accepts it: it becomes a clicked point, enters the
+    # next fit, one undo step; by name and all at once likewise
     work.active_photo = index
-    bpy.ops.ed.undo_push(message="fitted")
-    assert bpy.ops.facesynth.accept_proposal("EXEC_DEFAULT", True, name="eye_outer_l") == {"FINISHED"}
-    assert work.photos["right.png"].points["eye_outer_l"].source == "clicked"
-    assert "eye_outer_l" in points.fit_points(work.photos["right.png"])
-    assert bpy.ops.facesynth.accept_proposal("EXEC_DEFAULT", True, all=True) == {"FINISHED"}
-    assert {p.source for p in work.photos["right.png"].points} == {"clicked"}
-    bpy.ops.ed.undo()
-    bpy.ops.ed.undo()
+    view = aim_at(work.photos["right.png"].plane)
+    over = photo_pointer(view, work.photos["right.png"], tuple(work.photos["right.png"].points["eye_outer_l"].co))
+    with override(view):
+        assert assert_undo_steps(lambda: run("facesynth.accept_proposal", at_mouse=True, mouse=over)) == {"FINISHED"}
+        right = bpy.context.scene.facesynth.photos["right.png"]
+        assert right.points["eye_outer_l"].source == "clicked" and "eye_outer_l" in points.fit_points(right)
+        assert right.points["mouth_l"].source == "projected"  # only the one under the pointer
+        bpy.ops.ed.undo()
+        assert assert_undo_steps(lambda: run("facesynth.accept_proposal", name="eye_outer_l")) == {"FINISHED"}
+        assert bpy.context.scene.facesynth.photos["right.png"].points["eye_outer_l"].source == "clicked"
+        assert assert_undo_steps(lambda: run("facesynth.accept_proposal", all=True)) == {"FINISHED"}
+        assert {p.source for p in bpy.context.scene.facesynth.photos["right.png"].points} == {"clicked"}
+        bpy.ops.ed.undo()  # "all" undone: mouth_l is a proposal again
     right = bpy.context.scene.facesynth.photos["right.png"]
-    assert right.points["eye_outer_l"].source == right.points["mouth_l"].source == "projected"
+    assert right.points["eye_outer_l"].source == "clicked" and right.points["mouth_l"].source == "projected"
     # moving a proposal makes it the artist's point
     at = tuple(right.points["mouth_l"].co)
-    view = aim_at(right.plane)
+    grab, end = photo_pointer(view, right, at), photo_pointer(view, right, (at[0] + 3.0, at[1]))
     with override(view):
-        assert run("facesynth.move_point", mouse=photo_pointer(view, right, at),
-                   end=photo_pointer(view, right, (at[0] + 3.0, at[1])), live=False) == {"FINISHED"}
+        assert assert_undo_steps(lambda: run("facesynth.move_point", mouse=grab, end=end, live=False)) == {"FINISHED"}
     assert bpy.context.scene.facesynth.photos["right.png"].points["mouth_l"].source == "clicked"
 
 
@@ -362,10 +439,10 @@ def test_a_left_right_feature_placed_on_the_frontal_photo_proposes_its_partner_m
     work.active_photo = index
     work.active_feature = work.features.find("eye_outer_r")
     view = aim_at(front.plane)
-    with override(view):  # placing eye_outer_r again proposes eye_outer_l (before any fit)
-        at = tuple(front.points["eye_outer_r"].co)
-        front.points.remove(front.points.find("eye_outer_r"))
-        assert run("facesynth.place_point", mouse=photo_pointer(view, front, at)) == {"FINISHED"}
+    at = photo_pointer(view, front, tuple(front.points["eye_outer_r"].co))
+    front.points.remove(front.points.find("eye_outer_r"))
+    with override(view):  # placing eye_outer_r again proposes eye_outer_l (before any fit): one step
+        assert assert_undo_steps(lambda: run("facesynth.place_point", mouse=at)) == {"FINISHED"}
     front = bpy.context.scene.facesynth.photos["front.png"]
     mirrored = front.points["eye_outer_l"]
     assert mirrored.source == "mirrored"
@@ -376,13 +453,15 @@ def test_a_left_right_feature_placed_on_the_frontal_photo_proposes_its_partner_m
     assert bpy.ops.facesynth.fit() == {"FINISHED"}
     work = bpy.context.scene.facesynth
     work.active_photo = index
-    assert bpy.ops.facesynth.mirror_point("EXEC_DEFAULT", True, name="mouth_r") == {"FINISHED"}
-    front = work.photos["front.png"]
+    with override(view):
+        assert assert_undo_steps(lambda: run("facesynth.mirror_point", name="mouth_r")) == {"FINISHED"}
+    front = bpy.context.scene.facesynth.photos["front.png"]
     assert front.points["mouth_l"].source == "mirrored"
     assert np.linalg.norm(np.array(front.points["mouth_l"].co) - truth["mouth_l"]) < MIRROR_PX
     # a photo from the side (left.png: 34 degrees, fitted) is not frontal: no mirror there
-    work.active_photo = photo_named(bpy.context.scene, "left.png")[0]
-    assert bpy.ops.facesynth.mirror_point("EXEC_DEFAULT", True, name="mouth_r") == {"CANCELLED"}
+    bpy.context.scene.facesynth.active_photo = photo_named(bpy.context.scene, "left.png")[0]
+    with override(view):
+        assert assert_undo_steps(lambda: run("facesynth.mirror_point", name="mouth_r"), steps=0) == {"CANCELLED"}
 
 
 #: Mirrored proposal vs the true click of the partner (pixels; measured over four pairs at most
@@ -395,9 +474,11 @@ def test_a_binding_mirrors_across_the_plane_of_the_bound_pairs(project, tmp_path
     work = scene.facesynth
     vertex = work.bindings["eye_outer_l"].vertex
     work.bindings.remove(work.bindings.find("eye_outer_l"))
-    assert bpy.ops.facesynth.mirror_binding("EXEC_DEFAULT", True, name="eye_outer_r") == {"FINISHED"}
+    with override(view_of()):
+        assert assert_undo_steps(lambda: run("facesynth.mirror_binding", name="eye_outer_r")) == {"FINISHED"}
     # the studio's own vertex for that landmark (the ICT generic head is symmetric; measured: the
     # same vertex for eye corners, mouth corners and nostrils)
+    work = bpy.context.scene.facesynth
     assert work.bindings["eye_outer_l"].vertex == vertex
     assert work.bindings["eye_outer_r"].vertex == landmarks["eye_outer_r"]  # the source kept
 
@@ -417,18 +498,23 @@ def test_after_a_placement_the_next_unplaced_feature_visible_in_that_photo_is_ac
     for name in (hidden, shown):
         left.points.remove(left.points.find(name))
     work.active_feature = k
-    at = tuple(left.points["eye_outer_l"].co)
     view = aim_at(left.plane)
+    at = photo_pointer(view, left, tuple(left.points["eye_outer_l"].co))
     with override(view):
-        assert run("facesynth.place_point", mouse=photo_pointer(view, left, at)) == {"FINISHED"}
+        assert assert_undo_steps(lambda: run("facesynth.place_point", mouse=at)) == {"FINISHED"}
+    work = bpy.context.scene.facesynth
     assert work.features[work.active_feature].name == shown
     # Next Visible Feature: with the shown one placed too, nothing visible is left on this photo
     left = work.photos["left.png"]
     svc("services.points").set_point(left, shown, (10.0, 10.0))
-    assert bpy.ops.facesynth.next_feature() == {"CANCELLED"}
-    left.points.remove(left.points.find(shown))
-    work.active_feature = 0
-    assert bpy.ops.facesynth.next_feature() == {"FINISHED"}
+    with override(view):
+        assert assert_undo_steps(lambda: run("facesynth.next_feature"), steps=0) == {"CANCELLED"}
+        work = bpy.context.scene.facesynth
+        left = work.photos["left.png"]
+        left.points.remove(left.points.find(shown))
+        work.active_feature = 0
+        assert assert_undo_steps(lambda: run("facesynth.next_feature")) == {"FINISHED"}
+    work = bpy.context.scene.facesynth
     assert work.features[work.active_feature].name == shown
     # with a fit, a feature turned away from the camera is skipped too; here every feature
     # faces every photo (34 degrees at most), so the fitted visibility keeps both
@@ -473,6 +559,139 @@ def test_error_lines_join_each_point_to_blenders_own_reprojection_and_the_worst_
                for a in window.screen.areas if a.type == "VIEW_3D")
 
 
+# -- the overlay as drawn: into an offscreen buffer, read back ----------------------------------------
+
+@pytest.fixture(scope="module")
+def gpu_drawing(installed):
+    """Blender's GPU backend started headless: ``gpu`` refuses to draw ("not available in
+    background mode") until something starts it, and a Workbench render of an 8x8 frame does
+    (EGL, software GL here, about 1 s). Returns ``gpu``."""
+    bpy.ops.wm.read_homefile()
+    render = bpy.context.scene.render
+    render.engine, render.resolution_x, render.resolution_y = "BLENDER_WORKBENCH", 8, 8
+    bpy.ops.render.render()
+    import gpu
+
+    return gpu
+
+
+def drawn(gpu, view, draw, window_pixels=False):
+    """Run ``draw`` (under ``override(view)``) into an offscreen buffer the size of the view's
+    WINDOW region, with the projection Blender gives a POST_PIXEL handler (region pixels) or a
+    cursor (``window_pixels``: window pixels); returns the (h, w, 4) RGBA in [0, 1], row y is
+    region pixel row y (bottom-up). (``np.asarray`` of a ``gpu.types.Buffer`` repeats its first
+    channel in Blender 5.0; ``to_list`` reads it right.)"""
+    _, _, region, _ = view
+    w, h = region.width, region.height
+    x0, y0 = (region.x, region.y) if window_pixels else (0, 0)
+    ortho = mathutils.Matrix(((2.0 / w, 0, 0, -1.0 - 2.0 * x0 / w), (0, 2.0 / h, 0, -1.0 - 2.0 * y0 / h),
+                              (0, 0, -1.0, 0), (0, 0, 0, 1.0)))
+    offscreen = gpu.types.GPUOffScreen(w, h)
+    with offscreen.bind():
+        framebuffer = gpu.state.active_framebuffer_get()
+        framebuffer.clear(color=(0.0, 0.0, 0.0, 1.0))
+        with gpu.matrix.push_pop(), gpu.matrix.push_pop_projection():
+            gpu.matrix.load_matrix(mathutils.Matrix.Identity(4))
+            gpu.matrix.load_projection_matrix(ortho)
+            with override(view):
+                draw()
+        pixels = np.array(offscreen.texture_color.read().to_list(), dtype=np.float64) / 255.0
+    offscreen.free()
+    return pixels
+
+
+def redness(rgba):
+    return rgba[..., 0] - np.maximum(rgba[..., 1], rgba[..., 2])
+
+
+def test_the_overlay_draws_a_red_line_from_the_worst_point_to_blenders_reprojection(project, tmp_path, gpu_drawing):
+    scene, head, _ = inputs(project, tmp_path)
+    index, front = photo_named(scene, "front.png")
+    front.points["nostril_l"].co = (front.points["nostril_l"].co[0] + 25.0, front.points["nostril_l"].co[1])
+    assert bpy.ops.facesynth.fit() == {"FINISHED"}
+    work = scene.facesynth
+    front = work.photos["front.png"]
+    view = aim_at(front.plane)
+    # the truth: the clicked point, and the fitted empty through the fitted camera (Blender's projection)
+    empty = to_world(head, [work.features["nostril_l"].empty.location[:]])
+    reprojected = blender_pixels(scene, front.camera, empty, front.width, front.height)[0]
+    a = np.array(photo_pointer(view, front, tuple(front.points["nostril_l"].co)))
+    b = np.array(photo_pointer(view, front, tuple(reprojected)))
+    assert np.linalg.norm(b - a) > 12.0  # a line long enough to look along (screen pixels)
+    work.active_feature = work.features.find("eye_outer_r")  # the dot on nostril_l in its source colour
+    pixels = drawn(gpu_drawing, view, lambda: svc("overlays.tool").draw(bpy.context, {}))
+    along = [a + t * (b - a) for t in (0.35, 0.5, 0.65)]  # away from the dots at the ends
+    normal = np.array([a[1] - b[1], b[0] - a[0]]) / np.linalg.norm(b - a)
+
+    def red_near(xy, r=1):
+        x, y = int(round(xy[0])), int(round(xy[1]))
+        return redness(pixels[y - r:y + r + 1, x - r:x + r + 1]).max()
+
+    for xy in along:
+        # red (the worst error) over black: red minus the other channels is its coverage, measured
+        # 0.80-0.87 along the antialiased 1.5 px line and 0.0 beside it (a white line gives 0)
+        assert red_near(xy) > 0.55
+        assert red_near(xy + 6.0 * normal) < 0.2 and red_near(xy - 6.0 * normal) < 0.2  # a line, not a smear
+    # the clicked point's dot, white ("clicked"), where the point is
+    x, y = np.round(a).astype(int)
+    assert pixels[y - 1:y + 2, x - 1:x + 2, :3].min(axis=2).max() > 0.9
+
+
+def test_hovering_with_the_place_tool_shows_the_loupe_of_the_photo_under_the_pointer(project, tmp_path, gpu_drawing):
+    scene, head, _ = inputs(project, tmp_path)
+    index, front = photo_named(scene, "front.png")
+    view = aim_at(front.plane)
+    _, _, region, rv3d = view
+    placement = svc("services.placement")
+    aimed = (0.5 * front.width + 31.0, 0.45 * front.height)
+    mouse = np.array(photo_pointer(view, front, aimed))
+    found = placement.loupe_at(scene.facesynth, region, rv3d, tuple(mouse))
+    assert found is not None and found[0] == index
+    assert tuple(found[1]) == pytest.approx(aimed, abs=AIM_PX)  # the photo pixel under the pointer
+    assert placement.loupe_at(scene.facesynth, region, rv3d, (2.0, 2.0)) is None  # off every photo
+    # what the loupe shows: photo pixels (Blender's projection: one photo pixel is `scale` screen
+    # pixels here) magnified LOUPE_ZOOM times around the pointer
+    scale = np.linalg.norm(np.array(photo_pointer(view, front, (aimed[0] + 10.0, aimed[1]))) - mouse) / 10.0
+    zoom = placement.LOUPE_ZOOM * scale
+    xy = (region.x + mouse[0], region.y + mouse[1])  # a cursor is drawn in window pixels
+    pixels = drawn(gpu_drawing, view, lambda: svc("overlays.tool").draw_cursor(bpy.context, None, xy),
+                   window_pixels=True)
+    image = np.empty(front.width * front.height * 4, dtype=np.float32)
+    front.image.pixels.foreach_get(image)
+    image = image.reshape(front.height, front.width, 4)[::-1]  # rows top-down, as FORMATS.md's y
+    r = int(placement.LOUPE_RADIUS) - 12  # inside the frame
+    ys, xs = np.mgrid[-r:r, -r:r]
+    ys, xs = ys[(np.abs(xs) > 10) | (np.abs(ys) > 10)], xs[(np.abs(xs) > 10) | (np.abs(ys) > 10)]  # not the cross
+    shown = pixels[np.round(mouse[1]).astype(int) + ys, np.round(mouse[0]).astype(int) + xs, :3].mean(axis=1)
+    px = np.clip(np.floor(aimed[0] + xs / zoom).astype(int), 0, front.width - 1)
+    py = np.clip(np.floor(aimed[1] - ys / zoom).astype(int), 0, front.height - 1)  # screen y up, photo y down
+    photo = image[py, px, :3].mean(axis=1)
+    assert photo.std() > 0.02  # the patch has detail to compare (measured 0.035: the face)
+    # measured 0.989 (the GPU texture is linear where image.pixels is sRGB, and filtered)
+    assert np.corrcoef(shown, photo)[0, 1] > 0.97
+    # its frame and cross (the active colour, yellow) centred on the pointer: the loupe is where
+    # the artist looks, whatever the region's place in the window (98 px up here)
+    cx, cy = np.round(mouse).astype(int)
+    R = int(placement.LOUPE_RADIUS)
+
+    def yellow_near(x, y):
+        box = pixels[y - 1:y + 2, x - 1:x + 2]
+        return (np.minimum(box[..., 0], box[..., 1]) - box[..., 2]).max()
+
+    for x, y in ((cx - R, cy), (cx + R, cy), (cx, cy - R), (cx, cy + R), (cx + 5, cy), (cx, cy - 5)):
+        assert yellow_near(x, y) > 0.35, (x - cx, y - cy)  # measured 0.59-0.60 (skin: below 0.2)
+    # outside the loupe nothing is drawn; a drag draws its own loupe, so the cursor draws none
+    far = pixels[np.round(mouse[1]).astype(int), min(region.width - 1, int(mouse[0] + 3 * placement.LOUPE_RADIUS))]
+    assert far[:3].max() < 0.01
+    svc("operators.tool").DRAG.update(photo=index, name="x", mouse=tuple(mouse))
+    try:
+        blank = drawn(gpu_drawing, view, lambda: svc("overlays.tool").draw_cursor(bpy.context, None, xy),
+                      window_pixels=True)
+    finally:
+        svc("operators.tool").DRAG.clear()
+    assert blank[..., :3].max() < 0.01
+
+
 # -- binding is its own tool ------------------------------------------------------------------------
 
 def test_the_bind_tool_binds_the_active_feature_to_the_vertex_under_the_pointer(project, tmp_path):
@@ -484,10 +703,10 @@ def test_the_bind_tool_binds_the_active_feature_to_the_vertex_under_the_pointer(
     vertex = landmarks["nostril_l"]
     work.bindings.remove(work.bindings.find("nostril_l"))
     view = aim_at(head, fill=0.5)
-    bpy.ops.ed.undo_push(message="unbound")
     V = svc("services.head").base_vertices(head)
+    at = pointer(view, to_world(head, V[[vertex]])[0])
     with override(view):
-        assert run("facesynth.bind_vertex", mouse=pointer(view, to_world(head, V[[vertex]])[0])) == {"FINISHED"}
+        assert assert_undo_steps(lambda: run("facesynth.bind_vertex", mouse=at)) == {"FINISHED"}
     got = bpy.context.scene.facesynth.bindings["nostril_l"].vertex
     assert np.linalg.norm(V[got] - V[vertex]) < 0.3  # cm: the vertex aimed at or a neighbour
     bpy.ops.ed.undo()
