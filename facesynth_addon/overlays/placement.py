@@ -6,6 +6,7 @@ The draw handler is added while the tool runs and removed when it ends, and by
 """
 import bpy
 
+from . import tool as tool_overlay
 from ..services import state as state_service
 from ..services.placement import pixel_world, scene_status_lines
 
@@ -43,7 +44,6 @@ def draw(op, context):
     settings = state_service.workspace(context)
     region, rv3d = context.region, context.region_data
     active = settings.features[settings.active_feature].name if len(settings.features) else ""
-    shader = gpu.shader.from_builtin("UNIFORM_COLOR")
     font = 0
     blf.size(font, 12)
     normal, highlight = [], []
@@ -62,9 +62,11 @@ def draw(op, context):
         photo = settings.photos[op._polyline_photo]
         line = [tuple(view3d_utils.location_3d_to_region_2d(region, rv3d, tuple(pixel_world(photo, p))) or (0, 0))
                 for p in op._polyline]
-        shader.uniform_float("color", (0.2, 0.8, 1.0, 1.0))
+        shader = tool_overlay.line_shader((0.2, 0.8, 1.0, 1.0))
         batch_for_shader(shader, "LINE_STRIP", {"pos": line}).draw(shader)
-    gpu.state.point_size_set(6.0)
+    # Blender 5.0 deprecates points and wide lines through UNIFORM_COLOR: the tool's shaders
+    gpu.state.point_size_set(tool_overlay.POINT_SIZE)
+    shader = gpu.shader.from_builtin("POINT_UNIFORM_COLOR")
     for pts, colour in ((normal, (1.0, 1.0, 1.0, 1.0)), (highlight, (1.0, 0.8, 0.2, 1.0))):
         if pts:
             shader.uniform_float("color", colour)

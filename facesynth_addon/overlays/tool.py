@@ -71,7 +71,7 @@ LINE_WIDTH = 1.5
 POINT_SIZE = 6.0
 
 
-def _line_shader(colour, width=LINE_WIDTH):
+def line_shader(colour, width=LINE_WIDTH):
     """Blender 5.0's shader for lines wider than a pixel (UNIFORM_COLOR with a line width is
     deprecated): it draws them as quads, so it needs the viewport's size."""
     import gpu
@@ -108,7 +108,7 @@ def draw(context, drag):
                 dots.setdefault(colour, []).append(xy)
     gpu.state.blend_set("ALPHA")
     for colour, pts in lines.items():
-        shader = _line_shader(colour)
+        shader = line_shader(colour)
         batch_for_shader(shader, "LINES", {"pos": pts}).draw(shader)
     gpu.state.point_size_set(POINT_SIZE)
     shader = gpu.shader.from_builtin("POINT_UNIFORM_COLOR")
@@ -167,7 +167,7 @@ def _draw_loupe(photo, patch, mouse, offset=(0.0, 0.0)):
                                                    "texCoord": ((u0, v0), (u1, v0), (u0, v1), (u1, v1))})
     shader.uniform_sampler("image", texture)
     batch.draw(shader)
-    cross = _line_shader(ACTIVE_COLOUR)
+    cross = line_shader(ACTIVE_COLOUR)
     cx, cy = mouse[0] + ox, mouse[1] + oy
     batch_for_shader(cross, "LINES", {"pos": ((cx - 8, cy), (cx + 8, cy), (cx, cy - 8), (cx, cy + 8))}).draw(cross)
     batch_for_shader(cross, "LINE_STRIP", {"pos": ((x0, y0), (x1, y0), (x1, y1), (x0, y1), (x0, y0))}).draw(cross)

@@ -22,6 +22,7 @@ the pixels are read back.
 """
 import importlib
 import json
+import types
 
 import numpy as np
 import pytest
@@ -635,6 +636,29 @@ def test_the_overlay_draws_a_red_line_from_the_worst_point_to_blenders_reproject
     # the clicked point's dot, white ("clicked"), where the point is
     x, y = np.round(a).astype(int)
     assert pixels[y - 1:y + 2, x - 1:x + 2, :3].min(axis=2).max() > 0.9
+
+
+def test_the_keyboard_tools_overlay_draws_each_placed_point_where_it_is(project, tmp_path, gpu_drawing):
+    # the older modal tool (facesynth.place_points) draws its own overlay: white dots for the
+    # placed points, yellow for the active one, through Blender 5.0's point shader
+    scene, head, _ = inputs(project, tmp_path)
+    index, front = photo_named(scene, "front.png")
+    view = aim_at(front.plane)
+    work = scene.facesynth
+    work.active_feature = work.features.find("nostril_l")
+    operator_state = types.SimpleNamespace(_polyline=[], _polyline_photo=None, _photo=index)
+    pixels = drawn(gpu_drawing, view, lambda: svc("overlays.placement").draw(operator_state, bpy.context))
+    for name, colour in (("nostril_l", (1.0, 0.8, 0.2)), ("eye_outer_r", (1.0, 1.0, 1.0))):
+        x, y = np.round(photo_pointer(view, front, tuple(front.points[name].co))).astype(int)
+        box = pixels[y - 1:y + 2, x - 1:x + 2, :3].reshape(-1, 3)
+        nearest = np.abs(box - colour).max(axis=1).min()
+        assert nearest < 0.1, (name, box.max(axis=0))  # the dot, in its colour
+    # far from any point and from the status text, nothing
+    assert pixels[5:15, region_width(view) // 2 - 5:region_width(view) // 2 + 5, :3].max() < 0.01
+
+
+def region_width(view):
+    return view[2].width
 
 
 def test_hovering_with_the_place_tool_shows_the_loupe_of_the_photo_under_the_pointer(project, tmp_path, gpu_drawing):
