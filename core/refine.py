@@ -56,6 +56,10 @@ with weight ``silhouette_weight``; it is combined with the photo target by their
 is the silhouette force of Hernandez and Schmitt 2004, "Silhouette and stereo fusion for 3D
 object modeling" (CVIU 96(3)), in the same discrete form as the photo term.
 
+Masks (optional, ``usable``: the bake's per-photo masks, True where the photo may be used). A
+vertex whose pixel in photo k is masked out (hair, glasses, a hand in front of the face) is not
+seen by photo k for the photo term: the patches there would match the hand, not the face.
+
 Regularisation. The offsets minimise
 
     E(d) = sum_i w_i (d_i - d*_i)^2 + lambda d^T L d + epsilon |d|^2,   epsilon = prior lambda,
@@ -290,7 +294,7 @@ def _silhouette_targets(V, N_fit, cameras, masks, visible, cos, pix, zinfo, sear
 def refine_surface(vertices, triangles, cameras, images, *, fixed=None, masks=None, search=None,
                    levels=3, candidates=9, patch=5, smoothness=0.5, min_score=0.3, min_contrast=2e-3, peak=0.3,
                    min_cos=0.25, rim_cos=0.2, silhouette_weight=1.0, prior=0.02, depth_tolerance=0.003,
-                   zbuffer_size=1024, progress=None):
+                   zbuffer_size=1024, progress=None, usable=None):
     """Move the vertices along their normals to agree with the photos (module docstring).
 
     Parameters
@@ -320,6 +324,11 @@ def refine_surface(vertices, triangles, cameras, images, *, fixed=None, masks=No
     depth_tolerance : the visibility test's depth tolerance, a fraction of the diagonal
     zbuffer_size : the z-buffers' longer side in pixels
     progress : ``progress(fraction, text)``
+    usable : list of K (H, W) bool arrays or None each: True where photo k may be used (the
+        bake's masks, ``core.texture.bake_texture``: hair, glasses or a hand painted False).
+        A vertex whose pixel in photo k is False counts as not seen by photo k for the photo
+        term (its patches would compare the hand, not the face); the silhouette term is not
+        affected (it uses ``masks``)
 
     Returns
     -------
@@ -351,6 +360,14 @@ def refine_surface(vertices, triangles, cameras, images, *, fixed=None, masks=No
     for k, (cam, g) in enumerate(zip(cameras, greys0)):
         if g.shape != (cam.height, cam.width):
             raise ValueError(f"image {k} is {g.shape[1]} x {g.shape[0]}, its camera {cam.width} x {cam.height}")
+    if usable is not None:
+        if len(usable) != K:
+            raise ValueError(f"{K} cameras but {len(usable)} usable masks")
+        usable = [None if u is None else np.asarray(u, dtype=bool) for u in usable]
+        for k, (cam, u) in enumerate(zip(cameras, usable)):
+            if u is not None and u.shape != (cam.height, cam.width):
+                raise ValueError(f"usable mask {k} is {u.shape[1]} x {u.shape[0]}, its camera "
+                                 f"{cam.width} x {cam.height}")
     diagonal = float(np.linalg.norm(V0.max(axis=0) - V0.min(axis=0))) or 1.0
     if search is None:
         search = 0.015 * diagonal
@@ -391,6 +408,11 @@ def refine_surface(vertices, triangles, cameras, images, *, fixed=None, masks=No
             visible[k] = vis_k & used
             zinfo.append((zbuf, where))
         seen = visible & (cos >= min_cos)
+        if usable is not None:
+            for k, u in enumerate(usable):
+                if u is not None:
+                    px = np.clip(pix[k].astype(np.int64), 0, [u.shape[1] - 1, u.shape[0] - 1])
+                    seen[k] &= u[px[:, 1], px[:, 0]]
         delta, w = _photo_targets(V, N_fit, N_now, cameras, greys, seen, cos, depth, s, candidates, patch,
                                   step, min_score, min_contrast, peak)
         target = D + delta

@@ -54,7 +54,9 @@ widely (a two-band Burt-Adelson blend, ``low_sigma``). ``blend="mean"`` is the w
 
 Colour levelling: the gains level every photo to one reference photo, per channel, the most
 frontal by default (``frontal_photo``; ``reference`` to choose another), so the texture has
-that photo's exposure and white balance. Masks (``masks``, one per photo) leave regions of a
+that photo's exposure and white balance. Or to a reference texture of the same UV space
+(``reference_texture``: another session's bake, so that expression textures share the neutral
+session's colour). Masks (``masks``, one per photo) leave regions of a
 photo out (hair, glasses, a hand): there the photo counts as not seeing the surface.
 
 View-dependent texturing (the seed's m^k = F^k P^k V^k): ``per_view=True`` also returns each
@@ -632,6 +634,46 @@ def _check_masks(cameras, masks):
     return out
 
 
+def _check_reference_texture(texture, weight):
+    texture = np.asarray(texture, dtype=np.float32)
+    if texture.ndim != 3 or texture.shape[2] < 3 or texture.shape[0] != texture.shape[1]:
+        raise InputError(f"the reference texture must be a square (S, S, 3) array, got shape {texture.shape}")
+    texture = texture[..., :3]
+    if weight is None:
+        weight = np.ones(texture.shape[:2], dtype=np.float32)
+    weight = np.asarray(weight, dtype=np.float32)
+    if weight.shape != texture.shape[:2]:
+        raise InputError(f"the reference texture's weights are {weight.shape}, the texture {texture.shape[:2]}")
+    return texture, weight
+
+
+def _gains_to_texture(texture, weight, size, texel_index, images, weights, where_px, max_texels=200_000):
+    """Gains (K, 3) levelling each photo to ``texture``: ``estimate_gains`` over the texels a
+    photo sees (weight > 0.05), the texture as photo K and the reference (gain 1)."""
+    K = len(images)
+    seen = np.flatnonzero((weights > 0.05).any(axis=0))
+    if len(seen) > max_texels:
+        seen = seen[:: len(seen) // max_texels + 1]
+    rows, cols = np.divmod(texel_index[seen], size)
+    side = texture.shape[0]
+    # Texel centres of this map in the reference's pixels (the same UV square).
+    x, y = (cols + 0.5) * side / size, (rows + 0.5) * side / size
+    ref_colour = sample_bilinear(texture, x, y).astype(np.float64)
+    ref_w = sample_bilinear(weight[..., None], x, y).reshape(-1)
+    samples = []
+    for k in range(K):
+        idx, pk = where_px[k]
+        s = np.full((len(seen), 3), np.nan)
+        if len(idx):
+            pos = np.minimum(np.searchsorted(idx, seen), len(idx) - 1)
+            hit = idx[pos] == seen
+            s[hit] = sample_bilinear(images[k], pk[pos[hit], 0], pk[pos[hit], 1])
+        samples.append(s)
+    samples.append(np.where((ref_w > 0.05)[:, None], ref_colour, np.nan))
+    sub_w = np.vstack([weights[:, seen] * (weights[:, seen] > 0.05), (ref_w * (ref_w > 0.05))[None]])
+    return estimate_gains(samples, sub_w, reference=K)[:K]
+
+
 def _mask_clearance(mask, margin):
     """True where the photo may be used and more than ``margin`` pixels from where it may not."""
     from scipy import ndimage
@@ -670,7 +712,8 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
                  depth_tolerance=0.005, zbuffer_size=1024, edge_margin=1.5, soft_weight=0.1,
                  padding=4, fill=True, tile=1001,
                  face_mask=None, normals=None, progress=None, blend="select", reference="frontal",
-                 masks=None, smoothness=0.3, seam_contrast=10.0, band=1.0, low_sigma=None):
+                 masks=None, smoothness=0.3, seam_contrast=10.0, band=1.0, low_sigma=None,
+                 reference_texture=None, reference_weight=None):
     """Bake one texture map from photos through their cameras (module docstring for the maths).
 
     Parameters
@@ -713,6 +756,17 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
     band : the seam's blending band, a Gaussian's standard deviation in texels
     low_sigma : the low band's Gaussian width in texels (default: S / 256, at least 4); its
         blending weights are the labels blurred over twice that
+    reference_texture : (S', S', 3) linear texture of the same UV tile (row 0 the top), or None.
+        Given, the colour gains level every photo to it instead of to a reference photo
+        (``reference`` is then ignored and ``BakeResult.reference`` is None): an expression
+        session's photos are levelled to the neutral session's texture, which was levelled to
+        the neutral's reference photo, so every session has that photo's exposure and white
+        balance. It takes part in ``estimate_gains`` as one more "photo" (index K, the anchor
+        with gain 1) that sees every texel where ``reference_weight`` > 0.05; the median of the
+        log ratios tolerates the parts that differ (an open mouth). Sampled at the texel
+        centres (bilinear) when S' differs from S.
+    reference_weight : (S', S') weights of ``reference_texture`` in [0, 1] (its bake's coverage:
+        0 where that bake saw nothing and only filled), default 1 everywhere
 
     Returns
     -------
@@ -745,6 +799,8 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
     if blend not in ("select", "mean"):
         raise InputError(f"blend must be 'select' or 'mean', got {blend!r}")
     masks = _check_masks(cameras, masks)
+    if reference_texture is not None:
+        reference_texture, reference_weight = _check_reference_texture(reference_texture, reference_weight)
     report_progress(progress, 0.0, "rasterising UVs")
     selected, uv = select_faces(tri_uvs, tile=tile, face_mask=face_mask)
     if len(selected) == 0:
@@ -859,7 +915,9 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         keep = w > 0
         where_px.append((idx[keep], px[keep]))
         facing[k] = f
-    if isinstance(reference, str):
+    if reference_texture is not None:
+        ref = None  # the texture is the reference (below)
+    elif isinstance(reference, str):
         if reference not in ("frontal", "weightiest"):
             raise InputError(f"reference must be a photo index, 'frontal' or 'weightiest', got {reference!r}")
         ref = frontal_photo(V, tris[selected], cameras, facing, uv) if reference == "frontal" else None
@@ -869,7 +927,11 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
             raise InputError(f"reference photo {ref} out of range (there are {K} photos)")
     # Colours, gains, blending.
     gains = np.ones((K, 3))
-    if equalise and K > 1:
+    if reference_texture is not None and equalise:
+        report_progress(progress, 0.6, "levelling photo colours to the reference texture")
+        gains = _gains_to_texture(reference_texture, reference_weight, size, geo.index, images, weights,
+                                  where_px)
+    elif equalise and K > 1:
         report_progress(progress, 0.6, "equalising photo colours")
         multi = np.flatnonzero((weights > 0.05).sum(axis=0) >= 2)
         if len(multi) > 200_000:
