@@ -94,3 +94,21 @@ def merge_detected_points(existing, detected, sources=None):
     merged = merge_points(existing, sources, detected, "detected")
     place = {name: merged["points"][name] for name in merged["added"] + merged["replaced"]}
     return place, merged["kept"]
+
+
+# -- per-photo masks (issue 15) -------------------------------------------------------------------
+
+def mask_usable(image):
+    """(H, W) bool, top row first: where a photo may be used, from its mask image's pixels as
+    stored (``foreach_get``), by the core's rule (``core.masks.usable_from_pixels``)."""
+    from ..core.masks import usable_from_pixels
+
+    width, height = image.size
+    channels = image.channels
+    data = np.empty(width * height * channels, dtype=np.float32)
+    image.pixels.foreach_get(data)
+    data = data.reshape(height, width, channels)[::-1]  # Blender stores the bottom row first
+    if channels == 1:
+        return usable_from_pixels(data[..., 0])
+    alpha = data[..., 3] if channels == 4 else None
+    return usable_from_pixels(data[..., :3] if channels >= 3 else data[..., 0], alpha=alpha)

@@ -117,6 +117,12 @@ class FaceSynthPhoto(bpy.types.PropertyGroup):
     rms_px: FloatProperty(name=strings.PROP_RMS_PX, default=-1.0)
     worst_feature: StringProperty()
     worst_px: FloatProperty(default=-1.0)
+    # Issue 15: the photo's mask (``services.masks``), white where the photo may give colour,
+    # black where not (hair, glasses, a hand); and whether its white outlines the head (then
+    # Refine to Photos also pulls the head's outline onto the mask's border).
+    mask: PointerProperty(type=bpy.types.Image, name=strings.PROP_MASK, description=strings.PROP_MASK_TIP)
+    mask_is_silhouette: BoolProperty(name=strings.PROP_MASK_SILHOUETTE, default=False,
+                                     description=strings.PROP_MASK_SILHOUETTE_TIP)
 
 
 class FaceSynthPhotoSet(bpy.types.PropertyGroup):
@@ -141,6 +147,10 @@ class FaceSynthPhotoSet(bpy.types.PropertyGroup):
     texture: PointerProperty(type=bpy.types.Image)
     material: PointerProperty(type=bpy.types.Material)
     view_group: PointerProperty(type=bpy.types.NodeTree)
+    coverage: PointerProperty(type=bpy.types.Image, description="where the last bake saw the face (Non-Color)")
+    # The photo the bake levels the others' colour to (issue 15); empty: the most frontal one
+    # (a neutral set), the neutral set's texture (an expression set, once the neutral is baked).
+    colour_reference: StringProperty(name=strings.PROP_COLOUR_REFERENCE, description=strings.PROP_COLOUR_REFERENCE_TIP)
     # Expressions
     rigid_override: StringProperty(name=strings.PROP_RIGID_OVERRIDE, description=strings.PROP_RIGID_OVERRIDE_TIP)
     rigid_features: StringProperty(description="the features the capture held rigid (comma separated)")
@@ -225,6 +235,8 @@ class FaceSynthSettings(ActiveSetView, bpy.types.PropertyGroup):
     bake_pack: BoolProperty(name=strings.PROP_PACK, default=False, description=strings.PROP_PACK_TIP)
     view_dependent: BoolProperty(name=strings.PROP_VIEW_DEPENDENT, default=False,
                                  description=strings.PROP_VIEW_DEPENDENT_TIP)
+    bake_level_colours: BoolProperty(name=strings.PROP_LEVEL_COLOURS, default=True,
+                                     description=strings.PROP_LEVEL_COLOURS_TIP)
 
     # -- compatibility: one head per scene, as scripts written before photo sets see it ----------
     @property

@@ -9,6 +9,7 @@ import importlib
 _MODULES = [
     "system_info",
     "photos",
+    "masks",
     "points",
     "generic_head",
     "placement",

@@ -18,7 +18,8 @@ import numpy as np
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
 from .. import strings
-from ..services import head as head_service, materials, photos as photo_service, state as state_service
+from ..services import (head as head_service, masks as mask_service, materials, photos as photo_service,
+                        state as state_service)
 from ..services.jobs import JobOperator, UserError
 from .fit import core_camera
 
@@ -92,10 +93,56 @@ def _register_expression_texture(obj, name, image, coverage, start, pack, stem):
     table[name] = image.name
     obj[TEXTURES_PROPERTY] = table
     if coverage is None:
-        return
-    seen = np.clip(np.asarray(coverage, dtype=np.float32), 0.0, 1.0)  # c_i of the blend, 0 unseen
+        return None
     existing = bpy.data.images.get(str(dict(obj.get(COVERAGES_PROPERTY) or {}).get(name, "")))
-    if existing is not None and tuple(existing.size) != (seen.shape[1], seen.shape[0]):
+    cover = _coverage_image(start, coverage, existing, pack, stem)  # c_i of the blend, 0 unseen
+    table = dict(obj.get(COVERAGES_PROPERTY) or {})
+    table[name] = cover.name
+    obj[COVERAGES_PROPERTY] = table
+    return cover
+
+
+def colour_reference(head_state, photo_set, names):
+    """What a bake of ``photo_set`` levels its photos' colour to (issue 15), as ``bake_texture``
+    arguments: ``reference`` (an index into ``names``, the fitted photos baked, or "frontal"),
+    ``reference_texture`` and ``reference_weight`` (linear (S, S, 3) and (S, S), or None).
+
+    - The set's ``colour_reference``, a photo's name: that photo.
+    - Empty, an expression set whose neutral set has a texture: the neutral's texture (linear),
+      weighted by the neutral bake's coverage (``photo_set.coverage``; 1 everywhere when that
+      bake is older than coverage images), so every session has the neutral reference photo's
+      exposure and white balance and the expression blend shows no change of colour.
+    - Otherwise: the most frontal photo (the core's default).
+    """
+    out = {"reference": "frontal", "reference_texture": None, "reference_weight": None}
+    if photo_set.colour_reference:
+        if photo_set.colour_reference not in names:
+            raise UserError(strings.BAKE_NO_REFERENCE.format(name=photo_set.colour_reference, set=photo_set.name,
+                                                             photos=", ".join(names)))
+        out["reference"] = names.index(photo_set.colour_reference)
+        return out
+    neutral = state_service.neutral_set(head_state)
+    if photo_set.kind != "EXPRESSION" or neutral is None or not photo_service.image_is_available(neutral.texture):
+        return out
+    from ...core.colour import srgb_to_linear
+
+    texture = photo_service.image_pixels(neutral.texture)[..., :3]
+    if not neutral.texture.is_float:
+        texture = srgb_to_linear(texture)
+    out["reference_texture"] = np.ascontiguousarray(texture, dtype=np.float32)
+    coverage = neutral.coverage
+    if coverage is not None and photo_service.image_is_available(coverage) \
+            and tuple(coverage.size) == tuple(neutral.texture.size):
+        out["reference_weight"] = np.ascontiguousarray(photo_service.image_pixels(coverage)[..., 0])
+    return out
+
+
+def _coverage_image(start, coverage, existing, pack, stem):
+    """The bake's coverage (1 - prod_k (1 - m^k), 0 unseen) as a Non-Color image, stored as
+    ``<stem>_coverage.png`` (or packed) like the texture."""
+    seen = np.clip(np.asarray(coverage, dtype=np.float32), 0.0, 1.0)
+    if existing is not None and (existing.name not in bpy.data.images
+                                 or tuple(existing.size) != (seen.shape[1], seen.shape[0])):
         existing = None
     cover = existing or bpy.data.images.new(f"{start} Coverage", seen.shape[1], seen.shape[0], alpha=False)
     cover.colorspace_settings.name = "Non-Color"
@@ -103,9 +150,7 @@ def _register_expression_texture(obj, name, image, coverage, start, pack, stem):
     rgba[..., :3] = seen[..., None]
     photo_service.set_image_pixels(cover, rgba)
     _store(cover, f"{stem}_coverage.png", pack)
-    table = dict(obj.get(COVERAGES_PROPERTY) or {})
-    table[name] = cover.name
-    obj[COVERAGES_PROPERTY] = table
+    return cover
 
 
 #: The custom property naming the photo a per-photo weight image (m^k) belongs to.
@@ -197,7 +242,7 @@ class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
         mesh = obj.data
         if mesh.uv_layers.active is None:
             raise UserError(strings.BAKE_NO_UVS.format(name=obj.name))
-        cameras, images, names = [], [], []
+        cameras, images, names, masks = [], [], [], []
         from ...core.colour import srgb_to_linear
 
         for photo in photo_set.photos:
@@ -212,9 +257,14 @@ class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
             pixels = photo_service.image_pixels(photo.image)[..., :3]
             if not photo.image.is_float and photo.image.colorspace_settings.name != "Non-Color":
                 pixels = srgb_to_linear(pixels).astype(np.float32)
+            try:
+                masks.append(mask_service.usable(photo))
+            except photo_service.PhotoError as error:
+                raise UserError(str(error)) from None
             cameras.append(core_camera(photo))
             images.append(np.ascontiguousarray(pixels, dtype=np.float32))
             names.append(photo.name)
+        colour = colour_reference(work.state, photo_set, names)
         triangles, corners = head_service.triangles(mesh)
         tri_uvs = head_service.triangle_uvs(mesh, corners)
         # Parts that reuse the face's UV tile (the ICT head's eyeballs) would take texels from
@@ -233,14 +283,19 @@ class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
                 "triangles": triangles,
                 "tri_uvs": tri_uvs, "cameras": cameras, "images": images, "names": names, "size": int(size),
                 "view_dependent": view_dependent, "pack": pack, "uv_map": mesh.uv_layers.active.name,
-                "face_mask": face_mask, "main_slot": main_slot}
+                "face_mask": face_mask, "main_slot": main_slot,
+                "masks": masks if any(m is not None for m in masks) else None,
+                "equalise": settings.bake_level_colours, **colour}
 
     def compute(self, job, progress):
         from ...core import texture
 
         return texture.bake_texture(job["vertices"], job["triangles"], job["tri_uvs"], job["cameras"],
                                     job["images"], size=job["size"], per_view=job["view_dependent"],
-                                    face_mask=job["face_mask"], progress=progress)
+                                    face_mask=job["face_mask"], progress=progress, masks=job["masks"],
+                                    equalise=job["equalise"], reference=job["reference"],
+                                    reference_texture=job["reference_texture"],
+                                    reference_weight=job["reference_weight"])
 
     def apply(self, context, job, result):
         head_state = state_service.head_state(context)
@@ -280,8 +335,11 @@ class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
         photo_set.material = mat
         if photo_set.kind == "NEUTRAL":  # an expression's texture waits for the blend (issue 12)
             materials.assign_material(obj, mat, slot=job["main_slot"])
+            # where it saw the face: the weight of the expressions' colour levelling to it
+            photo_set.coverage = _coverage_image(start, result.coverage, photo_set.coverage, job["pack"], stem)
         else:
-            _register_expression_texture(obj, photo_set.name, image, result.coverage, start, job["pack"], stem)
+            photo_set.coverage = _register_expression_texture(obj, photo_set.name, image, result.coverage, start,
+                                                              job["pack"], stem)
         covered = float(np.mean(np.asarray(result.coverage) > 0)) if result.coverage is not None else 0.0
         self.report({"INFO"}, strings.BAKE_DONE.format(size=job["size"], cover=100 * covered, name=image.name))
         return {"FINISHED"}

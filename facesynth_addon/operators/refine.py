@@ -1,7 +1,8 @@
 """Refine to Photos: ``facesynth.refine_to_photos`` moves the fitted head along its normals to
 agree with the fitted photos (``core.refine``: photo-consistency of reprojected patches, coarse
-to fine, smoothed; the features' vertices stay put) and keeps the result as its own shape key,
-"FaceSynth Refined", on top of "FaceSynth Fit" (``services.refine``), so a refit keeps working.
+to fine, smoothed; the features' vertices stay put; the photos' masks leave their black regions
+out, and outline the head where the artist said so, ``services.refine.scene_masks``) and keeps
+the result as its own shape key, "FaceSynth Refined", on top of "FaceSynth Fit" (``services.refine``), so a refit keeps working.
 Undoable; the fit itself is not changed.
 """
 import bpy
@@ -37,6 +38,7 @@ class FACESYNTH_OT_refine_to_photos(JobOperator, bpy.types.Operator):
     def prepare(self, context):
         try:
             obj, cameras, images, names, fixed = refine_service.scene_inputs(context.scene.facesynth)
+            usable, silhouettes = refine_service.scene_masks(context.scene.facesynth)
         except ValueError as error:
             raise UserError(str(error)) from None
         if obj is None or obj.name not in bpy.data.objects:
@@ -48,13 +50,14 @@ class FACESYNTH_OT_refine_to_photos(JobOperator, bpy.types.Operator):
         n = len(obj.data.vertices)
         return {"object": obj.name, "vertices": head_service.fitted_vertices(obj), "triangles": triangles,
                 "cameras": cameras, "images": images, "fixed": [v for v in fixed if v < n],
-                "smoothness": self.smoothness, "levels": self.levels}
+                "smoothness": self.smoothness, "levels": self.levels, "usable": usable, "silhouettes": silhouettes}
 
     def compute(self, job, progress):
         from ...core.refine import refine_surface
 
         return refine_surface(job["vertices"], job["triangles"], job["cameras"], job["images"], fixed=job["fixed"],
-                              smoothness=job["smoothness"], levels=job["levels"], progress=progress)
+                              smoothness=job["smoothness"], levels=job["levels"], progress=progress,
+                              usable=job["usable"], masks=job["silhouettes"])
 
     def apply(self, context, job, result):
         import numpy as np

@@ -6,6 +6,8 @@ a real scene (a ``UILayout`` exists only while a window draws). The items:
 
 - ``Label(text, icon, alert)``: a line of text;
 - ``Prop(data, name, text, expand)``: a property of ``data`` (its own label unless ``text``);
+- ``Search(data, name, search_data, search_name, text)``: a text property of ``data`` picked from
+  the names of the collection ``search_data.search_name`` (``UILayout.prop_search``);
 - ``Op(idname, text, icon, props)``: an operator button, ``props`` set on it (name, value pairs);
   its ``poll()`` greys it out when it cannot run, as usual;
 - ``UIList(list_type, data, prop, active_data, active_prop, rows)``: a list widget;
@@ -39,6 +41,15 @@ class Prop:
     name: str
     text: str = None
     expand: bool = False
+
+
+@dataclass(frozen=True)
+class Search:
+    data: object
+    name: str
+    search_data: object
+    search_name: str
+    text: str = None
 
 
 @dataclass(frozen=True)
@@ -166,10 +177,41 @@ def photos_panel(scene):
         items.append(column(Prop(photo, "focal_mm"), Prop(photo, "sensor_width_mm"), Prop(photo, "focal_px"),
                             *focal, missing, align=True))
         items.append(Op("facesynth.view_photo", icon="CAMERA_DATA", props=(("index", settings.active_photo),)))
+        items.append(photo_mask(photo))
     items.append(row(Prop(scene_settings, "auto_plane_size"),
                      row(Prop(scene_settings, "plane_height", text=""), enabled=not scene_settings.auto_plane_size),
                      align=True))
     return items
+
+
+def photo_mask(photo):
+    """The active photo's mask (issue 15): the image (or what is wrong with it), load / new /
+    paint / remove, and whether it outlines the head (for Refine to Photos)."""
+    from ..services import masks as mask_service
+
+    lines = [Prop(photo, "mask")]
+    if photo.mask is None:
+        lines.append(Label(strings.MASK_NONE, icon="INFO"))
+    else:
+        problem = mask_service.mask_problem(photo)  # cheap: no pixels read while drawing
+        if problem is not None:  # missing file or another size: say so here, Bake would refuse it
+            lines.append(Label(problem, icon="ERROR", alert=True))
+        lines.append(Prop(photo, "mask_is_silhouette"))
+    lines.append(row(Op("facesynth.load_photo_mask", icon="FILEBROWSER"), Op("facesynth.new_photo_mask", icon="ADD"),
+                     align=True))
+    lines.append(row(Op("facesynth.paint_photo_mask", icon="TPAINT_HLT"),
+                     Op("facesynth.remove_photo_mask", icon="X"), align=True))
+    return box(*lines)
+
+
+def colour_reference_line(head_state, photo_set):
+    """What the Bake step levels the colours to (``operators.bake.colour_reference``), in words."""
+    if photo_set.colour_reference:
+        return Label(strings.COLOUR_REFERENCE_PHOTO.format(name=photo_set.colour_reference), icon="COLOR")
+    neutral = state_service.neutral_set(head_state)
+    if photo_set.kind == "EXPRESSION" and neutral is not None and neutral.texture is not None:
+        return Label(strings.COLOUR_REFERENCE_NEUTRAL.format(name=neutral.texture.name), icon="COLOR")
+    return Label(strings.COLOUR_REFERENCE_FRONTAL, icon="COLOR")
 
 
 def head_panel(scene):
@@ -273,8 +315,14 @@ def bake_panel(scene):
     settings = scene.facesynth
     photo_set = _workspace(scene).photo_set
     items = [Op("facesynth.refine_to_photos", icon="MOD_SMOOTH"),  # optional, between fit and bake
-             Prop(settings, "bake_resolution"), Prop(settings, "bake_pack"), Prop(settings, "view_dependent"),
-             Op("facesynth.bake_texture", icon="TEXTURE")]
+             Prop(settings, "bake_resolution"), Prop(settings, "bake_pack"), Prop(settings, "view_dependent")]
+    if photo_set is not None:  # the colour levelling (issue 15)
+        head_state = state_service.state_of_settings(settings)
+        items.append(column(Prop(settings, "bake_level_colours"),
+                            column(Search(photo_set, "colour_reference", photo_set, "photos"),
+                                   colour_reference_line(head_state, photo_set), enabled=settings.bake_level_colours),
+                            align=True))
+    items.append(Op("facesynth.bake_texture", icon="TEXTURE"))
     if photo_set is not None and photo_set.texture is not None:
         items.append(Label(photo_set.texture.name, icon="IMAGE_DATA"))
     return items

@@ -3,7 +3,7 @@ from . import content
 
 
 def draw(layout, items):
-    """Add ``items`` (``content.Label``, ``Prop``, ``Op``, ``Thumb``, ``UIList``, ``Group``) to ``layout``."""
+    """Add ``items`` (``content.Label``, ``Prop``, ``Search``, ``Op``, ``Thumb``, ``UIList``, ``Group``) to ``layout``."""
     for item in items:
         if isinstance(item, content.Group):
             sub = getattr(layout, item.kind)(align=item.align) if item.kind != "box" else layout.box()
@@ -22,6 +22,9 @@ def draw(layout, items):
             if item.text is not None:
                 kwargs["text"] = item.text
             layout.prop(item.data, item.name, **kwargs)
+        elif isinstance(item, content.Search):
+            kwargs = {} if item.text is None else {"text": item.text}
+            layout.prop_search(item.data, item.name, item.search_data, item.search_name, **kwargs)
         elif isinstance(item, content.Op):
             kwargs = {"icon": item.icon}
             if item.text is not None:

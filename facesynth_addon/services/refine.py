@@ -50,6 +50,29 @@ def scene_inputs(settings):
     return obj, cameras, images, names, fixed
 
 
+def scene_masks(settings):
+    """The fitted photos' masks for the refinement, in ``scene_inputs``' order (issue 15):
+    ``usable`` (per photo (H, W) bool or None: where the photo may be used, for the photo term)
+    and ``silhouettes`` (per photo the same mask where the artist said it outlines the whole
+    head, ``mask_is_silhouette``, else None: for the silhouette term), each None when no photo
+    has one. Raises ``ValueError`` with the artist's message (a missing or resized mask)."""
+    from . import masks as mask_service
+
+    usable, silhouettes = [], []
+    for photo in settings.photos:
+        if not photo.fitted:
+            continue
+        try:
+            allowed = mask_service.usable(photo)
+        except photo_service.PhotoError as error:
+            raise ValueError(str(error)) from None
+        usable.append(allowed)
+        silhouettes.append(allowed if allowed is not None and photo.mask_is_silhouette else None)
+    if not any(m is not None for m in usable):
+        return None, None
+    return usable, silhouettes if any(m is not None for m in silhouettes) else None
+
+
 def set_refined_key(obj, displacement):
     """Store the (N, 3) displacement as the shape key "FaceSynth Refined" (value 1) on Basis."""
     if obj.data.shape_keys is None:

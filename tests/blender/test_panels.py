@@ -162,9 +162,10 @@ def test_the_fit_panel_shows_each_photos_error_and_the_worst_features(project):
 def test_the_bake_panel_names_the_texture_once_baked(project):
     scene, head = run_fit(project)
     c = content()
-    assert labels(c.bake_panel(scene)) == []
+    reference = "Colour reference: the most frontal photo"  # what the colours are levelled to
+    assert labels(c.bake_panel(scene)) == [reference]
     assert bpy.ops.facesynth.bake_texture(resolution=32) == {"FINISHED"}
-    assert labels(c.bake_panel(scene)) == [scene.facesynth.texture.name]
+    assert labels(c.bake_panel(scene)) == [reference, scene.facesynth.texture.name]
 
 
 def test_the_eigenfaces_panel_asks_for_a_file_only_when_the_source_is_a_file(empty_scene):
@@ -192,7 +193,7 @@ def test_every_item_names_a_real_property_icon_and_layout_argument(project):
     items += [i for photo in scene.facesynth.photos for i, _ in c.walk(c.photo_item(photo))]
     items += [i for f in scene.facesynth.features for i, _ in c.walk(c.feature_item(scene.facesynth, f))]
     kinds = {type(i).__name__ for i in items}
-    assert kinds == {"Label", "Prop", "Op", "UIList", "Group"}, kinds
+    assert kinds == {"Label", "Prop", "Search", "Op", "UIList", "Group"}, kinds
     for item in items:
         if isinstance(item, (c.Label, c.Op)):
             assert item.icon in label_icons, item
@@ -202,6 +203,9 @@ def test_every_item_names_a_real_property_icon_and_layout_argument(project):
             module, name = item.idname.split(".")
             rna = getattr(getattr(bpy.ops, module), name).get_rna_type()
             assert all(p in rna.properties for p, _ in item.props), item
+        if isinstance(item, c.Search):
+            assert item.name in item.data.bl_rna.properties, item
+            assert item.search_name in item.search_data.bl_rna.properties, item
         if isinstance(item, c.UIList):
             assert hasattr(bpy.types, item.list_type) and item.prop in item.data.bl_rna.properties, item
         if isinstance(item, c.Group):
