@@ -238,6 +238,72 @@ def test_masks_leave_their_regions_out_of_refine_to_photos(project):
     assert np.abs(co["FaceSynth Refined"] - co["Basis"]).max() < 1e-6
 
 
+def _outline_distance(scene, head, vertices, photo, foreground, rim=None):
+    """Per vertex (head-local ``vertices``) the distance in pixels from its projection through
+    the photo's Blender camera (``world_to_camera_view``) to the nearest border pixel centre of
+    the photo's true ``foreground``; and, unless given, the outline vertices: their normal at
+    most 0.15 from perpendicular to the camera, and within 12 px of that border."""
+    from workflow_scene import blender_pixels, to_world
+
+    inner = foreground.copy()
+    inner[1:-1, 1:-1] &= (foreground[:-2, 1:-1] & foreground[2:, 1:-1] & foreground[1:-1, :-2]
+                          & foreground[1:-1, 2:])
+    ys, xs = np.nonzero(foreground & ~inner)
+    border = np.column_stack([xs, ys]) + 0.5
+    world = to_world(head, vertices)
+    P = blender_pixels(scene, photo.camera, world, W, H)
+    distance = np.array([np.sqrt(((border - p) ** 2).sum(axis=1)).min() for p in P])
+    if rim is None:
+        head_service = addon("facesynth_addon.services.head")
+        N = addon("core.texture").vertex_normals(vertices, head_service.triangles(head.data)[0])
+        N = N @ np.array(head.matrix_world)[:3, :3].T
+        N /= np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-12)
+        to_camera = np.array(photo.camera.matrix_world.translation) - world
+        to_camera /= np.linalg.norm(to_camera, axis=1, keepdims=True)
+        rim = (np.abs((N * to_camera).sum(axis=1)) < 0.15) & (distance < 12.0)
+    return distance, rim
+
+
+def test_masks_that_outline_the_head_pull_the_refined_outline_onto_them(project):
+    """Masks of the head's true outline in each photo (its pixels against the black
+    background), "Mask Outlines the Head" on: Refine to Photos pulls the head's outline vertices
+    onto the photos' outlines, closer than the photos' colours alone bring them."""
+    scene, head = run_fit(project)
+    settings = scene.facesynth
+    keys = head.data.shape_keys.key_blocks
+
+    def key(name):
+        data = np.empty(len(keys[name].data) * 3, dtype=np.float32)
+        keys[name].data.foreach_get("co", data)
+        return data.reshape(-1, 3).astype(np.float64)
+
+    foregrounds = [pixels(photo.image)[..., :3].sum(axis=-1) > 0.02 for photo in settings.photos]
+    fit = key("FaceSynth Fit")
+    assert bpy.ops.facesynth.refine_to_photos() == {"FINISHED"}
+    colours_only = fit + key("FaceSynth Refined") - key("Basis")
+    for index, photo in enumerate(settings.photos):
+        settings.active_photo = index
+        assert bpy.ops.facesynth.new_photo_mask() == {"FINISHED"}
+        mask = np.ones((H, W, 4), np.float32)
+        mask[..., :3] = foregrounds[index][..., None]
+        set_pixels(photo.mask, mask)
+        photo.mask_is_silhouette = True
+    assert bpy.ops.facesynth.refine_to_photos() == {"FINISHED"}
+    outlined = fit + key("FaceSynth Refined") - key("Basis")
+    medians = {"fit": [], "colours": [], "outlines": []}
+    for photo, foreground in zip(settings.photos, foregrounds):
+        distance, rim = _outline_distance(scene, head, fit, photo, foreground)
+        assert rim.sum() > 500
+        medians["fit"].append(np.median(distance[rim]))
+        for name, vertices in (("colours", colours_only), ("outlines", outlined)):
+            medians[name].append(np.median(_outline_distance(scene, head, vertices, photo, foreground, rim)[0][rim]))
+    mean = {name: float(np.mean(values)) for name, values in medians.items()}
+    # Measured (pixels, the mean over the three photos of the median over the outline vertices):
+    # the fit 3.85, refined from the colours 3.46, with the outlines 2.35 (0.68 of the colours';
+    # front 0.97, the sides 3.6 and 2.4: their outlines are the ears and the back of the head).
+    assert mean["outlines"] < 0.85 * mean["colours"] and mean["colours"] <= mean["fit"], mean
+
+
 # -- the colour reference ---------------------------------------------------------------------
 
 def test_a_photo_with_another_exposure_is_levelled_to_the_reference(project):
