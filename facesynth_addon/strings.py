@@ -557,6 +557,7 @@ MASK_PAINT_TIP = "Show the active photo's mask in the Image Editors, in Paint mo
 MASK_REMOVE_LABEL = "Remove Mask"
 MASK_REMOVE_TIP = "The active photo has no mask any more (its whole image is used)"
 MASK_NO_PHOTO = "No active photo to give a mask"
+MASK_NO_SIZE = "Photo {name} has no size yet (no image): import its image before making a mask"
 MASK_WRONG_SIZE = "{path}: the mask is {w} x {h} pixels but the photo {name} is {pw} x {ph}"
 MASK_UNREADABLE = "{path}: cannot read the mask ({error})"
 MASK_MISSING = "Photo {name}: its mask image is missing ({path}); relink it or remove the mask"

@@ -10,6 +10,11 @@ expression blend). ``view_dependent`` also keeps each photo's own texture ("... 
 and its per-texel weight m^k ("... Weight <photo>", float, Non-Color, a 16-bit PNG) and builds the
 view-dependent material (``services.materials``: the paper's m^k V^k blend, the photo
 directions in the head's object space, azimuths around the world up at bake time).
+
+Issue 15: each photo's mask (``services.masks``) leaves its black regions out of that photo;
+with Level Colours (``bake_level_colours``, default on) every photo's exposure and white balance
+is levelled to the set's Colour Reference photo (``colour_reference``; empty: the most frontal),
+and an expression set's to the neutral set's texture (``colour_reference`` below).
 """
 import os
 

@@ -86,6 +86,9 @@ class FACESYNTH_OT_new_photo_mask(bpy.types.Operator):
         if photo is None:
             self.report({"ERROR"}, strings.MASK_NO_PHOTO)
             return {"CANCELLED"}
+        if photo.width <= 0 or photo.height <= 0:  # a photo known only from points.json
+            self.report({"ERROR"}, strings.MASK_NO_SIZE.format(name=photo.name))
+            return {"CANCELLED"}
         prefix = state_service.prefix(state_service.head_state(context), photo_set)
         photo.mask = mask_service.new_mask(photo, prefix)
         mask_service.show_in_image_editors(context.screen, photo.mask)
