@@ -340,6 +340,25 @@ def test_a_photo_with_another_exposure_is_levelled_to_the_reference(project):
         bake(32)
 
 
+MEASURED_TO_FRONT = 0.851
+
+
+def test_by_default_the_colours_follow_the_most_frontal_photo(project):
+    """The default reference is the most frontal photo: scale the FRONT photo's exposure and the
+    whole texture, the side photos' texels too, takes the front's colours."""
+    scene, head = run_fit(project)
+    settings = scene.facesynth
+    assert settings.photo_set.colour_reference == ""  # the default: the most frontal
+    scale_exposure(settings.photos["front.png"].image, GAINS)
+    bake()
+    rgb = texture_rgb(scene)
+    to_front = near(rgb, srgb(np.array(CHECKER) * GAINS)).any(axis=1).mean()
+    to_truth = near(rgb, srgb(np.array(CHECKER))).any(axis=1).mean()
+    # Measured shares of the 128^2 texels near a checker colour (0.06): near the front's scaled
+    # colours 0.851, near the true ones 0.027 (a reference taken from a side photo gives the reverse)
+    assert to_front > 1.0 - 1.5 * (1.0 - MEASURED_TO_FRONT) and to_truth < 1.5 * 0.027, (to_front, to_truth)
+
+
 @pytest.mark.shared_data
 def test_an_expression_session_with_another_exposure_is_levelled_to_the_neutral(expression_project):
     """The smile session's three photos all with another exposure (the session's): its bake is
