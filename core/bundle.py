@@ -77,10 +77,11 @@ def _jacobian(R, t, f, P, cam, pt, cam_col, focal_col, pt_col, n_par):
 
 
 def adjust(R, t, f, P, cam, pt, xy, *, cam_free=None, focal_free=None, point_free=None,
-           max_iterations=100, ftol=1e-10, progress_step=None):
+           max_iterations=100, ftol=1e-10, progress_step=None, weights=None):
     """Levenberg-Marquardt on the reprojection error over the free unknowns.
 
-    Minimises 1/2 sum_j |e_j|^2 with steps (J^T J + lambda diag(J^T J)) delta = -J^T e
+    Minimises 1/2 sum_j c_j |e_j|^2 (``weights`` c_j, default 1: each observation's squared
+    error counted c_j times, the weighted least squares of points of unequal reliability) with steps (J^T J + lambda diag(J^T J)) delta = -J^T e
     (Marquardt's scaling, so pixels, radians and centimetres need no hand-made scales). A step
     is accepted only if it lowers the error and keeps every observed point in front of its
     camera (X_z > 0); lambda follows Nielsen's rule (on success times max(1/3, 1 - (2 rho - 1)^3)
@@ -100,12 +101,14 @@ def adjust(R, t, f, P, cam, pt, xy, *, cam_free=None, focal_free=None, point_fre
         Which cameras' pose, and which focal lengths, are unknowns (default all poses, no focal).
     point_free : (N,) bool
         Which points are unknowns (default all).
+    weights : (n,) float > 0, optional
+        Each observation's weight c_j; residuals and Jacobian rows are scaled by sqrt(c_j).
 
     Returns
     -------
     R, t, f, P : refined copies
     info : dict with ``iterations``, ``converged`` (a stopping rule met before
-        ``max_iterations``), ``rms_px`` before and after.
+        ``max_iterations``), ``rms_px`` before and after (unweighted).
 
     The gauge (7 degrees of freedom) is left free; Marquardt's damping keeps the steps
     bounded along it and the caller fixes it afterwards (``core.similarity``).
@@ -131,8 +134,10 @@ def adjust(R, t, f, P, cam, pt, xy, *, cam_free=None, focal_free=None, point_fre
             pt_col[i] = col
             col += 3
     n_par = col
+    sw = _root_weights(weights, len(cam))
     res, z = residuals(R, t, f, P, cam, pt, xy)
     start_rms = rms(res)
+    res = res * sw
     cost = 0.5 * float(np.sum(res ** 2))
     info = {"iterations": 0, "converged": n_par == 0, "rms_px_start": start_rms, "rms_px": start_rms}
     if n_par == 0 or len(cam) == 0:
@@ -142,6 +147,8 @@ def adjust(R, t, f, P, cam, pt, xy, *, cam_free=None, focal_free=None, point_fre
     for iteration in range(1, max_iterations + 1):
         info["iterations"] = iteration
         J = _jacobian(R, t, f, P, cam, pt, cam_col, focal_col, pt_col, n_par)
+        if weights is not None:
+            J *= np.repeat(sw[:, 0], 2)[:, None]
         g = J.T @ res.reshape(-1)
         H = J.T @ J
         diag = np.diag(H).copy()
@@ -156,6 +163,7 @@ def adjust(R, t, f, P, cam, pt, xy, *, cam_free=None, focal_free=None, point_fre
                 continue
             R2, t2, f2, P2 = _apply(R, t, f, P, delta, cam_col, focal_col, pt_col)
             res2, z2 = residuals(R2, t2, f2, P2, cam, pt, xy)
+            res2 = res2 * sw
             cost2 = 0.5 * float(np.sum(res2 ** 2))
             predicted = -float(g @ delta + 0.5 * delta @ (H @ delta))
             if np.all(z2 > 0) and np.isfinite(cost2) and cost2 <= cost and np.all(f2 > 0):
@@ -177,8 +185,18 @@ def adjust(R, t, f, P, cam, pt, xy, *, cam_free=None, focal_free=None, point_fre
         if decrease <= ftol * max(cost, 1e-300):
             info["converged"] = True
             break
-    info["rms_px"] = rms(res)
+    info["rms_px"] = rms(res / sw)
     return R, t, f, P, info
+
+
+def _root_weights(weights, n):
+    """(n, 1) square roots of the observations' weights (ones when None)."""
+    if weights is None:
+        return np.ones((n, 1))
+    w = np.asarray(weights, dtype=np.float64).reshape(n)
+    if not np.all(np.isfinite(w) & (w > 0)):
+        raise ValueError("observation weights must be finite and positive")
+    return np.sqrt(w)[:, None]
 
 
 def _apply(R, t, f, P, delta, cam_col, focal_col, pt_col):
@@ -217,7 +235,7 @@ def _rodrigues_rows(m):
 
 
 def adjust_schur(R, t, f, P, cam, pt, xy, *, focal_free=None, point_free=None, max_iterations=100,
-                 ftol=1e-10, initial_damping=1e-3):
+                 ftol=1e-10, initial_damping=1e-3, weights=None):
     """``adjust`` with every camera free, solved through the reduced camera system.
 
     The same Levenberg-Marquardt iteration as ``adjust`` (Marquardt's scaling, Nielsen's damping
@@ -238,7 +256,7 @@ def adjust_schur(R, t, f, P, cam, pt, xy, *, focal_free=None, point_free=None, m
     solve instead of a 332 x 332 one, about a fifth of the time per iteration; the minimum found is
     the same. A fixed focal length (or point) has a zero Jacobian column, so its step is 0.
 
-    Parameters and returns as ``adjust`` (all cameras' poses are unknowns), and
+    Parameters and returns as ``adjust`` (all cameras' poses are unknowns; ``weights`` likewise), and
     ``initial_damping``, the first lambda (``adjust``'s 1e-3): started next to the minimum (a warm
     start) a small one takes Gauss-Newton steps at once (3 iterations instead of 8 there).
     """
@@ -247,8 +265,10 @@ def adjust_schur(R, t, f, P, cam, pt, xy, *, focal_free=None, point_free=None, m
     focal_free = np.zeros(K, bool) if focal_free is None else np.asarray(focal_free, bool)
     point_free = np.ones(N, bool) if point_free is None else np.asarray(point_free, bool)
     n = len(cam)
+    sw = _root_weights(weights, n)
     res, z = _residuals_fast(R, t, f, P, cam, pt, xy)
     start_rms = rms(res)
+    res = res * sw
     cost = 0.5 * float(np.sum(res ** 2))
     info = {"iterations": 0, "converged": True, "rms_px_start": start_rms, "rms_px": start_rms}
     if n == 0 or K == 0:
@@ -283,6 +303,9 @@ def adjust_schur(R, t, f, P, cam, pt, xy, *, focal_free=None, point_free=None, m
         Jc[:, 0, 6] = fmask * x / zz
         Jc[:, 1, 6] = fmask * y / zz
         Jp = (dX @ R[cam]) * pmask[:, None, None]
+        if weights is not None:
+            Jc *= sw[:, :, None]
+            Jp *= sw[:, :, None]
         e = res
         Hcc = (by_cam @ (Jc.transpose(0, 2, 1) @ Jc).reshape(n, 49)).reshape(K, 7, 7)
         Hpp = (by_pt @ (Jp.transpose(0, 2, 1) @ Jp).reshape(n, 9)).reshape(N, 3, 3)
@@ -319,6 +342,7 @@ def adjust_schur(R, t, f, P, cam, pt, xy, *, focal_free=None, point_free=None, m
             f2 = f + np.where(focal_free, dcam[:, 6], 0.0)
             P2 = P + np.where(point_free[:, None], delta_p.reshape(N, 3), 0.0)
             res2, z2 = _residuals_fast(R2, t2, f2, P2, cam, pt, xy)
+            res2 = res2 * sw
             cost2 = 0.5 * float(np.sum(res2 ** 2))
             Hd_c = Hcc_full @ delta_c + Hcp @ delta_p
             Hd_p = Hcp.T @ delta_c + (Hpp @ delta_p.reshape(N, 3, 1)).reshape(-1)
@@ -339,7 +363,7 @@ def adjust_schur(R, t, f, P, cam, pt, xy, *, focal_free=None, point_free=None, m
         if decrease <= ftol * max(cost, 1e-300):
             info["converged"] = True
             break
-    info["rms_px"] = rms(res)
+    info["rms_px"] = rms(res / sw)
     return R, t, f, P, info
 
 

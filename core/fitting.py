@@ -64,7 +64,11 @@ Stages (paper section 3.1)
    only, reweighted until it settles).
 3. "refine" (optional, default on): all cameras (and unknown focal lengths) and points
    together by Levenberg-Marquardt on the reprojection error (``core.bundle``), then the gauge
-   is fixed again.
+   is fixed again. Each point's squared error is weighted by its ``confidence`` (FORMATS.md;
+   a clicked point, which has none, by 1; ``core.detect.point_confidence`` makes a detected
+   point's the face's score over its feature's learned variance), so the minimum is the
+   weighted least-squares one; stages 1 and 2 only bring the unknowns into its basin and are
+   unweighted. The reported rms values are unweighted.
 A feature seen in one photo only is placed on its ray at the depth where the ray first meets
 the generic mesh deformed (``core.rbf``) onto the multi-view features, and flagged single_view.
 
@@ -163,9 +167,24 @@ class _Observations:
     cam: np.ndarray   # (n,) photo index
     pt: np.ndarray    # (n,) feature index
     xy: np.ndarray    # (n, 2) relative to the principal point
+    weight: np.ndarray = None   # (n,) the refinement's weights (the points' confidence); None: all 1
 
     def subset(self, mask):
-        return _Observations(self.cam[mask], self.pt[mask], self.xy[mask])
+        return _Observations(self.cam[mask], self.pt[mask], self.xy[mask],
+                             None if self.weight is None else self.weight[mask])
+
+
+#: Smallest weight a point's ``confidence`` gives it in the refinement (a confidence of 0 would
+#: take the point out of the sum, which leaving it out of points.json says more plainly).
+MIN_CONFIDENCE_WEIGHT = 0.01
+
+
+def _confidence_weight(photo, name):
+    """The refinement's weight of one point: its FORMATS.md ``confidence`` (a detector's score,
+    ``core.detect.point_confidence``: an inverse variance relative to the best-placed points)
+    where it has one, else 1 (a clicked point)."""
+    c = photo.confidence.get(name) if photo.confidence else None
+    return 1.0 if c is None else max(float(c), MIN_CONFIDENCE_WEIGHT)
 
 
 def _rodrigues_batch(m):
@@ -457,7 +476,7 @@ def fit(points, generic, *, mesh_vertices=None, mesh_triangles=None, initial=Non
     names = [name for name in clicked if name in generic]
     index = {name: i for i, name in enumerate(names)}
     N = len(names)
-    cam_l, pt_l, xy_l = [], [], []
+    cam_l, pt_l, xy_l, w_l = [], [], [], []
     for k, photo in enumerate(photos):
         pp = np.asarray(photo.principal_point, dtype=np.float64)
         for name, uv in photo.points.items():
@@ -465,8 +484,11 @@ def fit(points, generic, *, mesh_vertices=None, mesh_triangles=None, initial=Non
                 cam_l.append(k)
                 pt_l.append(index[name])
                 xy_l.append(np.asarray(uv, dtype=np.float64) - pp)
+                w_l.append(_confidence_weight(photo, name))
+    weight = np.array(w_l, dtype=np.float64)
     obs = _Observations(np.array(cam_l, dtype=np.int64), np.array(pt_l, dtype=np.int64),
-                        np.array(xy_l, dtype=np.float64).reshape(-1, 2))
+                        np.array(xy_l, dtype=np.float64).reshape(-1, 2),
+                        None if np.all(weight == 1.0) else weight)
     if not np.all(np.isfinite(obs.xy)):
         raise InputError("a feature point is NaN or infinite", source=source)
     G = np.array([generic[n] for n in names]).reshape(-1, 3)
@@ -632,7 +654,8 @@ def _cold_stages(photos, G, obs, n_seen, in_init, shared_idx, known_focal, added
 
         Rr, t, f, P, info3 = adjust(Rr, t, f, P, obs_multi.cam, obs_multi.pt, obs_multi.xy,
                                     focal_free=~np.isfinite(known_focal), point_free=multi,
-                                    max_iterations=MAX_REFINE_ITERATIONS, progress_step=refine_step)
+                                    max_iterations=MAX_REFINE_ITERATIONS, progress_step=refine_step,
+                                    weights=obs_multi.weight)
         c, Q, d = umeyama(P[shared_idx], G[shared_idx])
         P = apply_similarity(P, c, Q, d)
         for k in range(K):
@@ -737,7 +760,8 @@ def _warm_fit(start, match, photos, G, origin, names, obs, multi, in_init, share
     before = _rms_of(R, t, f, P, obs_multi)
     R, t, f, P, info = adjust_schur(R, t, f, P, obs_multi.cam, obs_multi.pt, obs_multi.xy,
                                     focal_free=~np.isfinite(known_focal), point_free=multi,
-                                    max_iterations=MAX_REFINE_ITERATIONS, initial_damping=WARM_DAMPING)
+                                    max_iterations=MAX_REFINE_ITERATIONS, initial_damping=WARM_DAMPING,
+                                    weights=obs_multi.weight)
     if not (info["converged"] and np.isfinite(info["rms_px"])):
         return None, "the refinement from the start did not converge"
     c, Q, d = umeyama(P[shared_idx], G[shared_idx])
