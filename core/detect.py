@@ -27,11 +27,19 @@ Per photo:
    the point is kept when ``-n_z >= FACING_MIN`` (the cosine between the normal and the direction
    to the camera, weak perspective: the camera looks along +Z). Grazing points (within about
    78 degrees of the silhouette) are left out: not guessed.
-5. The kept landmarks are named through the feature set's ``mediapipe468`` equivalents
-   (``core.landmark_import.map_to_features``).
+5. The features are placed on the landmarks. MediaPipe's landmark i and the default head's
+   feature named after it are not the same anatomical point (the mesh's "hairline" 10 sits
+   on the forehead, its jaw-angle points slide along the silhouette as the head turns): each
+   default feature is placed at a learned affine combination of a few landmarks
+   (``core/data/mediapipe_mapping.json``, ``load_mapping``; learned on rendered photos of one
+   subject with known cameras by scripts/detect_mapping.py, validated on others), kept only
+   where its landmarks face the camera at least as much as its learned threshold asks, and
+   given a ``confidence`` that is the face's score over its learned variance
+   (``point_confidence``); features placed too unreliably are left out. A feature set whose
+   feature maps another landmark than the one learned keeps its own ``mediapipe468`` landmark.
 
 ``detect_folder`` does this for every photo of a folder and returns the points.json entries
-(FORMATS.md: ``sources`` "detected", ``confidence``; a known camera from the arguments or
+(FORMATS.md: ``sources`` "detected", ``confidence`` per point; a known camera from the arguments or
 the photo's EXIF: ``focal_px = FocalLengthIn35mmFilm x diagonal_px / 43.27``, the 35 mm
 frame's diagonal being 43.27 mm, or ``FocalLength`` with a given sensor width).
 """
@@ -49,7 +57,8 @@ __all__ = [
     "IMAGE_SUFFIXES", "MIN_SIDE", "FACING_MIN", "CROP_SCALE", "FRAME_35MM_DIAGONAL_MM", "INSTALL_HINT",
     "detector_status", "list_photos", "read_photo_rgb8", "PhotoImage", "exif_camera", "camera_keys",
     "NORMAL_RINGS", "triangles_from_edges", "orient_triangles", "vertex_normals", "facing_camera", "mesh_triangles",
-    "DetectedFace", "FaceMeshDetector", "detected_points", "DetectionResult", "detect_folder",
+    "DetectedFace", "FaceMeshDetector", "MAPPING_JSON", "load_mapping", "detected_points", "SPREAD_FULL",
+    "point_confidence", "DetectionResult", "detect_folder",
 ]
 
 #: File name endings taken as photos (other files in the folder, such as a LICENSE, are ignored).
@@ -483,20 +492,99 @@ class FaceMeshDetector:
         return faces[0] if faces else None
 
 
-def detected_points(face, features, facing_min=FACING_MIN, triangles=None):
+MAPPING_JSON = pathlib.Path(__file__).resolve().parent / "data" / "mediapipe_mapping.json"
+_MAPPING = {}
+
+
+def load_mapping(path=None):
+    """The learned placement of the default features on the face mesh (``core/data/
+    mediapipe_mapping.json``, its README) -> {feature name: entry}, or {} when the file is absent.
+
+    Entry: ``mediapipe468`` (the feature set's equivalent it refines), ``landmarks`` and
+    ``weights`` (an affine combination, the weights sum to 1), ``spread`` (rms error over the
+    training views, in outer-eye-corner distances), ``facing_min`` (the smallest facing cosine
+    of the combination's landmarks at which the feature is placed) and ``omit`` (true: the
+    detector places this feature too unreliably to give it; it is left out, not guessed).
+    """
+    path = MAPPING_JSON if path is None else pathlib.Path(path)
+    key = str(path)
+    if key not in _MAPPING:
+        import json
+
+        try:
+            raw = json.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raw = {"features": {}}
+        _MAPPING[key] = raw["features"]
+    return _MAPPING[key]
+
+
+def _placements(features, mapping):
+    """Per feature with a ``mediapipe468`` equivalent: (name, landmarks (K,), weights (K,),
+    facing_min or None, spread or None). A learned entry serves a feature only where it refines
+    the same equivalent (a feature set that maps the name elsewhere keeps its own landmark)."""
+    out = []
+    for f in features:
+        k = f.get("mediapipe468")
+        if k is None or not 0 <= k < N_MESH:
+            continue
+        entry = mapping.get(f["name"])
+        if entry is not None and entry.get("mediapipe468") == k:
+            if entry.get("omit"):
+                continue
+            out.append((f["name"], np.asarray(entry["landmarks"], dtype=np.int64),
+                        np.asarray(entry["weights"], dtype=np.float64), entry.get("facing_min"), entry.get("spread")))
+        else:
+            out.append((f["name"], np.array([k]), np.array([1.0]), None, None))
+    return out
+
+
+def detected_points(face, features, facing_min=FACING_MIN, triangles=None, mapping=None):
     """Name a detected face's landmarks through a feature set, keeping those facing the camera.
 
-    Returns (points {name: [x, y]}, cosines {name: -n_z}) for the features whose
-    ``mediapipe468`` landmark faces the camera (``facing_camera``).
-    """
-    from .landmark_import import map_to_features
+    Each feature is placed at its learned combination of landmarks (``load_mapping``; ``mapping``
+    {} uses the feature set's ``mediapipe468`` landmark alone): ``x_f = sum_j w_j p_j`` with
+    ``sum_j w_j = 1``, under the mesh's weak perspective the projection of one fixed point of its
+    3D landmarks, which carries the consistent offset between MediaPipe's landmark and the
+    default head's feature into every view. A feature is kept where the smallest facing
+    cosine of its landmarks (``facing_camera``) is at least ``facing_min`` and the entry's own
+    ``facing_min`` where it has one; features the mapping marks ``omit`` (the silhouette and
+    hairline ones, which MediaPipe slides along the contour as the head turns) are not given.
 
+    Returns (points {name: [x, y]}, cosines {name: smallest -n_z of its landmarks}).
+    """
     triangles = mesh_triangles() if triangles is None else triangles
-    cosine, keep = facing_camera(face.points3d, triangles, facing_min)
-    named = map_to_features(face.points, features, "mediapipe468")
-    index = {f["name"]: f["mediapipe468"] for f in features if f.get("mediapipe468") is not None}
-    points = {n: [float(v) for v in xy] for n, xy in named.items() if keep[index[n]]}
-    return points, {n: float(cosine[index[n]]) for n in points}
+    mapping = load_mapping() if mapping is None else mapping
+    cosine, _ = facing_camera(face.points3d, triangles, facing_min)
+    points, cosines = {}, {}
+    for name, landmarks, weights, own_min, _ in _placements(features, mapping):
+        c = float(cosine[landmarks].min())
+        if c < max(facing_min, own_min if own_min is not None else facing_min):
+            continue
+        points[name] = [float(v) for v in weights @ face.points[landmarks]]
+        cosines[name] = c
+    return points, cosines
+
+
+#: Spread (outer-eye-corner distances) at or below which a detected point gets the face's full
+#: score as its confidence; a larger spread s scales it by (SPREAD_FULL / s)^2.
+SPREAD_FULL = 0.03
+
+
+def point_confidence(names, score, features, mapping=None):
+    """{name: confidence in [0, 1]} of detected points (FORMATS.md ``confidence``): the face's
+    detection score times ``min(1, (SPREAD_FULL / spread)^2)`` with the feature's learned spread
+    (``load_mapping``; the score alone without one). The fit weighs a point's squared error by
+    its confidence, so this is an inverse variance relative to the best-placed features."""
+    mapping = load_mapping() if mapping is None else mapping
+    spread = {name: s for name, _, _, _, s in _placements(features, mapping)}
+    score = min(max(float(score), 0.0), 1.0)
+    out = {}
+    for name in names:
+        s = spread.get(name)
+        factor = 1.0 if s is None or s <= SPREAD_FULL else (SPREAD_FULL / s) ** 2
+        out[name] = round(score * factor, 4)
+    return out
 
 
 # --------------------------------------------------------------------------- a folder
@@ -543,7 +631,7 @@ def detect_folder(photos, features, image_path=str, focal_mm=None, sensor_width_
             entry.update(camera_keys(photo, focal_mm, sensor_width_mm))
             entry["points"] = points
             entry["sources"] = {name: "detected" for name in points}
-            entry["confidence"] = {name: round(min(max(face.score, 0.0), 1.0), 4) for name in points}
+            entry["confidence"] = point_confidence(points, face.score, features)
             result.entries.append(entry)
         report_progress(progress, 1.0, "detected")
     return result
