@@ -65,8 +65,13 @@ def test_detect_writes_points_of_three_views(multiview, tmp_path, features):
         assert points.image_path(photo).resolve() == (multiview / pathlib.Path(photo.image).name).resolve()
         assert set(photo.points) <= mapped
         assert all(photo.source(n) == "detected" for n in photo.points)
-        scores = set(photo.confidence.values())
-        assert len(scores) == 1 and 0.5 <= scores.pop() <= 1.0 and set(photo.confidence) == set(photo.points)
+        # confidence per point: the face's score over the feature's learned variance (in (0, 1]);
+        # a feature the detector places loosely (the hairline, its MediaPipe point well below a
+        # bald head's) counts for less than a lid corner
+        assert set(photo.confidence) == set(photo.points)
+        assert all(0.0 < c <= 1.0 for c in photo.confidence.values())
+        if "hairline" in photo.points:
+            assert photo.confidence["hairline"] < photo.confidence["eye_lower_outer_r"]
     # measured: the front keeps 89 of the 90 (all but one jaw angle), the three-quarter views 81-83:
     # the far side's jaw, temple and outer brow, facing away, are left out
     assert len(by_name["front.jpg"].points) >= 85
