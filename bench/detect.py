@@ -521,9 +521,9 @@ def report(result):
             lines.append(f"| {label} | {len(f['photos'])} | {rot} | {foc} | {f['features']} | "
                          f"{1000 * f['median_3d']:.1f} | {1000 * f['p90_3d']:.1f} |")
     if "error" not in r:
-        lines += ["", "Where the detected points differ most from the true projections: the "
-                  "features without a sharp image location, whose MediaPipe equivalents sit elsewhere on this bald "
-                  "subject (hairline, forehead, cheeks, the jaw angle): the worst five per view:", ""]
+        lines += ["", "Where the detected points differ most from the true projections, the worst five per view "
+                  "(the features `core/data/mediapipe_mapping.json` leaves out, forehead, temples, hairline and jaw, "
+                  "whose MediaPipe points slide along this bald subject's contour, are not given):", ""]
         for v in r["views"]:
             if v.get("worst"):
                 lines.append(f"- {v['view']}: " + ", ".join(f"{n} {e:.0f} px" for n, e in v["worst"]))
