@@ -12,16 +12,20 @@ features a ray reaches in each photo).
 photo and stores its 468 landmarks (pixels), their 3D positions, the facing cosine of each
 (``core.detect.facing_camera``) and the face's score.
 
-``learn`` fits, per feature, an affine combination of a few MediaPipe landmarks,
-``x_f = sum_j w_j p_j`` with ``sum_j w_j = 1``, to the feature's true projections over every
-view of the training renders where the feature is visible (``_fit_weights``). An affine
-combination of landmarks is, under the face mesh's weak perspective, the projection of the same
-combination of its 3D landmarks: a fixed point of the face in the mesh's own frame, so the
-weights carry a consistent 3D offset between the detector's landmark and the default head's
-feature into every view. What is left (the residual over the views, each normalised by the
-detected outer-eye-corner distance) is the feature's spread; its growth as the surface turns
-away (the landmark's facing cosine) gives the feature's own facing threshold. Both go into the
-data file (``core/data/README.md``, ``core.detect.load_mapping``).
+``learn`` fits, per feature without an iBUG-68 equivalent, an affine combination of the
+``NEIGHBOURS`` MediaPipe landmarks nearest its true projections, ``x_f = sum_j w_j p_j`` with
+``sum_j w_j = 1``, to those projections over every view of the training renders where the feature
+is visible (``_fit_weights``, ridge toward the nearest landmark). An affine combination of
+landmarks is, under the face mesh's weak perspective, the projection of the same combination of
+its 3D landmarks: a fixed point of the face in the mesh's own frame, so the weights carry a
+consistent 3D offset between the detector's landmark and the default head's feature into every
+view. What is left (the rms over the views, each normalised by the detected outer-eye-corner
+distance) is the feature's spread; a feature (or its mirror) whose spread reaches
+``MAX_SPREAD`` is marked ``omit``. Features with an iBUG-68 equivalent keep their landmark
+(``KEEP_SCHEMES``) and get the spread of what their offsets leave after one consistent 3D offset.
+Per-feature facing thresholds can be learned (``OFF``) but are off: measured, they cut most views
+of the lids and brows for no better fit. The result goes into the data file
+(``core/data/README.md``, ``core.detect.load_mapping``).
 
 ``study`` prints, per feature, the offset of the detection from the true projection split into
 a consistent 3D part and a view-dependent part (``_split_offsets``), before (the feature set's
