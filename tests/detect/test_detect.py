@@ -66,21 +66,24 @@ def test_detect_writes_points_of_three_views(multiview, tmp_path, features):
         assert set(photo.points) <= mapped
         assert all(photo.source(n) == "detected" for n in photo.points)
         # confidence per point: the face's score over the feature's learned variance (in (0, 1]);
-        # a feature the detector places loosely (the hairline, its MediaPipe point well below a
-        # bald head's) counts for less than a lid corner
+        # a feature the detector places loosely (the cheek) counts for less than a lip's centre
         assert set(photo.confidence) == set(photo.points)
         assert all(0.0 < c <= 1.0 for c in photo.confidence.values())
-        if "hairline" in photo.points:
-            assert photo.confidence["hairline"] < photo.confidence["eye_lower_outer_r"]
-    # measured: the front keeps 89 of the 90 (all but one jaw angle), the three-quarter views 81-83:
-    # the far side's jaw, temple and outer brow, facing away, are left out
-    assert len(by_name["front.jpg"].points) >= 85
+        assert photo.confidence["cheek_r"] < photo.confidence["inner_lower_lip_centre"]
+    # measured: the front keeps all 80 the mapping gives (of the 90 with a MediaPipe equivalent,
+    # core/data/mediapipe_mapping.json leaves out forehead, temples, hairline and jaw), the
+    # three-quarter views 71-72: the far side's brow end, ala and chin side, facing away, are left out
+    omitted = {n for n, m in detect.load_mapping().items() if m.get("omit")}
+    assert {"hairline", "jaw_l", "gonion_r"} <= omitted
+    assert len(by_name["front.jpg"].points) >= 76
+    for photo in points.photos:
+        assert not omitted & set(photo.points)
     for side, far in (("left.jpg", "_r"), ("right.jpg", "_l")):
         photo = by_name[side]
-        assert 70 <= len(photo.points) < len(by_name["front.jpg"].points)
-        assert f"temple{far}" not in photo.points and f"jaw{far}" not in photo.points
+        assert 64 <= len(photo.points) < len(by_name["front.jpg"].points)
+        assert f"brow_outer{far}" not in photo.points and f"alar{far}" not in photo.points
         near = "_l" if far == "_r" else "_r"
-        assert f"temple{near}" in photo.points and f"eye_outer{near}" in photo.points
+        assert f"brow_outer{near}" in photo.points and f"eye_outer{near}" in photo.points
 
 
 def test_detected_points_match_human_annotations(shared_data, features, detector):
