@@ -77,7 +77,7 @@ def _jacobian(R, t, f, P, cam, pt, cam_col, focal_col, pt_col, n_par):
 
 
 def adjust(R, t, f, P, cam, pt, xy, *, cam_free=None, focal_free=None, point_free=None,
-           max_iterations=100, ftol=1e-10, progress_step=None, weights=None):
+           max_iterations=100, ftol=1e-10, progress_step=None, weights=None, focal_bounds=None):
     """Levenberg-Marquardt on the reprojection error over the free unknowns.
 
     Minimises 1/2 sum_j c_j |e_j|^2 (``weights`` c_j, default 1: each observation's squared
@@ -103,12 +103,18 @@ def adjust(R, t, f, P, cam, pt, xy, *, cam_free=None, focal_free=None, point_fre
         Which points are unknowns (default all).
     weights : (n,) float > 0, optional
         Each observation's weight c_j; residuals and Jacobian rows are scaled by sqrt(c_j).
+    focal_bounds : (K, 2) float, optional
+        Lowest and highest focal length of each camera: a free focal is projected into its
+        range after each step (projected Levenberg-Marquardt). A near-orthographic view does not
+        measure its focal length (f and the distance trade off at a flat cost), and unbounded
+        it creeps out for hundreds of steps; held at its bound, the rest converges.
 
     Returns
     -------
     R, t, f, P : refined copies
     info : dict with ``iterations``, ``converged`` (a stopping rule met before
-        ``max_iterations``), ``rms_px`` before and after (unweighted).
+        ``max_iterations``), ``rms_px`` before and after (unweighted), ``focal_at_bound`` (K,)
+        bool: which free focal lengths ended on a bound.
 
     The gauge (7 degrees of freedom) is left free; Marquardt's damping keeps the steps
     bounded along it and the caller fixes it afterwards (``core.similarity``).
@@ -143,10 +149,15 @@ def adjust(R, t, f, P, cam, pt, xy, *, cam_free=None, focal_free=None, point_fre
     if n_par == 0 or len(cam) == 0:
         info["converged"] = True
         return R, t, f, P, info
+    lo, hi = _focal_limits(focal_bounds, K)
+    held = np.zeros(K, bool)  # free focal lengths that reached a bound stay there
+    info["focal_at_bound"] = held.tolist()
     lam, nu = 1e-3, 2.0
     for iteration in range(1, max_iterations + 1):
         info["iterations"] = iteration
         J = _jacobian(R, t, f, P, cam, pt, cam_col, focal_col, pt_col, n_par)
+        if held.any():
+            J[:, focal_col[held]] = 0.0
         if weights is not None:
             J *= np.repeat(sw[:, 0], 2)[:, None]
         g = J.T @ res.reshape(-1)
@@ -162,6 +173,8 @@ def adjust(R, t, f, P, cam, pt, xy, *, cam_free=None, focal_free=None, point_fre
                 nu *= 2.0
                 continue
             R2, t2, f2, P2 = _apply(R, t, f, P, delta, cam_col, focal_col, pt_col)
+            hit = focal_free & ((f2 < lo) | (f2 > hi))
+            f2 = np.where(focal_free, np.clip(f2, lo, hi), f2)
             res2, z2 = residuals(R2, t2, f2, P2, cam, pt, xy)
             res2 = res2 * sw
             cost2 = 0.5 * float(np.sum(res2 ** 2))
@@ -176,6 +189,8 @@ def adjust(R, t, f, P, cam, pt, xy, *, cam_free=None, focal_free=None, point_fre
             break
         decrease = cost - cost2
         R, t, f, P, res, cost = R2, t2, f2, P2, res2, cost2
+        held |= hit
+        info["focal_at_bound"] = held.tolist()
         # Nielsen's damping update: shrink lambda by up to 3 when the model predicted well
         rho = decrease / predicted if predicted > 0 else 0.0
         lam = max(lam * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3), 1e-15)
@@ -197,6 +212,14 @@ def _root_weights(weights, n):
     if not np.all(np.isfinite(w) & (w > 0)):
         raise ValueError("observation weights must be finite and positive")
     return np.sqrt(w)[:, None]
+
+
+def _focal_limits(focal_bounds, K):
+    """(lo, hi) arrays of ``focal_bounds`` (K, 2), or (0, inf) without bounds."""
+    if focal_bounds is None:
+        return np.zeros(K), np.full(K, np.inf)
+    b = np.asarray(focal_bounds, dtype=np.float64).reshape(K, 2)
+    return b[:, 0], b[:, 1]
 
 
 def _apply(R, t, f, P, delta, cam_col, focal_col, pt_col):
@@ -235,7 +258,7 @@ def _rodrigues_rows(m):
 
 
 def adjust_schur(R, t, f, P, cam, pt, xy, *, focal_free=None, point_free=None, max_iterations=100,
-                 ftol=1e-10, initial_damping=1e-3, weights=None):
+                 ftol=1e-10, initial_damping=1e-3, weights=None, focal_bounds=None):
     """``adjust`` with every camera free, solved through the reduced camera system.
 
     The same Levenberg-Marquardt iteration as ``adjust`` (Marquardt's scaling, Nielsen's damping
@@ -279,11 +302,15 @@ def adjust_schur(R, t, f, P, cam, pt, xy, *, focal_free=None, point_free=None, m
     by_pt = np.zeros((N, n))
     by_pt[pt, np.arange(n)] = 1.0
     pair = cam * N + pt
-    fmask = focal_free[cam].astype(np.float64)
     pmask = point_free[pt].astype(np.float64)
+    lo, hi = _focal_limits(focal_bounds, K)
+    held = np.zeros(K, bool)  # as in ``adjust``
+    info["focal_at_bound"] = held.tolist()
     lam, nu = float(initial_damping), 2.0
     for iteration in range(1, max_iterations + 1):
         info["iterations"] = iteration
+        moving = focal_free & ~held
+        fmask = moving[cam].astype(np.float64)
         X = (R[cam] @ P[pt][:, :, None])[:, :, 0] + t[cam]
         x, y, zz = X[:, 0], X[:, 1], X[:, 2]
         fz = f[cam] / zz
@@ -339,7 +366,9 @@ def adjust_schur(R, t, f, P, cam, pt, xy, *, focal_free=None, point_free=None, m
             dcam = delta_c.reshape(K, 7)
             R2 = _rodrigues_rows(dcam[:, :3]) @ R
             t2 = t + dcam[:, 3:6]
-            f2 = f + np.where(focal_free, dcam[:, 6], 0.0)
+            f2 = f + np.where(moving, dcam[:, 6], 0.0)
+            hit = moving & ((f2 < lo) | (f2 > hi))
+            f2 = np.where(moving, np.clip(f2, lo, hi), f2)
             P2 = P + np.where(point_free[:, None], delta_p.reshape(N, 3), 0.0)
             res2, z2 = _residuals_fast(R2, t2, f2, P2, cam, pt, xy)
             res2 = res2 * sw
@@ -357,6 +386,8 @@ def adjust_schur(R, t, f, P, cam, pt, xy, *, focal_free=None, point_free=None, m
             break
         decrease = cost - cost2
         R, t, f, P, res, cost = R2, t2, f2, P2, res2, cost2
+        held |= hit
+        info["focal_at_bound"] = held.tolist()
         rho = decrease / predicted if predicted > 0 else 0.0
         lam = max(lam * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3), 1e-15)
         nu = 2.0

@@ -98,7 +98,7 @@ import numpy as np
 from .bundle import adjust, adjust_schur
 from .camera import Camera
 from .errors import InputError, report_progress
-from .pose_init import focal_guesses, initial_pose
+from .pose_init import FULL_FRAME_DIAGONAL_MM, focal_guesses, initial_pose
 from .similarity import apply_similarity, transform_camera, umeyama
 
 #: Fewest features a photo needs in the first stage (a pose with an unknown focal length has
@@ -113,6 +113,13 @@ MAX_ROTATION_STEP = 0.1
 MAX_ETA_FACTOR = 1.5
 #: Most Levenberg-Marquardt iterations of the joint refinement.
 MAX_REFINE_ITERATIONS = 500
+#: Range of an unknown focal length in the joint refinement (35 mm-equivalent millimetres, on the
+#: photo's diagonal). A near-orthographic view does not measure its focal length: f and the
+#: camera's distance trade off at a flat cost and, unbounded, the focal crept out for hundreds of
+#: steps (to 8e5 px for a 224 px photo with detected points) without converging. Beyond 1000 mm a
+#: face photo is orthographic to well under a pixel; a focal held at a bound is reported
+#: (report.json, ``photos[].focal_at_bound``): give the lens (``--focal-mm``) for such a photo.
+REFINE_FOCAL_RANGE_MM = (8.0, 1000.0)
 #: First Levenberg-Marquardt damping of a warm start: the start is next to the minimum, so
 #: (nearly) Gauss-Newton steps from the first one (3 iterations where 1e-3 takes 8).
 WARM_DAMPING = 1e-7
@@ -655,13 +662,14 @@ def _cold_stages(photos, G, obs, n_seen, in_init, shared_idx, known_focal, added
         Rr, t, f, P, info3 = adjust(Rr, t, f, P, obs_multi.cam, obs_multi.pt, obs_multi.xy,
                                     focal_free=~np.isfinite(known_focal), point_free=multi,
                                     max_iterations=MAX_REFINE_ITERATIONS, progress_step=refine_step,
-                                    weights=obs_multi.weight)
+                                    weights=obs_multi.weight, focal_bounds=refine_focal_bounds(photos))
         c, Q, d = umeyama(P[shared_idx], G[shared_idx])
         P = apply_similarity(P, c, Q, d)
         for k in range(K):
             Rr[k], t[k] = transform_camera(Rr[k], t[k], c, Q, d)
         stages.append({"name": "refine", "features": int(multi.sum()), "rms_px": _rms_of(Rr, t, f, P, obs_multi),
-                       "iterations": info3["iterations"], "converged": info3["converged"]})
+                       "iterations": info3["iterations"], "converged": info3["converged"],
+                       "focal_at_bound": _at_bound(photos, info3)})
         converged = info3["converged"] and np.isfinite(info3["rms_px"])
         iterations += info3["iterations"]
     return Rr, t, f, P, stages, converged, iterations
@@ -761,7 +769,7 @@ def _warm_fit(start, match, photos, G, origin, names, obs, multi, in_init, share
     R, t, f, P, info = adjust_schur(R, t, f, P, obs_multi.cam, obs_multi.pt, obs_multi.xy,
                                     focal_free=~np.isfinite(known_focal), point_free=multi,
                                     max_iterations=MAX_REFINE_ITERATIONS, initial_damping=WARM_DAMPING,
-                                    weights=obs_multi.weight)
+                                    weights=obs_multi.weight, focal_bounds=refine_focal_bounds(photos))
     if not (info["converged"] and np.isfinite(info["rms_px"])):
         return None, "the refinement from the start did not converge"
     c, Q, d = umeyama(P[shared_idx], G[shared_idx])
@@ -771,8 +779,21 @@ def _warm_fit(start, match, photos, G, origin, names, obs, multi, in_init, share
     stages = [{"name": "warm", "features": int(multi.sum()), "rms_px": before, "iterations": 0, "converged": True,
                "new_photos": int((~have_cam).sum()), "new_features": int(new_points.sum())},
               {"name": "refine", "features": int(multi.sum()), "rms_px": _rms_of(R, t, f, P, obs_multi),
-               "iterations": info["iterations"], "converged": info["converged"]}]
+               "iterations": info["iterations"], "converged": info["converged"],
+               "focal_at_bound": _at_bound(photos, info)}]
     return (R, t, f, P, stages, True, info["iterations"]), None
+
+
+def refine_focal_bounds(photos):
+    """(K, 2) focal range in pixels of each photo for the refinement (``REFINE_FOCAL_RANGE_MM``)."""
+    lo, hi = REFINE_FOCAL_RANGE_MM
+    diag = np.array([np.hypot(p.width, p.height) for p in photos], dtype=np.float64)
+    return np.stack([lo * diag, hi * diag], axis=1) / FULL_FRAME_DIAGONAL_MM
+
+
+def _at_bound(photos, info):
+    """Images whose unknown focal length the refinement held at a bound."""
+    return [p.image for p, held in zip(photos, info.get("focal_at_bound", ())) if held]
 
 
 def _rotation_rms(a, b, fa, fb):
@@ -944,6 +965,7 @@ def _place_single_view_warm(P, R, t, f, obs, n_seen, G, mesh_vertices, mesh_tria
 def build_report(photos, cameras, points3d, names, obs, single, stages, converged, iterations, seconds):
     """report.json content (FORMATS.md) for a finished fit."""
     index = {n: i for i, n in enumerate(names)}
+    bounded = {image for st in stages for image in st.get("focal_at_bound", ())}
     P = np.array([points3d.get(n, np.zeros(3)) for n in names]).reshape(-1, 3)
     R = np.array([c.R for c in cameras])
     t = np.array([c.t for c in cameras])
@@ -953,7 +975,8 @@ def build_report(photos, cameras, points3d, names, obs, single, stages, converge
     for k, photo in enumerate(photos):
         mine = np.nonzero(obs.cam == k)[0]
         entry = {"image": photo.image, "rms_px": _r(np.sqrt(np.mean(err[mine] ** 2))) if len(mine) else None,
-                 "worst": None, "focal_px": _r(cameras[k].focal_px), "features": int(len(mine))}
+                 "worst": None, "focal_px": _r(cameras[k].focal_px), "features": int(len(mine)),
+                 "focal_at_bound": photo.image in bounded}
         if len(mine):
             j = mine[int(np.argmax(err[mine]))]
             entry["worst"] = [names[obs.pt[j]], _r(err[j])]

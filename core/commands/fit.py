@@ -136,6 +136,11 @@ def run(args):
         raise InputError(f"cannot write the outputs ({error.strerror or error})", source=str(out_dir)) from None
     for note in notes:
         print(note, file=sys.stderr)
+    for photo in result.report["photos"]:
+        if photo.get("focal_at_bound"):
+            print(f"fit: {photo['image']}: the points do not measure this photo's focal length (held at "
+                  f"{photo['focal_px']:.0f} px, the range's end); give the lens (detect --focal-mm, or the photo's focal_px in points.json)",
+                  file=sys.stderr)
     stages = result.report["stages"]
     print(f"fit: {len(points.photos)} photos, {len(result.points3d)} features, rms {stages[-1]['rms_px']} px, "
           f"{'converged' if result.converged else 'NOT converged'} -> {out_dir}", file=sys.stderr)
