@@ -22,6 +22,7 @@ BENCHMARKS = [
     "leave_one_out",
     "refine",
     "leave_one_out_real",
+    "leave_one_out_views",
 ]
 
 

@@ -1,6 +1,13 @@
-"""``python -m bench [NAME ...] [--quick]``: run benchmarks, record them in docs/benchmarks.md."""
+"""``python -m bench [NAME ...] [--quick] [--photos DIR [--points points.json]]``: run benchmarks,
+record them in docs/benchmarks.md.
+
+``--photos`` (and ``--points``) score a benchmark that accepts them (``leave_one_out_real``) on
+another folder of photos, e.g. photos held back from the repository; such runs are printed,
+not recorded (the recorded section is the repository's own data set).
+"""
 import argparse
 import datetime
+import inspect
 import os
 import pathlib
 import platform
@@ -46,12 +53,23 @@ def main(argv=None):
     parser = argparse.ArgumentParser(prog="python -m bench", description=__doc__)
     parser.add_argument("names", nargs="*", help=f"benchmarks to run (default all: {BENCHMARKS})")
     parser.add_argument("--quick", action="store_true", help="fewer scenes/repeats, for trying it out")
+    parser.add_argument("--photos", metavar="DIR", help="score this folder of photos of one person instead of "
+                        "the benchmark's own data (benchmarks that take photos: leave_one_out_real); not recorded")
+    parser.add_argument("--points", metavar="points.json", help="with --photos: their feature points (detected or "
+                        "clicked; default: detect them with .venv-detect)")
+    parser.add_argument("--picture", metavar="PNG", help="with --photos: where to write the side-by-side picture")
     args = parser.parse_args(argv)
+    if (args.points or args.picture) and not args.photos:
+        parser.error("--points and --picture go with --photos")
+    options = {key: getattr(args, key) for key in ("photos", "points", "picture") if getattr(args, key)}
     for module in load(args.names):
+        takes = inspect.signature(module.run).parameters
+        if options and not all(key in takes for key in options):
+            parser.error(f"benchmark {module.NAME} does not take --photos/--points")
         print(f"[bench] {module.NAME} ...", file=sys.stderr)
-        body = module.run(quick=args.quick)
+        body = module.run(quick=args.quick, **options)
         print(body)
-        if not args.quick:
+        if not args.quick and not options:
             record(module.NAME, module.TITLE, body)
     return 0
 

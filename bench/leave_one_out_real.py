@@ -1,7 +1,13 @@
 """A left-out REAL photo predicted from the others (issue 15, "Measured"): the default head fitted
 to detected points on ``../shared/data/multiview_dev`` (3 photos, 224 x 224, front / left /
-right), and for each photo k in turn: bake the texture from the other two, render the head with
+right), and for each photo k in turn: bake the texture from the others, render the head with
 it through photo k's fitted camera, PSNR over the face against photo k.
+
+Any folder of N >= 3 photos of one person can be scored the same way (the maintainers' held-back
+photos): ``python -m bench leave_one_out_real --photos DIR [--points points.json] [--picture
+P.png]``; without ``--points`` the points are detected (``.venv-detect``, or the Python named by
+``FACESYNTH_DETECT_PYTHON``). The points file's ``image`` entries are matched by file name to
+the photos of DIR. Such runs are printed, not recorded in docs/benchmarks.md.
 
 Pipeline, as an artist runs it: ``python -m core detect`` (MediaPipe, in ``.venv-detect``) on
 the folder, ``python -m core fit --points points.json`` (the default head, all three photos:
@@ -22,19 +28,40 @@ through photo k's camera by ``bench/leave_one_out.py``'s z-buffer rasteriser (ne
 per pixel, perspective-correct UVs, bilinear texture).
 
 Face region: pixels the rendered fitted head covers that are also inside the convex hull of the
-points ``detect`` found on photo k, eroded by 1 px (so the silhouette and the hair are out; the
-same pixels for every variant of one view). PSNR in sRGB in [0, 1]. "With gain": the prediction
-multiplied per channel (in linear light) by the least-squares gain to photo k over the face
-region, which shows how much of the error is colour (exposure / white balance) and not
-geometry or texture. Diagnostics beside the table: the other photo as the colour reference;
-prediction and photo both blurred (sigma 2 px: what is left is broad, not edges); all three
-photos in the bake, photo k included; photo k alone baked and re-rendered (the resampling
-floor). Picture ``docs/leave_one_out_real.png``: per left-out view, photo |
-before | after | after + refine | the error of after over the face region.
+points detected (or clicked) on photo k, eroded by 1 px (so the silhouette and the hair are
+out; the same pixels for every variant of one view, and the same pixels of the prediction and
+of the photo). PSNR in sRGB in [0, 1].
+
+Where the dB go (the breakdown table; oracles use photo k and are not predictions):
+
+- share of the squared error in regions of the face region: a 5 px band along its boundary
+  (silhouette and hull), discs of 6 px around the points of the eyes, brows, mouth and nose
+  (by feature name), the rest (skin);
+- share of the squared error left after a Gaussian low-pass (sigma 2 px) of the error image
+  (normalised over the region): how much is broad (shading, colour) and not edges;
+- oracle global gain: the prediction times the per-channel least-squares gain to photo k
+  (linear light): exposure and white balance;
+- oracle gain field: the prediction times a smooth gain field G_8 * photo / G_8 * prediction
+  (normalised Gaussians of sigma 8 px over the region, per channel, linear light): any
+  low-frequency colour or shading correction;
+- oracle shift: per pixel the least error over integer shifts of the prediction of up to 2 px,
+  in 9 x 9 blocks: how much a perfect local re-registration could give;
+- co-located light (not an oracle: uses only the other photos and photo k's camera): the
+  photos de-shaded by max(cos, 0.15)^gamma (cos between the fitted surface's normal and the
+  direction to the photo's camera), the texture baked from those and re-shaded for photo k's
+  camera at render time; gamma fitted from the other photos' overlaps (log luminance ratio
+  against log cos ratio over face texels). A static texture cannot do this; it measures how
+  much of the error is shading that moves with the camera (a light at the camera, or a head
+  turning under a fixed light);
+- photo k in the bake, and photo k alone baked and re-rendered (the resampling floor).
+
+Picture ``docs/leave_one_out_real.png``: per left-out view, photo | before | after | ... | the
+error of after over the face region.
 """
 import json
 import os
 import pathlib
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -48,10 +75,19 @@ TITLE = "Left-out real photo predicted from the others (issue 15): multiview_dev
 REPO = pathlib.Path(__file__).resolve().parents[1]
 SHARED = pathlib.Path(os.environ.get("FACESYNTH_SHARED_DATA", REPO.parent / "shared" / "data"))
 PHOTOS = SHARED / "multiview_dev"
-DETECT_PY = REPO / ".venv-detect" / "bin" / "python"
 PICTURE = REPO / "docs" / "leave_one_out_real.png"
 SIZE = 512
 TARGET_MEDIAN_DB, TARGET_MIN_DB = 25.0, 20.0
+#: Feature-name prefixes of the breakdown's regions (core/data/features.json's names).
+REGIONS = (("eyes", ("eye_",)), ("brows", ("brow_",)),
+           ("mouth", ("mouth_", "upper_lip", "lower_lip", "inner_")),
+           ("nose", ("nose_", "alar", "subnasale", "columella")))
+
+
+def detect_python():
+    """The Python of the detector's environment: FACESYNTH_DETECT_PYTHON, else .venv-detect's."""
+    named = os.environ.get("FACESYNTH_DETECT_PYTHON")
+    return pathlib.Path(named) if named else REPO / ".venv-detect" / "bin" / "python"
 
 
 def _core(python, *args, cwd):
@@ -85,8 +121,139 @@ def channel_gain(pred, photo, mask):
     return (p * o).sum(axis=0) / np.maximum((p * p).sum(axis=0), 1e-12)
 
 
-def measure(work, size=SIZE, refine=True):
+def masked_lowpass(image, mask, sigma):
+    """G_sigma * (image mask) / G_sigma * mask, per channel (the region's own low-pass)."""
+    from scipy import ndimage
+
+    w = ndimage.gaussian_filter(mask.astype(np.float64), sigma)
+    blurred = ndimage.gaussian_filter(np.asarray(image, np.float64) * mask[..., None], (sigma, sigma, 0))
+    return blurred / np.maximum(w, 1e-9)[..., None]
+
+
+def oracle_shift_psnr(pred_s, photo_s, mask, radius=2, block=9):
+    """PSNR when each pixel takes the integer shift (|dx|, |dy| <= radius) of the prediction with
+    the least mean squared error over the ``block`` x ``block`` window around it."""
+    from scipy import ndimage
+
+    best = np.full(mask.shape, np.inf)
+    for dy in range(-radius, radius + 1):
+        for dx in range(-radius, radius + 1):
+            shifted = np.roll(np.roll(pred_s, dy, 0), dx, 1)
+            err = ndimage.uniform_filter(((shifted - photo_s) ** 2).mean(axis=2), block)
+            best = np.minimum(best, err)
+    return float(10 * np.log10(1.0 / best[mask].mean()))
+
+
+def region_masks(face, named_points, width, height):
+    """The breakdown's regions (name -> (H, W) bool, disjoint, covering ``face``)."""
+    from scipy import ndimage
+
+    inner = ndimage.binary_erosion(face, iterations=5)
+    ys, xs = np.mgrid[0:height, 0:width]
+    out = {"boundary band (5 px)": face & ~inner}
+    used = ~inner
+    for name, prefixes in REGIONS:
+        m = np.zeros_like(face)
+        for feature, (x, y) in named_points.items():
+            if feature.startswith(prefixes):
+                m |= (xs + 0.5 - x) ** 2 + (ys + 0.5 - y) ** 2 < 6.0 ** 2
+        out[name] = m & face & ~used
+        used = used | m
+    out["rest (skin)"] = face & ~used
+    return out
+
+
+def cos_map(V, T, N, cam):
+    """(H, W) cos between the interpolated normal and the direction to the camera (1 off the head)."""
+    from bench.leave_one_out import rasterise
+
+    tid, bary = rasterise(V, T, cam, 1)
+    hit = tid >= 0
+    P = np.einsum("nk,nkc->nc", bary[hit], V[T[tid[hit]]])
+    n = np.einsum("nk,nkc->nc", bary[hit], N[T[tid[hit]]])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
+    d = cam.center - P
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-30)
+    out = np.ones(tid.shape)
+    out[hit] = (n * d).sum(axis=1)
+    return out
+
+
+def shading_exponent(V, T, tri_uvs, cameras, images, hulls, size=256):
+    """gamma of I_k ~ g_k A cos_k^gamma (a light at the camera), by least squares of
+    log(L_a / L_b) = gamma log(cos_a / cos_b) + c_ab over texels that two photos see with
+    weight > 0.3 inside both photos' face hulls (L luminance, linear)."""
+    from core.raster import rasterise_uv
+    from core.texture import bake_texture, select_faces, vertex_normals
+
+    result = bake_texture(V, T, tri_uvs, cameras, images, size, blend="mean", per_view=True, equalise=False)
+    selected, uv = select_faces(tri_uvs)
+    geo = rasterise_uv(uv, size)
+    tri = selected[geo.triangle]
+    N = vertex_normals(V, T)
+    P = np.einsum("nk,nkc->nc", geo.bary, V[T[tri]])
+    n = np.einsum("nk,nkc->nc", geo.bary, N[T[tri]])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
+    K = len(cameras)
+    cos, lum, inside = [], [], []
+    for k, cam in enumerate(cameras):
+        d = cam.center - P
+        cos.append((n * d).sum(axis=1) / np.linalg.norm(d, axis=1))
+        lum.append(result.per_view_textures[k].reshape(-1, 3)[geo.index] @ np.array([0.2126, 0.7152, 0.0722]))
+        px = cam.project(P)
+        xi = np.clip(px[:, 0].astype(int), 0, cam.width - 1)
+        yi = np.clip(px[:, 1].astype(int), 0, cam.height - 1)
+        inside.append(hulls[k][yi, xi])
+    weights = result.weights.reshape(K, -1)[:, geo.index]
+    xs, ys, pair_ids = [], [], []
+    for a in range(K):
+        for b in range(a + 1, K):
+            ok = ((weights[a] > 0.3) & (weights[b] > 0.3) & (lum[a] > 1e-3) & (lum[b] > 1e-3)
+                  & inside[a] & inside[b] & (cos[a] > 0.05) & (cos[b] > 0.05))
+            if ok.sum() < 100:
+                continue
+            xs.append(np.log(cos[a][ok] / cos[b][ok]))
+            ys.append(np.log(lum[a][ok] / lum[b][ok]))
+            pair_ids.append(np.full(ok.sum(), len(pair_ids)))
+    if not xs:
+        return 0.0
+    x, y, pid = np.concatenate(xs), np.concatenate(ys), np.concatenate(pair_ids)
+    A = np.column_stack([x, np.eye(len(xs))[pid]])  # one slope, an offset per pair (exposure)
+    return float(np.linalg.lstsq(A, y, rcond=None)[0][0])
+
+
+def prepare(work, photos_dir, points_file=None):
+    """points.json (the given one, its images pointed at ``photos_dir``, or detected) and the
+    fit in ``work``; returns (points path, notes)."""
+    notes = {}
+    points_path = work / "points.json"
+    t0 = time.perf_counter()
+    if points_file is not None:
+        points = json.loads(pathlib.Path(points_file).read_text())
+        for photo in points["photos"]:
+            photo["image"] = str((pathlib.Path(photos_dir) / pathlib.Path(photo["image"]).name).resolve())
+        points_path.write_text(json.dumps(points))
+        n = sum(len(p["points"]) for p in points["photos"])
+        notes["detect"] = f"points given: {pathlib.Path(points_file).name}, {len(points['photos'])} photos, {n} points"
+    else:
+        python = detect_python()
+        if not python.exists():
+            raise FileNotFoundError(f"the detector's environment is absent ({python}; make .venv-detect)")
+        notes["detect"] = _core(python, "detect", "--photos", photos_dir, "--out", points_path, cwd=REPO)
+    notes["fit"] = _core(sys.executable, "fit", "--points", points_path, "--out", work / "fit", cwd=REPO)
+    notes["pipeline_s"] = time.perf_counter() - t0
+    return points_path, notes
+
+
+def variants():
+    """The predictions measured: label -> bake_texture keyword arguments (refine: also refined)."""
+    return {"before": dict(blend="mean"), "after": dict(blend="select"),
+            "after, local levelling": dict(blend="select", levelling="local")}
+
+
+def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, diagnostics=True):
     """Run the pipeline in ``work``; returns (rows, pictures, notes)."""
+    from scipy import ndimage
     from threadpoolctl import threadpool_limits
 
     from bench.leave_one_out import render_texture_map
@@ -95,158 +262,168 @@ def measure(work, size=SIZE, refine=True):
     from core.imageio import read_photo
     from core.obj import read_obj
     from core.refine import refine_surface
-    from core.texture import bake_texture
+    from core.texture import bake_texture, vertex_normals
 
-    from scipy import ndimage
-
-    notes = {}
-    t0 = time.perf_counter()
-    notes["detect"] = _core(DETECT_PY, "detect", "--photos", PHOTOS, "--out", work / "points.json", cwd=REPO)
-    notes["fit"] = _core(sys.executable, "fit", "--points", work / "points.json", "--out", work / "fit", cwd=REPO)
-    notes["pipeline_s"] = time.perf_counter() - t0
-    points = json.loads((work / "points.json").read_text())
+    points_path, notes = prepare(work, photos_dir, points_file)
+    points = json.loads(points_path.read_text())
     cams_file = read_cameras(work / "fit" / "cameras.json")
     cameras = cams_file.cameras
     names = [pathlib.Path(c.image).name for c in cameras]
     images = [read_photo(cams_file.base_dir / c.image) for c in cameras]
-    detected = {pathlib.Path(p["image"]).name: list(p["points"].values()) for p in points["photos"]}
+    named = {pathlib.Path(p["image"]).name: p["points"] for p in points["photos"]}
     mesh = read_obj(work / "fit" / "fitted.obj")
     V = mesh.vertices
     T = mesh.triangles()
     tri_uvs = mesh.triangle_uvs()
+    N = vertex_normals(V, T)
     landmarks = read_landmarks(REPO / "core" / "data" / "generic_head_landmarks.json", n_vertices=mesh.n_vertices)
     fixed = sorted(landmarks.values())
+    hulls = [hull_mask(list(named[n].values()), c.width, c.height) for n, c in zip(names, cameras)]
+    cosines = [cos_map(V, T, N, c) for c in cameras]
     rows, pictures = [], {}
     with threadpool_limits(limits=2):
         for k, cam in enumerate(cameras):
             others = [j for j in range(len(cameras)) if j != k]
             ocams, oimgs = [cameras[j] for j in others], [images[j] for j in others]
             photo = images[k]
+            photo_s = linear_to_srgb(photo).astype(np.float64)
             _, tid = render_texture_map(V, T, tri_uvs, cam, np.zeros((4, 4, 3), np.float32))
-            face = ndimage.binary_erosion((tid >= 0) & hull_mask(detected[names[k]], cam.width, cam.height),
-                                          iterations=1)
-            variants = {}
-            for label, blend in (("before", "mean"), ("after", "select")):
-                result = bake_texture(V, T, tri_uvs, ocams, oimgs, size, blend=blend)
-                variants[label] = (render_texture_map(V, T, tri_uvs, cam, result.texture)[0], result.gains)
-                reference, ref_index = names[others[result.reference]], result.reference
+            face = ndimage.binary_erosion((tid >= 0) & hulls[k], iterations=1)
+            row = {"photo": names[k], "pixels": int(face.sum())}
+            predictions = {}
+            for label, kwargs in variants().items():
+                result = bake_texture(V, T, tri_uvs, ocams, oimgs, size, **kwargs)
+                predictions[label] = render_texture_map(V, T, tri_uvs, cam, result.texture)[0]
+                if label == "after":
+                    row["reference"] = names[others[result.reference]]
             if refine:
                 t1 = time.perf_counter()
                 refined = refine_surface(V, T, ocams, oimgs, fixed=fixed).vertices
                 notes.setdefault("refine_s", []).append(time.perf_counter() - t1)
-                result = bake_texture(refined, T, tri_uvs, ocams, oimgs, size, blend="select")
-                pred, rtid = render_texture_map(refined, T, tri_uvs, cam, result.texture)
+                result = bake_texture(refined, T, tri_uvs, ocams, oimgs, size, **variants()["after"])
                 # Pixels the refined head leaves uncovered count as black (a hole is an error).
-                variants["after + refine"] = (pred, result.gains)
-            alternative = bake_texture(V, T, tri_uvs, ocams, oimgs, size, blend="select",
-                                       reference=1 - ref_index)
-            diagnostics = {
-                "other reference": render_texture_map(V, T, tri_uvs, cam, alternative.texture)[0],
-                "k in the bake": render_texture_map(V, T, tri_uvs, cam, bake_texture(
-                    V, T, tri_uvs, cameras, images, size, blend="select").texture)[0],
-                "k alone": render_texture_map(V, T, tri_uvs, cam, bake_texture(
-                    V, T, tri_uvs, [cam], [photo], size, blend="select").texture)[0]}
-            row = {"photo": names[k], "pixels": int(face.sum()), "reference": reference}
-            photo_s = linear_to_srgb(photo)
-            for label, (pred, _) in variants.items():
-                gain = channel_gain(pred, photo, face)
+                predictions["after + refine"] = render_texture_map(refined, T, tri_uvs, cam, result.texture)[0]
+            for label, pred in predictions.items():
                 row[label] = psnr(linear_to_srgb(pred), photo_s, face)
-                row[label + " gain"] = psnr(linear_to_srgb(np.clip(pred * gain.astype(np.float32), 0, 1)), photo_s, face)
-                row[label + " gains"] = gain.tolist()
-            for label, pred in diagnostics.items():
-                row[label] = psnr(linear_to_srgb(pred), photo_s, face)
-            # Both blurred (Gaussian, sigma 2 px): what is left is broad (shading, colour), not
-            # edges a few pixels apart.
-            blur = lambda image: ndimage.gaussian_filter(image, (2, 2, 0))
-            row["after blurred"] = psnr(blur(linear_to_srgb(variants["after"][0])), blur(photo_s), face)
-            row["other reference name"] = names[others[1 - ref_index]]
+            after = predictions["after"].astype(np.float64)
+            after_s = linear_to_srgb(after)
+            if diagnostics:
+                err = ((after_s - photo_s) ** 2).mean(axis=2)
+                total = err[face].sum()
+                row["shares"] = {r: (float(m.sum() / face.sum()), float(err[m].sum() / total))
+                                 for r, m in region_masks(face, named[names[k]], cam.width, cam.height).items()}
+                low = masked_lowpass(after_s - photo_s, face, 2.0)
+                row["broad share"] = float(((low ** 2).mean(axis=2))[face].sum() / total)
+                gain = channel_gain(after, photo, face)
+                row["oracle gain"] = psnr(linear_to_srgb(np.clip(after * gain, 0, 1)), photo_s, face)
+                field = masked_lowpass(photo, face, 8.0) / np.maximum(masked_lowpass(after, face, 8.0), 1e-4)
+                row["oracle field"] = psnr(linear_to_srgb(np.clip(after * field, 0, 1)), photo_s, face)
+                row["oracle shift"] = oracle_shift_psnr(after_s, photo_s, face)
+                gamma = shading_exponent(V, T, tri_uvs, ocams, oimgs, [hulls[j] for j in others])
+                shade = lambda j: np.maximum(cosines[j], 0.15)[..., None] ** gamma
+                delit = bake_texture(V, T, tri_uvs, ocams, [(images[j] / shade(j)).astype(np.float32) for j in others],
+                                     size, **variants()["after"])
+                relit = render_texture_map(V, T, tri_uvs, cam, delit.texture)[0] * shade(k)
+                row["gamma"] = gamma
+                row["co-located light"] = psnr(linear_to_srgb(np.clip(relit, 0, 1)), photo_s, face)
+                row["co-located light, oracle gain"] = psnr(linear_to_srgb(np.clip(
+                    relit * channel_gain(relit, photo, face), 0, 1)), photo_s, face)
+                row["k in the bake"] = psnr(linear_to_srgb(render_texture_map(V, T, tri_uvs, cam, bake_texture(
+                    V, T, tri_uvs, cameras, images, size, **variants()["after"]).texture)[0]), photo_s, face)
+                row["k alone"] = psnr(linear_to_srgb(render_texture_map(V, T, tri_uvs, cam, bake_texture(
+                    V, T, tri_uvs, [cam], [photo], size, **variants()["after"]).texture)[0]), photo_s, face)
             rows.append(row)
-            error = np.sqrt(((linear_to_srgb(variants["after"][0]) - photo_s) ** 2).sum(axis=2)) * face
-            pictures[names[k]] = ([photo_s] + [linear_to_srgb(variants[label][0]) for label in variants]
+            error = np.sqrt(((after_s - photo_s) ** 2).sum(axis=2)) * face
+            pictures[names[k]] = ([photo_s] + [linear_to_srgb(p) for p in predictions.values()]
                                   + [np.repeat(np.clip(3.0 * error, 0, 1)[..., None], 3, axis=2)])
+    notes["labels"] = list(predictions)
     return rows, pictures, notes
 
 
-def run(quick=False):
-    import shutil
-
-    if not PHOTOS.is_dir():
-        return f"Skipped: {PHOTOS} is absent (see README, 'Test data')."
-    if not DETECT_PY.exists():
-        return "Skipped: the detector's environment is absent (make .venv-detect)."
+def run(quick=False, photos=None, points=None, picture=None):
+    photos_dir = pathlib.Path(photos) if photos else PHOTOS
+    if not photos_dir.is_dir():
+        return f"Skipped: {photos_dir} is absent (see README, 'Test data')."
+    if points is None and not detect_python().exists():
+        return "Skipped: the detector's environment is absent (make .venv-detect, or give --points)."
     work = pathlib.Path(tempfile.mkdtemp(prefix="facesynth-bench-loo-real-"))
+    size = 256 if quick else SIZE
     try:
-        rows, pictures, notes = measure(work, size=256 if quick else SIZE)
+        rows, pictures, notes = measure(work, photos_dir, points, size=size)
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    _picture(pictures)
-    labels = [label for label in ("before", "after", "after + refine") if label in rows[0]]
-    lines = ["| left out | face pixels | colour reference | " + " | ".join(f"{lab}" for lab in labels) + " | "
-             + " | ".join(f"{lab}, with gain" for lab in labels) + " |",
-             "|---|---|---|" + "---|" * (2 * len(labels))]
+    if photos is None:
+        _picture(pictures, PICTURE)
+    elif picture:
+        _picture(pictures, pathlib.Path(picture), crop=None)
+    return report(rows, notes, photos_dir, size, picture_written=photos is None or bool(picture))
+
+
+def report(rows, notes, photos_dir, size, picture_written=True):
+    labels = notes["labels"]
+    med = lambda key: float(np.median([r[key] for r in rows]))
+    lines = ["| left out | face pixels | colour reference | " + " | ".join(labels) + " |",
+             "|---|---|---|" + "---|" * len(labels)]
     for r in rows:
-        lines.append(f"| {r['photo']} | {r['pixels']} | {r['reference']} | " + " | ".join(f"{r[lab]:.2f} dB" for lab in labels) + " | "
-                     + " | ".join(f"{r[lab + ' gain']:.2f} dB" for lab in labels) + " |")
-    lines.append("| **median** | | | " + " | ".join(f"**{np.median([r[lab] for r in rows]):.2f} dB**" for lab in labels)
-                 + " | " + " | ".join(f"{np.median([r[lab + ' gain'] for r in rows]):.2f} dB" for lab in labels) + " |")
-    lines += ["", "Diagnostics (not predictions of the target; after = selection):", "",
-              "| left out | after, the other photo as colour reference | after, prediction and photo both blurred "
-              "(sigma 2 px) | after, all three photos in the bake (photo k included) | photo k alone baked and "
-              "re-rendered (the floor) |",
-              "|---|---|---|---|---|"]
-    for r in rows:
-        lines.append(f"| {r['photo']} | {r['other reference']:.2f} dB ({r['other reference name']}) | "
-                     f"{r['after blurred']:.2f} dB | {r['k in the bake']:.2f} dB | {r['k alone']:.2f} dB |")
+        lines.append(f"| {r['photo']} | {r['pixels']} | {r['reference']} | "
+                     + " | ".join(f"{r[lab]:.2f} dB" for lab in labels) + " |")
+    lines.append("| **median** | | | " + " | ".join(f"**{med(lab):.2f} dB**" for lab in labels) + " |")
     verdicts = []
     for lab in labels:
         values = [r[lab] for r in rows]
         ok = np.median(values) >= TARGET_MEDIAN_DB and min(values) >= TARGET_MIN_DB
         verdicts.append(f"{lab}: median {np.median(values):.2f} dB, lowest {min(values):.2f} dB -> "
                         f"{'MET' if ok else 'NOT met'}")
-    med = lambda key: float(np.median([r[key] for r in rows]))
-    reading = (
-        f"What the numbers say: a global per-channel gain adds {med('after gain') - med('after'):.1f} dB (median) "
-        f"and blurring both images {med('after blurred') - med('after'):.1f} dB: in this run most of the error is "
-        f"neither one exposure nor edges a few pixels apart, but broad differences between the views (presumably "
-        f"the shading of a directional light on the cheeks and forehead, which changes as the head turns; the "
-        f"error map in the picture shows it spread over the skin); even with photo k itself in the bake "
-        f"the selection reaches only {med('k in the bake'):.1f} dB (median), while photo k alone re-rendered "
-        f"gives {med('k alone'):.1f} dB (the resampling floor). Choosing the colour reference matters: the other "
-        f"photo as reference costs {med('after') - med('other reference'):.1f} dB (median).")
-    gains = "; ".join(f"{r['photo']} " + ", ".join(f"{g:.2f}" for g in r["after gains"]) for r in rows)
     body = "\n".join(lines)
     body += (f"\n\nTarget (issue 15: median over left-out views >= {TARGET_MEDIAN_DB:.0f} dB, none below "
              f"{TARGET_MIN_DB:.0f} dB): " + "; ".join(verdicts) + ".\n\n"
-             f"Face region: the pixels the rendered fitted head covers inside the convex hull of the points "
-             f"detected on the left-out photo, eroded by 1 px (the same pixels for every column of a row). "
-             f"PSNR in sRGB [0, 1]; \"with gain\": the prediction times the per-channel least-squares gain to "
-             f"the photo over that region (linear light). "
-             f"Detection and fit: `{notes['detect']}`; `{notes['fit']}` ({notes['pipeline_s']:.1f} s as processes). "
-             f"Texture {256 if quick else SIZE}^2 from the two other photos. Gains fitted to the photo "
-             f"(after, per channel R, G, B, linear): {gains}."
-             + (f" Refinement {np.mean(notes['refine_s']):.1f} s per view." if notes.get("refine_s") else "")
-             + "\n\n" + reading
-             + "\n\nPicture (`docs/leave_one_out_real.png`): per left-out view (rows front, left, right), the photo, "
-               "then the prediction before (weighted mean), after (selection) and after + refine, and the error "
-               "of after over the face region (sRGB distance x 3, white = 0.33 or more).\n")
+             f"Photos: `{photos_dir.name}`, {len(rows)} views. Detection and fit: `{notes['detect']}`; `{notes['fit']}` "
+             f"({notes['pipeline_s']:.1f} s as processes). Texture {size}^2 from the other photos."
+             + (f" Refinement {np.mean(notes['refine_s']):.1f} s per view." if notes.get("refine_s") else "") + "\n")
+    if "shares" in rows[0]:
+        regions = list(rows[0]["shares"])
+        body += ("\n**Where the dB go** (after; share of the face region's pixels / of its squared error; the "
+                 "oracles use the left-out photo itself and are ceilings, not predictions):\n\n"
+                 "| left out | " + " | ".join(regions) + " | broad (error low-passed, sigma 2 px) |\n"
+                 "|---|" + "---|" * (len(regions) + 1) + "\n")
+        for r in rows:
+            body += (f"| {r['photo']} | " + " | ".join(f"{100 * r['shares'][g][0]:.0f} % / {100 * r['shares'][g][1]:.0f} %"
+                                                      for g in regions)
+                     + f" | {100 * r['broad share']:.0f} % |\n")
+        keys = [("after", "after (prediction)"), ("oracle gain", "oracle global gain"),
+                ("oracle field", "oracle gain field (sigma 8 px)"), ("oracle shift", "oracle shift (<= 2 px)"),
+                ("co-located light", "co-located light (re-shaded at render)"),
+                ("co-located light, oracle gain", "co-located light + oracle gain"),
+                ("k in the bake", "photo k in the bake"), ("k alone", "photo k alone (floor)")]
+        body += ("\n| left out | " + " | ".join(title for _, title in keys) + " | gamma |\n|---|"
+                 + "---|" * (len(keys) + 1) + "\n")
+        for r in rows:
+            body += f"| {r['photo']} | " + " | ".join(f"{r[key]:.2f} dB" for key, _ in keys) + f" | {r['gamma']:.2f} |\n"
+        body += "| **median** | " + " | ".join(f"{med(key):.2f} dB" for key, _ in keys) + f" | {med('gamma'):.2f} |\n"
+    if picture_written:
+        body += ("\nPicture: per left-out view, the photo, then the predictions (" + ", ".join(labels)
+                 + "), and the error of after over the face region (sRGB distance x 3, white = 0.33 or more).\n")
     return body
 
 
-def _picture(pictures, crop=((28, 204), (40, 184)), colours=112):
-    """docs/leave_one_out_real.png: a row per left-out view: photo | before | after | ... (sRGB),
-    each tile cropped to the face (rows 28-204, columns 40-184 of 224) and the whole stored
-    with an adaptive palette of ``colours`` (to stay small in the repository)."""
+def _picture(pictures, path, crop=((28, 204), (40, 184)), colours=112):
+    """A row per left-out view: photo | predictions ... | error (sRGB), each tile cropped
+    (multiview_dev: rows 28-204, columns 40-184 of 224) and stored with an adaptive palette of
+    ``colours`` (to stay small in the repository)."""
     import io
 
     from PIL import Image
 
-    (y0, y1), (x0, x1) = crop
     rows = []
     for tiles in pictures.values():
-        rows.append(np.concatenate([np.pad(t[y0:y1, x0:x1], ((2, 2), (2, 2), (0, 0)), constant_values=1.0)
-                                    for t in tiles], axis=1))
+        if crop is not None:
+            (y0, y1), (x0, x1) = crop
+            tiles = [t[y0:y1, x0:x1] for t in tiles]
+        rows.append(np.concatenate([np.pad(t, ((2, 2), (2, 2), (0, 0)), constant_values=1.0) for t in tiles], axis=1))
+    width = max(r.shape[1] for r in rows)
+    rows = [np.pad(r, ((0, 0), (0, width - r.shape[1]), (0, 0)), constant_values=1.0) for r in rows]
     picture = np.round(np.clip(np.concatenate(rows, axis=0), 0, 1) * 255).astype(np.uint8)  # already sRGB
     buffer = io.BytesIO()
     Image.fromarray(picture).quantize(colours, method=Image.Quantize.MEDIANCUT).save(buffer, "PNG", optimize=True)
-    PICTURE.parent.mkdir(exist_ok=True)
-    PICTURE.write_bytes(buffer.getvalue())
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(buffer.getvalue())

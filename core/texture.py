@@ -71,6 +71,7 @@ from .labelling import (band_weights, label_cost, label_triangles, low_pass, tri
 from .raster import depth_buffer, rasterise_uv, sample_bilinear
 from .view_dependent import view_weights  # noqa: F401  (re-exported: the contract's name)
 from .colour import linear_to_srgb, srgb_to_linear  # noqa: F401  (re-exported)
+from .seam_levelling import field_gains, photo_fields
 
 
 _TEXEL_BLOCK = 1 << 18  # texels per block of the per-photo visibility arithmetic
@@ -670,7 +671,8 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
                  depth_tolerance=0.005, zbuffer_size=1024, edge_margin=1.5, soft_weight=0.1,
                  padding=4, fill=True, tile=1001,
                  face_mask=None, normals=None, progress=None, blend="select", reference="frontal",
-                 masks=None, smoothness=0.3, seam_contrast=10.0, band=1.0, low_sigma=None):
+                 masks=None, smoothness=0.3, seam_contrast=10.0, band=1.0, low_sigma=None,
+                 levelling="global", levelling_sigma=None):
     """Bake one texture map from photos through their cameras (module docstring for the maths).
 
     Parameters
@@ -713,6 +715,12 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
     band : the seam's blending band, a Gaussian's standard deviation in texels
     low_sigma : the low band's Gaussian width in texels (default: S / 256, at least 4); its
         blending weights are the labels blurred over twice that
+    levelling : with ``equalise``, "global" (default): one gain per photo and channel; "local": after the global gains, a smooth gain
+        field per photo against the reference (``core.seam_levelling``: the colour differences
+        left between photos, e.g. a light that changes with the view, levelled where they
+        overlap, fading to the global gain away from the overlap); "consensus": the same field
+        against the weighted mean of all photos instead of the reference
+    levelling_sigma : the local fields' Gaussian width in texels (default S / 32)
 
     Returns
     -------
@@ -744,6 +752,8 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
     K = len(cameras)
     if blend not in ("select", "mean"):
         raise InputError(f"blend must be 'select' or 'mean', got {blend!r}")
+    if levelling not in ("local", "consensus", "global"):
+        raise InputError(f"levelling must be 'global', 'local' or 'consensus', got {levelling!r}")
     masks = _check_masks(cameras, masks)
     report_progress(progress, 0.0, "rasterising UVs")
     selected, uv = select_faces(tri_uvs, tile=tile, face_mask=face_mask)
@@ -886,6 +896,13 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
             samples.append(s)
         sub_w = weights[:, multi] * (weights[:, multi] > 0.05)
         gains = estimate_gains(samples, sub_w, reference=ref)
+    fields = None
+    if equalise and K > 1 and levelling in ("local", "consensus"):
+        # Beyond one gain per photo: a smooth gain field against the reference (core.seam_levelling).
+        report_progress(progress, 0.61, "levelling photo colours locally")
+        level_ref = None if levelling == "consensus" else ref if ref is not None else int(np.argmax(weights.sum(axis=1)))
+        sigma_field = size / 32.0 if levelling_sigma is None else float(levelling_sigma)
+        fields, field_block = photo_fields(size, geo.index, weights, where_px, images, gains, level_ref, sigma_field)
     labels = None
     if blend == "select" and K > 1:
         report_progress(progress, 0.62, "choosing a photo per triangle")
@@ -915,7 +932,10 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
             # Only the texels this photo contributes to (most texels take one photo).
             use = np.flatnonzero((select_w[k, idx] > 0) | (low_w[k, idx] > 0))
             idx, pk = idx[use], pk[use]
-        return idx, sample_bilinear(images[k], pk[:, 0], pk[:, 1]) * gains[k].astype(np.float32)
+        colour = sample_bilinear(images[k], pk[:, 0], pk[:, 1]) * gains[k].astype(np.float32)
+        if fields is not None:
+            colour *= field_gains(fields[k], size, geo.index[idx], field_block)
+        return idx, colour
 
     for k, (idx, colour) in enumerate(_parallel(colours, range(K), progress, 0.65, 0.9, "sampling photo")):
         if labels is None:

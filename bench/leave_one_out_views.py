@@ -1,0 +1,97 @@
+"""How the left-out prediction scales with the number of photos, on rendered photos (issue 15):
+the ICT head with bench/leave_one_out.py's detailed known texture, geometry misregistered by
+3 px worth (its smooth displacement field), photos 400 x 300 (focal 600 px, so the face is
+about as many pixels wide as in the real 224 px photos' crops), 3 views at -40, 0, 40 degrees
+or N views evenly spread over -60..60 degrees; every inner view left out in turn (the outer
+ones would be extrapolations; with 3 views all three); the selection bake (default) and the
+weighted mean, 512^2, rendered through the left-out camera; PSNR over the face as in
+bench/leave_one_out.py.
+
+Two lightings: none (the texture alone: the photos differ only by the misregistration and
+sampling) and a light at the camera, the photo being texture x cos^0.8 (cos between the
+normal and the direction to the camera; gamma 0.8 is about what ``leave_one_out_real`` fits
+on the real photos): shading that moves with the view, which no static texture can carry to
+a new view.
+"""
+import pathlib
+import shutil
+import tempfile
+
+import numpy as np
+
+from bench.leave_one_out import SHARED
+
+NAME = "leave_one_out_views"
+TITLE = "Left-out rendered photo vs the number of photos, with and without a light at the camera (issue 15)"
+WIDTH, HEIGHT, FOCAL = 400, 300, 600.0
+GAMMAS = (0.0, 0.8)
+
+
+def run(quick=False):
+    from scipy import ndimage
+    from threadpoolctl import threadpool_limits
+
+    from bench import texture as tb
+    from bench.leave_one_out import _psnr, detailed_texture, displaced, rasterise, render_texture_map
+    from core.colour import linear_to_srgb, srgb8_to_linear
+    from core.formats import parse_cameras
+    from core.obj import read_obj
+    from core.texture import bake_texture, vertex_normals
+
+    source = SHARED / "ict_facekit" / "generic_neutral_mesh.obj"
+    if not source.is_file():
+        return f"Skipped: {source} is absent (see README, 'Test data')."
+    work = pathlib.Path(tempfile.mkdtemp(prefix="facesynth-bench-views-"))
+    try:
+        mesh = read_obj(tb.scene_mesh(source, work / "head.obj"))
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    V, T, UV = mesh.vertices, mesh.triangles(), mesh.triangle_uvs()
+    face = mesh.face_materials[mesh.triangle_faces()] == mesh.material_names.index("M_Face")
+    N = vertex_normals(V, T)
+    Vfit = displaced(V, 3.0, 65.0, FOCAL)
+
+    def render(cam, gamma, s=2):
+        tid, bary = rasterise(V, T, cam, s)
+        hit = tid >= 0
+        uv = np.einsum("nk,nkc->nc", bary[hit], UV[tid[hit]])
+        P = np.einsum("nk,nkc->nc", bary[hit], V[T[tid[hit]]])
+        n = np.einsum("nk,nkc->nc", bary[hit], N[T[tid[hit]]])
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        d = cam.center - P
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        img = np.zeros(tid.shape + (3,))
+        img[hit] = detailed_texture(uv) * (np.maximum((n * d).sum(axis=1), 0.0) ** gamma)[:, None]
+        img = img.reshape(HEIGHT, s, WIDTH, s, 3).mean(axis=(1, 3))
+        return srgb8_to_linear(np.round(linear_to_srgb(img) * 255).astype(np.uint8)), tid[s // 2::s, s // 2::s]
+
+    counts = (3, 5) if quick else (3, 5, 8)
+    rows = []
+    with threadpool_limits(limits=2):
+        for gamma in GAMMAS:
+            for count in counts:
+                azimuths = (-40.0, 0.0, 40.0) if count == 3 else tuple(np.linspace(-60.0, 60.0, count))
+                cams = parse_cameras(tb.cameras(WIDTH, HEIGHT, FOCAL, azimuths=azimuths)).cameras
+                shots = [render(c, gamma) for c in cams]
+                left_out = list(range(3)) if count == 3 else list(range(1, count - 1))
+                values = {"select": [], "mean": []}
+                for j in left_out:
+                    others = [k for k in range(count) if k != j]
+                    for blend in values:
+                        result = bake_texture(Vfit, T, UV, [cams[k] for k in others], [shots[k][0] for k in others],
+                                              512, face_mask=face, blend=blend)
+                        pred, tid = render_texture_map(Vfit, T, UV, cams[j], result.texture)
+                        ptid = shots[j][1]
+                        on = (face[np.maximum(tid, 0)] & (tid >= 0) & face[np.maximum(ptid, 0)] & (ptid >= 0))
+                        on = ndimage.binary_erosion(on, iterations=2)
+                        values[blend].append(_psnr(linear_to_srgb(pred), linear_to_srgb(shots[j][0]), on))
+                rows.append((gamma, count, azimuths, left_out, values))
+    lines = ["| light | photos (azimuths, degrees) | left out | selection: median (lowest) | weighted mean: median (lowest) |",
+             "|---|---|---|---|---|"]
+    for gamma, count, azimuths, left_out, values in rows:
+        light = "none" if gamma == 0 else f"at the camera, cos^{gamma:g}"
+        lines.append(f"| {light} | {count} ({', '.join(f'{a:.0f}' for a in azimuths)}) | {len(left_out)} views | "
+                     f"{np.median(values['select']):.2f} dB ({min(values['select']):.2f}) | "
+                     f"{np.median(values['mean']):.2f} dB ({min(values['mean']):.2f}) |")
+    return "\n".join(lines) + ("\n\nGeometry misregistered by 3 px worth (bench/leave_one_out.py's displacement "
+                               "field); bakes 512^2 from the other photos; PSNR in sRGB over the face.\n")
