@@ -10,15 +10,18 @@ P.png]``; without ``--points`` the points are detected (``.venv-detect``, or the
 the photos of DIR. Such runs are printed, not recorded in docs/benchmarks.md.
 
 Pipeline, as an artist runs it: ``python -m core detect`` (MediaPipe, in ``.venv-detect``) on
-the folder, ``python -m core fit --points points.json`` (the default head, all three photos:
+the folder, ``python -m core fit --points points.json`` (the default head, all the photos:
 the cameras, photo k's included, come from the fit; the issue's protocol "fit on all, bake from
 the rest"). Then, in process, for each left-out photo k:
 
-- before: ``core.texture.bake_texture(..., blend="mean")`` from the other two photos (the
+- before: ``core.texture.bake_texture(..., blend="mean")`` from the other photos (the
   weighted mean of Pighin et al. 1998, the bake before issue 15);
 - after: the same with ``blend="select"`` (the default of ``python -m core bake``: one photo per
-  region, blended only at the seams, colour levelled to the most frontal photo);
-- after + refine: ``core.refine.refine_surface`` with the other two photos only (the features'
+  region, blended only at the seams, colour levelled to the most frontal photo by one gain per
+  channel);
+- after, local levelling: the same with ``levelling="local"`` (``core.seam_levelling``: a
+  smooth gain field per photo against the reference as well);
+- after + refine: ``core.refine.refine_surface`` with the other photos only (the features'
   vertices fixed, as ``python -m core refine --landmarks``), then the select bake on the refined
   head, rendered as the refined head.
 
@@ -39,6 +42,10 @@ Where the dB go (the breakdown table; oracles use photo k and are not prediction
   (by feature name), the rest (skin);
 - share of the squared error left after a Gaussian low-pass (sigma 2 px) of the error image
   (normalised over the region): how much is broad (shading, colour) and not edges;
+- oracle choice / blend: per pixel, the other photo whose own colours (reprojected through the
+  fitted head, global gains applied) are closest to photo k, or the best convex combination of
+  the two closest: the ceiling of ANY labelling or blend of these photos with this geometry
+  and these gains (no texture made by choosing or mixing the other photos' pixels does better);
 - oracle global gain: the prediction times the per-channel least-squares gain to photo k
   (linear light): exposure and white balance;
 - oracle gain field: the prediction times a smooth gain field G_8 * photo / G_8 * prediction
@@ -76,6 +83,7 @@ REPO = pathlib.Path(__file__).resolve().parents[1]
 SHARED = pathlib.Path(os.environ.get("FACESYNTH_SHARED_DATA", REPO.parent / "shared" / "data"))
 PHOTOS = SHARED / "multiview_dev"
 PICTURE = REPO / "docs" / "leave_one_out_real.png"
+BREAKDOWN_PICTURE = REPO / "docs" / "leave_one_out_real_breakdown.png"
 SIZE = 512
 TARGET_MEDIAN_DB, TARGET_MIN_DB = 25.0, 20.0
 #: Feature-name prefixes of the breakdown's regions (core/data/features.json's names).
@@ -142,6 +150,31 @@ def oracle_shift_psnr(pred_s, photo_s, mask, radius=2, block=9):
             err = ndimage.uniform_filter(((shifted - photo_s) ** 2).mean(axis=2), block)
             best = np.minimum(best, err)
     return float(10 * np.log10(1.0 / best[mask].mean()))
+
+
+def oracle_selection_psnr(per_view, valid, fallback_s, photo_s, mask):
+    """(choice, blend) PSNR of the best texture any selection or blend of the other photos'
+    own colours could give at each pixel, photo k as the oracle: per pixel the other photo
+    (its colours reprojected through the fitted head, gains applied) closest to photo k
+    (choice), or the best convex combination of the two closest (blend); where no other photo
+    sees the pixel, the prediction ``fallback_s``."""
+    err = np.stack([np.where(v, ((c - photo_s) ** 2).mean(axis=2), np.inf) for c, v in zip(per_view, valid)])
+    fallback = ((fallback_s - photo_s) ** 2).mean(axis=2)
+    order = np.argsort(err, axis=0)
+    best = np.take_along_axis(err, order[:1], axis=0)[0]
+    choice = np.where(np.isfinite(best), best, fallback)
+    blend = choice.copy()
+    if len(per_view) >= 2:
+        stack = np.stack(per_view)
+        a = np.take_along_axis(stack, order[0][None, ..., None], axis=0)[0]
+        b = np.take_along_axis(stack, order[1][None, ..., None], axis=0)[0]
+        second = np.take_along_axis(err, order[1:2], axis=0)[0]
+        d = b - a
+        t = np.clip(((photo_s - a) * d).sum(axis=2) / np.maximum((d * d).sum(axis=2), 1e-12), 0.0, 1.0)
+        mixed = ((a + t[..., None] * d - photo_s) ** 2).mean(axis=2)
+        blend = np.where(np.isfinite(second), mixed, choice)
+    to_db = lambda e: float(10 * np.log10(1.0 / e[mask].mean()))
+    return to_db(choice), to_db(blend)
 
 
 def region_masks(face, named_points, width, height):
@@ -318,6 +351,7 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
                 row["oracle gain"] = psnr(linear_to_srgb(np.clip(after * gain, 0, 1)), photo_s, face)
                 field = masked_lowpass(photo, face, 8.0) / np.maximum(masked_lowpass(after, face, 8.0), 1e-4)
                 row["oracle field"] = psnr(linear_to_srgb(np.clip(after * field, 0, 1)), photo_s, face)
+                breakdown = {"field": linear_to_srgb(np.clip(after * field, 0, 1)) * face[..., None]}
                 row["oracle shift"] = oracle_shift_psnr(after_s, photo_s, face)
                 gamma = shading_exponent(V, T, tri_uvs, ocams, oimgs, [hulls[j] for j in others])
                 shade = lambda j: np.maximum(cosines[j], 0.15)[..., None] ** gamma
@@ -326,13 +360,28 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
                 relit = render_texture_map(V, T, tri_uvs, cam, delit.texture)[0] * shade(k)
                 row["gamma"] = gamma
                 row["co-located light"] = psnr(linear_to_srgb(np.clip(relit, 0, 1)), photo_s, face)
+                breakdown["relit"] = linear_to_srgb(np.clip(relit, 0, 1))
                 row["co-located light, oracle gain"] = psnr(linear_to_srgb(np.clip(
                     relit * channel_gain(relit, photo, face), 0, 1)), photo_s, face)
+                own = bake_texture(V, T, tri_uvs, ocams, oimgs, size, per_view=True, **variants()["after"])
+                per_view = [linear_to_srgb(render_texture_map(V, T, tri_uvs, cam, t)[0]).astype(np.float64)
+                            for t in own.per_view_textures]
+                valid = [render_texture_map(V, T, tri_uvs, cam, np.repeat(w[..., None], 3, axis=2))[0][..., 0] > 0.01
+                         for w in own.weights]
+                row["oracle choice"], row["oracle blend"] = oracle_selection_psnr(per_view, valid, after_s, photo_s, face)
                 row["k in the bake"] = psnr(linear_to_srgb(render_texture_map(V, T, tri_uvs, cam, bake_texture(
                     V, T, tri_uvs, cameras, images, size, **variants()["after"]).texture)[0]), photo_s, face)
                 row["k alone"] = psnr(linear_to_srgb(render_texture_map(V, T, tri_uvs, cam, bake_texture(
                     V, T, tri_uvs, [cam], [photo], size, **variants()["after"]).texture)[0]), photo_s, face)
             rows.append(row)
+            if diagnostics:
+                # photo | after | after re-shaded for a light at the camera | after times the oracle
+                # field (what is left when the colour is right) | their errors
+                err_of = lambda image: np.repeat(np.clip(3.0 * np.sqrt(((image - photo_s) ** 2).sum(axis=2)) * face,
+                                                         0, 1)[..., None], 3, axis=2)
+                notes.setdefault("breakdown", {})[names[k]] = [
+                    photo_s, after_s, breakdown["relit"], breakdown["field"],
+                    err_of(after_s), err_of(breakdown["relit"]), err_of(breakdown["field"])]
             error = np.sqrt(((after_s - photo_s) ** 2).sum(axis=2)) * face
             pictures[names[k]] = ([photo_s] + [linear_to_srgb(p) for p in predictions.values()]
                                   + [np.repeat(np.clip(3.0 * error, 0, 1)[..., None], 3, axis=2)])
@@ -354,6 +403,8 @@ def run(quick=False, photos=None, points=None, picture=None):
         shutil.rmtree(work, ignore_errors=True)
     if photos is None:
         _picture(pictures, PICTURE)
+        if notes.get("breakdown"):
+            _picture(notes.pop("breakdown"), BREAKDOWN_PICTURE)
     elif picture:
         _picture(pictures, pathlib.Path(picture), crop=None)
     return report(rows, notes, photos_dir, size, picture_written=photos is None or bool(picture))
@@ -390,7 +441,8 @@ def report(rows, notes, photos_dir, size, picture_written=True):
             body += (f"| {r['photo']} | " + " | ".join(f"{100 * r['shares'][g][0]:.0f} % / {100 * r['shares'][g][1]:.0f} %"
                                                       for g in regions)
                      + f" | {100 * r['broad share']:.0f} % |\n")
-        keys = [("after", "after (prediction)"), ("oracle gain", "oracle global gain"),
+        keys = [("after", "after (prediction)"), ("oracle choice", "oracle choice of photo per pixel"),
+                ("oracle blend", "oracle blend per pixel"), ("oracle gain", "oracle global gain"),
                 ("oracle field", "oracle gain field (sigma 8 px)"), ("oracle shift", "oracle shift (<= 2 px)"),
                 ("co-located light", "co-located light (re-shaded at render)"),
                 ("co-located light, oracle gain", "co-located light + oracle gain"),
@@ -400,10 +452,52 @@ def report(rows, notes, photos_dir, size, picture_written=True):
         for r in rows:
             body += f"| {r['photo']} | " + " | ".join(f"{r[key]:.2f} dB" for key, _ in keys) + f" | {r['gamma']:.2f} |\n"
         body += "| **median** | " + " | ".join(f"{med(key):.2f} dB" for key, _ in keys) + f" | {med('gamma'):.2f} |\n"
+        body += "\n" + reading(rows, labels) + "\n"
+        if picture_written and photos_dir == PHOTOS:
+            body += ("\nPicture `docs/leave_one_out_real_breakdown.png`: per left-out view, the photo, after, after "
+                     "re-shaded for a light at the left-out camera, after times the oracle gain field (the colour "
+                     "made right: what is left is geometry and detail), and the errors of the last three (x 3).\n")
     if picture_written:
-        body += ("\nPicture: per left-out view, the photo, then the predictions (" + ", ".join(labels)
+        body += ("\nPicture" + (" `docs/leave_one_out_real.png`" if photos_dir == PHOTOS else "") + ": per left-out view, the photo, then the predictions (" + ", ".join(labels)
                  + "), and the error of after over the face region (sRGB distance x 3, white = 0.33 or more).\n")
     return body
+
+
+def reading(rows, labels):
+    """What the breakdown says, from its own figures (medians over the left-out views)."""
+    med = lambda key: float(np.median([r[key] for r in rows]))
+    share = lambda region: float(np.median([r["shares"][region][1] / max(r["shares"][region][0], 1e-9) for r in rows]))
+    best_choice = max(r["oracle blend"] for r in rows)
+    worst = max(rows[0]["shares"], key=share)
+    text = (
+        f"What the numbers say. The error is broad, not edges: {100 * med('broad share'):.0f} % of the squared error "
+        f"(median) survives a low-pass of sigma 2 px; the worst region ({worst}) carries {share(worst):.1f}x "
+        f"its share of the pixels (median). No choice or mix of the other photos' own pixels can reach the target here: "
+        f"choosing per pixel, with the left-out photo itself as the oracle, gives {med('oracle choice'):.2f} dB "
+        f"(median; blending the two best {med('oracle blend'):.2f} dB, {best_choice:.2f} dB on the best view), "
+        f"against {med('after'):.2f} dB for the labelling. What separates a left-out view from the others is "
+        f"colour that depends on the view: one gain per channel to the left-out photo adds "
+        f"{med('oracle gain') - med('after'):.1f} dB, a smooth gain field (sigma 8 px) "
+        f"{med('oracle field') - med('after'):.1f} dB. Much of it is shading that moves with the camera: "
+        f"the photos' brightness ratios follow (cos a / cos b)^gamma with gamma {med('gamma'):.2f} (median fit), "
+        f"as a light at the camera (or a head turning under a fixed light) gives; re-shading for the left-out "
+        f"camera at render time, which a static texture cannot do, gives {med('co-located light'):.2f} dB, and "
+        f"{med('co-located light, oracle gain'):.2f} dB with the left-out photo's own exposure (which no other "
+        f"photo tells). A perfect local re-registration (shifts up to 2 px) would add "
+        f"{med('oracle shift') - med('after'):.1f} dB. Even photo k itself in the bake gives only "
+        f"{med('k in the bake'):.2f} dB through its own camera, against {med('k alone'):.2f} dB for photo k "
+        f"alone (texture resolution and resampling cost little): one static texture cannot agree with all "
+        f"{len(rows)} photos.")
+    if "after, local levelling" in labels:
+        diff = [r["after, local levelling"] - r["after"] for r in rows]
+        text += (f" Local levelling (``levelling=\"local\"``: every photo levelled to the reference's light by a "
+                 f"smooth field) moves the median by {med('after, local levelling') - med('after'):+.2f} dB and the "
+                 f"lowest view by {min(r['after, local levelling'] for r in rows) - min(r['after'] for r in rows):+.2f} dB, "
+                 f"but changes the views by {', '.join(f'{d:+.2f}' for d in diff)} dB (mean {np.mean(diff):+.2f}): "
+                 f"the texture takes the reference's light everywhere, which helps a left-out view whose light "
+                 f"is closer to the reference's than to that of the photos the labels chose, and hurts the "
+                 f"others; so it is an option, not the default.")
+    return text
 
 
 def _picture(pictures, path, crop=((28, 204), (40, 184)), colours=112):

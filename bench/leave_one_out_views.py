@@ -3,8 +3,9 @@ the ICT head with bench/leave_one_out.py's detailed known texture, geometry misr
 3 px worth (its smooth displacement field), photos 400 x 300 (focal 600 px, so the face is
 about as many pixels wide as in the real 224 px photos' crops), 3 views at -40, 0, 40 degrees
 or N views evenly spread over -60..60 degrees; every inner view left out in turn (the outer
-ones would be extrapolations; with 3 views all three); the selection bake (default) and the
-weighted mean, 512^2, rendered through the left-out camera; PSNR over the face as in
+ones would be extrapolations; with 3 views all three); the selection bake (default), the same
+with local colour levelling (``levelling="local"``, core.seam_levelling) and the weighted
+mean, 512^2, rendered through the left-out camera; PSNR over the face as in
 bench/leave_one_out.py.
 
 Two lightings: none (the texture alone: the photos differ only by the misregistration and
@@ -74,24 +75,24 @@ def run(quick=False):
                 cams = parse_cameras(tb.cameras(WIDTH, HEIGHT, FOCAL, azimuths=azimuths)).cameras
                 shots = [render(c, gamma) for c in cams]
                 left_out = list(range(3)) if count == 3 else list(range(1, count - 1))
-                values = {"select": [], "mean": []}
+                values = {"select": [], "local": [], "mean": []}
                 for j in left_out:
                     others = [k for k in range(count) if k != j]
                     for blend in values:
+                        kwargs = dict(blend="select", levelling="local") if blend == "local" else dict(blend=blend)
                         result = bake_texture(Vfit, T, UV, [cams[k] for k in others], [shots[k][0] for k in others],
-                                              512, face_mask=face, blend=blend)
+                                              512, face_mask=face, **kwargs)
                         pred, tid = render_texture_map(Vfit, T, UV, cams[j], result.texture)
                         ptid = shots[j][1]
                         on = (face[np.maximum(tid, 0)] & (tid >= 0) & face[np.maximum(ptid, 0)] & (ptid >= 0))
                         on = ndimage.binary_erosion(on, iterations=2)
                         values[blend].append(_psnr(linear_to_srgb(pred), linear_to_srgb(shots[j][0]), on))
                 rows.append((gamma, count, azimuths, left_out, values))
-    lines = ["| light | photos (azimuths, degrees) | left out | selection: median (lowest) | weighted mean: median (lowest) |",
-             "|---|---|---|---|---|"]
+    lines = ["| light | photos (azimuths, degrees) | left out | selection: median (lowest) | selection, local levelling "
+             "| weighted mean |", "|---|---|---|---|---|---|"]
     for gamma, count, azimuths, left_out, values in rows:
         light = "none" if gamma == 0 else f"at the camera, cos^{gamma:g}"
         lines.append(f"| {light} | {count} ({', '.join(f'{a:.0f}' for a in azimuths)}) | {len(left_out)} views | "
-                     f"{np.median(values['select']):.2f} dB ({min(values['select']):.2f}) | "
-                     f"{np.median(values['mean']):.2f} dB ({min(values['mean']):.2f}) |")
+                     + " | ".join(f"{np.median(values[b]):.2f} dB ({min(values[b]):.2f})" for b in values) + " |")
     return "\n".join(lines) + ("\n\nGeometry misregistered by 3 px worth (bench/leave_one_out.py's displacement "
                                "field); bakes 512^2 from the other photos; PSNR in sRGB over the face.\n")
