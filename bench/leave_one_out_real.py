@@ -311,11 +311,16 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
     N = vertex_normals(V, T)
     landmarks = read_landmarks(REPO / "core" / "data" / "generic_head_landmarks.json", n_vertices=mesh.n_vertices)
     fixed = sorted(landmarks.values())
-    hulls = [hull_mask(list(named[n].values()), c.width, c.height) for n, c in zip(names, cameras)]
+    scored = [k for k, n in enumerate(names) if len(named.get(n, {})) >= 3]
+    notes["unscored"] = [n for k, n in enumerate(names) if k not in scored]  # too few points for a face region
+    hulls = [hull_mask(list(named[n].values()), c.width, c.height) if k in scored else np.zeros((c.height, c.width), bool)
+             for k, (n, c) in enumerate(zip(names, cameras))]
     cosines = [cos_map(V, T, N, c) for c in cameras]
     rows, pictures = [], {}
     with threadpool_limits(limits=2):
         for k, cam in enumerate(cameras):
+            if k not in scored:
+                continue
             others = [j for j in range(len(cameras)) if j != k]
             ocams, oimgs = [cameras[j] for j in others], [images[j] for j in others]
             photo = images[k]
@@ -430,6 +435,8 @@ def report(rows, notes, photos_dir, size, picture_written=True):
              f"{TARGET_MIN_DB:.0f} dB): " + "; ".join(verdicts) + ".\n\n"
              f"Photos: `{photos_dir.name}`, {len(rows)} views. Detection and fit: `{notes['detect']}`; `{notes['fit']}` "
              f"({notes['pipeline_s']:.1f} s as processes). Texture {size}^2 from the other photos."
+             + (f" Not scored (fewer than 3 points, no face region): {', '.join(notes['unscored'])}."
+                if notes.get("unscored") else "")
              + (f" Refinement {np.mean(notes['refine_s']):.1f} s per view." if notes.get("refine_s") else "") + "\n")
     if "shares" in rows[0]:
         regions = list(rows[0]["shares"])

@@ -35,6 +35,18 @@ the field. The reference keeps F_r = 0: the texture has its colours.
 
 The fields are computed on a grid of at most ``max_side`` squared cells (block sums of the
 texels) and interpolated bilinearly, like the texture's other low-pass maps: they are smooth.
+``reference=None`` ("consensus" in ``core.texture.bake_texture``) levels every photo, the
+reference too, to the weighted mean of all the photos instead.
+
+Why it is not the default (measured, docs/benchmarks.md): the texture then carries the
+reference's light everywhere. A left-out real photo (``bench/leave_one_out_real.py``,
+multiview_dev) is predicted 0.3-0.8 dB better when its light is closer to the reference's than
+to the labelled photos', and 1.8 dB worse when the reference is a side photo (median over the
+views +0.8 dB, mean -0.25 dB); on 8 rendered views with a light at the camera
+(``bench/leave_one_out_views.py``) the median is 0.2 dB lower and the lowest view 1.5 dB lower.
+The consensus field was no better (-0.55, +0.53, -0.56 dB on the three real views). It is the
+tool for a texture that must show one lighting without steps at the seams (an artist's
+relightable map), not for predicting a photo whose light is unknown.
 """
 import numpy as np
 
