@@ -1,6 +1,7 @@
 """How the left-out prediction scales with the number of photos, on rendered photos (issue 15):
-the ICT head with bench/leave_one_out.py's detailed known texture, geometry misregistered by
-3 px worth (its smooth displacement field), photos 400 x 300 (focal 600 px, so the face is
+the ICT head with bench/leave_one_out.py's detailed known texture, the geometry exact (the
+upper bound: a fit with perfect points) or misregistered by 3 px worth (bench/leave_one_out.py's
+smooth displacement field, standing for a fit from detected points), photos 400 x 300 (focal 600 px, so the face is
 about as many pixels wide as in the real 224 px photos' crops), 3 views at -40, 0, 40 degrees
 or N views evenly spread over -60..60 degrees; every inner view left out in turn (the outer
 ones would be extrapolations; with 3 views all three); the selection bake (default), the same
@@ -50,7 +51,7 @@ def run(quick=False):
     V, T, UV = mesh.vertices, mesh.triangles(), mesh.triangle_uvs()
     face = mesh.face_materials[mesh.triangle_faces()] == mesh.material_names.index("M_Face")
     N = vertex_normals(V, T)
-    Vfit = displaced(V, 3.0, 65.0, FOCAL)
+    geometries = {"exact": V, "3 px off": displaced(V, 3.0, 65.0, FOCAL)}
 
     def render(cam, gamma, s=2):
         tid, bary = rasterise(V, T, cam, s)
@@ -75,24 +76,34 @@ def run(quick=False):
                 cams = parse_cameras(tb.cameras(WIDTH, HEIGHT, FOCAL, azimuths=azimuths)).cameras
                 shots = [render(c, gamma) for c in cams]
                 left_out = list(range(3)) if count == 3 else list(range(1, count - 1))
-                values = {"select": [], "local": [], "mean": []}
-                for j in left_out:
-                    others = [k for k in range(count) if k != j]
-                    for blend in values:
-                        kwargs = dict(blend="select", levelling="local") if blend == "local" else dict(blend=blend)
-                        result = bake_texture(Vfit, T, UV, [cams[k] for k in others], [shots[k][0] for k in others],
-                                              512, face_mask=face, **kwargs)
-                        pred, tid = render_texture_map(Vfit, T, UV, cams[j], result.texture)
-                        ptid = shots[j][1]
-                        on = (face[np.maximum(tid, 0)] & (tid >= 0) & face[np.maximum(ptid, 0)] & (ptid >= 0))
-                        on = ndimage.binary_erosion(on, iterations=2)
-                        values[blend].append(_psnr(linear_to_srgb(pred), linear_to_srgb(shots[j][0]), on))
-                rows.append((gamma, count, azimuths, left_out, values))
-    lines = ["| light | photos (azimuths, degrees) | left out | selection: median (lowest) | selection, local levelling "
-             "| weighted mean |", "|---|---|---|---|---|---|"]
-    for gamma, count, azimuths, left_out, values in rows:
+                for gname, Vfit in geometries.items():
+                    values = {"select": [], "local": [], "mean": []}
+                    for j in left_out:
+                        others = [k for k in range(count) if k != j]
+                        for blend in values:
+                            kwargs = dict(blend="select", levelling="local") if blend == "local" else dict(blend=blend)
+                            result = bake_texture(Vfit, T, UV, [cams[k] for k in others],
+                                                  [shots[k][0] for k in others], 512, face_mask=face, **kwargs)
+                            pred, tid = render_texture_map(Vfit, T, UV, cams[j], result.texture)
+                            ptid = shots[j][1]
+                            on = (face[np.maximum(tid, 0)] & (tid >= 0) & face[np.maximum(ptid, 0)] & (ptid >= 0))
+                            on = ndimage.binary_erosion(on, iterations=2)
+                            values[blend].append(_psnr(linear_to_srgb(pred), linear_to_srgb(shots[j][0]), on))
+                    rows.append((gamma, gname, count, azimuths, left_out, values))
+    lines = ["| light | geometry | photos (azimuths, degrees) | left out | selection: median (lowest) | "
+             "selection, local levelling | weighted mean |", "|---|---|---|---|---|---|---|"]
+    for gamma, gname, count, azimuths, left_out, values in rows:
         light = "none" if gamma == 0 else f"at the camera, cos^{gamma:g}"
-        lines.append(f"| {light} | {count} ({', '.join(f'{a:.0f}' for a in azimuths)}) | {len(left_out)} views | "
+        lines.append(f"| {light} | {gname} | {count} ({', '.join(f'{a:.0f}' for a in azimuths)}) | {len(left_out)} views | "
                      + " | ".join(f"{np.median(values[b]):.2f} dB ({min(values[b]):.2f})" for b in values) + " |")
-    return "\n".join(lines) + ("\n\nGeometry misregistered by 3 px worth (bench/leave_one_out.py's displacement "
-                               "field); bakes 512^2 from the other photos; PSNR in sRGB over the face.\n")
+    med = lambda gamma, gname, count, b: next(float(np.median(r[5][b])) for r in rows
+                                              if r[0] == gamma and r[1] == gname and r[2] == count)
+    last = counts[-1]
+    reading = (f"From 3 to {last} photos, the selection's median with the geometry 3 px off goes from "
+               f"{med(0.0, '3 px off', 3, 'select'):.2f} to {med(0.0, '3 px off', last, 'select'):.2f} dB without "
+               f"light and from {med(0.8, '3 px off', 3, 'select'):.2f} to {med(0.8, '3 px off', last, 'select'):.2f} dB "
+               f"with a light at the camera; exact geometry at {last} photos: {med(0.0, 'exact', last, 'select'):.2f} / "
+               f"{med(0.8, 'exact', last, 'select'):.2f} dB. The light at the camera costs "
+               f"{med(0.0, '3 px off', last, 'select') - med(0.8, '3 px off', last, 'select'):.1f} dB at {last} photos "
+               f"(3 px off): a static texture carries the light of the photos it was baked from.")
+    return "\n".join(lines) + ("\n\nBakes 512^2 from the other photos; PSNR in sRGB over the face. " + reading + "\n")
