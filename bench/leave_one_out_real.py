@@ -60,7 +60,10 @@ Where the dB go (the breakdown table; oracles use photo k and are not prediction
   against log cos ratio over face texels). A static texture cannot do this; it measures how
   much of the error is shading that moves with the camera (a light at the camera, or a head
   turning under a fixed light);
-- photo k in the bake, and photo k alone baked and re-rendered (the resampling floor).
+- photo k in the bake (the selection from all photos); all photos, plain mean
+  (``blend="mean", strictness=0, equalise=False``: every photo seeing a texel weighted alike,
+  about the least-squares static texture for all the photos at once, photo k included); photo
+  k alone baked and re-rendered (the resampling floor).
 
 Picture ``docs/leave_one_out_real.png``: per left-out view, photo | before | after | ... | the
 error of after over the face region.
@@ -376,6 +379,9 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
                 row["oracle choice"], row["oracle blend"] = oracle_selection_psnr(per_view, valid, after_s, photo_s, face)
                 row["k in the bake"] = psnr(linear_to_srgb(render_texture_map(V, T, tri_uvs, cam, bake_texture(
                     V, T, tri_uvs, cameras, images, size, **variants()["after"]).texture)[0]), photo_s, face)
+                row["all, mean"] = psnr(linear_to_srgb(render_texture_map(V, T, tri_uvs, cam, bake_texture(
+                    V, T, tri_uvs, cameras, images, size, blend="mean", strictness=0.0, equalise=False).texture)[0]),
+                    photo_s, face)
                 row["k alone"] = psnr(linear_to_srgb(render_texture_map(V, T, tri_uvs, cam, bake_texture(
                     V, T, tri_uvs, [cam], [photo], size, **variants()["after"]).texture)[0]), photo_s, face)
             rows.append(row)
@@ -453,7 +459,9 @@ def report(rows, notes, photos_dir, size, picture_written=True):
                 ("oracle field", "oracle gain field (sigma 8 px)"), ("oracle shift", "oracle shift (<= 2 px)"),
                 ("co-located light", "co-located light (re-shaded at render)"),
                 ("co-located light, oracle gain", "co-located light + oracle gain"),
-                ("k in the bake", "photo k in the bake"), ("k alone", "photo k alone (floor)")]
+                ("k in the bake", "photo k in the bake"),
+                ("all, mean", "all photos, plain mean (the static texture nearest to all)"),
+                ("k alone", "photo k alone (floor)")]
         body += ("\n| left out | " + " | ".join(title for _, title in keys) + " | gamma |\n|---|"
                  + "---|" * (len(keys) + 1) + "\n")
         for r in rows:
@@ -492,9 +500,13 @@ def reading(rows, labels):
         f"{med('co-located light, oracle gain'):.2f} dB with the left-out photo's own exposure (which no other "
         f"photo tells). A perfect local re-registration (shifts up to 2 px) would add "
         f"{med('oracle shift') - med('after'):.1f} dB. Even photo k itself in the bake gives only "
-        f"{med('k in the bake'):.2f} dB through its own camera, against {med('k alone'):.2f} dB for photo k "
-        f"alone (texture resolution and resampling cost little): one static texture cannot agree with all "
-        f"{len(rows)} photos.")
+        f"{med('k in the bake'):.2f} dB through its own camera, and the plain mean of all the photos (no gains, "
+        f"every seeing photo weighted alike: about the static texture nearest to all of them at once) "
+        f"{med('all, mean'):.2f} dB (lowest view {min(r['all, mean'] for r in rows):.2f} dB), against "
+        f"{med('k alone'):.2f} dB for photo k alone (texture resolution and resampling cost little): one "
+        f"static texture does not agree with all {len(rows)} photos to the target's 25 dB even when it is "
+        f"made from the photo it is scored on; a texture made without that photo has less to go on, and only "
+        f"luck would let it match that photo better.")
     if "after, local levelling" in labels:
         diff = [r["after, local levelling"] - r["after"] for r in rows]
         text += (f" Local levelling (``levelling=\"local\"``: every photo levelled to the reference's light by a "
