@@ -65,6 +65,10 @@ Where the dB go (the breakdown table; oracles use photo k and are not prediction
   about the least-squares static texture for all the photos at once, photo k included); photo
   k alone baked and re-rendered (the resampling floor).
 
+The pixel distances above are for a face the size of multiview_dev's (about 15,000 face pixels);
+on larger photos they, and the texture's side (512 here; powers of two up to 2048), scale by
+sqrt(face pixels / 15,000).
+
 Picture ``docs/leave_one_out_real.png``: per left-out view, photo | before | after | ... | the
 error of after over the face region.
 """
@@ -88,6 +92,9 @@ PHOTOS = SHARED / "multiview_dev"
 PICTURE = REPO / "docs" / "leave_one_out_real.png"
 BREAKDOWN_PICTURE = REPO / "docs" / "leave_one_out_real_breakdown.png"
 SIZE = 512
+#: Face pixels of a reference face (multiview_dev's, about 15,000 at 224 px): on larger photos the
+#: breakdown's pixel distances and the texture size scale by sqrt(face pixels / this).
+REFERENCE_FACE_PIXELS = 15000.0
 TARGET_MEDIAN_DB, TARGET_MIN_DB = 25.0, 20.0
 #: Feature-name prefixes of the breakdown's regions (core/data/features.json's names).
 REGIONS = (("eyes", ("eye_",)), ("brows", ("brow_",)),
@@ -180,11 +187,11 @@ def oracle_selection_psnr(per_view, valid, fallback_s, photo_s, mask):
     return to_db(choice), to_db(blend)
 
 
-def region_masks(face, named_points, width, height):
+def region_masks(face, named_points, width, height, scale=1.0):
     """The breakdown's regions (name -> (H, W) bool, disjoint, covering ``face``)."""
     from scipy import ndimage
 
-    inner = ndimage.binary_erosion(face, iterations=5)
+    inner = ndimage.binary_erosion(face, iterations=max(1, int(round(5 * scale))))
     ys, xs = np.mgrid[0:height, 0:width]
     out = {"boundary band (5 px)": face & ~inner}
     used = ~inner
@@ -192,7 +199,7 @@ def region_masks(face, named_points, width, height):
         m = np.zeros_like(face)
         for feature, (x, y) in named_points.items():
             if feature.startswith(prefixes):
-                m |= (xs + 0.5 - x) ** 2 + (ys + 0.5 - y) ** 2 < 6.0 ** 2
+                m |= (xs + 0.5 - x) ** 2 + (ys + 0.5 - y) ** 2 < (6.0 * scale) ** 2
         out[name] = m & face & ~used
         used = used | m
     out["rest (skin)"] = face & ~used
@@ -288,7 +295,8 @@ def variants():
 
 
 def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, diagnostics=True):
-    """Run the pipeline in ``work``; returns (rows, pictures, notes)."""
+    """Run the pipeline in ``work``; returns (rows, pictures, notes). ``size`` is for a face of
+    REFERENCE_FACE_PIXELS; larger faces get a larger texture (powers of two, at most 2048)."""
     from scipy import ndimage
     from threadpoolctl import threadpool_limits
 
@@ -319,6 +327,11 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
     hulls = [hull_mask(list(named[n].values()), c.width, c.height) if k in scored else np.zeros((c.height, c.width), bool)
              for k, (n, c) in enumerate(zip(names, cameras))]
     cosines = [cos_map(V, T, N, c) for c in cameras]
+    face_pixels = np.median([(h & (render_texture_map(V, T, tri_uvs, c, np.zeros((4, 4, 3), np.float32))[1] >= 0)).sum()
+                             for h, c in zip(hulls, cameras)])
+    scale = max(1.0, float(np.sqrt(face_pixels / REFERENCE_FACE_PIXELS)))
+    size = int(min(2048, size * 2 ** max(0, int(np.ceil(np.log2(scale) - 1e-9)))))
+    notes["scale"], notes["size"] = scale, size
     rows, pictures = [], {}
     with threadpool_limits(limits=2):
         for k, cam in enumerate(cameras):
@@ -352,15 +365,17 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
                 err = ((after_s - photo_s) ** 2).mean(axis=2)
                 total = err[face].sum()
                 row["shares"] = {r: (float(m.sum() / face.sum()), float(err[m].sum() / total))
-                                 for r, m in region_masks(face, named[names[k]], cam.width, cam.height).items()}
-                low = masked_lowpass(after_s - photo_s, face, 2.0)
+                                 for r, m in region_masks(face, named[names[k]], cam.width, cam.height, scale).items()}
+                low = masked_lowpass(after_s - photo_s, face, 2.0 * scale)
                 row["broad share"] = float(((low ** 2).mean(axis=2))[face].sum() / total)
                 gain = channel_gain(after, photo, face)
                 row["oracle gain"] = psnr(linear_to_srgb(np.clip(after * gain, 0, 1)), photo_s, face)
-                field = masked_lowpass(photo, face, 8.0) / np.maximum(masked_lowpass(after, face, 8.0), 1e-4)
+                field = (masked_lowpass(photo, face, 8.0 * scale)
+                         / np.maximum(masked_lowpass(after, face, 8.0 * scale), 1e-4))
                 row["oracle field"] = psnr(linear_to_srgb(np.clip(after * field, 0, 1)), photo_s, face)
                 breakdown = {"field": linear_to_srgb(np.clip(after * field, 0, 1)) * face[..., None]}
-                row["oracle shift"] = oracle_shift_psnr(after_s, photo_s, face)
+                row["oracle shift"] = oracle_shift_psnr(after_s, photo_s, face, radius=max(1, int(round(2 * scale))),
+                                                        block=2 * int(round(4 * scale)) + 1)
                 gamma = shading_exponent(V, T, tri_uvs, ocams, oimgs, [hulls[j] for j in others])
                 shade = lambda j: np.maximum(cosines[j], 0.15)[..., None] ** gamma
                 delit = bake_texture(V, T, tri_uvs, ocams, [(images[j] / shade(j)).astype(np.float32) for j in others],
@@ -418,7 +433,7 @@ def run(quick=False, photos=None, points=None, picture=None):
             _picture(notes.pop("breakdown"), BREAKDOWN_PICTURE)
     elif picture:
         _picture(pictures, pathlib.Path(picture), crop=None)
-    return report(rows, notes, photos_dir, size, picture_written=photos is None or bool(picture))
+    return report(rows, notes, photos_dir, notes.get("size", size), picture_written=photos is None or bool(picture))
 
 
 def report(rows, notes, photos_dir, size, picture_written=True):
@@ -441,6 +456,8 @@ def report(rows, notes, photos_dir, size, picture_written=True):
              f"{TARGET_MIN_DB:.0f} dB): " + "; ".join(verdicts) + ".\n\n"
              f"Photos: `{photos_dir.name}`, {len(rows)} views. Detection and fit: `{notes['detect']}`; `{notes['fit']}` "
              f"({notes['pipeline_s']:.1f} s as processes). Texture {size}^2 from the other photos."
+             + (f" Faces larger than multiview_dev's: the breakdown's pixel distances scaled by {notes['scale']:.2f}."
+                if notes.get("scale", 1.0) > 1.0 else "")
              + (f" Not scored (fewer than 3 points, no face region): {', '.join(notes['unscored'])}."
                 if notes.get("unscored") else "")
              + (f" Refinement {np.mean(notes['refine_s']):.1f} s per view." if notes.get("refine_s") else "") + "\n")
