@@ -479,6 +479,170 @@ def estimate_gains(samples, weights, reference=None, min_common=50):
 
 
 # --------------------------------------------------------------------------------------------
+# Per-texel geometry and per-photo visibility (the bake's inner loops)
+
+_VIS_BLOCK = 1 << 16  # texels per block of the visibility arithmetic (temporaries stay in cache)
+
+
+@dataclass
+class _TexelPoints:
+    """The covered texels' surface points, as rows of contiguous float32 (structure of arrays).
+
+    p1 : (4, n) the 3D point p and a row of ones: one matrix product (R | t) p1 gives the
+        camera coordinates of every texel at once
+    normal : (3, n) the unit interpolated normal n
+    n_dot_p : (n,) n . p (so n . (C - p) = C . n - n . p is a matrix product too)
+    """
+
+    p1: np.ndarray
+    normal: np.ndarray
+    n_dot_p: np.ndarray
+
+
+def _texel_points(V, N, tris, texel_triangle, bary):
+    """``_TexelPoints`` of texels with barycentric coordinates ``bary`` (n, 3) in the triangles
+    ``texel_triangle`` (n,): p = sum_j b_j V_j, n = normalised sum_j b_j N_j (float32)."""
+    n = len(texel_triangle)
+    Vt = np.ascontiguousarray(V.T, dtype=np.float32)
+    Nt = np.ascontiguousarray(N.T, dtype=np.float32)
+    corners_t = np.ascontiguousarray(np.asarray(tris).T)
+    p1 = np.empty((4, n), dtype=np.float32)
+    p1[3] = 1.0
+    normal = np.empty((3, n), dtype=np.float32)
+    n_dot_p = np.empty(n, dtype=np.float32)
+    for begin in range(0, n, _TEXEL_BLOCK):  # in cache-sized blocks
+        part = slice(begin, begin + _TEXEL_BLOCK)
+        tri = texel_triangle[part]
+        corner = [corners_t[j].take(tri) for j in range(3)]
+        b = [bary[part, j].astype(np.float32) for j in range(3)]
+        for rows, out in ((Vt, p1), (Nt, normal)):
+            for c in range(3):
+                acc = rows[c].take(corner[0])
+                acc *= b[0]
+                for j in (1, 2):
+                    acc += rows[c].take(corner[j]) * b[j]
+                out[c, part] = acc
+        nm = normal[:, part]
+        length = np.sqrt(nm[0] * nm[0] + nm[1] * nm[1] + nm[2] * nm[2])
+        nm /= np.where(length > 0, length, 1.0)
+        pt = p1[:3, part]
+        n_dot_p[part] = nm[0] * pt[0] + nm[1] * pt[1] + nm[2] * pt[2]
+    return _TexelPoints(p1, normal, n_dot_p)
+
+
+def _visible_texels(points, texel_ok, cam, zclear, bw, bh, scale, tolerance, allowed=None):
+    """The texels photo ``cam`` sees: (indices (m,) int64, photo pixels (m, 2) float32,
+    positional certainty n . d (m,) float32), in ascending order.
+
+    A texel is seen when its triangle may face the camera (``texel_ok``), it lies in front of
+    the camera and inside the photo, faces the camera (n . d > 0, d the unit direction to the
+    camera's centre C), passes the depth test against ``zclear`` (the z-buffer, flat, bw x bh
+    pixels at ``scale`` of the photo's; -inf where the pixel is too close to an edge) with the
+    slope-scaled bias of ``bake_texture``'s docstring, and ``allowed`` (the mask's clearance,
+    or None) is True at its pixel. Camera coordinates x_c = R p + t come from one matrix
+    product per block of texels; n . d = (C . n - n . p) / |x_c| (|C - p| = |x_c|).
+    """
+    n = points.p1.shape[1]
+    Rt = np.hstack([cam.R, cam.t[:, None]]).astype(np.float32)  # (3, 4): x_c = Rt p1
+    centre = cam.center.astype(np.float32)
+    f = np.float32(cam.focal_px)
+    cx, cy = (np.float32(c) for c in cam.principal_point)
+    width, height = np.float32(cam.width), np.float32(cam.height)
+    sx, sy = np.float32(bw / cam.width), np.float32(bh / cam.height)
+    pixel_scale = np.float32(1.0 / (cam.focal_px * scale))
+    parts = []
+    for begin in np.flatnonzero(np.add.reduceat(texel_ok, np.arange(0, n, _VIS_BLOCK))) * _VIS_BLOCK:
+        part = slice(begin, begin + _VIS_BLOCK)
+        xc = Rt @ points.p1[:, part]
+        facing = centre @ points.normal[:, part]
+        facing -= points.n_dot_p[part]
+        ok = np.flatnonzero(texel_ok[part] & (xc[2] > 0) & (facing > 0))
+        if len(ok) == 0:
+            continue
+        x, y, z = xc[0].take(ok), xc[1].take(ok), xc[2].take(ok)
+        inv_z = f / z
+        u = x * inv_z
+        u += cx
+        v = y * inv_z
+        v += cy
+        inside = np.flatnonzero((u >= 0) & (u <= width) & (v >= 0) & (v <= height))
+        ok, u, v, z = ok[inside], u[inside], v[inside], z[inside]
+        x, y = x[inside], y[inside]
+        cos = facing.take(ok) / np.sqrt(x * x + y * y + z * z)
+        bx = np.minimum((u * sx).astype(np.int32), bw - 1)
+        by = np.minimum((v * sy).astype(np.int32), bh - 1)
+        # Slope-scaled depth bias (as in shadow mapping): the z-buffer pixel a texel falls in
+        # samples the surface up to 1.5 buffer pixels away, whose depth differs by up to
+        # 1.5 * pixel size * tan(angle between the view ray and the normal).
+        c = np.clip(cos, np.float32(0.1), np.float32(1.0))
+        bias = np.sqrt(np.float32(1.0) - c * c)
+        bias /= c
+        bias *= z
+        bias *= np.float32(1.5) * pixel_scale
+        bias += np.float32(tolerance)
+        bias += zclear.take(by * np.int32(bw) + bx)
+        # Not too close to a silhouette, depth jump or the photo's border (zclear -inf there).
+        keep = np.flatnonzero(z <= bias)
+        ok, u, v, cos = ok[keep], u[keep], v[keep], cos[keep]
+        if allowed is not None:
+            # Nor to a region the photo's mask excludes (hair, glasses, a hand).
+            mx = np.minimum(u.astype(np.int64), cam.width - 1)
+            my = np.minimum(v.astype(np.int64), cam.height - 1)
+            keep = allowed[my, mx]
+            ok, u, v, cos = ok[keep], u[keep], v[keep], cos[keep]
+        parts.append((ok + begin, u, v, cos))
+    if not parts:
+        return np.zeros(0, np.int64), np.zeros((0, 2), np.float32), np.zeros(0, np.float32)
+    idx = np.concatenate([q[0] for q in parts]).astype(np.int64, copy=False)
+    px = np.empty((len(idx), 2), dtype=np.float32)
+    px[:, 0] = np.concatenate([q[1] for q in parts])
+    px[:, 1] = np.concatenate([q[2] for q in parts])
+    return idx, px, np.concatenate([q[3] for q in parts])
+
+
+class _FeatherCells:
+    """S^k of ``bake_texture`` for any photo's visible texels, from per-texel tables made once:
+    the distance transform runs on a coarse grid (at most ``max_side`` squared), a coarse cell
+    being invisible when it holds an island texel the photo does not see (counted with
+    ``np.bincount``, instead of marking a full S x S map per photo)."""
+
+    def __init__(self, size, index, max_side=512):
+        self.size, self.index = size, index
+        self.block = block = max(1, size // max_side)
+        self.side = s = size // block
+        coarse = np.arange(size) // block
+        rows, cols = np.divmod(index, size)
+        r, c = coarse[rows], coarse[cols]
+        # Cells of the cropped s*block square (texels beyond it, when block does not divide the
+        # size, go to a spare bin s*s and count for nothing), and the clamped cell for lookups.
+        self.crop_cell = np.where((r < s) & (c < s), r * s + c, s * s).astype(np.int32)
+        self.cell = (np.minimum(r, s - 1) * s + np.minimum(c, s - 1)).astype(np.int32)
+        self.island_count = np.bincount(self.crop_cell, minlength=s * s + 1)
+
+    def feather(self, visible, width_texels):
+        """(m,) float32 weights of the visible texels (indices into ``index``): the smoothstep
+        of their distance to the nearest island texel not visible, over ``width_texels``."""
+        from scipy import ndimage
+
+        out = np.ones(len(visible), dtype=np.float32)
+        if len(visible) == len(self.index):  # every island texel is visible
+            return out
+        s, block = self.side, self.block
+        seen = np.bincount(self.crop_cell.take(visible), minlength=s * s + 1)
+        inv = (self.island_count > seen)[: s * s].reshape(s, s)
+        dist = ndimage.distance_transform_edt(~inv).astype(np.float32) * block
+        near_cell = (dist < width_texels + 2.0 * block).reshape(-1)
+        near = np.flatnonzero(near_cell.take(self.cell.take(visible)))
+        rows, cols = np.divmod(self.index[visible[near]], self.size)
+        d = sample_bilinear(dist, (cols + 0.5) / block, (rows + 0.5) / block)
+        # Within a block of an invisible texel the coarse distance says 0: subtract the block's
+        # half-diagonal so the ramp starts at the boundary, not one block inside.
+        d = np.maximum(d - 0.5 * block, 0.0) if block > 1 else d
+        out[near] = _smoothstep(d / max(width_texels, 1e-9))
+        return out
+
+
+# --------------------------------------------------------------------------------------------
 # The bake
 
 
@@ -755,28 +919,17 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         raise InputError(f"the faces of UV tile {tile} cover no texel at {size} x {size}")
     src_tri = selected[geo.triangle]  # triangle in the input mesh
     N = vertex_normals(V, tris) if normals is None else np.asarray(normals, dtype=np.float64)
-    V32, N32 = V.astype(np.float32), N.astype(np.float32)
-    points = np.empty((len(src_tri), 3), dtype=np.float32)
-    normal = np.empty((len(src_tri), 3), dtype=np.float32)
-    for begin in range(0, len(src_tri), _TEXEL_BLOCK):  # in cache-sized blocks
-        part = slice(begin, begin + _TEXEL_BLOCK)
-        corner = tris[src_tri[part]]
-        b = geo.bary[part].astype(np.float32)
-        pt = V32[corner[:, 0]] * b[:, :1]
-        nm = N32[corner[:, 0]] * b[:, :1]
-        for j in (1, 2):
-            pt += V32[corner[:, j]] * b[:, j:j + 1]
-            nm += N32[corner[:, j]] * b[:, j:j + 1]
-        length = np.sqrt(np.einsum("ij,ij->i", nm, nm))[:, None]
-        nm /= np.where(length > 0, length, 1.0)
-        points[part] = pt
-        normal[part] = nm
+    # Per texel, structure of arrays (one contiguous float32 row per coordinate): the 3D point
+    # p with a fourth row of ones (so one matrix product per photo gives every affine function
+    # of p at once), the unit normal n, and n . p and |p|^2 (the per-photo n . (C - p) and
+    # |C - p|^2 are then affine in p too).
+    n = len(src_tri)
+    points = _texel_points(V, N, tris, src_tri, geo.bary)
     diagonal = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0))) or 1.0
     tolerance = depth_tolerance * diagonal
-    n = len(points)
     weights = np.zeros((K, n), dtype=np.float32)
-    seen_by = []
     island = geo.mask()
+    feather_cells = _FeatherCells(size, geo.index)
     # Front faces only occlude: a back face can only be in front of a front-facing texel
     # seen through an opening of the mesh, where the depth jump keeps weights low anyway.
     face_normal = np.cross(V[tris[:, 1]] - V[tris[:, 0]], V[tris[:, 2]] - V[tris[:, 0]])
@@ -795,60 +948,23 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         zbuf = depth_buffer(np.nan_to_num(pix_v), xc_v[:, 2], tris[front], bw, bh)
         # Margin: ``edge_margin`` photo pixels plus one z-buffer pixel (its quantisation).
         margin = edge_margin * scale + 1.0
-        edge_clear = _edge_clear(zbuf, tolerance, margin)
+        # One lookup per texel for both tests: the depth where the pixel is clear of edges,
+        # -inf (nothing passes the depth test) where it is not.
+        zclear = np.where(_edge_clear(zbuf, tolerance, margin), zbuf, -np.inf).astype(np.float32).reshape(-1)
         # Cull by triangle first: a texel can only be seen if its triangle has a corner in
         # front of the camera facing it (generous: cos > -0.05), so most work is on a subset.
         to_cam_v = cam.center - V
         cos_v = np.einsum("ij,ij->i", N, to_cam_v) / np.maximum(np.linalg.norm(to_cam_v, axis=1), 1e-30)
         tri_ok = (xc_v[tris, 2] > 0).all(axis=1) & (cos_v[tris] > -0.05).any(axis=1)
-        cand_all = np.flatnonzero(tri_ok[src_tri])
-        R32, t32 = cam.R.T.astype(np.float32), cam.t.astype(np.float32)
-        centre32, pp32 = cam.center.astype(np.float32), cam.principal_point.astype(np.float32)
+        texel_ok = tri_ok[src_tri]
         allowed = _mask_clearance(masks[k], edge_margin) if masks[k] is not None else None
-        parts = []
-        # In blocks of texels: the same element-wise arithmetic, on temporaries that stay in
-        # the cache and are reused instead of freshly mapped (page faults) for every step.
-        for begin in range(0, len(cand_all), _TEXEL_BLOCK):
-            cand = cand_all[begin:begin + _TEXEL_BLOCK]
-            p_c = points[cand]
-            xc = p_c @ R32 + t32
-            z = xc[:, 2]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                px = np.float32(cam.focal_px) * xc[:, :2] / z[:, None] + pp32
-            inside = (z > 0) & (px[:, 0] >= 0) & (px[:, 0] <= cam.width) & (px[:, 1] >= 0) & (px[:, 1] <= cam.height)
-            d = centre32 - p_c
-            nc = normal[cand]
-            cos = nc[:, 0] * d[:, 0] + nc[:, 1] * d[:, 1] + nc[:, 2] * d[:, 2]
-            cos /= np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
-            ok = np.flatnonzero(inside & (cos > 0))
-            bx = np.clip((px[ok, 0] * sx).astype(np.int64), 0, bw - 1)
-            by = np.clip((px[ok, 1] * sy).astype(np.int64), 0, bh - 1)
-            # Slope-scaled depth bias (as in shadow mapping): the z-buffer pixel a texel falls in
-            # samples the surface up to 1.5 buffer pixels away, whose depth differs by up to
-            # 1.5 * pixel size * tan(angle between the view ray and the normal).
-            c = np.clip(cos[ok], 0.1, 1.0)
-            pixel_world = z[ok] / (cam.focal_px * scale)
-            bias = tolerance + 1.5 * pixel_world * np.sqrt(1.0 - c * c) / c
-            visible = z[ok] <= zbuf[by, bx] + bias
-            ok = ok[visible]
-            # Not too close to a silhouette, depth jump or the photo's border.
-            clear = edge_clear[by[visible], bx[visible]]
-            ok = ok[clear]
-            if allowed is not None:
-                # Nor to a region the photo's mask excludes (hair, glasses, a hand).
-                mx = np.clip(px[ok, 0].astype(np.int64), 0, cam.width - 1)
-                my = np.clip(px[ok, 1].astype(np.int64), 0, cam.height - 1)
-                ok = ok[allowed[my, mx]]
-            parts.append((cand[ok], px[ok], cos[ok]))
-        idx = np.concatenate([q[0] for q in parts]) if parts else np.zeros(0, np.int64)
-        px = np.concatenate([q[1] for q in parts]) if parts else np.zeros((0, 2), np.float32)
-        certainty = np.concatenate([q[2] for q in parts]) if parts else np.zeros(0, np.float32)
-        facing = float(certainty.sum())
+        idx, px, certainty = _visible_texels(points, texel_ok, cam, zclear, bw, bh, scale, tolerance, allowed)
+        facing = float(certainty.sum(dtype=np.float64))
         if min_certainty > 0:
             certainty = np.maximum(0.0, (certainty - min_certainty) / (1.0 - min_certainty))
         if strictness != 1.0:
             certainty = certainty ** strictness
-        smooth = _texture_feather(size, island, geo.index[idx], feather * size)
+        smooth = feather_cells.feather(idx, feather * size)
         return idx, px, (certainty * smooth).astype(np.float32), facing
 
     where_px = []
