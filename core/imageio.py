@@ -128,7 +128,9 @@ def encode_png(values, srgb=True, bits=8):
     """PNG bytes of an (H, W, 3) or (H, W) float array in [0, 1] (row 0 at the top).
 
     ``srgb``: values are linear light and are encoded with the sRGB curve; otherwise written
-    as they are (masks, weight maps). ``bits``: 8 or 16 (16 for grey maps only).
+    as they are (masks, weight maps). ``bits``: 8 or 16 (16 for grey maps only). zlib level 1
+    (``_PNG_LEVEL``), as Blender's default PNG compression (15 %): half the time of Pillow's
+    default 6 for files about 15 % larger; the pixels are the same.
     """
     import io
 
@@ -140,8 +142,11 @@ def encode_png(values, srgb=True, bits=8):
     else:
         img = Image.fromarray((a * 255.0 + 0.5).astype(np.uint8))
     buffer = io.BytesIO()
-    img.save(buffer, format="PNG")
+    img.save(buffer, format="PNG", compress_level=_PNG_LEVEL)
     return buffer.getvalue()
+
+
+_PNG_LEVEL = 1
 
 
 def write_png(path, values, srgb=True, bits=8):

@@ -342,34 +342,38 @@ def _grid(size, index, max_side):
     return block, s, rows, cols, cell
 
 
-def wide_weights(size, index, texel_label, K, sigma, max_side=512):
+def wide_weights(size, index, texel_label, K, sigma, max_side=512, grid=None):
     """(K, n) the low band's weights: the labels' indicators blurred by a Gaussian of ``sigma``
     texels (normalised over labelled texels), at most at ``max_side`` squared, interpolated.
-    1 for the label's photo farther than about 2 sigma from a seam, a wide ramp across it."""
+    1 for the label's photo farther than about 2 sigma from a seam, a wide ramp across it.
+    ``grid``: ``_grid(size, index, max_side)`` if already made (it is shared with ``low_pass``)."""
     from scipy import ndimage
 
-    block, s, rows, cols, cell = _grid(size, index, max_side)
+    block, s, rows, cols, cell = _grid(size, index, max_side) if grid is None else grid
     n = len(index)
     w = np.zeros((K, n), dtype=np.float32)
     own = np.flatnonzero(texel_label >= 0)
-    w[texel_label[own], own] = 1.0
+    own_label = texel_label[own]
+    w[own_label, own] = 1.0
     sig = max(sigma / block, 0.3)
-    blurred = np.empty((K, s, s), dtype=np.float32)
+    counts = np.bincount(cell[own].astype(np.int64) * K + own_label, minlength=s * s * K).reshape(s * s, K)
+    # The K blurred maps and their sum, as the channels of one image (one interpolation below).
+    blurred = np.empty((s, s, K + 1), dtype=np.float32)
     for k in range(K):
-        counts = np.bincount(cell[own[texel_label[own] == k]], minlength=s * s).astype(np.float32)
-        blurred[k] = ndimage.gaussian_filter(counts.reshape(s, s), sig, mode="constant", truncate=3.0)
-    total = blurred.sum(axis=0)
+        blurred[..., k] = ndimage.gaussian_filter(counts[:, k].reshape(s, s).astype(np.float32), sig,
+                                                  mode="constant", truncate=3.0)
+    blurred[..., K] = blurred[..., :K].sum(axis=2)
     # Texels whose coarse cell is all one label (most) keep the indicator; the rest interpolate.
-    mixed = blurred.max(axis=0) < total * (1 - 1e-4)
+    mixed = blurred[..., :K].max(axis=2) < blurred[..., K] * (1 - 1e-4)
     mixed = ndimage.binary_dilation(mixed, iterations=1)
-    near = np.flatnonzero(mixed.reshape(-1)[cell])
+    near = np.flatnonzero(mixed.reshape(-1).take(cell))
     if len(near) == 0:
         return w
     x, y = (cols[near] + 0.5) / block, (rows[near] + 0.5) / block
-    den = sample_bilinear(total, x, y)
-    for k in range(K):
-        num = sample_bilinear(blurred[k], x, y)
-        w[k, near] = np.divide(num, den, out=w[k, near].copy(), where=den > 1e-6)
+    sampled = sample_bilinear(blurred, x, y)
+    den = sampled[:, K]
+    good = den > 1e-6
+    w[:, near[good]] = (sampled[good, :K] / den[good, None]).T
     return w
 
 
@@ -379,28 +383,47 @@ def low_pass(size, index, values, known, sigma, max_side=512):
     ``max_side`` squared (block sums) and interpolated bilinearly back at the texels; 0 (not
     computed) where the low-passed values all vanish (``values`` is mostly 0 here: the two
     bands differ only near the seams)."""
+    values = np.asarray(values, dtype=np.float32)
+    out = low_pass_rows(_grid(size, index, max_side), np.ascontiguousarray(values.T), known, sigma)
+    return np.ascontiguousarray(out.T)
+
+
+def low_pass_rows(grid, values, known, sigma, known_only=False):
+    """``low_pass`` on ``_grid``'s ``grid`` with ``values`` as rows (C, n) float32, returning
+    (C, n); ``known_only``: evaluated at the ``known`` texels only (0 elsewhere)."""
     from scipy import ndimage
 
-    C = values.shape[1]
-    block, s, rows, cols, cell = _grid(size, index, max_side)
+    C = values.shape[0]
+    block, s, rows, cols, cell = grid
     sig = max(sigma / block, 0.3)
     ws = np.bincount(cell[known], minlength=s * s).astype(np.float32).reshape(s, s)
     ws = ndimage.gaussian_filter(ws, sig, mode="constant", truncate=3.0)
-    nonzero = np.flatnonzero(known & np.any(values != 0, axis=1))
-    out = np.zeros((len(index), C), dtype=np.float32)
+    nonzero_any = values[0] != 0
+    for c in range(1, C):
+        nonzero_any |= values[c] != 0
+    nonzero = np.flatnonzero(known & nonzero_any)
+    out = np.zeros((C, values.shape[1]), dtype=np.float32)
     if len(nonzero) == 0:
         return out
-    vs = np.empty((s, s, C), dtype=np.float32)
+    # Numerator channels and the denominator, as one image (one interpolation below).
+    vs = np.empty((s, s, C + 1), dtype=np.float32)
+    nz_cell = cell[nonzero]
     for c in range(C):
         vs[..., c] = ndimage.gaussian_filter(
-            np.bincount(cell[nonzero], weights=values[nonzero, c], minlength=s * s).reshape(s, s).astype(np.float32),
+            np.bincount(nz_cell, weights=values[c, nonzero], minlength=s * s).reshape(s, s).astype(np.float32),
             sig, mode="constant", truncate=3.0)
-    active = ndimage.binary_dilation(np.abs(vs).max(axis=2) > 1e-7 * max(1.0, float(np.abs(vs).max())), iterations=1)
-    near = np.flatnonzero(active.reshape(-1)[cell])
+    vs[..., C] = ws
+    magnitude = np.abs(vs[..., :C]).max(axis=2)
+    active = ndimage.binary_dilation(magnitude > 1e-7 * max(1.0, float(magnitude.max())), iterations=1)
+    at = active.reshape(-1).take(cell)
+    if known_only:
+        at &= known
+    near = np.flatnonzero(at)
     # Interpolate numerator and denominator apart: near the islands' borders a cell's mean
     # must not be pulled toward the zeros outside.
     x, y = (cols[near] + 0.5) / block, (rows[near] + 0.5) / block
-    num = sample_bilinear(vs, x, y)
-    den = sample_bilinear(ws, x, y)
-    out[near] = np.divide(num, den[:, None], out=np.zeros_like(num), where=den[:, None] > 1e-6)
+    sampled = sample_bilinear(vs, x, y)
+    den = sampled[:, C]
+    good = den > 1e-6
+    out[:, near[good]] = (sampled[good, :C] / den[good, None]).T
     return out

@@ -66,8 +66,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import InputError, report_progress
-from .labelling import (band_weights, label_cost, label_triangles, low_pass, triangle_adjacency,
-                        triangle_statistics, seam_triangles, wide_weights)
+from .labelling import (_grid, band_weights, label_cost, label_triangles, low_pass, low_pass_rows,
+                        triangle_adjacency, triangle_statistics, seam_triangles, wide_weights)
 from .raster import depth_buffer, rasterise_uv, sample_bilinear
 from .view_dependent import view_weights  # noqa: F401  (re-exported: the contract's name)
 from .colour import linear_to_srgb, srgb_to_linear  # noqa: F401  (re-exported)
@@ -964,16 +964,17 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
             certainty = np.maximum(0.0, (certainty - min_certainty) / (1.0 - min_certainty))
         if strictness != 1.0:
             certainty = certainty ** strictness
-        smooth = feather_cells.feather(idx, feather * size)
-        return idx, px, (certainty * smooth).astype(np.float32), facing
+        weight = feather_cells.feather(idx, feather * size)
+        weight *= certainty
+        keep = np.flatnonzero(weight > 0)  # (the feather and the threshold give zeros)
+        return idx[keep], px[keep], weight[keep], facing
 
     where_px = []
     facing = np.zeros(K)
     for k, (idx, px, w, f) in enumerate(_parallel(visibility, range(K), progress, 0.05, 0.55,
                                                   "visibility and weights of photo")):
-        weights[k, idx] = w
-        keep = w > 0
-        where_px.append((idx[keep], px[keep]))
+        weights[k][idx] = w
+        where_px.append((idx, px))
         facing[k] = f
     if isinstance(reference, str):
         if reference not in ("frontal", "weightiest"):
@@ -1003,6 +1004,7 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         sub_w = weights[:, multi] * (weights[:, multi] > 0.05)
         gains = estimate_gains(samples, sub_w, reference=ref)
     labels = None
+    total = weights.sum(axis=0)
     if blend == "select" and K > 1:
         report_progress(progress, 0.62, "choosing a photo per triangle")
         labels = _choose_photos(V, tris, selected, uv, geo, cameras, images, gains, weights, where_px,
@@ -1011,47 +1013,58 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         sigma = max(4.0, size / 256.0) if low_sigma is None else float(low_sigma)
         near_seam = seam_triangles(tris[selected], labels)[geo.triangle]
         select_w = band_weights(size, geo.index, texel_label, K, band, candidates=near_seam)
-        low_w = wide_weights(size, geo.index, texel_label, K, 2.0 * sigma)
+        grid = _grid(size, geo.index, 512)  # shared by the low band's weights and its low-pass
+        low_w = wide_weights(size, geo.index, texel_label, K, 2.0 * sigma, grid=grid)
         # Only where the photo sees the texel; the weighted mean where no label's photo does.
         visible = weights > 0
         select_w *= visible
         low_w *= visible
-        total = weights.sum(axis=0)
-        fallback = np.flatnonzero((total > 0) & ((select_w.sum(axis=0) <= 0) | (low_w.sum(axis=0) <= 0)))
+        del visible
+        select_sum, low_sum = select_w.sum(axis=0), low_w.sum(axis=0)
+        fallback = np.flatnonzero((total > 0) & ((select_sum <= 0) | (low_sum <= 0)))
         select_w[:, fallback] = weights[:, fallback]
         low_w[:, fallback] = weights[:, fallback]
-        del visible
-    acc = np.zeros((n, 3), dtype=np.float32)
-    acc_low = np.zeros((n, 3), dtype=np.float32) if labels is not None else None
+        select_sum[fallback] = total[fallback]
+        low_sum[fallback] = total[fallback]
+    # Accumulated colours as rows (3, n): the per-channel scatter-adds are 1-D.
+    acc = np.zeros((3, n), dtype=np.float32)
+    acc_low = np.zeros((3, n), dtype=np.float32) if labels is not None else None
     per_view_colours = []
 
     def colours(k):
         idx, pk = where_px[k]
-        if labels is not None and not per_view:
-            # Only the texels this photo contributes to (most texels take one photo).
-            use = np.flatnonzero((select_w[k, idx] > 0) | (low_w[k, idx] > 0))
-            idx, pk = idx[use], pk[use]
-        return idx, sample_bilinear(images[k], pk[:, 0], pk[:, 1]) * gains[k].astype(np.float32)
-
-    for k, (idx, colour) in enumerate(_parallel(colours, range(K), progress, 0.65, 0.9, "sampling photo")):
         if labels is None:
-            acc[idx] += weights[k, idx, None] * colour
-        else:
-            acc[idx] += select_w[k, idx, None] * colour
-            acc_low[idx] += low_w[k, idx, None] * colour
+            return idx, sample_bilinear(images[k], pk[:, 0], pk[:, 1]) * gains[k].astype(np.float32), \
+                weights[k].take(idx), None
+        w_select, w_low = select_w[k].take(idx), low_w[k].take(idx)
+        if not per_view:
+            # Only the texels this photo contributes to (most texels take one photo).
+            use = np.flatnonzero((w_select > 0) | (w_low > 0))
+            idx, pk, w_select, w_low = idx[use], pk[use], w_select[use], w_low[use]
+        return idx, sample_bilinear(images[k], pk[:, 0], pk[:, 1]) * gains[k].astype(np.float32), w_select, w_low
+
+    for k, (idx, colour, w_a, w_b) in enumerate(_parallel(colours, range(K), progress, 0.65, 0.9, "sampling photo")):
+        for c in range(3):
+            channel = colour[:, c]
+            row = acc[c]
+            row[idx] += w_a * channel
+            if w_b is not None:
+                row = acc_low[c]
+                row[idx] += w_b * channel
         if per_view:
             per_view_colours.append((idx, colour))
-    total = weights.sum(axis=0)
     seen = total > 0
     if labels is None:
-        acc[seen] /= total[seen, None]
+        acc *= 1.0 / np.where(seen, total, 1.0)
     else:
         # Two bands: the detail from the narrow-band blend of the chosen photos, the low
-        # frequencies from their wide-band blend.
-        acc[seen] /= select_w.sum(axis=0)[seen, None]
-        acc_low[seen] /= low_w.sum(axis=0)[seen, None]
-        acc[seen] += low_pass(size, geo.index, acc_low - acc, seen, sigma)[seen]
+        # frequencies from their wide-band blend. (Unseen texels have no contributions.)
+        acc *= 1.0 / np.where(select_sum > 0, select_sum, 1.0)
+        acc_low *= 1.0 / np.where(low_sum > 0, low_sum, 1.0)
+        acc_low -= acc
+        acc += low_pass_rows(grid, acc_low, seen, sigma, known_only=True)
         del select_w, low_w, acc_low
+    acc = acc.T
     coverage_t = 1.0 - np.prod(1.0 - np.clip(weights, 0.0, 1.0), axis=0)
     report_progress(progress, 0.9, "filling and padding")
     S2 = size * size
