@@ -19,7 +19,7 @@ import numpy as np
 _BUDGET = 1 << 21  # candidate pixels per chunk (memory ~ 100 bytes each)
 _INSIDE_EPS = -1e-7  # barycentric tolerance for "inside": no cracks along shared edges
 _STRICT_EPS = 1e-4  # "strictly inside", for the overlap report
-_SAMPLE_BLOCK = 1 << 17  # samples per block of sample_bilinear
+_SAMPLE_BLOCK = 1 << 15  # samples per block of sample_bilinear (its temporaries stay in cache)
 
 
 def _chunks(x0, x1, y0, y1):
@@ -316,22 +316,45 @@ def sample_bilinear(image, x, y):
 
 
 def _sample_bilinear(flat, h, w, x, y):
-    fx = np.clip(np.asarray(x, dtype=np.float32) - np.float32(0.5), 0.0, w - 1.0)
-    fy = np.clip(np.asarray(y, dtype=np.float32) - np.float32(0.5), 0.0, h - 1.0)
+    fx = np.asarray(x, dtype=np.float32) - np.float32(0.5)
+    np.clip(fx, 0.0, w - 1.0, out=fx)
+    fy = np.asarray(y, dtype=np.float32) - np.float32(0.5)
+    np.clip(fy, 0.0, h - 1.0, out=fy)
     ix = fx.astype(np.int32)
     iy = fy.astype(np.int32)
     if w > 1:
         np.minimum(ix, w - 2, out=ix)
     if h > 1:
         np.minimum(iy, h - 2, out=iy)
-    ax = (fx - ix)[:, None]
-    ay = (fy - iy)[:, None]
-    i00 = iy.astype(np.int64) * w + ix
+    fx -= ix
+    fy -= iy
+    i00 = iy.astype(np.intp)
+    i00 *= w
+    i00 += ix
     dx = 1 if w > 1 else 0
     dy = w if h > 1 else 0
-    top = np.take(flat, i00, axis=0)
-    top += (np.take(flat, i00 + dx, axis=0) - top) * ax
-    bottom = np.take(flat, i00 + dy, axis=0)
-    bottom += (np.take(flat, i00 + dy + dx, axis=0) - bottom) * ay.dtype.type(1) * ax
-    top += (bottom - top) * ay
-    return top.astype(np.float32, copy=False)
+    # The four neighbours' rows, then the interpolation channel by channel: 1-D arithmetic on
+    # strided columns (an (n, C) array times an (n, 1) one loops over C innermost, slowly).
+    C = flat.shape[1]
+    t00 = np.take(flat, i00, axis=0)
+    i00 += dx
+    t01 = np.take(flat, i00, axis=0)
+    i00 += dy
+    t11 = np.take(flat, i00, axis=0)
+    i00 -= dx
+    t10 = np.take(flat, i00, axis=0)
+    out = np.empty((len(fx), C), dtype=np.float32)
+    for c in range(C):
+        a = t00[:, c]
+        top = t01[:, c] - a
+        top *= fx
+        top += a
+        b = t10[:, c]
+        bottom = t11[:, c] - b
+        bottom *= fx
+        bottom += b
+        bottom -= top
+        bottom *= fy
+        bottom += top
+        out[:, c] = bottom
+    return out
