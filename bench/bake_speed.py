@@ -6,7 +6,7 @@ Scene (as ``bench/texture.py``): the ICT-FaceKit head without its overlay shells
 colour fields written as 8-bit PNGs (no Cycles render: speed does not depend on what the photos
 show, and both sides read the same files). FaceSynth: ``python -m core bake --material M_Face``
 (default blend, photo selection). Blender: ``bench/blender_bake.py project`` (five UV Project
-modifiers + Cycles EMIT bakes in one process, Cycles threads as the machine gives). Each is run
+modifiers + Cycles EMIT bakes in one process, Cycles threads fixed to FaceSynth's, ``THREADS``). Each is run
 ``repeats`` times alternately; the table gives the smallest CPU time (user + system of the
 process, ``resource.getrusage(RUSAGE_CHILDREN)``) of each, because the machine is shared and
 wall-clock time measures the other users as much as the work. Issue 15's target: FaceSynth's
@@ -25,6 +25,9 @@ NAME = "bake_speed"
 TITLE = "Bake speed (issue 15): python -m core bake vs Blender's five projection bakes, CPU seconds"
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
+# Threads of both sides: FaceSynth's photo loop uses min(photos, cores, 4) threads
+# (``core.texture._parallel``); Cycles is pinned to as many (``threads`` of blender_bake.py).
+THREADS = max(1, min(5, os.cpu_count() or 1, 4))
 SHARED = pathlib.Path(os.environ.get("FACESYNTH_SHARED_DATA", REPO.parent / "shared" / "data"))
 
 
@@ -55,14 +58,15 @@ def run(quick=False):
     best = {}
     for size in sizes:
         cfg = {"mesh": str(mesh), "cameras": str(work / "cameras.json"), "out": str(work / "blender"),
-               "size": size, "material": "M_Face"}
+               "size": size, "material": "M_Face", "threads": THREADS}
         (work / "project.json").write_text(json.dumps(cfg))
         for _ in range(repeats):
             _, wall, cpu = tb._run([sys.executable, "-m", "core", "bake", "--cameras", work / "cameras.json",
                                     "--mesh", mesh, "--out", work / "fs", "--size", size, "--material", "M_Face"])
             best.setdefault((size, "fs"), []).append((cpu, wall))
-            _, wall, cpu = tb._run([tb.BLENDER_PY, tb.HELPER, "project", work / "project.json"])
+            proc, wall, cpu = tb._run([tb.BLENDER_PY, tb.HELPER, "project", work / "project.json"])
             best.setdefault((size, "blender"), []).append((cpu, wall))
+            cycles_threads = json.loads(proc.stdout.strip().splitlines()[-1]).get("threads")
     shutil.rmtree(work, ignore_errors=True)
     lines = ["| size | FaceSynth bake, CPU (wall) | Blender 5 projection bakes, CPU (wall) | FaceSynth / Blender (CPU) | target <= 0.5 |",
              "|---|---|---|---|---|"]
@@ -72,6 +76,8 @@ def run(quick=False):
         lines.append(f"| {size}^2 | {fs[0]:.1f} s ({fs[1]:.1f} s) | {bl[0]:.1f} s ({bl[1]:.1f} s) | {ratio:.2f} | "
                      f"{'met' if ratio <= 0.5 else 'NOT met'} |")
     body = "\n".join(lines)
-    body += (f"\n\nSmallest of {repeats} runs each, alternating; load average {tb._load()} on 2 shared cores "
-             "(wall-clock times in brackets are inflated by the other users).\n")
+    body += (f"\n\nSmallest of {repeats} runs each, alternating; load average {tb._load()} on {os.cpu_count()} shared "
+             "cores (wall-clock times in brackets are inflated by the other users). Threads: FaceSynth's bake "
+             f"{THREADS} (its photo loop, ``core.texture._parallel``; BLAS {tb.BLAS_THREADS}), Cycles {cycles_threads} "
+             "(fixed); both processes with BLAS pinned by OPENBLAS_NUM_THREADS / MKL_NUM_THREADS.\n")
     return body

@@ -5,7 +5,9 @@
 
 CONFIG (JSON): ``mesh`` (OBJ, read as is), ``cameras`` (a FORMATS.md cameras.json), ``out``
 (folder), ``size`` (texture side), and for ``render`` ``samples``; for ``project`` the photos
-named in cameras.json (relative to it) and ``material`` (bake only that material's faces). Prints one JSON line with the timings.
+named in cameras.json (relative to it), ``material`` (bake only that material's faces) and
+optionally ``threads`` (Cycles threads, fixed; default: Blender's, one per core). Prints one
+JSON line with the timings and the threads Cycles used.
 
 Render: every face gets an emission shader showing the known band-limited texture (computed
 here with numpy, the same formula as bench/texture.py ``known_texture``) through its UVs; the
@@ -155,6 +157,11 @@ def render(cfg):
 def project(cfg):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = common_scene(1)
+    if cfg.get("threads"):
+        # Pinned (bench/bake_speed.py passes the threads FaceSynth's bake uses) so that both
+        # sides of the speed comparison run on the same number of threads.
+        scene.render.threads_mode = "FIXED"
+        scene.render.threads = int(cfg["threads"])
     cameras_path = pathlib.Path(cfg["cameras"])
     cams = json.loads(cameras_path.read_text())["photos"]
     obj = import_mesh(cfg["mesh"], cfg.get("material"))
@@ -191,7 +198,8 @@ def project(cfg):
         target.file_format = "PNG"
         target.save()
         times.append(time.perf_counter() - start)
-    print(json.dumps({"bake_seconds": times, "process_seconds": time.perf_counter() - T0}))
+    print(json.dumps({"bake_seconds": times, "process_seconds": time.perf_counter() - T0,
+                      "threads": scene.render.threads}))
 
 
 if __name__ == "__main__":

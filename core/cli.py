@@ -34,7 +34,27 @@ def build_parser():
     return parser
 
 
+def _keep_freed_memory():
+    """Ask glibc's malloc (Linux) to keep freed blocks for reuse instead of returning them to
+    the system: numpy's large temporaries (tens of MB per array at 2048^2) are otherwise
+    mapped afresh and page-faulted in every time (the bake spent a fifth of its CPU time in the
+    kernel so, 350 000 faults at 2048^2, 150 000 with this). A command-line process only (not
+    Blender's): its memory is returned when it exits. Elsewhere, or if refused: nothing."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None)
+        m_trim_threshold, m_mmap_threshold = -1, -3  # malloc.h
+        libc.mallopt(m_mmap_threshold, 1 << 30)  # blocks below 1 GiB come from the heap
+        libc.mallopt(m_trim_threshold, (1 << 31) - 1)  # and its top is not trimmed
+    except (OSError, AttributeError):
+        pass
+
+
 def main(argv=None):
+    _keep_freed_memory()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

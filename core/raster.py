@@ -250,9 +250,15 @@ def rasterise_uv(tri_uvs, size):
         b2_map[pix] = b[:, 1]
     index = np.flatnonzero(owner >= 0)
     triangle = owner[index]
-    b1 = b1_map[index].astype(np.float64)
-    b2 = b2_map[index].astype(np.float64)
-    bary = np.clip(np.column_stack([1.0 - b1 - b2, b1, b2]), 0.0, 1.0)
+    bary = np.empty((len(index), 3), dtype=np.float64)
+    b1, b2 = bary[:, 1], bary[:, 2]
+    b1[:] = b1_map.take(index)
+    b2[:] = b2_map.take(index)
+    np.subtract(1.0, b1, out=bary[:, 0])
+    bary[:, 0] -= b2
+    # Clipped to [0, 1] (np.minimum / np.maximum in place: np.clip is slower on numpy 1.x).
+    np.maximum(bary, 0.0, out=bary)
+    np.minimum(bary, 1.0, out=bary)
     n_overlap, overlap_tris = 0, np.zeros(0, np.int64)
     if overlaps:
         texels = np.unique(np.concatenate(overlaps))

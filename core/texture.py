@@ -66,7 +66,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import InputError, report_progress
-from .labelling import (_grid, band_weights, label_cost, label_triangles, low_pass, low_pass_rows,
+from .labelling import (_grid, texel_rows_cols, band_weights, label_cost, label_triangles, low_pass, low_pass_rows,
                         triangle_adjacency, triangle_statistics, seam_triangles, wide_weights)
 from .raster import depth_buffer, rasterise_uv, sample_bilinear
 from .view_dependent import view_weights  # noqa: F401  (re-exported: the contract's name)
@@ -606,17 +606,23 @@ class _FeatherCells:
     being invisible when it holds an island texel the photo does not see (counted with
     ``np.bincount``, instead of marking a full S x S map per photo)."""
 
-    def __init__(self, size, index, max_side=512):
+    def __init__(self, size, index, max_side=512, grid=None):
         self.size, self.index = size, index
         self.block = block = max(1, size // max_side)
         self.side = s = size // block
-        coarse = np.arange(size) // block
-        rows, cols = np.divmod(index, size)
-        r, c = coarse[rows], coarse[cols]
-        # Cells of the cropped s*block square (texels beyond it, when block does not divide the
-        # size, go to a spare bin s*s and count for nothing), and the clamped cell for lookups.
-        self.crop_cell = np.where((r < s) & (c < s), r * s + c, s * s).astype(np.int32)
-        self.cell = (np.minimum(r, s - 1) * s + np.minimum(c, s - 1)).astype(np.int32)
+        if grid is not None and grid[0] == block:
+            # ``core.labelling._grid``'s cells are these when the block divides the size.
+            rows, cols, self.cell = grid[2], grid[3], grid[4]
+            self.crop_cell = self.cell
+        else:
+            coarse = np.arange(size) // block
+            rows, cols = texel_rows_cols(size, index)
+            r, c = coarse[rows], coarse[cols]
+            # Cells of the cropped s*block square (texels beyond it, when block does not divide
+            # the size, go to a spare bin s*s and count for nothing), and the clamped cell.
+            self.crop_cell = np.where((r < s) & (c < s), r * s + c, s * s).astype(np.int32)
+            self.cell = (np.minimum(r, s - 1) * s + np.minimum(c, s - 1)).astype(np.int32)
+        self.rows, self.cols = rows, cols
         self.island_count = np.bincount(self.crop_cell, minlength=s * s + 1)
 
     def feather(self, visible, width_texels):
@@ -633,8 +639,9 @@ class _FeatherCells:
         dist = ndimage.distance_transform_edt(~inv).astype(np.float32) * block
         near_cell = (dist < width_texels + 2.0 * block).reshape(-1)
         near = np.flatnonzero(near_cell.take(self.cell.take(visible)))
-        rows, cols = np.divmod(self.index[visible[near]], self.size)
-        d = sample_bilinear(dist, (cols + 0.5) / block, (rows + 0.5) / block)
+        at = visible[near]
+        d = sample_bilinear(dist, (self.cols.take(at) + np.float32(0.5)) / np.float32(block),
+                            (self.rows.take(at) + np.float32(0.5)) / np.float32(block))
         # Within a block of an invisible texel the coarse distance says 0: subtract the block's
         # half-diagonal so the ramp starts at the boundary, not one block inside.
         d = np.maximum(d - 0.5 * block, 0.0) if block > 1 else d
@@ -822,7 +829,8 @@ def _choose_photos(V, tris, selected, uv, geo, cameras, images, gains, weights, 
         pos = np.minimum(np.searchsorted(idx, sub), len(idx) - 1)
         hit = idx[pos] == sub
         sub_colours[k, hit] = sample_bilinear(images[k], pk[pos[hit], 0], pk[pos[hit], 1]) * gains[k].astype(np.float32)
-    mean_w, visible, spread, disagreement = triangle_statistics(geo.triangle, m, weights, sub, sub_colours)
+    mean_w, visible, spread, disagreement = triangle_statistics(geo.triangle, m, weights, sub, sub_colours,
+                                                                [q[0] for q in where_px])
     density = np.column_stack([pixels_per_texel(V, tris[selected], uv, cam, size) for cam in cameras])
     cost = label_cost(mean_w, visible, density, spread)
     pairs = triangle_adjacency(tris[selected])
@@ -929,7 +937,8 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
     tolerance = depth_tolerance * diagonal
     weights = np.zeros((K, n), dtype=np.float32)
     island = geo.mask()
-    feather_cells = _FeatherCells(size, geo.index)
+    grid = _grid(size, geo.index, 512)  # texel rows, columns and coarse cells, made once
+    feather_cells = _FeatherCells(size, geo.index, grid=grid)
     # Front faces only occlude: a back face can only be in front of a front-facing texel
     # seen through an opening of the mesh, where the depth jump keeps weights low anyway.
     face_normal = np.cross(V[tris[:, 1]] - V[tris[:, 0]], V[tris[:, 2]] - V[tris[:, 0]])
@@ -1013,7 +1022,6 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         sigma = max(4.0, size / 256.0) if low_sigma is None else float(low_sigma)
         near_seam = seam_triangles(tris[selected], labels)[geo.triangle]
         select_w = band_weights(size, geo.index, texel_label, K, band, candidates=near_seam)
-        grid = _grid(size, geo.index, 512)  # shared by the low band's weights and its low-pass
         low_w = wide_weights(size, geo.index, texel_label, K, 2.0 * sigma, grid=grid)
         # Only where the photo sees the texel; the weighted mean where no label's photo does.
         visible = weights > 0
@@ -1065,7 +1073,11 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         acc += low_pass_rows(grid, acc_low, seen, sigma, known_only=True)
         del select_w, low_w, acc_low
     acc = acc.T
-    coverage_t = 1.0 - np.prod(1.0 - np.clip(weights, 0.0, 1.0), axis=0)
+    # 1 - prod_k (1 - clip(m^k, 0, 1)), one photo at a time (no (K, n) temporaries).
+    unseen = np.ones(n, dtype=np.float32)
+    for k in range(K):
+        unseen *= 1.0 - np.minimum(np.maximum(weights[k], 0.0), 1.0)
+    coverage_t = 1.0 - unseen
     report_progress(progress, 0.9, "filling and padding")
     S2 = size * size
 
