@@ -322,10 +322,13 @@ def sample_bilinear(image, x, y):
 
 
 def _sample_bilinear(flat, h, w, x, y):
+    # (np.minimum / np.maximum with float32 bounds: np.clip with Python floats is 3x slower.)
     fx = np.asarray(x, dtype=np.float32) - np.float32(0.5)
-    np.clip(fx, 0.0, w - 1.0, out=fx)
+    np.maximum(fx, np.float32(0.0), out=fx)
+    np.minimum(fx, np.float32(w - 1.0), out=fx)
     fy = np.asarray(y, dtype=np.float32) - np.float32(0.5)
-    np.clip(fy, 0.0, h - 1.0, out=fy)
+    np.maximum(fy, np.float32(0.0), out=fy)
+    np.minimum(fy, np.float32(h - 1.0), out=fy)
     ix = fx.astype(np.int32)
     iy = fy.astype(np.int32)
     if w > 1:

@@ -224,7 +224,7 @@ def pixels_per_texel(vertices, triangles, tri_uvs, camera, size):
 
 
 def _smoothstep(x):
-    x = np.clip(x, 0.0, 1.0)
+    x = np.minimum(np.maximum(x, 0.0), 1.0)  # (as np.clip, which is slower on numpy 1.x)
     return x * x * (3.0 - 2.0 * x)
 
 
@@ -406,6 +406,33 @@ def _fill(image, known, region, max_side=512):
     wn = w.reshape(-1)[need][:, None]
     out[need] = out[need] * wn + filled * (1.0 - wn)
     return out.reshape(image.shape)
+
+
+def _filled_texels(size, index, rows, known, region, grid):
+    """``_fill`` of the map holding ``rows`` (3, n) at the texels ``index`` with confidence
+    ``known`` (n,), for a coarse grid ``grid`` (``core.labelling._grid``) whose block is
+    ``_fill``'s: the block sums come from the texel lists (one bincount per channel) instead of
+    the full maps, and the map is made once. (S, S, 3) float32, 0 outside ``region``."""
+    block, s, cell = grid[0], grid[1], grid[4]
+    S2 = size * size
+    out = np.zeros((S2, 3), dtype=np.float32)
+    for c in range(3):
+        out[index, c] = rows[c]
+    known = np.asarray(known, dtype=np.float32)
+    ws = np.bincount(cell, weights=known, minlength=s * s).astype(np.float32).reshape(s, s)
+    vs = np.empty((s, s, 3), dtype=np.float32)
+    for c in range(3):
+        vs[..., c] = np.bincount(cell, weights=rows[c] * known, minlength=s * s).reshape(s, s)
+    colour = np.divide(vs, ws[..., None], out=np.zeros_like(vs), where=ws[..., None] > 0)
+    coarse = push_pull(colour, np.minimum(ws / (block * block) * 4.0, 1.0))
+    kmap = np.zeros(S2, dtype=np.float32)
+    kmap[index] = known
+    need = np.flatnonzero(region.reshape(-1) & (kmap < 1))
+    r, c = np.divmod(need, size)
+    filled = sample_bilinear(coarse, (c + 0.5) / block, (r + 0.5) / block)
+    wn = kmap[need][:, None]
+    out[need] = out[need] * wn + filled * (1.0 - wn)
+    return out.reshape(size, size, 3)
 
 
 def pad_islands(image, island, padding):
@@ -1102,12 +1129,22 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
             return img
         return pad_islands(img, island, padding)
 
-    confidence = np.clip(total / soft_weight, 0.0, 1.0) if soft_weight > 0 else seen
-    texture = to_map(geo.index, acc, confidence)
+    if soft_weight > 0:
+        confidence = total / np.float32(soft_weight)
+        np.minimum(np.maximum(confidence, 0.0, out=confidence), 1.0, out=confidence)
+    else:
+        confidence = seen
+    fill_block = size // 512 if size % 512 == 0 else 1  # ``_fill``'s coarse grid
+    if fill and fill_block > 1 and fill_block == grid[0] and confidence.any():
+        # The same fill from the texel lists (the block sums by bincount over the coarse cells).
+        texture = _filled_texels(size, geo.index, acc.T, confidence, padded, grid)
+    else:
+        texture = to_map(geo.index, acc, confidence)
     coverage = np.zeros(S2, dtype=np.float32)
     coverage[geo.index] = coverage_t
     weight_maps = np.zeros((K, S2), dtype=np.float32)
-    weight_maps[:, geo.index] = weights
+    for k in range(K):
+        weight_maps[k][geo.index] = weights[k]
     per_view_textures = None
     if per_view:
         per_view_textures = [to_map(geo.index[idx], colour, np.ones(len(idx), bool))
