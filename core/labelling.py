@@ -275,13 +275,22 @@ def triangle_statistics(texel_triangle, n_triangles, weights, sub, sub_colours, 
         spread[:, k] = np.sqrt(np.maximum(var, 0.0)) / (mean + 0.02)
     disagreement = np.ones((M, K, K))
     disagreement[:, np.arange(K), np.arange(K)] = 0.0
-    colours = np.nan_to_num(sub_colours)
+    # Channels as contiguous rows (K, 3, s): the sums over the 3 channels are 1-D additions
+    # (a sum over an axis of length 3 loops slowly).
+    colours = np.ascontiguousarray(np.nan_to_num(sub_colours).transpose(0, 2, 1))
     for a in range(K):
         for b in range(a + 1, K):
             both = seen[a] & seen[b]
             n_ab = np.bincount(tri_s, weights=both, minlength=M)
-            diff = np.abs(colours[a] - colours[b]).sum(axis=1) * both
-            level = (colours[a] + colours[b]).sum(axis=1) / 2.0 * both
+            ca, cb = colours[a], colours[b]
+            diff = np.abs(ca[0] - cb[0])
+            diff += np.abs(ca[1] - cb[1])
+            diff += np.abs(ca[2] - cb[2])
+            diff *= both
+            level = ca[0] + cb[0]
+            level += ca[1] + cb[1]
+            level += ca[2] + cb[2]
+            level = level / 2.0 * both
             d = np.bincount(tri_s, weights=diff, minlength=M)
             m = np.bincount(tri_s, weights=level, minlength=M)
             rel = np.divide(d, m + 0.06 * n_ab, out=np.ones(M), where=n_ab > 0)
@@ -351,15 +360,19 @@ def band_weights(size, index, texel_label, K, band=1.0, candidates=None):
         return h
     at = index[near]
     acc = np.zeros((K, len(near)), dtype=np.float32)
-    onehot = np.zeros(size * size, dtype=np.float32)
+    # One label map; each label's indicator by one comparison into a reused buffer, filtered
+    # into another (no per-label scatter, no fresh full-size arrays).
+    label_map = np.full(size * size, -1, dtype=np.int16 if K < 2**15 else np.int64)
+    label_map[index] = texel_label
+    present = np.bincount(texel_label[texel_label >= 0], minlength=K)
+    onehot = np.empty((size, size), dtype=np.float32)
+    filtered = np.empty((size, size), dtype=np.float32)
     for k in range(K):
-        mine = np.flatnonzero(texel_label == k)
-        if len(mine) == 0:
+        if present[k] == 0:
             continue
-        onehot[:] = 0.0
-        onehot[index[mine]] = 1.0
-        acc[k] = ndimage.gaussian_filter(onehot.reshape(size, size), band, mode="constant",
-                                         truncate=2.0).reshape(-1)[at]
+        np.equal(label_map.reshape(size, size), k, out=onehot, casting="unsafe")
+        ndimage.gaussian_filter(onehot, band, output=filtered, mode="constant", truncate=2.0)
+        acc[k] = filtered.reshape(-1).take(at)
     total = acc.sum(axis=0)
     mixed = np.flatnonzero((acc.max(axis=0) < total * (1 - 1e-6)) & (total > 0))
     h[:, near[mixed]] = acc[:, mixed] / total[mixed]
@@ -397,12 +410,13 @@ def wide_weights(size, index, texel_label, K, sigma, max_side=512, grid=None):
 
     block, s, rows, cols, cell = _grid(size, index, max_side) if grid is None else grid
     n = len(index)
-    w = np.zeros((K, n), dtype=np.float32)
-    own = np.flatnonzero(texel_label >= 0)
-    own_label = texel_label[own]
-    w[own_label, own] = 1.0
+    # The indicators, one contiguous row per label.
+    w = np.empty((K, n), dtype=np.float32)
+    for k in range(K):
+        np.equal(texel_label, k, out=w[k], casting="unsafe")
+    own = texel_label >= 0
     sig = max(sigma / block, 0.3)
-    counts = np.bincount(cell[own].astype(np.int64) * K + own_label, minlength=s * s * K).reshape(s * s, K)
+    counts = np.bincount(cell[own].astype(np.int64) * K + texel_label[own], minlength=s * s * K).reshape(s * s, K)
     # The K blurred maps and their sum, as the channels of one image (one interpolation below).
     blurred = np.empty((s, s, K + 1), dtype=np.float32)
     for k in range(K):
@@ -415,11 +429,14 @@ def wide_weights(size, index, texel_label, K, sigma, max_side=512, grid=None):
     near = np.flatnonzero(mixed.reshape(-1).take(cell))
     if len(near) == 0:
         return w
-    x, y = (cols[near] + 0.5) / block, (rows[near] + 0.5) / block
+    x, y = (cols[near] + np.float32(0.5)) / np.float32(block), (rows[near] + np.float32(0.5)) / np.float32(block)
     sampled = sample_bilinear(blurred, x, y)
     den = sampled[:, K]
-    good = den > 1e-6
-    w[:, near[good]] = (sampled[good, :K] / den[good, None]).T
+    good = np.flatnonzero(den > 1e-6)
+    at, inv_den = near[good], 1.0 / den[good]
+    for k in range(K):
+        row = w[k]
+        row[at] = sampled[good, k] * inv_den
     return w
 
 

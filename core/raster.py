@@ -289,13 +289,21 @@ def depth_buffer(pixels, depth, triangles, width, height, near=1e-9):
     zbuf = np.full(int(width) * int(height), np.inf)
     x0, x1, y0, y1 = _boxes(corners, int(width), int(height))
     k = _affine_barycentric(corners)
+    # 1 / z = b0 / z0 + b1 / z1 + b2 / z2 is affine in the pixel too: per triangle
+    # 1 / z = q0 x + q1 y + q2 with q = (1/z1 - 1/z0) k[0:3] + (1/z2 - 1/z0) k[3:6] + (0, 0, 1/z0).
+    d1, d2 = (inv[:, 1] - inv[:, 0])[:, None], (inv[:, 2] - inv[:, 0])[:, None]
+    q = d1 * k[:, 0:3] + d2 * k[:, 3:6]
+    q[:, 2] += inv[:, 0]
+    qc = np.ascontiguousarray(q.T)
     for t, x, y in _spans(x0, x1, y0, y1, k):
-        b0, b1, b2 = _barycentric(k, t, x + 0.5, y + 0.5)
-        inside = (b0 >= -1e-6) & (b1 >= -1e-6) & (b2 >= -1e-6)
-        t = t[inside]
-        it = inv[t]
-        z = 1.0 / (b0[inside] * it[:, 0] + b1[inside] * it[:, 1] + b2[inside] * it[:, 2])
-        np.minimum.at(zbuf, y[inside] * int(width) + x[inside], z)
+        px, py = x + 0.5, y + 0.5
+        b0, b1, b2 = _barycentric(k, t, px, py)
+        inside = np.flatnonzero((b0 >= -1e-6) & (b1 >= -1e-6) & (b2 >= -1e-6))
+        t, px, py = t[inside], px[inside], py[inside]
+        inv_z = np.take(qc[0], t) * px
+        inv_z += np.take(qc[1], t) * py
+        inv_z += np.take(qc[2], t)
+        np.minimum.at(zbuf, y[inside] * int(width) + x[inside], 1.0 / inv_z)
     return zbuf.reshape(int(height), int(width))
 
 

@@ -254,7 +254,37 @@ def _edge_clear(zbuf, tolerance, margin):
     disk = ~(np.sqrt(dy * dy + dx * dx).astype(np.float32) > np.float32(margin))
     if not disk.any():
         return np.ones(zbuf.shape, dtype=bool)
-    return ~ndimage.binary_dilation(edge, structure=disk)
+    return ~_dilate_by_rows(edge, disk)
+
+
+def _dilate_by_rows(mask, disk):
+    """``scipy.ndimage.binary_dilation(mask, structure=disk)`` for a disk (each row of it one
+    centred run of offsets): the union over the disk's rows dy of ``mask`` dilated
+    horizontally by that row's half-width (ORs of shifted slices) and shifted by dy; a few
+    passes over the mask instead of one per offset of the structure."""
+    h, w = mask.shape
+    r = disk.shape[0] // 2
+    out = np.zeros_like(mask)
+    widened = {0: mask}
+    for half in sorted({int(row.sum()) // 2 for row in disk if row.any()}):
+        if half in widened:
+            continue
+        prev = max(k for k in widened if k < half)
+        grown = widened[prev].copy()
+        for step in range(prev + 1, half + 1):  # grow one column at a time on both sides
+            grown[:, step:] |= mask[:, :w - step] if step < w else False
+            grown[:, :w - step] |= mask[:, step:] if step < w else False
+        widened[half] = grown
+    for dy in range(-r, r + 1):
+        row = disk[dy + r]
+        if not row.any():
+            continue
+        src = widened[int(row.sum()) // 2]
+        if dy >= 0:
+            out[dy:] |= src[:h - dy] if dy < h else False
+        else:
+            out[:h + dy] |= src[-dy:]
+    return out
 
 
 def _edges(zbuf, tolerance):
@@ -269,8 +299,8 @@ def _edges(zbuf, tolerance):
     edge = np.zeros_like(finite)
     # Silhouettes: surface pixels next to empty ones.
     for axis in (0, 1):
-        fa = np.take(finite, np.arange(zbuf.shape[axis] - 1), axis=axis)
-        fb = np.take(finite, np.arange(1, zbuf.shape[axis]), axis=axis)
+        fa = finite[:-1] if axis == 0 else finite[:, :-1]  # (views, not copies)
+        fb = finite[1:] if axis == 0 else finite[:, 1:]
         sil = fa != fb
         if axis == 0:
             edge[:-1] |= sil & fa
@@ -288,8 +318,8 @@ def _edges(zbuf, tolerance):
         pad = [(0, 0), (0, 0)]
         pad[axis] = (1, 1)
         padded = np.pad(step, pad, constant_values=np.nan)
-        before = np.take(padded, np.arange(0, n), axis=axis)
-        after = np.take(padded, np.arange(2, n + 2), axis=axis)
+        before = padded[0:n] if axis == 0 else padded[:, 0:n]
+        after = padded[2:n + 2] if axis == 0 else padded[:, 2:n + 2]
         with np.errstate(invalid="ignore"):
             # Neighbouring steps: nan (at the border or next to empty pixels) counts as no info.
             smaller = np.fmin(before, after)
