@@ -107,7 +107,9 @@ def run(quick=False):
                                     "--mesh", mesh_path, "--out", work / f"fs_{blend}", "--size", size,
                                     "--material", "M_Face", "--blend", blend])
             times[blend] = (wall, cpu)
-        cfg_p = dict(cfg, size=size, out=str(work / "blender"), material="M_Face")
+        from bench.bake_speed import THREADS  # Cycles pinned to FaceSynth's threads
+
+        cfg_p = dict(cfg, size=size, out=str(work / "blender"), material="M_Face", threads=THREADS)
         (work / "project.json").write_text(json.dumps(cfg_p))
         _, wall, cpu = tb._run([tb.BLENDER_PY, tb.HELPER, "project", work / "project.json"])
         times["blender"] = (wall, cpu)

@@ -366,13 +366,26 @@ def band_weights(size, index, texel_label, K, band=1.0, candidates=None):
     label_map[index] = texel_label
     present = np.bincount(texel_label[texel_label >= 0], minlength=K)
     onehot = np.empty((size, size), dtype=np.float32)
-    filtered = np.empty((size, size), dtype=np.float32)
+    across = np.empty((size, size), dtype=np.float32)
+    # scipy.ndimage.gaussian_filter's kernel (truncated at 2 band, zero outside the map),
+    # applied along the rows to the whole map (fast: contiguous), then down the columns at the
+    # candidates only (a few gathers; ndimage's pass along axis 0 is strided and slow).
+    radius = int(2.0 * band + 0.5)
+    taps = np.exp(-0.5 * (np.arange(-radius, radius + 1) / band) ** 2)
+    taps /= taps.sum()
+    row_of = at // size
+    shifted = [(taps[radius + d], np.clip(at + d * size, 0, size * size - 1),
+                (row_of + d >= 0) & (row_of + d < size)) for d in range(-radius, radius + 1)]
     for k in range(K):
         if present[k] == 0:
             continue
         np.equal(label_map.reshape(size, size), k, out=onehot, casting="unsafe")
-        ndimage.gaussian_filter(onehot, band, output=filtered, mode="constant", truncate=2.0)
-        acc[k] = filtered.reshape(-1).take(at)
+        ndimage.correlate1d(onehot, taps, axis=1, output=across, mode="constant")
+        flat = across.reshape(-1)
+        total_k = np.zeros(len(at), dtype=np.float32)
+        for tap, where, inside in shifted:
+            total_k += np.float32(tap) * np.where(inside, flat.take(where), np.float32(0.0))
+        acc[k] = total_k
     total = acc.sum(axis=0)
     mixed = np.flatnonzero((acc.max(axis=0) < total * (1 - 1e-6)) & (total > 0))
     h[:, near[mixed]] = acc[:, mixed] / total[mixed]
