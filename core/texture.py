@@ -1042,6 +1042,10 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         weights[k][idx] = w
         where_px.append((idx, px))
         facing[k] = f
+    # The per-texel geometry is not needed any more: free it now, so that the arrays to come
+    # reuse its memory instead of faulting in fresh pages.
+    del points
+    geo.bary = None
     if isinstance(reference, str):
         if reference not in ("frontal", "weightiest"):
             raise InputError(f"reference must be a photo index, 'frontal' or 'weightiest', got {reference!r}")
