@@ -1058,7 +1058,10 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
     gains = np.ones((K, 3))
     if equalise and K > 1:
         report_progress(progress, 0.6, "equalising photo colours")
-        multi = np.flatnonzero((weights > 0.05).sum(axis=0) >= 2)
+        count = np.zeros(n, dtype=np.uint8)  # photos with weight > 0.05, one row at a time
+        for k in range(K):
+            count += weights[k] > 0.05
+        multi = np.flatnonzero(count >= 2)
         if len(multi) > 200_000:
             multi = multi[:: len(multi) // 200_000 + 1]
         samples = []
@@ -1101,20 +1104,22 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
     per_view_colours = []
 
     def colours(k):
+        # The photo's colours without its gain (applied per channel below, in 1-D arithmetic).
         idx, pk = where_px[k]
         if labels is None:
-            return idx, sample_bilinear(images[k], pk[:, 0], pk[:, 1]) * gains[k].astype(np.float32), \
-                weights[k].take(idx), None
+            return idx, sample_bilinear(images[k], pk[:, 0], pk[:, 1]), weights[k].take(idx), None
         w_select, w_low = select_w[k].take(idx), low_w[k].take(idx)
         if not per_view:
             # Only the texels this photo contributes to (most texels take one photo).
             use = np.flatnonzero((w_select > 0) | (w_low > 0))
             idx, pk, w_select, w_low = idx[use], pk[use], w_select[use], w_low[use]
-        return idx, sample_bilinear(images[k], pk[:, 0], pk[:, 1]) * gains[k].astype(np.float32), w_select, w_low
+        return idx, sample_bilinear(images[k], pk[:, 0], pk[:, 1]), w_select, w_low
 
     for k, (idx, colour, w_a, w_b) in enumerate(_parallel(colours, range(K), progress, 0.65, 0.9, "sampling photo")):
+        gain = gains[k].astype(np.float32)
         for c in range(3):
             channel = colour[:, c]
+            channel *= gain[c]
             row = acc[c]
             row[idx] += w_a * channel
             if w_b is not None:
