@@ -124,79 +124,51 @@ def _expand(labels, alpha, cost, pairs, disagreement, smoothness, contrast, scal
     """One alpha-expansion move (Boykov, Veksler and Zabih 2001) by an s-t minimum cut:
     every triangle keeps its label or takes ``alpha``, whichever lowers E the most overall.
     Pairwise terms are made submodular by truncation (Rother et al. 2005) where the seam
-    costs break the triangle inequality.
-
-    Only the triangles free to choose (that may take ``alpha`` and do not have it yet) are
-    nodes of the graph: the others' choice is fixed (a triangle labelled ``alpha`` stays so,
-    one that may not take it keeps its label), so a pair with one fixed triangle is a unary
-    term of the other, E(x, fixed) for x = keep, alpha, exactly, and the maximum flow runs on
-    a graph a fraction of the mesh's size."""
+    costs break the triangle inequality."""
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import breadth_first_order, maximum_flow
 
     M = len(labels)
     big = 1e6
-    keep_cost = cost[np.arange(M), np.maximum(labels, 0)]
     can = np.isfinite(cost[:, alpha]) & (labels >= 0)
-    free = can & (labels != alpha)
-    node = np.full(M, -1, dtype=np.int64)
-    free_ids = np.flatnonzero(free)
-    F = len(free_ids)
-    if F == 0:
-        return labels.copy()
-    node[free_ids] = np.arange(F)
-    fixed_x = (labels == alpha).astype(np.int64)  # the fixed triangles' choice (1: alpha)
-    e0 = np.where(np.isfinite(keep_cost[free_ids]), keep_cost[free_ids], big)
-    e1 = cost[free_ids, alpha].astype(np.float64)
+    e0 = np.where(labels >= 0, np.where(np.isfinite(cost[np.arange(M), np.maximum(labels, 0)]),
+                                        cost[np.arange(M), np.maximum(labels, 0)], big), 0.0)
+    e1 = np.where(can, cost[:, alpha], big)
+    e0 = np.where(labels == alpha, big, e0)  # already alpha: stays alpha
     keep = (labels >= 0)[pairs[:, 0]] & (labels >= 0)[pairs[:, 1]]
     p = pairs[keep]
     t, u = p[:, 0], p[:, 1]
-    p_free_t, p_free_u = free[t], free[u]
-    p = p[p_free_t | p_free_u]  # pairs of two fixed triangles add a constant
-    t, u = p[:, 0], p[:, 1]
-    p_free_t, p_free_u = free[t], free[u]
     lt, lu = labels[t], labels[u]
     al = np.full(len(p), alpha)
-    # E(x_t, x_u), x = 0 keep, 1 alpha: A = E(0, 0), B = E(0, 1), C = E(1, 0), D = E(1, 1) = 0.
-    A = _seam_costs(p, lt, lu, disagreement, smoothness, contrast)
-    B = _seam_costs(p, lt, al, disagreement, smoothness, contrast)
-    C = _seam_costs(p, al, lu, disagreement, smoothness, contrast)
-    both = p_free_t & p_free_u
-    # One triangle fixed: the pair's energy at the fixed choice is a unary term of the other.
-    only_t = p_free_t & ~p_free_u
-    xu = fixed_x[u[only_t]]
-    np.add.at(e0, node[t[only_t]], np.where(xu == 1, B[only_t], A[only_t]))
-    np.add.at(e1, node[t[only_t]], np.where(xu == 1, 0.0, C[only_t]))
-    only_u = p_free_u & ~p_free_t
-    xt = fixed_x[t[only_u]]
-    np.add.at(e0, node[u[only_u]], np.where(xt == 1, C[only_u], A[only_u]))
-    np.add.at(e1, node[u[only_u]], np.where(xt == 1, 0.0, B[only_u]))
-    # Both free: E = A + (C - A) x_t + (D - C) x_u + (B + C - A - D) (1 - x_t) x_u.
-    A, B, C = A[both], B[both], C[both]
-    nt, nu = node[t[both]], node[u[both]]
-    w = np.maximum(B + C - A, 0.0)
-    for ids, coef in ((nt, C - A), (nu, -C)):
-        np.add.at(e1, ids, np.maximum(coef, 0.0))
-        np.add.at(e0, ids, np.maximum(-coef, 0.0))
+    A = _seam_costs(p, lt, lu, disagreement, smoothness, contrast)   # keep, keep
+    B = _seam_costs(p, lt, al, disagreement, smoothness, contrast)   # keep, alpha
+    C = _seam_costs(p, al, lu, disagreement, smoothness, contrast)   # alpha, keep
+    D = np.zeros(len(p))                                              # alpha, alpha
+    # E = A + (C - A) x_t + (D - C) x_u + (B + C - A - D) (1 - x_t) x_u
+    w = np.maximum(B + C - A - D, 0.0)
+    for node, coef in ((t, C - A), (u, D - C)):
+        np.add.at(e1, node, np.maximum(coef, 0.0))
+        np.add.at(e0, node, np.maximum(-coef, 0.0))
     shift = np.minimum(e0, e1)
     e0, e1 = e0 - shift, e1 - shift
-    src, snk = F, F + 1
-    rows = np.concatenate([np.full(F, src), np.arange(F), nt])
-    cols = np.concatenate([np.arange(F), np.full(F, snk), nu])
+    src, snk = M, M + 1
+    rows = np.concatenate([np.full(M, src), np.arange(M), t])
+    cols = np.concatenate([np.arange(M), np.full(M, snk), u])
     caps = np.concatenate([e1, e0, w]) * scale
     caps = np.minimum(np.rint(caps), 2**30).astype(np.int32)
     good = (caps > 0) & (rows != cols)
-    graph = csr_matrix((caps[good], (rows[good], cols[good])), shape=(F + 2, F + 2))
+    graph = csr_matrix((caps[good], (rows[good], cols[good])), shape=(M + 2, M + 2))
     graph.sum_duplicates()
     flow = maximum_flow(graph, src, snk, method="dinic").flow
     residual = (graph - flow).tocsr()
     residual.data = np.where(residual.data > 0, residual.data, 0)
     residual.eliminate_zeros()
     reached = breadth_first_order(residual, src, directed=True, return_predecessors=False)
-    source_side = np.zeros(F + 2, bool)
+    source_side = np.zeros(M + 2, bool)
     source_side[reached] = True
     new = labels.copy()
-    new[free_ids[~source_side[:F]]] = alpha
+    switch = ~source_side[:M] & can
+    new[switch] = alpha
     return new
 
 
