@@ -207,13 +207,15 @@ def label_triangles(cost, pairs, disagreement=None, smoothness=0.3, contrast=10.
     return labels.astype(np.int64)
 
 
-def triangle_statistics(texel_triangle, n_triangles, weights, sub, sub_colours):
+def triangle_statistics(texel_triangle, n_triangles, weights, sub, sub_colours, seen_texels=None):
     """Per triangle and photo: mean weight, visible share, colour std and pairwise disagreement.
 
     texel_triangle : (n,) triangle of each covered texel (0 .. n_triangles - 1)
     weights : (K, n) the texture weights m^k
     sub : (s,) indices into the n texels of a subsample (for the colour statistics)
     sub_colours : (K, s, 3) linear colours of the photos at ``sub`` (NaN where unseen)
+    seen_texels : optional list of K index arrays, the texels where m^k > 0 (the sums then
+        run over those only: the same figures, the other texels add nothing)
 
     Returns mean_weight (M, K), visible (M, K), spread (M, K), disagreement (M, K, K).
     """
@@ -223,6 +225,12 @@ def triangle_statistics(texel_triangle, n_triangles, weights, sub, sub_colours):
     mean_w = np.empty((M, K))
     visible = np.empty((M, K))
     for k in range(K):
+        if seen_texels is not None:
+            at = seen_texels[k]
+            tri_k = texel_triangle.take(at)
+            mean_w[:, k] = np.bincount(tri_k, weights=weights[k].take(at), minlength=M) / count
+            visible[:, k] = np.bincount(tri_k, weights=(weights[k].take(at) > 0), minlength=M) / count
+            continue
         mean_w[:, k] = np.bincount(texel_triangle, weights=weights[k], minlength=M) / count
         visible[:, k] = np.bincount(texel_triangle, weights=(weights[k] > 0).astype(np.float64),
                                     minlength=M) / count
@@ -239,13 +247,22 @@ def triangle_statistics(texel_triangle, n_triangles, weights, sub, sub_colours):
         spread[:, k] = np.sqrt(np.maximum(var, 0.0)) / (mean + 0.02)
     disagreement = np.ones((M, K, K))
     disagreement[:, np.arange(K), np.arange(K)] = 0.0
-    colours = np.nan_to_num(sub_colours)
+    # Channels as contiguous rows (K, 3, s): the sums over the 3 channels are 1-D additions
+    # (a sum over an axis of length 3 loops slowly).
+    colours = np.ascontiguousarray(np.nan_to_num(sub_colours).transpose(0, 2, 1))
     for a in range(K):
         for b in range(a + 1, K):
             both = seen[a] & seen[b]
             n_ab = np.bincount(tri_s, weights=both, minlength=M)
-            diff = np.abs(colours[a] - colours[b]).sum(axis=1) * both
-            level = (colours[a] + colours[b]).sum(axis=1) / 2.0 * both
+            ca, cb = colours[a], colours[b]
+            diff = np.abs(ca[0] - cb[0])
+            diff += np.abs(ca[1] - cb[1])
+            diff += np.abs(ca[2] - cb[2])
+            diff *= both
+            level = ca[0] + cb[0]
+            level += ca[1] + cb[1]
+            level += ca[2] + cb[2]
+            level = level / 2.0 * both
             d = np.bincount(tri_s, weights=diff, minlength=M)
             m = np.bincount(tri_s, weights=level, minlength=M)
             rel = np.divide(d, m + 0.06 * n_ab, out=np.ones(M), where=n_ab > 0)
@@ -315,15 +332,32 @@ def band_weights(size, index, texel_label, K, band=1.0, candidates=None):
         return h
     at = index[near]
     acc = np.zeros((K, len(near)), dtype=np.float32)
-    onehot = np.zeros(size * size, dtype=np.float32)
+    # One label map; each label's indicator by one comparison into a reused buffer, filtered
+    # into another (no per-label scatter, no fresh full-size arrays).
+    label_map = np.full(size * size, -1, dtype=np.int16 if K < 2**15 else np.int64)
+    label_map[index] = texel_label
+    present = np.bincount(texel_label[texel_label >= 0], minlength=K)
+    onehot = np.empty((size, size), dtype=np.float32)
+    across = np.empty((size, size), dtype=np.float32)
+    # scipy.ndimage.gaussian_filter's kernel (truncated at 2 band, zero outside the map),
+    # applied along the rows to the whole map (fast: contiguous), then down the columns at the
+    # candidates only (a few gathers; ndimage's pass along axis 0 is strided and slow).
+    radius = int(2.0 * band + 0.5)
+    taps = np.exp(-0.5 * (np.arange(-radius, radius + 1) / band) ** 2)
+    taps /= taps.sum()
+    row_of = at // size
+    shifted = [(taps[radius + d], np.clip(at + d * size, 0, size * size - 1),
+                (row_of + d >= 0) & (row_of + d < size)) for d in range(-radius, radius + 1)]
     for k in range(K):
-        mine = np.flatnonzero(texel_label == k)
-        if len(mine) == 0:
+        if present[k] == 0:
             continue
-        onehot[:] = 0.0
-        onehot[index[mine]] = 1.0
-        acc[k] = ndimage.gaussian_filter(onehot.reshape(size, size), band, mode="constant",
-                                         truncate=2.0).reshape(-1)[at]
+        np.equal(label_map.reshape(size, size), k, out=onehot, casting="unsafe")
+        ndimage.correlate1d(onehot, taps, axis=1, output=across, mode="constant")
+        flat = across.reshape(-1)
+        total_k = np.zeros(len(at), dtype=np.float32)
+        for tap, where, inside in shifted:
+            total_k += np.float32(tap) * np.where(inside, flat.take(where), np.float32(0.0))
+        acc[k] = total_k
     total = acc.sum(axis=0)
     mixed = np.flatnonzero((acc.max(axis=0) < total * (1 - 1e-6)) & (total > 0))
     h[:, near[mixed]] = acc[:, mixed] / total[mixed]
@@ -336,40 +370,58 @@ def _grid(size, index, max_side):
     if size % block:
         block = 1
     s = size // block
-    rows, cols = np.divmod(index, size)
-    coarse = np.arange(size) // block  # a small table instead of two divisions per texel
-    cell = coarse[rows] * s + coarse[cols]
+    rows, cols = texel_rows_cols(size, index)
+    coarse = np.arange(size, dtype=np.int32) // block  # a small table instead of two divisions per texel
+    cell = coarse.take(rows) * np.int32(s) + coarse.take(cols)
     return block, s, rows, cols, cell
 
 
-def wide_weights(size, index, texel_label, K, sigma, max_side=512):
+def texel_rows_cols(size, index):
+    """(rows, cols) int32 of the ascending flat texel indices ``index`` of an S x S map:
+    ``np.divmod(index, size)`` without a division per texel (the rows from where each row's
+    texels start, by one binary search per row)."""
+    starts = np.searchsorted(index, np.arange(size + 1, dtype=np.int64) * size)
+    rows = np.repeat(np.arange(size, dtype=np.int32), np.diff(starts))
+    cols = (index - rows.astype(np.int64) * size).astype(np.int32)
+    return rows, cols
+
+
+def wide_weights(size, index, texel_label, K, sigma, max_side=512, grid=None):
     """(K, n) the low band's weights: the labels' indicators blurred by a Gaussian of ``sigma``
     texels (normalised over labelled texels), at most at ``max_side`` squared, interpolated.
-    1 for the label's photo farther than about 2 sigma from a seam, a wide ramp across it."""
+    1 for the label's photo farther than about 2 sigma from a seam, a wide ramp across it.
+    ``grid``: ``_grid(size, index, max_side)`` if already made (it is shared with ``low_pass``)."""
     from scipy import ndimage
 
-    block, s, rows, cols, cell = _grid(size, index, max_side)
+    block, s, rows, cols, cell = _grid(size, index, max_side) if grid is None else grid
     n = len(index)
-    w = np.zeros((K, n), dtype=np.float32)
-    own = np.flatnonzero(texel_label >= 0)
-    w[texel_label[own], own] = 1.0
-    sig = max(sigma / block, 0.3)
-    blurred = np.empty((K, s, s), dtype=np.float32)
+    # The indicators, one contiguous row per label.
+    w = np.empty((K, n), dtype=np.float32)
     for k in range(K):
-        counts = np.bincount(cell[own[texel_label[own] == k]], minlength=s * s).astype(np.float32)
-        blurred[k] = ndimage.gaussian_filter(counts.reshape(s, s), sig, mode="constant", truncate=3.0)
-    total = blurred.sum(axis=0)
+        np.equal(texel_label, k, out=w[k], casting="unsafe")
+    own = texel_label >= 0
+    sig = max(sigma / block, 0.3)
+    counts = np.bincount(cell[own].astype(np.int64) * K + texel_label[own], minlength=s * s * K).reshape(s * s, K)
+    # The K blurred maps and their sum, as the channels of one image (one interpolation below).
+    blurred = np.empty((s, s, K + 1), dtype=np.float32)
+    for k in range(K):
+        blurred[..., k] = ndimage.gaussian_filter(counts[:, k].reshape(s, s).astype(np.float32), sig,
+                                                  mode="constant", truncate=3.0)
+    blurred[..., K] = blurred[..., :K].sum(axis=2)
     # Texels whose coarse cell is all one label (most) keep the indicator; the rest interpolate.
-    mixed = blurred.max(axis=0) < total * (1 - 1e-4)
+    mixed = blurred[..., :K].max(axis=2) < blurred[..., K] * (1 - 1e-4)
     mixed = ndimage.binary_dilation(mixed, iterations=1)
-    near = np.flatnonzero(mixed.reshape(-1)[cell])
+    near = np.flatnonzero(mixed.reshape(-1).take(cell))
     if len(near) == 0:
         return w
-    x, y = (cols[near] + 0.5) / block, (rows[near] + 0.5) / block
-    den = sample_bilinear(total, x, y)
+    x, y = (cols[near] + np.float32(0.5)) / np.float32(block), (rows[near] + np.float32(0.5)) / np.float32(block)
+    sampled = sample_bilinear(blurred, x, y)
+    den = sampled[:, K]
+    good = np.flatnonzero(den > 1e-6)
+    at, inv_den = near[good], 1.0 / den[good]
     for k in range(K):
-        num = sample_bilinear(blurred[k], x, y)
-        w[k, near] = np.divide(num, den, out=w[k, near].copy(), where=den > 1e-6)
+        row = w[k]
+        row[at] = sampled[good, k] * inv_den
     return w
 
 
@@ -379,28 +431,47 @@ def low_pass(size, index, values, known, sigma, max_side=512):
     ``max_side`` squared (block sums) and interpolated bilinearly back at the texels; 0 (not
     computed) where the low-passed values all vanish (``values`` is mostly 0 here: the two
     bands differ only near the seams)."""
+    values = np.asarray(values, dtype=np.float32)
+    out = low_pass_rows(_grid(size, index, max_side), np.ascontiguousarray(values.T), known, sigma)
+    return np.ascontiguousarray(out.T)
+
+
+def low_pass_rows(grid, values, known, sigma, known_only=False):
+    """``low_pass`` on ``_grid``'s ``grid`` with ``values`` as rows (C, n) float32, returning
+    (C, n); ``known_only``: evaluated at the ``known`` texels only (0 elsewhere)."""
     from scipy import ndimage
 
-    C = values.shape[1]
-    block, s, rows, cols, cell = _grid(size, index, max_side)
+    C = values.shape[0]
+    block, s, rows, cols, cell = grid
     sig = max(sigma / block, 0.3)
     ws = np.bincount(cell[known], minlength=s * s).astype(np.float32).reshape(s, s)
     ws = ndimage.gaussian_filter(ws, sig, mode="constant", truncate=3.0)
-    nonzero = np.flatnonzero(known & np.any(values != 0, axis=1))
-    out = np.zeros((len(index), C), dtype=np.float32)
+    nonzero_any = values[0] != 0
+    for c in range(1, C):
+        nonzero_any |= values[c] != 0
+    nonzero = np.flatnonzero(known & nonzero_any)
+    out = np.zeros((C, values.shape[1]), dtype=np.float32)
     if len(nonzero) == 0:
         return out
-    vs = np.empty((s, s, C), dtype=np.float32)
+    # Numerator channels and the denominator, as one image (one interpolation below).
+    vs = np.empty((s, s, C + 1), dtype=np.float32)
+    nz_cell = cell[nonzero]
     for c in range(C):
         vs[..., c] = ndimage.gaussian_filter(
-            np.bincount(cell[nonzero], weights=values[nonzero, c], minlength=s * s).reshape(s, s).astype(np.float32),
+            np.bincount(nz_cell, weights=values[c, nonzero], minlength=s * s).reshape(s, s).astype(np.float32),
             sig, mode="constant", truncate=3.0)
-    active = ndimage.binary_dilation(np.abs(vs).max(axis=2) > 1e-7 * max(1.0, float(np.abs(vs).max())), iterations=1)
-    near = np.flatnonzero(active.reshape(-1)[cell])
+    vs[..., C] = ws
+    magnitude = np.abs(vs[..., :C]).max(axis=2)
+    active = ndimage.binary_dilation(magnitude > 1e-7 * max(1.0, float(magnitude.max())), iterations=1)
+    at = active.reshape(-1).take(cell)
+    if known_only:
+        at &= known
+    near = np.flatnonzero(at)
     # Interpolate numerator and denominator apart: near the islands' borders a cell's mean
     # must not be pulled toward the zeros outside.
     x, y = (cols[near] + 0.5) / block, (rows[near] + 0.5) / block
-    num = sample_bilinear(vs, x, y)
-    den = sample_bilinear(ws, x, y)
-    out[near] = np.divide(num, den[:, None], out=np.zeros_like(num), where=den[:, None] > 1e-6)
+    sampled = sample_bilinear(vs, x, y)
+    den = sampled[:, C]
+    good = den > 1e-6
+    out[:, near[good]] = (sampled[good, :C] / den[good, None]).T
     return out

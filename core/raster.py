@@ -19,7 +19,7 @@ import numpy as np
 _BUDGET = 1 << 21  # candidate pixels per chunk (memory ~ 100 bytes each)
 _INSIDE_EPS = -1e-7  # barycentric tolerance for "inside": no cracks along shared edges
 _STRICT_EPS = 1e-4  # "strictly inside", for the overlap report
-_SAMPLE_BLOCK = 1 << 17  # samples per block of sample_bilinear
+_SAMPLE_BLOCK = 1 << 15  # samples per block of sample_bilinear (its temporaries stay in cache)
 
 
 def _chunks(x0, x1, y0, y1):
@@ -250,9 +250,15 @@ def rasterise_uv(tri_uvs, size):
         b2_map[pix] = b[:, 1]
     index = np.flatnonzero(owner >= 0)
     triangle = owner[index]
-    b1 = b1_map[index].astype(np.float64)
-    b2 = b2_map[index].astype(np.float64)
-    bary = np.clip(np.column_stack([1.0 - b1 - b2, b1, b2]), 0.0, 1.0)
+    bary = np.empty((len(index), 3), dtype=np.float64)
+    b1, b2 = bary[:, 1], bary[:, 2]
+    b1[:] = b1_map.take(index)
+    b2[:] = b2_map.take(index)
+    np.subtract(1.0, b1, out=bary[:, 0])
+    bary[:, 0] -= b2
+    # Clipped to [0, 1] (np.minimum / np.maximum in place: np.clip is slower on numpy 1.x).
+    np.maximum(bary, 0.0, out=bary)
+    np.minimum(bary, 1.0, out=bary)
     n_overlap, overlap_tris = 0, np.zeros(0, np.int64)
     if overlaps:
         texels = np.unique(np.concatenate(overlaps))
@@ -283,13 +289,21 @@ def depth_buffer(pixels, depth, triangles, width, height, near=1e-9):
     zbuf = np.full(int(width) * int(height), np.inf)
     x0, x1, y0, y1 = _boxes(corners, int(width), int(height))
     k = _affine_barycentric(corners)
+    # 1 / z = b0 / z0 + b1 / z1 + b2 / z2 is affine in the pixel too: per triangle
+    # 1 / z = q0 x + q1 y + q2 with q = (1/z1 - 1/z0) k[0:3] + (1/z2 - 1/z0) k[3:6] + (0, 0, 1/z0).
+    d1, d2 = (inv[:, 1] - inv[:, 0])[:, None], (inv[:, 2] - inv[:, 0])[:, None]
+    q = d1 * k[:, 0:3] + d2 * k[:, 3:6]
+    q[:, 2] += inv[:, 0]
+    qc = np.ascontiguousarray(q.T)
     for t, x, y in _spans(x0, x1, y0, y1, k):
-        b0, b1, b2 = _barycentric(k, t, x + 0.5, y + 0.5)
-        inside = (b0 >= -1e-6) & (b1 >= -1e-6) & (b2 >= -1e-6)
-        t = t[inside]
-        it = inv[t]
-        z = 1.0 / (b0[inside] * it[:, 0] + b1[inside] * it[:, 1] + b2[inside] * it[:, 2])
-        np.minimum.at(zbuf, y[inside] * int(width) + x[inside], z)
+        px, py = x + 0.5, y + 0.5
+        b0, b1, b2 = _barycentric(k, t, px, py)
+        inside = np.flatnonzero((b0 >= -1e-6) & (b1 >= -1e-6) & (b2 >= -1e-6))
+        t, px, py = t[inside], px[inside], py[inside]
+        inv_z = np.take(qc[0], t) * px
+        inv_z += np.take(qc[1], t) * py
+        inv_z += np.take(qc[2], t)
+        np.minimum.at(zbuf, y[inside] * int(width) + x[inside], 1.0 / inv_z)
     return zbuf.reshape(int(height), int(width))
 
 
@@ -316,22 +330,48 @@ def sample_bilinear(image, x, y):
 
 
 def _sample_bilinear(flat, h, w, x, y):
-    fx = np.clip(np.asarray(x, dtype=np.float32) - np.float32(0.5), 0.0, w - 1.0)
-    fy = np.clip(np.asarray(y, dtype=np.float32) - np.float32(0.5), 0.0, h - 1.0)
+    # (np.minimum / np.maximum with float32 bounds: np.clip with Python floats is 3x slower.)
+    fx = np.asarray(x, dtype=np.float32) - np.float32(0.5)
+    np.maximum(fx, np.float32(0.0), out=fx)
+    np.minimum(fx, np.float32(w - 1.0), out=fx)
+    fy = np.asarray(y, dtype=np.float32) - np.float32(0.5)
+    np.maximum(fy, np.float32(0.0), out=fy)
+    np.minimum(fy, np.float32(h - 1.0), out=fy)
     ix = fx.astype(np.int32)
     iy = fy.astype(np.int32)
     if w > 1:
         np.minimum(ix, w - 2, out=ix)
     if h > 1:
         np.minimum(iy, h - 2, out=iy)
-    ax = (fx - ix)[:, None]
-    ay = (fy - iy)[:, None]
-    i00 = iy.astype(np.int64) * w + ix
+    fx -= ix
+    fy -= iy
+    i00 = iy.astype(np.intp)
+    i00 *= w
+    i00 += ix
     dx = 1 if w > 1 else 0
     dy = w if h > 1 else 0
-    top = np.take(flat, i00, axis=0)
-    top += (np.take(flat, i00 + dx, axis=0) - top) * ax
-    bottom = np.take(flat, i00 + dy, axis=0)
-    bottom += (np.take(flat, i00 + dy + dx, axis=0) - bottom) * ay.dtype.type(1) * ax
-    top += (bottom - top) * ay
-    return top.astype(np.float32, copy=False)
+    # The four neighbours' rows, then the interpolation channel by channel: 1-D arithmetic on
+    # strided columns (an (n, C) array times an (n, 1) one loops over C innermost, slowly).
+    C = flat.shape[1]
+    t00 = np.take(flat, i00, axis=0)
+    i00 += dx
+    t01 = np.take(flat, i00, axis=0)
+    i00 += dy
+    t11 = np.take(flat, i00, axis=0)
+    i00 -= dx
+    t10 = np.take(flat, i00, axis=0)
+    out = np.empty((len(fx), C), dtype=np.float32)
+    for c in range(C):
+        a = t00[:, c]
+        top = t01[:, c] - a
+        top *= fx
+        top += a
+        b = t10[:, c]
+        bottom = t11[:, c] - b
+        bottom *= fx
+        bottom += b
+        bottom -= top
+        bottom *= fy
+        bottom += top
+        out[:, c] = bottom
+    return out

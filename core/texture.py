@@ -68,8 +68,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import InputError, report_progress
-from .labelling import (band_weights, label_cost, label_triangles, low_pass, triangle_adjacency,
-                        triangle_statistics, seam_triangles, wide_weights)
+from .labelling import (_grid, texel_rows_cols, band_weights, label_cost, label_triangles, low_pass, low_pass_rows,
+                        triangle_adjacency, triangle_statistics, seam_triangles, wide_weights)
 from .raster import depth_buffer, rasterise_uv, sample_bilinear
 from .view_dependent import view_weights  # noqa: F401  (re-exported: the contract's name)
 from .colour import linear_to_srgb, srgb_to_linear  # noqa: F401  (re-exported)
@@ -227,7 +227,7 @@ def pixels_per_texel(vertices, triangles, tri_uvs, camera, size):
 
 
 def _smoothstep(x):
-    x = np.clip(x, 0.0, 1.0)
+    x = np.minimum(np.maximum(x, 0.0), 1.0)  # (as np.clip, which is slower on numpy 1.x)
     return x * x * (3.0 - 2.0 * x)
 
 
@@ -257,7 +257,37 @@ def _edge_clear(zbuf, tolerance, margin):
     disk = ~(np.sqrt(dy * dy + dx * dx).astype(np.float32) > np.float32(margin))
     if not disk.any():
         return np.ones(zbuf.shape, dtype=bool)
-    return ~ndimage.binary_dilation(edge, structure=disk)
+    return ~_dilate_by_rows(edge, disk)
+
+
+def _dilate_by_rows(mask, disk):
+    """``scipy.ndimage.binary_dilation(mask, structure=disk)`` for a disk (each row of it one
+    centred run of offsets): the union over the disk's rows dy of ``mask`` dilated
+    horizontally by that row's half-width (ORs of shifted slices) and shifted by dy; a few
+    passes over the mask instead of one per offset of the structure."""
+    h, w = mask.shape
+    r = disk.shape[0] // 2
+    out = np.zeros_like(mask)
+    widened = {0: mask}
+    for half in sorted({int(row.sum()) // 2 for row in disk if row.any()}):
+        if half in widened:
+            continue
+        prev = max(k for k in widened if k < half)
+        grown = widened[prev].copy()
+        for step in range(prev + 1, half + 1):  # grow one column at a time on both sides
+            grown[:, step:] |= mask[:, :w - step] if step < w else False
+            grown[:, :w - step] |= mask[:, step:] if step < w else False
+        widened[half] = grown
+    for dy in range(-r, r + 1):
+        row = disk[dy + r]
+        if not row.any():
+            continue
+        src = widened[int(row.sum()) // 2]
+        if dy >= 0:
+            out[dy:] |= src[:h - dy] if dy < h else False
+        else:
+            out[:h + dy] |= src[-dy:]
+    return out
 
 
 def _edges(zbuf, tolerance):
@@ -272,8 +302,8 @@ def _edges(zbuf, tolerance):
     edge = np.zeros_like(finite)
     # Silhouettes: surface pixels next to empty ones.
     for axis in (0, 1):
-        fa = np.take(finite, np.arange(zbuf.shape[axis] - 1), axis=axis)
-        fb = np.take(finite, np.arange(1, zbuf.shape[axis]), axis=axis)
+        fa = finite[:-1] if axis == 0 else finite[:, :-1]  # (views, not copies)
+        fb = finite[1:] if axis == 0 else finite[:, 1:]
         sil = fa != fb
         if axis == 0:
             edge[:-1] |= sil & fa
@@ -291,8 +321,8 @@ def _edges(zbuf, tolerance):
         pad = [(0, 0), (0, 0)]
         pad[axis] = (1, 1)
         padded = np.pad(step, pad, constant_values=np.nan)
-        before = np.take(padded, np.arange(0, n), axis=axis)
-        after = np.take(padded, np.arange(2, n + 2), axis=axis)
+        before = padded[0:n] if axis == 0 else padded[:, 0:n]
+        after = padded[2:n + 2] if axis == 0 else padded[:, 2:n + 2]
         with np.errstate(invalid="ignore"):
             # Neighbouring steps: nan (at the border or next to empty pixels) counts as no info.
             smaller = np.fmin(before, after)
@@ -411,6 +441,33 @@ def _fill(image, known, region, max_side=512):
     return out.reshape(image.shape)
 
 
+def _filled_texels(size, index, rows, known, region, grid):
+    """``_fill`` of the map holding ``rows`` (3, n) at the texels ``index`` with confidence
+    ``known`` (n,), for a coarse grid ``grid`` (``core.labelling._grid``) whose block is
+    ``_fill``'s: the block sums come from the texel lists (one bincount per channel) instead of
+    the full maps, and the map is made once. (S, S, 3) float32, 0 outside ``region``."""
+    block, s, cell = grid[0], grid[1], grid[4]
+    S2 = size * size
+    out = np.zeros((S2, 3), dtype=np.float32)
+    for c in range(3):
+        out[index, c] = rows[c]
+    known = np.asarray(known, dtype=np.float32)
+    ws = np.bincount(cell, weights=known, minlength=s * s).astype(np.float32).reshape(s, s)
+    vs = np.empty((s, s, 3), dtype=np.float32)
+    for c in range(3):
+        vs[..., c] = np.bincount(cell, weights=rows[c] * known, minlength=s * s).reshape(s, s)
+    colour = np.divide(vs, ws[..., None], out=np.zeros_like(vs), where=ws[..., None] > 0)
+    coarse = push_pull(colour, np.minimum(ws / (block * block) * 4.0, 1.0))
+    kmap = np.zeros(S2, dtype=np.float32)
+    kmap[index] = known
+    need = np.flatnonzero(region.reshape(-1) & (kmap < 1))
+    r, c = np.divmod(need, size)
+    filled = sample_bilinear(coarse, (c + 0.5) / block, (r + 0.5) / block)
+    wn = kmap[need][:, None]
+    out[need] = out[need] * wn + filled * (1.0 - wn)
+    return out.reshape(size, size, 3)
+
+
 def pad_islands(image, island, padding):
     """Copy each island's border texels outward by ``padding`` texels (nearest island texel)."""
     from scipy import ndimage
@@ -479,6 +536,177 @@ def estimate_gains(samples, weights, reference=None, min_common=50):
     b = np.vstack([b, np.zeros((len(anchor), 3))])
     log_g = np.linalg.lstsq(A, b, rcond=None)[0]
     return np.exp(log_g)
+
+
+# --------------------------------------------------------------------------------------------
+# Per-texel geometry and per-photo visibility (the bake's inner loops)
+
+_VIS_BLOCK = 1 << 16  # texels per block of the visibility arithmetic (temporaries stay in cache)
+
+
+@dataclass
+class _TexelPoints:
+    """The covered texels' surface points, as rows of contiguous float32 (structure of arrays).
+
+    p1 : (4, n) the 3D point p and a row of ones: one matrix product (R | t) p1 gives the
+        camera coordinates of every texel at once
+    normal : (3, n) the unit interpolated normal n
+    n_dot_p : (n,) n . p (so n . (C - p) = C . n - n . p is a matrix product too)
+    """
+
+    p1: np.ndarray
+    normal: np.ndarray
+    n_dot_p: np.ndarray
+
+
+def _texel_points(V, N, tris, texel_triangle, bary):
+    """``_TexelPoints`` of texels with barycentric coordinates ``bary`` (n, 3) in the triangles
+    ``texel_triangle`` (n,): p = sum_j b_j V_j, n = normalised sum_j b_j N_j (float32)."""
+    n = len(texel_triangle)
+    Vt = np.ascontiguousarray(V.T, dtype=np.float32)
+    Nt = np.ascontiguousarray(N.T, dtype=np.float32)
+    corners_t = np.ascontiguousarray(np.asarray(tris).T)
+    p1 = np.empty((4, n), dtype=np.float32)
+    p1[3] = 1.0
+    normal = np.empty((3, n), dtype=np.float32)
+    n_dot_p = np.empty(n, dtype=np.float32)
+    for begin in range(0, n, _TEXEL_BLOCK):  # in cache-sized blocks
+        part = slice(begin, begin + _TEXEL_BLOCK)
+        tri = texel_triangle[part]
+        corner = [corners_t[j].take(tri) for j in range(3)]
+        b = [bary[part, j].astype(np.float32) for j in range(3)]
+        for rows, out in ((Vt, p1), (Nt, normal)):
+            for c in range(3):
+                acc = rows[c].take(corner[0])
+                acc *= b[0]
+                for j in (1, 2):
+                    acc += rows[c].take(corner[j]) * b[j]
+                out[c, part] = acc
+        nm = normal[:, part]
+        length = np.sqrt(nm[0] * nm[0] + nm[1] * nm[1] + nm[2] * nm[2])
+        nm /= np.where(length > 0, length, 1.0)
+        pt = p1[:3, part]
+        n_dot_p[part] = nm[0] * pt[0] + nm[1] * pt[1] + nm[2] * pt[2]
+    return _TexelPoints(p1, normal, n_dot_p)
+
+
+def _visible_texels(points, texel_ok, cam, zclear, bw, bh, scale, tolerance, allowed=None):
+    """The texels photo ``cam`` sees: (indices (m,) int64, photo pixels (m, 2) float32,
+    positional certainty n . d (m,) float32), in ascending order.
+
+    A texel is seen when its triangle may face the camera (``texel_ok``), it lies in front of
+    the camera and inside the photo, faces the camera (n . d > 0, d the unit direction to the
+    camera's centre C), passes the depth test against ``zclear`` (the z-buffer, flat, bw x bh
+    pixels at ``scale`` of the photo's; -inf where the pixel is too close to an edge) with the
+    slope-scaled bias of ``bake_texture``'s docstring, and ``allowed`` (the mask's clearance,
+    or None) is True at its pixel. Camera coordinates x_c = R p + t come from one matrix
+    product per block of texels; n . d = (C . n - n . p) / |x_c| (|C - p| = |x_c|).
+    """
+    n = points.p1.shape[1]
+    Rt = np.hstack([cam.R, cam.t[:, None]]).astype(np.float32)  # (3, 4): x_c = Rt p1
+    centre = cam.center.astype(np.float32)
+    f = np.float32(cam.focal_px)
+    cx, cy = (np.float32(c) for c in cam.principal_point)
+    width, height = np.float32(cam.width), np.float32(cam.height)
+    sx, sy = np.float32(bw / cam.width), np.float32(bh / cam.height)
+    pixel_scale = np.float32(1.0 / (cam.focal_px * scale))
+    parts = []
+    for begin in np.flatnonzero(np.add.reduceat(texel_ok, np.arange(0, n, _VIS_BLOCK))) * _VIS_BLOCK:
+        part = slice(begin, begin + _VIS_BLOCK)
+        xc = Rt @ points.p1[:, part]
+        facing = centre @ points.normal[:, part]
+        facing -= points.n_dot_p[part]
+        ok = np.flatnonzero(texel_ok[part] & (xc[2] > 0) & (facing > 0))
+        if len(ok) == 0:
+            continue
+        x, y, z = xc[0].take(ok), xc[1].take(ok), xc[2].take(ok)
+        inv_z = f / z
+        u = x * inv_z
+        u += cx
+        v = y * inv_z
+        v += cy
+        inside = np.flatnonzero((u >= 0) & (u <= width) & (v >= 0) & (v <= height))
+        ok, u, v, z = ok[inside], u[inside], v[inside], z[inside]
+        x, y = x[inside], y[inside]
+        cos = facing.take(ok) / np.sqrt(x * x + y * y + z * z)
+        bx = np.minimum((u * sx).astype(np.int32), bw - 1)
+        by = np.minimum((v * sy).astype(np.int32), bh - 1)
+        # Slope-scaled depth bias (as in shadow mapping): the z-buffer pixel a texel falls in
+        # samples the surface up to 1.5 buffer pixels away, whose depth differs by up to
+        # 1.5 * pixel size * tan(angle between the view ray and the normal).
+        c = np.clip(cos, np.float32(0.1), np.float32(1.0))
+        bias = np.sqrt(np.float32(1.0) - c * c)
+        bias /= c
+        bias *= z
+        bias *= np.float32(1.5) * pixel_scale
+        bias += np.float32(tolerance)
+        bias += zclear.take(by * np.int32(bw) + bx)
+        # Not too close to a silhouette, depth jump or the photo's border (zclear -inf there).
+        keep = np.flatnonzero(z <= bias)
+        ok, u, v, cos = ok[keep], u[keep], v[keep], cos[keep]
+        if allowed is not None:
+            # Nor to a region the photo's mask excludes (hair, glasses, a hand).
+            mx = np.minimum(u.astype(np.int64), cam.width - 1)
+            my = np.minimum(v.astype(np.int64), cam.height - 1)
+            keep = allowed[my, mx]
+            ok, u, v, cos = ok[keep], u[keep], v[keep], cos[keep]
+        parts.append((ok + begin, u, v, cos))
+    if not parts:
+        return np.zeros(0, np.int64), np.zeros((0, 2), np.float32), np.zeros(0, np.float32)
+    idx = np.concatenate([q[0] for q in parts]).astype(np.int64, copy=False)
+    px = np.empty((len(idx), 2), dtype=np.float32)
+    px[:, 0] = np.concatenate([q[1] for q in parts])
+    px[:, 1] = np.concatenate([q[2] for q in parts])
+    return idx, px, np.concatenate([q[3] for q in parts])
+
+
+class _FeatherCells:
+    """S^k of ``bake_texture`` for any photo's visible texels, from per-texel tables made once:
+    the distance transform runs on a coarse grid (at most ``max_side`` squared), a coarse cell
+    being invisible when it holds an island texel the photo does not see (counted with
+    ``np.bincount``, instead of marking a full S x S map per photo)."""
+
+    def __init__(self, size, index, max_side=512, grid=None):
+        self.size, self.index = size, index
+        self.block = block = max(1, size // max_side)
+        self.side = s = size // block
+        if grid is not None and grid[0] == block:
+            # ``core.labelling._grid``'s cells are these when the block divides the size.
+            rows, cols, self.cell = grid[2], grid[3], grid[4]
+            self.crop_cell = self.cell
+        else:
+            coarse = np.arange(size) // block
+            rows, cols = texel_rows_cols(size, index)
+            r, c = coarse[rows], coarse[cols]
+            # Cells of the cropped s*block square (texels beyond it, when block does not divide
+            # the size, go to a spare bin s*s and count for nothing), and the clamped cell.
+            self.crop_cell = np.where((r < s) & (c < s), r * s + c, s * s).astype(np.int32)
+            self.cell = (np.minimum(r, s - 1) * s + np.minimum(c, s - 1)).astype(np.int32)
+        self.rows, self.cols = rows, cols
+        self.island_count = np.bincount(self.crop_cell, minlength=s * s + 1)
+
+    def feather(self, visible, width_texels):
+        """(m,) float32 weights of the visible texels (indices into ``index``): the smoothstep
+        of their distance to the nearest island texel not visible, over ``width_texels``."""
+        from scipy import ndimage
+
+        out = np.ones(len(visible), dtype=np.float32)
+        if len(visible) == len(self.index):  # every island texel is visible
+            return out
+        s, block = self.side, self.block
+        seen = np.bincount(self.crop_cell.take(visible), minlength=s * s + 1)
+        inv = (self.island_count > seen)[: s * s].reshape(s, s)
+        dist = ndimage.distance_transform_edt(~inv).astype(np.float32) * block
+        near_cell = (dist < width_texels + 2.0 * block).reshape(-1)
+        near = np.flatnonzero(near_cell.take(self.cell.take(visible)))
+        at = visible[near]
+        d = sample_bilinear(dist, (self.cols.take(at) + np.float32(0.5)) / np.float32(block),
+                            (self.rows.take(at) + np.float32(0.5)) / np.float32(block))
+        # Within a block of an invisible texel the coarse distance says 0: subtract the block's
+        # half-diagonal so the ramp starts at the boundary, not one block inside.
+        d = np.maximum(d - 0.5 * block, 0.0) if block > 1 else d
+        out[near] = _smoothstep(d / max(width_texels, 1e-9))
+        return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -701,7 +929,8 @@ def _choose_photos(V, tris, selected, uv, geo, cameras, images, gains, weights, 
         pos = np.minimum(np.searchsorted(idx, sub), len(idx) - 1)
         hit = idx[pos] == sub
         sub_colours[k, hit] = sample_bilinear(images[k], pk[pos[hit], 0], pk[pos[hit], 1]) * gains[k].astype(np.float32)
-    mean_w, visible, spread, disagreement = triangle_statistics(geo.triangle, m, weights, sub, sub_colours)
+    mean_w, visible, spread, disagreement = triangle_statistics(geo.triangle, m, weights, sub, sub_colours,
+                                                                [q[0] for q in where_px])
     density = np.column_stack([pixels_per_texel(V, tris[selected], uv, cam, size) for cam in cameras])
     cost = label_cost(mean_w, visible, density, spread)
     pairs = triangle_adjacency(tris[selected])
@@ -820,28 +1049,18 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         raise InputError(f"the faces of UV tile {tile} cover no texel at {size} x {size}")
     src_tri = selected[geo.triangle]  # triangle in the input mesh
     N = vertex_normals(V, tris) if normals is None else np.asarray(normals, dtype=np.float64)
-    V32, N32 = V.astype(np.float32), N.astype(np.float32)
-    points = np.empty((len(src_tri), 3), dtype=np.float32)
-    normal = np.empty((len(src_tri), 3), dtype=np.float32)
-    for begin in range(0, len(src_tri), _TEXEL_BLOCK):  # in cache-sized blocks
-        part = slice(begin, begin + _TEXEL_BLOCK)
-        corner = tris[src_tri[part]]
-        b = geo.bary[part].astype(np.float32)
-        pt = V32[corner[:, 0]] * b[:, :1]
-        nm = N32[corner[:, 0]] * b[:, :1]
-        for j in (1, 2):
-            pt += V32[corner[:, j]] * b[:, j:j + 1]
-            nm += N32[corner[:, j]] * b[:, j:j + 1]
-        length = np.sqrt(np.einsum("ij,ij->i", nm, nm))[:, None]
-        nm /= np.where(length > 0, length, 1.0)
-        points[part] = pt
-        normal[part] = nm
+    # Per texel, structure of arrays (one contiguous float32 row per coordinate): the 3D point
+    # p with a fourth row of ones (so one matrix product per photo gives every affine function
+    # of p at once), the unit normal n, and n . p and |p|^2 (the per-photo n . (C - p) and
+    # |C - p|^2 are then affine in p too).
+    n = len(src_tri)
+    points = _texel_points(V, N, tris, src_tri, geo.bary)
     diagonal = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0))) or 1.0
     tolerance = depth_tolerance * diagonal
-    n = len(points)
     weights = np.zeros((K, n), dtype=np.float32)
-    seen_by = []
     island = geo.mask()
+    grid = _grid(size, geo.index, 512)  # texel rows, columns and coarse cells, made once
+    feather_cells = _FeatherCells(size, geo.index, grid=grid)
     # Front faces only occlude: a back face can only be in front of a front-facing texel
     # seen through an opening of the mesh, where the depth jump keeps weights low anyway.
     face_normal = np.cross(V[tris[:, 1]] - V[tris[:, 0]], V[tris[:, 2]] - V[tris[:, 0]])
@@ -860,70 +1079,38 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         zbuf = depth_buffer(np.nan_to_num(pix_v), xc_v[:, 2], tris[front], bw, bh)
         # Margin: ``edge_margin`` photo pixels plus one z-buffer pixel (its quantisation).
         margin = edge_margin * scale + 1.0
-        edge_clear = _edge_clear(zbuf, tolerance, margin)
+        # One lookup per texel for both tests: the depth where the pixel is clear of edges,
+        # -inf (nothing passes the depth test) where it is not.
+        zclear = np.where(_edge_clear(zbuf, tolerance, margin), zbuf, -np.inf).astype(np.float32).reshape(-1)
         # Cull by triangle first: a texel can only be seen if its triangle has a corner in
         # front of the camera facing it (generous: cos > -0.05), so most work is on a subset.
         to_cam_v = cam.center - V
         cos_v = np.einsum("ij,ij->i", N, to_cam_v) / np.maximum(np.linalg.norm(to_cam_v, axis=1), 1e-30)
         tri_ok = (xc_v[tris, 2] > 0).all(axis=1) & (cos_v[tris] > -0.05).any(axis=1)
-        cand_all = np.flatnonzero(tri_ok[src_tri])
-        R32, t32 = cam.R.T.astype(np.float32), cam.t.astype(np.float32)
-        centre32, pp32 = cam.center.astype(np.float32), cam.principal_point.astype(np.float32)
+        texel_ok = tri_ok[src_tri]
         allowed = _mask_clearance(masks[k], edge_margin) if masks[k] is not None else None
-        parts = []
-        # In blocks of texels: the same element-wise arithmetic, on temporaries that stay in
-        # the cache and are reused instead of freshly mapped (page faults) for every step.
-        for begin in range(0, len(cand_all), _TEXEL_BLOCK):
-            cand = cand_all[begin:begin + _TEXEL_BLOCK]
-            p_c = points[cand]
-            xc = p_c @ R32 + t32
-            z = xc[:, 2]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                px = np.float32(cam.focal_px) * xc[:, :2] / z[:, None] + pp32
-            inside = (z > 0) & (px[:, 0] >= 0) & (px[:, 0] <= cam.width) & (px[:, 1] >= 0) & (px[:, 1] <= cam.height)
-            d = centre32 - p_c
-            nc = normal[cand]
-            cos = nc[:, 0] * d[:, 0] + nc[:, 1] * d[:, 1] + nc[:, 2] * d[:, 2]
-            cos /= np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
-            ok = np.flatnonzero(inside & (cos > 0))
-            bx = np.clip((px[ok, 0] * sx).astype(np.int64), 0, bw - 1)
-            by = np.clip((px[ok, 1] * sy).astype(np.int64), 0, bh - 1)
-            # Slope-scaled depth bias (as in shadow mapping): the z-buffer pixel a texel falls in
-            # samples the surface up to 1.5 buffer pixels away, whose depth differs by up to
-            # 1.5 * pixel size * tan(angle between the view ray and the normal).
-            c = np.clip(cos[ok], 0.1, 1.0)
-            pixel_world = z[ok] / (cam.focal_px * scale)
-            bias = tolerance + 1.5 * pixel_world * np.sqrt(1.0 - c * c) / c
-            visible = z[ok] <= zbuf[by, bx] + bias
-            ok = ok[visible]
-            # Not too close to a silhouette, depth jump or the photo's border.
-            clear = edge_clear[by[visible], bx[visible]]
-            ok = ok[clear]
-            if allowed is not None:
-                # Nor to a region the photo's mask excludes (hair, glasses, a hand).
-                mx = np.clip(px[ok, 0].astype(np.int64), 0, cam.width - 1)
-                my = np.clip(px[ok, 1].astype(np.int64), 0, cam.height - 1)
-                ok = ok[allowed[my, mx]]
-            parts.append((cand[ok], px[ok], cos[ok]))
-        idx = np.concatenate([q[0] for q in parts]) if parts else np.zeros(0, np.int64)
-        px = np.concatenate([q[1] for q in parts]) if parts else np.zeros((0, 2), np.float32)
-        certainty = np.concatenate([q[2] for q in parts]) if parts else np.zeros(0, np.float32)
-        facing = float(certainty.sum())
+        idx, px, certainty = _visible_texels(points, texel_ok, cam, zclear, bw, bh, scale, tolerance, allowed)
+        facing = float(certainty.sum(dtype=np.float64))
         if min_certainty > 0:
             certainty = np.maximum(0.0, (certainty - min_certainty) / (1.0 - min_certainty))
         if strictness != 1.0:
             certainty = certainty ** strictness
-        smooth = _texture_feather(size, island, geo.index[idx], feather * size)
-        return idx, px, (certainty * smooth).astype(np.float32), facing
+        weight = feather_cells.feather(idx, feather * size)
+        weight *= certainty
+        keep = np.flatnonzero(weight > 0)  # (the feather and the threshold give zeros)
+        return idx[keep], px[keep], weight[keep], facing
 
     where_px = []
     facing = np.zeros(K)
     for k, (idx, px, w, f) in enumerate(_parallel(visibility, range(K), progress, 0.05, 0.55,
                                                   "visibility and weights of photo")):
-        weights[k, idx] = w
-        keep = w > 0
-        where_px.append((idx[keep], px[keep]))
+        weights[k][idx] = w
+        where_px.append((idx, px))
         facing[k] = f
+    # The per-texel geometry is not needed any more: free it now, so that the arrays to come
+    # reuse its memory instead of faulting in fresh pages.
+    del points
+    geo.bary = None
     if reference_texture is not None:
         ref = None  # the texture is the reference (below)
     elif isinstance(reference, str):
@@ -942,7 +1129,10 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
                                   where_px)
     elif equalise and K > 1:
         report_progress(progress, 0.6, "equalising photo colours")
-        multi = np.flatnonzero((weights > 0.05).sum(axis=0) >= 2)
+        count = np.zeros(n, dtype=np.uint8)  # photos with weight > 0.05, one row at a time
+        for k in range(K):
+            count += weights[k] > 0.05
+        multi = np.flatnonzero(count >= 2)
         if len(multi) > 200_000:
             multi = multi[:: len(multi) // 200_000 + 1]
         samples = []
@@ -965,6 +1155,7 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         sigma_field = size / 32.0 if levelling_sigma is None else float(levelling_sigma)
         fields, field_block = photo_fields(size, geo.index, weights, where_px, images, gains, level_ref, sigma_field)
     labels = None
+    total = weights.sum(axis=0)
     if blend == "select" and K > 1:
         report_progress(progress, 0.62, "choosing a photo per triangle")
         labels = _choose_photos(V, tris, selected, uv, geo, cameras, images, gains, weights, where_px,
@@ -973,51 +1164,67 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         sigma = max(4.0, size / 256.0) if low_sigma is None else float(low_sigma)
         near_seam = seam_triangles(tris[selected], labels)[geo.triangle]
         select_w = band_weights(size, geo.index, texel_label, K, band, candidates=near_seam)
-        low_w = wide_weights(size, geo.index, texel_label, K, 2.0 * sigma)
+        low_w = wide_weights(size, geo.index, texel_label, K, 2.0 * sigma, grid=grid)
         # Only where the photo sees the texel; the weighted mean where no label's photo does.
         visible = weights > 0
         select_w *= visible
         low_w *= visible
-        total = weights.sum(axis=0)
-        fallback = np.flatnonzero((total > 0) & ((select_w.sum(axis=0) <= 0) | (low_w.sum(axis=0) <= 0)))
+        del visible
+        select_sum, low_sum = select_w.sum(axis=0), low_w.sum(axis=0)
+        fallback = np.flatnonzero((total > 0) & ((select_sum <= 0) | (low_sum <= 0)))
         select_w[:, fallback] = weights[:, fallback]
         low_w[:, fallback] = weights[:, fallback]
-        del visible
-    acc = np.zeros((n, 3), dtype=np.float32)
-    acc_low = np.zeros((n, 3), dtype=np.float32) if labels is not None else None
+        select_sum[fallback] = total[fallback]
+        low_sum[fallback] = total[fallback]
+    # Accumulated colours as rows (3, n): the per-channel scatter-adds are 1-D.
+    acc = np.zeros((3, n), dtype=np.float32)
+    acc_low = np.zeros((3, n), dtype=np.float32) if labels is not None else None
     per_view_colours = []
 
     def colours(k):
+        # The photo's colours without its gain (applied per channel below, in 1-D arithmetic).
         idx, pk = where_px[k]
-        if labels is not None and not per_view:
-            # Only the texels this photo contributes to (most texels take one photo).
-            use = np.flatnonzero((select_w[k, idx] > 0) | (low_w[k, idx] > 0))
-            idx, pk = idx[use], pk[use]
-        colour = sample_bilinear(images[k], pk[:, 0], pk[:, 1]) * gains[k].astype(np.float32)
-        if fields is not None:
-            colour *= field_gains(fields[k], size, geo.index[idx], field_block)
-        return idx, colour
-
-    for k, (idx, colour) in enumerate(_parallel(colours, range(K), progress, 0.65, 0.9, "sampling photo")):
         if labels is None:
-            acc[idx] += weights[k, idx, None] * colour
-        else:
-            acc[idx] += select_w[k, idx, None] * colour
-            acc_low[idx] += low_w[k, idx, None] * colour
+            return idx, sample_bilinear(images[k], pk[:, 0], pk[:, 1]), weights[k].take(idx), None
+        w_select, w_low = select_w[k].take(idx), low_w[k].take(idx)
+        if not per_view:
+            # Only the texels this photo contributes to (most texels take one photo).
+            use = np.flatnonzero((w_select > 0) | (w_low > 0))
+            idx, pk, w_select, w_low = idx[use], pk[use], w_select[use], w_low[use]
+        return idx, sample_bilinear(images[k], pk[:, 0], pk[:, 1]), w_select, w_low
+
+    for k, (idx, colour, w_a, w_b) in enumerate(_parallel(colours, range(K), progress, 0.65, 0.9, "sampling photo")):
+        gain = gains[k].astype(np.float32)
+        field = None if fields is None else field_gains(fields[k], size, geo.index[idx], field_block)
+        for c in range(3):
+            channel = colour[:, c]
+            channel *= gain[c]
+            if field is not None:
+                channel *= field[:, c]
+            row = acc[c]
+            row[idx] += w_a * channel
+            if w_b is not None:
+                row = acc_low[c]
+                row[idx] += w_b * channel
         if per_view:
             per_view_colours.append((idx, colour))
-    total = weights.sum(axis=0)
     seen = total > 0
     if labels is None:
-        acc[seen] /= total[seen, None]
+        acc *= 1.0 / np.where(seen, total, 1.0)
     else:
         # Two bands: the detail from the narrow-band blend of the chosen photos, the low
-        # frequencies from their wide-band blend.
-        acc[seen] /= select_w.sum(axis=0)[seen, None]
-        acc_low[seen] /= low_w.sum(axis=0)[seen, None]
-        acc[seen] += low_pass(size, geo.index, acc_low - acc, seen, sigma)[seen]
+        # frequencies from their wide-band blend. (Unseen texels have no contributions.)
+        acc *= 1.0 / np.where(select_sum > 0, select_sum, 1.0)
+        acc_low *= 1.0 / np.where(low_sum > 0, low_sum, 1.0)
+        acc_low -= acc
+        acc += low_pass_rows(grid, acc_low, seen, sigma, known_only=True)
         del select_w, low_w, acc_low
-    coverage_t = 1.0 - np.prod(1.0 - np.clip(weights, 0.0, 1.0), axis=0)
+    acc = acc.T
+    # 1 - prod_k (1 - clip(m^k, 0, 1)), one photo at a time (no (K, n) temporaries).
+    unseen = np.ones(n, dtype=np.float32)
+    for k in range(K):
+        unseen *= 1.0 - np.minimum(np.maximum(weights[k], 0.0), 1.0)
+    coverage_t = 1.0 - unseen
     report_progress(progress, 0.9, "filling and padding")
     S2 = size * size
 
@@ -1042,12 +1249,22 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
             return img
         return pad_islands(img, island, padding)
 
-    confidence = np.clip(total / soft_weight, 0.0, 1.0) if soft_weight > 0 else seen
-    texture = to_map(geo.index, acc, confidence)
+    if soft_weight > 0:
+        confidence = total / np.float32(soft_weight)
+        np.minimum(np.maximum(confidence, 0.0, out=confidence), 1.0, out=confidence)
+    else:
+        confidence = seen
+    fill_block = size // 512 if size % 512 == 0 else 1  # ``_fill``'s coarse grid
+    if fill and fill_block > 1 and fill_block == grid[0] and confidence.any():
+        # The same fill from the texel lists (the block sums by bincount over the coarse cells).
+        texture = _filled_texels(size, geo.index, acc.T, confidence, padded, grid)
+    else:
+        texture = to_map(geo.index, acc, confidence)
     coverage = np.zeros(S2, dtype=np.float32)
     coverage[geo.index] = coverage_t
     weight_maps = np.zeros((K, S2), dtype=np.float32)
-    weight_maps[:, geo.index] = weights
+    for k in range(K):
+        weight_maps[k][geo.index] = weights[k]
     per_view_textures = None
     if per_view:
         per_view_textures = [to_map(geo.index[idx], colour, np.ones(len(idx), bool))
