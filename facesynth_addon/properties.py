@@ -79,6 +79,8 @@ class FaceSynthPoint(bpy.types.PropertyGroup):
                             description=strings.PROP_ERROR_PX_TIP)
     source: EnumProperty(name=strings.PROP_SOURCE, items=POINT_SOURCES, default="clicked",
                          description=strings.PROP_SOURCE_TIP)
+    confidence: FloatProperty(name=strings.PROP_CONFIDENCE, default=-1.0, min=-1.0, max=1.0,
+                              description=strings.PROP_CONFIDENCE_TIP)
 
 
 def _focal_typed(photo, context):

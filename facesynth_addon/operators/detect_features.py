@@ -78,8 +78,9 @@ class FACESYNTH_OT_detect_features(bpy.types.Operator):
                 missing = [f for f in features if f["name"] in place and settings.features.get(f["name"]) is None]
                 if missing:
                     point_service.set_features(settings, missing)
+                confidence = detect.point_confidence(list(place), face.score, features)
                 for name, xy in place.items():
-                    point_service.set_point(photo, name, xy, source="detected")
+                    point_service.set_point(photo, name, xy, source="detected", confidence=confidence.get(name))
                 found.append(photo.name)
                 placed += len(place)
                 kept += len(kept_here)

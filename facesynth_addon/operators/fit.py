@@ -199,8 +199,10 @@ def photo_points(photo_set, bound, report=None):
             missing = [n for n in bound if n not in points]
             raise UserError(strings.FIT_TOO_FEW.format(
                 photo=photo.name, n=len(points), need=MIN_POINTS_PER_PHOTO, missing=_some(missing)))
+        sources, confidence = point_service.fit_annotations(photo, points)
         photos.append(PhotoPoints(photo.name, photo.width, photo.height, point_service.photo_focal_px(photo),
-                                  point_service.photo_principal_point(photo), points))
+                                  point_service.photo_principal_point(photo), points,
+                                  sources=sources, confidence=confidence))
         indices.append(index)
     if skipped and report is not None:
         report({"WARNING"}, strings.FIT_SKIPPED.format(names=", ".join(skipped)))

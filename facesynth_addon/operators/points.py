@@ -71,7 +71,8 @@ class FACESYNTH_OT_import_points(bpy.types.Operator):
                 # core.formats parses ``sources`` once it knows them (PhotoPoints.sources); until then
                 # they are read from the file here
                 found = getattr(entry, "sources", None) or sources[i]
-                point_service.set_point(photo, name, xy, source=found.get(name, "clicked"))
+                point_service.set_point(photo, name, xy, source=found.get(name, "clicked"),
+                                        confidence=(entry.confidence or {}).get(name))
         if points_file.initial:
             for feature in settings.features:
                 feature.initial = feature.name in points_file.initial

@@ -163,7 +163,7 @@ class FACESYNTH_OT_move_point(_ViewOperator, Undoable, bpy.types.Operator):
         self._photo, self._name = hit
         photo = work.photos[self._photo]
         point = photo.points[self._name]
-        self._original = (tuple(point.co), point.source)
+        self._original = (tuple(point.co), point.source, point.confidence)
         self._dirty = False
         work.active_photo = self._photo
         if work.features.find(self._name) >= 0:
@@ -258,7 +258,8 @@ class FACESYNTH_OT_move_point(_ViewOperator, Undoable, bpy.types.Operator):
         if getattr(self, "_name", None) is None or self._photo >= len(work.photos):
             return
         photo = work.photos[self._photo]
-        point_service.set_point(photo, self._name, self._original[0], source=self._original[1])
+        point_service.set_point(photo, self._name, self._original[0], source=self._original[1],
+                                confidence=self._original[2])
         if getattr(self, "_live_ok", False):
             self._dirty = True
             self._refit(context)

@@ -38,9 +38,10 @@ def photo_points(photo):
     return {p.name: np.array(p.co, dtype=np.float64) for p in photo.points}
 
 
-def set_point(photo, name, xy, source="clicked"):
+def set_point(photo, name, xy, source="clicked", confidence=None):
     """Place (or move) feature ``name`` on ``photo`` at pixel ``xy``; ``source`` says how it got
-    there (FORMATS.md ``sources``: clicked, detected, projected, mirrored)."""
+    there (FORMATS.md ``sources``: clicked, detected, projected, mirrored) and ``confidence`` is
+    a detector's for it (FORMATS.md; -1 or None: none, as for every point placed otherwise)."""
     point = photo.points.get(name)
     if point is None:
         point = photo.points.add()
@@ -48,6 +49,7 @@ def set_point(photo, name, xy, source="clicked"):
     point.co = (float(xy[0]), float(xy[1]))
     point.error_px = -1.0
     point.source = source
+    point.confidence = -1.0 if confidence is None else float(confidence)
     return point
 
 
@@ -58,6 +60,19 @@ FIT_SOURCES = ("clicked", "detected")
 def fit_points(photo):
     """{feature name: (2,) pixel array} of the points of ``photo`` a fit uses."""
     return {p.name: np.array(p.co, dtype=np.float64) for p in photo.points if p.source in FIT_SOURCES}
+
+
+def fit_annotations(photo, names):
+    """(sources, confidence) of ``names`` on ``photo`` for ``core.formats.PhotoPoints``: the
+    detected points and their detector confidence, which the fit weighs them by (a clicked
+    point, the default, counts fully)."""
+    sources, confidence = {}, {}
+    for p in photo.points:
+        if p.name in names and p.source == "detected":
+            sources[p.name] = "detected"
+            if p.confidence >= 0:
+                confidence[p.name] = float(p.confidence)
+    return sources, confidence
 
 
 def remove_point(photo, name):
@@ -197,6 +212,9 @@ def points_json(settings, json_dir):
         sources = {p.name: p.source for p in photo.points if p.source != "clicked"}
         if sources:
             entry["sources"] = sources
+        confidence = {p.name: float(p.confidence) for p in photo.points if p.confidence >= 0}
+        if confidence:
+            entry["confidence"] = confidence
         photos.append(entry)
     data = {"photos": photos}
     initial = [f.name for f in settings.features if f.initial]

@@ -129,3 +129,58 @@ def test_a_photo_without_a_face_is_named(empty_scene, tmp_path, detector):
     with pytest.raises(RuntimeError, match="No face found on wall.png"):
         bpy.ops.facesynth.detect_features()
     assert len(settings.photos[0].points) == 0
+
+
+def test_detected_points_keep_their_confidence_and_the_fit_weighs_them(empty_scene, shared_data, detector, tmp_path):
+    """Detect Features stores each detected point's confidence (FORMATS.md); Export Points
+    writes it; the add-on's fit weighs detected points by it exactly as the core's fit of the
+    exported points.json does (the same rms), and not as an unweighted fit would; a detected
+    point the artist moves counts fully again (its source becomes clicked)."""
+    import importlib
+    import json
+
+    from blender_session import EXTENSION_MODULE
+
+    fitting = importlib.import_module(f"{EXTENSION_MODULE}.core.fitting")
+    formats = importlib.import_module(f"{EXTENSION_MODULE}.core.formats")
+    settings = import_photos(shared_data("multiview_dev"), ["front.jpg", "left.jpg", "right.jpg"])
+    assert bpy.ops.facesynth.detect_features(all_photos=True) == {"FINISHED"}
+    confidences = [p.confidence for photo in settings.photos for p in photo.points]
+    assert len(confidences) > 150 and min(confidences) > 0.0 and max(confidences) <= 1.0
+    assert len(set(round(c, 4) for c in confidences)) > 1  # per point, not one score for all
+    assert bpy.ops.facesynth.add_generic_head() == {"FINISHED"}
+    assert bpy.ops.facesynth.fit() == {"FINISHED"}
+    settings = bpy.context.scene.facesynth
+    blender_rms = settings.fit_rms_px
+    path = tmp_path / "points.json"
+    assert bpy.ops.facesynth.export_points(filepath=str(path)) == {"FINISHED"}
+    data = json.loads(path.read_text())
+    for photo in data["photos"]:  # every detected point with its confidence (the fit's proposals have none)
+        assert set(photo["confidence"]) == {n for n, s in photo["sources"].items() if s == "detected"}
+    mesh, landmarks = _generic(settings)
+    from_file, _ = fitting.fit_and_deform(formats.fit_points(formats.parse_points(data, base_dir=tmp_path)), mesh, landmarks)
+    for photo in data["photos"]:
+        del photo["confidence"]
+    unweighted, _ = fitting.fit_and_deform(formats.fit_points(formats.parse_points(data, base_dir=tmp_path)), mesh, landmarks)
+    rms_file, rms_plain = from_file.report["stages"][-1]["rms_px"], unweighted.report["stages"][-1]["rms_px"]
+    assert blender_rms == pytest.approx(rms_file, abs=2e-4)     # report.json's 4 decimals
+    assert abs(rms_plain - rms_file) > 5e-3, (rms_plain, rms_file)  # measured: 0.466 vs 0.490 px
+    # a moved detection is the artist's point: clicked, counted fully
+    front = settings.photos["front.jpg"]
+    annotations = importlib.import_module(f"{EXTENSION_MODULE}.facesynth_addon.services.points")
+    name = next(p.name for p in front.points if p.source == "detected")
+    annotations.set_point(front, name, tuple(front.points[name].co))
+    sources, confidence = annotations.fit_annotations(front, {p.name for p in front.points})
+    assert name not in sources and name not in confidence and len(confidence) == len(front.points) - 1
+
+
+def _generic(settings):
+    """((vertices, triangles), landmarks) of the head's generic shape, read back from Blender."""
+    import importlib
+
+    from blender_session import EXTENSION_MODULE
+
+    head = importlib.import_module(f"{EXTENSION_MODULE}.facesynth_addon.services.head")
+    obj = bpy.context.scene.facesynth.head
+    triangles, _ = head.triangles(obj.data)
+    return (head.base_vertices(obj), triangles), {b.name: int(b.vertex) for b in settings.bindings}
