@@ -3,7 +3,11 @@
 By default (``--blend select``) each region of the texture comes from one photo, blended with
 the others only in a narrow band at the seams, so photos that disagree by a few pixels give
 no double edges (``core.labelling``); ``--blend mean`` is the weighted mean of all photos.
-Colours are levelled to one photo, the most frontal or ``--reference PHOTO``.
+Colours are levelled to one photo, the most frontal or ``--reference PHOTO``, or to another
+session's texture (``--reference-texture neutral/texture.png``: an expression session levelled
+to the neutral's colour; its ``coverage.png`` beside it, or ``--reference-coverage``, says which
+texels that bake saw). ``--levelling local`` adds a smooth gain field per photo on top of the
+one gain per channel (``core.seam_levelling``).
 
 Masks (``--masks DIR``): for the photo ``front.jpg`` of cameras.json the file
 ``DIR/front.png`` (same stem, PNG), the photo's size, grey or colour (taken as grey), or
@@ -61,6 +65,15 @@ def add_arguments(parser):
     parser.add_argument("--reference", default=None, metavar="PHOTO",
                         help="level every photo's colour to this one (its image name in cameras.json; "
                              "default: the most frontal photo)")
+    parser.add_argument("--reference-texture", default=None, metavar="TEXTURE.png",
+                        help="level every photo's colour to this texture of the same UV layout instead "
+                             "(e.g. the neutral's texture.png for an expression session)")
+    parser.add_argument("--reference-coverage", default=None, metavar="COVERAGE.png",
+                        help="which texels of --reference-texture its bake saw (default: coverage.png "
+                             "beside it, if there is one, else all)")
+    parser.add_argument("--levelling", choices=("global", "local", "consensus"), default="global",
+                        help="global (default): one gain per photo and channel; local: plus a smooth gain "
+                             "field per photo against the reference; consensus: against the mean of all")
     parser.add_argument("--masks", default=None, metavar="DIR",
                         help="per-photo masks: DIR/<photo stem>.png, white = use, black = leave out "
                              "(hair, glasses, a hand); photos without one are used whole")
@@ -69,7 +82,7 @@ def add_arguments(parser):
 def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis="z", tile=1001, udim=False,
                materials=None, equalise=True, strictness=1.0, min_certainty=0.0, padding=4, staged=None,
                mesh=None, vertices=None, progress=None, faces=None, blend="select", reference=None,
-               masks_dir=None):
+               masks_dir=None, reference_texture=None, reference_coverage=None, levelling="global"):
     """Read the photos of ``cameras_path``, bake ``mesh_path`` (or ``mesh`` with ``vertices``)
     and stage the images into ``staged`` (a ``StagedOutputs``). Returns a summary dict.
     Shared by ``bake`` and ``fit --bake``."""
@@ -144,6 +157,13 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
             raise InputError(f"--reference {reference!r} is not a photo of cameras.json (photos: {', '.join(names)})",
                              source=str(cameras_path))
     masks = read_masks(masks_dir, cameras) if masks_dir is not None else None
+    ref_texture = ref_weight = None
+    if reference_texture is not None:
+        if reference is not None:
+            raise InputError("give --reference or --reference-texture, not both", source=str(reference_texture))
+        if udim:
+            raise InputError("--reference-texture levels one tile: not with --udim", source=str(reference_texture))
+        ref_texture, ref_weight = read_reference_texture(reference_texture, reference_coverage)
     with concurrent.futures.ThreadPoolExecutor(max(1, min(len(paths), os.cpu_count() or 1, 4))) as pool:
         images = list(pool.map(read_photo, paths))
     out = pathlib.Path(out)
@@ -154,7 +174,8 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
             result = bake_texture(V, triangles, tri_uvs, cameras, images, size, per_view=per_view,
                                   equalise=equalise, strictness=strictness, min_certainty=min_certainty,
                                   padding=padding, tile=t, face_mask=face_mask, progress=progress,
-                                  blend=blend, reference=ref, masks=masks)
+                                  blend=blend, reference=ref, masks=masks, reference_texture=ref_texture,
+                                  reference_weight=ref_weight, levelling=levelling)
         except InputError as error:
             if error.source is None:
                 raise InputError(str(error), source=str(mesh_path)) from None
@@ -195,6 +216,39 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
                            np.arange(len(uv_list), dtype=np.int64))
         staged.write_text(out / "textured.obj", obj_text(tri_mesh, header="cylindrical UVs by FaceSynth bake"))
     return summary
+
+
+def read_reference_texture(texture_path, coverage_path=None):
+    """(texture (S, S, 3) linear, weights (S, S) in [0, 1] or None) of ``--reference-texture``:
+    its coverage from ``coverage_path``, else ``coverage.png`` beside it when there is one."""
+    import numpy as np
+    from PIL import Image
+
+    from ..errors import InputError
+    from ..imageio import read_photo
+
+    texture_path = pathlib.Path(texture_path)
+    texture = read_photo(texture_path)
+    if texture.shape[0] != texture.shape[1]:
+        raise InputError(f"a texture map is square; this one is {texture.shape[1]} x {texture.shape[0]}",
+                         source=str(texture_path))
+    if coverage_path is None:
+        beside = texture_path.with_name("coverage" + texture_path.name[len("texture"):]) \
+            if texture_path.name.startswith("texture") else texture_path.with_name("coverage.png")
+        if not beside.is_file():
+            return texture, None
+        coverage_path = beside
+    try:
+        with Image.open(coverage_path) as im:
+            weight = np.asarray(im.convert("L"), dtype=np.float32) / 255.0
+    except FileNotFoundError:
+        raise InputError("coverage file not found", source=str(coverage_path)) from None
+    except (OSError, ValueError) as error:
+        raise InputError(f"cannot read the coverage ({error})", source=str(coverage_path)) from None
+    if weight.shape != texture.shape[:2]:
+        raise InputError(f"the coverage is {weight.shape[1]} x {weight.shape[0]} but its texture is "
+                         f"{texture.shape[1]} x {texture.shape[0]}", source=str(coverage_path))
+    return texture, weight
 
 
 def read_masks(folder, cameras):
@@ -274,7 +328,8 @@ def run(args):
                                  equalise=not args.no_equalise, strictness=args.strictness,
                                  min_certainty=args.min_certainty, padding=args.padding, staged=staged,
                                  faces=args.faces, blend=args.blend, reference=args.reference,
-                                 masks_dir=args.masks,
+                                 masks_dir=args.masks, reference_texture=args.reference_texture,
+                                 reference_coverage=args.reference_coverage, levelling=args.levelling,
                                  progress=progress if sys.stderr.isatty() else None)
     except OSError as error:
         raise InputError(f"cannot write the output ({error.strerror or error})", source=str(args.out)) from None

@@ -352,3 +352,53 @@ def test_mask_alpha_is_used_unless_it_is_opaque_throughout(tmp_path):
     rgba[:3, :, 3] = 200  # painted alpha: it decides
     Image.fromarray(rgba).save(tmp_path / "front.png")
     assert read_masks(tmp_path, [cam])[0].tolist() == (rgba[..., 3] >= 128).tolist()
+
+
+def test_reference_texture_levels_another_session_to_its_colour(scene, tmp_path):
+    """A second session of the same scene whose photos all have another exposure and white
+    balance (gains G, known): baked alone it keeps its own colour (each session is levelled to
+    its own photos); with ``--reference-texture`` the first session's texture.png (and the
+    coverage.png beside it) it comes out in the first session's colour."""
+    from PIL import Image
+
+    cameras, mesh = scene
+    first = tmp_path / "first"
+    run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", first, "--size", 64)
+    assert run.returncode == 0, run.stderr
+    G = np.array([1.35, 1.0, 0.7])
+    session = tmp_path / "session"
+    session.mkdir()
+    for photo in json.loads(cameras.read_text())["photos"]:
+        rgb = srgb_to_linear(np.asarray(Image.open(cameras.parent / photo["image"]).convert("RGB")) / 255.0)
+        _write_srgb_png(session / photo["image"], rgb * G)
+    (session / "cameras.json").write_text(cameras.read_text())
+    own = tmp_path / "own"
+    levelled = tmp_path / "levelled"
+    assert _core("bake", "--cameras", session / "cameras.json", "--mesh", mesh, "--out", own,
+                 "--size", 64).returncode == 0
+    run = _core("bake", "--cameras", session / "cameras.json", "--mesh", mesh, "--out", levelled, "--size", 64,
+                "--reference-texture", first / "texture.png", "--levelling", "global")
+    assert run.returncode == 0, run.stderr
+    truth = band_texture(texel_uvs(64))
+    seen = _coverage(first / "coverage.png") > 0.5
+    # the bands' texture is bright: clipping at 1 after the gains costs a little; measured
+    # (PSNR against the known texture): levelled 44.2 dB, the session's own colour 17.2 dB; the bound
+    # is 1.5x the levelled squared error (44.2 - 1.8 dB)
+    assert psnr(_decode(levelled / "texture.png"), truth, seen) > LEVELLED_DB
+    assert psnr(_decode(own / "texture.png"), truth, seen) < 25.0
+    # bad input: both references, an unreadable coverage, a texture that is not square
+    both = _core("bake", "--cameras", session / "cameras.json", "--mesh", mesh, "--out", tmp_path / "x",
+                 "--reference-texture", first / "texture.png", "--reference", "photo1.png")
+    assert both.returncode == 2 and len(both.stderr.strip().splitlines()) == 1 and "not both" in both.stderr
+    (tmp_path / "bad.png").write_text("not an image")
+    bad = _core("bake", "--cameras", session / "cameras.json", "--mesh", mesh, "--out", tmp_path / "y",
+                "--reference-texture", first / "texture.png", "--reference-coverage", tmp_path / "bad.png")
+    assert bad.returncode == 2 and "bad.png" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+    Image.new("RGB", (64, 32)).save(tmp_path / "texture_wide.png")
+    wide = _core("bake", "--cameras", session / "cameras.json", "--mesh", mesh, "--out", tmp_path / "z",
+                 "--reference-texture", tmp_path / "texture_wide.png")
+    assert wide.returncode == 2 and "square" in wide.stderr and len(wide.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists() and not (tmp_path / "z").exists()
+
+
+LEVELLED_DB = 42.4
