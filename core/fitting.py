@@ -118,7 +118,8 @@ MAX_REFINE_ITERATIONS = 500
 #: camera's distance trade off at a flat cost and, unbounded, the focal crept out for hundreds of
 #: steps (to 8e5 px for a 224 px photo with detected points) without converging. Beyond 1000 mm a
 #: face photo is orthographic to well under a pixel; a focal held at a bound is reported
-#: (report.json, ``photos[].focal_at_bound``): give the lens (``--focal-mm``) for such a photo.
+#: (report.json, ``photos[].focal_at_bound``): give such a photo's lens (points.json ``focal_px``,
+#: or ``focal_mm`` with ``sensor_width_mm``; ``detect --focal-mm F --sensor-width-mm W``).
 REFINE_FOCAL_RANGE_MM = (8.0, 1000.0)
 #: First Levenberg-Marquardt damping of a warm start: the start is next to the minimum, so
 #: (nearly) Gauss-Newton steps from the first one (3 iterations where 1e-3 takes 8).
@@ -187,9 +188,13 @@ MIN_CONFIDENCE_WEIGHT = 0.01
 
 
 def _confidence_weight(photo, name):
-    """The refinement's weight of one point: its FORMATS.md ``confidence`` (a detector's score,
-    ``core.detect.point_confidence``: an inverse variance relative to the best-placed points)
-    where it has one, else 1 (a clicked point)."""
+    """The refinement's weight of one point: for a detected point (FORMATS.md ``sources``) its
+    ``confidence`` (a detector's score, ``core.detect.point_confidence``: an inverse variance
+    relative to the best-placed points) where it has one; else 1. A clicked point (the default
+    source) weighs 1 whatever confidence it carries: an artist's click, or a detection the
+    artist moved or accepted, is not the detector's guess any more."""
+    if (photo.sources or {}).get(name, "clicked") != "detected":
+        return 1.0
     c = photo.confidence.get(name) if photo.confidence else None
     return 1.0 if c is None else max(float(c), MIN_CONFIDENCE_WEIGHT)
 

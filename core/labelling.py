@@ -12,8 +12,9 @@ half strength (a double edge) and smears the skin. Two known cures:
     blending ("Floating Textures", Eisemann et al. 2008).
 
 We use (a). Its failure is bounded: a seam shows at worst one photo's edge next to another's,
-never two copies of one edge on top of each other, and a label choice is cheap with numpy
-(about a tenth of a second for 20,000 triangles). Flow (b) needs a dense, reliable flow
+never two copies of one edge on top of each other, and a label choice by graph cuts is
+repeatable and, for a Potts seam cost, within a factor of two of the least energy (below).
+Flow (b) needs a dense, reliable flow
 between photos that differ in exposure, shading and sampling density, is only as good as its
 regularisation on smooth skin (where there is nothing to match), costs several dense flow
 solves per photo pair per bake, and fails silently (a wrong flow is a new distortion, not a
@@ -53,12 +54,16 @@ from) minimises, as in Waechter et al.,
   mean brightness: a seam through an eye (where misregistered photos disagree) costs more than
   one through plain skin (Lempitsky and Ivanov 2007 use the same colour-difference seam cost).
 
-A graph cut (alpha expansion, as Waechter et al.) is not in numpy or scipy; we minimise E by
-iterated conditional modes (Besag 1986) from the per-triangle best photo: in every sweep, half
-of the triangles (a fixed pseudo-random half, so runs are repeatable) take the label of least
-local energy given their neighbours' labels; updating half at a time stops two neighbours
-from swapping labels forever. ICM finds a local minimum; it is what removes the speckle of
-single triangles whose best photo differs from their neighbours'.
+E is minimised by alpha expansion (Boykov, Veksler and Zabih, "Fast Approximate Energy
+Minimization via Graph Cuts", PAMI 2001), as Waechter et al. do: from the per-triangle best
+photo, for each photo alpha in turn one s-t minimum cut (``scipy.sparse.csgraph.maximum_flow``)
+decides which triangles switch to alpha, lowering E over all triangles at once; a pass over the
+photos is repeated while it lowers E by more than 0.1 % (``label_triangles``, ``cycles``). Where
+the colour-dependent seam costs break the triangle inequality a move's pairwise terms are made
+submodular by truncation (Rother et al., "Digital Tapestry", CVPR 2005). It is what removes the
+speckle of single triangles whose best photo differs from their neighbours'. Cost: about a
+second of CPU for the 18,000 triangles of the default head's face at 1024^2 (docs/benchmarks.md,
+``bake_speed``'s stages), most of it in ``maximum_flow``.
 
 The blend (``select_blend``), a two-band Burt-Adelson blend in texture space:
 

@@ -60,7 +60,7 @@ class _Progress:
 
 def run(args):
     from ..errors import InputError
-    from ..fitting import fit_and_deform
+    from ..fitting import REFINE_FOCAL_RANGE_MM, fit_and_deform, refine_focal_bounds
     from ..formats import CamerasFile, FormatWarning, cameras_to_json, fit_points, read_landmarks, read_points
     from ..obj import obj_text, read_obj
     from ..outputs import StagedOutputs, json_text
@@ -136,11 +136,15 @@ def run(args):
         raise InputError(f"cannot write the outputs ({error.strerror or error})", source=str(out_dir)) from None
     for note in notes:
         print(note, file=sys.stderr)
-    for photo in result.report["photos"]:
+    lo_mm, hi_mm = REFINE_FOCAL_RANGE_MM
+    bounds = refine_focal_bounds(points.photos)
+    for photo, (lo, hi) in zip(result.report["photos"], bounds):
         if photo.get("focal_at_bound"):
-            print(f"fit: {photo['image']}: the points do not measure this photo's focal length (held at "
-                  f"{photo['focal_px']:.0f} px, the range's end); give the lens (detect --focal-mm, or the photo's focal_px in points.json)",
-                  file=sys.stderr)
+            upper = abs(photo["focal_px"] - hi) < abs(photo["focal_px"] - lo)
+            end = f"the {hi_mm:.0f} mm-equivalent upper" if upper else f"the {lo_mm:.0f} mm-equivalent lower"
+            print(f"fit: {photo['image']}: the points do not measure this photo's focal length; it is held at "
+                  f"{photo['focal_px']:.0f} px, {end} bound: give its lens in points.json (focal_px, or focal_mm "
+                  f"with sensor_width_mm; detect --focal-mm F --sensor-width-mm W)", file=sys.stderr)
     stages = result.report["stages"]
     print(f"fit: {len(points.photos)} photos, {len(result.points3d)} features, rms {stages[-1]['rms_px']} px, "
           f"{'converged' if result.converged else 'NOT converged'} -> {out_dir}", file=sys.stderr)

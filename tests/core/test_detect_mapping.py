@@ -165,8 +165,14 @@ def test_the_fit_weighs_points_by_their_confidence():
         for n in bad:
             photo["points"][n] = (np.array(photo["points"][n]) + rng.normal(0, 15, 2)).tolist()
         photo["confidence"] = {n: (0.01 if n in bad else 1.0) for n in photo["points"]}
+        photo["sources"] = {n: "detected" for n in photo["points"]}
     options = {"mesh_vertices": scene.generic_vertices, "mesh_triangles": scene.triangles}
     weighted = fit(parse_points(data), scene.generic, **options)
+    # the same confidences on points marked clicked (the default source: an artist's click, or
+    # a detection moved or accepted) weigh nothing: as if there were none
+    for photo in data["photos"]:
+        del photo["sources"]
+    clicked = fit(parse_points(data), scene.generic, **options)
     for photo in data["photos"]:
         del photo["confidence"]
     unweighted = fit(parse_points(data), scene.generic, **options)
@@ -174,3 +180,5 @@ def test_the_fit_weighs_points_by_their_confidence():
     rot_u = errors_against_truth(scene, unweighted.cameras, unweighted.points3d)[0]
     assert rot_w.max() < 1.5 * 0.48, rot_w
     assert rot_u.max() > 3.0 * rot_w.max(), (rot_u, rot_w)          # measured 5.3 times
+    assert clicked.report["stages"][-1]["rms_px"] == pytest.approx(unweighted.report["stages"][-1]["rms_px"],
+                                                                    rel=1e-9)

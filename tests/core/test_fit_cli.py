@@ -236,3 +236,32 @@ def test_landmarks_on_coincident_vertices_are_exit_2_before_the_fit(tmp_path, sc
     assert len(lines) == 1 and "Traceback" not in result.stderr
     assert "landmarks.json" in lines[0] and "same position" in lines[0] and repr(first) in lines[0]
     assert not out.exists()
+
+
+def test_an_orthographic_view_holds_its_focal_at_the_upper_bound_and_says_so(tmp_path, scene):
+    """Photo 2's points replaced by an orthographic projection of the truth (a camera at
+    infinity, the image scale kept): nothing measures its focal length. The fit converges
+    (exit 0), holds that focal at the 1000 mm-equivalent end of its range, flags it in
+    report.json (``photos[].focal_at_bound``) and names the photo on stderr; the other photos
+    are measured and not flagged."""
+    from core.fitting import REFINE_FOCAL_RANGE_MM
+    from core.pose_init import FULL_FRAME_DIAGONAL_MM
+
+    paths = scene.write(tmp_path / "in")
+    data = json.loads(paths["points"].read_text())
+    cam = scene.cameras[2]
+    photo = data["photos"][2]
+    centre = np.mean([scene.points3d[n] for n in photo["points"]], axis=0)
+    scale = cam.focal_px / float(np.linalg.norm(cam.center - centre))
+    for name in photo["points"]:
+        X = cam.R @ (np.asarray(scene.points3d[name]) - centre)
+        photo["points"][name] = [float(cam.width / 2 + scale * X[0]), float(cam.height / 2 + scale * X[1])]
+    paths["points"].write_text(json.dumps(data))
+    run = run_fit(paths, tmp_path / "out")
+    assert run.returncode == 0, run.stderr
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert [p["focal_at_bound"] for p in report["photos"]] == [False, False, True, False]
+    upper = REFINE_FOCAL_RANGE_MM[1] / FULL_FRAME_DIAGONAL_MM * np.hypot(cam.width, cam.height)
+    assert report["photos"][2]["focal_px"] == pytest.approx(upper, rel=1e-4)
+    named = [line for line in run.stderr.splitlines() if "focal length" in line]
+    assert len(named) == 1 and photo["image"] in named[0] and "upper bound" in named[0]
