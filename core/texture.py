@@ -1036,6 +1036,9 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         raise InputError(f"blend must be 'select' or 'mean', got {blend!r}")
     if levelling not in ("local", "consensus", "global"):
         raise InputError(f"levelling must be 'global', 'local' or 'consensus', got {levelling!r}")
+    if levelling != "global" and reference_texture is not None:
+        # the local fields level photos against one of them; against a texture they are not defined
+        raise InputError(f"levelling {levelling!r} levels to a photo: use 'global' with a reference texture")
     masks = _check_masks(cameras, masks)
     if reference_texture is not None:
         reference_texture, reference_weight = _check_reference_texture(reference_texture, reference_weight)

@@ -149,7 +149,7 @@ class FaceSynthPhotoSet(bpy.types.PropertyGroup):
     texture: PointerProperty(type=bpy.types.Image)
     material: PointerProperty(type=bpy.types.Material)
     view_group: PointerProperty(type=bpy.types.NodeTree)
-    coverage: PointerProperty(type=bpy.types.Image, description="where the last bake saw the face (Non-Color)")
+    coverage: PointerProperty(type=bpy.types.Image, description=strings.PROP_SET_COVERAGE_TIP)
     # The photo the bake levels the others' colour to (issue 15); empty: the most frontal one
     # (a neutral set), the neutral set's texture (an expression set, once the neutral is baked).
     colour_reference: StringProperty(name=strings.PROP_COLOUR_REFERENCE, description=strings.PROP_COLOUR_REFERENCE_TIP)

@@ -269,7 +269,9 @@ class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
             cameras.append(core_camera(photo))
             images.append(np.ascontiguousarray(pixels, dtype=np.float32))
             names.append(photo.name)
-        colour = colour_reference(work.state, photo_set, names)
+        # without levelling there is no reference to find (nor a neutral texture to read)
+        colour = (colour_reference(work.state, photo_set, names) if settings.bake_level_colours
+                  else {"reference": "frontal", "reference_texture": None, "reference_weight": None})
         triangles, corners = head_service.triangles(mesh)
         tri_uvs = head_service.triangle_uvs(mesh, corners)
         # Parts that reuse the face's UV tile (the ICT head's eyeballs) would take texels from

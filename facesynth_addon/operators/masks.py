@@ -64,8 +64,11 @@ class FACESYNTH_OT_load_photo_mask(bpy.types.Operator):
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
         photo.mask = image
-        self.report({"INFO"}, strings.MASK_LOADED.format(name=photo.name, mask=image.name,
-                                                         share=mask_service.used_share(photo)))
+        share = mask_service.used_share(photo)
+        if share is None:  # loaded, but its pixels cannot be read: say so rather than fail here
+            self.report({"WARNING"}, strings.MASK_LOADED_UNREAD.format(name=photo.name, mask=image.name))
+        else:
+            self.report({"INFO"}, strings.MASK_LOADED.format(name=photo.name, mask=image.name, share=share))
         return {"FINISHED"}
 
 

@@ -146,9 +146,21 @@ def draw_cursor(context, tool, xy):
         _draw_loupe(work.photos[found[0]], found[2], mouse, offset=(region.x, region.y))
         gpu.state.blend_set("NONE")
     except Exception:  # noqa: BLE001  (a drawing error must not break the viewport every redraw)
-        import traceback
+        _print_once()
 
-        traceback.print_exc()
+
+_PRINTED = set()
+
+
+def _print_once():
+    """The current exception's traceback, once per distinct error: a cursor is drawn on every
+    pointer move, and the same traceback hundreds of times buries the first one."""
+    import traceback
+
+    text = traceback.format_exc()
+    if text not in _PRINTED:
+        _PRINTED.add(text)
+        print(text, end="")
 
 
 def _draw_loupe(photo, patch, mouse, offset=(0.0, 0.0)):

@@ -402,3 +402,13 @@ def test_reference_texture_levels_another_session_to_its_colour(scene, tmp_path)
 
 
 LEVELLED_DB = 42.4
+
+
+def test_local_levelling_with_a_reference_texture_is_exit_2(scene, tmp_path):
+    cameras, mesh = scene
+    first = tmp_path / "first"
+    assert _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", first, "--size", 32).returncode == 0
+    run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", tmp_path / "x", "--size", 32,
+                "--reference-texture", first / "texture.png", "--levelling", "local")
+    assert run.returncode == 2 and "levelling" in run.stderr and len(run.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "x").exists()
