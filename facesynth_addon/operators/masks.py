@@ -13,6 +13,7 @@ from bpy.props import BoolProperty, IntProperty, StringProperty
 from .. import strings
 from ..services import masks as mask_service, state as state_service
 from ..services.photos import PhotoError
+from .undoable import Undoable
 
 
 def _photo(context, index):
@@ -32,11 +33,10 @@ def _has_photo(cls, context):
     return True
 
 
-class FACESYNTH_OT_load_photo_mask(bpy.types.Operator):
+class FACESYNTH_OT_load_photo_mask(Undoable, bpy.types.Operator):
     bl_idname = "facesynth.load_photo_mask"
     bl_label = strings.MASK_LOAD_LABEL
     bl_description = strings.MASK_LOAD_TIP
-    bl_options = {"REGISTER", "UNDO"}
 
     filepath: StringProperty(subtype="FILE_PATH", options={"SKIP_SAVE"})
     filter_image: BoolProperty(default=True, options={"HIDDEN", "SKIP_SAVE"})
@@ -55,28 +55,23 @@ class FACESYNTH_OT_load_photo_mask(bpy.types.Operator):
     def execute(self, context):
         photo, photo_set = _photo(context, self.index)
         if photo is None:
-            self.report({"ERROR"}, strings.MASK_NO_PHOTO)
-            return {"CANCELLED"}
+            return self.fail(strings.MASK_NO_PHOTO)
         prefix = state_service.prefix(state_service.head_state(context), photo_set)
         try:
             image = mask_service.load_mask(self.filepath, photo, prefix, pack=self.pack)
         except PhotoError as error:
-            self.report({"ERROR"}, str(error))
-            return {"CANCELLED"}
+            return self.fail(str(error))
         photo.mask = image
         share = mask_service.used_share(photo)
         if share is None:  # loaded, but its pixels cannot be read: say so rather than fail here
-            self.report({"WARNING"}, strings.MASK_LOADED_UNREAD.format(name=photo.name, mask=image.name))
-        else:
-            self.report({"INFO"}, strings.MASK_LOADED.format(name=photo.name, mask=image.name, share=share))
-        return {"FINISHED"}
+            return self.done(strings.MASK_LOADED_UNREAD.format(name=photo.name, mask=image.name), "WARNING")
+        return self.done(strings.MASK_LOADED.format(name=photo.name, mask=image.name, share=share))
 
 
-class FACESYNTH_OT_new_photo_mask(bpy.types.Operator):
+class FACESYNTH_OT_new_photo_mask(Undoable, bpy.types.Operator):
     bl_idname = "facesynth.new_photo_mask"
     bl_label = strings.MASK_NEW_LABEL
     bl_description = strings.MASK_NEW_TIP
-    bl_options = {"REGISTER", "UNDO"}
 
     index: IntProperty(name=strings.PROP_PHOTO_INDEX, default=-1, description=strings.PROP_PHOTO_INDEX_TIP)
 
@@ -87,16 +82,13 @@ class FACESYNTH_OT_new_photo_mask(bpy.types.Operator):
     def execute(self, context):
         photo, photo_set = _photo(context, self.index)
         if photo is None:
-            self.report({"ERROR"}, strings.MASK_NO_PHOTO)
-            return {"CANCELLED"}
+            return self.fail(strings.MASK_NO_PHOTO)
         if photo.width <= 0 or photo.height <= 0:  # a photo known only from points.json
-            self.report({"ERROR"}, strings.MASK_NO_SIZE.format(name=photo.name))
-            return {"CANCELLED"}
+            return self.fail(strings.MASK_NO_SIZE.format(name=photo.name))
         prefix = state_service.prefix(state_service.head_state(context), photo_set)
         photo.mask = mask_service.new_mask(photo, prefix)
         mask_service.show_in_image_editors(context.screen, photo.mask)
-        self.report({"INFO"}, strings.MASK_CREATED.format(name=photo.name, mask=photo.mask.name))
-        return {"FINISHED"}
+        return self.done(strings.MASK_CREATED.format(name=photo.name, mask=photo.mask.name))
 
 
 class FACESYNTH_OT_paint_photo_mask(bpy.types.Operator):
@@ -121,11 +113,10 @@ class FACESYNTH_OT_paint_photo_mask(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class FACESYNTH_OT_remove_photo_mask(bpy.types.Operator):
+class FACESYNTH_OT_remove_photo_mask(Undoable, bpy.types.Operator):
     bl_idname = "facesynth.remove_photo_mask"
     bl_label = strings.MASK_REMOVE_LABEL
     bl_description = strings.MASK_REMOVE_TIP
-    bl_options = {"REGISTER", "UNDO"}
 
     index: IntProperty(name=strings.PROP_PHOTO_INDEX, default=-1, description=strings.PROP_PHOTO_INDEX_TIP)
 
@@ -137,8 +128,7 @@ class FACESYNTH_OT_remove_photo_mask(bpy.types.Operator):
     def execute(self, context):
         photo, _ = _photo(context, self.index)
         if photo is None:
-            self.report({"ERROR"}, strings.MASK_NO_PHOTO)
-            return {"CANCELLED"}
+            return self.fail(strings.MASK_NO_PHOTO)
         photo.mask = None
         return {"FINISHED"}
 

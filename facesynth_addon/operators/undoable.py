@@ -1,4 +1,4 @@
-"""What FaceSynth's small undoable operators share (animation.py, tool.py): one undo step and a
+"""What FaceSynth's small undoable operators share (animation.py, tool.py, masks.py): one undo step and a
 redo panel (``bl_options`` REGISTER and UNDO), and the two ways an ``execute`` ends with a line for
 the artist: ``done`` (the report, FINISHED: Blender pushes the step) or ``fail`` (the report,
 CANCELLED: nothing changed, no step).
