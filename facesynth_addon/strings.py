@@ -156,6 +156,8 @@ FIT_TOO_FEW = ("{photo}: only {n} of the bound features are placed, the fit need
 FIT_SKIPPED = "No points on these photos yet, left out of the fit: {names}"
 FIT_DONE = "Fitted {n} cameras, RMS {rms:.2f} px"
 FIT_NOT_CONVERGED = "The fit did not converge (RMS {rms:.2f} px): check the worst points and refit"
+FIT_FOCAL_AT_BOUND = ("The points do not measure the focal length of {photos} (held at the end of its "
+                      "8-1000 mm equivalent range): give its lens in the Photos panel and refit")
 BAKE_LABEL = "Bake Texture"
 BAKE_TIP = "Blend the photos into a texture on the fitted head and give it a material using it (Esc cancels)"
 BAKE_NO_OBJECT = "No fitted head to texture: run Fit first"

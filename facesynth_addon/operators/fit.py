@@ -87,6 +87,9 @@ class FACESYNTH_OT_fit(JobOperator, bpy.types.Operator):
             self.report({"INFO"}, strings.FIT_DONE.format(n=len(result.cameras), rms=photo_set.fit_rms_px))
         else:
             self.report({"WARNING"}, strings.FIT_NOT_CONVERGED.format(rms=photo_set.fit_rms_px))
+        unmeasured = [p["image"] for p in result.report["photos"] if p.get("focal_at_bound")]
+        if unmeasured:  # a nearly orthographic view: the points do not measure its focal length
+            self.report({"WARNING"}, strings.FIT_FOCAL_AT_BOUND.format(photos=", ".join(unmeasured)))
         return {"FINISHED"}
 
 

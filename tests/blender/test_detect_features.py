@@ -131,7 +131,8 @@ def test_a_photo_without_a_face_is_named(empty_scene, tmp_path, detector):
     assert len(settings.photos[0].points) == 0
 
 
-def test_detected_points_keep_their_confidence_and_the_fit_weighs_them(empty_scene, shared_data, detector, tmp_path):
+def test_detected_points_keep_their_confidence_and_the_fit_weighs_them(empty_scene, shared_data, detector, tmp_path,
+                                                                      capfd):
     """Detect Features stores each detected point's confidence (FORMATS.md); Export Points
     writes it; the add-on's fit weighs detected points by it exactly as the core's fit of the
     exported points.json does (the same rms), and not as an unweighted fit would; a detected
@@ -149,7 +150,13 @@ def test_detected_points_keep_their_confidence_and_the_fit_weighs_them(empty_sce
     assert len(confidences) > 150 and min(confidences) > 0.0 and max(confidences) <= 1.0
     assert len(set(round(c, 4) for c in confidences)) > 1  # per point, not one score for all
     assert bpy.ops.facesynth.add_generic_head() == {"FINISHED"}
+    capfd.readouterr()
     assert bpy.ops.facesynth.fit() == {"FINISHED"}
+    out = capfd.readouterr()
+    # the right photo's detected points do not measure its focal length (the core's report says
+    # so, tests/core/test_fit_cli.py); the artist is told which photo, and only that one
+    told = [line for line in (out.out + out.err).splitlines() if "do not measure the focal length" in line]
+    assert len(told) == 1 and "right.jpg" in told[0] and "front.jpg" not in told[0], told
     settings = bpy.context.scene.facesynth
     blender_rms = settings.fit_rms_px
     path = tmp_path / "points.json"
