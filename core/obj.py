@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import itertools
 import pathlib
 import re
+import warnings
 
 import numpy as np
 
@@ -189,7 +190,126 @@ def parse_obj(data, source="mesh.obj"):
         text = str(data)
     if text.startswith("\ufeff"):
         text = text[1:]
+    mesh = _parse_plain(text, source)
+    return mesh if mesh is not None else _parse_lines(text, source)
 
+
+def _parse_plain(text, source):
+    """``parse_obj`` of a plainly written file in bulk (numpy over the bytes to sort the lines by
+    kind, one ``split`` and one float conversion for all ``v`` lines, one for all ``f``: 0.22 ->
+    0.07 s for the 26k-vertex ICT head instead of a Python loop over 80 000 lines); None when
+    the file is not plain, and then ``_parse_lines`` reads it (and words any error).
+
+    Plain: ASCII, no ``\\`` continuations or tabs, tokens separated by single spaces with none
+    at a line's start or end, ``v`` lines of exactly three numbers, ``vt`` of two, ``f`` of at
+    least three corners, every other line's first token none of v, vt, f. Then a line's token
+    count is its space count plus one, the tokens of all ``v`` lines can be converted together,
+    and the counts of elements before each face (negative indices) and its ``usemtl`` follow
+    from the line numbers by a binary search: the same ``ObjMesh`` as ``_parse_lines``'s.
+    """
+    if not text.isascii():
+        return None
+    text = text.replace("\r\n", "\n").replace("\r", "\n")
+    if "\\" in text or any(c in text for c in "\t\v\f\x1c\x1d\x1e\x1f"):
+        return None  # (whitespace str.split() splits at besides " " and the line ends)
+    raw = np.frombuffer(text.encode("ascii"), dtype=np.uint8)
+    newline = np.flatnonzero(raw == 10)
+    starts = np.concatenate([[0], newline + 1])
+    ends = np.concatenate([newline, [len(raw)]])
+    padded = np.concatenate([raw, np.zeros(3, np.uint8)])
+    c0, c1, c2 = padded[starts], padded[starts + 1], padded[starts + 2]
+    space = 32
+    is_v = (c0 == ord("v")) & (c1 == space)
+    is_t = (c0 == ord("v")) & (c1 == ord("t")) & (c2 == space)
+    is_f = (c0 == ord("f")) & (c1 == space)
+    if not is_v.any():
+        return None
+    other = np.flatnonzero(~(is_v | is_t | is_f | (starts == ends) | (c0 == ord("#"))))
+    # Per line counts of a byte by binary search in its positions (cumsums over every byte
+    # would cost more than the whole parse).
+    def per_line(byte):
+        at = np.flatnonzero(raw == byte)
+        return np.searchsorted(at, ends) - np.searchsorted(at, starts)
+
+    spaces = per_line(space)
+    kinds = is_v | is_t | is_f
+    at = np.flatnonzero(raw == space)
+    doubled = at[1:][np.diff(at) == 1]  # the second space of each pair
+    if kinds[np.searchsorted(starts, doubled, side="right") - 1].any() or (raw[ends[kinds] - 1] == space).any():
+        return None  # two spaces or one at the end in a v, vt or f line (comments may have them)
+    face_sizes = spaces[is_f]
+    if (spaces[is_v] != 3).any() or (spaces[is_t] != 2).any() or (face_sizes < 3).any():
+        return None
+    line_bytes = ends - starts + 1  # with its newline (the last line's is the end of the text)
+    # The lines' heads ("v", "vt", "f") and the corners' slashes as spaces: then each kind of
+    # line is one run of numbers for np.fromstring (C's parser, the same float64 as float()).
+    blanked = raw.copy()
+    for of_kind, width in ((is_v, 1), (is_t, 2), (is_f, 1)):
+        for offset in range(width):
+            blanked[starts[of_kind] + offset] = space
+
+    def numbers(of_kind, dtype, count):
+        chunk = blanked[np.repeat(of_kind, line_bytes)[:len(raw)]].tobytes()
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # numpy 1.x warns where 2.x raises on a token it cannot read
+            try:
+                values = np.fromstring(chunk, dtype=dtype, sep=" ")
+            except (ValueError, DeprecationWarning):
+                return None
+        return values if values.size == count else None
+
+    materials, material_index, mtllib = [], {}, []
+    use_at, use_material = [], []
+    for i in other.tolist():
+        line = text[starts[i]:ends[i]]
+        key = line.split(None, 1)[0] if line.strip() else ""
+        if key in ("v", "vt", "f"):
+            return None  # "v" alone, "vt" without numbers, ...: _parse_lines words the error
+        if key == "usemtl":
+            name = line.strip()[len("usemtl"):].strip()
+            if name not in material_index:
+                material_index[name] = len(materials)
+                materials.append(name)
+            use_at.append(i)
+            use_material.append(material_index[name])
+        elif key == "mtllib":
+            mtllib.append(line.strip()[len("mtllib"):].strip())
+    vertices = numbers(is_v, np.float64, 3 * int(is_v.sum()))
+    uvs = numbers(is_t, np.float64, 2 * int(is_t.sum())) if is_t.any() else None
+    if vertices is None or (is_t.any() and uvs is None):
+        return None
+    vertices = vertices.reshape(-1, 3)
+    uvs = None if uvs is None else uvs.reshape(-1, 2)
+    if not np.isfinite(vertices).all() or (uvs is not None and not np.isfinite(uvs).all()):
+        return None
+    # Corners: all "v" or all "v/vt" (one slash per corner, no "//"); other forms line by line.
+    n_corners = int(face_sizes.sum())
+    slashes = per_line(ord("/"))[is_f]
+    if not (slashes == 0).all() and not ((slashes == face_sizes).all() and b"//" not in raw.tobytes()):
+        return None
+    per = 1 if (slashes == 0).all() else 2
+    blanked[raw == ord("/")] = space
+    corners = numbers(is_f, np.int64, per * n_corners) if n_corners else np.zeros(0, np.int64)
+    if corners is None:
+        return None
+    corners = corners.reshape(-1, per)
+    v_at, t_at, f_at = np.flatnonzero(is_v), np.flatnonzero(is_t), np.flatnonzero(is_f)
+    face_vcount = np.searchsorted(v_at, f_at)
+    face_tcount = np.searchsorted(t_at, f_at)
+    face_materials = None
+    if use_at:
+        last_use = np.searchsorted(np.array(use_at, dtype=np.int64), f_at) - 1
+        face_materials = np.where(last_use >= 0, np.array(use_material, dtype=np.int64)[np.maximum(last_use, 0)], -1)
+    try:
+        return _assemble(vertices, uvs, None, face_sizes.tolist(), (f_at + 1).tolist(), face_vcount,
+                         face_tcount, face_materials, materials, mtllib, source,
+                         corner_indices=(corners[:, 0], corners[:, 1] if per == 2 else None))
+    except InputError:
+        return None  # _parse_lines names the error the same way
+
+
+def _parse_lines(text, source):
+    """``parse_obj`` line by line: any OBJ text, with the errors' line numbers."""
     vert_rows, vert_lines = [], []
     uv_rows, uv_lines = [], []
     corner_tokens = []        # flat list of corner strings
@@ -259,9 +379,19 @@ def parse_obj(data, source="mesh.obj"):
     if not vert_rows:
         raise InputError("no vertices ('v x y z' lines) in the file", source)
     vertices = _float_rows(vert_rows, vert_lines, source, "vertex")
-    n_vertices = len(vertices)
     uvs = _float_rows(uv_rows, uv_lines, source, "texture coordinate") if uv_rows else None
-    n_uvs = len(uv_rows)
+    face_materials = np.array(face_mat, dtype=np.int64) if any_material else None
+    return _assemble(vertices, uvs, corner_tokens, face_sizes, face_lines, face_vcount, face_tcount,
+                     face_materials, materials, mtllib, source)
+
+
+def _assemble(vertices, uvs, corner_tokens, face_sizes, face_lines, face_vcount, face_tcount, face_materials,
+              materials, mtllib, source, corner_indices=None):
+    """The ``ObjMesh`` from the parsed elements: corner tokens split into vertex and texture
+    indices (or ``corner_indices``, (vertex, texture or None) raw OBJ indices as int64), validated
+    (``face_lines``: each face's line number, for the errors)."""
+    n_vertices = len(vertices)
+    n_uvs = 0 if uvs is None else len(uvs)
 
     sizes = np.array(face_sizes, dtype=np.int64)
     offsets = np.zeros(len(sizes) + 1, dtype=np.int64)
@@ -270,7 +400,10 @@ def parse_obj(data, source="mesh.obj"):
     face_of_corner = np.repeat(np.arange(len(sizes)), sizes)
 
     # Corner forms: v | v/vt | v//vn | v/vt/vn. A file using one form throughout is split in bulk.
-    v_tokens, t_tokens = _split_corners(corner_tokens)
+    if corner_indices is not None:
+        v_tokens, t_tokens = corner_indices
+    else:
+        v_tokens, t_tokens = _split_corners(corner_tokens)
     if v_tokens is None:
         v_tokens, t_tokens = [], []
         for token in corner_tokens:
@@ -285,9 +418,12 @@ def parse_obj(data, source="mesh.obj"):
     vcount = np.array(face_vcount, dtype=np.int64)[face_of_corner] if n_corners else np.zeros(0, np.int64)
     face_vertices = _indices(v_tokens, vcount, n_vertices, "face index", source, face_lines, face_of_corner)
 
-    face_uvs = None
-    if t_tokens is not None and any(t_tokens):
+    face_uvs, has = None, None
+    if isinstance(t_tokens, np.ndarray):  # every corner has one
+        has = np.ones(len(t_tokens), dtype=bool)
+    elif t_tokens is not None and any(t_tokens):
         has = np.array([bool(t) for t in t_tokens])
+    if has is not None:
         tcount = np.array(face_tcount, dtype=np.int64)[face_of_corner]
         face_uvs = np.full(n_corners, -1, dtype=np.int64)
         if n_uvs == 0:
@@ -295,10 +431,10 @@ def parse_obj(data, source="mesh.obj"):
             raise InputError(f"line {face_lines[face_of_corner[first]]}: face refers to a texture coordinate "
                              "but the file has no 'vt' lines", source)
         where = np.flatnonzero(has)
-        face_uvs[where] = _indices([t_tokens[i] for i in where], tcount[where], n_uvs, "texture index",
+        chosen = t_tokens if isinstance(t_tokens, np.ndarray) else [t_tokens[i] for i in where]
+        face_uvs[where] = _indices(chosen, tcount[where], n_uvs, "texture index",
                                    source, face_lines, face_of_corner[where])
 
-    face_materials = np.array(face_mat, dtype=np.int64) if any_material else None
     return ObjMesh(vertices, offsets, face_vertices, uvs, face_uvs, face_materials, materials, mtllib)
 
 
@@ -341,13 +477,16 @@ def _float_rows(rows, lines, source, what):
 
 
 def _indices(tokens, count_before, n_total, what, source, face_lines, face_of_token):
-    """1-based / negative OBJ indices (strings) -> 0-based int64, validated."""
-    if not tokens:
+    """1-based / negative OBJ indices (strings, or int64 already) -> 0-based int64, validated."""
+    if len(tokens) == 0:
         return np.zeros(0, dtype=np.int64)
-    try:
-        raw = np.array(list(map(int, tokens)), dtype=np.int64)
-    except (ValueError, OverflowError, TypeError):
-        raw = None
+    if isinstance(tokens, np.ndarray):
+        raw = tokens
+    else:
+        try:
+            raw = np.array(list(map(int, tokens)), dtype=np.int64)
+        except (ValueError, OverflowError, TypeError):
+            raw = None
     if raw is None:
         values = []
         for i, token in enumerate(tokens):

@@ -128,3 +128,56 @@ def test_with_vertices_shares_topology():
     assert isinstance(other, ObjMesh)
     np.testing.assert_array_equal(other.vertices[1], [2.0, 0.0, 0.0])
     np.testing.assert_array_equal(mesh.vertices[1], [1.0, 0.0, 0.0])
+
+
+PLAIN = """# exported  with two spaces in a comment
+mtllib m.mtl
+v 0 0 0
+v 1 0 0
+v 1 1 0
+vt 0 0
+vt 1 0
+vt 1 1
+usemtl skin
+f 1/1 2/2 3/3
+v 0 1 0
+vt 0 1
+f 1/1 -2/-2 -1/-1 2/2
+usemtl eye
+f -1/1 -2/2 -3/3
+"""
+
+
+def test_plain_files_are_read_in_bulk_with_the_same_result():
+    from core.obj import _parse_lines, _parse_plain
+
+    bulk = _parse_plain(PLAIN, "plain.obj")
+    assert bulk is not None  # a plain file takes the bulk path
+    # Values by hand: negative indices count back from the elements read before the face.
+    assert bulk.face_vertices.tolist() == [0, 1, 2, 0, 2, 3, 1, 3, 2, 1]
+    assert bulk.face_uvs.tolist() == [0, 1, 2, 0, 2, 3, 1, 0, 1, 2]
+    assert bulk.face_materials.tolist() == [0, 0, 1] and bulk.material_names == ["skin", "eye"]
+    assert bulk.mtllib == ["m.mtl"] and bulk.uvs.shape == (4, 2)
+    np.testing.assert_array_equal(bulk.vertices[3], [0.0, 1.0, 0.0])
+    # Not plain (two spaces in a v line, a tab, 4 numbers on a v line, a "v//vn" corner):
+    # left to the line-by-line reader, which reads them or names the line.
+    for text in (PLAIN.replace("v 1 1 0", "v 1  1 0"), PLAIN.replace("v 1 1 0", "v\t1 1 0"),
+                 PLAIN.replace("v 1 1 0", "v 1 1 0 1"), PLAIN.replace("f -1/1", "f -1//1")):
+        assert _parse_plain(text, "x.obj") is None
+    assert parse_obj(PLAIN.replace("v 1 1 0", "v 1  1 0")).vertices.tolist() == bulk.vertices.tolist()
+    with pytest.raises(InputError, match="line 3: vertex: expected a number"):
+        parse_obj(PLAIN.replace("v 0 0 0", "v 0 0 x"), "plain.obj")
+    with pytest.raises(InputError, match="line 13: face index -5 outside"):
+        parse_obj(PLAIN.replace("f 1/1 -2/-2", "f 1/1 -5/-2"), "plain.obj")
+
+
+@pytest.mark.shared_data
+def test_bulk_and_line_by_line_readers_agree_on_the_ict_head(shared_data):
+    from core.obj import _parse_lines, _parse_plain
+
+    text = (shared_data("ict_facekit") / "generic_neutral_mesh.obj").read_text(encoding="utf-8")
+    bulk, lines = _parse_plain(text, "ict.obj"), _parse_lines(text, "ict.obj")
+    assert bulk is not None
+    for name in ("vertices", "face_offsets", "face_vertices", "uvs", "face_uvs", "face_materials"):
+        np.testing.assert_array_equal(getattr(bulk, name), getattr(lines, name), err_msg=name)
+    assert bulk.material_names == lines.material_names
