@@ -38,15 +38,20 @@ def _keep_freed_memory():
     """Ask glibc's malloc (Linux) to keep freed blocks for reuse instead of returning them to
     the system: numpy's large temporaries (tens of MB per array at 2048^2) are otherwise
     mapped afresh and page-faulted in every time (the bake spent a fifth of its CPU time in the
-    kernel so, 350 000 faults at 2048^2, 150 000 with this). A command-line process only (not
-    Blender's): its memory is returned when it exits. Elsewhere, or if refused: nothing."""
+    kernel so, 350 000 faults at 2048^2, 150 000 with this). One heap for all threads
+    (M_ARENA_MAX 1): the bake's photo threads otherwise get arenas of their own, which give
+    their freed blocks back to the system as these settings do not ask (1024^2: 115 000 faults
+    -> 65 000, system time 0.4-0.7 -> 0.2-0.4 s; the few big allocations do not contend for
+    the one lock). A command-line process only (not Blender's): its memory is returned when
+    it exits. Elsewhere, or if refused: nothing."""
     if not sys.platform.startswith("linux"):
         return
     try:
         import ctypes
 
         libc = ctypes.CDLL(None)
-        m_trim_threshold, m_mmap_threshold = -1, -3  # malloc.h
+        m_trim_threshold, m_mmap_threshold, m_arena_max = -1, -3, -8  # malloc.h
+        libc.mallopt(m_arena_max, 1)  # before any thread: every thread then uses the main heap
         libc.mallopt(m_mmap_threshold, 1 << 30)  # blocks below 1 GiB come from the heap
         libc.mallopt(m_trim_threshold, (1 << 31) - 1)  # and its top is not trimmed
     except (OSError, AttributeError):

@@ -44,7 +44,8 @@ def read_photo(path):
             if mode == "F":
                 grey = np.asarray(img, dtype=np.float32)
                 return np.repeat(grey[..., None], 3, axis=2)
-            rgb = np.asarray(img.convert("RGB"), dtype=np.uint8)
+            # (An RGB image as it is: convert("RGB") would copy its 9 MB first.)
+            rgb = np.asarray(img if mode == "RGB" else img.convert("RGB"), dtype=np.uint8)
             return srgb8_to_linear(rgb)
     except FileNotFoundError:
         raise InputError("photo file not found", source=str(path)) from None
