@@ -96,6 +96,7 @@ def fixture(folder, views, out):
     for each of ``views`` (image stems) of a render folder its true camera, the face's score and
     the 468 landmarks (x, y, z pixels, 2 decimals), with the true feature positions."""
     from core import detect
+    from core.outputs import plain_zeros
 
     folder = pathlib.Path(folder)
     d = np.load(folder / "landmarks.npz")
@@ -118,7 +119,8 @@ def fixture(folder, views, out):
            "triangles": detect.mesh_triangles().tolist(), "views": rows,
            "points3d": {n: np.round(p, 6).tolist() for n, p in truth["points3d"].items()}}
     pathlib.Path(out).parent.mkdir(parents=True, exist_ok=True)
-    pathlib.Path(out).write_text(json.dumps(doc, separators=(",", ":")) + "\n")
+    # no negative zeros: rounding writes -0.0 where the last bits differ between processors
+    pathlib.Path(out).write_text(json.dumps(plain_zeros(doc), separators=(",", ":")) + "\n")
 
 
 # ----------------------------------------------------------------------------- data
