@@ -307,6 +307,21 @@ def depth_buffer(pixels, depth, triangles, width, height, near=1e-9):
     return zbuf.reshape(int(height), int(width))
 
 
+def sample_at_texels(seen, image, texels, gain=None):
+    """(m, 3) float64 colours of one photo at ``texels`` (sorted texel indices), NaN where the
+    photo does not see them: ``seen`` is the photo's (idx, px) from the bake (its seen texels,
+    sorted, and their pixel positions), sampled by ``sample_bilinear``, times ``gain`` (3,)
+    (float32, as the bake applies it) when given."""
+    idx, px = seen
+    out = np.full((len(texels), 3), np.nan)
+    if len(idx):
+        pos = np.minimum(np.searchsorted(idx, texels), len(idx) - 1)
+        hit = idx[pos] == texels
+        values = sample_bilinear(image, px[pos[hit], 0], px[pos[hit], 1])
+        out[hit] = values if gain is None else values * np.asarray(gain, np.float32)
+    return out
+
+
 def sample_bilinear(image, x, y):
     """Bilinear samples of ``image`` (H, W) or (H, W, C) at continuous pixel positions.
 

@@ -50,7 +50,7 @@ relightable map), not for predicting a photo whose light is unknown.
 """
 import numpy as np
 
-from .raster import sample_bilinear
+from .raster import sample_at_texels, sample_bilinear
 
 
 def _cells(size, index, max_side):
@@ -176,13 +176,5 @@ def photo_fields(size, index, weights, where_px, images, gains, reference, sigma
     smooth: a subsample gives the same low-pass)."""
     K, n = np.asarray(weights).shape
     sub = np.arange(0, n, max(1, n // max_texels))
-    colours = []
-    for k in range(K):
-        idx, pk = where_px[k]
-        c = np.full((len(sub), 3), np.nan)
-        if len(idx):
-            pos = np.minimum(np.searchsorted(idx, sub), len(idx) - 1)
-            hit = idx[pos] == sub
-            c[hit] = sample_bilinear(images[k], pk[pos[hit], 0], pk[pos[hit], 1]) * np.asarray(gains[k], np.float32)
-        colours.append(c)
+    colours = [sample_at_texels(where_px[k], images[k], sub, gains[k]) for k in range(K)]
     return gain_fields(size, np.asarray(index)[sub], np.asarray(weights)[:, sub], colours, reference, sigma, **options)

@@ -70,7 +70,7 @@ import numpy as np
 from .errors import InputError, report_progress
 from .labelling import (_grid, texel_rows_cols, band_weights, label_cost, label_triangles, low_pass, low_pass_rows,
                         triangle_adjacency, triangle_statistics, seam_triangles, wide_weights)
-from .raster import depth_buffer, rasterise_uv, sample_bilinear
+from .raster import depth_buffer, rasterise_uv, sample_at_texels, sample_bilinear
 from .view_dependent import view_weights  # noqa: F401  (re-exported: the contract's name)
 from .colour import linear_to_srgb, srgb_to_linear  # noqa: F401  (re-exported)
 from .seam_levelling import field_gains, photo_fields
@@ -889,15 +889,7 @@ def _gains_to_texture(texture, weight, size, texel_index, images, weights, where
     x, y = (cols + 0.5) * side / size, (rows + 0.5) * side / size
     ref_colour = sample_bilinear(texture, x, y).astype(np.float64)
     ref_w = sample_bilinear(weight[..., None], x, y).reshape(-1)
-    samples = []
-    for k in range(K):
-        idx, pk = where_px[k]
-        s = np.full((len(seen), 3), np.nan)
-        if len(idx):
-            pos = np.minimum(np.searchsorted(idx, seen), len(idx) - 1)
-            hit = idx[pos] == seen
-            s[hit] = sample_bilinear(images[k], pk[pos[hit], 0], pk[pos[hit], 1])
-        samples.append(s)
+    samples = [sample_at_texels(where_px[k], images[k], seen) for k in range(K)]
     samples.append(np.where((ref_w > 0.05)[:, None], ref_colour, np.nan))
     sub_w = np.vstack([weights[:, seen] * (weights[:, seen] > 0.05), (ref_w * (ref_w > 0.05))[None]])
     return estimate_gains(samples, sub_w, reference=K)[:K]
@@ -923,12 +915,7 @@ def _choose_photos(V, tris, selected, uv, geo, cameras, images, gains, weights, 
     sub = np.arange(0, n, stride)
     sub_colours = np.full((K, len(sub), 3), np.nan, dtype=np.float32)
     for k in range(K):
-        idx, pk = where_px[k]
-        if len(idx) == 0:
-            continue
-        pos = np.minimum(np.searchsorted(idx, sub), len(idx) - 1)
-        hit = idx[pos] == sub
-        sub_colours[k, hit] = sample_bilinear(images[k], pk[pos[hit], 0], pk[pos[hit], 1]) * gains[k].astype(np.float32)
+        sub_colours[k] = sample_at_texels(where_px[k], images[k], sub, gains[k])
     mean_w, visible, spread, disagreement = triangle_statistics(geo.triangle, m, weights, sub, sub_colours,
                                                                 [q[0] for q in where_px])
     density = np.column_stack([pixels_per_texel(V, tris[selected], uv, cam, size) for cam in cameras])
@@ -1138,16 +1125,7 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         multi = np.flatnonzero(count >= 2)
         if len(multi) > 200_000:
             multi = multi[:: len(multi) // 200_000 + 1]
-        samples = []
-        for k in range(K):
-            idx, pk = where_px[k]
-            pos = np.searchsorted(idx, multi)
-            pos = np.minimum(pos, max(len(idx) - 1, 0))
-            hit = (len(idx) > 0) & (idx[pos] == multi) if len(idx) else np.zeros(len(multi), bool)
-            s = np.full((len(multi), 3), np.nan)
-            if hit.any():
-                s[hit] = sample_bilinear(images[k], pk[pos[hit], 0], pk[pos[hit], 1])
-            samples.append(s)
+        samples = [sample_at_texels(where_px[k], images[k], multi) for k in range(K)]
         sub_w = weights[:, multi] * (weights[:, multi] > 0.05)
         gains = estimate_gains(samples, sub_w, reference=ref)
     fields = None
