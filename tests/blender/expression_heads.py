@@ -4,6 +4,7 @@ import bpy
 import numpy as np
 
 from blender_session import REPO
+from pixel_values import linear, srgb  # noqa: F401  (the expression tests import them from here)
 
 SIZE = 16          # side of the flat textures and of the test renders, pixels
 
@@ -61,16 +62,6 @@ def evaluated_world_vertices(obj, values):
         evaluated.to_mesh_clear()
     matrix = np.array(obj.matrix_world, dtype=np.float64)
     return co @ matrix[:3, :3].T + matrix[:3, 3]
-
-
-def linear(c):
-    c = np.asarray(c, dtype=np.float64)
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-
-
-def srgb(x):
-    x = np.clip(np.asarray(x, dtype=np.float64), 0.0, 1.0)
-    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055)
 
 
 def flat_image(name, rgb, coverage_left_only=False):

@@ -13,6 +13,7 @@ import pytest
 import bpy
 
 import expression_scene as es
+from pixel_values import linear, srgb
 from workflow_scene import CHECKER, H, W, addon, run_fit
 
 #: Known per-channel exposure / white balance changes (linear light).
@@ -21,17 +22,6 @@ GAINS = np.array([1.45, 1.0, 0.62])
 #: nose of the frontal photo.
 HAND = (slice(190, 290), slice(130, 215))
 GREEN = np.array([0.0, 1.0, 0.0])
-
-
-def srgb(linear):
-    """The sRGB encoding (IEC 61966-2-1), written out here rather than taken from the core."""
-    c = np.clip(np.asarray(linear, dtype=np.float64), 0.0, 1.0)
-    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1.0 / 2.4) - 0.055)
-
-
-def linear(encoded):
-    c = np.asarray(encoded, dtype=np.float64)
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
 
 def pixels(image):

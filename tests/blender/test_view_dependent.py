@@ -19,6 +19,7 @@ import pytest
 import bpy
 import mathutils
 
+from pixel_values import image_rgba, linear as srgb_to_linear
 from workflow_scene import H, W, addon, cycles_settings, key_vertices, run_fit
 
 pytestmark = pytest.mark.shared_data
@@ -26,19 +27,6 @@ pytestmark = pytest.mark.shared_data
 SET = "FaceSynth Head neutral"
 RES = 64
 w, h = W // 4, H // 4
-
-
-def srgb_to_linear(c):
-    """IEC 61966-2-1, written out here rather than taken from the core."""
-    c = np.asarray(c, dtype=np.float64)
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-
-
-def image_rgba(image):
-    """(height, width, 4) pixels of a Blender image, bottom row first (Blender's order)."""
-    pixels = np.empty(image.size[0] * image.size[1] * 4, dtype=np.float32)
-    image.pixels.foreach_get(pixels)
-    return pixels.reshape(image.size[1], image.size[0], 4).astype(np.float64)
 
 
 def bilinear(rgba, uv):

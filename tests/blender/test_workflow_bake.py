@@ -6,24 +6,12 @@ import pytest
 
 import bpy
 
+from pixel_values import image_rgba, srgb
 from workflow_scene import CHECKER, H, W, cycles_settings, key_vertices, render, run_fit, start, to_world
-
-
-def srgb(linear):
-    """The sRGB encoding (IEC 61966-2-1), written out here rather than taken from the core."""
-    c = np.asarray(linear, dtype=np.float64)
-    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1.0 / 2.4) - 0.055)
 
 
 #: The photos' two checker colours as stored in an 8-bit (sRGB) image.
 CHECKER_SRGB = srgb(np.array(CHECKER))
-
-
-def image_rgba(image):
-    """(height, width, 4) pixels of a Blender image, bottom row first (Blender's order)."""
-    pixels = np.empty(image.size[0] * image.size[1] * 4, dtype=np.float32)
-    image.pixels.foreach_get(pixels)
-    return pixels.reshape(image.size[1], image.size[0], 4)
 
 
 def near_checker(rgb, tolerance=0.08):
