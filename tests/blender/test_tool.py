@@ -525,15 +525,21 @@ def test_after_a_placement_the_next_unplaced_feature_visible_in_that_photo_is_ac
     assert hidden not in proposals.visible_features(work, head, work.photo_set, left)
 
 
+def fit_with_nostril_moved(scene, pixels):
+    """Move the front photo's nostril_l ``pixels`` to the right (a point off the others) and
+    fit; returns (index, front photo), re-read after the fit."""
+    index, front = photo_named(scene, "front.png")
+    front.points["nostril_l"].co = (front.points["nostril_l"].co[0] + pixels, front.points["nostril_l"].co[1])
+    assert bpy.ops.facesynth.fit() == {"FINISHED"}
+    return index, scene.facesynth.photos["front.png"]
+
+
 # -- errors where the artist looks --------------------------------------------------------------------
 
 def test_error_lines_join_each_point_to_blenders_own_reprojection_and_the_worst_are_listed(project, tmp_path):
     scene, head, _ = inputs(project, tmp_path)
-    index, front = photo_named(scene, "front.png")
-    front.points["nostril_l"].co = (front.points["nostril_l"].co[0] + 8.0, front.points["nostril_l"].co[1])
-    assert bpy.ops.facesynth.fit() == {"FINISHED"}
+    index, front = fit_with_nostril_moved(scene, 8.0)
     work = scene.facesynth
-    front = work.photos["front.png"]
     points3d = svc("services.proposals").fitted_points3d(work.photo_set)
     lines = svc("services.reprojection").error_lines(front, points3d)
     assert {n for *_, n in lines} == set(svc("services.points").fit_points(front))
@@ -607,11 +613,8 @@ def redness(rgba):
 
 def test_the_overlay_draws_a_red_line_from_the_worst_point_to_blenders_reprojection(project, tmp_path, gpu_drawing):
     scene, head, _ = inputs(project, tmp_path)
-    index, front = photo_named(scene, "front.png")
-    front.points["nostril_l"].co = (front.points["nostril_l"].co[0] + 25.0, front.points["nostril_l"].co[1])
-    assert bpy.ops.facesynth.fit() == {"FINISHED"}
+    index, front = fit_with_nostril_moved(scene, 25.0)
     work = scene.facesynth
-    front = work.photos["front.png"]
     view = aim_at(front.plane)
     # the truth: the clicked point, and the fitted empty through the fitted camera (Blender's projection)
     empty = to_world(head, [work.features["nostril_l"].empty.location[:]])
