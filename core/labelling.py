@@ -395,7 +395,7 @@ def wide_weights(size, index, texel_label, K, sigma, max_side=512, grid=None):
     """(K, n) the low band's weights: the labels' indicators blurred by a Gaussian of ``sigma``
     texels (normalised over labelled texels), at most at ``max_side`` squared, interpolated.
     1 for the label's photo farther than about 2 sigma from a seam, a wide ramp across it.
-    ``grid``: ``_grid(size, index, max_side)`` if already made (it is shared with ``low_pass``)."""
+    ``grid``: ``_grid(size, index, max_side)`` if already made (it is shared with ``low_pass_rows``)."""
     from scipy import ndimage
 
     block, s, rows, cols, cell = _grid(size, index, max_side) if grid is None else grid
@@ -430,20 +430,13 @@ def wide_weights(size, index, texel_label, K, sigma, max_side=512, grid=None):
     return w
 
 
-def low_pass(size, index, values, known, sigma, max_side=512):
-    """Normalised Gaussian low-pass of per-texel ``values`` (n, C) over the texels ``known``
-    (n,) bool of an S x S map: G * (values known) / G * known, computed at most at
-    ``max_side`` squared (block sums) and interpolated bilinearly back at the texels; 0 (not
-    computed) where the low-passed values all vanish (``values`` is mostly 0 here: the two
-    bands differ only near the seams)."""
-    values = np.asarray(values, dtype=np.float32)
-    out = low_pass_rows(_grid(size, index, max_side), np.ascontiguousarray(values.T), known, sigma)
-    return np.ascontiguousarray(out.T)
-
-
 def low_pass_rows(grid, values, known, sigma, known_only=False):
-    """``low_pass`` on ``_grid``'s ``grid`` with ``values`` as rows (C, n) float32, returning
-    (C, n); ``known_only``: evaluated at the ``known`` texels only (0 elsewhere)."""
+    """Normalised Gaussian low-pass of per-texel ``values`` (C, n) float32 rows over the texels
+    ``known`` (n,) bool of an S x S map: G * (values known) / G * known, computed on ``_grid``'s
+    ``grid`` (block sums, at most ``max_side`` squared) and interpolated bilinearly back at the
+    texels, returning (C, n); 0 (not computed) where the low-passed values all vanish (``values``
+    is mostly 0 here: the two bands differ only near the seams). ``known_only``: evaluated at
+    the ``known`` texels only (0 elsewhere)."""
     from scipy import ndimage
 
     C = values.shape[0]

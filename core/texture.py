@@ -68,7 +68,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import InputError, report_progress
-from .labelling import (_grid, texel_rows_cols, band_weights, label_cost, label_triangles, low_pass, low_pass_rows,
+from .labelling import (_grid, texel_rows_cols, band_weights, label_cost, label_triangles, low_pass_rows,
                         triangle_adjacency, triangle_statistics, seam_triangles, wide_weights)
 from .raster import depth_buffer, rasterise_uv, sample_at_texels, sample_bilinear
 from .view_dependent import view_weights  # noqa: F401  (re-exported: the contract's name)
