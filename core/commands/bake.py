@@ -63,8 +63,8 @@ def add_arguments(parser):
                         help="select (default): one photo per region, blended only at the seams (no double "
                              "edges where photos disagree); mean: the weighted mean of all photos (before issue 15)")
     parser.add_argument("--reference", default=None, metavar="PHOTO",
-                        help="level every photo's colour to this one (its image name in cameras.json; "
-                             "default: the most frontal photo)")
+                        help="level every photo's colour to this one (its name in cameras.json, its file name "
+                             "or stem, or a path to it; default: the most frontal photo)")
     parser.add_argument("--reference-texture", default=None, metavar="TEXTURE.png",
                         help="level every photo's colour to this texture of the same UV layout instead "
                              "(e.g. the neutral's texture.png for an expression session)")
@@ -145,17 +145,7 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
     import os
 
     # Pillow decodes without holding the GIL: read the photos side by side.
-    ref = "frontal"
-    if reference is not None:
-        names = [c.image for c in cameras]
-        stems = [pathlib.Path(c.image).stem for c in cameras]
-        if reference in names:
-            ref = names.index(reference)
-        elif reference in stems:
-            ref = stems.index(reference)
-        else:
-            raise InputError(f"--reference {reference!r} is not a photo of cameras.json (photos: {', '.join(names)})",
-                             source=str(cameras_path))
+    ref = "frontal" if reference is None else reference_index(reference, cameras, paths, cameras_path)
     masks = read_masks(masks_dir, cameras) if masks_dir is not None else None
     ref_texture = ref_weight = None
     if reference_texture is not None:
@@ -216,6 +206,36 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
                            np.arange(len(uv_list), dtype=np.int64))
         staged.write_text(out / "textured.obj", obj_text(tri_mesh, header="cylindrical UVs by FaceSynth bake"))
     return summary
+
+
+def reference_index(reference, cameras, paths, cameras_path):
+    """Index of ``--reference`` among the photos of cameras.json.
+
+    The photo may be named as cameras.json writes it (``photos/front.jpg``), by its file name
+    (``front.jpg``) or stem (``front``), or by a path to the same file from the working folder
+    (what a shell's tab completion gives). A file name or stem that two photos share is refused
+    rather than guessed.
+    """
+    from ..errors import InputError
+
+    names = [c.image for c in cameras]
+    if reference in names:
+        return names.index(reference)
+    given = pathlib.Path(reference)
+    if given.exists():
+        matches = [i for i, path in enumerate(paths) if path.exists() and given.samefile(path)]
+        if matches:
+            return matches[0]
+    for key in (lambda n: pathlib.PurePath(n).name, lambda n: pathlib.PurePath(n).stem):
+        matches = [i for i, name in enumerate(names) if key(name) == reference]
+        if len(matches) > 1:
+            raise InputError(f"--reference {reference!r} names more than one photo of cameras.json "
+                             f"({', '.join(names[i] for i in matches)}): give the name as cameras.json writes it",
+                             source=str(cameras_path))
+        if matches:
+            return matches[0]
+    raise InputError(f"--reference {reference!r} is not a photo of cameras.json (photos: {', '.join(names)})",
+                     source=str(cameras_path))
 
 
 def read_reference_texture(texture_path, coverage_path=None):

@@ -321,6 +321,33 @@ def test_reference_photo_by_name_and_unknown_name_is_exit_2(scene, tmp_path):
     assert run.returncode == 2 and "nobody.png" in run.stderr and len(run.stderr.strip().splitlines()) == 1
 
 
+def test_reference_photo_by_file_name_stem_or_path(tmp_path):
+    """``--reference`` finds the photo by cameras.json's name, its file name, its stem or a path
+    to the same file; a file name two photos share is refused, naming both."""
+    from types import SimpleNamespace
+
+    from core.commands.bake import reference_index
+    from core.errors import InputError
+
+    images = ["views/front.jpg", "views/side.png", "other/front.png"]
+    paths = []
+    for image in images:
+        (tmp_path / image).parent.mkdir(exist_ok=True)
+        (tmp_path / image).write_bytes(b"")
+        paths.append(tmp_path / image)
+    cameras = [SimpleNamespace(image=image) for image in images]
+    where = tmp_path / "cameras.json"
+    assert reference_index("views/side.png", cameras, paths, where) == 1
+    assert reference_index("side.png", cameras, paths, where) == 1
+    assert reference_index("side", cameras, paths, where) == 1
+    assert reference_index("front.png", cameras, paths, where) == 2
+    assert reference_index(str(tmp_path / "other" / "front.png"), cameras, paths, where) == 2
+    with pytest.raises(InputError, match="views/front.jpg, other/front.png"):
+        reference_index("front", cameras, paths, where)
+    with pytest.raises(InputError, match="is not a photo"):
+        reference_index("back.png", cameras, paths, where)
+
+
 def test_blend_mean_is_the_weighted_mean(scene, tmp_path):
     cameras, mesh = scene
     for blend in ("mean", "select"):
