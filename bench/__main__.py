@@ -14,6 +14,8 @@ import platform
 import re
 import sys
 
+from core.errors import InputError
+
 from . import BENCHMARKS, load
 
 DOC = pathlib.Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
@@ -67,7 +69,11 @@ def main(argv=None):
         if options and not all(key in takes for key in options):
             parser.error(f"benchmark {module.NAME} does not take --photos/--points")
         print(f"[bench] {module.NAME} ...", file=sys.stderr)
-        body = module.run(quick=args.quick, **options)
+        try:
+            body = module.run(quick=args.quick, **options)
+        except InputError as error:  # bad --photos/--points: one line, as the core's commands do
+            print(f"python -m bench {module.NAME}: {error}", file=sys.stderr)
+            return 2
         print(body)
         if not args.quick and not options:
             record(module.NAME, module.TITLE, body)

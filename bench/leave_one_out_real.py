@@ -111,6 +111,10 @@ def detect_python():
 def _core(python, *args, cwd):
     proc = subprocess.run([str(python), "-m", "core", *map(str, args)], cwd=cwd, capture_output=True, text=True,
                           env=dict(os.environ, PYTHONPATH=str(REPO)))
+    if proc.returncode == 2:  # the command's own one-line message about the input
+        from core.errors import InputError
+
+        raise InputError(proc.stderr.strip().splitlines()[-1])
     if proc.returncode not in (0, 3):
         raise RuntimeError(f"python -m core {' '.join(map(str, args))}: {proc.stderr}")
     last = proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else ""
@@ -417,8 +421,16 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
 
 def run(quick=False, photos=None, points=None, picture=None):
     photos_dir = pathlib.Path(photos) if photos else PHOTOS
-    if not photos_dir.is_dir():
+    if photos is None and not photos_dir.is_dir():
         return f"Skipped: {photos_dir} is absent (see README, 'Test data')."
+    if photos is not None:
+        from core.detect import list_photos
+        from core.errors import InputError
+
+        found = list_photos(photos_dir)  # InputError naming the folder when missing or empty
+        if len(found) < 3:
+            raise InputError(f"{len(found)} photo(s); leaving one out needs at least 3 of one person",
+                             source=str(photos_dir))
     if points is None and not detect_python().exists():
         return "Skipped: the detector's environment is absent (make .venv-detect, or give --points)."
     work = pathlib.Path(tempfile.mkdtemp(prefix="facesynth-bench-loo-real-"))
