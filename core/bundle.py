@@ -150,16 +150,18 @@ def adjust(R, t, f, P, cam, pt, xy, *, cam_free=None, focal_free=None, point_fre
         info["converged"] = True
         return R, t, f, P, info
     lo, hi = _focal_limits(focal_bounds, K)
-    held = np.zeros(K, bool)  # free focal lengths that reached a bound stay there
+    held = np.zeros(K, bool)  # free focal lengths on a bound (released when the gradient points inward)
     info["focal_at_bound"] = held.tolist()
     lam, nu = 1e-3, 2.0
     for iteration in range(1, max_iterations + 1):
         info["iterations"] = iteration
         J = _jacobian(R, t, f, P, cam, pt, cam_col, focal_col, pt_col, n_par)
-        if held.any():
-            J[:, focal_col[held]] = 0.0
         if weights is not None:
             J *= np.repeat(sw[:, 0], 2)[:, None]
+        if held.any():
+            k_held = np.nonzero(held)[0]
+            held[k_held[_released(J[:, focal_col[k_held]].T @ res.reshape(-1), f[k_held], lo[k_held])]] = False
+            J[:, focal_col[held]] = 0.0
         g = J.T @ res.reshape(-1)
         H = J.T @ J
         diag = np.diag(H).copy()
@@ -212,6 +214,16 @@ def _root_weights(weights, n):
     if not np.all(np.isfinite(w) & (w > 0)):
         raise ValueError("observation weights must be finite and positive")
     return np.sqrt(w)[:, None]
+
+
+def _released(gradient, focal, lower):
+    """Which held focal lengths leave their bound: those whose cost gradient points into the
+    range (at the lower bound a negative gradient, at the upper a positive one), the active-set
+    rule of projected gradient methods (Nocedal and Wright, "Numerical Optimization", 2006,
+    section 16.7). An early step that overshot to a bound is so undone; a focal the photos do not
+    measure has a gradient near zero at its bound and whichever sign the noise gives it."""
+    at_lower = focal <= lower
+    return np.where(at_lower, gradient < 0.0, gradient > 0.0)
 
 
 def _focal_limits(focal_bounds, K):
@@ -309,10 +321,14 @@ def adjust_schur(R, t, f, P, cam, pt, xy, *, focal_free=None, point_free=None, m
     lam, nu = float(initial_damping), 2.0
     for iteration in range(1, max_iterations + 1):
         info["iterations"] = iteration
-        moving = focal_free & ~held
-        fmask = moving[cam].astype(np.float64)
         X = (R[cam] @ P[pt][:, :, None])[:, :, 0] + t[cam]
         x, y, zz = X[:, 0], X[:, 1], X[:, 2]
+        if held.any():  # as in ``adjust``: d(cost)/df of each camera, from d(u, v)/df = (x, y) / z
+            g_f = by_cam @ ((x * res[:, 0] + y * res[:, 1]) / zz * sw[:, 0])
+            k_held = np.nonzero(held)[0]
+            held[k_held[_released(g_f[k_held], f[k_held], lo[k_held])]] = False
+        moving = focal_free & ~held
+        fmask = moving[cam].astype(np.float64)
         fz = f[cam] / zz
         dX = np.zeros((n, 2, 3))
         dX[:, 0, 0] = fz

@@ -69,3 +69,20 @@ def test_a_focal_inside_its_range_is_untouched_by_the_bounds(solver):
     np.testing.assert_allclose(fb, fa, rtol=1e-9)
     # and the focal lengths are measured: within 3 % of the truth (0.3 px noise)
     np.testing.assert_allclose(fb / f, 1.0, atol=0.03)
+
+
+@pytest.mark.parametrize("solver", [adjust, adjust_schur])
+def test_a_focal_that_overshoots_to_a_bound_comes_back_inside(solver):
+    # camera 1 starts at 3x the range's end (22,000 px against an 800 px truth): the first step
+    # pushes all three focal lengths onto the upper bound. The photos do measure them, so their
+    # gradients point back in and the bounds let go; held for good (before), all three ended
+    # at 7322 px with 6.3 px rms.
+    R, t, f, P, cam, pt, xy = _scene([60.0, 55.0, 65.0], [700.0, 800.0, 650.0], seed=3)
+    R0, t0, f0, P0 = _perturbed(R, t, f, P, seed=4)
+    f0[1] = 3 * 7322.0
+    free = np.array([True, True, True])
+    _, _, fb, _, info = solver(R0, t0, f0, P0, cam, pt, xy, focal_free=free, max_iterations=300,
+                               focal_bounds=np.array([[50.0, 7322.0]] * 3))
+    assert info["converged"] and info["focal_at_bound"] == [False] * 3
+    np.testing.assert_allclose(fb / f, 1.0, atol=0.03)  # as measured without the overshoot
+    assert info["rms_px"] < 0.4  # 0.26 px: the 0.3 px noise less what the fit absorbs
