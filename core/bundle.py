@@ -107,7 +107,9 @@ def adjust(R, t, f, P, cam, pt, xy, *, cam_free=None, focal_free=None, point_fre
         Lowest and highest focal length of each camera: a free focal is projected into its
         range after each step (projected Levenberg-Marquardt). A near-orthographic view does not
         measure its focal length (f and the distance trade off at a flat cost), and unbounded
-        it creeps out for hundreds of steps; held at its bound, the rest converges.
+        it creeps out for hundreds of steps; held at its bound, the rest converges. A held
+        focal lets go when its gradient points back into the range (``_released``), so an early
+        step that overshot to a bound does not pin it.
 
     Returns
     -------
