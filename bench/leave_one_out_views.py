@@ -9,6 +9,18 @@ with local colour levelling (``levelling="local"``, core.seam_levelling) and the
 mean, 512^2, rendered through the left-out camera; PSNR over the face as in
 bench/leave_one_out.py.
 
+Refined: what the product does next (``python -m core refine``, issue 15's "closer geometry"):
+for each left-out view, ``core.refine.refine_surface`` with its default settings (what
+``python -m core refine`` without ``--landmarks`` or ``--background`` runs) moves the fitted
+head along its normals to agree with the OTHER photos only (the left-out photo never enters
+it); the selection and the weighted mean are baked from those photos onto the refined head
+and rendered through the left-out camera as the refined head (the fitted head the product
+would show); the left-out photo itself is always rendered from the true head. Also the face's
+distance to the true surface before and after (``bench.refine.surface_distance``, median over
+the face vertices, mm; median over the left-out views). With exact geometry the selection,
+refined shows what the refinement costs when there is nothing to correct (the weighted mean is
+not refined there, to keep the bench near 10 minutes).
+
 Two lightings: none (the texture alone: the photos differ only by the misregistration and
 sampling) and a light at the camera, the photo being texture x cos^0.8 (cos between the
 normal and the direction to the camera; gamma 0.8 is about what ``leave_one_out_real`` fits
@@ -18,6 +30,7 @@ a new view.
 import pathlib
 import shutil
 import tempfile
+import time
 
 import numpy as np
 
@@ -35,9 +48,11 @@ def run(quick=False):
 
     from bench import texture as tb
     from bench.leave_one_out import _psnr, detailed_texture, displaced, rasterise, render_texture_map
+    from bench.refine import surface_distance
     from core.colour import linear_to_srgb, srgb8_to_linear
     from core.formats import parse_cameras
     from core.obj import read_obj
+    from core.refine import refine_surface
     from core.texture import bake_texture, vertex_normals
 
     source = SHARED / "ict_facekit" / "generic_neutral_mesh.obj"
@@ -51,6 +66,7 @@ def run(quick=False):
     V, T, UV = mesh.vertices, mesh.triangles(), mesh.triangle_uvs()
     face = mesh.face_materials[mesh.triangle_faces()] == mesh.material_names.index("M_Face")
     N = vertex_normals(V, T)
+    face_vertices = np.unique(T[face])
     geometries = {"exact": V, "3 px off": displaced(V, 3.0, 65.0, FOCAL)}
 
     def render(cam, gamma, s=2):
@@ -68,6 +84,7 @@ def run(quick=False):
         return srgb8_to_linear(np.round(linear_to_srgb(img) * 255).astype(np.uint8)), tid[s // 2::s, s // 2::s]
 
     counts = (3, 5) if quick else (3, 5, 8)
+    refine_s = []
     rows = []
     with threadpool_limits(limits=2):
         for gamma in GAMMAS:
@@ -77,25 +94,39 @@ def run(quick=False):
                 shots = [render(c, gamma) for c in cams]
                 left_out = list(range(3)) if count == 3 else list(range(1, count - 1))
                 for gname, Vfit in geometries.items():
-                    values = {"select": [], "local": [], "mean": []}
+                    values = {"select": [], "local": [], "mean": [], "select refined": []}
+                    if gname != "exact":  # the noise floor needs one column; the bench's time is the limit
+                        values["mean refined"] = []
+                    distance = {"before": [], "refined": []}
                     for j in left_out:
                         others = [k for k in range(count) if k != j]
+                        ocams, oshots = [cams[k] for k in others], [shots[k][0] for k in others]
+                        # The product's refinement, default settings, the other photos only.
+                        start = time.perf_counter()
+                        refined = refine_surface(Vfit, T, ocams, oshots).vertices
+                        refine_s.append(time.perf_counter() - start)
+                        distance["before"].append(np.median(surface_distance(Vfit[face_vertices], V, N)) * 10)
+                        distance["refined"].append(np.median(surface_distance(refined[face_vertices], V, N)) * 10)
                         for blend in values:
-                            kwargs = dict(blend="select", levelling="local") if blend == "local" else dict(blend=blend)
-                            result = bake_texture(Vfit, T, UV, [cams[k] for k in others],
-                                                  [shots[k][0] for k in others], 512, face_mask=face, **kwargs)
-                            pred, tid = render_texture_map(Vfit, T, UV, cams[j], result.texture)
+                            shown = refined if blend.endswith(" refined") else Vfit
+                            kind = blend.split()[0]
+                            kwargs = dict(blend="select", levelling="local") if kind == "local" else dict(blend=kind)
+                            result = bake_texture(shown, T, UV, ocams, oshots, 512, face_mask=face, **kwargs)
+                            pred, tid = render_texture_map(shown, T, UV, cams[j], result.texture)
                             ptid = shots[j][1]
                             on = (face[np.maximum(tid, 0)] & (tid >= 0) & face[np.maximum(ptid, 0)] & (ptid >= 0))
                             on = ndimage.binary_erosion(on, iterations=2)
                             values[blend].append(_psnr(linear_to_srgb(pred), linear_to_srgb(shots[j][0]), on))
-                    rows.append((gamma, gname, count, azimuths, left_out, values))
+                    rows.append((gamma, gname, count, azimuths, left_out, values, distance))
     lines = ["| light | geometry | photos (azimuths, degrees) | left out | selection: median (lowest) | "
-             "selection, local levelling | weighted mean |", "|---|---|---|---|---|---|---|"]
-    for gamma, gname, count, azimuths, left_out, values in rows:
+             "selection, local levelling | weighted mean | selection, refined | weighted mean, refined | "
+             "face's distance to the true surface, median: fitted -> refined |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for gamma, gname, count, azimuths, left_out, values, distance in rows:
         light = "none" if gamma == 0 else f"at the camera, cos^{gamma:g}"
         lines.append(f"| {light} | {gname} | {count} ({', '.join(f'{a:.0f}' for a in azimuths)}) | {len(left_out)} views | "
-                     + " | ".join(f"{np.median(values[b]):.2f} dB ({min(values[b]):.2f})" for b in values) + " |")
+                     + " | ".join(f"{np.median(values[b]):.2f} dB ({min(values[b]):.2f})" if b in values else "-"
+                                  for b in ("select", "local", "mean", "select refined", "mean refined"))
+                     + f" | {np.median(distance['before']):.2f} -> {np.median(distance['refined']):.2f} mm |")
     med = lambda gamma, gname, count, b: next(float(np.median(r[5][b])) for r in rows
                                               if r[0] == gamma and r[1] == gname and r[2] == count)
     last = counts[-1]
@@ -106,4 +137,28 @@ def run(quick=False):
                f"{med(0.8, 'exact', last, 'select'):.2f} dB. The light at the camera costs "
                f"{med(0.0, '3 px off', last, 'select') - med(0.8, '3 px off', last, 'select'):.1f} dB at {last} photos "
                f"(3 px off): a static texture carries the light of the photos it was baked from.")
+    recovered = []
+    for gamma in GAMMAS:
+        parts = []
+        for count in counts:
+            off, fixed = med(gamma, "3 px off", count, "select"), med(gamma, "3 px off", count, "select refined")
+            exact = med(gamma, "exact", count, "select")
+            share = (fixed - off) / (exact - off) if exact - off > 0.05 else float("nan")
+            parts.append(f"{count} photos {off:.2f} -> {fixed:.2f} dB (exact {exact:.2f}: {100 * share:.0f} %)")
+        light = "without light" if gamma == 0 else f"with the light at the camera (cos^{gamma:g})"
+        recovered.append(f"{light}: " + ", ".join(parts))
+    reading += (" The refinement (default settings, the other photos only) recovers, of the selection's loss to "
+                "the 3 px misregistration, " + "; ".join(recovered) + ". On exact geometry it moves the selection by "
+                + ", ".join(f"{med(g, 'exact', c, 'select refined') - med(g, 'exact', c, 'select'):+.2f}"
+                            for g in GAMMAS for c in counts)
+                + " dB (" + ", ".join(f"{'no light' if g == 0 else 'light'} {c}" for g in GAMMAS for c in counts) + ").")
+    dist = lambda gamma, count, which="refined": next(float(np.median(r[6][which])) for r in rows
+                                                      if r[0] == gamma and r[1] == "3 px off" and r[2] == count)
+    reading += (" With 3 photos each refinement has two photos, one pair, to compare (the face's median distance to "
+                f"the true surface goes from {dist(0.0, 3, 'before'):.2f} to {dist(0.0, 3):.2f} mm, against "
+                f"{dist(0.0, last):.2f} mm with {last - 1} photos); "
+                f"the ZNCC does not see the light's gain, so the geometry gets about as close with the light "
+                f"({dist(0.8, last):.2f} mm at {last} photos), and what the light costs stays.")
+    reading += (f" Refinement {np.median(refine_s):.1f} s per left-out view (median of {len(refine_s)}, "
+                f"2 BLAS threads, 2 cores shared).")
     return "\n".join(lines) + ("\n\nBakes 512^2 from the other photos; PSNR in sRGB over the face. " + reading + "\n")
