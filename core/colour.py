@@ -38,5 +38,16 @@ def linear_to_srgb(x):
 
 def srgb8_to_linear(values):
     """uint8 sRGB -> float32 linear through a 256-entry table (fast for whole photos)."""
-    table = srgb_to_linear(np.arange(256, dtype=np.float64) / 255.0).astype(np.float32)
-    return table[np.asarray(values, dtype=np.uint8)]
+    return srgb8_table().take(np.asarray(values, dtype=np.uint8))
+
+
+def srgb8_table():
+    """(256,) float32: the linear value of each 8-bit sRGB code, ``srgb_to_linear(i / 255)``
+    (made once; a copy, so the caller may keep it)."""
+    global _SRGB8_TABLE
+    if _SRGB8_TABLE is None:
+        _SRGB8_TABLE = srgb_to_linear(np.arange(256, dtype=np.float64) / 255.0).astype(np.float32)
+    return _SRGB8_TABLE.copy()
+
+
+_SRGB8_TABLE = None

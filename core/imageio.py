@@ -1,8 +1,9 @@
 """Photos in, texture images out, through Pillow (command-line edge only; import lazily).
 
 ``read_photo`` returns what ``core.texture`` wants: an (H, W, 3) float32 array in LINEAR light,
-oriented as displayed (EXIF orientation applied, FORMATS.md "Image coordinates"). 8-bit images
-are taken as sRGB-encoded; 16-bit greyscale PNG/TIFF (Pillow modes I;16*, I) likewise, at full
+oriented as displayed (EXIF orientation applied, FORMATS.md "Image coordinates"), or with
+``keep_8bit`` an 8-bit RGB photo as its (H, W, 3) uint8 sRGB values, which the bake linearises
+only where it samples (``core.raster.sample_bilinear``). 8-bit images are taken as sRGB-encoded; 16-bit greyscale PNG/TIFF (Pillow modes I;16*, I) likewise, at full
 precision, scaled by 65535; 32-bit float TIFFs (mode F) are taken as linear already. 16-bit
 colour PNG/TIFF files are sRGB-encoded too and read at full precision through OpenCV, because
 Pillow hands them over reduced to 8 bits per channel. ``write_png`` writes 8-bit sRGB
@@ -22,8 +23,14 @@ def _pillow():
     return Image, ImageOps
 
 
-def read_photo(path):
+def read_photo(path, keep_8bit=False):
     """A photo file -> (H, W, 3) float32 linear-light array, as displayed.
+
+    ``keep_8bit``: an 8-bit RGB (or RGBA, palette, greyscale) photo is returned as (H, W, 3)
+    uint8 sRGB-encoded values instead, unconverted: ``core.texture.bake_texture`` takes those
+    and linearises only the pixels it samples (a 2000 x 1500 photo is 9 MB so, not 36 MB of
+    float32, and 3 million table lookups fewer). 16-bit and float images are float32 linear
+    either way.
 
     Raises InputError naming the file if it is missing or not an image.
     """
@@ -34,7 +41,8 @@ def read_photo(path):
             if _is_16_bit_colour(img, path):  # before exif_transpose, whose copy forgets the format
                 a = _read_16_bit_colour(path, img.getexif().get(0x0112, 1))
                 return srgb_to_linear(a / 65535.0).astype(np.float32)
-            img = ImageOps.exif_transpose(img)
+            # In place: without an orientation to apply, exif_transpose would copy the image.
+            ImageOps.exif_transpose(img, in_place=True)
             mode = img.mode
             if mode in ("I;16", "I;16B", "I;16L", "I"):
                 a = np.asarray(img, dtype=np.float64)
@@ -46,7 +54,7 @@ def read_photo(path):
                 return np.repeat(grey[..., None], 3, axis=2)
             # (An RGB image as it is: convert("RGB") would copy its 9 MB first.)
             rgb = np.asarray(img if mode == "RGB" else img.convert("RGB"), dtype=np.uint8)
-            return srgb8_to_linear(rgb)
+            return rgb if keep_8bit else srgb8_to_linear(rgb)
     except FileNotFoundError:
         raise InputError("photo file not found", source=str(path)) from None
     except OSError as error:

@@ -327,10 +327,21 @@ def sample_bilinear(image, x, y):
 
     Pixel centres are at (i + 0.5, j + 0.5) (FORMATS.md); positions are clamped half a pixel
     inside the border. Returns (n,) or (n, C) float32.
+
+    A uint8 ``image`` holds sRGB-encoded values (an 8-bit photo as read, ``core.imageio.
+    read_photo(keep_8bit=True)``): its four neighbours are linearised by the 256-entry table
+    (``core.colour.srgb8_table``) before the interpolation, so the samples are those of
+    ``sample_bilinear(srgb8_to_linear(image), x, y)``, bit for bit, without converting the
+    whole photo.
     """
     image = np.asarray(image)
     h, w = image.shape[:2]
     flat = image.reshape(h * w, -1)
+    table = None
+    if flat.dtype == np.uint8:
+        from .colour import srgb8_table
+
+        table = srgb8_table()
     x = np.asarray(x)
     y = np.asarray(y)
     if x.size > _SAMPLE_BLOCK and x.ndim == 1 and x.shape == y.shape:
@@ -338,13 +349,13 @@ def sample_bilinear(image, x, y):
         out = np.empty((x.size, flat.shape[1]), dtype=np.float32)
         for begin in range(0, x.size, _SAMPLE_BLOCK):
             part = slice(begin, begin + _SAMPLE_BLOCK)
-            out[part] = _sample_bilinear(flat, h, w, x[part], y[part])
+            out[part] = _sample_bilinear(flat, h, w, x[part], y[part], table)
     else:
-        out = _sample_bilinear(flat, h, w, x, y)
+        out = _sample_bilinear(flat, h, w, x, y, table)
     return out[:, 0] if image.ndim == 2 else out
 
 
-def _sample_bilinear(flat, h, w, x, y):
+def _sample_bilinear(flat, h, w, x, y, table=None):
     # (np.minimum / np.maximum with float32 bounds: np.clip with Python floats is 3x slower.)
     fx = np.asarray(x, dtype=np.float32) - np.float32(0.5)
     np.maximum(fx, np.float32(0.0), out=fx)
@@ -375,6 +386,8 @@ def _sample_bilinear(flat, h, w, x, y):
     t11 = np.take(flat, i00, axis=0)
     i00 -= dx
     t10 = np.take(flat, i00, axis=0)
+    if table is not None:  # sRGB codes -> linear light, only at the pixels sampled
+        t00, t01, t11, t10 = table.take(t00), table.take(t01), table.take(t11), table.take(t10)
     out = np.empty((len(fx), C), dtype=np.float32)
     for c in range(C):
         a = t00[:, c]

@@ -29,9 +29,11 @@ colour gain (below), and
   see. Feathering in texture space, where the seams would show, keeps the blend smooth even
   where a grazing view compresses many texels into a few photo pixels.
 
-Colours are sampled bilinearly from LINEAR-light float arrays; the caller converts sRGB photos
-with ``core.colour.srgb_to_linear`` and writes the texture back with ``linear_to_srgb`` (the
-command line does both: blending is in linear light, files are sRGB). Before blending, a
+Colours are sampled bilinearly in LINEAR light: from float arrays the caller converted with
+``core.colour.srgb_to_linear``, or from 8-bit sRGB photos as read, whose sampled pixels are
+linearised by table (the command line's way: a photo is not converted whole, where the bake
+samples a fraction of it); the texture is written back with ``linear_to_srgb`` (blending is in
+linear light, files are sRGB). Before blending, a
 per-photo, per-channel gain is estimated from texels several photos see (median log ratios,
 least squares over photo pairs, the reference photo keeping gain 1) and applied
 (``equalise``; the reference is below).
@@ -805,7 +807,7 @@ def _check_images(cameras, images):
             raise InputError(f"photo {k} ({cam.image}) is {img.shape[1]} x {img.shape[0]} pixels, "
                              f"but its camera says {cam.width} x {cam.height}")
         img = img[..., :3]
-        if img.dtype != np.float32:
+        if img.dtype != np.float32 and img.dtype != np.uint8:
             img = img.astype(np.float32)
         out.append(img)
     return out
@@ -939,7 +941,10 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
     triangles : (M, 3) vertex indices; all of them occlude, the selected ones are baked
     tri_uvs : (M, 3, 2) UVs of the triangles' corners
     cameras : list of K ``core.camera.Camera``
-    images : list of K (H, W, 3) float32 arrays in LINEAR light, H x W = the camera's size
+    images : list of K (H, W, 3) arrays, H x W = the camera's size: float32 in LINEAR light, or
+        uint8 sRGB-encoded values (an 8-bit photo as read, ``core.imageio.read_photo(path,
+        keep_8bit=True)``), linearised where sampled (``core.raster.sample_bilinear``: the same
+        colours as converting the photo first)
     size : int, S, the map's side (1024 to 4096 are typical)
     per_view : also return each photo's own texture (view-dependent texturing)
     equalise : estimate and apply per-photo colour gains first (default on)

@@ -165,7 +165,8 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
             raise InputError("--reference-texture levels one tile: not with --udim", source=str(reference_texture))
         ref_texture, ref_weight = read_reference_texture(reference_texture, reference_coverage)
     with concurrent.futures.ThreadPoolExecutor(max(1, min(len(paths), os.cpu_count() or 1, 4))) as pool:
-        images = list(pool.map(read_photo, paths))
+        # As 8-bit sRGB: the bake linearises the pixels it samples (core.raster.sample_bilinear).
+        images = list(pool.map(lambda path: read_photo(path, keep_8bit=True), paths))
     out = pathlib.Path(out)
     summary = {"tiles": [], "size": size, "photos": len(cameras), "cylindrical": cylindrical}
     for t in tiles:

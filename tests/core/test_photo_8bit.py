@@ -1,0 +1,74 @@
+"""8-bit photos kept as they are read (issue 15, "Faster bake"): ``sample_bilinear`` on uint8
+sRGB codes linearises the four neighbours of each sample by table, instead of the bake
+converting whole photos to float first. Checked against an independent truth: the IEC 61966-2-1
+curve in float64 over the whole image and a bilinear interpolation written out here."""
+import numpy as np
+from PIL import Image
+
+from core.imageio import read_photo
+from core.raster import sample_bilinear
+from core.texture import bake_texture
+
+from texture_scenes import render, ring_cameras, sphere_band
+
+
+def _srgb_curve(codes):
+    c = codes.astype(np.float64) / 255.0
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def _bilinear(image, x, y):
+    """Pixel centres at i + 0.5, positions clamped half a pixel inside the border (FORMATS.md)."""
+    h, w = image.shape[:2]
+    fx = np.clip(x - 0.5, 0.0, w - 1.0)
+    fy = np.clip(y - 0.5, 0.0, h - 1.0)
+    x0 = np.minimum(np.floor(fx).astype(int), w - 2)
+    y0 = np.minimum(np.floor(fy).astype(int), h - 2)
+    ax, ay = (fx - x0)[:, None], (fy - y0)[:, None]
+    top = image[y0, x0] * (1 - ax) + image[y0, x0 + 1] * ax
+    bottom = image[y0 + 1, x0] * (1 - ax) + image[y0 + 1, x0 + 1] * ax
+    return top * (1 - ay) + bottom * ay
+
+
+def test_8bit_samples_are_the_linearised_photo_sampled():
+    rng = np.random.default_rng(5)
+    codes = rng.integers(0, 256, size=(37, 53, 3), dtype=np.uint8)
+    codes[0, 0] = 0
+    codes[1, 1] = 255
+    # Inside, on pixel centres, and beyond the border (clamped); more than one sampling block.
+    x = np.concatenate([rng.uniform(-2.0, 55.0, 70_000), [0.5, 1.5, 52.5, 60.0]])
+    y = np.concatenate([rng.uniform(-2.0, 39.0, 70_000), [0.5, 1.5, 36.5, -3.0]])
+    got = sample_bilinear(codes, x, y)
+    truth = _bilinear(_srgb_curve(codes), x, y)
+    assert got.dtype == np.float32 and got.shape == (len(x), 3)
+    # float32 positions, table and interpolation against float64 throughout: measured 2.6e-6
+    # (a float32 position near x = 50 is off by up to 2e-6 pixels, times a step of up to 1).
+    assert np.abs(got - truth).max() < 4e-6
+    assert got.min() >= 0.0 and got.max() <= 1.0
+
+
+def test_read_photo_keeps_8bit_codes(tmp_path):
+    rng = np.random.default_rng(6)
+    codes = rng.integers(0, 256, size=(20, 30, 3), dtype=np.uint8)
+    Image.fromarray(codes).save(tmp_path / "p.png")
+    kept = read_photo(tmp_path / "p.png", keep_8bit=True)
+    assert kept.dtype == np.uint8
+    np.testing.assert_array_equal(kept, codes)
+    linear = read_photo(tmp_path / "p.png")
+    assert np.abs(linear - _srgb_curve(codes)).max() < 1e-7
+
+
+def test_bake_from_8bit_photos_equals_the_bake_from_linear_ones():
+    V, T, UV = sphere_band(12, 24)
+    cams = ring_cameras(3, start=-60, stop=60, size=(96, 96), focal=160.0)
+    srgb = [np.clip(render(V, T, UV, c)[0], 0, 1) ** (1 / 2.2) for c in cams]
+    codes = [np.rint(s * 255).astype(np.uint8) for s in srgb]
+    linear = [_srgb_curve(c).astype(np.float32) for c in codes]
+    a = bake_texture(V, T, UV[T], cams, codes, size=64)
+    b = bake_texture(V, T, UV[T], cams, linear, size=64)
+    assert (a.labels >= 0).mean() > 0.3
+    np.testing.assert_array_equal(a.labels, b.labels)
+    # The same colours: the table holds the float32 values of the curve the float photos were
+    # converted with (measured difference 0; float32 rounding allows ~1e-7).
+    assert np.abs(a.texture - b.texture).max() < 1e-6
+    np.testing.assert_allclose(a.gains, b.gains, atol=1e-6)
