@@ -129,51 +129,77 @@ def _expand(labels, alpha, cost, pairs, disagreement, smoothness, contrast, scal
     """One alpha-expansion move (Boykov, Veksler and Zabih 2001) by an s-t minimum cut:
     every triangle keeps its label or takes ``alpha``, whichever lowers E the most overall.
     Pairwise terms are made submodular by truncation (Rother et al. 2005) where the seam
-    costs break the triangle inequality."""
+    costs break the triangle inequality.
+
+    Only the triangles free to move are nodes of the graph: those already labelled ``alpha``
+    and those ``alpha`` may not label (D = inf, or no label at all) keep their label, so their
+    seam terms with a free neighbour are that neighbour's unary terms (exactly: the pair's
+    energy with one side fixed is linear in the other, no truncation needed). The minimum cut
+    over the free triangles is the full graph's (where the fixed ones were tied to their side
+    by infinite capacities); the graph is a third to a half of the full one on a face."""
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import breadth_first_order, maximum_flow
 
     M = len(labels)
-    big = 1e6
-    can = np.isfinite(cost[:, alpha]) & (labels >= 0)
-    e0 = np.where(labels >= 0, np.where(np.isfinite(cost[np.arange(M), np.maximum(labels, 0)]),
-                                        cost[np.arange(M), np.maximum(labels, 0)], big), 0.0)
-    e1 = np.where(can, cost[:, alpha], big)
-    e0 = np.where(labels == alpha, big, e0)  # already alpha: stays alpha
-    keep = (labels >= 0)[pairs[:, 0]] & (labels >= 0)[pairs[:, 1]]
-    p = pairs[keep]
-    t, u = p[:, 0], p[:, 1]
-    lt, lu = labels[t], labels[u]
-    al = np.full(len(p), alpha)
-    A = _seam_costs(p, lt, lu, disagreement, smoothness, contrast)   # keep, keep
-    B = _seam_costs(p, lt, al, disagreement, smoothness, contrast)   # keep, alpha
-    C = _seam_costs(p, al, lu, disagreement, smoothness, contrast)   # alpha, keep
-    D = np.zeros(len(p))                                              # alpha, alpha
-    # E = A + (C - A) x_t + (D - C) x_u + (B + C - A - D) (1 - x_t) x_u
+    labelled = labels >= 0
+    free = np.isfinite(cost[:, alpha]) & labelled & (labels != alpha)
+    nodes = np.flatnonzero(free)
+    if len(nodes) == 0:
+        return labels
+    node_of = np.full(M, -1, dtype=np.int64)
+    node_of[nodes] = np.arange(len(nodes))
+    # Unary terms of the free triangles: e0 keeping its label, e1 taking alpha.
+    e0 = cost[nodes, labels[nodes]]
+    e1 = cost[nodes, alpha].copy()
+    e0 = e0.copy()
+    t, u = pairs[:, 0], pairs[:, 1]
+    ft, fu = free[t], free[u]
+    both = ft & fu
+    # One side free, the other fixed at label f (its own, or alpha): the free side's seam term
+    # is V(l, f) keeping its label l, V(alpha, f) taking alpha.
+    for side, fixed, is_free, is_fixed in ((t, u, ft, fu), (u, t, fu, ft)):
+        one = np.flatnonzero(is_free & ~is_fixed & labelled[fixed])
+        if len(one):
+            p = np.column_stack([side[one], fixed[one]])
+            lf = labels[fixed[one]]
+            keep_cost = _seam_costs(p, labels[side[one]], lf, disagreement, smoothness, contrast)
+            alpha_cost = _seam_costs(p, np.full(len(one), alpha), lf, disagreement, smoothness, contrast)
+            at = node_of[side[one]]
+            e0 += np.bincount(at, weights=keep_cost, minlength=len(nodes))
+            e1 += np.bincount(at, weights=alpha_cost, minlength=len(nodes))
+    # Both free: E = A + (C - A) x_t + (D - C) x_u + (B + C - A - D) (1 - x_t) x_u (x = 1: alpha).
+    pb = pairs[both]
+    nt, nu = node_of[pb[:, 0]], node_of[pb[:, 1]]
+    lt, lu = labels[pb[:, 0]], labels[pb[:, 1]]
+    al = np.full(len(pb), alpha)
+    A = _seam_costs(pb, lt, lu, disagreement, smoothness, contrast)   # keep, keep
+    B = _seam_costs(pb, lt, al, disagreement, smoothness, contrast)   # keep, alpha
+    C = _seam_costs(pb, al, lu, disagreement, smoothness, contrast)   # alpha, keep
+    D = np.zeros(len(pb))                                              # alpha, alpha
     w = np.maximum(B + C - A - D, 0.0)
-    for node, coef in ((t, C - A), (u, D - C)):
-        np.add.at(e1, node, np.maximum(coef, 0.0))
-        np.add.at(e0, node, np.maximum(-coef, 0.0))
+    for node, coef in ((nt, C - A), (nu, D - C)):
+        e1 += np.bincount(node, weights=np.maximum(coef, 0.0), minlength=len(nodes))
+        e0 += np.bincount(node, weights=np.maximum(-coef, 0.0), minlength=len(nodes))
     shift = np.minimum(e0, e1)
     e0, e1 = e0 - shift, e1 - shift
-    src, snk = M, M + 1
-    rows = np.concatenate([np.full(M, src), np.arange(M), t])
-    cols = np.concatenate([np.arange(M), np.full(M, snk), u])
+    F = len(nodes)
+    src, snk = F, F + 1
+    rows = np.concatenate([np.full(F, src), np.arange(F), nt])
+    cols = np.concatenate([np.arange(F), np.full(F, snk), nu])
     caps = np.concatenate([e1, e0, w]) * scale
     caps = np.minimum(np.rint(caps), 2**30).astype(np.int32)
     good = (caps > 0) & (rows != cols)
-    graph = csr_matrix((caps[good], (rows[good], cols[good])), shape=(M + 2, M + 2))
+    graph = csr_matrix((caps[good], (rows[good], cols[good])), shape=(F + 2, F + 2))
     graph.sum_duplicates()
     flow = maximum_flow(graph, src, snk, method="dinic").flow
     residual = (graph - flow).tocsr()
     residual.data = np.where(residual.data > 0, residual.data, 0)
     residual.eliminate_zeros()
     reached = breadth_first_order(residual, src, directed=True, return_predecessors=False)
-    source_side = np.zeros(M + 2, bool)
+    source_side = np.zeros(F + 2, bool)
     source_side[reached] = True
     new = labels.copy()
-    switch = ~source_side[:M] & can
-    new[switch] = alpha
+    new[nodes[~source_side[:F]]] = alpha
     return new
 
 
@@ -241,7 +267,13 @@ def triangle_statistics(texel_triangle, n_triangles, weights, sub, sub_colours, 
                                     minlength=M) / count
     tri_s = texel_triangle[sub]
     seen = ~np.isnan(sub_colours[..., 0])  # (K, s)
-    lum = np.where(seen, np.nan_to_num(sub_colours).mean(axis=2), 0.0)
+    # Channels as contiguous rows (K, 3, s), unseen as 0: the sums over the 3 channels are 1-D
+    # additions (a sum over an axis of length 3 loops slowly). lum = their mean, as
+    # ``mean(axis=2)`` sums and divides.
+    colours = np.ascontiguousarray(np.nan_to_num(sub_colours).transpose(0, 2, 1))
+    lum = colours[:, 0] + colours[:, 1]
+    lum += colours[:, 2]
+    lum /= 3
     spread = np.zeros((M, K))
     for k in range(K):
         n_k = np.bincount(tri_s, weights=seen[k], minlength=M)
@@ -252,9 +284,6 @@ def triangle_statistics(texel_triangle, n_triangles, weights, sub, sub_colours, 
         spread[:, k] = np.sqrt(np.maximum(var, 0.0)) / (mean + 0.02)
     disagreement = np.ones((M, K, K))
     disagreement[:, np.arange(K), np.arange(K)] = 0.0
-    # Channels as contiguous rows (K, 3, s): the sums over the 3 channels are 1-D additions
-    # (a sum over an axis of length 3 loops slowly).
-    colours = np.ascontiguousarray(np.nan_to_num(sub_colours).transpose(0, 2, 1))
     for a in range(K):
         for b in range(a + 1, K):
             both = seen[a] & seen[b]

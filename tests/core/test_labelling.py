@@ -4,7 +4,7 @@ import itertools
 import numpy as np
 import pytest
 
-from core.labelling import (band_weights, label_triangles, labelling_energy, seam_triangles,
+from core.labelling import (_expand, band_weights, label_triangles, labelling_energy, seam_triangles,
                             triangle_adjacency)
 
 
@@ -79,3 +79,33 @@ def test_seam_triangles_share_a_vertex_with_another_label():
     labels = np.array([0, 0, 0, 0, 1, 1, 1, 1])
     near = seam_triangles(T, labels)
     assert near.tolist() == [False, False, True, True, True, True, False, False]
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_an_expansion_move_is_the_best_of_all_moves_to_its_label(seed):
+    # Three photos, Potts seams (a metric: every expansion move is an exact minimum cut). The
+    # move to alpha, against every one of the moves that give some of the triangles that may
+    # take alpha the label alpha: the same energy. Triangles without a label and triangles
+    # alpha may not label stay as they are.
+    rng = np.random.default_rng(100 + seed)
+    T = _strip(6)
+    pairs = triangle_adjacency(T)
+    M, K = len(T), 3
+    cost = rng.uniform(0, 1, (M, K))
+    cost[rng.random((M, K)) < 0.2] = np.inf
+    cost[0] = np.inf  # no photo may label triangle 0
+    valid = np.isfinite(cost)
+    labels = np.array([rng.choice(np.flatnonzero(v)) if v.any() else -1 for v in valid])
+    for alpha in range(K):
+        moved = _expand(labels, alpha, cost, pairs, None, 0.4, 0.0)
+        assert np.all((moved == labels) | (moved == alpha))
+        assert np.all(moved[~valid[:, alpha]] == labels[~valid[:, alpha]])
+        free = np.flatnonzero(valid[:, alpha] & (labels >= 0) & (labels != alpha))
+        best = np.inf
+        for take in itertools.product((False, True), repeat=len(free)):
+            trial = labels.copy()
+            trial[free[list(take)]] = alpha
+            best = min(best, labelling_energy(trial, cost, pairs, None, 0.4, 0.0))
+        # Measured: equal (the capacities, integers at 1/1000 of the energy's unit, could in
+        # principle pick a move a few thousandths worse; none here does).
+        assert labelling_energy(moved, cost, pairs, None, 0.4, 0.0) == pytest.approx(best, abs=1e-6)
