@@ -20,6 +20,7 @@ _BUDGET = 1 << 21  # candidate pixels per chunk (memory ~ 100 bytes each)
 _INSIDE_EPS = -1e-7  # barycentric tolerance for "inside": no cracks along shared edges
 _STRICT_EPS = 1e-4  # "strictly inside", for the overlap report
 _SAMPLE_BLOCK = 1 << 15  # samples per block of sample_bilinear (its temporaries stay in cache)
+_ROW_BLOCK = 1 << 16  # pixels per block of the rasterisers' per-pixel arithmetic (likewise)
 
 
 def _chunks(x0, x1, y0, y1):
@@ -46,61 +47,114 @@ def _chunks(x0, x1, y0, y1):
         start = stop
 
 
-def _spans(x0, x1, y0, y1, k, margin=1):
-    """Yield (triangle ids, x, y) of the pixels near each triangle, row by row: a superset of
-    the pixels ``_chunks`` yields whose barycentric coordinates (``k``) are all >= -1e-3.
+def _spans(x0, x1, y0, y1, k, margin=None):
+    """Yield (triangle ids, x, y) of the pixels of ``_row_spans``, in chunks of about
+    ``_BUDGET`` pixels (triangle by triangle, row by row, left to right)."""
+    row_tri, row_y, xs, n = _row_spans(x0, x1, y0, y1, k, margin)
+    for rows, local in _row_chunks(n, _BUDGET):
+        yield row_tri[rows], xs[rows] + local, row_y[rows]
 
-    For a pixel row with centres at height y, each barycentric coordinate b = a x + c(y) is
-    linear in x, so b >= 0 holds on a half-line; the three half-lines give the triangle's span
-    on that row. It is widened by ``margin`` pixels on both sides (so every pixel any inside
-    test with a tolerance below 1e-3 keeps is among them, rounding included) and clipped to the
-    box [x0, x1). Only the spans are enumerated: about half as many pixels as the boxes of
-    ``_chunks`` and no integer division. Degenerate triangles (k NaN) yield nothing.
-    """
-    h = np.maximum(y1 - y0, 0)
-    w = np.maximum(x1 - x0, 0)
-    tris = np.flatnonzero((h > 0) & (w > 0) & np.isfinite(k).all(axis=1))
-    if len(tris) == 0:
-        return
-    # One entry per (triangle, row).
-    hn = h[tris]
-    row_tri = np.repeat(tris, hn)
-    first = np.cumsum(hn) - hn
-    row_y = y0[row_tri] + (np.arange(int(hn.sum()), dtype=np.int64) - np.repeat(first, hn))
-    kt = k[row_tri]
-    yc = row_y + 0.5
-    # b1 = k0 x + k1 y + k2, b2 = k3 x + k4 y + k5, b0 = 1 - b1 - b2: slopes a and offsets c.
-    slopes = np.stack([-(kt[:, 0] + kt[:, 3]), kt[:, 0], kt[:, 3]])
-    offsets = np.stack([1.0 - (kt[:, 1] + kt[:, 4]) * yc - kt[:, 2] - kt[:, 5],
-                        kt[:, 1] * yc + kt[:, 2], kt[:, 4] * yc + kt[:, 5]])
-    lo = np.full(len(row_tri), -np.inf)
-    hi = np.full(len(row_tri), np.inf)
-    empty = np.zeros(len(row_tri), dtype=bool)
-    tol = 1e-3
-    with np.errstate(divide="ignore", invalid="ignore"):
-        for a, c in zip(slopes, offsets):
-            bound = (-tol - c) / a
-            pos, neg = a > 0, a < 0
-            lo[pos] = np.maximum(lo[pos], bound[pos])
-            hi[neg] = np.minimum(hi[neg], bound[neg])
-            empty |= (a == 0) & (c < -tol)
-    # Pixel centres x + 0.5 in [lo, hi], widened by ``margin`` pixels.
-    xs = np.maximum(x0[row_tri], np.floor(np.maximum(lo, -1e18) - 0.5).astype(np.int64) + 1 - margin)
-    xe = np.minimum(x1[row_tri], np.floor(np.minimum(hi, 1e18) - 0.5).astype(np.int64) + 1 + margin)
-    n = np.where(empty, 0, np.maximum(xe - xs, 0))
-    keep = np.flatnonzero(n)
-    row_tri, row_y, xs, n = row_tri[keep], row_y[keep], xs[keep], n[keep]
+
+def _row_chunks(n, budget):
+    """Split rows of ``n`` pixels each into chunks of about ``budget`` pixels: yields (row of each
+    pixel (p,) int64, its position in the row (p,) int64), the rows in order."""
     cum = np.cumsum(n)
     start = 0
     while start < len(n):
         base = cum[start - 1] if start else 0
-        stop = max(int(np.searchsorted(cum, base + _BUDGET, side="right")), start + 1)
+        stop = max(int(np.searchsorted(cum, base + budget, side="right")), start + 1)
         m = n[start:stop]
-        rep = np.repeat(np.arange(stop - start), m)
-        local = np.arange(int(m.sum()), dtype=np.int64) - (np.cumsum(m) - m)[rep]
-        rows = start + rep
-        yield row_tri[rows], xs[rows] + local, row_y[rows]
+        rep = np.repeat(np.arange(start, stop), m)
+        local = np.arange(int(m.sum()), dtype=np.int64)
+        local -= np.repeat(np.cumsum(m) - m, m)
+        yield rep, local
         start = stop
+
+
+def _row_spans(x0, x1, y0, y1, k, margin=None):
+    """The pixels near each triangle as row spans (triangle (r,), row y (r,), first x (r,),
+    pixel count (r,), all int64, triangle by triangle, top to bottom, empty rows left out): a
+    superset of the pixels of the boxes [x0, x1) x [y0, y1) whose barycentric coordinates
+    (``k``) are all >= -1e-3.
+
+    For a pixel row with centres at height y, each barycentric coordinate b = a x + c(y) is
+    linear in x, so b >= -1e-3 holds on a half-line whose end is affine in y; the three
+    half-lines give the triangle's span on that row, clipped to the box. A few more pixels than
+    are inside (the rasterisers' tests use tolerances of 1e-4 or less: a pixel they keep lies
+    (1e-3 - 1e-4) / |a| pixels inside the span, far beyond the rounding of its ends), not the
+    boxes of ``_chunks``, and no integer division. ``margin`` pixels more on both sides of
+    every span; by default 0, and 1 for an ill-conditioned triangle (a sliver with barycentric
+    coefficients beyond 1e10 / the raster's size, where the rounding of c(y) could reach the
+    tolerance). Degenerate triangles (k NaN) have no rows.
+    """
+    h = np.maximum(y1 - y0, 0)
+    w = np.maximum(x1 - x0, 0)
+    tris = np.flatnonzero((h > 0) & (w > 0) & np.isfinite(k).all(axis=1))
+    none = np.zeros(0, dtype=np.int64)
+    if len(tris) == 0:
+        return none, none, none, none
+    tol = 1e-3
+    # Per triangle: b_j = a_j x + d_j y + e_j (b1 = k0 x + k1 y + k2, b2 = k3 x + k4 y + k5,
+    # b0 = 1 - b1 - b2), so b_j >= -tol is x >= (or <=) P_j + Q_j y, P_j = (-tol - e_j) / a_j,
+    # Q_j = -d_j / a_j, as a_j > 0 (< 0). A zero slope: the row is inside or not as a whole.
+    kt = np.ascontiguousarray(k[tris].T)
+    a = np.stack([-(kt[0] + kt[3]), kt[0], kt[3]])
+    d = np.stack([-(kt[1] + kt[4]), kt[1], kt[4]])
+    e = np.stack([1.0 - kt[2] - kt[5], kt[2], kt[5]])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        P = np.where(a != 0, (-tol - e) / a, 0.0)
+        Q = np.where(a != 0, -d / a, 0.0)
+    # Per triangle and side, the bound's terms where it bounds that side (else none: +-1e18).
+    lo_P, lo_Q = np.where(a > 0, P, -1e18), np.where(a > 0, Q, 0.0)
+    hi_P, hi_Q = np.where(a < 0, P, 1e18), np.where(a < 0, Q, 0.0)
+    if margin is None:
+        size = float(max(np.max(x1), np.max(y1), 1))
+        margin_t = (np.abs(kt).max(axis=0) * size > 1e10).astype(np.int64)
+    else:
+        margin_t = np.full(len(tris), int(margin), dtype=np.int64)
+    # One entry per (triangle, row): r, the triangle's place in ``tris``.
+    hn = h[tris]
+    r = np.repeat(np.arange(len(tris)), hn)
+    row_y = np.arange(len(r), dtype=np.int64)
+    row_y += np.repeat(y0[tris] - (np.cumsum(hn) - hn), hn)
+    yc = row_y + 0.5
+    lo = lo_Q[0].take(r) * yc
+    lo += lo_P[0].take(r)
+    hi = hi_Q[0].take(r) * yc
+    hi += hi_P[0].take(r)
+    for j in (1, 2):
+        bound = lo_Q[j].take(r) * yc
+        bound += lo_P[j].take(r)
+        np.maximum(lo, bound, out=lo)
+        bound = hi_Q[j].take(r) * yc
+        bound += hi_P[j].take(r)
+        np.minimum(hi, bound, out=hi)
+    # Pixel centres x + 0.5 in [lo, hi], widened by the margin, within the box.
+    np.maximum(lo, -1e18, out=lo)
+    np.minimum(hi, 1e18, out=hi)
+    lo -= 0.5
+    hi -= 0.5
+    xs = np.floor(lo, out=lo).astype(np.int64)
+    xe = np.floor(hi, out=hi).astype(np.int64)
+    xs += 1
+    xe += 1
+    if margin is not None or margin_t.any():
+        row_margin = np.repeat(margin_t, hn)
+        xs -= row_margin
+        xe += row_margin
+    np.maximum(xs, np.repeat(x0[tris], hn), out=xs)
+    np.minimum(xe, np.repeat(x1[tris], hn), out=xe)
+    n = xe
+    n -= xs
+    flat = (a == 0).any(axis=0)
+    if flat.any():
+        rows_flat = np.flatnonzero(np.repeat(flat, hn))
+        rf, ycf = r[rows_flat], yc[rows_flat]
+        for j in range(3):
+            c = d[j].take(rf) * ycf + e[j].take(rf)
+            n[rows_flat[(a[j].take(rf) == 0) & (c < -tol)]] = 0
+    keep = np.flatnonzero(n > 0)
+    return tris.take(r.take(keep)), row_y.take(keep), xs.take(keep), n.take(keep)
 
 
 def _affine_barycentric(corners):
@@ -136,12 +190,22 @@ def _barycentric(k, tri, px, py):
 
 
 def _boxes(corners, width, height):
-    lo = np.floor(corners.min(axis=1) - 0.5).astype(np.int64) + 1  # first centre >= min
-    hi = np.floor(corners.max(axis=1) - 0.5).astype(np.int64) + 1  # one past last centre <= max
-    x0 = np.clip(lo[:, 0], 0, width)
-    y0 = np.clip(lo[:, 1], 0, height)
-    x1 = np.clip(hi[:, 0], 0, width)
-    y1 = np.clip(hi[:, 1], 0, height)
+    """Per triangle the pixel box [x0, x1) x [y0, y1) of the centres within its corners' extent,
+    clipped to the image (np.minimum / np.maximum of the three corners, not reductions over
+    the short axis, nor np.clip: both slow on numpy 1.x)."""
+    c0, c1, c2 = corners[:, 0], corners[:, 1], corners[:, 2]
+    lo = np.minimum(np.minimum(c0, c1), c2)
+    hi = np.maximum(np.maximum(c0, c1), c2)
+    lo -= 0.5
+    hi -= 0.5
+    lo = np.floor(lo, out=lo).astype(np.int64)  # first centre >= min
+    hi = np.floor(hi, out=hi).astype(np.int64)  # one past last centre <= max
+    lo += 1
+    hi += 1
+    np.maximum(lo, 0, out=lo)
+    np.maximum(hi, 0, out=hi)
+    x0, y0 = np.minimum(lo[:, 0], width), np.minimum(lo[:, 1], height)
+    x1, y1 = np.minimum(hi[:, 0], width), np.minimum(hi[:, 1], height)
     return x0, x1, y0, y1
 
 
@@ -294,16 +358,36 @@ def depth_buffer(pixels, depth, triangles, width, height, near=1e-9):
     d1, d2 = (inv[:, 1] - inv[:, 0])[:, None], (inv[:, 2] - inv[:, 0])[:, None]
     q = d1 * k[:, 0:3] + d2 * k[:, 3:6]
     q[:, 2] += inv[:, 0]
-    qc = np.ascontiguousarray(q.T)
-    for t, x, y in _spans(x0, x1, y0, y1, k):
-        px, py = x + 0.5, y + 0.5
-        b0, b1, b2 = _barycentric(k, t, px, py)
-        inside = np.flatnonzero((b0 >= -1e-6) & (b1 >= -1e-6) & (b2 >= -1e-6))
-        t, px, py = t[inside], px[inside], py[inside]
-        inv_z = np.take(qc[0], t) * px
-        inv_z += np.take(qc[1], t) * py
-        inv_z += np.take(qc[2], t)
-        np.minimum.at(zbuf, y[inside] * int(width) + x[inside], 1.0 / inv_z)
+    # Row by row: b1 = (k0 x + k1 y) + k2 and the like, with the terms constant along a row made
+    # once per row and repeated over its pixels (the same sums, in the same order, as per pixel).
+    row_tri, row_y, xs, n = _row_spans(x0, x1, y0, y1, k)
+    yc = row_y + 0.5
+    per_row = [k[:, 0].take(row_tri), k[:, 1].take(row_tri) * yc, k[:, 2].take(row_tri),
+               k[:, 3].take(row_tri), k[:, 4].take(row_tri) * yc, k[:, 5].take(row_tri),
+               q[:, 0].take(row_tri), q[:, 1].take(row_tri) * yc, q[:, 2].take(row_tri)]
+    first_pixel = row_y * int(width) + xs
+    for rows, local in _row_chunks(n, _ROW_BLOCK):
+        lo, hi = rows[0], rows[-1] + 1
+        m = n[lo:hi]
+        rep = [np.repeat(v[lo:hi], m) for v in per_row]
+        px = np.repeat(xs[lo:hi], m)
+        px += local
+        px = px + 0.5
+        b1 = rep[0] * px
+        b1 += rep[1]
+        b1 += rep[2]
+        b2 = rep[3] * px
+        b2 += rep[4]
+        b2 += rep[5]
+        b0 = 1.0 - b1
+        b0 -= b2
+        inside = (b0 >= -1e-6) & (b1 >= -1e-6) & (b2 >= -1e-6)
+        inv_z = rep[6] * px
+        inv_z += rep[7]
+        inv_z += rep[8]
+        at = np.repeat(first_pixel[lo:hi], m)
+        at += local
+        np.minimum.at(zbuf, at[inside], 1.0 / inv_z[inside])
     return zbuf.reshape(int(height), int(width))
 
 
@@ -313,11 +397,22 @@ def sample_at_texels(seen, image, texels, gain=None):
     sorted, and their pixel positions), sampled by ``sample_bilinear``, times ``gain`` (3,)
     (float32, as the bake applies it) when given."""
     idx, px = seen
+    texels = np.asarray(texels)
     out = np.full((len(texels), 3), np.nan)
-    if len(idx):
-        pos = np.minimum(np.searchsorted(idx, texels), len(idx) - 1)
-        hit = idx[pos] == texels
-        values = sample_bilinear(image, px[pos[hit], 0], px[pos[hit], 1])
+    if len(idx) and len(texels):
+        end = int(max(idx[-1], texels[-1])) + 1
+        if end <= 16 * (len(idx) + len(texels)):
+            # Where each texel is among the seen ones, by a table over the texel numbers (a
+            # scatter and a gather: a third of the binary searches' time on a bake's lists).
+            where = np.full(end, -1, dtype=np.int64)
+            where[idx] = np.arange(len(idx))
+            pos = where.take(texels)
+            hit = pos >= 0
+        else:
+            pos = np.minimum(np.searchsorted(idx, texels), len(idx) - 1)
+            hit = idx[pos] == texels
+        at = pos[hit]
+        values = sample_bilinear(image, px[at, 0], px[at, 1])
         out[hit] = values if gain is None else values * np.asarray(gain, np.float32)
     return out
 

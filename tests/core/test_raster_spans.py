@@ -1,6 +1,6 @@
-"""The scanline enumeration of ``core.raster`` (``_spans``) against the straightforward one
-(``_chunks``: every pixel of each triangle's bounding box): the rasterisers must give the same
-texels, triangles, barycentric coordinates, overlaps and depths with either."""
+"""The scanline enumeration of ``core.raster`` (``_row_spans``, ``_spans``) against the
+straightforward one (every pixel of each triangle's bounding box): the rasterisers must give the
+same texels, triangles, barycentric coordinates, overlaps and depths with either."""
 import numpy as np
 import pytest
 
@@ -18,8 +18,18 @@ def _random_triangles(rng, n, scale):
     return tris
 
 
+def _box_rows(x0, x1, y0, y1, k, margin=None):
+    """Every row of every triangle's box, whole: the spans without the culling."""
+    w, h = np.maximum(x1 - x0, 0), np.maximum(y1 - y0, 0)
+    tris = np.flatnonzero((w > 0) & (h > 0))
+    hn = h[tris]
+    row_tri = np.repeat(tris, hn)
+    row_y = np.arange(int(hn.sum())) - np.repeat(np.cumsum(hn) - hn, hn) + y0[row_tri]
+    return row_tri, row_y, x0[row_tri], w[row_tri]
+
+
 def _by_boxes(monkeypatch):
-    monkeypatch.setattr(raster, "_spans", lambda x0, x1, y0, y1, k: raster._chunks(x0, x1, y0, y1))
+    monkeypatch.setattr(raster, "_row_spans", _box_rows)
 
 
 @pytest.mark.parametrize("seed", [0, 1])
