@@ -262,6 +262,31 @@ def _edge_clear(zbuf, tolerance, margin):
     return ~_dilate_by_rows(edge, disk)
 
 
+def _clear_depths(zbuf, tolerance, margin):
+    """(H * W,) float32: the z-buffer where its pixel is clear of edges (``_edge_clear``), -inf
+    (nothing passes the depth test) where it is not, +inf where it is clear and empty.
+
+    Edges lie on the mesh's pixels, so everything farther than the disk's radius from their
+    bounding box is clear and empty (+inf): the edge maps are made over that box, a ring of
+    the radius plus one pixel around it, only (the head fills about half of a photo's frame).
+    """
+    h, w = zbuf.shape
+    out = np.full(h * w, np.inf, dtype=np.float32)
+    rows = np.flatnonzero(np.isfinite(zbuf).any(axis=1))
+    if len(rows) == 0:
+        return out
+    cols = np.flatnonzero(np.isfinite(zbuf[rows[0]:rows[-1] + 1]).any(axis=0))
+    ring = max(0, int(np.ceil(margin))) + 1
+    r0, r1 = max(0, rows[0] - ring), min(h, rows[-1] + 1 + ring)
+    c0, c1 = max(0, cols[0] - ring), min(w, cols[-1] + 1 + ring)
+    box = zbuf[r0:r1, c0:c1]
+    # The box's own border is the photo's only where the box reaches it; elsewhere it is empty
+    # ring, where ``_edges`` marks nothing.
+    clear = np.where(_edge_clear(box, tolerance, margin), box, -np.inf).astype(np.float32)
+    out.reshape(h, w)[r0:r1, c0:c1] = clear
+    return out
+
+
 def _dilate_by_rows(mask, disk):
     """``scipy.ndimage.binary_dilation(mask, structure=disk)`` for a disk (each row of it one
     centred run of offsets): the union over the disk's rows dy of ``mask`` dilated
@@ -1076,7 +1101,7 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         margin = edge_margin * scale + 1.0
         # One lookup per texel for both tests: the depth where the pixel is clear of edges,
         # -inf (nothing passes the depth test) where it is not.
-        zclear = np.where(_edge_clear(zbuf, tolerance, margin), zbuf, -np.inf).astype(np.float32).reshape(-1)
+        zclear = _clear_depths(zbuf, tolerance, margin)
         # Cull by triangle first: a texel can only be seen if its triangle has a corner in
         # front of the camera facing it (generous: cos > -0.05), so most work is on a subset.
         to_cam_v = cam.center - V

@@ -3,7 +3,7 @@ replaces in the bake, the Euclidean distance transform: ``_edge_distance(z, tol)
 import numpy as np
 import pytest
 
-from core.texture import _edge_clear, _edge_distance
+from core.texture import _clear_depths, _edge_clear, _edge_distance
 
 
 def _zbuffer(rng, h=60, w=80):
@@ -29,3 +29,20 @@ def test_edge_clear_equals_the_distance_transform(margin):
 def test_no_edges_is_clear_everywhere():
     z = np.full((5, 6), np.inf)
     assert _edge_clear(z, 0.5, 1.7).all() and (_edge_distance(z, 0.5) > 1.7).all()
+
+
+@pytest.mark.parametrize("where", ["inside", "at the border", "empty"])
+def test_clear_depths_over_the_mesh_box_equal_those_over_the_whole_buffer(where):
+    # The bake's lookup table (edge maps over the mesh's bounding box only) against the edge
+    # maps of the whole buffer: the same depths, -inf near edges, +inf where clear and empty.
+    z = np.full((90, 120), np.inf)
+    rng = np.random.default_rng(7)
+    if where == "inside":
+        z[20:70, 30:100] = _zbuffer(rng, 50, 70)
+    elif where == "at the border":
+        z[:50, 40:] = _zbuffer(rng, 50, 80)
+    for margin in (1.0, 1.77, 2.5):
+        whole = np.where(_edge_clear(z, 0.5, margin), z, -np.inf).astype(np.float32).reshape(-1)
+        box = _clear_depths(z, 0.5, margin)
+        np.testing.assert_array_equal(box, whole)
+        assert where == "empty" or (0.1 < np.isfinite(box).mean() < 0.8 and np.isneginf(box).mean() > 0.02)
