@@ -23,11 +23,14 @@ def _prog():
     return "facesynth" if name.lower().startswith("facesynth") else "python -m core"
 
 
-def build_parser():
+def build_parser(argv=None):
+    """The parser of every command; given the command line ``argv``, of the command it starts
+    with only (the rest are not imported), or of all when it starts otherwise (``--help``)."""
     parser = _ArgumentParser(prog=_prog(), description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_ArgumentParser)
     sub.required = True
-    for module in load_commands():
+    first = argv[0] if argv else None
+    for module in load_commands(first if first and not first.startswith("-") else None):
         command = sub.add_parser(module.NAME, help=module.HELP, description=module.HELP)
         module.add_arguments(command)
         command.set_defaults(_run=module.run)
@@ -60,7 +63,8 @@ def _keep_freed_memory():
 
 def main(argv=None):
     _keep_freed_memory()
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     try:
         code = args._run(args) or 0

@@ -24,5 +24,14 @@ COMMANDS = [
 ]
 
 
-def load_commands():
+def load_commands(only=None):
+    """The command modules, in ``COMMANDS`` order; with ``only`` (a command's name as typed,
+    e.g. "import-points"), just that one when there is such a command (a command line names one
+    command: importing the other eleven, most of the cost of starting, is not needed)."""
+    if only is not None:
+        name = only.replace("-", "_")
+        if name in COMMANDS:
+            module = importlib.import_module(f".{name}", __name__)
+            if module.NAME == only:
+                return [module]
     return [importlib.import_module(f".{name}", __name__) for name in COMMANDS]
