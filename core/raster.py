@@ -278,10 +278,32 @@ def rasterise_uv(tri_uvs, size):
     overlaps = []
     edge = []
     k = _affine_barycentric(corners)
-    for tri, x, y in _spans(x0, x1, y0, y1, k):
-        b0, b1, b2 = _barycentric(k, tri, x + 0.5, y + 0.5)
+    # Row by row, as in ``depth_buffer``: b1 = (k0 x + k1 y) + k2 and the like, the terms
+    # constant along a row made once per row (the sums and their order are _barycentric's).
+    row_tri, row_y, xs, n = _row_spans(x0, x1, y0, y1, k)
+    yc = row_y + 0.5
+    per_row = [k[:, 0].take(row_tri), k[:, 1].take(row_tri) * yc, k[:, 2].take(row_tri),
+               k[:, 3].take(row_tri), k[:, 4].take(row_tri) * yc, k[:, 5].take(row_tri)]
+    first_pixel = row_y * size + xs
+    for rows, local in _row_chunks(n, _ROW_BLOCK):
+        lo, hi = rows[0], rows[-1] + 1
+        m = n[lo:hi]
+        rep = [np.repeat(v[lo:hi], m) for v in per_row]
+        px = np.repeat(xs[lo:hi], m)
+        px += local
+        px = px + 0.5
+        b1 = rep[0] * px
+        b1 += rep[1]
+        b1 += rep[2]
+        b2 = rep[3] * px
+        b2 += rep[4]
+        b2 += rep[5]
+        b0 = 1.0 - b1
+        b0 -= b2
         bmin = np.minimum(np.minimum(b0, b1), b2)
-        pix = y * size + x
+        tri = np.repeat(row_tri[lo:hi], m)
+        pix = np.repeat(first_pixel[lo:hi], m)
+        pix += local
         # Strictly inside: a texel can be strictly inside two triangles only where UVs overlap.
         strict = bmin > _STRICT_EPS
         sp, st = pix[strict], tri[strict]
