@@ -354,9 +354,9 @@ def band_weights(size, index, texel_label, K, band=1.0, candidates=None):
     another label; the rest keep the indicator of their own label.
     """
     n = len(index)
-    h = np.zeros((K, n), dtype=np.float32)
-    own = texel_label >= 0
-    h[texel_label[own], np.flatnonzero(own)] = 1.0
+    h = np.empty((K, n), dtype=np.float32)
+    for k in range(K):  # the indicators, one comparison per label (not a 2-D scatter)
+        np.equal(texel_label, k, out=h[k], casting="unsafe")
     if band <= 0:
         return h
     from scipy import ndimage

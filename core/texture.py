@@ -424,8 +424,11 @@ def push_pull(values, known, levels=None):
         if ph or pw:
             v = np.pad(v, ((0, ph), (0, pw), (0, 0)))
             w = np.pad(w, ((0, ph), (0, pw)))
-        ws = w.reshape(w.shape[0] // 2, 2, w.shape[1] // 2, 2).sum(axis=(1, 3))
-        vs = v.reshape(v.shape[0] // 2, 2, v.shape[1] // 2, 2, -1).sum(axis=(1, 3))
+        # The 2 x 2 block sums, as strided slices added in the order of numpy's
+        # reshape(...).sum(axis=(1, 3)) (the same floats; the reduction over the two short axes
+        # is several times slower).
+        ws = (w[0::2, 0::2] + w[0::2, 1::2]) + (w[1::2, 0::2] + w[1::2, 1::2])
+        vs = ((v[0::2, 0::2] + v[0::2, 1::2]) + v[1::2, 0::2]) + v[1::2, 1::2]
         # Normalised colour times min(1, weight): partially known blocks stay partially known.
         colour = np.divide(vs, ws[..., None], out=np.zeros_like(vs), where=ws[..., None] > 0)
         w = np.minimum(ws, 1.0)
@@ -525,19 +528,21 @@ def estimate_gains(samples, weights, reference=None, min_common=50):
     weights = np.asarray(weights)
     if reference is None:
         reference = int(np.argmax(weights.sum(axis=1)))
-    logs = []
+    # Log colours as channel rows (K of (3, n)): the medians below partition contiguous rows.
+    logs, usable = [], []
     for k in range(K):
         s = np.asarray(samples[k], dtype=np.float64)
         ok = (weights[k] > 0) & np.all(s > 1e-3, axis=1)
-        logs.append(np.where(ok[:, None], np.log(np.maximum(s, 1e-12)), np.nan))
+        logs.append(np.log(np.maximum(s.T, 1e-12)))
+        usable.append(ok)
     rows, rhs, wts = [], [], []
     for k in range(K):
         for l in range(k + 1, K):
-            both = ~np.isnan(logs[k][:, 0]) & ~np.isnan(logs[l][:, 0])
-            n = int(both.sum())
+            both = np.flatnonzero(usable[k] & usable[l])
+            n = len(both)
             if n < min_common:
                 continue
-            r = np.median(logs[k][both] - logs[l][both], axis=0)
+            r = np.median(logs[k][:, both] - logs[l][:, both], axis=1)
             row = np.zeros(K)
             row[k], row[l] = 1.0, -1.0
             rows.append(row)
