@@ -11,7 +11,7 @@ from linear values (``srgb=True``) or a [0, 1] map as is (coverage, weights), 16
 """
 import numpy as np
 
-from .colour import linear_to_srgb, srgb8_to_linear, srgb_to_linear
+from .colour import linear_to_srgb, linear_to_srgb8, srgb8_to_linear, srgb_to_linear
 from .errors import InputError
 
 
@@ -145,6 +145,12 @@ def encode_png(values, srgb=True, bits=8):
 
     Image, _ = _pillow()
     a = np.asarray(values, dtype=np.float32)
+    if srgb and bits == 8:
+        # The same codes as the float path below, by table (core.colour.linear_to_srgb8).
+        img = Image.fromarray(linear_to_srgb8(a))
+        buffer = io.BytesIO()
+        img.save(buffer, format="PNG", compress_level=_PNG_LEVEL)
+        return buffer.getvalue()
     a = linear_to_srgb(a) if srgb else np.clip(a, 0.0, 1.0)
     if bits == 16 and a.ndim == 2:
         img = Image.fromarray((a * 65535.0 + 0.5).astype(np.uint16))

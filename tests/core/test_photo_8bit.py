@@ -72,3 +72,25 @@ def test_bake_from_8bit_photos_equals_the_bake_from_linear_ones():
     # converted with (measured difference 0; float32 rounding allows ~1e-7).
     assert np.abs(a.texture - b.texture).max() < 1e-6
     np.testing.assert_allclose(a.gains, b.gains, atol=1e-6)
+
+
+def test_linear_to_srgb8_gives_the_codes_of_the_float_path():
+    # Every 97th float32 of [0, 1], the values around each of the 255 code steps, and outliers;
+    # against the float path it replaces in encode_png, and the IEC curve in float64.
+    from core.colour import _srgb8_steps, linear_to_srgb, linear_to_srgb8
+
+    one = int(np.float32(1.0).view(np.uint32))
+    grid = np.arange(0, one + 1, 97, dtype=np.int64).astype(np.uint32).view(np.float32)
+    steps = _srgb8_steps()[1]
+    steps = steps[np.isfinite(steps)]
+    around = np.concatenate([steps, np.nextafter(steps, np.float32(0)), np.nextafter(steps, np.float32(2))])
+    x = np.concatenate([grid, around, np.array([-1.0, -0.0, 1.0, 3.0], np.float32)])
+    got = linear_to_srgb8(x)
+    assert got.dtype == np.uint8
+    float_path = (linear_to_srgb(x) * np.float32(255.0) + np.float32(0.5)).astype(np.uint8)
+    np.testing.assert_array_equal(got, float_path)
+    c = np.clip(x.astype(np.float64), 0.0, 1.0)
+    iec = np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055)
+    exact = np.floor(iec * 255.0 + 0.5)
+    assert np.abs(got - exact).max() <= 1
+    assert (got == exact).mean() > 0.9999
