@@ -658,8 +658,9 @@ def _visible_texels(points, texel_ok, cam, zclear, bw, bh, scale, tolerance, all
         v = y * inv_z
         v += cy
         inside = np.flatnonzero((u >= 0) & (u <= width) & (v >= 0) & (v <= height))
-        ok, u, v, z = ok[inside], u[inside], v[inside], z[inside]
-        x, y = x[inside], y[inside]
+        if len(inside) < len(ok):  # (most blocks lie wholly inside the photo: no copies then)
+            ok, u, v, z = ok[inside], u[inside], v[inside], z[inside]
+            x, y = x[inside], y[inside]
         cos = facing.take(ok) / np.sqrt(x * x + y * y + z * z)
         bx = np.minimum((u * sx).astype(np.int32), bw - 1)
         by = np.minimum((v * sy).astype(np.int32), bh - 1)
@@ -675,7 +676,8 @@ def _visible_texels(points, texel_ok, cam, zclear, bw, bh, scale, tolerance, all
         bias += zclear.take(by * np.int32(bw) + bx)
         # Not too close to a silhouette, depth jump or the photo's border (zclear -inf there).
         keep = np.flatnonzero(z <= bias)
-        ok, u, v, cos = ok[keep], u[keep], v[keep], cos[keep]
+        if len(keep) < len(ok):
+            ok, u, v, cos = ok[keep], u[keep], v[keep], cos[keep]
         if allowed is not None:
             # Nor to a region the photo's mask excludes (hair, glasses, a hand).
             mx = np.minimum(u.astype(np.int64), cam.width - 1)
@@ -1123,6 +1125,8 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         weight = feather_cells.feather(idx, feather * size)
         weight *= certainty
         keep = np.flatnonzero(weight > 0)  # (the feather and the threshold give zeros)
+        if len(keep) == len(idx):
+            return idx, px, weight, facing
         return idx[keep], px[keep], weight[keep], facing
 
     where_px = []
