@@ -61,9 +61,9 @@ decides which triangles switch to alpha, lowering E over all triangles at once; 
 photos is repeated while it lowers E by more than 0.1 % (``label_triangles``, ``cycles``). Where
 the colour-dependent seam costs break the triangle inequality a move's pairwise terms are made
 submodular by truncation (Rother et al., "Digital Tapestry", CVPR 2005). It is what removes the
-speckle of single triangles whose best photo differs from their neighbours'. Cost: about a
-second of CPU for the 18,000 triangles of the default head's face at 1024^2 (docs/benchmarks.md,
-``bake_speed``'s stages), most of it in ``maximum_flow``.
+speckle of single triangles whose best photo differs from their neighbours'. Cost: about 0.3-0.45 s
+of CPU for the 18,000 triangles of the default head's face (ten moves; docs/benchmarks.md,
+``bake_speed``'s stages), most of it in ``maximum_flow`` on the triangles free to move.
 
 The blend (``select_blend``), a two-band Burt-Adelson blend in texture space:
 

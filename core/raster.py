@@ -1,8 +1,10 @@
 """Vectorised triangle rasterisation: in UV space (texels) and in a photo (a depth buffer).
 
-Both rasterisers work the same way: every triangle's bounding box in pixel units is enumerated
-(all triangles of a chunk at once, with ``np.repeat``, no Python loop over triangles), the
-barycentric coordinates of each pixel centre are computed, and the pixels inside are kept.
+Both rasterisers work the same way: every triangle's rows of pixels near it are found as spans
+(``_row_spans``: the barycentric coordinates are affine along a row, so each row's span follows
+from three half-lines), all triangles at once (``np.repeat``, no Python loop over triangles);
+the barycentric coordinates of each pixel centre in a span are computed from terms made once
+per row, and the pixels inside are kept.
 
 Texel convention (the one Blender and OBJ use): UV (0, 0) is the bottom-left corner of the
 image, and row 0 of the image array is its top row, so texel (row r, column c) of an S x S map
