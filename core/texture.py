@@ -29,9 +29,11 @@ colour gain (below), and
   see. Feathering in texture space, where the seams would show, keeps the blend smooth even
   where a grazing view compresses many texels into a few photo pixels.
 
-Colours are sampled bilinearly from LINEAR-light float arrays; the caller converts sRGB photos
-with ``core.colour.srgb_to_linear`` and writes the texture back with ``linear_to_srgb`` (the
-command line does both: blending is in linear light, files are sRGB). Before blending, a
+Colours are sampled bilinearly in LINEAR light: from float arrays the caller converted with
+``core.colour.srgb_to_linear``, or from 8-bit sRGB photos as read, whose sampled pixels are
+linearised by table (the command line's way: a photo is not converted whole, where the bake
+samples a fraction of it); the texture is written back with ``linear_to_srgb`` (blending is in
+linear light, files are sRGB). Before blending, a
 per-photo, per-channel gain is estimated from texels several photos see (median log ratios,
 least squares over photo pairs, the reference photo keeping gain 1) and applied
 (``equalise``; the reference is below).
@@ -260,6 +262,31 @@ def _edge_clear(zbuf, tolerance, margin):
     return ~_dilate_by_rows(edge, disk)
 
 
+def _clear_depths(zbuf, tolerance, margin):
+    """(H * W,) float32: the z-buffer where its pixel is clear of edges (``_edge_clear``), -inf
+    (nothing passes the depth test) where it is not, +inf where it is clear and empty.
+
+    Edges lie on the mesh's pixels, so everything farther than the disk's radius from their
+    bounding box is clear and empty (+inf): the edge maps are made over that box, a ring of
+    the radius plus one pixel around it, only (the head fills about half of a photo's frame).
+    """
+    h, w = zbuf.shape
+    out = np.full(h * w, np.inf, dtype=np.float32)
+    rows = np.flatnonzero(np.isfinite(zbuf).any(axis=1))
+    if len(rows) == 0:
+        return out
+    cols = np.flatnonzero(np.isfinite(zbuf[rows[0]:rows[-1] + 1]).any(axis=0))
+    ring = max(0, int(np.ceil(margin))) + 1
+    r0, r1 = max(0, rows[0] - ring), min(h, rows[-1] + 1 + ring)
+    c0, c1 = max(0, cols[0] - ring), min(w, cols[-1] + 1 + ring)
+    box = zbuf[r0:r1, c0:c1]
+    # The box's own border is the photo's only where the box reaches it; elsewhere it is empty
+    # ring, where ``_edges`` marks nothing.
+    clear = np.where(_edge_clear(box, tolerance, margin), box, -np.inf).astype(np.float32)
+    out.reshape(h, w)[r0:r1, c0:c1] = clear
+    return out
+
+
 def _dilate_by_rows(mask, disk):
     """``scipy.ndimage.binary_dilation(mask, structure=disk)`` for a disk (each row of it one
     centred run of offsets): the union over the disk's rows dy of ``mask`` dilated
@@ -397,8 +424,11 @@ def push_pull(values, known, levels=None):
         if ph or pw:
             v = np.pad(v, ((0, ph), (0, pw), (0, 0)))
             w = np.pad(w, ((0, ph), (0, pw)))
-        ws = w.reshape(w.shape[0] // 2, 2, w.shape[1] // 2, 2).sum(axis=(1, 3))
-        vs = v.reshape(v.shape[0] // 2, 2, v.shape[1] // 2, 2, -1).sum(axis=(1, 3))
+        # The 2 x 2 block sums, as strided slices added in the order of numpy's
+        # reshape(...).sum(axis=(1, 3)) (the same floats; the reduction over the two short axes
+        # is several times slower).
+        ws = (w[0::2, 0::2] + w[0::2, 1::2]) + (w[1::2, 0::2] + w[1::2, 1::2])
+        vs = ((v[0::2, 0::2] + v[0::2, 1::2]) + v[1::2, 0::2]) + v[1::2, 1::2]
         # Normalised colour times min(1, weight): partially known blocks stay partially known.
         colour = np.divide(vs, ws[..., None], out=np.zeros_like(vs), where=ws[..., None] > 0)
         w = np.minimum(ws, 1.0)
@@ -498,19 +528,21 @@ def estimate_gains(samples, weights, reference=None, min_common=50):
     weights = np.asarray(weights)
     if reference is None:
         reference = int(np.argmax(weights.sum(axis=1)))
-    logs = []
+    # Log colours as channel rows (K of (3, n)): the medians below partition contiguous rows.
+    logs, usable = [], []
     for k in range(K):
         s = np.asarray(samples[k], dtype=np.float64)
         ok = (weights[k] > 0) & np.all(s > 1e-3, axis=1)
-        logs.append(np.where(ok[:, None], np.log(np.maximum(s, 1e-12)), np.nan))
+        logs.append(np.log(np.maximum(s.T, 1e-12)))
+        usable.append(ok)
     rows, rhs, wts = [], [], []
     for k in range(K):
         for l in range(k + 1, K):
-            both = ~np.isnan(logs[k][:, 0]) & ~np.isnan(logs[l][:, 0])
-            n = int(both.sum())
+            both = np.flatnonzero(usable[k] & usable[l])
+            n = len(both)
             if n < min_common:
                 continue
-            r = np.median(logs[k][both] - logs[l][both], axis=0)
+            r = np.median(logs[k][:, both] - logs[l][:, both], axis=1)
             row = np.zeros(K)
             row[k], row[l] = 1.0, -1.0
             rows.append(row)
@@ -626,8 +658,9 @@ def _visible_texels(points, texel_ok, cam, zclear, bw, bh, scale, tolerance, all
         v = y * inv_z
         v += cy
         inside = np.flatnonzero((u >= 0) & (u <= width) & (v >= 0) & (v <= height))
-        ok, u, v, z = ok[inside], u[inside], v[inside], z[inside]
-        x, y = x[inside], y[inside]
+        if len(inside) < len(ok):  # (most blocks lie wholly inside the photo: no copies then)
+            ok, u, v, z = ok[inside], u[inside], v[inside], z[inside]
+            x, y = x[inside], y[inside]
         cos = facing.take(ok) / np.sqrt(x * x + y * y + z * z)
         bx = np.minimum((u * sx).astype(np.int32), bw - 1)
         by = np.minimum((v * sy).astype(np.int32), bh - 1)
@@ -643,7 +676,8 @@ def _visible_texels(points, texel_ok, cam, zclear, bw, bh, scale, tolerance, all
         bias += zclear.take(by * np.int32(bw) + bx)
         # Not too close to a silhouette, depth jump or the photo's border (zclear -inf there).
         keep = np.flatnonzero(z <= bias)
-        ok, u, v, cos = ok[keep], u[keep], v[keep], cos[keep]
+        if len(keep) < len(ok):
+            ok, u, v, cos = ok[keep], u[keep], v[keep], cos[keep]
         if allowed is not None:
             # Nor to a region the photo's mask excludes (hair, glasses, a hand).
             mx = np.minimum(u.astype(np.int64), cam.width - 1)
@@ -805,7 +839,7 @@ def _check_images(cameras, images):
             raise InputError(f"photo {k} ({cam.image}) is {img.shape[1]} x {img.shape[0]} pixels, "
                              f"but its camera says {cam.width} x {cam.height}")
         img = img[..., :3]
-        if img.dtype != np.float32:
+        if img.dtype != np.float32 and img.dtype != np.uint8:
             img = img.astype(np.float32)
         out.append(img)
     return out
@@ -939,7 +973,10 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
     triangles : (M, 3) vertex indices; all of them occlude, the selected ones are baked
     tri_uvs : (M, 3, 2) UVs of the triangles' corners
     cameras : list of K ``core.camera.Camera``
-    images : list of K (H, W, 3) float32 arrays in LINEAR light, H x W = the camera's size
+    images : list of K (H, W, 3) arrays, H x W = the camera's size: float32 in LINEAR light, or
+        uint8 sRGB-encoded values (an 8-bit photo as read, ``core.imageio.read_photo(path,
+        keep_8bit=True)``), linearised where sampled (``core.raster.sample_bilinear``: the same
+        colours as converting the photo first)
     size : int, S, the map's side (1024 to 4096 are typical)
     per_view : also return each photo's own texture (view-dependent texturing)
     equalise : estimate and apply per-photo colour gains first (default on)
@@ -1071,7 +1108,7 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         margin = edge_margin * scale + 1.0
         # One lookup per texel for both tests: the depth where the pixel is clear of edges,
         # -inf (nothing passes the depth test) where it is not.
-        zclear = np.where(_edge_clear(zbuf, tolerance, margin), zbuf, -np.inf).astype(np.float32).reshape(-1)
+        zclear = _clear_depths(zbuf, tolerance, margin)
         # Cull by triangle first: a texel can only be seen if its triangle has a corner in
         # front of the camera facing it (generous: cos > -0.05), so most work is on a subset.
         to_cam_v = cam.center - V
@@ -1088,6 +1125,8 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         weight = feather_cells.feather(idx, feather * size)
         weight *= certainty
         keep = np.flatnonzero(weight > 0)  # (the feather and the threshold give zeros)
+        if len(keep) == len(idx):
+            return idx, px, weight, facing
         return idx[keep], px[keep], weight[keep], facing
 
     where_px = []
