@@ -50,11 +50,17 @@ def run(quick=False):
     if not source.is_file():
         return f"Skipped: {source} is absent (see README, 'Test data')."
     sizes = (512,) if quick else (1024, 2048)
-    repeats = 1 if quick else 2
+    repeats = 1 if quick else 3
     work = pathlib.Path(tempfile.mkdtemp(prefix="facesynth-bench-speed-"))
     mesh = tb.scene_mesh(source, work / "head.obj")
     (work / "cameras.json").write_text(json.dumps(tb.cameras(2000, 1500, 3000.0), indent=1))
     photos(work, 5, 2000, 1500)
+    # An installed FaceSynth runs from bytecode (pip and the first import write it; numpy's and
+    # scipy's here were compiled at install); this machine sets PYTHONDONTWRITEBYTECODE, so
+    # without this every timed run would compile core's sources again (about 0.1 s).
+    import compileall
+
+    compileall.compile_dir(str(REPO / "core"), quiet=1)
     best = {}
     for size in sizes:
         cfg = {"mesh": str(mesh), "cameras": str(work / "cameras.json"), "out": str(work / "blender"),
@@ -79,5 +85,6 @@ def run(quick=False):
     body += (f"\n\nSmallest of {repeats} runs each, alternating; load average {tb._load()} on {os.cpu_count()} shared "
              "cores (wall-clock times in brackets are inflated by the other users). Threads: FaceSynth's bake "
              f"{THREADS} (its photo loop, ``core.texture._parallel``; BLAS {tb.BLAS_THREADS}), Cycles {cycles_threads} "
-             "(fixed); both processes with BLAS pinned by OPENBLAS_NUM_THREADS / MKL_NUM_THREADS.\n")
+             "(fixed); both processes with BLAS pinned by OPENBLAS_NUM_THREADS / MKL_NUM_THREADS. "
+             "core's bytecode compiled before the runs, as an installed package has it.\n")
     return body
