@@ -162,7 +162,9 @@ def adjust(R, t, f, P, cam, pt, xy, *, cam_free=None, focal_free=None, point_fre
             J *= np.repeat(sw[:, 0], 2)[:, None]
         if held.any():
             k_held = np.nonzero(held)[0]
-            held[k_held[_released(J[:, focal_col[k_held]].T @ res.reshape(-1), f[k_held], lo[k_held])]] = False
+            columns = J[:, focal_col[k_held]]
+            let_go = _released(columns.T @ res.reshape(-1), (columns ** 2).sum(axis=0), f[k_held], lo[k_held], cost)
+            held[k_held[let_go]] = False
             J[:, focal_col[held]] = 0.0
         g = J.T @ res.reshape(-1)
         H = J.T @ J
@@ -218,14 +220,23 @@ def _root_weights(weights, n):
     return np.sqrt(w)[:, None]
 
 
-def _released(gradient, focal, lower):
-    """Which held focal lengths leave their bound: those whose cost gradient points into the
-    range (at the lower bound a negative gradient, at the upper a positive one), the active-set
-    rule of projected gradient methods (Nocedal and Wright, "Numerical Optimization", 2006,
-    section 16.7). An early step that overshot to a bound is so undone; a focal the photos do not
-    measure has a gradient near zero at its bound and whichever sign the noise gives it."""
-    at_lower = focal <= lower
-    return np.where(at_lower, gradient < 0.0, gradient > 0.0)
+def _released(gradient, curvature, focal, lower, cost, worth=1e-6):
+    """Which held focal lengths leave their bound.
+
+    The active-set rule of projected gradient methods (Nocedal and Wright, "Numerical
+    Optimization", 2006, section 16.7): a bound lets go when the cost's gradient g = dE/df points
+    into the range (negative at the lower bound, positive at the upper). An early step that
+    overshot to a bound is so undone. A focal the photos do not measure has a gradient near
+    zero at its bound, of whichever sign the noise gives it; so a bound lets go only when moving
+    that focal alone would lower the cost by more than ``worth`` of it: the Gauss-Newton step
+    on f alone lowers E by g^2 / (2 h), h = sum (d r / d f)^2 its curvature. The flag
+    ``focal_at_bound`` then does not come and go with the noise.
+
+    gradient, curvature : (k,) g and h of the held focal lengths; focal, lower : (k,) f and the
+    lower bounds (a focal not on its lower bound is on its upper); cost : E = sum r^2 / 2.
+    """
+    inward = np.where(focal <= lower, gradient < 0.0, gradient > 0.0)
+    return inward & (gradient ** 2 > 2.0 * worth * max(cost, 1e-300) * np.maximum(curvature, 1e-300))
 
 
 def _focal_limits(focal_bounds, K):
@@ -327,8 +338,9 @@ def adjust_schur(R, t, f, P, cam, pt, xy, *, focal_free=None, point_free=None, m
         x, y, zz = X[:, 0], X[:, 1], X[:, 2]
         if held.any():  # as in ``adjust``: d(cost)/df of each camera, from d(u, v)/df = (x, y) / z
             g_f = by_cam @ ((x * res[:, 0] + y * res[:, 1]) / zz * sw[:, 0])
+            h_f = by_cam @ ((x ** 2 + y ** 2) / zz ** 2 * sw[:, 0] ** 2)
             k_held = np.nonzero(held)[0]
-            held[k_held[_released(g_f[k_held], f[k_held], lo[k_held])]] = False
+            held[k_held[_released(g_f[k_held], h_f[k_held], f[k_held], lo[k_held], cost)]] = False
         moving = focal_free & ~held
         fmask = moving[cam].astype(np.float64)
         fz = f[cam] / zz

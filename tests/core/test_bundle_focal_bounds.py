@@ -86,3 +86,17 @@ def test_a_focal_that_overshoots_to_a_bound_comes_back_inside(solver):
     assert info["converged"] and info["focal_at_bound"] == [False] * 3
     np.testing.assert_allclose(fb / f, 1.0, atol=0.03)  # as measured without the overshoot
     assert info["rms_px"] < 0.4  # 0.26 px: the 0.3 px noise less what the fit absorbs
+
+
+def test_a_bound_lets_go_only_for_a_gradient_worth_following():
+    # _released(g, h, f, lower, E): inward and g^2 / (2 h) > 1e-6 E. At the upper bound (f above
+    # the lower one) a positive gradient points in; at the lower bound a negative one.
+    from core.bundle import _released
+
+    f, lower, h, cost = np.array([7322.0, 50.0]), np.array([50.0, 50.0]), np.array([4.0, 4.0]), 100.0
+    # g^2 / (2 h) = 2e-4 = 2e-6 E: worth it, inward at both ends
+    assert _released(np.array([0.04, -0.04]), h, f, lower, cost).tolist() == [True, True]
+    # outward at both ends: held
+    assert _released(np.array([-0.04, 0.04]), h, f, lower, cost).tolist() == [False, False]
+    # inward but noise-sized (g^2 / (2 h) = 5e-9 E): held, so focal_at_bound does not flicker
+    assert _released(np.array([1e-3, -1e-3]), h, f, lower, cost).tolist() == [False, False]
