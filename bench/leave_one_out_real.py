@@ -111,7 +111,7 @@ def detect_python():
 def _core(python, *args, cwd):
     proc = subprocess.run([str(python), "-m", "core", *map(str, args)], cwd=cwd, capture_output=True, text=True,
                           env=dict(os.environ, PYTHONPATH=str(REPO)))
-    if proc.returncode == 2:  # the command's own one-line message about the input
+    if proc.returncode == 2 and proc.stderr.strip():  # the command's own one-line message about the input
         from core.errors import InputError
 
         raise InputError(proc.stderr.strip().splitlines()[-1])

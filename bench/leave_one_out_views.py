@@ -27,6 +27,7 @@ normal and the direction to the camera; gamma 0.8 is about what ``leave_one_out_
 on the real photos): shading that moves with the view, which no static texture can carry to
 a new view.
 """
+import os
 import pathlib
 import shutil
 import tempfile
@@ -160,5 +161,5 @@ def run(quick=False):
                 f"the ZNCC does not see the light's gain, so the geometry gets about as close with the light "
                 f"({dist(0.8, last):.2f} mm at {last} photos), and what the light costs stays.")
     reading += (f" Refinement {np.median(refine_s):.1f} s per left-out view (median of {len(refine_s)}, "
-                f"2 BLAS threads, 2 cores shared).")
+                f"2 BLAS threads, {os.cpu_count()} cores, shared).")
     return "\n".join(lines) + ("\n\nBakes 512^2 from the other photos; PSNR in sRGB over the face. " + reading + "\n")

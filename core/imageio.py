@@ -3,8 +3,9 @@
 ``read_photo`` returns what ``core.texture`` wants: an (H, W, 3) float32 array in LINEAR light,
 oriented as displayed (EXIF orientation applied, FORMATS.md "Image coordinates"), or with
 ``keep_8bit`` an 8-bit RGB photo as its (H, W, 3) uint8 sRGB values, which the bake linearises
-only where it samples (``core.raster.sample_bilinear``). 8-bit images are taken as sRGB-encoded; 16-bit greyscale PNG/TIFF (Pillow modes I;16*, I) likewise, at full
-precision, scaled by 65535; 32-bit float TIFFs (mode F) are taken as linear already. 16-bit
+only where it samples (``core.raster.sample_bilinear``). 8-bit images are taken as
+sRGB-encoded; 16-bit greyscale PNG/TIFF (Pillow modes I;16*, I) likewise, at full precision,
+scaled by 65535; 32-bit float TIFFs (mode F) are taken as linear already. 16-bit
 colour PNG/TIFF files are sRGB-encoded too and read at full precision through OpenCV, because
 Pillow hands them over reduced to 8 bits per channel. ``write_png`` writes 8-bit sRGB
 from linear values (``srgb=True``) or a [0, 1] map as is (coverage, weights), 16-bit on request.
@@ -24,7 +25,7 @@ def _pillow():
 
 
 def read_photo(path, keep_8bit=False):
-    """A photo file -> (H, W, 3) float32 linear-light array, as displayed.
+    """A photo file -> (H, W, 3) float32 linear-light array (or uint8 sRGB), as displayed.
 
     ``keep_8bit``: an 8-bit RGB (or RGBA, palette, greyscale) photo is returned as (H, W, 3)
     uint8 sRGB-encoded values instead, unconverted: ``core.texture.bake_texture`` takes those

@@ -171,7 +171,8 @@ def field_gains(field, size, texel_index, block):
 
 def photo_fields(size, index, weights, where_px, images, gains, reference, sigma, max_texels=300_000, **options):
     """``gain_fields`` from the bake's own data: each photo's visible texels and their pixel
-    positions ``where_px`` (list of K (idx, px)), the LINEAR photos and their global ``gains``,
+    positions ``where_px`` (list of K (idx, px)), the photos (float32 linear, or uint8 sRGB as
+    ``core.raster.sample_bilinear`` takes them) and their global ``gains``,
     on a regular subsample of at most ``max_texels`` of the n covered texels (the fields are
     smooth: a subsample gives the same low-pass)."""
     K, n = np.asarray(weights).shape
