@@ -447,9 +447,10 @@ def sample_bilinear(image, x, y):
     Pixel centres are at (i + 0.5, j + 0.5) (FORMATS.md); positions are clamped half a pixel
     inside the border. Returns (n,) or (n, C) float32.
 
-    A uint8 ``image`` is ALWAYS taken as sRGB-encoded values (an 8-bit photo as read,
-    ``core.imageio.read_photo(keep_8bit=True)``; pass a uint8 mask or map as float): its four neighbours are linearised by the 256-entry table
-    (``core.colour.srgb8_table``) before the interpolation, so the samples are those of
+    A uint8 ``image`` is always taken as sRGB-encoded values (an 8-bit photo as read,
+    ``core.imageio.read_photo(keep_8bit=True)``; pass a uint8 mask or map as float): its four
+    neighbours are linearised by the 256-entry table (``core.colour.srgb8_table``) before the
+    interpolation, so the samples are those of
     ``sample_bilinear(srgb8_to_linear(image), x, y)``, bit for bit, without converting the
     whole photo.
     """
