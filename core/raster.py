@@ -245,6 +245,29 @@ class TexelGeometry:
         return m.reshape(self.size, self.size)
 
 
+def _row_barycentrics(rep, xs, m, local):
+    """Pixel centres' x and the barycentrics (b0, b1, b2) of a block of row spans.
+
+    ``rep``: the per-row terms of ``_affine_barycentric``'s k repeated over each row's pixels,
+    ``[k0, k1 y, k2, k3, k4 y, k5]`` (y the row's centre); ``xs``: each row's first pixel, ``m``
+    its pixel count, ``local``: each pixel's offset in its row (``_row_chunks``). b1 = (k0 x +
+    k1 y) + k2 and b2 likewise, b0 = 1 - b1 - b2: the same sums, in the same order, as
+    ``_barycentric`` per pixel, so both rasterisers give its values to the bit.
+    """
+    px = np.repeat(xs, m)
+    px += local
+    px = px + 0.5
+    b1 = rep[0] * px
+    b1 += rep[1]
+    b1 += rep[2]
+    b2 = rep[3] * px
+    b2 += rep[4]
+    b2 += rep[5]
+    b0 = 1.0 - b1
+    b0 -= b2
+    return px, b0, b1, b2
+
+
 def rasterise_uv(tri_uvs, size):
     """Rasterise triangles given by their corner UVs into an S x S texel grid.
 
@@ -291,17 +314,7 @@ def rasterise_uv(tri_uvs, size):
         lo, hi = rows[0], rows[-1] + 1
         m = n[lo:hi]
         rep = [np.repeat(v[lo:hi], m) for v in per_row]
-        px = np.repeat(xs[lo:hi], m)
-        px += local
-        px = px + 0.5
-        b1 = rep[0] * px
-        b1 += rep[1]
-        b1 += rep[2]
-        b2 = rep[3] * px
-        b2 += rep[4]
-        b2 += rep[5]
-        b0 = 1.0 - b1
-        b0 -= b2
+        px, b0, b1, b2 = _row_barycentrics(rep, xs[lo:hi], m, local)
         bmin = np.minimum(np.minimum(b0, b1), b2)
         tri = np.repeat(row_tri[lo:hi], m)
         pix = np.repeat(first_pixel[lo:hi], m)
@@ -394,17 +407,7 @@ def depth_buffer(pixels, depth, triangles, width, height, near=1e-9):
         lo, hi = rows[0], rows[-1] + 1
         m = n[lo:hi]
         rep = [np.repeat(v[lo:hi], m) for v in per_row]
-        px = np.repeat(xs[lo:hi], m)
-        px += local
-        px = px + 0.5
-        b1 = rep[0] * px
-        b1 += rep[1]
-        b1 += rep[2]
-        b2 = rep[3] * px
-        b2 += rep[4]
-        b2 += rep[5]
-        b0 = 1.0 - b1
-        b0 -= b2
+        px, b0, b1, b2 = _row_barycentrics(rep, xs[lo:hi], m, local)
         inside = (b0 >= -1e-6) & (b1 >= -1e-6) & (b2 >= -1e-6)
         inv_z = rep[6] * px
         inv_z += rep[7]
