@@ -26,14 +26,25 @@ def _photo(context, index):
     return photo_set.photos[index], photo_set
 
 
-def _has_photo(cls, context):
-    if state_service.active_photo(context) is None:
-        cls.poll_message_set(strings.MASK_NO_PHOTO)
-        return False
-    return True
+class _OnePhoto:
+    """What the mask operators share: the photo ``index`` of the active set (-1, the default:
+    the active photo), and a poll on the active photo (with ``needs_mask``: one that has a mask)."""
+
+    index: IntProperty(name=strings.PROP_PHOTO_INDEX, default=-1, description=strings.PROP_PHOTO_INDEX_TIP)
+    needs_mask = False
+
+    @classmethod
+    def poll(cls, context):
+        photo = state_service.active_photo(context)
+        if cls.needs_mask:
+            return photo is not None and photo.mask is not None
+        if photo is None:
+            cls.poll_message_set(strings.MASK_NO_PHOTO)
+            return False
+        return True
 
 
-class FACESYNTH_OT_load_photo_mask(Undoable, bpy.types.Operator):
+class FACESYNTH_OT_load_photo_mask(_OnePhoto, Undoable, bpy.types.Operator):
     bl_idname = "facesynth.load_photo_mask"
     bl_label = strings.MASK_LOAD_LABEL
     bl_description = strings.MASK_LOAD_TIP
@@ -41,12 +52,7 @@ class FACESYNTH_OT_load_photo_mask(Undoable, bpy.types.Operator):
     filepath: StringProperty(subtype="FILE_PATH", options={"SKIP_SAVE"})
     filter_image: BoolProperty(default=True, options={"HIDDEN", "SKIP_SAVE"})
     filter_folder: BoolProperty(default=True, options={"HIDDEN", "SKIP_SAVE"})
-    index: IntProperty(name=strings.PROP_PHOTO_INDEX, default=-1, description=strings.PROP_PHOTO_INDEX_TIP)
     pack: BoolProperty(name=strings.MASK_PACK, default=False, description=strings.MASK_PACK_TIP)
-
-    @classmethod
-    def poll(cls, context):
-        return _has_photo(cls, context)
 
     def invoke(self, context, event):
         context.window_manager.fileselect_add(self)
@@ -68,16 +74,10 @@ class FACESYNTH_OT_load_photo_mask(Undoable, bpy.types.Operator):
         return self.done(strings.MASK_LOADED.format(name=photo.name, mask=image.name, share=share))
 
 
-class FACESYNTH_OT_new_photo_mask(Undoable, bpy.types.Operator):
+class FACESYNTH_OT_new_photo_mask(_OnePhoto, Undoable, bpy.types.Operator):
     bl_idname = "facesynth.new_photo_mask"
     bl_label = strings.MASK_NEW_LABEL
     bl_description = strings.MASK_NEW_TIP
-
-    index: IntProperty(name=strings.PROP_PHOTO_INDEX, default=-1, description=strings.PROP_PHOTO_INDEX_TIP)
-
-    @classmethod
-    def poll(cls, context):
-        return _has_photo(cls, context)
 
     def execute(self, context):
         photo, photo_set = _photo(context, self.index)
@@ -91,18 +91,12 @@ class FACESYNTH_OT_new_photo_mask(Undoable, bpy.types.Operator):
         return self.done(strings.MASK_CREATED.format(name=photo.name, mask=photo.mask.name))
 
 
-class FACESYNTH_OT_paint_photo_mask(bpy.types.Operator):
+class FACESYNTH_OT_paint_photo_mask(_OnePhoto, bpy.types.Operator):
     bl_idname = "facesynth.paint_photo_mask"
     bl_label = strings.MASK_PAINT_LABEL
     bl_description = strings.MASK_PAINT_TIP
     bl_options = {"REGISTER"}
-
-    index: IntProperty(name=strings.PROP_PHOTO_INDEX, default=-1, description=strings.PROP_PHOTO_INDEX_TIP)
-
-    @classmethod
-    def poll(cls, context):
-        photo = state_service.active_photo(context)
-        return photo is not None and photo.mask is not None
+    needs_mask = True
 
     def execute(self, context):
         photo, _ = _photo(context, self.index)
@@ -113,17 +107,11 @@ class FACESYNTH_OT_paint_photo_mask(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class FACESYNTH_OT_remove_photo_mask(Undoable, bpy.types.Operator):
+class FACESYNTH_OT_remove_photo_mask(_OnePhoto, Undoable, bpy.types.Operator):
     bl_idname = "facesynth.remove_photo_mask"
     bl_label = strings.MASK_REMOVE_LABEL
     bl_description = strings.MASK_REMOVE_TIP
-
-    index: IntProperty(name=strings.PROP_PHOTO_INDEX, default=-1, description=strings.PROP_PHOTO_INDEX_TIP)
-
-    @classmethod
-    def poll(cls, context):
-        photo = state_service.active_photo(context)
-        return photo is not None and photo.mask is not None
+    needs_mask = True
 
     def execute(self, context):
         photo, _ = _photo(context, self.index)

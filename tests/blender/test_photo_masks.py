@@ -168,6 +168,14 @@ def test_new_and_remove_mask_are_undoable(project):
     assert photo().mask is None
     bpy.ops.ed.undo()
     assert photo().mask.name == name
+    # ``index`` picks another photo than the active one, for each operator
+    photos = bpy.context.scene.facesynth.photos
+    other = (active + 1) % len(photos)
+    assert photos[other].mask is None
+    assert bpy.ops.facesynth.new_photo_mask(index=other) == {"FINISHED"}
+    assert photos[other].mask is not None and photo().mask.name == name
+    assert bpy.ops.facesynth.remove_photo_mask(index=other) == {"FINISHED"}
+    assert photos[other].mask is None and photo().mask.name == name
 
 
 def test_painted_and_file_masks_survive_save_and_reload(project, tmp_path):
