@@ -25,6 +25,8 @@ people's heads live in one .blend without sharing anything:
 - ``collection``: "FaceSynth <head>", holding one collection per set and the feature empties.
 - ``fitted_object``: the object the neutral fit wrote (the head itself with the "FaceSynth Fit"
   key, or a new object).
+- ``fitted_copy``: the head's own New Object fit result, which the next New Object fit rewrites
+  (never the head: a Shape Key fit in between points ``fitted_object`` at the head).
 - The generic head once the head has expressions: the head's Basis is then the person's fitted
   neutral and the generic shape is kept as the shape key "FaceSynth Generic" (value 0,
   ``services.expressions``).
@@ -199,6 +201,7 @@ class FaceSynthHeadState(bpy.types.PropertyGroup):
     collection: PointerProperty(type=bpy.types.Collection)
     features_collection: PointerProperty(type=bpy.types.Collection)
     fitted_object: PointerProperty(type=bpy.types.Object)
+    fitted_copy: PointerProperty(type=bpy.types.Object)
 
 
 def _head_changed(self, context):

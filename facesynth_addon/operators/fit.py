@@ -171,12 +171,14 @@ def apply_fit(context, job, outcome):
     write_set_summary(photo_set, result.converged, result.iterations, report, result.points3d)
     if deformed is not None:
         deformed = np.asarray(deformed, dtype=np.float64)
-        existing = head_state.fitted_object
-        if job["target"] == "NEW_OBJECT" and existing is not None and existing != head \
-                and len(existing.data.vertices) == len(deformed) and expression_service.has_expressions(existing):
-            expression_service.set_neutral(existing, deformed)  # its expressions keep their offsets
-        elif job["target"] == "NEW_OBJECT":
-            head_state.fitted_object = head_service.new_fitted_object(head, deformed, head_state.fitted_object)
+        if job["target"] == "NEW_OBJECT":
+            existing = fitted_copy(head_state, head)
+            if existing is not None and len(existing.data.vertices) == len(deformed) \
+                    and expression_service.has_expressions(existing):
+                expression_service.set_neutral(existing, deformed)  # its expressions keep their offsets
+            else:
+                existing = head_service.new_fitted_object(head, deformed, existing)
+            head_state.fitted_copy = head_state.fitted_object = existing
         else:
             head_service.set_fit_shape_key(head, deformed)
             head_state.fitted_object = head
@@ -184,6 +186,18 @@ def apply_fit(context, job, outcome):
     proposals.propose_projected(state_service.Workspace(head_state), head, photo_set)
     live.remember(head, job["set"], job, result)
     return photo_set
+
+
+def fitted_copy(head_state, head):
+    """The object a New Object fit of ``head`` writes into: the head's earlier New Object result
+    (``fitted_copy``; for a file saved before it was kept, ``fitted_object`` when that is not the
+    head), or None for a new one. Never the head itself, whatever ``fitted_object`` says after a
+    Shape Key fit: the New Object target leaves the head as it is."""
+    for candidate in (head_state.fitted_copy, head_state.fitted_object):
+        if candidate is not None and candidate != head and candidate.type == "MESH" \
+                and candidate.name in bpy.data.objects:
+            return candidate
+    return None
 
 
 def photo_points(photo_set, bound, report=None):

@@ -11,7 +11,7 @@ import pytest
 import bpy
 
 from workflow_scene import (FIT_KEY, FOCAL_PX, H, W, addon, blender_pixels, camera_errors, cycles_settings,
-                            fitted_frame_to_truth, local_vertices, render, run_fit, run_inputs,
+                            fitted_frame_to_truth, key_vertices, local_vertices, render, run_fit, run_inputs,
                             scene_state as _state, surface_error_cm)
 
 # What the fit achieves on this fixture (measured once: 24 features, 0.3 px noise, known focal
@@ -147,6 +147,52 @@ def test_fit_into_a_new_object_leaves_the_head_alone(project):
     assert new is not None and new != head and len(new.data.vertices) == len(head.data.vertices)
     error = surface_error_cm(head, project, fitted_frame_to_truth(scene, project), local_vertices(new))
     assert error < SURFACE_CM, error  # the same fitted shape as the shape key's
+
+
+def test_a_new_object_fit_after_a_shape_key_fit_leaves_the_head_and_reuses_its_own_copy(project):
+    """Shape Key, New Object, Shape Key, New Object: the head keeps its mesh and its "FaceSynth
+    Fit" key throughout, the first New Object fit makes one new object with the fitted shape and
+    the second rewrites that same object (no second copy, never the head); undo removes it."""
+    scene, head = run_fit(project)                                # Shape Key (the default)
+    mesh_name = head.data.name
+    keys = [k.name for k in head.data.shape_keys.key_blocks]
+    fit_key = key_vertices(head)
+    objects = {o.name for o in bpy.data.objects}
+
+    def head_is_untouched():
+        head = bpy.data.objects["Head"]
+        assert head.data.name == mesh_name and head.data.shape_keys is not None
+        assert [k.name for k in head.data.shape_keys.key_blocks] == keys
+        np.testing.assert_allclose(key_vertices(head), fit_key, atol=1e-6)  # the same fit, rerun
+        return head
+
+    bpy.ops.ed.undo_push(message="shape key fit")
+    assert bpy.ops.facesynth.fit("EXEC_DEFAULT", True, deform_target="NEW_OBJECT") == {"FINISHED"}
+    head = head_is_untouched()
+    copy = bpy.context.scene.facesynth.fitted_object
+    assert copy is not None and copy != head and copy.data.shape_keys is None
+    assert {o.name for o in bpy.data.objects} == objects | {copy.name}
+    scene = bpy.context.scene
+    error = surface_error_cm(head, project, fitted_frame_to_truth(scene, project), local_vertices(copy))
+    assert error < SURFACE_CM, error
+    copy_name = copy.name
+
+    bpy.ops.ed.undo()                                             # the copy goes, the head stays
+    head = head_is_untouched()
+    assert {o.name for o in bpy.data.objects} == objects
+    assert bpy.context.scene.facesynth.fitted_object == head
+    bpy.ops.ed.redo()
+    assert bpy.context.scene.facesynth.fitted_object.name == copy_name
+
+    assert bpy.ops.facesynth.fit(deform_target="SHAPE_KEY") == {"FINISHED"}
+    assert bpy.context.scene.facesynth.fitted_object == head_is_untouched()
+    bpy.data.objects[copy_name].data.vertices[0].co.x += 5.0      # so that a rewrite shows
+    assert bpy.ops.facesynth.fit(deform_target="NEW_OBJECT") == {"FINISHED"}
+    head = head_is_untouched()
+    copy = bpy.context.scene.facesynth.fitted_object
+    assert copy.name == copy_name and {o.name for o in bpy.data.objects} == objects | {copy_name}
+    np.testing.assert_allclose(local_vertices(copy), fit_key, atol=1e-4)  # rewritten with the fit
+    assert len(bpy.data.meshes) == len({o.data.name for o in bpy.data.objects if o.type == "MESH"})
 
 
 def test_fit_with_too_few_points_names_the_missing_ones(project, tmp_path):
