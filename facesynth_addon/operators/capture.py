@@ -26,7 +26,7 @@ from .fit import (core_camera, photo_points, set_points3d, view_fitted_photo, wr
                   write_set_summary, _some)
 
 #: Names a set cannot take: they are the head's own shape keys.
-RESERVED = {"basis", head_service.SHAPE_KEY.lower(), head_service.GENERIC_KEY.lower()}
+RESERVED = {"basis"} | {name.lower() for name in head_service.OWN_KEYS}
 
 
 def _name_problem(head_state, name):

@@ -13,6 +13,8 @@ actions are slotted, and assigning an action to a second ID picks no slot by its
 """
 import bpy
 
+from .head import OWN_KEYS
+
 # Keyframe interpolation and easing, as Blender names them (bpy.types.Keyframe).
 INTERPOLATIONS = ("BEZIER", "LINEAR", "CONSTANT", "SINE", "QUAD", "CUBIC", "QUART", "QUINT", "EXPO", "CIRC",
                   "BACK", "BOUNCE", "ELASTIC")
@@ -30,14 +32,15 @@ def shape_keys(obj):
     return obj.data.shape_keys
 
 
-#: Keys that are the head's own, not expressions: the fit's result before expressions and the
-#: generic head kept once the Basis is the person's neutral (services.head).
-NOT_EXPRESSIONS = ("FaceSynth Fit", "FaceSynth Generic")
+#: Keys that are the head's own, not expressions: the fit's result before expressions, the
+#: generic head kept once the Basis is the person's neutral and the refinement to the photos
+#: (``services.head.OWN_KEYS``, the one list of them).
+NOT_EXPRESSIONS = OWN_KEYS
 
 
 def expression_names(obj):
     """Names of the object's expression keys: every key block but the reference (Basis) and
-    FaceSynth's own fit and generic-head keys."""
+    FaceSynth's own keys (fit, generic head, refinement)."""
     key = shape_keys(obj)
     if key is None:
         return []

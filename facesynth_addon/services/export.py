@@ -13,10 +13,12 @@ file as ``<file stem>_<target name>.png``, listed in ``<file stem>_expressions.j
 rule to blend them (linear RGB, N + sum_i w_i (E_i - N)), for an engine to do it in a shader.
 
 FaceSynth's own keys are not expressions and are never exported as morph targets: the generic
-head kept once the Basis is the person's neutral ("FaceSynth Generic") and the fit's key before
-any expression ("FaceSynth Fit", ``services.animation.NOT_EXPRESSIONS``). Blender's exporters
-write every key, so a head that has them is exported through a temporary copy without them
-(``_without_keys``), under the head's own object and mesh names; the head is left untouched.
+head kept once the Basis is the person's neutral ("FaceSynth Generic"), the fit's key before
+any expression ("FaceSynth Fit") and the refinement to the photos ("FaceSynth Refined";
+``services.head.OWN_KEYS``). Blender's exporters write every key, so a head that has them is
+exported through a temporary copy without them (``_without_keys``), their shape at its current
+value folded into the exported mesh (``_fold_in``: the refinement stays in the neutral), under
+the head's own object and mesh names; the head is left untouched.
 
 Which image is an expression's texture is the caller's to say (``textures``: expression name ->
 ``bpy.types.Image``); by default ``expression_textures`` finds it: each captured expression's
@@ -83,6 +85,31 @@ def exported_keys(obj):
     return [b for b in key.key_blocks if b != key.reference_key and b.name not in NOT_EXPRESSIONS]
 
 
+def _fold_in(obj, names):
+    """Remove the keys ``names`` from ``obj`` (a temporary copy), their shape at its current value
+    moved into every other key: Blender shows Basis + sum_k v_k (k - relative_k), so adding
+    v (key - relative) to each remaining block keeps every expression's offset and makes the new
+    Basis what the viewport showed with the expressions at 0 (the "FaceSynth Refined" displacement
+    at 1 stays in the exported neutral; "FaceSynth Generic" at 0 changes nothing)."""
+    from .. import bridge
+
+    blocks = obj.data.shape_keys.key_blocks
+    shift = 0.0
+    for name in names:
+        block = blocks[name]
+        if not block.mute and block.value != 0.0:
+            shift = shift + block.value * (bridge.shape_key_coordinates(block)
+                                           - bridge.shape_key_coordinates(block.relative_key))
+    for name in names:
+        obj.shape_key_remove(blocks[name])
+    keys = obj.data.shape_keys
+    if keys is None or isinstance(shift, float):
+        return
+    for block in keys.key_blocks:
+        bridge.set_shape_key_coordinates(block, bridge.shape_key_coordinates(block) + shift)
+    bridge.set_mesh_vertices(obj.data, bridge.shape_key_coordinates(keys.reference_key))
+
+
 @contextlib.contextmanager
 def _without_keys(context, obj, names):
     """``obj`` itself, or while it has one of the keys ``names``, a temporary copy without them
@@ -98,8 +125,7 @@ def _without_keys(context, obj, names):
     copy.data = mesh
     for collection in obj.users_collection:
         collection.objects.link(copy)
-    for name in present:
-        copy.shape_key_remove(mesh.shape_keys.key_blocks[name])
+    _fold_in(copy, present)
     names_back = (obj.name, obj.data.name)
     obj.name, obj.data.name = "\x01facesynth-export-object", "\x01facesynth-export-mesh"
     copy.name, mesh.name = names_back

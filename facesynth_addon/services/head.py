@@ -14,6 +14,11 @@ from .. import strings
 
 SHAPE_KEY = "FaceSynth Fit"
 GENERIC_KEY = "FaceSynth Generic"
+REFINED_KEY = "FaceSynth Refined"  # services.refine's displacement to the photos, on the Basis
+#: Every shape key FaceSynth itself makes on a head, none of them an expression: the one list the
+#: Expressions panel, keying, the expression material and the exports leave out
+#: (``services.animation.NOT_EXPRESSIONS``), and that a photo set cannot be named.
+OWN_KEYS = (SHAPE_KEY, GENERIC_KEY, REFINED_KEY)
 
 
 class HeadError(ValueError):

@@ -17,7 +17,7 @@ from .. import bridge
 from . import head as head_service
 from . import photos as photo_service
 
-SHAPE_KEY = "FaceSynth Refined"
+SHAPE_KEY = head_service.REFINED_KEY
 
 
 def scene_inputs(settings):

@@ -44,16 +44,18 @@ def _imported_mesh(before):
     return new[0]
 
 
-def _check_round_trip(head, imported, names, fmt):
+def _check_round_trip(head, imported, names, fmt, base=None):
     """Same morph targets; at weight 1 every vertex within TOLERANCE (the issue's 1e-5 at most) of a
-    re-imported vertex and back (exporters split vertices at UV seams and convert axes, so match by nearest point)."""
+    re-imported vertex and back (exporters split vertices at UV seams and convert axes, so match by nearest point).
+    ``base``: the head's other key values the export carries in its neutral (key name -> value)."""
+    base = base or {}
     key = imported.data.shape_keys
     assert key is not None
     assert sorted(b.name for b in key.key_blocks if b != key.reference_key) == sorted(names.values())
     size = float(np.linalg.norm(np.ptp(evaluated_world_vertices(head, {}), axis=0)))
     worst = {}
     for original, exported in [(None, None)] + list(names.items()):
-        ours = evaluated_world_vertices(head, {original: 1.0} if original else {})
+        ours = evaluated_world_vertices(head, {**base, original: 1.0} if original else base)
         theirs = evaluated_world_vertices(imported, {exported: 1.0} if exported else {})
         assert len(theirs) >= len(ours)
         there, back = _farthest(ours, _tree(theirs)), _farthest(theirs, _tree(ours))
@@ -148,13 +150,19 @@ def test_refused_exports(head, tmp_path):
         bpy.ops.facesynth.export_gltf(filepath=str(tmp_path / "cube.glb"))
 
 
+#: FaceSynth's own keys and the values FaceSynth leaves them at: the generic head at 0 (capture),
+#: the fit at 1 (a fit before any capture; here beside expressions, made by hand).
+OWN_VALUES = {"FaceSynth Generic": 0.0, "FaceSynth Fit": 1.0}
+
+
 def _with_facesynth_keys(head):
-    """The head as a capture leaves it: FaceSynth's own keys beside the expressions."""
+    """FaceSynth's own keys beside the expressions, each a shape of its own (it would export)."""
     co = np.empty(len(head.data.vertices) * 3, dtype=np.float32)
     head.data.vertices.foreach_get("co", co)
-    for name in ("FaceSynth Generic", "FaceSynth Fit"):
+    for name, value in OWN_VALUES.items():
         block = head.shape_key_add(name=name, from_mix=False)
-        block.data.foreach_set("co", co + 0.5)          # a shape of its own: it would export
+        block.data.foreach_set("co", co + 0.5)
+        block.value = value
     return [b.name for b in head.data.shape_keys.key_blocks]
 
 
@@ -174,9 +182,8 @@ def test_facesynth_own_keys_are_not_exported_and_the_head_is_left_as_it_was(head
     assert importer(filepath=str(path)) == {"FINISHED"}
     imported = _imported_mesh(before)
     assert imported.name.startswith("Head")             # exported under the head's own name
-    for name in ("FaceSynth Generic", "FaceSynth Fit"):
-        head.data.shape_keys.key_blocks[name].value = 0.0
-    _check_round_trip(head, imported, result["targets"], fmt)
+    # no morph targets of their own, their shape at its value in the exported neutral
+    _check_round_trip(head, imported, result["targets"], fmt, base=OWN_VALUES)
 
 
 def test_expression_textures_come_from_the_heads_photo_sets(head, tmp_path):
@@ -192,3 +199,41 @@ def test_expression_textures_come_from_the_heads_photo_sets(head, tmp_path):
     manifest = json.loads((tmp_path / "head_expressions.json").read_text())
     assert manifest["expressions"]["jaw_drop"]["texture"] == "head_jaw_drop.png"
     assert manifest["expressions"]["smile_L"]["texture"] == "head_smile_L.png"
+
+
+def test_the_refined_key_is_facesynths_own_and_stays_in_the_exported_neutral(head, tmp_path):
+    """"FaceSynth Refined" (services.refine's displacement on the Basis, at 1) beside two
+    expressions is no expression: no palette row, not keyed by Key Mix, no morph target, not in
+    the manifest; the exported neutral is the refined shape (Basis + the displacement)."""
+    from bl_ext.user_default.facesynth.facesynth_addon.services import animation, export, palette
+
+    basis = head.data.shape_keys.reference_key
+    co = np.empty(len(basis.data) * 3, dtype=np.float32)
+    basis.data.foreach_get("co", co)
+    co = co.reshape(-1, 3)
+    refined = head.shape_key_add(name="FaceSynth Refined", from_mix=False)
+    lift = np.zeros_like(co)
+    lift[:, 1] = 0.3 * np.sin(co[:, 2] / 3.0)          # up to 3 mm along Y, varying down the face
+    refined.data.foreach_set("co", (co + lift).ravel())
+    refined.value = 1.0
+    assert animation.expression_names(head) == list(KEYS)
+    assert [r.name for r in palette.palette_rows(head, textures={})] == list(KEYS)
+    bpy.context.view_layer.objects.active = head
+    assert bpy.ops.facesynth.key_mix() == {"FINISHED"}
+    action = head.data.shape_keys.animation_data.action
+    keyed = {fc.data_path for layer in action.layers for strip in layer.strips
+             for bag in strip.channelbags for fc in bag.fcurves}
+    assert keyed == {f'key_blocks["{k}"].value' for k in KEYS}
+
+    result = export.export_head(bpy.context, head, tmp_path / "head.glb", "GLTF", textures=_images())
+    assert result["targets"] == {k: k for k in KEYS} and result["missing"] == []
+    assert set(json.loads((tmp_path / "head_expressions.json").read_text())["expressions"]) == set(KEYS)
+    assert [b.name for b in head.data.shape_keys.key_blocks][-1] == "FaceSynth Refined" and refined.value == 1.0
+    before = {o.name for o in bpy.data.objects}
+    assert bpy.ops.import_scene.gltf(filepath=str(tmp_path / "head.glb")) == {"FINISHED"}
+    imported = _imported_mesh(before)
+    _check_round_trip(head, imported, result["targets"], "GLTF", base={"FaceSynth Refined": 1.0})
+    # the check can fail: the Basis alone is up to 3 mm from the exported neutral
+    size = float(np.linalg.norm(np.ptp(evaluated_world_vertices(head, {}), axis=0)))
+    off = _farthest(evaluated_world_vertices(head, {}), _tree(evaluated_world_vertices(imported, {})))
+    assert off / size > 100 * TOLERANCE["GLTF"], off
