@@ -52,18 +52,25 @@ class FACESYNTH_OT_fit(JobOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        settings = state_service.workspace(context)
         if context.mode.startswith("EDIT"):  # edits not yet in the mesh; a shape key written now is lost
             cls.poll_message_set(strings.POLL_EDIT_MODE)
             return False
-        if not len(settings.photos):
-            cls.poll_message_set(strings.POLL_NO_PHOTOS)
+        # the head execute fits (resolve_head: the active mesh object, else the Head field), so
+        # that the button is never greyed out for one head and then fits another
+        try:
+            head = head_service.resolve_head(context)
+        except head_service.HeadError as error:
+            cls.poll_message_set(str(error))
             return False
-        if not len(settings.bindings):
-            cls.poll_message_set(strings.POLL_NO_BINDINGS)
+        work = state_service.Workspace(state_service.state_for_head(context.scene, head))
+        if not len(work.photos):
+            cls.poll_message_set(strings.FIT_POLL_NO_PHOTOS.format(head=head.name))
             return False
-        if not point_service.placed_names(settings):
-            cls.poll_message_set(strings.POLL_NO_POINTS)
+        if not len(work.bindings):
+            cls.poll_message_set(strings.FIT_POLL_NO_BINDINGS.format(head=head.name))
+            return False
+        if not point_service.placed_names(work):
+            cls.poll_message_set(strings.FIT_POLL_NO_POINTS.format(head=head.name))
             return False
         return True
 
@@ -84,7 +91,8 @@ class FACESYNTH_OT_fit(JobOperator, bpy.types.Operator):
         photo_set = apply_fit(context, job, outcome)
         result = outcome[0]
         if result.converged:
-            self.report({"INFO"}, strings.FIT_DONE.format(n=len(result.cameras), rms=photo_set.fit_rms_px))
+            self.report({"INFO"}, strings.FIT_DONE.format(head=job["head"], n=len(result.cameras),
+                                                          rms=photo_set.fit_rms_px))
         else:
             self.report({"WARNING"}, strings.FIT_NOT_CONVERGED.format(rms=photo_set.fit_rms_px))
         unmeasured = [p["image"] for p in result.report["photos"] if p.get("focal_at_bound")]

@@ -11,7 +11,7 @@ import pytest
 import bpy
 
 from workflow_scene import (FIT_KEY, FOCAL_PX, H, W, addon, blender_pixels, camera_errors, cycles_settings,
-                            fitted_frame_to_truth, key_vertices, local_vertices, render, run_fit, run_inputs,
+                            fitted_frame_to_truth, import_head, key_vertices, local_vertices, render, run_fit, run_inputs,
                             scene_state as _state, surface_error_cm)
 
 # What the fit achieves on this fixture (measured once: 24 features, 0.3 px noise, known focal
@@ -193,6 +193,27 @@ def test_a_new_object_fit_after_a_shape_key_fit_leaves_the_head_and_reuses_its_o
     assert copy.name == copy_name and {o.name for o in bpy.data.objects} == objects | {copy_name}
     np.testing.assert_allclose(local_vertices(copy), fit_key, atol=1e-4)  # rewritten with the fit
     assert len(bpy.data.meshes) == len({o.data.name for o in bpy.data.objects if o.type == "MESH"})
+
+
+def test_fit_polls_the_head_it_fits_and_names_it(project, capfd):
+    """Two heads, the Head field on a new one without photos: with that one active the poll
+    names it; with the photographed head active (the artist clicks it) Fit is not greyed out for
+    the other head, fits the active one, says which, and the Head field follows it."""
+    scene, head = run_inputs(project)
+    ben = import_head(project["mesh"], name="Ben")
+    scene.facesynth.head = ben                                    # the panel's Head field
+    bpy.context.view_layer.objects.active = ben
+    assert not bpy.ops.facesynth.fit.poll()
+    with pytest.raises(RuntimeError, match="Ben: import photos first"):
+        bpy.ops.facesynth.fit()
+    bpy.context.view_layer.objects.active = head
+    assert bpy.ops.facesynth.fit.poll()
+    capfd.readouterr()
+    assert bpy.ops.facesynth.fit() == {"FINISHED"}
+    assert "FaceSynth Fit" in head.data.shape_keys.key_blocks and ben.data.shape_keys is None
+    assert scene.facesynth.head == head and not len(ben.facesynth.photo_sets)
+    out, err = capfd.readouterr()
+    assert "Fitted Head: 3 cameras" in out + err
 
 
 def test_fit_with_too_few_points_names_the_missing_ones(project, tmp_path):
