@@ -6,7 +6,8 @@ or the expression's captured key). The result becomes the set's Blender image "F
 <set> Texture", saved as ``facesynth_<head>_<set>_texture.png`` next to the .blend (or packed
 into it when the .blend is unsaved or ``pack`` is set), and the set's material "FaceSynth <head>
 <set>", which the neutral set's bake puts on the fitted head (an expression's waits for the
-expression blend). ``view_dependent`` also keeps each photo's own texture ("... Texture <photo>")
+expression blend; once the head wears that blend, ``facesynth.expression_material``, a neutral
+re-bake keeps it and makes the new neutral texture its N instead). ``view_dependent`` also keeps each photo's own texture ("... Texture <photo>")
 and its per-texel weight m^k ("... Weight <photo>", float, Non-Color, a 16-bit PNG) and builds the
 view-dependent material (``services.materials``: the paper's m^k V^k blend, the photo
 directions in the head's object space, azimuths around the world up at bake time).
@@ -23,8 +24,8 @@ import numpy as np
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
 from .. import strings
-from ..services import (head as head_service, masks as mask_service, materials, photos as photo_service,
-                        state as state_service)
+from ..services import (expression_material, head as head_service, masks as mask_service, materials,
+                        photos as photo_service, state as state_service)
 from ..services.jobs import JobOperator, UserError
 from .fit import core_camera
 
@@ -341,7 +342,12 @@ class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
             mat = materials.textured_material(start, image, job["uv_map"], existing=photo_set.material)
         photo_set.material = mat
         if photo_set.kind == "NEUTRAL":  # an expression's texture waits for the blend (issue 12)
-            materials.assign_material(obj, mat, slot=job["main_slot"])
+            blend = expression_material.blend_in_use(obj)
+            if blend is None:
+                materials.assign_material(obj, mat, slot=job["main_slot"])
+            else:  # the head keeps its expressions' blend, now blending from the new neutral
+                expression_material.set_neutral_texture(blend, image)
+                self.report({"INFO"}, strings.BAKE_KEPT_BLEND.format(material=blend.name, name=image.name))
             # where it saw the face: the weight of the expressions' colour levelling to it
             photo_set.coverage = _coverage_image(start, result.coverage, photo_set.coverage, job["pack"], stem)
         else:

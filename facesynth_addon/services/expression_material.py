@@ -100,6 +100,33 @@ def add_weight_driver(socket, key, expression):
     return curve
 
 
+def _blend_node(mat):
+    """The blend's group node in ``mat`` (a "FaceSynth Expression Blend ..." group), or None."""
+    if mat is None or mat.node_tree is None:
+        return None
+    return next((n for n in mat.node_tree.nodes if n.type == "GROUP" and n.node_tree is not None
+                 and n.node_tree.name.startswith(GROUP_PREFIX)), None)
+
+
+def blend_in_use(obj):
+    """The expression blend material on one of ``obj``'s material slots, or None."""
+    return next((slot.material for slot in obj.material_slots if _blend_node(slot.material) is not None), None)
+
+
+def set_neutral_texture(mat, image):
+    """Make ``image`` the blend's neutral texture N: every image node that showed the old one
+    (the group's Neutral input, and the expressions without a texture of their own, which show
+    the neutral's). A neutral re-bake updates its image in place, so this matters when the blend
+    was made from another image (``neutral_image``)."""
+    group = _blend_node(mat)
+    old = {link.from_node.image.name for link in mat.node_tree.links
+           if link.to_node == group and link.to_socket.name == "Neutral"
+           and link.from_node.type == "TEX_IMAGE" and link.from_node.image is not None}
+    for node in mat.node_tree.nodes:
+        if node.type == "TEX_IMAGE" and node.image is not None and node.image.name in old:
+            node.image = image
+
+
 def _image_node(nodes, image, colorspace, location):
     node = nodes.new("ShaderNodeTexImage")
     node.image = image

@@ -248,3 +248,42 @@ def test_view_dependent_weights_at_a_known_view_are_the_seeds_view_similarity(pr
     assert np.median(error) < 0.00075 and np.percentile(error, 90) < 0.0017, \
         (np.median(error), np.percentile(error, 90))
     assert np.all(expected[:, 2] == 0) and np.median(rgb[face][:, 2]) < 1e-4  # the right photo is out
+
+
+def test_a_neutral_rebake_keeps_the_expression_blend_and_gives_it_the_new_neutral(project, tmp_path):
+    """After Expression Material the head wears the driven blend; re-baking the neutral photo set
+    (here at another size, as after painting a mask) keeps that material on the head, blending
+    from the new neutral texture, and the blend is still there after save and reopen (the README:
+    the head keeps the neutral's material until expressions are blended)."""
+    scene, head = run_fit(project)
+    assert bpy.ops.facesynth.bake_texture(resolution=64) == {"FINISHED"}
+    neutral_material = scene.facesynth.photo_set.material
+    smile = head.shape_key_add(name="smile", from_mix=False)    # an expression with a texture
+    smile.value = 0.0
+    head["facesynth_expression_textures"] = {"smile": bpy.data.images.new("smile texture", 8, 8).name}
+    bpy.context.view_layer.objects.active = head
+    assert bpy.ops.facesynth.expression_material() == {"FINISHED"}
+    blend = head.active_material
+    assert blend.name == "FaceSynth Expressions Head" and blend != neutral_material
+
+    def blended_neutral(mat):
+        group = next(n for n in mat.node_tree.nodes if n.type == "GROUP")
+        return next(link.from_node.image for link in mat.node_tree.links
+                    if link.to_node == group and link.to_socket.name == "Neutral")
+
+    assert blended_neutral(blend) == scene.facesynth.texture and blended_neutral(blend).size[:] == (64, 64)
+    assert bpy.ops.facesynth.bake_texture(resolution=128) == {"FINISHED"}
+    slots = [s.material for s in head.material_slots]
+    assert blend in slots and neutral_material not in slots
+    assert blended_neutral(blend) == scene.facesynth.texture and blended_neutral(blend).size[:] == (128, 128)
+    # a blend made from another image (Neutral Image): the re-bake's neutral replaces it
+    stand_in = bpy.data.images.new("stand-in neutral", 8, 8)
+    assert bpy.ops.facesynth.expression_material(neutral_image=stand_in.name) == {"FINISHED"}
+    assert blended_neutral(blend) == stand_in
+    assert bpy.ops.facesynth.bake_texture(resolution=128) == {"FINISHED"}
+    assert blended_neutral(blend) == scene.facesynth.texture and blend in [s.material for s in head.material_slots]
+    path = tmp_path / "blended.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    head = bpy.data.objects["Head"]
+    assert "FaceSynth Expressions Head" in [s.material.name for s in head.material_slots if s.material]
