@@ -88,7 +88,12 @@ class FACESYNTH_OT_expression_material(bpy.types.Operator):
         except ValueError as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
-        materials.assign_material(obj, mat)
+        # where the neutral's material was (the bake's slot), else the slots of the texture's UV tile
+        slots = expression_material.neutral_slots(obj, neutral)
+        for index in slots:
+            obj.material_slots[index].material = mat
+        if not slots:
+            materials.assign_material(obj, mat)
         for name in names:
             group = obj.data.shape_keys.key_blocks[name].vertex_group
             expression_regions.link_region(mat, name, group)

@@ -113,6 +113,17 @@ def blend_in_use(obj):
     return next((slot.material for slot in obj.material_slots if _blend_node(slot.material) is not None), None)
 
 
+def neutral_slots(obj, neutral):
+    """The material slots the blend belongs on: those whose material shows the neutral texture
+    (the neutral bake's, which textures only its main slot when the head has several: the ICT
+    head's eyeballs reuse the face's UV tile) or already is a blend. Empty when none does."""
+    def shows(mat):
+        return mat is not None and mat.node_tree is not None and (_blend_node(mat) is not None or any(
+            n.type == "TEX_IMAGE" and n.image == neutral for n in mat.node_tree.nodes))
+
+    return [i for i, slot in enumerate(obj.material_slots) if shows(slot.material)]
+
+
 def set_neutral_texture(mat, image):
     """Make ``image`` the blend's neutral texture N: every image node that showed the old one
     (the group's Neutral input, and the expressions without a texture of their own, which show

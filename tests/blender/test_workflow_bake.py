@@ -258,6 +258,8 @@ def test_a_neutral_rebake_keeps_the_expression_blend_and_gives_it_the_new_neutra
     scene, head = run_fit(project)
     assert bpy.ops.facesynth.bake_texture(resolution=64) == {"FINISHED"}
     neutral_material = scene.facesynth.photo_set.material
+    slots_before = [s.material for s in head.material_slots]
+    assert slots_before.count(neutral_material) == 1 and len(slots_before) > 1   # the ICT head's parts
     smile = head.shape_key_add(name="smile", from_mix=False)    # an expression with a texture
     smile.value = 0.0
     head["facesynth_expression_textures"] = {"smile": bpy.data.images.new("smile texture", 8, 8).name}
@@ -265,6 +267,8 @@ def test_a_neutral_rebake_keeps_the_expression_blend_and_gives_it_the_new_neutra
     assert bpy.ops.facesynth.expression_material() == {"FINISHED"}
     blend = head.active_material
     assert blend.name == "FaceSynth Expressions Head" and blend != neutral_material
+    # on the slot the bake textured, not on the parts that reuse the face's UV tile (eyeballs)
+    assert [s.material for s in head.material_slots] == [blend if m == neutral_material else m for m in slots_before]
 
     def blended_neutral(mat):
         group = next(n for n in mat.node_tree.nodes if n.type == "GROUP")
@@ -281,7 +285,8 @@ def test_a_neutral_rebake_keeps_the_expression_blend_and_gives_it_the_new_neutra
     assert bpy.ops.facesynth.expression_material(neutral_image=stand_in.name) == {"FINISHED"}
     assert blended_neutral(blend) == stand_in
     assert bpy.ops.facesynth.bake_texture(resolution=128) == {"FINISHED"}
-    assert blended_neutral(blend) == scene.facesynth.texture and blend in [s.material for s in head.material_slots]
+    assert blended_neutral(blend) == scene.facesynth.texture
+    assert [s.material for s in head.material_slots] == [blend if m == neutral_material else m for m in slots_before]
     path = tmp_path / "blended.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(path))
     bpy.ops.wm.open_mainfile(filepath=str(path))
