@@ -6,7 +6,8 @@ features bound to its vertices (the head's ``bindings``) and the points placed o
 photos of its active (neutral) photo set (clicked or detected points; proposals are left out). Results: one Blender camera per photo (focal, sensor, shift, the photo as background),
 the 3D feature positions as empties parented to the head, the per-photo and per-feature
 reprojection errors in the panel, and (unless ``deform`` is off) the fitted shape as the shape
-key "FaceSynth Fit" on the head (the original stays the Basis) or as a new object. A head that
+key "FaceSynth Fit" on the head (the original stays the Basis) or as a new object (the head's own
+``fitted_copy``, which the next New Object fit rewrites; never the head itself). A head that
 has expressions gets its refitted neutral as its Basis, each expression keeping its offsets
 from it (``services.expressions``).
 """
