@@ -154,7 +154,7 @@ FIT_UNBOUND = "Placed but not bound to the head, left out of the fit: {names}"
 FIT_TOO_FEW = ("{photo}: only {n} of the bound features are placed, the fit needs at least {need}; "
                "missing there: {missing}")
 FIT_SKIPPED = "No points on these photos yet, left out of the fit: {names}"
-FIT_DONE = "Fitted {n} cameras, RMS {rms:.2f} px"
+FIT_DONE = "Fitted {head}: {n} cameras, RMS {rms:.2f} px"
 FIT_NOT_CONVERGED = "The fit did not converge (RMS {rms:.2f} px): check the worst points and refit"
 FIT_FOCAL_AT_BOUND = ("The points do not measure the focal length of {photos} (held at the end of its "
                       "8-1000 mm equivalent range): give its lens in the Photos panel and refit")
@@ -166,6 +166,7 @@ BAKE_MISSING_PHOTO = ("Photo {name}: its image is missing ({path}); relink it wi
                       "Find Missing Files")
 BAKE_PHOTO_SIZE = "Photo {name} is now {w} x {h} pixels, the points were placed on {pw} x {ph}"
 BAKE_DONE = "Baked a {size} px texture ({cover:.0f}% covered): {name}"
+BAKE_KEPT_BLEND = "The head keeps its expression blend {material}, now blending from the new neutral texture {name}"
 CYLINDRICAL_LABEL = "Cylindrical UVs"
 CYLINDRICAL_TIP = "Give the head a cylindrical UV map around its up axis (for meshes without UVs)"
 CYLINDRICAL_DONE = "Added the UV map 'FaceSynth Cylindrical' to {name}"
@@ -192,6 +193,10 @@ PLACE_BOUND = "Bound {name} to vertex {vertex}"
 POLL_NO_PHOTOS = "Import photos first"
 POLL_NO_BINDINGS = "Bind features to the head first (Import Landmarks, or click them on the head)"
 POLL_NO_POINTS = "Place feature points on the photos first"
+# Fit's poll checks the head Fit will work on (the active mesh object, else the Head field) and names it
+FIT_POLL_NO_PHOTOS = "{head}: import photos first"
+FIT_POLL_NO_BINDINGS = "{head}: bind features to the head first (Import Landmarks, or click them on the head)"
+FIT_POLL_NO_POINTS = "{head}: place feature points on the photos first"
 POLL_NO_CAMERAS = "No fitted cameras yet: run Fit first"
 POLL_NOT_FITTED = "Run Fit first"
 POLL_EDIT_MODE = "Leave Edit Mode first (Tab): the mesh is read and written as Object Mode has it"

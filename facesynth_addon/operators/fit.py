@@ -6,7 +6,8 @@ features bound to its vertices (the head's ``bindings``) and the points placed o
 photos of its active (neutral) photo set (clicked or detected points; proposals are left out). Results: one Blender camera per photo (focal, sensor, shift, the photo as background),
 the 3D feature positions as empties parented to the head, the per-photo and per-feature
 reprojection errors in the panel, and (unless ``deform`` is off) the fitted shape as the shape
-key "FaceSynth Fit" on the head (the original stays the Basis) or as a new object. A head that
+key "FaceSynth Fit" on the head (the original stays the Basis) or as a new object (the head's own
+``fitted_copy``, which the next New Object fit rewrites; never the head itself). A head that
 has expressions gets its refitted neutral as its Basis, each expression keeping its offsets
 from it (``services.expressions``).
 """
@@ -52,18 +53,25 @@ class FACESYNTH_OT_fit(JobOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        settings = state_service.workspace(context)
         if context.mode.startswith("EDIT"):  # edits not yet in the mesh; a shape key written now is lost
             cls.poll_message_set(strings.POLL_EDIT_MODE)
             return False
-        if not len(settings.photos):
-            cls.poll_message_set(strings.POLL_NO_PHOTOS)
+        # the head execute fits (resolve_head: the active mesh object, else the Head field), so
+        # that the button is never greyed out for one head and then fits another
+        try:
+            head = head_service.resolve_head(context)
+        except head_service.HeadError as error:
+            cls.poll_message_set(str(error))
             return False
-        if not len(settings.bindings):
-            cls.poll_message_set(strings.POLL_NO_BINDINGS)
+        work = state_service.Workspace(state_service.state_for_head(context.scene, head))
+        if not len(work.photos):
+            cls.poll_message_set(strings.FIT_POLL_NO_PHOTOS.format(head=head.name))
             return False
-        if not point_service.placed_names(settings):
-            cls.poll_message_set(strings.POLL_NO_POINTS)
+        if not len(work.bindings):
+            cls.poll_message_set(strings.FIT_POLL_NO_BINDINGS.format(head=head.name))
+            return False
+        if not point_service.placed_names(work):
+            cls.poll_message_set(strings.FIT_POLL_NO_POINTS.format(head=head.name))
             return False
         return True
 
@@ -84,7 +92,8 @@ class FACESYNTH_OT_fit(JobOperator, bpy.types.Operator):
         photo_set = apply_fit(context, job, outcome)
         result = outcome[0]
         if result.converged:
-            self.report({"INFO"}, strings.FIT_DONE.format(n=len(result.cameras), rms=photo_set.fit_rms_px))
+            self.report({"INFO"}, strings.FIT_DONE.format(head=job["head"], n=len(result.cameras),
+                                                          rms=photo_set.fit_rms_px))
         else:
             self.report({"WARNING"}, strings.FIT_NOT_CONVERGED.format(rms=photo_set.fit_rms_px))
         unmeasured = [p["image"] for p in result.report["photos"] if p.get("focal_at_bound")]
@@ -171,12 +180,14 @@ def apply_fit(context, job, outcome):
     write_set_summary(photo_set, result.converged, result.iterations, report, result.points3d)
     if deformed is not None:
         deformed = np.asarray(deformed, dtype=np.float64)
-        existing = head_state.fitted_object
-        if job["target"] == "NEW_OBJECT" and existing is not None and existing != head \
-                and len(existing.data.vertices) == len(deformed) and expression_service.has_expressions(existing):
-            expression_service.set_neutral(existing, deformed)  # its expressions keep their offsets
-        elif job["target"] == "NEW_OBJECT":
-            head_state.fitted_object = head_service.new_fitted_object(head, deformed, head_state.fitted_object)
+        if job["target"] == "NEW_OBJECT":
+            existing = fitted_copy(head_state, head)
+            if existing is not None and len(existing.data.vertices) == len(deformed) \
+                    and expression_service.has_expressions(existing):
+                expression_service.set_neutral(existing, deformed)  # its expressions keep their offsets
+            else:
+                existing = head_service.new_fitted_object(head, deformed, existing)
+            head_state.fitted_copy = head_state.fitted_object = existing
         else:
             head_service.set_fit_shape_key(head, deformed)
             head_state.fitted_object = head
@@ -184,6 +195,18 @@ def apply_fit(context, job, outcome):
     proposals.propose_projected(state_service.Workspace(head_state), head, photo_set)
     live.remember(head, job["set"], job, result)
     return photo_set
+
+
+def fitted_copy(head_state, head):
+    """The object a New Object fit of ``head`` writes into: the head's earlier New Object result
+    (``fitted_copy``; for a file saved before it was kept, ``fitted_object`` when that is not the
+    head), or None for a new one. Never the head itself, whatever ``fitted_object`` says after a
+    Shape Key fit: the New Object target leaves the head as it is."""
+    for candidate in (head_state.fitted_copy, head_state.fitted_object):
+        if candidate is not None and candidate != head and candidate.type == "MESH" \
+                and candidate.name in bpy.data.objects:
+            return candidate
+    return None
 
 
 def photo_points(photo_set, bound, report=None):
