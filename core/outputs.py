@@ -105,6 +105,7 @@ class StagedOutputs:
 
     def __init__(self):
         self._staged = []
+        self._made = []  # folders path_for made, outermost first (removed again on failure)
 
     def __enter__(self):
         return self
@@ -115,7 +116,10 @@ class StagedOutputs:
         if path.is_dir():
             raise InputError("cannot write the output: it is a folder", source=str(path))
         try:
+            missing = [folder for folder in reversed(path.parent.parents) if not folder.exists()]
+            missing += [path.parent] if not path.parent.exists() else []
             path.parent.mkdir(parents=True, exist_ok=True)
+            self._made += missing
             fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
         except OSError as error:
             raise InputError(f"cannot write the output ({error.strerror or error})", source=str(path)) from None
@@ -159,3 +163,8 @@ class StagedOutputs:
         for tmp, _ in self._staged:
             with contextlib.suppress(FileNotFoundError):
                 tmp.unlink()
+        # Nothing half-written: not even an empty output folder (innermost first; one that
+        # something else has put files in meanwhile stays).
+        for folder in reversed(self._made):
+            with contextlib.suppress(OSError):
+                folder.rmdir()

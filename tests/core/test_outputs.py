@@ -24,6 +24,19 @@ def test_failed_run_leaves_previous_results_and_no_temporaries(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt"]
 
 
+def test_a_failed_run_leaves_no_folder_it_made(tmp_path):
+    """An output folder (and its parents) made for the staged files is removed again when the
+    run fails; one that was there before stays."""
+    (tmp_path / "was").mkdir()
+    with pytest.raises(RuntimeError):
+        with StagedOutputs() as out:
+            out.write_text(tmp_path / "new" / "deeper" / "a.txt", "A")
+            out.write_text(tmp_path / "was" / "b.txt", "B")
+            raise RuntimeError("boom")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["was"]
+    assert list((tmp_path / "was").iterdir()) == []
+
+
 def test_outputs_get_the_usual_file_mode_not_the_temporaries_0600(tmp_path):
     import os
     import stat
