@@ -159,6 +159,7 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
         images = list(pool.map(lambda path: read_photo(path, keep_8bit=True), paths))
     out = pathlib.Path(out)
     summary = {"tiles": [], "size": size, "photos": len(cameras), "cylindrical": cylindrical}
+    seen_texels = 0
     for t in tiles:
         suffix = f".{t}" if udim else ""
         try:
@@ -185,6 +186,7 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
                                    encode_png(np.clip(result.weights[k], 0, 1), srgb=False, bits=16))
         island = result.island
         seen = result.coverage > 0
+        seen_texels += int(seen.sum())
         suggestion = None
         if result.overlap_texels and not materials and mesh.face_materials is not None:
             # The material with the most triangles in the tile (the ICT head: M_Face, not the eyes).
@@ -198,6 +200,13 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
             "overlap_triangles": int(len(result.overlap_triangles)),
             "suggested_material": suggestion,
             "gains": np.round(result.gains, 4).tolist(), "reference": result.reference})
+    if seen_texels == 0:
+        # Not a threshold: any seen texel is a (partial) bake; none at all is a black texture,
+        # which a mesh in other units or placement than the cameras' gives (nothing is staged
+        # for good until this returns).
+        chosen = "" if face_mask is None and (udim or cylindrical or tile == 1001) else " (its chosen faces)"
+        raise InputError(f"no photo sees the mesh{chosen}: is it the mesh these cameras were fitted to "
+                         f"(same units, same up axis)?", source=str(mesh_path))
     if cylindrical:
         uv_list = tri_uvs.reshape(-1, 2)
         corners = mesh.triangle_corners()

@@ -439,3 +439,18 @@ def test_local_levelling_with_a_reference_texture_is_exit_2(scene, tmp_path):
                 "--reference-texture", first / "texture.png", "--levelling", "local")
     assert run.returncode == 2 and "levelling" in run.stderr and len(run.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "x").exists()
+
+
+def test_a_mesh_no_photo_sees_is_exit_2_and_writes_nothing(scene, tmp_path):
+    """The scene's mesh moved 500 units away (another mesh's units or placement): no texel is
+    seen, which is refused naming the mesh, not a black texture with exit 0."""
+    from core.obj import read_obj
+
+    cameras, mesh = scene
+    fitted = read_obj(mesh)
+    away = tmp_path / "away.obj"
+    away.write_text(obj_text(fitted, fitted.vertices + np.array([500.0, 0.0, 0.0])))
+    out = tmp_path / "o"
+    line = _one_error_line(_core("bake", "--cameras", cameras, "--mesh", away, "--out", out, "--size", 32))
+    assert "away.obj" in line and "no photo sees the mesh" in line
+    assert not out.exists()
