@@ -64,6 +64,22 @@ def read_photos(cameras_path):
     return cams_file.cameras, [read_photo(p) for p in paths]
 
 
+def _lands_in_a_photo(vertices, cameras):
+    """Whether some vertex is in front of some camera and projects inside its photo (a cheap
+    first test: a mesh in other units or placement than the cameras' fails it)."""
+    import numpy as np
+
+    for cam in cameras:
+        xc = cam.to_camera(vertices)
+        front = xc[:, 2] > 0
+        if not front.any():
+            continue
+        pix = cam.focal_px * xc[front, :2] / xc[front, 2:3] + cam.principal_point
+        if ((pix >= 0) & (pix < [cam.width, cam.height])).all(axis=1).any():
+            return True
+    return False
+
+
 def run(args):
     import numpy as np
 
@@ -90,6 +106,9 @@ def run(args):
     if args.landmarks is not None:
         fixed = sorted(read_landmarks(args.landmarks, n_vertices=mesh.n_vertices).values())
     cameras, images = read_photos(args.cameras)
+    unseen = "no photo sees the mesh{}: is it the mesh these cameras were fitted to (same units, same up axis)?"
+    if not _lands_in_a_photo(mesh.vertices, cameras):
+        raise InputError(unseen.format(""), source=str(args.mesh))
     masks = None
     if background is not None:
         colour = np.asarray(background, dtype=np.float32)
@@ -97,6 +116,9 @@ def run(args):
                  for img in images]
     result = refine_surface(mesh.vertices, triangles, cameras, images, fixed=fixed, masks=masks,
                             search=args.search, smoothness=args.smoothness, levels=args.levels)
+    if max(p["data_vertices"] for p in result.passes) == 0:
+        # No pass scored a vertex: refined.obj would be the input unchanged.
+        raise InputError(unseen.format(" well enough to score any vertex"), source=str(args.mesh))
     out = pathlib.Path(args.out)
     header = (f"refined to agree with {len(cameras)} photos by FaceSynth (python -m core refine) from {args.mesh}")
     try:

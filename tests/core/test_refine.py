@@ -214,3 +214,16 @@ def test_cli_missing_photo_exit_2_naming_it(files, tmp_path):
     assert run.returncode == 2
     assert "absent.png" in run.stderr and len(run.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "out").exists()
+
+
+def test_cli_a_mesh_no_photo_sees_is_exit_2_and_writes_nothing(files, tmp_path):
+    """The fitted mesh moved 500 units away: no vertex is scored, which is refused naming the
+    mesh rather than written back unchanged with exit 0."""
+    fitted = read_obj(files / "fitted.obj")
+    away = tmp_path / "away.obj"
+    away.write_text(obj_text(fitted, fitted.vertices + np.array([500.0, 0.0, 0.0])))
+    run = _core("refine", "--cameras", files / "cameras.json", "--mesh", away, "--out", tmp_path / "out")
+    assert run.returncode == 2, run.stderr
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and "away.obj" in lines[0] and "no photo sees the mesh" in lines[0]
+    assert not (tmp_path / "out").exists()
