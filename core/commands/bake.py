@@ -24,6 +24,9 @@ and ``texture.png`` is written back as 8-bit sRGB. ``coverage.png`` is the cover
 
 With ``--per-view``, also ``texture_<photo>.png`` (that photo's own texture, for
 view-dependent texturing) and ``weight_<photo>.png`` (its weight map m^k, grey, linear).
+Per-view outputs and masks are named by the photo's file stem, so with ``--per-view`` (or a
+mask file for that stem) two photos of one stem, ``a/front.png`` and ``b/front.jpg``, are
+refused rather than overwriting each other or sharing a mask.
 UDIM: ``--tile 1002`` bakes another tile, ``--udim`` every tile the faces use
 (``texture.1001.png``, ``texture.1002.png``, ...). ``--material NAME`` keeps the faces of that
 ``usemtl`` material only (repeatable); ``--faces FACES.json`` (a JSON list of 0-based face
@@ -146,7 +149,13 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
 
     # Pillow decodes without holding the GIL: read the photos side by side.
     ref = "frontal" if reference is None else reference_index(reference, cameras, paths, cameras_path)
-    masks = read_masks(masks_dir, cameras) if masks_dir is not None else None
+    if per_view:
+        stem = _shared_stem(cameras)
+        if stem is not None:
+            raise InputError(f"--per-view: photos {', '.join(stem[1])} of cameras.json would write the same "
+                             f"texture_{stem[0]}.png and weight_{stem[0]}.png: give them different file names",
+                             source=str(cameras_path))
+    masks = read_masks(masks_dir, cameras, cameras_path) if masks_dir is not None else None
     ref_texture = ref_weight = None
     if reference_texture is not None:
         if reference is not None:
@@ -281,12 +290,26 @@ def read_reference_texture(texture_path, coverage_path=None):
     return texture, weight
 
 
-def read_masks(folder, cameras):
+def _shared_stem(cameras, only=None):
+    """(stem, [the photos' names]) for the first file stem two photos of ``cameras`` share
+    (a/front.png and b/front.jpg), among the stems for which ``only(stem)`` is true; else None.
+    Per-photo outputs and masks are named by stem, so such photos cannot be told apart there."""
+    by_stem = {}
+    for cam in cameras:
+        by_stem.setdefault(pathlib.PurePath(cam.image).stem, []).append(cam.image)
+    for stem, names in by_stem.items():
+        if len(names) > 1 and (only is None or only(stem)):
+            return stem, names
+    return None
+
+
+def read_masks(folder, cameras, cameras_path="cameras.json"):
     """Per-photo masks from ``folder``: for photo ``front.jpg`` the file ``front.png`` (any image
     Pillow reads; grey (colour is converted to grey), or the alpha channel where it is not
     opaque throughout: >= 128
     means the photo may be used there). A photo without a file is used whole. Returns a list of
-    (H, W) bool arrays or None; a mask of another size than its photo is an ``InputError``."""
+    (H, W) bool arrays or None; a mask of another size than its photo, or a mask file that two
+    photos of ``cameras_path`` (a/front.png, b/front.jpg) would share, is an ``InputError``."""
     import numpy as np
     from PIL import Image
 
@@ -295,6 +318,13 @@ def read_masks(folder, cameras):
     folder = pathlib.Path(folder)
     if not folder.is_dir():
         raise InputError("--masks: not a folder", source=str(folder))
+    shared = _shared_stem(cameras, only=lambda stem: (folder / (stem + ".png")).is_file())
+    if shared is not None:
+        # (photos of one stem without a mask file are used whole: nothing to tell apart)
+        raise InputError(f"--masks: photos {', '.join(shared[1])} of cameras.json would "
+                         f"{'both' if len(shared[1]) == 2 else 'all'} take the mask "
+                         f"{folder / (shared[0] + '.png')}: give them different file names",
+                         source=str(cameras_path))
     masks = []
     for cam in cameras:
         path = folder / (pathlib.Path(cam.image).stem + ".png")

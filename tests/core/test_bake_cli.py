@@ -454,3 +454,47 @@ def test_a_mesh_no_photo_sees_is_exit_2_and_writes_nothing(scene, tmp_path):
     line = _one_error_line(_core("bake", "--cameras", cameras, "--mesh", away, "--out", out, "--size", 32))
     assert "away.obj" in line and "no photo sees the mesh" in line
     assert not out.exists()
+
+
+def _same_stem_scene(scene, folder):
+    """The scene's cameras.json with photos 0 and 1 copied to a/front.png and b/front.png."""
+    import shutil
+
+    cameras, _ = scene
+    data = json.loads(cameras.read_text())
+    for k, sub in ((0, "a"), (1, "b")):
+        (folder / sub).mkdir(parents=True)
+        shutil.copy(cameras.parent / data["photos"][k]["image"], folder / sub / "front.png")
+        data["photos"][k]["image"] = f"{sub}/front.png"
+    for photo in data["photos"][2:]:
+        shutil.copy(cameras.parent / photo["image"], folder / photo["image"])
+    (folder / "cameras.json").write_text(json.dumps(data))
+    return folder / "cameras.json", data["photos"]
+
+
+def test_per_view_and_masks_refuse_two_photos_of_one_stem(scene, tmp_path):
+    """``--per-view`` writes texture_<stem>.png and ``--masks`` reads DIR/<stem>.png: two
+    photos a/front.png and b/front.png would overwrite each other's outputs or share one mask,
+    so those options refuse them, naming both; a plain bake of the same photos is fine."""
+    from PIL import Image
+
+    _, mesh = scene
+    cameras, photos = _same_stem_scene(scene, tmp_path / "in")
+    run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", tmp_path / "plain", "--size", 32)
+    assert run.returncode == 0, run.stderr
+    line = _one_error_line(_core("bake", "--cameras", cameras, "--mesh", mesh, "--out", tmp_path / "pv",
+                                 "--size", 32, "--per-view"))
+    assert "--per-view" in line and "a/front.png" in line and "b/front.png" in line and "cameras.json" in line
+    assert not (tmp_path / "pv").exists()
+    masks = tmp_path / "masks"
+    masks.mkdir()
+    w, h = photos[2]["width"], photos[2]["height"]
+    Image.fromarray(np.full((h, w), 255, np.uint8)).save(masks / "photo2.png")
+    run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", tmp_path / "m1", "--size", 32,
+                "--masks", masks)
+    assert run.returncode == 0, run.stderr  # no mask named front.png: nothing is ambiguous
+    Image.fromarray(np.full((h, w), 255, np.uint8)).save(masks / "front.png")
+    line = _one_error_line(_core("bake", "--cameras", cameras, "--mesh", mesh, "--out", tmp_path / "m2",
+                                 "--size", 32, "--masks", masks))
+    assert "front.png" in line and "a/front.png" in line and "b/front.png" in line
+    assert not (tmp_path / "m2").exists()
