@@ -7,7 +7,9 @@ optional joint refinement, then the RBF deformation of the whole mesh (``core.rb
 ``DIR/report.json`` (FORMATS.md); without ``--mesh`` and ``--landmarks``, the default head
 (``core/data/generic_head.obj``, whose UVs ``fitted.obj`` keeps, so ``bake`` takes it as it is)
 and its feature bindings. Points whose ``sources`` say "projected" or "mirrored" (proposals) are
-left out of the fit. Exit 3 (outputs still written) when the fit did not converge.
+left out of the fit. A photo file that is there must have the size points.json gives (read
+from its header; a missing one is allowed unless ``--bake``). Exit 3 (outputs still written)
+when the fit did not converge.
 ``--bake --size N`` also bakes ``DIR/texture.png`` and ``DIR/coverage.png`` from the photos
 (``core.texture``, as ``python -m core bake`` does on the fitted mesh).
 """
@@ -90,15 +92,19 @@ def run(args):
         from ..head_parts import parts_if_default_head, read_parts
 
         parts = read_parts(args.parts, mesh.n_vertices) if args.parts else parts_if_default_head(mesh.vertices)
-        if args.bake:  # fail before the fit, not after it
-            from ..imageio import photo_size
+        from ..imageio import photo_size
 
-            for i, photo in enumerate(points.photos):
-                path = pathlib.Path(points.base_dir) / photo.image
-                if not path.is_file():
+        # Fail before the fit, not after it. A photo that is there must have points.json's
+        # size (the principal point and focal length are fitted in its pixels, and bake checks
+        # cameras.json's size); one that is not is allowed (FORMATS.md) unless --bake needs it.
+        for i, photo in enumerate(points.photos):
+            path = pathlib.Path(points.base_dir) / photo.image
+            if not path.is_file():
+                if args.bake:
                     raise InputError(f"photos[{i}].image: photo file {photo.image!r} not found (--bake needs it)",
                                      source=args.points)
-                w, h = photo_size(path)
+            else:
+                w, h = photo_size(path)  # the header only
                 if (w, h) != (photo.width, photo.height):
                     raise InputError(f"photos[{i}]: the photo {photo.image} is {w} x {h} pixels but points.json "
                                      f"says {photo.width} x {photo.height}", source=args.points)

@@ -265,3 +265,26 @@ def test_an_orthographic_view_holds_its_focal_at_the_upper_bound_and_says_so(tmp
     assert report["photos"][2]["focal_px"] == pytest.approx(upper, rel=1e-4)
     named = [line for line in run.stderr.splitlines() if "focal length" in line]
     assert len(named) == 1 and photo["image"] in named[0] and "upper bound" in named[0]
+
+
+def test_fit_checks_the_size_of_a_photo_that_is_there(tmp_path, scene):
+    """points.json says photo 0 is twice as large as its file: the principal point and focal
+    length would be fitted in the wrong pixel frame, and bake would then refuse cameras.json.
+    Plain fit (no --bake) refuses it too; the other photos' files are missing, which plain fit
+    allows (FORMATS.md lets them be absent), so the fit runs once photo 0 has its size."""
+    from PIL import Image
+
+    paths = scene.write(tmp_path / "in")
+    cam = scene.cameras[0]
+    Image.new("RGB", (cam.width // 2, cam.height // 2), (200, 120, 90)).save(tmp_path / "in" / "photo_0.png")
+    out = tmp_path / "out"
+    result = run_fit(paths, out)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "points.json: photos[0]" in lines[0]
+    assert f"is {cam.width // 2} x {cam.height // 2} pixels but points.json says {cam.width} x {cam.height}" \
+        in lines[0]
+    assert not out.exists()
+    Image.new("RGB", (cam.width, cam.height), (200, 120, 90)).save(tmp_path / "in" / "photo_0.png")
+    result = run_fit(paths, out)
+    assert result.returncode == 0, result.stderr
