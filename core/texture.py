@@ -1073,7 +1073,8 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         raise InputError(f"no faces in {where}")
     geo = rasterise_uv(uv, size)
     if len(geo.index) == 0:
-        raise InputError(f"the faces of UV tile {tile} cover no texel at {size} x {size}")
+        where = f"of UV tile {tile} " if tile is not None else ""
+        raise InputError(f"the faces {where}cover no texel at {size} x {size}")
     src_tri = selected[geo.triangle]  # triangle in the input mesh
     N = vertex_normals(V, tris) if normals is None else np.asarray(normals, dtype=np.float64)
     # Per texel, structure of arrays (one contiguous float32 row per coordinate): the 3D point

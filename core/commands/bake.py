@@ -114,6 +114,11 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
     if len(triangles) == 0:
         raise InputError("the mesh has no faces with three or more corners", source=str(mesh_path))
     cylindrical = not mesh.has_full_uvs
+    if cylindrical and (udim or tile != 1001):
+        # The cylindrical map is one image in [0, 1]: it has no other UDIM tiles.
+        option = "--udim" if udim else f"--tile {tile}"
+        raise InputError(f"{option} needs a mesh with UVs: this one has none (it is baked with a cylindrical "
+                         f"map, one image)", source=str(mesh_path))
     if cylindrical:
         tri_uvs = cylindrical_tri_uvs(V, triangles, up_axis)
         tiles = [None]

@@ -498,3 +498,20 @@ def test_per_view_and_masks_refuse_two_photos_of_one_stem(scene, tmp_path):
                                  "--size", 32, "--masks", masks))
     assert "front.png" in line and "a/front.png" in line and "b/front.png" in line
     assert not (tmp_path / "m2").exists()
+
+
+def test_udim_on_a_mesh_without_uvs_is_exit_2_and_no_tile_none(scene, tmp_path):
+    """A mesh without UVs gets one cylindrical map, which has no UDIM tiles: ``--udim`` is
+    refused naming the mesh (not texture.None.png); a tiny one whose map covers no texel says
+    so without a 'tile None'."""
+    cameras, _ = scene
+    _, bare = _write_scene(tmp_path, uvs=False, size=(64, 64))
+    out = tmp_path / "udim"
+    line = _one_error_line(_core("bake", "--cameras", cameras, "--mesh", bare, "--out", out, "--size", 32,
+                                 "--udim"))
+    assert "--udim" in line and "head.obj" in line and "UVs" in line and "None" not in line
+    assert not out.exists()
+    speck = tmp_path / "speck.obj"
+    speck.write_text("v 1 0 0\nv 1 0 1\nv 1 0 2\nf 1 2 3\n")  # on the axis: no area in the map
+    line = _one_error_line(_core("bake", "--cameras", cameras, "--mesh", speck, "--out", out, "--size", 32))
+    assert "speck.obj" in line and "cover no texel" in line and "None" not in line
