@@ -58,10 +58,12 @@ def add_arguments(parser):
                         help="only these faces: a JSON list of 0-based face indices (OBJ f order)")
     parser.add_argument("--no-equalise", action="store_true", help="do not equalise the photos' colour gains")
     parser.add_argument("--strictness", type=float, default=1.0,
-                        help="exponent on the positional certainty n.d (higher: sharper, less coverage)")
+                        help="exponent on the positional certainty n.d, > 0 (default 1; higher: sharper, "
+                             "less coverage)")
     parser.add_argument("--min-certainty", type=float, default=0.0,
                         help="n.d below which a photo does not count (0 to 1, default 0)")
-    parser.add_argument("--padding", type=int, default=4, help="texels of island padding (default 4)")
+    parser.add_argument("--padding", type=int, default=4,
+                        help="texels of island padding (0 to the texture side, default 4)")
     parser.add_argument("--blend", choices=("select", "mean"), default="select",
                         help="select (default): one photo per region, blended only at the seams (no double "
                              "edges where photos disagree); mean: the weighted mean of all photos (before issue 15)")
@@ -102,8 +104,10 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
         raise InputError(f"--size must be between 16 and 16384 texels, got {size}")
     if not 0.0 <= min_certainty < 1.0:
         raise InputError(f"--min-certainty must be in [0, 1), got {min_certainty}")
-    if strictness <= 0:
-        raise InputError(f"--strictness must be positive, got {strictness}")
+    if not 0 < strictness < float("inf"):  # (nan fails this too: it gave a texture of nothing seen)
+        raise InputError(f"--strictness must be a positive number, got {strictness:g}")
+    if not 0 <= padding <= size:  # (a negative one was taken as 0; more than the map pads nothing more)
+        raise InputError(f"--padding must be between 0 and the texture side ({size}) texels, got {padding}")
     cams_file = read_cameras(cameras_path)
     if mesh is None:
         mesh = read_obj(mesh_path)

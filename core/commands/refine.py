@@ -29,7 +29,8 @@ def add_arguments(parser):
     parser.add_argument("--background", default=None, metavar="R,G,B",
                         help="the photos' known background colour (sRGB 0-255): adds the silhouette term")
     parser.add_argument("--background-tolerance", type=float, default=10.0,
-                        help="largest sRGB 0-255 difference still counted as background (default 10)")
+                        help="largest sRGB 0-255 difference still counted as background (0 to less than 255, "
+                             "default 10)")
 
 
 def _background(text):
@@ -97,6 +98,11 @@ def run(args):
         raise InputError(f"--smoothness must be a positive number, got {args.smoothness:g}")
     if not 1 <= args.levels <= 6:
         raise InputError(f"--levels must be between 1 and 6, got {args.levels}")
+    if not 0 <= args.background_tolerance < 255:
+        # sRGB differences are 0 to 255: a negative tolerance marks no pixel as background and
+        # one of 255 or more every pixel, and the silhouette term then does nothing
+        raise InputError(f"--background-tolerance must be from 0 to less than 255 (sRGB levels), "
+                         f"got {args.background_tolerance:g}")
     background = _background(args.background) if args.background is not None else None
     mesh = read_obj(args.mesh)
     triangles = mesh.triangles()

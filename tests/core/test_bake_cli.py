@@ -515,3 +515,19 @@ def test_udim_on_a_mesh_without_uvs_is_exit_2_and_no_tile_none(scene, tmp_path):
     speck.write_text("v 1 0 0\nv 1 0 1\nv 1 0 2\nf 1 2 3\n")  # on the axis: no area in the map
     line = _one_error_line(_core("bake", "--cameras", cameras, "--mesh", speck, "--out", out, "--size", 32))
     assert "speck.obj" in line and "cover no texel" in line and "None" not in line
+
+
+@pytest.mark.parametrize("extra, expected", [
+    (["--strictness", "nan"], "--strictness"),     # gave a 0 % texture with exit 0
+    (["--strictness", "inf"], "--strictness"),
+    (["--strictness", "0"], "--strictness"),
+    (["--min-certainty", "nan"], "--min-certainty"),
+    (["--padding", "-100"], "--padding"),           # was taken as 0
+    (["--padding", "33"], "--padding"),             # more than the 32-texel map
+])
+def test_bad_option_values_are_exit_2_naming_the_option(scene, tmp_path, extra, expected):
+    cameras, mesh = scene
+    out = tmp_path / "o"
+    line = _one_error_line(_core("bake", "--cameras", cameras, "--mesh", mesh, "--out", out, "--size", 32, *extra))
+    assert line.startswith(f"error: {expected} ")
+    assert not out.exists()
