@@ -36,6 +36,7 @@ indices) keeps those faces only. A mesh without UVs gets a cylindrical map aroun
 import pathlib
 import sys
 import time
+import warnings
 
 NAME = "bake"
 HELP = "bake the texture map of a fitted mesh from the photos in cameras.json (texture.png, coverage.png)"
@@ -383,6 +384,7 @@ def _read_faces(path, n_faces):
 
 def run(args):
     from ..errors import InputError
+    from ..formats import FormatWarning
     from ..outputs import StagedOutputs
 
     start = time.perf_counter()
@@ -391,7 +393,8 @@ def run(args):
         print(f"\rbake: {100 * fraction:3.0f}% {text:40s}", end="", file=sys.stderr)
 
     try:
-        with StagedOutputs() as staged:
+        with warnings.catch_warnings(record=True) as caught, StagedOutputs() as staged:
+            warnings.simplefilter("always", FormatWarning)
             summary = bake_files(args.cameras, args.mesh, args.out, size=args.size, per_view=args.per_view,
                                  up_axis=args.up_axis, tile=args.tile, udim=args.udim, materials=args.material,
                                  equalise=not args.no_equalise, strictness=args.strictness,
@@ -404,6 +407,13 @@ def run(args):
         raise InputError(f"cannot write the output ({error.strerror or error})", source=str(args.out)) from None
     if sys.stderr.isatty():
         print(file=sys.stderr)
+    # An input's ignored keys as one line each, as fit prints them (and only once the run has
+    # succeeded: a failure is one line); other warnings as Python shows them.
+    for warning in caught:
+        if issubclass(warning.category, FormatWarning):
+            print(f"warning: {warning.message}", file=sys.stderr)
+        else:
+            warnings.showwarning(warning.message, warning.category, warning.filename, warning.lineno)
     for tile in summary["tiles"]:
         name = f"tile {tile['tile']}" if tile["tile"] is not None else "cylindrical map"
         print(f"bake: {name}: {tile['seen_share']:.1%} of {tile['island_texels']} island texels seen by a photo",

@@ -11,6 +11,7 @@ photos' pixels of that colour as background, which adds the silhouette term.
 import pathlib
 import sys
 import time
+import warnings
 
 NAME = "refine"
 HELP = "refine a fitted mesh to agree with the photos in cameras.json (refined.obj)"
@@ -86,7 +87,7 @@ def run(args):
 
     from ..colour import linear_to_srgb
     from ..errors import InputError
-    from ..formats import read_landmarks
+    from ..formats import FormatWarning, read_landmarks
     from ..obj import obj_text, read_obj
     from ..outputs import StagedOutputs
     from ..refine import refine_surface
@@ -104,14 +105,21 @@ def run(args):
         raise InputError(f"--background-tolerance must be from 0 to less than 255 (sRGB levels), "
                          f"got {args.background_tolerance:g}")
     background = _background(args.background) if args.background is not None else None
-    mesh = read_obj(args.mesh)
-    triangles = mesh.triangles()
-    if len(triangles) == 0:
-        raise InputError("the mesh has no faces with three or more corners", source=str(args.mesh))
-    fixed = None
-    if args.landmarks is not None:
-        fixed = sorted(read_landmarks(args.landmarks, n_vertices=mesh.n_vertices).values())
-    cameras, images = read_photos(args.cameras)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", FormatWarning)
+        mesh = read_obj(args.mesh)
+        triangles = mesh.triangles()
+        if len(triangles) == 0:
+            raise InputError("the mesh has no faces with three or more corners", source=str(args.mesh))
+        fixed = None
+        if args.landmarks is not None:
+            fixed = sorted(read_landmarks(args.landmarks, n_vertices=mesh.n_vertices).values())
+        cameras, images = read_photos(args.cameras)
+    # Printed as fit prints them, once the run has succeeded (a failure is one line).
+    notes = [f"warning: {w.message}" for w in caught if issubclass(w.category, FormatWarning)]
+    for warning in caught:
+        if not issubclass(warning.category, FormatWarning):  # not an input's: as Python shows it
+            warnings.showwarning(warning.message, warning.category, warning.filename, warning.lineno)
     unseen = "no photo sees the mesh{}: is it the mesh these cameras were fitted to (same units, same up axis)?"
     if not _lands_in_a_photo(mesh.vertices, cameras):
         raise InputError(unseen.format(""), source=str(args.mesh))
@@ -132,6 +140,8 @@ def run(args):
             staged.write_text(out / "refined.obj", obj_text(mesh, result.vertices, header=header))
     except OSError as error:
         raise InputError(f"cannot write the output ({error.strerror or error})", source=str(args.out)) from None
+    for note in notes:
+        print(note, file=sys.stderr)
     moved = np.abs(result.offsets)
     print(f"refine: {len(cameras)} photos, {int((result.confidence > 0).sum())} of {mesh.n_vertices} vertices "
           f"scored; offsets median {np.median(moved):.3g}, largest {moved.max():.3g} -> {out / 'refined.obj'} "

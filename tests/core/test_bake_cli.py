@@ -531,3 +531,20 @@ def test_bad_option_values_are_exit_2_naming_the_option(scene, tmp_path, extra, 
     line = _one_error_line(_core("bake", "--cameras", cameras, "--mesh", mesh, "--out", out, "--size", 32, *extra))
     assert line.startswith(f"error: {expected} ")
     assert not out.exists()
+
+
+def test_unknown_keys_are_one_warning_line_each(scene, tmp_path):
+    """An unknown key of cameras.json is printed as fit prints it, ``warning: FILE: KEY:
+    unknown key ignored``, one line, not as a Python warning (file:line and a source line)."""
+    cameras, mesh = scene
+    data = json.loads(cameras.read_text())
+    data["comment"] = "from another tool"
+    data["photos"][0]["lens"] = "50mm"
+    extra = cameras.parent / "cameras_extra.json"
+    extra.write_text(json.dumps(data))
+    run = _core("bake", "--cameras", extra, "--mesh", mesh, "--out", tmp_path / "o", "--size", 32)
+    assert run.returncode == 0, run.stderr
+    warnings = [line for line in run.stderr.splitlines() if "unknown key" in line]
+    assert warnings == [f"warning: {extra}: comment: unknown key ignored",
+                        f"warning: {extra}: photos[0].lens: unknown key ignored"], run.stderr
+    assert "FormatWarning" not in run.stderr and "warnings.warn" not in run.stderr

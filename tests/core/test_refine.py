@@ -230,3 +230,17 @@ def test_cli_a_mesh_no_photo_sees_is_exit_2_and_writes_nothing(files, tmp_path):
     lines = run.stderr.strip().splitlines()
     assert len(lines) == 1 and "away.obj" in lines[0] and "no photo sees the mesh" in lines[0]
     assert not (tmp_path / "out").exists()
+
+
+def test_cli_unknown_keys_are_one_warning_line_each(files, tmp_path):
+    """As fit prints them: ``warning: FILE: KEY: unknown key ignored``, not a Python warning."""
+    data = json.loads((files / "cameras.json").read_text())
+    data["comment"] = "from another tool"
+    extra = files / "cameras_extra.json"
+    extra.write_text(json.dumps(data))
+    run = _core("refine", "--cameras", extra, "--mesh", files / "fitted.obj", "--out", tmp_path / "out",
+                "--levels", "1")
+    assert run.returncode == 0, run.stderr
+    assert [line for line in run.stderr.splitlines() if "unknown key" in line] == \
+        [f"warning: {extra}: comment: unknown key ignored"], run.stderr
+    assert "FormatWarning" not in run.stderr
