@@ -79,7 +79,8 @@ def add_arguments(parser):
                              "beside it, if there is one, else all)")
     parser.add_argument("--levelling", choices=("global", "local", "consensus"), default="global",
                         help="global (default): one gain per photo and channel; local: plus a smooth gain "
-                             "field per photo against the reference; consensus: against the mean of all")
+                             "field per photo against the reference photo; consensus: against the mean of all "
+                             "(local and consensus level to photos: not with --reference-texture)")
     parser.add_argument("--masks", default=None, metavar="DIR",
                         help="per-photo masks: DIR/<photo stem>.png, white = use, black = leave out "
                              "(hair, glasses, a hand); photos without one are used whole")
@@ -109,6 +110,10 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
         raise InputError(f"--strictness must be a positive number, got {strictness:g}")
     if not 0 <= padding <= size:  # (a negative one was taken as 0; more than the map pads nothing more)
         raise InputError(f"--padding must be between 0 and the texture side ({size}) texels, got {padding}")
+    if levelling != "global" and reference_texture is not None:
+        # the options clash, not a file: the local fields level photos to photos
+        raise InputError(f"--levelling {levelling} levels photos to a photo, not to a texture: not with "
+                         f"--reference-texture (use --levelling global)")
     cams_file = read_cameras(cameras_path)
     if mesh is None:
         mesh = read_obj(mesh_path)

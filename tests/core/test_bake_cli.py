@@ -437,8 +437,13 @@ def test_local_levelling_with_a_reference_texture_is_exit_2(scene, tmp_path):
     assert _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", first, "--size", 32).returncode == 0
     run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", tmp_path / "x", "--size", 32,
                 "--reference-texture", first / "texture.png", "--levelling", "local")
-    assert run.returncode == 2 and "levelling" in run.stderr and len(run.stderr.strip().splitlines()) == 1
+    line = _one_error_line(run)
+    # the options are at fault, not the mesh: the line names them and no mesh file
+    assert "--levelling local" in line and "--reference-texture" in line and "head.obj" not in line, line
     assert not (tmp_path / "x").exists()
+    # and --levelling's help says so (its text: what follows the option's last mention, up to --masks)
+    levelling_help = _core("bake", "--help").stdout.split("--levelling {global,local,consensus}")[-1]
+    assert "--reference-texture" in levelling_help.split("--masks")[0]
 
 
 def test_a_mesh_no_photo_sees_is_exit_2_and_writes_nothing(scene, tmp_path):
