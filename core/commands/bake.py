@@ -419,15 +419,29 @@ def run(args):
             print(f"warning: {warning.message}", file=sys.stderr)
         else:
             warnings.showwarning(warning.message, warning.category, warning.filename, warning.lineno)
+    print_summary(summary, args.mesh, args.out)
+    print(f"bake: {summary['photos']} photos -> {args.out} ({args.size} x {args.size}, "
+          f"{time.perf_counter() - start:.1f} s)", file=sys.stderr)
+    return 0
+
+
+def print_summary(summary, mesh_path, out, rebake=None):
+    """The lines on stderr that say what a bake did (``bake_files``' summary): per tile the
+    share of its island texels a photo saw, UV overlaps (with a material to choose), and the
+    cylindrical map's textured.obj. Shared by ``bake`` and ``fit --bake``, which has no
+    --material: ``rebake`` is then the mesh file to bake again with one."""
     for tile in summary["tiles"]:
         name = f"tile {tile['tile']}" if tile["tile"] is not None else "cylindrical map"
         print(f"bake: {name}: {tile['seen_share']:.1%} of {tile['island_texels']} island texels seen by a photo",
               file=sys.stderr)
         if tile["overlap_texels"]:
-            hint = f" (e.g. --material {tile['suggested_material']})" if tile.get("suggested_material") else ""
-            print(f"warning: {args.mesh}: {name}: {tile['overlap_texels']} texels covered by more than one face "
-                  f"({tile['overlap_triangles']} triangles overlap in UV space); choose faces with --material{hint}",
-                  file=sys.stderr)
-    print(f"bake: {summary['photos']} photos -> {args.out} ({args.size} x {args.size}, "
-          f"{time.perf_counter() - start:.1f} s)", file=sys.stderr)
-    return 0
+            material = tile.get("suggested_material")
+            if rebake is None:
+                advice = "choose faces with --material" + (f" (e.g. --material {material})" if material else "")
+            else:
+                advice = f"choose faces with python -m core bake --mesh {rebake} --material {material or 'NAME'}"
+            print(f"warning: {mesh_path}: {name}: {tile['overlap_texels']} texels covered by more than one face "
+                  f"({tile['overlap_triangles']} triangles overlap in UV space); {advice}", file=sys.stderr)
+    if summary["cylindrical"]:
+        print(f"bake: the mesh has no UVs: baked with a cylindrical map, written with it as "
+              f"{pathlib.Path(out) / 'textured.obj'}", file=sys.stderr)

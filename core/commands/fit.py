@@ -11,7 +11,8 @@ left out of the fit. A photo file that is there must have the size points.json g
 from its header; a missing one is allowed unless ``--bake``). Exit 3 (outputs still written)
 when the fit did not converge.
 ``--bake --size N`` also bakes ``DIR/texture.png`` and ``DIR/coverage.png`` from the photos
-(``core.texture``, as ``python -m core bake`` does on the fitted mesh).
+(``core.texture``, as ``python -m core bake`` does on the fitted mesh), and prints bake's lines
+(coverage, UV overlaps, the cylindrical map's textured.obj).
 """
 import os
 import pathlib
@@ -142,6 +143,10 @@ def run(args):
         raise InputError(f"cannot write the outputs ({error.strerror or error})", source=str(out_dir)) from None
     for note in notes:
         print(note, file=sys.stderr)
+    if args.bake:
+        from .bake import print_summary
+
+        print_summary(result.report["bake"], args.mesh, out_dir, rebake=out_dir / "fitted.obj")
     lo_mm, hi_mm = REFINE_FOCAL_RANGE_MM
     bounds = refine_focal_bounds(points.photos)
     for photo, (lo, hi) in zip(result.report["photos"], bounds):

@@ -116,6 +116,7 @@ def test_mesh_without_uvs_gets_a_cylindrical_map(tmp_path):
     assert (out / "texture.png").is_file()
     text = (out / "textured.obj").read_text()
     assert text.count("\nvt ") > 0 and "/" in text.split("\nf ", 1)[1]
+    assert f"written with it as {out / 'textured.obj'}" in run.stderr  # the user is told where it went
 
 
 def _one_error_line(run):

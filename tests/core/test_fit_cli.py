@@ -152,6 +152,13 @@ def test_fit_bake_writes_the_texture_the_photos_show(tmp_path, scene):
     assert Image.open(out / "texture.png").size == (64, 64)
     report = json.loads((out / "report.json").read_text())
     assert report["bake"]["size"] == 64 and report["bake"]["photos"] == len(scene.cameras)
+    # fit --bake says what the bake did, as bake does: the coverage (checked against the
+    # coverage.png Pillow reads) and, the mesh having no UVs, where its cylindrical map went
+    (line,) = [line for line in result.stderr.splitlines() if line.startswith("bake: cylindrical map: ")]
+    share, island = line.split(": ")[2].split("% of ")
+    coverage = np.asarray(Image.open(out / "coverage.png").convert("L"))
+    assert abs(float(share) / 100 - (coverage > 0).sum() / int(island.split()[0])) < 0.01, line
+    assert f"written with it as {out / 'textured.obj'}" in result.stderr
     error, n = _texture_error(out, scene, centre)
     # measured: median error 0.0179 (linear, per channel) over 290 seen triangles; 1.5x that
     assert n >= 200 and error < 0.027, (error, n)
