@@ -29,7 +29,7 @@ def add_arguments(parser):
     parser.add_argument("--levels", type=int, default=3, help="coarse-to-fine passes (default 3)")
     parser.add_argument("--background", default=None, metavar="R,G,B",
                         help="the photos' known background colour (sRGB 0-255): adds the silhouette term")
-    parser.add_argument("--background-tolerance", type=float, default=10.0,
+    parser.add_argument("--background-tolerance", type=float, default=None,
                         help="largest sRGB 0-255 difference still counted as background (0 to less than 255, "
                              "default 10)")
 
@@ -99,11 +99,14 @@ def run(args):
         raise InputError(f"--smoothness must be a positive number, got {args.smoothness:g}")
     if not 1 <= args.levels <= 6:
         raise InputError(f"--levels must be between 1 and 6, got {args.levels}")
-    if not 0 <= args.background_tolerance < 255:
+    if args.background_tolerance is not None and args.background is None:
+        raise InputError("--background-tolerance needs --background R,G,B (the colour it is a tolerance of)")
+    tolerance = 10.0 if args.background_tolerance is None else args.background_tolerance
+    if not 0 <= tolerance < 255:
         # sRGB differences are 0 to 255: a negative tolerance marks no pixel as background and
         # one of 255 or more every pixel, and the silhouette term then does nothing
         raise InputError(f"--background-tolerance must be from 0 to less than 255 (sRGB levels), "
-                         f"got {args.background_tolerance:g}")
+                         f"got {tolerance:g}")
     background = _background(args.background) if args.background is not None else None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", FormatWarning)
@@ -126,7 +129,7 @@ def run(args):
     masks = None
     if background is not None:
         colour = np.asarray(background, dtype=np.float32)
-        masks = [np.abs(linear_to_srgb(img) * np.float32(255) - colour).max(axis=2) > args.background_tolerance
+        masks = [np.abs(linear_to_srgb(img) * np.float32(255) - colour).max(axis=2) > tolerance
                  for img in images]
     result = refine_surface(mesh.vertices, triangles, cameras, images, fixed=fixed, masks=masks,
                             search=args.search, smoothness=args.smoothness, levels=args.levels)
