@@ -24,6 +24,9 @@ and ``texture.png`` is written back as 8-bit sRGB. ``coverage.png`` is the cover
 
 With ``--per-view``, also ``texture_<photo>.png`` (that photo's own texture, for
 view-dependent texturing) and ``weight_<photo>.png`` (its weight map m^k, grey, linear).
+Per-view outputs and masks are named by the photo's file stem, so with ``--per-view`` (or a
+mask file for that stem) two photos of one stem, ``a/front.png`` and ``b/front.jpg``, are
+refused rather than overwriting each other or sharing a mask.
 UDIM: ``--tile 1002`` bakes another tile, ``--udim`` every tile the faces use
 (``texture.1001.png``, ``texture.1002.png``, ...). ``--material NAME`` keeps the faces of that
 ``usemtl`` material only (repeatable); ``--faces FACES.json`` (a JSON list of 0-based face
@@ -33,6 +36,7 @@ indices) keeps those faces only. A mesh without UVs gets a cylindrical map aroun
 import pathlib
 import sys
 import time
+import warnings
 
 NAME = "bake"
 HELP = "bake the texture map of a fitted mesh from the photos in cameras.json (texture.png, coverage.png)"
@@ -55,10 +59,12 @@ def add_arguments(parser):
                         help="only these faces: a JSON list of 0-based face indices (OBJ f order)")
     parser.add_argument("--no-equalise", action="store_true", help="do not equalise the photos' colour gains")
     parser.add_argument("--strictness", type=float, default=1.0,
-                        help="exponent on the positional certainty n.d (higher: sharper, less coverage)")
+                        help="exponent on the positional certainty n.d, > 0 (default 1; higher: sharper, "
+                             "less coverage)")
     parser.add_argument("--min-certainty", type=float, default=0.0,
                         help="n.d below which a photo does not count (0 to 1, default 0)")
-    parser.add_argument("--padding", type=int, default=4, help="texels of island padding (default 4)")
+    parser.add_argument("--padding", type=int, default=4,
+                        help="texels of island padding (0 to the texture side, default 4)")
     parser.add_argument("--blend", choices=("select", "mean"), default="select",
                         help="select (default): one photo per region, blended only at the seams (no double "
                              "edges where photos disagree); mean: the weighted mean of all photos (before issue 15)")
@@ -73,7 +79,8 @@ def add_arguments(parser):
                              "beside it, if there is one, else all)")
     parser.add_argument("--levelling", choices=("global", "local", "consensus"), default="global",
                         help="global (default): one gain per photo and channel; local: plus a smooth gain "
-                             "field per photo against the reference; consensus: against the mean of all")
+                             "field per photo against the reference photo; consensus: against the mean of all "
+                             "(local and consensus level to photos: not with --reference-texture)")
     parser.add_argument("--masks", default=None, metavar="DIR",
                         help="per-photo masks: DIR/<photo stem>.png, white = use, black = leave out "
                              "(hair, glasses, a hand); photos without one are used whole")
@@ -99,8 +106,14 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
         raise InputError(f"--size must be between 16 and 16384 texels, got {size}")
     if not 0.0 <= min_certainty < 1.0:
         raise InputError(f"--min-certainty must be in [0, 1), got {min_certainty}")
-    if strictness <= 0:
-        raise InputError(f"--strictness must be positive, got {strictness}")
+    if not 0 < strictness < float("inf"):  # (nan fails this too: it gave a texture of nothing seen)
+        raise InputError(f"--strictness must be a positive number, got {strictness:g}")
+    if not 0 <= padding <= size:  # (a negative one was taken as 0; more than the map pads nothing more)
+        raise InputError(f"--padding must be between 0 and the texture side ({size}) texels, got {padding}")
+    if levelling != "global" and reference_texture is not None:
+        # the options clash, not a file: the local fields level photos to photos
+        raise InputError(f"--levelling {levelling} levels photos to a photo, not to a texture: not with "
+                         f"--reference-texture (use --levelling global)")
     cams_file = read_cameras(cameras_path)
     if mesh is None:
         mesh = read_obj(mesh_path)
@@ -111,6 +124,11 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
     if len(triangles) == 0:
         raise InputError("the mesh has no faces with three or more corners", source=str(mesh_path))
     cylindrical = not mesh.has_full_uvs
+    if cylindrical and (udim or tile != 1001):
+        # The cylindrical map is one image in [0, 1]: it has no other UDIM tiles.
+        option = "--udim" if udim else f"--tile {tile}"
+        raise InputError(f"{option} needs a mesh with UVs: this one has none (it is baked with a cylindrical "
+                         f"map, one image)", source=str(mesh_path))
     if cylindrical:
         tri_uvs = cylindrical_tri_uvs(V, triangles, up_axis)
         tiles = [None]
@@ -146,7 +164,13 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
 
     # Pillow decodes without holding the GIL: read the photos side by side.
     ref = "frontal" if reference is None else reference_index(reference, cameras, paths, cameras_path)
-    masks = read_masks(masks_dir, cameras) if masks_dir is not None else None
+    if per_view:
+        stem = _shared_stem(cameras)
+        if stem is not None:
+            raise InputError(f"--per-view: photos {', '.join(stem[1])} of cameras.json would write the same "
+                             f"texture_{stem[0]}.png and weight_{stem[0]}.png: give them different file names",
+                             source=str(cameras_path))
+    masks = read_masks(masks_dir, cameras, cameras_path) if masks_dir is not None else None
     ref_texture = ref_weight = None
     if reference_texture is not None:
         if reference is not None:
@@ -159,6 +183,7 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
         images = list(pool.map(lambda path: read_photo(path, keep_8bit=True), paths))
     out = pathlib.Path(out)
     summary = {"tiles": [], "size": size, "photos": len(cameras), "cylindrical": cylindrical}
+    seen_texels = 0
     for t in tiles:
         suffix = f".{t}" if udim else ""
         try:
@@ -185,6 +210,7 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
                                    encode_png(np.clip(result.weights[k], 0, 1), srgb=False, bits=16))
         island = result.island
         seen = result.coverage > 0
+        seen_texels += int(seen.sum())
         suggestion = None
         if result.overlap_texels and not materials and mesh.face_materials is not None:
             # The material with the most triangles in the tile (the ICT head: M_Face, not the eyes).
@@ -198,6 +224,13 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
             "overlap_triangles": int(len(result.overlap_triangles)),
             "suggested_material": suggestion,
             "gains": np.round(result.gains, 4).tolist(), "reference": result.reference})
+    if seen_texels == 0:
+        # Not a threshold: any seen texel is a (partial) bake; none at all is a black texture,
+        # which a mesh in other units or placement than the cameras' gives (nothing is staged
+        # for good until this returns).
+        chosen = "" if face_mask is None and (udim or cylindrical or tile == 1001) else " (its chosen faces)"
+        raise InputError(f"no photo sees the mesh{chosen}: is it the mesh these cameras were fitted to "
+                         f"(same units, same up axis)?", source=str(mesh_path))
     if cylindrical:
         uv_list = tri_uvs.reshape(-1, 2)
         corners = mesh.triangle_corners()
@@ -272,12 +305,26 @@ def read_reference_texture(texture_path, coverage_path=None):
     return texture, weight
 
 
-def read_masks(folder, cameras):
+def _shared_stem(cameras, only=None):
+    """(stem, [the photos' names]) for the first file stem two photos of ``cameras`` share
+    (a/front.png and b/front.jpg), among the stems for which ``only(stem)`` is true; else None.
+    Per-photo outputs and masks are named by stem, so such photos cannot be told apart there."""
+    by_stem = {}
+    for cam in cameras:
+        by_stem.setdefault(pathlib.PurePath(cam.image).stem, []).append(cam.image)
+    for stem, names in by_stem.items():
+        if len(names) > 1 and (only is None or only(stem)):
+            return stem, names
+    return None
+
+
+def read_masks(folder, cameras, cameras_path="cameras.json"):
     """Per-photo masks from ``folder``: for photo ``front.jpg`` the file ``front.png`` (any image
     Pillow reads; grey (colour is converted to grey), or the alpha channel where it is not
     opaque throughout: >= 128
     means the photo may be used there). A photo without a file is used whole. Returns a list of
-    (H, W) bool arrays or None; a mask of another size than its photo is an ``InputError``."""
+    (H, W) bool arrays or None; a mask of another size than its photo, or a mask file that two
+    photos of ``cameras_path`` (a/front.png, b/front.jpg) would share, is an ``InputError``."""
     import numpy as np
     from PIL import Image
 
@@ -286,6 +333,13 @@ def read_masks(folder, cameras):
     folder = pathlib.Path(folder)
     if not folder.is_dir():
         raise InputError("--masks: not a folder", source=str(folder))
+    shared = _shared_stem(cameras, only=lambda stem: (folder / (stem + ".png")).is_file())
+    if shared is not None:
+        # (photos of one stem without a mask file are used whole: nothing to tell apart)
+        raise InputError(f"--masks: photos {', '.join(shared[1])} of cameras.json would "
+                         f"{'both' if len(shared[1]) == 2 else 'all'} take the mask "
+                         f"{folder / (shared[0] + '.png')}: give them different file names",
+                         source=str(cameras_path))
     masks = []
     for cam in cameras:
         path = folder / (pathlib.Path(cam.image).stem + ".png")
@@ -335,6 +389,7 @@ def _read_faces(path, n_faces):
 
 def run(args):
     from ..errors import InputError
+    from ..formats import FormatWarning
     from ..outputs import StagedOutputs
 
     start = time.perf_counter()
@@ -343,7 +398,8 @@ def run(args):
         print(f"\rbake: {100 * fraction:3.0f}% {text:40s}", end="", file=sys.stderr)
 
     try:
-        with StagedOutputs() as staged:
+        with warnings.catch_warnings(record=True) as caught, StagedOutputs() as staged:
+            warnings.simplefilter("always", FormatWarning)
             summary = bake_files(args.cameras, args.mesh, args.out, size=args.size, per_view=args.per_view,
                                  up_axis=args.up_axis, tile=args.tile, udim=args.udim, materials=args.material,
                                  equalise=not args.no_equalise, strictness=args.strictness,
@@ -356,15 +412,36 @@ def run(args):
         raise InputError(f"cannot write the output ({error.strerror or error})", source=str(args.out)) from None
     if sys.stderr.isatty():
         print(file=sys.stderr)
+    # An input's ignored keys as one line each, as fit prints them (and only once the run has
+    # succeeded: a failure is one line); other warnings as Python shows them.
+    for warning in caught:
+        if issubclass(warning.category, FormatWarning):
+            print(f"warning: {warning.message}", file=sys.stderr)
+        else:
+            warnings.showwarning(warning.message, warning.category, warning.filename, warning.lineno)
+    print_summary(summary, args.mesh, args.out)
+    print(f"bake: {summary['photos']} photos -> {args.out} ({args.size} x {args.size}, "
+          f"{time.perf_counter() - start:.1f} s)", file=sys.stderr)
+    return 0
+
+
+def print_summary(summary, mesh_path, out, rebake=None):
+    """The lines on stderr that say what a bake did (``bake_files``' summary): per tile the
+    share of its island texels a photo saw, UV overlaps (with a material to choose), and the
+    cylindrical map's textured.obj. Shared by ``bake`` and ``fit --bake``, which has no
+    --material: ``rebake`` is then the mesh file to bake again with one."""
     for tile in summary["tiles"]:
         name = f"tile {tile['tile']}" if tile["tile"] is not None else "cylindrical map"
         print(f"bake: {name}: {tile['seen_share']:.1%} of {tile['island_texels']} island texels seen by a photo",
               file=sys.stderr)
         if tile["overlap_texels"]:
-            hint = f" (e.g. --material {tile['suggested_material']})" if tile.get("suggested_material") else ""
-            print(f"warning: {args.mesh}: {name}: {tile['overlap_texels']} texels covered by more than one face "
-                  f"({tile['overlap_triangles']} triangles overlap in UV space); choose faces with --material{hint}",
-                  file=sys.stderr)
-    print(f"bake: {summary['photos']} photos -> {args.out} ({args.size} x {args.size}, "
-          f"{time.perf_counter() - start:.1f} s)", file=sys.stderr)
-    return 0
+            material = tile.get("suggested_material")
+            if rebake is None:
+                advice = "choose faces with --material" + (f" (e.g. --material {material})" if material else "")
+            else:
+                advice = f"choose faces with python -m core bake --mesh {rebake} --material {material or 'NAME'}"
+            print(f"warning: {mesh_path}: {name}: {tile['overlap_texels']} texels covered by more than one face "
+                  f"({tile['overlap_triangles']} triangles overlap in UV space); {advice}", file=sys.stderr)
+    if summary["cylindrical"]:
+        print(f"bake: the mesh has no UVs: baked with a cylindrical map, written with it as "
+              f"{pathlib.Path(out) / 'textured.obj'}", file=sys.stderr)

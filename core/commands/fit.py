@@ -7,9 +7,12 @@ optional joint refinement, then the RBF deformation of the whole mesh (``core.rb
 ``DIR/report.json`` (FORMATS.md); without ``--mesh`` and ``--landmarks``, the default head
 (``core/data/generic_head.obj``, whose UVs ``fitted.obj`` keeps, so ``bake`` takes it as it is)
 and its feature bindings. Points whose ``sources`` say "projected" or "mirrored" (proposals) are
-left out of the fit. Exit 3 (outputs still written) when the fit did not converge.
+left out of the fit. A photo file that is there must have the size points.json gives (read
+from its header; a missing one is allowed unless ``--bake``). Exit 3 (outputs still written)
+when the fit did not converge.
 ``--bake --size N`` also bakes ``DIR/texture.png`` and ``DIR/coverage.png`` from the photos
-(``core.texture``, as ``python -m core bake`` does on the fitted mesh).
+(``core.texture``, as ``python -m core bake`` does on the fitted mesh), and prints bake's lines
+(coverage, UV overlaps, the cylindrical map's textured.obj).
 """
 import os
 import pathlib
@@ -90,15 +93,19 @@ def run(args):
         from ..head_parts import parts_if_default_head, read_parts
 
         parts = read_parts(args.parts, mesh.n_vertices) if args.parts else parts_if_default_head(mesh.vertices)
-        if args.bake:  # fail before the fit, not after it
-            from ..imageio import photo_size
+        from ..imageio import photo_size
 
-            for i, photo in enumerate(points.photos):
-                path = pathlib.Path(points.base_dir) / photo.image
-                if not path.is_file():
+        # Fail before the fit, not after it. A photo that is there must have points.json's
+        # size (the principal point and focal length are fitted in its pixels, and bake checks
+        # cameras.json's size); one that is not is allowed (FORMATS.md) unless --bake needs it.
+        for i, photo in enumerate(points.photos):
+            path = pathlib.Path(points.base_dir) / photo.image
+            if not path.is_file():
+                if args.bake:
                     raise InputError(f"photos[{i}].image: photo file {photo.image!r} not found (--bake needs it)",
                                      source=args.points)
-                w, h = photo_size(path)
+            else:
+                w, h = photo_size(path)  # the header only
                 if (w, h) != (photo.width, photo.height):
                     raise InputError(f"photos[{i}]: the photo {photo.image} is {w} x {h} pixels but points.json "
                                      f"says {photo.width} x {photo.height}", source=args.points)
@@ -136,6 +143,10 @@ def run(args):
         raise InputError(f"cannot write the outputs ({error.strerror or error})", source=str(out_dir)) from None
     for note in notes:
         print(note, file=sys.stderr)
+    if args.bake:
+        from .bake import print_summary
+
+        print_summary(result.report["bake"], args.mesh, out_dir, rebake=out_dir / "fitted.obj")
     lo_mm, hi_mm = REFINE_FOCAL_RANGE_MM
     bounds = refine_focal_bounds(points.photos)
     for photo, (lo, hi) in zip(result.report["photos"], bounds):

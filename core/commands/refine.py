@@ -11,6 +11,7 @@ photos' pixels of that colour as background, which adds the silhouette term.
 import pathlib
 import sys
 import time
+import warnings
 
 NAME = "refine"
 HELP = "refine a fitted mesh to agree with the photos in cameras.json (refined.obj)"
@@ -28,8 +29,9 @@ def add_arguments(parser):
     parser.add_argument("--levels", type=int, default=3, help="coarse-to-fine passes (default 3)")
     parser.add_argument("--background", default=None, metavar="R,G,B",
                         help="the photos' known background colour (sRGB 0-255): adds the silhouette term")
-    parser.add_argument("--background-tolerance", type=float, default=10.0,
-                        help="largest sRGB 0-255 difference still counted as background (default 10)")
+    parser.add_argument("--background-tolerance", type=float, default=None,
+                        help="largest sRGB 0-255 difference still counted as background (0 to less than 255, "
+                             "default 10)")
 
 
 def _background(text):
@@ -64,12 +66,28 @@ def read_photos(cameras_path):
     return cams_file.cameras, [read_photo(p) for p in paths]
 
 
+def _lands_in_a_photo(vertices, cameras):
+    """Whether some vertex is in front of some camera and projects inside its photo (a cheap
+    first test: a mesh in other units or placement than the cameras' fails it)."""
+    import numpy as np
+
+    for cam in cameras:
+        xc = cam.to_camera(vertices)
+        front = xc[:, 2] > 0
+        if not front.any():
+            continue
+        pix = cam.focal_px * xc[front, :2] / xc[front, 2:3] + cam.principal_point
+        if ((pix >= 0) & (pix < [cam.width, cam.height])).all(axis=1).any():
+            return True
+    return False
+
+
 def run(args):
     import numpy as np
 
     from ..colour import linear_to_srgb
     from ..errors import InputError
-    from ..formats import read_landmarks
+    from ..formats import FormatWarning, read_landmarks
     from ..obj import obj_text, read_obj
     from ..outputs import StagedOutputs
     from ..refine import refine_surface
@@ -81,22 +99,43 @@ def run(args):
         raise InputError(f"--smoothness must be a positive number, got {args.smoothness:g}")
     if not 1 <= args.levels <= 6:
         raise InputError(f"--levels must be between 1 and 6, got {args.levels}")
+    if args.background_tolerance is not None and args.background is None:
+        raise InputError("--background-tolerance needs --background R,G,B (the colour it is a tolerance of)")
+    tolerance = 10.0 if args.background_tolerance is None else args.background_tolerance
+    if not 0 <= tolerance < 255:
+        # sRGB differences are 0 to 255: a negative tolerance marks no pixel as background and
+        # one of 255 or more every pixel, and the silhouette term then does nothing
+        raise InputError(f"--background-tolerance must be from 0 to less than 255 (sRGB levels), "
+                         f"got {tolerance:g}")
     background = _background(args.background) if args.background is not None else None
-    mesh = read_obj(args.mesh)
-    triangles = mesh.triangles()
-    if len(triangles) == 0:
-        raise InputError("the mesh has no faces with three or more corners", source=str(args.mesh))
-    fixed = None
-    if args.landmarks is not None:
-        fixed = sorted(read_landmarks(args.landmarks, n_vertices=mesh.n_vertices).values())
-    cameras, images = read_photos(args.cameras)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", FormatWarning)
+        mesh = read_obj(args.mesh)
+        triangles = mesh.triangles()
+        if len(triangles) == 0:
+            raise InputError("the mesh has no faces with three or more corners", source=str(args.mesh))
+        fixed = None
+        if args.landmarks is not None:
+            fixed = sorted(read_landmarks(args.landmarks, n_vertices=mesh.n_vertices).values())
+        cameras, images = read_photos(args.cameras)
+    # Printed as fit prints them, once the run has succeeded (a failure is one line).
+    notes = [f"warning: {w.message}" for w in caught if issubclass(w.category, FormatWarning)]
+    for warning in caught:
+        if not issubclass(warning.category, FormatWarning):  # not an input's: as Python shows it
+            warnings.showwarning(warning.message, warning.category, warning.filename, warning.lineno)
+    unseen = "no photo sees the mesh{}: is it the mesh these cameras were fitted to (same units, same up axis)?"
+    if not _lands_in_a_photo(mesh.vertices, cameras):
+        raise InputError(unseen.format(""), source=str(args.mesh))
     masks = None
     if background is not None:
         colour = np.asarray(background, dtype=np.float32)
-        masks = [np.abs(linear_to_srgb(img) * np.float32(255) - colour).max(axis=2) > args.background_tolerance
+        masks = [np.abs(linear_to_srgb(img) * np.float32(255) - colour).max(axis=2) > tolerance
                  for img in images]
     result = refine_surface(mesh.vertices, triangles, cameras, images, fixed=fixed, masks=masks,
                             search=args.search, smoothness=args.smoothness, levels=args.levels)
+    if max(p["data_vertices"] for p in result.passes) == 0:
+        # No pass scored a vertex: refined.obj would be the input unchanged.
+        raise InputError(unseen.format(" well enough to score any vertex"), source=str(args.mesh))
     out = pathlib.Path(args.out)
     header = (f"refined to agree with {len(cameras)} photos by FaceSynth (python -m core refine) from {args.mesh}")
     try:
@@ -104,6 +143,8 @@ def run(args):
             staged.write_text(out / "refined.obj", obj_text(mesh, result.vertices, header=header))
     except OSError as error:
         raise InputError(f"cannot write the output ({error.strerror or error})", source=str(args.out)) from None
+    for note in notes:
+        print(note, file=sys.stderr)
     moved = np.abs(result.offsets)
     print(f"refine: {len(cameras)} photos, {int((result.confidence > 0).sum())} of {mesh.n_vertices} vertices "
           f"scored; offsets median {np.median(moved):.3g}, largest {moved.max():.3g} -> {out / 'refined.obj'} "

@@ -116,6 +116,7 @@ def test_mesh_without_uvs_gets_a_cylindrical_map(tmp_path):
     assert (out / "texture.png").is_file()
     text = (out / "textured.obj").read_text()
     assert text.count("\nvt ") > 0 and "/" in text.split("\nf ", 1)[1]
+    assert f"written with it as {out / 'textured.obj'}" in run.stderr  # the user is told where it went
 
 
 def _one_error_line(run):
@@ -437,5 +438,119 @@ def test_local_levelling_with_a_reference_texture_is_exit_2(scene, tmp_path):
     assert _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", first, "--size", 32).returncode == 0
     run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", tmp_path / "x", "--size", 32,
                 "--reference-texture", first / "texture.png", "--levelling", "local")
-    assert run.returncode == 2 and "levelling" in run.stderr and len(run.stderr.strip().splitlines()) == 1
+    line = _one_error_line(run)
+    # the options are at fault, not the mesh: the line names them and no mesh file
+    assert "--levelling local" in line and "--reference-texture" in line and "head.obj" not in line, line
     assert not (tmp_path / "x").exists()
+    # and --levelling's help says so (its text: what follows the option's last mention, up to --masks)
+    levelling_help = _core("bake", "--help").stdout.split("--levelling {global,local,consensus}")[-1]
+    assert "--reference-texture" in levelling_help.split("--masks")[0]
+
+
+def test_a_mesh_no_photo_sees_is_exit_2_and_writes_nothing(scene, tmp_path):
+    """The scene's mesh moved 500 units away (another mesh's units or placement): no texel is
+    seen, which is refused naming the mesh, not a black texture with exit 0."""
+    from core.obj import read_obj
+
+    cameras, mesh = scene
+    fitted = read_obj(mesh)
+    away = tmp_path / "away.obj"
+    away.write_text(obj_text(fitted, fitted.vertices + np.array([500.0, 0.0, 0.0])))
+    out = tmp_path / "o"
+    line = _one_error_line(_core("bake", "--cameras", cameras, "--mesh", away, "--out", out, "--size", 32))
+    assert "away.obj" in line and "no photo sees the mesh" in line
+    assert not out.exists()
+
+
+def _same_stem_scene(scene, folder):
+    """The scene's cameras.json with photos 0 and 1 copied to a/front.png and b/front.png."""
+    import shutil
+
+    cameras, _ = scene
+    data = json.loads(cameras.read_text())
+    for k, sub in ((0, "a"), (1, "b")):
+        (folder / sub).mkdir(parents=True)
+        shutil.copy(cameras.parent / data["photos"][k]["image"], folder / sub / "front.png")
+        data["photos"][k]["image"] = f"{sub}/front.png"
+    for photo in data["photos"][2:]:
+        shutil.copy(cameras.parent / photo["image"], folder / photo["image"])
+    (folder / "cameras.json").write_text(json.dumps(data))
+    return folder / "cameras.json", data["photos"]
+
+
+def test_per_view_and_masks_refuse_two_photos_of_one_stem(scene, tmp_path):
+    """``--per-view`` writes texture_<stem>.png and ``--masks`` reads DIR/<stem>.png: two
+    photos a/front.png and b/front.png would overwrite each other's outputs or share one mask,
+    so those options refuse them, naming both; a plain bake of the same photos is fine."""
+    from PIL import Image
+
+    _, mesh = scene
+    cameras, photos = _same_stem_scene(scene, tmp_path / "in")
+    run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", tmp_path / "plain", "--size", 32)
+    assert run.returncode == 0, run.stderr
+    line = _one_error_line(_core("bake", "--cameras", cameras, "--mesh", mesh, "--out", tmp_path / "pv",
+                                 "--size", 32, "--per-view"))
+    assert "--per-view" in line and "a/front.png" in line and "b/front.png" in line and "cameras.json" in line
+    assert not (tmp_path / "pv").exists()
+    masks = tmp_path / "masks"
+    masks.mkdir()
+    w, h = photos[2]["width"], photos[2]["height"]
+    Image.fromarray(np.full((h, w), 255, np.uint8)).save(masks / "photo2.png")
+    run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", tmp_path / "m1", "--size", 32,
+                "--masks", masks)
+    assert run.returncode == 0, run.stderr  # no mask named front.png: nothing is ambiguous
+    Image.fromarray(np.full((h, w), 255, np.uint8)).save(masks / "front.png")
+    line = _one_error_line(_core("bake", "--cameras", cameras, "--mesh", mesh, "--out", tmp_path / "m2",
+                                 "--size", 32, "--masks", masks))
+    assert "front.png" in line and "a/front.png" in line and "b/front.png" in line
+    assert not (tmp_path / "m2").exists()
+
+
+def test_udim_on_a_mesh_without_uvs_is_exit_2_and_no_tile_none(scene, tmp_path):
+    """A mesh without UVs gets one cylindrical map, which has no UDIM tiles: ``--udim`` is
+    refused naming the mesh (not texture.None.png); a tiny one whose map covers no texel says
+    so without a 'tile None'."""
+    cameras, _ = scene
+    _, bare = _write_scene(tmp_path, uvs=False, size=(64, 64))
+    out = tmp_path / "udim"
+    line = _one_error_line(_core("bake", "--cameras", cameras, "--mesh", bare, "--out", out, "--size", 32,
+                                 "--udim"))
+    assert "--udim" in line and "head.obj" in line and "UVs" in line and "None" not in line
+    assert not out.exists()
+    speck = tmp_path / "speck.obj"
+    speck.write_text("v 1 0 0\nv 1 0 1\nv 1 0 2\nf 1 2 3\n")  # on the axis: no area in the map
+    line = _one_error_line(_core("bake", "--cameras", cameras, "--mesh", speck, "--out", out, "--size", 32))
+    assert "speck.obj" in line and "cover no texel" in line and "None" not in line
+
+
+@pytest.mark.parametrize("extra, expected", [
+    (["--strictness", "nan"], "--strictness"),     # gave a 0 % texture with exit 0
+    (["--strictness", "inf"], "--strictness"),
+    (["--strictness", "0"], "--strictness"),
+    (["--min-certainty", "nan"], "--min-certainty"),
+    (["--padding", "-100"], "--padding"),           # was taken as 0
+    (["--padding", "33"], "--padding"),             # more than the 32-texel map
+])
+def test_bad_option_values_are_exit_2_naming_the_option(scene, tmp_path, extra, expected):
+    cameras, mesh = scene
+    out = tmp_path / "o"
+    line = _one_error_line(_core("bake", "--cameras", cameras, "--mesh", mesh, "--out", out, "--size", 32, *extra))
+    assert line.startswith(f"error: {expected} ")
+    assert not out.exists()
+
+
+def test_unknown_keys_are_one_warning_line_each(scene, tmp_path):
+    """An unknown key of cameras.json is printed as fit prints it, ``warning: FILE: KEY:
+    unknown key ignored``, one line, not as a Python warning (file:line and a source line)."""
+    cameras, mesh = scene
+    data = json.loads(cameras.read_text())
+    data["comment"] = "from another tool"
+    data["photos"][0]["lens"] = "50mm"
+    extra = cameras.parent / "cameras_extra.json"
+    extra.write_text(json.dumps(data))
+    run = _core("bake", "--cameras", extra, "--mesh", mesh, "--out", tmp_path / "o", "--size", 32)
+    assert run.returncode == 0, run.stderr
+    warnings = [line for line in run.stderr.splitlines() if "unknown key" in line]
+    assert warnings == [f"warning: {extra}: comment: unknown key ignored",
+                        f"warning: {extra}: photos[0].lens: unknown key ignored"], run.stderr
+    assert "FormatWarning" not in run.stderr and "warnings.warn" not in run.stderr

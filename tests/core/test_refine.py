@@ -196,6 +196,10 @@ def test_cli_landmarks_keep_their_vertices(files, scene):
     (["--background", "0,0"], "--background"),
     (["--smoothness", "0"], "--smoothness"),
     (["--levels", "9"], "--levels"),
+    (["--background", "0,0,0", "--background-tolerance", "-5"], "--background-tolerance"),   # no background
+    (["--background", "0,0,0", "--background-tolerance", "300"], "--background-tolerance"),  # all background
+    (["--background", "0,0,0", "--background-tolerance", "nan"], "--background-tolerance"),
+    (["--background-tolerance", "20"], "--background-tolerance"),  # without --background it does nothing
 ])
 def test_cli_bad_arguments_exit_2_with_one_line(files, tmp_path, extra, expected):
     run = _core("refine", "--cameras", files / "cameras.json", "--mesh", files / "fitted.obj",
@@ -214,3 +218,30 @@ def test_cli_missing_photo_exit_2_naming_it(files, tmp_path):
     assert run.returncode == 2
     assert "absent.png" in run.stderr and len(run.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "out").exists()
+
+
+def test_cli_a_mesh_no_photo_sees_is_exit_2_and_writes_nothing(files, tmp_path):
+    """The fitted mesh moved 500 units away: no vertex is scored, which is refused naming the
+    mesh rather than written back unchanged with exit 0."""
+    fitted = read_obj(files / "fitted.obj")
+    away = tmp_path / "away.obj"
+    away.write_text(obj_text(fitted, fitted.vertices + np.array([500.0, 0.0, 0.0])))
+    run = _core("refine", "--cameras", files / "cameras.json", "--mesh", away, "--out", tmp_path / "out")
+    assert run.returncode == 2, run.stderr
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and "away.obj" in lines[0] and "no photo sees the mesh" in lines[0]
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_unknown_keys_are_one_warning_line_each(files, tmp_path):
+    """As fit prints them: ``warning: FILE: KEY: unknown key ignored``, not a Python warning."""
+    data = json.loads((files / "cameras.json").read_text())
+    data["comment"] = "from another tool"
+    extra = files / "cameras_extra.json"
+    extra.write_text(json.dumps(data))
+    run = _core("refine", "--cameras", extra, "--mesh", files / "fitted.obj", "--out", tmp_path / "out",
+                "--levels", "1")
+    assert run.returncode == 0, run.stderr
+    assert [line for line in run.stderr.splitlines() if "unknown key" in line] == \
+        [f"warning: {extra}: comment: unknown key ignored"], run.stderr
+    assert "FormatWarning" not in run.stderr
