@@ -5,7 +5,9 @@ fitted mesh and the photos of ``cameras.json`` (only those: a photo left out of 
 used), and writes ``DIR/refined.obj``, the input's vertex order, faces and UVs with refined
 positions (FORMATS.md, "Bake outputs": a new view renders ``refined.obj`` when it is there;
 ``python -m core bake --mesh DIR/refined.obj`` bakes its texture). ``--landmarks`` keeps the
-features' vertices where the fit put them. ``--background R,G,B`` (sRGB 0-255) marks the
+features' vertices where the fit put them; without it, a mesh that is FaceSynth's default head
+(fitted by ``python -m core fit`` without ``--mesh``) keeps the default head's feature vertices,
+as Refine to Photos keeps the bound ones in Blender. ``--background R,G,B`` (sRGB 0-255) marks the
 photos' pixels of that colour as background, which adds the silhouette term.
 """
 import pathlib
@@ -22,7 +24,8 @@ def add_arguments(parser):
     parser.add_argument("--mesh", required=True, help="the fitted OBJ mesh")
     parser.add_argument("--out", required=True, help="output folder (refined.obj)")
     parser.add_argument("--landmarks", default=None,
-                        help="landmarks.json: the features' vertices, which keep their fitted position")
+                        help="landmarks.json: the features' vertices, which keep their fitted position "
+                             "(default: the default head's, when the mesh is the default head; else none)")
     parser.add_argument("--search", type=float, default=None,
                         help="largest offset along the normal, mesh units (default 1.5%% of the mesh's diagonal)")
     parser.add_argument("--smoothness", type=float, default=0.5, help="weight of the smoothness term (default 0.5)")
@@ -117,6 +120,15 @@ def run(args):
         fixed = None
         if args.landmarks is not None:
             fixed = sorted(read_landmarks(args.landmarks, n_vertices=mesh.n_vertices).values())
+        else:
+            from ..head_parts import parts_if_default_head
+
+            if parts_if_default_head(mesh.vertices) is not None:
+                # the default head, fitted: its features stay where the fit put them, as in
+                # Blender (there is no landmarks file to give for it but the package's own)
+                from ..generic_head import GENERIC_HEAD_LANDMARKS
+
+                fixed = sorted(read_landmarks(GENERIC_HEAD_LANDMARKS, n_vertices=mesh.n_vertices).values())
         cameras, images = read_photos(args.cameras)
     # Printed as fit prints them, once the run has succeeded (a failure is one line).
     notes = [f"warning: {w.message}" for w in caught if issubclass(w.category, FormatWarning)]

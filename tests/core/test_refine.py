@@ -245,3 +245,43 @@ def test_cli_unknown_keys_are_one_warning_line_each(files, tmp_path):
     assert [line for line in run.stderr.splitlines() if "unknown key" in line] == \
         [f"warning: {extra}: comment: unknown key ignored"], run.stderr
     assert "FormatWarning" not in run.stderr
+
+
+def test_cli_keeps_the_default_heads_features_without_landmarks(tmp_path):
+    # The default head (as fit leaves it: here the generic shape itself) through three cameras
+    # whose photos are smooth noise, so that the photo-consistency moves vertices somewhere.
+    # Without --landmarks the default head's feature vertices (core/data/generic_head_landmarks.json,
+    # read here by the test itself) must stay exactly where they were, and others must move.
+    from scipy import ndimage
+
+    from core.camera import Camera
+
+    mesh = read_obj(REPO / "core" / "data" / "generic_head.obj")
+    V = mesh.vertices
+    centre, size = V.mean(axis=0), np.ptp(V, axis=0).max()
+    rng = np.random.default_rng(11)
+    photos = []
+    for k, yaw in enumerate((-30.0, 0.0, 30.0)):
+        a = np.radians(yaw)
+        # the default head looks along -y with z up (Blender's front view): cameras on a ring
+        eye = centre + 3.0 * size * np.array([np.sin(a), -np.cos(a), 0.0])
+        forward = (centre - eye) / np.linalg.norm(centre - eye)
+        right = np.cross(forward, [0.0, 0.0, 1.0])
+        right /= np.linalg.norm(right)
+        down = np.cross(forward, right)
+        R = np.stack([right, down, forward])
+        cam = Camera(R, -R @ eye, 600.0, np.array([128.0, 128.0]), 256, 256)
+        noise = ndimage.gaussian_filter(rng.random((256, 256, 3)), (2, 2, 0))
+        img = np.clip((noise - noise.mean()) * 6 + 0.5, 0, 1).astype(np.float32)
+        (tmp_path / f"p{k}.png").write_bytes(encode_png(img, srgb=True))
+        photos.append({"image": f"p{k}.png", "width": 256, "height": 256, "focal_px": 600.0,
+                       "principal_point": [128.0, 128.0], "R": R.tolist(), "t": (-R @ eye).tolist()})
+    (tmp_path / "cameras.json").write_text(json.dumps({"photos": photos}))
+    run = _core("refine", "--cameras", tmp_path / "cameras.json", "--mesh", REPO / "core" / "data" / "generic_head.obj",
+                "--out", tmp_path / "out", "--levels", "1")
+    assert run.returncode == 0, run.stderr
+    refined = read_obj(tmp_path / "out" / "refined.obj").vertices
+    features = sorted(json.loads((REPO / "core" / "data" / "generic_head_landmarks.json").read_text()).values())
+    assert len(features) > 50
+    assert np.abs(refined[features] - V[features]).max() == 0.0
+    assert np.abs(refined - V).max() > 1e-4 * size  # the others did move
