@@ -143,6 +143,11 @@ def run(args):
         raise InputError(f"cannot write the outputs ({error.strerror or error})", source=str(out_dir)) from None
     for note in notes:
         print(note, file=sys.stderr)
+    stale = stale_outputs(out_dir, baked=args.bake)
+    if stale:
+        print(f"warning: {out_dir}: {', '.join(stale)} {'is' if len(stale) == 1 else 'are'} from an earlier run, "
+              f"not from this fit (a new view renders refined.obj when it is there): refine or bake again, or "
+              f"remove {'it' if len(stale) == 1 else 'them'}", file=sys.stderr)
     if args.bake:
         from .bake import print_summary
 
@@ -160,3 +165,21 @@ def run(args):
     print(f"fit: {len(points.photos)} photos, {len(result.points3d)} features, rms {stages[-1]['rms_px']} px, "
           f"{'converged' if result.converged else 'NOT converged'} -> {out_dir}", file=sys.stderr)
     return 0 if result.converged else 3
+
+
+#: Outputs of the commands that work on a fit (FORMATS.md "Bake outputs", refine, bake
+#: --per-view), which a new fit into the same folder does not rewrite.
+_DERIVED = ("refined.obj", "texture.png", "coverage.png", "textured.obj")
+_DERIVED_PATTERNS = ("texture_*.png", "weight_*.png", "texture.*.png", "coverage.*.png")
+
+
+def stale_outputs(out_dir, baked=False):
+    """The files in ``out_dir`` made from an earlier fit (by refine or bake) that this fit did not
+    rewrite, sorted by name; with ``baked`` (fit --bake) texture.png, coverage.png and
+    textured.obj are this fit's own."""
+    out_dir = pathlib.Path(out_dir)
+    own = {"texture.png", "coverage.png", "textured.obj"} if baked else set()
+    names = {name for name in _DERIVED if name not in own and (out_dir / name).is_file()}
+    for pattern in _DERIVED_PATTERNS:
+        names.update(p.name for p in out_dir.glob(pattern) if p.is_file())
+    return sorted(names)

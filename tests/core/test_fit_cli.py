@@ -295,3 +295,21 @@ def test_fit_checks_the_size_of_a_photo_that_is_there(tmp_path, scene):
     Image.new("RGB", (cam.width, cam.height), (200, 120, 90)).save(tmp_path / "in" / "photo_0.png")
     result = run_fit(paths, out)
     assert result.returncode == 0, result.stderr
+
+
+def test_a_refit_into_a_folder_says_which_outputs_are_from_an_earlier_run(tmp_path, scene):
+    # refine and bake write into the fit's folder; a new fit there rewrites cameras.json and
+    # fitted.obj only, and a new view would render the old refined.obj (FORMATS.md): say so.
+    paths = scene.write(tmp_path / "in")
+    out = tmp_path / "out"
+    assert run_fit(paths, out).returncode == 0
+    assert "earlier run" not in run_fit(paths, out).stderr  # a refit of a plain fit: nothing to say
+    for name in ("refined.obj", "texture.png", "texture_photo_0.png"):
+        (out / name).write_text("from before")
+    result = run_fit(paths, out)
+    assert result.returncode == 0, result.stderr
+    warning = [line for line in result.stderr.splitlines() if "earlier run" in line]
+    assert len(warning) == 1 and warning[0].startswith("warning: ")
+    for name in ("refined.obj", "texture.png", "texture_photo_0.png"):
+        assert name in warning[0]
+    assert (out / "refined.obj").read_text() == "from before"  # told, not deleted
