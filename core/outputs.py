@@ -115,6 +115,11 @@ class StagedOutputs:
         path = pathlib.Path(path)
         if path.is_dir():
             raise InputError("cannot write the output: it is a folder", source=str(path))
+        for folder in (path.parent, *path.parent.parents):
+            if folder.exists() and not folder.is_dir():  # (mkdir would say only "File exists")
+                raise InputError("cannot write the outputs there: it is a file, not a folder", source=str(folder))
+            if folder.exists():
+                break
         try:
             missing = [folder for folder in reversed(path.parent.parents) if not folder.exists()]
             missing += [path.parent] if not path.parent.exists() else []

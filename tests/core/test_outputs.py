@@ -94,3 +94,16 @@ def test_an_output_folder_that_cannot_be_made_is_an_input_error(tmp_path):
         with StagedOutputs() as out:
             out.write_text(tmp_path / "file" / "sub" / "x.txt", "x")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
+def test_an_output_folder_that_is_a_file_is_named_as_a_file(tmp_path):
+    # ``--out DIR`` where DIR is a file: the message names DIR and says it is a file (mkdir
+    # alone said "File exists" of texture.png).
+    from core.errors import InputError
+
+    (tmp_path / "out").write_text("a file")
+    with pytest.raises(InputError, match="it is a file, not a folder") as caught:
+        with StagedOutputs() as out:
+            out.write_text(tmp_path / "out" / "texture.png", "x")
+    assert caught.value.source == str(tmp_path / "out")
+    assert (tmp_path / "out").read_text() == "a file"
