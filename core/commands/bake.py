@@ -182,7 +182,10 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
         # As 8-bit sRGB: the bake linearises the pixels it samples (core.raster.sample_bilinear).
         images = list(pool.map(lambda path: read_photo(path, keep_8bit=True), paths))
     out = pathlib.Path(out)
-    summary = {"tiles": [], "size": size, "photos": len(cameras), "cylindrical": cylindrical}
+    summary = {"tiles": [], "size": size, "photos": len(cameras), "cylindrical": cylindrical,
+               "images": [cam.image for cam in cameras], "has_materials": bool(mesh.material_names),
+               "masks_dir": None if masks_dir is None else str(masks_dir),
+               "masked": [] if masks is None else [cam.image for cam, m in zip(cameras, masks) if m is not None]}
     seen_texels = 0
     for t in tiles:
         suffix = f".{t}" if udim else ""
@@ -434,14 +437,28 @@ def print_summary(summary, mesh_path, out, rebake=None):
         name = f"tile {tile['tile']}" if tile["tile"] is not None else "cylindrical map"
         print(f"bake: {name}: {tile['seen_share']:.1%} of {tile['island_texels']} island texels seen by a photo",
               file=sys.stderr)
+        if tile.get("reference") is not None and summary.get("images"):
+            print(f"bake: {name}: colours levelled to {summary['images'][tile['reference']]}", file=sys.stderr)
         if tile["overlap_texels"]:
             material = tile.get("suggested_material")
+            # a mesh without usemtl materials has only --faces to choose with
+            option = "--material" if summary.get("has_materials", True) else "--faces FACES.json"
             if rebake is None:
-                advice = "choose faces with --material" + (f" (e.g. --material {material})" if material else "")
+                advice = f"choose faces with {option}" + (f" (e.g. --material {material})" if material else "")
             else:
-                advice = f"choose faces with python -m core bake --mesh {rebake} --material {material or 'NAME'}"
+                advice = (f"choose faces with python -m core bake --mesh {rebake} "
+                          + (f"--material {material or 'NAME'}" if option == "--material" else option))
             print(f"warning: {mesh_path}: {name}: {tile['overlap_texels']} texels covered by more than one face "
                   f"({tile['overlap_triangles']} triangles overlap in UV space); {advice}", file=sys.stderr)
     if summary["cylindrical"]:
         print(f"bake: the mesh has no UVs: baked with a cylindrical map, written with it as "
               f"{pathlib.Path(out) / 'textured.obj'}", file=sys.stderr)
+    if summary.get("masks_dir") is not None:
+        masked = summary["masked"]
+        if masked:
+            print(f"bake: masks from {summary['masks_dir']} for {len(masked)} of {summary['photos']} photos "
+                  f"({', '.join(masked)})", file=sys.stderr)
+        else:
+            # a folder of masks whose names match no photo's stem: every photo was used whole
+            print(f"warning: {summary['masks_dir']}: no mask matches a photo (for front.jpg it is front.png): "
+                  f"every photo was used whole", file=sys.stderr)

@@ -241,6 +241,8 @@ def test_material_selects_faces_and_overlaps_are_reported(scene, tmp_path):
     run = _core("bake", "--cameras", cameras, "--mesh", twice, "--out", tmp_path / "tw", "--size", 32)
     assert run.returncode == 0, run.stderr
     assert "overlap in UV space" in run.stderr
+    # without usemtl materials the only way to choose faces is --faces
+    assert "choose faces with --faces FACES.json" in run.stderr and "--material" not in run.stderr
 
 
 def test_face_mask_file_selects_faces(scene, tmp_path):
@@ -305,6 +307,16 @@ def test_masks_folder_leaves_regions_out_and_bad_masks_are_exit_2(scene, tmp_pat
     seen_plain = (_decode(plain / "coverage.png")[..., 0] > 0).sum()
     seen_masked = (_decode(masked / "coverage.png")[..., 0] > 0).sum()
     assert seen_masked < 0.9 * seen_plain
+    assert f"masks from {masks} for 1 of {len(photos)} photos (photo1.png)" in run.stderr
+    # masks whose names match no photo: said, and every photo is used whole
+    misnamed = tmp_path / "misnamed"
+    misnamed.mkdir()
+    Image.fromarray(np.zeros((h, w), np.uint8)).save(misnamed / "photo_1.png")
+    run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", tmp_path / "mis", "--size", 64,
+                "--masks", misnamed)
+    assert run.returncode == 0, run.stderr
+    assert f"warning: {misnamed}: no mask matches a photo" in run.stderr
+    assert (_decode(tmp_path / "mis" / "coverage.png") == _decode(plain / "coverage.png")).all()
     Image.fromarray(np.zeros((h // 2, w), np.uint8)).save(masks / "photo1.png")
     run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", tmp_path / "bad", "--size", 64,
                 "--masks", masks)
@@ -317,6 +329,7 @@ def test_reference_photo_by_name_and_unknown_name_is_exit_2(scene, tmp_path):
     run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", tmp_path / "a", "--size", 64,
                 "--reference", "photo2.png")
     assert run.returncode == 0, run.stderr
+    assert "tile 1001: colours levelled to photo2.png" in run.stderr  # the summary names the reference
     run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", tmp_path / "b", "--size", 64,
                 "--reference", "nobody.png")
     assert run.returncode == 2 and "nobody.png" in run.stderr and len(run.stderr.strip().splitlines()) == 1
