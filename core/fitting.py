@@ -522,12 +522,15 @@ def fit(points, generic, *, mesh_vertices=None, mesh_triangles=None, initial=Non
     if initial is None:
         initial = _default_initial(names)
     init_names = sorted(n for n in set(initial) if n in index)
+    unknown = sorted(n for n in set(initial) if n not in index)  # not placed, or not on the mesh
     init_idx = np.array([index[n] for n in init_names], dtype=np.int64)
     shared = [n for n in init_names if n_seen[index[n]] >= 2]
     if len(shared) < MIN_SHARED_FEATURES:
+        missing = f"; the initial features without a point or a position on the mesh: {', '.join(unknown)}" \
+            if unknown else ""
         raise InputError(f"too few shared features: the first stage needs at least {MIN_SHARED_FEATURES} "
                          f"initial features each seen in 2 or more photos, found {len(shared)}"
-                         f" ({', '.join(shared) or 'none'})", source=source)
+                         f" ({', '.join(shared) or 'none'}){missing}", source=source)
     in_init = np.zeros(N, bool)
     in_init[init_idx] = True
     shared_idx = np.array([index[n] for n in shared], dtype=np.int64)

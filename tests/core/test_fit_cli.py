@@ -313,3 +313,13 @@ def test_a_refit_into_a_folder_says_which_outputs_are_from_an_earlier_run(tmp_pa
     for name in ("refined.obj", "texture.png", "texture_photo_0.png"):
         assert name in warning[0]
     assert (out / "refined.obj").read_text() == "from before"  # told, not deleted
+
+
+def test_too_few_shared_features_names_the_initial_features_that_have_no_point(tmp_path, scene):
+    # An ``initial`` list with a misspelt name and names nobody placed: the error says which.
+    def misspelt(data):
+        names = sorted(data["photos"][0]["points"])
+        data["initial"] = names[:2] + ["nose_tipp", "not_placed_anywhere"]
+    line = _bad(misspelt, tmp_path, scene)
+    assert "too few shared features" in line
+    assert "nose_tipp" in line and "not_placed_anywhere" in line
