@@ -8,7 +8,9 @@ positions (FORMATS.md, "Bake outputs": a new view renders ``refined.obj`` when i
 features' vertices where the fit put them; without it, a mesh that is FaceSynth's default head
 (fitted by ``python -m core fit`` without ``--mesh``) keeps the default head's feature vertices,
 as Refine to Photos keeps the bound ones in Blender. ``--background R,G,B`` (sRGB 0-255) marks the
-photos' pixels of that colour as background, which adds the silhouette term.
+photos' pixels of that colour as background, which adds the silhouette term. ``--masks DIR``
+leaves the regions of a photo its mask paints black out of the comparison (``bake --masks``'
+files: ``DIR/<photo stem>.png``).
 """
 import pathlib
 import sys
@@ -30,6 +32,9 @@ def add_arguments(parser):
                         help="largest offset along the normal, mesh units (default 1.5%% of the mesh's diagonal)")
     parser.add_argument("--smoothness", type=float, default=0.5, help="weight of the smoothness term (default 0.5)")
     parser.add_argument("--levels", type=int, default=3, help="coarse-to-fine passes (default 3)")
+    parser.add_argument("--masks", default=None, metavar="DIR",
+                        help="per-photo masks, as bake's: DIR/<photo stem>.png, white = use, black = leave out "
+                             "(hair, glasses, a hand: not compared there); photos without one are used whole")
     parser.add_argument("--background", default=None, metavar="R,G,B",
                         help="the photos' known background colour (sRGB 0-255): adds the silhouette term")
     parser.add_argument("--background-tolerance", type=float, default=None,
@@ -130,6 +135,11 @@ def run(args):
 
                 fixed = sorted(read_landmarks(GENERIC_HEAD_LANDMARKS, n_vertices=mesh.n_vertices).values())
         cameras, images = read_photos(args.cameras)
+        usable = None
+        if args.masks is not None:
+            from .bake import read_masks  # the same files, names and checks as bake's --masks
+
+            usable = read_masks(args.masks, cameras, args.cameras)
     # Printed as fit prints them, once the run has succeeded (a failure is one line).
     notes = [f"warning: {w.message}" for w in caught if issubclass(w.category, FormatWarning)]
     for warning in caught:
@@ -144,7 +154,7 @@ def run(args):
         masks = [np.abs(linear_to_srgb(img) * np.float32(255) - colour).max(axis=2) > tolerance
                  for img in images]
     result = refine_surface(mesh.vertices, triangles, cameras, images, fixed=fixed, masks=masks,
-                            search=args.search, smoothness=args.smoothness, levels=args.levels)
+                            search=args.search, smoothness=args.smoothness, levels=args.levels, usable=usable)
     if max(p["data_vertices"] for p in result.passes) == 0:
         # No pass scored a vertex: refined.obj would be the input unchanged.
         raise InputError(unseen.format(" well enough to score any vertex"), source=str(args.mesh))

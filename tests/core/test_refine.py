@@ -285,3 +285,35 @@ def test_cli_keeps_the_default_heads_features_without_landmarks(tmp_path):
     assert len(features) > 50
     assert np.abs(refined[features] - V[features]).max() == 0.0
     assert np.abs(refined - V).max() > 1e-4 * size  # the others did move
+
+
+def test_cli_masks_leave_the_painted_regions_out(files, scene):
+    # photo1's left half masked out: refined.obj is refine_surface's with that usable region,
+    # and differs from the unmasked refinement (the masks reached it).
+    from PIL import Image
+
+    cam = scene["cams"][1]
+    mask = np.full((cam.height, cam.width), 255, np.uint8)
+    mask[:, : cam.width // 2] = 0
+    folder = files / "masks"
+    folder.mkdir(exist_ok=True)
+    Image.fromarray(mask).save(folder / "photo1.png")
+    out = files / "masked_out"
+    run = _core("refine", "--cameras", files / "cameras.json", "--mesh", files / "fitted.obj", "--out", out,
+                "--masks", folder, "--levels", "1")
+    assert run.returncode == 0, run.stderr
+    got = read_obj(out / "refined.obj").vertices
+    start = read_obj(files / "fitted.obj").vertices
+    photos = [read_photo(files / f"photo{k}.png") for k in range(3)]
+    usable = [None, mask >= 128, None]
+    expected = refine_surface(start, scene["T"], scene["cams"][:3], photos, levels=1, usable=usable).vertices
+    unmasked = refine_surface(start, scene["T"], scene["cams"][:3], photos, levels=1).vertices
+    assert np.abs(got - expected).max() < 1e-9
+    assert np.abs(got - unmasked).max() > 1e-3
+    bad = files / "badmasks"
+    bad.mkdir(exist_ok=True)
+    Image.fromarray(mask[: cam.height // 2]).save(bad / "photo1.png")  # the wrong size: exit 2
+    run = _core("refine", "--cameras", files / "cameras.json", "--mesh", files / "fitted.obj",
+                "--out", files / "bad_out", "--masks", bad)
+    assert run.returncode == 2 and "photo1.png" in run.stderr and len(run.stderr.strip().splitlines()) == 1
+    assert not (files / "bad_out").exists()
