@@ -120,6 +120,7 @@ IMPORT_PHOTOS_TIP = "Import photographs of one person, each as an image plane in
 IMPORT_FOCAL_TIP = "Focal length in mm of all these photos (0: from EXIF if there, else unknown)"
 IMPORT_PHOTOS_NONE = "No photos chosen: give 'directory' and 'files' (or a folder with images)"
 IMPORT_PHOTOS_DUPLICATE = "{name} is already imported"
+IMPORT_PHOTOS_RESTORED = "Imported {n} photos; gave {names} back the image plane that was deleted (points kept)"
 IMPORT_PHOTOS_DONE = "Imported {n} photos"
 VIEW_PHOTO_LABEL = "Look Through Photo Camera"
 VIEW_PHOTO_TIP = ("Make this photo's fitted camera the scene camera and look through it; the render resolution "

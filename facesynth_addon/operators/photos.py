@@ -49,10 +49,16 @@ class FACESYNTH_OT_import_photos(bpy.types.Operator):
             self.report({"ERROR"}, strings.IMPORT_PHOTOS_NONE)
             return {"CANCELLED"}
         paths = [os.path.join(directory, n) for n in names]
-        loaded = []
+        loaded, restore = [], []
         try:
             for path in paths:
-                if photo_set is not None and photo_set.photos.get(os.path.basename(path)) is not None:
+                known = photo_set.photos.get(os.path.basename(path)) if photo_set is not None else None
+                if known is not None and plane_missing(known, context.scene):
+                    # its plane was deleted by hand: importing it again gives it back its plane,
+                    # its points kept (refusing left a photo whose points nobody could see)
+                    restore.append(known)
+                    continue
+                if known is not None:
                     raise photo_service.PhotoError(strings.IMPORT_PHOTOS_DUPLICATE.format(name=os.path.basename(path)))
                 existed = bpy.data.images.get(os.path.basename(path))
                 image = photo_service.load_image(path, pack=self.pack, reuse=image_reusable(path, photo_set))
@@ -65,8 +71,36 @@ class FACESYNTH_OT_import_photos(bpy.types.Operator):
             return {"CANCELLED"}
         for path, image, _ in loaded:
             add_photo(context.scene, path, image, self.focal_mm, self.sensor_width_mm, state=head_state)
-        self.report({"INFO"}, strings.IMPORT_PHOTOS_DONE.format(n=len(loaded)))
+        for photo in restore:
+            restore_plane(context.scene, head_state, photo_set, photo)
+        if restore:
+            self.report({"INFO"}, strings.IMPORT_PHOTOS_RESTORED.format(
+                n=len(loaded), names=", ".join(p.name for p in restore)))
+        else:
+            self.report({"INFO"}, strings.IMPORT_PHOTOS_DONE.format(n=len(loaded)))
         return {"FINISHED"}
+
+
+def plane_missing(photo, scene):
+    """Whether a photo's image plane is gone: deleted, or no longer in the scene."""
+    plane = photo.plane
+    try:
+        return plane is None or plane.name not in bpy.data.objects or scene not in plane.users_scene
+    except ReferenceError:
+        return True
+
+
+def restore_plane(scene, state, photo_set, photo):
+    """A new image plane for ``photo`` (its image, size and place in the row as it had), in its
+    set's collection; the photo's points, camera and fit are untouched."""
+    settings = scene.facesynth
+    index = list(photo_set.photos).index(photo)
+    head = state_service.owner(state)
+    photo.plane = photo_service.make_image_plane(
+        scene, photo.name, photo.image, photo.width, photo.height, settings.plane_height, index,
+        beside=head if settings.auto_plane_size else None,
+        collection=state_service.set_collection(scene, state, photo_set),
+        prefix=state_service.prefix(state, photo_set))
 
 
 def image_reusable(path, photo_set):

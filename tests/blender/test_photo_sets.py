@@ -96,3 +96,37 @@ def test_picking_a_head_in_the_panel_adopts_the_waiting_photos(empty_scene, tmp_
     settings.head = cube  # the Head field: its update adopts
     assert [p.name for p in cube.facesynth.photo_sets[0].photos] == ["a.png"] and not settings.pending.photo_sets
     assert cube.facesynth.photo_sets[0].photos[0].plane.name == "FaceSynth Cube neutral Photo a.png"
+
+
+def test_importing_a_photo_whose_plane_was_deleted_gives_it_a_plane_again(empty_scene, tmp_path):
+    # The artist deleted a photo's image plane by hand: importing the photo again restores its
+    # plane (in its set's collection, its points kept) instead of refusing it as already imported;
+    # a photo that still has its plane is refused as before; undo takes the new plane away.
+    settings = empty_scene.facesynth
+    assert bpy.ops.facesynth.add_generic_head() == {"FINISHED"}
+    head = settings.head
+    directory = write_photos(tmp_path / "neutral", ["front.png", "side.png"])
+    assert bpy.ops.facesynth.import_photos(directory=directory) == {"FINISHED"}
+    photo_set = head.facesynth.photo_sets[0]
+    front = photo_set.photos["front.png"]
+    for name, co in (("nose_tip", (20.0, 15.0)), ("chin", (20.0, 25.0))):
+        point = front.points.add()
+        point.name, point.co = name, co
+    old_name = front.plane.name
+    bpy.data.objects.remove(front.plane)
+    assert front.plane is None
+    bpy.ops.ed.undo_push(message="plane deleted")
+    assert bpy.ops.facesynth.import_photos("EXEC_DEFAULT", True, directory=directory,
+                                           files=[{"name": "front.png"}]) == {"FINISHED"}
+    front = head.facesynth.photo_sets[0].photos["front.png"]
+    assert front.plane is not None and front.plane.name == old_name
+    assert front.plane.name in head.facesynth.photo_sets[0].collection.objects
+    assert [(p.name, tuple(p.co)) for p in front.points] == [("nose_tip", (20.0, 15.0)), ("chin", (20.0, 25.0))]
+    assert len(head.facesynth.photo_sets[0].photos) == 2
+    # still there: refused, nothing added
+    with pytest.raises(RuntimeError, match="already imported"):
+        bpy.ops.facesynth.import_photos(directory=directory, files=[{"name": "side.png"}])
+    assert len(head.facesynth.photo_sets[0].photos) == 2
+    bpy.ops.ed.undo()
+    head = bpy.context.scene.facesynth.head  # (undo reloads the scene's data)
+    assert head.facesynth.photo_sets[0].photos["front.png"].plane is None
