@@ -438,7 +438,8 @@ def print_summary(summary, mesh_path, out, rebake=None):
         print(f"bake: {name}: {tile['seen_share']:.1%} of {tile['island_texels']} island texels seen by a photo",
               file=sys.stderr)
         if tile.get("reference") is not None and summary.get("images"):
-            print(f"bake: {name}: colours levelled to {summary['images'][tile['reference']]}", file=sys.stderr)
+            # (its own line, not "bake: <tile>: ...", which is the coverage line scripts read)
+            print(f"bake: colours of {name} levelled to {summary['images'][tile['reference']]}", file=sys.stderr)
         if tile["overlap_texels"]:
             material = tile.get("suggested_material")
             # a mesh without usemtl materials has only --faces to choose with

@@ -329,7 +329,7 @@ def test_reference_photo_by_name_and_unknown_name_is_exit_2(scene, tmp_path):
     run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", tmp_path / "a", "--size", 64,
                 "--reference", "photo2.png")
     assert run.returncode == 0, run.stderr
-    assert "tile 1001: colours levelled to photo2.png" in run.stderr  # the summary names the reference
+    assert "bake: colours of tile 1001 levelled to photo2.png" in run.stderr  # the summary names the reference
     run = _core("bake", "--cameras", cameras, "--mesh", mesh, "--out", tmp_path / "b", "--size", 64,
                 "--reference", "nobody.png")
     assert run.returncode == 2 and "nobody.png" in run.stderr and len(run.stderr.strip().splitlines()) == 1
