@@ -4,7 +4,8 @@ scene's settings (``Scene.facesynth``).
 Data kept here survives save and reload and takes part in undo, unlike Python globals.
 
 Per head (``head.facesynth``, a ``FaceSynthHeadState`` on the head mesh object), so that several
-people's heads live in one .blend without sharing anything:
+people's heads live in one .blend without sharing anything (a Shift+D copy of a head copies its
+state, pointers included: ``services.own_copies`` gives it its own objects before FaceSynth writes):
 
 - ``photo_sets``: one ``FaceSynthPhotoSet`` per photo session of the person: the neutral one
   (``kind`` NEUTRAL, named "neutral") and one per expression (``kind`` EXPRESSION, named after it:
