@@ -154,6 +154,9 @@ FIT_UNBOUND = "Placed but not bound to the head, left out of the fit: {names}"
 FIT_TOO_FEW = ("{photo}: only {n} of the bound features are placed, the fit needs at least {need}; "
                "missing there: {missing}")
 FIT_SKIPPED = "No points on these photos yet, left out of the fit: {names}"
+FIT_SPARSE_SKIPPED = ("Too few points yet, left out of the fit (a photo needs at least {need} placed "
+                      "features bound to the head): {photos}")
+FIT_SPARSE_PHOTO = "{photo} has {n}"
 FIT_DONE = "Fitted {head}: {n} cameras, RMS {rms:.2f} px"
 FIT_NOT_CONVERGED = "The fit did not converge (RMS {rms:.2f} px): check the worst points and refit"
 FIT_FOCAL_AT_BOUND = ("The points do not measure the focal length of {photos} (held at the end of its "

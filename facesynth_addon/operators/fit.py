@@ -22,9 +22,12 @@ from ..services import cameras as camera_service, head as head_service, points a
 from ..services import expressions as expression_service, state as state_service
 from ..services.jobs import JobOperator, UserError
 
-#: Fewest bound features a photo needs before the fit is tried (a pose with an unknown focal
-#: length has 7 unknowns; 4 points give 8 equations). The core checks what it needs as well.
+#: Fewest bound features a photo needs to take part in the fit (a pose with an unknown focal
+#: length has 7 unknowns; 4 points give 8 equations); a photo with fewer is left out with a
+#: warning while ``MIN_PHOTOS`` others remain. The core checks what it needs as well.
 MIN_POINTS_PER_PHOTO = 4
+#: Fewest photos a fit runs on (``core.fitting.fit`` refuses fewer: one view does not measure depth).
+MIN_PHOTOS = 2
 
 
 def core_camera(photo):
@@ -211,27 +214,37 @@ def fitted_copy(head_state, head):
 
 def photo_points(photo_set, bound, report=None):
     """The set's photos as ``core.formats.PhotoPoints`` with their bound, fit-worthy points
-    (clicked or detected), and their indices in the set; photos nobody clicked on are left out
-    (with a warning). Raises UserError for a photo with too few points."""
+    (clicked or detected), and their indices in the set. Photos nobody clicked on yet, and photos
+    with fewer than ``MIN_POINTS_PER_PHOTO`` points (an artist midway through clicking one), are
+    left out with a warning naming them, as long as ``MIN_PHOTOS`` photos remain; else UserError
+    naming the first too-sparse photo and the features missing there."""
     from ...core.formats import PhotoPoints
 
-    photos, indices, skipped = [], [], []
+    photos, indices, skipped, sparse = [], [], [], []
     for index, photo in enumerate(photo_set.photos):
         points = {n: xy for n, xy in point_service.fit_points(photo).items() if n in bound}
         if not points:  # a photo nobody clicked on yet: left out of this fit
             skipped.append(photo.name)
             continue
-        if len(points) < MIN_POINTS_PER_PHOTO:
-            missing = [n for n in bound if n not in points]
-            raise UserError(strings.FIT_TOO_FEW.format(
-                photo=photo.name, n=len(points), need=MIN_POINTS_PER_PHOTO, missing=_some(missing)))
+        if len(points) < MIN_POINTS_PER_PHOTO:  # not enough for its pose yet: left out too
+            sparse.append((photo.name, points))
+            continue
         sources, confidence = point_service.fit_annotations(photo, points)
         photos.append(PhotoPoints(photo.name, photo.width, photo.height, point_service.photo_focal_px(photo),
                                   point_service.photo_principal_point(photo), points,
                                   sources=sources, confidence=confidence))
         indices.append(index)
+    if sparse and len(photos) < MIN_PHOTOS:  # leaving them out leaves no fit: say what to place
+        name, points = sparse[0]
+        missing = [n for n in bound if n not in points]
+        raise UserError(strings.FIT_TOO_FEW.format(
+            photo=name, n=len(points), need=MIN_POINTS_PER_PHOTO, missing=_some(missing)))
     if skipped and report is not None:
         report({"WARNING"}, strings.FIT_SKIPPED.format(names=", ".join(skipped)))
+    if sparse and report is not None:
+        report({"WARNING"}, strings.FIT_SPARSE_SKIPPED.format(
+            need=MIN_POINTS_PER_PHOTO, photos=", ".join(
+                strings.FIT_SPARSE_PHOTO.format(photo=name, n=len(points)) for name, points in sparse)))
     return photos, indices
 
 

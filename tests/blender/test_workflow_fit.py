@@ -26,6 +26,9 @@ ROTATION_DEG = {"front.png": 0.49, "left.png": 0.078, "right.png": 0.24}
 CENTRE_CM = {"front.png": 0.55, "left.png": 0.11, "right.png": 0.39}
 # - the focal length is given (points.json): the camera's lens must say it, to float32 rounding.
 FOCAL_REL = 1e-5
+# - with left.png left out (front and right only), the largest coordinate difference between a
+#   fitted feature's projection and its click on those two photos: 0.43 (front), 0.45 (right) px.
+TWO_VIEW_PX = 0.67
 
 
 def check_surface(scene, head, project):
@@ -216,13 +219,45 @@ def test_fit_polls_the_head_it_fits_and_names_it(project, capfd):
     assert "Fitted Head: 3 cameras" in out + err
 
 
+def keep_first_points(photo, n):
+    """Remove all but the first ``n`` points of a photo (an artist midway through clicking it)."""
+    names = [p.name for p in photo.points]
+    for name in names[n:]:
+        photo.points.remove(photo.points.find(name))
+    return names[:n], names[n:]
+
+
+def test_a_photo_with_too_few_points_is_left_out_with_a_warning(project, capfd):
+    """Two of 24 points on left.png: the fit runs on front and right, the warning names left.png
+    and how many points it has and needs, and left.png gets no camera."""
+    scene, head = run_inputs(project)
+    settings = scene.facesynth
+    keep_first_points(settings.photos["left.png"], 2)
+    capfd.readouterr()
+    assert bpy.ops.facesynth.fit() == {"FINISHED"}
+    out, err = capfd.readouterr()
+    warning = [line for line in (out + err).splitlines() if "left.png" in line]
+    assert len(warning) == 1 and "left out of the fit" in warning[0] and "at least 4" in warning[0] \
+        and "left.png has 2" in warning[0], out + err
+    assert "Fitted Head: 2 cameras" in out + err
+    assert not settings.photos["left.png"].fitted and settings.photos["left.png"].camera is None
+    fit_module = addon("facesynth_addon.operators.fit")
+    for name in ("front.png", "right.png"):  # the two it ran on land their own clicks
+        photo = settings.photos[name]
+        assert photo.fitted and photo.camera is not None
+        local = np.array([settings.features[p.name].empty.location[:] for p in photo.points])
+        clicks = np.array([p.co[:] for p in photo.points])
+        assert np.abs(fit_module.core_camera(photo).project(local) - clicks).max() < TWO_VIEW_PX
+    assert "FaceSynth Fit" in head.data.shape_keys.key_blocks
+
+
 def test_fit_with_too_few_points_names_the_missing_ones(project, tmp_path):
+    """Leaving the sparse photos out would leave one photo: the fit needs two, so it is an error
+    naming the first sparse photo and the features missing there, and nothing is made."""
     scene, head = run_inputs(project)
     photo = scene.facesynth.photos["left.png"]
-    keep = [p.name for p in photo.points][:2]
-    removed = [p.name for p in photo.points][2:]
-    for name in removed:
-        photo.points.remove(photo.points.find(name))
+    keep, removed = keep_first_points(photo, 2)
+    keep_first_points(scene.facesynth.photos["right.png"], 3)
     objects = sorted(o.name for o in bpy.data.objects)
     with pytest.raises(RuntimeError, match=r"left.png: only 2 .* missing there: .*Studio.Point-") as error:
         bpy.ops.facesynth.fit()
