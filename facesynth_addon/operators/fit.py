@@ -22,9 +22,10 @@ from ..services import cameras as camera_service, head as head_service, points a
 from ..services import expressions as expression_service, state as state_service
 from ..services.jobs import JobOperator, UserError
 
-#: Fewest bound features a photo needs to take part in the fit (a pose with an unknown focal
-#: length has 7 unknowns; 4 points give 8 equations); a photo with fewer is left out with a
-#: warning while ``MIN_PHOTOS`` others remain. The core checks what it needs as well.
+#: Fewest bound features a photo needs to take part in an expression's capture (a pose with an
+#: unknown focal length has 7 unknowns; 4 points give 8 equations). The neutral fit asks for the
+#: core's own first-stage minimum, ``core.fitting.MIN_FEATURES_PER_PHOTO`` (6), which it would
+#: otherwise refuse the whole fit for. A photo with fewer is left out with a warning.
 MIN_POINTS_PER_PHOTO = 4
 #: Fewest photos a fit runs on (``core.fitting.fit`` refuses fewer: one view does not measure depth).
 MIN_PHOTOS = 2
@@ -110,6 +111,7 @@ def fit_job(context, head, deform, target, refine, report=None, start=None, mesh
     fit-worthy points, its bindings and mesh, as plain values. ``start``: a previous
     ``FitResult`` to warm-start from, ``mesh``: the head's (Basis vertices, triangles) already
     read (both from ``services.live`` during a drag). Raises UserError."""
+    from ...core.fitting import MIN_FEATURES_PER_PHOTO
     from ...core.formats import PointsFile
 
     scene = context.scene
@@ -132,7 +134,8 @@ def fit_job(context, head, deform, target, refine, report=None, start=None, mesh
     unbound = sorted(point_service.placed_names(work) - set(bound))
     if unbound:
         report({"WARNING"}, strings.FIT_UNBOUND.format(names=", ".join(unbound)))
-    photos, indices = photo_points(photo_set, bound, report)
+    photos, indices = photo_points(photo_set, bound, report, min_points=MIN_FEATURES_PER_PHOTO,
+                                   min_photos=MIN_PHOTOS)
     initial = [f.name for f in work.features if f.initial and f.name in bound] or None
     points_file = PointsFile(photos, initial)
     if mesh is None:
@@ -212,12 +215,12 @@ def fitted_copy(head_state, head):
     return None
 
 
-def photo_points(photo_set, bound, report=None):
+def photo_points(photo_set, bound, report=None, min_points=MIN_POINTS_PER_PHOTO, min_photos=1):
     """The set's photos as ``core.formats.PhotoPoints`` with their bound, fit-worthy points
     (clicked or detected), and their indices in the set. Photos nobody clicked on yet, and photos
-    with fewer than ``MIN_POINTS_PER_PHOTO`` points (an artist midway through clicking one), are
-    left out with a warning naming them, as long as ``MIN_PHOTOS`` photos remain; else UserError
-    naming the first too-sparse photo and the features missing there."""
+    with fewer than ``min_points`` points (an artist midway through clicking one), are left out
+    with a warning naming them, as long as ``min_photos`` photos remain (the fit: ``MIN_PHOTOS``);
+    else UserError naming the first too-sparse photo and the features missing there."""
     from ...core.formats import PhotoPoints
 
     photos, indices, skipped, sparse = [], [], [], []
@@ -226,7 +229,7 @@ def photo_points(photo_set, bound, report=None):
         if not points:  # a photo nobody clicked on yet: left out of this fit
             skipped.append(photo.name)
             continue
-        if len(points) < MIN_POINTS_PER_PHOTO:  # not enough for its pose yet: left out too
+        if len(points) < min_points:  # not enough for its pose yet: left out too
             sparse.append((photo.name, points))
             continue
         sources, confidence = point_service.fit_annotations(photo, points)
@@ -234,16 +237,16 @@ def photo_points(photo_set, bound, report=None):
                                   point_service.photo_principal_point(photo), points,
                                   sources=sources, confidence=confidence))
         indices.append(index)
-    if sparse and len(photos) < MIN_PHOTOS:  # leaving them out leaves no fit: say what to place
+    if sparse and len(photos) < min_photos:  # leaving them out leaves no fit: say what to place
         name, points = sparse[0]
         missing = [n for n in bound if n not in points]
         raise UserError(strings.FIT_TOO_FEW.format(
-            photo=name, n=len(points), need=MIN_POINTS_PER_PHOTO, missing=_some(missing)))
+            photo=name, n=len(points), need=min_points, missing=_some(missing)))
     if skipped and report is not None:
         report({"WARNING"}, strings.FIT_SKIPPED.format(names=", ".join(skipped)))
     if sparse and report is not None:
         report({"WARNING"}, strings.FIT_SPARSE_SKIPPED.format(
-            need=MIN_POINTS_PER_PHOTO, photos=", ".join(
+            need=min_points, photos=", ".join(
                 strings.FIT_SPARSE_PHOTO.format(photo=name, n=len(points)) for name, points in sparse)))
     return photos, indices
 

@@ -227,18 +227,20 @@ def keep_first_points(photo, n):
     return names[:n], names[n:]
 
 
-def test_a_photo_with_too_few_points_is_left_out_with_a_warning(project, capfd):
-    """Two of 24 points on left.png: the fit runs on front and right, the warning names left.png
-    and how many points it has and needs, and left.png gets no camera."""
+@pytest.mark.parametrize("placed", [2, 5])
+def test_a_photo_with_too_few_points_is_left_out_with_a_warning(project, capfd, placed):
+    """2 or 5 of 24 points on left.png (the core's first stage needs 6 on each photo): the fit
+    runs on front and right, the warning names left.png and how many points it has and needs,
+    and left.png gets no camera."""
     scene, head = run_inputs(project)
     settings = scene.facesynth
-    keep_first_points(settings.photos["left.png"], 2)
+    keep_first_points(settings.photos["left.png"], placed)
     capfd.readouterr()
     assert bpy.ops.facesynth.fit() == {"FINISHED"}
     out, err = capfd.readouterr()
     warning = [line for line in (out + err).splitlines() if "left.png" in line]
-    assert len(warning) == 1 and "left out of the fit" in warning[0] and "at least 4" in warning[0] \
-        and "left.png has 2" in warning[0], out + err
+    assert len(warning) == 1 and "left out of the fit" in warning[0] and "at least 6" in warning[0] \
+        and f"left.png has {placed}" in warning[0], out + err
     assert "Fitted Head: 2 cameras" in out + err
     assert not settings.photos["left.png"].fitted and settings.photos["left.png"].camera is None
     fit_module = addon("facesynth_addon.operators.fit")
