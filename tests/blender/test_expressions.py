@@ -26,6 +26,9 @@ ERROR_CM = {"smile": 0.30, "jaw": 0.75}
 #: 0.261 (the smile through the fixed rig): feature noise (0.5 px is about 0.6 mm at 70 cm, more
 #: in depth with three views) spread by the deformation. Held at about 1.5x.
 STATIC_CM = {"smile": 0.37, "jaw": 0.24, "rig": 0.39}
+#: ... the smile captured with one of its three photos left out (3 points on it), over the moving
+#: vertices: measured 0.212 cm (0.214 from all three); held at about 1.5x.
+AGAIN_CM = 0.32
 
 
 @pytest.fixture(scope="session")
@@ -332,3 +335,38 @@ def test_a_fixed_camera_rig_recovers_the_heads_turn_and_factors_it_out(captured_
     print(f"rig: median error {error:.3f} cm moving, {static:.3f} cm static")
     # measured 0.185 moving, 0.261 static: a 7 degree turn left in the key would be ~1.2 cm
     assert error < ERROR_CM["smile"] and static < STATIC_CM["rig"], (error, static)
+
+
+def test_a_photo_with_too_few_points_is_left_out_of_the_capture_with_a_warning(captured_blend, expression_project,
+                                                                             capfd):
+    """The smile's points again as a set "again", one photo holding only 3 of them (an artist
+    midway through clicking it): the capture runs on the other photos, names the photo it left out,
+    and gives about the smile captured from all photos."""
+    scene, head = open_captured(captured_blend)
+    assert bpy.ops.facesynth.add_photo_set(name="again") == {"FINISHED"}
+    directory, files, _ = es.photos_of(expression_project, "smile")
+    assert bpy.ops.facesynth.import_photos(directory=directory, files=files) == {"FINISHED"}
+    assert bpy.ops.facesynth.import_points(filepath=str(expression_project["folder"] / "smile" / "points.json")) \
+        == {"FINISHED"}
+    photo_set = head.facesynth.photo_sets["again"]
+    sparse = photo_set.photos[0]
+    for name in [p.name for p in sparse.points][3:]:
+        sparse.points.remove(sparse.points.find(name))
+    capfd.readouterr()
+    assert bpy.ops.facesynth.capture_expression() == {"FINISHED"}
+    out, err = capfd.readouterr()
+    assert f"{sparse.name} has 3" in out + err and "left out" in out + err
+    assert not sparse.fitted and all(p.fitted for p in photo_set.photos if p != sparse)
+    # against the true smile, as test_captured_expressions_resemble_the_true_ones measures it
+    neutral_set = head.facesynth.photo_sets["neutral"]
+    points3d = {n: np.array(x) for n, x in json.loads(neutral_set.fit_points3d).items()}
+    c, Q, d = es.to_truth_frame(expression_project, points3d)
+    key_values(head)
+    fitted = evaluated_vertices(head)
+    key_values(head, again=1.0)
+    captured = c * (evaluated_vertices(head) - fitted) @ Q.T
+    truth = expression_project["truth"]
+    true = truth["smile"] - truth["neutral"]
+    moving = np.linalg.norm(true, axis=1) > 0.1
+    error = np.median(np.linalg.norm(captured - true, axis=1)[moving])
+    assert error < AGAIN_CM
