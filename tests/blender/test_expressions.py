@@ -58,6 +58,22 @@ def key_values(head, **values):
         key.value = values.get(key.name, 0.0)
 
 
+def captured_and_true(head, expression_project, key, expression):
+    """(the displacement shape key ``key`` at 1 gives the head, in the truth's frame through the
+    neutral fit's similarity only (no alignment of the expression itself), the true displacement
+    of ``expression``), both (V, 3), cm; the keys are left at 0."""
+    neutral_set = head.facesynth.photo_sets["neutral"]
+    points3d = {n: np.array(x) for n, x in json.loads(neutral_set.fit_points3d).items()}
+    c, Q, _ = es.to_truth_frame(expression_project, points3d)
+    key_values(head)
+    fitted = evaluated_vertices(head)
+    key_values(head, **{key: 1.0})
+    captured = c * (evaluated_vertices(head) - fitted) @ Q.T
+    key_values(head)
+    truth = expression_project["truth"]
+    return captured, truth[expression] - truth["neutral"]
+
+
 def test_each_expression_at_value_1_is_the_core_capture_and_the_basis_the_fitted_neutral(
         captured_blend, core_results, expression_project):
     scene, head = open_captured(captured_blend)
@@ -87,17 +103,9 @@ def test_captured_expressions_resemble_the_true_ones(captured_blend, expression_
     """(captured - fitted neutral) against (true expression - true neutral), in the truth's frame
     through the neutral fit's similarity only (no alignment of the expression itself)."""
     scene, head = open_captured(captured_blend)
-    neutral_set = head.facesynth.photo_sets["neutral"]
-    points3d = {n: np.array(x) for n, x in json.loads(neutral_set.fit_points3d).items()}
-    c, Q, d = es.to_truth_frame(expression_project, points3d)
-    key_values(head)
-    fitted = evaluated_vertices(head)
-    truth = expression_project["truth"]
     errors = {}
     for name in ("smile", "jaw"):
-        key_values(head, **{name: 1.0})
-        captured = c * (evaluated_vertices(head) - fitted) @ Q.T
-        true = truth[name] - truth["neutral"]
+        captured, true = captured_and_true(head, expression_project, name, name)
         moving = np.linalg.norm(true, axis=1) > 0.1
         error = np.median(np.linalg.norm(captured - true, axis=1)[moving])
         motion = np.median(np.linalg.norm(true, axis=1)[moving])
@@ -320,15 +328,7 @@ def test_a_fixed_camera_rig_recovers_the_heads_turn_and_factors_it_out(captured_
     rig = head.facesynth.photo_sets["rig"]
     print(f"rig: head turned {rig.head_motion_deg:.2f} deg (true 7)")
     assert abs(rig.head_motion_deg - 7.0) < 0.3, rig.head_motion_deg  # measured 7.17
-    neutral_set = head.facesynth.photo_sets["neutral"]
-    points3d = {n: np.array(x) for n, x in json.loads(neutral_set.fit_points3d).items()}
-    c, Q, d = es.to_truth_frame(expression_project, points3d)
-    key_values(head)
-    fitted = evaluated_vertices(head)
-    key_values(head, rig=1.0)
-    captured = c * (evaluated_vertices(head) - fitted) @ Q.T
-    truth = expression_project["truth"]
-    true = truth["smile"] - truth["neutral"]
+    captured, true = captured_and_true(head, expression_project, "rig", "smile")
     moving = np.linalg.norm(true, axis=1) > 0.1
     error = np.median(np.linalg.norm(captured - true, axis=1)[moving])
     static = np.median(np.linalg.norm(captured - true, axis=1)[~moving])
@@ -358,15 +358,7 @@ def test_a_photo_with_too_few_points_is_left_out_of_the_capture_with_a_warning(c
     assert f"{sparse.name} has 3" in out + err and "left out" in out + err
     assert not sparse.fitted and all(p.fitted for p in photo_set.photos if p != sparse)
     # against the true smile, as test_captured_expressions_resemble_the_true_ones measures it
-    neutral_set = head.facesynth.photo_sets["neutral"]
-    points3d = {n: np.array(x) for n, x in json.loads(neutral_set.fit_points3d).items()}
-    c, Q, d = es.to_truth_frame(expression_project, points3d)
-    key_values(head)
-    fitted = evaluated_vertices(head)
-    key_values(head, again=1.0)
-    captured = c * (evaluated_vertices(head) - fitted) @ Q.T
-    truth = expression_project["truth"]
-    true = truth["smile"] - truth["neutral"]
+    captured, true = captured_and_true(head, expression_project, "again", "smile")
     moving = np.linalg.norm(true, axis=1) > 0.1
     error = np.median(np.linalg.norm(captured - true, axis=1)[moving])
     assert error < AGAIN_CM
