@@ -13,17 +13,18 @@ had at the moment of the Shift+D, and the original keeps its own untouched. It r
 undoable FaceSynth operator (``operators.own_copies_first``), in the operator's own undo step.
 
 What stays shared, by choice: the photos and masks (``bpy.types.Image``: inputs the add-on reads
-and never rewrites), and the bake's outputs (texture, coverage, material, view group): the copy's
-mesh slots (Shift+D copies the mesh) already show that material, so the copy looks as the original
-does, and copying them would mean remapping the copy's slots and its blend's image table
-(``facesynth_expression_textures``) too. The known cost: a re-bake on either head updates those
-images and that material in place, so the other head shows the new bake as well.
+and never rewrites). The bake's outputs (texture, coverage, material, view group) are not
+copied: the copy's photo sets let go of the original's (``_let_go_of_outputs``), so that its
+first bake makes its own, named after it, instead of rewriting the original's images in place
+(and pointing their files at the copy's); until then the copy's mesh slots (Shift+D copied the
+mesh) still show the original's material, so it looks as the original does.
 """
 import bpy
 import numpy as np
 
 from . import state as state_service
 from .cameras import TransformError, head_transform
+
 
 def generated_ids(head):
     """The objects and collections ``head``'s state points at that FaceSynth made for it
@@ -184,4 +185,18 @@ def give_own_copies(head, owner):
             head_state.fitted_copy = new
         if fitted_object == result:
             head_state.fitted_object = new
+    _let_go_of_outputs(head_state, owner.facesynth)
     state_service.show_active_set(head_state)
+
+
+def _let_go_of_outputs(head_state, owner_state):
+    """Clear the bake outputs of ``head_state``'s photo sets that are ``owner_state``'s: the
+    bake rewrites its set's texture, coverage, material and view group in place, so a copy that
+    kept the original's would re-bake the original's (``bake.apply``)."""
+    theirs = {ident.as_pointer() for s in owner_state.photo_sets
+              for ident in (s.texture, s.coverage, s.material, s.view_group) if ident is not None}
+    for photo_set in head_state.photo_sets:
+        for attribute in ("texture", "coverage", "material", "view_group"):
+            ident = getattr(photo_set, attribute)
+            if ident is not None and ident.as_pointer() in theirs:
+                setattr(photo_set, attribute, None)

@@ -143,3 +143,28 @@ def test_a_new_object_fit_on_a_shift_d_copy_leaves_the_originals_result(project)
     np.testing.assert_allclose(np.array([v.co[:] for v in result.data.vertices]), shape, atol=1e-9)
     np.testing.assert_allclose(in_head_space(copy, mine), in_head_space(head, result), atol=1e-6)
     assert mine.data != result.data
+
+
+def test_baking_a_shift_d_copy_leaves_the_originals_texture(project):
+    # The bake rewrites its set's texture, coverage and material in place: a copy that kept the
+    # original's would re-bake the original's images and point their files at the copy's. The
+    # copy bakes its own; the original's images keep their pixels and files.
+    scene, head = run_fit(project)
+    assert bpy.ops.facesynth.bake_texture(resolution=32) == {"FINISHED"}
+    neutral = head.facesynth.photo_sets[0]
+    texture, coverage, material = neutral.texture, neutral.coverage, neutral.material
+    pixels = np.array(texture.pixels[:])
+    files = (texture.filepath_raw, coverage.filepath_raw)
+    copy = shift_d(head)
+    copy_name = copy.name
+    scene.facesynth.head = copy
+    bpy.context.view_layer.objects.active = copy
+    assert bpy.ops.facesynth.bake_texture(resolution=64) == {"FINISHED"}
+    head, copy = bpy.data.objects["Head"], bpy.data.objects[copy_name]
+    mine, theirs = copy.facesynth.photo_sets[0], head.facesynth.photo_sets[0]
+    assert (theirs.texture, theirs.coverage, theirs.material) == (texture, coverage, material)
+    assert tuple(texture.size) == (32, 32) and np.array_equal(np.array(texture.pixels[:]), pixels)
+    assert (texture.filepath_raw, coverage.filepath_raw) == files
+    assert mine.texture not in (None, texture) and tuple(mine.texture.size) == (64, 64)
+    assert mine.material not in (None, material) and mine.coverage not in (None, coverage)
+    assert copy_name in mine.texture.name and copy_name in mine.material.name
