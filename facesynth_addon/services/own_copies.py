@@ -18,6 +18,14 @@ copied: the copy's photo sets let go of the original's (``_let_go_of_outputs``),
 first bake makes its own, named after it, instead of rewriting the original's images in place
 (and pointing their files at the copy's); until then the copy's mesh slots (Shift+D copied the
 mesh) still show the original's material, so it looks as the original does.
+
+Known limits. The separation runs when an undoable operator starts (its ``invoke`` too: the
+placement tool's live refit moves cameras from its modal handler), so an operator that then
+cancels (Esc during a job, a refused input, a file browser closed) leaves the copies made without
+an undo step of their own: Ctrl+Z then goes back to the shared state, and the next operator
+separates again; nothing of the original is touched either way. Switching the copy's active set
+(a property, not an operator) before any operator has run toggles the shared set collections'
+visibility, which is the original's too.
 """
 import bpy
 import numpy as np
