@@ -415,10 +415,11 @@ def run(args):
         raise InputError(f"cannot write the output ({error.strerror or error})", source=str(args.out)) from None
     if sys.stderr.isatty():
         print(file=sys.stderr)
-    # An input's ignored keys as one line each, as fit prints them (and only once the run has
-    # succeeded: a failure is one line); other warnings as Python shows them.
+    # An input's ignored keys (FormatWarning) and FaceSynth's other UserWarnings as one line each, as fit
+    # prints them (and only once the run has succeeded: a failure is one line); others (numpy's)
+    # as Python shows them.
     for warning in caught:
-        if issubclass(warning.category, FormatWarning):
+        if issubclass(warning.category, UserWarning):
             print(f"warning: {warning.message}", file=sys.stderr)
         else:
             warnings.showwarning(warning.message, warning.category, warning.filename, warning.lineno)

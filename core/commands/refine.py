@@ -141,9 +141,9 @@ def run(args):
 
             usable = read_masks(args.masks, cameras, args.cameras)
     # Printed as fit prints them, once the run has succeeded (a failure is one line).
-    notes = [f"warning: {w.message}" for w in caught if issubclass(w.category, FormatWarning)]
+    notes = [f"warning: {w.message}" for w in caught if issubclass(w.category, UserWarning)]
     for warning in caught:
-        if not issubclass(warning.category, FormatWarning):  # not an input's: as Python shows it
+        if not issubclass(warning.category, UserWarning):  # numpy's: as Python shows it
             warnings.showwarning(warning.message, warning.category, warning.filename, warning.lineno)
     unseen = "no photo sees the mesh{}: is it the mesh these cameras were fitted to (same units, same up axis)?"
     if not _lands_in_a_photo(mesh.vertices, cameras):
