@@ -77,14 +77,12 @@ def read_photos(cameras_path):
 def _lands_in_a_photo(vertices, cameras):
     """Whether some vertex is in front of some camera and projects inside its photo (a cheap
     first test: a mesh in other units or placement than the cameras' fails it)."""
-    import numpy as np
-
     for cam in cameras:
         xc = cam.to_camera(vertices)
         front = xc[:, 2] > 0
         if not front.any():
             continue
-        pix = cam.focal_px * xc[front, :2] / xc[front, 2:3] + cam.principal_point
+        pix = cam.project(vertices[front])
         if ((pix >= 0) & (pix < [cam.width, cam.height])).all(axis=1).any():
             return True
     return False

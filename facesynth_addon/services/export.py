@@ -94,16 +94,17 @@ def _fold_in(obj, names):
     from .. import bridge
 
     blocks = obj.data.shape_keys.key_blocks
-    shift = 0.0
+    shift = None  # the folded keys' displacement (V, 3); None while every one of them is off
     for name in names:
         block = blocks[name]
         if not block.mute and block.value != 0.0:
-            shift = shift + block.value * (bridge.shape_key_coordinates(block)
-                                           - bridge.shape_key_coordinates(block.relative_key))
+            moved = block.value * (bridge.shape_key_coordinates(block)
+                                   - bridge.shape_key_coordinates(block.relative_key))
+            shift = moved if shift is None else shift + moved
     for name in names:
         obj.shape_key_remove(blocks[name])
     keys = obj.data.shape_keys
-    if keys is None or isinstance(shift, float):
+    if keys is None or shift is None:
         return
     for block in keys.key_blocks:
         bridge.set_shape_key_coordinates(block, bridge.shape_key_coordinates(block) + shift)

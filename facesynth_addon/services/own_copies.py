@@ -82,16 +82,18 @@ def separate_shared():
     """Give every head that shares generated data with another its own copies (the owner,
     ``owner_of``, keeps the originals). Returns [(head, owner)] of the heads given copies."""
     separated = []
-    for _ in range(len(bpy.data.objects) + 1):  # each round separates at least one head
-        groups = shared_groups()
-        if not groups:
-            break
+    groups = shared_groups()
+    while groups:
         heads = next(iter(groups.values()))
         owner = owner_of(heads)
         for head in heads:
             if head != owner:
                 give_own_copies(head, owner)
                 separated.append((head, owner))
+        left = shared_groups()
+        if set(left) >= set(groups):  # nothing came apart (cannot happen: a guard, not a loop of reports)
+            break
+        groups = left
     return separated
 
 
@@ -185,16 +187,20 @@ def give_own_copies(head, owner):
             if empty.parent == owner:
                 empty.parent = head  # matrix_parent_inverse copied: the same place on this head
             feature.empty = empty
-    fitted_copy, fitted_object = head_state.fitted_copy, head_state.fitted_object
-    result = fitted_copy if fitted_copy is not None and fitted_copy != head else fitted_object
-    if result is not None and result != head:
-        new = own_object(result, f"{head.name} FaceSynth Fit", f"{head.data.name} FaceSynth Fit")
-        if new != result:  # where it stood to the owner, scale included (new_fitted_object)
-            new.matrix_world = head.matrix_world @ owner.matrix_world.inverted() @ result.matrix_world
-        if fitted_copy == result:
-            head_state.fitted_copy = new
-        if fitted_object == result:
-            head_state.fitted_object = new
+    # The New Object fit's result: fitted_copy, and fitted_object when that is another object
+    # (both are in generated_ids, so both must come out unshared, or separate_shared would go on).
+    results = {}
+    for attribute in ("fitted_copy", "fitted_object"):
+        result = getattr(head_state, attribute)
+        if result is None or result == head:
+            continue
+        key = result.as_pointer()
+        if key not in results:
+            new = own_object(result, f"{head.name} FaceSynth Fit", f"{head.data.name} FaceSynth Fit")
+            if new != result:  # where it stood to the owner, scale included (new_fitted_object)
+                new.matrix_world = head.matrix_world @ owner.matrix_world.inverted() @ result.matrix_world
+            results[key] = new
+        setattr(head_state, attribute, results[key])
     _let_go_of_outputs(head_state, owner.facesynth)
     state_service.show_active_set(head_state)
 
