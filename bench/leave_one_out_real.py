@@ -309,6 +309,7 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
     from core.formats import read_cameras, read_landmarks
     from core.imageio import read_photo
     from core.obj import read_obj
+    from core.head_parts import parts_if_default_head
     from core.refine import refine_surface
     from core.texture import bake_texture, vertex_normals
 
@@ -326,6 +327,7 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
     N = vertex_normals(V, T)
     landmarks = read_landmarks(REPO / "core" / "data" / "generic_head_landmarks.json", n_vertices=mesh.n_vertices)
     fixed = sorted(landmarks.values())
+    parts = parts_if_default_head(V)
     scored = [k for k, n in enumerate(names) if len(named.get(n, {})) >= 3]
     notes["unscored"] = [n for k, n in enumerate(names) if k not in scored]  # too few points for a face region
     hulls = [hull_mask(list(named[n].values()), c.width, c.height) if k in scored else np.zeros((c.height, c.width), bool)
@@ -356,7 +358,7 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
                     row["reference"] = names[others[result.reference]]
             if refine:
                 t1 = time.perf_counter()
-                refined = refine_surface(V, T, ocams, oimgs, fixed=fixed).vertices
+                refined = refine_surface(V, T, ocams, oimgs, fixed=fixed, parts=parts).vertices
                 notes.setdefault("refine_s", []).append(time.perf_counter() - t1)
                 result = bake_texture(refined, T, tri_uvs, ocams, oimgs, size, **variants()["after"])
                 # Pixels the refined head leaves uncovered count as black (a hole is an error).

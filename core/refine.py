@@ -66,7 +66,11 @@ Regularisation. The offsets minimise
 
 L = D - A the graph Laplacian of the mesh's edges (the membrane energy sum over edges of
 (d_i - d_j)^2), subject to d_f = 0 (or a given value) at the clicked features f, which stay
-where the fit put them. The sparse normal equations (W + lambda L + epsilon I) d = W d* are
+where the fit put them, and d_i = 0 on the mesh's separate parts (``parts``: the default head's
+eyeballs and mouth backing, ``core.head_parts``): the fit placed each eyeball rigidly from the
+eye's features and the backing behind the lips; the photos see them only through the lids and
+the mouth's slit, where a patch mixes the part with the skin in front of it, and moving their
+vertices one by one would bend an eyeball out of its sphere. The sparse normal equations (W + lambda L + epsilon I) d = W d* are
 solved by ``scipy.sparse.linalg.spsolve`` on the free vertices. Vertices no photo sees get
 their neighbours' offsets fading to 0 (the fit) over about sqrt(1 / prior) edges (a screened
 Poisson extension): by the maximum principle it stays within the range of the seen offsets, so
@@ -291,7 +295,7 @@ def _silhouette_targets(V, N_fit, cameras, masks, visible, cos, pix, zinfo, sear
     return delta, count > 0
 
 
-def refine_surface(vertices, triangles, cameras, images, *, fixed=None, masks=None, search=None,
+def refine_surface(vertices, triangles, cameras, images, *, fixed=None, parts=None, masks=None, search=None,
                    levels=3, candidates=9, patch=5, smoothness=0.5, min_score=0.3, min_contrast=2e-3, peak=0.3,
                    min_cos=0.25, rim_cos=0.2, silhouette_weight=1.0, prior=0.02, depth_tolerance=0.003,
                    zbuffer_size=1024, progress=None, usable=None):
@@ -305,6 +309,9 @@ def refine_surface(vertices, triangles, cameras, images, *, fixed=None, masks=No
     images : list of K (H, W, 3) or (H, W) float arrays in linear light, the cameras' sizes
     fixed : vertex indices that keep their position (the clicked features), or a dict
         {vertex index: offset}; default none
+    parts : the mesh's parts (``core.head_parts``: the parts file's content, e.g.
+        ``parts_if_default_head(vertices)``) or None: every part's vertices keep the fit's
+        position (module docstring, "Regularisation"), the skin alone is refined
     masks : list of K (H, W) bool foreground masks or None each (no silhouette term for it)
     search : the coarsest pass's range +-search along the normal, world units
         (default 1.5 % of the bounding box's diagonal: 3-4 mm on a head)
@@ -380,6 +387,13 @@ def refine_surface(vertices, triangles, cameras, images, *, fixed=None, masks=No
             fixed_value = {int(i): float(d) for i, d in fixed.items()}
         else:
             fixed_value = {int(i): 0.0 for i in np.asarray(fixed, dtype=np.int64).ravel()}
+    for part in (parts or {}).get("parts", []):
+        first, count = int(part["first"]), int(part["count"])
+        if first + count > n:
+            raise ValueError(f"part {part.get('name')!r}: vertices {first}..{first + count - 1} outside the "
+                             f"mesh's 0..{n - 1}")
+        for i in range(first, first + count):
+            fixed_value.setdefault(i, 0.0)
     is_fixed = np.zeros(n, dtype=bool)
     fixed_idx = np.array(sorted(fixed_value), dtype=np.int64)
     is_fixed[fixed_idx] = True

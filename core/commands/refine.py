@@ -28,6 +28,10 @@ def add_arguments(parser):
     parser.add_argument("--landmarks", default=None,
                         help="landmarks.json: the features' vertices, which keep their fitted position "
                              "(default: the default head's, when the mesh is the default head; else none)")
+    parser.add_argument("--parts", default=None,
+                        help="parts.json: the mesh's separate parts (eyeballs, the mouth's backing), which keep "
+                             "their fitted position (default: the default head's, when the mesh is the default "
+                             "head, core/data/generic_head_parts.json)")
     parser.add_argument("--search", type=float, default=None,
                         help="largest offset along the normal, mesh units (default 1.5%% of the mesh's diagonal)")
     parser.add_argument("--smoothness", type=float, default=0.5, help="weight of the smoothness term (default 0.5)")
@@ -120,18 +124,19 @@ def run(args):
         triangles = mesh.triangles()
         if len(triangles) == 0:
             raise InputError("the mesh has no faces with three or more corners", source=str(args.mesh))
+        from ..head_parts import parts_if_default_head, read_parts
+
+        default_parts = parts_if_default_head(mesh.vertices)  # None: not the default head
+        parts = read_parts(args.parts, mesh.n_vertices) if args.parts else default_parts
         fixed = None
         if args.landmarks is not None:
             fixed = sorted(read_landmarks(args.landmarks, n_vertices=mesh.n_vertices).values())
-        else:
-            from ..head_parts import parts_if_default_head
+        elif default_parts is not None:
+            # the default head, fitted: its features stay where the fit put them, as in
+            # Blender (there is no landmarks file to give for it but the package's own)
+            from ..generic_head import GENERIC_HEAD_LANDMARKS
 
-            if parts_if_default_head(mesh.vertices) is not None:
-                # the default head, fitted: its features stay where the fit put them, as in
-                # Blender (there is no landmarks file to give for it but the package's own)
-                from ..generic_head import GENERIC_HEAD_LANDMARKS
-
-                fixed = sorted(read_landmarks(GENERIC_HEAD_LANDMARKS, n_vertices=mesh.n_vertices).values())
+            fixed = sorted(read_landmarks(GENERIC_HEAD_LANDMARKS, n_vertices=mesh.n_vertices).values())
         cameras, images = read_photos(args.cameras)
         usable = None
         if args.masks is not None:
@@ -151,7 +156,7 @@ def run(args):
         colour = np.asarray(background, dtype=np.float32)
         masks = [np.abs(linear_to_srgb(img) * np.float32(255) - colour).max(axis=2) > tolerance
                  for img in images]
-    result = refine_surface(mesh.vertices, triangles, cameras, images, fixed=fixed, masks=masks,
+    result = refine_surface(mesh.vertices, triangles, cameras, images, fixed=fixed, parts=parts, masks=masks,
                             search=args.search, smoothness=args.smoothness, levels=args.levels, usable=usable)
     if max(p["data_vertices"] for p in result.passes) == 0:
         # No pass scored a vertex: refined.obj would be the input unchanged.

@@ -53,9 +53,13 @@ class FACESYNTH_OT_refine_to_photos(JobOperator, bpy.types.Operator):
                 "smoothness": self.smoothness, "levels": self.levels, "usable": usable, "silhouettes": silhouettes}
 
     def compute(self, job, progress):
+        from ...core.head_parts import parts_if_default_head
         from ...core.refine import refine_surface
 
+        # The default head's eyeballs and mouth backing keep the fit's placement (core.refine).
+        parts = parts_if_default_head(job["vertices"])
         return refine_surface(job["vertices"], job["triangles"], job["cameras"], job["images"], fixed=job["fixed"],
+                              parts=parts,
                               smoothness=job["smoothness"], levels=job["levels"], progress=progress,
                               usable=job["usable"], masks=job["silhouettes"])
 

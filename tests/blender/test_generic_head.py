@@ -114,3 +114,38 @@ def test_the_fit_operator_keeps_the_added_heads_eyeballs_rigid(empty_scene):
                      / np.linalg.norm(generic[pairs[:, 0]] - generic[pairs[:, 1]], axis=1))
             # rigid with a uniform scale (float32 input); the RBF alone: measured spread > 1e-3
             assert (np.ptp(ratio) < 1e-5 * ratio.mean()) == rigid, (rigid, np.ptp(ratio))
+
+
+def test_refine_to_photos_keeps_the_added_heads_eyeballs_and_mouth_backing(empty_scene):
+    """The add-on's Refine to Photos (``FACESYNTH_OT_refine_to_photos.compute``, the core call the
+    operator makes off the main thread) on the added default head: the parts after the skin
+    (the parts file, read by the test: two eyeballs the fit placed rigidly, the mouth's backing)
+    keep their place, the skin moves. The photos: smooth noise through three cameras."""
+    assert bpy.ops.facesynth.add_generic_head() == {"FINISHED"}
+    obj = bpy.context.view_layer.objects.active
+    co = np.empty(len(obj.data.vertices) * 3, dtype=np.float32)
+    obj.data.vertices.foreach_get("co", co)
+    vertices = co.reshape(-1, 3).astype(np.float64)
+    core = lambda name: importlib.import_module(f"{EXTENSION_MODULE}.core.{name}")
+    camera = core("camera")
+    head_service = importlib.import_module(f"{EXTENSION_MODULE}.facesynth_addon.services.head")
+    refine_op = importlib.import_module(f"{EXTENSION_MODULE}.facesynth_addon.operators.refine")
+    centre = vertices.mean(axis=0)
+    rng = np.random.default_rng(5)
+    cameras, images = [], []
+    for yaw in (-30.0, 0.0, 30.0):
+        a = np.radians(yaw)
+        R, t = camera.look_at(centre + 0.6 * np.array([np.sin(a), -np.cos(a), 0.05]), centre)
+        cameras.append(camera.Camera(R, t, 700.0, [160.0, 160.0], 320, 320))
+        # noise smoothed over ~3 px by a 2 x 2 box repeated (no scipy here: Blender has none)
+        noise = rng.random((80, 80, 3)).repeat(4, axis=0).repeat(4, axis=1)
+        images.append(np.clip((noise - 0.5) * 0.8 + 0.5, 0, 1).astype(np.float32))
+    triangles, _ = head_service.triangles(obj.data)
+    job = {"vertices": vertices, "triangles": triangles, "cameras": cameras, "images": images, "fixed": [],
+           "smoothness": 0.5, "levels": 1, "usable": None, "silhouettes": None}
+    result = refine_op.FACESYNTH_OT_refine_to_photos.compute(None, job, None)
+    parts = json.loads((REPO / "core" / "data" / "generic_head_parts.json").read_text())
+    n_skin = parts["n_skin"]
+    moved = np.linalg.norm(result.vertices - vertices, axis=1)
+    assert moved[n_skin:].max() == 0.0
+    assert moved[:n_skin].max() > 1e-3 * np.ptp(vertices, axis=0).max()

@@ -247,11 +247,10 @@ def test_cli_unknown_keys_are_one_warning_line_each(files, tmp_path):
     assert "FormatWarning" not in run.stderr
 
 
-def test_cli_keeps_the_default_heads_features_without_landmarks(tmp_path):
-    # The default head (as fit leaves it: here the generic shape itself) through three cameras
-    # whose photos are smooth noise, so that the photo-consistency moves vertices somewhere.
-    # Without --landmarks the default head's feature vertices (core/data/generic_head_landmarks.json,
-    # read here by the test itself) must stay exactly where they were, and others must move.
+def _default_head_through_noise(tmp_path):
+    """The default head (as fit leaves it: here the generic shape itself) through three cameras
+    whose photos are smooth noise, so that the photo-consistency moves vertices somewhere; the
+    mesh refined by ``python -m core refine`` without --landmarks. (generic vertices, refined)."""
     from scipy import ndimage
 
     from core.camera import Camera
@@ -281,10 +280,29 @@ def test_cli_keeps_the_default_heads_features_without_landmarks(tmp_path):
                 "--out", tmp_path / "out", "--levels", "1")
     assert run.returncode == 0, run.stderr
     refined = read_obj(tmp_path / "out" / "refined.obj").vertices
+    assert np.abs(refined - V).max() > 1e-4 * size  # the photos moved the surface somewhere
+    return V, refined
+
+
+def test_cli_keeps_the_default_heads_features_without_landmarks(tmp_path):
+    # Without --landmarks the default head's feature vertices (core/data/generic_head_landmarks.json,
+    # read here by the test itself) must stay exactly where they were, and others must move.
+    V, refined = _default_head_through_noise(tmp_path)
     features = sorted(json.loads((REPO / "core" / "data" / "generic_head_landmarks.json").read_text()).values())
     assert len(features) > 50
     assert np.abs(refined[features] - V[features]).max() == 0.0
-    assert np.abs(refined - V).max() > 1e-4 * size  # the others did move
+
+
+def test_cli_keeps_the_default_heads_eyeballs_and_mouth_backing_where_the_fit_put_them(tmp_path):
+    # The parts after the skin (core/data/generic_head_parts.json, read here by the test itself:
+    # two eyeballs, placed rigidly by the fit, and the mouth's backing) do not move, so the
+    # eyeballs stay spheres; the skin does move (by up to a few mm on this noise).
+    V, refined = _default_head_through_noise(tmp_path)
+    parts = json.loads((REPO / "core" / "data" / "generic_head_parts.json").read_text())
+    n_skin = parts["n_skin"]
+    assert sorted(p["kind"] for p in parts["parts"]) == ["backing", "eyeball", "eyeball"]
+    assert np.abs(refined[n_skin:] - V[n_skin:]).max() == 0.0
+    assert np.abs(refined[:n_skin] - V[:n_skin]).max() > 1e-3 * np.ptp(V, axis=0).max()
 
 
 def test_cli_masks_leave_the_painted_regions_out(files, scene):
