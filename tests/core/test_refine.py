@@ -200,6 +200,7 @@ def test_cli_landmarks_keep_their_vertices(files, scene):
     (["--background", "0,0,0", "--background-tolerance", "300"], "--background-tolerance"),  # all background
     (["--background", "0,0,0", "--background-tolerance", "nan"], "--background-tolerance"),
     (["--background-tolerance", "20"], "--background-tolerance"),  # without --background it does nothing
+    (["--parts", "no_such_parts.json"], "no_such_parts.json"),
 ])
 def test_cli_bad_arguments_exit_2_with_one_line(files, tmp_path, extra, expected):
     run = _core("refine", "--cameras", files / "cameras.json", "--mesh", files / "fitted.obj",
