@@ -429,6 +429,61 @@ def _default_initial(names):
     return chosen if len(chosen) >= MIN_SHARED_FEATURES else list(names)
 
 
+def unposable_photos(points, generic_names, min_features=MIN_FEATURES_PER_PHOTO):
+    """The photos ``fit`` would refuse in its first stage, to leave out before fitting.
+
+    ``fit`` poses each photo first from its initial features and those it shares with another
+    photo (``points.initial``, else the default feature set's initial subset, else all
+    features; shared: placed on two photos or more): with fewer than ``min_features`` of them
+    on a photo it refuses the whole fit ("too few shared features: photos[k] ..."). Leaving a
+    photo out can lower the others' counts, so this repeats until every remaining photo has
+    enough.
+
+    Parameters
+    ----------
+    points : ``core.formats.PointsFile``
+    generic_names : the features with a position on the mesh (others are ignored by the fit)
+
+    Returns
+    -------
+    list of (index, count) of the photos to leave out, in the order found
+
+    Examples
+    --------
+    Without an initial subset (none of the default set's names here) every feature is initial,
+    and the third photo has nine; with a..g initial, it has four of those and one (h) it
+    shares with the second photo: five.
+
+    >>> from core.formats import PhotoPoints, PointsFile
+    >>> def photo(names): return PhotoPoints("p.png", 10, 10, None, None, {n: (1.0, 1.0) for n in names})
+    >>> photos = [photo("abcdefg"), photo("abcdefgh"), photo("defghijkl")]
+    >>> unposable_photos(PointsFile(photos), "abcdefghijkl")
+    []
+    >>> unposable_photos(PointsFile(photos, initial=list("abcdefg")), "abcdefghijkl")
+    [(2, 5)]
+    """
+    generic_names = set(generic_names)
+    photos = list(points.photos)
+    keep = list(range(len(photos)))
+    out = []
+    while len(keep) >= 2:
+        seen = {}
+        for k in keep:
+            for name in photos[k].points:
+                if name in generic_names:
+                    seen[name] = seen.get(name, 0) + 1
+        names = sorted(seen)
+        initial = points.initial if points.initial is not None else _default_initial(names)
+        usable = set(initial) & set(names) | {n for n in names if seen[n] >= 2}
+        count = {k: sum(name in usable for name in photos[k].points) for k in keep}
+        bad = [k for k in keep if count[k] < min_features]
+        if not bad:
+            break
+        out += [(k, count[k]) for k in bad]
+        keep = [k for k in keep if count[k] >= min_features]
+    return out
+
+
 def _check_spread(points, what, dims, source):
     centred = points - points.mean(axis=0)
     sv = np.linalg.svd(centred, compute_uv=False)

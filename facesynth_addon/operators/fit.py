@@ -134,9 +134,9 @@ def fit_job(context, head, deform, target, refine, report=None, start=None, mesh
     unbound = sorted(point_service.placed_names(work) - set(bound))
     if unbound:
         report({"WARNING"}, strings.FIT_UNBOUND.format(names=", ".join(unbound)))
-    photos, indices = photo_points(photo_set, bound, report, min_points=MIN_FEATURES_PER_PHOTO,
-                                   min_photos=MIN_PHOTOS)
     initial = [f.name for f in work.features if f.initial and f.name in bound] or None
+    photos, indices = photo_points(photo_set, bound, report, min_points=MIN_FEATURES_PER_PHOTO,
+                                   min_photos=MIN_PHOTOS, posed_from=initial)
     points_file = PointsFile(photos, initial)
     if mesh is None:
         vertices = head_service.base_vertices(head)
@@ -215,12 +215,18 @@ def fitted_copy(head_state, head):
     return None
 
 
-def photo_points(photo_set, bound, report=None, min_points=MIN_POINTS_PER_PHOTO, min_photos=1):
+def photo_points(photo_set, bound, report=None, min_points=MIN_POINTS_PER_PHOTO, min_photos=1, posed_from=False):
     """The set's photos as ``core.formats.PhotoPoints`` with their bound, fit-worthy points
     (clicked or detected), and their indices in the set. Photos nobody clicked on yet, and photos
     with fewer than ``min_points`` points (an artist midway through clicking one), are left out
     with a warning naming them, as long as ``min_photos`` photos remain (the fit: ``MIN_PHOTOS``);
-    else UserError naming the first too-sparse photo and the features missing there."""
+    else UserError naming the first too-sparse photo and the features missing there.
+    ``posed_from``: the fit's initial features (a list, or None for the core's default), to also
+    leave out the photos that show fewer than ``min_points`` features that are initial or placed
+    on another photo too (``core.fitting.unposable_photos``: the neutral fit refuses them).
+    False: no such check."""
+    from ...core.fitting import unposable_photos
+    from ...core.formats import PointsFile
     from ...core.formats import PhotoPoints
 
     photos, indices, skipped, sparse = [], [], [], []
@@ -230,15 +236,24 @@ def photo_points(photo_set, bound, report=None, min_points=MIN_POINTS_PER_PHOTO,
             skipped.append(photo.name)
             continue
         if len(points) < min_points:  # not enough for its pose yet: left out too
-            sparse.append((photo.name, points))
+            sparse.append((photo.name, points, len(points)))
             continue
         sources, confidence = point_service.fit_annotations(photo, points)
         photos.append(PhotoPoints(photo.name, photo.width, photo.height, point_service.photo_focal_px(photo),
                                   point_service.photo_principal_point(photo), points,
                                   sources=sources, confidence=confidence))
         indices.append(index)
+    unposed = [] if posed_from is False else unposable_photos(PointsFile(photos, posed_from), bound, min_points)
+    if unposed:
+        out = {k for k, _ in unposed}
+        if len(photos) - len(out) < min_photos and not sparse:  # leaving them out leaves no fit
+            k, n = unposed[0]
+            raise UserError(strings.FIT_TOO_FEW_SHARED.format(photo=photos[k].image, n=n, need=min_points))
+        sparse += [(photos[k].image, photos[k].points, n) for k, n in unposed]
+        photos, indices = [p for k, p in enumerate(photos) if k not in out], \
+            [i for k, i in enumerate(indices) if k not in out]
     if sparse and len(photos) < min_photos:  # leaving them out leaves no fit: say what to place
-        name, points = sparse[0]
+        name, points = sparse[0][:2]
         missing = [n for n in bound if n not in points]
         raise UserError(strings.FIT_TOO_FEW.format(
             photo=name, n=len(points), need=min_points, missing=_some(missing)))
@@ -247,7 +262,7 @@ def photo_points(photo_set, bound, report=None, min_points=MIN_POINTS_PER_PHOTO,
     if sparse and report is not None:
         report({"WARNING"}, strings.FIT_SPARSE_SKIPPED.format(
             need=min_points, photos=", ".join(
-                strings.FIT_SPARSE_PHOTO.format(photo=name, n=len(points)) for name, points in sparse)))
+                strings.FIT_SPARSE_PHOTO.format(photo=name, n=n) for name, _, n in sparse)))
     return photos, indices
 
 

@@ -253,6 +253,37 @@ def test_a_photo_with_too_few_points_is_left_out_with_a_warning(project, capfd, 
     assert "FaceSynth Fit" in head.data.shape_keys.key_blocks
 
 
+def test_a_photo_the_fit_cannot_pose_is_left_out_with_a_warning(project, capfd):
+    """left.png keeps 8 points: 3 initial features and 5 others that no other photo shows (removed
+    from front and right). The core's first stage poses a photo from its initial features and
+    those it shares, at least 6, and would refuse the whole fit ("too few shared features"); the
+    add-on leaves left.png out with the warning, as a photo with too few points, and fits the
+    other two."""
+    scene, head = run_inputs(project)
+    settings = scene.facesynth
+    left = settings.photos["left.png"]
+    names = [p.name for p in left.points]
+    assert not any(f.initial for f in settings.features)  # (then all are: the core's default)
+    for name in names[:8]:  # the first stage's features: on every photo
+        settings.features[name].initial = True
+    keep = names[:3] + names[8:13]
+    for name in names:
+        if name not in keep:
+            left.points.remove(left.points.find(name))
+    for photo in (settings.photos["front.png"], settings.photos["right.png"]):
+        for name in keep[3:]:
+            if photo.points.find(name) >= 0:
+                photo.points.remove(photo.points.find(name))
+    capfd.readouterr()
+    assert bpy.ops.facesynth.fit() == {"FINISHED"}
+    out, err = capfd.readouterr()
+    warning = [line for line in (out + err).splitlines() if "left.png" in line]
+    assert len(warning) == 1 and "left out of the fit" in warning[0] and "left.png has 3" in warning[0], out + err
+    assert "Fitted Head: 2 cameras" in out + err
+    assert not left.fitted and left.camera is None
+    assert settings.photos["front.png"].fitted and settings.photos["right.png"].fitted
+
+
 def test_fit_with_too_few_points_names_the_missing_ones(project, tmp_path):
     """Leaving the sparse photos out would leave one photo: the fit needs two, so it is an error
     naming the first sparse photo and the features missing there, and nothing is made."""

@@ -7,7 +7,7 @@ import pytest
 
 from core.camera import Camera, look_at, rodrigues, rotation_angle_deg
 from core.errors import Cancelled, InputError
-from core.fitting import _Observations, _from_rtf, fit, fit_and_deform, five_step
+from core.fitting import _Observations, _from_rtf, fit, fit_and_deform, five_step, unposable_photos
 from core.formats import parse_points
 
 from synthetic import default_head_scene, errors_against_truth, ict_scene, tiny_scene
@@ -388,3 +388,26 @@ def test_ict_deformed_mesh_is_closer_to_the_subject(shared_data):
     before = np.median(np.linalg.norm(c * scene.generic_vertices[:9409] @ Q.T + d - scene.true_vertices[:9409],
                                       axis=1))
     assert after < 0.5 * before
+
+
+def test_unposable_photos_names_the_photos_the_fit_refuses_and_only_those():
+    # Photo 3 keeps 8 points: 3 initial features and 5 others that no other photo shows (removed
+    # from photos 0-2). The fit itself is the truth: it refuses the four photos naming photo 3,
+    # and runs on the other three, for which unposable_photos finds nothing.
+    scene = tiny_scene(6, n_photos=4)
+    points = scene.points_file()
+    initial = set(points.initial)
+    last = points.photos[3]
+    own_initial = [n for n in last.points if n in initial][:3]
+    extra = [n for n in last.points if n not in initial][:5]
+    assert len(own_initial) == 3 and len(extra) == 5
+    last.points = {n: last.points[n] for n in own_initial + extra}
+    for photo in points.photos[:3]:
+        for name in extra:
+            photo.points.pop(name, None)
+    assert unposable_photos(points, scene.generic) == [(3, 3)]
+    with pytest.raises(InputError, match=r"too few shared features: photos\[3\]"):
+        fit(points, scene.generic)
+    points.photos = points.photos[:3]
+    assert unposable_photos(points, scene.generic) == []
+    assert fit(points, scene.generic).report["stages"][-1]["rms_px"] < 1e-6
