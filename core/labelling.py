@@ -58,12 +58,16 @@ E is minimised by alpha expansion (Boykov, Veksler and Zabih, "Fast Approximate 
 Minimization via Graph Cuts", PAMI 2001), as Waechter et al. do: from the per-triangle best
 photo, for each photo alpha in turn one s-t minimum cut (``scipy.sparse.csgraph.maximum_flow``)
 decides which triangles switch to alpha, lowering E over all triangles at once; a pass over the
-photos is repeated while it lowers E by more than 0.1 % (``label_triangles``, ``cycles``). Where
+photos is repeated while it lowers E by more than 0.1 % (``label_triangles``, ``cycles``). The bake
+makes one pass (``core.texture``): on the ``bake_speed`` scene a second lowers E by 1.2 % more and
+gives 105 of 18,460 triangles another photo, and the known-texture bake's PSNR over every seen
+texel moves by less than 0.02 dB (docs/benchmarks.md), for half of the max-flows. Where
 the colour-dependent seam costs break the triangle inequality a move's pairwise terms are made
 submodular by truncation (Rother et al., "Digital Tapestry", CVPR 2005). It is what removes the
-speckle of single triangles whose best photo differs from their neighbours'. Cost: about 0.3-0.45 s
-of CPU for the 18,000 triangles of the default head's face (ten moves; docs/benchmarks.md,
-``bake_speed``'s stages), most of it in ``maximum_flow`` on the triangles free to move.
+speckle of single triangles whose best photo differs from their neighbours'. Cost: about 0.15-0.2 s
+of CPU for the 18,460 triangles of the ICT head's face in one pass (five moves;
+docs/benchmarks.md, ``bake_speed``'s stages), most of it in ``maximum_flow`` on the triangles free
+to move.
 
 The blend (``select_blend``), a two-band Burt-Adelson blend in texture space:
 

@@ -938,24 +938,32 @@ def _mask_clearance(mask, margin):
     return ndimage.distance_transform_edt(mask) > margin
 
 
-def _choose_photos(V, tris, selected, uv, geo, cameras, images, gains, weights, where_px, size,
-                   smoothness, contrast):
+def _statistics_texels(n):
+    """The subsample of the n covered texels the labelling's colour statistics (and the colour
+    gains, when a labelling follows) are taken over: every k-th, about 300 000."""
+    return np.arange(0, n, max(1, n // 300_000))
+
+
+def _choose_photos(V, tris, selected, uv, geo, cameras, gains, weights, where_px, size, smoothness,
+                   contrast, sub, sub_samples):
     """Labels (m,) of the selected triangles: the photo each takes its detail from
     (``core.labelling``, Waechter et al. 2014), from the texture weights, the photos' pixels per
-    texel and colour statistics over a subsample of the texels."""
+    texel and colour statistics over the subsample ``sub`` of the texels (``_statistics_texels``),
+    where ``sub_samples`` are the photos' colours without their gains (``sample_at_texels``)."""
     K, n = weights.shape
     m = len(selected)
-    stride = max(1, n // 300_000)
-    sub = np.arange(0, n, stride)
-    sub_colours = np.full((K, len(sub), 3), np.nan, dtype=np.float32)
+    sub_colours = np.empty((K, len(sub), 3), dtype=np.float32)
     for k in range(K):
-        sub_colours[k] = sample_at_texels(where_px[k], images[k], sub, gains[k])
+        # as sample_at_texels(..., gains[k]) applies the gain: float32 samples times float32 gains
+        np.multiply(sub_samples[k].astype(np.float32), gains[k].astype(np.float32), out=sub_colours[k])
     mean_w, visible, spread, disagreement = triangle_statistics(geo.triangle, m, weights, sub, sub_colours,
                                                                 [q[0] for q in where_px])
     density = np.column_stack([pixels_per_texel(V, tris[selected], uv, cam, size) for cam in cameras])
     cost = label_cost(mean_w, visible, density, spread)
     pairs = triangle_adjacency(tris[selected])
-    return label_triangles(cost, pairs, disagreement, smoothness=smoothness, contrast=contrast)
+    # One pass of alpha expansion (core.labelling: the second changes 0.6 % of the triangles and
+    # no PSNR measured, for half of the time).
+    return label_triangles(cost, pairs, disagreement, smoothness=smoothness, contrast=contrast, cycles=1)
 
 
 def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, per_view=False,
@@ -1152,6 +1160,12 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         if not 0 <= ref < K:
             raise InputError(f"reference photo {ref} out of range (there are {K} photos)")
     # Colours, gains, blending.
+    sub = sub_samples = None
+    if blend == "select" and K > 1:
+        # The photos' colours over the labelling's subsample of the texels, without the gains
+        # (the gains are estimated from them too, below).
+        sub = _statistics_texels(n)
+        sub_samples = [sample_at_texels(where_px[k], images[k], sub) for k in range(K)]
     gains = np.ones((K, 3))
     if reference_texture is not None and equalise:
         report_progress(progress, 0.6, "levelling photo colours to the reference texture")
@@ -1162,10 +1176,17 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         count = np.zeros(n, dtype=np.uint8)  # photos with weight > 0.05, one row at a time
         for k in range(K):
             count += weights[k] > 0.05
-        multi = np.flatnonzero(count >= 2)
-        if len(multi) > 200_000:
-            multi = multi[:: len(multi) // 200_000 + 1]
-        samples = [sample_at_texels(where_px[k], images[k], multi) for k in range(K)]
+        if sub_samples is not None:
+            # The labelling's own samples, where two photos or more see the texel (every k-th
+            # such texel, 1/k of them): one sampling of the photos for both.
+            at = np.flatnonzero(count.take(sub) >= 2)
+            multi = sub[at]
+            samples = [sub_samples[k][at] for k in range(K)]
+        else:
+            multi = np.flatnonzero(count >= 2)
+            if len(multi) > 200_000:
+                multi = multi[:: len(multi) // 200_000 + 1]
+            samples = [sample_at_texels(where_px[k], images[k], multi) for k in range(K)]
         sub_w = weights[:, multi] * (weights[:, multi] > 0.05)
         gains = estimate_gains(samples, sub_w, reference=ref)
     fields = None
@@ -1179,8 +1200,9 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
     total = weights.sum(axis=0)
     if blend == "select" and K > 1:
         report_progress(progress, 0.62, "choosing a photo per triangle")
-        labels = _choose_photos(V, tris, selected, uv, geo, cameras, images, gains, weights, where_px,
-                                size, smoothness, seam_contrast)
+        labels = _choose_photos(V, tris, selected, uv, geo, cameras, gains, weights, where_px, size,
+                                smoothness, seam_contrast, sub, sub_samples)
+        del sub_samples
         texel_label = labels[geo.triangle]
         sigma = max(4.0, size / 256.0) if low_sigma is None else float(low_sigma)
         near_seam = seam_triangles(tris[selected], labels)[geo.triangle]
