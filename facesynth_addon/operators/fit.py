@@ -147,7 +147,9 @@ def fit_job(context, head, deform, target, refine, report=None, start=None, mesh
     return {"head": head.name, "set": head_state.active_set, "points": points_file, "indices": indices,
             "vertices": vertices, "triangles": triangles,
             "landmarks": {n: bound[n] for n in used}, "deform": deform, "target": target,
-            "refine": refine, "start": start}
+            "refine": refine, "start": start,
+            # what the core's messages name (there is no points.json in Blender), as the capture's
+            "source": f"{photo_set.name} (points of {head.name})", "landmarks_source": f"{head.name} bindings"}
 
 
 def compute_fit(job, progress=None):
@@ -161,10 +163,12 @@ def compute_fit(job, progress=None):
         return fitting.fit_and_deform(
             job["points"], (job["vertices"], job["triangles"]), landmarks,
             refine=job["refine"], progress=progress, start=start,
-            rigid_parts=head_parts.parts_if_default_head(job["vertices"]))
+            rigid_parts=head_parts.parts_if_default_head(job["vertices"]),
+            source=job.get("source", "points.json"), landmarks_source=job.get("landmarks_source"))
     generic = {n: job["vertices"][v] for n, v in landmarks.items()}
     result = fitting.fit(job["points"], generic, mesh_vertices=job["vertices"],
-                         mesh_triangles=job["triangles"], refine=job["refine"], progress=progress, start=start)
+                         mesh_triangles=job["triangles"], refine=job["refine"], progress=progress, start=start,
+                         source=job.get("source", "points.json"))
     return result, None
 
 

@@ -284,6 +284,19 @@ def test_a_photo_the_fit_cannot_pose_is_left_out_with_a_warning(project, capfd):
     assert settings.photos["front.png"].fitted and settings.photos["right.png"].fitted
 
 
+def test_a_fit_error_from_the_core_names_the_photo_set_not_a_file(project):
+    """The points of front.png all on one line: the core refuses the degenerate pose. In Blender
+    there is no points.json: the message names the photo set and the head, and the photo."""
+    scene, head = run_inputs(project)
+    photo = scene.facesynth.photos["front.png"]
+    for i, point in enumerate(photo.points):
+        point.co = (100.0 + 10.0 * i, 200.0)
+    with pytest.raises(RuntimeError, match=r"\(points of Head\).*front.png.*collinear") as error:
+        bpy.ops.facesynth.fit()
+    assert "points.json" not in str(error.value)
+    assert not scene.facesynth.fitted
+
+
 def test_fit_with_too_few_points_names_the_missing_ones(project, tmp_path):
     """Leaving the sparse photos out would leave one photo: the fit needs two, so it is an error
     naming the first sparse photo and the features missing there, and nothing is made."""
