@@ -78,6 +78,21 @@ class Camera:
         return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
+def any_in_view(points, cameras):
+    """Whether some point lies in front of some camera and projects inside its photo: a cheap
+    first test before a bake or a refinement (a mesh in other units or placement than the
+    cameras' fails it, and the work would give nothing)."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    for cam in cameras:
+        front = cam.to_camera(points)[:, 2] > 0
+        if not front.any():
+            continue
+        pix = cam.project(points[front])
+        if ((pix >= 0) & (pix < [cam.width, cam.height])).all(axis=1).any():
+            return True
+    return False
+
+
 def skew(v):
     """The cross-product matrix X(v) with X(v) w = v x w.
 

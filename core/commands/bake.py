@@ -149,6 +149,14 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
         face_mask = by_face if face_mask is None else face_mask & by_face
     # Photos: check every file and size before reading any pixels.
     cameras = cams_file.cameras
+    from ..camera import any_in_view
+
+    baked = triangles if face_mask is None else triangles[face_mask]
+    if len(baked) and not any_in_view(V[np.unique(baked)], cameras):
+        # (the same words as after a bake that saw nothing, below: said before the work)
+        chosen = "" if face_mask is None else " (its chosen faces)"
+        raise InputError(f"no photo sees the mesh{chosen}: is it the mesh these cameras were fitted to "
+                         f"(same units, same up axis)?", source=str(mesh_path))
     paths = []
     for i, cam in enumerate(cameras):
         path = cams_file.base_dir / cam.image

@@ -78,20 +78,6 @@ def read_photos(cameras_path):
     return cams_file.cameras, [read_photo(p) for p in paths]
 
 
-def _lands_in_a_photo(vertices, cameras):
-    """Whether some vertex is in front of some camera and projects inside its photo (a cheap
-    first test: a mesh in other units or placement than the cameras' fails it)."""
-    for cam in cameras:
-        xc = cam.to_camera(vertices)
-        front = xc[:, 2] > 0
-        if not front.any():
-            continue
-        pix = cam.project(vertices[front])
-        if ((pix >= 0) & (pix < [cam.width, cam.height])).all(axis=1).any():
-            return True
-    return False
-
-
 def run(args):
     import numpy as np
 
@@ -149,7 +135,9 @@ def run(args):
         if not issubclass(warning.category, UserWarning):  # numpy's: as Python shows it
             warnings.showwarning(warning.message, warning.category, warning.filename, warning.lineno)
     unseen = "no photo sees the mesh{}: is it the mesh these cameras were fitted to (same units, same up axis)?"
-    if not _lands_in_a_photo(mesh.vertices, cameras):
+    from ..camera import any_in_view
+
+    if not any_in_view(mesh.vertices, cameras):
         raise InputError(unseen.format(""), source=str(args.mesh))
     masks = None
     if background is not None:

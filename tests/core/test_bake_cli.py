@@ -1,5 +1,6 @@
 """``python -m core bake``: files in, texture.png / coverage.png out; bad input -> exit 2, one line."""
 import json
+import pathlib
 import subprocess
 import sys
 
@@ -473,6 +474,35 @@ def test_a_mesh_no_photo_sees_is_exit_2_and_writes_nothing(scene, tmp_path):
     line = _one_error_line(_core("bake", "--cameras", cameras, "--mesh", away, "--out", out, "--size", 32))
     assert "away.obj" in line and "no photo sees the mesh" in line
     assert not out.exists()
+
+
+def test_a_mesh_no_photo_sees_is_refused_before_the_photos_are_read(scene, tmp_path):
+    """As above, with every photo cut short after its header (its size is readable, its pixels
+    are not): the mesh is refused first, so the line is about the mesh, not a photo, and the
+    bake never starts (it would have been a black texture, after reading every photo)."""
+    import shutil
+
+    from core.obj import read_obj
+
+    cameras, mesh = scene
+    data = json.loads(pathlib.Path(cameras).read_text())
+    for photo in data["photos"]:
+        source = pathlib.Path(cameras).parent / photo["image"]
+        target = tmp_path / pathlib.Path(photo["image"]).name
+        shutil.copy(source, target)
+        target.write_bytes(target.read_bytes()[:200])
+        photo["image"] = target.name
+    (tmp_path / "cameras.json").write_text(json.dumps(data))
+    fitted = read_obj(mesh)
+    away = tmp_path / "away.obj"
+    away.write_text(obj_text(fitted, fitted.vertices + np.array([500.0, 0.0, 0.0])))
+    line = _one_error_line(_core("bake", "--cameras", tmp_path / "cameras.json", "--mesh", away,
+                                 "--out", tmp_path / "o", "--size", 32))
+    assert "away.obj" in line and "no photo sees the mesh" in line, line
+    # the same photos with the mesh in place: a photo's pixels are read, and that is the error
+    line = _one_error_line(_core("bake", "--cameras", tmp_path / "cameras.json", "--mesh", mesh,
+                                 "--out", tmp_path / "o", "--size", 32))
+    assert "no photo sees" not in line and ".png" in line, line
 
 
 def _same_stem_scene(scene, folder):
