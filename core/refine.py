@@ -66,11 +66,15 @@ Regularisation. The offsets minimise
 
 L = D - A the graph Laplacian of the mesh's edges (the membrane energy sum over edges of
 (d_i - d_j)^2), subject to d_f = 0 (or a given value) at the clicked features f, which stay
-where the fit put them, and d_i = 0 on the mesh's separate parts (``parts``: the default head's
-eyeballs and mouth backing, ``core.head_parts``): the fit placed each eyeball rigidly from the
-eye's features and the backing behind the lips; the photos see them only through the lids and
-the mouth's slit, where a patch mixes the part with the skin in front of it, and moving their
-vertices one by one would bend an eyeball out of its sphere. The sparse normal equations (W + lambda L + epsilon I) d = W d* are
+where the fit put them. A rigid part (``parts``, ``core.head_parts``: the default head's
+eyeballs, which the fit places by a similarity from the eye's features) is not bent: after each
+pass its vertices are replaced by the rigid motion (rotation and translation; Umeyama 1991,
+``core.similarity``) taking its fitted vertices closest to their solved positions x_i, so an
+eyeball stays the sphere the fit made, of the size the fit gave it, and follows the lids around
+it. (Holding it where the fit put it
+instead cost 1 dB of the clicked-points dry run, docs/benchmarks.md: the lids moved, the eye
+behind them not.) Other parts (the mouth's backing) are refined as the skin is, as the fit
+deforms them with the skin. The sparse normal equations (W + lambda L + epsilon I) d = W d* are
 solved by ``scipy.sparse.linalg.spsolve`` on the free vertices. Vertices no photo sees get
 their neighbours' offsets fading to 0 (the fit) over about sqrt(1 / prior) edges (a screened
 Poisson extension): by the maximum principle it stays within the range of the seen offsets, so
@@ -310,8 +314,9 @@ def refine_surface(vertices, triangles, cameras, images, *, fixed=None, parts=No
     fixed : vertex indices that keep their position (the clicked features), or a dict
         {vertex index: offset}; default none
     parts : the mesh's parts (``core.head_parts``: the parts file's content, e.g.
-        ``parts_if_default_head(vertices)``) or None: every part's vertices keep the fit's
-        position (module docstring, "Regularisation"), the skin alone is refined
+        ``parts_if_default_head(vertices)``) or None: each rigid part is moved by one
+        rigid motion, not bent (module docstring, "Regularisation"); its vertices' ``offsets``
+        are then the normal offsets it was solved for, ``vertices`` where the motion puts them
     masks : list of K (H, W) bool foreground masks or None each (no silhouette term for it)
     search : the coarsest pass's range +-search along the normal, world units
         (default 1.5 % of the bounding box's diagonal: 3-4 mm on a head)
@@ -387,13 +392,25 @@ def refine_surface(vertices, triangles, cameras, images, *, fixed=None, parts=No
             fixed_value = {int(i): float(d) for i, d in fixed.items()}
         else:
             fixed_value = {int(i): 0.0 for i in np.asarray(fixed, dtype=np.int64).ravel()}
+    rigid = []  # vertex ranges of the rigid parts
     for part in (parts or {}).get("parts", []):
         first, count = int(part["first"]), int(part["count"])
         if first + count > n:
             raise ValueError(f"part {part.get('name')!r}: vertices {first}..{first + count - 1} outside the "
                              f"mesh's 0..{n - 1}")
-        for i in range(first, first + count):
-            fixed_value.setdefault(i, 0.0)
+        if part.get("rigid") and count >= 3:
+            rigid.append(slice(first, first + count))
+
+    def surface(D):
+        """The refined positions for offsets D: x_i = v_i + d_i n_i, each rigid part by the
+        rigid motion closest to its x_i."""
+        from .similarity import apply_similarity, umeyama
+
+        X = V0 + D[:, None] * N_fit
+        for part in rigid:
+            X[part] = apply_similarity(V0[part], *umeyama(V0[part], X[part], with_scale=False))
+        return X
+
     is_fixed = np.zeros(n, dtype=bool)
     fixed_idx = np.array(sorted(fixed_value), dtype=np.int64)
     is_fixed[fixed_idx] = True
@@ -410,7 +427,7 @@ def refine_surface(vertices, triangles, cameras, images, *, fixed=None, parts=No
         if progress is not None:
             progress(level / levels, f"refine pass {level + 1} of {levels}")
         greys = [ndimage.gaussian_filter(g, 0.5 * step) if step > 1 else g for g in greys0]
-        V = V0 + D[:, None] * N_fit
+        V = surface(D)
         N_now = vertex_normals(V, tris)
         visible = np.zeros((K, n), dtype=bool)
         cos = np.zeros((K, n))
@@ -453,5 +470,5 @@ def refine_surface(vertices, triangles, cameras, images, *, fixed=None, parts=No
         confidence = w
     if progress is not None:
         progress(1.0, "refined")
-    return RefineResult(vertices=V0 + D[:, None] * N_fit, offsets=D, normals=N_fit, confidence=confidence,
+    return RefineResult(vertices=surface(D), offsets=D, normals=N_fit, confidence=confidence,
                         passes=passes)

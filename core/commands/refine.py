@@ -29,9 +29,9 @@ def add_arguments(parser):
                         help="landmarks.json: the features' vertices, which keep their fitted position "
                              "(default: the default head's, when the mesh is the default head; else none)")
     parser.add_argument("--parts", default=None,
-                        help="parts.json: the mesh's separate parts (eyeballs, the mouth's backing), which keep "
-                             "their fitted position (default: the default head's, when the mesh is the default "
-                             "head, core/data/generic_head_parts.json)")
+                        help="parts.json: the mesh's rigid parts (eyeballs), moved rigidly, never bent (default: "
+                             "the default head's, when the mesh is the default head, "
+                             "core/data/generic_head_parts.json)")
     parser.add_argument("--search", type=float, default=None,
                         help="largest offset along the normal, mesh units (default 1.5%% of the mesh's diagonal)")
     parser.add_argument("--smoothness", type=float, default=0.5, help="weight of the smoothness term (default 0.5)")

@@ -116,11 +116,11 @@ def test_the_fit_operator_keeps_the_added_heads_eyeballs_rigid(empty_scene):
             assert (np.ptp(ratio) < 1e-5 * ratio.mean()) == rigid, (rigid, np.ptp(ratio))
 
 
-def test_refine_to_photos_keeps_the_added_heads_eyeballs_and_mouth_backing(empty_scene):
+def test_refine_to_photos_keeps_the_added_heads_eyeballs_spheres(empty_scene):
     """The add-on's Refine to Photos (``FACESYNTH_OT_refine_to_photos.compute``, the core call the
-    operator makes off the main thread) on the added default head: the parts after the skin
-    (the parts file, read by the test: two eyeballs the fit placed rigidly, the mouth's backing)
-    keep their place, the skin moves. The photos: smooth noise through three cameras."""
+    operator makes off the main thread) on the added default head: its rigid parts (the parts
+    file, read by the test: the two eyeballs) move rigidly, every distance within an eyeball
+    kept; the skin moves. The photos: blocky noise through three cameras."""
     assert bpy.ops.facesynth.add_generic_head() == {"FINISHED"}
     obj = bpy.context.view_layer.objects.active
     co = np.empty(len(obj.data.vertices) * 3, dtype=np.float32)
@@ -145,7 +145,15 @@ def test_refine_to_photos_keeps_the_added_heads_eyeballs_and_mouth_backing(empty
            "smoothness": 0.5, "levels": 1, "usable": None, "silhouettes": None}
     result = refine_op.FACESYNTH_OT_refine_to_photos.compute(None, job, None)
     parts = json.loads((REPO / "core" / "data" / "generic_head_parts.json").read_text())
-    n_skin = parts["n_skin"]
     moved = np.linalg.norm(result.vertices - vertices, axis=1)
-    assert moved[n_skin:].max() == 0.0
-    assert moved[:n_skin].max() > 1e-3 * np.ptp(vertices, axis=0).max()
+    assert moved[:parts["n_skin"]].max() > 1e-3 * np.ptp(vertices, axis=0).max()
+    balls = [p for p in parts["parts"] if p["kind"] == "eyeball"]
+    assert len(balls) == 2
+    pairs = np.random.default_rng(0).integers(0, balls[0]["count"], size=(2000, 2))
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    for part in balls:
+        a, b = part["first"] + pairs[:, 0], part["first"] + pairs[:, 1]
+        ratio = (np.linalg.norm(result.vertices[a] - result.vertices[b], axis=1)
+                 / np.linalg.norm(vertices[a] - vertices[b], axis=1))
+        # rigid: kept to 1e-14 or so; bent vertex by vertex, as before, they spread by 0.05 and more
+        assert np.abs(ratio - 1.0).max() < 1e-9, (part["name"], np.abs(ratio - 1.0).max())

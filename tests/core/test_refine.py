@@ -294,16 +294,23 @@ def test_cli_keeps_the_default_heads_features_without_landmarks(tmp_path):
     assert np.abs(refined[features] - V[features]).max() == 0.0
 
 
-def test_cli_keeps_the_default_heads_eyeballs_and_mouth_backing_where_the_fit_put_them(tmp_path):
-    # The parts after the skin (core/data/generic_head_parts.json, read here by the test itself:
-    # two eyeballs, placed rigidly by the fit, and the mouth's backing) do not move, so the
-    # eyeballs stay spheres; the skin does move (by up to a few mm on this noise).
+def test_cli_keeps_the_default_heads_eyeballs_spheres(tmp_path):
+    # The rigid parts (core/data/generic_head_parts.json, read here by the test itself: the two
+    # eyeballs, placed by a similarity in the fit) are moved by one rigid motion each, not bent
+    # nor resized: every distance between two of an eyeball's vertices stays (measured: to 1e-14
+    # relative; bent one by one, as before, they spread by 0.05). The skin moves, a few mm here.
     V, refined = _default_head_through_noise(tmp_path)
     parts = json.loads((REPO / "core" / "data" / "generic_head_parts.json").read_text())
-    n_skin = parts["n_skin"]
-    assert sorted(p["kind"] for p in parts["parts"]) == ["backing", "eyeball", "eyeball"]
-    assert np.abs(refined[n_skin:] - V[n_skin:]).max() == 0.0
-    assert np.abs(refined[:n_skin] - V[:n_skin]).max() > 1e-3 * np.ptp(V, axis=0).max()
+    balls = [p for p in parts["parts"] if p["kind"] == "eyeball"]
+    assert len(balls) == 2 and all(p["rigid"] for p in balls)
+    pairs = np.random.default_rng(0).integers(0, balls[0]["count"], size=(2000, 2))
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    for part in balls:
+        first = part["first"]
+        before = np.linalg.norm(V[first + pairs[:, 0]] - V[first + pairs[:, 1]], axis=1)
+        after = np.linalg.norm(refined[first + pairs[:, 0]] - refined[first + pairs[:, 1]], axis=1)
+        assert np.abs(after / before - 1.0).max() < 1e-9, part["name"]
+    assert np.abs(refined[:parts["n_skin"]] - V[:parts["n_skin"]]).max() > 1e-3 * np.ptp(V, axis=0).max()
 
 
 def test_cli_masks_leave_the_painted_regions_out(files, scene):
