@@ -78,17 +78,44 @@ class Camera:
         return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
-def any_in_view(points, cameras):
-    """Whether some point lies in front of some camera and projects inside its photo: a cheap
-    first test before a bake or a refinement (a mesh in other units or placement than the
-    cameras' fails it, and the work would give nothing)."""
+def any_in_view(points, cameras, triangles=None):
+    """Whether some of a mesh can be in some photo: a cheap first test before a bake or a
+    refinement (a mesh in other units or placement than the cameras' fails it, and the work
+    would give nothing).
+
+    Parameters
+    ----------
+    points : (N, 3) the mesh's vertices, world coordinates
+    cameras : list of ``Camera``
+    triangles : (M, 3) vertex indices or None. Given, a triangle counts when its corners are all
+        in front of the camera and its projection's bounding box overlaps the photo (a large
+        triangle whose corners all fall outside the photo can still show inside it); else a
+        vertex counts when it is in front of the camera and projects inside the photo.
+
+    Returns
+    -------
+    bool
+    """
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     for cam in cameras:
-        front = cam.to_camera(points)[:, 2] > 0
-        if not front.any():
+        z = cam.to_camera(points)[:, 2]
+        if triangles is None:
+            front = z > 0
+            if front.any():
+                pix = cam.project(points[front])
+                if ((pix >= 0) & (pix < [cam.width, cam.height])).all(axis=1).any():
+                    return True
             continue
-        pix = cam.project(points[front])
-        if ((pix >= 0) & (pix < [cam.width, cam.height])).all(axis=1).any():
+        tri = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+        tri = tri[(z[tri] > 0).all(axis=1)]
+        if len(tri) == 0:
+            continue
+        used = np.unique(tri)
+        pix = np.zeros((len(points), 2))
+        pix[used] = cam.project(points[used])
+        corners = pix[tri]  # (m, 3, 2)
+        low, high = corners.min(axis=1), corners.max(axis=1)
+        if ((high >= 0) & (low < [cam.width, cam.height])).all(axis=1).any():
             return True
     return False
 

@@ -443,6 +443,7 @@ def unposable_photos(points, generic_names, min_features=MIN_FEATURES_PER_PHOTO)
     ----------
     points : ``core.formats.PointsFile``
     generic_names : the features with a position on the mesh (others are ignored by the fit)
+    min_features : the first stage's minimum per photo (``MIN_FEATURES_PER_PHOTO``)
 
     Returns
     -------

@@ -66,15 +66,16 @@ Regularisation. The offsets minimise
 
 L = D - A the graph Laplacian of the mesh's edges (the membrane energy sum over edges of
 (d_i - d_j)^2), subject to d_f = 0 (or a given value) at the clicked features f, which stay
-where the fit put them. A rigid part (``parts``, ``core.head_parts``: the default head's
-eyeballs, which the fit places by a similarity from the eye's features) is not bent: after each
-pass its vertices are replaced by the rigid motion (rotation and translation; Umeyama 1991,
-``core.similarity``) taking its fitted vertices closest to their solved positions x_i, so an
-eyeball stays the sphere the fit made, of the size the fit gave it, and follows the lids around
-it. (Holding it where the fit put it
-instead cost 1 dB of the clicked-points dry run, docs/benchmarks.md: the lids moved, the eye
-behind them not.) Other parts (the mouth's backing) are refined as the skin is, as the fit
-deforms them with the skin. The sparse normal equations (W + lambda L + epsilon I) d = W d* are
+where the fit put them.
+
+Rigid parts (``parts``, ``core.head_parts``: the default head's eyeballs, which the fit places
+by a similarity from the eye's features) are not bent. In each pass a rigid part moves by the
+rigid motion (R, t) minimising sum_i w_i |R x_i + t - (x_i + delta*_i n_i)|^2 over its vertices
+(weighted Umeyama 1991, ``core.similarity``; a vertex without data weighs 1e-3 of the part's
+largest weight, so a part seen only through a slit does not turn freely): the photos move it
+where they see it, as a whole, and it keeps the size the fit gave it. A part holding a fixed
+vertex stays where it is. Other parts (the mouth's backing) are refined as the skin is, as the
+fit deforms them with the skin. The sparse normal equations (W + lambda L + epsilon I) d = W d* are
 solved by ``scipy.sparse.linalg.spsolve`` on the free vertices. Vertices no photo sees get
 their neighbours' offsets fading to 0 (the fit) over about sqrt(1 / prior) edges (a screened
 Poisson extension): by the maximum principle it stays within the range of the seen offsets, so
@@ -100,7 +101,8 @@ class RefineResult:
     Attributes
     ----------
     vertices : (N, 3) refined positions v_i + d_i n_i
-    offsets : (N,) the offsets d_i along the fitted normals (world units)
+    offsets : (N,) the offsets d_i along the fitted normals (world units; in a rigid part, the normal
+        components of its motion)
     normals : (N, 3) the fitted mesh's unit normals n_i the offsets are along
     confidence : (N,) the last pass's data weight w_i (0 where no photo pair scored the vertex)
     passes : list of dicts, per pass: search range, vertices with data, median |delta|
@@ -314,9 +316,9 @@ def refine_surface(vertices, triangles, cameras, images, *, fixed=None, parts=No
     fixed : vertex indices that keep their position (the clicked features), or a dict
         {vertex index: offset}; default none
     parts : the mesh's parts (``core.head_parts``: the parts file's content, e.g.
-        ``parts_if_default_head(vertices)``) or None: each rigid part is moved by one
-        rigid motion, not bent (module docstring, "Regularisation"); its vertices' ``offsets``
-        are then the normal offsets it was solved for, ``vertices`` where the motion puts them
+        ``parts_if_default_head(vertices)``) or None: each rigid part moves by rigid motions,
+        never bent (module docstring, "Rigid parts"); its vertices' ``offsets`` are the normal
+        components of its motion
     masks : list of K (H, W) bool foreground masks or None each (no silhouette term for it)
     search : the coarsest pass's range +-search along the normal, world units
         (default 1.5 % of the bounding box's diagonal: 3-4 mm on a head)
@@ -360,6 +362,8 @@ def refine_surface(vertices, triangles, cameras, images, *, fixed=None, parts=No
     from scipy import ndimage, sparse
     from scipy.sparse.linalg import spsolve
 
+    from .similarity import apply_similarity, umeyama
+
     V0 = np.asarray(vertices, dtype=np.float64)
     tris = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
     n = len(V0)
@@ -395,25 +399,25 @@ def refine_surface(vertices, triangles, cameras, images, *, fixed=None, parts=No
     rigid = []  # vertex ranges of the rigid parts
     for part in (parts or {}).get("parts", []):
         first, count = int(part["first"]), int(part["count"])
-        if first + count > n:
+        if first < 0 or count < 1 or first + count > n:
             raise ValueError(f"part {part.get('name')!r}: vertices {first}..{first + count - 1} outside the "
                              f"mesh's 0..{n - 1}")
-        if part.get("rigid") and count >= 3:
+        if part.get("rigid"):
             rigid.append(slice(first, first + count))
+    # Each rigid part's current vertex positions (its rigid motion is the state, not offsets).
+    placed = [V0[part].copy() for part in rigid]
 
     def surface(D):
-        """The refined positions for offsets D: x_i = v_i + d_i n_i, each rigid part by the
-        rigid motion closest to its x_i."""
-        from .similarity import apply_similarity, umeyama
-
+        """The refined positions: x_i = v_i + d_i n_i, a rigid part's where its motion put it."""
         X = V0 + D[:, None] * N_fit
-        for part in rigid:
-            X[part] = apply_similarity(V0[part], *umeyama(V0[part], X[part], with_scale=False))
+        for part, X_part in zip(rigid, placed):
+            X[part] = X_part
         return X
 
     is_fixed = np.zeros(n, dtype=bool)
     fixed_idx = np.array(sorted(fixed_value), dtype=np.int64)
     is_fixed[fixed_idx] = True
+    held = [bool(is_fixed[part].any()) for part in rigid]  # a part with a fixed vertex stays put
     free = np.flatnonzero(~is_fixed)
     d_fixed = np.array([fixed_value[i] for i in fixed_idx.tolist()])
     used = np.bincount(tris.ravel(), minlength=n) > 0
@@ -454,6 +458,16 @@ def refine_surface(vertices, triangles, cameras, images, *, fixed=None, parts=No
             with np.errstate(invalid="ignore", divide="ignore"):
                 target = np.where(total > 0, (w * (D + delta) + ws * (D + d_sil)) / np.where(total > 0, total, 1), D)
             w = total
+        for j, part in enumerate(rigid):
+            # The rigid motion taking the part's vertices closest to their targets, weighted by
+            # the targets' confidence; the vertices without data ask (faintly) to stay, so that a
+            # part seen through a slit does not turn freely about it.
+            wp = w[part]
+            if held[j] or not wp.max() > 0:
+                continue
+            goal = V[part] + (target[part] - D[part])[:, None] * N_fit[part]
+            motion = umeyama(V[part], goal, with_scale=False, weights=np.maximum(wp, 1e-3 * wp.max()))
+            placed[j] = apply_similarity(V[part], *motion)
         # (W + lambda L + eps I) d = W d*, fixed offsets moved to the right-hand side.
         eps = prior * smoothness
         A = (sparse.diags(w) + smoothness * L + eps * sparse.identity(n)).tocsr()
@@ -467,6 +481,8 @@ def refine_surface(vertices, triangles, cameras, images, *, fixed=None, parts=No
         passes.append({"search": float(s), "step_px": float(step), "data_vertices": int((w > 0).sum()),
                        "median_abs_delta": float(np.median(np.abs(delta[w > 0]))) if (w > 0).any() else 0.0})
         D = D_new
+        for part, X_part in zip(rigid, placed):  # reported: the normal part of the motion
+            D[part] = np.einsum("ij,ij->i", X_part - V0[part], N_fit[part])
         confidence = w
     if progress is not None:
         progress(1.0, "refined")

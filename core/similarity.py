@@ -7,13 +7,14 @@ possible to the generic mesh's own positions of them (issue 3, "Gauge").
 import numpy as np
 
 
-def umeyama(source, target, with_scale=True):
+def umeyama(source, target, with_scale=True, weights=None):
     """Least-squares similarity mapping ``source`` onto ``target``.
 
-    Finds (scale c, rotation Q, translation d) minimising sum_i |c Q a_i + d - b_i|^2
+    Finds (scale c, rotation Q, translation d) minimising sum_i w_i |c Q a_i + d - b_i|^2
     (Umeyama, "Least-squares estimation of transformation parameters between two point
-    patterns", PAMI 1991): with centred sets A, B and the SVD B^T A / n = U S V^T,
-    Q = U D V^T with D = diag(1, 1, det(U V^T)), c = trace(S D) / var(A), d = mean(b) - c Q mean(a).
+    patterns", PAMI 1991): with the sets centred on their (weighted) means, A, B, and the SVD
+    B^T W A / sum w = U S V^T, Q = U D V^T with D = diag(1, 1, det(U V^T)),
+    c = trace(S D) / var(A), d = mean(b) - c Q mean(a).
 
     Parameters
     ----------
@@ -21,6 +22,7 @@ def umeyama(source, target, with_scale=True):
         Corresponding points, N >= 3 and not all collinear.
     with_scale : bool
         False fixes c = 1 (a rigid motion).
+    weights : (N,) array_like of w_i >= 0, sum > 0, or None (all 1)
 
     Returns
     -------
@@ -37,10 +39,12 @@ def umeyama(source, target, with_scale=True):
     """
     a = np.asarray(source, dtype=np.float64)
     b = np.asarray(target, dtype=np.float64)
-    mean_a, mean_b = a.mean(axis=0), b.mean(axis=0)
+    w = np.ones(len(a)) if weights is None else np.asarray(weights, dtype=np.float64)
+    w = w / w.sum()
+    mean_a, mean_b = w @ a, w @ b
     A, B = a - mean_a, b - mean_b
-    var_a = float((A * A).sum()) / len(a)
-    U, S, Vt = np.linalg.svd(B.T @ A / len(a))
+    var_a = float(w @ (A * A).sum(axis=1))
+    U, S, Vt = np.linalg.svd((B * w[:, None]).T @ A)
     D = np.ones(3)
     if np.linalg.det(U) * np.linalg.det(Vt) < 0:
         D[2] = -1.0

@@ -962,7 +962,7 @@ def _choose_photos(V, tris, selected, uv, geo, cameras, gains, weights, where_px
     cost = label_cost(mean_w, visible, density, spread)
     pairs = triangle_adjacency(tris[selected])
     # One pass of alpha expansion (core.labelling: the second changes 0.6 % of the triangles and
-    # no PSNR measured, for half of the time).
+    # the PSNRs measured by less than 0.02 dB, for half of the time).
     return label_triangles(cost, pairs, disagreement, smoothness=smoothness, contrast=contrast, cycles=1)
 
 
@@ -1165,7 +1165,7 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         # The photos' colours over the labelling's subsample of the texels, without the gains
         # (the gains are estimated from them too, below).
         sub = _statistics_texels(n)
-        sub_samples = [sample_at_texels(where_px[k], images[k], sub) for k in range(K)]
+        sub_samples = [sample_at_texels(where_px[k], images[k], sub).astype(np.float32) for k in range(K)]
     gains = np.ones((K, 3))
     if reference_texture is not None and equalise:
         report_progress(progress, 0.6, "levelling photo colours to the reference texture")

@@ -158,7 +158,9 @@ FIT_SKIPPED = "No points on these photos yet, left out of the fit: {names}"
 FIT_TOO_FEW_SHARED = ("{photo}: only {n} of its features are initial or placed on another photo too, the fit "
                       "needs at least {need} (it poses each photo from those first): place more of them")
 FIT_SPARSE_SKIPPED = ("Too few points yet, left out of the fit (a photo needs at least {need} placed "
-                      "features bound to the head, initial or placed on another photo too): {photos}")
+                      "features bound to the head): {photos}")
+FIT_UNPOSABLE_SKIPPED = ("Cannot be posed yet, left out of the fit (a photo needs at least {need} features "
+                         "that are initial or placed on another photo too): {photos}")
 FIT_SPARSE_PHOTO = "{photo} has {n}"
 FIT_DONE = "Fitted {head}: {n} cameras, RMS {rms:.2f} px"
 FIT_NOT_CONVERGED = "The fit did not converge (RMS {rms:.2f} px): check the worst points and refit"

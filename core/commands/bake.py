@@ -152,7 +152,7 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
     from ..camera import any_in_view
 
     baked = triangles if face_mask is None else triangles[face_mask]
-    if len(baked) and not any_in_view(V[np.unique(baked)], cameras):
+    if len(baked) and not any_in_view(V, cameras, baked):
         # (the same words as after a bake that saw nothing, below: said before the work)
         chosen = "" if face_mask is None else " (its chosen faces)"
         raise InputError(f"no photo sees the mesh{chosen}: is it the mesh these cameras were fitted to "

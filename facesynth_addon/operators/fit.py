@@ -230,8 +230,7 @@ def photo_points(photo_set, bound, report=None, min_points=MIN_POINTS_PER_PHOTO,
     on another photo too (``core.fitting.unposable_photos``: the neutral fit refuses them).
     False: no such check."""
     from ...core.fitting import unposable_photos
-    from ...core.formats import PointsFile
-    from ...core.formats import PhotoPoints
+    from ...core.formats import PhotoPoints, PointsFile
 
     photos, indices, skipped, sparse = [], [], [], []
     for index, photo in enumerate(photo_set.photos):
@@ -240,7 +239,7 @@ def photo_points(photo_set, bound, report=None, min_points=MIN_POINTS_PER_PHOTO,
             skipped.append(photo.name)
             continue
         if len(points) < min_points:  # not enough for its pose yet: left out too
-            sparse.append((photo.name, points, len(points)))
+            sparse.append((photo.name, points))
             continue
         sources, confidence = point_service.fit_annotations(photo, points)
         photos.append(PhotoPoints(photo.name, photo.width, photo.height, point_service.photo_focal_px(photo),
@@ -253,20 +252,25 @@ def photo_points(photo_set, bound, report=None, min_points=MIN_POINTS_PER_PHOTO,
         if len(photos) - len(out) < min_photos and not sparse:  # leaving them out leaves no fit
             k, n = unposed[0]
             raise UserError(strings.FIT_TOO_FEW_SHARED.format(photo=photos[k].image, n=n, need=min_points))
-        sparse += [(photos[k].image, photos[k].points, n) for k, n in unposed]
-        photos, indices = [p for k, p in enumerate(photos) if k not in out], \
-            [i for k, i in enumerate(indices) if k not in out]
+        unposed = [(photos[k].image, n) for k, n in unposed]
+        kept = [k for k in range(len(photos)) if k not in out]
+        photos, indices = [photos[k] for k in kept], [indices[k] for k in kept]
     if sparse and len(photos) < min_photos:  # leaving them out leaves no fit: say what to place
-        name, points = sparse[0][:2]
+        name, points = sparse[0]
         missing = [n for n in bound if n not in points]
         raise UserError(strings.FIT_TOO_FEW.format(
             photo=name, n=len(points), need=min_points, missing=_some(missing)))
-    if skipped and report is not None:
-        report({"WARNING"}, strings.FIT_SKIPPED.format(names=", ".join(skipped)))
-    if sparse and report is not None:
-        report({"WARNING"}, strings.FIT_SPARSE_SKIPPED.format(
-            need=min_points, photos=", ".join(
-                strings.FIT_SPARSE_PHOTO.format(photo=name, n=n) for name, _, n in sparse)))
+    if report is not None:
+        if skipped:
+            report({"WARNING"}, strings.FIT_SKIPPED.format(names=", ".join(skipped)))
+        if sparse:
+            report({"WARNING"}, strings.FIT_SPARSE_SKIPPED.format(
+                need=min_points, photos=", ".join(
+                    strings.FIT_SPARSE_PHOTO.format(photo=name, n=len(points)) for name, points in sparse)))
+        if unposed:
+            report({"WARNING"}, strings.FIT_UNPOSABLE_SKIPPED.format(
+                need=min_points, photos=", ".join(
+                    strings.FIT_SPARSE_PHOTO.format(photo=name, n=n) for name, n in unposed)))
     return photos, indices
 
 

@@ -56,7 +56,7 @@ class FACESYNTH_OT_refine_to_photos(JobOperator, bpy.types.Operator):
         from ...core.head_parts import parts_if_default_head
         from ...core.refine import refine_surface
 
-        # The default head's eyeballs and mouth backing keep the fit's placement (core.refine).
+        # The default head's eyeballs move rigidly, never bent (core.refine, "Rigid parts").
         parts = parts_if_default_head(job["vertices"])
         return refine_surface(job["vertices"], job["triangles"], job["cameras"], job["images"], fixed=job["fixed"],
                               parts=parts,

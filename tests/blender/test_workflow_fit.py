@@ -278,7 +278,8 @@ def test_a_photo_the_fit_cannot_pose_is_left_out_with_a_warning(project, capfd):
     assert bpy.ops.facesynth.fit() == {"FINISHED"}
     out, err = capfd.readouterr()
     warning = [line for line in (out + err).splitlines() if "left.png" in line]
-    assert len(warning) == 1 and "left out of the fit" in warning[0] and "left.png has 3" in warning[0], out + err
+    assert len(warning) == 1 and "Cannot be posed yet, left out of the fit" in warning[0] \
+        and "left.png has 3" in warning[0], out + err
     assert "Fitted Head: 2 cameras" in out + err
     assert not left.fitted and left.camera is None
     assert settings.photos["front.png"].fitted and settings.photos["right.png"].fitted

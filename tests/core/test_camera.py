@@ -64,3 +64,18 @@ def test_rays_pass_through_projected_points():
     d = cam.ray_directions(cam.project(X))
     expected = (X - cam.center) / np.linalg.norm(X - cam.center, axis=1, keepdims=True)
     np.testing.assert_allclose(d, expected, atol=1e-12)
+
+
+def test_any_in_view_counts_a_large_triangle_whose_corners_are_all_outside_the_photo():
+    # A 10 x 10 quad 5 in front of a 100 px camera of focal 100 fills the photo and more: its
+    # corners project to (-50, -50) .. (150, 150), all outside, its inside covers the photo.
+    from core.camera import any_in_view
+
+    cam = Camera(np.eye(3), [0, 0, 0], 100.0, [50, 50], 100, 100)
+    quad = np.array([[-5, -5, 5], [5, -5, 5], [5, 5, 5], [-5, 5, 5]], float)
+    faces = [[0, 1, 2], [0, 2, 3]]
+    assert not any_in_view(quad, [cam])  # by its vertices alone
+    assert any_in_view(quad, [cam], faces)
+    assert not any_in_view(quad + [0, 0, -10], [cam], faces)  # behind the camera
+    assert not any_in_view(quad + [100, 0, 0], [cam], faces)  # beside the photo
+    assert any_in_view(np.array([[0.0, 0.0, 5.0]]), [cam])  # one vertex on the axis

@@ -95,6 +95,21 @@ def test_fixed_vertices_stay_where_the_fit_put_them(scene):
     assert np.median(np.abs(r.offsets[others])) > 0.003  # the rest still moves
 
 
+def test_a_rigid_part_moves_as_a_whole_toward_the_photos(scene):
+    # The whole sphere as one rigid part, started 0.02 (2 % of its radius, ~2 px) off the truth
+    # along x: the photos move it back as a whole. The truth is independent of the code: the
+    # true sphere's centre is the origin (the mean of its vertices). Measured: 0.0029 of the
+    # 0.02 left (held where it started: all of it; a motion fitted to every vertex alike, seen or
+    # not: 0.010-0.015), every distance within the part kept.
+    V = scene["V"]
+    parts = {"parts": [{"name": "ball", "rigid": True, "first": 0, "count": len(V)}]}
+    result = refine_surface(V + np.array([0.02, 0.0, 0.0]), scene["T"], scene["cams"], scene["images"], parts=parts)
+    left = np.linalg.norm(result.vertices.mean(axis=0) - V.mean(axis=0))
+    assert left < 1.5 * 0.0029, left
+    edges = np.linalg.norm(result.vertices[1:] - result.vertices[:-1], axis=1)
+    np.testing.assert_allclose(edges, np.linalg.norm(V[1:] - V[:-1], axis=1), rtol=1e-9)
+
+
 def test_silhouettes_pull_a_textureless_surface_onto_the_outline(scene):
     """No texture, so no photo-consistency: only the masks' outlines can move the surface."""
     V, T, UV, cams = scene["V"], scene["T"], scene["UV"], scene["cams"]
