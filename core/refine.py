@@ -66,7 +66,11 @@ Regularisation. The offsets minimise
 
 L = D - A the graph Laplacian of the mesh's edges (the membrane energy sum over edges of
 (d_i - d_j)^2), subject to d_f = 0 (or a given value) at the clicked features f, which stay
-where the fit put them.
+where the fit put them. The sparse normal equations (W + lambda L + epsilon I) d = W d* are
+solved by ``scipy.sparse.linalg.spsolve`` on the free vertices. Vertices no photo sees get
+their neighbours' offsets fading to 0 (the fit) over about sqrt(1 / prior) edges (a screened
+Poisson extension): by the maximum principle it stays within the range of the seen offsets, so
+unseen parts of the head follow smoothly, return to the fit and never move wildly.
 
 Rigid parts (``parts``, ``core.head_parts``: the default head's eyeballs, which the fit places
 by a similarity from the eye's features) are not bent. In each pass a rigid part moves by the
@@ -75,11 +79,7 @@ rigid motion (R, t) minimising sum_i w_i |R x_i + t - (x_i + delta*_i n_i)|^2 ov
 largest weight, so a part seen only through a slit does not turn freely): the photos move it
 where they see it, as a whole, and it keeps the size the fit gave it. A part holding a fixed
 vertex stays where it is. Other parts (the mouth's backing) are refined as the skin is, as the
-fit deforms them with the skin. The sparse normal equations (W + lambda L + epsilon I) d = W d* are
-solved by ``scipy.sparse.linalg.spsolve`` on the free vertices. Vertices no photo sees get
-their neighbours' offsets fading to 0 (the fit) over about sqrt(1 / prior) edges (a screened
-Poisson extension): by the maximum principle it stays within the range of the seen offsets, so
-unseen parts of the head follow smoothly, return to the fit and never move wildly.
+fit deforms them with the skin.
 
 Coarse to fine. ``levels`` passes; pass l (0 = coarsest) searches +-search / 2^l around the
 current offsets, with patch spacing ``step`` = 2^(levels - 1 - l) photo pixels on photos
@@ -100,7 +100,7 @@ class RefineResult:
 
     Attributes
     ----------
-    vertices : (N, 3) refined positions v_i + d_i n_i
+    vertices : (N, 3) refined positions v_i + d_i n_i (a rigid part's: where its motion put it)
     offsets : (N,) the offsets d_i along the fitted normals (world units; in a rigid part, the normal
         components of its motion)
     normals : (N, 3) the fitted mesh's unit normals n_i the offsets are along
