@@ -1,0 +1,491 @@
+"""An experiment, not part of the product: does photometric camera alignment close the gap between
+detected and clicked points in issue 15's held-back check? (docs/benchmarks.md, "A dry run of the
+held-back check".)
+
+    OPENBLAS_NUM_THREADS=1 FACESYNTH_SHARED_DATA=/work/shared/data \\
+    .venv-core/bin/python scripts/align_cameras_photometric.py --photos DIR/photos \\
+        --points DIR/detected.json [--truth DIR/truth_cameras.json] \\
+        [--variants fit,own,joint,strict] [--rounds 2] [--focal] [--out OUT.json]
+
+The fit is the held-back check's own (``bench.leave_one_out_real.prepare``: ``python -m core fit``
+on all the photos, the default head). Then each camera is moved (6 dof, and the focal length with
+``--focal``) so that the fitted head, textured by a bake from OTHER photos only, seen through it,
+agrees with its photo: direct image alignment (the photometric term of Zhou and Koltun 2014,
+"Color Map Optimization for 3D Reconstruction", with the geometry and the texture held fixed).
+
+Alignment of camera k against a texture ``A`` (``align_camera``):
+
+- the head is rasterised through camera k (full resolution, ``bench.leave_one_out.rasterise``, the
+  scorer's own renderer), giving per pixel the surface point X_i and the texture's colour;
+- both the rendering and photo k become the signal ``g = sqrt(luminance)`` (roughly perceptual),
+  block-averaged to pyramid level s (8, 4, 2, 1 by default), high-passed by a masked Gaussian
+  (``g - G_sigma * (g m) / G_sigma * m``, sigma 3 level pixels, m the head's region at the current
+  pose): the low frequencies carry the light, which differs between photos (a head turning under
+  fixed lights) and which no pose can explain;
+- the cost is sum_i rho(D_k(pi(X_i; p)) - a c_i) over the head's pixels (eroded 2 px, normals
+  facing the camera with cos > 0.25, texels that some other photo saw), D_k the photo's signal,
+  c_i the rendering's, a one contrast ratio (fixed per rendering), rho Huber (1.345 sigma_MAD),
+  p the pose increment x_c' = exp([w]_x) x_c + v (and the focal f);
+- Levenberg-Marquardt on p (7 or 6 parameters; Jacobian grad D_k . d pi / d x_c . d x_c / dp),
+  the rendering (X_i, c_i, the mask) redone from the moved camera 3 times per level.
+
+What each variant's cameras see (the texture of every prediction is then baked, as the scorer
+does, from the photos other than the left-out one k, through the variant's cameras):
+
+- ``fit``: the fit's cameras (today; reproduces the held-back check's numbers).
+- ``own``: for left-out k, camera k alone aligned to photo k against the texture baked from the
+  other 7 photos through the fit's cameras; the other cameras stay the fit's. Photo k's colours
+  touch only camera k's pose, never the texture of its prediction.
+- ``joint``: ``--rounds`` rounds, all 8 cameras at once (Jacobi): camera j aligned to photo j against
+  the texture baked from the other 7 through the previous round's cameras. One set of cameras for
+  all left-out views: like the fit, it uses every photo, so the other cameras of left-out k were
+  moved partly by photo k's colours (in the textures they were aligned against); the texture of
+  k's prediction is still baked only from the others' pixels.
+- ``strict``: for each left-out k separately, the ``joint`` rounds among the 7 others only (photo k
+  never read), then camera k aligned to photo k against the texture of the 7 aligned cameras.
+  Photo k's colours reach nothing but camera k's pose.
+
+Scored exactly as ``python -m bench leave_one_out_real``: face region = the rendered head's pixels
+through camera k (the variant's) inside the hull of photo k's points, eroded 1 px; PSNR in sRGB;
+the texture's side as the scorer picks it (1024 here); variants before (mean), after (select),
+after, local levelling. With ``--truth`` each camera's rotation error against the true camera is
+printed (``scripts/match_cameras.py``'s ``errors``: the fitted features aligned to the true ones
+by a similarity first).
+"""
+import argparse
+import copy
+import json
+import pathlib
+import shutil
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "scripts"))
+
+LUMA = np.array([0.2126, 0.7152, 0.0722])
+
+
+# ------------------------------------------------------------------------------------------------
+# Signals
+
+
+def grey(image):
+    """sqrt of the linear luminance of an (H, W, 3) linear image (roughly perceptual)."""
+    return np.sqrt(np.maximum(np.asarray(image, np.float64) @ LUMA, 0.0))
+
+
+def block_mean(image, s):
+    """Block average by s x s (crops the ragged edge): level-s pixel centres sit at the continuous
+    full-resolution coordinate s (i + 0.5), so a camera scaled by 1/s maps onto it exactly."""
+    if s == 1:
+        return image
+    h, w = image.shape[0] // s, image.shape[1] // s
+    return image[: h * s, : w * s].reshape(h, s, w, s, *image.shape[2:]).mean(axis=(1, 3))
+
+
+def masked_highpass(g, mask, sigma):
+    """g - G_sigma * (g m) / G_sigma * m; 0 where the mask's low-pass is under 0.05."""
+    from scipy import ndimage
+
+    w = ndimage.gaussian_filter(mask.astype(np.float64), sigma)
+    low = ndimage.gaussian_filter(g * mask, sigma) / np.maximum(w, 1e-9)
+    return np.where(w > 0.05, g - low, 0.0)
+
+
+def scaled(cam, s):
+    """The camera of pyramid level s (focal and principal point / s)."""
+    out = copy.deepcopy(cam)
+    out.focal_px = cam.focal_px / s
+    out.principal_point = cam.principal_point / s
+    out.width, out.height = cam.width // s, cam.height // s
+    return out
+
+
+def skew(v):
+    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+
+
+def moved(cam, p):
+    """Camera after the increment p = (w, v[, dlog f]): x_c' = exp([w]_x) x_c + v, f' = f e^dlogf."""
+    from core.camera import rodrigues
+
+    out = copy.deepcopy(cam)
+    dR = rodrigues(p[:3])
+    out.R = dR @ cam.R
+    out.t = dR @ cam.t + p[3:6]
+    if len(p) > 6:
+        out.focal_px = cam.focal_px * float(np.exp(p[6]))
+    return out
+
+
+# ------------------------------------------------------------------------------------------------
+# Alignment
+
+
+def model_view(V, T, tri_uvs, N, cam, texture, seen_map, s):
+    """Per level-s pixel: surface point, rendering's grey, validity (see the module docstring)."""
+    from bench.leave_one_out import rasterise, render_texture_map
+
+    rgb, tid_full = render_texture_map(V, T, tri_uvs, cam, texture)
+    seen, _ = render_texture_map(V, T, tri_uvs, cam, np.repeat(seen_map[..., None], 3, axis=2).astype(np.float32))
+    cover = block_mean((tid_full >= 0).astype(np.float64), s)
+    g = block_mean(grey(rgb), s)
+    seen_s = block_mean(seen[..., 0].astype(np.float64), s)
+    cs = scaled(cam, s)
+    tid, bary = rasterise(V, T, cs, 1)
+    tid, bary = tid[: g.shape[0], : g.shape[1]], bary[: g.shape[0], : g.shape[1]]
+    hit = tid >= 0
+    X = np.zeros(tid.shape + (3,))
+    X[hit] = np.einsum("nk,nkc->nc", bary[hit], V[T[tid[hit]]])
+    n = np.zeros(tid.shape + (3,))
+    n[hit] = np.einsum("nk,nkc->nc", bary[hit], N[T[tid[hit]]])
+    d = cam.center - X
+    cos = (n * d).sum(axis=2) / np.maximum(np.linalg.norm(n, axis=2) * np.linalg.norm(d, axis=2), 1e-12)
+    region = hit & (cover > 0.999)
+    return X, g, region, cos, seen_s
+
+
+def align_camera(V, T, tri_uvs, N, cam, texture, seen_map, photo, levels=(8, 4, 2, 1), renders=3, inner=4,
+                 sigma=3.0, focal=False, log=None, features=None, feature_weight=0.0, feature_px=2.4):
+    """Camera ``cam`` moved so that the head textured with ``texture`` agrees with ``photo`` (the
+    module docstring). ``seen_map`` (S, S) in [0, 1]: where some photo of the texture saw the
+    texel. ``features`` = (P (n, 3) fitted feature positions, uv (n, 2) the photo's points) and
+    ``feature_weight`` lam > 0 add lam sum_f |pi(P_f) - uv_f|^2 / feature_px^2 to the cost, the
+    photometric term counted in units of its own robust variance (an anchor to the detected points
+    against the weak mode of moving every camera round the head together). Returns the moved camera."""
+    from scipy import ndimage
+
+    from core.raster import sample_bilinear
+
+    photo_g = grey(photo)
+    npar = 7 if focal else 6
+    for s in levels:
+        P = block_mean(photo_g, s)
+        for _ in range(renders):
+            X, g, region, cos, seen_s = model_view(V, T, tri_uvs, N, cam, texture, seen_map, s)
+            c_img = masked_highpass(g, region, sigma)
+            D = masked_highpass(P, region, sigma)
+            use = ndimage.binary_erosion(region, iterations=2) & (cos > 0.25) & (seen_s > 0.5)
+            if use.sum() < 50:
+                break
+            Dy, Dx = np.gradient(D)
+            Xi, ci = X[use], c_img[use]
+            a = np.std(D[use]) / max(np.std(ci), 1e-9)
+            cs = scaled(cam, s)
+            grad = np.dstack([Dx, Dy]).astype(np.float32)
+            Df = D.astype(np.float32)
+
+            use_features = features is not None and feature_weight > 0
+            if use_features:
+                FP, Fuv = features[0], features[1] / s
+
+            def evaluate(p):
+                c2 = moved(cs, p)
+                xc = c2.to_camera(Xi)
+                px = c2.focal_px * xc[:, :2] / xc[:, 2:3] + c2.principal_point
+                r = sample_bilinear(Df, px[:, 0], px[:, 1]).astype(np.float64) - a * ci
+                return r, xc, px
+
+            def feature_terms(p):
+                c2 = moved(cs, p)
+                xc = c2.to_camera(FP)
+                e = c2.focal_px * xc[:, :2] / xc[:, 2:3] + c2.principal_point - Fuv
+                return e, xc, c2.focal_px
+
+            def robust_cost(r, delta, p=None):
+                ar = np.abs(r)
+                cost = np.where(ar <= delta, 0.5 * r * r, delta * (ar - 0.5 * delta)).sum()
+                if use_features:
+                    e = feature_terms(p)[0]
+                    cost += 0.5 * feature_weight * (delta / 1.345) ** 2 * (e ** 2).sum() / (feature_px / s) ** 2
+                return cost
+
+            p = np.zeros(npar)
+            r, xc, px = evaluate(p)
+            delta = 1.345 * 1.4826 * np.median(np.abs(r - np.median(r))) + 1e-9
+            cost = robust_cost(r, delta, p)
+            lam = 1e-3
+            for _ in range(inner):
+                gxy = sample_bilinear(grad, px[:, 0], px[:, 1]).astype(np.float64)
+                f = cs.focal_px * np.exp(p[6]) if focal else cs.focal_px
+                z = xc[:, 2]
+                # d pi / d x_c = f / z [[1, 0, -x/z], [0, 1, -y/z]]
+                dpi = np.zeros((len(z), 2, 3))
+                dpi[:, 0, 0] = f / z
+                dpi[:, 1, 1] = f / z
+                dpi[:, 0, 2] = -f * xc[:, 0] / z ** 2
+                dpi[:, 1, 2] = -f * xc[:, 1] / z ** 2
+                gx = np.einsum("nk,nkc->nc", gxy, dpi)  # d r / d x_c
+                J = np.zeros((len(z), npar))
+                # the increment is composed on the left of the current (moved) camera: d x_c = -[x_c]_x dw + dv
+                J[:, 0:3] = np.cross(xc, gx)  # gx . (-[x_c]_x dw) = (x_c x gx) . dw
+                J[:, 3:6] = gx
+                if focal:
+                    J[:, 6] = (gxy * (f * xc[:, :2] / z[:, None])).sum(axis=1)
+                w = np.where(np.abs(r) <= delta, 1.0, delta / np.maximum(np.abs(r), 1e-12))
+                A = J.T @ (J * w[:, None])
+                b = J.T @ (w * r)
+                if use_features:
+                    e, fxc, ff = feature_terms(p)
+                    fz = fxc[:, 2]
+                    Jf = np.zeros((len(fz), 2, npar))
+                    for row in range(2):
+                        d = np.zeros((len(fz), 3))
+                        d[:, row] = ff / fz
+                        d[:, 2] = -ff * fxc[:, row] / fz ** 2
+                        Jf[:, row, 0:3] = np.cross(fxc, d)
+                        Jf[:, row, 3:6] = d
+                        if focal:
+                            Jf[:, row, 6] = ff * fxc[:, row] / fz
+                    Jf = Jf.reshape(-1, npar)
+                    scale_f = feature_weight * (delta / 1.345) ** 2 / (feature_px / s) ** 2
+                    A = A + scale_f * Jf.T @ Jf
+                    b = b + scale_f * Jf.T @ e.reshape(-1)
+                improved = False
+                for _ in range(6):
+                    step = -np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), b)
+                    # compose: the new increment on top of p (exact for the camera, see ``moved``)
+                    trial_cam = moved(moved(cs, p), np.r_[step[:6], step[6:] if focal else []])
+                    q = _increment_between(cs, trial_cam, focal)
+                    r2, xc2, px2 = evaluate(q)
+                    c2 = robust_cost(r2, delta, q)
+                    if c2 < cost:
+                        p, r, xc, px, cost = q, r2, xc2, px2, c2
+                        lam = max(lam / 3, 1e-6)
+                        improved = True
+                        break
+                    lam *= 4
+                if not improved:
+                    break
+            # the level-s increment, applied to the full-resolution camera: rotation and
+            # translation are the same, the focal ratio too
+            cam = moved(cam, p)
+            if log is not None:
+                log.append((s, int(use.sum()), float(np.degrees(np.linalg.norm(p[:3]))), float(a)))
+    return cam
+
+
+def _increment_between(base, target, focal):
+    """p with moved(base, p) == target."""
+    from core.camera import rotation_vector
+
+    dR = target.R @ base.R.T
+    v = target.t - dR @ base.t
+    p = np.r_[rotation_vector(dR), v]
+    if focal:
+        p = np.r_[p, np.log(target.focal_px / base.focal_px)]
+    return p
+
+
+# ------------------------------------------------------------------------------------------------
+# The pipeline
+
+
+class Scene:
+    """The held-back check's fit: cameras, photos, head, face hulls, texture size."""
+
+    def __init__(self, photos_dir, points_file, work):
+        from bench.leave_one_out import render_texture_map
+        from bench.leave_one_out_real import REFERENCE_FACE_PIXELS, SIZE, hull_mask, prepare
+        from core.formats import read_cameras
+        from core.imageio import read_photo
+        from core.obj import read_obj
+        from core.texture import vertex_normals
+
+        points_path, self.notes = prepare(work, photos_dir, points_file)
+        points = json.loads(points_path.read_text())
+        cams_file = read_cameras(work / "fit" / "cameras.json")
+        self.cams_file = cams_file
+        self.cameras = cams_file.cameras
+        self.points3d = cams_file.points3d
+        self.names = [pathlib.Path(c.image).name for c in self.cameras]
+        self.images = [read_photo(cams_file.base_dir / c.image) for c in self.cameras]
+        named = {pathlib.Path(p["image"]).name: p["points"] for p in points["photos"]}
+        self.named = named
+        mesh = read_obj(work / "fit" / "fitted.obj")
+        self.V, self.T, self.tri_uvs = mesh.vertices, mesh.triangles(), mesh.triangle_uvs()
+        self.N = vertex_normals(self.V, self.T)
+        self.hulls = [hull_mask(list(named[n].values()), c.width, c.height) for n, c in zip(self.names, self.cameras)]
+        face_pixels = np.median([(h & (render_texture_map(self.V, self.T, self.tri_uvs, c, np.zeros((4, 4, 3), np.float32))[1]
+                                       >= 0)).sum() for h, c in zip(self.hulls, self.cameras)])
+        scale = max(1.0, float(np.sqrt(face_pixels / REFERENCE_FACE_PIXELS)))
+        self.size = int(min(2048, SIZE * 2 ** max(0, int(np.ceil(np.log2(scale) - 1e-9)))))
+
+    def bake(self, cams, views, **kwargs):
+        from core.texture import bake_texture
+
+        return bake_texture(self.V, self.T, self.tri_uvs, [cams[j] for j in views], [self.images[j] for j in views],
+                            self.size, **kwargs)
+
+    feature_weight = 0.0
+
+    def align(self, cams, k, views, focal, log=None):
+        """Camera k aligned to photo k against the select bake of ``views`` (k not among them); with
+        ``feature_weight`` > 0 also to photo k's own points (the fit's 3D features)."""
+        assert k not in views
+        result = self.bake(cams, views, blend="select")
+        seen = (result.coverage > 0.05).astype(np.float32)
+        own = self.named[self.names[k]]
+        common = [n for n in own if n in self.points3d]
+        features = (np.array([self.points3d[n] for n in common]), np.array([own[n] for n in common]))
+        return align_camera(self.V, self.T, self.tri_uvs, self.N, cams[k], result.texture, seen, self.images[k],
+                            focal=focal, log=log, features=features, feature_weight=self.feature_weight)
+
+    def joint(self, cams, members, rounds, focal, tag="", score_rounds=False):
+        """``rounds`` Jacobi rounds over ``members``: each aligned against the bake of the other members.
+        ``score_rounds``: print the after (select) median over all views after each round."""
+        cams = list(cams)
+        for r in range(rounds):
+            new = list(cams)
+            for j in members:
+                log = []
+                new[j] = self.align(cams, j, [i for i in members if i != j], focal, log)
+                print(f"  {tag}round {r + 1} camera {self.names[j]}: moved {_angle(cams[j], new[j]):.2f} deg "
+                      f"(levels: {' '.join(f'{s}:{d:.2f}' for s, _, d, _ in log)})", flush=True)
+            cams = new
+            if score_rounds and r < rounds - 1:
+                after = [self.score(cams, k, labels=("after",))["after"] for k in range(len(cams))]
+                print(f"  {tag}after round {r + 1}: after (select) median {np.median(after):.2f} dB, lowest "
+                      f"{min(after):.2f} dB ({' '.join(f'{v:.2f}' for v in after)})", flush=True)
+        return cams
+
+    refine = False
+
+    def score(self, cams, k, labels=None):
+        """The scorer's before / after / local levelling (and, with ``refine``, after + refine) PSNR
+        of left-out k with the cameras ``cams``."""
+        from scipy import ndimage
+
+        from bench.leave_one_out import render_texture_map
+        from bench.leave_one_out_real import psnr, variants
+        from core.colour import linear_to_srgb
+
+        others = [j for j in range(len(cams)) if j != k]
+        photo_s = linear_to_srgb(self.images[k]).astype(np.float64)
+        _, tid = render_texture_map(self.V, self.T, self.tri_uvs, cams[k], np.zeros((4, 4, 3), np.float32))
+        face = ndimage.binary_erosion((tid >= 0) & self.hulls[k], iterations=1)
+        row = {}
+        for label, kwargs in variants().items():
+            if labels is not None and label not in labels:
+                continue
+            result = self.bake(cams, others, **kwargs)
+            pred = render_texture_map(self.V, self.T, self.tri_uvs, cams[k], result.texture)[0]
+            row[label] = psnr(linear_to_srgb(pred), photo_s, face)
+        if self.refine and labels is None:
+            from core.formats import read_landmarks
+            from core.refine import refine_surface
+            from core.texture import bake_texture
+
+            landmarks = read_landmarks(REPO / "core" / "data" / "generic_head_landmarks.json", n_vertices=len(self.V))
+            ocams, oimgs = [cams[j] for j in others], [self.images[j] for j in others]
+            refined = refine_surface(self.V, self.T, ocams, oimgs, fixed=sorted(landmarks.values())).vertices
+            result = bake_texture(refined, self.T, self.tri_uvs, ocams, oimgs, self.size, **variants()["after"])
+            pred = render_texture_map(refined, self.T, self.tri_uvs, cams[k], result.texture)[0]
+            row["after + refine"] = psnr(linear_to_srgb(pred), photo_s, face)
+        return row
+
+
+def _angle(a, b):
+    from core.camera import rotation_angle_deg
+
+    return rotation_angle_deg(a.R, b.R)
+
+
+def rotation_errors(scene, cams, truth):
+    from match_cameras import errors
+
+    return errors(cams, scene.points3d, truth, cams)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--photos", required=True)
+    parser.add_argument("--points", required=True)
+    parser.add_argument("--truth")
+    parser.add_argument("--variants", default="fit,own,joint,strict")
+    parser.add_argument("--rounds", type=int, default=2)
+    parser.add_argument("--focal", action="store_true", help="also align the focal length")
+    parser.add_argument("--views", help="comma-separated indices of the left-out views to score (default all)")
+    parser.add_argument("--feature-weight", type=float, default=0.0,
+                        help="anchor to photo k's own points (0: photometric only)")
+    parser.add_argument("--refine", action="store_true", help="also score after + refine (core.refine, the others)")
+    parser.add_argument("--score-rounds", action="store_true", help="joint: the after median after each round")
+    parser.add_argument("--out", help="JSON of the rows and the cameras' errors")
+    args = parser.parse_args(argv)
+    from threadpoolctl import threadpool_limits
+
+    truth = json.loads(pathlib.Path(args.truth).read_text()) if args.truth else None
+    work = pathlib.Path(tempfile.mkdtemp(prefix="photoalign-"))
+    out = {"args": vars(args), "rows": {}, "errors": {}}
+    try:
+        t0 = time.perf_counter()
+        scene = Scene(args.photos, args.points, work)
+        scene.feature_weight, scene.refine = args.feature_weight, args.refine
+        print(f"fit: {scene.notes['fit']}; texture {scene.size}^2; photos {' '.join(scene.names)}", flush=True)
+        K = len(scene.cameras)
+        views = [int(v) for v in args.views.split(",")] if args.views else list(range(K))
+        with threadpool_limits(limits=1):
+            for variant in args.variants.split(","):
+                rows, errs = {}, {}
+                if variant == "fit":
+                    sets = {k: scene.cameras for k in views}
+                elif variant == "own":
+                    sets = {}
+                    for k in views:
+                        log = []
+                        ck = scene.align(scene.cameras, k, [j for j in range(K) if j != k], args.focal, log)
+                        print(f"  own {scene.names[k]}: moved {_angle(scene.cameras[k], ck):.2f} deg", flush=True)
+                        sets[k] = [ck if j == k else c for j, c in enumerate(scene.cameras)]
+                elif variant == "joint":
+                    cams = scene.joint(scene.cameras, list(range(K)), args.rounds, args.focal, score_rounds=args.score_rounds)
+                    sets = {k: cams for k in views}
+                elif variant == "strict":
+                    sets = {}
+                    for k in views:
+                        others = [j for j in range(K) if j != k]
+                        cams = scene.joint(scene.cameras, others, args.rounds, args.focal, tag=f"[k={k}] ")
+                        ck = scene.align(cams, k, others, args.focal)
+                        sets[k] = [ck if j == k else c for j, c in enumerate(cams)]
+                else:
+                    raise SystemExit(f"unknown variant {variant!r}")
+                for k in views:
+                    rows[scene.names[k]] = scene.score(sets[k], k)
+                    if truth:
+                        errs[scene.names[k]] = rotation_errors(scene, sets[k], truth)
+                    print(f"{variant} {scene.names[k]}: " + ", ".join(f"{lab} {v:.2f} dB" for lab, v in
+                                                                     rows[scene.names[k]].items())
+                          + (f"; camera k's rotation error {errs[scene.names[k]][k][0]:.2f} deg" if truth else ""),
+                          flush=True)
+                out["rows"][variant], out["errors"][variant] = rows, errs
+                out.setdefault("cameras", {})[variant] = {
+                    scene.names[k]: [dict(R=c.R.tolist(), t=c.t.tolist(), f=c.focal_px) for c in sets[k]] for k in views}
+                print(report(variant, rows, errs, scene.names, views), flush=True)
+                if args.out:
+                    pathlib.Path(args.out).write_text(json.dumps(out, indent=1))
+        print(f"total {time.perf_counter() - t0:.0f} s")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return 0
+
+
+def report(variant, rows, errs, names, views):
+    labels = list(next(iter(rows.values())))
+    lines = [f"### {variant}", "| left out | " + " | ".join(labels) + (" | camera k's rotation error |" if errs else " |"),
+             "|---|" + "---|" * (len(labels) + (1 if errs else 0))]
+    for k in views:
+        n = names[k]
+        lines.append(f"| {n} | " + " | ".join(f"{rows[n][lab]:.2f}" for lab in labels)
+                     + (f" | {errs[n][k][0]:.1f} deg |" if errs else " |"))
+    lines.append("| median (lowest) | " + " | ".join(
+        f"{np.median([r[lab] for r in rows.values()]):.2f} ({min(r[lab] for r in rows.values()):.2f})" for lab in labels)
+        + (f" | {np.median([errs[names[k]][k][0] for k in views]):.1f} deg |" if errs else " |"))
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
