@@ -5,7 +5,11 @@ held-back check".)
     OPENBLAS_NUM_THREADS=1 FACESYNTH_SHARED_DATA=/work/shared/data \\
     .venv-core/bin/python scripts/align_cameras_photometric.py --photos DIR/photos \\
         --points DIR/detected.json [--truth DIR/truth_cameras.json] \\
-        [--variants fit,own,joint,strict] [--rounds 2] [--focal] [--out OUT.json]
+        [--variants fit,own,joint,strict] [--rounds 2] [--focal] [--refine] [--score-rounds] \\
+        [--feature-weight 0] [--hull-points P.json] [--size S] [--out OUT.json]
+    .venv-core/bin/python scripts/align_cameras_photometric.py --summarise OUT.json ... [--truth T.json]
+
+(``DIR`` from ``scripts/detect_renders.py``; ``--summarise`` prints the tables of ``--out`` files.)
 
 The fit is the held-back check's own (``bench.leave_one_out_real.prepare``: ``python -m core fit``
 on all the photos, the default head). Then each camera is moved (6 dof, and the focal length with
@@ -397,12 +401,75 @@ def _angle(a, b):
 
 
 def rotation_errors(scene, cams, truth):
+    """Per camera (rotation error, true features' reprojection px): ``match_cameras.errors``."""
     from match_cameras import errors
 
     return errors(cams, scene.points3d, truth, cams)
 
 
+def relative_rotation_errors(rotations, names, truth):
+    """Per camera, degrees: angle(R_i Q, R_i^true), Q the one rotation of the world that best takes
+    the fitted cameras' rotations onto the true ones (Q = polar(sum_i R_i^T R_i^true), the chordal
+    L2 mean). Free of the gauge and of the head's shape: how well the cameras agree with each
+    other (their relative rotations), which is what a bake from several of them needs."""
+    by_name = {pathlib.Path(p["image"]).name: np.array(p["R"]) for p in truth["photos"]}
+    true = [by_name[n] for n in names]
+    M = sum(np.asarray(R).T @ Rt for R, Rt in zip(rotations, true))
+    u, _, vt = np.linalg.svd(M)
+    Q = u @ np.diag([1, 1, np.linalg.det(u @ vt)]) @ vt
+    out = []
+    for R, Rt in zip(rotations, true):
+        d = np.asarray(R) @ Q @ Rt.T
+        out.append(float(np.degrees(np.arccos(np.clip((np.trace(d) - 1) / 2, -1, 1)))))
+    return out
+
+
+def summarise(paths, truth_path, labels=("before", "after", "after, local levelling", "after + refine")):
+    """Tables from the ``--out`` files: PSNR per left-out view for every (file, variant), then the
+    camera errors: camera k's in the set its prediction used (``match_cameras.errors``'s rotation
+    error and its true features' reprojection, px; and ``relative_rotation_errors``)."""
+    truth = json.loads(pathlib.Path(truth_path).read_text()) if truth_path else None
+    runs = []
+    for path in paths:
+        data = json.loads(pathlib.Path(path).read_text())
+        for variant, rows in data["rows"].items():
+            runs.append((f"{pathlib.Path(path).stem}:{variant}", rows, data["errors"].get(variant, {}),
+                         data.get("cameras", {}).get(variant, {})))
+    for name, rows, errs, cams in runs:
+        names = list(rows)
+        present = [lab for lab in labels if lab in rows[names[0]]]
+        print(f"\n{name}\n\n| left out | " + " | ".join(present) + " |\n|---|" + "---|" * len(present))
+        for n in names:
+            print(f"| {n} | " + " | ".join(f"{rows[n][lab]:.2f}" for lab in present) + " |")
+        print("| median (lowest) | " + " | ".join(
+            f"{np.median([rows[n][lab] for n in names]):.2f} ({min(rows[n][lab] for n in names):.2f})"
+            for lab in present) + " |")
+    if truth is None:
+        return
+    print("\nCamera k's errors in the set its prediction used (rotation against truth, degrees / true features' "
+          "reprojection, px / relative rotation, degrees):\n")
+    first = runs[0][1]
+    names = list(first)
+    print("| cameras | " + " | ".join(n.split("_")[0] for n in names) + " | median |\n|---|" + "---|" * (len(names) + 1))
+    for name, rows, errs, cams in runs:
+        if not errs or not cams:
+            continue
+        order = list(cams[names[0]] and rows)
+        cells, rot = [], []
+        for k, n in enumerate(order):
+            rel = relative_rotation_errors([c["R"] for c in cams[n]], order, truth)[k]
+            a, px = errs[n][k]
+            cells.append(f"{a:.1f} / {px:.1f} / {rel:.1f}")
+            rot.append((a, px, rel))
+        med = np.median(np.array(rot), axis=0)
+        print(f"| {name} | " + " | ".join(cells) + f" | {med[0]:.1f} / {med[1]:.1f} / {med[2]:.1f} |")
+
+
 def main(argv=None):
+    if argv is None and len(sys.argv) > 1 and sys.argv[1] == "--summarise":
+        truth = sys.argv[sys.argv.index("--truth") + 1] if "--truth" in sys.argv else None
+        summarise([a for a in sys.argv[2:] if a.endswith(".json") and a != truth], truth)
+        return 0
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--photos", required=True)
     parser.add_argument("--points", required=True)
@@ -415,6 +482,9 @@ def main(argv=None):
                         help="anchor to photo k's own points (0: photometric only)")
     parser.add_argument("--refine", action="store_true", help="also score after + refine (core.refine, the others)")
     parser.add_argument("--score-rounds", action="store_true", help="joint: the after median after each round")
+    parser.add_argument("--hull-points", help="score over the hulls of THIS points file's points instead "
+                        "(e.g. exact points' fit scored over the detected points' face region)")
+    parser.add_argument("--size", type=int, help="the texture's side (default: the scorer's choice)")
     parser.add_argument("--out", help="JSON of the rows and the cameras' errors")
     args = parser.parse_args(argv)
     from threadpoolctl import threadpool_limits
@@ -426,6 +496,15 @@ def main(argv=None):
         t0 = time.perf_counter()
         scene = Scene(args.photos, args.points, work)
         scene.feature_weight, scene.refine = args.feature_weight, args.refine
+        if args.hull_points:
+            from bench.leave_one_out_real import hull_mask
+
+            other = {pathlib.Path(p["image"]).name: p["points"]
+                     for p in json.loads(pathlib.Path(args.hull_points).read_text())["photos"]}
+            scene.hulls = [hull_mask(list(other[n].values()), c.width, c.height)
+                           for n, c in zip(scene.names, scene.cameras)]
+        if args.size:
+            scene.size = args.size
         print(f"fit: {scene.notes['fit']}; texture {scene.size}^2; photos {' '.join(scene.names)}", flush=True)
         K = len(scene.cameras)
         views = [int(v) for v in args.views.split(",")] if args.views else list(range(K))
