@@ -394,6 +394,20 @@ class Scene:
         return row
 
 
+def orbited(cam, centre, degrees, seed=0):
+    """``cam`` turned by ``degrees`` about a random axis through ``centre`` (the head stays in view):
+    a known misplacement for the self-check ``--perturb``."""
+    from core.camera import rodrigues
+
+    axis = np.random.default_rng(seed).normal(size=3)
+    Q = rodrigues(np.radians(degrees) * axis / np.linalg.norm(axis))
+    out = copy.deepcopy(cam)
+    # world points X seen as before from the orbited camera when X' = centre + Q (X - centre)
+    out.R = cam.R @ Q.T
+    out.t = cam.t - out.R @ centre + cam.R @ centre
+    return out
+
+
 def _angle(a, b):
     from core.camera import rotation_angle_deg
 
@@ -484,6 +498,8 @@ def main(argv=None):
     parser.add_argument("--score-rounds", action="store_true", help="joint: the after median after each round")
     parser.add_argument("--hull-points", help="score over the hulls of THIS points file's points instead "
                         "(e.g. exact points' fit scored over the detected points' face region)")
+    parser.add_argument("--perturb", type=float, default=0.0,
+                        help="own: first orbit camera k by this many degrees about the head (a self-check)")
     parser.add_argument("--size", type=int, help="the texture's side (default: the scorer's choice)")
     parser.add_argument("--out", help="JSON of the rows and the cameras' errors")
     args = parser.parse_args(argv)
@@ -517,8 +533,17 @@ def main(argv=None):
                     sets = {}
                     for k in views:
                         log = []
-                        ck = scene.align(scene.cameras, k, [j for j in range(K) if j != k], args.focal, log)
-                        print(f"  own {scene.names[k]}: moved {_angle(scene.cameras[k], ck):.2f} deg", flush=True)
+                        start = scene.cameras
+                        if args.perturb:
+                            start = list(start)
+                            start[k] = orbited(start[k], scene.V.mean(axis=0), args.perturb, seed=k)
+                        ck = scene.align(start, k, [j for j in range(K) if j != k], args.focal, log)
+                        print(f"  own {scene.names[k]}: moved {_angle(start[k], ck):.2f} deg"
+                              + (f"; from the fit's camera: {_angle(scene.cameras[k], start[k]):.2f} deg before, "
+                                 f"{_angle(scene.cameras[k], ck):.2f} deg after; its centre "
+                                 f"{np.linalg.norm(scene.cameras[k].center - start[k].center):.2f} -> "
+                                 f"{np.linalg.norm(scene.cameras[k].center - ck.center):.2f} units"
+                                 if args.perturb else ""), flush=True)
                         sets[k] = [ck if j == k else c for j, c in enumerate(scene.cameras)]
                 elif variant == "joint":
                     cams = scene.joint(scene.cameras, list(range(K)), args.rounds, args.focal, score_rounds=args.score_rounds)
