@@ -955,7 +955,7 @@ def _choose_photos(V, tris, selected, uv, geo, cameras, gains, weights, where_px
     sub_colours = np.empty((K, len(sub), 3), dtype=np.float32)
     for k in range(K):
         # as sample_at_texels(..., gains[k]) applies the gain: float32 samples times float32 gains
-        np.multiply(sub_samples[k].astype(np.float32), gains[k].astype(np.float32), out=sub_colours[k])
+        np.multiply(sub_samples[k], gains[k].astype(np.float32), out=sub_colours[k])
     mean_w, visible, spread, disagreement = triangle_statistics(geo.triangle, m, weights, sub, sub_colours,
                                                                 [q[0] for q in where_px])
     density = np.column_stack([pixels_per_texel(V, tris[selected], uv, cam, size) for cam in cameras])

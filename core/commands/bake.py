@@ -39,6 +39,8 @@ import time
 import warnings
 
 NAME = "bake"
+#: bake's and refine's words for a mesh no photo sees ({}: what of it, e.g. " (its chosen faces)", or nothing)
+NOTHING_SEEN = "no photo sees the mesh{}: is it the mesh these cameras were fitted to (same units, same up axis)?"
 HELP = "bake the texture map of a fitted mesh from the photos in cameras.json (texture.png, coverage.png)"
 
 
@@ -95,6 +97,7 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
     Shared by ``bake`` and ``fit --bake``."""
     import numpy as np
 
+    from ..camera import any_in_view
     from ..errors import InputError
     from ..formats import read_cameras
     from ..imageio import encode_png, photo_size, read_photo
@@ -149,14 +152,11 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
         face_mask = by_face if face_mask is None else face_mask & by_face
     # Photos: check every file and size before reading any pixels.
     cameras = cams_file.cameras
-    from ..camera import any_in_view
-
     baked = triangles if face_mask is None else triangles[face_mask]
     if len(baked) and not any_in_view(V, cameras, baked):
-        # (the same words as after a bake that saw nothing, below: said before the work)
-        chosen = "" if face_mask is None else " (its chosen faces)"
-        raise InputError(f"no photo sees the mesh{chosen}: is it the mesh these cameras were fitted to "
-                         f"(same units, same up axis)?", source=str(mesh_path))
+        # (what a bake that saw nothing says below, said before the work)
+        raise InputError(NOTHING_SEEN.format("" if face_mask is None else " (its chosen faces)"),
+                         source=str(mesh_path))
     paths = []
     for i, cam in enumerate(cameras):
         path = cams_file.base_dir / cam.image
@@ -240,8 +240,7 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
         # which a mesh in other units or placement than the cameras' gives (nothing is staged
         # for good until this returns).
         chosen = "" if face_mask is None and (udim or cylindrical or tile == 1001) else " (its chosen faces)"
-        raise InputError(f"no photo sees the mesh{chosen}: is it the mesh these cameras were fitted to "
-                         f"(same units, same up axis)?", source=str(mesh_path))
+        raise InputError(NOTHING_SEEN.format(chosen), source=str(mesh_path))
     if cylindrical:
         uv_list = tri_uvs.reshape(-1, 2)
         corners = mesh.triangle_corners()

@@ -134,8 +134,8 @@ def run(args):
     for warning in caught:
         if not issubclass(warning.category, UserWarning):  # numpy's: as Python shows it
             warnings.showwarning(warning.message, warning.category, warning.filename, warning.lineno)
-    unseen = "no photo sees the mesh{}: is it the mesh these cameras were fitted to (same units, same up axis)?"
     from ..camera import any_in_view
+    from .bake import NOTHING_SEEN as unseen
 
     if not any_in_view(mesh.vertices, cameras):
         raise InputError(unseen.format(""), source=str(args.mesh))
