@@ -529,11 +529,18 @@ def estimate_gains(samples, weights, reference=None, min_common=50):
     if reference is None:
         reference = int(np.argmax(weights.sum(axis=1)))
     # Log colours as channel rows (K of (3, n)): the medians below partition contiguous rows.
+    # Only the usable texels' logs are computed (the medians below read no others); the test is
+    # on each texel's darkest channel, in float64 as the logs are.
     logs, usable = [], []
     for k in range(K):
-        s = np.asarray(samples[k], dtype=np.float64)
-        ok = (weights[k] > 0) & np.all(s > 1e-3, axis=1)
-        logs.append(np.log(np.maximum(s.T, 1e-12)))
+        s = np.asarray(samples[k]).reshape(-1, 3)
+        darkest = np.minimum(np.minimum(s[:, 0], s[:, 1]), s[:, 2]).astype(np.float64)  # (not min(axis=1): slow)
+        ok = (weights[k] > 0) & (darkest > 1e-3)
+        at = np.flatnonzero(ok)
+        log_k = np.zeros((3, len(s)))
+        for c in range(3):
+            log_k[c, at] = np.log(s[:, c].take(at).astype(np.float64))
+        logs.append(log_k)
         usable.append(ok)
     rows, rhs, wts = [], [], []
     for k in range(K):
@@ -542,7 +549,7 @@ def estimate_gains(samples, weights, reference=None, min_common=50):
             n = len(both)
             if n < min_common:
                 continue
-            r = np.median(logs[k][:, both] - logs[l][:, both], axis=1)
+            r = np.median(logs[k][:, both] - logs[l][:, both], axis=1, overwrite_input=True)
             row = np.zeros(K)
             row[k], row[l] = 1.0, -1.0
             rows.append(row)
