@@ -236,6 +236,23 @@ def place_rigid_parts(generic_vertices, deformed_vertices, parts, landmarks, tar
     return out, placed
 
 
+def parts_option(value, vertices):
+    """The rigid parts a command's ``--parts VALUE`` asks for, for a mesh of ``vertices``.
+
+    ``None`` (the option not given): the default head's parts when the mesh is the default head
+    (``parts_if_default_head``), else none. ``"none"``: no rigid parts, even on the default head
+    (its eyeballs are then bent with the skin, as any other vertices). Anything else: a parts
+    file, read by ``read_parts`` (a file that is named ``none`` is given as ``./none``).
+
+    Returns the parts dict, or None for no rigid parts.
+    """
+    if value is None:
+        return parts_if_default_head(vertices)
+    if str(value) == "none":
+        return None
+    return read_parts(value, len(vertices))
+
+
 def parts_if_default_head(vertices, parts=None, tolerance=1e-3):
     """The default head's parts when ``vertices`` are the default head's (in any unit, place or
     fitted shape), else None.

@@ -32,7 +32,8 @@ def add_arguments(parser):
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--parts", default=None,
                         help="parts.json: the mesh's rigid parts, moved rigidly by the fit (default: the default "
-                             "head's eyeballs when --mesh is the default head, core/data/generic_head_parts.json)")
+                             "head's eyeballs when --mesh is the default head, core/data/generic_head_parts.json); "
+                             "'none': no rigid parts")
     parser.add_argument("--no-refine", action="store_true",
                         help="skip the joint Levenberg-Marquardt refinement (the paper's two stages only)")
     parser.add_argument("--max-passes", type=int, default=100,
@@ -90,9 +91,9 @@ def run(args):
         landmarks = read_landmarks(args.landmarks, n_vertices=mesh.n_vertices)
         if len(mesh.face_offsets) < 2:
             raise InputError("the mesh has no faces", source=args.mesh)
-        from ..head_parts import parts_if_default_head, read_parts
+        from ..head_parts import parts_option
 
-        parts = read_parts(args.parts, mesh.n_vertices) if args.parts else parts_if_default_head(mesh.vertices)
+        parts = parts_option(args.parts, mesh.vertices)
         from ..imageio import photo_size
 
         # Fail before the fit, not after it. A photo that is there must have points.json's

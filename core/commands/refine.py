@@ -31,7 +31,7 @@ def add_arguments(parser):
     parser.add_argument("--parts", default=None,
                         help="parts.json: the mesh's rigid parts (eyeballs), moved rigidly, never bent (default: "
                              "the default head's, when the mesh is the default head, "
-                             "core/data/generic_head_parts.json)")
+                             "core/data/generic_head_parts.json); 'none': no rigid parts")
     parser.add_argument("--search", type=float, default=None,
                         help="largest offset along the normal, mesh units (default 1.5%% of the mesh's diagonal)")
     parser.add_argument("--smoothness", type=float, default=0.5, help="weight of the smoothness term (default 0.5)")
@@ -110,10 +110,10 @@ def run(args):
         triangles = mesh.triangles()
         if len(triangles) == 0:
             raise InputError("the mesh has no faces with three or more corners", source=str(args.mesh))
-        from ..head_parts import parts_if_default_head, read_parts
+        from ..head_parts import parts_if_default_head, parts_option
 
         default_parts = parts_if_default_head(mesh.vertices)  # None: not the default head
-        parts = read_parts(args.parts, mesh.n_vertices) if args.parts else default_parts
+        parts = parts_option(args.parts, mesh.vertices)
         fixed = None
         if args.landmarks is not None:
             fixed = sorted(read_landmarks(args.landmarks, n_vertices=mesh.n_vertices).values())

@@ -463,6 +463,11 @@ def test_fit_command_keeps_the_default_heads_eyeballs_rigid_and_reads_parts(tmp_
     assert result.returncode == 0, result.stderr
     bent = read_obj(tmp_path / "out2" / "fitted.obj").vertices
     assert _sphere_spread(bent[parts["parts"][0]["first"]:parts["parts"][0]["first"] + 458]) > 0.01
+    # ``--parts none`` says the same without a file
+    result = run_fit(paths, tmp_path / "out4", "--parts", "none")
+    assert result.returncode == 0, result.stderr
+    bent = read_obj(tmp_path / "out4" / "fitted.obj").vertices
+    assert _sphere_spread(bent[parts["parts"][0]["first"]:parts["parts"][0]["first"] + 458]) > 0.01
     bad = tmp_path / "bad.json"
     bad.write_text('{"parts": [{"name": "x", "first": 99999, "count": 5}]}')
     result = run_fit(paths, tmp_path / "out3", "--parts", str(bad))

@@ -263,10 +263,11 @@ def test_cli_unknown_keys_are_one_warning_line_each(files, tmp_path):
     assert "FormatWarning" not in run.stderr
 
 
-def _default_head_through_noise(tmp_path):
+def _default_head_through_noise(tmp_path, *options):
     """The default head (as fit leaves it: here the generic shape itself) through three cameras
     whose photos are smooth noise, so that the photo-consistency moves vertices somewhere; the
-    mesh refined by ``python -m core refine`` without --landmarks. (generic vertices, refined)."""
+    mesh refined by ``python -m core refine`` without --landmarks (and with ``options``).
+    (generic vertices, refined)."""
     from scipy import ndimage
 
     from core.camera import Camera
@@ -293,7 +294,7 @@ def _default_head_through_noise(tmp_path):
                        "principal_point": [128.0, 128.0], "R": R.tolist(), "t": (-R @ eye).tolist()})
     (tmp_path / "cameras.json").write_text(json.dumps({"photos": photos}))
     run = _core("refine", "--cameras", tmp_path / "cameras.json", "--mesh", REPO / "core" / "data" / "generic_head.obj",
-                "--out", tmp_path / "out", "--levels", "1")
+                "--out", tmp_path / "out", "--levels", "1", *options)
     assert run.returncode == 0, run.stderr
     refined = read_obj(tmp_path / "out" / "refined.obj").vertices
     assert np.abs(refined - V).max() > 1e-4 * size  # the photos moved the surface somewhere
@@ -326,6 +327,33 @@ def test_cli_keeps_the_default_heads_eyeballs_spheres(tmp_path):
         after = np.linalg.norm(refined[first + pairs[:, 0]] - refined[first + pairs[:, 1]], axis=1)
         assert np.abs(after / before - 1.0).max() < 1e-9, part["name"]
     assert np.abs(refined[:parts["n_skin"]] - V[:parts["n_skin"]]).max() > 1e-3 * np.ptp(V, axis=0).max()
+
+
+def _eyeball_distance_change(V, refined):
+    """The largest relative change of a distance between two vertices of one of the default
+    head's eyeballs (core/data/generic_head_parts.json, read here by the test itself)."""
+    parts = json.loads((REPO / "core" / "data" / "generic_head_parts.json").read_text())
+    balls = [p for p in parts["parts"] if p["kind"] == "eyeball"]
+    pairs = np.random.default_rng(0).integers(0, balls[0]["count"], size=(2000, 2))
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    change = 0.0
+    for part in balls:
+        first = part["first"]
+        before = np.linalg.norm(V[first + pairs[:, 0]] - V[first + pairs[:, 1]], axis=1)
+        after = np.linalg.norm(refined[first + pairs[:, 0]] - refined[first + pairs[:, 1]], axis=1)
+        change = max(change, float(np.abs(after / before - 1.0).max()))
+    return change
+
+
+def test_cli_parts_none_refines_the_eyeballs_like_the_skin(tmp_path):
+    # ``--parts none`` turns the default head's rigid parts off: the eyeball vertices then move
+    # one by one along their normals, so distances within an eyeball change (measured: by 0.27
+    # to 0.30 of themselves; kept rigid, as by default, by 1e-14), while the features still
+    # keep their fitted positions.
+    V, refined = _default_head_through_noise(tmp_path, "--parts", "none")
+    assert _eyeball_distance_change(V, refined) > 0.05
+    features = sorted(json.loads((REPO / "core" / "data" / "generic_head_landmarks.json").read_text()).values())
+    assert np.abs(refined[features] - V[features]).max() == 0.0
 
 
 def test_cli_masks_leave_the_painted_regions_out(files, scene):
