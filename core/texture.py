@@ -106,18 +106,30 @@ class BakeResult:
 
     texture: np.ndarray
     coverage: np.ndarray
-    weights: np.ndarray
     per_view_textures: list = None
     gains: np.ndarray = None
     island: np.ndarray = None
-    triangle_map: np.ndarray = None
     overlap_texels: int = 0
     overlap_triangles: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     tile: int = None
     soft_weight: float = 0.0
-    labels: np.ndarray = None
     reference: int = None
     blend: str = "mean"
+    # ``weights``, ``triangle_map`` and ``labels`` are made from the covered texels' rows when
+    # first read (``python -m core bake`` writes neither: 36 MB at 1024^2 not filled for nothing).
+    texels: "_TexelRows" = field(default=None, repr=False, compare=False)
+
+    @property
+    def weights(self):
+        return self.texels.map("weights")
+
+    @property
+    def triangle_map(self):
+        return self.texels.map("triangle_map")
+
+    @property
+    def labels(self):
+        return self.texels.map("labels")
 
     def blend_weights(self):
         """(K, S, S): each photo's normalised weight m^k / sum_l m^l (0 where no photo sees).
@@ -128,6 +140,36 @@ class BakeResult:
         """
         total = self.weights.sum(axis=0)
         return (self.weights / np.where(total > 0, total, 1.0)).astype(np.float32)
+
+
+@dataclass
+class _TexelRows:
+    """Per covered texel (flat indices ``index`` into the S x S map): each photo's weight
+    (K, n), the source triangle (n,) and the label (n,) or None; their S x S maps on demand."""
+
+    size: int
+    index: np.ndarray
+    weights: np.ndarray
+    triangle: np.ndarray
+    label: np.ndarray = None
+    made: dict = field(default_factory=dict)
+
+    def map(self, name):
+        if name not in self.made:
+            S2 = self.size * self.size
+            if name == "weights":
+                out = np.zeros((len(self.weights), S2), dtype=np.float32)
+                for k in range(len(self.weights)):
+                    out[k][self.index] = self.weights[k]
+                out = out.reshape(len(self.weights), self.size, self.size)
+            elif self.label is None and name == "labels":
+                out = None
+            else:
+                out = np.full(S2, -1, dtype=np.int64)
+                out[self.index] = self.triangle if name == "triangle_map" else self.label
+                out = out.reshape(self.size, self.size)
+            self.made[name] = out
+        return self.made[name]
 
 
 # --------------------------------------------------------------------------------------------
@@ -1312,27 +1354,17 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         texture = to_map(geo.index, acc, confidence)
     coverage = np.zeros(S2, dtype=np.float32)
     coverage[geo.index] = coverage_t
-    weight_maps = np.zeros((K, S2), dtype=np.float32)
-    for k in range(K):
-        weight_maps[k][geo.index] = weights[k]
     per_view_textures = None
     if per_view:
         per_view_textures = [to_map(geo.index[idx], colour, np.ones(len(idx), bool))
                              for idx, colour in per_view_colours]
-    tri_map = np.full(S2, -1, dtype=np.int64)
-    tri_map[geo.index] = src_tri
-    label_map = None
-    if labels is not None:
-        label_map = np.full(S2, -1, dtype=np.int64)
-        label_map[geo.index] = np.where(seen, labels[geo.triangle], -1)
-        label_map = label_map.reshape(size, size)
+    texel_labels = None if labels is None else np.where(seen, texel_label, -1)
     report_progress(progress, 1.0, "done")
     return BakeResult(
-        texture=texture, coverage=coverage.reshape(size, size),
-        weights=weight_maps.reshape(K, size, size), per_view_textures=per_view_textures,
-        gains=gains, island=island, triangle_map=tri_map.reshape(size, size),
-        overlap_texels=geo.overlap_texels, overlap_triangles=np.unique(selected[geo.overlap_triangles]),
-        tile=tile, soft_weight=float(soft_weight), labels=label_map, reference=ref, blend=blend)
+        texture=texture, coverage=coverage.reshape(size, size), per_view_textures=per_view_textures,
+        gains=gains, island=island, overlap_texels=geo.overlap_texels,
+        overlap_triangles=np.unique(selected[geo.overlap_triangles]), tile=tile, soft_weight=float(soft_weight),
+        reference=ref, blend=blend, texels=_TexelRows(size, geo.index, weights, src_tri, texel_labels))
 
 
 def max_weight_step(result, min_total=None):
