@@ -248,7 +248,8 @@ def triangle_statistics(texel_triangle, n_triangles, weights, sub, sub_colours, 
     texel_triangle : (n,) triangle of each covered texel (0 .. n_triangles - 1)
     weights : (K, n) the texture weights m^k
     sub : (s,) indices into the n texels of a subsample (for the colour statistics)
-    sub_colours : (K, s, 3) linear colours of the photos at ``sub`` (NaN where unseen)
+    sub_colours : (K, s, 3) linear colours of the photos at ``sub`` (NaN where unseen), or
+        ``colour_rows(...)`` of them (the same figures, without converting here)
     seen_texels : optional list of K index arrays, the texels where m^k > 0 (the sums then
         run over those only: the same figures, the other texels add nothing)
 
@@ -270,11 +271,8 @@ def triangle_statistics(texel_triangle, n_triangles, weights, sub, sub_colours, 
         visible[:, k] = np.bincount(texel_triangle, weights=(weights[k] > 0).astype(np.float64),
                                     minlength=M) / count
     tri_s = texel_triangle[sub]
-    seen = ~np.isnan(sub_colours[..., 0])  # (K, s)
-    # Channels as contiguous rows (K, 3, s), unseen as 0: the sums over the 3 channels are 1-D
-    # additions (a sum over an axis of length 3 loops slowly). lum = their mean, as
-    # ``mean(axis=2)`` sums and divides.
-    colours = np.ascontiguousarray(np.nan_to_num(sub_colours).transpose(0, 2, 1))
+    colours, seen = sub_colours if isinstance(sub_colours, tuple) else colour_rows(sub_colours)
+    # lum = the channels' mean, as ``mean(axis=2)`` sums and divides.
     lum = colours[:, 0] + colours[:, 1]
     lum += colours[:, 2]
     lum /= 3
@@ -306,6 +304,28 @@ def triangle_statistics(texel_triangle, n_triangles, weights, sub, sub_colours, 
             rel = np.divide(d, m + 0.06 * n_ab, out=np.ones(M), where=n_ab > 0)
             disagreement[:, a, b] = disagreement[:, b, a] = np.minimum(rel, 1.0)
     return mean_w, visible, spread, disagreement
+
+
+def colour_rows(sub_colours, gains=None):
+    """(rows, seen) of photos' colours (K, s, 3) (NaN where unseen): rows (K, 3, s) float32,
+    each channel contiguous and times ``gains`` (K, 3) if given (as float32), 0 where unseen,
+    and seen (K, s) bool. ``triangle_statistics`` sums over the three channels as 1-D
+    additions (a sum over an axis of length 3 loops slowly); this is its input in that form.
+
+    ``sub_colours`` may also be a list of K (s, 3) arrays.
+    """
+    K = len(sub_colours)
+    s = len(sub_colours[0]) if K else 0
+    rows = np.empty((K, 3, s), dtype=np.float32)
+    for k in range(K):
+        for c in range(3):
+            if gains is None:
+                rows[k, c] = sub_colours[k][:, c]
+            else:
+                np.multiply(sub_colours[k][:, c], np.float32(gains[k][c]), out=rows[k, c])
+    seen = ~np.isnan(rows[:, 0])
+    np.copyto(rows, 0.0, where=np.isnan(rows))
+    return rows, seen
 
 
 def photo_sharpness(spread):

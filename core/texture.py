@@ -70,7 +70,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import InputError, report_progress
-from .labelling import (_grid, texel_rows_cols, band_weights, label_cost, label_triangles, low_pass_rows,
+from .labelling import (_grid, texel_rows_cols, band_weights, colour_rows, label_cost, label_triangles, low_pass_rows,
                         triangle_adjacency, triangle_statistics, seam_triangles, wide_weights)
 from .raster import depth_buffer, rasterise_uv, sample_at_texels, sample_bilinear
 from .view_dependent import view_weights  # noqa: F401  (re-exported: the contract's name)
@@ -1001,11 +1001,9 @@ def _choose_photos(V, tris, selected, uv, geo, cameras, gains, weights, where_px
     where ``sub_samples`` are the photos' colours without their gains (``sample_at_texels``)."""
     K, n = weights.shape
     m = len(selected)
-    sub_colours = np.empty((K, len(sub), 3), dtype=np.float32)
-    for k in range(K):
-        # as sample_at_texels(..., gains[k]) applies the gain: float32 samples times float32 gains
-        np.multiply(sub_samples[k], gains[k].astype(np.float32), out=sub_colours[k])
-    mean_w, visible, spread, disagreement = triangle_statistics(geo.triangle, m, weights, sub, sub_colours,
+    # as sample_at_texels(..., gains[k]) applies the gain: float32 samples times float32 gains
+    rows = colour_rows(sub_samples, gains.astype(np.float32))
+    mean_w, visible, spread, disagreement = triangle_statistics(geo.triangle, m, weights, sub, rows,
                                                                 [q[0] for q in where_px])
     density = np.column_stack([pixels_per_texel(V, tris[selected], uv, cam, size) for cam in cameras])
     cost = label_cost(mean_w, visible, density, spread)
