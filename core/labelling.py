@@ -465,9 +465,15 @@ def wide_weights(size, index, texel_label, K, sigma, max_side=512, grid=None):
     for k in range(K):
         blurred[..., k] = ndimage.gaussian_filter(counts[:, k].reshape(s, s).astype(np.float32), sig,
                                                   mode="constant", truncate=3.0)
-    blurred[..., K] = blurred[..., :K].sum(axis=2)
+    # The sum and the largest over the labels one map at a time (reductions over a short last
+    # axis loop slowly; the sum adds in the same order).
+    total, top = blurred[..., 0].copy(), blurred[..., 0].copy()
+    for k in range(1, K):
+        total += blurred[..., k]
+        np.maximum(top, blurred[..., k], out=top)
+    blurred[..., K] = total
     # Texels whose coarse cell is all one label (most) keep the indicator; the rest interpolate.
-    mixed = blurred[..., :K].max(axis=2) < blurred[..., K] * (1 - 1e-4)
+    mixed = top < total * (1 - 1e-4)
     mixed = ndimage.binary_dilation(mixed, iterations=1)
     near = np.flatnonzero(mixed.reshape(-1).take(cell))
     if len(near) == 0:
@@ -512,7 +518,9 @@ def low_pass_rows(grid, values, known, sigma, known_only=False):
             np.bincount(nz_cell, weights=values[c, nonzero], minlength=s * s).reshape(s, s).astype(np.float32),
             sig, mode="constant", truncate=3.0)
     vs[..., C] = ws
-    magnitude = np.abs(vs[..., :C]).max(axis=2)
+    magnitude = np.abs(vs[..., 0])
+    for c in range(1, C):  # (not max(axis=2): a reduction over a short last axis loops slowly)
+        np.maximum(magnitude, np.abs(vs[..., c]), out=magnitude)
     active = ndimage.binary_dilation(magnitude > 1e-7 * max(1.0, float(magnitude.max())), iterations=1)
     at = active.reshape(-1).take(cell)
     if known_only:
@@ -523,6 +531,8 @@ def low_pass_rows(grid, values, known, sigma, known_only=False):
     x, y = (cols[near] + 0.5) / block, (rows[near] + 0.5) / block
     sampled = sample_bilinear(vs, x, y)
     den = sampled[:, C]
-    good = den > 1e-6
-    out[:, near[good]] = (sampled[good, :C] / den[good, None]).T
+    good = np.flatnonzero(den > 1e-6)
+    at, den = near[good], den[good]
+    for c in range(C):  # one channel row at a time (not a transposed (m, C) scatter)
+        out[c, at] = sampled[:, c].take(good) / den
     return out
