@@ -418,21 +418,22 @@ def depth_buffer(pixels, depth, triangles, width, height, near=1e-9):
     return zbuf.reshape(int(height), int(width))
 
 
-def sample_at_texels(seen, image, texels, gain=None):
-    """(m, 3) float64 colours of one photo at ``texels`` (sorted texel indices), NaN where the
-    photo does not see them: ``seen`` is the photo's (idx, px) from the bake (its seen texels,
+def sample_at_texels(seen, image, texels, gain=None, dtype=np.float64):
+    """(m, 3) colours of one photo at ``texels`` (sorted texel indices), NaN where the photo
+    does not see them: ``seen`` is the photo's (idx, px) from the bake (its seen texels,
     sorted, and their pixel positions), sampled by ``sample_bilinear``, times ``gain`` (3,)
-    (float32, as the bake applies it) when given."""
+    (float32, as the bake applies it) when given. ``dtype``: of the result (float64 by
+    default; the samples are float32, so float32 holds them exactly)."""
     idx, px = seen
     texels = np.asarray(texels)
-    out = np.full((len(texels), 3), np.nan)
+    out = np.full((len(texels), 3), np.nan, dtype=dtype)
     if len(idx) and len(texels):
         end = int(max(idx[-1], texels[-1])) + 1
         if end <= 16 * (len(idx) + len(texels)):
             # Where each texel is among the seen ones, by a table over the texel numbers (a
             # scatter and a gather: a third of the binary searches' time on a bake's lists).
-            where = np.full(end, -1, dtype=np.int64)
-            where[idx] = np.arange(len(idx))
+            where = np.full(end, -1, dtype=np.int32 if len(idx) < 2**31 else np.int64)
+            where[idx] = np.arange(len(idx), dtype=where.dtype)
             pos = where.take(texels)
             hit = pos >= 0
         else:

@@ -1212,7 +1212,7 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         # The photos' colours over the labelling's subsample of the texels, without the gains
         # (the gains are estimated from them too, below).
         sub = _statistics_texels(n)
-        sub_samples = [sample_at_texels(where_px[k], images[k], sub).astype(np.float32) for k in range(K)]
+        sub_samples = [sample_at_texels(where_px[k], images[k], sub, dtype=np.float32) for k in range(K)]
     gains = np.ones((K, 3))
     if reference_texture is not None and equalise:
         report_progress(progress, 0.6, "levelling photo colours to the reference texture")
