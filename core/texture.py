@@ -989,8 +989,10 @@ def _mask_clearance(mask, margin):
 
 def _statistics_texels(n):
     """The subsample of the n covered texels the labelling's colour statistics (and the colour
-    gains, when a labelling follows) are taken over: every k-th, about 300 000."""
-    return np.arange(0, n, max(1, n // 300_000))
+    gains, when a labelling follows) are taken over: every k-th, about 150 000 (8 per triangle
+    of the ICT face; 300 000 gave the same PSNRs on ``texture_select``'s scene to 0.04 dB, and
+    cost 0.15-0.3 s more of a 1024^2 bake's 3 s: docs/benchmarks.md, "Bake speed")."""
+    return np.arange(0, n, max(1, n // 150_000))
 
 
 def _choose_photos(V, tris, selected, uv, geo, cameras, gains, weights, where_px, size, smoothness,

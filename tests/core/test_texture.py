@@ -170,7 +170,7 @@ def test_gain_equalisation_recovers_a_known_gain(sphere_scene):
 
 def test_gains_from_the_labellings_subsample_of_a_large_texture(sphere_scene):
     # At 1024^2 the band covers the whole tile (1 048 576 texels), so the labelling samples the
-    # photos at every 3rd texel (core.texture._statistics_texels) and the gains come from those
+    # photos at every 6th texel (core.texture._statistics_texels) and the gains come from those
     # samples: they must recover the known gains as closely as the small bake above, which
     # samples every texel (measured at both sizes: 9e-5 relative).
     from core.texture import _statistics_texels
