@@ -84,6 +84,8 @@ colour adjustment does the same with a Poisson solve). A misregistration of s te
 at most a smooth halo of relative height about s / (2.5 sigma) from the low band, spread over
 sigma, never a second edge.
 """
+from typing import NamedTuple
+
 import numpy as np
 
 from .raster import sample_bilinear
@@ -249,7 +251,7 @@ def triangle_statistics(texel_triangle, n_triangles, weights, sub, sub_colours, 
     weights : (K, n) the texture weights m^k
     sub : (s,) indices into the n texels of a subsample (for the colour statistics)
     sub_colours : (K, s, 3) linear colours of the photos at ``sub`` (NaN where unseen), or
-        ``colour_rows(...)`` of them (the same figures, without converting here)
+        ``colour_rows(...)`` of them (a ``ColourRows``: the same figures, not converted here)
     seen_texels : optional list of K index arrays, the texels where m^k > 0 (the sums then
         run over those only: the same figures, the other texels add nothing)
 
@@ -271,7 +273,7 @@ def triangle_statistics(texel_triangle, n_triangles, weights, sub, sub_colours, 
         visible[:, k] = np.bincount(texel_triangle, weights=(weights[k] > 0).astype(np.float64),
                                     minlength=M) / count
     tri_s = texel_triangle[sub]
-    colours, seen = sub_colours if isinstance(sub_colours, tuple) else colour_rows(sub_colours)
+    colours, seen = sub_colours if isinstance(sub_colours, ColourRows) else colour_rows(sub_colours)
     # lum = the channels' mean, as ``mean(axis=2)`` sums and divides.
     lum = colours[:, 0] + colours[:, 1]
     lum += colours[:, 2]
@@ -306,17 +308,27 @@ def triangle_statistics(texel_triangle, n_triangles, weights, sub, sub_colours, 
     return mean_w, visible, spread, disagreement
 
 
-def colour_rows(sub_colours, gains=None):
-    """(rows, seen) of photos' colours (K, s, 3) (NaN where unseen): rows (K, 3, s) float32,
-    each channel contiguous and times ``gains`` (K, 3) if given (as float32), 0 where unseen,
-    and seen (K, s) bool. ``triangle_statistics`` sums over the three channels as 1-D
-    additions (a sum over an axis of length 3 loops slowly); this is its input in that form.
+class ColourRows(NamedTuple):
+    """Photos' colours at a subsample of texels as ``triangle_statistics`` sums them."""
 
-    ``sub_colours`` may also be a list of K (s, 3) arrays.
+    rows: np.ndarray  # (K, 3, s): each channel contiguous, 0 where unseen
+    seen: np.ndarray  # (K, s) bool
+
+
+def colour_rows(sub_colours, gains=None):
+    """``ColourRows`` of photos' colours (K, s, 3) (NaN where unseen; or a list of K (s, 3)
+    arrays): each channel a contiguous row, times ``gains`` (K, 3) if given (as float32, as
+    ``core.raster.sample_at_texels`` applies a gain), 0 where unseen. ``triangle_statistics``
+    sums over the three channels as 1-D additions (a sum over an axis of length 3 loops
+    slowly); this is its input in that form. The rows keep the colours' float type (float32
+    times float32 gains).
     """
     K = len(sub_colours)
     s = len(sub_colours[0]) if K else 0
-    rows = np.empty((K, 3, s), dtype=np.float32)
+    dtype = np.float32
+    if gains is None and K:
+        dtype = np.result_type(np.float32, *[np.asarray(c).dtype for c in sub_colours])
+    rows = np.empty((K, 3, s), dtype=dtype)
     for k in range(K):
         for c in range(3):
             if gains is None:
@@ -325,7 +337,7 @@ def colour_rows(sub_colours, gains=None):
                 np.multiply(sub_colours[k][:, c], np.float32(gains[k][c]), out=rows[k, c])
     seen = ~np.isnan(rows[:, 0])
     np.copyto(rows, 0.0, where=np.isnan(rows))
-    return rows, seen
+    return ColourRows(rows, seen)
 
 
 def photo_sharpness(spread):
@@ -466,7 +478,8 @@ def wide_weights(size, index, texel_label, K, sigma, max_side=512, grid=None):
         blurred[..., k] = ndimage.gaussian_filter(counts[:, k].reshape(s, s).astype(np.float32), sig,
                                                   mode="constant", truncate=3.0)
     # The sum and the largest over the labels one map at a time (reductions over a short last
-    # axis loop slowly; the sum adds in the same order).
+    # axis loop slowly). The sum adds in sum(axis=2)'s order for fewer than 8 photos, so to the
+    # bit; from 8 on numpy sums in 8 partial sums, and the two differ by rounding (3e-7).
     total, top = blurred[..., 0].copy(), blurred[..., 0].copy()
     for k in range(1, K):
         total += blurred[..., k]

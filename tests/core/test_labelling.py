@@ -109,3 +109,36 @@ def test_an_expansion_move_is_the_best_of_all_moves_to_its_label(seed):
         # Measured: equal (the capacities, integers at 1/1000 of the energy's unit, could in
         # principle pick a move a few thousandths worse; none here does).
         assert labelling_energy(moved, cost, pairs, None, 0.4, 0.0) == pytest.approx(best, abs=1e-6)
+
+
+def test_triangle_statistics_against_their_definitions():
+    # Two triangles, two photos, six subsample texels with known colours (photo 1 does not see
+    # texel 5): the colour spread std(lum) / (mean(lum) + 0.02) per triangle and photo, and the
+    # disagreement sum |c_a - c_b| / (sum (c_a + c_b) / 2 + 0.06 n) over the texels both see,
+    # written out here from triangle_statistics' docstring; the same from float64 colours, from
+    # float32 ones and from colour_rows' form of them.
+    from core.labelling import colour_rows, triangle_statistics
+
+    texel_triangle = np.array([0, 0, 0, 1, 1, 1])
+    weights = np.ones((2, 6))
+    sub = np.arange(6)
+    a = np.array([[0.2, 0.3, 0.4], [0.5, 0.5, 0.5], [0.1, 0.2, 0.9], [0.6, 0.1, 0.2], [0.3, 0.3, 0.3], [0.8, 0.7, 0.6]])
+    b = a * [[1.1], [0.9], [1.0], [1.2], [0.7], [1.0]]
+    b[5] = np.nan
+    colours = np.stack([a, b])
+    expected_spread = np.zeros((2, 2))
+    expected_disagreement = np.zeros((2, 2))
+    for t, texels in enumerate(([0, 1, 2], [3, 4, 5])):
+        for k in range(2):
+            seen = [i for i in texels if not np.isnan(colours[k, i, 0])]
+            lum = colours[k, seen].mean(axis=1)
+            expected_spread[t, k] = lum.std() / (lum.mean() + 0.02)
+        both = [i for i in texels if not np.isnan(b[i, 0])]
+        expected_disagreement[t] = min(1.0, np.abs(a[both] - b[both]).sum()
+                                       / ((a[both] + b[both]).sum() / 2 + 0.06 * len(both)))
+    for given, tolerance in ((colours, 1e-12), (colours.astype(np.float32), 1e-6),
+                             (colour_rows(colours.astype(np.float32)), 1e-6)):
+        _, _, spread, disagreement = triangle_statistics(texel_triangle, 2, weights, sub, given)
+        assert np.allclose(spread, expected_spread, rtol=0, atol=tolerance)
+        assert np.allclose(disagreement[:, 0, 1], expected_disagreement[:, 0], rtol=0, atol=tolerance)
+        assert np.allclose(disagreement[:, 1, 0], disagreement[:, 0, 1]) and (disagreement[:, [0, 1], [0, 1]] == 0).all()
