@@ -102,6 +102,8 @@ class BakeResult:
         (``blend="select"``), -1 elsewhere
     reference : int or None, the photo the colour gains level the others to
     blend : "select" or "mean"
+    texels : the covered texels' rows ``weights``, ``triangle_map`` and ``labels`` are made
+        from, when first read (then kept)
     """
 
     texture: np.ndarray
@@ -116,20 +118,21 @@ class BakeResult:
     reference: int = None
     blend: str = "mean"
     # ``weights``, ``triangle_map`` and ``labels`` are made from the covered texels' rows when
-    # first read (``python -m core bake`` writes neither: 36 MB at 1024^2 not filled for nothing).
+    # first read: ``python -m core bake`` writes none of them (weights only with --per-view),
+    # and 36 MB of maps at 1024^2 are not filled for nothing.
     texels: "_TexelRows" = field(default=None, repr=False, compare=False)
 
     @property
     def weights(self):
-        return self.texels.map("weights")
+        return None if self.texels is None else self.texels.map("weights")
 
     @property
     def triangle_map(self):
-        return self.texels.map("triangle_map")
+        return None if self.texels is None else self.texels.map("triangle_map")
 
     @property
     def labels(self):
-        return self.texels.map("labels")
+        return None if self.texels is None else self.texels.map("labels")
 
     def blend_weights(self):
         """(K, S, S): each photo's normalised weight m^k / sum_l m^l (0 where no photo sees).
@@ -155,6 +158,8 @@ class _TexelRows:
     made: dict = field(default_factory=dict)
 
     def map(self, name):
+        if name not in ("weights", "triangle_map", "labels"):
+            raise ValueError(f"no texel map {name!r}")
         if name not in self.made:
             S2 = self.size * self.size
             if name == "weights":
@@ -989,9 +994,10 @@ def _mask_clearance(mask, margin):
 
 def _statistics_texels(n):
     """The subsample of the n covered texels the labelling's colour statistics (and the colour
-    gains, when a labelling follows) are taken over: every k-th, about 150 000 (8 per triangle
-    of the ICT face; 300 000 gave the same PSNRs on ``texture_select``'s scene to 0.04 dB, and
-    cost 0.15-0.3 s more of a 1024^2 bake's 3 s: docs/benchmarks.md, "Bake speed")."""
+    gains, when a labelling follows) are taken over: every k-th, k = n // 150 000 (150 000 to
+    300 000 texels; all of them below 300 000). About 8 per triangle of the ICT face at 1024^2;
+    twice as many gave the same PSNRs on ``texture_select``'s scene to 0.04 dB and cost
+    0.15-0.3 s more of a 1024^2 bake's 3 s (docs/benchmarks.md, "Bake speed")."""
     return np.arange(0, n, max(1, n // 150_000))
 
 

@@ -33,7 +33,7 @@ def add_arguments(parser):
     parser.add_argument("--parts", default=None,
                         help="parts.json: the mesh's rigid parts, moved rigidly by the fit (default: the default "
                              "head's eyeballs when --mesh is the default head, core/data/generic_head_parts.json); "
-                             "'none': no rigid parts")
+                             "'none': no rigid parts (a file named none: ./none)")
     parser.add_argument("--no-refine", action="store_true",
                         help="skip the joint Levenberg-Marquardt refinement (the paper's two stages only)")
     parser.add_argument("--max-passes", type=int, default=100,

@@ -31,7 +31,7 @@ def add_arguments(parser):
     parser.add_argument("--parts", default=None,
                         help="parts.json: the mesh's rigid parts (eyeballs), moved rigidly, never bent (default: "
                              "the default head's, when the mesh is the default head, "
-                             "core/data/generic_head_parts.json); 'none': no rigid parts")
+                             "core/data/generic_head_parts.json); 'none': no rigid parts (a file named none: ./none)")
     parser.add_argument("--search", type=float, default=None,
                         help="largest offset along the normal, mesh units (default 1.5%% of the mesh's diagonal)")
     parser.add_argument("--smoothness", type=float, default=0.5, help="weight of the smoothness term (default 0.5)")
@@ -113,7 +113,7 @@ def run(args):
         from ..head_parts import parts_if_default_head, parts_option
 
         default_parts = parts_if_default_head(mesh.vertices)  # None: not the default head
-        parts = parts_option(args.parts, mesh.vertices)
+        parts = default_parts if args.parts is None else parts_option(args.parts, mesh.vertices)
         fixed = None
         if args.landmarks is not None:
             fixed = sorted(read_landmarks(args.landmarks, n_vertices=mesh.n_vertices).values())

@@ -437,4 +437,4 @@ def test_unposable_photos_without_an_initial_subset_uses_the_default_sets():
         fit(points, scene.generic)
     points.photos = points.photos[:3]
     assert unposable_photos(points, scene.generic) == []
-    assert fit(points, scene.generic).report["stages"][-1]["rms_px"] < 1e-3
+    assert fit(points, scene.generic).report["stages"][-1]["rms_px"] < 1e-6

@@ -311,21 +311,14 @@ def test_cli_keeps_the_default_heads_features_without_landmarks(tmp_path):
 
 
 def test_cli_keeps_the_default_heads_eyeballs_spheres(tmp_path):
-    # The rigid parts (core/data/generic_head_parts.json, read here by the test itself: the two
-    # eyeballs, placed by a similarity in the fit) are moved by one rigid motion each, not bent
-    # nor resized: every distance between two of an eyeball's vertices stays (measured: to 1e-14
-    # relative; bent one by one, as before, they spread by 0.05). The skin moves, a few mm here.
+    # The rigid parts (core/data/generic_head_parts.json: the two eyeballs, placed by a
+    # similarity in the fit) are moved by one rigid motion each, not bent nor resized: every
+    # distance between two of an eyeball's vertices stays (measured: to 5e-15 relative; bent
+    # vertex by vertex, with --parts none below, by 0.27). The skin moves, a few mm.
     V, refined = _default_head_through_noise(tmp_path)
     parts = json.loads((REPO / "core" / "data" / "generic_head_parts.json").read_text())
-    balls = [p for p in parts["parts"] if p["kind"] == "eyeball"]
-    assert len(balls) == 2 and all(p["rigid"] for p in balls)
-    pairs = np.random.default_rng(0).integers(0, balls[0]["count"], size=(2000, 2))
-    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
-    for part in balls:
-        first = part["first"]
-        before = np.linalg.norm(V[first + pairs[:, 0]] - V[first + pairs[:, 1]], axis=1)
-        after = np.linalg.norm(refined[first + pairs[:, 0]] - refined[first + pairs[:, 1]], axis=1)
-        assert np.abs(after / before - 1.0).max() < 1e-9, part["name"]
+    assert sum(p["kind"] == "eyeball" and p["rigid"] for p in parts["parts"]) == 2
+    assert _eyeball_distance_change(V, refined) < 1e-9
     assert np.abs(refined[:parts["n_skin"]] - V[:parts["n_skin"]]).max() > 1e-3 * np.ptp(V, axis=0).max()
 
 
@@ -333,11 +326,10 @@ def _eyeball_distance_change(V, refined):
     """The largest relative change of a distance between two vertices of one of the default
     head's eyeballs (core/data/generic_head_parts.json, read here by the test itself)."""
     parts = json.loads((REPO / "core" / "data" / "generic_head_parts.json").read_text())
-    balls = [p for p in parts["parts"] if p["kind"] == "eyeball"]
-    pairs = np.random.default_rng(0).integers(0, balls[0]["count"], size=(2000, 2))
-    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
     change = 0.0
-    for part in balls:
+    for part in (p for p in parts["parts"] if p["kind"] == "eyeball"):
+        pairs = np.random.default_rng(0).integers(0, part["count"], size=(2000, 2))
+        pairs = pairs[pairs[:, 0] != pairs[:, 1]]
         first = part["first"]
         before = np.linalg.norm(V[first + pairs[:, 0]] - V[first + pairs[:, 1]], axis=1)
         after = np.linalg.norm(refined[first + pairs[:, 0]] - refined[first + pairs[:, 1]], axis=1)
@@ -347,8 +339,8 @@ def _eyeball_distance_change(V, refined):
 
 def test_cli_parts_none_refines_the_eyeballs_like_the_skin(tmp_path):
     # ``--parts none`` turns the default head's rigid parts off: the eyeball vertices then move
-    # one by one along their normals, so distances within an eyeball change (measured: by 0.27
-    # to 0.30 of themselves; kept rigid, as by default, by 1e-14), while the features still
+    # one by one along their normals, so distances within an eyeball change (measured: by up
+    # to 0.27 of themselves; kept rigid, as by default, by 5e-15), while the features still
     # keep their fitted positions.
     V, refined = _default_head_through_noise(tmp_path, "--parts", "none")
     assert _eyeball_distance_change(V, refined) > 0.05

@@ -168,20 +168,27 @@ def test_gain_equalisation_recovers_a_known_gain(sphere_scene):
     assert psnr(r.texture, truth, seen) > psnr(off.texture, truth, seen) + 5
 
 
-def test_gains_from_the_labellings_subsample_of_a_large_texture(sphere_scene):
+def test_gains_from_the_labellings_subsample_of_a_large_texture(sphere_scene, monkeypatch):
     # At 1024^2 the band covers the whole tile (1 048 576 texels), so the labelling samples the
     # photos at every 6th texel (core.texture._statistics_texels) and the gains come from those
     # samples: they must recover the known gains as closely as the small bake above, which
     # samples every texel (measured at both sizes: 9e-5 relative).
-    from core.texture import _statistics_texels
+    import core.texture
+
+    strides = []
+    statistics_texels = core.texture._statistics_texels
+
+    def recorded(n):  # the bake's own subsample, its stride recorded on the way
+        sub = statistics_texels(n)
+        strides.append(int(sub[1] - sub[0]))
+        return sub
 
     V, T, UV, cams, images = sphere_scene
     gains = np.array([[1.0, 1.0, 1.0], [1.3, 1.1, 0.9], [1.0, 1.0, 1.0], [0.8, 0.9, 1.2], [1.1, 1.0, 1.0]])
     dimmed = [img / g.astype(np.float32) for img, g in zip(images, gains)]
+    monkeypatch.setattr(core.texture, "_statistics_texels", recorded)
     r = bake_texture(V, T, UV[T], cams, dimmed, size=1024)
-    n = int(r.island.sum())
-    sub = _statistics_texels(n)
-    assert sub[1] - sub[0] > 1  # the subsample is in play
+    assert strides == [6]  # the subsample is in play: every 6th of 1 048 576 texels
     scale = r.gains / gains
     assert np.abs(scale / scale[0] - 1.0).max() < 5e-4
 
