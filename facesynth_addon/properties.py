@@ -185,9 +185,20 @@ class FaceSynthBinding(bpy.types.PropertyGroup):
     vertex: IntProperty(name=strings.PROP_VERTEX, min=0)
 
 
+def _own_copies_before_showing():
+    """Switching the active set, or picking a head, shows one set's collections and hides the
+    others': on a Shift+D copy not yet separated those are the original's too, so every head
+    gets its own first, as before every undoable operator (``services.own_copies``)."""
+    from .services import own_copies
+
+    if own_copies.shared_groups():
+        own_copies.separate_shared()
+
+
 def _set_index_changed(self, context):
     from .services import state
 
+    _own_copies_before_showing()
     state.show_active_set(self)
 
 
@@ -211,6 +222,7 @@ def _head_changed(self, context):
 
     head = self.head
     if head is not None and head.type == "MESH":
+        _own_copies_before_showing()
         state.adopt_pending(self.id_data, head)
         state.show_active_set(head.facesynth)
 

@@ -168,3 +168,26 @@ def test_baking_a_shift_d_copy_leaves_the_originals_texture(project):
     assert mine.texture not in (None, texture) and tuple(mine.texture.size) == (64, 64)
     assert mine.material not in (None, material) and mine.coverage not in (None, coverage)
     assert copy_name in mine.texture.name and copy_name in mine.material.name
+
+
+def test_switching_a_copys_photo_set_leaves_the_originals_collections(project, tmp_path):
+    # Before any operator has run on a Shift+D copy, its state points at the original's set
+    # collections; switching the copy's active set (the property the panel's list sets) used to
+    # hide and show those, the original's. Now the copy gets its own first: the original's
+    # collections keep their visibility, the copy's follow its switch.
+    from test_photo_sets import write_photos
+
+    scene, head = run_fit(project)
+    assert bpy.ops.facesynth.add_photo_set(name="smile") == {"FINISHED"}
+    assert bpy.ops.facesynth.import_photos(directory=write_photos(tmp_path / "smile", ["front.png"])) == {"FINISHED"}
+    assert bpy.ops.facesynth.set_active_photo_set(name="neutral") == {"FINISHED"}
+    sets = head.facesynth.photo_sets
+    before = {s.name: s.collection.hide_viewport for s in sets}
+    assert before == {"neutral": False, "smile": True}
+    copy = shift_d(head)
+    assert shared_names(head, copy)
+    copy.facesynth.active_set = list(copy.facesynth.photo_sets.keys()).index("smile")
+    assert {s.name: s.collection.hide_viewport for s in head.facesynth.photo_sets} == before
+    assert {s.name: s.collection.hide_viewport for s in copy.facesynth.photo_sets} == {"neutral": True, "smile": False}
+    assert not shared_names(head, copy)
+    assert all(s.collection.name.startswith(f"FaceSynth {copy.name}") for s in copy.facesynth.photo_sets)
