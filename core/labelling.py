@@ -84,6 +84,8 @@ colour adjustment does the same with a Poisson solve). A misregistration of s te
 at most a smooth halo of relative height about s / (2.5 sigma) from the low band, spread over
 sigma, never a second edge.
 """
+from typing import NamedTuple
+
 import numpy as np
 
 from .raster import sample_bilinear
@@ -248,7 +250,8 @@ def triangle_statistics(texel_triangle, n_triangles, weights, sub, sub_colours, 
     texel_triangle : (n,) triangle of each covered texel (0 .. n_triangles - 1)
     weights : (K, n) the texture weights m^k
     sub : (s,) indices into the n texels of a subsample (for the colour statistics)
-    sub_colours : (K, s, 3) linear colours of the photos at ``sub`` (NaN where unseen)
+    sub_colours : (K, s, 3) linear colours of the photos at ``sub`` (NaN where unseen), or
+        ``colour_rows(...)`` of them (a ``ColourRows``: the same figures, not converted here)
     seen_texels : optional list of K index arrays, the texels where m^k > 0 (the sums then
         run over those only: the same figures, the other texels add nothing)
 
@@ -270,11 +273,8 @@ def triangle_statistics(texel_triangle, n_triangles, weights, sub, sub_colours, 
         visible[:, k] = np.bincount(texel_triangle, weights=(weights[k] > 0).astype(np.float64),
                                     minlength=M) / count
     tri_s = texel_triangle[sub]
-    seen = ~np.isnan(sub_colours[..., 0])  # (K, s)
-    # Channels as contiguous rows (K, 3, s), unseen as 0: the sums over the 3 channels are 1-D
-    # additions (a sum over an axis of length 3 loops slowly). lum = their mean, as
-    # ``mean(axis=2)`` sums and divides.
-    colours = np.ascontiguousarray(np.nan_to_num(sub_colours).transpose(0, 2, 1))
+    colours, seen = sub_colours if isinstance(sub_colours, ColourRows) else colour_rows(sub_colours)
+    # lum = the channels' mean, as ``mean(axis=2)`` sums and divides.
     lum = colours[:, 0] + colours[:, 1]
     lum += colours[:, 2]
     lum /= 3
@@ -306,6 +306,38 @@ def triangle_statistics(texel_triangle, n_triangles, weights, sub, sub_colours, 
             rel = np.divide(d, m + 0.06 * n_ab, out=np.ones(M), where=n_ab > 0)
             disagreement[:, a, b] = disagreement[:, b, a] = np.minimum(rel, 1.0)
     return mean_w, visible, spread, disagreement
+
+
+class ColourRows(NamedTuple):
+    """Photos' colours at a subsample of texels as ``triangle_statistics`` sums them."""
+
+    rows: np.ndarray  # (K, 3, s): each channel contiguous, 0 where unseen
+    seen: np.ndarray  # (K, s) bool
+
+
+def colour_rows(sub_colours, gains=None):
+    """``ColourRows`` of photos' colours (K, s, 3) (NaN where unseen; or a list of K (s, 3)
+    arrays): each channel a contiguous row, times ``gains`` (K, 3) if given (as float32, as
+    ``core.raster.sample_at_texels`` applies a gain), 0 where unseen. ``triangle_statistics``
+    sums over the three channels as 1-D additions (a sum over an axis of length 3 loops
+    slowly); this is its input in that form. The rows keep the colours' float type (float32
+    times float32 gains).
+    """
+    K = len(sub_colours)
+    s = len(sub_colours[0]) if K else 0
+    dtype = np.float32
+    if gains is None and K:
+        dtype = np.result_type(np.float32, *[np.asarray(c).dtype for c in sub_colours])
+    rows = np.empty((K, 3, s), dtype=dtype)
+    for k in range(K):
+        for c in range(3):
+            if gains is None:
+                rows[k, c] = sub_colours[k][:, c]
+            else:
+                np.multiply(sub_colours[k][:, c], np.float32(gains[k][c]), out=rows[k, c])
+    seen = ~np.isnan(rows[:, 0])
+    np.copyto(rows, 0.0, where=np.isnan(rows))
+    return ColourRows(rows, seen)
 
 
 def photo_sharpness(spread):
@@ -445,9 +477,16 @@ def wide_weights(size, index, texel_label, K, sigma, max_side=512, grid=None):
     for k in range(K):
         blurred[..., k] = ndimage.gaussian_filter(counts[:, k].reshape(s, s).astype(np.float32), sig,
                                                   mode="constant", truncate=3.0)
-    blurred[..., K] = blurred[..., :K].sum(axis=2)
+    # The sum and the largest over the labels one map at a time (reductions over a short last
+    # axis loop slowly). The sum adds in sum(axis=2)'s order for fewer than 8 photos, so to the
+    # bit; from 8 on numpy sums in 8 partial sums, and the two differ by rounding (3e-7).
+    total, top = blurred[..., 0].copy(), blurred[..., 0].copy()
+    for k in range(1, K):
+        total += blurred[..., k]
+        np.maximum(top, blurred[..., k], out=top)
+    blurred[..., K] = total
     # Texels whose coarse cell is all one label (most) keep the indicator; the rest interpolate.
-    mixed = blurred[..., :K].max(axis=2) < blurred[..., K] * (1 - 1e-4)
+    mixed = top < total * (1 - 1e-4)
     mixed = ndimage.binary_dilation(mixed, iterations=1)
     near = np.flatnonzero(mixed.reshape(-1).take(cell))
     if len(near) == 0:
@@ -492,7 +531,9 @@ def low_pass_rows(grid, values, known, sigma, known_only=False):
             np.bincount(nz_cell, weights=values[c, nonzero], minlength=s * s).reshape(s, s).astype(np.float32),
             sig, mode="constant", truncate=3.0)
     vs[..., C] = ws
-    magnitude = np.abs(vs[..., :C]).max(axis=2)
+    magnitude = np.abs(vs[..., 0])
+    for c in range(1, C):  # (not max(axis=2): a reduction over a short last axis loops slowly)
+        np.maximum(magnitude, np.abs(vs[..., c]), out=magnitude)
     active = ndimage.binary_dilation(magnitude > 1e-7 * max(1.0, float(magnitude.max())), iterations=1)
     at = active.reshape(-1).take(cell)
     if known_only:
@@ -503,6 +544,8 @@ def low_pass_rows(grid, values, known, sigma, known_only=False):
     x, y = (cols[near] + 0.5) / block, (rows[near] + 0.5) / block
     sampled = sample_bilinear(vs, x, y)
     den = sampled[:, C]
-    good = den > 1e-6
-    out[:, near[good]] = (sampled[good, :C] / den[good, None]).T
+    good = np.flatnonzero(den > 1e-6)
+    at, den = near[good], den[good]
+    for c in range(C):  # one channel row at a time (not a transposed (m, C) scatter)
+        out[c, at] = sampled[:, c].take(good) / den
     return out

@@ -70,7 +70,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import InputError, report_progress
-from .labelling import (_grid, texel_rows_cols, band_weights, label_cost, label_triangles, low_pass_rows,
+from .labelling import (_grid, texel_rows_cols, band_weights, colour_rows, label_cost, label_triangles, low_pass_rows,
                         triangle_adjacency, triangle_statistics, seam_triangles, wide_weights)
 from .raster import depth_buffer, rasterise_uv, sample_at_texels, sample_bilinear
 from .view_dependent import view_weights  # noqa: F401  (re-exported: the contract's name)
@@ -102,22 +102,37 @@ class BakeResult:
         (``blend="select"``), -1 elsewhere
     reference : int or None, the photo the colour gains level the others to
     blend : "select" or "mean"
+    texels : the covered texels' rows ``weights``, ``triangle_map`` and ``labels`` are made
+        from, when first read (then kept)
     """
 
     texture: np.ndarray
     coverage: np.ndarray
-    weights: np.ndarray
     per_view_textures: list = None
     gains: np.ndarray = None
     island: np.ndarray = None
-    triangle_map: np.ndarray = None
     overlap_texels: int = 0
     overlap_triangles: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     tile: int = None
     soft_weight: float = 0.0
-    labels: np.ndarray = None
     reference: int = None
     blend: str = "mean"
+    # ``weights``, ``triangle_map`` and ``labels`` are made from the covered texels' rows when
+    # first read: ``python -m core bake`` writes none of them (weights only with --per-view),
+    # and 36 MB of maps at 1024^2 are not filled for nothing.
+    texels: "_TexelRows" = field(default=None, repr=False, compare=False)
+
+    @property
+    def weights(self):
+        return None if self.texels is None else self.texels.map("weights")
+
+    @property
+    def triangle_map(self):
+        return None if self.texels is None else self.texels.map("triangle_map")
+
+    @property
+    def labels(self):
+        return None if self.texels is None else self.texels.map("labels")
 
     def blend_weights(self):
         """(K, S, S): each photo's normalised weight m^k / sum_l m^l (0 where no photo sees).
@@ -128,6 +143,38 @@ class BakeResult:
         """
         total = self.weights.sum(axis=0)
         return (self.weights / np.where(total > 0, total, 1.0)).astype(np.float32)
+
+
+@dataclass
+class _TexelRows:
+    """Per covered texel (flat indices ``index`` into the S x S map): each photo's weight
+    (K, n), the source triangle (n,) and the label (n,) or None; their S x S maps on demand."""
+
+    size: int
+    index: np.ndarray
+    weights: np.ndarray
+    triangle: np.ndarray
+    label: np.ndarray = None
+    made: dict = field(default_factory=dict)
+
+    def map(self, name):
+        if name not in ("weights", "triangle_map", "labels"):
+            raise ValueError(f"no texel map {name!r}")
+        if name not in self.made:
+            S2 = self.size * self.size
+            if name == "weights":
+                out = np.zeros((len(self.weights), S2), dtype=np.float32)
+                for k in range(len(self.weights)):
+                    out[k][self.index] = self.weights[k]
+                out = out.reshape(len(self.weights), self.size, self.size)
+            elif self.label is None and name == "labels":
+                out = None
+            else:
+                out = np.full(S2, -1, dtype=np.int64)
+                out[self.index] = self.triangle if name == "triangle_map" else self.label
+                out = out.reshape(self.size, self.size)
+            self.made[name] = out
+        return self.made[name]
 
 
 # --------------------------------------------------------------------------------------------
@@ -529,11 +576,18 @@ def estimate_gains(samples, weights, reference=None, min_common=50):
     if reference is None:
         reference = int(np.argmax(weights.sum(axis=1)))
     # Log colours as channel rows (K of (3, n)): the medians below partition contiguous rows.
+    # Only the usable texels' logs are computed (the medians below read no others); the test is
+    # on each texel's darkest channel, in float64 as the logs are.
     logs, usable = [], []
     for k in range(K):
-        s = np.asarray(samples[k], dtype=np.float64)
-        ok = (weights[k] > 0) & np.all(s > 1e-3, axis=1)
-        logs.append(np.log(np.maximum(s.T, 1e-12)))
+        s = np.asarray(samples[k]).reshape(-1, 3)
+        darkest = np.minimum(np.minimum(s[:, 0], s[:, 1]), s[:, 2]).astype(np.float64)  # (not min(axis=1): slow)
+        ok = (weights[k] > 0) & (darkest > 1e-3)
+        at = np.flatnonzero(ok)
+        log_k = np.zeros((3, len(s)))
+        for c in range(3):
+            log_k[c, at] = np.log(s[:, c].take(at).astype(np.float64))
+        logs.append(log_k)
         usable.append(ok)
     rows, rhs, wts = [], [], []
     for k in range(K):
@@ -542,7 +596,7 @@ def estimate_gains(samples, weights, reference=None, min_common=50):
             n = len(both)
             if n < min_common:
                 continue
-            r = np.median(logs[k][:, both] - logs[l][:, both], axis=1)
+            r = np.median(logs[k][:, both] - logs[l][:, both], axis=1, overwrite_input=True)
             row = np.zeros(K)
             row[k], row[l] = 1.0, -1.0
             rows.append(row)
@@ -940,8 +994,11 @@ def _mask_clearance(mask, margin):
 
 def _statistics_texels(n):
     """The subsample of the n covered texels the labelling's colour statistics (and the colour
-    gains, when a labelling follows) are taken over: every k-th, about 300 000."""
-    return np.arange(0, n, max(1, n // 300_000))
+    gains, when a labelling follows) are taken over: every k-th, k = n // 150 000 (150 000 to
+    300 000 texels; all of them below 300 000). About 8 per triangle of the ICT face at 1024^2;
+    twice as many gave the same PSNRs on ``texture_select``'s scene to 0.04 dB and cost
+    0.15-0.3 s more of a 1024^2 bake's 3 s (docs/benchmarks.md, "Bake speed")."""
+    return np.arange(0, n, max(1, n // 150_000))
 
 
 def _choose_photos(V, tris, selected, uv, geo, cameras, gains, weights, where_px, size, smoothness,
@@ -952,11 +1009,9 @@ def _choose_photos(V, tris, selected, uv, geo, cameras, gains, weights, where_px
     where ``sub_samples`` are the photos' colours without their gains (``sample_at_texels``)."""
     K, n = weights.shape
     m = len(selected)
-    sub_colours = np.empty((K, len(sub), 3), dtype=np.float32)
-    for k in range(K):
-        # as sample_at_texels(..., gains[k]) applies the gain: float32 samples times float32 gains
-        np.multiply(sub_samples[k], gains[k].astype(np.float32), out=sub_colours[k])
-    mean_w, visible, spread, disagreement = triangle_statistics(geo.triangle, m, weights, sub, sub_colours,
+    # as sample_at_texels(..., gains[k]) applies the gain: float32 samples times float32 gains
+    rows = colour_rows(sub_samples, gains.astype(np.float32))
+    mean_w, visible, spread, disagreement = triangle_statistics(geo.triangle, m, weights, sub, rows,
                                                                 [q[0] for q in where_px])
     density = np.column_stack([pixels_per_texel(V, tris[selected], uv, cam, size) for cam in cameras])
     cost = label_cost(mean_w, visible, density, spread)
@@ -1165,7 +1220,7 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         # The photos' colours over the labelling's subsample of the texels, without the gains
         # (the gains are estimated from them too, below).
         sub = _statistics_texels(n)
-        sub_samples = [sample_at_texels(where_px[k], images[k], sub).astype(np.float32) for k in range(K)]
+        sub_samples = [sample_at_texels(where_px[k], images[k], sub, dtype=np.float32) for k in range(K)]
     gains = np.ones((K, 3))
     if reference_texture is not None and equalise:
         report_progress(progress, 0.6, "levelling photo colours to the reference texture")
@@ -1305,27 +1360,17 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         texture = to_map(geo.index, acc, confidence)
     coverage = np.zeros(S2, dtype=np.float32)
     coverage[geo.index] = coverage_t
-    weight_maps = np.zeros((K, S2), dtype=np.float32)
-    for k in range(K):
-        weight_maps[k][geo.index] = weights[k]
     per_view_textures = None
     if per_view:
         per_view_textures = [to_map(geo.index[idx], colour, np.ones(len(idx), bool))
                              for idx, colour in per_view_colours]
-    tri_map = np.full(S2, -1, dtype=np.int64)
-    tri_map[geo.index] = src_tri
-    label_map = None
-    if labels is not None:
-        label_map = np.full(S2, -1, dtype=np.int64)
-        label_map[geo.index] = np.where(seen, labels[geo.triangle], -1)
-        label_map = label_map.reshape(size, size)
+    texel_labels = None if labels is None else np.where(seen, texel_label, -1)
     report_progress(progress, 1.0, "done")
     return BakeResult(
-        texture=texture, coverage=coverage.reshape(size, size),
-        weights=weight_maps.reshape(K, size, size), per_view_textures=per_view_textures,
-        gains=gains, island=island, triangle_map=tri_map.reshape(size, size),
-        overlap_texels=geo.overlap_texels, overlap_triangles=np.unique(selected[geo.overlap_triangles]),
-        tile=tile, soft_weight=float(soft_weight), labels=label_map, reference=ref, blend=blend)
+        texture=texture, coverage=coverage.reshape(size, size), per_view_textures=per_view_textures,
+        gains=gains, island=island, overlap_texels=geo.overlap_texels,
+        overlap_triangles=np.unique(selected[geo.overlap_triangles]), tile=tile, soft_weight=float(soft_weight),
+        reference=ref, blend=blend, texels=_TexelRows(size, geo.index, weights, src_tri, texel_labels))
 
 
 def max_weight_step(result, min_total=None):
