@@ -390,13 +390,10 @@ def test_ict_deformed_mesh_is_closer_to_the_subject(shared_data):
     assert after < 0.5 * before
 
 
-def test_unposable_photos_names_the_photos_the_fit_refuses_and_only_those():
-    # Photo 3 keeps 8 points: 3 initial features and 5 others that no other photo shows (removed
-    # from photos 0-2). The fit itself is the truth: it refuses the four photos naming photo 3,
-    # and runs on the other three, for which unposable_photos finds nothing.
-    scene = tiny_scene(6, n_photos=4)
-    points = scene.points_file()
-    initial = set(points.initial)
+def _check_photo_3_unposable(scene, points, initial):
+    """Photo 3 keeps 8 points: 3 of the ``initial`` features and 5 others that no other photo
+    shows (removed from photos 0-2). The fit itself is the truth: it refuses the four photos
+    naming photo 3, and runs on the other three, for which unposable_photos finds nothing."""
     last = points.photos[3]
     own_initial = [n for n in last.points if n in initial][:3]
     extra = [n for n in last.points if n not in initial][:5]
@@ -411,30 +408,21 @@ def test_unposable_photos_names_the_photos_the_fit_refuses_and_only_those():
     points.photos = points.photos[:3]
     assert unposable_photos(points, scene.generic) == []
     assert fit(points, scene.generic).report["stages"][-1]["rms_px"] < 1e-6
+
+
+def test_unposable_photos_names_the_photos_the_fit_refuses_and_only_those():
+    # points.json with its own initial subset
+    scene = tiny_scene(6, n_photos=4)
+    points = scene.points_file()
+    _check_photo_3_unposable(scene, points, set(points.initial))
 
 
 def test_unposable_photos_without_an_initial_subset_uses_the_default_sets():
     # points.json without "initial" (as detect and the add-on write it) on the default head's
     # feature names: the fit poses from the default feature set's initial subset, found by name.
-    # Photo 3 keeps 3 of those and 5 features no other photo shows: the fit refuses it (the
-    # truth), unposable_photos names it, and the fit runs without it.
     from core.generic_head import default_features
 
     scene = default_head_scene(3, n_photos=4)
     points = scene.points_file()
     assert points.initial is None
-    initial = {f["name"] for f in default_features() if f.get("initial")}
-    last = points.photos[3]
-    own_initial = [n for n in last.points if n in initial][:3]
-    extra = [n for n in last.points if n not in initial][:5]
-    assert len(own_initial) == 3 and len(extra) == 5
-    last.points = {n: last.points[n] for n in own_initial + extra}
-    for photo in points.photos[:3]:
-        for name in extra:
-            photo.points.pop(name, None)
-    assert unposable_photos(points, scene.generic) == [(3, 3)]
-    with pytest.raises(InputError, match=r"too few shared features: photos\[3\]"):
-        fit(points, scene.generic)
-    points.photos = points.photos[:3]
-    assert unposable_photos(points, scene.generic) == []
-    assert fit(points, scene.generic).report["stages"][-1]["rms_px"] < 1e-6
+    _check_photo_3_unposable(scene, points, {f["name"] for f in default_features() if f.get("initial")})
