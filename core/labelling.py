@@ -545,7 +545,7 @@ def low_pass_rows(grid, values, known, sigma, known_only=False):
     sampled = sample_bilinear(vs, x, y)
     den = sampled[:, C]
     good = np.flatnonzero(den > 1e-6)
-    at, den = near[good], den[good]
+    texels, den = near[good], den[good]
     for c in range(C):  # one channel row at a time (not a transposed (m, C) scatter)
-        out[c, at] = sampled[:, c].take(good) / den
+        out[c, texels] = sampled[:, c].take(good) / den
     return out

@@ -577,11 +577,12 @@ def estimate_gains(samples, weights, reference=None, min_common=50):
         reference = int(np.argmax(weights.sum(axis=1)))
     # Log colours as channel rows (K of (3, n)): the medians below partition contiguous rows.
     # Only the usable texels' logs are computed (the medians below read no others); the test is
-    # on each texel's darkest channel, in float64 as the logs are.
+    # on each texel's darkest channel (two minimums: min(axis=1) over 3 columns is slow), in
+    # float64 as the logs are.
     logs, usable = [], []
     for k in range(K):
         s = np.asarray(samples[k]).reshape(-1, 3)
-        darkest = np.minimum(np.minimum(s[:, 0], s[:, 1]), s[:, 2]).astype(np.float64)  # (not min(axis=1): slow)
+        darkest = np.minimum(np.minimum(s[:, 0], s[:, 1]), s[:, 2]).astype(np.float64)
         ok = (weights[k] > 0) & (darkest > 1e-3)
         at = np.flatnonzero(ok)
         log_k = np.zeros((3, len(s)))

@@ -25,9 +25,9 @@ cancels (Esc during a job, a refused input, a file browser closed) leaves the co
 an undo step of their own: Ctrl+Z then goes back to the shared state, and the next operator
 separates again; nothing of the original is touched either way. Switching a head's active set
 or picking a head in the panel (properties, not operators) separates too, before it shows the
-set's collections (``properties._own_copies_before_showing``). A copy that shows the original's expression blend
-material is driven by the original's shape keys until it bakes and blends its own; an Alt+D copy
-shares the mesh itself, shape keys included, and is not separated.
+set's collections (``properties._own_copies_before_showing``). A copy that shows the original's
+expression blend material is driven by the original's shape keys until it bakes and blends its
+own; an Alt+D copy shares the mesh itself, shape keys included, and is not separated.
 """
 import bpy
 import numpy as np

@@ -127,7 +127,7 @@ def test_triangle_statistics_against_their_definitions():
     b[5] = np.nan
     colours = np.stack([a, b])
     expected_spread = np.zeros((2, 2))
-    expected_disagreement = np.zeros((2, 2))
+    expected_disagreement = np.zeros(2)
     for t, texels in enumerate(([0, 1, 2], [3, 4, 5])):
         for k in range(2):
             seen = [i for i in texels if not np.isnan(colours[k, i, 0])]
@@ -140,5 +140,5 @@ def test_triangle_statistics_against_their_definitions():
                              (colour_rows(colours.astype(np.float32)), 1e-6)):
         _, _, spread, disagreement = triangle_statistics(texel_triangle, 2, weights, sub, given)
         assert np.allclose(spread, expected_spread, rtol=0, atol=tolerance)
-        assert np.allclose(disagreement[:, 0, 1], expected_disagreement[:, 0], rtol=0, atol=tolerance)
+        assert np.allclose(disagreement[:, 0, 1], expected_disagreement, rtol=0, atol=tolerance)
         assert np.allclose(disagreement[:, 1, 0], disagreement[:, 0, 1]) and (disagreement[:, [0, 1], [0, 1]] == 0).all()
