@@ -276,7 +276,9 @@ EIGENFACES_UI_TOP = "Closest three:"
 ADD_HEAD_LABEL = "Add Generic Head"
 ADD_HEAD_TIP = ("Add FaceSynth's default head (neck, ears, eye and mouth openings, one UV map) "
                 "with the default features already bound to its vertices")
-ADD_HEAD_NAME = "FaceSynth Head"
+# (not "FaceSynth Head": every generated name starts with "FaceSynth <head>", services.state.prefix,
+# which would then read "FaceSynth FaceSynth Head neutral Camera ...")
+ADD_HEAD_NAME = "Head"
 ADD_HEAD_UNIT = "Unit"
 ADD_HEAD_UNIT_TIP = "Size of the head's mesh data: life size in metres, or in centimetres as the core stores it"
 ADD_HEAD_METRES = "Metres"

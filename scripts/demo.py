@@ -178,7 +178,7 @@ def stage_generic_head(demo):
                  "by_ibug": by_ibug, "source": source, "n_skin": n_skin,
                  "skin_offsets": np.asarray(offsets[:skin_faces + 1]),
                  "skin_corners": np.asarray(corners[:offsets[skin_faces]])}
-    obj.name = "FaceSynth generic head"
+    obj.name = "Generic head"  # its generated data: "FaceSynth Generic head neutral ..."
     return {"source": source, "vertices": len(vertices), "faces": len(offsets) - 1,
             "features": len(landmarks), "unit_mm": unit_mm, "height_mm": round(extent * unit_mm, 1)}
 

@@ -32,7 +32,8 @@ def test_photos_before_the_head_wait_and_are_adopted_by_the_head_bound_next(empt
     head_state = head.facesynth
     assert [p.name for p in head_state.photo_sets[0].photos] == ["a.png", "b.png"] and not settings.pending.photo_sets
     assert head_state.photo_sets[0].photos[0].plane == plane
-    assert plane.name == f"FaceSynth {head.name} neutral Photo a.png"
+    # named after the head, the added default head "Head": FaceSynth once in the name
+    assert head.name == "Head" and plane.name == "FaceSynth Head neutral Photo a.png"
     assert plane.name in head_state.photo_sets[0].collection.objects
     assert head_state.photo_sets[0].collection.name in head_state.collection.children
     assert len(head_state.features) > 60 and len(head_state.bindings) > 60
