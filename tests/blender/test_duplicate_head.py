@@ -191,3 +191,11 @@ def test_switching_a_copys_photo_set_leaves_the_originals_collections(project, t
     assert {s.name: s.collection.hide_viewport for s in copy.facesynth.photo_sets} == {"neutral": True, "smile": False}
     assert not shared_names(head, copy)
     assert all(s.collection.name.startswith(f"FaceSynth {copy.name}") for s in copy.facesynth.photo_sets)
+    # and so they stay in the file
+    copy_name, blend = copy.name, tmp_path / "switched.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+    bpy.ops.wm.open_mainfile(filepath=str(blend))
+    head, copy = bpy.data.objects["Head"], bpy.data.objects[copy_name]
+    assert {s.name: s.collection.hide_viewport for s in head.facesynth.photo_sets} == before
+    assert {s.name: s.collection.hide_viewport for s in copy.facesynth.photo_sets} == {"neutral": True, "smile": False}
+    assert not shared_names(head, copy)
