@@ -268,6 +268,41 @@ def _row_barycentrics(rep, xs, m, local):
     return px, b0, b1, b2
 
 
+def _inside_spans(k, row_tri, yc, xs, n, tol):
+    """Row spans (first pixel ``xs``, count ``n``, of triangle ``row_tri`` at height ``yc``)
+    trimmed at both ends to the pixels whose barycentrics (b0, b1, b2) are all >= ``tol``,
+    evaluated as ``_row_barycentrics`` does per pixel: (first pixel, count), count 0 for none.
+
+    Only the ends are tested. Along a row b1 = (k0 x + k1 y) + k2 is monotone in x (every
+    rounding step is), b2 likewise, so each of their tests holds on a run of pixels; b0 =
+    (1 - b1) - b2 is monotone too unless b1 and b2 run opposite ways, and then it can only fail
+    in the middle of a run whose ends pass if it is within rounding (1e-15) of ``tol`` the whole
+    row. So the trimmed spans are the pixels a test per pixel keeps. ``_row_spans`` (tolerance
+    1e-3) leaves at most a pixel or two beyond the ends, so this takes a few passes over the rows.
+    """
+    xs, n = xs.copy(), n.copy()
+    k1y, k4y = k[:, 1].take(row_tri) * yc, k[:, 4].take(row_tri) * yc
+    for last in (False, True):
+        todo = np.flatnonzero(n > 0)
+        while len(todo):
+            t = row_tri.take(todo)
+            px = xs.take(todo) + (n.take(todo) - 1 if last else 0) + 0.5
+            b1 = k[:, 0].take(t) * px
+            b1 += k1y.take(todo)
+            b1 += k[:, 2].take(t)
+            b2 = k[:, 3].take(t) * px
+            b2 += k4y.take(todo)
+            b2 += k[:, 5].take(t)
+            b0 = 1.0 - b1
+            b0 -= b2
+            out = todo[~((b0 >= tol) & (b1 >= tol) & (b2 >= tol))]  # (NaN fails, as per pixel)
+            if not last:
+                xs[out] += 1
+            n[out] -= 1
+            todo = out[n.take(out) > 0]
+    return xs, n
+
+
 def rasterise_uv(tri_uvs, size):
     """Rasterise triangles given by their corner UVs into an S x S texel grid.
 
@@ -395,26 +430,29 @@ def depth_buffer(pixels, depth, triangles, width, height, near=1e-9):
     d1, d2 = (inv[:, 1] - inv[:, 0])[:, None], (inv[:, 2] - inv[:, 0])[:, None]
     q = d1 * k[:, 0:3] + d2 * k[:, 3:6]
     q[:, 2] += inv[:, 0]
-    # Row by row: b1 = (k0 x + k1 y) + k2 and the like, with the terms constant along a row made
-    # once per row and repeated over its pixels (the same sums, in the same order, as per pixel).
+    # Row by row: the spans trimmed to the pixels inside (``_inside_spans``), then 1 / z from
+    # terms made once per row and repeated over its pixels (the same sums, in the same order,
+    # as per pixel).
     row_tri, row_y, xs, n = _row_spans(x0, x1, y0, y1, k)
     yc = row_y + 0.5
-    per_row = [k[:, 0].take(row_tri), k[:, 1].take(row_tri) * yc, k[:, 2].take(row_tri),
-               k[:, 3].take(row_tri), k[:, 4].take(row_tri) * yc, k[:, 5].take(row_tri),
-               q[:, 0].take(row_tri), q[:, 1].take(row_tri) * yc, q[:, 2].take(row_tri)]
+    xs, n = _inside_spans(k, row_tri, yc, xs, n, -1e-6)
+    full = np.flatnonzero(n > 0)
+    row_tri, xs, n, yc, row_y = row_tri[full], xs[full], n[full], yc[full], row_y[full]
+    per_row = [q[:, 0].take(row_tri), q[:, 1].take(row_tri) * yc, q[:, 2].take(row_tri)]
     first_pixel = row_y * int(width) + xs
     for rows, local in _row_chunks(n, _ROW_BLOCK):
         lo, hi = rows[0], rows[-1] + 1
         m = n[lo:hi]
-        rep = [np.repeat(v[lo:hi], m) for v in per_row]
-        px, b0, b1, b2 = _row_barycentrics(rep, xs[lo:hi], m, local)
-        inside = (b0 >= -1e-6) & (b1 >= -1e-6) & (b2 >= -1e-6)
-        inv_z = rep[6] * px
-        inv_z += rep[7]
-        inv_z += rep[8]
+        px = np.repeat(xs[lo:hi], m)
+        px += local
+        px = px + 0.5
+        inv_z = np.repeat(per_row[0][lo:hi], m)
+        inv_z *= px
+        inv_z += np.repeat(per_row[1][lo:hi], m)
+        inv_z += np.repeat(per_row[2][lo:hi], m)
         at = np.repeat(first_pixel[lo:hi], m)
         at += local
-        np.minimum.at(zbuf, at[inside], 1.0 / inv_z[inside])
+        np.minimum.at(zbuf, at, 1.0 / inv_z)
     return zbuf.reshape(int(height), int(width))
 
 
