@@ -491,7 +491,7 @@ def push_pull(values, known, levels=None):
         colour = known_colour * w_f[..., None] + up * (1.0 - w_f[..., None])
     out = colour.astype(np.float32)
     exact = np.asarray(known) >= 1 if np.asarray(known).dtype != bool else np.asarray(known)
-    out[exact] = values[exact]
+    np.copyto(out, values, where=exact[..., None])  # (a boolean-mask assignment is 10x slower)
     return out
 
 
