@@ -59,6 +59,43 @@ def test_depth_buffer_equals_the_bounding_box_reference(monkeypatch):
     np.testing.assert_array_equal(fast, ref)
 
 
+def _depth_per_pixel(pixels, depth, faces, width, height):
+    """The z-buffer by the definition: every pixel of every triangle's box tested on its own
+    (``_barycentric``, the rasterisers' per-pixel arithmetic, tolerance -1e-6), 1 / z affine."""
+    corners = pixels[faces]
+    inv = 1.0 / depth[faces]
+    k = raster._affine_barycentric(corners)
+    zbuf = np.full(width * height, np.inf)
+    x0, x1, y0, y1 = raster._boxes(corners, width, height)
+    for t, x, y in raster._chunks(x0, x1, y0, y1):
+        b0, b1, b2 = raster._barycentric(k, t, x + 0.5, y + 0.5)
+        inside = (b0 >= -1e-6) & (b1 >= -1e-6) & (b2 >= -1e-6)
+        d1, d2 = inv[t, 1] - inv[t, 0], inv[t, 2] - inv[t, 0]
+        q0 = d1 * k[t, 0] + d2 * k[t, 3]
+        q1 = d1 * k[t, 1] + d2 * k[t, 4]
+        q2 = d1 * k[t, 2] + d2 * k[t, 5] + inv[t, 0]
+        inv_z = q0 * (x + 0.5) + q1 * (y + 0.5) + q2
+        np.minimum.at(zbuf, (y * width + x)[inside], 1.0 / inv_z[inside])
+    return zbuf.reshape(height, width)
+
+
+@pytest.mark.parametrize("seed", [4, 5])
+def test_depth_buffer_keeps_the_pixels_a_test_per_pixel_keeps(seed):
+    # Its spans are trimmed by testing their ends only (``_inside_spans``): the pixels must be
+    # those of a test of every pixel, slivers and triangles wider than the image included, and
+    # the depths the same to rounding (the per-row terms sum in another order here).
+    rng = np.random.default_rng(seed)
+    tris = _random_triangles(rng, 300, 0.05).reshape(-1, 2) * [120, 80]
+    tris[-6:] = rng.uniform(-400, 500, size=(6, 2))  # two triangles far larger than the image
+    depth = rng.uniform(1.0, 5.0, size=len(tris))
+    faces = np.arange(len(tris)).reshape(-1, 3)
+    fast = raster.depth_buffer(tris, depth, faces, 120, 80)
+    ref = _depth_per_pixel(tris, depth, faces, 120, 80)
+    assert 2000 < np.isfinite(ref).sum() < ref.size
+    np.testing.assert_array_equal(np.isfinite(fast), np.isfinite(ref))
+    np.testing.assert_allclose(fast[np.isfinite(ref)], ref[np.isfinite(ref)], rtol=1e-12)
+
+
 def test_spans_cover_every_pixel_near_a_triangle():
     rng = np.random.default_rng(3)
     corners = _random_triangles(rng, 200, 0.04) * 64
