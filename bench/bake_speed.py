@@ -50,7 +50,7 @@ def run(quick=False):
     if not source.is_file():
         return f"Skipped: {source} is absent (see README, 'Test data')."
     sizes = (512,) if quick else (1024, 2048)
-    repeats = 1 if quick else 3
+    repeats = 1 if quick else 5
     work = pathlib.Path(tempfile.mkdtemp(prefix="facesynth-bench-speed-"))
     mesh = tb.scene_mesh(source, work / "head.obj")
     (work / "cameras.json").write_text(json.dumps(tb.cameras(2000, 1500, 3000.0), indent=1))
