@@ -10,6 +10,8 @@ colour PNG/TIFF files are sRGB-encoded too and read at full precision through Op
 Pillow hands them over reduced to 8 bits per channel. ``write_png`` writes 8-bit sRGB
 from linear values (``srgb=True``) or a [0, 1] map as is (coverage, weights), 16-bit on request.
 """
+import zlib
+
 import numpy as np
 
 from .colour import linear_to_srgb, linear_to_srgb8, srgb8_to_linear, srgb_to_linear
@@ -140,7 +142,12 @@ def encode_png(values, srgb=True, bits=8):
     ``srgb``: values are linear light and are encoded with the sRGB curve; otherwise written
     as they are (masks, weight maps). ``bits``: 8 or 16 (16 for grey maps only). zlib level 1
     (``_PNG_LEVEL``), as Blender's default PNG compression (15 %): half the time of Pillow's
-    default 6 for files about 15 % larger; the pixels are the same.
+    default 6 for files about 15 % larger; the pixels are the same. With zlib's run-length
+    strategy (``Z_RLE``, "designed to be almost as fast as Z_HUFFMAN_ONLY, but give better
+    compression for PNG image data", zlib's manual): after the PNG filters a baked texture is
+    small residuals, which string matching hardly shortens. A 1024^2 bake's texture.png: 117 ->
+    77 ms and 2.19 -> 2.02 MB; its coverage.png 158 -> 124 kB (not for palette images, which
+    this does not write: there it is larger).
     """
     import io
 
@@ -150,7 +157,7 @@ def encode_png(values, srgb=True, bits=8):
         # The same codes as the float path below, by table (core.colour.linear_to_srgb8).
         img = Image.fromarray(linear_to_srgb8(a))
         buffer = io.BytesIO()
-        img.save(buffer, format="PNG", compress_level=_PNG_LEVEL)
+        img.save(buffer, format="PNG", compress_level=_PNG_LEVEL, compress_type=_PNG_STRATEGY)
         return buffer.getvalue()
     a = linear_to_srgb(a) if srgb else np.clip(a, 0.0, 1.0)
     if bits == 16 and a.ndim == 2:
@@ -158,11 +165,12 @@ def encode_png(values, srgb=True, bits=8):
     else:
         img = Image.fromarray((a * 255.0 + 0.5).astype(np.uint8))
     buffer = io.BytesIO()
-    img.save(buffer, format="PNG", compress_level=_PNG_LEVEL)
+    img.save(buffer, format="PNG", compress_level=_PNG_LEVEL, compress_type=_PNG_STRATEGY)
     return buffer.getvalue()
 
 
 _PNG_LEVEL = 1
+_PNG_STRATEGY = zlib.Z_RLE  # (Pillow's compress_type: the strategy it passes to deflateInit2)
 
 
 def write_png(path, values, srgb=True, bits=8):

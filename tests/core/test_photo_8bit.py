@@ -94,3 +94,29 @@ def test_linear_to_srgb8_gives_the_codes_of_the_float_path():
     exact = np.floor(iec * 255.0 + 0.5)
     assert np.abs(got - exact).max() <= 1
     assert (got == exact).mean() > 0.9999
+
+
+def test_encoded_pngs_are_lossless_and_smaller_than_with_the_default_strategy():
+    # encode_png deflates with zlib's run-length strategy (Z_RLE), for speed: the pixels must
+    # come back as written, and a texture-like image (smooth colour, fine noise) and a coverage
+    # mask must come out smaller than with Pillow's default strategy at the same level.
+    import io
+
+    from PIL import Image
+
+    from core.colour import linear_to_srgb8
+    from core.imageio import encode_png
+
+    rng = np.random.default_rng(7)
+    y, x = np.mgrid[0:256, 0:256] / 256.0
+    texture = np.stack([0.2 + 0.5 * x, 0.3 + 0.2 * np.sin(6 * y), 0.25 + 0.1 * x * y], axis=-1)
+    texture = np.clip(texture + rng.normal(0, 0.01, texture.shape), 0, 1).astype(np.float32)
+    mask = ((x - 0.5) ** 2 + (y - 0.5) ** 2 < 0.16).astype(np.float32)
+    for values, srgb, expected in ((texture, True, linear_to_srgb8(texture)),
+                                   (mask, False, (mask * 255 + 0.5).astype(np.uint8))):
+        data = encode_png(values, srgb=srgb)
+        decoded = np.asarray(Image.open(io.BytesIO(data)))
+        np.testing.assert_array_equal(decoded, expected)
+        default = io.BytesIO()
+        Image.fromarray(expected).save(default, format="PNG", compress_level=1)
+        assert len(data) < 0.97 * len(default.getvalue()), (len(data), len(default.getvalue()))
