@@ -995,11 +995,12 @@ def _mask_clearance(mask, margin):
 
 def _statistics_texels(n):
     """The subsample of the n covered texels the labelling's colour statistics (and the colour
-    gains, when a labelling follows) are taken over: every k-th, k = n // 150 000 (150 000 to
-    300 000 texels; all of them below 300 000). About 8 per triangle of the ICT face at 1024^2;
-    twice as many gave the same PSNRs on ``texture_select``'s scene to 0.04 dB and cost
-    0.15-0.3 s more of a 1024^2 bake's 3 s (docs/benchmarks.md, "Bake speed")."""
-    return np.arange(0, n, max(1, n // 150_000))
+    gains, when a labelling follows) are taken over: every k-th, k = n // 75 000 (75 000 to
+    150 000 texels; all of them below 150 000). About 4 per triangle of the ICT face at 1024^2;
+    twice as many gave the same PSNRs, on ``texture_select``'s scene to 0.07 dB and on the real
+    photos of ``leave_one_out_real`` to 0.02 dB, and cost 0.14 s more of a 1024^2 bake's 1.7 s
+    in one process (docs/benchmarks.md, "Bake speed")."""
+    return np.arange(0, n, max(1, n // 75_000))
 
 
 def _choose_photos(V, tris, selected, uv, geo, cameras, gains, weights, where_px, size, smoothness,

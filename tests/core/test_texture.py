@@ -170,7 +170,7 @@ def test_gain_equalisation_recovers_a_known_gain(sphere_scene):
 
 def test_gains_from_the_labellings_subsample_of_a_large_texture(sphere_scene, monkeypatch):
     # At 1024^2 the band covers the whole tile (1 048 576 texels), so the labelling samples the
-    # photos at every 6th texel (core.texture._statistics_texels) and the gains come from those
+    # photos at every 13th texel (core.texture._statistics_texels) and the gains come from those
     # samples: they must recover the known gains as closely as the small bake above, which
     # samples every texel (measured at both sizes: 9e-5 relative).
     import core.texture
@@ -188,7 +188,7 @@ def test_gains_from_the_labellings_subsample_of_a_large_texture(sphere_scene, mo
     dimmed = [img / g.astype(np.float32) for img, g in zip(images, gains)]
     monkeypatch.setattr(core.texture, "_statistics_texels", recorded)
     r = bake_texture(V, T, UV[T], cams, dimmed, size=1024)
-    assert strides == [6]  # the subsample is in play: every 6th of 1 048 576 texels
+    assert strides == [13]  # the subsample is in play: every 13th of 1 048 576 texels
     scale = r.gains / gains
     assert np.abs(scale / scale[0] - 1.0).max() < 5e-4
 
