@@ -2,9 +2,11 @@
 
 Both rasterisers work the same way: every triangle's rows of pixels near it are found as spans
 (``_row_spans``: the barycentric coordinates are affine along a row, so each row's span follows
-from three half-lines), all triangles at once (``np.repeat``, no Python loop over triangles);
-the barycentric coordinates of each pixel centre in a span are computed from terms made once
-per row, and the pixels inside are kept.
+from three half-lines), all triangles at once (``np.repeat``, no Python loop over triangles).
+In UV space the barycentric coordinates of each pixel centre in a span are computed from terms
+made once per row, and the pixels inside are kept. The depth buffer needs no coordinates, only
+1 / z: it trims each span to the pixels inside by testing its two ends (``_inside_spans``) and
+tests pixel by pixel only the slivers and the rows that trimming does not settle.
 
 Texel convention (the one Blender and OBJ use): UV (0, 0) is the bottom-left corner of the
 image, and row 0 of the image array is its top row, so texel (row r, column c) of an S x S map
@@ -23,6 +25,8 @@ _INSIDE_EPS = -1e-7  # barycentric tolerance for "inside": no cracks along share
 _STRICT_EPS = 1e-4  # "strictly inside", for the overlap report
 _SAMPLE_BLOCK = 1 << 15  # samples per block of sample_bilinear (its temporaries stay in cache)
 _ROW_BLOCK = 1 << 16  # pixels per block of the rasterisers' per-pixel arithmetic (likewise)
+_DEPTH_EPS = -1e-6  # barycentric tolerance for "inside" in the depth buffer
+_TRIM_PASSES = 4  # end tests per span end before a row is left to the per-pixel test
 
 
 def _chunks(x0, x1, y0, y1):
@@ -73,6 +77,18 @@ def _row_chunks(n, budget):
         start = stop
 
 
+def _ill_conditioned(k, x1, y1):
+    """(M,) bool per triangle: slivers whose barycentric coefficients ``k`` exceed 1e10 / the
+    raster's size (its largest box end), where the rounding of b = a x + c(y) can reach the
+    rasterisers' tolerances (NaN rows: False)."""
+    size = float(max(np.max(x1, initial=0), np.max(y1, initial=0), 1))
+    largest = np.abs(k[:, 0])  # (column by column: a reduction over the short axis is slow)
+    for j in range(1, k.shape[1]):
+        np.maximum(largest, np.abs(k[:, j]), out=largest)
+    with np.errstate(invalid="ignore"):
+        return largest * size > 1e10
+
+
 def _row_spans(x0, x1, y0, y1, k, margin=None):
     """The pixels near each triangle as row spans (triangle (r,), row y (r,), first x (r,),
     pixel count (r,), all int64, triangle by triangle, top to bottom, empty rows left out): a
@@ -110,8 +126,7 @@ def _row_spans(x0, x1, y0, y1, k, margin=None):
     lo_P, lo_Q = np.where(a > 0, P, -1e18), np.where(a > 0, Q, 0.0)
     hi_P, hi_Q = np.where(a < 0, P, 1e18), np.where(a < 0, Q, 0.0)
     if margin is None:
-        size = float(max(np.max(x1), np.max(y1), 1))
-        margin_t = (np.abs(kt).max(axis=0) * size > 1e10).astype(np.int64)
+        margin_t = _ill_conditioned(k, x1, y1).take(tris).astype(np.int64)
     else:
         margin_t = np.full(len(tris), int(margin), dtype=np.int64)
     # One entry per (triangle, row): r, the triangle's place in ``tris``.
@@ -252,7 +267,7 @@ def _row_barycentrics(rep, xs, m, local):
     ``[k0, k1 y, k2, k3, k4 y, k5]`` (y the row's centre); ``xs``: each row's first pixel, ``m``
     its pixel count, ``local``: each pixel's offset in its row (``_row_chunks``). b1 = (k0 x +
     k1 y) + k2 and b2 likewise, b0 = 1 - b1 - b2: the same sums, in the same order, as
-    ``_barycentric`` per pixel, so both rasterisers give its values to the bit.
+    ``_barycentric`` per pixel, so the rasterisers give its values to the bit.
     """
     px = np.repeat(xs, m)
     px += local
@@ -268,23 +283,35 @@ def _row_barycentrics(rep, xs, m, local):
     return px, b0, b1, b2
 
 
-def _inside_spans(k, row_tri, yc, xs, n, tol):
+def _inside_spans(k, row_tri, yc, xs, n, tol, skip):
     """Row spans (first pixel ``xs``, count ``n``, of triangle ``row_tri`` at height ``yc``)
     trimmed at both ends to the pixels whose barycentrics (b0, b1, b2) are all >= ``tol``,
-    evaluated as ``_row_barycentrics`` does per pixel: (first pixel, count), count 0 for none.
+    evaluated as ``_row_barycentrics`` does per pixel. Returns (first pixel, count, settled):
+    the rows ``skip`` marks, and those not settled within ``_TRIM_PASSES`` tests per end, keep
+    their span and are False in ``settled``, for the caller to test pixel by pixel.
 
-    Only the ends are tested. Along a row b1 = (k0 x + k1 y) + k2 is monotone in x (every
-    rounding step is), b2 likewise, so each of their tests holds on a run of pixels; b0 =
-    (1 - b1) - b2 is monotone too unless b1 and b2 run opposite ways, and then it can only fail
-    in the middle of a run whose ends pass if it is within rounding (1e-15) of ``tol`` the whole
-    row. So the trimmed spans are the pixels a test per pixel keeps. ``_row_spans`` (tolerance
-    1e-3) leaves at most a pixel or two beyond the ends, so this takes a few passes over the rows.
+    Only the ends are tested. Along a row the pixel centres x + 0.5 are exact and b1 = (k0 x +
+    k1 y) + k2 is monotone in x (every rounding step is), b2 likewise, so each of their tests
+    holds on a run of pixels. b0 = (1 - b1) - b2 is monotone too unless b1 and b2 run opposite
+    ways; then its rounding error (about |k| times the coordinates times 2^-52) can make it fail
+    between two pixels that pass only where, between them, it stays within that error of
+    ``tol``. On the slivers ``_ill_conditioned`` marks, which the callers ``skip``, the error
+    reaches 1e-3 and does that (a test has one); elsewhere it is below about 2e-6, and b0 would
+    have to be flat along the row to within it, at the tolerance: barring such a row, the
+    trimmed spans are the pixels a test per pixel keeps. ``_row_spans`` (tolerance 1e-3)
+    leaves (1e-3 - 1e-6) / |a| pixels beyond an end, a pixel or less unless an edge is nearly
+    parallel to the rows or the triangle far larger than the image: rows still unsettled after
+    ``_TRIM_PASSES`` tests per end are left to the test per pixel, which bounds the work.
     """
+    xs0, n0 = xs, n
     xs, n = xs.copy(), n.copy()
+    settled = ~np.asarray(skip, dtype=bool)
     k1y, k4y = k[:, 1].take(row_tri) * yc, k[:, 4].take(row_tri) * yc
     for last in (False, True):
-        todo = np.flatnonzero(n > 0)
-        while len(todo):
+        todo = np.flatnonzero(settled & (n > 0))
+        for _ in range(_TRIM_PASSES):
+            if len(todo) == 0:
+                break
             t = row_tri.take(todo)
             px = xs.take(todo) + (n.take(todo) - 1 if last else 0) + 0.5
             b1 = k[:, 0].take(t) * px
@@ -300,7 +327,9 @@ def _inside_spans(k, row_tri, yc, xs, n, tol):
                 xs[out] += 1
             n[out] -= 1
             todo = out[n.take(out) > 0]
-    return xs, n
+        settled[todo] = False
+    xs[~settled], n[~settled] = xs0[~settled], n0[~settled]
+    return xs, n, settled
 
 
 def rasterise_uv(tri_uvs, size):
@@ -338,7 +367,7 @@ def rasterise_uv(tri_uvs, size):
     overlaps = []
     edge = []
     k = _affine_barycentric(corners)
-    # Row by row, as in ``depth_buffer``: b1 = (k0 x + k1 y) + k2 and the like, the terms
+    # Row by row: b1 = (k0 x + k1 y) + k2 and the like, the terms
     # constant along a row made once per row (the sums and their order are _barycentric's).
     row_tri, row_y, xs, n = _row_spans(x0, x1, y0, y1, k)
     yc = row_y + 0.5
@@ -430,30 +459,47 @@ def depth_buffer(pixels, depth, triangles, width, height, near=1e-9):
     d1, d2 = (inv[:, 1] - inv[:, 0])[:, None], (inv[:, 2] - inv[:, 0])[:, None]
     q = d1 * k[:, 0:3] + d2 * k[:, 3:6]
     q[:, 2] += inv[:, 0]
-    # Row by row: the spans trimmed to the pixels inside (``_inside_spans``), then 1 / z from
-    # terms made once per row and repeated over its pixels (the same sums, in the same order,
-    # as per pixel).
+    # Row by row: the spans trimmed to the pixels inside by testing their ends
+    # (``_inside_spans``), then 1 / z alone per pixel; slivers and the rows the end tests do not
+    # settle are tested pixel by pixel, as ``rasterise_uv`` does. Both from terms made once per
+    # row and repeated over its pixels (the same sums, in the same order, as per pixel).
     row_tri, row_y, xs, n = _row_spans(x0, x1, y0, y1, k)
     yc = row_y + 0.5
-    xs, n = _inside_spans(k, row_tri, yc, xs, n, -1e-6)
-    full = np.flatnonzero(n > 0)
-    row_tri, xs, n, yc, row_y = row_tri[full], xs[full], n[full], yc[full], row_y[full]
+    xs, n, settled = _inside_spans(k, row_tri, yc, xs, n, _DEPTH_EPS, _ill_conditioned(k, x1, y1).take(row_tri))
+    for rows, test in ((np.flatnonzero(settled & (n > 0)), False), (np.flatnonzero(~settled & (n > 0)), True)):
+        _scatter_depths(zbuf, int(width), k if test else None, q, row_tri[rows], row_y[rows], yc[rows],
+                        xs[rows], n[rows])
+    return zbuf.reshape(int(height), int(width))
+
+
+def _scatter_depths(zbuf, width, k, q, row_tri, row_y, yc, xs, n):
+    """Into the flat ``zbuf``, the depths 1 / (q0 x + q1 y + q2) of the row spans' pixels: all of
+    them (``k`` None), or those whose barycentrics (``k``, ``_row_barycentrics``) are all >=
+    ``_DEPTH_EPS``."""
     per_row = [q[:, 0].take(row_tri), q[:, 1].take(row_tri) * yc, q[:, 2].take(row_tri)]
-    first_pixel = row_y * int(width) + xs
+    if k is not None:
+        per_row += [k[:, 0].take(row_tri), k[:, 1].take(row_tri) * yc, k[:, 2].take(row_tri),
+                    k[:, 3].take(row_tri), k[:, 4].take(row_tri) * yc, k[:, 5].take(row_tri)]
+    first_pixel = row_y * width + xs
     for rows, local in _row_chunks(n, _ROW_BLOCK):
         lo, hi = rows[0], rows[-1] + 1
         m = n[lo:hi]
-        px = np.repeat(xs[lo:hi], m)
-        px += local
-        px = px + 0.5
+        at = np.repeat(first_pixel[lo:hi], m)
+        at += local
+        if k is None:
+            px = np.repeat(xs[lo:hi], m)
+            px += local
+            px = px + 0.5
+        else:
+            px, b0, b1, b2 = _row_barycentrics([np.repeat(v[lo:hi], m) for v in per_row[3:]], xs[lo:hi], m, local)
         inv_z = np.repeat(per_row[0][lo:hi], m)
         inv_z *= px
         inv_z += np.repeat(per_row[1][lo:hi], m)
         inv_z += np.repeat(per_row[2][lo:hi], m)
-        at = np.repeat(first_pixel[lo:hi], m)
-        at += local
+        if k is not None:
+            inside = (b0 >= _DEPTH_EPS) & (b1 >= _DEPTH_EPS) & (b2 >= _DEPTH_EPS)
+            at, inv_z = at[inside], inv_z[inside]
         np.minimum.at(zbuf, at, 1.0 / inv_z)
-    return zbuf.reshape(int(height), int(width))
 
 
 def sample_at_texels(seen, image, texels, gain=None, dtype=np.float64):

@@ -81,9 +81,8 @@ def _depth_per_pixel(pixels, depth, faces, width, height):
 
 @pytest.mark.parametrize("seed", [4, 5])
 def test_depth_buffer_keeps_the_pixels_a_test_per_pixel_keeps(seed):
-    # Its spans are trimmed by testing their ends only (``_inside_spans``): the pixels must be
-    # those of a test of every pixel, slivers and triangles wider than the image included, and
-    # the depths the same to rounding (the per-row terms sum in another order here).
+    # Its spans are trimmed by testing their ends only (``_inside_spans``): the pixels and depths
+    # must be those of a test of every pixel, slivers and triangles wider than the image included.
     rng = np.random.default_rng(seed)
     tris = _random_triangles(rng, 300, 0.05).reshape(-1, 2) * [120, 80]
     tris[-6:] = rng.uniform(-400, 500, size=(6, 2))  # two triangles far larger than the image
@@ -92,8 +91,44 @@ def test_depth_buffer_keeps_the_pixels_a_test_per_pixel_keeps(seed):
     fast = raster.depth_buffer(tris, depth, faces, 120, 80)
     ref = _depth_per_pixel(tris, depth, faces, 120, 80)
     assert 2000 < np.isfinite(ref).sum() < ref.size
-    np.testing.assert_array_equal(np.isfinite(fast), np.isfinite(ref))
-    np.testing.assert_allclose(fast[np.isfinite(ref)], ref[np.isfinite(ref)], rtol=1e-12)
+    np.testing.assert_array_equal(fast, ref)
+
+
+def test_depth_buffer_tolerance_at_the_pixel_centres():
+    # Two triangles whose diagonal edge passes just right of the centres (t + 0.5, t + 0.5): at
+    # those centres the barycentric coordinate of the corner (40, 0) is -5e-7 (inside, for the
+    # tolerance of -1e-6) and -2e-6 (outside). A near-horizontal edge (1e-7 px over 50 px), and
+    # a triangle far larger than the image, whose span ends lie far beyond the pixels inside.
+    eps_in, eps_out = 5e-7 * 40, 2e-6 * 40
+    corners = np.array([[eps_in, 0.0], [40.0 + eps_in, 40.0], [40.0, 0.0],
+                        [60.0 + eps_out, 0.0], [100.0 + eps_out, 40.0], [100.0, 0.0],
+                        [60.0, 50.5 - 1e-7], [110.0, 50.5], [85.0, 45.0],
+                        [-3e4, 75.2], [3e4, 75.2], [0.0, 3e4]])
+    depth = np.linspace(1.0, 2.0, len(corners))
+    faces = np.arange(len(corners)).reshape(-1, 3)
+    fast = raster.depth_buffer(corners, depth, faces, 120, 80)
+    ref = _depth_per_pixel(corners, depth, faces, 120, 80)
+    t = np.arange(1, 39)
+    assert np.isfinite(ref[t, t]).all() and np.isinf(ref[t, 60 + t]).all()
+    assert np.isfinite(ref[79]).all() and np.isinf(ref[74]).all()
+    np.testing.assert_array_equal(fast, ref)
+
+
+def test_depth_buffer_of_a_sliver_whose_rounding_flickers():
+    # A near-collinear sliver straddling the centres of row 3884 (a reviewer's case): its
+    # barycentric coordinates round in steps of about 1e-3, so the per-pixel test keeps x 6231
+    # and 6233-6828 but not 6232, a gap that testing a span's ends would fill. Slivers like it
+    # (``_ill_conditioned``) are tested pixel by pixel.
+    corners = np.array([[2216.367107762299, 3884.500000009695], [3312.9957272088805, 3884.5000000009913],
+                        [6943.3658904614285, 3884.49999999976]])
+    zbuf = raster.depth_buffer(corners, np.array([2.26, 4.07, 1.69]), [[0, 1, 2]], 6944, 3885)
+    x = np.arange(2216, 6944)
+    k = raster._affine_barycentric(corners[None])
+    b0, b1, b2 = raster._barycentric(k, np.zeros(len(x), np.int64), x + 0.5, np.full(len(x), 3884.5))
+    inside = (b0 >= -1e-6) & (b1 >= -1e-6) & (b2 >= -1e-6)
+    assert inside[6231 - 2216] and not inside[6232 - 2216] and inside.sum() == 597
+    np.testing.assert_array_equal(np.isfinite(zbuf[3884, 2216:]), inside)
+    assert np.isfinite(zbuf).sum() == 597
 
 
 def test_spans_cover_every_pixel_near_a_triangle():
