@@ -170,7 +170,10 @@ def encode_png(values, srgb=True, bits=8):
 
 
 _PNG_LEVEL = 1
-_PNG_STRATEGY = zlib.Z_RLE  # (Pillow's compress_type: the strategy it passes to deflateInit2)
+# Pillow's ``compress_type`` (not among its documented PNG options, but read by PngImagePlugin
+# and passed by its ZIP encoder to zlib's deflateInit2 as the strategy; Pillow's own default
+# for PNG is Z_FILTERED).
+_PNG_STRATEGY = zlib.Z_RLE
 
 
 def write_png(path, values, srgb=True, bits=8):

@@ -491,7 +491,7 @@ def push_pull(values, known, levels=None):
         colour = known_colour * w_f[..., None] + up * (1.0 - w_f[..., None])
     out = colour.astype(np.float32)
     exact = np.asarray(known) >= 1 if np.asarray(known).dtype != bool else np.asarray(known)
-    np.copyto(out, values, where=exact[..., None])  # (a boolean-mask assignment is 10x slower)
+    np.copyto(out, values, where=exact[..., None])  # (a boolean-mask assignment: 22 ms, not 4, at 1024^2)
     return out
 
 
@@ -997,9 +997,10 @@ def _statistics_texels(n):
     """The subsample of the n covered texels the labelling's colour statistics (and the colour
     gains, when a labelling follows) are taken over: every k-th, k = n // 75 000 (75 000 to
     150 000 texels; all of them below 150 000). About 4 per triangle of the ICT face at 1024^2;
-    twice as many gave the same PSNRs, on ``texture_select``'s scene to 0.07 dB and on the real
-    photos of ``leave_one_out_real`` to 0.02 dB, and cost 0.14 s more of a 1024^2 bake's 1.7 s
-    in one process (docs/benchmarks.md, "Bake speed")."""
+    twice as many moved the PSNRs by 0.07 dB at most on ``texture_select``'s scene, 0.02 dB on
+    the real photos of ``leave_one_out_real`` and 0.10 dB on its 8-render dry run with detected
+    points, and cost 0.14 s more of a 1024^2 bake's 1.7 s in one process (docs/benchmarks.md,
+    "Bake speed")."""
     return np.arange(0, n, max(1, n // 75_000))
 
 

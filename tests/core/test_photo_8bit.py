@@ -99,7 +99,7 @@ def test_linear_to_srgb8_gives_the_codes_of_the_float_path():
 def test_encoded_pngs_are_lossless_and_smaller_than_with_the_default_strategy():
     # encode_png deflates with zlib's run-length strategy (Z_RLE), for speed: the pixels must
     # come back as written, and a texture-like image (smooth colour, fine noise) and a coverage
-    # mask must come out smaller than with Pillow's default strategy at the same level.
+    # mask must come out smaller than with Pillow's default (Z_FILTERED) at the same level.
     import io
 
     from PIL import Image
