@@ -465,9 +465,11 @@ def depth_buffer(pixels, depth, triangles, width, height, near=1e-9):
     # row and repeated over its pixels (the same sums, in the same order, as per pixel).
     row_tri, row_y, xs, n = _row_spans(x0, x1, y0, y1, k)
     yc = row_y + 0.5
-    xs, n, settled = _inside_spans(k, row_tri, yc, xs, n, _DEPTH_EPS, _ill_conditioned(k, x1, y1).take(row_tri))
-    for rows, test in ((np.flatnonzero(settled & (n > 0)), False), (np.flatnonzero(~settled & (n > 0)), True)):
-        _scatter_depths(zbuf, int(width), k if test else None, q, row_tri[rows], row_y[rows], yc[rows],
+    slivers = _ill_conditioned(k, x1, y1).take(row_tri)
+    xs, n, settled = _inside_spans(k, row_tri, yc, xs, n, _DEPTH_EPS, skip=slivers)
+    trimmed, tested = np.flatnonzero(settled & (n > 0)), np.flatnonzero(~settled & (n > 0))
+    for rows, per_pixel_k in ((trimmed, None), (tested, k)):
+        _scatter_depths(zbuf, int(width), per_pixel_k, q, row_tri[rows], row_y[rows], yc[rows],
                         xs[rows], n[rows])
     return zbuf.reshape(int(height), int(width))
 
@@ -491,7 +493,8 @@ def _scatter_depths(zbuf, width, k, q, row_tri, row_y, yc, xs, n):
             px += local
             px = px + 0.5
         else:
-            px, b0, b1, b2 = _row_barycentrics([np.repeat(v[lo:hi], m) for v in per_row[3:]], xs[lo:hi], m, local)
+            rep = [np.repeat(v[lo:hi], m) for v in per_row[3:]]
+            px, b0, b1, b2 = _row_barycentrics(rep, xs[lo:hi], m, local)
         inv_z = np.repeat(per_row[0][lo:hi], m)
         inv_z *= px
         inv_z += np.repeat(per_row[1][lo:hi], m)

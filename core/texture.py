@@ -491,7 +491,8 @@ def push_pull(values, known, levels=None):
         colour = known_colour * w_f[..., None] + up * (1.0 - w_f[..., None])
     out = colour.astype(np.float32)
     exact = np.asarray(known) >= 1 if np.asarray(known).dtype != bool else np.asarray(known)
-    np.copyto(out, values, where=exact[..., None])  # (a boolean-mask assignment: 22 ms, not 4, at 1024^2)
+    # (Not out[exact] = values[exact]: that boolean-mask assignment takes 22 ms, not 4, at 1024^2.)
+    np.copyto(out, values, where=exact[..., None])
     return out
 
 
