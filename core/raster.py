@@ -312,16 +312,12 @@ def _inside_spans(k, row_tri, yc, xs, n, tol, skip):
         for _ in range(_TRIM_PASSES):
             if len(todo) == 0:
                 break
+            # The end pixel of each row as a one-pixel span, through the per-pixel arithmetic.
             t = row_tri.take(todo)
-            px = xs.take(todo) + (n.take(todo) - 1 if last else 0) + 0.5
-            b1 = k[:, 0].take(t) * px
-            b1 += k1y.take(todo)
-            b1 += k[:, 2].take(t)
-            b2 = k[:, 3].take(t) * px
-            b2 += k4y.take(todo)
-            b2 += k[:, 5].take(t)
-            b0 = 1.0 - b1
-            b0 -= b2
+            end = xs.take(todo) + (n.take(todo) - 1 if last else 0)
+            rep = [k[:, 0].take(t), k1y.take(todo), k[:, 2].take(t),
+                   k[:, 3].take(t), k4y.take(todo), k[:, 5].take(t)]
+            _, b0, b1, b2 = _row_barycentrics(rep, end, 1, np.zeros(len(todo), np.int64))
             out = todo[~((b0 >= tol) & (b1 >= tol) & (b2 >= tol))]  # (NaN fails, as per pixel)
             if not last:
                 xs[out] += 1
