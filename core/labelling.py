@@ -267,7 +267,8 @@ def triangle_statistics(texel_triangle, n_triangles, weights, sub, sub_colours, 
             at = seen_texels[k]
             tri_k = texel_triangle.take(at)
             mean_w[:, k] = np.bincount(tri_k, weights=weights[k].take(at), minlength=M) / count
-            visible[:, k] = np.bincount(tri_k, weights=(weights[k].take(at) > 0), minlength=M) / count
+            # (m^k > 0 at every one of these texels: the counts are the visible ones)
+            visible[:, k] = np.bincount(tri_k, minlength=M) / count
             continue
         mean_w[:, k] = np.bincount(texel_triangle, weights=weights[k], minlength=M) / count
         visible[:, k] = np.bincount(texel_triangle, weights=(weights[k] > 0).astype(np.float64),

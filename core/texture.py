@@ -280,6 +280,25 @@ def _smoothstep(x):
     return x * x * (3.0 - 2.0 * x)
 
 
+def _distance_f32(mask):
+    """``scipy.ndimage.distance_transform_edt(mask).astype(np.float32)``, the same floats, from
+    its feature transform: the squared distances are integers, exact in float32 below 2^24,
+    and a float32 square root of an exact value is the float64 one rounded to float32 (double
+    rounding is innocuous for the square root, 53 >= 2 x 24 + 2 bits), so only the float64
+    temporaries go (a third of the time at 512^2). ``mask`` needs a False somewhere."""
+    from scipy import ndimage
+
+    if 2 * max(mask.shape) ** 2 >= 2**24:  # (larger than any grid here)
+        return ndimage.distance_transform_edt(mask).astype(np.float32)
+    rows, cols = ndimage.distance_transform_edt(mask, return_distances=False, return_indices=True)
+    rows -= np.arange(mask.shape[0], dtype=rows.dtype)[:, None]
+    cols -= np.arange(mask.shape[1], dtype=cols.dtype)
+    rows *= rows
+    cols *= cols
+    rows += cols
+    return np.sqrt(rows.astype(np.float32))
+
+
 def _edge_distance(zbuf, tolerance):
     """Distance in buffer pixels to the nearest edge pixel (``_edges``) of the mesh's image
     (Euclidean distance transform); inf if there is none."""
@@ -778,16 +797,29 @@ class _FeatherCells:
     def feather(self, visible, width_texels):
         """(m,) float32 weights of the visible texels (indices into ``index``): the smoothstep
         of their distance to the nearest island texel not visible, over ``width_texels``."""
-        from scipy import ndimage
-
         out = np.ones(len(visible), dtype=np.float32)
-        if len(visible) == len(self.index):  # every island texel is visible
+        if len(visible) == len(self.index) or len(visible) == 0:  # every island texel is visible, or none
             return out
         s, block = self.side, self.block
         seen = np.bincount(self.crop_cell.take(visible), minlength=s * s + 1)
         inv = (self.island_count > seen)[: s * s].reshape(s, s)
-        dist = ndimage.distance_transform_edt(~inv).astype(np.float32) * block
-        near_cell = (dist < width_texels + 2.0 * block).reshape(-1)
+        # The distances matter below ``reach`` texels only, and only at the cells of visible texels
+        # and the cells next to them (their bilinear samples, up to 1.5 cells farther): the
+        # distance transform runs on the box of those cells widened by ``reach`` plus three cells,
+        # which holds every invisible cell that near, so its distances there are the whole map's
+        # (and so the weights, bit for bit). Elsewhere: inf, never sampled. A side photo's box is
+        # a half to two thirds of the map.
+        reach = width_texels + 2.0 * block
+        has_seen = (seen[: s * s] > 0).reshape(s, s)
+        r_any, c_any = np.flatnonzero(has_seen.any(axis=1)), np.flatnonzero(has_seen.any(axis=0))
+        margin = int(np.ceil(reach / block)) + 3
+        r0, r1 = max(r_any[0] - margin, 0), min(r_any[-1] + 1 + margin, s)
+        c0, c1 = max(c_any[0] - margin, 0), min(c_any[-1] + 1 + margin, s)
+        dist = np.full((s, s), np.inf, dtype=np.float32)
+        box = inv[r0:r1, c0:c1]
+        if box.any():  # (else no invisible cell is that near: all stay 1)
+            dist[r0:r1, c0:c1] = _distance_f32(~box) * np.float32(block)
+        near_cell = (dist < reach).reshape(-1)
         near = np.flatnonzero(near_cell.take(self.cell.take(visible)))
         at = visible[near]
         d = sample_bilinear(dist, (self.cols.take(at) + np.float32(0.5)) / np.float32(block),
@@ -819,12 +851,16 @@ def _parallel(function, items, progress, start, stop, text):
     with concurrent.futures.ThreadPoolExecutor(workers) as pool:
         futures = [pool.submit(function, item) for item in items]
         try:
-            for i, future in enumerate(futures):
+            for i in range(len(futures)):
                 report_progress(progress, start + (stop - start) * i / len(items), f"{text} {i + 1} of {len(items)}")
-                yield future.result()
+                result = futures[i].result()
+                futures[i] = None  # (the caller holds the result; the futures would keep every one)
+                yield result
+                del result
         finally:
             for future in futures:
-                future.cancel()
+                if future is not None:
+                    future.cancel()
 
 
 def select_faces(tri_uvs, tile=1001, face_mask=None):
@@ -1296,6 +1332,7 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         return idx, sample_bilinear(images[k], pk[:, 0], pk[:, 1]), w_select, w_low
 
     for k, (idx, colour, w_a, w_b) in enumerate(_parallel(colours, range(K), progress, 0.65, 0.9, "sampling photo")):
+        where_px[k] = None  # (not needed after: its memory goes to the arrays to come)
         gain = gains[k].astype(np.float32)
         field = None if fields is None else field_gains(fields[k], size, geo.index[idx], field_block)
         for c in range(3):
