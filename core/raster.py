@@ -64,16 +64,22 @@ def _spans(x0, x1, y0, y1, k, margin=None):
 def _row_chunks(n, budget):
     """Split rows of ``n`` pixels each into chunks of about ``budget`` pixels: yields (row of each
     pixel (p,) int64, its position in the row (p,) int64), the rows in order."""
+    for start, stop, local in _row_ranges(n, budget):
+        yield np.repeat(np.arange(start, stop), n[start:stop]), local
+
+
+def _row_ranges(n, budget):
+    """``_row_chunks`` as (first row, end row, position of each pixel in its row (p,) int64), for
+    the callers that repeat per-row values themselves (no array of row numbers)."""
     cum = np.cumsum(n)
     start = 0
     while start < len(n):
         base = cum[start - 1] if start else 0
         stop = max(int(np.searchsorted(cum, base + budget, side="right")), start + 1)
         m = n[start:stop]
-        rep = np.repeat(np.arange(start, stop), m)
         local = np.arange(int(m.sum()), dtype=np.int64)
         local -= np.repeat(np.cumsum(m) - m, m)
-        yield rep, local
+        yield start, stop, local
         start = stop
 
 
@@ -370,8 +376,7 @@ def rasterise_uv(tri_uvs, size):
     per_row = [k[:, 0].take(row_tri), k[:, 1].take(row_tri) * yc, k[:, 2].take(row_tri),
                k[:, 3].take(row_tri), k[:, 4].take(row_tri) * yc, k[:, 5].take(row_tri)]
     first_pixel = row_y * size + xs
-    for rows, local in _row_chunks(n, _ROW_BLOCK):
-        lo, hi = rows[0], rows[-1] + 1
+    for lo, hi, local in _row_ranges(n, _ROW_BLOCK):
         m = n[lo:hi]
         rep = [np.repeat(v[lo:hi], m) for v in per_row]
         px, b0, b1, b2 = _row_barycentrics(rep, xs[lo:hi], m, local)
@@ -479,8 +484,7 @@ def _scatter_depths(zbuf, width, k, q, row_tri, row_y, yc, xs, n):
         per_row += [k[:, 0].take(row_tri), k[:, 1].take(row_tri) * yc, k[:, 2].take(row_tri),
                     k[:, 3].take(row_tri), k[:, 4].take(row_tri) * yc, k[:, 5].take(row_tri)]
     first_pixel = row_y * width + xs
-    for rows, local in _row_chunks(n, _ROW_BLOCK):
-        lo, hi = rows[0], rows[-1] + 1
+    for lo, hi, local in _row_ranges(n, _ROW_BLOCK):
         m = n[lo:hi]
         at = np.repeat(first_pixel[lo:hi], m)
         at += local
