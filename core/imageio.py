@@ -37,6 +37,9 @@ def read_photo(path, keep_8bit=False):
 
     Raises InputError naming the file if it is missing or not an image.
     """
+    rgb = _plain_png_rgb8(path)
+    if rgb is not None:
+        return rgb if keep_8bit else srgb8_to_linear(rgb)
     Image, ImageOps = _pillow()
     try:
         with Image.open(path) as img:
@@ -62,6 +65,61 @@ def read_photo(path, keep_8bit=False):
         raise InputError("photo file not found", source=str(path)) from None
     except OSError as error:
         raise InputError(f"cannot read the image ({error})", source=str(path)) from None
+
+
+def _plain_png_rgb8(path):
+    """The (H, W, 3) uint8 pixels of a plain 8-bit RGB PNG through libspng (``pyspng``, when
+    installed: the same pixels as Pillow's decoder, in about two thirds of its time, and
+    without its RGBX copy), or None for anything else, which ``read_photo`` reads with Pillow
+    (and whose errors it words): another colour type or depth, interlaced, an orientation
+    (an eXIf chunk, or the text chunk "Raw profile type exif" Pillow also reads one from),
+    more pixels than Pillow's decompression-bomb limit, a chunk whose CRC does not match, no
+    pyspng.
+
+    A 2000 x 1500 photo: 91 -> 58 ms here (``docs/benchmarks.md``, "Bake speed").
+    """
+    try:
+        import pyspng
+    except ImportError:
+        return None
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except OSError:
+        return None
+    if len(data) < 33 or data[:8] != b"\x89PNG\r\n\x1a\n" or data[12:16] != b"IHDR":
+        return None
+    width, height = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    depth, colour, interlace = data[24], data[25], data[28]
+    if depth != 8 or colour != 2 or interlace != 0:
+        return None
+    Image, _ = _pillow()
+    if Image.MAX_IMAGE_PIXELS is not None and width * height > Image.MAX_IMAGE_PIXELS:
+        return None
+    # The chunks (length, type, data, CRC): an orientation sends the photo to Pillow, and so does
+    # a CRC that does not match (libspng decodes a damaged image stream without complaint).
+    view, at = memoryview(data), 8
+    while True:
+        if at + 12 > len(data):
+            return None  # (truncated)
+        length, kind = int.from_bytes(data[at:at + 4], "big"), data[at + 4:at + 8]
+        end = at + 8 + length
+        if end + 4 > len(data) or zlib.crc32(view[at + 4:end]) != int.from_bytes(data[end:end + 4], "big"):
+            return None
+        if kind == b"eXIf":
+            return None
+        if kind in (b"tEXt", b"zTXt", b"iTXt") and data[at + 8:end].split(b"\0", 1)[0] == b"Raw profile type exif":
+            return None
+        if kind == b"IEND":
+            break
+        at = end + 4
+    try:
+        rgb = pyspng.load(data, format="RGB")
+    except Exception:  # (damaged: Pillow's decoder says what is wrong)
+        return None
+    if rgb.shape != (height, width, 3) or rgb.dtype != np.uint8:
+        return None
+    return rgb
 
 
 def _is_16_bit_colour(img, path):
