@@ -457,6 +457,27 @@ def texel_rows_cols(size, index):
     return rows, cols
 
 
+def _blur_support(image, sigma, truncate):
+    """``ndimage.gaussian_filter(image.astype(np.float32), sigma, mode="constant", truncate=...)``,
+    the same floats, computed over the box of the nonzero pixels widened by the kernel's radius
+    only: the blur is exactly 0 beyond it (every product is), and inside it each output sums the
+    same inputs with the same taps in the same order (the zeros the box's edge pads with are
+    the map's own). A label's region is a fraction of the map."""
+    from scipy import ndimage
+
+    out = np.zeros(image.shape, dtype=np.float32)
+    rows = np.flatnonzero(image.any(axis=1))
+    if len(rows) == 0:
+        return out
+    cols = np.flatnonzero(image[rows[0]:rows[-1] + 1].any(axis=0))
+    radius = int(truncate * float(sigma) + 0.5) + 1  # (scipy's kernel radius, and one more)
+    r0, r1 = max(rows[0] - radius, 0), min(rows[-1] + 1 + radius, image.shape[0])
+    c0, c1 = max(cols[0] - radius, 0), min(cols[-1] + 1 + radius, image.shape[1])
+    out[r0:r1, c0:c1] = ndimage.gaussian_filter(image[r0:r1, c0:c1].astype(np.float32), sigma,
+                                                mode="constant", truncate=truncate)
+    return out
+
+
 def wide_weights(size, index, texel_label, K, sigma, max_side=512, grid=None):
     """(K, n) the low band's weights: the labels' indicators blurred by a Gaussian of ``sigma``
     texels (normalised over labelled texels), at most at ``max_side`` squared, interpolated.
@@ -476,8 +497,7 @@ def wide_weights(size, index, texel_label, K, sigma, max_side=512, grid=None):
     # The K blurred maps and their sum, as the channels of one image (one interpolation below).
     blurred = np.empty((s, s, K + 1), dtype=np.float32)
     for k in range(K):
-        blurred[..., k] = ndimage.gaussian_filter(counts[:, k].reshape(s, s).astype(np.float32), sig,
-                                                  mode="constant", truncate=3.0)
+        blurred[..., k] = _blur_support(counts[:, k].reshape(s, s), sig, 3.0)
     # The sum and the largest over the labels one map at a time (reductions over a short last
     # axis loop slowly). The sum adds in sum(axis=2)'s order for fewer than 8 photos, so to the
     # bit; from 8 on numpy sums in 8 partial sums, and the two differ by rounding (3e-7).
