@@ -411,9 +411,14 @@ def _edges(zbuf, tolerance):
         n = step.shape[axis]
         if n < 1:
             continue
-        pad = [(0, 0), (0, 0)]
-        pad[axis] = (1, 1)
-        padded = np.pad(step, pad, constant_values=np.nan)
+        # The steps with a NaN before the first and after the last (np.pad's, without its overhead).
+        shape = list(step.shape)
+        shape[axis] += 2
+        padded = np.empty(shape, dtype=step.dtype)
+        if axis == 0:
+            padded[0], padded[-1], padded[1:-1] = np.nan, np.nan, step
+        else:
+            padded[:, 0], padded[:, -1], padded[:, 1:-1] = np.nan, np.nan, step
         before = padded[0:n] if axis == 0 else padded[:, 0:n]
         after = padded[2:n + 2] if axis == 0 else padded[:, 2:n + 2]
         with np.errstate(invalid="ignore"):
@@ -1195,6 +1200,7 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
     # Front faces only occlude: a back face can only be in front of a front-facing texel
     # seen through an opening of the mesh, where the depth jump keeps weights low anyway.
     face_normal = np.cross(V[tris[:, 1]] - V[tris[:, 0]], V[tris[:, 2]] - V[tris[:, 0]])
+    tris_t = np.ascontiguousarray(tris.T)  # the corners' vertex indices, one row per corner
     face_centre = V[tris].mean(axis=1)
 
     def visibility(k):
@@ -1217,7 +1223,9 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         # front of the camera facing it (generous: cos > -0.05), so most work is on a subset.
         to_cam_v = cam.center - V
         cos_v = np.einsum("ij,ij->i", N, to_cam_v) / np.maximum(np.linalg.norm(to_cam_v, axis=1), 1e-30)
-        tri_ok = (xc_v[tris, 2] > 0).all(axis=1) & (cos_v[tris] > -0.05).any(axis=1)
+        ahead, facing_v = xc_v[:, 2] > 0, cos_v > -0.05  # per vertex, then per corner
+        tri_ok = ((ahead.take(tris_t[0]) & ahead.take(tris_t[1]) & ahead.take(tris_t[2]))
+                  & (facing_v.take(tris_t[0]) | facing_v.take(tris_t[1]) | facing_v.take(tris_t[2])))
         texel_ok = tri_ok[src_tri]
         allowed = _mask_clearance(masks[k], edge_margin) if masks[k] is not None else None
         idx, px, certainty = _visible_texels(points, texel_ok, cam, zclear, bw, bh, scale, tolerance, allowed)
