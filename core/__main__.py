@@ -1,6 +1,4 @@
 """``python -m core COMMAND ...``: see ``core.cli``."""
-import sys
+from .cli import run
 
-from .cli import main
-
-sys.exit(main())
+run()

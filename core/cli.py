@@ -84,3 +84,19 @@ def main(argv=None):
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+
+
+def run():
+    """The command line's entry point (``python -m core``, the ``facesynth`` command): ``main``,
+    then, its output flushed and its files closed, the process ends at once (``os._exit``)
+    instead of the interpreter tearing itself down: freeing every module and array the command
+    made, which the system reclaims in one go anyway, took a twentieth of a 1024^2 bake's CPU
+    time here (``docs/benchmarks.md``, "Bake speed"). Only after ``main`` returns (an uncaught
+    exception ends the usual way, with its traceback), and not for code that calls ``main``."""
+    code = main()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (BrokenPipeError, ValueError):  # (closed early, or closed: nothing left to lose)
+        pass
+    os._exit(int(code or 0))

@@ -40,3 +40,30 @@ def test_a_closed_stdout_pipe_is_no_traceback():
         os.close(write_end)
     assert result.returncode == 1
     assert "Traceback" not in result.stderr and "BrokenPipe" not in result.stderr, result.stderr
+
+
+def test_the_fast_exit_loses_no_output(tmp_path):
+    # ``core.cli.run`` ends the process with os._exit once ``main`` returns: everything written
+    # to a file, a pipe and stderr before it is there (a small output stays in the buffer until
+    # flushed), and the exit code is main's.
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}  # (buffered, as usual)
+
+    def core(*args, **kw):
+        return subprocess.run([sys.executable, "-m", "core", *args], cwd=REPO, env=env, **kw)
+
+    for command in ("info", "features"):  # a small output and a large one
+        out = tmp_path / f"{command}.json"
+        with open(out, "w") as handle:
+            assert core(command, stdout=handle).returncode == 0
+        piped = core(command, capture_output=True, text=True)
+        assert piped.returncode == 0
+        assert json.loads(out.read_text()) == json.loads(piped.stdout)
+    bad = core("bake", "--cameras", str(tmp_path / "none.json"), "--mesh", "m.obj", "--out", str(tmp_path / "o"),
+               capture_output=True, text=True)
+    assert bad.returncode == 2 and "none.json" in bad.stderr
+    # an uncaught exception ends the usual way: its traceback, exit 1
+    crash = subprocess.run([sys.executable, "-c", "import core.cli, sys; core.cli.main = lambda: 1 / 0; core.cli.run()"],
+                           cwd=REPO, capture_output=True, text=True)
+    assert crash.returncode == 1 and "ZeroDivisionError" in crash.stderr
