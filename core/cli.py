@@ -88,15 +88,30 @@ def main(argv=None):
 
 def run():
     """The command line's entry point (``python -m core``, the ``facesynth`` command): ``main``,
-    then, its output flushed and its files closed, the process ends at once (``os._exit``)
+    then, its output flushed and the exit handlers run, the process ends at once (``os._exit``)
     instead of the interpreter tearing itself down: freeing every module and array the command
     made, which the system reclaims in one go anyway, took a twentieth of a 1024^2 bake's CPU
     time here (``docs/benchmarks.md``, "Bake speed"). Only after ``main`` returns (an uncaught
-    exception ends the usual way, with its traceback), and not for code that calls ``main``."""
-    code = main()
+    exception ends the usual way, with its traceback), not under a profiler or tracer (cProfile,
+    coverage, trace: they report at the interpreter's exit), and not for code that calls ``main``."""
+    code = int(main() or 0)
+    if sys.getprofile() is not None or sys.gettrace() is not None:
+        sys.exit(code)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except BrokenPipeError:  # (closed early: nothing left to lose, as ``main`` says)
+            pass
+        except (OSError, ValueError) as error:  # a full disk, say: as the interpreter's exit would
+            print(f"error: cannot write the output ({error})", file=sys.stderr)
+            code = 120
     try:
-        sys.stdout.flush()
-        sys.stderr.flush()
-    except (BrokenPipeError, ValueError):  # (closed early, or closed: nothing left to lose)
+        import atexit
+
+        atexit._run_exitfuncs()  # (CPython's own first step of shutting down; its handlers)
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)  # native libraries' buffered output, as exit() flushes it
+    except (ImportError, OSError, AttributeError, TypeError):
         pass
-    os._exit(int(code or 0))
+    os._exit(code)

@@ -63,20 +63,24 @@ def read_photo(path, keep_8bit=False):
             return rgb if keep_8bit else srgb8_to_linear(rgb)
     except FileNotFoundError:
         raise InputError("photo file not found", source=str(path)) from None
-    except OSError as error:
+    except (OSError, ValueError) as error:  # (Pillow: ValueError for a text chunk beyond its limit)
         raise InputError(f"cannot read the image ({error})", source=str(path)) from None
 
 
 def _plain_png_rgb8(path):
     """The (H, W, 3) uint8 pixels of a plain 8-bit RGB PNG through libspng (``pyspng``, when
-    installed: the same pixels as Pillow's decoder, in about two thirds of its time, and
-    without its RGBX copy), or None for anything else, which ``read_photo`` reads with Pillow
-    (and whose errors it words): another colour type or depth, interlaced, an orientation
-    (an eXIf chunk, or the text chunk "Raw profile type exif" Pillow also reads one from),
-    more pixels than Pillow's decompression-bomb limit, a chunk whose CRC does not match, no
-    pyspng.
+    installed: for every file both read, the same pixels as Pillow's decoder, in about two
+    thirds of its time and without its RGBX copy), or None for anything else, which
+    ``read_photo`` reads with Pillow (and whose errors it words): another colour type or depth,
+    interlaced, an animation (APNG), an orientation Pillow would apply (an eXIf chunk, or the
+    text chunks "Raw profile type exif" and "XML:com.adobe.xmp" it also reads one from), more
+    pixels than Pillow's decompression-bomb limit, a chunk whose CRC does not match (libspng
+    decodes a damaged image stream without complaint), no pyspng.
 
-    A 2000 x 1500 photo: 91 -> 58 ms here (``docs/benchmarks.md``, "Bake speed").
+    More lenient than Pillow in two ways, both with the pixels right: text or ICC chunks beyond
+    Pillow's size limit for them, and a zlib checksum that does not match data whose chunk
+    CRCs do (only a writer's fault makes one). A 2000 x 1500 photo: 91 -> 58 ms here
+    (``docs/benchmarks.md``, "Bake speed").
     """
     try:
         import pyspng
@@ -106,9 +110,9 @@ def _plain_png_rgb8(path):
         end = at + 8 + length
         if end + 4 > len(data) or zlib.crc32(view[at + 4:end]) != int.from_bytes(data[end:end + 4], "big"):
             return None
-        if kind == b"eXIf":
+        if kind in (b"eXIf", b"acTL", b"fcTL", b"fdAT"):  # an orientation; an animation
             return None
-        if kind in (b"tEXt", b"zTXt", b"iTXt") and data[at + 8:end].split(b"\0", 1)[0] == b"Raw profile type exif":
+        if kind in (b"tEXt", b"zTXt", b"iTXt") and data[at + 8:end].split(b"\0", 1)[0] in _ORIENTATION_TEXT:
             return None
         if kind == b"IEND":
             break
@@ -120,6 +124,11 @@ def _plain_png_rgb8(path):
     if rgb.shape != (height, width, 3) or rgb.dtype != np.uint8:
         return None
     return rgb
+
+
+# Text chunks Pillow reads an EXIF orientation from (``Image.getexif``: ImageMagick's raw
+# profile, and the tiff:Orientation of XMP).
+_ORIENTATION_TEXT = (b"Raw profile type exif", b"XML:com.adobe.xmp")
 
 
 def _is_16_bit_colour(img, path):

@@ -252,8 +252,9 @@ def triangle_statistics(texel_triangle, n_triangles, weights, sub, sub_colours, 
     sub : (s,) indices into the n texels of a subsample (for the colour statistics)
     sub_colours : (K, s, 3) linear colours of the photos at ``sub`` (NaN where unseen), or
         ``colour_rows(...)`` of them (a ``ColourRows``: the same figures, not converted here)
-    seen_texels : optional list of K index arrays, the texels where m^k > 0 (the sums then
-        run over those only: the same figures, the other texels add nothing)
+    seen_texels : optional list of K index arrays, the texels where m^k > 0, those and no other
+        (every one counts as visible; the sums then run over those only: the same figures, the
+        other texels add nothing)
 
     Returns mean_weight (M, K), visible (M, K), spread (M, K), disagreement (M, K, K).
     """

@@ -815,14 +815,20 @@ class _FeatherCells:
         # (and so the weights, bit for bit). Elsewhere: inf, never sampled. A side photo's box is
         # a half to two thirds of the map.
         reach = width_texels + 2.0 * block
-        has_seen = (seen[: s * s] > 0).reshape(s, s)
-        r_any, c_any = np.flatnonzero(has_seen.any(axis=1)), np.flatnonzero(has_seen.any(axis=0))
-        margin = int(np.ceil(reach / block)) + 3
-        r0, r1 = max(r_any[0] - margin, 0), min(r_any[-1] + 1 + margin, s)
-        c0, c1 = max(c_any[0] - margin, 0), min(c_any[-1] + 1 + margin, s)
+        if seen[s * s] > 0:
+            # Visible texels beyond the cropped square (the block does not divide the size) sample
+            # the clamped cells of its last rows and columns: the whole map, as before.
+            r0, r1, c0, c1 = 0, s, 0, s
+        else:
+            has_seen = (seen[: s * s] > 0).reshape(s, s)
+            r_any, c_any = np.flatnonzero(has_seen.any(axis=1)), np.flatnonzero(has_seen.any(axis=0))
+            margin = int(np.ceil(reach / block)) + 3
+            r0, r1 = max(r_any[0] - margin, 0), min(r_any[-1] + 1 + margin, s)
+            c0, c1 = max(c_any[0] - margin, 0), min(c_any[-1] + 1 + margin, s)
         dist = np.full((s, s), np.inf, dtype=np.float32)
         box = inv[r0:r1, c0:c1]
-        if box.any():  # (else no invisible cell is that near: all stay 1)
+        if box.any():  # (else no invisible cell is that near: all stay 1; scipy's transform of a
+            # map without one measures from beyond its corner, which the bake did before this)
             dist[r0:r1, c0:c1] = _distance_f32(~box) * np.float32(block)
         near_cell = (dist < reach).reshape(-1)
         near = np.flatnonzero(near_cell.take(self.cell.take(visible)))

@@ -63,6 +63,10 @@ def test_the_fast_exit_loses_no_output(tmp_path):
     bad = core("bake", "--cameras", str(tmp_path / "none.json"), "--mesh", "m.obj", "--out", str(tmp_path / "o"),
                capture_output=True, text=True)
     assert bad.returncode == 2 and "none.json" in bad.stderr
+    # under a profiler the interpreter exits as usual, so the profiler reports
+    profiled = subprocess.run([sys.executable, "-m", "cProfile", "-m", "core", "info"], cwd=REPO, capture_output=True,
+                              text=True, env=env)
+    assert profiled.returncode == 0 and "function calls" in profiled.stdout
     # an uncaught exception ends the usual way: its traceback, exit 1
     crash = subprocess.run([sys.executable, "-c", "import core.cli, sys; core.cli.main = lambda: 1 / 0; core.cli.run()"],
                            cwd=REPO, capture_output=True, text=True)

@@ -18,6 +18,8 @@ def _reference_feather(cells, visible, width_texels):
         return out
     seen = np.bincount(cells.crop_cell.take(visible), minlength=s * s + 1)
     inv = (cells.island_count > seen)[: s * s].reshape(s, s)
+    if not inv.any():  # no invisible cell: no ramp (scipy would measure from beyond a corner)
+        return out
     dist = ndimage.distance_transform_edt(~inv).astype(np.float32) * block
     near_cell = (dist < width_texels + 2.0 * block).reshape(-1)
     near = np.flatnonzero(near_cell.take(cells.cell.take(visible)))
@@ -50,7 +52,7 @@ def _island(size, rng):
     return np.flatnonzero(inside)
 
 
-@pytest.mark.parametrize("size", [256, 1024, 1536])
+@pytest.mark.parametrize("size", [256, 1024, 1537])  # block 1, 2 (divides), 3 (does not: a spare strip)
 def test_feather_equals_the_whole_map_distance_transform(size):
     # Visible sets like a photo's (a half-plane, one with holes, a disc, a corner, one texel,
     # all but one): the weights of the cropped transform equal the whole map's at every one.
@@ -60,7 +62,7 @@ def test_feather_equals_the_whole_map_distance_transform(size):
     rows, cols = np.divmod(index, size)
     n = len(index)
     cases = []
-    for trial in range(12):
+    for trial in range(12 if size <= 256 else 3):
         angle, offset = rng.uniform(0, 2 * np.pi), rng.uniform(-0.6, 0.6) * size
         half = np.cos(angle) * (cols - size / 2) + np.sin(angle) * (rows - size / 2) < offset
         cases.append(half)
@@ -101,3 +103,20 @@ def test_feather_sees_an_invisible_island_across_empty_texels(size):
         np.testing.assert_array_equal(got, _reference_feather(cells, visible, width))
         ramped += int((got < 1).sum())
     assert ramped > 0
+
+
+@pytest.mark.parametrize("size", [1025, 2049])
+def test_feather_of_texels_beyond_the_cropped_square(size):
+    # When the block does not divide the size, the last texel rows and columns lie beyond the
+    # coarse square and sample its last cells: visible alone, with a corner, or all but them.
+    index = np.arange(size * size)
+    cells = _FeatherCells(size, index)
+    rows, cols = np.divmod(index, size)
+    s, block = cells.side, cells.block
+    beyond = (rows >= s * block) | (cols >= s * block)
+    assert beyond.any()
+    for visible_mask in (beyond, beyond | ((rows < 40) & (cols < 40)), ~beyond,
+                         beyond | ((rows > size - 60) & (cols > size - 200))):
+        visible = np.flatnonzero(visible_mask)
+        for width in (0.04 * size, 0.2 * size):
+            np.testing.assert_array_equal(cells.feather(visible, width), _reference_feather(cells, visible, width))

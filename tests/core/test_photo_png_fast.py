@@ -91,7 +91,11 @@ def _exif(orientation):
     return exif
 
 
-@pytest.mark.parametrize("kind", ["eXIf", "raw profile", "RGBA", "grey", "palette", "16-bit grey"])
+_XMP = ('<x:xmpmeta xmlns:x="adobe:ns:meta/"><rdf:RDF xmlns:rdf="http://www.w3.org/1999/02/22-rdf-syntax-ns#">'
+        '<rdf:Description xmlns:tiff="http://ns.adobe.com/tiff/1.0/" tiff:Orientation="6"/></rdf:RDF></x:xmpmeta>')
+
+
+@pytest.mark.parametrize("kind", ["eXIf", "raw profile", "XMP", "animated", "RGBA", "grey", "palette", "16-bit grey"])
 def test_pngs_libspng_would_read_differently_go_to_pillow(tmp_path, decoded, kind):
     a = _noise()
     path = tmp_path / "photo.png"
@@ -103,6 +107,13 @@ def test_pngs_libspng_would_read_differently_go_to_pillow(tmp_path, decoded, kin
         info = PngImagePlugin.PngInfo()
         info.add_text("Raw profile type exif", f"\nexif\n{len(raw):8d}\n" + raw.hex())
         _save(path, a, pnginfo=info)
+    elif kind == "XMP":
+        info = PngImagePlugin.PngInfo()
+        info.add_itxt("XML:com.adobe.xmp", _XMP)
+        _save(path, a, pnginfo=info)
+    elif kind == "animated":
+        frames = [Image.fromarray(a), Image.fromarray(255 - a), Image.fromarray(a[::-1].copy())]
+        frames[0].save(path, format="PNG", save_all=True, append_images=frames[1:])
     elif kind == "RGBA":
         _save(path, np.dstack([a, a[..., :1]]))
     elif kind == "grey":
@@ -111,10 +122,9 @@ def test_pngs_libspng_would_read_differently_go_to_pillow(tmp_path, decoded, kin
         Image.fromarray(a).convert("P").save(path)
     else:
         Image.fromarray((a[..., 0].astype(np.uint16) * 257)).save(path)
-    assert decoded == [] or kind not in ("eXIf", "raw profile")
     got = read_photo(path, keep_8bit=True)
     assert decoded == []
-    if kind in ("eXIf", "raw profile"):
+    if kind in ("eXIf", "raw profile", "XMP"):
         assert got.shape == (a.shape[1], a.shape[0], 3)  # turned as displayed
         np.testing.assert_array_equal(got, _pillow_pixels(path))
     elif kind != "16-bit grey":
@@ -128,6 +138,21 @@ def _chunks(data):
         out.append((at, length, data[at + 4:at + 8]))
         at += 12 + length
     return out
+
+
+def test_a_text_chunk_beyond_pillows_limit_is_read_or_refused_by_name(tmp_path):
+    # Pillow refuses a PNG whose text chunk decompresses beyond its limit (a ValueError, worded
+    # here); libspng reads a plain RGB one, pixels right.
+    info = PngImagePlugin.PngInfo()
+    info.add_text("Comment", "x" * (PngImagePlugin.MAX_TEXT_CHUNK + 10), zip=True)
+    a = _noise(seed=4)
+    rgba = _save(tmp_path / "rgba.png", np.dstack([a, a[..., :1]]), pnginfo=info)
+    with pytest.raises(InputError) as error:
+        read_photo(rgba, keep_8bit=True)
+    assert "rgba.png" in str(error.value)
+    rgb = _save(tmp_path / "rgb.png", a, pnginfo=info)
+    if pyspng is not None:
+        np.testing.assert_array_equal(read_photo(rgb, keep_8bit=True), a)
 
 
 @pytest.mark.parametrize("damage", ["truncated", "bad CRC", "not a PNG"])
