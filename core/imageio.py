@@ -172,6 +172,8 @@ def photo_size(path):
                 # Pillow's PNG getexif() decodes every pixel to look for an eXIf chunk after
                 # the image data; walking the chunk headers finds it without decoding.
                 orientation = _png_orientation(path)
+                if orientation is None:  # in a text chunk: as Pillow reads it (decoding, rarely)
+                    orientation = img.getexif().get(0x0112, 1)
             else:
                 orientation = img.getexif().get(0x0112, 1)
     except FileNotFoundError:
@@ -182,8 +184,10 @@ def photo_size(path):
 
 
 def _png_orientation(path):
-    """The EXIF orientation (tag 0x0112) of a PNG's eXIf chunk, 1 without one; reads chunk
-    headers only (PNG: 8-byte signature, then chunks of length, type, data, CRC)."""
+    """The EXIF orientation (tag 0x0112) of a PNG's eXIf chunk, 1 without one, None when a
+    text chunk Pillow also reads one from is there (``_ORIENTATION_TEXT``: for Pillow to
+    read); reads chunk headers only (PNG: 8-byte signature, then chunks of length, type, data,
+    CRC), and the keywords of text chunks."""
     import struct
 
     Image, _ = _pillow()
@@ -200,6 +204,12 @@ def _png_orientation(path):
                 return exif.get(0x0112, 1)
             if kind == b"IEND":
                 return 1
+            if kind in (b"tEXt", b"zTXt", b"iTXt"):
+                keyword = f.read(min(length, 80))  # (a keyword is 1-79 bytes and a NUL)
+                if keyword.split(b"\0", 1)[0] in _ORIENTATION_TEXT:
+                    return None
+                f.seek(length - len(keyword) + 4, 1)
+                continue
             f.seek(length + 4, 1)
 
 

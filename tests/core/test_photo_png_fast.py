@@ -124,6 +124,7 @@ def test_pngs_libspng_would_read_differently_go_to_pillow(tmp_path, decoded, kin
         Image.fromarray((a[..., 0].astype(np.uint16) * 257)).save(path)
     got = read_photo(path, keep_8bit=True)
     assert decoded == []
+    assert imageio.photo_size(path) == got.shape[1::-1]  # (width, height) as read
     if kind in ("eXIf", "raw profile", "XMP"):
         assert got.shape == (a.shape[1], a.shape[0], 3)  # turned as displayed
         np.testing.assert_array_equal(got, _pillow_pixels(path))
