@@ -827,8 +827,10 @@ class _FeatherCells:
             c0, c1 = max(c_any[0] - margin, 0), min(c_any[-1] + 1 + margin, s)
         dist = np.full((s, s), np.inf, dtype=np.float32)
         box = inv[r0:r1, c0:c1]
-        if box.any():  # (else no invisible cell is that near: all stay 1; scipy's transform of a
-            # map without one measures from beyond its corner, which the bake did before this)
+        # Without an invisible cell in the box none is that near: every weight stays 1. (On a map
+        # with none at all, scipy's transform measures from beyond its corner, which the
+        # whole-map transform used here before gave the bake.)
+        if box.any():
             dist[r0:r1, c0:c1] = _distance_f32(~box) * np.float32(block)
         near_cell = (dist < reach).reshape(-1)
         near = np.flatnonzero(near_cell.take(self.cell.take(visible)))
