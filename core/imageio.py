@@ -88,17 +88,19 @@ def _plain_png_rgb8(path):
         return None
     try:
         with open(path, "rb") as f:
-            data = f.read()
+            # The signature and IHDR first: a JPEG or another kind of PNG is not read twice.
+            head = f.read(33)
+            if len(head) < 33 or head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR":
+                return None
+            width, height = int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+            depth, colour, interlace = head[24], head[25], head[28]
+            if depth != 8 or colour != 2 or interlace != 0:
+                return None
+            Image, _ = _pillow()
+            if Image.MAX_IMAGE_PIXELS is not None and width * height > Image.MAX_IMAGE_PIXELS:
+                return None
+            data = head + f.read()
     except OSError:
-        return None
-    if len(data) < 33 or data[:8] != b"\x89PNG\r\n\x1a\n" or data[12:16] != b"IHDR":
-        return None
-    width, height = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
-    depth, colour, interlace = data[24], data[25], data[28]
-    if depth != 8 or colour != 2 or interlace != 0:
-        return None
-    Image, _ = _pillow()
-    if Image.MAX_IMAGE_PIXELS is not None and width * height > Image.MAX_IMAGE_PIXELS:
         return None
     # The chunks (length, type, data, CRC): an orientation sends the photo to Pillow, and so does
     # a CRC that does not match (libspng decodes a damaged image stream without complaint).
