@@ -4,7 +4,11 @@ seed slide "Texture Extraction": m^k = F^k P^k V^k, V^k(d) = d . d^k - d^l . d^(
 For a new viewing direction d, only the photos whose directions d^k "bracket" d count:
 
 1. Above or below the ring of photos, d may lie inside a spherical triangle of three photo
-   directions (d = a d^i + b d^j + c d^m with a, b, c >= 0; the three not on one great circle).
+   directions (d = a d^i + b d^j + c d^m with a, b, c >= 0; the three not near one great
+   circle: their rms angle to the nearest great circle at least ``RING_TOLERANCE_DEG``, so
+   that photos taken around the head at slightly different heights stay one ring, blended by
+   the pair that brackets d, and a thin triangle of three of them never pulls in a photo
+   far to the side).
    The smallest such triangle is used, with V^k = d . d^k - s for its three corners, s the
    largest dot product between two of them (the triangle's analogue of d^l . d^(l+1)).
 2. Otherwise the photos are ordered by azimuth around the ``up`` axis and d's azimuth falls
@@ -28,10 +32,25 @@ import itertools
 
 import numpy as np
 
+#: Three photo directions whose rms angle to their nearest great circle is under this many
+#: degrees are one ring, not a triangle (rule 1): a hand-held ring of photos varies in height
+#: by a few degrees; a photo meant to be above or below the ring is 20 degrees or more off it.
+RING_TOLERANCE_DEG = 10.0
+
 
 def _unit(v):
     v = np.asarray(v, dtype=np.float64)
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def _is_triangle(M):
+    """True when the three unit columns of M span a spherical triangle rather than lie near
+    one great circle (``RING_TOLERANCE_DEG``): the least singular value of M is the root sum
+    of squares of the sines of their angles to the best great circle (its normal the
+    singular vector)."""
+    if abs(np.linalg.det(M)) < 1e-3:
+        return False
+    return np.linalg.svd(M, compute_uv=False)[-1] / np.sqrt(3.0) >= np.sin(np.radians(RING_TOLERANCE_DEG))
 
 
 def _triangle_weights(d, D):
@@ -39,7 +58,7 @@ def _triangle_weights(d, D):
     K = len(D)
     for i, j, m in itertools.combinations(range(K), 3):
         M = np.column_stack([D[i], D[j], D[m]])
-        if abs(np.linalg.det(M)) < 1e-3:
+        if not _is_triangle(M):
             continue
         coef = np.linalg.solve(M, d)
         if coef.min() < -1e-12:
@@ -120,7 +139,7 @@ def _triangle_candidates(D):
     out = []
     for i, j, m in itertools.combinations(range(len(D)), 3):
         M = np.column_stack([D[i], D[j], D[m]])
-        if abs(np.linalg.det(M)) < 1e-3:
+        if not _is_triangle(M):
             continue
         dots = [D[i] @ D[j], D[i] @ D[m], D[j] @ D[m]]
         out.append(((i, j, m), np.linalg.inv(M), float(max(dots)), float(-min(dots))))
@@ -234,3 +253,4 @@ def cell_weights(direction, cells):
         w[:] = 0.0
         w[int(np.argmax(dots))] = 1.0
     return w / w.sum()
+

@@ -56,3 +56,28 @@ def test_the_loop_free_cells_give_the_same_weights(dirs):
                         0.05 * rng.normal(size=(500, 3))])
     worst = max(np.abs(cell_weights(d, cells) - view_weights(d, dirs)).max() for d in probes)
     assert worst < 1e-9, worst
+
+
+def test_a_ring_of_photos_at_slightly_different_heights_is_blended_by_the_bracketing_pair():
+    """Photos taken around the head at heights a few degrees apart (RING_TOLERANCE_DEG) are one
+    ring: a view between two neighbours takes those two, never a thin triangle that reaches a
+    photo far to the side; a photo 30 degrees above the ring still makes triangles."""
+    from core.view_dependent import cell_weights, view_cells
+
+    az = np.radians(np.linspace(-60.0, 60.0, 8))
+    el = np.radians([-5.3, 6.5, -6.4, 5.8, -7.0, 5.5, -6.9, 5.7])
+    dirs = np.column_stack([np.sin(az) * np.cos(el), -np.cos(az) * np.cos(el), np.sin(el)])
+    cells = view_cells(dirs)
+    assert cells["triangles"] == []
+    for i in range(7):
+        for t in (0.25, 0.5, 0.75):
+            a = (1 - t) * az[i] + t * az[i + 1]
+            e = (1 - t) * el[i] + t * el[i + 1]
+            d = np.array([np.sin(a) * np.cos(e), -np.cos(a) * np.cos(e), np.sin(e)])
+            w = view_weights(d, dirs)
+            assert set(np.flatnonzero(w)) <= {i, i + 1}, (i, t, w.round(2))
+            assert np.abs(cell_weights(d, cells) - w).max() < 1e-12
+    above = np.vstack([dirs, [[0.0, -np.cos(np.radians(30)), np.sin(np.radians(30))]]])
+    assert view_cells(above)["triangles"]
+    w = view_weights([0.05, -0.95, 0.3], above)
+    assert w[8] > 0
