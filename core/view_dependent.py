@@ -130,6 +130,23 @@ def view_weights(direction, photo_directions, up=(0.0, 0.0, 1.0)):
     return w / w.sum()
 
 
+def photo_directions(vertices, cameras):
+    """(K, 3) unit directions d^k from the head's centre (the mean of ``vertices``) toward each
+    camera's centre: the photo directions of the view-dependent material, in the frame of
+    ``vertices`` (the head's object space, where the fitted cameras live)."""
+    centre = np.asarray(vertices, dtype=np.float64).reshape(-1, 3).mean(axis=0)
+    D = np.array([np.asarray(camera.center, dtype=np.float64) - centre for camera in cameras])
+    return D / np.linalg.norm(D, axis=1, keepdims=True)
+
+
+def photos_up(cameras):
+    """The unit world up the photos agree on: the mean of their image-up directions (a camera's
+    +y runs down its image, so its up is -R[1], FORMATS.md). The axis azimuths are measured
+    around when the head's own up is not known (a fit's frame outside Blender)."""
+    up = -np.sum([np.asarray(camera.R, dtype=np.float64)[1] for camera in cameras], axis=0)
+    return up / np.linalg.norm(up)
+
+
 # --- The same rule as a fixed list of cells, for renderers without loops (Blender's nodes) ---
 
 
@@ -254,3 +271,102 @@ def cell_weights(direction, cells):
         w[int(np.argmax(dots))] = 1.0
     return w / w.sum()
 
+
+def cell_weights_many(directions, cells):
+    """``cell_weights`` at many directions at once: (N, 3) -> (N, K), each row summing to 1.
+
+    The same rule, cell by cell in the list's order (the first cell containing d gives the
+    weights, else the nearest photo), evaluated for all the directions together, as the node
+    tree does at every shading point. Used to render the view-dependent material's colours
+    outside Blender (``view_blend``).
+
+    Examples
+    --------
+    >>> dirs = np.array([[1.0, 0, 0], [0, 1.0, 0], [-1.0, 0, 0], [0, -1.0, 0]])
+    >>> cell_weights_many(np.array([[1.0, 1.0, 0.0], [0.0, 1.0, 0.0]]), view_cells(dirs)).round(3).tolist()
+    [[0.5, 0.5, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]]
+    """
+    D = cells["directions"]
+    K = len(D)
+    d = _unit(np.asarray(directions, dtype=np.float64).reshape(-1, 3))
+    N = len(d)
+    if K == 1:
+        return np.ones((N, 1))
+    dots = d @ D.T                                   # (N, K)
+    w = np.zeros((N, K))
+    open_ = np.ones(N, bool)                         # not yet claimed by a cell
+    for tri in cells["triangles"]:
+        if not open_.any():
+            break
+        coef = d[open_] @ tri["inverse"].T           # rows of the inverse: coefficients r . d
+        inside = coef.min(axis=1) >= -1e-12
+        if not inside.any():
+            continue
+        rows = np.flatnonzero(open_)[inside]
+        idx = list(tri["corners"])
+        corner = np.maximum(0.0, dots[np.ix_(rows, idx)] - tri["s"])
+        obtuse = corner.sum(axis=1) <= 0             # all three at or under s: the coefficients
+        corner[obtuse] = np.maximum(coef[inside][obtuse], 0.0)
+        w[np.ix_(rows, idx)] = corner
+        open_[rows] = False
+    if cells["pairs"] and open_.any():
+        e1, e2 = cells["frame"]
+        az = np.arctan2(d @ e2, d @ e1)
+        for pair in cells["pairs"]:
+            if pair["wraps"]:
+                inside = open_ & ((az >= pair["low"]) | (az < pair["high"]))
+            else:
+                inside = open_ & (az >= pair["low"]) & (az < pair["high"])
+            rows = np.flatnonzero(inside)
+            if len(rows) == 0:
+                continue
+            idx = list(pair["corners"])
+            w[np.ix_(rows, idx)] = np.maximum(0.0, dots[np.ix_(rows, idx)] - pair["c"])
+            open_[rows] = False
+    empty = w.sum(axis=1) <= 0
+    if empty.any():
+        w[empty] = 0.0
+        w[np.flatnonzero(empty), np.argmax(dots[empty], axis=1)] = 1.0
+    return w / w.sum(axis=1, keepdims=True)
+
+
+def view_blend(directions, colours, weights, blended, cells, soft_weight=0.1):
+    """The view-dependent material's colour at shading points (Pighin et al. 1998, section 4.2;
+    numpy reference of ``facesynth_addon.services.materials.view_blend_group``).
+
+    .. math::
+
+        W = \\sum_k m^k V^k(d), \\qquad
+        C = \\frac{\\sum_k m^k V^k(d) C^k + \\max(0, m_0 - W) B}{\\max(W, m_0)}
+
+    with V^k normalised to sum 1 (``cell_weights_many``): where the photos bracketing d saw
+    the point well the colour is theirs, blended by view similarity; where their weights are
+    faint it fades into the view-independent texture B.
+
+    Parameters
+    ----------
+    directions : (N, 3) from each shading point toward the eye, in the frame of ``cells``
+    colours : (K, N, 3) photo k's own texture C^k at the points (``bake_texture(per_view=True)``)
+    weights : (K, N) m^k, the bake's weight maps at the points (``BakeResult.weights``)
+    blended : (N, 3) the view-independent texture B at the points
+    cells : ``view_cells`` of the K photo directions
+    soft_weight : m0 (``bake_texture``'s ``soft_weight``, the material's ``SOFT_WEIGHT``)
+
+    Returns
+    -------
+    (N, 3) float64
+
+    Examples
+    --------
+    >>> dirs = np.array([[1.0, 0, 0], [0, 1.0, 0], [-1.0, 0, 0], [0, -1.0, 0]])
+    >>> red, green = np.eye(3)[0], np.eye(3)[1]
+    >>> C = np.array([[red], [green], [red], [red]])
+    >>> view_blend([[1.0, 1.0, 0.0]], C, np.ones((4, 1)), [np.zeros(3)], view_cells(dirs)).round(2).tolist()
+    [[0.5, 0.5, 0.0]]
+    """
+    V = cell_weights_many(directions, cells)                       # (N, K)
+    m = np.asarray(weights, dtype=np.float64).T * V                 # (N, K)
+    C = np.asarray(colours, dtype=np.float64)
+    W = m.sum(axis=1)
+    colour = np.einsum("nk,knc->nc", m, C) + np.maximum(0.0, soft_weight - W)[:, None] * np.asarray(blended, np.float64)
+    return colour / np.maximum(W, soft_weight)[:, None]

@@ -193,14 +193,6 @@ def _weight_image(name, weight, existing=None):
     return image
 
 
-def photo_directions(vertices, cameras):
-    """(K, 3) unit directions from the head's centre (the mean of ``vertices``) toward each
-    camera's centre, in the head's object space (where the fitted cameras live)."""
-    centre = np.asarray(vertices, dtype=np.float64).mean(axis=0)
-    D = np.array([np.asarray(camera.center, dtype=np.float64) - centre for camera in cameras])
-    return D / np.linalg.norm(D, axis=1, keepdims=True)
-
-
 def _object_up(obj):
     """World up (+Z) in ``obj``'s object space at bake time: the axis the photos' azimuths are
     measured around (an OBJ imported Y-up carries its turn in the object's transform)."""
@@ -329,7 +321,7 @@ class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
                 weight[WEIGHT_TAG] = name
                 _store(weight, f"{file_stem}_weight.png", job["pack"])
                 weight_images.append(weight)
-            from ...core.view_dependent import view_cells
+            from ...core.view_dependent import photo_directions, view_cells
 
             cells = view_cells(photo_directions(job["vertices"], job["cameras"]), up=_object_up(obj))
             mat = materials.view_dependent_material(start, image, per_view, weight_images, cells, job["uv_map"],

@@ -58,11 +58,53 @@ def test_the_loop_free_cells_give_the_same_weights(dirs):
     assert worst < 1e-9, worst
 
 
+@pytest.mark.parametrize("dirs", [ring(5), ring(8, start=0, stop=315), np.vstack([ring(4), [[0, -0.5, 0.87]]]),
+                                  np.vstack([ring(5, elevation=3.0), ring(3, elevation=-20.0, start=-60, stop=60),
+                                             [[0.1, -0.4, 0.9]]])])
+def test_the_cells_at_many_directions_at_once_give_the_seeds_weights(dirs):
+    """cell_weights_many (the renderer's batch of shading points) against view_weights (the
+    seed's rule, direction by direction) and cell_weights (the node tree's, one at a time)."""
+    from core.view_dependent import cell_weights, cell_weights_many, view_cells
+
+    cells = view_cells(dirs)
+    rng = np.random.default_rng(2)
+    probes = np.vstack([rng.normal(size=(1500, 3)), dirs[rng.integers(0, len(dirs), 500)] +
+                        0.05 * rng.normal(size=(500, 3))])
+    many = cell_weights_many(probes, cells)
+    assert many.shape == (len(probes), len(dirs))
+    assert np.abs(many - np.array([cell_weights(d, cells) for d in probes])).max() < 1e-12
+    assert np.abs(many - np.array([view_weights(d, dirs) for d in probes])).max() < 1e-9
+
+
+def test_the_view_blend_is_the_papers_weighted_mean_fading_into_the_blended_texture():
+    """view_blend against the material's formula written out point by point with view_weights:
+    C = (sum_k m^k V^k C^k + max(0, m0 - W) B) / max(W, m0), W = sum_k m^k V^k."""
+    from core.view_dependent import view_blend, view_cells
+
+    dirs = ring(5, elevation=4.0, start=-60, stop=60)
+    rng = np.random.default_rng(3)
+    n = 400
+    d = rng.normal(size=(n, 3)) * 0.3 + [0.0, -1.0, 0.0]
+    C = rng.uniform(size=(len(dirs), n, 3))
+    m = rng.uniform(size=(len(dirs), n)) * (rng.uniform(size=(len(dirs), n)) > 0.3)  # zeros: unseen
+    m[:, :40] *= 0.05                                                                  # faint: fades into B
+    B = rng.uniform(size=(n, 3))
+    out = view_blend(d, C, m, B, view_cells(dirs), soft_weight=0.1)
+    expected = np.empty((n, 3))
+    for i in range(n):
+        V = view_weights(d[i], dirs)
+        W = float((m[:, i] * V).sum())
+        expected[i] = ((m[:, i] * V) @ C[:, i] + max(0.0, 0.1 - W) * B[i]) / max(W, 0.1)
+    assert np.abs(out - expected).max() < 1e-9
+    faint = (m[:, :40] * np.array([view_weights(x, dirs) for x in d[:40]]).T).sum(axis=0) < 0.1
+    assert faint.sum() > 10 and np.abs(out[:40][faint] - B[:40][faint]).max() > 0  # B really enters there
+
+
 def test_a_ring_of_photos_at_slightly_different_heights_is_blended_by_the_bracketing_pair():
     """Photos taken around the head at heights a few degrees apart (RING_TOLERANCE_DEG) are one
     ring: a view between two neighbours takes those two, never a thin triangle that reaches a
     photo far to the side; a photo 30 degrees above the ring still makes triangles."""
-    from core.view_dependent import cell_weights, view_cells
+    from core.view_dependent import cell_weights_many, view_cells
 
     az = np.radians(np.linspace(-60.0, 60.0, 8))
     el = np.radians([-5.3, 6.5, -6.4, 5.8, -7.0, 5.5, -6.9, 5.7])
@@ -76,7 +118,7 @@ def test_a_ring_of_photos_at_slightly_different_heights_is_blended_by_the_bracke
             d = np.array([np.sin(a) * np.cos(e), -np.cos(a) * np.cos(e), np.sin(e)])
             w = view_weights(d, dirs)
             assert set(np.flatnonzero(w)) <= {i, i + 1}, (i, t, w.round(2))
-            assert np.abs(cell_weights(d, cells) - w).max() < 1e-12
+            assert np.abs(cell_weights_many(d[None], cells)[0] - w).max() < 1e-12
     above = np.vstack([dirs, [[0.0, -np.cos(np.radians(30)), np.sin(np.radians(30))]]])
     assert view_cells(above)["triangles"]
     w = view_weights([0.05, -0.95, 0.3], above)
