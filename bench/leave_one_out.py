@@ -125,6 +125,32 @@ def render_texture_map(V, T, tri_uvs, cam, texture_map):
     return img, tid
 
 
+def render_view_dependent(V, T, tri_uvs, cam, result, cells):
+    """The mesh with the view-dependent material through ``cam``: (H, W, 3) linear, tri ids.
+
+    What the add-on's material shows (``core.view_dependent.view_blend``, its numpy reference):
+    per pixel the direction d from the surface point toward ``cam``'s centre, each photo's own
+    texture C^k and weight m^k of ``result`` (``bake_texture(per_view=True)``), sampled
+    bilinearly at the pixel's UV as an Image Texture node does, blended by the view
+    similarity V^k(d) of ``cells`` (``view_cells`` of the photos the bake used), faint weights
+    fading into ``result.texture``."""
+    from core.raster import sample_bilinear
+    from core.view_dependent import view_blend
+
+    tid, bary = rasterise(V, T, cam, 1)
+    hit = tid >= 0
+    uv = np.einsum("nk,nkc->nc", bary[hit], tri_uvs[tid[hit]])
+    P = np.einsum("nk,nkc->nc", bary[hit], V[T[tid[hit]]])
+    S = result.texture.shape[0]
+    x, y = uv[:, 0] * S, (1.0 - uv[:, 1]) * S
+    colours = np.stack([sample_bilinear(t, x, y) for t in result.per_view_textures])
+    weights = np.stack([sample_bilinear(np.asarray(w, np.float32), x, y) for w in result.weights])
+    img = np.zeros(tid.shape + (3,), dtype=np.float32)
+    img[hit] = view_blend(cam.center - P, colours, weights, sample_bilinear(result.texture, x, y), cells,
+                          soft_weight=result.soft_weight)
+    return img, tid
+
+
 def displaced(V, pixels=MISREGISTRATION_PX, distance=65.0, focal=1500.0, seed=3):
     """V moved by a smooth displacement field of ``pixels`` worth (rms), deterministic."""
     rng = np.random.default_rng(seed)

@@ -23,7 +23,15 @@ the rest"). Then, in process, for each left-out photo k:
   smooth gain field per photo against the reference as well);
 - after + refine: ``core.refine.refine_surface`` with the other photos only (the features'
   vertices fixed, as ``python -m core refine --landmarks``), then the select bake on the refined
-  head, rendered as the refined head.
+  head, rendered as the refined head;
+- view-dependent: what the add-on's view-dependent material shows from photo k's camera
+  (``bake`` with "View-dependent" on; Pighin et al. 1998, section 4.2): the after bake's
+  per-photo textures and weight maps (``per_view=True``), blended per pixel by the view
+  similarity V^k of the direction toward camera k (``core.view_dependent.view_blend``, the
+  material's numpy reference; ``bench.leave_one_out.render_view_dependent``), fading into the
+  after texture where the bracketing photos' weights are faint. Not a static texture: the
+  paper's way to show a new view;
+- view-dependent + refine: the same on the refined head's bake.
 
 Texture 512^2 (the photos are 224 px: a face is ~150 px wide, so 512^2 is finer than the photos;
 all triangles baked, as ``bake`` does without ``--material``). Prediction: the head rendered
@@ -304,7 +312,7 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
     from scipy import ndimage
     from threadpoolctl import threadpool_limits
 
-    from bench.leave_one_out import render_texture_map
+    from bench.leave_one_out import render_texture_map, render_view_dependent
     from core.colour import linear_to_srgb
     from core.formats import read_cameras, read_landmarks
     from core.imageio import read_photo
@@ -312,6 +320,7 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
     from core.head_parts import parts_if_default_head
     from core.refine import refine_surface
     from core.texture import bake_texture, vertex_normals
+    from core.view_dependent import photo_directions, photos_up, view_cells
 
     points_path, notes = prepare(work, photos_dir, points_file)
     points = json.loads(points_path.read_text())
@@ -351,18 +360,27 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
             face = ndimage.binary_erosion((tid >= 0) & hulls[k], iterations=1)
             row = {"photo": names[k], "pixels": int(face.sum())}
             predictions = {}
+            up = photos_up(ocams)
             for label, kwargs in variants().items():
-                result = bake_texture(V, T, tri_uvs, ocams, oimgs, size, **kwargs)
+                result = bake_texture(V, T, tri_uvs, ocams, oimgs, size, per_view=label == "after", **kwargs)
                 predictions[label] = render_texture_map(V, T, tri_uvs, cam, result.texture)[0]
                 if label == "after":
                     row["reference"] = names[others[result.reference]]
+                    # The add-on's view-dependent material on the same bake, seen from camera k.
+                    predictions["view-dependent"] = render_view_dependent(
+                        V, T, tri_uvs, cam, result, view_cells(photo_directions(V, ocams), up=up))[0]
             if refine:
                 t1 = time.perf_counter()
                 refined = refine_surface(V, T, ocams, oimgs, fixed=fixed, parts=parts).vertices
                 notes.setdefault("refine_s", []).append(time.perf_counter() - t1)
-                result = bake_texture(refined, T, tri_uvs, ocams, oimgs, size, **variants()["after"])
+                result = bake_texture(refined, T, tri_uvs, ocams, oimgs, size, per_view=True, **variants()["after"])
                 # Pixels the refined head leaves uncovered count as black (a hole is an error).
                 predictions["after + refine"] = render_texture_map(refined, T, tri_uvs, cam, result.texture)[0]
+                predictions["view-dependent + refine"] = render_view_dependent(
+                    refined, T, tri_uvs, cam, result, view_cells(photo_directions(refined, ocams), up=up))[0]
+            # The view-dependent renders after the static textures, in the tables too.
+            predictions = {label: predictions[label]
+                           for label in sorted(predictions, key=lambda label: label.startswith("view-dependent"))}
             for label, pred in predictions.items():
                 row[label] = psnr(linear_to_srgb(pred), photo_s, face)
             after = predictions["after"].astype(np.float64)
@@ -547,6 +565,14 @@ def reading(rows, labels):
                  f"the texture takes the reference's light everywhere, which helps a left-out view whose light "
                  f"is closer to the reference's than to that of the photos the labels chose, and hurts the "
                  f"others; so it is an option, not the default.")
+    if "view-dependent" in labels:
+        diff = [r["view-dependent"] - r["after"] for r in rows]
+        text += (f" The view-dependent material (what Blender shows with \"View-dependent\" on: per pixel the "
+                 f"photos that bracket the view, blended by view similarity) gives {med('view-dependent'):.2f} dB "
+                 f"(lowest view {min(r['view-dependent'] for r in rows):.2f} dB), the views changing by "
+                 f"{', '.join(f'{d:+.2f}' for d in diff)} dB against after: with {len(rows) - 1} other photos a "
+                 f"view between two of them takes their light rather than that of the photo the labels chose; "
+                 f"where no pair brackets the view (the outermost photos) it takes the nearest photo alone.")
     return text
 
 

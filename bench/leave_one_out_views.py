@@ -21,6 +21,12 @@ the face vertices, mm; median over the left-out views). With exact geometry the 
 refined shows what the refinement costs when there is nothing to correct (the weighted mean is
 not refined there, to keep the bench near 10 minutes).
 
+View-dependent (and refined): the add-on's view-dependent material (Pighin et al. 1998, section
+4.2; ``bench.leave_one_out.render_view_dependent``) on the selection's bake (and on the refined
+head's): the other photos' own textures blended per pixel by the view similarity of the
+direction toward the left-out camera; where a static texture cannot carry the light of a new
+view, the photos bracketing it can.
+
 Two lightings: none (the texture alone: the photos differ only by the misregistration and
 sampling) and a light at the camera, the photo being texture x cos^0.8 (cos between the
 normal and the direction to the camera; gamma 0.8 is about what ``leave_one_out_real`` fits
@@ -48,13 +54,14 @@ def run(quick=False):
     from threadpoolctl import threadpool_limits
 
     from bench import texture as tb
-    from bench.leave_one_out import _psnr, detailed_texture, displaced, rasterise, render_texture_map
+    from bench.leave_one_out import _psnr, detailed_texture, displaced, rasterise, render_texture_map, render_view_dependent
     from bench.refine import surface_distance
     from core.colour import linear_to_srgb, srgb8_to_linear
     from core.formats import parse_cameras
     from core.obj import read_obj
     from core.refine import refine_surface
     from core.texture import bake_texture, vertex_normals
+    from core.view_dependent import photo_directions, photos_up, view_cells
 
     source = SHARED / "ict_facekit" / "generic_neutral_mesh.obj"
     if not source.is_file():
@@ -95,7 +102,8 @@ def run(quick=False):
                 shots = [render(c, gamma) for c in cams]
                 left_out = list(range(3)) if count == 3 else list(range(1, count - 1))
                 for gname, Vfit in geometries.items():
-                    values = {"select": [], "local": [], "mean": [], "select refined": []}
+                    values = {"select": [], "local": [], "mean": [], "select refined": [],
+                              "view-dependent": [], "view-dependent refined": []}
                     if gname != "exact":  # the noise floor needs one column; the bench's time is the limit
                         values["mean refined"] = []
                     distance = {"before": [], "refined": []}
@@ -108,12 +116,22 @@ def run(quick=False):
                         refine_s.append(time.perf_counter() - start)
                         distance["before"].append(np.median(surface_distance(Vfit[face_vertices], V, N)) * 10)
                         distance["refined"].append(np.median(surface_distance(refined[face_vertices], V, N)) * 10)
+                        baked = {}
                         for blend in values:
                             shown = refined if blend.endswith(" refined") else Vfit
                             kind = blend.split()[0]
-                            kwargs = dict(blend="select", levelling="local") if kind == "local" else dict(blend=kind)
-                            result = bake_texture(shown, T, UV, ocams, oshots, 512, face_mask=face, **kwargs)
-                            pred, tid = render_texture_map(shown, T, UV, cams[j], result.texture)
+                            if kind == "view-dependent":
+                                # The add-on's view-dependent material on the selection's own bake
+                                # (per_view=True leaves its texture as it is).
+                                result = baked["select refined" if blend.endswith(" refined") else "select"]
+                                cells = view_cells(photo_directions(shown, ocams), up=photos_up(ocams))
+                                pred, tid = render_view_dependent(shown, T, UV, cams[j], result, cells)
+                            else:
+                                kwargs = dict(blend="select", levelling="local") if kind == "local" else dict(blend=kind)
+                                result = bake_texture(shown, T, UV, ocams, oshots, 512, face_mask=face,
+                                                      per_view=kind == "select", **kwargs)
+                                baked[blend] = result
+                                pred, tid = render_texture_map(shown, T, UV, cams[j], result.texture)
                             ptid = shots[j][1]
                             on = (face[np.maximum(tid, 0)] & (tid >= 0) & face[np.maximum(ptid, 0)] & (ptid >= 0))
                             on = ndimage.binary_erosion(on, iterations=2)
@@ -121,12 +139,14 @@ def run(quick=False):
                     rows.append((gamma, gname, count, azimuths, left_out, values, distance))
     lines = ["| light | geometry | photos (azimuths, degrees) | left out | selection: median (lowest) | "
              "selection, local levelling | weighted mean | selection, refined | weighted mean, refined | "
-             "face's distance to the true surface, median: fitted -> refined |", "|---|---|---|---|---|---|---|---|---|---|"]
+             "view-dependent | view-dependent, refined | "
+             "face's distance to the true surface, median: fitted -> refined |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for gamma, gname, count, azimuths, left_out, values, distance in rows:
         light = "none" if gamma == 0 else f"at the camera, cos^{gamma:g}"
         lines.append(f"| {light} | {gname} | {count} ({', '.join(f'{a:.0f}' for a in azimuths)}) | {len(left_out)} views | "
                      + " | ".join(f"{np.median(values[b]):.2f} dB ({min(values[b]):.2f})" if b in values else "-"
-                                  for b in ("select", "local", "mean", "select refined", "mean refined"))
+                                  for b in ("select", "local", "mean", "select refined", "mean refined",
+                                            "view-dependent", "view-dependent refined"))
                      + f" | {np.median(distance['before']):.2f} -> {np.median(distance['refined']):.2f} mm |")
     med = lambda gamma, gname, count, b: next(float(np.median(r[5][b])) for r in rows
                                               if r[0] == gamma and r[1] == gname and r[2] == count)
@@ -160,6 +180,18 @@ def run(quick=False):
                 f"{dist(0.0, last):.2f} mm with {last - 1} photos); "
                 f"the ZNCC does not see the light's gain, so the geometry gets about as close with the light "
                 f"({dist(0.8, last):.2f} mm at {last} photos), and what the light costs stays.")
+    vd = lambda gamma, gname, blend="view-dependent": (med(gamma, gname, last, blend)
+                                                      - med(gamma, gname, last, blend.replace("view-dependent", "select")))
+    reading += (f" The view-dependent material (the photos that bracket the left-out view, blended by view "
+                f"similarity) against the selection at {last} photos: with the light at the camera "
+                f"{med(0.8, 'exact', last, 'view-dependent'):.2f} against {med(0.8, 'exact', last, 'select'):.2f} dB "
+                f"exact ({vd(0.8, 'exact'):+.2f}), {vd(0.8, '3 px off'):+.2f} dB 3 px off and "
+                f"{vd(0.8, '3 px off', 'view-dependent refined'):+.2f} dB refined; without light "
+                f"{vd(0.0, 'exact'):+.2f} dB exact, {vd(0.0, '3 px off'):+.2f} dB 3 px off and "
+                f"{vd(0.0, '3 px off', 'view-dependent refined'):+.2f} dB refined. The neighbours' light is "
+                f"nearer the new view's than the selected photo's, and two misregistered photos averaged "
+                f"score better than one (softer, not sharper); where the geometry and the light are already "
+                f"right the blend of two only softens.")
     reading += (f" Refinement {np.median(refine_s):.1f} s per left-out view (median of {len(refine_s)}, "
                 f"2 BLAS threads, {os.cpu_count()} cores, shared).")
     return "\n".join(lines) + ("\n\nBakes 512^2 from the other photos; PSNR in sRGB over the face. " + reading + "\n")

@@ -52,7 +52,9 @@ does, from the photos other than the left-out one k, through the variant's camer
 Scored exactly as ``python -m bench leave_one_out_real``: face region = the rendered head's pixels
 through camera k (the variant's) inside the hull of photo k's points, eroded 1 px; PSNR in sRGB;
 the texture's side as the scorer picks it (1024 here); variants before (mean), after (select),
-after, local levelling. With ``--truth`` each camera's rotation error against the true camera is
+view-dependent (the add-on's material on the after bake), after, local levelling; with
+``--refine`` also after + refine and view-dependent + refine (the refinement keeps the default
+head's eyeballs rigid, as the scorer's does). With ``--truth`` each camera's rotation error against the true camera is
 printed (``scripts/match_cameras.py``'s ``errors``: the fitted features aligned to the true ones
 by a similarity first).
 """
@@ -377,21 +379,38 @@ class Scene:
         for label, kwargs in variants().items():
             if labels is not None and label not in labels:
                 continue
-            result = self.bake(cams, others, **kwargs)
+            result = self.bake(cams, others, per_view=label == "after", **kwargs)
             pred = render_texture_map(self.V, self.T, self.tri_uvs, cams[k], result.texture)[0]
             row[label] = psnr(linear_to_srgb(pred), photo_s, face)
+            if label == "after" and labels is None:
+                row["view-dependent"] = psnr(linear_to_srgb(self.view_dependent(self.V, cams, k, others, result)),
+                                             photo_s, face)
         if self.refine and labels is None:
             from core.formats import read_landmarks
+            from core.head_parts import parts_if_default_head
             from core.refine import refine_surface
             from core.texture import bake_texture
 
             landmarks = read_landmarks(REPO / "core" / "data" / "generic_head_landmarks.json", n_vertices=len(self.V))
             ocams, oimgs = [cams[j] for j in others], [self.images[j] for j in others]
-            refined = refine_surface(self.V, self.T, ocams, oimgs, fixed=sorted(landmarks.values())).vertices
-            result = bake_texture(refined, self.T, self.tri_uvs, ocams, oimgs, self.size, **variants()["after"])
+            refined = refine_surface(self.V, self.T, ocams, oimgs, fixed=sorted(landmarks.values()),
+                                     parts=parts_if_default_head(self.V)).vertices
+            result = bake_texture(refined, self.T, self.tri_uvs, ocams, oimgs, self.size, per_view=True,
+                                  **variants()["after"])
             pred = render_texture_map(refined, self.T, self.tri_uvs, cams[k], result.texture)[0]
             row["after + refine"] = psnr(linear_to_srgb(pred), photo_s, face)
+            row["view-dependent + refine"] = psnr(linear_to_srgb(self.view_dependent(refined, cams, k, others, result)),
+                                                  photo_s, face)
         return row
+
+    def view_dependent(self, V, cams, k, others, result):
+        """The view-dependent material's picture of left-out k (``bench.leave_one_out_real``'s)."""
+        from bench.leave_one_out import render_view_dependent
+        from core.view_dependent import photo_directions, photos_up, view_cells
+
+        ocams = [cams[j] for j in others]
+        cells = view_cells(photo_directions(V, ocams), up=photos_up(ocams))
+        return render_view_dependent(V, self.T, self.tri_uvs, cams[k], result, cells)[0]
 
 
 def orbited(cam, centre, degrees, seed=0):
