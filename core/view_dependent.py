@@ -4,11 +4,12 @@ seed slide "Texture Extraction": m^k = F^k P^k V^k, V^k(d) = d . d^k - d^l . d^(
 For a new viewing direction d, only the photos whose directions d^k "bracket" d count:
 
 1. Above or below the ring of photos, d may lie inside a spherical triangle of three photo
-   directions (d = a d^i + b d^j + c d^m with a, b, c >= 0; the three not near one great
-   circle: their rms angle to the nearest great circle at least ``RING_TOLERANCE_DEG``, so
-   that photos taken around the head at slightly different heights stay one ring, blended by
-   the pair that brackets d, and a thin triangle of three of them never pulls in a photo
-   far to the side).
+   directions (d = a d^i + b d^j + c d^m with a, b, c >= 0; the three not on one great
+   circle). Photos whose heights about ``up`` span at most ``RING_BAND_DEG`` are one ring
+   (``rings``): three of one ring never make a triangle, and two of one ring only with a
+   photo off it and only when they are neighbours in azimuth, so that photos taken around
+   the head at slightly different heights are blended by the pair that brackets d and a
+   thin triangle never pulls in a photo far to the side.
    The smallest such triangle is used, with V^k = d . d^k - s for its three corners, s the
    largest dot product between two of them (the triangle's analogue of d^l . d^(l+1)).
 2. Otherwise the photos are ordered by azimuth around the ``up`` axis and d's azimuth falls
@@ -32,10 +33,10 @@ import itertools
 
 import numpy as np
 
-#: Three photo directions whose rms angle to their nearest great circle is under this many
-#: degrees are one ring, not a triangle (rule 1): a hand-held ring of photos varies in height
-#: by a few degrees; a photo meant to be above or below the ring is 20 degrees or more off it.
-RING_TOLERANCE_DEG = 10.0
+#: Photos whose heights (elevations about ``up``) span at most this many degrees are one ring
+#: (rule 1, ``rings``): a hand-held ring of photos varies in height by several degrees; a
+#: photo meant to be above or below it is 20 degrees or more off its middle.
+RING_BAND_DEG = 20.0
 
 
 def _unit(v):
@@ -43,22 +44,77 @@ def _unit(v):
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
 
-def _is_triangle(M):
-    """True when the three unit columns of M span a spherical triangle rather than lie near
-    one great circle (``RING_TOLERANCE_DEG``): the least singular value of M is the root sum
-    of squares of the sines of their angles to the best great circle (its normal the
-    singular vector)."""
+def rings(photo_directions, up=(0.0, 0.0, 1.0)):
+    """(K,) int: the ring each photo belongs to (-1: none), the lowest first.
+
+    The photos are taken in order of elevation (their angle above the plane normal to ``up``)
+    and grouped while a group's heights span at most ``RING_BAND_DEG``; a group of three or
+    more is a ring, at any height. Three photos of one ring never make a triangle of rule 1:
+    views between them take the pair that brackets them in azimuth.
+
+    Examples
+    --------
+    >>> az = np.radians([-60.0, -30.0, 0.0, 30.0, 60.0])
+    >>> ring = np.column_stack([np.sin(az), -np.cos(az), [0.05, -0.08, 0.1, -0.06, 0.02]])
+    >>> rings(np.vstack([ring, [[0.0, -0.7, 0.7]]])).tolist()
+    [0, 0, 0, 0, 0, -1]
+    """
+    D = _unit(np.asarray(photo_directions, dtype=np.float64).reshape(-1, 3))
+    elevation = np.degrees(np.arcsin(np.clip(D @ _unit(up), -1.0, 1.0)))
+    labels = np.full(len(D), -1)
+    ring, group = 0, []
+    for k in list(np.argsort(elevation, kind="stable")) + [None]:
+        if k is not None and (not group or elevation[k] - elevation[group[0]] <= RING_BAND_DEG):
+            group.append(k)
+            continue
+        if len(group) >= 3:
+            labels[group] = ring
+            ring += 1
+        group = [k]
+    return labels
+
+
+def _ring_neighbours(D, up, ring_of):
+    """The pairs of photos next to each other in azimuth within one ring (frozensets)."""
+    e1, e2 = _frame(up)
+    az = np.arctan2(D @ e2, D @ e1)
+    pairs = set()
+    for ring in set(ring_of[ring_of >= 0].tolist()):
+        members = np.flatnonzero(ring_of == ring)
+        order = members[np.argsort(az[members], kind="stable")]
+        gaps = np.diff(np.concatenate([az[order], az[order[:1]] + 2 * np.pi]))
+        widest = int(np.argmax(gaps))
+        for i in range(len(order)):
+            if gaps[i] >= np.pi and i == widest:   # the ring does not go round: not across its gap
+                continue
+            pairs.add(frozenset((int(order[i]), int(order[(i + 1) % len(order)]))))
+    return pairs
+
+
+def _is_triangle(M, corners, ring_of, neighbours):
+    """True when the columns of M (the photo directions ``corners``) make a triangle of rule 1:
+    not on one great circle, not all three of one ring (``rings``), and two of one ring only
+    when they are neighbours in azimuth (a triangle over a ring photo would take views on the
+    ring between its neighbours)."""
     if abs(np.linalg.det(M)) < 1e-3:
         return False
-    return np.linalg.svd(M, compute_uv=False)[-1] / np.sqrt(3.0) >= np.sin(np.radians(RING_TOLERANCE_DEG))
+    r = ring_of[list(corners)]
+    for a, b in ((0, 1), (0, 2), (1, 2)):
+        if r[a] >= 0 and r[a] == r[b]:
+            c = 3 - a - b
+            if r[c] == r[a] or frozenset((corners[a], corners[b])) not in neighbours:
+                return False
+    return True
 
 
-def _triangle_weights(d, D):
+def _triangle_weights(d, D, up):
     best, best_size = None, np.inf
     K = len(D)
+    ring_of = rings(D, up)
+    neighbours = _ring_neighbours(D, up, ring_of)
     for i, j, m in itertools.combinations(range(K), 3):
         M = np.column_stack([D[i], D[j], D[m]])
-        if not _is_triangle(M):
+        if not _is_triangle(M, (i, j, m), ring_of, neighbours):
             continue
         coef = np.linalg.solve(M, d)
         if coef.min() < -1e-12:
@@ -103,7 +159,7 @@ def view_weights(direction, photo_directions, up=(0.0, 0.0, 1.0)):
     if dots[nearest] >= 1.0 - 1e-12:
         w[nearest] = 1.0
         return w
-    tri = _triangle_weights(d, D) if K >= 3 else None
+    tri = _triangle_weights(d, D, up) if K >= 3 else None
     if tri is not None and tri.sum() > 0:
         return tri / tri.sum()
     up = _unit(up)
@@ -139,24 +195,19 @@ def photo_directions(vertices, cameras):
     return D / np.linalg.norm(D, axis=1, keepdims=True)
 
 
-def photos_up(cameras):
-    """The unit world up the photos agree on: the mean of their image-up directions (a camera's
-    +y runs down its image, so its up is -R[1], FORMATS.md). The axis azimuths are measured
-    around when the head's own up is not known (a fit's frame outside Blender)."""
-    up = -np.sum([np.asarray(camera.R, dtype=np.float64)[1] for camera in cameras], axis=0)
-    return up / np.linalg.norm(up)
-
-
 # --- The same rule as a fixed list of cells, for renderers without loops (Blender's nodes) ---
 
 
-def _triangle_candidates(D):
-    """(corners, inverse, s, size) of every non-degenerate photo triple, smallest first, in the
-    order ``_triangle_weights`` would prefer them (stable on its combination order)."""
+def _triangle_candidates(D, up):
+    """(corners, inverse, s, size) of every photo triple that makes a triangle of rule 1
+    (``_is_triangle``), smallest first, in the order ``_triangle_weights`` would prefer them
+    (stable on its combination order)."""
     out = []
+    ring_of = rings(D, up)
+    neighbours = _ring_neighbours(D, up, ring_of)
     for i, j, m in itertools.combinations(range(len(D)), 3):
         M = np.column_stack([D[i], D[j], D[m]])
-        if not _is_triangle(M):
+        if not _is_triangle(M, (i, j, m), ring_of, neighbours):
             continue
         dots = [D[i] @ D[j], D[i] @ D[m], D[j] @ D[m]]
         out.append(((i, j, m), np.linalg.inv(M), float(max(dots)), float(-min(dots))))
@@ -222,7 +273,7 @@ def view_cells(photo_directions, up=(0.0, 0.0, 1.0)):
         return cells
     if K >= 3:
         cells["triangles"] = [{"corners": c, "inverse": inv, "s": s}
-                              for c, inv, s, _ in _reachable(_triangle_candidates(D))]
+                              for c, inv, s, _ in _reachable(_triangle_candidates(D, up))]
     az = np.arctan2(D @ e2, D @ e1)
     order = np.argsort(az)
     sorted_az = az[order]

@@ -96,30 +96,75 @@ def test_the_view_blend_is_the_papers_weighted_mean_fading_into_the_blended_text
         W = float((m[:, i] * V).sum())
         expected[i] = ((m[:, i] * V) @ C[:, i] + max(0.0, 0.1 - W) * B[i]) / max(W, 0.1)
     assert np.abs(out - expected).max() < 1e-9
-    faint = (m[:, :40] * np.array([view_weights(x, dirs) for x in d[:40]]).T).sum(axis=0) < 0.1
-    assert faint.sum() > 10 and np.abs(out[:40][faint] - B[:40][faint]).max() > 0  # B really enters there
+    # Where the photos' colours are 0 the colour is all B's share, (m0 - W) / m0 B where W < m0.
+    dark = view_blend(d, np.zeros_like(C), m, B, view_cells(dirs), soft_weight=0.1)
+    W = np.array([(m[:, i] * view_weights(d[i], dirs)).sum() for i in range(n)])
+    faint = W < 0.1
+    assert faint.sum() > 10
+    assert np.abs(dark[faint] - ((0.1 - W[faint]) / 0.1)[:, None] * B[faint]).max() < 1e-9
+    assert np.abs(dark[~faint]).max() == 0.0
+
+
+def _direction(az_deg, el_deg):
+    a, e = np.radians(az_deg), np.radians(el_deg)
+    return np.array([np.sin(a) * np.cos(e), -np.cos(a) * np.cos(e), np.sin(e)])
 
 
 def test_a_ring_of_photos_at_slightly_different_heights_is_blended_by_the_bracketing_pair():
-    """Photos taken around the head at heights a few degrees apart (RING_TOLERANCE_DEG) are one
-    ring: a view between two neighbours takes those two, never a thin triangle that reaches a
-    photo far to the side; a photo 30 degrees above the ring still makes triangles."""
-    from core.view_dependent import cell_weights_many, view_cells
+    """Photos taken around the head at heights several degrees apart (within RING_BAND_DEG) are
+    one ring: a view between two neighbours takes those two, never a thin triangle that reaches
+    a photo far to the side."""
+    from core.view_dependent import cell_weights_many, rings, view_cells
 
-    az = np.radians(np.linspace(-60.0, 60.0, 8))
-    el = np.radians([-5.3, 6.5, -6.4, 5.8, -7.0, 5.5, -6.9, 5.7])
-    dirs = np.column_stack([np.sin(az) * np.cos(el), -np.cos(az) * np.cos(el), np.sin(el)])
+    az = np.linspace(-60.0, 60.0, 8)
+    el = [-5.3, 6.5, -6.4, 5.8, -7.0, 5.5, -6.9, 5.7]
+    dirs = np.array([_direction(a, e) for a, e in zip(az, el)])
+    assert rings(dirs).tolist() == [0] * 8
     cells = view_cells(dirs)
     assert cells["triangles"] == []
     for i in range(7):
         for t in (0.25, 0.5, 0.75):
-            a = (1 - t) * az[i] + t * az[i + 1]
-            e = (1 - t) * el[i] + t * el[i + 1]
-            d = np.array([np.sin(a) * np.cos(e), -np.cos(a) * np.cos(e), np.sin(e)])
+            d = _direction((1 - t) * az[i] + t * az[i + 1], (1 - t) * el[i] + t * el[i + 1])
             w = view_weights(d, dirs)
             assert set(np.flatnonzero(w)) <= {i, i + 1}, (i, t, w.round(2))
             assert np.abs(cell_weights_many(d[None], cells)[0] - w).max() < 1e-12
-    above = np.vstack([dirs, [[0.0, -np.cos(np.radians(30)), np.sin(np.radians(30))]]])
-    assert view_cells(above)["triangles"]
-    w = view_weights([0.05, -0.95, 0.3], above)
-    assert w[8] > 0
+
+
+@pytest.mark.parametrize("height", [20.0, 30.0, 45.0, 60.0])
+def test_a_photo_above_the_ring_makes_triangles_with_its_neighbours_on_the_ring(height):
+    """A ring of 8 (heights -7..+7 degrees) and one photo above it at azimuth 0: views on the
+    ring take the photos near them, most the nearest, never one 30 degrees away nor the photo
+    above; views between the ring and the photo above take the triangle of that photo and the
+    two ring photos below it (the seed's V^k gives the far corner weight only past the
+    corners' own closeness, so high up)."""
+    from core.view_dependent import cell_weights_many, rings, view_cells
+
+    az = np.linspace(-60.0, 60.0, 8)   # ring photos 3 and 4 at -8.6 and +8.6 degrees
+    el = [-5.3, 6.5, -6.4, 5.8, -7.0, 5.5, -6.9, 5.7]
+    dirs = np.array([_direction(a, e) for a, e in zip(az, el)] + [_direction(0.0, height)])
+    assert rings(dirs).tolist() == [0] * 8 + [-1]
+    cells = view_cells(dirs)
+    assert cells["triangles"]
+    for a in (-7.0, -4.0, 0.0, 4.0, 7.0):  # on the ring, near photos 3 and 4
+        d = _direction(a, 0.0)
+        w = view_weights(d, dirs)
+        angles = np.degrees(np.arccos(np.clip(dirs @ d, -1, 1)))
+        assert np.argmax(w) == np.argmin(angles), (a, w.round(2))   # the nearest photo counts most
+        assert w[angles > 30.0].sum() == 0 and w[8] < 0.05, (a, w.round(3))
+    for a, e in ((0.0, 0.8 * height), (-3.0, 0.75 * height), (3.0, 0.85 * height)):
+        d = _direction(a, e)
+        w = view_weights(d, dirs)
+        assert w[8] > 0 and set(np.flatnonzero(w)) <= {3, 4, 8}, (a, e, w.round(2))
+        assert np.abs(cell_weights_many(d[None], cells)[0] - w).max() < 1e-9
+
+
+def test_two_rows_of_photos_keep_their_triangles_across_the_rows():
+    """Rows at 0 and 25 degrees, 15 degrees apart in azimuth: each row a ring; a view just above
+    the lower row between two of its photos takes those two."""
+    from core.view_dependent import rings
+
+    dirs = np.array([_direction(a, e) for e in (0.0, 25.0) for a in range(-45, 46, 15)])
+    assert rings(dirs).tolist() == [0] * 7 + [1] * 7
+    w = view_weights(_direction(7.5, 3.0), dirs)
+    assert set(np.flatnonzero(w)) == {3, 4}, w.round(2)
+    assert np.allclose(w[[3, 4]], 0.5)
