@@ -320,7 +320,7 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
     from core.head_parts import parts_if_default_head
     from core.refine import refine_surface
     from core.texture import bake_texture, vertex_normals
-    from core.view_dependent import photo_directions, photos_up, view_cells
+    from core.view_dependent import photo_directions, view_cells
 
     points_path, notes = prepare(work, photos_dir, points_file)
     points = json.loads(points_path.read_text())
@@ -360,7 +360,7 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
             face = ndimage.binary_erosion((tid >= 0) & hulls[k], iterations=1)
             row = {"photo": names[k], "pixels": int(face.sum())}
             predictions = {}
-            up = photos_up(ocams)
+            up = (0.0, 0.0, 1.0)  # the fit's frame: the default head's, Z up (FORMATS.md)
             for label, kwargs in variants().items():
                 result = bake_texture(V, T, tri_uvs, ocams, oimgs, size, per_view=label == "after", **kwargs)
                 predictions[label] = render_texture_map(V, T, tri_uvs, cam, result.texture)[0]
@@ -568,11 +568,11 @@ def reading(rows, labels):
     if "view-dependent" in labels:
         diff = [r["view-dependent"] - r["after"] for r in rows]
         text += (f" The view-dependent material (what Blender shows with \"View-dependent\" on: per pixel the "
-                 f"photos that bracket the view, blended by view similarity) gives {med('view-dependent'):.2f} dB "
-                 f"(lowest view {min(r['view-dependent'] for r in rows):.2f} dB), the views changing by "
-                 f"{', '.join(f'{d:+.2f}' for d in diff)} dB against after: with {len(rows) - 1} other photos a "
-                 f"view between two of them takes their light rather than that of the photo the labels chose; "
-                 f"where no pair brackets the view (the outermost photos) it takes the nearest photo alone.")
+                 f"photos that bracket the view, blended by view similarity; where no two bracket it, the nearest "
+                 f"photo alone, faded into the texture where its weight is faint) gives "
+                 f"{med('view-dependent'):.2f} dB (lowest view {min(r['view-dependent'] for r in rows):.2f} dB), the "
+                 f"views changing by {', '.join(f'{d:+.2f}' for d in diff)} dB against after, from {len(rows) - 1} "
+                 f"other photos each.")
     return text
 
 

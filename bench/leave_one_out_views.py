@@ -61,7 +61,7 @@ def run(quick=False):
     from core.obj import read_obj
     from core.refine import refine_surface
     from core.texture import bake_texture, vertex_normals
-    from core.view_dependent import photo_directions, photos_up, view_cells
+    from core.view_dependent import photo_directions, view_cells
 
     source = SHARED / "ict_facekit" / "generic_neutral_mesh.obj"
     if not source.is_file():
@@ -124,7 +124,7 @@ def run(quick=False):
                                 # The add-on's view-dependent material on the selection's own bake
                                 # (per_view=True leaves its texture as it is).
                                 result = baked["select refined" if blend.endswith(" refined") else "select"]
-                                cells = view_cells(photo_directions(shown, ocams), up=photos_up(ocams))
+                                cells = view_cells(photo_directions(shown, ocams), up=(0.0, 1.0, 0.0))  # the ICT head: Y up
                                 pred, tid = render_view_dependent(shown, T, UV, cams[j], result, cells)
                             else:
                                 kwargs = dict(blend="select", levelling="local") if kind == "local" else dict(blend=kind)

@@ -379,7 +379,7 @@ class Scene:
         for label, kwargs in variants().items():
             if labels is not None and label not in labels:
                 continue
-            result = self.bake(cams, others, per_view=label == "after", **kwargs)
+            result = self.bake(cams, others, per_view=label == "after" and labels is None, **kwargs)
             pred = render_texture_map(self.V, self.T, self.tri_uvs, cams[k], result.texture)[0]
             row[label] = psnr(linear_to_srgb(pred), photo_s, face)
             if label == "after" and labels is None:
@@ -406,10 +406,10 @@ class Scene:
     def view_dependent(self, V, cams, k, others, result):
         """The view-dependent material's picture of left-out k (``bench.leave_one_out_real``'s)."""
         from bench.leave_one_out import render_view_dependent
-        from core.view_dependent import photo_directions, photos_up, view_cells
+        from core.view_dependent import photo_directions, view_cells
 
         ocams = [cams[j] for j in others]
-        cells = view_cells(photo_directions(V, ocams), up=photos_up(ocams))
+        cells = view_cells(photo_directions(V, ocams), up=(0.0, 0.0, 1.0))  # the default head: Z up
         return render_view_dependent(V, self.T, self.tri_uvs, cams[k], result, cells)[0]
 
 
