@@ -104,6 +104,8 @@ SIZE = 512
 #: breakdown's pixel distances and the texture size scale by sqrt(face pixels / this).
 REFERENCE_FACE_PIXELS = 15000.0
 TARGET_MEDIAN_DB, TARGET_MIN_DB = 25.0, 20.0
+#: Up in the fit's frame (the default head's, Z up: FORMATS.md), for the view-dependent cells.
+FIT_UP = (0.0, 0.0, 1.0)
 #: Feature-name prefixes of the breakdown's regions (core/data/features.json's names).
 REGIONS = (("eyes", ("eye_",)), ("brows", ("brow_",)),
            ("mouth", ("mouth_", "upper_lip", "lower_lip", "inner_")),
@@ -360,7 +362,6 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
             face = ndimage.binary_erosion((tid >= 0) & hulls[k], iterations=1)
             row = {"photo": names[k], "pixels": int(face.sum())}
             predictions = {}
-            up = (0.0, 0.0, 1.0)  # the fit's frame: the default head's, Z up (FORMATS.md)
             for label, kwargs in variants().items():
                 result = bake_texture(V, T, tri_uvs, ocams, oimgs, size, per_view=label == "after", **kwargs)
                 predictions[label] = render_texture_map(V, T, tri_uvs, cam, result.texture)[0]
@@ -368,7 +369,7 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
                     row["reference"] = names[others[result.reference]]
                     # The add-on's view-dependent material on the same bake, seen from camera k.
                     predictions["view-dependent"] = render_view_dependent(
-                        V, T, tri_uvs, cam, result, view_cells(photo_directions(V, ocams), up=up))[0]
+                        V, T, tri_uvs, cam, result, view_cells(photo_directions(V, ocams), up=FIT_UP))[0]
             if refine:
                 t1 = time.perf_counter()
                 refined = refine_surface(V, T, ocams, oimgs, fixed=fixed, parts=parts).vertices
@@ -377,7 +378,7 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
                 # Pixels the refined head leaves uncovered count as black (a hole is an error).
                 predictions["after + refine"] = render_texture_map(refined, T, tri_uvs, cam, result.texture)[0]
                 predictions["view-dependent + refine"] = render_view_dependent(
-                    refined, T, tri_uvs, cam, result, view_cells(photo_directions(refined, ocams), up=up))[0]
+                    refined, T, tri_uvs, cam, result, view_cells(photo_directions(refined, ocams), up=FIT_UP))[0]
             # The view-dependent renders after the static textures, in the tables too.
             predictions = {label: predictions[label]
                            for label in sorted(predictions, key=lambda label: label.startswith("view-dependent"))}

@@ -162,10 +162,7 @@ def view_weights(direction, photo_directions, up=(0.0, 0.0, 1.0)):
     tri = _triangle_weights(d, D, up) if K >= 3 else None
     if tri is not None and tri.sum() > 0:
         return tri / tri.sum()
-    up = _unit(up)
-    e1 = np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(up, e1)
+    e1, e2 = _frame(up)
     az = np.arctan2(D @ e2, D @ e1)
     az_d = np.arctan2(d @ e2, d @ e1)
     order = np.argsort(az)
