@@ -6,7 +6,8 @@ held-back check".)
     .venv-core/bin/python scripts/align_cameras_photometric.py --photos DIR/photos \\
         --points DIR/detected.json [--truth DIR/truth_cameras.json] \\
         [--variants fit,own,joint,strict] [--rounds 2] [--focal] [--refine] [--score-rounds] \\
-        [--feature-weight 0] [--hull-points P.json] [--size S] [--out OUT.json]
+        [--feature-weight 0] [--hull-points P.json] [--size S] [--out OUT.json] \\
+        [--cameras-from OUT.json:VARIANT] [--realign-refined] [--geo-rounds 2]
     .venv-core/bin/python scripts/align_cameras_photometric.py --summarise OUT.json ... [--truth T.json]
 
 (``DIR`` from ``scripts/detect_renders.py``; ``--summarise`` prints the tables of ``--out`` files.)
@@ -45,6 +46,11 @@ does, from the photos other than the left-out one k, through the variant's camer
   all left-out views: like the fit, it uses every photo, so the other cameras of left-out k were
   moved partly by photo k's colours (in the textures they were aligned against); the texture of
   k's prediction is still baked only from the others' pixels.
+- ``joint_refined`` (with ``--cameras-from OUT.json:joint``, an earlier run's joint cameras): then
+  ``--geo-rounds`` times the fitted head refined (``core.refine``) to all the photos through the
+  current cameras and one joint round on that head. The head of every prediction is still the
+  fit's (refined, for "+ refine", from the other photos only): the refined head only moves the
+  cameras, as the joint rounds' textures do.
 - ``strict``: for each left-out k separately, the ``joint`` rounds among the 7 others only (photo k
   never read), then camera k aligned to photo k against the texture of the 7 aligned cameras.
   Photo k's colours reach nothing but camera k's pose.
@@ -54,7 +60,10 @@ through camera k (the variant's) inside the hull of photo k's points, eroded 1 p
 the texture's side as the scorer picks it (1024 here); variants before (mean), after (select),
 view-dependent (the add-on's material on the after bake), after, local levelling; with
 ``--refine`` also after + refine and view-dependent + refine (the refinement keeps the default
-head's eyeballs rigid, as the scorer's does). With ``--truth`` each camera's rotation error against the true camera is
+head's eyeballs rigid, as the scorer's does); with ``--realign-refined`` camera k alone is then aligned
+to photo k again against the refined head's bake of the others before its "+ refine" predictions
+(photo k's colours reach only camera k's pose). ``--cameras-from OUT.json:VARIANT`` scores that
+variant with the cameras an earlier ``--out`` stored instead of aligning again. With ``--truth`` each camera's rotation error against the true camera is
 printed (``scripts/match_cameras.py``'s ``errors``: the fitted features aligned to the true ones
 by a similarity first).
 """
@@ -361,6 +370,8 @@ class Scene:
         return cams
 
     refine = False
+    realign_refined = False
+    focal = False
 
     def score(self, cams, k, labels=None):
         """The scorer's before / after / local levelling (and, with ``refine``, after + refine) PSNR
@@ -395,6 +406,17 @@ class Scene:
             ocams, oimgs = [cams[j] for j in others], [self.images[j] for j in others]
             refined = refine_surface(self.V, self.T, ocams, oimgs, fixed=sorted(landmarks.values()),
                                      parts=parts_if_default_head(self.V)).vertices
+            if self.realign_refined:
+                # Camera k (only) aligned to photo k against the refined head's bake of the others: photo
+                # k's colours reach nothing but camera k's pose, as in ``own``.
+                from core.texture import vertex_normals
+
+                sel = bake_texture(refined, self.T, self.tri_uvs, ocams, oimgs, self.size, blend="select")
+                ck = align_camera(refined, self.T, self.tri_uvs, vertex_normals(refined, self.T), cams[k],
+                                  sel.texture, (sel.coverage > 0.05).astype(np.float32), self.images[k],
+                                  focal=self.focal)
+                print(f"  realigned {self.names[k]} on the refined head: moved {_angle(cams[k], ck):.2f} deg", flush=True)
+                cams = [ck if j == k else c for j, c in enumerate(cams)]
             result = bake_texture(refined, self.T, self.tri_uvs, ocams, oimgs, self.size, per_view=True,
                                   **variants()["after"])
             pred = render_texture_map(refined, self.T, self.tri_uvs, cams[k], result.texture)[0]
@@ -520,6 +542,11 @@ def main(argv=None):
     parser.add_argument("--perturb", type=float, default=0.0,
                         help="own: first orbit camera k by this many degrees about the head (a self-check)")
     parser.add_argument("--size", type=int, help="the texture's side (default: the scorer's choice)")
+    parser.add_argument("--geo-rounds", type=int, default=2, help="joint_refined: refine-then-align rounds")
+    parser.add_argument("--realign-refined", action="store_true",
+                        help="with --refine: camera k aligned again on the refined head before its prediction")
+    parser.add_argument("--cameras-from", help="OUT.json:VARIANT: take that variant's cameras from an earlier --out "
+                        "instead of aligning (the variant named VARIANT here is then scored with them)")
     parser.add_argument("--out", help="JSON of the rows and the cameras' errors")
     args = parser.parse_args(argv)
     from threadpoolctl import threadpool_limits
@@ -531,6 +558,7 @@ def main(argv=None):
         t0 = time.perf_counter()
         scene = Scene(args.photos, args.points, work)
         scene.feature_weight, scene.refine = args.feature_weight, args.refine
+        scene.realign_refined, scene.focal = args.realign_refined, args.focal
         if args.hull_points:
             from bench.leave_one_out_real import hull_mask
 
@@ -564,6 +592,45 @@ def main(argv=None):
                                  f"{np.linalg.norm(scene.cameras[k].center - ck.center):.2f} units"
                                  if args.perturb else ""), flush=True)
                         sets[k] = [ck if j == k else c for j, c in enumerate(scene.cameras)]
+                elif args.cameras_from and variant == args.cameras_from.rsplit(":", 1)[1]:
+                    from core.camera import Camera
+
+                    path, name = args.cameras_from.rsplit(":", 1)
+                    stored = json.loads(pathlib.Path(path).read_text())["cameras"][name]
+                    sets = {}
+                    for k in views:
+                        sets[k] = []
+                        for c0, d in zip(scene.cameras, stored[scene.names[k]]):
+                            c = copy.copy(c0)
+                            c.R, c.t, c.focal_px = np.array(d["R"]), np.array(d["t"]), float(d["f"])
+                            sets[k].append(c)
+                elif variant == "joint_refined":
+                    # The stored joint cameras (--cameras-from F:joint), then --geo-rounds times: the fitted
+                    # head refined to all the photos through them, and one Jacobi round on that head.
+                    from core.formats import read_landmarks
+                    from core.head_parts import parts_if_default_head
+                    from core.refine import refine_surface
+                    from core.texture import vertex_normals
+
+                    path, name = args.cameras_from.rsplit(":", 1)
+                    stored = json.loads(pathlib.Path(path).read_text())["cameras"][name]
+                    cams = []
+                    for c0, d in zip(scene.cameras, stored[scene.names[0]]):
+                        c = copy.copy(c0)
+                        c.R, c.t, c.focal_px = np.array(d["R"]), np.array(d["t"]), float(d["f"])
+                        cams.append(c)
+                    V0, N0 = scene.V, scene.N
+                    landmarks = read_landmarks(REPO / "core" / "data" / "generic_head_landmarks.json", n_vertices=len(V0))
+                    for g in range(args.geo_rounds):
+                        Vr = refine_surface(V0, scene.T, cams, scene.images, fixed=sorted(landmarks.values()),
+                                            parts=parts_if_default_head(V0)).vertices
+                        print(f"  geometry round {g + 1}: refined, moved {np.abs(Vr - V0).max():.3f} at most", flush=True)
+                        scene.V, scene.N = Vr, vertex_normals(Vr, scene.T)
+                        try:
+                            cams = scene.joint(cams, list(range(K)), 1, args.focal, tag=f"[geo {g + 1}] ")
+                        finally:
+                            scene.V, scene.N = V0, N0
+                    sets = {k: cams for k in views}
                 elif variant == "joint":
                     cams = scene.joint(scene.cameras, list(range(K)), args.rounds, args.focal, score_rounds=args.score_rounds)
                     sets = {k: cams for k in views}
