@@ -5,7 +5,7 @@ held-back check".)
     OPENBLAS_NUM_THREADS=1 FACESYNTH_SHARED_DATA=/work/shared/data \\
     .venv-core/bin/python scripts/align_cameras_photometric.py --photos DIR/photos \\
         --points DIR/detected.json [--truth DIR/truth_cameras.json] \\
-        [--variants fit,own,joint,strict] [--rounds 2] [--focal] [--refine] [--score-rounds] \\
+        [--variants fit,own,joint,strict,joint_refined] [--rounds 2] [--focal] [--refine] [--score-rounds] \\
         [--feature-weight 0] [--hull-points P.json] [--size S] [--out OUT.json] \\
         [--cameras-from OUT.json:VARIANT] [--realign-refined] [--geo-rounds 2]
     .venv-core/bin/python scripts/align_cameras_photometric.py --summarise OUT.json ... [--truth T.json]
@@ -371,6 +371,7 @@ class Scene:
 
     refine = False
     realign_refined = False
+    realigned = {}
     focal = False
 
     def score(self, cams, k, labels=None):
@@ -417,6 +418,7 @@ class Scene:
                                   focal=self.focal)
                 print(f"  realigned {self.names[k]} on the refined head: moved {_angle(cams[k], ck):.2f} deg", flush=True)
                 cams = [ck if j == k else c for j, c in enumerate(cams)]
+                self.realigned[k] = ck  # its error is reported with the row (the face mask stays camera k's before)
             result = bake_texture(refined, self.T, self.tri_uvs, ocams, oimgs, self.size, per_view=True,
                                   **variants()["after"])
             pred = render_texture_map(refined, self.T, self.tri_uvs, cams[k], result.texture)[0]
@@ -433,6 +435,24 @@ class Scene:
         ocams = [cams[j] for j in others]
         cells = view_cells(photo_directions(V, ocams), up=(0.0, 0.0, 1.0))  # the default head: Z up
         return render_view_dependent(V, self.T, self.tri_uvs, cams[k], result, cells)[0]
+
+
+def stored_cameras(scene, spec):
+    """The cameras of ``--cameras-from OUT.json:VARIANT``: one set, the same for every left-out view
+    (a ``fit`` or ``joint`` run; ``own`` and ``strict`` store one set per view and are refused)."""
+    path, name = spec.rsplit(":", 1)
+    sets = json.loads(pathlib.Path(path).read_text())["cameras"][name]
+    first = next(iter(sets.values()))
+    if any(d != first for d in sets.values()):
+        raise SystemExit(f"{path}: the {name!r} cameras differ per left-out view; give a fit or joint run")
+    if len(first) != len(scene.cameras):
+        raise SystemExit(f"{path}: {len(first)} cameras stored, the fit has {len(scene.cameras)}")
+    cams = []
+    for c0, d in zip(scene.cameras, first):
+        c = copy.copy(c0)
+        c.R, c.t, c.focal_px = np.array(d["R"]), np.array(d["t"]), float(d["f"])
+        cams.append(c)
+    return cams
 
 
 def orbited(cam, centre, degrees, seed=0):
@@ -549,6 +569,10 @@ def main(argv=None):
                         "instead of aligning (the variant named VARIANT here is then scored with them)")
     parser.add_argument("--out", help="JSON of the rows and the cameras' errors")
     args = parser.parse_args(argv)
+    if "joint_refined" in args.variants.split(",") and not args.cameras_from:
+        parser.error("joint_refined starts from stored cameras: give --cameras-from OUT.json:joint")
+    if args.realign_refined and not args.refine:
+        parser.error("--realign-refined acts on the + refine predictions: give --refine too")
     from threadpoolctl import threadpool_limits
 
     truth = json.loads(pathlib.Path(args.truth).read_text()) if args.truth else None
@@ -574,7 +598,10 @@ def main(argv=None):
         with threadpool_limits(limits=1):
             for variant in args.variants.split(","):
                 rows, errs = {}, {}
-                if variant == "fit":
+                if args.cameras_from and variant == args.cameras_from.rsplit(":", 1)[1]:
+                    stored = stored_cameras(scene, args.cameras_from)
+                    sets = {k: stored for k in views}
+                elif variant == "fit":
                     sets = {k: scene.cameras for k in views}
                 elif variant == "own":
                     sets = {}
@@ -592,18 +619,6 @@ def main(argv=None):
                                  f"{np.linalg.norm(scene.cameras[k].center - ck.center):.2f} units"
                                  if args.perturb else ""), flush=True)
                         sets[k] = [ck if j == k else c for j, c in enumerate(scene.cameras)]
-                elif args.cameras_from and variant == args.cameras_from.rsplit(":", 1)[1]:
-                    from core.camera import Camera
-
-                    path, name = args.cameras_from.rsplit(":", 1)
-                    stored = json.loads(pathlib.Path(path).read_text())["cameras"][name]
-                    sets = {}
-                    for k in views:
-                        sets[k] = []
-                        for c0, d in zip(scene.cameras, stored[scene.names[k]]):
-                            c = copy.copy(c0)
-                            c.R, c.t, c.focal_px = np.array(d["R"]), np.array(d["t"]), float(d["f"])
-                            sets[k].append(c)
                 elif variant == "joint_refined":
                     # The stored joint cameras (--cameras-from F:joint), then --geo-rounds times: the fitted
                     # head refined to all the photos through them, and one Jacobi round on that head.
@@ -612,13 +627,7 @@ def main(argv=None):
                     from core.refine import refine_surface
                     from core.texture import vertex_normals
 
-                    path, name = args.cameras_from.rsplit(":", 1)
-                    stored = json.loads(pathlib.Path(path).read_text())["cameras"][name]
-                    cams = []
-                    for c0, d in zip(scene.cameras, stored[scene.names[0]]):
-                        c = copy.copy(c0)
-                        c.R, c.t, c.focal_px = np.array(d["R"]), np.array(d["t"]), float(d["f"])
-                        cams.append(c)
+                    cams = stored_cameras(scene, args.cameras_from)
                     V0, N0 = scene.V, scene.N
                     landmarks = read_landmarks(REPO / "core" / "data" / "generic_head_landmarks.json", n_vertices=len(V0))
                     for g in range(args.geo_rounds):
@@ -647,6 +656,10 @@ def main(argv=None):
                     rows[scene.names[k]] = scene.score(sets[k], k)
                     if truth:
                         errs[scene.names[k]] = rotation_errors(scene, sets[k], truth)
+                        if k in scene.realigned:
+                            realigned = [scene.realigned[k] if j == k else c for j, c in enumerate(sets[k])]
+                            rows[scene.names[k]]["camera k realigned: its rotation error, degrees (not dB)"] = \
+                                rotation_errors(scene, realigned, truth)[k][0]
                     print(f"{variant} {scene.names[k]}: " + ", ".join(f"{lab} {v:.2f} dB" for lab, v in
                                                                      rows[scene.names[k]].items())
                           + (f"; camera k's rotation error {errs[scene.names[k]][k][0]:.2f} deg" if truth else ""),

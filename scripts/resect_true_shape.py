@@ -5,12 +5,14 @@ detector's? (issue 15, docs/benchmarks.md, "A dry run of the held-back check").
 
 ``DIR`` from ``scripts/detect_renders.py``. Each photo's camera is resected from its detected
 points alone against the TRUE 3D positions of the same features (``truth_cameras.json``'s
-``points3d``: the shape is exact, only the 2D points are the detector's): a robust (soft L1, 3 px)
-least-squares fit of the pose, with the focal length held at the true one or free, started at the
-true camera. Printed per photo (in the points file's order): the rotation error against the true
-camera, relative (``align_cameras_photometric.relative_rotation_errors``: after the one world
-rotation that best maps the set onto the true one). If these are as large as the fit's, a better
-fit of the same points cannot give better cameras.
+``points3d``: the shape is exact, only the 2D points are the detector's): a robust least-squares
+fit of the pose (soft L1 with scale 3 on each coordinate's residual times sqrt(confidence), so
+3 / sqrt(c) px), with the focal length held at the true one or free, started at the true camera
+(so the check with the true points, 0 degrees, shows that the conventions agree, not that the
+solver finds the pose from afar). Printed per photo (in the points file's order): the rotation
+error against the true camera, relative (``align_cameras_photometric.relative_rotation_errors``:
+after the one world rotation that best maps the set onto the true one). If these are no better
+than the fit's, an exact shape does not make the points give better cameras: the points limit them.
 """
 import argparse
 import json
