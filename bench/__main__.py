@@ -1,9 +1,10 @@
-"""``python -m bench [NAME ...] [--quick] [--photos DIR [--points points.json]]``: run benchmarks,
-record them in docs/benchmarks.md.
+"""``python -m bench [NAME ...] [--quick] [--photos DIR [--points points.json]] [--no-align]``: run
+benchmarks, record them in docs/benchmarks.md.
 
 ``--photos`` (and ``--points``) score a benchmark that accepts them (``leave_one_out_real``) on
 another folder of photos, e.g. photos held back from the repository; such runs are printed,
-not recorded (the recorded section is the repository's own data set).
+not recorded (the recorded section is the repository's own data set). ``--no-align`` scores
+``leave_one_out_real`` with the fit's cameras (without ``python -m core align``); not recorded either.
 """
 import argparse
 import datetime
@@ -60,14 +61,16 @@ def main(argv=None):
     parser.add_argument("--points", metavar="points.json", help="with --photos: their feature points (detected or "
                         "clicked; default: detect them with .venv-detect)")
     parser.add_argument("--picture", metavar="PNG", help="with --photos: where to write the side-by-side picture")
+    parser.add_argument("--no-align", action="store_true", help="leave_one_out_real: score the fit's cameras "
+                        "without python -m core align (the photometric alignment after the fit); not recorded")
     args = parser.parse_args(argv)
     if (args.points or args.picture) and not args.photos:
         parser.error("--points and --picture go with --photos")
-    options = {key: getattr(args, key) for key in ("photos", "points", "picture") if getattr(args, key)}
+    options = {key: getattr(args, key) for key in ("photos", "points", "picture", "no_align") if getattr(args, key)}
     for module in load(args.names):
         takes = inspect.signature(module.run).parameters
         if options and not all(key in takes for key in options):
-            parser.error(f"benchmark {module.NAME} does not take --photos/--points")
+            parser.error(f"benchmark {module.NAME} does not take --photos/--points/--no-align")
         print(f"[bench] {module.NAME} ...", file=sys.stderr)
         try:
             body = module.run(quick=args.quick, **options)

@@ -60,42 +60,10 @@ def detailed_texture(uv):
 
 
 def rasterise(V, T, cam, supersample=1):
-    """Per pixel (of the camera's image, times ``supersample``) the nearest triangle (-1: none)
-    and its perspective-correct barycentric coordinates."""
-    from core.raster import _affine_barycentric, _barycentric, _boxes, _chunks
+    """``core.raster.rasterise_view`` (kept under this name for the benchmarks)."""
+    from core.raster import rasterise_view
 
-    W, H = cam.width * supersample, cam.height * supersample
-    xc = cam.to_camera(V)
-    z = xc[:, 2]
-    ok = (z[T] > 1e-6).all(axis=1)
-    tri = np.flatnonzero(ok)
-    p = (cam.focal_px * xc[:, :2] / np.where(z > 1e-6, z, 1.0)[:, None] + cam.principal_point) * supersample
-    corners = p[T[tri]]
-    inv = 1.0 / z[T[tri]]
-    x0, x1, y0, y1 = _boxes(corners, W, H)
-    k = _affine_barycentric(corners)
-    best_z = np.full(W * H, np.inf)
-    best_t = np.full(W * H, -1, dtype=np.int64)
-    best_b = np.zeros((W * H, 3))
-    for t, x, y in _chunks(x0, x1, y0, y1):
-        b0, b1, b2 = _barycentric(k, t, x + 0.5, y + 0.5)
-        inside = (b0 >= -1e-6) & (b1 >= -1e-6) & (b2 >= -1e-6)
-        t, x, y = t[inside], x[inside], y[inside]
-        b = np.column_stack([b0[inside], b1[inside], b2[inside]]) * inv[t]
-        iz = b.sum(axis=1)
-        zz = 1.0 / iz
-        pix = y * W + x
-        order = np.lexsort((zz, pix))
-        pix, zz, t, b, iz = pix[order], zz[order], t[order], b[order], iz[order]
-        first = np.ones(len(pix), bool)
-        first[1:] = pix[1:] != pix[:-1]
-        pix, zz, t, b, iz = pix[first], zz[first], t[first], b[first], iz[first]
-        better = zz < best_z[pix]
-        pix = pix[better]
-        best_z[pix] = zz[better]
-        best_t[pix] = tri[t[better]]
-        best_b[pix] = b[better] / iz[better, None]
-    return best_t.reshape(H, W), best_b.reshape(H, W, 3)
+    return rasterise_view(V, T, cam, supersample)
 
 
 def render_texture_fn(V, T, tri_uvs, cam, texture, supersample=2):

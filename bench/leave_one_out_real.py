@@ -12,7 +12,10 @@ the photos of DIR. Such runs are printed, not recorded in docs/benchmarks.md.
 Pipeline, as an artist runs it: ``python -m core detect`` (MediaPipe, in ``.venv-detect``) on
 the folder, ``python -m core fit --points points.json`` (the default head, all the photos:
 the cameras, photo k's included, come from the fit; the issue's protocol "fit on all, bake from
-the rest"). Then, in process, for each left-out photo k:
+the rest"), then ``python -m core align`` (``core.camera_align``: each camera moved until the
+head, textured from the other photos, agrees with its photo; every photo takes part, as in the fit,
+so photo k's colours move the cameras, never the texture of its own prediction; ``--no-align``
+skips it). Then, in process, for each left-out photo k:
 
 - before: ``core.texture.bake_texture(..., blend="mean")`` from the other photos (the
   weighted mean of Pighin et al. 1998, the bake before issue 15);
@@ -279,9 +282,10 @@ def shading_exponent(V, T, tri_uvs, cameras, images, hulls, size=256):
     return float(np.linalg.lstsq(A, y, rcond=None)[0][0])
 
 
-def prepare(work, photos_dir, points_file=None):
-    """points.json (the given one, its images pointed at ``photos_dir``, or detected) and the
-    fit in ``work``; returns (points path, notes)."""
+def prepare(work, photos_dir, points_file=None, align=True):
+    """points.json (the given one, its images pointed at ``photos_dir``, or detected), the fit and
+    (``align``) the photometric alignment of its cameras in ``work``; returns (points path, cameras
+    path, notes)."""
     notes = {}
     points_path = work / "points.json"
     t0 = time.perf_counter()
@@ -298,8 +302,15 @@ def prepare(work, photos_dir, points_file=None):
             raise FileNotFoundError(f"the detector's environment is absent ({python}; make .venv-detect)")
         notes["detect"] = _core(python, "detect", "--photos", photos_dir, "--out", points_path, cwd=REPO)
     notes["fit"] = _core(sys.executable, "fit", "--points", points_path, "--out", work / "fit", cwd=REPO)
+    cameras_path = work / "fit" / "cameras.json"
+    if align:
+        # A lens the points file gives (the fit held it) stays; an unknown one is aligned too.
+        given = all("focal_px" in p or "focal_mm" in p for p in json.loads(points_path.read_text())["photos"])
+        notes["align"] = _core(sys.executable, "align", "--cameras", cameras_path, "--mesh", work / "fit" / "fitted.obj",
+                               "--out", work / "aligned", *(["--keep-focal"] if given else []), cwd=REPO)
+        cameras_path = work / "aligned" / "cameras.json"
     notes["pipeline_s"] = time.perf_counter() - t0
-    return points_path, notes
+    return points_path, cameras_path, notes
 
 
 def variants():
@@ -308,7 +319,7 @@ def variants():
             "after, local levelling": dict(blend="select", levelling="local")}
 
 
-def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, diagnostics=True):
+def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, diagnostics=True, align=True):
     """Run the pipeline in ``work``; returns (rows, pictures, notes). ``size`` is for a face of
     REFERENCE_FACE_PIXELS; larger faces get a larger texture (powers of two, at most 2048)."""
     from scipy import ndimage
@@ -324,9 +335,9 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
     from core.texture import bake_texture, vertex_normals
     from core.view_dependent import photo_directions, view_cells
 
-    points_path, notes = prepare(work, photos_dir, points_file)
+    points_path, cameras_path, notes = prepare(work, photos_dir, points_file, align=align)
     points = json.loads(points_path.read_text())
-    cams_file = read_cameras(work / "fit" / "cameras.json")
+    cams_file = read_cameras(cameras_path)
     cameras = cams_file.cameras
     names = [pathlib.Path(c.image).name for c in cameras]
     images = [read_photo(cams_file.base_dir / c.image) for c in cameras]
@@ -440,7 +451,7 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
     return rows, pictures, notes
 
 
-def run(quick=False, photos=None, points=None, picture=None):
+def run(quick=False, photos=None, points=None, picture=None, no_align=False):
     photos_dir = pathlib.Path(photos) if photos else PHOTOS
     if photos is None and not photos_dir.is_dir():
         return f"Skipped: {photos_dir} is absent (see README, 'Test data')."
@@ -457,7 +468,7 @@ def run(quick=False, photos=None, points=None, picture=None):
     work = pathlib.Path(tempfile.mkdtemp(prefix="facesynth-bench-loo-real-"))
     size = 256 if quick else SIZE
     try:
-        rows, pictures, notes = measure(work, photos_dir, points, size=size)
+        rows, pictures, notes = measure(work, photos_dir, points, size=size, align=not no_align)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     if photos is None:
@@ -487,7 +498,8 @@ def report(rows, notes, photos_dir, size, picture_written=True):
     body = "\n".join(lines)
     body += (f"\n\nTarget (issue 15: median over left-out views >= {TARGET_MEDIAN_DB:.0f} dB, none below "
              f"{TARGET_MIN_DB:.0f} dB): " + "; ".join(verdicts) + ".\n\n"
-             f"Photos: `{photos_dir.name}`, {len(rows)} views. Detection and fit: `{notes['detect']}`; `{notes['fit']}` "
+             f"Photos: `{photos_dir.name}`, {len(rows)} views. Detection and fit: `{notes['detect']}`; `{notes['fit']}`"
+             + (f"; `{notes['align']}`" if notes.get("align") else "; the fit's cameras (`--no-align`)") + " "
              f"({notes['pipeline_s']:.1f} s as processes). Texture {size}^2 from the other photos."
              + (f" Faces larger than multiview_dev's: the breakdown's pixel distances scaled by {notes['scale']:.2f}."
                 if notes.get("scale", 1.0) > 1.0 else "")

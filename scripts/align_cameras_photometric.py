@@ -7,7 +7,7 @@ held-back check".)
         --points DIR/detected.json [--truth DIR/truth_cameras.json] \\
         [--variants fit,own,joint,strict,joint_refined] [--rounds 2] [--focal] [--refine] [--score-rounds] \\
         [--feature-weight 0] [--hull-points P.json] [--size S] [--out OUT.json] \\
-        [--cameras-from OUT.json:VARIANT] [--realign-refined] [--geo-rounds 2]
+        [--cameras-from OUT.json:VARIANT] [--realign-refined] [--geo-rounds 2] [--seidel]
     .venv-core/bin/python scripts/align_cameras_photometric.py --summarise OUT.json ... [--truth T.json]
 
 (``DIR`` from ``scripts/detect_renders.py``; ``--summarise`` prints the tables of ``--out`` files.)
@@ -46,6 +46,8 @@ does, from the photos other than the left-out one k, through the variant's camer
   all left-out views: like the fit, it uses every photo, so the other cameras of left-out k were
   moved partly by photo k's colours (in the textures they were aligned against); the texture of
   k's prediction is still baked only from the others' pixels.
+  With ``--seidel``, Gauss-Seidel instead: camera j against the others as already moved in the
+  round (what ``core.camera_align.align_cameras`` does).
 - ``joint_refined`` (with ``--cameras-from OUT.json:joint``, an earlier run's joint cameras): then
   ``--geo-rounds`` times the fitted head refined (``core.refine``) to all the photos through the
   current cameras and one joint round on that head. The head of every prediction is still the
@@ -312,7 +314,7 @@ class Scene:
         from core.obj import read_obj
         from core.texture import vertex_normals
 
-        points_path, self.notes = prepare(work, photos_dir, points_file)
+        points_path, _, self.notes = prepare(work, photos_dir, points_file, align=False)  # it aligns itself
         points = json.loads(points_path.read_text())
         cams_file = read_cameras(work / "fit" / "cameras.json")
         self.cams_file = cams_file
@@ -359,7 +361,8 @@ class Scene:
             new = list(cams)
             for j in members:
                 log = []
-                new[j] = self.align(cams, j, [i for i in members if i != j], focal, log)
+                # Gauss-Seidel (--seidel): against the cameras already moved in this round.
+                new[j] = self.align(new if self.seidel else cams, j, [i for i in members if i != j], focal, log)
                 print(f"  {tag}round {r + 1} camera {self.names[j]}: moved {_angle(cams[j], new[j]):.2f} deg "
                       f"(levels: {' '.join(f'{s}:{d:.2f}' for s, _, d, _ in log)})", flush=True)
             cams = new
@@ -371,6 +374,7 @@ class Scene:
 
     refine = False
     realign_refined = False
+    seidel = False
     realigned = {}
     focal = False
 
@@ -562,6 +566,8 @@ def main(argv=None):
     parser.add_argument("--perturb", type=float, default=0.0,
                         help="own: first orbit camera k by this many degrees about the head (a self-check)")
     parser.add_argument("--size", type=int, help="the texture's side (default: the scorer's choice)")
+    parser.add_argument("--seidel", action="store_true",
+                        help="joint rounds Gauss-Seidel (each camera against the others' latest) instead of Jacobi")
     parser.add_argument("--geo-rounds", type=int, default=2, help="joint_refined: refine-then-align rounds")
     parser.add_argument("--realign-refined", action="store_true",
                         help="with --refine: camera k aligned again on the refined head before its prediction")
@@ -582,7 +588,7 @@ def main(argv=None):
         t0 = time.perf_counter()
         scene = Scene(args.photos, args.points, work)
         scene.feature_weight, scene.refine = args.feature_weight, args.refine
-        scene.realign_refined, scene.focal = args.realign_refined, args.focal
+        scene.realign_refined, scene.focal, scene.seidel = args.realign_refined, args.focal, args.seidel
         if args.hull_points:
             from bench.leave_one_out_real import hull_mask
 

@@ -17,6 +17,7 @@ COMMANDS = [
     "eigenfaces",
     "bake",
     "refine",
+    "align",
     "import_points",
     "morph",
     "detect",

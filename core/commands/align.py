@@ -1,0 +1,84 @@
+"""``python -m core align``: move the fitted cameras until the head, textured from the other
+photos, agrees with each photo (``core.camera_align``).
+
+Reads ``cameras.json`` (a fit's) and the fitted mesh, and writes ``DIR/cameras.json``: the same
+photos, sizes and features (``points3d``), each camera's ``R``, ``t`` and (unless
+``--keep-focal``) ``focal_px`` aligned, its photo path relative to DIR, ``rms_px`` null (the
+aligned cameras were not fitted to the points). Run it after ``fit`` (detected points give
+cameras a few degrees off) and before ``refine`` and ``bake``, which take ``--cameras
+DIR/cameras.json``. Only the photos of ``cameras.json`` are read: a photo left out of it is
+not used.
+"""
+import pathlib
+import sys
+import time
+
+NAME = "align"
+HELP = "align the fitted cameras to the photos photometrically (a new cameras.json)"
+
+
+def add_arguments(parser):
+    parser.add_argument("--cameras", required=True, help="cameras.json of a fit (photos relative to it)")
+    parser.add_argument("--mesh", required=True, help="the fitted OBJ mesh (with UVs)")
+    parser.add_argument("--out", required=True, help="output folder (cameras.json)")
+    parser.add_argument("--rounds", type=int, default=3, help="passes over all the cameras (default 3)")
+    parser.add_argument("--keep-focal", action="store_true", help="keep the focal lengths (align the poses only)")
+    parser.add_argument("--size", type=int, default=1024,
+                        help="side of the textures the cameras are aligned against (default 1024)")
+    parser.add_argument("--masks", default=None, metavar="DIR",
+                        help="per-photo masks, as bake's: DIR/<photo stem>.png, white = use, black = leave out")
+
+
+def run(args):
+    import os
+
+    from ..camera import any_in_view, rotation_angle_deg
+    from ..camera_align import align_cameras
+    from ..errors import InputError
+    from ..formats import CamerasFile, cameras_to_json, read_cameras
+    from ..obj import read_obj
+    from ..outputs import StagedOutputs, json_text
+    from .bake import NOTHING_SEEN
+    from .refine import read_photos
+
+    start = time.perf_counter()
+    if not 1 <= args.rounds <= 10:
+        raise InputError(f"--rounds must be between 1 and 10, got {args.rounds}")
+    if not 64 <= args.size <= 8192:
+        raise InputError(f"--size must be between 64 and 8192 texels, got {args.size}")
+    mesh = read_obj(args.mesh)
+    triangles = mesh.triangles()
+    if len(triangles) == 0:
+        raise InputError("the mesh has no faces with three or more corners", source=str(args.mesh))
+    if not mesh.has_full_uvs:
+        raise InputError("the mesh has no UVs (the texture it is aligned against needs them)", source=str(args.mesh))
+    cams_file = read_cameras(args.cameras)
+    if len(cams_file.cameras) < 2:
+        raise InputError(f"{len(cams_file.cameras)} photo; aligning a camera needs a texture from at least one "
+                         f"other photo", source=str(args.cameras))
+    cameras, images = read_photos(args.cameras)
+    if not any_in_view(mesh.vertices, cameras):
+        raise InputError(NOTHING_SEEN.format(""), source=str(args.mesh))
+    masks = None
+    if args.masks is not None:
+        from .bake import read_masks
+
+        masks = read_masks(args.masks, cameras, args.cameras)
+    aligned = align_cameras(mesh.vertices, triangles, mesh.triangle_uvs(), cameras, images, rounds=args.rounds,
+                            focal=not args.keep_focal, size=args.size, masks=masks)
+    out_dir = pathlib.Path(args.out)
+    for cam, before in zip(aligned, cameras):
+        photo = (cams_file.base_dir / before.image).resolve()
+        cam.image = os.path.relpath(photo, out_dir.resolve())
+    data = cameras_to_json(CamerasFile(aligned, [None] * len(aligned), cams_file.points3d, out_dir))
+    try:
+        with StagedOutputs() as out:
+            out.write_text(out_dir / "cameras.json", json_text(data))
+    except OSError as error:
+        raise InputError(f"cannot write the outputs ({error.strerror or error})", source=str(out_dir)) from None
+    moved = [rotation_angle_deg(a.R, b.R) for a, b in zip(cameras, aligned)]
+    focal = "" if args.keep_focal else ", focal lengths " + ", ".join(
+        f"{b.focal_px / a.focal_px - 1:+.1%}" for a, b in zip(cameras, aligned))
+    print(f"align: {len(aligned)} cameras, {args.rounds} rounds, turned {min(moved):.2f}-{max(moved):.2f} degrees"
+          f"{focal} ({time.perf_counter() - start:.1f} s) -> {out_dir / 'cameras.json'}", file=sys.stderr)
+    return 0
