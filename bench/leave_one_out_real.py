@@ -305,7 +305,9 @@ def prepare(work, photos_dir, points_file=None, align=True):
     cameras_path = work / "fit" / "cameras.json"
     if align:
         # A lens the points file gives (the fit held it) stays; an unknown one is aligned too.
-        given = all("focal_px" in p or "focal_mm" in p for p in json.loads(points_path.read_text())["photos"])
+        from core.formats import read_points
+
+        given = all(photo.focal_px is not None for photo in read_points(points_path).photos)
         notes["align"] = _core(sys.executable, "align", "--cameras", cameras_path, "--mesh", work / "fit" / "fitted.obj",
                                "--out", work / "aligned", *(["--keep-focal"] if given else []), cwd=REPO)
         cameras_path = work / "aligned" / "cameras.json"
@@ -471,13 +473,13 @@ def run(quick=False, photos=None, points=None, picture=None, no_align=False):
         rows, pictures, notes = measure(work, photos_dir, points, size=size, align=not no_align)
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    if photos is None:
+    if photos is None and not no_align:  # the recorded run's pictures only
         _picture(pictures, PICTURE)
         if notes.get("breakdown"):
             _picture(notes.pop("breakdown"), BREAKDOWN_PICTURE)
     elif picture:
         _picture(pictures, pathlib.Path(picture), crop=None)
-    return report(rows, notes, photos_dir, notes.get("size", size), picture_written=photos is None or bool(picture))
+    return report(rows, notes, photos_dir, notes.get("size", size), picture_written=(photos is None and not no_align) or bool(picture))
 
 
 def report(rows, notes, photos_dir, size, picture_written=True):

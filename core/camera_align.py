@@ -1,6 +1,6 @@
 """Photometric camera alignment: each camera moved until the head, textured from the OTHER photos,
-agrees with its own photo (issue 15: cameras fitted to detected points are 2-7 degrees off, and
-the texture and the refinement inherit it).
+agrees with its own photo (issue 15: cameras fitted to detected points are several degrees off,
+2.8-18.4 on the dry run of docs/benchmarks.md, and the texture and the refinement inherit it).
 
 Direct image alignment, the photometric term of Zhou and Koltun 2014 ("Color Map Optimization
 for 3D Reconstruction") with the geometry and the texture held fixed, solved as Lucas-Kanade
@@ -146,7 +146,7 @@ def _model_view(V, T, tri_uvs, N, cam, texture, seen_map, s):
 
 
 def align_camera(vertices, triangles, tri_uvs, cam, texture, seen_map, photo, *, focal=True, levels=LEVELS,
-                 renders=3, steps=4, sigma=3.0, normals=None):
+                 renders=3, steps=4, sigma=3.0, normals=None, mask=None, focal_bounds=None):
     """``cam`` moved so that the head textured with ``texture`` agrees with ``photo`` (module
     docstring for the cost and its solution).
 
@@ -161,10 +161,13 @@ def align_camera(vertices, triangles, tri_uvs, cam, texture, seen_map, photo, *,
     levels, renders, steps : pyramid levels (block sizes), renderings a level, LM steps a rendering
     sigma : the high-pass's Gaussian, in pixels of the level
     normals : (N, 3) vertex normals (default: area-weighted)
+    mask : (H, W) bool, the photo's pixels that may be compared (False: hair, a hand), or None
+    focal_bounds : (low, high) focal length in pixels it is held within, or None
 
     Returns
     -------
-    ``AlignedCamera``: the camera, and per rendering (level, pixels used, rotation in degrees).
+    ``AlignedCamera``: the camera, and per rendering (level, pixels used, rotation in degrees); no
+    rendering with 50 pixels to compare leaves the camera as it was (``AlignedCamera.moved`` False).
     """
     from scipy import ndimage
 
@@ -182,11 +185,14 @@ def align_camera(vertices, triangles, tri_uvs, cam, texture, seen_map, photo, *,
     prior_sd = np.r_[[np.radians(PRIOR_TURN_DEG)] * 3, [PRIOR_SHIFT * depth] * 3, [PRIOR_LOG_FOCAL] * (npar - 6)]
     for s in levels:
         P = block_mean(photo_g, s)
+        usable = None if mask is None else block_mean(np.asarray(mask, np.float64), s) > 0.999
         for _ in range(renders):
             X, g, region, cos, seen_s = _model_view(V, T, tri_uvs, N, cam, texture, seen_map, s)
             c_img = masked_highpass(g, region, sigma)
             D = masked_highpass(P, region, sigma)
             use = ndimage.binary_erosion(region, iterations=2) & (cos > 0.25) & (seen_s > 0.5)
+            if usable is not None:
+                use &= usable[: use.shape[0], : use.shape[1]]
             if use.sum() < 50:
                 break
             Dy, Dx = np.gradient(D)
@@ -252,6 +258,10 @@ def align_camera(vertices, triangles, tri_uvs, cam, texture, seen_map, photo, *,
             # the level's increment applies to the full-resolution camera unchanged (rotation,
             # translation and the focal length's ratio)
             cam = moved(cam, p)
+            if focal_bounds is not None:
+                # The fit's range (``core.fitting.refine_focal_bounds``): a nearly orthographic view
+                # trades the focal length against the distance at almost no cost.
+                cam.focal_px = float(np.clip(cam.focal_px, *focal_bounds))
             log.append((s, int(use.sum()), float(np.degrees(np.linalg.norm(p[:3])))))
     return AlignedCamera(cam, log)
 
@@ -264,10 +274,15 @@ class AlignedCamera:
     camera: object
     log: list = field(default_factory=list)
 
+    @property
+    def moved(self):
+        """Whether any rendering had pixels to compare (else the camera is the start's)."""
+        return bool(self.log)
+
 
 def align_cameras(vertices, triangles, tri_uvs, cameras, images, *, rounds=3, focal=True, size=1024,
                   masks=None, progress=None):
-    """Rounds of ``align_camera`` over every camera at once (Jacobi, module docstring).
+    """Rounds of ``align_camera`` over every camera, one after another (Gauss-Seidel, module docstring).
 
     Parameters
     ----------
@@ -277,15 +292,18 @@ def align_cameras(vertices, triangles, tri_uvs, cameras, images, *, rounds=3, fo
     rounds : passes over all the cameras
     focal : also align the focal lengths
     size : the side of the textures aligned against
-    masks : per-photo masks as ``bake_texture``'s (regions of a photo not to bake from)
-    progress : ``progress(fraction, text)``
+    masks : per-photo masks as ``bake_texture``'s (regions of a photo not to bake from, nor to
+        compare with when its own camera is aligned)
+    progress : ``progress(fraction, text)``; returning False cancels (``core.errors.Cancelled``)
 
     Returns
     -------
-    list of K moved ``Camera`` (copies; the inputs are not changed)
+    list of K ``AlignedCamera`` of the last round (``.camera``: copies, the inputs are not changed;
+    ``.moved`` False for a camera that had nothing to compare in that round)
     """
     from .colour import srgb8_to_linear
-    from .errors import InputError
+    from .errors import InputError, report_progress
+    from .fitting import refine_focal_bounds
     from .texture import bake_texture, vertex_normals
 
     K = len(cameras)
@@ -296,10 +314,11 @@ def align_cameras(vertices, triangles, tri_uvs, cameras, images, *, rounds=3, fo
     N = vertex_normals(V, T)
     linear = [srgb8_to_linear(im) if np.asarray(im).dtype == np.uint8 else np.asarray(im, np.float32) for im in images]
     current = [copy.deepcopy(c) for c in cameras]
+    bounds = refine_focal_bounds(cameras)
+    results = [AlignedCamera(c) for c in current]
     for r in range(rounds):
         for k in range(K):
-            if progress is not None:
-                progress((r * K + k) / (rounds * K), f"round {r + 1}: camera {k + 1} of {K}")
+            report_progress(progress, (r * K + k) / (rounds * K), f"round {r + 1}: camera {k + 1} of {K}")
             others = [j for j in range(K) if j != k]
             # Gauss-Seidel: against the other cameras as already moved in this round. (Jacobi, all
             # against the previous round, oscillates: one camera's error moves the others, whose
@@ -307,6 +326,7 @@ def align_cameras(vertices, triangles, tri_uvs, cameras, images, *, rounds=3, fo
             baked = bake_texture(V, T, tri_uvs, [current[j] for j in others], [images[j] for j in others], size,
                                  masks=None if masks is None else [masks[j] for j in others], fill=True)
             seen = (baked.coverage > 0.05).astype(np.float32)  # seen, not only filled
-            current[k] = align_camera(V, T, tri_uvs, current[k], baked.texture, seen, linear[k],
-                                      focal=focal, normals=N).camera
-    return current
+            results[k] = align_camera(V, T, tri_uvs, current[k], baked.texture, seen, linear[k], focal=focal,
+                                      normals=N, mask=None if masks is None else masks[k], focal_bounds=bounds[k])
+            current[k] = results[k].camera
+    return results

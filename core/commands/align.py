@@ -7,7 +7,8 @@ photos, sizes and features (``points3d``), each camera's ``R``, ``t`` and (unles
 aligned cameras were not fitted to the points). Run it after ``fit`` (detected points give
 cameras a few degrees off) and before ``refine`` and ``bake``, which take ``--cameras
 DIR/cameras.json``. Only the photos of ``cameras.json`` are read: a photo left out of it is
-not used.
+not used. The focal lengths are aligned too, within the fit's range, unless ``--keep-focal``:
+give it when the lens was known (the fit held it; cameras.json does not say so).
 """
 import pathlib
 import sys
@@ -64,9 +65,19 @@ def run(args):
         from .bake import read_masks
 
         masks = read_masks(args.masks, cameras, args.cameras)
-    aligned = align_cameras(mesh.vertices, triangles, mesh.triangle_uvs(), cameras, images, rounds=args.rounds,
-                            focal=not args.keep_focal, size=args.size, masks=masks)
     out_dir = pathlib.Path(args.out)
+    if (out_dir / "cameras.json").resolve() == pathlib.Path(args.cameras).resolve():
+        raise InputError("--out would overwrite the cameras.json it aligns (and its rms_px): give another folder",
+                         source=str(args.cameras))
+
+    def progress(fraction, text):
+        print(f"\ralign: {100 * fraction:3.0f}% {text:40s}", end="", file=sys.stderr)
+
+    tty = sys.stderr.isatty()
+    results = align_cameras(mesh.vertices, triangles, mesh.triangle_uvs(), cameras, images, rounds=args.rounds,
+                            focal=not args.keep_focal, size=args.size, masks=masks, progress=progress if tty else None)
+    aligned = [r.camera for r in results]
+    kept = [pathlib.Path(c.image).name for c, r in zip(cameras, results) if not r.moved]
     for cam, before in zip(aligned, cameras):
         photo = (cams_file.base_dir / before.image).resolve()
         cam.image = os.path.relpath(photo, out_dir.resolve())
@@ -79,6 +90,8 @@ def run(args):
     moved = [rotation_angle_deg(a.R, b.R) for a, b in zip(cameras, aligned)]
     focal = "" if args.keep_focal else ", focal lengths " + ", ".join(
         f"{b.focal_px / a.focal_px - 1:+.1%}" for a, b in zip(cameras, aligned))
-    print(f"align: {len(aligned)} cameras, {args.rounds} rounds, turned {min(moved):.2f}-{max(moved):.2f} degrees"
-          f"{focal} ({time.perf_counter() - start:.1f} s) -> {out_dir / 'cameras.json'}", file=sys.stderr)
+    kept_text = (f"; kept as fitted (no pixels of theirs seen by another photo): {', '.join(kept)}" if kept else "")
+    print(f"{chr(13) if tty else ''}align: {len(aligned)} cameras, {args.rounds} rounds, turned "
+          f"{min(moved):.2f}-{max(moved):.2f} degrees{focal}{kept_text} ({time.perf_counter() - start:.1f} s) -> "
+          f"{out_dir / 'cameras.json'}", file=sys.stderr)
     return 0

@@ -113,13 +113,39 @@ def test_rounds_bring_the_misplaced_camera_back_and_keep_the_exact_ones(scene):
     start = _misplaced(scene, 5.0, (0, 0, 1))
     before = relative_errors(start, scene["truth"])
     assert before[OFF] > 3.0
-    aligned = align_cameras(scene["V"], scene["T"], scene["tri_uvs"], start, scene["images"], rounds=3, size=512)
+    results = align_cameras(scene["V"], scene["T"], scene["tri_uvs"], start, scene["images"], rounds=3, size=512)
+    assert all(r.moved for r in results)
+    aligned = [r.camera for r in results]
     after = relative_errors(aligned, scene["truth"])
     assert max(after) < 0.2, (before, after)
-    # (The focal lengths are checked one camera at a time above: here the set can also trade its
-    # focal lengths against its distances a little, 3 % for this frontal camera, as the texture
-    # follows the cameras.)
+    # The set can trade its focal lengths against its distances a little (3 % for this frontal
+    # camera, started 5 % long), as the texture follows the cameras; one camera against exact
+    # others is checked to 0.5 % above. Here: no drift.
+    focal_errors = [abs(a.focal_px / t.focal_px - 1) for a, t in zip(aligned, scene["truth"])]
+    assert max(focal_errors) < 0.05, focal_errors
     assert rotation_angle_deg(start[OFF].R, scene["truth"][OFF].R) == pytest.approx(5.0)  # inputs unchanged
+
+
+def test_a_photo_masked_out_leaves_its_camera_as_it_was(scene):
+    start = _misplaced(scene, 4.0, (0, 0, 1))
+    others = [j for j in range(3) if j != OFF]
+    baked = bake_texture(scene["V"], scene["T"], scene["tri_uvs"], [scene["truth"][j] for j in others],
+                         [scene["images"][j] for j in others], 256, fill=True)
+    seen = (baked.coverage > 0.05).astype(np.float32)
+    hidden = np.zeros(scene["images"][OFF].shape[:2], bool)  # nothing of the photo may be compared
+    result = align_camera(scene["V"], scene["T"], scene["tri_uvs"], start[OFF], baked.texture, seen,
+                          scene["images"][OFF], mask=hidden)
+    assert not result.moved
+    assert np.array_equal(result.camera.R, start[OFF].R) and result.camera.focal_px == start[OFF].focal_px
+    # Half the photo masked: it still comes back, from the other half.
+    half = np.zeros_like(hidden)
+    half[:, : hidden.shape[1] // 2] = True
+    result = align_camera(scene["V"], scene["T"], scene["tri_uvs"], start[OFF], baked.texture, seen,
+                          scene["images"][OFF], mask=half)
+    assert result.moved and all(used < 0.6 * full for (_, used, _), (_, full, _) in
+                                zip(result.log, align_camera(scene["V"], scene["T"], scene["tri_uvs"], start[OFF],
+                                                             baked.texture, seen, scene["images"][OFF]).log))
+    assert rotation_angle_deg(result.camera.R, scene["truth"][OFF].R) < 0.1
 
 
 def _write_scene(scene, folder, start, with_uvs=True):
@@ -148,16 +174,20 @@ def _core(*args, cwd):
 
 def test_the_command_writes_aligned_cameras_that_keep_the_photos_and_features(scene, tmp_path):
     start = _misplaced(scene, 5.0, (0, 0, 1))
+    start[OFF].focal_px = scene["truth"][OFF].focal_px  # a known lens: the fit held it
     _write_scene(scene, tmp_path, start)
     proc = _core("align", "--cameras", tmp_path / "cameras.json", "--mesh", tmp_path / "fitted.obj",
-                 "--out", tmp_path / "aligned", "--rounds", "2", "--size", "512", cwd=tmp_path)
+                 "--out", tmp_path / "aligned", "--rounds", "2", "--size", "512", "--keep-focal", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr.startswith("align: 3 cameras, 2 rounds")
     out = read_cameras(tmp_path / "aligned" / "cameras.json")
     assert [(out.base_dir / c.image).resolve() for c in out.cameras] == \
         [(tmp_path / "photos" / f"p{k}.png").resolve() for k in range(3)]
-    # Two rounds (the accuracy of three is the test above): the set is within half a degree.
+    # Two rounds (the accuracy of three is the test above): the set is within half a degree, and
+    # --keep-focal (a known lens) keeps every focal length exactly.
     assert max(relative_errors(out.cameras, scene["truth"])) < 0.5, relative_errors(out.cameras, scene["truth"])
+    assert [c.focal_px for c in out.cameras] == [c.focal_px for c in start]
+    assert "kept as fitted" not in proc.stderr
     assert out.rms_px == [None] * 3  # not fitted to the points
     assert {k: list(v) for k, v in out.points3d.items()} == {"nose_tip": [0.0, -12.0, 0.0]}
 
@@ -173,6 +203,13 @@ def test_bad_settings_are_one_line_and_exit_2(scene, tmp_path, args, message):
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1 and message in proc.stderr
     assert not (tmp_path / "aligned").exists()
+
+
+def test_out_onto_the_input_is_refused(scene, tmp_path):
+    _write_scene(scene, tmp_path, scene["truth"])
+    proc = _core("align", "--cameras", "cameras.json", "--mesh", "fitted.obj", "--out", ".", cwd=tmp_path)
+    assert proc.returncode == 2
+    assert len(proc.stderr.strip().splitlines()) == 1 and "cameras.json" in proc.stderr and "overwrite" in proc.stderr
 
 
 def test_a_mesh_without_uvs_is_named_and_nothing_is_written(scene, tmp_path):
