@@ -84,60 +84,16 @@ REPO = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "scripts"))
 
-LUMA = np.array([0.2126, 0.7152, 0.0722])
 
 
 # ------------------------------------------------------------------------------------------------
 # Signals
 
 
-def grey(image):
-    """sqrt of the linear luminance of an (H, W, 3) linear image (roughly perceptual)."""
-    return np.sqrt(np.maximum(np.asarray(image, np.float64) @ LUMA, 0.0))
-
-
-def block_mean(image, s):
-    """Block average by s x s (crops the ragged edge): level-s pixel centres sit at the continuous
-    full-resolution coordinate s (i + 0.5), so a camera scaled by 1/s maps onto it exactly."""
-    if s == 1:
-        return image
-    h, w = image.shape[0] // s, image.shape[1] // s
-    return image[: h * s, : w * s].reshape(h, s, w, s, *image.shape[2:]).mean(axis=(1, 3))
-
-
-def masked_highpass(g, mask, sigma):
-    """g - G_sigma * (g m) / G_sigma * m; 0 where the mask's low-pass is under 0.05."""
-    from scipy import ndimage
-
-    w = ndimage.gaussian_filter(mask.astype(np.float64), sigma)
-    low = ndimage.gaussian_filter(g * mask, sigma) / np.maximum(w, 1e-9)
-    return np.where(w > 0.05, g - low, 0.0)
-
-
-def scaled(cam, s):
-    """The camera of pyramid level s (focal and principal point / s)."""
-    out = copy.deepcopy(cam)
-    out.focal_px = cam.focal_px / s
-    out.principal_point = cam.principal_point / s
-    out.width, out.height = cam.width // s, cam.height // s
-    return out
-
-
-def skew(v):
-    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-
-
-def moved(cam, p):
-    """Camera after the increment p = (w, v[, dlog f]): x_c' = exp([w]_x) x_c + v, f' = f e^dlogf."""
-    from core.camera import rodrigues
-
-    out = copy.deepcopy(cam)
-    dR = rodrigues(p[:3])
-    out.R = dR @ cam.R
-    out.t = dR @ cam.t + p[3:6]
-    if len(p) > 6:
-        out.focal_px = cam.focal_px * float(np.exp(p[6]))
-    return out
+# The signals and the camera increment are the product's (core.camera_align, which this
+# experiment led to); the alignment below is the experiment's own (Jacobi by default, the feature
+# anchor, the per-round scoring).
+from core.camera_align import block_mean, grey, masked_highpass, moved, scaled  # noqa: E402
 
 
 # ------------------------------------------------------------------------------------------------
