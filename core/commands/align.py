@@ -90,7 +90,7 @@ def run(args):
     moved = [rotation_angle_deg(a.R, b.R) for a, b in zip(cameras, aligned)]
     focal = "" if args.keep_focal else ", focal lengths " + ", ".join(
         f"{b.focal_px / a.focal_px - 1:+.1%}" for a, b in zip(cameras, aligned))
-    kept_text = (f"; kept as fitted (no pixels of theirs seen by another photo): {', '.join(kept)}" if kept else "")
+    kept_text = (f"; kept as fitted (nothing to compare: none of their pixels seen by another photo, or masked out): {', '.join(kept)}" if kept else "")
     print(f"{chr(13) if tty else ''}align: {len(aligned)} cameras, {args.rounds} rounds, turned "
           f"{min(moved):.2f}-{max(moved):.2f} degrees{focal}{kept_text} ({time.perf_counter() - start:.1f} s) -> "
           f"{out_dir / 'cameras.json'}", file=sys.stderr)
