@@ -59,6 +59,8 @@ MAX_STEP_PX = 1.0
 #: degrees of turn, shift as a fraction of the head's distance, log focal length. Weighted as one
 #: pixel's residual, it only holds the directions no pixel measures (a rank-deficient step).
 PRIOR_TURN_DEG, PRIOR_SHIFT, PRIOR_LOG_FOCAL = 5.0, 0.05, 0.2
+#: Texels compared: those the other photos' bake saw with at least this coverage (0: filled only).
+SEEN_MIN = 0.05
 
 
 def grey(image):
@@ -290,7 +292,8 @@ def align_cameras(vertices, triangles, tri_uvs, cameras, images, *, rounds=3, fo
     cameras : list of K >= 2 ``Camera`` (the fit's)
     images : list of K (H, W, 3) linear photos (or uint8 sRGB, as ``bake_texture`` takes)
     rounds : passes over all the cameras
-    focal : also align the focal lengths
+    focal : also align the focal lengths: one bool for all, or one per camera (False where the
+        lens is known: a photo whose focal length was given keeps it)
     size : the side of the textures aligned against
     masks : per-photo masks as ``bake_texture``'s (regions of a photo not to bake from, nor to
         compare with when its own camera is aligned)
@@ -314,6 +317,9 @@ def align_cameras(vertices, triangles, tri_uvs, cameras, images, *, rounds=3, fo
     N = vertex_normals(V, T)
     linear = [srgb8_to_linear(im) if np.asarray(im).dtype == np.uint8 else np.asarray(im, np.float32) for im in images]
     current = [copy.deepcopy(c) for c in cameras]
+    focal = [bool(focal)] * K if np.ndim(focal) == 0 else [bool(f) for f in focal]
+    if len(focal) != K:
+        raise InputError(f"focal: one flag per camera ({K}), got {len(focal)}")
     bounds = refine_focal_bounds(cameras)
     results = [AlignedCamera(c) for c in current]
     for r in range(rounds):
@@ -325,8 +331,8 @@ def align_cameras(vertices, triangles, tri_uvs, cameras, images, *, rounds=3, fo
             # errors move it back, round after round.)
             baked = bake_texture(V, T, tri_uvs, [current[j] for j in others], [images[j] for j in others], size,
                                  masks=None if masks is None else [masks[j] for j in others], fill=True)
-            seen = (baked.coverage > 0.05).astype(np.float32)  # seen, not only filled
-            results[k] = align_camera(V, T, tri_uvs, current[k], baked.texture, seen, linear[k], focal=focal,
+            seen = (baked.coverage > SEEN_MIN).astype(np.float32)  # seen, not only filled
+            results[k] = align_camera(V, T, tri_uvs, current[k], baked.texture, seen, linear[k], focal=focal[k],
                                       normals=N, mask=None if masks is None else masks[k], focal_bounds=bounds[k])
             current[k] = results[k].camera
     return results

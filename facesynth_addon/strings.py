@@ -501,6 +501,24 @@ REFINE_TOO_FEW_PHOTOS = "Refine to Photos needs at least two fitted photos (ther
 REFINE_DONE = ("{name}: refined to {photos} photos ({scored} vertices scored; offsets median {median:.3g}, "
                "largest {largest:.3g}) in the shape key {key}")
 
+ALIGN_LABEL = "Align Cameras to Photos"
+ALIGN_TIP = ("Move each fitted camera (and its focal length, unless the lens is known) until the head, "
+             "textured from the other photos, agrees with its photo: for cameras fitted to detected points, "
+             "a few degrees off. A refit puts the fitted cameras back")
+PROP_ALIGN_ROUNDS = "Rounds"
+PROP_ALIGN_ROUNDS_TIP = "Passes over all the cameras (each camera against the others as already moved)"
+PROP_ALIGN_FOCAL = "Focal Lengths"
+PROP_ALIGN_FOCAL_TIP = "Also align the focal lengths of the photos whose lens is not known (a known lens is kept)"
+PROP_ALIGN_SIZE = "Texture Size"
+PROP_ALIGN_SIZE_TIP = "Side of the textures the cameras are aligned against (texels)"
+ALIGN_TOO_FEW_PHOTOS = "Align Cameras needs at least two fitted photos (there are {n})"
+ALIGN_NO_UVS = "{name} has no UV map: the texture the cameras are aligned against needs one"
+ALIGN_DONE = ("{name}: {n} cameras aligned to their photos in {rounds} rounds, turned {low:.2f}-{high:.2f} degrees"
+              "{focal}; the features' reprojection errors are now the aligned cameras'")
+ALIGN_FOCAL_CHANGES = ", focal lengths {changes}"
+ALIGN_KEPT = ("{photos}: kept as fitted (none of their pixels is seen by another photo, "
+              "or their mask leaves nothing)")
+
 # -- the placement tool (issue 14) -----------------------------------------------------------------
 TOOL_PLACE_LABEL = "FaceSynth Place"
 TOOL_PLACE_TIP = ("Click a photo to place the active feature (the next one visible in that photo becomes "

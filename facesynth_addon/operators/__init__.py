@@ -17,6 +17,7 @@ _MODULES = [
     "fit",
     "capture",
     "bake",
+    "align",
     "refine",
     "eigenfaces",
     "detector_points",

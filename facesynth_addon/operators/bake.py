@@ -24,10 +24,9 @@ import numpy as np
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
 from .. import strings
-from ..services import (expression_material, head as head_service, masks as mask_service, materials,
+from ..services import (expression_material, fitted_photos, head as head_service, materials,
                         photos as photo_service, state as state_service)
 from ..services.jobs import JobOperator, UserError
-from .fit import core_camera
 
 
 def _bake_target(settings):
@@ -240,28 +239,11 @@ class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
         mesh = obj.data
         if mesh.uv_layers.active is None:
             raise UserError(strings.BAKE_NO_UVS.format(name=obj.name))
-        cameras, images, names, masks = [], [], [], []
-        from ...core.colour import srgb_to_linear
-
-        for photo in photo_set.photos:
-            if not photo.fitted:
-                continue
-            if not photo_service.image_is_available(photo.image):
-                where = bpy.path.abspath(photo.image.filepath) if photo.image else "(no image)"
-                raise UserError(strings.BAKE_MISSING_PHOTO.format(name=photo.name, path=where))
-            if tuple(photo.image.size) != (photo.width, photo.height):
-                raise UserError(strings.BAKE_PHOTO_SIZE.format(
-                    name=photo.name, w=photo.image.size[0], h=photo.image.size[1], pw=photo.width, ph=photo.height))
-            pixels = photo_service.image_pixels(photo.image)[..., :3]
-            if not photo.image.is_float and photo.image.colorspace_settings.name != "Non-Color":
-                pixels = srgb_to_linear(pixels).astype(np.float32)
-            try:
-                masks.append(mask_service.usable(photo))
-            except photo_service.PhotoError as error:
-                raise UserError(str(error)) from None
-            cameras.append(core_camera(photo))
-            images.append(np.ascontiguousarray(pixels, dtype=np.float32))
-            names.append(photo.name)
+        try:
+            photos = fitted_photos.read(photo_set)
+        except photo_service.PhotoError as error:
+            raise UserError(str(error)) from None
+        cameras, images, names, masks = photos.cameras, photos.images, photos.names, photos.masks
         # without levelling there is no reference to find (nor a neutral texture to read)
         colour = (colour_reference(work.state, photo_set, names) if settings.bake_level_colours
                   else {"reference": "frontal", "reference_texture": None, "reference_weight": None})

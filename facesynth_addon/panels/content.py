@@ -314,7 +314,8 @@ def fit_panel(scene):
 def bake_panel(scene):
     settings = scene.facesynth
     photo_set = _workspace(scene).photo_set
-    items = [Op("facesynth.refine_to_photos", icon="MOD_SMOOTH"),  # optional, between fit and bake
+    items = [Op("facesynth.align_cameras", icon="CON_CAMERASOLVER"),  # optional, between fit and bake
+             Op("facesynth.refine_to_photos", icon="MOD_SMOOTH"),
              Prop(settings, "bake_resolution"), Prop(settings, "bake_pack"), Prop(settings, "view_dependent")]
     if photo_set is not None:  # the colour levelling (issue 15)
         head_state = state_service.state_of_settings(settings)

@@ -25,27 +25,11 @@ def scene_inputs(settings):
     reorganised): the head, its fitted cameras and photos (linear light), their names, and the
     features' vertices (they stay where the fit put them). Raises ``ValueError`` with the
     artist's message; the caller formats it."""
-    from .. import strings
-    from ...core.colour import srgb_to_linear
-    from ..operators.fit import core_camera
+    from . import fitted_photos
 
     obj = settings.fitted_object or settings.head
-    cameras, images, names = [], [], []
-    for photo in settings.photos:
-        if not photo.fitted:
-            continue
-        if not photo_service.image_is_available(photo.image):
-            raise ValueError(strings.BAKE_MISSING_PHOTO.format(
-                name=photo.name, path=photo.image.filepath if photo.image else "(no image)"))
-        if tuple(photo.image.size) != (photo.width, photo.height):
-            raise ValueError(strings.BAKE_PHOTO_SIZE.format(
-                name=photo.name, w=photo.image.size[0], h=photo.image.size[1], pw=photo.width, ph=photo.height))
-        pixels = photo_service.image_pixels(photo.image)[..., :3]
-        if not photo.image.is_float and photo.image.colorspace_settings.name != "Non-Color":
-            pixels = srgb_to_linear(pixels).astype(np.float32)
-        cameras.append(core_camera(photo))
-        images.append(np.ascontiguousarray(pixels, dtype=np.float32))
-        names.append(photo.name)
+    photos = fitted_photos.read(settings, with_masks=False)  # the masks: scene_masks
+    cameras, images, names = photos.cameras, photos.images, photos.names
     fixed = sorted({b.vertex for b in settings.bindings})
     return obj, cameras, images, names, fixed
 

@@ -56,6 +56,16 @@ def project(tmp_path_factory, installed, shared_data):
     return workflow_scene.build_project(tmp_path_factory.mktemp("workflow"), shared_data("ict_facekit"))
 
 
+@pytest.fixture(scope="session")
+def detailed_project(tmp_path_factory, installed, shared_data):
+    """The same person, cameras and clicks as ``project``, the checker's colours mixed by fractal
+    noise: a skin with detail everywhere, which the camera alignment needs (test_align_cameras).
+    Session scope, defined here only."""
+    import workflow_scene
+
+    return workflow_scene.build_project(tmp_path_factory.mktemp("detailed"), shared_data("ict_facekit"), detail=True)
+
+
 @pytest.fixture
 def empty_scene(installed):
     """A fresh empty scene with the extension enabled."""

@@ -120,8 +120,11 @@ def render(scene, camera_obj, path, width, height):
 CHECKER = ((0.8, 0.5, 0.3), (0.2, 0.4, 0.7))
 
 
-def checker_material():
-    """A procedural emission pattern, so that the photos (and the bake) have something to show."""
+def checker_material(detail=False):
+    """A procedural emission pattern, so that the photos (and the bake) have something to show.
+    ``detail``: the checker darkened by fractal noise (features from about 1 cm down to a few
+    pixels), for the camera alignment, which needs texture everywhere: the checker
+    alone has a few long edges, along which a camera can slide."""
     mat = bpy.data.materials.new("Skin")
     if mat.node_tree is None:  # Blender 5.0 makes it already; 4.x on use_nodes
         mat.use_nodes = True
@@ -136,12 +139,28 @@ def checker_material():
     checker.inputs["Color2"].default_value = (*CHECKER[1], 1.0)
     links.new(coords.outputs["Object"], checker.inputs["Vector"])
     links.new(checker.outputs["Color"], emission.inputs["Color"])
+    if detail:  # the checker's colour times a brightness of fractal noise, stretched to 0.25-1
+        noise = nodes.new("ShaderNodeTexNoise")
+        noise.inputs["Scale"].default_value = 0.8
+        noise.inputs["Detail"].default_value = 8.0
+        ramp = nodes.new("ShaderNodeValToRGB")
+        ramp.color_ramp.elements[0].position, ramp.color_ramp.elements[1].position = 0.4, 0.6
+        ramp.color_ramp.elements[0].color = (0.25, 0.25, 0.25, 1.0)
+        mix = nodes.new("ShaderNodeMix")
+        mix.data_type, mix.blend_type = "RGBA", "MULTIPLY"
+        mix.inputs["Factor"].default_value = 1.0
+        links.new(coords.outputs["Object"], noise.inputs["Vector"])
+        links.new(noise.outputs["Fac"], ramp.inputs["Fac"])
+        links.new(checker.outputs["Color"], mix.inputs["A"])
+        links.new(ramp.outputs["Color"], mix.inputs["B"])
+        links.new(mix.outputs["Result"], emission.inputs["Color"])
     links.new(emission.outputs["Emission"], out.inputs["Surface"])
     return mat
 
 
-def build_project(folder, ict, mode_weight=MODE_WEIGHT, ibug_numbers=IBUG):
-    """Render the person from the known cameras and write points.json and landmarks.json."""
+def build_project(folder, ict, mode_weight=MODE_WEIGHT, ibug_numbers=IBUG, detail=False):
+    """Render the person from the known cameras and write points.json and landmarks.json
+    (``detail``: the skin of ``checker_material(detail=True)``)."""
     photos = folder / "photos"
     photos.mkdir()
     ibug = json.loads((ict / "vertex_indices.json").read_text())["idx_to_landmark_verts"]
@@ -157,7 +176,7 @@ def build_project(folder, ict, mode_weight=MODE_WEIGHT, ibug_numbers=IBUG):
         person.data.vertices.foreach_set("co", P.astype(np.float32).reshape(-1))
         person.data.update()
     person.data.materials.clear()
-    person.data.materials.append(checker_material())
+    person.data.materials.append(checker_material(detail))
     cycles_settings(scene)
     cams = addon("facesynth_addon.services.cameras")
     truth = truth_cameras()
