@@ -26,16 +26,28 @@ k and a texture A baked from the other photos through their cameras:
 - each step moves the used points by at most ``MAX_STEP_PX`` pixels of the level (rms), and a
   weak prior (one pixel's worth) on the move from the start holds what no pixel measures.
 
-``align_cameras`` runs rounds over all the cameras, one after another (Gauss-Seidel): camera j is
-aligned against the texture the other photos give through their cameras as already moved. Every
-photo's colours thus move the other cameras (as every photo's points move all of them in the fit),
-never its own texture. The set as a whole can turn about the head a little (the texture follows
-the cameras; only the head's shape pins the set): the tests measure the cameras against each
-other, as a bake needs them.
+``align_cameras`` runs damped Jacobi rounds: in a round every camera is aligned against the
+texture the other photos give through their cameras as they were at the round's start, and each
+then moves ``DAMPING`` (half) of the way there. Every photo's colours thus move the other cameras
+(as every photo's points move all of them in the fit), never its own texture, and the result does
+not depend on the photos' order. Undamped, the rounds oscillate: one camera's error moves the
+others, whose errors move it back (3 cameras, one orbited 5 degrees: 5.57 / 0.01 / 5.54, then
+0.02 / 5.04 / 0.04 degrees). Gauss-Seidel rounds (each camera against the others as already
+moved in the round) came back from 5 degrees but ran away from 3 and 4 (17-40 degrees after 3
+rounds): the camera aligned first follows a misplaced neighbour, whose photo gave most of its
+texture. Damped, the set comes back from 3, 4 and 5 degrees (``tests/core/test_camera_align.py``).
+The set as a whole can turn about the head a little, and trade its focal lengths against its
+distances (the texture follows the cameras; only the head's shape pins the set): the tests
+measure the cameras against each other, as a bake needs them.
+
+``refine_rounds`` then alternate the head and the cameras: the head refined to the photos
+(``core.refine``), one more round against it. The cameras stay those of the head given.
 
 Measured (docs/benchmarks.md, "Photometric camera alignment in the product"): 8 rendered photos
-with detected points, the held-back check's left-out prediction (view-dependent, median) 20.9 ->
-24.6 dB; a camera orbited 2-8 degrees about a synthetic head comes back to 0.003 degrees.
+with detected points, the held-back check's left-out prediction (view-dependent, median) 20.9 dB
+with the fit's cameras, 24.6 after 3 Gauss-Seidel rounds, 25.0 after 6 damped rounds and 4
+refinement rounds; a camera orbited 2-8 degrees about a synthetic head, the others exact, comes
+back to 0.003 degrees.
 
 Examples
 --------
@@ -61,6 +73,14 @@ MAX_STEP_PX = 1.0
 PRIOR_TURN_DEG, PRIOR_SHIFT, PRIOR_LOG_FOCAL = 5.0, 0.05, 0.2
 #: Texels compared: those the other photos' bake saw with at least this coverage (0: filled only).
 SEEN_MIN = 0.05
+#: ``align_cameras`` moves each camera this share of the way to where it aligned in the round
+#: (damped Jacobi, module docstring).
+DAMPING = 0.5
+#: ``align_cameras``' defaults (and the command's, and Blender's): on the dry run of the held-back
+#: check (8 renders, detected points), 6 damped rounds and 4 refinement rounds predict a left-out
+#: photo at 25.0 dB (view-dependent, median) against 24.8 without the refinement rounds, in 10
+#: minutes for 8 photos of 600 x 800 (docs/benchmarks.md).
+ROUNDS, REFINE_ROUNDS = 6, 4
 
 
 def grey(image):
@@ -282,9 +302,15 @@ class AlignedCamera:
         return bool(self.log)
 
 
-def align_cameras(vertices, triangles, tri_uvs, cameras, images, *, rounds=3, focal=True, size=1024,
-                  masks=None, progress=None):
-    """Rounds of ``align_camera`` over every camera, one after another (Gauss-Seidel, module docstring).
+def align_cameras(vertices, triangles, tri_uvs, cameras, images, *, rounds=ROUNDS, focal=True, size=1024,
+                  masks=None, progress=None, refine_rounds=REFINE_ROUNDS, fixed=None, parts=None):
+    """Damped Jacobi rounds of ``align_camera`` over every camera (module docstring); then,
+    ``refine_rounds`` times, the head refined to all the photos through the cameras so far
+    (``core.refine.refine_surface``) and one more round against that head.
+
+    The refined heads only move the cameras: the cameras returned are for the head given, as
+    the texture of their other photos moves them. A head closer to the photos (where the
+    features a detector gave hold it wrong) leaves the cameras less to make up for.
 
     Parameters
     ----------
@@ -298,6 +324,10 @@ def align_cameras(vertices, triangles, tri_uvs, cameras, images, *, rounds=3, fo
     masks : per-photo masks as ``bake_texture``'s (regions of a photo not to bake from, nor to
         compare with when its own camera is aligned)
     progress : ``progress(fraction, text)``; returning False cancels (``core.errors.Cancelled``)
+    refine_rounds : rounds of (refine the head to the photos, one pass over the cameras on it)
+        after ``rounds``
+    fixed, parts : the refinement's (``refine_surface``): the features' vertices, which keep
+        their fitted position, and the head's rigid parts (the default head's eyeballs)
 
     Returns
     -------
@@ -314,7 +344,6 @@ def align_cameras(vertices, triangles, tri_uvs, cameras, images, *, rounds=3, fo
         raise InputError(f"aligning a camera needs at least 2 photos (a texture from the others), got {K}")
     V = np.asarray(vertices, np.float64)
     T = np.asarray(triangles, np.int64)
-    N = vertex_normals(V, T)
     linear = [srgb8_to_linear(im) if np.asarray(im).dtype == np.uint8 else np.asarray(im, np.float32) for im in images]
     current = [copy.deepcopy(c) for c in cameras]
     focal = [bool(focal)] * K if np.ndim(focal) == 0 else [bool(f) for f in focal]
@@ -322,17 +351,36 @@ def align_cameras(vertices, triangles, tri_uvs, cameras, images, *, rounds=3, fo
         raise InputError(f"focal: one flag per camera ({K}), got {len(focal)}")
     bounds = refine_focal_bounds(cameras)
     results = [AlignedCamera(c) for c in current]
-    for r in range(rounds):
+    total = (rounds + 2 * refine_rounds) * K  # a refinement costs about K alignments
+
+    def one_round(head, done, label):
+        # Every camera against the others as they were at the start of the round, then each moved
+        # DAMPING of the way (module docstring: undamped, the round oscillates; Gauss-Seidel can
+        # run away and depends on the photos' order).
+        N = vertex_normals(head, T)
+        aligned = []
         for k in range(K):
-            report_progress(progress, (r * K + k) / (rounds * K), f"round {r + 1}: camera {k + 1} of {K}")
+            report_progress(progress, (done + k) / total, f"{label}: camera {k + 1} of {K}")
             others = [j for j in range(K) if j != k]
-            # Gauss-Seidel: against the other cameras as already moved in this round. (Jacobi, all
-            # against the previous round, oscillates: one camera's error moves the others, whose
-            # errors move it back, round after round.)
-            baked = bake_texture(V, T, tri_uvs, [current[j] for j in others], [images[j] for j in others], size,
+            baked = bake_texture(head, T, tri_uvs, [current[j] for j in others], [images[j] for j in others], size,
                                  masks=None if masks is None else [masks[j] for j in others], fill=True)
             seen = (baked.coverage > SEEN_MIN).astype(np.float32)  # seen, not only filled
-            results[k] = align_camera(V, T, tri_uvs, current[k], baked.texture, seen, linear[k], focal=focal[k],
-                                      normals=N, mask=None if masks is None else masks[k], focal_bounds=bounds[k])
-            current[k] = results[k].camera
+            aligned.append(align_camera(head, T, tri_uvs, current[k], baked.texture, seen, linear[k],
+                                        focal=focal[k], normals=N, mask=None if masks is None else masks[k],
+                                        focal_bounds=bounds[k]))
+        for k, result in enumerate(aligned):
+            step = _increment_between(current[k], result.camera, focal[k])
+            result.camera = moved(current[k], DAMPING * step)
+            results[k] = result
+        current[:] = [r.camera for r in results]
+
+    for r in range(rounds):
+        one_round(V, r * K, f"round {r + 1}")
+    for g in range(refine_rounds):
+        from .refine import refine_surface
+
+        done = (rounds + 2 * g) * K
+        report_progress(progress, done / total, f"refinement {g + 1}: the head to the photos")
+        refined = refine_surface(V, T, current, linear, fixed=fixed, parts=parts, usable=masks).vertices
+        one_round(refined, done + K, f"refinement {g + 1}")
     return results

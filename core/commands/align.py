@@ -9,6 +9,9 @@ cameras a few degrees off) and before ``refine`` and ``bake``, which take ``--ca
 DIR/cameras.json``. Only the photos of ``cameras.json`` are read: a photo left out of it is
 not used. The focal lengths are aligned too, within the fit's range, unless ``--keep-focal``:
 give it when the lens was known (the fit held it; cameras.json does not say so).
+``--refine-rounds N`` then alternates N times: the head refined to the photos (as ``refine``
+does, with its ``--landmarks`` and ``--parts``; in memory, not written) and one more round of
+the cameras against it. The cameras written are still for ``--mesh``.
 """
 import pathlib
 import sys
@@ -19,15 +22,23 @@ HELP = "align the fitted cameras to the photos photometrically (a new cameras.js
 
 
 def add_arguments(parser):
+    from ..camera_align import REFINE_ROUNDS, ROUNDS
+
     parser.add_argument("--cameras", required=True, help="cameras.json of a fit (photos relative to it)")
     parser.add_argument("--mesh", required=True, help="the fitted OBJ mesh (with UVs)")
     parser.add_argument("--out", required=True, help="output folder (cameras.json)")
-    parser.add_argument("--rounds", type=int, default=3, help="passes over all the cameras (default 3)")
+    parser.add_argument("--rounds", type=int, default=ROUNDS, help=f"passes over all the cameras (default {ROUNDS})")
     parser.add_argument("--keep-focal", action="store_true", help="keep the focal lengths (align the poses only)")
     parser.add_argument("--size", type=int, default=1024,
                         help="side of the textures the cameras are aligned against (default 1024)")
     parser.add_argument("--masks", default=None, metavar="DIR",
                         help="per-photo masks, as bake's: DIR/<photo stem>.png, white = use, black = leave out")
+    parser.add_argument("--refine-rounds", type=int, default=REFINE_ROUNDS,
+                        help="after --rounds, this many times: the head refined to the photos (as refine does) "
+                             f"and one more round against it (default {REFINE_ROUNDS}; 0: none, faster)")
+    from .refine import add_hold_arguments
+
+    add_hold_arguments(parser)  # the refinement's, for --refine-rounds
 
 
 def run(args):
@@ -45,6 +56,8 @@ def run(args):
     start = time.perf_counter()
     if not 1 <= args.rounds <= 10:
         raise InputError(f"--rounds must be between 1 and 10, got {args.rounds}")
+    if not 0 <= args.refine_rounds <= 10:
+        raise InputError(f"--refine-rounds must be between 0 and 10, got {args.refine_rounds}")
     if not 64 <= args.size <= 8192:
         raise InputError(f"--size must be between 64 and 8192 texels, got {args.size}")
     mesh = read_obj(args.mesh)
@@ -53,6 +66,9 @@ def run(args):
         raise InputError("the mesh has no faces with three or more corners", source=str(args.mesh))
     if not mesh.has_full_uvs:
         raise InputError("the mesh has no UVs (the texture it is aligned against needs them)", source=str(args.mesh))
+    from .refine import held
+
+    fixed, parts = held(args, mesh)
     cams_file = read_cameras(args.cameras)
     if len(cams_file.cameras) < 2:
         raise InputError(f"{len(cams_file.cameras)} photo; aligning a camera needs a texture from at least one "
@@ -75,7 +91,8 @@ def run(args):
 
     tty = sys.stderr.isatty()
     results = align_cameras(mesh.vertices, triangles, mesh.triangle_uvs(), cameras, images, rounds=args.rounds,
-                            focal=not args.keep_focal, size=args.size, masks=masks, progress=progress if tty else None)
+                            focal=not args.keep_focal, size=args.size, masks=masks, progress=progress if tty else None,
+                            refine_rounds=args.refine_rounds, fixed=fixed, parts=parts)
     aligned = [r.camera for r in results]
     kept = [pathlib.Path(c.image).name for c, r in zip(cameras, results) if not r.moved]
     for cam, before in zip(aligned, cameras):
@@ -91,7 +108,8 @@ def run(args):
     focal = "" if args.keep_focal else ", focal lengths " + ", ".join(
         f"{b.focal_px / a.focal_px - 1:+.1%}" for a, b in zip(cameras, aligned))
     kept_text = (f"; kept as fitted (nothing to compare: none of their pixels seen by another photo, or masked out): {', '.join(kept)}" if kept else "")
-    print(f"{chr(13) if tty else ''}align: {len(aligned)} cameras, {args.rounds} rounds, turned "
+    refined = f" + {args.refine_rounds} on the refined head" if args.refine_rounds else ""
+    print(f"{chr(13) if tty else ''}align: {len(aligned)} cameras, {args.rounds} rounds{refined}, turned "
           f"{min(moved):.2f}-{max(moved):.2f} degrees{focal}{kept_text} ({time.perf_counter() - start:.1f} s) -> "
           f"{out_dir / 'cameras.json'}", file=sys.stderr)
     return 0

@@ -25,13 +25,7 @@ def add_arguments(parser):
     parser.add_argument("--cameras", required=True, help="cameras.json (photos relative to it)")
     parser.add_argument("--mesh", required=True, help="the fitted OBJ mesh")
     parser.add_argument("--out", required=True, help="output folder (refined.obj)")
-    parser.add_argument("--landmarks", default=None,
-                        help="landmarks.json: the features' vertices, which keep their fitted position "
-                             "(default: the default head's, when the mesh is the default head; else none)")
-    parser.add_argument("--parts", default=None,
-                        help="parts.json: the mesh's rigid parts (eyeballs), moved rigidly, never bent (default: "
-                             "the default head's, when the mesh is the default head, "
-                             "core/data/generic_head_parts.json); 'none': no rigid parts (a file named none: ./none)")
+    add_hold_arguments(parser)
     parser.add_argument("--search", type=float, default=None,
                         help="largest offset along the normal, mesh units (default 1.5%% of the mesh's diagonal)")
     parser.add_argument("--smoothness", type=float, default=0.5, help="weight of the smoothness term (default 0.5)")
@@ -56,6 +50,36 @@ def _background(text):
     if len(values) != 3 or not all(0 <= x <= 255 for x in values):
         raise InputError(f"--background: expected R,G,B with values 0 to 255, got {text!r}")
     return values
+
+
+def held(args, mesh):
+    """(fixed, parts) of ``--landmarks`` and ``--parts`` (``add_hold_arguments``): the features'
+    vertices that keep their fitted position, and the rigid parts; for the default head by
+    default its own (as in Blender: there is no landmarks file to give for it but the package's)."""
+    from ..formats import read_landmarks
+    from ..head_parts import parts_if_default_head, parts_option
+
+    default_parts = parts_if_default_head(mesh.vertices)  # None: not the default head
+    parts = default_parts if args.parts is None else parts_option(args.parts, mesh.vertices)
+    fixed = None
+    if args.landmarks is not None:
+        fixed = sorted(read_landmarks(args.landmarks, n_vertices=mesh.n_vertices).values())
+    elif default_parts is not None:
+        from ..generic_head import GENERIC_HEAD_LANDMARKS
+
+        fixed = sorted(read_landmarks(GENERIC_HEAD_LANDMARKS, n_vertices=mesh.n_vertices).values())
+    return fixed, parts
+
+
+def add_hold_arguments(parser):
+    """``--landmarks`` and ``--parts``, as ``refine`` and ``align --refine-rounds`` take them."""
+    parser.add_argument("--landmarks", default=None,
+                        help="landmarks.json: the features' vertices, which keep their fitted position "
+                             "(default: the default head's, when the mesh is the default head; else none)")
+    parser.add_argument("--parts", default=None,
+                        help="parts.json: the mesh's rigid parts (eyeballs), moved rigidly, never bent (default: "
+                             "the default head's, when the mesh is the default head, "
+                             "core/data/generic_head_parts.json); 'none': no rigid parts (a file named none: ./none)")
 
 
 def read_photos(cameras_path):
@@ -83,7 +107,7 @@ def run(args):
 
     from ..colour import linear_to_srgb
     from ..errors import InputError
-    from ..formats import FormatWarning, read_landmarks
+    from ..formats import FormatWarning
     from ..obj import obj_text, read_obj
     from ..outputs import StagedOutputs
     from ..refine import refine_surface
@@ -110,19 +134,7 @@ def run(args):
         triangles = mesh.triangles()
         if len(triangles) == 0:
             raise InputError("the mesh has no faces with three or more corners", source=str(args.mesh))
-        from ..head_parts import parts_if_default_head, parts_option
-
-        default_parts = parts_if_default_head(mesh.vertices)  # None: not the default head
-        parts = default_parts if args.parts is None else parts_option(args.parts, mesh.vertices)
-        fixed = None
-        if args.landmarks is not None:
-            fixed = sorted(read_landmarks(args.landmarks, n_vertices=mesh.n_vertices).values())
-        elif default_parts is not None:
-            # the default head, fitted: its features stay where the fit put them, as in
-            # Blender (there is no landmarks file to give for it but the package's own)
-            from ..generic_head import GENERIC_HEAD_LANDMARKS
-
-            fixed = sorted(read_landmarks(GENERIC_HEAD_LANDMARKS, n_vertices=mesh.n_vertices).values())
+        fixed, parts = held(args, mesh)
         cameras, images = read_photos(args.cameras)
         usable = None
         if args.masks is not None:

@@ -1,7 +1,7 @@
 """Align Cameras to Photos: ``facesynth.align_cameras`` moves each fitted camera of the active
 photo set until the head, textured from the set's other photos, agrees with its own photo
-(``core.camera_align``: direct image alignment of the high-passed luminance, Gauss-Seidel rounds
-over the cameras). Cameras fitted to detected points are a few degrees off (issue 15); the
+(``core.camera_align``: direct image alignment of the high-passed luminance, damped Jacobi rounds
+over the cameras, then rounds alternating with the refinement of the head). Cameras fitted to detected points are a few degrees off (issue 15); the
 texture and the refinement inherit it.
 
 What it writes: each photo's fitted camera (pose and, where the lens is not known, focal
@@ -25,11 +25,14 @@ class FACESYNTH_OT_align_cameras(JobOperator, bpy.types.Operator):
     bl_description = strings.ALIGN_TIP
     bl_options = {"REGISTER", "UNDO"}
 
-    rounds: IntProperty(name=strings.PROP_ALIGN_ROUNDS, default=3, min=1, max=10,
+    # core.camera_align.ROUNDS, REFINE_ROUNDS (Blender reads the defaults before the core is imported)
+    rounds: IntProperty(name=strings.PROP_ALIGN_ROUNDS, default=6, min=1, max=10,
                         description=strings.PROP_ALIGN_ROUNDS_TIP)
     focal: BoolProperty(name=strings.PROP_ALIGN_FOCAL, default=True, description=strings.PROP_ALIGN_FOCAL_TIP)
     size: IntProperty(name=strings.PROP_ALIGN_SIZE, default=1024, min=64, max=8192,
                       description=strings.PROP_ALIGN_SIZE_TIP)
+    refine_rounds: IntProperty(name=strings.PROP_ALIGN_REFINE_ROUNDS, default=4, min=0, max=10,
+                               description=strings.PROP_ALIGN_REFINE_ROUNDS_TIP)
 
     @classmethod
     def poll(cls, context):
@@ -74,17 +77,23 @@ class FACESYNTH_OT_align_cameras(JobOperator, bpy.types.Operator):
             triangles, tri_uvs = triangles[keep], tri_uvs[keep]
         # a photo whose lens is known (given, or from its EXIF) keeps its focal length
         focal = [self.focal and point_service.photo_focal_px(photo_set.photos[i]) is None for i in photos.indices]
-        return {"object": obj.name, "set": work.state.active_set, "vertices": set_vertices(obj, photo_set),
+        vertices = set_vertices(obj, photo_set)
+        # the refinement rounds hold the features where the fit put them, as Refine to Photos does
+        fixed = sorted({b.vertex for b in work.bindings if b.vertex < len(vertices)})
+        return {"object": obj.name, "set": work.state.active_set, "vertices": vertices,
                 "triangles": triangles, "tri_uvs": tri_uvs, "photos": photos, "focal": focal,
-                "rounds": int(self.rounds), "size": int(self.size)}
+                "rounds": int(self.rounds), "size": int(self.size), "refine_rounds": int(self.refine_rounds),
+                "fixed": fixed}
 
     def compute(self, job, progress):
         from ...core.camera_align import align_cameras
+        from ...core.head_parts import parts_if_default_head
 
         photos = job["photos"]
         return align_cameras(job["vertices"], job["triangles"], job["tri_uvs"], photos.cameras, photos.images,
                              rounds=job["rounds"], focal=job["focal"], size=job["size"], masks=photos.any_mask(),
-                             progress=progress)
+                             progress=progress, refine_rounds=job["refine_rounds"], fixed=job["fixed"],
+                             parts=parts_if_default_head(job["vertices"]))
 
     def apply(self, context, job, results):
         from ...core.camera import rotation_angle_deg

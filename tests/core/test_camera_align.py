@@ -18,10 +18,11 @@ from scipy import ndimage
 from core.camera import Camera, look_at, rodrigues, rotation_angle_deg
 from core.camera_align import align_camera, align_cameras
 from core.formats import CamerasFile, cameras_to_json, read_cameras
+from core.head_parts import parts_if_default_head
 from core.imageio import encode_png
 from core.obj import ObjMesh, obj_text, read_obj
 from core.raster import sample_bilinear
-from core.texture import bake_texture
+from core.texture import bake_texture, vertex_normals
 
 from test_refine import _front_triangles
 from texture_scenes import render
@@ -109,21 +110,44 @@ def relative_errors(cameras, truth):
     return [rotation_angle_deg(c.R @ Q, t.R) for c, t in zip(cameras, truth)]
 
 
-def test_rounds_bring_the_misplaced_camera_back_and_keep_the_exact_ones(scene):
-    start = _misplaced(scene, 5.0, (0, 0, 1))
+@pytest.mark.parametrize("degrees", [3.0, 4.0, 5.0])
+def test_rounds_bring_the_misplaced_camera_back_and_keep_the_exact_ones(scene, degrees):
+    start = _misplaced(scene, degrees, (0, 0, 1))
     before = relative_errors(start, scene["truth"])
-    assert before[OFF] > 3.0
-    results = align_cameras(scene["V"], scene["T"], scene["tri_uvs"], start, scene["images"], rounds=3, size=512)
+    assert before[OFF] > 0.6 * degrees  # relative: the set's common turn taken out
+    results = align_cameras(scene["V"], scene["T"], scene["tri_uvs"], start, scene["images"], rounds=2, size=512,
+                            refine_rounds=0)
     assert all(r.moved for r in results)
     aligned = [r.camera for r in results]
     after = relative_errors(aligned, scene["truth"])
-    assert max(after) < 0.2, (before, after)
-    # The set can trade its focal lengths against its distances a little (3 % for this frontal
-    # camera, started 5 % long), as the texture follows the cameras; one camera against exact
-    # others is checked to 0.5 % above. Here: no drift.
+    # Measured, 2 damped Jacobi rounds from 5 degrees: 0.32, 0.15, 0.21 degrees. (Gauss-Seidel
+    # rounds, each camera against the others as already moved, came back from 5 degrees but ran
+    # away from 3 and 4: 17-40 degrees after 3 rounds; undamped Jacobi rounds swap the error.)
+    assert max(after) < 0.6, (before, after)
+    # The set trades its focal lengths against its distances (the texture follows the cameras;
+    # a 200 x 260 view of the head is nearly orthographic): measured 637-662 px against the true
+    # 700 after 2 rounds, 608-634 after 6. One camera against exact others: 0.5 % (above).
     focal_errors = [abs(a.focal_px / t.focal_px - 1) for a, t in zip(aligned, scene["truth"])]
-    assert max(focal_errors) < 0.05, focal_errors
-    assert rotation_angle_deg(start[OFF].R, scene["truth"][OFF].R) == pytest.approx(5.0)  # inputs unchanged
+    assert max(focal_errors) < 0.12, focal_errors
+    assert rotation_angle_deg(start[OFF].R, scene["truth"][OFF].R) == pytest.approx(degrees)  # inputs unchanged
+
+
+def test_refinement_rounds_bring_the_cameras_closer_on_a_wrong_head(scene):
+    """A head whose nose is pushed 1 unit in (a fit's shape error the photos can see): one round
+    and one refinement round against two plain rounds, the same number of camera passes."""
+    V, T = scene["V"], scene["T"]
+    nose = V[np.argmin(V[:, 1])]
+    dent = np.exp(-(np.linalg.norm(V - nose, axis=1) / 4.0) ** 2)
+    wrong = V - dent[:, None] * vertex_normals(V, T)
+    start = _misplaced(scene, 4.0, (0, 0, 1))
+    plain = align_cameras(wrong, T, scene["tri_uvs"], start, scene["images"], rounds=2, size=512, refine_rounds=0)
+    refined = align_cameras(wrong, T, scene["tri_uvs"], start, scene["images"], rounds=1, size=512,
+                            refine_rounds=1, fixed=[], parts=parts_if_default_head(V))
+    plain_errors = relative_errors([r.camera for r in plain], scene["truth"])
+    refined_errors = relative_errors([r.camera for r in refined], scene["truth"])
+    # Measured: 0.52, 0.31, 0.33 degrees plain; 0.40, 0.38, 0.05 with the refinement round.
+    assert max(refined_errors) < 0.85 * max(plain_errors), (plain_errors, refined_errors)
+    assert max(refined_errors) < 0.5, refined_errors
 
 
 def test_a_photo_masked_out_leaves_its_camera_as_it_was(scene):
@@ -177,13 +201,14 @@ def test_the_command_writes_aligned_cameras_that_keep_the_photos_and_features(sc
     start[OFF].focal_px = scene["truth"][OFF].focal_px  # a known lens: the fit held it
     _write_scene(scene, tmp_path, start)
     proc = _core("align", "--cameras", tmp_path / "cameras.json", "--mesh", tmp_path / "fitted.obj",
-                 "--out", tmp_path / "aligned", "--rounds", "2", "--size", "512", "--keep-focal", cwd=tmp_path)
+                 "--out", tmp_path / "aligned", "--rounds", "2", "--refine-rounds", "1", "--size", "512", "--keep-focal",
+                 cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
-    assert proc.stderr.startswith("align: 3 cameras, 2 rounds")
+    assert proc.stderr.startswith("align: 3 cameras, 2 rounds + 1 on the refined head")
     out = read_cameras(tmp_path / "aligned" / "cameras.json")
     assert [(out.base_dir / c.image).resolve() for c in out.cameras] == \
         [(tmp_path / "photos" / f"p{k}.png").resolve() for k in range(3)]
-    # Two rounds (the accuracy of three is the test above): the set is within half a degree, and
+    # Two rounds and a refinement round: the set is within half a degree, and
     # --keep-focal (a known lens) keeps every focal length exactly.
     assert max(relative_errors(out.cameras, scene["truth"])) < 0.5, relative_errors(out.cameras, scene["truth"])
     assert [c.focal_px for c in out.cameras] == [c.focal_px for c in start]
@@ -195,6 +220,7 @@ def test_the_command_writes_aligned_cameras_that_keep_the_photos_and_features(sc
 @pytest.mark.parametrize("args, message", [
     (["--rounds", "0"], "--rounds must be between 1 and 10, got 0"),
     (["--size", "16"], "--size must be between 64 and 8192 texels, got 16"),
+    (["--refine-rounds", "11"], "--refine-rounds must be between 0 and 10, got 11"),
 ])
 def test_bad_settings_are_one_line_and_exit_2(scene, tmp_path, args, message):
     _write_scene(scene, tmp_path, scene["truth"])
