@@ -153,3 +153,13 @@ def test_a_missing_photo_is_an_error_that_changes_nothing(project, tmp_path):
 def test_align_needs_a_fit(project):
     start(project)
     assert not bpy.ops.facesynth.align_cameras.poll()
+
+
+def test_the_operators_defaults_are_the_cores(installed):
+    """Blender reads an operator's defaults when the add-on registers, before the core is imported:
+    the two are written twice, and must agree (core.camera_align.ROUNDS, REFINE_ROUNDS)."""
+    from workflow_scene import addon
+
+    core = addon("core.camera_align")
+    properties = bpy.ops.facesynth.align_cameras.get_rna_type().properties
+    assert (properties["rounds"].default, properties["refine_rounds"].default) == (core.ROUNDS, core.REFINE_ROUNDS)
