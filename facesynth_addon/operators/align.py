@@ -65,16 +65,10 @@ class FACESYNTH_OT_align_cameras(JobOperator, bpy.types.Operator):
             raise UserError(str(error)) from None
         if len(photos.cameras) < 2:
             raise UserError(strings.ALIGN_TOO_FEW_PHOTOS.format(n=len(photos.cameras)))
-        triangles, corners = head_service.triangles(mesh)
-        tri_uvs = head_service.triangle_uvs(mesh, corners)
-        if len(obj.material_slots) > 1:
-            # Parts that reuse the face's UV tile (the ICT head's eyeballs) would read the face's
-            # texels: align against the material that has most of the tile, as the bake bakes it.
-            from ...core.texture import main_material
-
-            tri_materials = head_service.triangle_materials(mesh)
-            keep = tri_materials == main_material(tri_materials, tri_uvs)
-            triangles, tri_uvs = triangles[keep], tri_uvs[keep]
+        # against the material the bake bakes (the one with most of the UV tile)
+        triangles, tri_uvs, _, face_mask = head_service.uv_triangles(obj)
+        if face_mask is not None:
+            triangles, tri_uvs = triangles[face_mask], tri_uvs[face_mask]
         # a photo whose lens is known (given, or from its EXIF) keeps its focal length
         focal = [self.focal and point_service.photo_focal_px(photo_set.photos[i]) is None for i in photos.indices]
         vertices = set_vertices(obj, photo_set)

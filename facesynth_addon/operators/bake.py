@@ -247,17 +247,7 @@ class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
         # without levelling there is no reference to find (nor a neutral texture to read)
         colour = (colour_reference(work.state, photo_set, names) if settings.bake_level_colours
                   else {"reference": "frontal", "reference_texture": None, "reference_weight": None})
-        triangles, corners = head_service.triangles(mesh)
-        tri_uvs = head_service.triangle_uvs(mesh, corners)
-        # Parts that reuse the face's UV tile (the ICT head's eyeballs) would take texels from
-        # the face: with several materials, bake only the material that has most of the tile.
-        from ...core.texture import main_material
-
-        main_slot = None
-        if len(obj.material_slots) > 1:
-            tri_materials = head_service.triangle_materials(mesh)
-            main_slot = main_material(tri_materials, tri_uvs)
-        face_mask = None if main_slot is None else head_service.triangle_materials(mesh) == main_slot
+        triangles, tri_uvs, main_slot, face_mask = head_service.uv_triangles(obj)
         size = self.resolution or settings.bake_resolution
         view_dependent = settings.view_dependent if self.view_dependent == "SETTINGS" else self.view_dependent == "ON"
         pack = settings.bake_pack if self.pack == "SETTINGS" else self.pack == "PACK"

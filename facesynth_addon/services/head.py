@@ -84,6 +84,22 @@ def triangle_uvs(mesh, corner):
     return uvs[corner]
 
 
+def uv_triangles(obj):
+    """(triangles, tri_uvs, main_slot, face_mask) of a head to bake or align against: its fan
+    triangles and their UVs, and with several materials the slot that has most of the UV tile
+    and the (M,) bool of its triangles (else None, None). Parts that reuse the face's tile (the
+    ICT head's eyeballs) would take texels from the face: only the main material is baked."""
+    from ...core.texture import main_material
+
+    tris, corners = triangles(obj.data)
+    tri_uvs = triangle_uvs(obj.data, corners)
+    if len(obj.material_slots) <= 1:
+        return tris, tri_uvs, None, None
+    tri_materials = triangle_materials(obj.data)
+    main_slot = main_material(tri_materials, tri_uvs)
+    return tris, tri_uvs, main_slot, tri_materials == main_slot
+
+
 def set_fit_shape_key(obj, vertices):
     """Store ``vertices`` as the shape key "FaceSynth Fit" (value 1); the original stays Basis.
     A head with expressions (Basis = the fitted neutral) gets the new neutral as its Basis,

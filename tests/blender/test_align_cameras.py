@@ -9,7 +9,8 @@ import pytest
 
 import bpy
 
-from workflow_scene import FACE, blender_camera_pose, fitted_frame_to_truth, key_vertices, run_fit, start
+from workflow_scene import (FACE, blender_camera_pose, fitted_frame_to_truth, fitted_then_photo_missing, key_vertices,
+                            run_fit, start)
 
 
 def _orbit(photo, centre, degrees_y, degrees_x, focal_scale=1.0):
@@ -130,20 +131,7 @@ def test_align_is_undoable_and_survives_save_and_reload(detailed_project, tmp_pa
 
 
 def test_a_missing_photo_is_an_error_that_changes_nothing(project, tmp_path):
-    import shutil
-
-    photos = tmp_path / "photos"
-    shutil.copytree(project["photos"], photos)
-    scene, head = start(project)
-    bpy.ops.facesynth.import_photos(directory=str(photos), files=[{"name": n} for n in project["names"]])
-    bpy.context.view_layer.objects.active = head
-    bpy.ops.facesynth.import_landmarks(filepath=str(project["landmarks"]))
-    bpy.ops.facesynth.import_points(filepath=str(project["points"]))
-    bpy.ops.facesynth.fit()
-    blend = tmp_path / "moved.blend"
-    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
-    (photos / "left.png").unlink()
-    bpy.ops.wm.open_mainfile(filepath=str(blend))
+    fitted_then_photo_missing(project, tmp_path)
     before = [tuple(p.fit_t) for p in bpy.context.scene.facesynth.photos]
     with pytest.raises(RuntimeError, match="left.png: its image is missing"):
         bpy.ops.facesynth.align_cameras(rounds=1, refine_rounds=0, size=64)

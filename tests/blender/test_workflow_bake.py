@@ -7,7 +7,8 @@ import pytest
 import bpy
 
 from pixel_values import image_rgba, srgb
-from workflow_scene import CHECKER, H, W, cycles_settings, key_vertices, render, run_fit, start, to_world
+from workflow_scene import (CHECKER, H, W, cycles_settings, fitted_then_photo_missing, key_vertices, render, run_fit,
+                            to_world)
 
 
 #: The photos' two checker colours as stored in an 8-bit (sRGB) image.
@@ -82,20 +83,7 @@ def test_bake_needs_uvs_and_offers_the_cylindrical_map(project):
 
 
 def test_a_missing_photo_after_reopening_is_an_error_not_a_crash(project, tmp_path):
-    import shutil
-
-    photos = tmp_path / "photos"
-    shutil.copytree(project["photos"], photos)
-    scene, head = start(project)
-    bpy.ops.facesynth.import_photos(directory=str(photos), files=[{"name": n} for n in project["names"]])
-    bpy.context.view_layer.objects.active = head
-    bpy.ops.facesynth.import_landmarks(filepath=str(project["landmarks"]))
-    bpy.ops.facesynth.import_points(filepath=str(project["points"]))
-    bpy.ops.facesynth.fit()
-    blend = tmp_path / "moved.blend"
-    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
-    (photos / "left.png").unlink()
-    bpy.ops.wm.open_mainfile(filepath=str(blend))
+    fitted_then_photo_missing(project, tmp_path)
     with pytest.raises(RuntimeError, match="left.png: its image is missing.*Find Missing Files"):
         bpy.ops.facesynth.bake_texture(resolution=32)
     assert bpy.context.scene.facesynth.texture is None

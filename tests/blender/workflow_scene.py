@@ -213,6 +213,26 @@ def run_inputs(project):
     return scene, head
 
 
+def fitted_then_photo_missing(project, folder, missing="left.png"):
+    """A fitted scene saved with its photos copied into ``folder``, one photo's file then deleted
+    and the .blend opened again (a photo moved away since the fit)."""
+    import shutil
+
+    photos = folder / "photos"
+    shutil.copytree(project["photos"], photos)
+    scene, head = start(project)
+    bpy.ops.facesynth.import_photos(directory=str(photos), files=[{"name": n} for n in project["names"]])
+    bpy.context.view_layer.objects.active = head
+    bpy.ops.facesynth.import_landmarks(filepath=str(project["landmarks"]))
+    bpy.ops.facesynth.import_points(filepath=str(project["points"]))
+    bpy.ops.facesynth.fit()
+    blend = folder / "moved.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+    (photos / missing).unlink()
+    bpy.ops.wm.open_mainfile(filepath=str(blend))
+    return bpy.context.scene
+
+
 def run_fit(project, **kwargs):
     scene, head = run_inputs(project)
     assert bpy.ops.facesynth.fit.poll()
