@@ -46,13 +46,13 @@ class FACESYNTH_OT_align_cameras(JobOperator, bpy.types.Operator):
         return True
 
     def prepare(self, context):
-        from .bake import _bake_target, set_vertices
+        from .bake import bake_target, set_vertices
 
         work = state_service.workspace(context)
         photo_set = work.photo_set
         if photo_set is None:
             raise UserError(strings.POLL_NOT_FITTED)
-        obj = _bake_target(work)
+        obj = bake_target(work)
         if obj is None:
             raise UserError(strings.BAKE_NO_OBJECT)
         head_service.check_head(obj)

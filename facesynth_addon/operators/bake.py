@@ -29,7 +29,7 @@ from ..services import (expression_material, fitted_photos, head as head_service
 from ..services.jobs import JobOperator, UserError
 
 
-def _bake_target(settings):
+def bake_target(settings):
     """The object a bake textures: the head's fitted object (the head itself or its fitted copy)."""
     obj = settings.fitted_object or settings.head
     if obj is None or obj.name not in bpy.data.objects:
@@ -232,7 +232,7 @@ class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
         photo_set = work.photo_set
         if photo_set is None:
             raise UserError(strings.POLL_NOT_FITTED)
-        obj = bpy.data.objects.get(self.object) if self.object else _bake_target(work)
+        obj = bpy.data.objects.get(self.object) if self.object else bake_target(work)
         if obj is None:
             raise UserError(strings.BAKE_NO_OBJECT)
         head_service.check_head(obj)
@@ -343,7 +343,7 @@ class FACESYNTH_OT_cylindrical_uvs(bpy.types.Operator):
 
         settings = state_service.workspace(context)
         try:
-            obj = bpy.data.objects.get(self.object) if self.object else (_bake_target(settings) or
+            obj = bpy.data.objects.get(self.object) if self.object else (bake_target(settings) or
                                                                          head_service.resolve_head(context))
             head_service.check_head(obj)
         except head_service.HeadError as error:
