@@ -14,7 +14,7 @@ import bpy
 from bpy.props import BoolProperty, IntProperty
 
 from .. import strings
-from ..services import fitted_photos, head as head_service, photos as photo_service, state as state_service
+from ..services import head as head_service, state as state_service
 from ..services import points as point_service
 from ..services.jobs import JobOperator, UserError
 
@@ -46,23 +46,14 @@ class FACESYNTH_OT_align_cameras(JobOperator, bpy.types.Operator):
         return True
 
     def prepare(self, context):
-        from .bake import bake_target, set_vertices
+        from .bake import bake_target, checked_head_photos, set_vertices
 
         work = state_service.workspace(context)
         photo_set = work.photo_set
         if photo_set is None:
             raise UserError(strings.POLL_NOT_FITTED)
         obj = bake_target(work)
-        if obj is None:
-            raise UserError(strings.BAKE_NO_OBJECT)
-        head_service.check_head(obj)
-        mesh = obj.data
-        if mesh.uv_layers.active is None:
-            raise UserError(strings.ALIGN_NO_UVS.format(name=obj.name))
-        try:
-            photos = fitted_photos.read(photo_set)
-        except photo_service.PhotoError as error:
-            raise UserError(str(error)) from None
+        photos = checked_head_photos(obj, photo_set, strings.ALIGN_NO_UVS)
         if len(photos.cameras) < 2:
             raise UserError(strings.ALIGN_TOO_FEW_PHOTOS.format(n=len(photos.cameras)))
         # against the material the bake bakes (the one with most of the UV tile)

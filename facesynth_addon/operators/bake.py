@@ -21,7 +21,7 @@ import os
 
 import bpy
 import numpy as np
-from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
+from bpy.props import EnumProperty, IntProperty, StringProperty
 
 from .. import strings
 from ..services import (expression_material, fitted_photos, head as head_service, materials,
@@ -36,6 +36,20 @@ def bake_target(settings):
         return None
     return obj
 
+
+def checked_head_photos(obj, photo_set, no_uvs):
+    """The active set's fitted photos (``services.fitted_photos.read``), once ``obj`` is known to be
+    a head with UVs that a bake or an alignment can work on; otherwise a ``UserError`` saying what
+    is missing (``no_uvs``: the message for a head without UVs, with ``{name}``)."""
+    if obj is None:
+        raise UserError(strings.BAKE_NO_OBJECT)
+    head_service.check_head(obj)
+    if obj.data.uv_layers.active is None:
+        raise UserError(no_uvs.format(name=obj.name))
+    try:
+        return fitted_photos.read(photo_set)
+    except photo_service.PhotoError as error:
+        raise UserError(str(error)) from None
 
 def _file_stem(head_state, photo_set):
     """"facesynth_<head>_<set>_texture" (pending: "facesynth_<set>_texture"), safe as a file name."""
@@ -233,16 +247,8 @@ class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
         if photo_set is None:
             raise UserError(strings.POLL_NOT_FITTED)
         obj = bpy.data.objects.get(self.object) if self.object else bake_target(work)
-        if obj is None:
-            raise UserError(strings.BAKE_NO_OBJECT)
-        head_service.check_head(obj)
+        photos = checked_head_photos(obj, photo_set, strings.BAKE_NO_UVS)
         mesh = obj.data
-        if mesh.uv_layers.active is None:
-            raise UserError(strings.BAKE_NO_UVS.format(name=obj.name))
-        try:
-            photos = fitted_photos.read(photo_set)
-        except photo_service.PhotoError as error:
-            raise UserError(str(error)) from None
         cameras, images, names, masks = photos.cameras, photos.images, photos.names, photos.masks
         # without levelling there is no reference to find (nor a neutral texture to read)
         colour = (colour_reference(work.state, photo_set, names) if settings.bake_level_colours
