@@ -10,7 +10,10 @@ features' vertices where the fit put them; without it, a mesh that is FaceSynth'
 as Refine to Photos keeps the bound ones in Blender. ``--background R,G,B`` (sRGB 0-255) marks the
 photos' pixels of that colour as background, which adds the silhouette term. ``--masks DIR``
 leaves the regions of a photo its mask paints black out of the comparison (``bake --masks``'
-files: ``DIR/<photo stem>.png``).
+files: ``DIR/<photo stem>.png``). ``--smoothness auto`` chooses the smoothness from the photos
+(``core.refine_smoothness``: of 0.5, 1, 2 and 4, the one under which the refinement best
+predicts each photo from the others; four refinements and bakes per photo, so about 4K times as
+long for K photos) and prints the choice.
 """
 import pathlib
 import sys
@@ -28,7 +31,9 @@ def add_arguments(parser):
     add_hold_arguments(parser)
     parser.add_argument("--search", type=float, default=None,
                         help="largest offset along the normal, mesh units (default 1.5%% of the mesh's diagonal)")
-    parser.add_argument("--smoothness", type=float, default=0.5, help="weight of the smoothness term (default 0.5)")
+    parser.add_argument("--smoothness", default="0.5",
+                        help="weight of the smoothness term (default 0.5), or 'auto': the one of 0.5, 1, 2, 4 "
+                             "that best predicts each photo from the others (4 refinements per photo)")
     parser.add_argument("--levels", type=int, default=3, help="coarse-to-fine passes (default 3)")
     parser.add_argument("--masks", default=None, metavar="DIR",
                         help="per-photo masks, as bake's: DIR/<photo stem>.png, white = use, black = leave out "
@@ -50,6 +55,42 @@ def _background(text):
     if len(values) != 3 or not all(0 <= x <= 255 for x in values):
         raise InputError(f"--background: expected R,G,B with values 0 to 255, got {text!r}")
     return values
+
+
+def smoothness_option(text):
+    """``--smoothness``: a positive number, or "auto"."""
+    from ..errors import InputError
+
+    if str(text).strip().lower() == "auto":
+        return "auto"
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 0 < value < float("inf"):
+        raise InputError(f"--smoothness must be a positive number or auto, got {text!r}")
+    return value
+
+
+def prediction_uvs(mesh, triangles):
+    """The per-triangle UVs and triangle selection ``--smoothness auto``'s bakes use: the mesh's
+    own UVs in tile 1001 and, on a mesh with materials, its main material's faces there (the
+    default head's skin, the ICT head's M_Face), as ``bake`` bakes them; a mesh without UVs gets
+    ``bake``'s cylindrical map."""
+    import numpy as np
+
+    from ..texture import cylindrical_tri_uvs, main_material, udim_tile
+
+    if not mesh.has_full_uvs:
+        return cylindrical_tri_uvs(mesh.vertices, triangles, "z"), None
+    tri_uvs = mesh.triangle_uvs()
+    face_mask = udim_tile(tri_uvs) == 1001
+    if mesh.face_materials is not None:
+        tri_materials = mesh.face_materials[mesh.triangle_faces()]
+        best = main_material(tri_materials, tri_uvs, 1001)
+        if best is not None:
+            face_mask &= tri_materials == best
+    return tri_uvs, face_mask
 
 
 def held(args, mesh):
@@ -115,8 +156,7 @@ def run(args):
     start = time.perf_counter()
     if args.search is not None and not 0 < args.search < float("inf"):
         raise InputError(f"--search must be a positive number, got {args.search:g}")
-    if not 0 < args.smoothness < float("inf"):
-        raise InputError(f"--smoothness must be a positive number, got {args.smoothness:g}")
+    smoothness = smoothness_option(args.smoothness)
     if not 1 <= args.levels <= 6:
         raise InputError(f"--levels must be between 1 and 6, got {args.levels}")
     if args.background_tolerance is not None and args.background is None:
@@ -156,8 +196,17 @@ def run(args):
         colour = np.asarray(background, dtype=np.float32)
         masks = [np.abs(linear_to_srgb(img) * np.float32(255) - colour).max(axis=2) > tolerance
                  for img in images]
-    result = refine_surface(mesh.vertices, triangles, cameras, images, fixed=fixed, parts=parts, masks=masks,
-                            search=args.search, smoothness=args.smoothness, levels=args.levels, usable=usable)
+    options = dict(fixed=fixed, parts=parts, masks=masks, search=args.search, levels=args.levels, usable=usable)
+    chosen = None
+    if smoothness == "auto":
+        from ..refine_smoothness import choose_smoothness
+
+        tri_uvs, face_mask = prediction_uvs(mesh, triangles)
+        smoothness, scores = choose_smoothness(mesh.vertices, triangles, tri_uvs, cameras, images,
+                                               face_mask=face_mask, **options)
+        chosen = (f"smoothness {smoothness:g} chosen (" + ", ".join(f"{c:g}: {v:.2f} dB" for c, v in scores.items())
+                  + ")" if scores else f"smoothness {smoothness:g} (auto needs 3 photos or more)")
+    result = refine_surface(mesh.vertices, triangles, cameras, images, smoothness=smoothness, **options)
     if max(p["data_vertices"] for p in result.passes) == 0:
         # No pass scored a vertex: refined.obj would be the input unchanged.
         raise InputError(unseen.format(" well enough to score any vertex"), source=str(args.mesh))
@@ -172,6 +221,6 @@ def run(args):
         print(note, file=sys.stderr)
     moved = np.abs(result.offsets)
     print(f"refine: {len(cameras)} photos, {int((result.confidence > 0).sum())} of {mesh.n_vertices} vertices "
-          f"scored; offsets median {np.median(moved):.3g}, largest {moved.max():.3g} -> {out / 'refined.obj'} "
-          f"({time.perf_counter() - start:.1f} s)", file=sys.stderr)
+          f"scored; {chosen + '; ' if chosen else ''}offsets median {np.median(moved):.3g}, "
+          f"largest {moved.max():.3g} -> {out / 'refined.obj'} ({time.perf_counter() - start:.1f} s)", file=sys.stderr)
     return 0

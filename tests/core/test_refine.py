@@ -195,6 +195,19 @@ def test_cli_uses_only_the_photos_in_cameras_json(files, scene):
     assert np.abs(got - four).max() > 1e-3  # the noise photo would have changed it
 
 
+def test_cli_smoothness_auto_prints_its_choice_and_refines_with_it(files, scene):
+    """``--smoothness auto`` on the three exact photos: the chosen value is printed with each
+    value's score, and refined.obj is the refinement at that value (its own run)."""
+    auto, fixed = files / "auto", files / "at_choice"
+    args = ("refine", "--cameras", files / "cameras.json", "--mesh", files / "fitted.obj")
+    run = _core(*args, "--out", auto, "--smoothness", "auto")
+    assert run.returncode == 0, run.stderr
+    chosen = run.stderr.split("smoothness ")[1].split(" chosen")[0]
+    assert all(f"{c}: " in run.stderr for c in ("0.5", "1", "2", "4")), run.stderr
+    assert _core(*args, "--out", fixed, "--smoothness", chosen).returncode == 0
+    assert np.abs(read_obj(auto / "refined.obj").vertices - read_obj(fixed / "refined.obj").vertices).max() < 1e-6
+
+
 def test_cli_landmarks_keep_their_vertices(files, scene):
     fixed = np.flatnonzero(scene["seen"])[::11][:20]
     (files / "landmarks.json").write_text(json.dumps({f"f{i}": int(v) for i, v in enumerate(fixed)}))
@@ -210,6 +223,7 @@ def test_cli_landmarks_keep_their_vertices(files, scene):
 @pytest.mark.parametrize("extra, expected", [
     (["--background", "0,0"], "--background"),
     (["--smoothness", "0"], "--smoothness"),
+    (["--smoothness", "fast"], "--smoothness"),
     (["--levels", "9"], "--levels"),
     (["--background", "0,0,0", "--background-tolerance", "-5"], "--background-tolerance"),   # no background
     (["--background", "0,0,0", "--background-tolerance", "300"], "--background-tolerance"),  # all background

@@ -1,0 +1,101 @@
+"""``core.refine_smoothness``: the smoothness chosen by predicting held-out photos must be the
+one whose refinement is nearest the true surface, on test_refine's sphere (radius 1: a vertex's
+distance to the truth is | |x| - 1 |, independent of the code under test) in the two cases that
+pull apart: exact cameras and a misregistered start (the light membrane follows the photos back
+to the sphere), and a start already on the sphere seen through cameras half a degree off (every
+move bends the surface to absorb the cameras' error: the heavy membrane moves least)."""
+import numpy as np
+import pytest
+
+import core.refine_smoothness as refine_smoothness
+from core.camera_align import moved
+from core.refine import refine_surface, vertex_normals
+from core.refine_smoothness import CHOICES, choose_smoothness
+
+from test_refine import AMPLITUDE, _front_triangles, _radial_error, structured_texture
+from texture_scenes import render, ring_cameras, sphere_band
+
+
+@pytest.fixture(scope="module")
+def sphere():
+    V, T, UV = sphere_band(24, 48, lat_max=75.0)
+    cams = ring_cameras(4, size=(256, 256), focal=420.0, start=-80, stop=80)
+    images = [render(V, _front_triangles(V, T, c), UV, c, texture=structured_texture)[0] for c in cams]
+    N = vertex_normals(V, T)
+    lat = np.arcsin(np.clip(V[:, 2], -1, 1))
+    lon = np.arctan2(V[:, 0], V[:, 1])
+    bump = np.cos(2 * lon + 0.3) * np.cos(1.5 * lat) + 0.5 * np.sin(2 * lat)
+    facing = np.stack([np.einsum("ij,ij->i", N, (c.center - V) / np.linalg.norm(c.center - V, axis=1)[:, None])
+                       for c in cams])
+    return {"V": V, "T": T, "tri_uvs": UV[T], "cams": cams, "images": images,
+            "start": V + AMPLITUDE * bump[:, None] * N, "seen": (facing > 0.25).sum(axis=0) >= 2}
+
+
+def _truth(sphere, start, cams):
+    """Per smoothness, the refined surface's median distance to the sphere where two photos see it."""
+    return {c: float(np.median(_radial_error(refine_surface(start, sphere["T"], cams, sphere["images"],
+                                                             smoothness=c).vertices)[sphere["seen"]]))
+            for c in CHOICES}
+
+
+def _off(cams, degrees, seed):
+    """Each camera turned about its centre by ``degrees`` about a random axis (3 px at 420 px)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for cam in cams:
+        axis = rng.normal(size=3)
+        out.append(moved(cam, np.concatenate([np.radians(degrees) * axis / np.linalg.norm(axis), np.zeros(4)])))
+    return out
+
+
+def test_exact_cameras_choose_the_light_membrane_nearest_the_truth(sphere):
+    chosen, scores = choose_smoothness(sphere["start"], sphere["T"], sphere["tri_uvs"], sphere["cams"],
+                                       sphere["images"])
+    truth = _truth(sphere, sphere["start"], sphere["cams"])
+    # Measured: 0.5 chosen (23.6, 22.6, 21.8, 20.6 dB); the truth 0.0027, 0.0040, 0.0060, 0.0092.
+    assert chosen == min(truth, key=truth.get) == 0.5, (scores, truth)
+    assert scores[0.5] > scores[4.0] + 1.0, scores
+
+
+@pytest.mark.parametrize("seed", [1, 3])
+def test_cameras_off_choose_the_heavy_membrane_nearest_the_truth(sphere, seed):
+    cams = _off(sphere["cams"], 0.5, seed)
+    chosen, scores = choose_smoothness(sphere["V"], sphere["T"], sphere["tri_uvs"], cams, sphere["images"])
+    truth = _truth(sphere, sphere["V"], cams)
+    # Measured (seed 1 / 3): 4 chosen (18.87 / 19.14 dB, against 17.47 / 18.75 at 0.5); the truth
+    # 0.0133 / 0.0185 at 0.5, 0.0021 / 0.0051 at 4.
+    assert chosen == min(truth, key=truth.get) == 4.0, (scores, truth)
+
+
+def test_the_held_out_photo_is_never_refined_to(sphere, monkeypatch):
+    """Each refinement gets every photo but the one it is scored on (a prediction from photos that
+    include the predicted one would always favour the lightest membrane)."""
+    calls = []
+
+    def recorded(vertices, triangles, cameras, images, **options):
+        calls.append([next(k for k, c in enumerate(sphere["cams"]) if c is cam) for cam in cameras])
+        return refine_surface(vertices, triangles, cameras, images, **options)
+
+    monkeypatch.setattr(refine_smoothness, "refine_surface", recorded)
+    choose_smoothness(sphere["start"], sphere["T"], sphere["tri_uvs"], sphere["cams"], sphere["images"],
+                      held_out=[1, 2], choices=(0.5, 2.0))
+    assert calls == [[0, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 3]]
+
+
+def test_per_photo_options_lose_the_held_out_photos_entry(sphere, monkeypatch):
+    seen = []
+
+    def recorded(vertices, triangles, cameras, images, usable=None, **options):
+        seen.append(usable)
+        return refine_surface(vertices, triangles, cameras, images, usable=usable, **options)
+
+    monkeypatch.setattr(refine_smoothness, "refine_surface", recorded)
+    usable = [np.ones((256, 256), bool) for _ in range(4)]
+    choose_smoothness(sphere["start"], sphere["T"], sphere["tri_uvs"], sphere["cams"], sphere["images"],
+                      held_out=[3], choices=(0.5,), usable=usable)
+    assert len(seen) == 1 and [u is usable[k] for u, k in zip(seen[0], (0, 1, 2))] == [True] * 3
+
+
+def test_fewer_than_three_photos_keep_the_first_choice(sphere):
+    assert choose_smoothness(sphere["start"], sphere["T"], sphere["tri_uvs"], sphere["cams"][:2],
+                             sphere["images"][:2]) == (0.5, {})
