@@ -495,6 +495,12 @@ REFINE_TIP = ("Move the fitted head along its normals until the photos agree whe
               "(the features stay put); kept as the shape key 'FaceSynth Refined' on top of the fit")
 PROP_REFINE_SMOOTHNESS = "Smoothness"
 PROP_REFINE_SMOOTHNESS_TIP = "How strongly neighbouring vertices move together (higher: smoother, less detail)"
+PROP_REFINE_CHOOSE = "Choose Smoothness"
+PROP_REFINE_CHOOSE_TIP = ("Try 0.5, 1, 2 and 4 and keep the one under which the refinement best predicts each photo "
+                          "from the others (4 refinements and bakes per photo: slower)")
+REFINE_CHOOSE_NO_UVS = "Choose Smoothness bakes the photos to predict them: {name} has no UV map"
+REFINE_CHOSEN = "Smoothness {smoothness:g} chosen (each photo predicted from the others: {scores})"
+REFINE_CHOSEN_NONE = "nothing to hold out with fewer than three photos: the given value"
 PROP_REFINE_LEVELS = "Passes"
 PROP_REFINE_LEVELS_TIP = "Coarse-to-fine passes (each halves the search range and the patch spacing)"
 REFINE_TOO_FEW_PHOTOS = "Refine to Photos needs at least two fitted photos (there are {n})"

@@ -3,10 +3,12 @@ agree with the fitted photos (``core.refine``: photo-consistency of reprojected 
 to fine, smoothed; the features' vertices stay put; the photos' masks leave their black regions
 out, and outline the head where the artist said so, ``services.refine.scene_masks``) and keeps
 the result as its own shape key, "FaceSynth Refined", on top of "FaceSynth Fit" (``services.refine``), so a refit keeps working.
-Undoable; the fit itself is not changed.
+"Choose Smoothness" tries 0.5, 1, 2 and 4 and keeps the one under which the refinement best
+predicts each photo from the others (``core.refine_smoothness``; needs the head's UVs, for the
+bakes that predict). Undoable; the fit itself is not changed.
 """
 import bpy
-from bpy.props import FloatProperty, IntProperty
+from bpy.props import BoolProperty, FloatProperty, IntProperty
 
 from .. import strings
 from ..services import head as head_service, refine as refine_service
@@ -21,8 +23,18 @@ class FACESYNTH_OT_refine_to_photos(JobOperator, bpy.types.Operator):
 
     smoothness: FloatProperty(name=strings.PROP_REFINE_SMOOTHNESS, default=0.5, min=0.01, max=100.0,
                               description=strings.PROP_REFINE_SMOOTHNESS_TIP)
+    choose_smoothness: BoolProperty(name=strings.PROP_REFINE_CHOOSE, default=False,
+                                    description=strings.PROP_REFINE_CHOOSE_TIP)
     levels: IntProperty(name=strings.PROP_REFINE_LEVELS, default=3, min=1, max=6,
                         description=strings.PROP_REFINE_LEVELS_TIP)
+
+    def draw(self, context):
+        layout = self.layout
+        layout.prop(self, "choose_smoothness")
+        row = layout.row()
+        row.enabled = not self.choose_smoothness  # the chosen value replaces it
+        row.prop(self, "smoothness")
+        layout.prop(self, "levels")
 
     @classmethod
     def poll(cls, context):
@@ -47,10 +59,17 @@ class FACESYNTH_OT_refine_to_photos(JobOperator, bpy.types.Operator):
         if len(cameras) < 2:
             raise UserError(strings.REFINE_TOO_FEW_PHOTOS.format(n=len(cameras)))
         triangles, _ = head_service.triangles(obj.data)
+        tri_uvs = face_mask = None
+        if self.choose_smoothness:
+            if obj.data.uv_layers.active is None:
+                raise UserError(strings.REFINE_CHOOSE_NO_UVS.format(name=obj.name))
+            # the bakes that predict each photo bake what Bake bakes: the main material's triangles
+            triangles, tri_uvs, _, face_mask = head_service.uv_triangles(obj)
         n = len(obj.data.vertices)
         return {"object": obj.name, "vertices": head_service.fitted_vertices(obj), "triangles": triangles,
                 "cameras": cameras, "images": images, "fixed": [v for v in fixed if v < n],
-                "smoothness": self.smoothness, "levels": self.levels, "usable": usable, "silhouettes": silhouettes}
+                "smoothness": self.smoothness, "choose": self.choose_smoothness, "tri_uvs": tri_uvs,
+                "face_mask": face_mask, "levels": self.levels, "usable": usable, "silhouettes": silhouettes}
 
     def compute(self, job, progress):
         from ...core.head_parts import parts_if_default_head
@@ -58,10 +77,20 @@ class FACESYNTH_OT_refine_to_photos(JobOperator, bpy.types.Operator):
 
         # The default head's eyeballs move rigidly, never bent (core.refine, "Rigid parts").
         parts = parts_if_default_head(job["vertices"])
-        return refine_surface(job["vertices"], job["triangles"], job["cameras"], job["images"], fixed=job["fixed"],
-                              parts=parts,
-                              smoothness=job["smoothness"], levels=job["levels"], progress=progress,
-                              usable=job["usable"], masks=job["silhouettes"])
+        options = dict(fixed=job["fixed"], parts=parts, levels=job["levels"], usable=job["usable"],
+                       masks=job["silhouettes"])
+        smoothness, share = job["smoothness"], 0.0
+        if job["choose"]:
+            from ...core.refine_smoothness import choose_smoothness
+
+            share = 0.9  # of the progress bar: 4 refinements and bakes per photo, then one
+            smoothness, job["scores"] = choose_smoothness(
+                job["vertices"], job["triangles"], job["tri_uvs"], job["cameras"], job["images"],
+                face_mask=job["face_mask"], progress=lambda f, text: progress(share * f, text), **options)
+        job["chosen"] = smoothness
+        return refine_surface(job["vertices"], job["triangles"], job["cameras"], job["images"],
+                              smoothness=smoothness, progress=lambda f, text: progress(share + (1 - share) * f, text),
+                              **options)
 
     def apply(self, context, job, result):
         import numpy as np
@@ -72,6 +101,11 @@ class FACESYNTH_OT_refine_to_photos(JobOperator, bpy.types.Operator):
         self.report({"INFO"}, strings.REFINE_DONE.format(
             name=obj.name, photos=len(job["cameras"]), scored=int((result.confidence > 0).sum()),
             median=float(np.median(moved)), largest=float(moved.max()), key=refine_service.SHAPE_KEY))
+        if job["choose"]:
+            scores = job.get("scores") or {}
+            self.report({"INFO"}, strings.REFINE_CHOSEN.format(
+                smoothness=job["chosen"], scores=", ".join(f"{c:g}: {v:.2f} dB" for c, v in scores.items())
+                or strings.REFINE_CHOSEN_NONE))
         return {"FINISHED"}
 
 

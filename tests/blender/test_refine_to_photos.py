@@ -92,3 +92,36 @@ def test_refine_is_undoable_and_survives_save_and_reload(project, tmp_path):
     head = bpy.data.objects[name]
     np.testing.assert_array_equal(_key(head, "FaceSynth Refined"), saved)
     assert head.data.shape_keys.key_blocks["FaceSynth Refined"].relative_key.name == "Basis"
+
+
+def test_choose_smoothness_reports_its_choice_and_refines_with_it(project, capfd):
+    """Choose Smoothness (``core.refine_smoothness``, its truth tests in tests/core) on the three
+    photos: the report names the chosen value and every value's score, and the shape key is the
+    refinement at that value (a second run with it given), not at the Smoothness field's (3, which
+    the choice replaces); the result is no farther from the person than the fit."""
+    scene, head = run_fit(project)
+    gauge = fitted_frame_to_truth(scene, project)
+    fit = _key(head, "FaceSynth Fit")
+    capfd.readouterr()
+    assert bpy.ops.facesynth.refine_to_photos(choose_smoothness=True, smoothness=3.0, levels=1) == {"FINISHED"}
+    out = capfd.readouterr()
+    report = next(line for line in (out.out + out.err).splitlines() if "chosen (each photo" in line)
+    chosen = float(report.split("Smoothness ")[1].split(" chosen")[0])
+    # Measured: 0.5 chosen (21.35, 20.97, 20.48, 20.05 dB): these clicks' cameras are near exact.
+    assert chosen in (0.5, 1.0, 2.0) and all(f"{c}: " in report for c in ("0.5", "1", "2", "4")), report
+    auto = _key(head, "FaceSynth Refined") - _key(head, "Basis")
+    assert bpy.ops.facesynth.refine_to_photos(smoothness=chosen, levels=1) == {"FINISHED"}
+    np.testing.assert_allclose(_key(head, "FaceSynth Refined") - _key(head, "Basis"), auto, atol=1e-5)
+    assert surface_error_cm(head, project, gauge, fit + auto) < surface_error_cm(head, project, gauge, fit)
+
+
+def test_choose_smoothness_on_a_head_without_uvs_is_an_error_that_changes_nothing(project):
+    import pytest
+
+    scene, head = run_fit(project)
+    while head.data.uv_layers:
+        head.data.uv_layers.remove(head.data.uv_layers[0])
+    with pytest.raises(RuntimeError, match="has no UV map"):
+        bpy.ops.facesynth.refine_to_photos(choose_smoothness=True, levels=1)
+    keys = head.data.shape_keys.key_blocks
+    assert "FaceSynth Refined" not in keys
