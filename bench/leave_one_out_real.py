@@ -25,8 +25,10 @@ skips it). Then, in process, for each left-out photo k:
 - after, local levelling: the same with ``levelling="local"`` (``core.seam_levelling``: a
   smooth gain field per photo against the reference as well);
 - after + refine: ``core.refine.refine_surface`` with the other photos only (the features'
-  vertices fixed, as ``python -m core refine --landmarks``), then the select bake on the refined
-  head, rendered as the refined head;
+  vertices fixed, as ``python -m core refine --landmarks``), its smoothness chosen from those
+  photos (``core.refine_smoothness.choose_smoothness``, as ``refine --smoothness auto``: the
+  value under which each of them is best predicted from the rest; with fewer than three, 0.5),
+  then the select bake on the refined head, rendered as the refined head;
 - view-dependent: what the add-on's view-dependent material shows from photo k's camera
   (``bake`` with "View-dependent" on; Pighin et al. 1998, section 4.2): the after bake's
   per-photo textures and weight maps (``per_view=True``), blended per pixel by the view
@@ -333,7 +335,9 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
     from core.imageio import read_photo
     from core.obj import read_obj
     from core.head_parts import parts_if_default_head
+    from core.commands.refine import prediction_uvs
     from core.refine import refine_surface
+    from core.refine_smoothness import choose_smoothness
     from core.texture import bake_texture, vertex_normals
     from core.view_dependent import photo_directions, view_cells
 
@@ -348,6 +352,7 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
     V = mesh.vertices
     T = mesh.triangles()
     tri_uvs = mesh.triangle_uvs()
+    predicted = prediction_uvs(mesh, T)[1]  # what refine --smoothness auto's bakes bake
     N = vertex_normals(V, T)
     landmarks = read_landmarks(REPO / "core" / "data" / "generic_head_landmarks.json", n_vertices=mesh.n_vertices)
     fixed = sorted(landmarks.values())
@@ -385,7 +390,10 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
                         V, T, tri_uvs, cam, result, view_cells(photo_directions(V, ocams), up=FIT_UP))[0]
             if refine:
                 t1 = time.perf_counter()
-                refined = refine_surface(V, T, ocams, oimgs, fixed=fixed, parts=parts).vertices
+                smoothness, _ = choose_smoothness(V, T, tri_uvs, ocams, oimgs, face_mask=predicted, fixed=fixed,
+                                                  parts=parts)
+                notes.setdefault("smoothness", []).append(smoothness)
+                refined = refine_surface(V, T, ocams, oimgs, fixed=fixed, parts=parts, smoothness=smoothness).vertices
                 notes.setdefault("refine_s", []).append(time.perf_counter() - t1)
                 result = bake_texture(refined, T, tri_uvs, ocams, oimgs, size, per_view=True, **variants()["after"])
                 # Pixels the refined head leaves uncovered count as black (a hole is an error).
@@ -507,7 +515,10 @@ def report(rows, notes, photos_dir, size, picture_written=True):
                 if notes.get("scale", 1.0) > 1.0 else "")
              + (f" Not scored (fewer than 3 points, no face region): {', '.join(notes['unscored'])}."
                 if notes.get("unscored") else "")
-             + (f" Refinement {np.mean(notes['refine_s']):.1f} s per view." if notes.get("refine_s") else "") + "\n")
+             + (f" Refinement {np.mean(notes['refine_s']):.1f} s per view, choosing its smoothness from the other "
+                f"photos included (chosen: {', '.join(f'{c:g}' for c in notes['smoothness'])})."
+                if notes.get("refine_s") else "")
+             + "\n")
     if "shares" in rows[0]:
         regions = list(rows[0]["shares"])
         body += ("\n**Where the dB go** (after; share of the face region's pixels / of its squared error; the "

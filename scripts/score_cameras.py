@@ -9,7 +9,8 @@ the cameras to score (``python -m core align ... --out A`` then ``A/cameras.json
 the points file whose hull is each photo's face region (as the check's). Prints, per column of
 the check's table, the median and lowest dB over the left-out views, then every view.
 ``--refine-smoothness`` sets ``core.refine.refine_surface``'s smoothness for the "+ refine"
-columns (an experiment's knob; the check uses the default).
+columns (an experiment's knob; the check uses the default); ``auto`` chooses it per left-out view
+from the other photos (``core.refine_smoothness.choose_smoothness``) and prints the choice.
 """
 import argparse
 import pathlib
@@ -28,15 +29,31 @@ def main():
     parser.add_argument("--photos", required=True, help="the photos' folder")
     parser.add_argument("--points", required=True, help="points.json: the face regions (its hulls)")
     parser.add_argument("--no-refine", action="store_true", help="leave out the '+ refine' columns")
-    parser.add_argument("--refine-smoothness", type=float, default=None)
+    parser.add_argument("--refine-smoothness", default=None,
+                        help="a number, or 'auto' (core.refine_smoothness.choose_smoothness on the other photos)")
     args = parser.parse_args()
 
     import bench.leave_one_out_real as check
 
-    if args.refine_smoothness is not None:
+    if args.refine_smoothness == "auto":
+        import core.refine
+        from core.obj import read_obj
+        from core.refine_smoothness import choose_smoothness
+
+        refine = core.refine.refine_surface
+        tri_uvs = read_obj(pathlib.Path(args.work) / "fit" / "fitted.obj").triangle_uvs()
+
+        def chosen(vertices, triangles, cameras, images, **options):
+            smoothness, scores = choose_smoothness(vertices, triangles, tri_uvs, cameras, images, **options)
+            print(f"  smoothness {smoothness:g} of " + ", ".join(f"{c:g}: {v:.2f}" for c, v in scores.items()),
+                  flush=True)
+            return refine(vertices, triangles, cameras, images, smoothness=smoothness, **options)
+
+        core.refine.refine_surface = chosen
+    elif args.refine_smoothness is not None:
         import core.refine
 
-        core.refine.refine_surface.__kwdefaults__["smoothness"] = args.refine_smoothness
+        core.refine.refine_surface.__kwdefaults__["smoothness"] = float(args.refine_smoothness)
     points, cameras = pathlib.Path(args.points), pathlib.Path(args.cameras)
     # the stored cameras in place of the check's own detect, fit and align
     check.prepare = lambda *_a, **_k: (points, cameras, {"fit": "stored", "align": str(cameras), "pipeline_s": 0.0})
