@@ -323,9 +323,12 @@ def variants():
             "after, local levelling": dict(blend="select", levelling="local")}
 
 
-def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, diagnostics=True, align=True):
+def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, diagnostics=True, align=True,
+            smoothness="auto"):
     """Run the pipeline in ``work``; returns (rows, pictures, notes). ``size`` is for a face of
-    REFERENCE_FACE_PIXELS; larger faces get a larger texture (powers of two, at most 2048)."""
+    REFERENCE_FACE_PIXELS; larger faces get a larger texture (powers of two, at most 2048).
+    ``smoothness``: the "+ refine" columns' (``core.refine.refine_surface``), or "auto": chosen per
+    left-out view from the other photos (``core.refine_smoothness.choose_smoothness``)."""
     from scipy import ndimage
     from threadpoolctl import threadpool_limits
 
@@ -342,6 +345,7 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
     from core.view_dependent import photo_directions, view_cells
 
     points_path, cameras_path, notes = prepare(work, photos_dir, points_file, align=align)
+    notes["smoothness_auto"] = smoothness == "auto"
     points = json.loads(points_path.read_text())
     cams_file = read_cameras(cameras_path)
     cameras = cams_file.cameras
@@ -390,10 +394,12 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
                         V, T, tri_uvs, cam, result, view_cells(photo_directions(V, ocams), up=FIT_UP))[0]
             if refine:
                 t1 = time.perf_counter()
-                smoothness, _ = choose_smoothness(V, T, tri_uvs, ocams, oimgs, face_mask=predicted, fixed=fixed,
+                chosen = smoothness
+                if smoothness == "auto":
+                    chosen, _ = choose_smoothness(V, T, tri_uvs, ocams, oimgs, face_mask=predicted, fixed=fixed,
                                                   parts=parts)
-                notes.setdefault("smoothness", []).append(smoothness)
-                refined = refine_surface(V, T, ocams, oimgs, fixed=fixed, parts=parts, smoothness=smoothness).vertices
+                notes.setdefault("smoothness", []).append(chosen)
+                refined = refine_surface(V, T, ocams, oimgs, fixed=fixed, parts=parts, smoothness=chosen).vertices
                 notes.setdefault("refine_s", []).append(time.perf_counter() - t1)
                 result = bake_texture(refined, T, tri_uvs, ocams, oimgs, size, per_view=True, **variants()["after"])
                 # Pixels the refined head leaves uncovered count as black (a hole is an error).
@@ -515,8 +521,10 @@ def report(rows, notes, photos_dir, size, picture_written=True):
                 if notes.get("scale", 1.0) > 1.0 else "")
              + (f" Not scored (fewer than 3 points, no face region): {', '.join(notes['unscored'])}."
                 if notes.get("unscored") else "")
-             + (f" Refinement {np.mean(notes['refine_s']):.1f} s per view, choosing its smoothness from the other "
-                f"photos included (chosen: {', '.join(f'{c:g}' for c in notes['smoothness'])})."
+             + (f" Refinement {np.mean(notes['refine_s']):.1f} s per view"
+                + (f", choosing its smoothness from the other photos included (chosen: "
+                   f"{', '.join(f'{c:g}' for c in notes['smoothness'])})." if notes.get("smoothness_auto", True)
+                   else f", smoothness {notes['smoothness'][0]:g}.")
                 if notes.get("refine_s") else "")
              + "\n")
     if "shares" in rows[0]:

@@ -325,7 +325,8 @@ def refine_surface(vertices, triangles, cameras, images, *, fixed=None, parts=No
     levels : coarse-to-fine passes (each halves the range and the patch spacing)
     candidates : offsets tried per pass (odd)
     patch : p, the patch is p x p points
-    smoothness : lambda, the membrane weight against the data weights (in [0, 1])
+    smoothness : lambda > 0, the membrane weight against the data weights (each at most 1); chosen
+        from the photos by ``core.refine_smoothness.choose_smoothness``
     prior : epsilon / lambda, the pull of every offset toward 0 (the fit): unseen vertices
         return to the fit within about sqrt(1 / prior) edges of the seen ones
     min_score, min_contrast : ZNCC below ``min_score`` gives no data; nor does a reference

@@ -19,17 +19,20 @@ result rendered through h's camera predicts photo h (``prediction_error``):
 with g one least-squares gain per channel (exposure is not scored) and R_h the pixels where the
 fitted head, baked from the others, is seen (the same for every lambda; a pixel the refined head
 leaves uncovered counts as black). The chosen lambda maximises the mean over h of
-PSNR_h = -10 log10 E_h. This is the leave-one-out prediction that ``python -m bench
+PSNR_h = -10 log10 E_h. Where a photo is masked (``usable``: hair, a hand), the bakes do not take
+colour from it there, and a held-out photo is not scored there. This is the leave-one-out prediction that ``python -m bench
 leave_one_out_real`` scores, done inside the photos given, so a photo the caller leaves out stays
 out of it.
 
 A patch score instead of the prediction (the mean ZNCC of photo h against the others' most
 frontal view, the refinement's own photo-consistency) was tried first: on the dry run of the
 held-back check it preferred the lightest membrane for every held-out photo, while the check's
-prediction preferred a heavier one, by 1 dB on the profile views; 93 % of that difference lay
-within 5 px of the head's outline, which patches seen at cos theta >= 0.25 never reach.
+prediction preferred a heavier one, by 1 dB on the profile views (the +60 degree view: 93 % of
+the difference between 0.5 and 2 lay within 5 px of the face region's outline, which patches
+seen at cos theta >= 0.25 never reach).
 
-Cost: ``len(choices) x len(held_out)`` refinements, each on one photo fewer, and as many bakes.
+Cost: ``len(choices) x len(held_out)`` refinements, each on one photo fewer, as many bakes, and
+one more bake per held-out photo (its region R_h); at most ``MAX_HELD_OUT`` photos are held out.
 """
 import numpy as np
 
@@ -47,9 +50,20 @@ PREDICTION_SIZE = 512
 
 
 def held_out_photos(vertices, cameras, count=MAX_HELD_OUT):
-    """The photos to hold out in turn: all of them, or ``count`` spread evenly around the head's
-    vertical axis (the cameras' mean up) as seen from the vertices' centroid; none when fewer
-    than three photos are given (one photo left to refine to compares nothing)."""
+    """The photos to hold out in turn.
+
+    Parameters
+    ----------
+    vertices : (N, 3) the surface (its centroid is the head's centre)
+    cameras : the photos' cameras
+    count : the most photos to hold out
+
+    Returns
+    -------
+    list of int: all the photos when there are at most ``count``, else ``count`` of them spread
+    evenly by their angle around the head's vertical axis (the cameras' mean up); none when fewer
+    than three photos are given (one photo left to refine to compares nothing)
+    """
     K = len(cameras)
     if K < 3:
         return []
@@ -68,29 +82,49 @@ def held_out_photos(vertices, cameras, count=MAX_HELD_OUT):
     return sorted(order[i] for i in pick)
 
 
-def seen_region(vertices, triangles, tri_uvs, cameras, images, held, *, size=PREDICTION_SIZE, face_mask=None):
-    """R_h: the pixels of photo ``held`` where the surface is seen by another photo (its texel
-    coverage at least 0.5), one pixel in from the surface's outline."""
+def seen_region(vertices, triangles, tri_uvs, cameras, images, held, *, size=PREDICTION_SIZE, face_mask=None,
+                usable=None):
+    """R_h: the pixels of photo ``held`` where the surface is seen by another photo.
+
+    Parameters
+    ----------
+    vertices, triangles, tri_uvs, cameras, images, held, size, face_mask : as ``prediction_error``
+    usable : list of (H, W) bool or None per photo (``core.refine.refine_surface``'s): where the
+        photos may be used; the others' are the bake's masks, the held-out one's limits R_h
+
+    Returns
+    -------
+    (H, W) bool: the pixels whose texel coverage is at least 0.5, one pixel in from the outline
+    """
     from scipy import ndimage
 
-    _, seen = _predict(vertices, triangles, tri_uvs, cameras, images, held, size, face_mask)
-    return ndimage.binary_erosion(seen >= 0.5, iterations=1)
+    _, seen = _predict(vertices, triangles, tri_uvs, cameras, images, held, size, face_mask, usable)
+    region = ndimage.binary_erosion(seen >= 0.5, iterations=1)
+    if usable is not None and usable[held] is not None:
+        region &= np.asarray(usable[held], bool)
+    return region
 
 
-def _predict(vertices, triangles, tri_uvs, cameras, images, held, size, face_mask):
-    """Photo ``held`` rendered from the others' bake: (H, W, 3) linear RGB (0 where nothing was
-    seen) and the texels' coverage at each pixel (0 off the surface)."""
+def _predict(vertices, triangles, tri_uvs, cameras, images, held, size, face_mask, usable=None):
+    """Photo ``held`` rendered from the others' bake (their ``usable`` masks as its masks):
+    (H, W, 3) linear RGB (0 where nothing was seen) and the texels' coverage at each pixel (0 off
+    the surface, and on triangles outside the bake: other materials, other UDIM tiles)."""
     from .raster import rasterise_view
-    from .texture import bake_texture
+    from .texture import bake_texture, udim_tile
 
     keep = [k for k in range(len(cameras)) if k != held]
+    masks = None if usable is None else [usable[k] for k in keep]
+    tri_uvs = np.asarray(tri_uvs, np.float64)
     result = bake_texture(vertices, triangles, tri_uvs, [cameras[k] for k in keep], [images[k] for k in keep],
-                          size, blend="select", face_mask=face_mask)
+                          size, blend="select", face_mask=face_mask, masks=masks)
     tid, bary = rasterise_view(np.asarray(vertices, np.float64), np.asarray(triangles, np.int64), cameras[held], 1)
+    # A triangle the bake leaves out in front (another material, another UDIM tile): not seen.
+    baked = udim_tile(tri_uvs) == 1001
+    if face_mask is not None:
+        baked &= np.asarray(face_mask, bool)
     hit = tid >= 0
-    if face_mask is not None:  # another material's triangle in front: not this texture's, not seen
-        hit[hit] = np.asarray(face_mask, bool)[tid[hit]]
-    uv = np.einsum("nk,nkc->nc", bary[hit], np.asarray(tri_uvs, np.float64)[tid[hit]])
+    hit[hit] = baked[tid[hit]]
+    uv = np.einsum("nk,nkc->nc", bary[hit], tri_uvs[tid[hit]])
     S = result.texture.shape[0]
     x, y = uv[:, 0] * S, (1.0 - uv[:, 1]) * S
     pred = np.zeros(tid.shape + (3,))
@@ -102,7 +136,7 @@ def _predict(vertices, triangles, tri_uvs, cameras, images, held, size, face_mas
 
 
 def prediction_error(vertices, triangles, tri_uvs, cameras, images, held, *, region, size=PREDICTION_SIZE,
-                     face_mask=None):
+                     face_mask=None, usable=None):
     """E_h: the mean squared sRGB error of photo ``held`` predicted from the others through a surface.
 
     The others are baked onto the surface (``core.texture.bake_texture``, the select bake,
@@ -117,6 +151,7 @@ def prediction_error(vertices, triangles, tri_uvs, cameras, images, held, *, reg
     held : the photo predicted
     region : (H, W) bool, the pixels of photo ``held`` scored (``seen_region``)
     size, face_mask : the bake's texture size and triangle selection (``bake_texture``)
+    usable : list of (H, W) bool or None per photo: the others' are the bake's masks
 
     Returns
     -------
@@ -140,7 +175,7 @@ def prediction_error(vertices, triangles, tri_uvs, cameras, images, held, *, reg
 
     if not np.any(region):
         return float("nan")
-    pred, seen = _predict(vertices, triangles, tri_uvs, cameras, images, held, size, face_mask)
+    pred, seen = _predict(vertices, triangles, tri_uvs, cameras, images, held, size, face_mask, usable)
     photo = np.asarray(images[held], np.float64)
     photo = np.repeat(photo[..., None], 3, axis=2) if photo.ndim == 2 else photo[..., :3]
     m = region & (seen > 0)
@@ -163,7 +198,8 @@ def choose_smoothness(vertices, triangles, tri_uvs, cameras, images, *, choices=
     size, face_mask : the bakes' texture size and triangle selection
     progress : ``progress(fraction, text)``; returning False cancels (``core.errors.Cancelled``)
     **refine_options : passed to every ``refine_surface`` (``fixed``, ``parts``, ...); per-photo
-        lists (``masks``, ``usable``) are of all the photos and lose the held-out one's entry
+        lists (``masks``, ``usable``) are of all the photos and lose the held-out one's entry;
+        ``usable`` also masks the bakes and the scored pixels (``seen_region``)
 
     Returns
     -------
@@ -182,13 +218,15 @@ def choose_smoothness(vertices, triangles, tri_uvs, cameras, images, *, choices=
         for key in ("masks", "usable"):
             if options.get(key) is not None:
                 options[key] = [options[key][k] for k in keep]
-        region = seen_region(vertices, triangles, tri_uvs, cameras, images, h, size=size, face_mask=face_mask)
+        usable = refine_options.get("usable")
+        region = seen_region(vertices, triangles, tri_uvs, cameras, images, h, size=size, face_mask=face_mask,
+                             usable=usable)
         for i, c in enumerate(choices):
             report_progress(progress, (j * len(choices) + i) / steps, f"smoothness {c:g}, photo {h + 1} held out")
             refined = refine_surface(vertices, triangles, [cameras[k] for k in keep], [images[k] for k in keep],
                                      smoothness=c, **options).vertices
             error = prediction_error(refined, triangles, tri_uvs, cameras, images, h, region=region, size=size,
-                                     face_mask=face_mask)
+                                     face_mask=face_mask, usable=usable)
             psnr[c].append(-10.0 * np.log10(max(error, 1e-12)) if np.isfinite(error) else np.nan)
     report_progress(progress, 1.0, "smoothness chosen")
     scores = {c: float(np.nanmean(v)) if np.isfinite(v).any() else float("nan") for c, v in psnr.items()}

@@ -2,15 +2,15 @@
 without running its detect, fit and align: for comparing alignment settings on the same fit.
 
     .venv-core/bin/python scripts/score_cameras.py --work W --cameras C.json --photos DIR/photos \\
-        --points DIR/detected.json [--no-refine] [--refine-smoothness 0.5]
+        --points DIR/detected.json [--no-refine] [--refine-smoothness 0.5 | auto]
 
 ``W/fit/fitted.obj`` is the fitted head (``python -m core fit --points P --out W/fit``), ``C.json``
 the cameras to score (``python -m core align ... --out A`` then ``A/cameras.json``), ``--points``
 the points file whose hull is each photo's face region (as the check's). Prints, per column of
 the check's table, the median and lowest dB over the left-out views, then every view.
-``--refine-smoothness`` sets ``core.refine.refine_surface``'s smoothness for the "+ refine"
-columns (an experiment's knob; the check uses the default); ``auto`` chooses it per left-out view
-from the other photos (``core.refine_smoothness.choose_smoothness``) and prints the choice.
+``--refine-smoothness`` sets the smoothness of the "+ refine" columns: a number, or ``auto`` (the
+check's own: chosen per left-out view from the other photos,
+``core.refine_smoothness.choose_smoothness``; the choices are printed).
 """
 import argparse
 import pathlib
@@ -29,41 +29,26 @@ def main():
     parser.add_argument("--photos", required=True, help="the photos' folder")
     parser.add_argument("--points", required=True, help="points.json: the face regions (its hulls)")
     parser.add_argument("--no-refine", action="store_true", help="leave out the '+ refine' columns")
-    parser.add_argument("--refine-smoothness", default=None,
-                        help="a number, or 'auto' (core.refine_smoothness.choose_smoothness on the other photos)")
+    parser.add_argument("--refine-smoothness", default="auto",
+                        help="a number, or 'auto' (the check's: core.refine_smoothness.choose_smoothness on the "
+                             "other photos of each left-out view)")
     args = parser.parse_args()
 
     import bench.leave_one_out_real as check
 
-    if args.refine_smoothness == "auto":
-        import core.refine
-        from core.obj import read_obj
-        from core.refine_smoothness import choose_smoothness
-
-        refine = core.refine.refine_surface
-        tri_uvs = read_obj(pathlib.Path(args.work) / "fit" / "fitted.obj").triangle_uvs()
-
-        def chosen(vertices, triangles, cameras, images, **options):
-            smoothness, scores = choose_smoothness(vertices, triangles, tri_uvs, cameras, images, **options)
-            print(f"  smoothness {smoothness:g} of " + ", ".join(f"{c:g}: {v:.2f}" for c, v in scores.items()),
-                  flush=True)
-            return refine(vertices, triangles, cameras, images, smoothness=smoothness, **options)
-
-        core.refine.refine_surface = chosen
-    elif args.refine_smoothness is not None:
-        import core.refine
-
-        core.refine.refine_surface.__kwdefaults__["smoothness"] = float(args.refine_smoothness)
     points, cameras = pathlib.Path(args.points), pathlib.Path(args.cameras)
     # the stored cameras in place of the check's own detect, fit and align
     check.prepare = lambda *_a, **_k: (points, cameras, {"fit": "stored", "align": str(cameras), "pipeline_s": 0.0})
-    rows, _, _ = check.measure(pathlib.Path(args.work), pathlib.Path(args.photos), points,
-                               refine=not args.no_refine, diagnostics=False)
+    smoothness = "auto" if args.refine_smoothness in (None, "auto") else float(args.refine_smoothness)
+    rows, _, notes = check.measure(pathlib.Path(args.work), pathlib.Path(args.photos), points,
+                                   refine=not args.no_refine, diagnostics=False, smoothness=smoothness)
     for label in [k for k in rows[0] if isinstance(rows[0][k], float)]:
         values = [row[label] for row in rows]
         print(f"{label:26s} median {np.median(values):.2f} lowest {min(values):.2f}   "
               + " ".join(f"{v:.2f}" for v in values))
     print("views: " + " ".join(row["photo"] for row in rows))
+    if notes.get("smoothness"):
+        print("smoothness per view: " + " ".join(f"{c:g}" for c in notes["smoothness"]))
 
 
 if __name__ == "__main__":

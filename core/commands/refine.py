@@ -12,8 +12,8 @@ photos' pixels of that colour as background, which adds the silhouette term. ``-
 leaves the regions of a photo its mask paints black out of the comparison (``bake --masks``'
 files: ``DIR/<photo stem>.png``). ``--smoothness auto`` chooses the smoothness from the photos
 (``core.refine_smoothness``: of 0.5, 1, 2 and 4, the one under which the refinement best
-predicts each photo from the others; four refinements and bakes per photo, so about 4K times as
-long for K photos) and prints the choice.
+predicts each photo from the others: four refinements and bakes per photo held out, at most 8
+held out, so about 4 x min(K, 8) times as long for K photos) and prints the choice.
 """
 import pathlib
 import sys
@@ -33,7 +33,8 @@ def add_arguments(parser):
                         help="largest offset along the normal, mesh units (default 1.5%% of the mesh's diagonal)")
     parser.add_argument("--smoothness", default="0.5",
                         help="weight of the smoothness term (default 0.5), or 'auto': the one of 0.5, 1, 2, 4 "
-                             "that best predicts each photo from the others (4 refinements per photo)")
+                             "that best predicts each photo from the others (4 refinements per photo, at most 8 "
+                             "photos held out)")
     parser.add_argument("--levels", type=int, default=3, help="coarse-to-fine passes (default 3)")
     parser.add_argument("--masks", default=None, metavar="DIR",
                         help="per-photo masks, as bake's: DIR/<photo stem>.png, white = use, black = leave out "
@@ -75,8 +76,9 @@ def smoothness_option(text):
 def prediction_uvs(mesh, triangles):
     """The per-triangle UVs and triangle selection ``--smoothness auto``'s bakes use: the mesh's
     own UVs in tile 1001 and, on a mesh with materials, its main material's faces there (the
-    default head's skin, the ICT head's M_Face), as ``bake`` bakes them; a mesh without UVs gets
-    ``bake``'s cylindrical map."""
+    default head's skin, the ICT head's M_Face), as ``bake --material <that one>`` bakes them and
+    without the parts that reuse the tile; a mesh without UVs gets ``bake``'s cylindrical map
+    about its default up axis, z."""
     import numpy as np
 
     from ..texture import cylindrical_tri_uvs, main_material, udim_tile

@@ -51,6 +51,7 @@ def checked_head_photos(obj, photo_set, no_uvs):
     except photo_service.PhotoError as error:
         raise UserError(str(error)) from None
 
+
 def _file_stem(head_state, photo_set):
     """"facesynth_<head>_<set>_texture" (pending: "facesynth_<set>_texture"), safe as a file name."""
     head = state_service.owner(head_state)

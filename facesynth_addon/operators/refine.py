@@ -84,9 +84,11 @@ class FACESYNTH_OT_refine_to_photos(JobOperator, bpy.types.Operator):
             from ...core.refine_smoothness import choose_smoothness
 
             share = 0.9  # of the progress bar: 4 refinements and bakes per photo, then one
-            smoothness, job["scores"] = choose_smoothness(
+            chosen, job["scores"] = choose_smoothness(
                 job["vertices"], job["triangles"], job["tri_uvs"], job["cameras"], job["images"],
                 face_mask=job["face_mask"], progress=lambda f, text: progress(share * f, text), **options)
+            if job["scores"]:  # with fewer than three photos nothing is held out: the field's value stays
+                smoothness = chosen
         job["chosen"] = smoothness
         return refine_surface(job["vertices"], job["triangles"], job["cameras"], job["images"],
                               smoothness=smoothness, progress=lambda f, text: progress(share + (1 - share) * f, text),

@@ -110,7 +110,7 @@ def test_choose_smoothness_reports_its_choice_and_refines_with_it(project, capfd
     # Measured: 0.5 chosen (21.35, 20.97, 20.48, 20.05 dB): these clicks' cameras are near exact.
     assert chosen in (0.5, 1.0, 2.0) and all(f"{c}: " in report for c in ("0.5", "1", "2", "4")), report
     auto = _key(head, "FaceSynth Refined") - _key(head, "Basis")
-    assert bpy.ops.facesynth.refine_to_photos(smoothness=chosen, levels=1) == {"FINISHED"}
+    assert bpy.ops.facesynth.refine_to_photos(choose_smoothness=False, smoothness=chosen, levels=1) == {"FINISHED"}
     np.testing.assert_allclose(_key(head, "FaceSynth Refined") - _key(head, "Basis"), auto, atol=1e-5)
     assert surface_error_cm(head, project, gauge, fit + auto) < surface_error_cm(head, project, gauge, fit)
 

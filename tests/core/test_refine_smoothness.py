@@ -69,7 +69,8 @@ def test_cameras_off_choose_the_heavy_membrane_nearest_the_truth(sphere, seed):
 
 def test_the_held_out_photo_is_never_refined_to(sphere, monkeypatch):
     """Each refinement gets every photo but the one it is scored on (a prediction from photos that
-    include the predicted one would always favour the lightest membrane)."""
+    include the predicted one favours a lighter membrane: measured, 2 instead of 4 with the cameras
+    off)."""
     calls = []
 
     def recorded(vertices, triangles, cameras, images, **options):
@@ -94,6 +95,25 @@ def test_per_photo_options_lose_the_held_out_photos_entry(sphere, monkeypatch):
     choose_smoothness(sphere["start"], sphere["T"], sphere["tri_uvs"], sphere["cams"], sphere["images"],
                       held_out=[3], choices=(0.5,), usable=usable)
     assert len(seen) == 1 and [u is usable[k] for u, k in zip(seen[0], (0, 1, 2))] == [True] * 3
+
+
+def test_a_masked_region_is_neither_baked_nor_scored(sphere):
+    """Photo 0 is noise in its middle, which its mask paints out: the choice and the scores are
+    those of the clean photos, and without the mask the noise lowers every score."""
+    noisy = [img.copy() for img in sphere["images"]]
+    noisy[0][64:192, 64:192] = np.random.default_rng(5).random((128, 128, 3)).astype(np.float32)
+    usable = [None] * 4
+    usable[0] = np.ones((256, 256), bool)
+    usable[0][64:192, 64:192] = False
+    args = (sphere["start"], sphere["T"], sphere["tri_uvs"], sphere["cams"])
+    options = dict(held_out=[0, 1], choices=(0.5, 4.0))
+    clean = choose_smoothness(*args, sphere["images"], usable=usable, **options)[1]
+    masked = choose_smoothness(*args, noisy, usable=usable, **options)[1]
+    unmasked = choose_smoothness(*args, noisy, **options)[1]
+    # Measured: masked, the scores are the clean ones (24.51, 19.62 dB); unmasked 18.76, 17.53.
+    for c in (0.5, 4.0):
+        assert abs(masked[c] - clean[c]) < 0.2, (masked, clean)
+        assert unmasked[c] < clean[c] - 1.0, (unmasked, clean)
 
 
 def test_fewer_than_three_photos_keep_the_first_choice(sphere):
