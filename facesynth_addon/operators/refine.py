@@ -79,20 +79,23 @@ class FACESYNTH_OT_refine_to_photos(JobOperator, bpy.types.Operator):
         parts = parts_if_default_head(job["vertices"])
         options = dict(fixed=job["fixed"], parts=parts, levels=job["levels"], usable=job["usable"],
                        masks=job["silhouettes"])
+
+        def scaled(low, high):  # the core's progress over [low, high] of the bar (none without a bar)
+            return None if progress is None else (lambda f, text="": progress(low + (high - low) * f, text))
+
         smoothness, share = job["smoothness"], 0.0
-        if job["choose"]:
+        if job.get("choose"):
             from ...core.refine_smoothness import choose_smoothness
 
             share = 0.9  # of the progress bar: 4 refinements and bakes per photo, then one
             chosen, job["scores"] = choose_smoothness(
                 job["vertices"], job["triangles"], job["tri_uvs"], job["cameras"], job["images"],
-                face_mask=job["face_mask"], progress=lambda f, text: progress(share * f, text), **options)
+                face_mask=job["face_mask"], progress=scaled(0.0, share), **options)
             if job["scores"]:  # with fewer than three photos nothing is held out: the field's value stays
                 smoothness = chosen
         job["chosen"] = smoothness
         return refine_surface(job["vertices"], job["triangles"], job["cameras"], job["images"],
-                              smoothness=smoothness, progress=lambda f, text: progress(share + (1 - share) * f, text),
-                              **options)
+                              smoothness=smoothness, progress=scaled(share, 1.0), **options)
 
     def apply(self, context, job, result):
         import numpy as np
