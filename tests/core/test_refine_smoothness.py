@@ -119,3 +119,15 @@ def test_a_masked_region_is_neither_baked_nor_scored(sphere):
 def test_fewer_than_three_photos_keep_the_first_choice(sphere):
     assert choose_smoothness(sphere["start"], sphere["T"], sphere["tri_uvs"], sphere["cams"][:2],
                              sphere["images"][:2]) == (0.5, {})
+
+
+def test_more_photos_than_the_cap_are_held_out_spread_around_the_head(sphere):
+    """12 photos around the sphere (-80..80 degrees): the 8 held out take both ends and never skip
+    two neighbours in a row, whatever order the photos come in (their angle orders them)."""
+    cams = ring_cameras(12, size=(64, 64), focal=100.0, start=-80, stop=80)
+    held = refine_smoothness.held_out_photos(sphere["V"], cams)
+    assert len(held) == refine_smoothness.MAX_HELD_OUT == 8
+    assert held[0] == 0 and held[-1] == 11 and np.diff(held).max() <= 2, held
+    order = np.random.default_rng(2).permutation(12)
+    shuffled = refine_smoothness.held_out_photos(sphere["V"], [cams[k] for k in order])
+    assert sorted(int(order[k]) for k in shuffled) == held
