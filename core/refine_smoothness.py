@@ -208,8 +208,8 @@ def choose_smoothness(vertices, triangles, tri_uvs, cameras, images, *, choices=
     """
     choices = [float(c) for c in choices]
     held_out = held_out_photos(vertices, cameras) if held_out is None else list(held_out)
-    if not held_out or not choices:
-        return (choices[0] if choices else None), {}
+    if not held_out:
+        return choices[0], {}
     psnr = {c: [] for c in choices}
     steps = len(choices) * len(held_out)
     for j, h in enumerate(held_out):

@@ -75,24 +75,21 @@ def smoothness_option(text):
 
 def prediction_uvs(mesh, triangles):
     """The per-triangle UVs and triangle selection ``--smoothness auto``'s bakes use: the mesh's
-    own UVs in tile 1001 and, on a mesh with materials, its main material's faces there (the
-    default head's skin, the ICT head's M_Face), as ``bake --material <that one>`` bakes them and
-    without the parts that reuse the tile; a mesh without UVs gets ``bake``'s cylindrical map
-    about its default up axis, z."""
-    import numpy as np
-
-    from ..texture import cylindrical_tri_uvs, main_material, udim_tile
+    own UVs and, on a mesh with materials, the faces of its main material in tile 1001 (the
+    default head's skin, the ICT head's M_Face), as ``bake --material <that one>`` bakes them,
+    without the parts that reuse the tile (the prediction leaves other tiles out itself,
+    ``core.refine_smoothness``); a mesh without UVs gets ``bake``'s cylindrical map about its
+    default up axis, z."""
+    from ..texture import cylindrical_tri_uvs, main_material
 
     if not mesh.has_full_uvs:
         return cylindrical_tri_uvs(mesh.vertices, triangles, "z"), None
     tri_uvs = mesh.triangle_uvs()
-    face_mask = udim_tile(tri_uvs) == 1001
-    if mesh.face_materials is not None:
-        tri_materials = mesh.face_materials[mesh.triangle_faces()]
-        best = main_material(tri_materials, tri_uvs, 1001)
-        if best is not None:
-            face_mask &= tri_materials == best
-    return tri_uvs, face_mask
+    if mesh.face_materials is None:
+        return tri_uvs, None
+    tri_materials = mesh.face_materials[mesh.triangle_faces()]
+    best = main_material(tri_materials, tri_uvs, 1001)
+    return tri_uvs, (None if best is None else tri_materials == best)
 
 
 def held(args, mesh):
