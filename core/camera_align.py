@@ -23,6 +23,12 @@ k and a texture A baked from the other photos through their cameras:
 - pixels used: the head's region eroded by 2, surface facing the camera (cos > 0.25), texels some
   other photo saw; coarse to fine over block averages of 8, 4, 2 and 1 pixels, the rendering redone
   3 times a level;
+- the pyramid's levels count pixels of the working resolution, at which the head's footprint (its
+  projected bounding box, clipped to the photo) is at most ``WORKING_FOOTPRINT_PX`` across
+  (``working_block``): a photo of a few megapixels is aligned in about the time of one of
+  600 x 800, finer than the texture it is compared with resolves. At full resolution one camera
+  of 1800 x 2400 took 43 s against 4.5 s at 600 x 800 (the 8-photo alignment: about an hour);
+  at the working resolution 6.9 s;
 - each step moves the used points by at most ``MAX_STEP_PX`` pixels of the level (rms), and a
   weak prior (one pixel's worth) on the move from the start holds what no pixel measures.
 
@@ -81,6 +87,10 @@ DAMPING = 0.5
 #: photo at 25.0 dB (view-dependent, median) against 24.8 without the refinement rounds, in 10
 #: minutes for 8 photos of 600 x 800 (docs/benchmarks.md).
 ROUNDS, REFINE_ROUNDS = 6, 4
+#: The head's footprint (its projected bounding box's longer side) at the pyramid's finest level,
+#: at most, in pixels: the dry run's 600 x 800 renders show the head 695 pixels tall and stay at
+#: full resolution (``working_block``).
+WORKING_FOOTPRINT_PX = 800
 
 
 def grey(image):
@@ -138,12 +148,35 @@ def _increment_between(base, target, focal):
     return np.r_[p, np.log(target.focal_px / base.focal_px)] if focal else p
 
 
-def _model_view(V, T, tri_uvs, N, cam, texture, seen_map, s):
+def working_block(vertices, cam, footprint_px=WORKING_FOOTPRINT_PX):
+    """The block size of the alignment's working resolution: the smallest integer b at which the
+    head's footprint in ``cam`` (the bounding box of its vertices in front of the camera, clipped
+    to the photo) is at most ``footprint_px`` pixels across.
+
+    >>> from core.camera import Camera
+    >>> cam = Camera(np.eye(3), [0.0, 0.0, 10.0], 1000.0, [1000.0, 1000.0], 2000, 2000)
+    >>> working_block(np.array([[-1.0, -1, 0], [1, 1, 0]]), cam)  # 200 pixels across
+    1
+    >>> working_block(np.array([[-10.0, -10, 0], [10, 10, 0]]), cam)  # the whole photo: 2000
+    3
+    """
+    xc = cam.to_camera(vertices)
+    front = xc[:, 2] > 0
+    if not front.any():
+        return 1
+    px = cam.focal_px * xc[front, :2] / xc[front, 2:3] + cam.principal_point
+    low = np.clip(px.min(axis=0), 0, [cam.width, cam.height])
+    high = np.clip(px.max(axis=0), 0, [cam.width, cam.height])
+    return max(1, int(np.ceil(float((high - low).max()) / footprint_px)))
+
+
+def _model_view(V, T, tri_uvs, N, cam, texture, seen_map, s, base=1):
     """Per level-s pixel: the surface point, the rendering's signal, the head's region, the cosine
-    to the camera and the share of it some photo saw."""
+    to the camera and the share of it some photo saw. The texture is rendered at the working
+    resolution (block ``base``, which divides s) and averaged down to the level."""
     from .raster import rasterise_view, sample_bilinear
 
-    tid_full, bary_full = rasterise_view(V, T, cam, 1)
+    tid_full, bary_full = rasterise_view(V, T, scaled(cam, base), 1)
     hit_full = tid_full >= 0
     uv = np.einsum("nk,nkc->nc", bary_full[hit_full], tri_uvs[tid_full[hit_full]])
     S = texture.shape[0]
@@ -152,9 +185,9 @@ def _model_view(V, T, tri_uvs, N, cam, texture, seen_map, s):
     rgb[hit_full] = sample_bilinear(texture, x, y)
     seen = np.zeros(tid_full.shape)
     seen[hit_full] = sample_bilinear(np.asarray(seen_map, np.float32), x, y)
-    cover = block_mean(hit_full.astype(np.float64), s)
-    g = block_mean(grey(rgb), s)
-    seen_s = block_mean(seen, s)
+    cover = block_mean(hit_full.astype(np.float64), s // base)
+    g = block_mean(grey(rgb), s // base)
+    seen_s = block_mean(seen, s // base)
     tid, bary = rasterise_view(V, T, scaled(cam, s), 1)
     tid, bary = tid[: g.shape[0], : g.shape[1]], bary[: g.shape[0], : g.shape[1]]
     hit = tid >= 0
@@ -180,7 +213,8 @@ def align_camera(vertices, triangles, tri_uvs, cam, texture, seen_map, photo, *,
     seen_map : (S, S) in [0, 1], where those photos saw the texel (``BakeResult.coverage > 0.05``)
     photo : (H, W, 3) linear, the camera's photo
     focal : also align the focal length
-    levels, renders, steps : pyramid levels (block sizes), renderings a level, LM steps a rendering
+    levels, renders, steps : pyramid levels (block sizes of the working resolution,
+        ``working_block``), renderings a level, LM steps a rendering
     sigma : the high-pass's Gaussian, in pixels of the level
     normals : (N, 3) vertex normals (default: area-weighted)
     mask : (H, W) bool, the photo's pixels that may be compared (False: hair, a hand), or None
@@ -188,8 +222,9 @@ def align_camera(vertices, triangles, tri_uvs, cam, texture, seen_map, photo, *,
 
     Returns
     -------
-    ``AlignedCamera``: the camera, and per rendering (level, pixels used, rotation in degrees); no
-    rendering with 50 pixels to compare leaves the camera as it was (``AlignedCamera.moved`` False).
+    ``AlignedCamera``: the camera, and per rendering (level as a block size of the photo, pixels
+    used, rotation in degrees); no rendering with 50 pixels to compare leaves the camera as it was
+    (``AlignedCamera.moved`` False).
     """
     from scipy import ndimage
 
@@ -205,11 +240,12 @@ def align_camera(vertices, triangles, tri_uvs, cam, texture, seen_map, photo, *,
     start = copy.deepcopy(cam)
     depth = float(np.median(cam.to_camera(V)[:, 2]))
     prior_sd = np.r_[[np.radians(PRIOR_TURN_DEG)] * 3, [PRIOR_SHIFT * depth] * 3, [PRIOR_LOG_FOCAL] * (npar - 6)]
-    for s in levels:
+    base = working_block(V, cam)
+    for s in (level * base for level in levels):
         P = block_mean(photo_g, s)
         usable = None if mask is None else block_mean(np.asarray(mask, np.float64), s) > 0.999
         for _ in range(renders):
-            X, g, region, cos, seen_s = _model_view(V, T, tri_uvs, N, cam, texture, seen_map, s)
+            X, g, region, cos, seen_s = _model_view(V, T, tri_uvs, N, cam, texture, seen_map, s, base)
             c_img = masked_highpass(g, region, sigma)
             D = masked_highpass(P, region, sigma)
             use = ndimage.binary_erosion(region, iterations=2) & (cos > 0.25) & (seen_s > 0.5)

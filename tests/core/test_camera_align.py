@@ -71,7 +71,7 @@ def scene():
         cams.append(Camera(R, t, 700.0, [100.0, 130.0], 200, 260))
     images = [render(Vc, _front_triangles(Vc, Tc, c), UVc, c, texture=texture)[0] for c in cams]
     return {"mesh": mesh, "V": V, "T": T, "tri_uvs": tri_uvs, "truth": cams, "images": images,
-            "centre": V.mean(axis=0)}
+            "centre": V.mean(axis=0), "corners": {"V": Vc, "T": Tc, "uv": UVc}, "texture": texture}
 
 
 def _misplaced(scene, degrees, axis):
@@ -98,6 +98,40 @@ def test_an_orbited_camera_comes_back_to_the_true_one(scene, degrees, axis):
     assert start[OFF].focal_px == pytest.approx(735.0)  # the start is not changed
     # The log says what each rendering used: coarse to fine.
     assert [level for level, _, _ in result.log][::3] == [8, 4, 2, 1]
+
+
+def magnified(cam, f):
+    """``cam`` for a photo of f times the pixels each way (focal length and principal point times f)."""
+    out = copy.deepcopy(cam)
+    out.focal_px, out.principal_point = cam.focal_px * f, cam.principal_point * f
+    out.width, out.height = cam.width * f, cam.height * f
+    return out
+
+
+def test_a_large_photo_aligns_at_a_working_resolution_to_the_true_camera(scene):
+    """The frontal photo rendered at 4 x 4 times the pixels (800 x 1040, the camera magnified to
+    match): the head is about 930 pixels tall in it, so the pyramid works in blocks of 2
+    (``working_block``) and the camera must come back as at the photo's own size. Measured: the
+    head's vertices land 0.013 pixels (median; 0.06 at most) from where the true camera puts them;
+    with the working resolution's pixel centres a quarter of its pixel off the photo's blocks,
+    0.7.
+    (Repeating each pixel 4 x 4 instead of rendering is no truth: the blocky photo alone moves the
+    centre 0.10, at full resolution too.)"""
+    start = _misplaced(scene, 6.0, (0, 0, 1))
+    truth = magnified(scene["truth"][OFF], 4)
+    others = [j for j in range(3) if j != OFF]
+    baked = bake_texture(scene["V"], scene["T"], scene["tri_uvs"], [scene["truth"][j] for j in others],
+                         [scene["images"][j] for j in others], 512, fill=True)
+    photo = render(scene["corners"]["V"], _front_triangles(scene["corners"]["V"], scene["corners"]["T"], truth),
+                   scene["corners"]["uv"], truth, texture=scene["texture"])[0]
+    result = align_camera(scene["V"], scene["T"], scene["tri_uvs"], magnified(start[OFF], 4), baked.texture,
+                          (baked.coverage > 0.05).astype(np.float32), photo)
+    assert [level for level, _, _ in result.log][::3] == [16, 8, 4, 2]
+    cam = result.camera
+    miss = np.linalg.norm(cam.project(scene["V"]) - truth.project(scene["V"]), axis=1)
+    assert np.median(miss) < 0.1 and miss.max() < 0.25, (np.median(miss), miss.max())
+    assert rotation_angle_deg(cam.R, truth.R) < 0.05
+    assert abs(cam.focal_px / truth.focal_px - 1) < 0.005
 
 
 def relative_errors(cameras, truth):
