@@ -23,12 +23,9 @@ k and a texture A baked from the other photos through their cameras:
 - pixels used: the head's region eroded by 2, surface facing the camera (cos > 0.25), texels some
   other photo saw; coarse to fine over block averages of 8, 4, 2 and 1 pixels, the rendering redone
   3 times a level;
-- the pyramid's levels count pixels of the working resolution, at which the head's footprint (its
-  projected bounding box, clipped to the photo) is at most ``WORKING_FOOTPRINT_PX`` across
-  (``working_block``): a photo of a few megapixels is aligned in about the time of one of
-  600 x 800, finer than the texture it is compared with resolves. At full resolution one camera
-  of 1800 x 2400 took 43 s against 4.5 s at 600 x 800 (the 8-photo alignment: about an hour);
-  at the working resolution 6.9 s;
+- the pyramid's levels count pixels of the working resolution (``core.working_resolution``: the
+  head at most 800 pixels across), so a photo of a few megapixels costs about what one of
+  600 x 800 does;
 - each step moves the used points by at most ``MAX_STEP_PX`` pixels of the level (rms), and a
   weak prior (one pixel's worth) on the move from the start holds what no pixel measures.
 
@@ -66,6 +63,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .camera import rodrigues, rotation_vector
+from .working_resolution import block_mean, scaled, working_block  # noqa: F401  (re-exported for scripts/)
 
 LUMA = np.array([0.2126, 0.7152, 0.0722])
 LEVELS = (8, 4, 2, 1)
@@ -87,24 +85,11 @@ DAMPING = 0.5
 #: photo at 25.0 dB (view-dependent, median) against 24.8 without the refinement rounds, in 10
 #: minutes for 8 photos of 600 x 800 (docs/benchmarks.md).
 ROUNDS, REFINE_ROUNDS = 6, 4
-#: The head's footprint (its projected bounding box's longer side) at the pyramid's finest level,
-#: at most, in pixels: the dry run's 600 x 800 renders show the head 695 pixels tall and stay at
-#: full resolution (``working_block``).
-WORKING_FOOTPRINT_PX = 800
 
 
 def grey(image):
     """sqrt of the linear luminance of an (H, W, 3) linear image (roughly perceptual)."""
     return np.sqrt(np.maximum(np.asarray(image, np.float64) @ LUMA, 0.0))
-
-
-def block_mean(image, s):
-    """Block average by s x s (the ragged edge cropped): level-s pixel centres sit at the
-    full-resolution coordinate s (i + 0.5), so the camera scaled by 1/s maps onto them exactly."""
-    if s == 1:
-        return image
-    h, w = image.shape[0] // s, image.shape[1] // s
-    return image[: h * s, : w * s].reshape(h, s, w, s, *image.shape[2:]).mean(axis=(1, 3))
 
 
 def masked_highpass(g, mask, sigma):
@@ -119,15 +104,6 @@ def masked_highpass(g, mask, sigma):
 def _mad(x):
     """The median absolute deviation (robust to the few strong edges of a misaligned view)."""
     return float(np.median(np.abs(x - np.median(x))))
-
-
-def scaled(cam, s):
-    """The camera of pyramid level s (focal length and principal point divided by s)."""
-    out = copy.deepcopy(cam)
-    out.focal_px = cam.focal_px / s
-    out.principal_point = cam.principal_point / s
-    out.width, out.height = cam.width // s, cam.height // s
-    return out
 
 
 def moved(cam, p):
@@ -146,28 +122,6 @@ def _increment_between(base, target, focal):
     dR = target.R @ base.R.T
     p = np.r_[rotation_vector(dR), target.t - dR @ base.t]
     return np.r_[p, np.log(target.focal_px / base.focal_px)] if focal else p
-
-
-def working_block(vertices, cam, footprint_px=WORKING_FOOTPRINT_PX):
-    """The block size of the alignment's working resolution: the smallest integer b at which the
-    head's footprint in ``cam`` (the bounding box of its vertices in front of the camera, clipped
-    to the photo) is at most ``footprint_px`` pixels across.
-
-    >>> from core.camera import Camera
-    >>> cam = Camera(np.eye(3), [0.0, 0.0, 10.0], 1000.0, [1000.0, 1000.0], 2000, 2000)
-    >>> working_block(np.array([[-1.0, -1, 0], [1, 1, 0]]), cam)  # 200 pixels across
-    1
-    >>> working_block(np.array([[-10.0, -10, 0], [10, 10, 0]]), cam)  # the whole photo: 2000
-    3
-    """
-    xc = cam.to_camera(vertices)
-    front = xc[:, 2] > 0
-    if not front.any():
-        return 1
-    px = cam.focal_px * xc[front, :2] / xc[front, 2:3] + cam.principal_point
-    low = np.clip(px.min(axis=0), 0, [cam.width, cam.height])
-    high = np.clip(px.max(axis=0), 0, [cam.width, cam.height])
-    return max(1, int(np.ceil(float((high - low).max()) / footprint_px)))
 
 
 def _model_view(V, T, tri_uvs, N, cam, texture, seen_map, s, base=1):

@@ -81,17 +81,22 @@ where they see it, as a whole, and it keeps the size the fit gave it. A part hol
 vertex stays where it is. Other parts (the mouth's backing) are refined as the skin is, as the
 fit deforms them with the skin.
 
+Working resolution. Each photo is first block-averaged to where the head is at most 800 pixels
+across (``core.working_resolution``; the photos the defaults were measured on are that size), its
+camera scaled to match: pixels below count pixels of that resolution.
+
 Coarse to fine. ``levels`` passes; pass l (0 = coarsest) searches +-search / 2^l around the
 current offsets, with patch spacing ``step`` = 2^(levels - 1 - l) photo pixels on photos
 blurred by a Gaussian of sigma 0.5 x step, and recomputes visibility and normals for the
 patches on the current surface.
 """
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from .raster import depth_buffer, sample_bilinear
 from .texture import vertex_normals  # noqa: F401  (area-weighted unit normals; re-exported)
+from .working_resolution import working_mask, working_photo
 
 
 @dataclass
@@ -106,6 +111,7 @@ class RefineResult:
     normals : (N, 3) the fitted mesh's unit normals n_i the offsets are along
     confidence : (N,) the last pass's data weight w_i (0 where no photo pair scored the vertex)
     passes : list of dicts, per pass: search range, vertices with data, median |delta|
+    working_blocks : per photo, the block size of its working resolution (1: full resolution)
     """
 
     vertices: np.ndarray
@@ -113,6 +119,7 @@ class RefineResult:
     normals: np.ndarray
     confidence: np.ndarray
     passes: list
+    working_blocks: list = field(default_factory=list)
 
 
 def edge_laplacian(n_vertices, triangles):
@@ -385,6 +392,14 @@ def refine_surface(vertices, triangles, cameras, images, *, fixed=None, parts=No
             if u is not None and u.shape != (cam.height, cam.width):
                 raise ValueError(f"usable mask {k} is {u.shape[1]} x {u.shape[0]}, its camera "
                                  f"{cam.width} x {cam.height}")
+    # Each photo at its working resolution (``core.working_resolution``): the patches' spacing and
+    # the outline test count pixels, and were measured where the head is a few hundred across.
+    working = [working_photo(V0, cam, g) for cam, g in zip(cameras, greys0)]
+    cameras, greys0 = [w[0] for w in working], [w[1] for w in working]
+    if masks is not None:
+        masks = [working_mask(m, w[2], 0.5) for m, w in zip(masks, working)]
+    if usable is not None:
+        usable = [working_mask(u, w[2], 0.999) for u, w in zip(usable, working)]
     diagonal = float(np.linalg.norm(V0.max(axis=0) - V0.min(axis=0))) or 1.0
     if search is None:
         search = 0.015 * diagonal
@@ -488,4 +503,4 @@ def refine_surface(vertices, triangles, cameras, images, *, fixed=None, parts=No
     if progress is not None:
         progress(1.0, "refined")
     return RefineResult(vertices=surface(D), offsets=D, normals=N_fit, confidence=confidence,
-                        passes=passes)
+                        passes=passes, working_blocks=[w[2] for w in working])

@@ -33,6 +33,8 @@ seen at cos theta >= 0.25 never reach).
 
 Cost: ``len(choices) x len(held_out)`` refinements, each on one photo fewer, as many bakes, and
 one more bake per held-out photo (its region R_h); at most ``MAX_HELD_OUT`` photos are held out.
+A held-out photo is rendered and scored at its working resolution (``core.working_resolution``:
+the head at most 800 pixels across).
 """
 import numpy as np
 
@@ -185,6 +187,21 @@ def prediction_error(vertices, triangles, tri_uvs, cameras, images, held, *, reg
     return float((diff[region] ** 2).mean())
 
 
+def _held_at_working_resolution(vertices, cameras, images, usable, h):
+    """The photos with photo h (and its usable mask) at its working resolution
+    (``core.working_resolution``): it is only rendered and scored, and a rendering of a few
+    megapixels per smoothness and held-out photo would cost more than the refinements."""
+    from .working_resolution import working_mask, working_photo
+
+    cam, image, b = working_photo(vertices, cameras[h], images[h])
+    cameras, images = list(cameras), list(images)
+    cameras[h], images[h] = cam, image
+    if usable is not None:
+        usable = list(usable)
+        usable[h] = working_mask(usable[h], b, 0.999)
+    return cameras, images, usable
+
+
 def choose_smoothness(vertices, triangles, tri_uvs, cameras, images, *, choices=CHOICES, held_out=None,
                       size=PREDICTION_SIZE, face_mask=None, progress=None, **refine_options):
     """The smoothness among ``choices`` under which the refinement best predicts a photo held out.
@@ -218,15 +235,16 @@ def choose_smoothness(vertices, triangles, tri_uvs, cameras, images, *, choices=
         for key in ("masks", "usable"):
             if options.get(key) is not None:
                 options[key] = [options[key][k] for k in keep]
-        usable = refine_options.get("usable")
-        region = seen_region(vertices, triangles, tri_uvs, cameras, images, h, size=size, face_mask=face_mask,
-                             usable=usable)
+        scored_cameras, scored_images, usable = _held_at_working_resolution(vertices, cameras, images,
+                                                                            refine_options.get("usable"), h)
+        region = seen_region(vertices, triangles, tri_uvs, scored_cameras, scored_images, h, size=size,
+                             face_mask=face_mask, usable=usable)
         for i, c in enumerate(choices):
             report_progress(progress, (j * len(choices) + i) / steps, f"smoothness {c:g}, photo {h + 1} held out")
             refined = refine_surface(vertices, triangles, [cameras[k] for k in keep], [images[k] for k in keep],
                                      smoothness=c, **options).vertices
-            error = prediction_error(refined, triangles, tri_uvs, cameras, images, h, region=region, size=size,
-                                     face_mask=face_mask, usable=usable)
+            error = prediction_error(refined, triangles, tri_uvs, scored_cameras, scored_images, h, region=region,
+                                     size=size, face_mask=face_mask, usable=usable)
             psnr[c].append(-10.0 * np.log10(max(error, 1e-12)) if np.isfinite(error) else np.nan)
     report_progress(progress, 1.0, "smoothness chosen")
     scores = {c: float(np.nanmean(v)) if np.isfinite(v).any() else float("nan") for c, v in psnr.items()}

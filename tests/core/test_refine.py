@@ -124,6 +124,27 @@ def test_silhouettes_pull_a_textureless_surface_onto_the_outline(scene):
     assert after < 1.5 * 0.0039, (before, after)  # measured 0.030 -> 0.0039 where outlines gave data
 
 
+def test_photos_of_16_times_the_pixels_refine_as_close_at_their_working_resolution(scene):
+    """The same cameras magnified 4 x each way (1024 x 1024 photos, rendered anew, the sphere about
+    1000 pixels across): each photo is worked at blocks of 2 (``core.working_resolution``) and
+    the surface must come back as close to the truth as from the photos at their own size.
+    Measured: 0.0165 -> 0.0029 (0.0027 at their own size, 0.0031 at full resolution in 4 times
+    the time); the silhouettes alone 0.030 -> 0.0024 (0.0039; 0.0010 at full resolution). The
+    pixel convention of the working resolution is checked to the pixel by
+    ``test_camera_align.py`` (a sphere does not see a quarter pixel)."""
+    V, T, UV = scene["V"], scene["T"], scene["UV"]
+    cams = ring_cameras(4, size=(1024, 1024), focal=4 * 420.0, start=-80, stop=80)
+    shots = [render(V, _front_triangles(V, T, c), UV, c, texture=structured_texture) for c in cams]
+    result = refine_surface(scene["start"], T, cams, [s[0] for s in shots])
+    assert result.working_blocks == [2, 2, 2, 2]
+    after = np.median(_radial_error(result.vertices)[scene["seen"]])
+    assert after < 1.5 * 0.0027, after
+    flat = [render(V, _front_triangles(V, T, c), UV, c, texture=flat_texture) for c in cams]
+    with_masks = refine_surface(V * 1.03, T, cams, [f[0] for f in flat], masks=[f[1] for f in flat])
+    after = np.median(_radial_error(with_masks.vertices)[with_masks.confidence > 0])
+    assert after < 1.5 * 0.0039, after
+
+
 # ---- the command line ------------------------------------------------------------------------
 
 

@@ -27,7 +27,7 @@ def sphere():
     bump = np.cos(2 * lon + 0.3) * np.cos(1.5 * lat) + 0.5 * np.sin(2 * lat)
     facing = np.stack([np.einsum("ij,ij->i", N, (c.center - V) / np.linalg.norm(c.center - V, axis=1)[:, None])
                        for c in cams])
-    return {"V": V, "T": T, "tri_uvs": UV[T], "cams": cams, "images": images,
+    return {"V": V, "T": T, "UV": UV, "tri_uvs": UV[T], "cams": cams, "images": images,
             "start": V + AMPLITUDE * bump[:, None] * N, "seen": (facing > 0.25).sum(axis=0) >= 2}
 
 
@@ -55,6 +55,30 @@ def test_exact_cameras_choose_the_light_membrane_nearest_the_truth(sphere):
     # Measured: 0.5 chosen (23.6, 22.6, 21.8, 20.6 dB); the truth 0.0027, 0.0040, 0.0060, 0.0092.
     assert chosen == min(truth, key=truth.get) == 0.5, (scores, truth)
     assert scores[0.5] > scores[4.0] + 1.0, scores
+
+
+def test_large_photos_are_scored_at_their_working_resolution_and_choose_as_at_their_own_size(sphere, monkeypatch):
+    """The cameras magnified 4 x each way (1024 x 1024 photos rendered anew): the held-out photo is
+    rendered and scored at blocks of 2 (``core.working_resolution``), and the choice is still the
+    truth's. Measured: 0.5 chosen (23.45, 22.61, 21.65, 20.46 dB); the truth 0.0029, 0.0044,
+    0.0066, 0.0095 (at their own size: 0.0027, 0.0040, 0.0060, 0.0092)."""
+    cams = ring_cameras(4, size=(1024, 1024), focal=4 * 420.0, start=-80, stop=80)
+    V, T, UV = sphere["V"], sphere["T"], sphere["UV"]
+    images = [render(V, _front_triangles(V, T, c), UV, c, texture=structured_texture)[0] for c in cams]
+    scored = []
+    original = refine_smoothness.prediction_error
+
+    def recorded(vertices, triangles, tri_uvs, cameras, images, held, **options):
+        scored.append((cameras[held].width, images[held].shape[:2]))
+        return original(vertices, triangles, tri_uvs, cameras, images, held, **options)
+
+    monkeypatch.setattr(refine_smoothness, "prediction_error", recorded)
+    chosen, scores = choose_smoothness(sphere["start"], T, sphere["tri_uvs"], cams, images)
+    assert scored and set(scored) == {(512, (512, 512))}
+    truth = {c: float(np.median(_radial_error(refine_surface(sphere["start"], T, cams, images,
+                                                             smoothness=c).vertices)[sphere["seen"]]))
+             for c in CHOICES}
+    assert chosen == min(truth, key=truth.get) == 0.5, (scores, truth)
 
 
 @pytest.mark.parametrize("seed", [1, 3])
