@@ -457,12 +457,12 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
                 # field (what is left when the colour is right) | their errors
                 err_of = lambda image: np.repeat(np.clip(3.0 * np.sqrt(((image - photo_s) ** 2).sum(axis=2)) * face,
                                                          0, 1)[..., None], 3, axis=2)
-                notes.setdefault("breakdown", {})[names[k]] = [
+                notes.setdefault("breakdown", {})[names[k]] = [_tile(t) for t in (
                     photo_s, after_s, breakdown["relit"], breakdown["field"],
-                    err_of(after_s), err_of(breakdown["relit"]), err_of(breakdown["field"])]
+                    err_of(after_s), err_of(breakdown["relit"]), err_of(breakdown["field"]))]
             error = np.sqrt(((after_s - photo_s) ** 2).sum(axis=2)) * face
-            pictures[names[k]] = ([photo_s] + [linear_to_srgb(p) for p in predictions.values()]
-                                  + [np.repeat(np.clip(3.0 * error, 0, 1)[..., None], 3, axis=2)])
+            pictures[names[k]] = [_tile(t) for t in ([photo_s] + [linear_to_srgb(p) for p in predictions.values()]
+                                                     + [np.repeat(np.clip(3.0 * error, 0, 1)[..., None], 3, axis=2)])]
     notes["labels"] = list(predictions)
     return rows, pictures, notes
 
@@ -610,8 +610,14 @@ def reading(rows, labels):
     return text
 
 
+def _tile(image):
+    """An sRGB picture tile kept as 8 bits: 15 of them per left-out view, at the photo's size
+    (as float64, 14.7 GB for the 8 photos of 1800 x 2400 of docs/benchmarks.md; 8 bits: an eighth)."""
+    return np.round(np.clip(image, 0, 1) * 255).astype(np.uint8)
+
+
 def _picture(pictures, path, crop=((28, 204), (40, 184)), colours=112):
-    """A row per left-out view: photo | predictions ... | error (sRGB), each tile cropped
+    """A row per left-out view: photo | predictions ... | error (8-bit sRGB tiles), each tile cropped
     (multiview_dev: rows 28-204, columns 40-184 of 224) and stored with an adaptive palette of
     ``colours`` (to stay small in the repository)."""
     import io
@@ -623,10 +629,10 @@ def _picture(pictures, path, crop=((28, 204), (40, 184)), colours=112):
         if crop is not None:
             (y0, y1), (x0, x1) = crop
             tiles = [t[y0:y1, x0:x1] for t in tiles]
-        rows.append(np.concatenate([np.pad(t, ((2, 2), (2, 2), (0, 0)), constant_values=1.0) for t in tiles], axis=1))
+        rows.append(np.concatenate([np.pad(t, ((2, 2), (2, 2), (0, 0)), constant_values=255) for t in tiles], axis=1))
     width = max(r.shape[1] for r in rows)
-    rows = [np.pad(r, ((0, 0), (0, width - r.shape[1]), (0, 0)), constant_values=1.0) for r in rows]
-    picture = np.round(np.clip(np.concatenate(rows, axis=0), 0, 1) * 255).astype(np.uint8)  # already sRGB
+    rows = [np.pad(r, ((0, 0), (0, width - r.shape[1]), (0, 0)), constant_values=255) for r in rows]
+    picture = np.concatenate(rows, axis=0)  # 8-bit sRGB tiles (``_tile``)
     buffer = io.BytesIO()
     Image.fromarray(picture).quantize(colours, method=Image.Quantize.MEDIANCUT).save(buffer, "PNG", optimize=True)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -63,7 +63,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .camera import rodrigues, rotation_vector
-from .working_resolution import block_mean, scaled, working_block  # noqa: F401  (re-exported for scripts/)
+from .working_resolution import block_mean, scaled, working_block
 
 LUMA = np.array([0.2126, 0.7152, 0.0722])
 LEVELS = (8, 4, 2, 1)
