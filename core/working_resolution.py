@@ -8,11 +8,12 @@ show it 695 pixels tall), and their cost grows with the pixels (one camera align
 43 s at full resolution, 6.9 s at the working one). Each works on the photo averaged over b x b
 blocks, b the smallest integer at which the head's footprint is at most ``WORKING_FOOTPRINT_PX``
 across, through the camera scaled to match. The bake itself samples the photos at full resolution.
+Working coarser costs detail: at half that (block 2 on the 600 x 800 renders) the refinement
+predicted a left-out photo 0.16-0.25 dB worse (docs/benchmarks.md, "Photos of a few megapixels").
 
-Block averages and the scaled camera agree exactly: block (i, j) averages the full-resolution
-pixels whose centres are b (i + 0.5) +- ..., so a level-b pixel centre (i + 0.5) maps to the
-full-resolution coordinate b (i + 0.5), which is what dividing the focal length and the principal
-point by b gives.
+Block averages and the scaled camera agree exactly: block i averages the full-resolution pixels
+b i ... b i + b - 1, whose centres (pixel j's at j + 0.5) average to b (i + 0.5); dividing the
+focal length and the principal point by b maps that point to the block's own centre, i + 0.5.
 
 Examples
 --------
