@@ -611,8 +611,9 @@ def reading(rows, labels):
 
 
 def _tile(image):
-    """An sRGB picture tile kept as 8 bits: 15 of them per left-out view, at the photo's size
-    (as float64, 14.7 GB for the 8 photos of 1800 x 2400 of docs/benchmarks.md; 8 bits: an eighth)."""
+    """An sRGB picture tile kept as 8 bits: up to 15 of them per left-out view (7 with the
+    diagnostics), at the photo's size; as float64 about 12 GB for the 8 photos of 1800 x 2400 of
+    docs/benchmarks.md (the process peaked at 14.7 GB); 8 bits: an eighth."""
     return np.round(np.clip(image, 0, 1) * 255).astype(np.uint8)
 
 

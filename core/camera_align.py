@@ -24,8 +24,8 @@ k and a texture A baked from the other photos through their cameras:
   other photo saw; coarse to fine over block averages of 8, 4, 2 and 1 pixels, the rendering redone
   3 times a level;
 - the pyramid's levels count pixels of the working resolution (``core.working_resolution``: the
-  head at most 800 pixels across), so a photo of a few megapixels costs about what one of
-  600 x 800 does;
+  head 400-800 pixels across), so a photo of a few megapixels costs little more than one of
+  600 x 800 (one camera at 1800 x 2400: 6.9 s against 4.5 s; 43 s at full resolution);
 - each step moves the used points by at most ``MAX_STEP_PX`` pixels of the level (rms), and a
   weak prior (one pixel's worth) on the move from the start holds what no pixel measures.
 
@@ -176,8 +176,8 @@ def align_camera(vertices, triangles, tri_uvs, cam, texture, seen_map, photo, *,
 
     Returns
     -------
-    ``AlignedCamera``: the camera, and per rendering (level as a block size of the photo, pixels
-    used, rotation in degrees); no rendering with 50 pixels to compare leaves the camera as it was
+    ``AlignedCamera``: the camera, and per rendering (level as a block size of the photo: the
+    working block times the level, pixels used, rotation in degrees); no rendering with 50 pixels to compare leaves the camera as it was
     (``AlignedCamera.moved`` False).
     """
     from scipy import ndimage
@@ -197,7 +197,9 @@ def align_camera(vertices, triangles, tri_uvs, cam, texture, seen_map, photo, *,
     base = working_block(V, cam)
     for s in (level * base for level in levels):
         P = block_mean(photo_g, s)
-        usable = None if mask is None else block_mean(np.asarray(mask, np.float64), s) > 0.999
+        # every pixel of the block usable (a mean of ones is exactly 1; "> 0.999" let one masked
+        # pixel through in blocks of 32 x 32 and more, which a working block of 4 reaches)
+        usable = None if mask is None else block_mean(np.asarray(mask, np.float64), s) >= 1.0
         for _ in range(renders):
             X, g, region, cos, seen_s = _model_view(V, T, tri_uvs, N, cam, texture, seen_map, s, base)
             c_img = masked_highpass(g, region, sigma)

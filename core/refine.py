@@ -83,7 +83,8 @@ fit deforms them with the skin.
 
 Working resolution. Each photo is first block-averaged to where the head is at most 800 pixels
 across (``core.working_resolution``; the photos the defaults were measured on are that size), its
-camera scaled to match: pixels below count pixels of that resolution.
+camera scaled to match: "photo pixels" below (the patch spacing, the z-buffers' ``zbuffer_size``,
+the silhouettes' distances, ``passes``' ``step_px``) are pixels of that resolution.
 
 Coarse to fine. ``levels`` passes; pass l (0 = coarsest) searches +-search / 2^l around the
 current offsets, with patch spacing ``step`` = 2^(levels - 1 - l) photo pixels on photos
@@ -399,7 +400,7 @@ def refine_surface(vertices, triangles, cameras, images, *, fixed=None, parts=No
     if masks is not None:
         masks = [working_mask(m, w[2], 0.5) for m, w in zip(masks, working)]
     if usable is not None:
-        usable = [working_mask(u, w[2], 0.999) for u, w in zip(usable, working)]
+        usable = [working_mask(u, w[2], 1.0) for u, w in zip(usable, working)]
     diagonal = float(np.linalg.norm(V0.max(axis=0) - V0.min(axis=0))) or 1.0
     if search is None:
         search = 0.015 * diagonal

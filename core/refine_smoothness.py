@@ -198,7 +198,7 @@ def _held_at_working_resolution(vertices, cameras, images, usable, h):
     cameras[h], images[h] = cam, image
     if usable is not None:
         usable = list(usable)
-        usable[h] = working_mask(usable[h], b, 0.999)
+        usable[h] = working_mask(usable[h], b, 1.0)
     return cameras, images, usable
 
 

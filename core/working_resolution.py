@@ -7,7 +7,8 @@ where the head is a few hundred pixels across (docs/benchmarks.md: the dry run's
 show it 695 pixels tall), and their cost grows with the pixels (one camera aligned at 1800 x 2400:
 43 s at full resolution, 6.9 s at the working one). Each works on the photo averaged over b x b
 blocks, b the smallest integer at which the head's footprint is at most ``WORKING_FOOTPRINT_PX``
-across, through the camera scaled to match. The bake itself samples the photos at full resolution.
+across (so 400-800 pixels: a head of 801 pixels is worked at 401), through the camera scaled to
+match. The bake itself samples the photos at full resolution.
 Working coarser costs detail: at half that (block 2 on the 600 x 800 renders) the refinement
 predicted a left-out photo 0.16-0.25 dB worse (docs/benchmarks.md, "Photos of a few megapixels").
 
@@ -80,7 +81,7 @@ def working_photo(vertices, cam, image):
 
 def working_mask(mask, b, at_least):
     """A bool mask at block b: True where at least ``at_least`` of its block was (None stays None):
-    0.999 for where a photo may be used (a block touching a hand is left out), 0.5 for a
+    1.0 for where a photo may be used (a block touching a hand is left out), 0.5 for a
     foreground's outline (it stays where it was, to half a block)."""
     if mask is None or b == 1:
         return mask

@@ -93,7 +93,8 @@ sys.path.insert(0, str(REPO / "scripts"))
 # The signals and the camera increment are the product's (core.camera_align, which this
 # experiment led to); the alignment below is the experiment's own (Jacobi by default, the feature
 # anchor, the per-round scoring).
-from core.camera_align import block_mean, grey, masked_highpass, moved, scaled  # noqa: E402
+from core.camera_align import grey, masked_highpass, moved  # noqa: E402
+from core.working_resolution import block_mean, scaled  # noqa: E402
 
 
 # ------------------------------------------------------------------------------------------------

@@ -79,6 +79,7 @@ def test_large_photos_are_scored_at_their_working_resolution_and_choose_as_at_th
                                                              smoothness=c).vertices)[sphere["seen"]]))
              for c in CHOICES}
     assert chosen == min(truth, key=truth.get) == 0.5, (scores, truth)
+    assert scores[0.5] > scores[4.0] + 1.0, scores  # scored, not the fallback to the first choice
 
 
 @pytest.mark.parametrize("seed", [1, 3])
