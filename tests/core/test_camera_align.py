@@ -114,7 +114,7 @@ def test_a_large_photo_aligns_at_a_working_resolution_to_the_true_camera(scene):
     (``working_block``) and the camera must come back as at the photo's own size. Measured: the
     head's vertices land 0.013 pixels (median; 0.06 at most) from where the true camera puts them;
     with the working resolution's pixel centres a quarter of its pixel off the photo's blocks,
-    0.7.
+    0.7. A mask (a hand over the face) is reduced with the photo.
     (Repeating each pixel 4 x 4 instead of rendering is no truth: the blocky photo alone moves the
     centre 0.10, at full resolution too.)"""
     start = _misplaced(scene, 6.0, (0, 0, 1))
@@ -132,6 +132,16 @@ def test_a_large_photo_aligns_at_a_working_resolution_to_the_true_camera(scene):
     assert np.median(miss) < 0.1 and miss.max() < 0.25, (np.median(miss), miss.max())
     assert rotation_angle_deg(cam.R, truth.R) < 0.05
     assert abs(cam.focal_px / truth.focal_px - 1) < 0.005
+    # A band of noise across the face (a hand), masked out: the mask is reduced with the photo.
+    # Measured: 0.017 px median, 0.071 at most; the band not masked: 0.087, 0.38.
+    hand = photo.copy()
+    hand[:, 300:500] = np.clip(0.5 + 0.3 * np.random.default_rng(2).normal(size=hand[:, 300:500].shape), 0, 1)
+    mask = np.ones(photo.shape[:2], bool)
+    mask[:, 300:500] = False
+    result = align_camera(scene["V"], scene["T"], scene["tri_uvs"], magnified(start[OFF], 4), baked.texture,
+                          (baked.coverage > 0.05).astype(np.float32), hand, mask=mask)
+    miss = np.linalg.norm(result.camera.project(scene["V"]) - truth.project(scene["V"]), axis=1)
+    assert np.median(miss) < 0.05 and miss.max() < 0.15, (np.median(miss), miss.max())
 
 
 def relative_errors(cameras, truth):
