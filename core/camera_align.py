@@ -177,8 +177,8 @@ def align_camera(vertices, triangles, tri_uvs, cam, texture, seen_map, photo, *,
     Returns
     -------
     ``AlignedCamera``: the camera, and per rendering (level as a block size of the photo: the
-    working block times the level, pixels used, rotation in degrees); no rendering with 50 pixels to compare leaves the camera as it was
-    (``AlignedCamera.moved`` False).
+    working block times the level, pixels used, rotation in degrees); no rendering with 50
+    pixels to compare leaves the camera as it was (``AlignedCamera.moved`` False).
     """
     from scipy import ndimage
 
