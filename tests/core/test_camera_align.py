@@ -132,6 +132,14 @@ def test_a_large_photo_aligns_at_a_working_resolution_to_the_true_camera(scene):
     assert np.median(miss) < 0.1 and miss.max() < 0.25, (np.median(miss), miss.max())
     assert rotation_angle_deg(cam.R, truth.R) < 0.05
     assert abs(cam.focal_px / truth.focal_px - 1) < 0.005
+    # A photo the block does not divide (799 x 1039: the last column and row cropped; the head is
+    # far from them): the ragged edge is dropped alike from the photo and the scaled camera.
+    ragged = copy.deepcopy(magnified(start[OFF], 4))
+    ragged.width, ragged.height = 799, 1039
+    result = align_camera(scene["V"], scene["T"], scene["tri_uvs"], ragged, baked.texture,
+                          (baked.coverage > 0.05).astype(np.float32), photo[:1039, :799])
+    miss = np.linalg.norm(result.camera.project(scene["V"]) - truth.project(scene["V"]), axis=1)
+    assert np.median(miss) < 0.1 and miss.max() < 0.25, (np.median(miss), miss.max())
     # A band of noise across the face (a hand), masked out: the mask is reduced with the photo.
     # Measured: 0.017 px median, 0.071 at most; the band not masked: 0.087, 0.38.
     hand = photo.copy()
