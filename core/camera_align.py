@@ -142,7 +142,8 @@ def _model_view(V, T, tri_uvs, N, cam, texture, seen_map, s, base=1):
     cover = block_mean(hit_full.astype(np.float64), s // base)
     g = block_mean(grey(rgb), s // base)
     seen_s = block_mean(seen, s // base)
-    tid, bary = rasterise_view(V, T, scaled(cam, s), 1)
+    # At the finest level (s == base) the level's rasterisation is the one above: not done twice.
+    tid, bary = (tid_full, bary_full) if s == base else rasterise_view(V, T, scaled(cam, s), 1)
     tid, bary = tid[: g.shape[0], : g.shape[1]], bary[: g.shape[0], : g.shape[1]]
     hit = tid >= 0
     X = np.zeros(tid.shape + (3,))
