@@ -77,6 +77,12 @@ MAX_STEP_PX = 1.0
 PRIOR_TURN_DEG, PRIOR_SHIFT, PRIOR_LOG_FOCAL = 5.0, 0.05, 0.2
 #: Texels compared: those the other photos' bake saw with at least this coverage (0: filled only).
 SEEN_MIN = 0.05
+#: The other photos' bake feathers from every texel they do not see, those no photo sees too
+#: (``bake_texture(feather_against="island")``, the texture bake's rule until 2026-12-24): the
+#: compared texels keep away from the fill of the unseen ones, which the coarse levels' block
+#: averages mix in. Against the texture bake's default (seams only) the test scene's orbited camera
+#: came back 0.028 px rms from the truth instead of 0.010, its focal length 0.18 % long.
+ALIGN_FEATHER = "island"
 #: ``align_cameras`` moves each camera this share of the way to where it aligned in the round
 #: (damped Jacobi, module docstring).
 DAMPING = 0.5
@@ -356,7 +362,8 @@ def align_cameras(vertices, triangles, tri_uvs, cameras, images, *, rounds=ROUND
             report_progress(progress, (done + k) / total, f"{label}: camera {k + 1} of {K}")
             others = [j for j in range(K) if j != k]
             baked = bake_texture(head, T, tri_uvs, [current[j] for j in others], [images[j] for j in others], size,
-                                 masks=None if masks is None else [masks[j] for j in others], fill=True)
+                                 masks=None if masks is None else [masks[j] for j in others], fill=True,
+                                 feather_against=ALIGN_FEATHER)
             seen = (baked.coverage > SEEN_MIN).astype(np.float32)  # seen, not only filled
             aligned.append(align_camera(head, T, tri_uvs, current[k], baked.texture, seen, linear[k],
                                         focal=focal[k], normals=N, mask=None if masks is None else masks[k],

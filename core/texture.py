@@ -25,9 +25,14 @@ colour gain (below), and
 - S^k, smoothness ("the weight map should vary smoothly"): a feather in texture space that
   ramps from 0 at the boundary of photo k's visible texels to 1 at ``feather`` times the map's
   side, a smoothstep of the Euclidean distance transform (scipy.ndimage; computed at most at
-  512 x 512 and interpolated) to the nearest texel of the same UV islands that photo k does not
-  see. Feathering in texture space, where the seams would show, keeps the blend smooth even
-  where a grazing view compresses many texels into a few photo pixels.
+  512 x 512 and interpolated) to the nearest texel that photo k does not see and another photo
+  does. Feathering in texture space, where the seams would show, keeps the blend smooth even
+  where a grazing view compresses many texels into a few photo pixels. Where no photo sees on
+  (under the eyelids, inside the nostrils, between the lips) there is no seam to hide: the
+  photos keep their weight up to the fill, which continues their colours. (Feathering towards
+  those texels too faded every photo there into the fill, 82 texels wide at 2048^2, wider than
+  an eye: a photo baked alone and seen again through its own camera came back at 25.8-29.9 dB
+  over the face, 29.7-34.4 dB with the seams only.)
 
 Colours are sampled bilinearly in LINEAR light: from float arrays the caller converted with
 ``core.colour.srgb_to_linear``, or from 8-bit sRGB photos as read, whose sampled pixels are
@@ -797,17 +802,24 @@ class _FeatherCells:
             self.crop_cell = np.where((r < s) & (c < s), r * s + c, s * s).astype(np.int32)
             self.cell = (np.minimum(r, s - 1) * s + np.minimum(c, s - 1)).astype(np.int32)
         self.rows, self.cols = rows, cols
-        self.island_count = np.bincount(self.crop_cell, minlength=s * s + 1)
+        self.boundary_count = np.bincount(self.crop_cell, minlength=s * s + 1)
+
+    def count_boundary(self, counted):
+        """Only the texels ``counted`` ((n,) bool) can be a photo's boundary from now on (the
+        island's texels are, until this is called)."""
+        self.boundary_count = np.bincount(self.crop_cell[counted], minlength=self.side * self.side + 1)
 
     def feather(self, visible, width_texels):
         """(m,) float32 weights of the visible texels (indices into ``index``): the smoothstep
-        of their distance to the nearest island texel not visible, over ``width_texels``."""
+        of their distance to the nearest texel not visible, over ``width_texels``: of the
+        islands, or of the texels ``count_boundary`` was given."""
         out = np.ones(len(visible), dtype=np.float32)
         if len(visible) == len(self.index) or len(visible) == 0:  # every island texel is visible, or none
             return out
         s, block = self.side, self.block
         seen = np.bincount(self.crop_cell.take(visible), minlength=s * s + 1)
-        inv = (self.island_count > seen)[: s * s].reshape(s, s)
+        # Cells holding a texel that counts and that this photo does not see.
+        inv = (self.boundary_count > seen)[: s * s].reshape(s, s)
         # The distances matter below ``reach`` texels only, and only at the cells of visible texels
         # and the cells next to them (their bilinear samples, up to 1.5 cells farther): the
         # distance transform runs on the box of those cells widened by ``reach`` plus three cells,
@@ -1080,7 +1092,8 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
                  padding=4, fill=True, tile=1001,
                  face_mask=None, normals=None, progress=None, blend="select", reference="frontal",
                  masks=None, smoothness=0.3, seam_contrast=10.0, band=1.0, low_sigma=None,
-                 reference_texture=None, reference_weight=None, levelling="global", levelling_sigma=None):
+                 reference_texture=None, reference_weight=None, levelling="global", levelling_sigma=None,
+                 feather_against="seen"):
     """Bake one texture map from photos through their cameras (module docstring for the maths).
 
     Parameters
@@ -1098,6 +1111,10 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
     equalise : estimate and apply per-photo colour gains first (default on)
     strictness, min_certainty : P' = max(0, (P - t) / (1 - t)) ** strictness, t = min_certainty
     feather : width of the smoothness ramp, a fraction of the map's side
+    feather_against : "seen" (default): the ramp runs from the texels photo k does not see and
+        another photo does (the seams between photos); "island": from every island texel photo
+        k does not see, those no photo sees too (until 2026-12-24: it faded every photo into
+        the fill under the eyelids, around the nostrils and along the lips)
     edge_margin : photo pixels next to silhouettes and depth jumps that get no weight at all
     soft_weight : m0: where the total weight sum_k m^k is below m0 the texel's colour is
         (sum_k m^k I^k + (m0 - sum_k m^k) fill) / m0, the fill being the push-pull colour of the
@@ -1176,6 +1193,8 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         raise InputError(f"blend must be 'select' or 'mean', got {blend!r}")
     if levelling not in ("local", "consensus", "global"):
         raise InputError(f"levelling must be 'global', 'local' or 'consensus', got {levelling!r}")
+    if feather_against not in ("seen", "island"):
+        raise InputError(f"feather_against must be 'seen' or 'island', got {feather_against!r}")
     if levelling != "global" and reference_texture is not None:
         # the local fields level photos against one of them; against a texture they are not defined
         raise InputError(f"levelling {levelling!r} levels to a photo: use 'global' with a reference texture")
@@ -1242,20 +1261,40 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
             certainty = np.maximum(0.0, (certainty - min_certainty) / (1.0 - min_certainty))
         if strictness != 1.0:
             certainty = certainty ** strictness
-        weight = feather_cells.feather(idx, feather * size)
-        weight *= certainty
-        keep = np.flatnonzero(weight > 0)  # (the feather and the threshold give zeros)
-        if len(keep) == len(idx):
-            return idx, px, weight, facing
-        return idx[keep], px[keep], weight[keep], facing
+        return idx, px, certainty, facing
 
     where_px = []
     facing = np.zeros(K)
-    for k, (idx, px, w, f) in enumerate(_parallel(visibility, range(K), progress, 0.05, 0.55,
-                                                  "visibility and weights of photo")):
-        weights[k][idx] = w
+    certainties = []
+    for k, (idx, px, c, f) in enumerate(_parallel(visibility, range(K), progress, 0.05, 0.45,
+                                                  "visibility of photo")):
         where_px.append((idx, px))
+        certainties.append(c)
         facing[k] = f
+    if feather_against == "seen":
+        # Photo k's boundary is a seam only where another photo sees on: the texels no photo
+        # sees (under the eyelids, inside the nostrils and the lips) are filled, and feathering
+        # towards them only fades photo k into that fill, where nothing else would show.
+        seen_by_any = np.zeros(n, dtype=bool)
+        for idx, _ in where_px:
+            seen_by_any[idx] = True
+        feather_cells.count_boundary(seen_by_any)
+        del seen_by_any
+
+    def feathered(k):
+        idx, px = where_px[k]
+        weight = feather_cells.feather(idx, feather * size)
+        weight *= certainties[k]
+        certainties[k] = None
+        keep = np.flatnonzero(weight > 0)  # (the feather and the threshold give zeros)
+        if len(keep) == len(idx):
+            return idx, px, weight
+        return idx[keep], px[keep], weight[keep]
+
+    for k, (idx, px, w) in enumerate(_parallel(feathered, range(K), progress, 0.45, 0.55, "weights of photo")):
+        weights[k][idx] = w
+        where_px[k] = (idx, px)
+    del certainties
     # The per-texel geometry is not needed any more: free it now, so that the arrays to come
     # reuse its memory instead of faulting in fresh pages.
     del points

@@ -16,7 +16,7 @@ import pytest
 from scipy import ndimage
 
 from core.camera import Camera, look_at, rodrigues, rotation_angle_deg
-from core.camera_align import align_camera, align_cameras
+from core.camera_align import ALIGN_FEATHER, align_camera, align_cameras
 from core.formats import CamerasFile, cameras_to_json, read_cameras
 from core.head_parts import parts_if_default_head
 from core.imageio import encode_png
@@ -88,7 +88,8 @@ def test_an_orbited_camera_comes_back_to_the_true_one(scene, degrees, axis):
     assert rotation_angle_deg(start[OFF].R, truth.R) == pytest.approx(degrees)
     others = [j for j in range(3) if j != OFF]
     baked = bake_texture(scene["V"], scene["T"], scene["tri_uvs"], [scene["truth"][j] for j in others],
-                         [scene["images"][j] for j in others], 512, fill=True)
+                         [scene["images"][j] for j in others], 512, fill=True,
+                         feather_against=ALIGN_FEATHER)  # align_cameras' bake
     result = align_camera(scene["V"], scene["T"], scene["tri_uvs"], start[OFF], baked.texture,
                           (baked.coverage > 0.05).astype(np.float32), scene["images"][OFF])
     cam = result.camera
@@ -121,7 +122,8 @@ def test_a_large_photo_aligns_at_a_working_resolution_to_the_true_camera(scene):
     truth = magnified(scene["truth"][OFF], 4)
     others = [j for j in range(3) if j != OFF]
     baked = bake_texture(scene["V"], scene["T"], scene["tri_uvs"], [scene["truth"][j] for j in others],
-                         [scene["images"][j] for j in others], 512, fill=True)
+                         [scene["images"][j] for j in others], 512, fill=True,
+                         feather_against=ALIGN_FEATHER)  # align_cameras' bake
     photo = render(scene["corners"]["V"], _front_triangles(scene["corners"]["V"], scene["corners"]["T"], truth),
                    scene["corners"]["uv"], truth, texture=scene["texture"])[0]
     result = align_camera(scene["V"], scene["T"], scene["tri_uvs"], magnified(start[OFF], 4), baked.texture,
@@ -206,7 +208,8 @@ def test_a_photo_masked_out_leaves_its_camera_as_it_was(scene):
     start = _misplaced(scene, 4.0, (0, 0, 1))
     others = [j for j in range(3) if j != OFF]
     baked = bake_texture(scene["V"], scene["T"], scene["tri_uvs"], [scene["truth"][j] for j in others],
-                         [scene["images"][j] for j in others], 256, fill=True)
+                         [scene["images"][j] for j in others], 256, fill=True,
+                         feather_against=ALIGN_FEATHER)
     seen = (baked.coverage > 0.05).astype(np.float32)
     hidden = np.zeros(scene["images"][OFF].shape[:2], bool)  # nothing of the photo may be compared
     result = align_camera(scene["V"], scene["T"], scene["tri_uvs"], start[OFF], baked.texture, seen,

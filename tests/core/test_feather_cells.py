@@ -17,7 +17,7 @@ def _reference_feather(cells, visible, width_texels):
     if len(visible) == len(cells.index) or len(visible) == 0:
         return out
     seen = np.bincount(cells.crop_cell.take(visible), minlength=s * s + 1)
-    inv = (cells.island_count > seen)[: s * s].reshape(s, s)
+    inv = (cells.boundary_count > seen)[: s * s].reshape(s, s)
     if not inv.any():  # no invisible cell: no ramp (scipy would measure from beyond a corner)
         return out
     dist = ndimage.distance_transform_edt(~inv).astype(np.float32) * block

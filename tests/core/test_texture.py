@@ -153,6 +153,47 @@ def test_seams_blended_weights_change_little_between_neighbours():
     assert max_weight_step(narrow) > max_weight_step(r)
 
 
+def _checker_texture(uv):
+    """A texture whose colour changes every few texels, so that a fill from the neighbours
+    (what a faded photo gives way to) is far from it."""
+    s = np.sin(2 * np.pi * 6 * uv[..., 0]) * np.sin(2 * np.pi * 6 * uv[..., 1])
+    return np.stack([0.5 + 0.35 * s, 0.5 - 0.3 * s, 0.4 + 0.2 * s], axis=-1)
+
+
+def test_photos_keep_their_weight_up_to_texels_no_photo_sees_and_feather_at_seams():
+    # Issue 15: the feather faded every photo into the fill next to texels that no photo sees
+    # (under the eyelids, along the lips), which is no seam. A textured back plane with an
+    # occluder in front; photo A from the front, photo B from the side. The ramp is 82 texels
+    # wide (0.16 x 512), as the default's at 2048^2.
+    from scipy import ndimage
+
+    Vb, Tb, UVb = _plane(-1, 1, -1, 1, 0.0, n=16)
+    Vf, Tf, UVf = _plane(-0.3, 0.3, -0.3, 0.3, -1.0, n=2)
+    V, T = np.concatenate([Vb, Vf]), np.concatenate([Tb, Tf + len(Vb)])
+    UV = np.concatenate([UVb, UVf * 0.0 + 2.0])  # the occluder's UVs in another tile
+    cams = [Camera(*look_at([x, -6, 0], [0, 0, 0]), 600.0, [256, 256], 512, 512) for x in (0.0, 1.2)]
+    images = [render(V, T, UV, c, texture=_checker_texture)[0] for c in cams]
+    truth = _checker_texture(texel_uvs(512))
+    for photos, limit in (([0], 0.006), ([0, 1], 0.01)):
+        r = bake_texture(V, T, UV[T], [cams[i] for i in photos], [images[i] for i in photos], size=512,
+                         feather=0.16)
+        # Texels 4 to 16 from those no photo sees (the fade reached about 16: measured
+        # 0.026 at most from the truth, against 0.0031 and 0.0062 now; 0.0009 far from them).
+        hidden = r.weights.sum(axis=0) == 0
+        distance = ndimage.distance_transform_edt(~hidden)
+        ring = (distance >= 4) & (distance <= 16)
+        assert ring.sum() > 5000
+        assert np.abs(r.texture - truth).max(axis=2)[ring].max() < limit, photos
+        if photos == [0]:
+            assert r.weights[0][ring].min() > 0.95  # the ramp does not start there (0.007 before)
+    # Where B sees on past A's boundary there is a seam, and A's weight still ramps to 0 there.
+    a_only_behind = (r.weights[0] == 0) & (r.weights[1] > 0)
+    distance = ndimage.distance_transform_edt(~a_only_behind)
+    near = (distance >= 1) & (distance <= 3) & (r.weights[0] > 0)
+    assert near.sum() > 1000
+    assert r.weights[0][near].max() < 0.02  # measured 0.004
+
+
 def test_gain_equalisation_recovers_a_known_gain(sphere_scene):
     V, T, UV, cams, images = sphere_scene
     gains = np.array([[1.0, 1.0, 1.0], [1.3, 1.1, 0.9], [1.0, 1.0, 1.0], [0.8, 0.9, 1.2], [1.1, 1.0, 1.0]])
