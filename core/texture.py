@@ -315,14 +315,14 @@ def _edge_distance(zbuf, tolerance):
     return ndimage.distance_transform_edt(~edge).astype(np.float32)
 
 
-def _edge_clear(zbuf, tolerance, margin):
+def _edge_clear(zbuf, tolerance, margin, depth_jumps=True):
     """(H, W) bool: pixels farther than ``margin`` buffer pixels from every edge pixel, i.e.
     ``_edge_distance(zbuf, tolerance) > margin`` (float32, as there), without the distance
     transform: the edges dilated by the disk of integer offsets whose float32 length is at
     most ``margin`` (a few pixels), inverted."""
     from scipy import ndimage
 
-    edge = _edges(zbuf, tolerance)
+    edge = _edges(zbuf, tolerance, depth_jumps)
     if not edge.any():
         return np.ones(zbuf.shape, dtype=bool)
     r = max(0, int(np.ceil(margin)))
@@ -333,7 +333,7 @@ def _edge_clear(zbuf, tolerance, margin):
     return ~_dilate_by_rows(edge, disk)
 
 
-def _clear_depths(zbuf, tolerance, margin):
+def _clear_depths(zbuf, tolerance, margin, depth_jumps=True):
     """(H * W,) float32: the z-buffer where its pixel is clear of edges (``_edge_clear``), -inf
     (nothing passes the depth test) where it is not, +inf where it is clear and empty.
 
@@ -353,7 +353,7 @@ def _clear_depths(zbuf, tolerance, margin):
     box = zbuf[r0:r1, c0:c1]
     # The box's own border is the photo's only where the box reaches it; elsewhere it is empty
     # ring, where ``_edges`` marks nothing.
-    clear = np.where(_edge_clear(box, tolerance, margin), box, -np.inf).astype(np.float32)
+    clear = np.where(_edge_clear(box, tolerance, margin, depth_jumps), box, -np.inf).astype(np.float32)
     out.reshape(h, w)[r0:r1, c0:c1] = clear
     return out
 
@@ -388,8 +388,9 @@ def _dilate_by_rows(mask, disk):
     return out
 
 
-def _edges(zbuf, tolerance):
-    """(H, W) bool: silhouette, depth discontinuity and border pixels of the mesh's image.
+def _edges(zbuf, tolerance, depth_jumps=True):
+    """(H, W) bool: silhouette, depth discontinuity (unless not ``depth_jumps``) and border
+    pixels of the mesh's image.
 
     A depth discontinuity is a step between neighbouring pixels larger than ``tolerance`` and
     more than three times the smaller of the steps on either side of it: an oblique but smooth
@@ -411,7 +412,7 @@ def _edges(zbuf, tolerance):
             edge[:, 1:] |= sil & fb
     # Depth discontinuities between surface pixels.
     z = np.where(finite, zbuf, np.nan)
-    for axis in (0, 1):
+    for axis in ((0, 1) if depth_jumps else ()):
         step = np.abs(np.diff(z, axis=axis))
         n = step.shape[axis]
         if n < 1:
@@ -707,7 +708,8 @@ def _texel_points(V, N, tris, texel_triangle, bary):
     return _TexelPoints(p1, normal, n_dot_p)
 
 
-def _visible_texels(points, texel_ok, cam, zclear, bw, bh, scale, tolerance, allowed=None):
+def _visible_texels(points, texel_ok, cam, zclear, bw, bh, scale, tolerance, allowed=None, faced=None,
+                    faced_clear=None):
     """The texels photo ``cam`` sees: (indices (m,) int64, photo pixels (m, 2) float32,
     positional certainty n . d (m,) float32), in ascending order.
 
@@ -718,6 +720,9 @@ def _visible_texels(points, texel_ok, cam, zclear, bw, bh, scale, tolerance, all
     slope-scaled bias of ``bake_texture``'s docstring, and ``allowed`` (the mask's clearance,
     or None) is True at its pixel. Camera coordinates x_c = R p + t come from one matrix
     product per block of texels; n . d = (C . n - n . p) / |x_c| (|C - p| = |x_c|).
+    ``faced``: an (n,) bool array, set True at the texels that face the camera inside the photo
+    clear of its silhouettes (``faced_clear``: ``_clear_depths`` of the silhouettes only), before
+    the depth test: those the photo would see but for an occluder or a depth jump's margin.
     """
     n = points.p1.shape[1]
     Rt = np.hstack([cam.R, cam.t[:, None]]).astype(np.float32)  # (3, 4): x_c = Rt p1
@@ -758,7 +763,12 @@ def _visible_texels(points, texel_ok, cam, zclear, bw, bh, scale, tolerance, all
         bias *= z
         bias *= np.float32(1.5) * pixel_scale
         bias += np.float32(tolerance)
-        bias += zclear.take(by * np.int32(bw) + bx)
+        if faced is not None:
+            at = by * np.int32(bw) + bx
+            faced[ok[faced_clear.take(at) != -np.inf] + begin] = True
+            bias += zclear.take(at)
+        else:
+            bias += zclear.take(by * np.int32(bw) + bx)
         # Not too close to a silhouette, depth jump or the photo's border (zclear -inf there).
         keep = np.flatnonzero(z <= bias)
         if len(keep) < len(ok):
@@ -1255,31 +1265,43 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
                   & (facing_v.take(tris_t[0]) | facing_v.take(tris_t[1]) | facing_v.take(tris_t[2])))
         texel_ok = tri_ok[src_tri]
         allowed = _mask_clearance(masks[k], edge_margin) if masks[k] is not None else None
-        idx, px, certainty = _visible_texels(points, texel_ok, cam, zclear, bw, bh, scale, tolerance, allowed)
+        faced = faced_clear = None
+        if feather_against == "seen":
+            faced = np.zeros(n, dtype=bool)
+            faced_clear = _clear_depths(zbuf, tolerance, margin, depth_jumps=False)
+        idx, px, certainty = _visible_texels(points, texel_ok, cam, zclear, bw, bh, scale, tolerance, allowed,
+                                             faced, faced_clear)
         facing = float(certainty.sum(dtype=np.float64))
         if min_certainty > 0:
             certainty = np.maximum(0.0, (certainty - min_certainty) / (1.0 - min_certainty))
         if strictness != 1.0:
             certainty = certainty ** strictness
-        return idx, px, certainty, facing
+        return idx, px, certainty, facing, faced
 
     where_px = []
     facing = np.zeros(K)
     certainties = []
-    for k, (idx, px, c, f) in enumerate(_parallel(visibility, range(K), progress, 0.05, 0.45,
-                                                  "visibility of photo")):
+    faced_by_any = np.zeros(n, dtype=bool) if feather_against == "seen" else None
+    for k, (idx, px, c, f, faced) in enumerate(_parallel(visibility, range(K), progress, 0.05, 0.45,
+                                                         "visibility of photo")):
         where_px.append((idx, px))
         certainties.append(c)
         facing[k] = f
+        if faced is not None:
+            faced_by_any |= faced
     if feather_against == "seen":
-        # Photo k's boundary is a seam only where another photo sees on: the texels no photo
-        # sees (under the eyelids, inside the nostrils and the lips) are filled, and feathering
-        # towards them only fades photo k into that fill, where nothing else would show.
-        seen_by_any = np.zeros(n, dtype=bool)
+        # Photo k's boundary is a seam where another photo sees on, and an outline where no
+        # photo faces the surface beyond clear of its silhouette (the top of the head, under
+        # the chin: there a photo's last texels lie next to its silhouette, and a fit a pixel
+        # off samples the background).
+        # The texels every photo faces and none sees, hidden by the face itself (under the
+        # eyelids, inside the nostrils, between the lips), are no boundary: feathering towards
+        # them only faded every photo there into the fill.
+        counted = ~faced_by_any
         for idx, _ in where_px:
-            seen_by_any[idx] = True
-        feather_cells.count_boundary(seen_by_any)
-        del seen_by_any
+            counted[idx] = True
+        feather_cells.count_boundary(counted)
+        del counted, faced_by_any
 
     def feathered(k):
         idx, px = where_px[k]

@@ -160,11 +160,11 @@ def _checker_texture(uv):
     return np.stack([0.5 + 0.35 * s, 0.5 - 0.3 * s, 0.4 + 0.2 * s], axis=-1)
 
 
-def test_photos_keep_their_weight_up_to_texels_no_photo_sees_and_feather_at_seams():
+def test_photos_keep_their_weight_up_to_texels_hidden_from_all_and_feather_at_seams_and_outlines():
     # Issue 15: the feather faded every photo into the fill next to texels that no photo sees
-    # (under the eyelids, along the lips), which is no seam. A textured back plane with an
-    # occluder in front; photo A from the front, photo B from the side. The ramp is 82 texels
-    # wide (0.16 x 512), as the default's at 2048^2.
+    # because the surface hides them (under the eyelids, along the lips), which is no seam. A
+    # textured back plane with an occluder in front; photo A from the front, photo B from the
+    # side. The ramp is 82 texels wide (0.16 x 512), as the default's at 2048^2.
     from scipy import ndimage
 
     Vb, Tb, UVb = _plane(-1, 1, -1, 1, 0.0, n=16)
@@ -179,13 +179,19 @@ def test_photos_keep_their_weight_up_to_texels_no_photo_sees_and_feather_at_seam
                          feather=0.16)
         # Texels 4 to 16 from those no photo sees (the fade reached about 16: measured
         # 0.026 at most from the truth, against 0.0031 and 0.0062 now; 0.0009 far from them).
-        hidden = r.weights.sum(axis=0) == 0
+        # (Behind the occluder: the plane's outline is the photos' silhouette, below.)
+        hidden = (r.weights.sum(axis=0) == 0) & (np.abs(texel_uvs(512) - 0.5) < 0.3).all(axis=2)
         distance = ndimage.distance_transform_edt(~hidden)
         ring = (distance >= 4) & (distance <= 16)
         assert ring.sum() > 5000
         assert np.abs(r.texture - truth).max(axis=2)[ring].max() < limit, photos
         if photos == [0]:
             assert r.weights[0][ring].min() > 0.95  # the ramp does not start there (0.007 before)
+            # Next to the plane's outline nothing faces on beyond the silhouette: the ramp starts
+            # there, so that a fit a pixel off does not bake the background into the texture.
+            inside = ndimage.distance_transform_edt(r.weights[0] > 0)
+            outer = (np.abs(texel_uvs(512) - 0.5) > 0.4).any(axis=2)
+            assert r.weights[0][(inside >= 1) & (inside <= 8) & outer].max() < 0.05  # measured 0.027
     # Where B sees on past A's boundary there is a seam, and A's weight still ramps to 0 there.
     a_only_behind = (r.weights[0] == 0) & (r.weights[1] > 0)
     distance = ndimage.distance_transform_edt(~a_only_behind)
