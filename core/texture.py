@@ -25,14 +25,16 @@ colour gain (below), and
 - S^k, smoothness ("the weight map should vary smoothly"): a feather in texture space that
   ramps from 0 at the boundary of photo k's visible texels to 1 at ``feather`` times the map's
   side, a smoothstep of the Euclidean distance transform (scipy.ndimage; computed at most at
-  512 x 512 and interpolated) to the nearest texel that photo k does not see and another photo
-  does. Feathering in texture space, where the seams would show, keeps the blend smooth even
-  where a grazing view compresses many texels into a few photo pixels. Where no photo sees on
-  (under the eyelids, inside the nostrils, between the lips) there is no seam to hide: the
-  photos keep their weight up to the fill, which continues their colours. (Feathering towards
-  those texels too faded every photo there into the fill, 82 texels wide at 2048^2, wider than
-  an eye: a photo baked alone and seen again through its own camera came back at 25.8-29.9 dB
-  over the face, 29.7-34.4 dB with the seams only.)
+  512 x 512 and interpolated) to the nearest texel that photo k does not see and that another
+  photo sees (a seam) or that no photo faces clear of its silhouettes (an outline: the top of
+  the head, under the chin, where a fit a pixel off samples the background). Feathering in
+  texture space, where the seams would show, keeps the blend smooth even where a grazing view
+  compresses many texels into a few photo pixels. Where the face itself hides the surface from
+  every photo (under the eyelids, inside the nostrils, between the lips) there is no seam to
+  hide: the photos keep their weight up to the fill, which continues their colours.
+  (Feathering towards those texels too faded every photo there into the fill, 82 texels wide at
+  2048^2, wider than an eye: a photo baked alone and seen again through its own camera came
+  back at 25.8-29.9 dB over the face, 29.7-34.4 dB without it; docs/benchmarks.md.)
 
 Colours are sampled bilinearly in LINEAR light: from float arrays the caller converted with
 ``core.colour.srgb_to_linear``, or from 8-bit sRGB photos as read, whose sampled pixels are
@@ -1122,9 +1124,11 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
     strictness, min_certainty : P' = max(0, (P - t) / (1 - t)) ** strictness, t = min_certainty
     feather : width of the smoothness ramp, a fraction of the map's side
     feather_against : "seen" (default): the ramp runs from the texels photo k does not see and
-        another photo does (the seams between photos); "island": from every island texel photo
-        k does not see, those no photo sees too (until 2026-12-24: it faded every photo into
-        the fill under the eyelids, around the nostrils and along the lips)
+        another photo does (the seams between photos) or no photo faces clear of its
+        silhouettes (outlines); "island": from every island texel photo k does not see, those
+        the face hides from every photo too (the rule until 2026-12-24, which faded every photo
+        into the fill under the eyelids, around the nostrils and along the lips; the camera
+        alignment keeps it, ``core.camera_align.ALIGN_FEATHER``)
     edge_margin : photo pixels next to silhouettes and depth jumps that get no weight at all
     soft_weight : m0: where the total weight sum_k m^k is below m0 the texel's colour is
         (sum_k m^k I^k + (m0 - sum_k m^k) fill) / m0, the fill being the push-pull colour of the
@@ -1293,10 +1297,9 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
         # Photo k's boundary is a seam where another photo sees on, and an outline where no
         # photo faces the surface beyond clear of its silhouette (the top of the head, under
         # the chin: there a photo's last texels lie next to its silhouette, and a fit a pixel
-        # off samples the background).
-        # The texels every photo faces and none sees, hidden by the face itself (under the
-        # eyelids, inside the nostrils, between the lips), are no boundary: feathering towards
-        # them only faded every photo there into the fill.
+        # off samples the background). The texels that some photo faces and none sees, hidden
+        # by the face itself (under the eyelids, inside the nostrils, between the lips), are no
+        # boundary: feathering towards them only faded every photo there into the fill.
         counted = ~faced_by_any
         for idx, _ in where_px:
             counted[idx] = True

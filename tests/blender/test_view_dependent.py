@@ -231,11 +231,13 @@ def test_the_photos_are_blended_by_the_papers_weights_at_views_between_them(bake
         triangle_pixels += int(in_triangle.sum())
     print("largest differences (weights alone, real textures):", errors, "triangle pixels:", triangle_pixels)
     # Measured (linear colour, over the ~900 face pixels of each view, one camera ray a pixel):
-    # the weights alone (photos as flat primaries) at most 1.23e-5 / 2.13e-5 / 0.78e-5 (the
-    # views in between_views' order), the real textures at most 2.7e-6 / 5.3e-6 / 3.8e-6:
+    # the weights alone (photos as flat primaries) at most 0.52e-5 / 3.77e-5 / 0.78e-5 (the
+    # views in between_views' order), the real textures at most 2.8e-6 / 5.3e-6 / 3.8e-6:
     # float32 rounding, nodes against the core in float64. 16 pixels use the triangle rule.
+    # (1.23e-5 / 2.13e-5 / 0.78e-5 flat before the bake's feather stopped at the texels the face
+    # hides, which changed the weights next to the eyes, nostrils and lips.)
     for key, (flat, real) in errors.items():
-        assert flat < 3.2e-5 and real < 8e-6, (key, errors[key])
+        assert flat < 5.6e-5 and real < 8e-6, (key, errors[key])
     assert triangle_pixels > 5
 
 
