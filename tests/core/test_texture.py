@@ -174,30 +174,31 @@ def test_photos_keep_their_weight_up_to_texels_hidden_from_all_and_feather_at_se
     cams = [Camera(*look_at([x, -6, 0], [0, 0, 0]), 600.0, [256, 256], 512, 512) for x in (0.0, 1.2)]
     images = [render(V, T, UV, c, texture=_checker_texture)[0] for c in cams]
     truth = _checker_texture(texel_uvs(512))
-    for photos, limit in (([0], 0.006), ([0, 1], 0.01)):
+    for photos in ([0], [0, 1]):
         r = bake_texture(V, T, UV[T], [cams[i] for i in photos], [images[i] for i in photos], size=512,
                          feather=0.16)
-        # Texels 4 to 16 from those no photo sees (the fade reached about 16: measured
-        # 0.026 at most from the truth, against 0.0031 and 0.0062 now; 0.0009 far from them).
+        # Texels 4 to 16 from those no photo sees (the fade reached about 16): measured 0.0031 and
+        # 0.0033 at most from the truth, against 0.0098 and 0.026 under the old rule; 0.0009 far
+        # from them.
         # (Behind the occluder: the plane's outline is the photos' silhouette, below.)
         hidden = (r.weights.sum(axis=0) == 0) & (np.abs(texel_uvs(512) - 0.5) < 0.3).all(axis=2)
         distance = ndimage.distance_transform_edt(~hidden)
         ring = (distance >= 4) & (distance <= 16)
         assert ring.sum() > 5000
-        assert np.abs(r.texture - truth).max(axis=2)[ring].max() < limit, photos
+        assert np.abs(r.texture - truth).max(axis=2)[ring].max() < 0.006, photos
         if photos == [0]:
             assert r.weights[0][ring].min() > 0.95  # the ramp does not start there (0.007 before)
             # Next to the plane's outline nothing faces on beyond the silhouette: the ramp starts
             # there, so that a fit a pixel off does not bake the background into the texture.
             inside = ndimage.distance_transform_edt(r.weights[0] > 0)
             outer = (np.abs(texel_uvs(512) - 0.5) > 0.4).any(axis=2)
-            assert r.weights[0][(inside >= 1) & (inside <= 8) & outer].max() < 0.05  # measured 0.027
+            assert r.weights[0][(inside >= 1) & (inside <= 8) & outer].max() < 0.05  # measured 0.026
     # Where B sees on past A's boundary there is a seam, and A's weight still ramps to 0 there.
     a_only_behind = (r.weights[0] == 0) & (r.weights[1] > 0)
     distance = ndimage.distance_transform_edt(~a_only_behind)
     near = (distance >= 1) & (distance <= 3) & (r.weights[0] > 0)
     assert near.sum() > 1000
-    assert r.weights[0][near].max() < 0.02  # measured 0.004
+    assert r.weights[0][near].max() < 0.02  # measured 0.0039
 
 
 def test_gain_equalisation_recovers_a_known_gain(sphere_scene):
