@@ -794,8 +794,9 @@ def _visible_texels(points, texel_ok, cam, zclear, bw, bh, scale, tolerance, all
 class _FeatherCells:
     """S^k of ``bake_texture`` for any photo's visible texels, from per-texel tables made once:
     the distance transform runs on a coarse grid (at most ``max_side`` squared), a coarse cell
-    being invisible when it holds an island texel the photo does not see (counted with
-    ``np.bincount``, instead of marking a full S x S map per photo)."""
+    being invisible when it holds a texel that can be a boundary (an island texel, or one that
+    ``count_boundary`` counts) and that the photo does not see (counted with ``np.bincount``,
+    instead of marking a full S x S map per photo)."""
 
     def __init__(self, size, index, max_side=512, grid=None):
         self.size, self.index = size, index
