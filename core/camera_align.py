@@ -80,8 +80,9 @@ SEEN_MIN = 0.05
 #: The other photos' bake feathers from every texel they do not see, those no photo sees too
 #: (``bake_texture(feather_against="island")``, the texture bake's rule until 2026-12-24): the
 #: compared texels keep away from the fill of the unseen ones, which the coarse levels' block
-#: averages mix in. Against the texture bake's default (seams only) the test scene's orbited camera
-#: came back 0.028 px rms from the truth instead of 0.010, its focal length 0.18 % long.
+#: averages mix in. Against the texture bake's default (seams and outlines) the test scene's
+#: orbited camera came back 0.017 px rms from the truth instead of 0.010, its focal length 0.10 %
+#: long (0.028 px and 0.18 % with seams only).
 ALIGN_FEATHER = "island"
 #: ``align_cameras`` moves each camera this share of the way to where it aligned in the round
 #: (damped Jacobi, module docstring).
