@@ -1,4 +1,4 @@
-"""Texture without ghosts (issue 15): the photo-selecting bake against the weighted mean, on the
+"""Texture without ghosts (issue 15): the photo-selecting bake against today's bake and the weighted mean, on the
 Cycles ground truth of ``bench/texture.py``, exact and misregistered; and its speed beside
 Blender's projection bakes at 1024^2 and 2048^2.
 
@@ -6,10 +6,16 @@ Scene (as ``bench/texture.py``): the ICT-FaceKit head without its overlay shells
 known band-limited texture, rendered by Cycles from five known cameras (2000 x 1500, azimuths
 -60..60 degrees). Both bakes read the same renders in this run.
 
-(a) Exact cameras: PSNR of the linear texture against the known one over every seen texel
-(total weight > 0), over texels seen with total weight >= m0, and over the kept texels of
-``bench/texture.py`` (no silhouettes, >= 1 photo pixel per texel). Issue 15's target: the
-selecting bake within 1 dB of the weighted mean over every seen texel.
+(a) Exact cameras: PSNR of the linear texture against the known one over every seen texel,
+over texels seen with total weight >= m0, and over the kept texels of ``bench/texture.py`` (no
+silhouettes, >= 1 photo pixel per texel). Three bakes: today's (``TODAY``: the weighted mean
+with the feather from every unseen texel, the bake when issue 15 was filed, kept as
+``feather_against="island"``), the weighted mean and the selecting bake (default), both with
+the default feather. "Every seen texel" is every texel any of the three sees (total weight
+> 0), the same texels for all three: the default feather gives weight to texels next to those
+the face hides from every photo, which today's bake leaves to the fill, so each bake's own
+seen texels are not the same set (its own set's PSNR is printed beside it). Issue 15's
+target: the default bake within 1 dB of today's over every seen texel.
 (b) Misregistered cameras: every camera turned by 3 pixels' worth (atan(3 / focal_px)) about an
 axis in its image plane, a different direction per photo (so photos disagree by up to 6 px),
 then baked: PSNR against the known texture as in (a). The photos are exact; the cameras stand
@@ -17,8 +23,8 @@ for a fit a few pixels off.
 (c) Speed: ``python -m core bake --material M_Face`` (default: selecting blend) and, for
 reference, ``--blend mean``, as processes, against one Blender process
 (``bench/blender_bake.py project``: five UV Project + Cycles EMIT bakes), at 1024^2 and
-2048^2, wall-clock and CPU, one after the other in this run. Issue 15's target: FaceSynth at
-most half of Blender's wall-clock time at both sizes.
+2048^2, wall-clock and CPU, alternating, the smallest of ``ROUNDS`` runs each. Issue 15's
+target: FaceSynth at most half of Blender's wall-clock time at both sizes.
 """
 import json
 import os
@@ -31,11 +37,15 @@ import time
 import numpy as np
 
 NAME = "texture_select"
-TITLE = "Texture without ghosts (issue 15): photo selection vs weighted mean, exact and misregistered; speed vs Blender"
+TITLE = "Texture without ghosts (issue 15): photo selection vs today's bake and the weighted mean, exact and misregistered; speed vs Blender"
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 SHARED = pathlib.Path(os.environ.get("FACESYNTH_SHARED_DATA", REPO.parent / "shared" / "data"))
 MISREGISTRATION_PX = 3.0
+# Today's bake, when issue 15 was filed: the weighted mean, feathered from every unseen texel.
+TODAY = {"blend": "mean", "feather_against": "island"}
+ROUNDS = 3
+BAKES = (("today", TODAY), ("mean", {"blend": "mean"}), ("select", {"blend": "select"}))
 
 
 def perturbed(cams, pixels=MISREGISTRATION_PX):
@@ -88,45 +98,58 @@ def run(quick=False):
     rows = []
     with threadpool_limits(limits=2):
         for size in sizes:
+            truth = tb.known_texture(tb.texel_uvs(size))
             for label, bake_cams in (("exact", cams), (f"misregistered {MISREGISTRATION_PX:.0f} px", perturbed(cams))):
-                for blend in ("mean", "select"):
+                done = []
+                for blend, options in BAKES:
                     start = time.perf_counter()
                     result = bake_texture(mesh.vertices, tris, tri_uvs, bake_cams, images, size,
-                                          face_mask=face, blend=blend)
+                                          face_mask=face, **options)
                     seconds = time.perf_counter() - start
                     ev = tb.evaluate(result, mesh.vertices, tris, tri_uvs, cams, size)
-                    rows.append((size, label, blend, ev, seconds))
+                    done.append((blend, ev, seconds, result.texture, result.weights.sum(axis=0) > 0))
                     del result
+                union = np.logical_or.reduce([d[4] for d in done])
+                for blend, ev, seconds, texture, _ in done:
+                    ev["psnr_union"] = tb._psnr(texture, truth, union)
+                    rows.append((size, label, blend, ev, seconds))
+                del done, union
 
     # (c) speed: whole processes, FaceSynth (select and mean) against Blender.
+    # Each side's smallest wall-clock and CPU time over ROUNDS rounds, the three processes
+    # alternating (one run each is at the mercy of whatever else the machine does then).
+    from bench.bake_speed import THREADS  # Cycles pinned to FaceSynth's threads
+
     speed = []
     for size in sizes:
         times = {}
-        for blend in ("select", "mean"):
-            _, wall, cpu = tb._run([sys.executable, "-m", "core", "bake", "--cameras", work / "cameras.json",
-                                    "--mesh", mesh_path, "--out", work / f"fs_{blend}", "--size", size,
-                                    "--material", "M_Face", "--blend", blend])
-            times[blend] = (wall, cpu)
-        from bench.bake_speed import THREADS  # Cycles pinned to FaceSynth's threads
-
         cfg_p = dict(cfg, size=size, out=str(work / "blender"), material="M_Face", threads=THREADS)
         (work / "project.json").write_text(json.dumps(cfg_p))
-        _, wall, cpu = tb._run([tb.BLENDER_PY, tb.HELPER, "project", work / "project.json"])
-        times["blender"] = (wall, cpu)
+        for _ in range(1 if quick else ROUNDS):
+            runs = {blend: [sys.executable, "-m", "core", "bake", "--cameras", work / "cameras.json",
+                            "--mesh", mesh_path, "--out", work / f"fs_{blend}", "--size", size,
+                            "--material", "M_Face", "--blend", blend] for blend in ("select", "mean")}
+            runs["blender"] = [tb.BLENDER_PY, tb.HELPER, "project", work / "project.json"]
+            for side, cmd in runs.items():
+                _, wall, cpu = tb._run(cmd)
+                best = times.get(side, (np.inf, np.inf))
+                times[side] = (min(best[0], wall), min(best[1], cpu))
         speed.append((size, times))
     shutil.rmtree(work, ignore_errors=True)
 
-    lines = ["| size | cameras | blend | PSNR every seen texel | PSNR seen >= m0 | PSNR kept | in-process bake |",
-             "|---|---|---|---|---|---|---|"]
+    names = {"today": "today's (mean, feather from every unseen texel)", "mean": "mean", "select": "select (default)"}
+    lines = ["| size | cameras | bake | PSNR every seen texel | PSNR its own seen texels | PSNR seen >= m0 | PSNR kept | in-process bake |",
+             "|---|---|---|---|---|---|---|---|"]
     for size, label, blend, ev, seconds in rows:
-        lines.append(f"| {size}^2 | {label} | {blend} | {ev['psnr_seen_any']:.2f} dB | {ev['psnr_seen']:.2f} dB | "
-                     f"{ev['psnr_kept']:.2f} dB | {seconds:.1f} s |")
+        lines.append(f"| {size}^2 | {label} | {names[blend]} | {ev['psnr_union']:.2f} dB | {ev['psnr_seen_any']:.2f} dB | "
+                     f"{ev['psnr_seen']:.2f} dB | {ev['psnr_kept']:.2f} dB | {seconds:.1f} s |")
     verdicts = []
     for size in sizes:
         by = {(l, b): ev for s, l, b, ev, _ in rows if s == size}
-        d = by[("exact", "select")]["psnr_seen_any"] - by[("exact", "mean")]["psnr_seen_any"]
-        verdicts.append(f"{size}^2: select - mean over every seen texel {d:+.2f} dB "
-                        f"({'within 1 dB: met' if d >= -1.0 else 'NOT within 1 dB'})")
+        d = by[("exact", "select")]["psnr_union"] - by[("exact", "today")]["psnr_union"]
+        d_mean = by[("exact", "select")]["psnr_union"] - by[("exact", "mean")]["psnr_union"]
+        verdicts.append(f"{size}^2: select - today's over every seen texel {d:+.2f} dB "
+                        f"({'within 1 dB: met' if d >= -1.0 else 'NOT within 1 dB'}; select - mean {d_mean:+.2f} dB)")
     lines += ["", "| size | FaceSynth select, wall / CPU | FaceSynth mean, wall / CPU | Blender 5 projection bakes, wall / CPU | select / Blender (wall) | target |",
               "|---|---|---|---|---|---|"]
     for size, t in speed:
@@ -136,6 +159,7 @@ def run(quick=False):
                      f"<= 0.5 {'met' if ratio <= 0.5 else 'NOT met'} |")
     body = "\n".join(lines)
     body += "\n\n" + "; ".join(verdicts) + ".\n"
-    body += (f"\nThe machine was shared while this ran (load average {tb._load()}): wall-clock times are "
-             "inflated for both sides alike; CPU times are the work each process did.\n")
+    body += (f"\nSpeed: the smallest of {1 if quick else ROUNDS} runs each, alternating. The machine was shared "
+             f"while this ran (load average {tb._load()}): wall-clock times are inflated for both sides alike; "
+             "CPU times are the work each process did.\n")
     return body
