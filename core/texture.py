@@ -765,12 +765,10 @@ def _visible_texels(points, texel_ok, cam, zclear, bw, bh, scale, tolerance, all
         bias *= z
         bias *= np.float32(1.5) * pixel_scale
         bias += np.float32(tolerance)
+        at = by * np.int32(bw) + bx
         if faced is not None:
-            at = by * np.int32(bw) + bx
             faced[ok[faced_clear.take(at) != -np.inf] + begin] = True
-            bias += zclear.take(at)
-        else:
-            bias += zclear.take(by * np.int32(bw) + bx)
+        bias += zclear.take(at)
         # Not too close to a silhouette, depth jump or the photo's border (zclear -inf there).
         keep = np.flatnonzero(z <= bias)
         if len(keep) < len(ok):
