@@ -1,10 +1,10 @@
-"""Texture without ghosts (issue 15): the photo-selecting bake against today's bake and the weighted mean, on the
-Cycles ground truth of ``bench/texture.py``, exact and misregistered; and its speed beside
-Blender's projection bakes at 1024^2 and 2048^2.
+"""Texture without ghosts (issue 15): the photo-selecting bake against today's bake and the
+weighted mean, on the Cycles ground truth of ``bench/texture.py``, exact and misregistered; and
+its speed beside Blender's projection bakes at 1024^2 and 2048^2.
 
 Scene (as ``bench/texture.py``): the ICT-FaceKit head without its overlay shells showing a
 known band-limited texture, rendered by Cycles from five known cameras (2000 x 1500, azimuths
--60..60 degrees). Both bakes read the same renders in this run.
+-60..60 degrees). Every bake reads the same renders in this run.
 
 (a) Exact cameras: PSNR of the linear texture against the known one over every seen texel,
 over texels seen with total weight >= m0, and over the kept texels of ``bench/texture.py`` (no
