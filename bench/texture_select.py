@@ -14,8 +14,9 @@ with the feather from every unseen texel, the bake when issue 15 was filed, kept
 the default feather. "Every seen texel" is every texel any of the three sees (total weight
 > 0), the same texels for all three: the default feather gives weight to texels next to those
 the face hides from every photo, which today's bake leaves to the fill, so each bake's own
-seen texels are not the same set (its own set's PSNR is printed beside it). Issue 15's
-target: the default bake within 1 dB of today's over every seen texel.
+seen texels are not the same set (its own set's PSNR is printed beside it; the columns ">= m0"
+and "kept" are each bake's own texels too). Issue 15's target: the default bake within 1 dB of
+today's over every seen texel.
 (b) Misregistered cameras: every camera turned by 3 pixels' worth (atan(3 / focal_px)) about an
 axis in its image plane, a different direction per photo (so photos disagree by up to 6 px),
 then baked: PSNR against the known texture as in (a). The photos are exact; the cameras stand
@@ -159,7 +160,8 @@ def run(quick=False):
                      f"<= 0.5 {'met' if ratio <= 0.5 else 'NOT met'} |")
     body = "\n".join(lines)
     body += "\n\n" + "; ".join(verdicts) + ".\n"
-    body += (f"\nSpeed: the smallest of {1 if quick else ROUNDS} runs each, alternating. The machine was shared "
+    timing = "one run each" if quick else f"the smallest of {ROUNDS} runs each, alternating"
+    body += (f"\nSpeed: {timing}. The machine was shared "
              f"while this ran (load average {tb._load()}): wall-clock times are inflated for both sides alike; "
              "CPU times are the work each process did.\n")
     return body
