@@ -80,7 +80,11 @@ Where the dB go (the breakdown table; oracles use photo k and are not prediction
 
 The pixel distances above are for a face the size of multiview_dev's (about 15,000 face pixels);
 on larger photos they, and the texture's side (512 here; powers of two up to 2048), scale by
-sqrt(face pixels / 15,000).
+sqrt(face pixels / 15,000). So that photos of many megapixels are scored in minutes rather than
+hours, the oracle shift then tries only shifts that are multiples of round(scale / 2) px (every
+shift below a scale of 3, about 9 x 9 of them above) and Gaussians wider than 24 px are taken on
+block averages (``smooth``). On 12-megapixel photos (a scale of 10.8) one view's oracle shift
+would take about 39 minutes with every shift (2,025 of them, 1.2 s each), 17 s so.
 
 Picture ``docs/leave_one_out_real.png``: per left-out view, photo | before | after | ... | the
 error of after over the face region.
@@ -158,27 +162,81 @@ def channel_gain(pred, photo, mask):
     return (p * o).sum(axis=0) / np.maximum((p * p).sum(axis=0), 1e-12)
 
 
-def masked_lowpass(image, mask, sigma):
-    """G_sigma * (image mask) / G_sigma * mask, per channel (the region's own low-pass)."""
+#: Gaussians wider than this (pixels) are taken on block averages (``smooth``).
+WIDE_SIGMA = 24.0
+
+
+def smooth(image, sigma):
+    """A Gaussian of ``sigma`` pixels over the first two axes of ``image``.
+
+    Up to ``WIDE_SIGMA`` directly; wider, on block averages of b = floor(sigma / 8) pixels (a
+    box of variance (b^2 - 1) / 12) with the Gaussian that makes up the rest,
+    sqrt(sigma^2 - (b^2 - 1) / 12) / b blocks, interpolated back bilinearly at the pixel
+    centres. A 12-megapixel face's sigma of 86 pixels (the breakdown's 8 px at 10.8 times
+    multiview_dev's face) took 32 s a call directly; what it keeps varies over dozens of
+    pixels."""
     from scipy import ndimage
 
-    w = ndimage.gaussian_filter(mask.astype(np.float64), sigma)
-    blurred = ndimage.gaussian_filter(np.asarray(image, np.float64) * mask[..., None], (sigma, sigma, 0))
+    image = np.asarray(image, np.float64)
+    if sigma <= WIDE_SIGMA:
+        return ndimage.gaussian_filter(image, (sigma, sigma) + (0,) * (image.ndim - 2))
+    b = int(sigma // 8)
+    H, W = image.shape[:2]
+    Hb, Wb = -(-H // b), -(-W // b)
+    padded = np.pad(image, ((0, Hb * b - H), (0, Wb * b - W)) + ((0, 0),) * (image.ndim - 2), mode="edge")
+    blocks = padded.reshape((Hb, b, Wb, b) + image.shape[2:]).mean(axis=(1, 3))
+    s = float(np.sqrt(sigma ** 2 - (b ** 2 - 1) / 12.0)) / b
+    blurred = ndimage.gaussian_filter(blocks, (s, s) + (0,) * (image.ndim - 2))
+    # Pixel (y, x)'s centre in block coordinates, whose centres are at (i + 0.5) b - 0.5.
+    ys = (np.arange(H) + 0.5) / b - 0.5
+    xs = (np.arange(W) + 0.5) / b - 0.5
+    y0 = np.clip(np.floor(ys).astype(int), 0, Hb - 1)
+    x0 = np.clip(np.floor(xs).astype(int), 0, Wb - 1)
+    y1, x1 = np.minimum(y0 + 1, Hb - 1), np.minimum(x0 + 1, Wb - 1)
+    fy = np.clip(ys - y0, 0, 1).reshape((H, 1) + (1,) * (image.ndim - 2))
+    fx = np.clip(xs - x0, 0, 1).reshape((1, W) + (1,) * (image.ndim - 2))
+    top = blurred[y0][:, x0] * (1 - fx) + blurred[y0][:, x1] * fx
+    bottom = blurred[y1][:, x0] * (1 - fx) + blurred[y1][:, x1] * fx
+    return top * (1 - fy) + bottom * fy
+
+
+def masked_lowpass(image, mask, sigma):
+    """G_sigma * (image mask) / G_sigma * mask, per channel (the region's own low-pass)."""
+    w = smooth(mask.astype(np.float64), sigma)
+    blurred = smooth(np.asarray(image, np.float64) * mask[..., None], sigma)
     return blurred / np.maximum(w, 1e-9)[..., None]
 
 
-def oracle_shift_psnr(pred_s, photo_s, mask, radius=2, block=9):
-    """PSNR when each pixel takes the integer shift (|dx|, |dy| <= radius) of the prediction with
-    the least mean squared error over the ``block`` x ``block`` window around it."""
+def oracle_shift_psnr(pred_s, photo_s, mask, radius=2, block=9, step=1):
+    """PSNR when each pixel takes the integer shift (|dx|, |dy| <= radius, multiples of
+    ``step``) of the prediction with the least mean squared error over the ``block`` x
+    ``block`` window around it.
+
+    Worked on the mask's bounding box and the windows around it (the same numbers as on the
+    whole photo, but for windows that wrapped round the photo's edge); ``step`` > 1 bounds the
+    shifts tried on large faces (the breakdown gives ``round(scale / 2)``: about 9 x 9)."""
     from scipy import ndimage
 
-    best = np.full(mask.shape, np.inf)
-    for dy in range(-radius, radius + 1):
-        for dx in range(-radius, radius + 1):
-            shifted = np.roll(np.roll(pred_s, dy, 0), dx, 1)
-            err = ndimage.uniform_filter(((shifted - photo_s) ** 2).mean(axis=2), block)
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if not len(rows):
+        return float("nan")
+    margin = radius + block // 2 + 1
+    y0, y1 = max(rows[0] - margin, 0), min(rows[-1] + 1 + margin, mask.shape[0])
+    x0, x1 = max(cols[0] - margin, 0), min(cols[-1] + 1 + margin, mask.shape[1])
+    crop = (slice(y0, y1), slice(x0, x1))
+    photo = np.asarray(photo_s[crop], np.float64)
+    best = np.full(photo.shape[:2], np.inf)
+    shifts = range(-(radius // step) * step, radius + 1, step)
+    for dy in shifts:
+        for dx in shifts:
+            # The prediction shifted by (dy, dx) on the crop: np.roll of the whole photo's rows
+            # and columns, as before, taken from the photo-sized array.
+            ys = (np.arange(y0, y1) - dy) % mask.shape[0]
+            xs = (np.arange(x0, x1) - dx) % mask.shape[1]
+            shifted = np.asarray(pred_s[ys][:, xs], np.float64)
+            err = ndimage.uniform_filter(((shifted - photo) ** 2).mean(axis=2), block)
             best = np.minimum(best, err)
-    return float(10 * np.log10(1.0 / best[mask].mean()))
+    return float(10 * np.log10(1.0 / best[mask[crop]].mean()))
 
 
 def oracle_selection_psnr(per_view, valid, fallback_s, photo_s, mask):
@@ -427,7 +485,8 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
                 row["oracle field"] = psnr(linear_to_srgb(np.clip(after * field, 0, 1)), photo_s, face)
                 breakdown = {"field": linear_to_srgb(np.clip(after * field, 0, 1)) * face[..., None]}
                 row["oracle shift"] = oracle_shift_psnr(after_s, photo_s, face, radius=max(1, int(round(2 * scale))),
-                                                        block=2 * int(round(4 * scale)) + 1)
+                                                        block=2 * int(round(4 * scale)) + 1,
+                                                        step=max(1, int(round(scale / 2))))
                 gamma = shading_exponent(V, T, tri_uvs, ocams, oimgs, [hulls[j] for j in others])
                 shade = lambda j: np.maximum(cosines[j], 0.15)[..., None] ** gamma
                 delit = bake_texture(V, T, tri_uvs, ocams, [(images[j] / shade(j)).astype(np.float32) for j in others],
