@@ -170,37 +170,26 @@ def adjust(R, t, f, P, cam, pt, xy, *, cam_free=None, focal_free=None, point_fre
         H = J.T @ J
         diag = np.diag(H).copy()
         diag = np.where(diag > 0, diag, 1.0) + 1e-12 * max(1.0, float(diag.max()))
-        accepted = False
-        while lam < 1e16:
-            try:
-                delta = -np.linalg.solve(H + lam * np.diag(diag), g)
-            except np.linalg.LinAlgError:
-                lam *= nu
-                nu *= 2.0
-                continue
+
+        def trial(lam):
+            delta = -np.linalg.solve(H + lam * np.diag(diag), g)
             R2, t2, f2, P2 = _apply(R, t, f, P, delta, cam_col, focal_col, pt_col)
             hit = focal_free & ((f2 < lo) | (f2 > hi))
             f2 = np.where(focal_free, np.clip(f2, lo, hi), f2)
             res2, z2 = residuals(R2, t2, f2, P2, cam, pt, xy)
             res2 = res2 * sw
-            cost2 = 0.5 * float(np.sum(res2 ** 2))
             predicted = -float(g @ delta + 0.5 * delta @ (H @ delta))
-            if np.all(z2 > 0) and np.isfinite(cost2) and cost2 <= cost and np.all(f2 > 0):
-                accepted = True
-                break
-            lam *= nu
-            nu *= 2.0
-        if not accepted:
+            return (R2, t2, f2, P2, res2, hit), 0.5 * float(np.sum(res2 ** 2)), predicted, z2, f2
+
+        step = _damped_step(trial, cost, lam, nu)
+        if step is None:
             info["converged"] = True
             break
-        decrease = cost - cost2
-        R, t, f, P, res, cost = R2, t2, f2, P2, res2, cost2
+        (R, t, f, P, res, hit), cost2, predicted, lam = step
+        decrease, cost = cost - cost2, cost2
         held |= hit
         info["focal_at_bound"] = held.tolist()
-        # Nielsen's damping update: shrink lambda by up to 3 when the model predicted well
-        rho = decrease / predicted if predicted > 0 else 0.0
-        lam = max(lam * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3), 1e-15)
-        nu = 2.0
+        lam, nu = _nielsen_damping(lam, decrease, predicted), 2.0
         if progress_step is not None:
             progress_step(iteration)
         if decrease <= ftol * max(cost, 1e-300):
@@ -208,6 +197,35 @@ def adjust(R, t, f, P, cam, pt, xy, *, cam_free=None, focal_free=None, point_fre
             break
     info["rms_px"] = rms(res / sw)
     return R, t, f, P, info
+
+
+def _damped_step(trial, cost, lam, nu):
+    """Marquardt's inner loop, shared by ``adjust`` and ``adjust_schur``: raise the damping
+    (lambda *= nu, nu *= 2) until a step lowers the cost, keeps every point in front of its
+    camera and every focal length positive.
+
+    ``trial(lam)`` solves the damped system and returns (state, cost, predicted decrease, the
+    points' depths, the focal lengths); a singular system (``LinAlgError``) counts as a
+    rejected step. Returns (state, cost, predicted decrease, lambda), or None when lambda
+    reaches 1e16 without a step (converged: no step lowers the cost)."""
+    while lam < 1e16:
+        try:
+            state, cost2, predicted, z2, f2 = trial(lam)
+        except np.linalg.LinAlgError:
+            state = None
+        if state is not None and np.all(z2 > 0) and np.isfinite(cost2) and cost2 <= cost and np.all(f2 > 0):
+            return state, cost2, predicted, lam
+        lam *= nu
+        nu *= 2.0
+    return None
+
+
+def _nielsen_damping(lam, decrease, predicted):
+    """Nielsen's damping update after an accepted step: lambda shrinks by up to 3 when the
+    model predicted the decrease well (rho = decrease / predicted near 1), and grows when not
+    (Madsen, Nielsen and Tingleff, "Methods for Non-Linear Least Squares Problems", 2004, 3.2)."""
+    rho = decrease / predicted if predicted > 0 else 0.0
+    return max(lam * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3), 1e-15)
 
 
 def _root_weights(weights, n):
@@ -379,18 +397,13 @@ def adjust_schur(R, t, f, P, cam, pt, xy, *, focal_free=None, point_free=None, m
         Hcc_full = np.zeros((7 * K, 7 * K))
         for k in range(K):
             Hcc_full[7 * k:7 * k + 7, 7 * k:7 * k + 7] = Hcc[k]
-        accepted = False
-        while lam < 1e16:
-            try:
-                Hpp_d = Hpp + lam * dp.reshape(N, 3)[:, :, None] * np.eye(3)
-                inv = np.linalg.inv(Hpp_d)
-                Y = (Hcp.reshape(7 * K, N, 3).transpose(1, 0, 2) @ inv).transpose(1, 0, 2).reshape(7 * K, 3 * N)
-                S = Hcc_full + np.diag(lam * dc) - Y @ Hcp.T
-                delta_c = np.linalg.solve(S, -gc + Y @ gp)
-            except np.linalg.LinAlgError:
-                lam *= nu
-                nu *= 2.0
-                continue
+
+        def trial(lam):
+            Hpp_d = Hpp + lam * dp.reshape(N, 3)[:, :, None] * np.eye(3)
+            inv = np.linalg.inv(Hpp_d)
+            Y = (Hcp.reshape(7 * K, N, 3).transpose(1, 0, 2) @ inv).transpose(1, 0, 2).reshape(7 * K, 3 * N)
+            S = Hcc_full + np.diag(lam * dc) - Y @ Hcp.T
+            delta_c = np.linalg.solve(S, -gc + Y @ gp)
             rhs_p = (-gp - Hcp.T @ delta_c).reshape(N, 3)
             delta_p = (inv @ rhs_p[:, :, None]).reshape(-1)
             dcam = delta_c.reshape(K, 7)
@@ -402,25 +415,20 @@ def adjust_schur(R, t, f, P, cam, pt, xy, *, focal_free=None, point_free=None, m
             P2 = P + np.where(point_free[:, None], delta_p.reshape(N, 3), 0.0)
             res2, z2 = _residuals_fast(R2, t2, f2, P2, cam, pt, xy)
             res2 = res2 * sw
-            cost2 = 0.5 * float(np.sum(res2 ** 2))
             Hd_c = Hcc_full @ delta_c + Hcp @ delta_p
             Hd_p = Hcp.T @ delta_c + (Hpp @ delta_p.reshape(N, 3, 1)).reshape(-1)
             predicted = -float(gc @ delta_c + gp @ delta_p + 0.5 * (delta_c @ Hd_c + delta_p @ Hd_p))
-            if np.all(z2 > 0) and np.isfinite(cost2) and cost2 <= cost and np.all(f2 > 0):
-                accepted = True
-                break
-            lam *= nu
-            nu *= 2.0
-        if not accepted:
+            return (R2, t2, f2, P2, res2, hit), 0.5 * float(np.sum(res2 ** 2)), predicted, z2, f2
+
+        step = _damped_step(trial, cost, lam, nu)
+        if step is None:
             info["converged"] = True
             break
-        decrease = cost - cost2
-        R, t, f, P, res, cost = R2, t2, f2, P2, res2, cost2
+        (R, t, f, P, res, hit), cost2, predicted, lam = step
+        decrease, cost = cost - cost2, cost2
         held |= hit
         info["focal_at_bound"] = held.tolist()
-        rho = decrease / predicted if predicted > 0 else 0.0
-        lam = max(lam * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3), 1e-15)
-        nu = 2.0
+        lam, nu = _nielsen_damping(lam, decrease, predicted), 2.0
         if decrease <= ftol * max(cost, 1e-300):
             info["converged"] = True
             break
