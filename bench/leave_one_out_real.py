@@ -84,7 +84,8 @@ sqrt(face pixels / 15,000). So that photos of many megapixels are scored in minu
 hours, the oracle shift then tries only shifts that are multiples of round(scale / 2) px (every
 shift below a scale of 3, about 9 x 9 of them above) and Gaussians wider than 24 px are taken on
 block averages (``smooth``). On 12-megapixel photos (a scale of 10.8) one view's oracle shift
-would take about 39 minutes with every shift (2,025 of them, 1.2 s each), 17 s so.
+would take about 40 minutes with every shift (2,025 of them, 1.2 s each), 17 s with the bounded
+grid.
 
 Picture ``docs/leave_one_out_real.png``: per left-out view, photo | before | after | ... | the
 error of after over the face region.
@@ -167,36 +168,40 @@ WIDE_SIGMA = 24.0
 
 
 def smooth(image, sigma):
-    """A Gaussian of ``sigma`` pixels over the first two axes of ``image``.
+    """A Gaussian of ``sigma`` pixels over the first two axes of ``image`` (ndimage's, its
+    edges reflected).
 
     Up to ``WIDE_SIGMA`` directly; wider, on block averages of b = floor(sigma / 8) pixels (a
     box of variance (b^2 - 1) / 12) with the Gaussian that makes up the rest,
     sqrt(sigma^2 - (b^2 - 1) / 12) / b blocks, interpolated back bilinearly at the pixel
-    centres. A 12-megapixel face's sigma of 86 pixels (the breakdown's 8 px at 10.8 times
-    multiview_dev's face) took 32 s a call directly; what it keeps varies over dozens of
-    pixels."""
+    centres (which widens it by about b^2 / 6 more, 0.1 % of sigma). The image is first
+    mirrored by more than the Gaussian's reach on every side, as ndimage's ``reflect`` does,
+    so the blocks' own edges are out of reach. A 12-megapixel face's sigma of 86 pixels (the
+    breakdown's 8 px at 10.8 times multiview_dev's face) took 32 s a call directly; what it
+    keeps varies over dozens of pixels."""
     from scipy import ndimage
 
     image = np.asarray(image, np.float64)
+    rest = (0,) * (image.ndim - 2)
     if sigma <= WIDE_SIGMA:
-        return ndimage.gaussian_filter(image, (sigma, sigma) + (0,) * (image.ndim - 2))
+        return ndimage.gaussian_filter(image, (sigma, sigma) + rest)
     b = int(sigma // 8)
     H, W = image.shape[:2]
-    Hb, Wb = -(-H // b), -(-W // b)
-    padded = np.pad(image, ((0, Hb * b - H), (0, Wb * b - W)) + ((0, 0),) * (image.ndim - 2), mode="edge")
+    pad = b * (int(np.ceil(4.0 * sigma / b)) + 2)  # beyond the Gaussian's reach (4 sigma)
+    Hb, Wb = -(-(H + 2 * pad) // b), -(-(W + 2 * pad) // b)
+    padded = np.pad(image, ((pad, Hb * b - H - pad), (pad, Wb * b - W - pad)) + ((0, 0),) * len(rest),
+                    mode="symmetric")
     blocks = padded.reshape((Hb, b, Wb, b) + image.shape[2:]).mean(axis=(1, 3))
     s = float(np.sqrt(sigma ** 2 - (b ** 2 - 1) / 12.0)) / b
-    blurred = ndimage.gaussian_filter(blocks, (s, s) + (0,) * (image.ndim - 2))
-    # Pixel (y, x)'s centre in block coordinates, whose centres are at (i + 0.5) b - 0.5.
-    ys = (np.arange(H) + 0.5) / b - 0.5
-    xs = (np.arange(W) + 0.5) / b - 0.5
-    y0 = np.clip(np.floor(ys).astype(int), 0, Hb - 1)
-    x0 = np.clip(np.floor(xs).astype(int), 0, Wb - 1)
-    y1, x1 = np.minimum(y0 + 1, Hb - 1), np.minimum(x0 + 1, Wb - 1)
-    fy = np.clip(ys - y0, 0, 1).reshape((H, 1) + (1,) * (image.ndim - 2))
-    fx = np.clip(xs - x0, 0, 1).reshape((1, W) + (1,) * (image.ndim - 2))
-    top = blurred[y0][:, x0] * (1 - fx) + blurred[y0][:, x1] * fx
-    bottom = blurred[y1][:, x0] * (1 - fx) + blurred[y1][:, x1] * fx
+    blurred = ndimage.gaussian_filter(blocks, (s, s) + rest)
+    # Pixel (y, x)'s centre in block coordinates (block i's centre is at (i + 0.5) b - 0.5).
+    ys = (np.arange(H) + pad + 0.5) / b - 0.5
+    xs = (np.arange(W) + pad + 0.5) / b - 0.5
+    y0, x0 = np.floor(ys).astype(int), np.floor(xs).astype(int)
+    fy = (ys - y0).reshape((H, 1) + (1,) * len(rest))
+    fx = (xs - x0).reshape((1, W) + (1,) * len(rest))
+    top = blurred[y0][:, x0] * (1 - fx) + blurred[y0][:, x0 + 1] * fx
+    bottom = blurred[y0 + 1][:, x0] * (1 - fx) + blurred[y0 + 1][:, x0 + 1] * fx
     return top * (1 - fy) + bottom * fy
 
 
@@ -212,15 +217,16 @@ def oracle_shift_psnr(pred_s, photo_s, mask, radius=2, block=9, step=1):
     ``step``) of the prediction with the least mean squared error over the ``block`` x
     ``block`` window around it.
 
-    Worked on the mask's bounding box and the windows around it (the same numbers as on the
-    whole photo, but for windows that wrapped round the photo's edge); ``step`` > 1 bounds the
-    shifts tried on large faces (the breakdown gives ``round(scale / 2)``: about 9 x 9)."""
+    Worked on the mask's bounding box and the windows around it, the shifted prediction read
+    from the whole photo (wrapping round its edges, as ``np.roll`` did): the same numbers as
+    on the whole photo. ``step`` > 1 bounds the shifts tried on large faces (the breakdown
+    gives ``round(scale / 2)``: about 9 x 9)."""
     from scipy import ndimage
 
     rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
     if not len(rows):
         return float("nan")
-    margin = radius + block // 2 + 1
+    margin = block // 2  # the windows round the mask's pixels (shifts read the whole photo)
     y0, y1 = max(rows[0] - margin, 0), min(rows[-1] + 1 + margin, mask.shape[0])
     x0, x1 = max(cols[0] - margin, 0), min(cols[-1] + 1 + margin, mask.shape[1])
     crop = (slice(y0, y1), slice(x0, x1))

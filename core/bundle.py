@@ -201,13 +201,14 @@ def adjust(R, t, f, P, cam, pt, xy, *, cam_free=None, focal_free=None, point_fre
 
 def _damped_step(trial, cost, lam, nu):
     """Marquardt's inner loop, shared by ``adjust`` and ``adjust_schur``: raise the damping
-    (lambda *= nu, nu *= 2) until a step lowers the cost, keeps every point in front of its
-    camera and every focal length positive.
+    (lambda *= nu, nu *= 2) until a step does not raise the cost and keeps every point in
+    front of its camera and every focal length positive.
 
     ``trial(lam)`` solves the damped system and returns (state, cost, predicted decrease, the
-    points' depths, the focal lengths); a singular system (``LinAlgError``) counts as a
-    rejected step. Returns (state, cost, predicted decrease, lambda), or None when lambda
-    reaches 1e16 without a step (converged: no step lowers the cost)."""
+    points' depths, the focal lengths), the last two for the acceptance test only; a
+    ``LinAlgError`` in it (a singular system) counts as a rejected step. Returns (state, cost,
+    predicted decrease, lambda), or None when lambda reaches 1e16 without a step (converged:
+    no step lowers the cost)."""
     while lam < 1e16:
         try:
             state, cost2, predicted, z2, f2 = trial(lam)

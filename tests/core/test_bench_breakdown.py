@@ -31,7 +31,7 @@ def _scene(H=180, W=150, seed=4):
 def test_oracle_shift_on_the_face_box_is_the_whole_photos_figure():
     pred, photo, inner, touching = _scene()
     for mask in (inner, touching):
-        for radius, block, step in ((2, 9, 1), (4, 17, 1), (6, 13, 3)):
+        for radius, block, step in ((2, 9, 1), (4, 17, 1), (6, 13, 3), (5, 11, 2)):
             assert abs(oracle_shift_psnr(pred, photo, mask, radius, block, step)
                        - _brute_force_shift(pred, photo, mask, radius, block, step)) < 1e-9
     # and the shift it is scored on matters: the true shift on the grid or not
@@ -40,13 +40,15 @@ def test_oracle_shift_on_the_face_box_is_the_whole_photos_figure():
 
 def test_wide_masked_lowpass_on_blocks_is_the_direct_gaussian():
     rng = np.random.default_rng(7)
-    H, W = 700, 520
-    image = ndimage.gaussian_filter(rng.random((H, W, 3)), (4, 4, 0))
+    H, W = 703, 517  # not multiples of the blocks
     yy, xx = np.mgrid[0:H, 0:W]
-    mask = ((yy - 330) / 260.0) ** 2 + ((xx - 260) / 200.0) ** 2 < 1
-    for sigma in (WIDE_SIGMA + 1.0, 40.0, 70.0):
+    # fine detail and a ramp down the photo, whose reflection at the edges the blocks must keep
+    image = ndimage.gaussian_filter(rng.random((H, W, 3)), (4, 4, 0)) + (yy / H)[..., None]
+    inner = ((yy - 330) / 260.0) ** 2 + ((xx - 260) / 200.0) ** 2 < 1
+    touching = ((yy - 450) / 300.0) ** 2 + ((xx - 300) / 260.0) ** 2 < 1  # the bottom and right edges
+    for mask, sigma in [(m, s) for m in (inner, touching) for s in (WIDE_SIGMA + 1.0, 40.0, 70.0)]:
         weight = ndimage.gaussian_filter(mask.astype(np.float64), sigma)
         direct = ndimage.gaussian_filter(image * mask[..., None], (sigma, sigma, 0)) / np.maximum(weight, 1e-9)[..., None]
         spread = np.abs(direct[mask] - direct[mask].mean(axis=0)).max()
         error = np.abs(masked_lowpass(image, mask, sigma) - direct)[mask].max()
-        assert error < 0.01 * spread, (sigma, error, spread)
+        assert error < 0.002 * spread, (sigma, error, spread)
