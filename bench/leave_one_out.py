@@ -59,11 +59,36 @@ def detailed_texture(uv):
     return np.where(dark[..., None], base * 0.25, base)
 
 
+#: The last few rasterisations (``rasterise``): the held-back check renders the fitted and the
+#: refined head through the left-out photo's camera about 25 times, 4.8 s each on a
+#: 12-megapixel photo (0.4 GB kept each there).
+_RASTERS = {}
+_RASTERS_KEPT = 3
+
+
 def rasterise(V, T, cam, supersample=1):
-    """``core.raster.rasterise_view`` (kept under this name for the benchmarks)."""
+    """``core.raster.rasterise_view`` (kept under this name for the benchmarks), remembered for
+    the same mesh, camera and supersampling (read-only arrays: callers must not write them)."""
+    import hashlib
+
     from core.raster import rasterise_view
 
-    return rasterise_view(V, T, cam, supersample)
+    V, T = np.ascontiguousarray(V), np.ascontiguousarray(T)
+    digest = hashlib.sha1()
+    for part in (V, T, cam.R, cam.t, cam.principal_point, cam.focal_px, cam.width, cam.height, supersample):
+        array = np.ascontiguousarray(np.asarray(part))
+        digest.update(str((array.dtype, array.shape)).encode())
+        digest.update(array.tobytes())
+    key = digest.hexdigest()
+    raster = _RASTERS.pop(key, None)  # (put back last: the least recently used goes first)
+    if raster is None:
+        raster = rasterise_view(V, T, cam, supersample)
+        for array in raster:
+            array.setflags(write=False)
+        while len(_RASTERS) >= _RASTERS_KEPT:
+            _RASTERS.pop(next(iter(_RASTERS)))
+    _RASTERS[key] = raster
+    return raster
 
 
 def render_texture_fn(V, T, tri_uvs, cam, texture, supersample=2):
