@@ -83,8 +83,8 @@ on larger photos they, and the texture's side (512 here; powers of two up to 204
 sqrt(face pixels / 15,000). So that photos of many megapixels are scored in minutes rather than
 hours, the oracle shift then tries only shifts that are multiples of round(scale / 2) px (every
 shift below a scale of 3, about 9 x 9 of them above) and Gaussians wider than 24 px are taken on
-block averages (``smooth``). On 12-megapixel photos (a scale of 10.8) one view's oracle shift
-would take about 40 minutes with every shift (2,025 of them, 1.2 s each), 17 s with the bounded
+block averages (``smooth``). On 12-megapixel photos (a scale of 10.2) one view's oracle shift
+would take about 32 minutes with every shift (1,681 of them, 1.15 s each), 17 s with the bounded
 grid.
 
 Picture ``docs/leave_one_out_real.png``: per left-out view, photo | before | after | ... | the
@@ -176,9 +176,9 @@ def smooth(image, sigma):
     sqrt(sigma^2 - (b^2 - 1) / 12) / b blocks, interpolated back bilinearly at the pixel
     centres (which widens it by about b^2 / 6 more, 0.1 % of sigma). The image is first
     mirrored by more than the Gaussian's reach on every side, as ndimage's ``reflect`` does,
-    so the blocks' own edges are out of reach. A 12-megapixel face's sigma of 86 pixels (the
-    breakdown's 8 px at 10.8 times multiview_dev's face) took 32 s a call directly; what it
-    keeps varies over dozens of pixels."""
+    so the blocks' own edges are out of reach. A sigma of 86 pixels on a 12-megapixel photo
+    (the breakdown's 8 px at about 10 times multiview_dev's face) took 32 s a call directly;
+    what it keeps varies over dozens of pixels."""
     from scipy import ndimage
 
     image = np.asarray(image, np.float64)
