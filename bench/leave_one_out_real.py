@@ -250,9 +250,10 @@ def oracle_selection_psnr(per_view, valid, fallback_s, photo_s, mask):
     own colours could give at each pixel, photo k as the oracle: per pixel the other photo
     (its colours reprojected through the fitted head, gains applied) closest to photo k
     (choice), or the best convex combination of the two closest (blend); where no other photo
-    sees the pixel, the prediction ``fallback_s``."""
-    err = np.stack([np.where(v, ((c - photo_s) ** 2).mean(axis=2), np.inf) for c, v in zip(per_view, valid)])
-    fallback = ((fallback_s - photo_s) ** 2).mean(axis=2)
+    sees the pixel, the prediction ``fallback_s``. Images (..., 3) with ``mask`` of their first
+    axes: whole (H, W, 3) images, or the (N, 3) pixels of a region with an (N,) mask."""
+    err = np.stack([np.where(v, ((c - photo_s) ** 2).mean(axis=-1), np.inf) for c, v in zip(per_view, valid)])
+    fallback = ((fallback_s - photo_s) ** 2).mean(axis=-1)
     order = np.argsort(err, axis=0)
     best = np.take_along_axis(err, order[:1], axis=0)[0]
     choice = np.where(np.isfinite(best), best, fallback)
@@ -263,11 +264,118 @@ def oracle_selection_psnr(per_view, valid, fallback_s, photo_s, mask):
         b = np.take_along_axis(stack, order[1][None, ..., None], axis=0)[0]
         second = np.take_along_axis(err, order[1:2], axis=0)[0]
         d = b - a
-        t = np.clip(((photo_s - a) * d).sum(axis=2) / np.maximum((d * d).sum(axis=2), 1e-12), 0.0, 1.0)
-        mixed = ((a + t[..., None] * d - photo_s) ** 2).mean(axis=2)
+        t = np.clip(((photo_s - a) * d).sum(axis=-1) / np.maximum((d * d).sum(axis=-1), 1e-12), 0.0, 1.0)
+        mixed = ((a + t[..., None] * d - photo_s) ** 2).mean(axis=-1)
         blend = np.where(np.isfinite(second), mixed, choice)
     to_db = lambda e: float(10 * np.log10(1.0 / e[mask].mean()))
     return to_db(choice), to_db(blend)
+
+
+#: Photos up to this many pixels on their longer side are compared whole (multiview_dev's 224,
+#: the dry runs' 800: every figure recorded); larger ones on the face's box (``working_box``).
+WHOLE_PHOTO_PX = 1024
+#: The pictures' tiles are averaged down to at most this many pixels a side (``_tile``).
+TILE_PX = 1024
+
+
+def working_box(face, scale):
+    """(rows, columns) slices of the photo the breakdown compares: the whole photo up to
+    WHOLE_PHOTO_PX a side; larger, the face region's bounding box grown by m = 24 ``scale`` + 4
+    pixels (clipped to the photo).
+
+    The figures are then the whole photo's. Every filter over the region is normalised by the
+    region's own (``masked_lowpass``): outside it both are zero, in the box or beyond it, and the
+    box's mirrored edge puts the region's reflection 2 m away, beyond the widest Gaussian's reach
+    (8 ``scale``, 4 sigma: 32 ``scale``; its blocks 2 ``scale`` more). The oracle shift reads the
+    prediction 6 ``scale`` beyond the region. What differs: where the box meets the photo's edge,
+    a shift wraps round the box rather than round the photo, and the wide Gaussians' block grid
+    starts at the box's corner. On a 12-megapixel photo the box is about a third of the photo,
+    and so is each of the dozens of full-size images of one left-out view (the per-photo
+    renders, the oracles, the de-shaded photos), which took the process to 19.4 GB."""
+    H, W = face.shape
+    if max(H, W) <= WHOLE_PHOTO_PX:
+        return slice(0, H), slice(0, W)
+    rows, cols = np.flatnonzero(face.any(axis=1)), np.flatnonzero(face.any(axis=0))
+    if not len(rows):
+        return slice(0, H), slice(0, W)
+    m = int(np.ceil(24 * scale)) + 4
+    return (slice(max(rows[0] - m, 0), min(rows[-1] + 1 + m, H)),
+            slice(max(cols[0] - m, 0), min(cols[-1] + 1 + m, W)))
+
+
+def breakdown(V, T, tri_uvs, cameras, images, hulls, cosines, k, box, face, named_k, after, size, scale,
+              keep_tiles=True):
+    """The breakdown's entries of left-out view k (regions' shares, the oracles, the co-located
+    light, the bakes with photo k) and its picture tiles (photo | after | relit | field | their
+    errors; empty without ``keep_tiles``). ``box``: the part of photo k compared (``working_box``);
+    ``face``, ``named_k`` (the points of photo k, in the box's pixels) and ``after`` (the
+    prediction, linear) are cut to it. Its own function so that its images go when it returns."""
+    from bench.leave_one_out import render_texture_map
+    from core.colour import linear_to_srgb
+    from core.texture import bake_texture
+
+    cam, photo = cameras[k], images[k][box]
+    photo_s = linear_to_srgb(photo).astype(np.float64)
+    others = [j for j in range(len(cameras)) if j != k]
+    ocams, oimgs = [cameras[j] for j in others], [images[j] for j in others]
+    render = lambda *args: render_texture_map(*args)[0][box].copy()
+    after = after.astype(np.float64)
+    after_s = linear_to_srgb(after)
+    row = {}
+    err = ((after_s - photo_s) ** 2).mean(axis=2)
+    total = err[face].sum()
+    height, width = face.shape
+    row["shares"] = {r: (float(m.sum() / face.sum()), float(err[m].sum() / total))
+                     for r, m in region_masks(face, named_k, width, height, scale).items()}
+    low = masked_lowpass(after_s - photo_s, face, 2.0 * scale)
+    row["broad share"] = float(((low ** 2).mean(axis=2))[face].sum() / total)
+    del err, low
+    gain = channel_gain(after, photo, face)
+    row["oracle gain"] = psnr(linear_to_srgb(np.clip(after * gain, 0, 1)), photo_s, face)
+    field = (masked_lowpass(photo, face, 8.0 * scale)
+             / np.maximum(masked_lowpass(after, face, 8.0 * scale), 1e-4))
+    row["oracle field"] = psnr(linear_to_srgb(np.clip(after * field, 0, 1)), photo_s, face)
+    field_s = linear_to_srgb(np.clip(after * field, 0, 1)) * face[..., None]
+    del field
+    row["oracle shift"] = oracle_shift_psnr(after_s, photo_s, face, radius=max(1, int(round(2 * scale))),
+                                            block=2 * int(round(4 * scale)) + 1, step=max(1, int(round(scale / 2))))
+    gamma = shading_exponent(V, T, tri_uvs, ocams, oimgs, [hulls[j] for j in others])
+    shade = lambda j: np.maximum(cosines[j].astype(np.float64), 0.15)[..., None] ** gamma
+    delit = bake_texture(V, T, tri_uvs, ocams, [(images[j] / shade(j)).astype(np.float32) for j in others],
+                         size, **variants()["after"])
+    relit = render(V, T, tri_uvs, cam, delit.texture) * shade(k)[box]
+    del delit
+    row["gamma"] = gamma
+    row["co-located light"] = psnr(linear_to_srgb(np.clip(relit, 0, 1)), photo_s, face)
+    relit_s = linear_to_srgb(np.clip(relit, 0, 1))
+    row["co-located light, oracle gain"] = psnr(linear_to_srgb(np.clip(
+        relit * channel_gain(relit, photo, face), 0, 1)), photo_s, face)
+    del relit
+    # The oracle choice per pixel of the face region only ((N, 3) pixels, not images).
+    own = bake_texture(V, T, tri_uvs, ocams, oimgs, size, per_view=True, **variants()["after"])
+    per_view = [linear_to_srgb(render(V, T, tri_uvs, cam, t)[face]).astype(np.float64)
+                for t in own.per_view_textures]
+    valid = [render(V, T, tri_uvs, cam, np.repeat(w[..., None], 3, axis=2))[face][:, 0] > 0.01 for w in own.weights]
+    del own
+    row["oracle choice"], row["oracle blend"] = oracle_selection_psnr(
+        per_view, valid, after_s[face], photo_s[face], np.ones(int(face.sum()), bool))
+    del per_view, valid
+    row["k in the bake"] = psnr(linear_to_srgb(render(V, T, tri_uvs, cam, bake_texture(
+        V, T, tri_uvs, cameras, images, size, **variants()["after"]).texture)), photo_s, face)
+    row["all, mean"] = psnr(linear_to_srgb(render(V, T, tri_uvs, cam, bake_texture(
+        V, T, tri_uvs, cameras, images, size, blend="mean", strictness=0.0, equalise=False).texture)),
+        photo_s, face)
+    row["k alone"] = psnr(linear_to_srgb(render(V, T, tri_uvs, cam, bake_texture(
+        V, T, tri_uvs, [cam], [images[k]], size, **variants()["after"]).texture)), photo_s, face)
+    tiles = []
+    if keep_tiles:
+        # photo | after | after re-shaded for a light at the camera | after times the oracle
+        # field (what is left when the colour is right) | their errors
+        err_of = lambda image: np.repeat(np.clip(3.0 * np.sqrt(((image - photo_s) ** 2).sum(axis=2)) * face,
+                                                 0, 1)[..., None], 3, axis=2)
+        tiles = [_tile(t) for t in (photo_s, after_s, relit_s, field_s,
+                                    err_of(after_s), err_of(relit_s), err_of(field_s))]
+    return row, tiles
 
 
 def region_masks(face, named_points, width, height, scale=1.0):
@@ -300,7 +408,7 @@ def cos_map(V, T, N, cam):
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
     d = cam.center - P
     d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-30)
-    out = np.ones(tid.shape)
+    out = np.ones(tid.shape, np.float32)  # (float32: one per photo is kept, 48 MB each at 12 MP)
     out[hit] = (n * d).sum(axis=1)
     return out
 
@@ -388,11 +496,13 @@ def variants():
 
 
 def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, diagnostics=True, align=True,
-            smoothness="auto"):
+            smoothness="auto", keep_pictures=True):
     """Run the pipeline in ``work``; returns (rows, pictures, notes). ``size`` is for a face of
     REFERENCE_FACE_PIXELS; larger faces get a larger texture (powers of two, at most 2048).
     ``smoothness``: the "+ refine" columns' (``core.refine.refine_surface``), or "auto": chosen per
-    left-out view from the other photos (``core.refine_smoothness.choose_smoothness``)."""
+    left-out view from the other photos (``core.refine_smoothness.choose_smoothness``).
+    ``keep_pictures``: keep the pictures' tiles (``pictures`` and ``notes["breakdown"]``, 8-bit, at
+    most TILE_PX a side); without, both are empty."""
     from scipy import ndimage
     from threadpoolctl import threadpool_limits
 
@@ -442,20 +552,25 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
                 continue
             others = [j for j in range(len(cameras)) if j != k]
             ocams, oimgs = [cameras[j] for j in others], [images[j] for j in others]
-            photo = images[k]
-            photo_s = linear_to_srgb(photo).astype(np.float64)
             _, tid = render_texture_map(V, T, tri_uvs, cam, np.zeros((4, 4, 3), np.float32))
             face = ndimage.binary_erosion((tid >= 0) & hulls[k], iterations=1)
+            # Everything compared with photo k from here on is cut to ``box`` (the whole photo
+            # up to WHOLE_PHOTO_PX).
+            box = working_box(face, scale)
+            face, photo = face[box], images[k][box]
+            photo_s = linear_to_srgb(photo).astype(np.float64)
+            render = lambda *args: render_texture_map(*args)[0][box].copy()
             row = {"photo": names[k], "pixels": int(face.sum())}
             predictions = {}
             for label, kwargs in variants().items():
                 result = bake_texture(V, T, tri_uvs, ocams, oimgs, size, per_view=label == "after", **kwargs)
-                predictions[label] = render_texture_map(V, T, tri_uvs, cam, result.texture)[0]
+                predictions[label] = render(V, T, tri_uvs, cam, result.texture)
                 if label == "after":
                     row["reference"] = names[others[result.reference]]
                     # The add-on's view-dependent material on the same bake, seen from camera k.
                     predictions["view-dependent"] = render_view_dependent(
-                        V, T, tri_uvs, cam, result, view_cells(photo_directions(V, ocams), up=FIT_UP))[0]
+                        V, T, tri_uvs, cam, result, view_cells(photo_directions(V, ocams), up=FIT_UP))[0][box].copy()
+            del result
             if refine:
                 t1 = time.perf_counter()
                 chosen = smoothness
@@ -467,67 +582,30 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
                 notes.setdefault("refine_s", []).append(time.perf_counter() - t1)
                 result = bake_texture(refined, T, tri_uvs, ocams, oimgs, size, per_view=True, **variants()["after"])
                 # Pixels the refined head leaves uncovered count as black (a hole is an error).
-                predictions["after + refine"] = render_texture_map(refined, T, tri_uvs, cam, result.texture)[0]
+                predictions["after + refine"] = render(refined, T, tri_uvs, cam, result.texture)
+                cells = view_cells(photo_directions(refined, ocams), up=FIT_UP)
                 predictions["view-dependent + refine"] = render_view_dependent(
-                    refined, T, tri_uvs, cam, result, view_cells(photo_directions(refined, ocams), up=FIT_UP))[0]
+                    refined, T, tri_uvs, cam, result, cells)[0][box].copy()
+                del result
             # The view-dependent renders after the static textures, in the tables too.
             predictions = {label: predictions[label]
                            for label in sorted(predictions, key=lambda label: label.startswith("view-dependent"))}
             for label, pred in predictions.items():
                 row[label] = psnr(linear_to_srgb(pred), photo_s, face)
-            after = predictions["after"].astype(np.float64)
-            after_s = linear_to_srgb(after)
+            after_s = linear_to_srgb(predictions["after"].astype(np.float64))
             if diagnostics:
-                err = ((after_s - photo_s) ** 2).mean(axis=2)
-                total = err[face].sum()
-                row["shares"] = {r: (float(m.sum() / face.sum()), float(err[m].sum() / total))
-                                 for r, m in region_masks(face, named[names[k]], cam.width, cam.height, scale).items()}
-                low = masked_lowpass(after_s - photo_s, face, 2.0 * scale)
-                row["broad share"] = float(((low ** 2).mean(axis=2))[face].sum() / total)
-                gain = channel_gain(after, photo, face)
-                row["oracle gain"] = psnr(linear_to_srgb(np.clip(after * gain, 0, 1)), photo_s, face)
-                field = (masked_lowpass(photo, face, 8.0 * scale)
-                         / np.maximum(masked_lowpass(after, face, 8.0 * scale), 1e-4))
-                row["oracle field"] = psnr(linear_to_srgb(np.clip(after * field, 0, 1)), photo_s, face)
-                breakdown = {"field": linear_to_srgb(np.clip(after * field, 0, 1)) * face[..., None]}
-                row["oracle shift"] = oracle_shift_psnr(after_s, photo_s, face, radius=max(1, int(round(2 * scale))),
-                                                        block=2 * int(round(4 * scale)) + 1,
-                                                        step=max(1, int(round(scale / 2))))
-                gamma = shading_exponent(V, T, tri_uvs, ocams, oimgs, [hulls[j] for j in others])
-                shade = lambda j: np.maximum(cosines[j], 0.15)[..., None] ** gamma
-                delit = bake_texture(V, T, tri_uvs, ocams, [(images[j] / shade(j)).astype(np.float32) for j in others],
-                                     size, **variants()["after"])
-                relit = render_texture_map(V, T, tri_uvs, cam, delit.texture)[0] * shade(k)
-                row["gamma"] = gamma
-                row["co-located light"] = psnr(linear_to_srgb(np.clip(relit, 0, 1)), photo_s, face)
-                breakdown["relit"] = linear_to_srgb(np.clip(relit, 0, 1))
-                row["co-located light, oracle gain"] = psnr(linear_to_srgb(np.clip(
-                    relit * channel_gain(relit, photo, face), 0, 1)), photo_s, face)
-                own = bake_texture(V, T, tri_uvs, ocams, oimgs, size, per_view=True, **variants()["after"])
-                per_view = [linear_to_srgb(render_texture_map(V, T, tri_uvs, cam, t)[0]).astype(np.float64)
-                            for t in own.per_view_textures]
-                valid = [render_texture_map(V, T, tri_uvs, cam, np.repeat(w[..., None], 3, axis=2))[0][..., 0] > 0.01
-                         for w in own.weights]
-                row["oracle choice"], row["oracle blend"] = oracle_selection_psnr(per_view, valid, after_s, photo_s, face)
-                row["k in the bake"] = psnr(linear_to_srgb(render_texture_map(V, T, tri_uvs, cam, bake_texture(
-                    V, T, tri_uvs, cameras, images, size, **variants()["after"]).texture)[0]), photo_s, face)
-                row["all, mean"] = psnr(linear_to_srgb(render_texture_map(V, T, tri_uvs, cam, bake_texture(
-                    V, T, tri_uvs, cameras, images, size, blend="mean", strictness=0.0, equalise=False).texture)[0]),
-                    photo_s, face)
-                row["k alone"] = psnr(linear_to_srgb(render_texture_map(V, T, tri_uvs, cam, bake_texture(
-                    V, T, tri_uvs, [cam], [photo], size, **variants()["after"]).texture)[0]), photo_s, face)
+                named_k = {f: (x - box[1].start, y - box[0].start) for f, (x, y) in named[names[k]].items()}
+                entries, tiles = breakdown(V, T, tri_uvs, cameras, images, hulls, cosines, k, box, face, named_k,
+                                           predictions["after"], size, scale, keep_tiles=keep_pictures)
+                row.update(entries)
+                if keep_pictures:
+                    notes.setdefault("breakdown", {})[names[k]] = tiles
             rows.append(row)
-            if diagnostics:
-                # photo | after | after re-shaded for a light at the camera | after times the oracle
-                # field (what is left when the colour is right) | their errors
-                err_of = lambda image: np.repeat(np.clip(3.0 * np.sqrt(((image - photo_s) ** 2).sum(axis=2)) * face,
-                                                         0, 1)[..., None], 3, axis=2)
-                notes.setdefault("breakdown", {})[names[k]] = [_tile(t) for t in (
-                    photo_s, after_s, breakdown["relit"], breakdown["field"],
-                    err_of(after_s), err_of(breakdown["relit"]), err_of(breakdown["field"]))]
-            error = np.sqrt(((after_s - photo_s) ** 2).sum(axis=2)) * face
-            pictures[names[k]] = [_tile(t) for t in ([photo_s] + [linear_to_srgb(p) for p in predictions.values()]
-                                                     + [np.repeat(np.clip(3.0 * error, 0, 1)[..., None], 3, axis=2)])]
+            if keep_pictures:
+                error = np.sqrt(((after_s - photo_s) ** 2).sum(axis=2)) * face
+                tiles = ([photo_s] + [linear_to_srgb(p) for p in predictions.values()]
+                         + [np.repeat(np.clip(3.0 * error, 0, 1)[..., None], 3, axis=2)])
+                pictures[names[k]] = [_tile(t) for t in tiles]
     notes["labels"] = list(predictions)
     return rows, pictures, notes
 
@@ -548,17 +626,19 @@ def run(quick=False, photos=None, points=None, picture=None, no_align=False):
         return "Skipped: the detector's environment is absent (make .venv-detect, or give --points)."
     work = pathlib.Path(tempfile.mkdtemp(prefix="facesynth-bench-loo-real-"))
     size = 256 if quick else SIZE
+    recorded = photos is None and not no_align  # the recorded run writes its pictures to docs/
     try:
-        rows, pictures, notes = measure(work, photos_dir, points, size=size, align=not no_align)
+        rows, pictures, notes = measure(work, photos_dir, points, size=size, align=not no_align,
+                                        keep_pictures=recorded or bool(picture))
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    if photos is None and not no_align:  # the recorded run's pictures only
+    if recorded:
         _picture(pictures, PICTURE)
         if notes.get("breakdown"):
             _picture(notes.pop("breakdown"), BREAKDOWN_PICTURE)
     elif picture:
         _picture(pictures, pathlib.Path(picture), crop=None)
-    return report(rows, notes, photos_dir, notes.get("size", size), picture_written=(photos is None and not no_align) or bool(picture))
+    return report(rows, notes, photos_dir, notes.get("size", size), picture_written=recorded or bool(picture))
 
 
 def report(rows, notes, photos_dir, size, picture_written=True):
@@ -676,10 +756,14 @@ def reading(rows, labels):
 
 
 def _tile(image):
-    """An sRGB picture tile kept as 8 bits: up to 15 of them per left-out view (7 with the
-    diagnostics), at the photo's size; as float64 about 12 GB for the 8 photos of 1800 x 2400 of
-    docs/benchmarks.md (the process peaked at 14.7 GB); 8 bits: an eighth."""
-    return np.round(np.clip(image, 0, 1) * 255).astype(np.uint8)
+    """An sRGB picture tile kept as 8 bits, averaged down by b x b blocks to at most TILE_PX a
+    side: up to 15 of them per left-out view (7 with the diagnostics); as float64 at the photo's
+    size about 12 GB for the 8 photos of 1800 x 2400 of docs/benchmarks.md (the process peaked
+    at 14.7 GB), and at 8 bits still 4.3 GB for 8 of 12 megapixels."""
+    from core.working_resolution import block_mean
+
+    b = -(-max(image.shape[:2]) // TILE_PX)
+    return np.round(np.clip(block_mean(np.asarray(image), b), 0, 1) * 255).astype(np.uint8)
 
 
 def _picture(pictures, path, crop=((28, 204), (40, 184)), colours=112):
