@@ -85,7 +85,9 @@ hours, the oracle shift then tries only shifts that are multiples of round(scale
 shift below a scale of 3, about 9 x 9 of them above) and Gaussians wider than 24 px are taken on
 block averages (``smooth``). On 12-megapixel photos (a scale of 10.2) one view's oracle shift
 would take about 32 minutes with every shift (1,681 of them, 1.15 s each), 17 s with the bounded
-grid.
+grid. So that they fit in memory, a photo larger than 1024 px a side is compared on the face's
+box only (``working_box``: the same figures), the oracle choice on the face's pixels only, and
+the picture's tiles are averaged down to 1024 px a side and kept only when a picture is written.
 
 Picture ``docs/leave_one_out_real.png``: per left-out view, photo | before | after | ... | the
 error of after over the face region.
@@ -291,7 +293,8 @@ def working_box(face, scale):
     a shift wraps round the box rather than round the photo, and the wide Gaussians' block grid
     starts at the box's corner. On a 12-megapixel photo the box is about a third of the photo,
     and so is each of the dozens of full-size images of one left-out view (the per-photo
-    renders, the oracles, the de-shaded photos), which took the process to 19.4 GB."""
+    renders, the oracles, the de-shaded photos), which took the process to 19.4 GB (8.4 GB with
+    the box and the other changes of docs/benchmarks.md, "12-megapixel photos")."""
     H, W = face.shape
     if max(H, W) <= WHOLE_PHOTO_PX:
         return slice(0, H), slice(0, W)
