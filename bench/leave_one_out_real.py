@@ -289,9 +289,10 @@ def working_box(face, scale):
     region's own (``masked_lowpass``): outside it both are zero, in the box or beyond it, and the
     box's mirrored edge puts the region's reflection 2 m away, beyond the widest Gaussian's reach
     (8 ``scale``, 4 sigma: 32 ``scale``; its blocks 2 ``scale`` more). The oracle shift reads the
-    prediction 6 ``scale`` beyond the region. What differs: where the box meets the photo's edge,
-    a shift wraps round the box rather than round the photo, and the wide Gaussians' block grid
-    starts at the box's corner. On a 12-megapixel photo the box is about a third of the photo,
+    prediction 6 ``scale`` beyond the region. The box's corner sits on the wide Gaussians' block
+    grid (multiples of their blocks, as on the whole photo). What differs: where the box meets
+    the photo's edge, a shift wraps round the box rather than round the photo. On a 12-megapixel
+    photo the box is about a third of the photo,
     and so is each of the dozens of full-size images of one left-out view (the per-photo
     renders, the oracles, the de-shaded photos), which took the process to 19.4 GB (8.4 GB with
     the box and the other changes of docs/benchmarks.md, "12-megapixel photos")."""
@@ -302,8 +303,16 @@ def working_box(face, scale):
     if not len(rows):
         return slice(0, H), slice(0, W)
     m = int(np.ceil(24 * scale)) + 4
-    return (slice(max(rows[0] - m, 0), min(rows[-1] + 1 + m, H)),
-            slice(max(cols[0] - m, 0), min(cols[-1] + 1 + m, W)))
+    # The corner on the block grid of both wide Gaussians (``smooth``'s b for 2 and 8 ``scale``).
+    blocks = [max(1, int(sigma // 8)) if sigma > WIDE_SIGMA else 1 for sigma in (2.0 * scale, 8.0 * scale)]
+    grid = int(np.lcm.reduce(blocks))
+    start = lambda first: max(first - m, 0) // grid * grid
+    return (slice(start(rows[0]), min(rows[-1] + 1 + m, H)), slice(start(cols[0]), min(cols[-1] + 1 + m, W)))
+
+
+def points_in_box(named_points, box):
+    """Feature name -> (x, y) in pixels of the box (``working_box``'s slices) rather than the photo."""
+    return {name: (x - box[1].start, y - box[0].start) for name, (x, y) in named_points.items()}
 
 
 def breakdown(V, T, tri_uvs, cameras, images, hulls, cosines, k, box, face, named_k, after, size, scale,
@@ -505,7 +514,7 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
     ``smoothness``: the "+ refine" columns' (``core.refine.refine_surface``), or "auto": chosen per
     left-out view from the other photos (``core.refine_smoothness.choose_smoothness``).
     ``keep_pictures``: keep the pictures' tiles (``pictures`` and ``notes["breakdown"]``, 8-bit, at
-    most TILE_PX a side); without, both are empty."""
+    most TILE_PX a side); without, ``pictures`` is empty and ``notes`` has no "breakdown"."""
     from scipy import ndimage
     from threadpoolctl import threadpool_limits
 
@@ -597,8 +606,8 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
                 row[label] = psnr(linear_to_srgb(pred), photo_s, face)
             after_s = linear_to_srgb(predictions["after"].astype(np.float64))
             if diagnostics:
-                named_k = {f: (x - box[1].start, y - box[0].start) for f, (x, y) in named[names[k]].items()}
-                entries, tiles = breakdown(V, T, tri_uvs, cameras, images, hulls, cosines, k, box, face, named_k,
+                entries, tiles = breakdown(V, T, tri_uvs, cameras, images, hulls, cosines, k, box, face,
+                                           points_in_box(named[names[k]], box),
                                            predictions["after"], size, scale, keep_tiles=keep_pictures)
                 row.update(entries)
                 if keep_pictures:

@@ -41,7 +41,8 @@ def main():
     check.prepare = lambda *_a, **_k: (points, cameras, {"fit": "stored", "align": str(cameras), "pipeline_s": 0.0})
     smoothness = "auto" if args.refine_smoothness in (None, "auto") else float(args.refine_smoothness)
     rows, _, notes = check.measure(pathlib.Path(args.work), pathlib.Path(args.photos), points,
-                                   refine=not args.no_refine, diagnostics=False, smoothness=smoothness)
+                                   refine=not args.no_refine, diagnostics=False, smoothness=smoothness,
+                                   keep_pictures=False)
     for label in [k for k in rows[0] if isinstance(rows[0][k], float)]:
         values = [row[label] for row in rows]
         print(f"{label:26s} median {np.median(values):.2f} lowest {min(values):.2f}   "

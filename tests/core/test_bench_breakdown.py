@@ -5,7 +5,7 @@ import numpy as np
 from scipy import ndimage
 
 from bench.leave_one_out_real import (WHOLE_PHOTO_PX, WIDE_SIGMA, masked_lowpass, oracle_selection_psnr,
-                                      oracle_shift_psnr, working_box)
+                                      oracle_shift_psnr, points_in_box, region_masks, working_box)
 
 
 def _brute_force_shift(pred, photo, mask, radius, block, step):
@@ -78,6 +78,23 @@ def test_a_large_photo_compared_on_the_face_box_gives_the_whole_photos_figures()
         r, block, step = max(1, int(round(2 * scale))), 2 * int(round(4 * scale)) + 1, max(1, int(round(scale / 2)))
         assert abs(oracle_shift_psnr(pred[box], photo[box], face[box], r, block, step)
                    - _brute_force_shift(pred, photo, face, r, block, step)) < 1e-9
+    # wider Gaussians (on blocks, scale 4 and 5: blocks of 4 and 5 px) give the same floats too:
+    # the box's corner is on their block grid
+    for scale in (4.0, 5.0):
+        box = working_box(face, scale)
+        assert box[0].start % int(scale) == 0 and box[1].start % int(scale) == 0 and box[0].start > 0
+        whole = masked_lowpass(photo, face, 8.0 * scale)[face]
+        assert np.abs(masked_lowpass(photo[box], face[box], 8.0 * scale)[face[box]] - whole).max() < 1e-9
+        off_grid = (slice(box[0].start + 1, box[0].stop), box[1])
+        assert np.abs(masked_lowpass(photo[off_grid], face[off_grid], 8.0 * scale)[face[off_grid]] - whole).max() > 1e-6
+    # the breakdown's regions (discs round the named points) in the box are the photo's, cut
+    named = {"eye_left_outer": (380.5, 540.0), "eye_right_outer": (530.0, 545.5), "brow_left_outer": (370.0, 480.0),
+             "mouth_left": (410.0, 720.0), "nose_tip": (452.0, 640.0)}
+    box = working_box(face, 2.0)
+    whole = region_masks(face, named, W, H, scale=2.0)
+    cut = region_masks(face[box], points_in_box(named, box), box[1].stop - box[1].start, box[0].stop - box[0].start,
+                       scale=2.0)
+    assert all(np.array_equal(cut[name], whole[name][box]) for name in whole) and whole["eyes"].sum() > 100
     # a photo up to WHOLE_PHOTO_PX a side is compared whole
     small = face[:WHOLE_PHOTO_PX, :WHOLE_PHOTO_PX]
     assert working_box(small, 3.0) == (slice(0, small.shape[0]), slice(0, small.shape[1]))
