@@ -292,10 +292,10 @@ def working_box(face, scale):
     prediction 6 ``scale`` beyond the region. The box's corner sits on the wide Gaussians' block
     grid (multiples of their blocks, as on the whole photo). What differs: where the box meets
     the photo's edge, a shift wraps round the box rather than round the photo. On a 12-megapixel
-    photo the box is about a third of the photo,
-    and so is each of the dozens of full-size images of one left-out view (the per-photo
-    renders, the oracles, the de-shaded photos), which took the process to 19.4 GB (8.4 GB with
-    the box and the other changes of docs/benchmarks.md, "12-megapixel photos")."""
+    photo the box is about a third of the photo, and so is each of the dozens of full-size images
+    of one left-out view (the per-photo renders, the oracles, the de-shaded photos), which took
+    the process to 19.4 GB (8.4 GB with the box and the other changes of docs/benchmarks.md,
+    "12-megapixel photos")."""
     H, W = face.shape
     if max(H, W) <= WHOLE_PHOTO_PX:
         return slice(0, H), slice(0, W)
