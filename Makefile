@@ -14,7 +14,7 @@ ZIP := dist/facesynth-$(VERSION).zip
 DETECTOR_ZIP := dist/facesynth_detector-$(VERSION)-linux_x64.zip
 SOURCES := $(shell find core facesynth_addon -name '*.py' -o -name '*.json' -o -name '*.obj') __init__.py blender_manifest.toml
 
-.PHONY: demo test test-core test-numpy2 test-blender test-detect extension extension-split extension-detector extension-detector-all wheel bench clean .venv-detect
+.PHONY: demo test test-core test-numpy2 test-blender test-detect extension extension-split extension-detector extension-detector-all wheel bench bench-env score score-photos-given clean .venv-detect
 
 demo: $(ZIP)
 	$(BLENDER_PY) scripts/demo.py --zip $(ZIP) --out out $(if $(PHOTOS),--photos $(PHOTOS)) $(if $(POINTS),--points $(POINTS))
@@ -76,9 +76,24 @@ wheels/.done: requirements/wheels.txt .venv-core/.done
 	$(CORE_PY) scripts/fetch_wheels.py requirements/wheels.txt wheels
 	touch $@
 
-bench: .venv-core/.done .venv-blender/.done $(ZIP)
-	.venv-core/bin/pip install -q -r requirements/bench.txt
+bench: bench-env .venv-blender/.done $(ZIP)
 	$(CORE_PY) -m bench
+
+# The benchmarks' baselines and BLAS pinning (requirements/bench.txt), added to .venv-core.
+bench-env: .venv-core/.bench-done
+
+.venv-core/.bench-done: requirements/bench.txt .venv-core/.done
+	.venv-core/bin/pip install -q -r requirements/bench.txt
+	touch $@
+
+# The held-back check on a folder of photos (bench/README.md): each photo left out in turn.
+#   make score PHOTOS=DIR [POINTS=points.json] [PICTURE=P.png]
+# Without POINTS the points are detected, so the detector's environment is set up too.
+score-photos-given:
+	@test -n "$(PHOTOS)" || { echo "make score: give PHOTOS=DIR (a folder of photos of one person)" >&2; exit 2; }
+
+score: score-photos-given bench-env $(if $(POINTS),,.venv-detect/.done)
+	$(CORE_PY) -m bench leave_one_out_real --photos $(PHOTOS) $(if $(POINTS),--points $(POINTS)) $(if $(PICTURE),--picture $(PICTURE))
 
 .venv-%/.done: requirements/%.txt
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info[:2] == (3, 11) else "$(PYTHON) is Python %d.%d: bpy==5.0.1 needs CPython 3.11 (make PYTHON=/path/to/python3.11 ...)" % sys.version_info[:2])'

@@ -19,6 +19,9 @@ from core.errors import InputError
 
 from . import BENCHMARKS, load
 
+# The modules of requirements/bench.txt: scikit-learn (a baseline) and threadpoolctl (BLAS pinned).
+BENCH_REQUIREMENTS = ("sklearn", "threadpoolctl")
+
 DOC = pathlib.Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 
 
@@ -76,6 +79,13 @@ def main(argv=None):
             body = module.run(quick=args.quick, **options)
         except InputError as error:  # bad --photos/--points: one line, as the core's commands do
             print(f"python -m bench {module.NAME}: {error}", file=sys.stderr)
+            return 2
+        except ModuleNotFoundError as error:
+            if error.name not in BENCH_REQUIREMENTS:
+                raise
+            # requirements/bench.txt is not in .venv-core until `make bench` or `make bench-env`.
+            print(f"python -m bench {module.NAME}: needs {error.name}, which {sys.executable} does not have "
+                  "(make bench-env adds requirements/bench.txt to .venv-core)", file=sys.stderr)
             return 2
         print(body)
         if not args.quick and not options:

@@ -622,19 +622,34 @@ def measure(work, photos_dir=PHOTOS, points_file=None, size=SIZE, refine=True, d
     return rows, pictures, notes
 
 
+def _check_inputs(photos_dir, points, picture):
+    """Refuse a scoring run on the user's photos before the long work starts, naming the file and
+    the problem (``InputError``): too few photos, a points file that does not read, no detector
+    to find the points, a picture that cannot be written."""
+    from core.detect import list_photos
+    from core.errors import InputError
+    from core.formats import read_points
+
+    found = list_photos(photos_dir)  # InputError naming the folder when missing or empty
+    if len(found) < 3:
+        raise InputError(f"{len(found)} photo(s); leaving one out needs at least 3 of one person",
+                         source=str(photos_dir))
+    if points is not None:
+        read_points(points)  # InputError naming the file: missing, not JSON, not a points file
+    elif not detect_python().exists():
+        raise InputError(f"no --points and no detector to find them ({detect_python()} is absent): "
+                         "run make .venv-detect, or give --points", source=str(photos_dir))
+    if picture is not None and not pathlib.Path(picture).resolve().parent.is_dir():
+        raise InputError("cannot write the picture: its folder does not exist", source=str(picture))
+
+
 def run(quick=False, photos=None, points=None, picture=None, no_align=False):
     photos_dir = pathlib.Path(photos) if photos else PHOTOS
     if photos is None and not photos_dir.is_dir():
         return f"Skipped: {photos_dir} is absent (see README, 'Test data')."
     if photos is not None:
-        from core.detect import list_photos
-        from core.errors import InputError
-
-        found = list_photos(photos_dir)  # InputError naming the folder when missing or empty
-        if len(found) < 3:
-            raise InputError(f"{len(found)} photo(s); leaving one out needs at least 3 of one person",
-                             source=str(photos_dir))
-    if points is None and not detect_python().exists():
+        _check_inputs(photos_dir, points, picture)
+    elif points is None and not detect_python().exists():
         return "Skipped: the detector's environment is absent (make .venv-detect, or give --points)."
     work = pathlib.Path(tempfile.mkdtemp(prefix="facesynth-bench-loo-real-"))
     size = 256 if quick else SIZE
