@@ -27,6 +27,7 @@ core.errors.InputError: landmarks.json: nose_tip: vertex index 3 outside 0..1 (t
 from dataclasses import dataclass, field
 import json
 import math
+import os
 import pathlib
 import re
 import warnings
@@ -336,8 +337,17 @@ def parse_points(data, source="points.json", base_dir=None):
     ctx = _Ctx(source)
     photos_raw = _top_level_list(ctx, data, "photos", "photos", "{\"photos\": [...]}", {"initial"})
     photos = []
+    first_of = {}  # image path -> the first photo naming it
     for i, raw in enumerate(photos_raw):
-        photos.append(_parse_photo_points(ctx, f"photos[{i}]", raw))
+        photo = _parse_photo_points(ctx, f"photos[{i}]", raw)
+        # One image under two photos is a copy-paste slip: the second camera would be fitted to
+        # the first photo's points and its pixels baked through the wrong camera.
+        key = os.path.normpath(os.path.join(str(base_dir or ""), photo.image))
+        if key in first_of:
+            ctx.fail(f"photos[{i}].image", f"{_show(photo.image)} is photos[{first_of[key]}]'s image too; "
+                     "each photo needs its own")
+        first_of[key] = i
+        photos.append(photo)
     initial = None
     if data.get("initial") is not None:
         raw = data["initial"]

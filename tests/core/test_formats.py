@@ -91,6 +91,14 @@ def test_points_rejections_name_file_path_and_expectation(path, value, delete, m
     assert message in error_of(parse_points, mutate(POINTS, path, value, delete), "points.json")
 
 
+@pytest.mark.parametrize("second", ["front.jpg", "./front.jpg", "sub/../front.jpg"])
+def test_one_image_under_two_photos_is_refused(second):
+    # A copy-paste slip that would fit the second camera to the first photo's pixels.
+    message = error_of(parse_points, mutate(POINTS, ["photos", 1, "image"], second), "points.json")
+    assert message.startswith("points.json: photos[1].image: ") and "photos[0]'s image too" in message
+    assert parse_points(mutate(POINTS, ["photos", 1, "image"], "other/front.jpg"), "points.json")
+
+
 def test_initial_features_not_placed_yet_only_warn():
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
