@@ -953,6 +953,66 @@ def main_material(tri_materials, tri_uvs, tile=1001):
     return int(np.argmax(np.bincount(mats[keep])))
 
 
+#: A bake's peak memory per texel of the map, in bytes: a fixed part, a part per photo, and with
+#: ``per_view`` each photo's own texture and weight (float32 RGB + weight). Measured as the growth of
+#: the peak resident memory of ``python -m core bake`` from 1024² to 2048² (and 4096²), a fitted
+#: default head, photos of 600 x 800 (2026-12-25): 156, 197 and 268 bytes a texel from 2, 4 and 8
+#: photos (266 from 2048² to 4096²), 390 with --per-view from 8.
+BAKE_BYTES_PER_TEXEL = 115
+BAKE_BYTES_PER_TEXEL_PER_PHOTO = 20
+PER_VIEW_BYTES_PER_TEXEL_PER_PHOTO = 16
+
+
+def available_memory():
+    """Bytes of memory free for a new computation (Linux: ``MemAvailable``; elsewhere the machine's
+    physical memory), or None when the system does not say."""
+    try:
+        with open("/proc/meminfo") as meminfo:
+            for line in meminfo:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        import os
+
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def bake_memory(size, n_photos, photo_pixels=0, per_view=False):
+    """Estimated peak bytes of ``bake_texture`` at ``size`` x ``size`` from ``n_photos`` photos of
+    ``photo_pixels`` pixels in all (8-bit RGB, linearised where sampled: 4 bytes a pixel)."""
+    per_photo = BAKE_BYTES_PER_TEXEL_PER_PHOTO + (PER_VIEW_BYTES_PER_TEXEL_PER_PHOTO if per_view else 0)
+    per_texel = BAKE_BYTES_PER_TEXEL + per_photo * int(n_photos)
+    return int(size) ** 2 * per_texel + 4 * int(photo_pixels)
+
+
+def check_bake_memory(size, n_photos, photo_pixels=0, per_view=False, available=None):
+    """Refuse (``InputError``) a bake that cannot fit in the memory there is, before it starts: a
+    16384² map needs about 70 GB, and a process the system kills for memory loses the artist's
+    unsaved work. ``available`` defaults to ``available_memory()``; unknown, nothing is refused.
+
+    Examples
+    --------
+    >>> check_bake_memory(2048, 5, available=2 * 2**30)
+    >>> check_bake_memory(8192, 5, available=2 * 2**30)
+    Traceback (most recent call last):
+    ...
+    core.errors.InputError: a 8192 x 8192 bake needs about 13.4 GB of memory and 2.0 GB is free: bake at 2048 x 2048 or less
+    """
+    available = available_memory() if available is None else available
+    need = bake_memory(size, n_photos, photo_pixels, per_view)
+    if available is None or need <= available:
+        return
+    fits = 16
+    while fits * 2 <= size and bake_memory(fits * 2, n_photos, photo_pixels, per_view) <= available:
+        fits *= 2
+    raise InputError(f"a {size} x {size} bake needs about {need / 2**30:.1f} GB of memory and "
+                     f"{available / 2**30:.1f} GB is free: bake at {fits} x {fits} or less")
+
+
 def _check_images(cameras, images):
     if len(cameras) != len(images):
         raise InputError(f"{len(cameras)} cameras but {len(images)} images")
@@ -1202,6 +1262,7 @@ def bake_texture(vertices, triangles, tri_uvs, cameras, images, size=2048, *, pe
     size = int(size)
     images = _check_images(cameras, images)
     K = len(cameras)
+    check_bake_memory(size, K, sum(int(np.prod(im.shape[:2])) for im in images), per_view=per_view)
     if blend not in ("select", "mean"):
         raise InputError(f"blend must be 'select' or 'mean', got {blend!r}")
     if levelling not in ("local", "consensus", "global"):

@@ -102,7 +102,7 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
     from ..formats import read_cameras
     from ..imageio import encode_png, photo_size, read_photo
     from ..obj import ObjMesh, obj_text, read_obj
-    from ..texture import bake_texture, cylindrical_tri_uvs, main_material, udim_tiles
+    from ..texture import bake_texture, check_bake_memory, cylindrical_tri_uvs, main_material, udim_tiles
 
     size = int(size)
     if not 16 <= size <= 16384:
@@ -157,7 +157,7 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
         # (what a bake that saw nothing says below, said before the work)
         raise InputError(NOTHING_SEEN.format("" if face_mask is None else " (its chosen faces)"),
                          source=str(mesh_path))
-    paths = []
+    paths, photo_pixels = [], 0
     for i, cam in enumerate(cameras):
         path = cams_file.base_dir / cam.image
         if not path.is_file():
@@ -167,6 +167,8 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
             raise InputError(f"photos[{i}]: the photo {cam.image} is {w} x {h} pixels but cameras.json "
                              f"says {cam.width} x {cam.height}", source=str(cameras_path))
         paths.append(path)
+        photo_pixels += w * h
+    check_bake_memory(size, len(cameras), photo_pixels, per_view=per_view)  # before reading any pixels
     import concurrent.futures
     import os
 

@@ -82,11 +82,15 @@ def run(args):
 
     if args.scale is not None and args.kernel in SCALED_KERNELS and not (args.scale > 0 and args.scale < float("inf")):
         raise InputError(f"--scale: the RBF scale must be a positive number, got {args.scale:g}")
-    if args.bake and not 16 <= args.size <= 16384:  # as bake checks it, but before the fit
+    if not 16 <= args.size <= 16384:  # as bake checks it, but before the fit
         raise InputError(f"--size must be between 16 and 16384 texels, got {args.size}")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         points = fit_points(read_points(args.points))   # proposals (projected, mirrored) left out
+        if args.bake:  # as bake checks it, but before the fit
+            from ..texture import check_bake_memory
+
+            check_bake_memory(args.size, len(points.photos), sum(p.width * p.height for p in points.photos))
         mesh = read_obj(args.mesh)
         landmarks = read_landmarks(args.landmarks, n_vertices=mesh.n_vertices)
         if len(mesh.face_offsets) < 2:

@@ -89,6 +89,22 @@ def test_a_missing_photo_after_reopening_is_an_error_not_a_crash(project, tmp_pa
     assert bpy.context.scene.facesynth.texture is None
 
 
+def test_a_bake_too_large_for_the_free_memory_is_reported_before_it_starts(project, monkeypatch):
+    # 16384^2 needs about 60 GB: the artist is told which size fits, instead of Blender being
+    # killed for memory with the work unsaved. The free memory is set here, not the machine's.
+    import importlib
+
+    from blender_session import EXTENSION_MODULE
+
+    texture = importlib.import_module(f"{EXTENSION_MODULE}.core.texture")
+    run_fit(project)
+    monkeypatch.setattr(texture, "available_memory", lambda: 2 * 2**30)
+    with pytest.raises(RuntimeError, match=r"16384 x 16384 bake needs about .* GB of memory and 2.0 GB is free: "
+                                           r"bake at (1024|2048) x \1 or less"):
+        bpy.ops.facesynth.bake_texture(resolution=16384)
+    assert bpy.context.scene.facesynth.texture is None
+
+
 def test_undo_restores_the_scene_before_the_bake(project):
     scene, head = run_fit(project)
     bpy.ops.ed.undo_push(message="fitted")

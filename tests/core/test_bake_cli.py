@@ -597,3 +597,52 @@ def test_unknown_keys_are_one_warning_line_each(scene, tmp_path):
     assert warnings == [f"warning: {extra}: comment: unknown key ignored",
                         f"warning: {extra}: photos[0].lens: unknown key ignored"], run.stderr
     assert "FormatWarning" not in run.stderr and "warnings.warn" not in run.stderr
+
+
+def _core_with_memory(limit_bytes, *args):
+    """``python -m core ARGS`` in a process that sees ``limit_bytes`` of free memory."""
+    code = ("import sys; import core.texture as texture; "
+            f"texture.available_memory = lambda: {int(limit_bytes)}; "
+            f"from core.cli import main; sys.exit(main({[str(a) for a in args]!r}))")
+    return subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=300)
+
+
+def test_a_bake_larger_than_the_free_memory_is_refused_before_it_starts(scene, tmp_path):
+    cameras, mesh = scene
+    limit = 64 * 2**20
+    run = _core_with_memory(limit, "bake", "--cameras", cameras, "--mesh", mesh, "--out", tmp_path / "o",
+                            "--size", 4096)
+    line = _one_error_line(run)
+    assert "4096 x 4096 bake needs about" in line and "0.1 GB is free" in line, line
+    assert not (tmp_path / "o").exists()  # nothing written, not even the folder
+    suggested = int(line.rsplit("bake at ", 1)[1].split(" x ")[0])
+    assert 16 <= suggested < 4096
+    # The size it suggests bakes under the same limit, and twice that is refused too.
+    ok = _core_with_memory(limit, "bake", "--cameras", cameras, "--mesh", mesh, "--out", tmp_path / "ok",
+                           "--size", suggested)
+    assert ok.returncode == 0, ok.stderr
+    assert _decode(tmp_path / "ok" / "texture.png").shape[:2] == (suggested, suggested)
+    _one_error_line(_core_with_memory(limit, "bake", "--cameras", cameras, "--mesh", mesh, "--out", tmp_path / "o2",
+                                      "--size", 2 * suggested))
+
+
+def test_the_memory_estimate_is_near_what_a_bake_takes(scene, tmp_path):
+    # The check refuses what would not fit and little that would: its estimate of the growth of a
+    # bake from 1024^2 to 2048^2 is within -40 % and +20 % of how much the peak resident memory of a
+    # real bake process grows (this scene: +15 %; the default head from 8 photos: +1 %, core.texture).
+    from core.texture import bake_memory
+
+    cameras, mesh = scene
+    peaks = {}
+    for size in (1024, 2048):
+        code = ("import resource, subprocess, sys; "
+                f"subprocess.run([sys.executable, '-m', 'core', 'bake', '--cameras', {str(cameras)!r}, "
+                f"'--mesh', {str(mesh)!r}, '--out', {str(tmp_path / str(size))!r}, '--size', '{size}'], check=True); "
+                "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)")
+        run = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=300)
+        assert run.returncode == 0, run.stderr
+        peaks[size] = int(run.stdout.split()[-1]) * 1024  # ru_maxrss is in KiB on Linux
+    n_photos = len(json.loads(cameras.read_text())["photos"])
+    grown = peaks[2048] - peaks[1024]
+    estimated = bake_memory(2048, n_photos) - bake_memory(1024, n_photos)
+    assert 0.6 * grown <= estimated <= 1.2 * grown, (grown / 2**20, estimated / 2**20)
