@@ -21,6 +21,7 @@ import warnings
 
 NAME = "eigenfaces"
 HELP = "Eigenfaces: train on a gallery, recognise images, show the eigenfaces"
+MAX_SIDE = 1024  # --size's largest side
 
 
 def _size(text):
@@ -30,6 +31,9 @@ def _size(text):
             raise ValueError
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 92x112, got {text!r}") from None
+    if max(w, h) > MAX_SIDE:  # every image is held as a float64 row of w x h: 8 MB each at 1024 x 1024
+        raise argparse.ArgumentTypeError(f"at most {MAX_SIDE} pixels a side (Eigenfaces compare small images; "
+                                         f"the default's longer side is 128), got {text!r}")
     return (w, h)
 
 
