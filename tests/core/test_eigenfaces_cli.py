@@ -106,6 +106,14 @@ def test_exit_2_for_an_unreadable_image_leaves_the_old_model_untouched(orl_galle
     assert_one_line_error(run_core("recognize", "--model", model, broken / "s3" / "9.pgm"), "9.pgm")
 
 
+def test_exit_2_for_an_image_size_beyond_1024_a_side_before_any_image_is_read(tmp_path):
+    # 100000x100000 asked numpy for 7.28 TiB; no gallery is needed to refuse it.
+    for size in ("100000x100000", "92x1025"):
+        assert_one_line_error(run_core("train", "--gallery", tmp_path / "absent", "--out", tmp_path / "m.npz",
+                                       "--size", size), "--size", "at most 1024 pixels a side", size)
+    assert not (tmp_path / "m.npz").exists()
+
+
 def test_exit_2_for_a_model_file_that_is_not_ours(tmp_path, shared_data):
     probe = shared_data("orl_dev") / "s1" / "1.pgm"
     other = tmp_path / "other.npz"
