@@ -25,7 +25,9 @@ def add_arguments(parser):
 
     parser.add_argument("--neutral", required=True, help="the neutral fit's cameras.json (python -m core fit --out)")
     parser.add_argument("--mesh", required=True, help="the neutral fit's fitted.obj")
-    parser.add_argument("--landmarks", required=True, help="landmarks.json: feature name -> vertex index")
+    parser.add_argument("--landmarks", default=None,
+                        help="landmarks.json: feature name -> vertex index (default: the default head's own, "
+                             "when --mesh is a fit of it)")
     parser.add_argument("--points", required=True, help="points.json of the expression's photos")
     parser.add_argument("--name", default=None, help="the expression's name (default: the points file's name)")
     parser.add_argument("--out", required=True, help="output folder")
@@ -104,7 +106,16 @@ def run(args):
             _same_topology(mesh, read_obj(beside), args.mesh, str(beside))
         if len(mesh.face_offsets) < 2:
             raise InputError("the mesh has no faces", source=args.mesh)
-        landmarks = read_landmarks(args.landmarks)
+        landmarks_source = args.landmarks
+        if landmarks_source is None:  # the default head's, as fit gave them, or say what is missing
+            from ..generic_head import GENERIC_HEAD_LANDMARKS
+            from ..head_parts import parts_if_default_head
+
+            if parts_if_default_head(mesh.vertices) is None:
+                raise InputError("not a fit of the default head: give --landmarks, the landmarks.json its fit "
+                                 "was given", source=args.mesh)
+            landmarks_source = str(GENERIC_HEAD_LANDMARKS)
+        landmarks = read_landmarks(landmarks_source, n_vertices=mesh.n_vertices)
         points = read_points(args.points)
         single = _neutral_single_view(pathlib.Path(args.neutral).parent / "report.json")
         from ..head_parts import parts_if_default_head
@@ -114,7 +125,7 @@ def run(args):
             rigid_parts=parts_if_default_head(mesh.vertices),
             same_cameras=args.same_cameras, rigid_features=rigid, kernel=args.kernel, scale=args.scale,
             progress=_Progress() if sys.stderr.isatty() else None, source=args.points, mesh_source=args.mesh,
-            neutral_source=args.neutral, landmarks_source=args.landmarks, neutral_single_view=single,
+            neutral_source=args.neutral, landmarks_source=landmarks_source, neutral_single_view=single,
             **({} if args.same_cameras else {"refine": not args.no_refine, "max_passes": args.max_passes}))
     notes = [f"warning: {w.message}" for w in caught if issubclass(w.category, (FormatWarning, UserWarning))]
 

@@ -76,3 +76,35 @@ def test_mesh_without_landmarks_is_an_argument_error(tmp_path):
     result = run_core("fit", "--points", tmp_path / "p.json", "--mesh", GENERIC_HEAD_OBJ, "--out", tmp_path / "o")
     assert result.returncode == 2
     assert "give both --mesh and --landmarks" in result.stderr and len(result.stderr.strip().splitlines()) == 1
+
+
+def test_expression_takes_the_default_heads_landmarks_when_none_are_given(fitted, tmp_path):
+    # fit, refine and align fill --landmarks in for the default head; expression does too, so a
+    # default-head user never needs to find core/data/generic_head_landmarks.json.
+    from core.generic_head import GENERIC_HEAD_LANDMARKS
+
+    scene, folder, out, result = fitted
+    assert result.returncode == 0, result.stderr
+    session = folder / "points.json"  # the neutral's own photos as the session: no expression
+    common = ("expression", "--neutral", out / "cameras.json", "--mesh", out / "fitted.obj", "--points", session)
+    implicit = run_core(*common, "--out", tmp_path / "implicit")
+    assert implicit.returncode == 0, implicit.stderr
+    explicit = run_core(*common, "--landmarks", GENERIC_HEAD_LANDMARKS, "--out", tmp_path / "explicit")
+    assert explicit.returncode == 0, explicit.stderr
+    np.testing.assert_array_equal(read_obj(tmp_path / "implicit" / "expression.obj").vertices,
+                                  read_obj(tmp_path / "explicit" / "expression.obj").vertices)
+
+
+def test_expression_without_landmarks_on_another_mesh_is_exit_2_naming_it(fitted, tmp_path):
+    scene, folder, out, result = fitted
+    assert result.returncode == 0, result.stderr
+    alone = tmp_path / "alone"
+    alone.mkdir()
+    (alone / "cameras.json").write_text((out / "cameras.json").read_text())
+    other = tmp_path / "other.obj"
+    other.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\n")
+    run = run_core("expression", "--neutral", alone / "cameras.json", "--mesh", other, "--points",
+                   folder / "points.json", "--out", tmp_path / "o")
+    assert run.returncode == 2 and len(run.stderr.strip().splitlines()) == 1, run.stderr
+    assert "other.obj" in run.stderr and "give --landmarks" in run.stderr
+    assert not (tmp_path / "o").exists()
