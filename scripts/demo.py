@@ -44,6 +44,11 @@ brow raise -> smile transition beside the subject at the same true blend), ``dem
 ``demo_<expression>.png`` and ``demo_expressions.json`` beside it, ``demo.fbx``, ``demo.blend`` and
 ``report.json``.
 
+Each run starts from an empty ``--out``: what a previous run left there goes, so photos, pictures
+and expressions of another mode never stand beside this run's. A previous run that passed is kept
+in ``<out>.previous`` until this one passes too, so a failed run (bad points, say) does not take
+the last good ``demo.blend`` with it. A non-empty ``--out`` that no demo wrote is refused.
+
 Extending it (expressions, ...): write ``stage_<name>(demo) -> dict`` (what it returns goes
 into report.json; raise ``Unavailable`` when a part it needs is missing; add truth checks with
 ``demo.check``) and insert a ``Stage`` into ``STAGES``.
@@ -675,6 +680,50 @@ def run(demo, stages=STAGES):
     return report
 
 
+#: Written into ``--out`` at the start of a run: the folder is the demo's to empty next time.
+OUT_MARKER = ".facesynth-demo"
+
+
+def _is_demo_out(out):
+    return (out / OUT_MARKER).is_file() or (out / "report.json").is_file()
+
+
+def _passed(out):
+    try:
+        return bool(json.loads((out / "report.json").read_text()).get("passed"))
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def fresh_out(out):
+    """Empty ``out`` for a new run. A previous run there that passed moves to ``<out>.previous``
+    (replacing an older one); one that did not is deleted. Returns the ``.previous`` folder, or
+    None. ``ValueError`` when ``out`` is not empty and no demo wrote it (it is not ours to empty)."""
+    previous = out.with_name(out.name + ".previous")
+    if out.is_dir() and any(out.iterdir()):
+        if not _is_demo_out(out):
+            raise ValueError(f"--out {out}: the folder is not empty and no demo wrote it; give a new or empty folder")
+        if _passed(out):
+            shutil.rmtree(previous, ignore_errors=True)
+            out.rename(previous)
+        else:
+            shutil.rmtree(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / OUT_MARKER).write_text("Written by scripts/demo.py: its next run empties this folder.\n")
+    return previous if previous.is_dir() else None
+
+
+def finish_out(previous, passed):
+    """After a run: a run that passed makes the ``.previous`` one redundant; one that did not
+    leaves it, and says where the last good results are."""
+    if previous is None:
+        return
+    if passed:
+        shutil.rmtree(previous, ignore_errors=True)
+    else:
+        log(f"the last run that passed is kept in {previous}")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--zip", required=True, help="the built extension zip")
@@ -705,7 +754,13 @@ def main(argv=None):
         parser.error(f"--photos {args.photos}: no such folder")
     args.views = min(args.views, len(geo.VIEWS))
     out = pathlib.Path(args.out).resolve()
-    out.mkdir(parents=True, exist_ok=True)
+    for given, name in ((args.photos, "--photos"), (args.points, "--points")):
+        if given and pathlib.Path(given).resolve().is_relative_to(out):
+            parser.error(f"{name} {given} is inside --out {out}, which each run empties: copy it elsewhere first")
+    try:
+        previous = fresh_out(out)
+    except ValueError as error:
+        parser.error(str(error))
     os.environ["BLENDER_USER_RESOURCES"] = tempfile.mkdtemp(prefix="blender-user-", dir=out)
     demo = Demo(args)
     try:
@@ -720,6 +775,7 @@ def main(argv=None):
         log("FAILED checks: " + "; ".join(f"{c['name']} {c['value']} > {c['limit']} {c['unit']}" for c in failed_checks))
     if not report["complete"]:
         log("INCOMPLETE: " + ", ".join(f"{s['name']} {s['status']}" for s in report["stages"] if s["status"] != "ok"))
+    finish_out(previous, report["passed"])
     if failed_checks or not report["complete"]:
         return 1
     log("all stages ran" + (" and all checks passed" if demo.checks else ""))

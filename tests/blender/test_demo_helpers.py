@@ -346,3 +346,35 @@ def test_head_motion_between_sessions_is_in_the_asked_ranges():
         assert 4.0 <= angle <= 8.0 and 10.0 <= shift <= 20.0
         assert geo.rotation_error_deg(R, np.eye(3)) == pytest.approx(angle)
         assert np.linalg.norm(R @ centre + t - centre) * 1000.0 == pytest.approx(shift)
+
+
+def test_each_demo_run_starts_from_an_empty_out_and_keeps_the_last_good_run_until_one_passes(tmp_path):
+    import json
+
+    import demo
+
+    out = tmp_path / "out"
+    assert demo.fresh_out(out) is None and [p.name for p in out.iterdir()] == [demo.OUT_MARKER]
+    # A run that passed, with a file another mode wrote: both move aside, none stays in out/.
+    (out / "report.json").write_text(json.dumps({"passed": True}))
+    (out / "demo.blend").write_bytes(b"good")
+    (out / "demo.glb").write_bytes(b"synthetic mode only")
+    previous = demo.fresh_out(out)
+    assert previous == tmp_path / "out.previous" and (previous / "demo.blend").read_bytes() == b"good"
+    assert sorted(p.name for p in out.iterdir()) == [demo.OUT_MARKER]
+    # A run that failed is emptied, and the good one stays where it was.
+    (out / "report.json").write_text(json.dumps({"passed": False}))
+    (out / "demo.blend").write_bytes(b"nearly empty")
+    assert demo.fresh_out(out) == previous and (previous / "demo.blend").read_bytes() == b"good"
+    assert sorted(p.name for p in out.iterdir()) == [demo.OUT_MARKER]
+    demo.finish_out(previous, passed=False)
+    assert (previous / "demo.blend").read_bytes() == b"good"
+    demo.finish_out(previous, passed=True)
+    assert not previous.exists()
+    # A folder no demo wrote is not emptied.
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "thesis.txt").write_text("keep me")
+    with pytest.raises(ValueError, match="not empty and no demo wrote it"):
+        demo.fresh_out(mine)
+    assert (mine / "thesis.txt").read_text() == "keep me"
