@@ -115,4 +115,4 @@ score: score-photos-given bench-env $(if $(POINTS),,.venv-detect/.done)
 	touch $@
 
 clean:
-	rm -rf dist wheels out build .venv-core .venv-numpy2 .venv-blender .venv-detect detector_extension/wheels
+	rm -rf dist wheels out out.previous build .venv-core .venv-numpy2 .venv-blender .venv-detect detector_extension/wheels
