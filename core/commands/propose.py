@@ -37,10 +37,25 @@ def run(args):
         parse_points(data, source=args.points)
         cameras = read_cameras(fit / "cameras.json")
         mesh = read_obj(fit / "fitted.obj")
+        if args.landmarks is None:
+            from ..head_parts import parts_if_default_head
+
+            if parts_if_default_head(mesh.vertices) is None:  # the default head's bindings fit no other mesh
+                raise InputError("not a fit of the default head: give --landmarks, the landmarks.json its fit "
+                                 "was given", source=str(fit / "fitted.obj"))
         landmarks = read_landmarks(args.landmarks or GENERIC_HEAD_LANDMARKS, n_vertices=mesh.n_vertices)
     notes = [f"warning: {w.message}" for w in caught]
     base = pathlib.Path(args.points).parent
     counts = propose_into(data, base, cameras, landmarks, mesh.vertices, mesh.triangles())
+    if not counts:  # nothing to propose into: most likely another set of photos' fit
+        raise InputError(f"none of the photos of {args.points} has a camera here: give the folder of the fit "
+                         "made from them", source=str(fit / "cameras.json"))
+    if not sum(counts.values()) and pathlib.Path(out_path).resolve() == pathlib.Path(args.points).resolve():
+        for note in notes:
+            print(note, file=sys.stderr)
+        print(f"propose: 0 projected points (every photo has every feature its camera sees): "
+              f"{args.points} left as it was", file=sys.stderr)
+        return 0
     out_dir = pathlib.Path(out_path).parent
     if out_dir.resolve() != base.resolve():
         import os

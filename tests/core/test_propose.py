@@ -61,3 +61,38 @@ def test_proposals_land_on_the_true_projections(proposed):
     assert np.median(errors) < 1.5 and np.percentile(errors, 90) < 3.0
     # proposals stay out of the fit until accepted
     assert set(fit_points(points).photos[k].points) == kept
+
+
+def test_another_fit_or_nothing_to_propose_leaves_the_points_file_as_it_was(proposed, tmp_path):
+    scene, k, full, data, folder, result = proposed
+    assert result.returncode == 0, result.stderr
+    # Another set of photos (same content, other files): none has a camera in this fit.
+    other = tmp_path / "other.json"
+    moved = json.loads((folder / "points.json").read_text())
+    for entry in moved["photos"]:
+        entry["image"] = "elsewhere_" + pathlib.PurePath(entry["image"]).name
+    text = json.dumps(moved)
+    other.write_text(text)
+    run = run_core("propose", "--points", other, "--fit", folder / "fit")
+    assert run.returncode == 2 and len(run.stderr.strip().splitlines()) == 1, run.stderr
+    assert "cameras.json" in run.stderr and "none of the photos" in run.stderr
+    assert other.read_text() == text                                    # not rewritten
+    # Proposed already: nothing new, and the file in place is not rewritten either.
+    again = folder / "proposed.json"
+    before = again.read_text()
+    run = run_core("propose", "--points", again, "--fit", folder / "fit")
+    assert run.returncode == 0 and "0 projected points" in run.stderr and "left as it was" in run.stderr, run.stderr
+    assert again.read_text() == before
+
+
+def test_a_fit_of_another_mesh_needs_its_landmarks(proposed, tmp_path):
+    scene, k, full, data, folder, result = proposed
+    fit = tmp_path / "fit"
+    fit.mkdir()
+    (fit / "cameras.json").write_text((folder / "fit" / "cameras.json").read_text())
+    (fit / "fitted.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\n")
+    before = (folder / "points.json").read_text()
+    run = run_core("propose", "--points", folder / "points.json", "--fit", fit)
+    assert run.returncode == 2 and len(run.stderr.strip().splitlines()) == 1, run.stderr
+    assert "fitted.obj" in run.stderr and "give --landmarks" in run.stderr
+    assert (folder / "points.json").read_text() == before
