@@ -17,6 +17,9 @@ import sys
 import warnings
 
 NAME = "detect"
+# --append names a file that is not there yet: said, so that a misspelt name shows (a batch
+# loop that appends photo by photo starts its file this way).
+NEW_FILE = " (a new file: there was none to append to)"
 HELP = "find the feature points on a folder of photos with a face-landmark detector (MediaPipe) -> points.json"
 
 
@@ -136,6 +139,6 @@ def run(args):
     for note in no_face + notes + summary:
         print(note, file=sys.stderr)
     counts = ", ".join(f"{pathlib.PurePath(e['image']).name} {len(e['points'])}" for e in result.entries)
-    print(f"detect: features on {len(result.entries)} of {len(photos)} photos ({counts}) -> {out_path}",
-          file=sys.stderr)
+    print(f"detect: features on {len(result.entries)} of {len(photos)} photos ({counts}) -> {out_path}"
+          f"{NEW_FILE if args.append and existing is None else ''}", file=sys.stderr)
     return 0

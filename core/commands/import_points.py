@@ -19,6 +19,9 @@ import sys
 import warnings
 
 NAME = "import-points"
+# --append names a file that is not there yet: said, so that a misspelt name shows (a batch
+# loop that appends photo by photo starts its file this way).
+NEW_FILE = " (a new file: there was none to append to)"
 HELP = "import 68-point (.pts, dlib XML) or MediaPipe landmarks of one photo into a points.json"
 
 
@@ -201,5 +204,5 @@ def run(args):
     for note in notes:
         print(note, file=sys.stderr)
     print(f"import-points: {len(new_points)} features from {what} on {image_rel} ({width} x {height}) "
-          f"{action} {out_path}", file=sys.stderr)
+          f"{action} {out_path}{NEW_FILE if args.append and existing is None else ''}", file=sys.stderr)
     return 0

@@ -106,3 +106,15 @@ def test_import_points_append_never_replaces_clicked(tmp_path, ):
                     "--append", out, "--source", "clicked").returncode == 0
     (photo,) = read_points(out).photos
     assert photo.points["nose_tip"].tolist() == [25.0, 25.0] and not photo.sources
+
+
+def test_append_to_a_file_not_there_yet_starts_it_and_says_so(tmp_path):
+    # A batch loop appends photo by photo from nothing; a misspelt --append must show, not pass.
+    mp = _mediapipe_file(tmp_path / "mp.json", 0.5)
+    out = tmp_path / "points.json"
+    args = ("import-points", "--mediapipe", mp, "--width", 100, "--height", 100, "--image", "face.jpg", "--append", out)
+    first = run_core(*args)
+    assert first.returncode == 0 and "(a new file: there was none to append to)" in first.stderr, first.stderr
+    assert len(read_points(out).photos) == 1
+    second = run_core(*args)
+    assert second.returncode == 0 and "a new file" not in second.stderr, second.stderr
