@@ -10,6 +10,10 @@ import sys
 from .commands import load_commands
 from .errors import Cancelled, InputError
 
+#: What --help says first (the docstring is for readers of the code, in its markup).
+DESCRIPTION = ("FaceSynth's command line: photos to a textured head, expressions, Eigenfaces. Files as "
+               "FORMATS.md describes them; bad input: one line and exit 2.")
+
 
 class _ArgumentParser(argparse.ArgumentParser):
     def error(self, message):
@@ -26,7 +30,7 @@ def _prog():
 def build_parser(argv=None):
     """The parser of every command; given the command line ``argv``, of the command it starts
     with only (the rest are not imported), or of all when it starts otherwise (``--help``)."""
-    parser = _ArgumentParser(prog=_prog(), description=__doc__.splitlines()[0])
+    parser = _ArgumentParser(prog=_prog(), description=DESCRIPTION)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_ArgumentParser)
     sub.required = True
     first = argv[0] if argv else None
