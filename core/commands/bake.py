@@ -33,6 +33,7 @@ UDIM: ``--tile 1002`` bakes another tile, ``--udim`` every tile the faces use
 indices) keeps those faces only. A mesh without UVs gets a cylindrical map around
 ``--up-axis`` and the mesh is written beside the texture with those UVs (``textured.obj``).
 """
+import os
 import pathlib
 import sys
 import time
@@ -159,7 +160,8 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
                          source=str(mesh_path))
     paths, photo_pixels = [], 0
     for i, cam in enumerate(cameras):
-        path = cams_file.base_dir / cam.image
+        # normalised: fit bakes through DIR/cameras.json, whose photos are DIR/../photos/... (errors name it)
+        path = pathlib.Path(os.path.normpath(cams_file.base_dir / cam.image))
         if not path.is_file():
             raise InputError(f"photos[{i}].image: photo file {str(path)!r} not found", source=str(cameras_path))
         w, h = photo_size(path)
@@ -170,7 +172,6 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
         photo_pixels += w * h
     check_bake_memory(size, len(cameras), photo_pixels, per_view=per_view)  # before reading any pixels
     import concurrent.futures
-    import os
 
     # Pillow decodes without holding the GIL: read the photos side by side.
     ref = "frontal" if reference is None else reference_index(reference, cameras, paths, cameras_path)

@@ -108,3 +108,19 @@ def test_expression_without_landmarks_on_another_mesh_is_exit_2_naming_it(fitted
     assert run.returncode == 2 and len(run.stderr.strip().splitlines()) == 1, run.stderr
     assert "other.obj" in run.stderr and "give --landmarks" in run.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_fit_bake_names_a_bad_photo_by_its_own_path(fitted, tmp_path):
+    # fit bakes through DIR/cameras.json, whose photo paths run DIR/../photo.png: the error names
+    # the photo where it is, not through a folder that was never made.
+    import shutil
+
+    scene, folder, out, result = fitted
+    work = tmp_path / "work"
+    shutil.copytree(folder, work, ignore=shutil.ignore_patterns("fit"))
+    data = json.loads((work / "points.json").read_text())
+    bad = work / data["photos"][1]["image"]
+    bad.write_bytes(bad.read_bytes()[:200])   # truncated
+    run = run_core("fit", "--points", work / "points.json", "--out", work / "head", "--bake", "--size", 64)
+    assert run.returncode == 2 and len(run.stderr.strip().splitlines()) == 1, run.stderr
+    assert str(bad) in run.stderr and "/../" not in run.stderr, run.stderr
