@@ -62,7 +62,7 @@ def read_photo(path, keep_8bit=False):
             rgb = np.asarray(img if mode == "RGB" else img.convert("RGB"), dtype=np.uint8)
             return rgb if keep_8bit else srgb8_to_linear(rgb)
     except FileNotFoundError:
-        raise InputError("photo file not found", source=str(path)) from None
+        raise InputError("image file not found", source=str(path)) from None
     except (OSError, ValueError) as error:  # (Pillow: ValueError for a text chunk beyond its limit)
         raise InputError(f"cannot read the image ({error})", source=str(path)) from None
 
@@ -179,7 +179,7 @@ def photo_size(path):
             else:
                 orientation = img.getexif().get(0x0112, 1)
     except FileNotFoundError:
-        raise InputError("photo file not found", source=str(path)) from None
+        raise InputError("image file not found", source=str(path)) from None
     except OSError as error:
         raise InputError(f"cannot read the image ({error})", source=str(path)) from None
     return (h, w) if orientation in (5, 6, 7, 8) else (w, h)

@@ -56,7 +56,7 @@ def head_size(vertices):
     return float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0)))
 
 
-def check_same_head(neutral, expression, source, any_head=False):
+def check_same_head(neutral, expression, source, any_head=False, override=""):
     """Refuse an expression that is not a shape of the neutral's own head.
 
     Parameters
@@ -66,6 +66,9 @@ def check_same_head(neutral, expression, source, any_head=False):
         The expression's file name, for the message.
     any_head : bool
         Skip the "another person's head" test (the topology and UV tests still apply).
+    override : str
+        Appended to the message of a head too far from the neutral: how the caller lets it
+        through (the command line's ``--any-head``).
 
     Raises
     ------
@@ -95,7 +98,7 @@ def check_same_head(neutral, expression, source, any_head=False):
         if size > 0 and median > OTHER_HEAD_MEDIAN * size:
             raise InputError(f"another head: its median vertex is {100 * median / size:.2f} % of the head's size "
                              f"away from the neutral's (an expression moves most of the head less than "
-                             f"{100 * OTHER_HEAD_MEDIAN:.1f} %)", source)
+                             f"{100 * OTHER_HEAD_MEDIAN:.1f} %){override}", source)
 
 
 def _weights(weights, n):

@@ -141,7 +141,8 @@ def run(args):
     meshes, textures, coverages, vertex_regions, inputs = [], [], [], [], []
     for mesh_path, texture_path, region_path, weight in specs:
         mesh = read_obj(mesh_path)
-        check_same_head(neutral, mesh, mesh_path, any_head=args.any_head)
+        check_same_head(neutral, mesh, mesh_path, any_head=args.any_head,
+                        override="; --any-head blends it all the same")
         entry = {"mesh": str(mesh_path), "weight": weight, "texture": None, "coverage": None, "region": None}
         texture, coverage = neutral_texture, None
         if texture_path is None:

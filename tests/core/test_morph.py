@@ -242,7 +242,8 @@ def test_bad_expressions_are_refused_naming_the_file(scene):
     # Same topology and UVs, but every vertex elsewhere: another person's head, not an expression.
     other = scene["N"] * 1.1 + 0.3
     (d / "other.obj").write_text(obj(other, uv, faces))
-    assert "other.obj: another head: its median vertex" in _refused(scene, f"{d / 'other.obj'}=0.5")
+    refused = _refused(scene, f"{d / 'other.obj'}=0.5")
+    assert "other.obj: another head: its median vertex" in refused and refused.strip().endswith("--any-head blends it all the same")
     result = run_core("morph", "--neutral", d / "neutral.obj", "--texture", d / "neutral.png",
                       "--expression", f"{d / 'other.obj'}=0.5", "--any-head", "--out", d / "any")
     assert result.returncode == 0, result.stderr
