@@ -45,6 +45,9 @@ class FACESYNTH_OT_import_photos(bpy.types.Operator):
         if not names and directory and os.path.isdir(directory):  # a whole folder (batch use)
             names = sorted(n for n in os.listdir(directory)
                            if os.path.splitext(n)[1].lower() in IMAGE_EXTENSIONS)
+        if directory and not os.path.isdir(directory):
+            self.report({"ERROR"}, strings.IMPORT_PHOTOS_NO_FOLDER.format(directory=directory))
+            return {"CANCELLED"}
         if not names:
             self.report({"ERROR"}, strings.IMPORT_PHOTOS_NONE)
             return {"CANCELLED"}

@@ -130,6 +130,8 @@ def unplaced_line(unplaced, count, photo=None, shown=UNPLACED_SHOWN):
     """How many and which of ``count`` features are not placed yet on ``photo`` (a name; None:
     on any photo), naming the first ``shown`` in list order."""
     unplaced = list(unplaced)
+    if not count:  # no feature list yet: "all 0 placed" would read as done
+        return strings.PLACE_NO_FEATURE_LIST
     if not unplaced:
         if photo is None:
             return strings.PLACE_ALL_PLACED_ANY.format(count=count)

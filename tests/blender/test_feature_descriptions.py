@@ -96,6 +96,10 @@ def test_status_text_leaves_out_what_a_free_feature_set_does_not_give(installed)
     assert "a.jpg: 2 of 2 not placed yet: chin_dot, scar" in plain and "more" not in plain
     described = p.status_lines("scar", "left end of the scar", "left", [], count=2, index=1)
     assert described == ["Feature 2/2: scar (left) - left end of the scar", "All 2 placed on some photo"]
+    # No feature list at all: not "all 0 placed", which reads as done.
+    empty = p.status_lines("", "", "", [], count=0, index=0, photo="a.jpg")
+    assert not any("all 0 placed" in line.lower() for line in empty)
+    assert empty == [p.strings.PLACE_NO_FEATURE, p.strings.PLACE_NO_FEATURE_LIST]
 
 
 def test_descriptions_survive_save_and_reload(empty_scene, tmp_path):

@@ -53,6 +53,14 @@ def test_a_folder_without_files_imports_every_image_in_it(project):
     assert sorted(p.name for p in scene.facesynth.photos) == project["names"]
 
 
+def test_a_folder_that_does_not_exist_is_named_as_missing(project, tmp_path):
+    scene, _ = start(project)
+    absent = tmp_path / "no_such_folder"
+    with pytest.raises(RuntimeError, match="no_such_folder: no such folder"):
+        bpy.ops.facesynth.import_photos(directory=str(absent))
+    assert len(scene.facesynth.photos) == 0
+
+
 def test_a_file_that_is_not_an_image_is_an_error_and_nothing_changes(project, tmp_path):
     scene, _ = start(project)
     (tmp_path / "notes.png").write_text("this is not a picture")
