@@ -3,8 +3,9 @@
 A gallery is a folder with one subfolder per person: the subfolder's name is the label, and it
 holds that person's images, any file Pillow opens, recognised by its content and not its name
 (PGM, PNG, JPEG, GIF, with or without an extension). Names are taken in natural order (``2``
-before ``10``); hidden files (a leading ``.``) are skipped, and so are files at the gallery's top
-level (a README, checksums), except the optional eye-point file.
+before ``10``); hidden files (a leading ``.``) are skipped, and so are the files an operating
+system leaves in folders of pictures (``Thumbs.db``, ``desktop.ini``: ``SYSTEM_FILES``) and files
+at the gallery's top level (a README, checksums), except the optional eye-point file.
 
 Optional eye points: ``eyes.json`` in the gallery folder (or a file given with ``--eyes``) maps an image's path relative to the
 gallery (with ``/``) to its two eye points in pixel coordinates (FORMATS.md image coordinates:
@@ -49,6 +50,15 @@ class GalleryEntry:
     key: str            # the path relative to the gallery, with "/" (the eyes.json key)
 
 
+#: What Windows writes into a folder of pictures (thumbnail cache, folder settings), lower-cased:
+#: not a face, and not the artist's to delete before training.
+SYSTEM_FILES = frozenset({"thumbs.db", "ehthumbs.db", "desktop.ini"})
+
+
+def _is_image_candidate(path):
+    return path.is_file() and not path.name.startswith(".") and path.name.lower() not in SYSTEM_FILES
+
+
 def list_gallery(folder):
     """The gallery's (label, path) entries in natural order, without reading any image.
 
@@ -67,7 +77,7 @@ def list_gallery(folder):
                          "person's images", source=str(folder))
     entries = []
     for person in people:
-        files = sorted((f for f in person.iterdir() if f.is_file() and not f.name.startswith(".")),
+        files = sorted((f for f in person.iterdir() if _is_image_candidate(f)),
                        key=lambda f: natural_key(f.name))
         if not files:
             raise InputError(f"person '{person.name}' has no images", source=str(person))

@@ -22,6 +22,8 @@ def test_natural_order_and_labels_from_subfolders(tmp_path):
             _save(tmp_path / person / name, (rng.random((6, 5)) * 255).astype(np.uint8), "PNG")
     (tmp_path / "README").write_text("not a person\n")
     (tmp_path / "s2" / ".hidden").write_text("skipped\n")
+    (tmp_path / "s2" / "Thumbs.db").write_bytes(b"\xd0\xcf\x11\xe0 Windows' thumbnail cache")   # skipped too
+    (tmp_path / "s10" / "desktop.ini").write_text("[.ShellClassInfo]\n")
     entries = gallery.list_gallery(tmp_path)
     assert [e.key for e in entries] == ["s2/1", "s2/2", "s2/10", "s10/1", "s10/2", "s10/10"]
     read = gallery.read_gallery(tmp_path)
