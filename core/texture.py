@@ -991,8 +991,9 @@ def bake_memory(size, n_photos, photo_pixels=0, per_view=False):
 
 def check_bake_memory(size, n_photos, photo_pixels=0, per_view=False, available=None):
     """Refuse (``InputError``) a bake that cannot fit in the memory there is, before it starts: a
-    16384² map needs about 70 GB, and a process the system kills for memory loses the artist's
-    unsaved work. ``available`` defaults to ``available_memory()``; unknown, nothing is refused.
+    16384² map from five photos needs about 54 GB, and a process the system kills for memory loses
+    the artist's unsaved work. ``available`` defaults to ``available_memory()``; unknown, nothing
+    is refused. (GB here are 2^30 bytes.)
 
     Examples
     --------

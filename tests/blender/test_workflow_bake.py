@@ -90,7 +90,7 @@ def test_a_missing_photo_after_reopening_is_an_error_not_a_crash(project, tmp_pa
 
 
 def test_a_bake_too_large_for_the_free_memory_is_reported_before_it_starts(project, monkeypatch):
-    # 16384^2 needs about 60 GB: the artist is told which size fits, instead of Blender being
+    # 16384^2 needs tens of GB: the artist is told which size fits, instead of Blender being
     # killed for memory with the work unsaved. The free memory is set here, not the machine's.
     import importlib
 
