@@ -300,6 +300,7 @@ OWN_COPIES_MADE = ("{head} shared photo planes, cameras and feature empties with
 HEAD_NONE = "No generic head: choose a mesh object as the head (or make it active)"
 HEAD_NOT_MESH = "{name} is a {kind}, not a mesh: choose a mesh object as the head"
 HEAD_EMPTY = "{name} has no vertices"
+HEAD_NOT_IN_SCENE = "{name} is in no scene (deleted?): choose the head in the Generic Head panel, or add it again"
 HEAD_MODIFIERS_NOTE = "{name} has modifiers ({modifiers}): FaceSynth uses the mesh without them"
 HEAD_NON_UNIFORM = "{name} has a non-uniform scale {scale}: apply the scale (Ctrl+A > Scale) first"
 HEAD_SHEARED = "{name} has a sheared or mirrored transform: apply it first"

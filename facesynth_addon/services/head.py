@@ -31,6 +31,8 @@ def check_head(obj):
         raise HeadError(strings.HEAD_NONE)
     if obj.type != "MESH":
         raise HeadError(strings.HEAD_NOT_MESH.format(name=obj.name, kind=obj.type.lower()))
+    if not obj.users_scene:  # deleted (X): the Head field still holds it, in no scene
+        raise HeadError(strings.HEAD_NOT_IN_SCENE.format(name=obj.name))
     if len(obj.data.vertices) == 0:
         raise HeadError(strings.HEAD_EMPTY.format(name=obj.name))
     notes = []

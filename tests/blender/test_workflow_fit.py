@@ -542,3 +542,23 @@ def test_bindings_of_another_mesh_are_one_short_line(project):
         bpy.ops.facesynth.fit()
     assert str(error.value).count("Studio.Point-") == 12 and len(str(error.value)) < 400
     assert not scene.facesynth.fitted
+
+
+def test_a_head_deleted_from_the_scene_is_refused_by_name_not_worked_on(project):
+    # X > Delete leaves the object alive in the Head field, in no scene: fitting, baking, aligning
+    # or refining it would change something nobody sees.
+    scene, head = run_fit(project)
+    name = head.name
+    for obj in scene.objects:
+        obj.select_set(obj == head)
+    bpy.context.view_layer.objects.active = head
+    assert bpy.ops.object.delete() == {"FINISHED"}
+    assert scene.facesynth.head is not None and not scene.facesynth.head.users_scene
+    for operator in (bpy.ops.facesynth.fit, bpy.ops.facesynth.bake_texture, bpy.ops.facesynth.align_cameras,
+                     bpy.ops.facesynth.refine_to_photos):
+        try:
+            result = operator()
+        except RuntimeError as error:
+            assert f"{name} is in no scene" in str(error), (operator, error)
+        else:
+            raise AssertionError(f"{operator} ran on the deleted head: {result}")
