@@ -234,7 +234,10 @@ def export_head(context, obj, filepath, fmt="GLTF", textures=None, arkit_style=N
     filepath = pathlib.Path(bpy.path.abspath(str(filepath)))
     if filepath.is_dir() or not filepath.name:
         raise ExportError(f"{filepath}: not a file name")
-    filepath.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        filepath.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as error:  # a file where the folder should be, no permission
+        raise ExportError(f"{filepath.parent}: cannot make the folder ({error.strerror or error})") from None
     renames = arkit_renames(obj, arkit_style, mapping) if arkit_style else {}
     textures = expression_textures(obj) if textures is None else dict(textures)
     unknown = sorted(set(textures) - {b.name for b in key.key_blocks})
@@ -249,6 +252,10 @@ def export_head(context, obj, filepath, fmt="GLTF", textures=None, arkit_style=N
             _rename(key, renames)
             try:
                 result = _run_exporter(fmt, filepath)
+            except RuntimeError as error:  # the exporter's own failure, as one line
+                lines = [line for line in str(error).splitlines() if line.strip()]
+                raise ExportError(f"{filepath}: Blender's {fmt} exporter failed ({lines[-1] if lines else error})") \
+                    from None
             finally:
                 _rename(key, {new: old for old, new in renames.items()})
         finally:
@@ -277,8 +284,11 @@ def export_head(context, obj, filepath, fmt="GLTF", textures=None, arkit_style=N
                             for name, target in targets.items()},
         }
         tmp = manifest.with_name(f".{manifest.name}.tmp")
-        tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
-        os.replace(tmp, manifest)
+        try:
+            tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+            os.replace(tmp, manifest)
+        except OSError as error:
+            raise ExportError(f"{manifest}: cannot write ({error.strerror or error})") from None
     # expressions without a texture: the file's (neutral) texture stands for them; say which
     missing = [name for name, target in targets.items() if target not in written]
     return {"file": str(filepath), "targets": targets, "textures": written,

@@ -145,6 +145,11 @@ def test_refused_exports(head, tmp_path):
     with pytest.raises(RuntimeError, match="'mouthSmileLeft' of shape key 'smile_L' is already another key's"):
         bpy.ops.facesynth.export_gltf(filepath=str(tmp_path / "head.glb"), arkit="camel")
     assert not (tmp_path / "head.glb").exists()
+    head.data.shape_keys.key_blocks["mouthSmileLeft"].name = "jaw_drop"
+    (tmp_path / "afile").write_text("a file where the folder would be")
+    with pytest.raises(RuntimeError, match=r"afile: cannot make the folder") as caught:
+        bpy.ops.facesynth.export_gltf(filepath=str(tmp_path / "afile" / "head.glb"))
+    assert "Traceback" not in str(caught.value)
     bpy.ops.mesh.primitive_cube_add()
     with pytest.raises(RuntimeError):                  # no shape keys: the operator does not run
         bpy.ops.facesynth.export_gltf(filepath=str(tmp_path / "cube.glb"))
