@@ -41,6 +41,13 @@ def load_image(path, pack=False, reuse=True):
     upright = _upright(image, path)
     if upright is not None:
         return upright
+    if bpy.data.filepath and not image.library:
+        # Relative to the .blend, as Blender's file browser stores it (and as masks are): photos
+        # imported after the first save stayed absolute, lost once the project folder moved.
+        try:
+            image.filepath_raw = bpy.path.relpath(path)
+        except ValueError:  # another drive (Windows): keep it absolute
+            pass
     if pack and not image.packed_file:
         image.pack()
     return image

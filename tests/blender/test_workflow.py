@@ -10,6 +10,7 @@ the operators run: import_photos, import_landmarks, import_points. The checks he
 Blender's own camera projection (``world_to_camera_view``) with the core's.
 """
 import json
+import os
 import pathlib
 
 import numpy as np
@@ -220,6 +221,30 @@ def test_save_and_reload_keeps_photos_points_and_bindings(project, tmp_path):
         assert photo.image.filepath.startswith("//"), photo.image.filepath  # relative paths
         assert photo.image.size[:] == (W, H)
         assert photo.plane is not None and photo.plane.name in bpy.data.objects
+
+
+def test_photos_imported_after_the_first_save_are_relative_to_the_blend_too(project, tmp_path):
+    # A project folder moved elsewhere must find every photo, the ones imported after the save too.
+    import shutil
+
+    scene, _ = start(project)
+    folder = tmp_path / "project"
+    shutil.copytree(project["photos"], folder / "photos")
+    first, rest = project["names"][0], project["names"][1:]
+    assert bpy.ops.facesynth.import_photos(directory=str(folder / "photos"), files=[{"name": first}]) == {"FINISHED"}
+    bpy.ops.wm.save_as_mainfile(filepath=str(folder / "head.blend"))
+    assert bpy.ops.facesynth.import_photos(directory=str(folder / "photos"),
+                                           files=[{"name": n} for n in rest]) == {"FINISHED"}
+    bpy.ops.wm.save_mainfile()
+    moved = tmp_path / "moved"
+    shutil.move(str(folder), str(moved))
+    bpy.ops.wm.open_mainfile(filepath=str(moved / "head.blend"))
+    photos = bpy.context.scene.facesynth.photos
+    assert sorted(p.name for p in photos) == sorted(project["names"])
+    for photo in photos:
+        assert photo.image.filepath.startswith("//"), photo.image.filepath
+        assert os.path.isfile(bpy.path.abspath(photo.image.filepath)), photo.image.filepath
+        assert photo.image.size[:] == (W, H)
 
 
 def test_undo_restores_the_state_before_each_input_step(project):
