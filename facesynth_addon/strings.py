@@ -175,6 +175,7 @@ BAKE_MISSING_PHOTO = ("Photo {name}: its image is missing ({path}); relink it wi
                       "Find Missing Files")
 BAKE_PHOTO_SIZE = "Photo {name} is now {w} x {h} pixels, the points were placed on {pw} x {ph}"
 BAKE_DONE = "Baked a {size} px texture ({cover:.0f}% covered): {name}"
+BAKE_CANNOT_WRITE = "{path}: cannot write the bake here ({error}); nothing was changed"
 BAKE_KEPT_BLEND = "The head keeps its expression blend {material}, now blending from the new neutral texture {name}"
 CYLINDRICAL_LABEL = "Cylindrical UVs"
 CYLINDRICAL_TIP = "Give the head a cylindrical UV map around its up axis (for meshes without UVs)"

@@ -74,16 +74,13 @@ def set_vertices(obj, photo_set):
     return refined_vertices(obj)
 
 
-def _to_blender_image(name, rgb_linear, alpha, existing=None):
-    """A byte (sRGB) image from a linear (S, S, 3) texture whose row 0 is the top (v = 1)."""
+def _to_blender_image(name, rgb_linear, alpha):
+    """A new byte (sRGB) image from a linear (S, S, 3) texture whose row 0 is the top (v = 1).
+    Always new: a re-bake leaves the image it replaces as it was, for undo to give back."""
     from ...core.colour import linear_to_srgb
 
     size_y, size_x = rgb_linear.shape[:2]
-    image = existing if existing is not None and existing.name in bpy.data.images else None
-    if image is not None and tuple(image.size) != (size_x, size_y):
-        image.scale(size_x, size_y)
-    if image is None:
-        image = bpy.data.images.new(name, size_x, size_y, alpha=True)
+    image = bpy.data.images.new(name, size_x, size_y, alpha=True)
     rgba = np.empty((size_y, size_x, 4), dtype=np.float32)
     rgba[..., :3] = np.clip(linear_to_srgb(np.asarray(rgb_linear, dtype=np.float64)), 0.0, 1.0)
     rgba[..., 3] = 1.0 if alpha is None else np.clip(alpha, 0.0, 1.0)
@@ -91,31 +88,70 @@ def _to_blender_image(name, rgb_linear, alpha, existing=None):
     return image
 
 
-def _store(image, filename, pack):
+def _file_in_use(path, image):
+    """Whether an image other than ``image`` reads ``path``: the images a re-bake replaces stay in
+    ``bpy.data`` (without users) until the .blend is reloaded, and undo gives them back."""
+    target = os.path.normcase(os.path.abspath(path))
+    for other in bpy.data.images:
+        if other != image and other.filepath_raw and other.library is None and \
+                os.path.normcase(os.path.abspath(bpy.path.abspath(other.filepath_raw))) == target:
+            return True
+    return False
+
+
+def _free_file_name(filename, image):
+    """``filename`` beside the .blend, else ``<stem>_2.png``, ``_3`` ...: the first no other image
+    reads, so that a re-bake never writes over the file of the bake it replaces."""
+    stem, ext = os.path.splitext(filename)
+    candidate, n = filename, 1
+    while _file_in_use(bpy.path.abspath("//" + candidate), image):
+        n += 1
+        candidate = f"{stem}_{n}{ext}"
+    return candidate
+
+
+def _store(image, filename, pack, written):
+    """Save ``image`` as ``filename`` (or a free variant) beside the .blend, or pack it when the
+    .blend is unsaved or ``pack`` is set. ``written``: the list the saved file's path joins, for a
+    failed bake to remove. A file that cannot be written is a ``UserError`` naming it."""
     if not pack and bpy.data.filepath:
-        image.filepath_raw = "//" + filename
+        image.filepath_raw = "//" + _free_file_name(filename, image)
         image.file_format = "PNG"
-        image.save()
+        path = bpy.path.abspath(image.filepath_raw)
+        try:
+            image.save()
+        except RuntimeError as error:
+            lines = [line for line in str(error).splitlines() if line.strip()]
+            raise UserError(strings.BAKE_CANNOT_WRITE.format(path=path, error=lines[-1] if lines else error)) \
+                from None
+        written.append(path)
         if image.packed_file:
             image.unpack(method="REMOVE")
     else:
         image.pack()
 
 
-def _register_expression_texture(obj, name, image, coverage, start, pack, stem):
+def _take_name(image, name):
+    """Give the new ``image`` the ``name`` the image it replaces had ("... Texture", not ".001"):
+    that one, kept for undo, becomes "... (replaced)"."""
+    old = bpy.data.images.get(name)
+    if old is not None and old != image:
+        old.name = f"{name[:50]} (replaced)"
+    image.name = name
+
+
+def _register_expression_texture(obj, name, image, cover):
     """Tell the expression blend (``facesynth.expression_material``) this expression's texture and
-    where its bake saw the face: the object's ``facesynth_expression_textures`` and
-    ``facesynth_expression_coverages`` (expression name -> image name)."""
+    where its bake saw the face (``cover``, or None): the object's ``facesynth_expression_textures``
+    and ``facesynth_expression_coverages`` (expression name -> image name)."""
     from ..services.export import TEXTURES_PROPERTY
     from .expressions import COVERAGES_PROPERTY
 
     table = dict(obj.get(TEXTURES_PROPERTY) or {})
     table[name] = image.name
     obj[TEXTURES_PROPERTY] = table
-    if coverage is None:
+    if cover is None:
         return None
-    existing = bpy.data.images.get(str(dict(obj.get(COVERAGES_PROPERTY) or {}).get(name, "")))
-    cover = _coverage_image(start, coverage, existing, pack, stem)  # c_i of the blend, 0 unseen
     table = dict(obj.get(COVERAGES_PROPERTY) or {})
     table[name] = cover.name
     obj[COVERAGES_PROPERTY] = table
@@ -157,49 +193,29 @@ def colour_reference(head_state, photo_set, names):
     return out
 
 
-def _coverage_image(start, coverage, existing, pack, stem):
-    """The bake's coverage (1 - prod_k (1 - m^k), 0 unseen) as a Non-Color image, stored as
-    ``<stem>_coverage.png`` (or packed) like the texture."""
+def _coverage_image(start, coverage):
+    """The bake's coverage (1 - prod_k (1 - m^k), 0 unseen) as a new Non-Color image (stored as
+    ``<stem>_coverage.png``, or packed, like the texture)."""
     seen = np.clip(np.asarray(coverage, dtype=np.float32), 0.0, 1.0)
-    if existing is not None and (existing.name not in bpy.data.images
-                                 or tuple(existing.size) != (seen.shape[1], seen.shape[0])):
-        existing = None
-    cover = existing or bpy.data.images.new(f"{start} Coverage", seen.shape[1], seen.shape[0], alpha=False)
+    cover = bpy.data.images.new(f"{start} Coverage", seen.shape[1], seen.shape[0], alpha=False)
     cover.colorspace_settings.name = "Non-Color"
     rgba = np.ones(seen.shape + (4,), dtype=np.float32)
     rgba[..., :3] = seen[..., None]
     photo_service.set_image_pixels(cover, rgba)
-    _store(cover, f"{stem}_coverage.png", pack)
     return cover
 
 
-#: The custom property naming the photo a per-photo weight image (m^k) belongs to.
+#: The custom properties naming the photo a per-photo texture, or weight image (m^k), belongs to.
+VIEW_TAG = "facesynth_view_of"
 WEIGHT_TAG = "facesynth_weight_of"
 
 
-def _view_image(photo_set, photo_name, tag="facesynth_view_of"):
-    """The per-photo texture (or, with ``WEIGHT_TAG``, weight image) this set made earlier for
-    ``photo_name`` (through its material)."""
-    material = photo_set.material
-    if material is None or material.node_tree is None:
-        return None
-    for node in material.node_tree.nodes:
-        image = getattr(node, "image", None)
-        if image is not None and image.get(tag) == photo_name:
-            return image
-    return None
-
-
-def _weight_image(name, weight, existing=None):
-    """A float, Non-Color image of a photo's per-texel weight m^k (row 0 of ``weight`` the top),
-    saved as a 16-bit PNG: the view-dependent material multiplies it with V^k."""
+def _weight_image(name, weight):
+    """A new float, Non-Color image of a photo's per-texel weight m^k (row 0 of ``weight`` the
+    top), saved as a 16-bit PNG: the view-dependent material multiplies it with V^k."""
     weight = np.clip(np.asarray(weight, dtype=np.float32), 0.0, 1.0)
     size_y, size_x = weight.shape
-    image = existing if existing is not None and existing.name in bpy.data.images else None
-    if image is not None and (tuple(image.size) != (size_x, size_y) or not image.is_float):
-        image = None
-    if image is None:
-        image = bpy.data.images.new(name, size_x, size_y, alpha=False, float_buffer=True)
+    image = bpy.data.images.new(name, size_x, size_y, alpha=False, float_buffer=True)
     image.colorspace_settings.name = "Non-Color"
     rgba = np.ones((size_y, size_x, 4), dtype=np.float32)
     rgba[..., :3] = weight[..., None]
@@ -280,31 +296,33 @@ class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
         head_state = state_service.head_state(context)
         photo_set = head_state.photo_sets[job["set"]]
         start = state_service.prefix(head_state, photo_set)
-        stem = _file_stem(head_state, photo_set)
         obj = bpy.data.objects[job["object"]]
-        texture = np.asarray(result.texture)
-        image = _to_blender_image(f"{start} Texture", texture, None, photo_set.texture)
-        _store(image, f"{stem}.png", job["pack"])
+        # First every new image and file, then the scene: a file that cannot be written leaves
+        # the scene as it was, and the images a re-bake replaces are left as they were, for undo.
+        made, written = [], []
+        try:
+            images = self._make_images(job, result, start, _file_stem(head_state, photo_set), made, written)
+        except BaseException:
+            for image in made:
+                if image.name in bpy.data.images:
+                    bpy.data.images.remove(image)
+            for path in written:
+                try:
+                    os.remove(path)
+                except OSError:
+                    pass
+            raise
+        for image, name in images["names"]:
+            _take_name(image, name)
+        image = images["texture"]
         photo_set.texture = image
-        if job["view_dependent"] and result.per_view_textures is not None:
-            per_view, weight_images = [], []
-            for k, (name, tex) in enumerate(zip(job["names"], result.per_view_textures)):
-                file_stem = f"{stem}_{bpy.path.clean_name(os.path.splitext(name)[0])}"
-                view_image = _to_blender_image(f"{start} Texture {name}", np.asarray(tex), None,
-                                               _view_image(photo_set, name))
-                view_image["facesynth_view_of"] = name
-                _store(view_image, f"{file_stem}.png", job["pack"])
-                per_view.append(view_image)
-                weight = _weight_image(f"{start} Weight {name}", result.weights[k],
-                                       _view_image(photo_set, name, WEIGHT_TAG))
-                weight[WEIGHT_TAG] = name
-                _store(weight, f"{file_stem}_weight.png", job["pack"])
-                weight_images.append(weight)
+        if images["per_view"] is not None:
             from ...core.view_dependent import photo_directions, view_cells
 
             cells = view_cells(photo_directions(job["vertices"], job["cameras"]), up=_object_up(obj))
-            mat = materials.view_dependent_material(start, image, per_view, weight_images, cells, job["uv_map"],
-                                                    existing=photo_set.material, group_name=f"{start} View Blend",
+            mat = materials.view_dependent_material(start, image, images["per_view"], images["weights"], cells,
+                                                    job["uv_map"], existing=photo_set.material,
+                                                    group_name=f"{start} View Blend",
                                                     existing_group=photo_set.view_group,
                                                     soft_weight=result.soft_weight)
             group = next(n.node_tree for n in mat.node_tree.nodes if n.type == "GROUP")
@@ -320,13 +338,49 @@ class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
                 expression_material.set_neutral_texture(blend, image)
                 self.report({"INFO"}, strings.BAKE_KEPT_BLEND.format(material=blend.name, name=image.name))
             # where it saw the face: the weight of the expressions' colour levelling to it
-            photo_set.coverage = _coverage_image(start, result.coverage, photo_set.coverage, job["pack"], stem)
+            photo_set.coverage = images["coverage"]
         else:
-            photo_set.coverage = _register_expression_texture(obj, photo_set.name, image, result.coverage, start,
-                                                              job["pack"], stem)
+            photo_set.coverage = _register_expression_texture(obj, photo_set.name, image, images["coverage"])
         covered = float(np.mean(np.asarray(result.coverage) > 0)) if result.coverage is not None else 0.0
         self.report({"INFO"}, strings.BAKE_DONE.format(size=job["size"], cover=100 * covered, name=image.name))
         return {"FINISHED"}
+
+    @staticmethod
+    def _make_images(job, result, start, stem, made, written):
+        """The bake's new images, each stored (``_store``): the texture, with ``view_dependent`` each
+        photo's texture and weight, and the coverage. ``made`` and ``written`` collect the images
+        and files as they come, for a failure to remove. Returns their roles, and (image, name)
+        pairs: the names they take once the bake is applied."""
+        pack, names = job["pack"], []
+        texture = _to_blender_image(f"{start} Texture", np.asarray(result.texture), None)
+        made.append(texture)
+        names.append((texture, f"{start} Texture"))
+        _store(texture, f"{stem}.png", pack, written)
+        per_view = weights = None
+        if job["view_dependent"] and result.per_view_textures is not None:
+            per_view, weights = [], []
+            for k, (name, tex) in enumerate(zip(job["names"], result.per_view_textures)):
+                file_stem = f"{stem}_{bpy.path.clean_name(os.path.splitext(name)[0])}"
+                view_image = _to_blender_image(f"{start} Texture {name}", np.asarray(tex), None)
+                made.append(view_image)
+                names.append((view_image, f"{start} Texture {name}"))
+                view_image[VIEW_TAG] = name
+                _store(view_image, f"{file_stem}.png", pack, written)
+                per_view.append(view_image)
+                weight = _weight_image(f"{start} Weight {name}", result.weights[k])
+                made.append(weight)
+                names.append((weight, f"{start} Weight {name}"))
+                weight[WEIGHT_TAG] = name
+                _store(weight, f"{file_stem}_weight.png", pack, written)
+                weights.append(weight)
+        coverage = None
+        if result.coverage is not None:
+            coverage = _coverage_image(start, result.coverage)
+            made.append(coverage)
+            names.append((coverage, f"{start} Coverage"))
+            _store(coverage, f"{stem}_coverage.png", pack, written)
+        return {"texture": texture, "per_view": per_view, "weights": weights, "coverage": coverage,
+                "names": names}
 
 
 class FACESYNTH_OT_cylindrical_uvs(bpy.types.Operator):

@@ -119,6 +119,62 @@ def test_undo_restores_the_scene_before_the_bake(project):
     assert [s.material.name if s.material else None for s in head.material_slots] == materials
 
 
+def _pixels(image):
+    out = np.empty(image.size[0] * image.size[1] * 4, dtype=np.float32)
+    image.pixels.foreach_get(out)
+    return out
+
+
+@pytest.mark.parametrize("pack", ["SAVE", "PACK"])
+def test_undo_of_a_re_bake_gives_back_the_earlier_texture_and_its_file(project, tmp_path, pack):
+    # A trial bake at a low resolution must not cost the good one: not its pixels, not its file.
+    scene, head = run_fit(project)
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "head.blend"))
+    assert bpy.ops.facesynth.bake_texture(resolution=128, pack=pack) == {"FINISHED"}
+    good = bpy.context.scene.facesynth.texture
+    good_name, good_pixels = good.name, _pixels(good)
+    files = {p.name: p.read_bytes() for p in tmp_path.glob("*.png")}
+    assert (pack == "SAVE") == bool(files)
+    bpy.ops.ed.undo_push(message="baked at 128")
+    assert bpy.ops.facesynth.bake_texture("EXEC_DEFAULT", True, resolution=64, pack=pack) == {"FINISHED"}
+    trial = bpy.context.scene.facesynth.texture
+    assert trial.size[:] == (64, 64) and trial.name == good_name           # the name, not ".001"
+    for name, data in files.items():                                          # no file written over
+        assert (tmp_path / name).read_bytes() == data, name
+    bpy.ops.ed.undo()
+    texture = bpy.context.scene.facesynth.texture
+    assert texture.name == good_name and texture.size[:] == (128, 128)
+    np.testing.assert_array_equal(_pixels(texture), good_pixels)
+    head = bpy.data.objects["Head"]
+    assert any(n.type == "TEX_IMAGE" and n.image == texture for n in head.active_material.node_tree.nodes)
+    bpy.ops.wm.save_mainfile()
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "head.blend"))
+    texture = bpy.context.scene.facesynth.texture
+    assert texture.size[:] == (128, 128)
+    np.testing.assert_array_equal(_pixels(texture), good_pixels)
+
+
+def test_a_bake_whose_file_cannot_be_written_says_which_and_changes_nothing(project, tmp_path):
+    scene, head = run_fit(project)
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "head.blend"))
+    assert bpy.ops.facesynth.bake_texture(resolution=64, view_dependent="ON") == {"FINISHED"}
+    settings = bpy.context.scene.facesynth
+    before = {"texture": settings.texture.name, "images": sorted(i.name for i in bpy.data.images),
+              "nodes": len(settings.photo_set.material.node_tree.nodes),
+              "files": {p.name: p.read_bytes() for p in tmp_path.glob("*.png")}}
+    pixels = _pixels(settings.texture)
+    # A folder where the coverage would go (as a read-only folder or a full disk would refuse it).
+    (tmp_path / "facesynth_Head_neutral_texture_coverage_2.png").mkdir()
+    with pytest.raises(RuntimeError, match=r"_coverage_2\.png: cannot write the bake here .*nothing was changed"):
+        bpy.ops.facesynth.bake_texture(resolution=32, view_dependent="OFF")
+    settings = bpy.context.scene.facesynth
+    assert settings.texture.name == before["texture"] and settings.texture.size[:] == (64, 64)
+    np.testing.assert_array_equal(_pixels(settings.texture), pixels)
+    assert sorted(i.name for i in bpy.data.images) == before["images"]
+    assert len(settings.photo_set.material.node_tree.nodes) == before["nodes"]   # still view-dependent
+    assert {p.name: p.read_bytes() for p in tmp_path.glob("*.png") if p.is_file()} == before["files"]
+
+
 def test_the_texture_material_goes_on_the_faces_of_the_baked_uv_tile_only(project):
     """Face by face: the faces of the ICT face material (UV tile [0, 1]) get the baked material,
     every other face keeps its own, including the eyeballs that reuse the same tile."""
