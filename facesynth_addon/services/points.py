@@ -217,7 +217,10 @@ def points_json(settings, json_dir):
             entry["confidence"] = confidence
         photos.append(entry)
     data = {"photos": photos}
-    initial = [f.name for f in settings.features if f.initial]
+    # The initial features placed on some photo: the fit's first stage has no use for the others,
+    # and reading them back warned of each ("... is in no photo's points").
+    placed = {name for entry in photos for name in entry["points"]}
+    initial = [f.name for f in settings.features if f.initial and f.name in placed]
     if initial:
         data["initial"] = initial
     return data

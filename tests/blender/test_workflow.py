@@ -141,6 +141,28 @@ def test_export_points_round_trips(project, tmp_path):
             np.testing.assert_allclose(a.points[name], b.points[name], atol=1e-4)
 
 
+def test_export_points_lists_the_initial_features_it_has_points_of(project, tmp_path):
+    # The initial features no photo has a point of are left out: reading the file back warned of
+    # each, and the fit's first stage has no use for them.
+    import warnings
+
+    scene, _ = run_inputs(project)
+    settings = scene.facesynth
+    placed = {p.name for photo in settings.photos for p in photo.points}
+    first = next(f for f in settings.features if f.name in placed)
+    first.initial = True
+    extra = settings.features.add()
+    extra.name, extra.initial = "not_placed_anywhere", True
+    out = tmp_path / "exported.json"
+    assert bpy.ops.facesynth.export_points(filepath=str(out)) == {"FINISHED"}
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        points = addon("core.formats").read_points(out)
+    assert not caught, [str(w.message) for w in caught]
+    assert points.initial == [f.name for f in settings.features if f.initial and f.name in placed]
+    assert first.name in points.initial and "not_placed_anywhere" not in points.initial
+
+
 def test_export_to_a_folder_writes_the_default_name_inside_it(project, tmp_path):
     run_inputs(project)
     folder = tmp_path / "exports"
