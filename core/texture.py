@@ -964,21 +964,49 @@ PER_VIEW_BYTES_PER_TEXEL_PER_PHOTO = 16
 
 
 def available_memory():
-    """Bytes of memory free for a new computation (Linux: ``MemAvailable``; elsewhere the machine's
-    physical memory), or None when the system does not say."""
+    """Bytes of memory free for a new computation, or None when the system does not say: Linux's
+    ``MemAvailable`` (elsewhere the machine's physical memory), and no more than the process's
+    own address-space limit leaves (``ulimit -v``, ``RLIMIT_AS``: what a batch queue may set)."""
+    free = None
     try:
         with open("/proc/meminfo") as meminfo:
             for line in meminfo:
                 if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
+                    free = int(line.split()[1]) * 1024
+                    break
     except (OSError, ValueError, IndexError):
         pass
-    try:
-        import os
+    if free is None:
+        try:
+            import os
 
-        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (AttributeError, ValueError, OSError):
+            free = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (AttributeError, ValueError, OSError):
+            pass
+    under_limit = _free_under_address_space_limit()
+    if under_limit is not None:
+        free = under_limit if free is None else min(free, under_limit)
+    return free
+
+
+def _free_under_address_space_limit():
+    """The address space the process may still take under ``RLIMIT_AS``, or None (no limit, or
+    not known: the process's own size is read from Linux's ``/proc/self/status``)."""
+    try:
+        import resource
+    except ImportError:  # Windows
         return None
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    if soft == resource.RLIM_INFINITY:
+        return None
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("VmSize:"):
+                    return max(0, soft - int(line.split()[1]) * 1024)
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
 
 
 def bake_memory(size, n_photos, photo_pixels=0, per_view=False):

@@ -296,6 +296,7 @@ ADD_HEAD_DONE = "Added the generic head: {vertices} vertices, {features} feature
 JOB_CANCELLED = "Cancelled: nothing was changed"
 JOB_PROGRESS = "FaceSynth: {text} {percent:.0f}%  (Esc to cancel)"
 JOB_UNEXPECTED = "{kind}: {error} (unexpected; please report it)"
+JOB_OUT_OF_MEMORY = "Out of memory: try a lower resolution, fewer photos, or smaller photos; nothing was changed"
 OWN_COPIES_MADE = ("{head} shared photo planes, cameras and feature empties with {owner} (a Shift+D copy): "
                    "{head} has its own copies now; {owner}'s are unchanged")
 HEAD_NONE = "No generic head: choose a mesh object as the head (or make it active)"

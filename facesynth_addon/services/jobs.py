@@ -29,6 +29,8 @@ def user_message(error):
         return strings.JOB_CANCELLED
     if isinstance(error, (UserError, InputError, ValueError)):
         return str(error)
+    if isinstance(error, MemoryError):  # (the core refuses a bake it knows will not fit; this is the rest)
+        return strings.JOB_OUT_OF_MEMORY
     return strings.JOB_UNEXPECTED.format(kind=type(error).__name__, error=error)
 
 
@@ -53,7 +55,7 @@ class JobOperator:
         if isinstance(error, Cancelled):
             self.report({"WARNING"}, strings.JOB_CANCELLED)
             return {"CANCELLED"}
-        if not isinstance(error, (UserError, ValueError)):
+        if not isinstance(error, (UserError, ValueError, MemoryError)):
             traceback.print_exc()
         self.report({"ERROR"}, user_message(error))
         return {"CANCELLED"}

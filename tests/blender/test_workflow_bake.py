@@ -352,3 +352,15 @@ def test_a_neutral_rebake_keeps_the_expression_blend_and_gives_it_the_new_neutra
     bpy.ops.wm.open_mainfile(filepath=str(path))
     head = bpy.data.objects["Head"]
     assert "FaceSynth Expressions Head" in [s.material.name for s in head.material_slots if s.material]
+
+
+def test_running_out_of_memory_is_said_as_such_not_as_a_bug_to_report(installed):
+    # Beyond what the core's own check foresees (another program taking the memory meanwhile).
+    import importlib
+
+    from blender_session import EXTENSION_MODULE
+
+    jobs = importlib.import_module(f"{EXTENSION_MODULE}.facesynth_addon.services.jobs")
+    strings = importlib.import_module(f"{EXTENSION_MODULE}.facesynth_addon.strings")
+    message = jobs.user_message(MemoryError())
+    assert message == strings.JOB_OUT_OF_MEMORY and "report" not in message

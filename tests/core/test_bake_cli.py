@@ -646,3 +646,21 @@ def test_the_memory_estimate_is_near_what_a_bake_takes(scene, tmp_path):
     grown = peaks[2048] - peaks[1024]
     estimated = bake_memory(2048, n_photos) - bake_memory(1024, n_photos)
     assert 0.6 * grown <= estimated <= 1.2 * grown, (grown / 2**20, estimated / 2**20)
+
+
+def test_a_bake_under_an_address_space_limit_is_judged_by_that_limit(scene, tmp_path):
+    # A batch queue's `ulimit -v` leaves the process less than the machine has free: the check
+    # goes by what the process may still take, and a bake that would not fit under it is refused.
+    cameras, mesh = scene
+    limit = 3 * 2**30
+    code = ("import resource, sys; "
+            f"resource.setrlimit(resource.RLIMIT_AS, ({limit}, resource.RLIM_INFINITY)); "
+            "from core.texture import available_memory; free = available_memory(); "
+            f"assert 0 < free < {limit}, free; "
+            "from core.cli import main; "
+            f"sys.exit(main(['bake', '--cameras', {str(cameras)!r}, '--mesh', {str(mesh)!r}, "
+            f"'--out', {str(tmp_path / 'o')!r}, '--size', '8192']))")
+    run = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=300)
+    line = _one_error_line(run)
+    assert "8192 x 8192 bake needs about" in line and "GB is free" in line, line
+    assert not (tmp_path / "o").exists()
