@@ -9,6 +9,7 @@ import bpy
 from bpy.props import EnumProperty, FloatProperty, StringProperty
 
 from .. import strings
+from . import polls
 from ..services import animation
 from .undoable import Undoable
 
@@ -28,9 +29,6 @@ def _easing():
     return EnumProperty(name=strings.PROP_EASING, description=strings.PROP_EASING_TIP,
                         items=[(k, k.replace("_", " ").title(), "") for k in animation.EASINGS], default="AUTO")
 
-
-def _has_keys(context):
-    return animation.shape_keys(context.active_object) is not None
 
 
 class _AnimationOperator(Undoable):
@@ -68,7 +66,7 @@ class FACESYNTH_OT_key_expression(_AnimationOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _has_keys(context)
+        return polls.active_shape_keys(cls, context)
 
     def execute(self, context):
         obj = context.active_object
@@ -95,7 +93,7 @@ class FACESYNTH_OT_key_transition(_AnimationOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _has_keys(context)
+        return polls.active_shape_keys(cls, context)
 
     def execute(self, context):
         return self.keyed(lambda: animation.key_transition(context.active_object, self.expression_from,
@@ -115,7 +113,7 @@ class FACESYNTH_OT_key_mix(_AnimationOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _has_keys(context)
+        return polls.active_shape_keys(cls, context)
 
     def execute(self, context):
         frame = context.scene.frame_current
@@ -133,7 +131,7 @@ class FACESYNTH_OT_key_pose(_AnimationOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return context.active_object is not None
+        return polls.active_object(cls, context)
 
     def execute(self, context):
         obj, frame = context.active_object, context.scene.frame_current
@@ -148,7 +146,7 @@ class FACESYNTH_OT_share_expression_action(_AnimationOperator, bpy.types.Operato
 
     @classmethod
     def poll(cls, context):
-        return _has_keys(context)
+        return polls.active_shape_keys(cls, context)
 
     def execute(self, context):
         source = context.active_object

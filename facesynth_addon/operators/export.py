@@ -6,6 +6,7 @@ from bpy.props import EnumProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper
 
 from .. import strings
+from . import polls
 from ..services import export
 
 
@@ -24,8 +25,7 @@ class _ExportHead(ExportHelper):
 
     @classmethod
     def poll(cls, context):
-        obj = context.active_object
-        return obj is not None and obj.type == "MESH" and obj.data.shape_keys is not None
+        return polls.active_shape_keys(cls, context)
 
     def execute(self, context):
         obj = context.active_object

@@ -13,6 +13,7 @@ import bpy
 from bpy.props import EnumProperty, FloatProperty, StringProperty
 
 from .. import strings
+from . import polls
 from ..services import animation, expression_material, expression_regions, export, head as head_service
 from ..services import materials
 
@@ -43,9 +44,6 @@ def _material_image(obj):
     return None
 
 
-def _has_keys(context):
-    return animation.shape_keys(context.active_object) is not None
-
 
 class FACESYNTH_OT_expression_material(bpy.types.Operator):
     bl_idname = "facesynth.expression_material"
@@ -60,7 +58,7 @@ class FACESYNTH_OT_expression_material(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _has_keys(context)
+        return polls.active_shape_keys(cls, context)
 
     def execute(self, context):
         obj = context.active_object
@@ -122,7 +120,7 @@ class FACESYNTH_OT_confine_expression(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _has_keys(context)
+        return polls.active_shape_keys(cls, context)
 
     def execute(self, context):
         from ...core.morph import soft_region

@@ -41,7 +41,7 @@ class FACESYNTH_OT_import_photos(bpy.types.Operator):
         head_state = state_service.head_state(context)
         photo_set = state_service.active_set(context)
         directory = bpy.path.abspath(self.directory)
-        names = [f.name for f in self.files if f.name]
+        names = list(dict.fromkeys(f.name for f in self.files if f.name))  # a file chosen twice: once
         if not names and directory and os.path.isdir(directory):  # a whole folder (batch use)
             names = sorted(n for n in os.listdir(directory)
                            if os.path.splitext(n)[1].lower() in IMAGE_EXTENSIONS)

@@ -54,6 +54,14 @@ def test_a_folder_without_files_imports_every_image_in_it(project):
     assert sorted(p.name for p in scene.facesynth.photos) == project["names"]
 
 
+def test_a_file_chosen_twice_is_imported_once(project):
+    scene, _ = start(project)
+    name = project["names"][0]
+    assert bpy.ops.facesynth.import_photos(directory=str(project["photos"]),
+                                           files=[{"name": name}, {"name": name}]) == {"FINISHED"}
+    assert [p.name for p in scene.facesynth.photos] == [name]
+
+
 def test_a_folder_that_does_not_exist_is_named_as_missing(project, tmp_path):
     scene, _ = start(project)
     absent = tmp_path / "no_such_folder"
@@ -223,6 +231,18 @@ def test_fit_without_bindings_is_greyed_out_with_the_reason(project):
     scene, _ = start(project)
     assert not bpy.ops.facesynth.fit.poll()
     assert not bpy.ops.facesynth.bake_texture.poll()
+
+
+def test_expression_animation_and_export_operators_say_why_they_are_greyed_out(project):
+    # Without shape keys on the active object (here: none active), each names what it needs, not
+    # "context is incorrect".
+    start(project)
+    bpy.context.view_layer.objects.active = None
+    for operator in (bpy.ops.facesynth.expression_material, bpy.ops.facesynth.export_gltf,
+                     bpy.ops.facesynth.export_fbx, bpy.ops.facesynth.key_expression):
+        assert not operator.poll()
+        with pytest.raises(RuntimeError, match="the active object has no shape keys"):
+            operator()
 
 
 def test_save_and_reload_keeps_photos_points_and_bindings(project, tmp_path):

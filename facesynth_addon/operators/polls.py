@@ -1,0 +1,20 @@
+"""Poll checks the expression, animation and export operators share; each sets the tooltip's
+reason when the operator is greyed out (a bare False leaves the artist with "context is incorrect")."""
+from .. import strings
+from ..services import animation
+
+
+def active_shape_keys(cls, context):
+    """The active object is a mesh with shape keys (the captured expressions)."""
+    if animation.shape_keys(context.active_object) is None:
+        cls.poll_message_set(strings.POLL_NO_SHAPE_KEYS)
+        return False
+    return True
+
+
+def active_object(cls, context):
+    """There is an active object."""
+    if context.active_object is None:
+        cls.poll_message_set(strings.POLL_NO_ACTIVE_OBJECT)
+        return False
+    return True
