@@ -20,7 +20,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 
 from .. import bridge, strings
 from ..services import expressions as expression_service, head as head_service, points as point_service
-from ..services import state as state_service
+from ..services import expression_regions, state as state_service
 from ..services.jobs import JobOperator, UserError
 from .fit import (core_camera, photo_points, set_points3d, view_fitted_photo, write_photo_results,
                   write_set_summary, _some)
@@ -291,6 +291,8 @@ class FACESYNTH_OT_split_expression(bpy.types.Operator):
         point, normal, width, from_pairs = midline(target, head_state, fraction)
         weights = bridge.split_weights(bridge.shape_key_coordinates(keys.reference_key), point, normal, width)
         made = expression_service.split_key(target, name, weights)
+        left = np.asarray(weights, dtype=np.float64)
+        expression_regions.record_split(target, name, {made[0].name: left, made[1].name: 1.0 - left})
         self.report({"INFO"}, strings.SPLIT_DONE.format(
             left=made[0].name, right=made[1].name, width=width,
             plane=strings.SPLIT_FROM_PAIRS if from_pairs else strings.SPLIT_FROM_X))

@@ -69,6 +69,12 @@ class FACESYNTH_OT_expression_material(bpy.types.Operator):
         textures = export.expression_textures(obj)
         coverages = {str(k): bpy.data.images.get(str(v)) for k, v in dict(obj.get(COVERAGES_PROPERTY, {})).items()}
         names = animation.expression_names(obj)
+        # A split key (smile_L) has no photos: its colour is its parent's, on its side only.
+        regions = {}
+        for name, (parent, group) in expression_regions.split_parents(obj).items():
+            if name in names and name not in textures and parent in textures:
+                textures[name], coverages[name] = textures[parent], coverages.get(parent)
+                regions[name] = group
         if not any(n in textures for n in names):
             self.report({"ERROR"}, strings.EXPRESSION_NO_TEXTURES.format(name=obj.name,
                                                                          prop=export.TEXTURES_PROPERTY))
@@ -93,7 +99,7 @@ class FACESYNTH_OT_expression_material(bpy.types.Operator):
         if not slots:
             materials.assign_material(obj, mat)
         for name in names:
-            group = obj.data.shape_keys.key_blocks[name].vertex_group
+            group = obj.data.shape_keys.key_blocks[name].vertex_group or regions.get(name, "")
             expression_regions.link_region(mat, name, group)
         self.report({"INFO"}, strings.EXPRESSION_MATERIAL_DONE.format(n=len(names), material=mat.name))
         return {"FINISHED"}

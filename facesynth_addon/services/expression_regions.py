@@ -39,6 +39,31 @@ def set_vertex_group(obj, name, weights):
     return group
 
 
+#: The object's custom property naming, for each key ``split_expression`` made, the expression it
+#: was split from and the vertex group of its share: {"smile_L": ["smile", "FaceSynth Split smile_L"]}.
+SPLIT_PROPERTY = "facesynth_split_of"
+SPLIT_GROUP_PREFIX = "FaceSynth Split "
+
+
+def record_split(obj, expression, shares):
+    """After ``services.expressions.split_key``: each split key's share of ``expression`` per vertex
+    (``shares``: key name -> (N,) weights, w and 1 - w) as a vertex group, and the key's parent, so
+    that the texture blend shows the expression's colour on that side only: the key's region there
+    is its share, with the parent's texture and coverage (a split key has no photos of its own).
+    The keys' shapes already hold their share; the groups are for the colour."""
+    table = dict(obj.get(SPLIT_PROPERTY) or {})
+    for name, weights in shares.items():
+        group = f"{SPLIT_GROUP_PREFIX}{name}"
+        set_vertex_group(obj, group, weights)
+        table[name] = [expression, group]
+    obj[SPLIT_PROPERTY] = table
+
+
+def split_parents(obj):
+    """Split key name -> (the expression it was split from, its share's vertex group)."""
+    return {str(k): (str(v[0]), str(v[1])) for k, v in dict(obj.get(SPLIT_PROPERTY) or {}).items()}
+
+
 def confine(obj, expression, group_name, weights=None):
     """Confine ``expression`` to vertex group ``group_name`` in geometry and in the head's
     expression materials (made with ``services.expression_material``); with ``weights``,

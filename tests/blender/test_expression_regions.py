@@ -105,3 +105,35 @@ def test_expression_material_operator(installed):
     # Again, now finding the neutral in the material itself: the same material rebuilt.
     assert bpy.ops.facesynth.expression_material() == {"FINISHED"}
     assert obj.material_slots[0].material == mat and len(mat.node_tree.animation_data.drivers) == 2
+
+
+@pytest.mark.cycles
+def test_a_split_key_shows_its_parents_colour_on_its_own_side(installed, tmp_path):
+    # smile_L / smile_R have no photos: through the operator, each takes the smile's texture,
+    # on its share of the face (the split's weights), so smile_L at 1 colours one side only.
+    _, _, regions, materials = _modules()
+    from bl_ext.user_default.facesynth.facesynth_addon.services import expressions
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    obj = plane_head()
+    neutral = flat_image("neutral", NEUTRAL)
+    materials.assign_material(obj, materials.textured_material("Neutral", neutral))
+    obj["facesynth_expression_textures"] = {"jaw": flat_image("jaw", JAW).name}
+    co = evaluated_world_vertices(obj, {})
+    left = (co[:, 0] < 0).astype(float)            # the plane's left edge 1, the right edge 0
+    made = expressions.split_key(obj, "jaw", left)
+    regions.record_split(obj, "jaw", {made[0].name: left, made[1].name: 1.0 - left})
+    assert bpy.ops.facesynth.expression_material(shader="EMISSION") == {"FINISHED"}
+    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    scene.collection.objects.link(camera)
+    camera.data.type, camera.data.ortho_scale, camera.location = "ORTHO", 2.0, (0.0, 0.0, 5.0)
+    scene.camera = camera
+    for key, share in (("jaw_L", lambda c: 1.0 - (c + 0.5) / SIZE), ("jaw_R", lambda c: (c + 0.5) / SIZE)):
+        for block in obj.data.shape_keys.key_blocks:
+            block.value = 1.0 if block.name == key else 0.0
+        picture = render(scene, tmp_path / f"{key}.png", samples=64, filter_width=1.0)
+        worst = max(np.abs(picture[SIZE // 2, c] - srgb(linear(NEUTRAL) + share(c) * (linear(JAW) - linear(NEUTRAL))))
+                    .max() for c in range(SIZE))
+        print(key, "worst error (1/255):", worst * 255)
+        assert worst <= TOLERANCE, (key, worst * 255)

@@ -177,6 +177,18 @@ def test_split_sums_to_the_expression_and_falls_off_across_the_midline(captured_
     assert np.all(np.diff(share[order]) > -1e-3)  # rises across the midline, left of the person
     assert share[order][0] < 0.2 and share[order][-1] > 0.8
     assert abs(np.interp(0.0, x[middle][order], share[order]) - 0.5) < 0.1
+    # Each split key's share as a vertex group, for its colour (the texture blend's region there).
+    assert head["facesynth_split_of"].to_dict() == {"smile_L": ["smile", "FaceSynth Split smile_L"],
+                                                    "smile_R": ["smile", "FaceSynth Split smile_R"]}
+    group_l, group_r = (head.vertex_groups[f"FaceSynth Split smile_{s}"] for s in "LR")
+    for i in np.flatnonzero(middle)[::max(1, middle.sum() // 20)]:
+        w = share[np.searchsorted(np.flatnonzero(middle), i)]
+        try:
+            got = group_l.weight(int(i))
+        except RuntimeError:  # not in the group: weight 0
+            got = 0.0
+        assert abs(got - w) < 0.02, (i, got, w)
+    assert abs(group_r.weight(int(np.flatnonzero(far_right)[0])) - 1.0) < 1e-6
 
 
 def test_two_heads_in_one_blend_share_no_generated_data(expression_project, tmp_path):
