@@ -4,10 +4,12 @@ The core blends the active photo set's photos into one texture in the head's UV 
 (``core.texture``, Pighin et al. 1998 section 4), on the shape those photos saw (the neutral fit,
 or the expression's captured key). The result becomes the set's Blender image "FaceSynth <head>
 <set> Texture", saved as ``facesynth_<head>_<set>_texture.png`` next to the .blend (or packed
-into it when the .blend is unsaved or ``pack`` is set), and the set's material "FaceSynth <head>
-<set>", which the neutral set's bake puts on the fitted head (an expression's waits for the
-expression blend; once the head wears that blend, ``facesynth.expression_material``, a neutral
-re-bake keeps it and makes the new neutral texture its N instead). ``view_dependent`` also keeps each photo's own texture ("... Texture <photo>")
+into it when the .blend is unsaved or ``pack`` is set; a re-bake writes ``..._texture_2.png``
+while the image it replaces still reads the first, so that undo gives that one back), and the
+set's material "FaceSynth <head> <set>", which the neutral set's bake puts on the fitted head (an
+expression's waits for the expression blend; once the head wears that blend,
+``facesynth.expression_material``, a neutral re-bake keeps it and makes the new neutral texture
+its N instead). ``view_dependent`` also keeps each photo's own texture ("... Texture <photo>")
 and its per-texel weight m^k ("... Weight <photo>", float, Non-Color, a 16-bit PNG) and builds the
 view-dependent material (``services.materials``: the paper's m^k V^k blend, the photo
 directions in the head's object space, azimuths around the world up at bake time).
@@ -133,10 +135,13 @@ def _store(image, filename, pack, written):
 
 def _take_name(image, name):
     """Give the new ``image`` the ``name`` the image it replaces had ("... Texture", not ".001"):
-    that one, kept for undo, becomes "... (replaced)"."""
+    that one, kept for undo, becomes "... (replaced)", its pixels freed from memory (a 4096²
+    view-dependent bake's are gigabytes; undo reads them again from its file or packed PNG)."""
     old = bpy.data.images.get(name)
     if old is not None and old != image:
         old.name = f"{name[:50]} (replaced)"
+        if old.filepath_raw or old.packed_file:
+            old.buffers_free()
     image.name = name
 
 
