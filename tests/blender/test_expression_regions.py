@@ -16,6 +16,14 @@ JAW = tuple(c / 255 for c in (26, 26, 230))
 TOLERANCE = 1.5 / 255
 
 
+def _camera_above(scene):
+    """An orthographic camera looking down on the 2 x 2 plane head, framing it exactly."""
+    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    scene.collection.objects.link(camera)
+    camera.data.type, camera.data.ortho_scale, camera.location = "ORTHO", 2.0, (0.0, 0.0, 5.0)
+    scene.camera = camera
+
+
 def _modules():
     from bl_ext.user_default.facesynth.core import morph
     from bl_ext.user_default.facesynth.facesynth_addon.services import (expression_material, expression_regions,
@@ -49,10 +57,7 @@ def test_the_texture_follows_the_region_and_its_repainting(installed, tmp_path):
     mat = expression_material.expression_material(
         obj, flat_image("neutral", NEUTRAL), {"jaw": (flat_image("jaw", JAW), None)}, shader="EMISSION")
     materials.assign_material(obj, mat)
-    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
-    scene.collection.objects.link(camera)
-    camera.data.type, camera.data.ortho_scale, camera.location = "ORTHO", 2.0, (0.0, 0.0, 5.0)
-    scene.camera = camera
+    _camera_above(scene)
     co = evaluated_world_vertices(obj, {})
     weights = (co[:, 0] < 0).astype(float)         # the left edge 1, the right edge 0: linear between
     regions.confine(obj, "jaw", "left", weights)
@@ -109,8 +114,8 @@ def test_expression_material_operator(installed):
 
 @pytest.mark.cycles
 def test_a_split_key_shows_its_parents_colour_on_its_own_side(installed, tmp_path):
-    # smile_L / smile_R have no photos: through the operator, each takes the smile's texture,
-    # on its share of the face (the split's weights), so smile_L at 1 colours one side only.
+    # jaw_L / jaw_R have no photos: through the operator, each takes the jaw's texture, on its
+    # share of the face (the split's weights), so jaw_L at 1 colours one side only.
     _, _, regions, materials = _modules()
     from bl_ext.user_default.facesynth.facesynth_addon.services import expressions
 
@@ -125,10 +130,7 @@ def test_a_split_key_shows_its_parents_colour_on_its_own_side(installed, tmp_pat
     made = expressions.split_key(obj, "jaw", left)
     regions.record_split(obj, "jaw", {made[0].name: left, made[1].name: 1.0 - left})
     assert bpy.ops.facesynth.expression_material(shader="EMISSION") == {"FINISHED"}
-    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
-    scene.collection.objects.link(camera)
-    camera.data.type, camera.data.ortho_scale, camera.location = "ORTHO", 2.0, (0.0, 0.0, 5.0)
-    scene.camera = camera
+    _camera_above(scene)
     for key, share in (("jaw_L", lambda c: 1.0 - (c + 0.5) / SIZE), ("jaw_R", lambda c: (c + 0.5) / SIZE)):
         for block in obj.data.shape_keys.key_blocks:
             block.value = 1.0 if block.name == key else 0.0
