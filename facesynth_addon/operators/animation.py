@@ -30,7 +30,6 @@ def _easing():
                         items=[(k, k.replace("_", " ").title(), "") for k in animation.EASINGS], default="AUTO")
 
 
-
 class _AnimationOperator(Undoable):
     """An operator over ``services.animation``: its AnimationError is the operator's error."""
 

@@ -44,7 +44,6 @@ def _material_image(obj):
     return None
 
 
-
 class FACESYNTH_OT_expression_material(bpy.types.Operator):
     bl_idname = "facesynth.expression_material"
     bl_label = strings.EXPRESSION_MATERIAL_LABEL
