@@ -148,6 +148,21 @@ _SECTION_KNOTS = {
 }
 
 
+def landmarks_or_default(given, vertices, mesh_source):
+    """The landmarks.json a command binds the features with: ``given`` when there is one, else the
+    default head's own when ``vertices`` are (a fit of) the default head; otherwise an
+    ``InputError`` naming ``mesh_source``, since those bindings fit no other mesh."""
+    if given is not None:
+        return str(given)
+    from .errors import InputError
+    from .head_parts import parts_if_default_head
+
+    if parts_if_default_head(vertices) is None:
+        raise InputError("not a fit of the default head: give --landmarks, the landmarks.json its fit was given",
+                         source=str(mesh_source))
+    return str(GENERIC_HEAD_LANDMARKS)
+
+
 @functools.lru_cache(maxsize=1)
 def _section_splines():
     from scipy.interpolate import PchipInterpolator

@@ -106,15 +106,9 @@ def run(args):
             _same_topology(mesh, read_obj(beside), args.mesh, str(beside))
         if len(mesh.face_offsets) < 2:
             raise InputError("the mesh has no faces", source=args.mesh)
-        landmarks_source = args.landmarks
-        if landmarks_source is None:  # the default head's, as fit gave them, or say what is missing
-            from ..generic_head import GENERIC_HEAD_LANDMARKS
-            from ..head_parts import parts_if_default_head
+        from ..generic_head import landmarks_or_default
 
-            if parts_if_default_head(mesh.vertices) is None:
-                raise InputError("not a fit of the default head: give --landmarks, the landmarks.json its fit "
-                                 "was given", source=args.mesh)
-            landmarks_source = str(GENERIC_HEAD_LANDMARKS)
+        landmarks_source = landmarks_or_default(args.landmarks, mesh.vertices, args.mesh)
         landmarks = read_landmarks(landmarks_source, n_vertices=mesh.n_vertices)
         points = read_points(args.points)
         single = _neutral_single_view(pathlib.Path(args.neutral).parent / "report.json")

@@ -87,7 +87,7 @@ def run(args):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         points = fit_points(read_points(args.points))   # proposals (projected, mirrored) left out
-        if args.bake:  # as bake checks it, but before the fit
+        if args.bake:  # the memory a bake of this size needs, also checked before the fit
             from ..texture import check_bake_memory
 
             check_bake_memory(args.size, len(points.photos), sum(p.width * p.height for p in points.photos))

@@ -25,7 +25,7 @@ def add_arguments(parser):
 def run(args):
     from ..errors import InputError
     from ..formats import FormatWarning, load_json, parse_points, read_cameras, read_landmarks
-    from ..generic_head import GENERIC_HEAD_LANDMARKS
+    from ..generic_head import landmarks_or_default
     from ..obj import read_obj
     from ..propose import propose_into
 
@@ -37,13 +37,8 @@ def run(args):
         parse_points(data, source=args.points)
         cameras = read_cameras(fit / "cameras.json")
         mesh = read_obj(fit / "fitted.obj")
-        if args.landmarks is None:
-            from ..head_parts import parts_if_default_head
-
-            if parts_if_default_head(mesh.vertices) is None:  # the default head's bindings fit no other mesh
-                raise InputError("not a fit of the default head: give --landmarks, the landmarks.json its fit "
-                                 "was given", source=str(fit / "fitted.obj"))
-        landmarks = read_landmarks(args.landmarks or GENERIC_HEAD_LANDMARKS, n_vertices=mesh.n_vertices)
+        landmarks = read_landmarks(landmarks_or_default(args.landmarks, mesh.vertices, fit / "fitted.obj"),
+                                   n_vertices=mesh.n_vertices)
     notes = [f"warning: {w.message}" for w in caught]
     base = pathlib.Path(args.points).parent
     counts = propose_into(data, base, cameras, landmarks, mesh.vertices, mesh.triangles())

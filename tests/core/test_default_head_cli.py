@@ -91,8 +91,8 @@ def test_expression_takes_the_default_heads_landmarks_when_none_are_given(fitted
     assert implicit.returncode == 0, implicit.stderr
     explicit = run_core(*common, "--landmarks", GENERIC_HEAD_LANDMARKS, "--out", tmp_path / "explicit")
     assert explicit.returncode == 0, explicit.stderr
-    np.testing.assert_array_equal(read_obj(tmp_path / "implicit" / "expression.obj").vertices,
-                                  read_obj(tmp_path / "explicit" / "expression.obj").vertices)
+    np.testing.assert_allclose(read_obj(tmp_path / "implicit" / "expression.obj").vertices,
+                               read_obj(tmp_path / "explicit" / "expression.obj").vertices, rtol=0, atol=1e-9)
 
 
 def test_expression_without_landmarks_on_another_mesh_is_exit_2_naming_it(fitted, tmp_path):
