@@ -63,6 +63,15 @@ Unknown images (thresholds)
     exactly as recognition would measure a new image. The thresholds are the ``percentile``
     (default 97.5) of those held-out distances; the distances themselves are kept in the
     model, so that another percentile can be chosen later (:func:`set_thresholds`).
+    An image of one grey level (no contrast at all once preprocessed) is unknown whatever its
+    distances: it is no face, and the z-scored gate would make it the zero vector, whose
+    distance from face space (that of the mean face) passes the gate.
+    A training image itself (its coefficients those of a training image, to 1e-6 of the
+    gallery's spread) is its own person, and needs only the face-space gate. The thresholds are
+    those of images held out; an image in the training set has coefficients of its own that the
+    held-out face spaces project away, so its distance to its class mean can exceed theirs: 11
+    of ORL's 100 images came back unknown with every eigenface, 7 with 20, and with 20 the
+    class-mean rule gave one of them another person.
     The leave-one-out models come cheaply from the full model: leaving image o out is a rank-one
     downdate of the scatter matrix (S - n/(n-1) a_o a_o^T), diagonal plus rank one in the full
     face space's coordinates, so each fold needs only its K largest eigenvalues (roots of a
@@ -90,6 +99,12 @@ import numpy as np
 from .errors import InputError
 
 FORMAT_NAME = "facesynth-eigenfaces"
+#: A preprocessed image whose values span at most this is flat (one grey level; resampling a
+#: constant image leaves rounding of about 1e-16; one 8-bit grey level is 0.0039, z-scored 1).
+FLAT_RANGE = 1e-9
+#: Coefficients within this fraction of the gallery's spread (the root of the eigenvalues' sum)
+#: of a training image's are that image (on ORL its coefficients come back within 4e-15 of those stored).
+TRAINING_IMAGE_MATCH = 1e-6
 FORMAT_VERSION = 2          # 2: the face-space gate's own mean and eigenfaces (1 still reads)
 LUMA = (0.299, 0.587, 0.114)
 INTENSITY_MODES = ("zscore", "none")
@@ -774,7 +789,8 @@ class Recognition:
     """What :func:`recognise` says about one image.
 
     ``label`` is None when the image is unknown; ``nearest`` is the closest class regardless;
-    ``top`` lists (label, distance) of the closest classes, nearest first.
+    ``top`` lists (label, distance) of the closest classes, nearest first; ``blank`` says the
+    image has one grey level (no contrast), which makes it unknown whatever its distances.
     """
 
     label: object
@@ -784,6 +800,7 @@ class Recognition:
     known: bool
     top: list
     coefficients: np.ndarray
+    blank: bool = False
 
     def as_json(self, image=None):
         record = {} if image is None else {"image": image}
@@ -819,7 +836,9 @@ def recognise(model, vectors, *, method="mean", metric="l2", top=3):
     ``method`` "mean" (nearest class mean, the seed's) or "nearest" (nearest training image);
     ``metric`` "l2" or "l1". An image is unknown when its distance from face space exceeds
     ``model.face_space_threshold`` or its distance to the nearest class exceeds
-    ``model.distance_thresholds[f"{method}-{metric}"]``.
+    ``model.distance_thresholds[f"{method}-{metric}"]`` (except for a training image itself: the
+    module docstring), and when it has no contrast (every preprocessed value the same: a blank
+    image).
     """
     vectors = np.atleast_2d(np.asarray(vectors, dtype=np.float64))
     if vectors.shape[1] != model.mean.shape[0]:
@@ -834,17 +853,23 @@ def recognise(model, vectors, *, method="mean", metric="l2", top=3):
     else:
         fs = model.face_space_distance(vectors)
     threshold = model.distance_thresholds[f"{method}-{metric}"]
+    flat = np.ptp(vectors, axis=1) <= FLAT_RANGE
+    spread = float(np.sqrt(np.sum(model.eigenvalues))) if model.eigenvalues.size else 0.0
+    to_train = _pairwise(w, model.train_coefficients, "l2")
+    match = to_train.argmin(axis=1) if to_train.size else np.zeros(len(w), np.int64)
+    trained = to_train.min(axis=1) <= TRAINING_IMAGE_MATCH * spread if to_train.size else np.zeros(len(w), bool)
     results = []
     for i in range(vectors.shape[0]):
         order = np.argsort(d[i], kind="stable")
-        best = int(order[0])
-        known = bool(fs[i] <= model.face_space_threshold and d[i, best] <= threshold)
+        # A training image is its own person, even where another's class mean is nearer.
+        best = int(model.train_classes[match[i]]) if trained[i] else int(order[0])
+        known = bool(fs[i] <= model.face_space_threshold and (d[i, best] <= threshold or trained[i]) and not flat[i])
         nearest = str(model.labels[best])
         results.append(Recognition(
             label=nearest if known else None, nearest=nearest, distance=float(d[i, best]),
             face_space_distance=float(fs[i]), known=known,
             top=[(str(model.labels[c]), float(d[i, c])) for c in order[:top]],
-            coefficients=w[i]))
+            coefficients=w[i], blank=bool(flat[i])))
     return results
 
 
@@ -918,7 +943,10 @@ def load(path_or_file, source=None):
         raise _not_ours(source, "not an .npz archive of plain arrays") from None
     if str(arrays.get("format", "")) != FORMAT_NAME:
         raise _not_ours(source, f"no '{FORMAT_NAME}' marker")
-    version = int(arrays.get("format_version", -1))
+    try:
+        version = int(arrays.get("format_version", -1))
+    except (TypeError, ValueError):
+        raise _not_ours(source, f"format_version '{arrays['format_version']}' is not a number") from None
     if version not in (1, FORMAT_VERSION):
         raise InputError(f"eigenfaces model version {version}, this FaceSynth reads versions 1 to {FORMAT_VERSION}",
                          source=source)
@@ -961,9 +989,14 @@ def load(path_or_file, source=None):
          "train_coefficients of the wrong shape"),
         (model.train_classes.shape == (model.train_coefficients.shape[0],), "train_classes of the wrong shape"),
         (P > 0 and K > 0, "no classes or no eigenfaces"),
+        (all(np.all(np.isfinite(a)) for a in (model.mean, model.eigenfaces, model.eigenvalues, model.class_means,
+                                               model.train_coefficients)),
+         "non-finite values (NaN or infinity) in its arrays"),
         (not spec.separate_gate or (model.gate_mean.shape == (D,) and model.gate_eigenfaces.ndim == 2
                                     and model.gate_eigenfaces.shape[1] == D and 0 < model.gate_eigenfaces.shape[0] <= K),
          "the face-space gate's arrays of the wrong shape"),
+        (not spec.separate_gate or (np.all(np.isfinite(model.gate_mean)) and np.all(np.isfinite(model.gate_eigenfaces))),
+         "non-finite values (NaN or infinity) in the face-space gate's arrays"),
     ]
     for ok, why in checks:
         if not ok:

@@ -348,6 +348,29 @@ def apply_orientation(array, orientation):
     return np.ascontiguousarray(ops.get(int(orientation), ops[1])(a))
 
 
+def check_finite(array, source):
+    """``array`` itself, or InputError naming ``source`` when a pixel is NaN or infinite (a float
+    TIFF or EXR can hold them; the distances would be NaN, and JSON has no NaN)."""
+    if not np.all(np.isfinite(array)):
+        bad = int(np.count_nonzero(~np.isfinite(array)))
+        raise InputError(f"{bad} pixel value{'s' if bad != 1 else ''} not finite (NaN or infinity)", source=source)
+    return array
+
+
+def jpeg_truncated(data):
+    """Whether ``data``, a JPEG file's bytes, stops before its image ends.
+
+    Pillow refuses such a file; Blender's reader loads it with the missing rows grey and only a
+    console message. A JPEG's image data follows its last start-of-scan marker (FF DA) and ends
+    with the end-of-image marker (FF D9); entropy-coded data holds neither (an FF there is
+    followed by 00 or a restart marker). A thumbnail in the EXIF block has its own pair, before
+    the main image's scan. So the file is cut short when no FF D9 follows the last FF DA.
+    """
+    if data[:2] != b"\xff\xd8":
+        return False
+    return data.rfind(b"\xff\xd9") < data.rfind(b"\xff\xda")
+
+
 def read_image(path):
     """Read an image file with Pillow (by content, EXIF orientation applied) -> float64 in [0, 1].
 
@@ -365,7 +388,7 @@ def read_image(path):
                 scale = 65535.0 if image.mode.startswith("I;16") or array.max() > 255 else 255.0
                 return array / scale
             if image.mode == "F":
-                return np.asarray(image, dtype=np.float64)
+                return check_finite(np.asarray(image, dtype=np.float64), str(path))
             if image.mode in ("1", "L", "LA", "La"):
                 return np.asarray(image.convert("L"), dtype=np.float64) / 255.0
             rgb = np.asarray(image.convert("RGB"), dtype=np.float64) / 255.0
@@ -404,3 +427,70 @@ def read_gallery(folder, progress=None, eyes_path=None):
         if i % 16 == 0 or i == len(entries) - 1:
             report_progress(progress, (i + 1) / len(entries), "reading the gallery")
     return Gallery(images, [entry.label for entry in entries], entries, eyes)
+
+
+def train_gallery(folder, read=read_image, *, eyes_path=None, size=None, intensity="none",
+                  gate_intensity="zscore", components=None, variance=None, percentile=None, progress=None):
+    """Train an eigenfaces model on the gallery ``folder``: the command line's and the add-on's
+    one way (``python -m core eigenfaces train``, Eigenfaces > Train).
+
+    Parameters
+    ----------
+    folder : the gallery (module docstring)
+    read : path -> (H, W) or (H, W, 3) array in [0, 1]; :func:`read_image` (Pillow) by default,
+        the add-on's reader in Blender
+    eyes_path, size, intensity, gate_intensity, components, variance, percentile :
+        as ``core.eigenfaces.Preprocessing`` and ``core.eigenfaces.train`` take them; ``size``
+        None is the first image's (``default_size``), ``eyes_path`` None ``folder/eyes.json``
+        when it is there
+
+    Returns
+    -------
+    (model, aligned): the ``core.eigenfaces.EigenfaceModel`` and how many images were aligned
+    by their eye points. Warnings (``warnings.warn``) say what makes the model's answers weak:
+    eye points for only some images, one person only, and each person's images alike to the
+    pixel (the leave-one-out thresholds are then zero, and every new image unknown).
+    InputError names the file, or the gallery when the problem is the gallery as a whole (a
+    single image, say).
+    """
+    import dataclasses
+
+    from . import eigenfaces as ef
+
+    entries = list_gallery(folder)
+    eyes = gallery_eyes(folder, entries, eyes_path)
+    spec, vectors = None, []
+    for i, entry in enumerate(entries):
+        image = read(entry.path)
+        if spec is None:
+            grey = ef.to_grey(image)
+            spec = ef.Preprocessing(size=size or ef.default_size(grey.shape[1], grey.shape[0]),
+                                    intensity=intensity, gate_intensity=gate_intensity)
+        try:
+            vectors.append(ef.preprocess(image, spec, None if eyes is None else eyes[i]))
+        except ValueError as error:
+            raise InputError(f"cannot preprocess ({error})", source=str(entry.path)) from None
+        if i % 16 == 0 or i == len(entries) - 1:
+            report_progress(progress, 0.5 * (i + 1) / len(entries), "reading the gallery")
+    aligned = sum(e is not None for e in eyes) if eyes else 0
+    if 0 < aligned < len(entries):
+        warnings.warn(f"eye points are given for {aligned} of {len(entries)} images; the others are cropped and resized")
+    if aligned:
+        spec = dataclasses.replace(spec, alignment="eyes")
+    X, labels = np.stack(vectors), [entry.label for entry in entries]
+    try:
+        model = ef.train(X, labels, spec, components=components, variance=variance,
+                         percentile=ef.DEFAULT_PERCENTILE if percentile is None else percentile,
+                         progress=None if progress is None else lambda f, text: progress(0.5 + 0.5 * f, text))
+    except InputError as error:
+        if error.source is not None:
+            raise
+        raise InputError(str(error), source=str(folder)) from None   # e.g. a single image: name the gallery
+    if len(model.labels) == 1:
+        warnings.warn(f"one person only ('{model.labels[0]}'): recognition can only say whether a face is close to "
+                      "them, and other people's faces close to them are taken for them")
+    spread = float(np.sqrt(np.sum(model.eigenvalues))) if model.eigenvalues.size else 0.0
+    if model.heldout_face_space is not None and model.distance_thresholds["mean-l2"] <= 1e-6 * spread:
+        warnings.warn("each person's images are alike to the pixel (the distance threshold is "
+                      f"{model.distance_thresholds['mean-l2']:.3g}): any image not in the gallery will be unknown")
+    return model, aligned

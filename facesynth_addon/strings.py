@@ -265,6 +265,7 @@ EIGENFACES_TRAINED = "Trained on {n} images of {people} people: {k} eigenfaces (
 EIGENFACES_RESULT_KNOWN = "{image}: {label} (distance {distance:.4g}); closest: {top}"
 EIGENFACES_RESULT_UNKNOWN = ("{image}: unknown (nearest {label} at {distance:.4g}, {face_space:.4g} from face space); "
                              "closest: {top}")
+EIGENFACES_RESULT_BLANK = "{image}: unknown: the image is one grey level, no face to recognise"
 EIGENFACES_SHOWN = "Made the images '{grid}' and '{spectrum}' (see the Image Editor)"
 EIGENFACES_GRID_IMAGE = "FaceSynth Eigenfaces"
 EIGENFACES_SPECTRUM_IMAGE = "FaceSynth Eigenvalue Spectrum"

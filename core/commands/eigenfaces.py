@@ -14,7 +14,6 @@ Bad input (an empty gallery, a person with no images, an unreadable image, a mod
 is not ours) exits 2 with one line on stderr.
 """
 import argparse
-import dataclasses
 import json
 import sys
 import warnings
@@ -112,40 +111,18 @@ def run(args):
 
 
 def _train(args):
-    import numpy as np
-
     from .. import eigenfaces as ef
-    from ..errors import InputError
-    from ..gallery import read_gallery
+    from ..gallery import train_gallery
     from ..outputs import StagedOutputs
 
-    gallery = read_gallery(args.gallery, eyes_path=args.eyes)
-    first = ef.to_grey(gallery.images[0])
-    size = args.size or ef.default_size(first.shape[1], first.shape[0])
-    spec = ef.Preprocessing(size=size, intensity=args.intensity, gate_intensity=args.gate_intensity)
-    aligned = sum(e is not None for e in gallery.eyes) if gallery.eyes else 0
-    if 0 < aligned < len(gallery.images):
-        warnings.warn(f"eye points are given for {aligned} of {len(gallery.images)} images; "
-                      f"the others are cropped and resized")
-    vectors = np.empty((len(gallery.images), spec.n_pixels))
-    for i, (image, entry) in enumerate(zip(gallery.images, gallery.entries)):
-        try:
-            vectors[i] = ef.preprocess(image, spec, None if gallery.eyes is None else gallery.eyes[i])
-        except ValueError as error:
-            raise InputError(f"cannot preprocess ({error})", source=str(entry.path)) from None
-    percentile = ef.DEFAULT_PERCENTILE if args.percentile is None else args.percentile
-    if aligned:
-        spec = dataclasses.replace(spec, alignment="eyes")
-    try:
-        model = ef.train(vectors, gallery.labels, spec, components=args.components, variance=args.variance,
-                         percentile=percentile)
-    except InputError as error:
-        if error.source is not None:
-            raise
-        raise InputError(str(error), source=args.gallery) from None   # e.g. a single image: name the gallery
     with StagedOutputs() as out:
-        with open(out.path_for(args.out), "wb") as handle:
+        staged = out.path_for(args.out)  # an output that cannot be written is said before the work
+        model, aligned = train_gallery(args.gallery, eyes_path=args.eyes, size=args.size, intensity=args.intensity,
+                                       gate_intensity=args.gate_intensity, components=args.components,
+                                       variance=args.variance, percentile=args.percentile)
+        with open(staged, "wb") as handle:
             ef.save(model, handle)
+    size, percentile = model.preprocessing.size, model.percentile
     print(f"trained on {model.n_train} images of {len(model.labels)} people at {size[0]}x{size[1]}"
           f"{f' ({aligned} aligned by eye points)' if aligned else ''}: K = {model.n_components} of "
           f"{model.eigenvalues.size} eigenfaces ({100 * model.variance_fraction():.1f} % of the variance); "
@@ -172,6 +149,8 @@ def _recognize(args):
         except ValueError as error:
             raise InputError(f"cannot preprocess ({error})", source=name) from None
     for name, result in zip(args.images, ef.recognise(model, vectors, method=args.method, metric=args.metric)):
+        if result.blank:
+            warnings.warn(f"{name}: one grey level, no face to recognise: unknown")
         print(json.dumps(plain_zeros(result.as_json(name))))
     return 0
 

@@ -7,7 +7,6 @@ The settings and the last result live in ``Scene.facesynth_eigenfaces``
 (:class:`FaceSynthEigenfacesSettings`), so the model path survives save and reload. The maths is
 ``core.eigenfaces``; files are read through ``services.eigenfaces`` (no Pillow in Blender).
 """
-import dataclasses
 import os
 import warnings
 
@@ -31,9 +30,9 @@ class FaceSynthEigenfacesSettings(bpy.types.PropertyGroup):
     """Eigenfaces settings and the last result, per scene (``Scene.facesynth_eigenfaces``)."""
 
     gallery_dir: StringProperty(name=strings.EIGENFACES_PROP_GALLERY, description=strings.EIGENFACES_PROP_GALLERY_TIP,
-                                subtype="DIR_PATH")
+                                subtype="DIR_PATH", options={"PATH_SUPPORTS_BLEND_RELATIVE"})
     model_path: StringProperty(name=strings.EIGENFACES_PROP_MODEL, description=strings.EIGENFACES_PROP_MODEL_TIP,
-                               subtype="FILE_PATH")
+                               subtype="FILE_PATH", options={"PATH_SUPPORTS_BLEND_RELATIVE"})
     components: IntProperty(name=strings.EIGENFACES_PROP_COMPONENTS, description=strings.EIGENFACES_PROP_COMPONENTS_TIP,
                             min=0, default=0)
     method: EnumProperty(name=strings.EIGENFACES_PROP_METHOD, items=[
@@ -45,7 +44,7 @@ class FaceSynthEigenfacesSettings(bpy.types.PropertyGroup):
         ("SELECTED", strings.EIGENFACES_SOURCE_SELECTED, strings.EIGENFACES_SOURCE_SELECTED_TIP),
         ("FILE", strings.EIGENFACES_SOURCE_FILE, strings.EIGENFACES_SOURCE_FILE_TIP)], default="SELECTED")
     image_path: StringProperty(name=strings.EIGENFACES_PROP_IMAGE, description=strings.EIGENFACES_PROP_IMAGE_TIP,
-                               subtype="FILE_PATH")
+                               subtype="FILE_PATH", options={"PATH_SUPPORTS_BLEND_RELATIVE"})
     has_result: BoolProperty(default=False)
     result_image: StringProperty()
     result_label: StringProperty()
@@ -102,8 +101,6 @@ class FACESYNTH_OT_eigenfaces_train(bpy.types.Operator):
         return context.scene is not None
 
     def execute(self, context):
-        import numpy as np
-
         from ...core import eigenfaces as ef
         from ...core import gallery
         from ...core.errors import InputError
@@ -118,25 +115,11 @@ class FACESYNTH_OT_eigenfaces_train(bpy.types.Operator):
         wm = context.window_manager
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
+            wm.progress_begin(0, 100)
             try:
-                entries = gallery.list_gallery(folder)
-                eyes = gallery.gallery_eyes(folder, entries)
-                wm.progress_begin(0, len(entries) + 1)
-                spec, vectors = None, []
-                for i, entry in enumerate(entries):
-                    image = service.read_image_file(entry.path)
-                    if spec is None:
-                        grey = ef.to_grey(image)
-                        spec = ef.Preprocessing(size=ef.default_size(grey.shape[1], grey.shape[0]))
-                    try:
-                        vectors.append(ef.preprocess(image, spec, None if eyes is None else eyes[i]))
-                    except ValueError as error:
-                        raise InputError(f"cannot preprocess ({error})", source=str(entry.path)) from None
-                    wm.progress_update(i + 1)
-                if eyes is not None and any(e is not None for e in eyes):
-                    spec = dataclasses.replace(spec, alignment="eyes")
-                model = ef.train(np.stack(vectors), [e.label for e in entries], spec,
-                                 components=settings.components or None)
+                model, _ = gallery.train_gallery(folder, service.read_image_file,
+                                                 components=settings.components or None,
+                                                 progress=lambda f, _text: wm.progress_update(int(100 * f)))
                 with StagedOutputs() as out:
                     with open(out.path_for(out_path), "wb") as handle:
                         ef.save(model, handle)
@@ -207,7 +190,9 @@ class FACESYNTH_OT_eigenfaces_recognize(bpy.types.Operator):
             item = settings.result_top.add()
             item.name, item.distance = label, distance
         top = ", ".join(f"{label} {distance:.3g}" for label, distance in result.top)
-        if result.known:
+        if result.blank:
+            self.report({"WARNING"}, strings.EIGENFACES_RESULT_BLANK.format(image=name))
+        elif result.known:
             self.report({"INFO"}, strings.EIGENFACES_RESULT_KNOWN.format(
                 image=name, label=result.nearest, distance=result.distance, top=top))
         else:

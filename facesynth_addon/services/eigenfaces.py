@@ -18,8 +18,9 @@ from ...core.errors import InputError
 from . import photos
 
 
-def image_array(image):
-    """A Blender image's pixels as an (H, W, 3) float array, top row first."""
+def image_array(image, source=None):
+    """A Blender image's pixels as an (H, W, 3) float array, top row first; InputError naming
+    ``source`` (default: the image's name) when it has no pixels or a pixel is not finite."""
     if image is None or image.size[0] == 0 or image.size[1] == 0:
         raise InputError("the image has no pixels (is its file missing?)",
                          source=image.name if image is not None else None)
@@ -28,7 +29,7 @@ def image_array(image):
         from ...core.colour import linear_to_srgb
 
         pixels = linear_to_srgb(pixels)
-    return pixels
+    return gallery.check_finite(pixels, source or image.name)
 
 
 def read_image_file(path):
@@ -43,12 +44,14 @@ def read_image_file(path):
         return gallery.read_pnm(data, source=path)
     if gallery.is_gif(data[:6]):
         return gallery.read_gif(data, source=path)
+    if gallery.jpeg_truncated(data):
+        raise InputError("cannot read as an image (the JPEG file is truncated)", source=path)
     image = None
     try:
         image = bpy.data.images.load(path, check_existing=False)
         if image.size[0] == 0 or image.size[1] == 0:
             raise InputError("cannot read as an image (not a format Blender knows)", source=path)
-        return gallery.apply_orientation(image_array(image), gallery.exif_orientation(data))
+        return gallery.apply_orientation(image_array(image, path), gallery.exif_orientation(data))
     except RuntimeError as error:
         raise InputError(f"cannot read as an image ({error})", source=path) from None
     finally:

@@ -337,3 +337,46 @@ def test_ten_people_are_recognised_far_above_chance_and_near_plain_eigenfaces(em
     assert 60 - right <= 6, (right, right_plain)
     assert 60 - right_plain <= 2, right_plain  # the reference itself works on this split
     assert len(set(got)) == 10  # every person is recognised somewhere, not one label for all
+
+
+def test_a_cut_jpeg_a_blank_image_and_a_single_image_gallery_are_reported(empty_scene, galleries, tmp_path):
+    import warnings
+
+    # A JPEG cut short: Blender's reader loads it with grey rows; the add-on refuses it, as the
+    # command line's Pillow does, and writes no model.
+    gallery = tmp_path / "g"
+    shutil.copytree(galleries / "png", gallery)
+    grey = _core("gallery").read_pnm((galleries / "pgm" / "s1" / "1.pgm").read_bytes())
+    h, w = grey.shape
+    image = bpy.data.images.new("cut", width=w, height=h, alpha=False)
+    rgba = np.ones((h, w, 4), dtype=np.float32)
+    rgba[..., :3] = grey[::-1, :, None]
+    image.pixels.foreach_set(rgba.reshape(-1))
+    image.filepath_raw = str(tmp_path / "whole.jpg")
+    image.file_format = "JPEG"
+    image.save()
+    bpy.data.images.remove(image)
+    data = (tmp_path / "whole.jpg").read_bytes()
+    (gallery / "s2" / "cut.jpg").write_bytes(data[:len(data) // 2])
+    with pytest.raises(RuntimeError, match=r"cut\.jpg: cannot read as an image \(the JPEG file is truncated\)"):
+        _train(empty_scene, gallery, tmp_path / "m.npz")
+    assert not (tmp_path / "m.npz").exists()
+    # A gallery of one image is named in the message (the command line's words).
+    (tmp_path / "one" / "alice").mkdir(parents=True)
+    shutil.copy(galleries / "pgm" / "s1" / "1.pgm", tmp_path / "one" / "alice" / "1.pgm")
+    with pytest.raises(RuntimeError, match=r"one: .*two images"):
+        _train(empty_scene, tmp_path / "one", tmp_path / "m.npz")
+    # A blank image is no face: unknown, and the report says why.
+    assert _train(empty_scene, galleries / "pgm", tmp_path / "m.npz") == {"FINISHED"}
+    _save_png(np.full((112, 92), 0.5), tmp_path / "blank.png")
+    settings = empty_scene.facesynth_eigenfaces
+    settings.source, settings.image_path = "FILE", str(tmp_path / "blank.png")
+    assert bpy.ops.facesynth.eigenfaces_recognize("EXEC_DEFAULT") == {"FINISHED"}
+    assert settings.has_result and not settings.result_known
+    # Paths relative to the .blend are the paths' own kind: no warning when one is set.
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "scene.blend"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        settings.gallery_dir = "//g"
+        settings.model_path = "//m.npz"
+        settings.image_path = "//blank.png"

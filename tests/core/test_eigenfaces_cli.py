@@ -187,3 +187,105 @@ def test_variance_chooses_k_and_method_metric_options_reach_recognition(orl_gall
     l1, l2 = (json.loads(run_core("recognize", "--model", trained, "--metric", m, probe).stdout)["distance"]
               for m in ("l1", "l2"))
     assert l1 > l2          # an L1 distance in K > 1 dimensions exceeds the L2 one: the option is used
+
+
+def test_a_blank_image_is_unknown_whatever_its_distances(trained, orl_gallery):
+    # A picture of one grey level shows no face. Z-scored, it is the zero vector, whose distance
+    # from face space is that of the mean face, and the gate let it through.
+    blanks = []
+    for level in (0, 64, 112, 124, 136, 255):
+        path = orl_gallery / f"blank_{level}.png"
+        Image.fromarray(np.full((112, 92), level, np.uint8)).save(path)
+        blanks.append(path)
+    result = run_core("recognize", "--model", trained, *blanks)
+    assert result.returncode == 0, result.stderr
+    records = [json.loads(line) for line in result.stdout.splitlines()]
+    assert [r["known"] for r in records] == [False] * len(blanks)
+    assert [r["label"] for r in records] == [None] * len(blanks)
+    for path in blanks:
+        assert f"warning: {path}: one grey level, no face to recognise: unknown" in result.stderr
+
+
+def test_exit_2_naming_the_image_for_a_pixel_that_is_not_a_number(orl_gallery, trained, tmp_path):
+    values = np.asarray(Image.open(orl_gallery / "gallery" / "s1" / "1.pgm"), dtype=np.float32) / 255.0
+    values[50, 40] = np.nan
+    bad = tmp_path / "nan.tif"
+    Image.fromarray(values, mode="F").save(bad)
+    assert_one_line_error(run_core("recognize", "--model", trained, bad), str(bad), "not finite")
+    gallery = tmp_path / "g"
+    shutil.copytree(orl_gallery / "gallery", gallery)
+    shutil.copy(bad, gallery / "s2" / "nan.tif")
+    assert_one_line_error(run_core("train", "--gallery", gallery, "--out", tmp_path / "m.npz"),
+                          str(gallery / "s2" / "nan.tif"), "not finite")
+    assert not (tmp_path / "m.npz").exists()
+
+
+@pytest.mark.parametrize("change, words", [
+    ({"format_version": np.array("two")}, ["format_version 'two' is not a number"]),
+    ({"mean": "nan"}, ["non-finite"]),
+], ids=["version-not-a-number", "nan-mean"])
+def test_exit_2_for_a_damaged_model_naming_it(trained, shared_data, tmp_path, change, words):
+    with np.load(trained, allow_pickle=False) as data:
+        arrays = {key: data[key] for key in data.files}
+    for key, value in change.items():
+        if isinstance(value, str):
+            arrays[key] = np.full_like(arrays[key], np.nan)
+        else:
+            arrays[key] = value
+    damaged = tmp_path / "damaged.npz"
+    np.savez(damaged, **arrays)
+    assert_one_line_error(run_core("recognize", "--model", damaged, shared_data("orl_dev") / "s1" / "5.pgm"),
+                          str(damaged), "not a FaceSynth eigenfaces model", *words)
+
+
+def test_training_warns_of_one_person_and_of_images_alike_to_the_pixel(shared_data, tmp_path):
+    orl = shared_data("orl_dev")
+    one = tmp_path / "one"
+    (one / "s1").mkdir(parents=True)
+    for i in range(1, 6):
+        shutil.copy(orl / "s1" / f"{i}.pgm", one / "s1" / f"{i}.pgm")
+    result = run_core("train", "--gallery", one, "--out", tmp_path / "one.npz")
+    assert result.returncode == 0, result.stderr
+    assert "warning: one person only ('s1')" in result.stderr
+    copies = tmp_path / "copies"
+    for s in ("s1", "s2", "s3"):
+        (copies / s).mkdir(parents=True)
+        for i in range(3):
+            shutil.copy(orl / s / "1.pgm", copies / s / f"{i}.pgm")
+    result = run_core("train", "--gallery", copies, "--out", tmp_path / "copies.npz")
+    assert result.returncode == 0, result.stderr
+    assert "warning: each person's images are alike to the pixel" in result.stderr
+    assert "one person" not in result.stderr
+
+
+def test_every_training_image_is_recognised_as_its_person_and_a_changed_copy_is_not_waived(shared_data, tmp_path):
+    # 11 of ORL's 100 images (7 with 20 eigenfaces) lay further from their class mean than the
+    # thresholds (taken from images held out) allow, and came back unknown; with 20, one was
+    # nearer another person's class mean.
+    orl = shared_data("orl_dev")
+    full = tmp_path / "full"
+    for s in range(1, 11):
+        (full / f"s{s}").mkdir(parents=True)
+        for i in range(1, 11):
+            shutil.copy(orl / f"s{s}" / f"{i}.pgm", full / f"s{s}" / f"{i}.pgm")
+    images = sorted(full.glob("*/*.pgm"))
+    for components in ([], ["--components", "20"]):
+        model = tmp_path / f"m{len(components)}.npz"
+        assert run_core("train", "--gallery", full, "--out", model, *components).returncode == 0
+        records = [json.loads(line) for line in run_core("recognize", "--model", model, *images).stdout.splitlines()]
+        assert [r["label"] for r in records] == [p.parent.name for p in images]
+    # The images that the class distance rejects, each changed by one grey level in a few pixels:
+    # no longer a training image, so the thresholds decide again.
+    model = tmp_path / "m0.npz"
+    changed = []
+    rng = np.random.default_rng(1)
+    for path in images:
+        grey = np.asarray(Image.open(path), dtype=np.int16)
+        at = rng.integers(0, grey.size, 20)
+        grey.flat[at] = np.clip(grey.flat[at] + 1, 0, 255)
+        out = tmp_path / "changed" / path.parent.name / path.name
+        out.parent.mkdir(parents=True, exist_ok=True)
+        Image.fromarray(grey.astype(np.uint8)).save(out.with_suffix(".png"))
+        changed.append(out.with_suffix(".png"))
+    records = [json.loads(line) for line in run_core("recognize", "--model", model, *changed).stdout.splitlines()]
+    assert 5 <= sum(not r["known"] for r in records) <= 20

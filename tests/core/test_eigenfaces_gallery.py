@@ -186,3 +186,27 @@ def test_exif_orientation_without_pillow_matches_pillows_transpose(tmp_path, ori
 def test_exif_orientation_is_1_for_files_without_it():
     assert gallery.exif_orientation(b"P5\n1 1\n255\n\x00") == 1
     assert gallery.exif_orientation(b"\xff\xd8\xff\xd9") == 1
+
+
+@pytest.mark.parametrize("progressive", [False, True], ids=["baseline", "progressive"])
+def test_a_jpeg_cut_short_is_told_from_a_whole_one_even_with_a_thumbnail_inside(tmp_path, progressive):
+    # Pillow refuses a cut JPEG (the independent truth here); Blender's reader loads one with grey rows.
+    rng = np.random.default_rng(3)
+    picture = Image.fromarray((rng.random((64, 80, 3)) * 255).astype(np.uint8))
+    thumb = tmp_path / "thumb.jpg"
+    picture.resize((16, 12)).save(thumb)
+    whole = tmp_path / "whole.jpg"
+    picture.save(whole, progressive=progressive, quality=90)
+    data = whole.read_bytes()
+    # An APP1 block holding a whole JPEG (as an EXIF thumbnail does), with its own scan and end marker.
+    block = b"Exif\x00\x00" + thumb.read_bytes()
+    data = data[:2] + b"\xff\xe1" + (len(block) + 2).to_bytes(2, "big") + block + data[2:]
+    assert not gallery.jpeg_truncated(data)
+    for keep in (0.9, 0.6):
+        cut = data[:int(len(data) * keep)]
+        (tmp_path / "cut.jpg").write_bytes(cut)
+        with pytest.raises(OSError):
+            with Image.open(tmp_path / "cut.jpg") as image:
+                image.load()
+        assert gallery.jpeg_truncated(cut)
+    assert not gallery.jpeg_truncated(b"\x89PNG\r\n\x1a\n")
