@@ -339,7 +339,7 @@ def test_ten_people_are_recognised_far_above_chance_and_near_plain_eigenfaces(em
     assert len(set(got)) == 10  # every person is recognised somewhere, not one label for all
 
 
-def test_a_cut_jpeg_a_blank_image_and_a_single_image_gallery_are_reported(empty_scene, galleries, tmp_path):
+def test_a_cut_jpeg_a_blank_image_and_a_single_image_gallery_are_reported(empty_scene, galleries, tmp_path, shared_data):
     import warnings
 
     # A JPEG cut short: Blender's reader loads it with grey rows; the add-on refuses it, as the
@@ -366,10 +366,16 @@ def test_a_cut_jpeg_a_blank_image_and_a_single_image_gallery_are_reported(empty_
     shutil.copy(galleries / "pgm" / "s1" / "1.pgm", tmp_path / "one" / "alice" / "1.pgm")
     with pytest.raises(RuntimeError, match=r"one: .*two images"):
         _train(empty_scene, tmp_path / "one", tmp_path / "m.npz")
-    # A blank image is no face: unknown, and the report says why.
-    assert _train(empty_scene, galleries / "pgm", tmp_path / "m.npz") == {"FINISHED"}
-    _save_png(np.full((112, 92), 0.5), tmp_path / "blank.png")
+    # A blank image is no face: unknown. (Five people, 12 eigenfaces: mid-grey passed both
+    # thresholds, as grey levels 104 to 132 did.)
+    for person in ("s1", "s2", "s3", "s4", "s5"):
+        (tmp_path / "five" / person).mkdir(parents=True)
+        for i in range(1, 5):
+            shutil.copy(shared_data("orl_dev") / person / f"{i}.pgm", tmp_path / "five" / person / f"{i}.pgm")
     settings = empty_scene.facesynth_eigenfaces
+    settings.components = 12
+    assert _train(empty_scene, tmp_path / "five", tmp_path / "m.npz") == {"FINISHED"}
+    _save_png(np.full((112, 92), 0.5), tmp_path / "blank.png")
     settings.source, settings.image_path = "FILE", str(tmp_path / "blank.png")
     assert bpy.ops.facesynth.eigenfaces_recognize("EXEC_DEFAULT") == {"FINISHED"}
     assert settings.has_result and not settings.result_known
