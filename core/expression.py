@@ -42,7 +42,13 @@ The capture, step by step
 4. The expression mesh: the neutral mesh deformed by ``core.rbf`` (the fit's default kernel and
    scale) from the neutral's feature positions (its landmark vertices) to the session's aligned
    features, every feature of the session taking part. Vertex count, order, faces and UVs are the
-   neutral's.
+   neutral's. The features are on the face; alone, the RBF's affine part and its wide kernel
+   carry a jaw's drop to the back of the head and the neck (6 mm median, 12 mm at most, on an
+   ICT head that the true jawOpen leaves still there). So the vertices farther than
+   ``ANCHOR_DISTANCE`` times the features' extent from every feature are static anchors
+   (``static_anchors``): centres of the same RBF with zero displacement, one vertex per cube of
+   half that distance. The kernel's scale stays the one of the features alone. Rigid parts
+   (eyeballs) keep the neutral's vertices.
 """
 from dataclasses import dataclass
 import time
@@ -67,6 +73,10 @@ LTS_STARTS = 200
 INLIER_SIGMAS = 3.5
 #: Median of |e| for e ~ N(0, sigma^2 I_3), in units of sigma.
 MAXWELL_MEDIAN = 1.5382
+#: Vertices farther than this fraction of the features' extent (their bounding box's diagonal)
+#: from every feature do not move with an expression (step 4 of the module docstring): on a
+#: face of 68 features, about 6 cm, beyond the chin by more than a dropped jaw moves it.
+ANCHOR_DISTANCE = 0.25
 #: Largest gap, as a fraction of the features' extent, between a neutral feature's fitted position
 #: (cameras.json) and its landmark vertex on the given mesh before the mesh counts as another one.
 MESH_MISMATCH_FRACTION = 0.01
@@ -324,7 +334,7 @@ def capture_expression(points, neutral_cameras, neutral_points3d, neutral_vertic
         and whatever the fit refuses.
     """
     from .fitting import _Observations, build_report, fit
-    from .rbf import DEFAULT_KERNEL, deform_landmarks
+    from .rbf import DEFAULT_KERNEL
 
     started = time.perf_counter()
     V = _check_neutral(neutral_vertices, triangles, landmarks, neutral_points3d, mesh_source, landmarks_source,
@@ -435,7 +445,7 @@ def capture_expression(points, neutral_cameras, neutral_points3d, neutral_vertic
     if single:
         points3d.update(_place_on_rays(single, cameras, points, V, landmarks, points3d, kernel, scale))
     report_progress(progress, 0.92, f"{name}: deforming the neutral")
-    vertices, used = deform_landmarks(V, landmarks, points3d, kernel or DEFAULT_KERNEL, scale, source=source)
+    vertices, used = deform_expression(V, landmarks, points3d, kernel or DEFAULT_KERNEL, scale, source=source)
     for part in (rigid_parts or {}).get("parts", []):
         if part.get("rigid"):
             first, count = int(part["first"]), int(part["count"])
@@ -469,6 +479,66 @@ def capture_expression(points, neutral_cameras, neutral_points3d, neutral_vertic
     })
     report_progress(progress, 1.0, f"{name}: done")
     return ExpressionResult(name, vertices, cameras, points3d, rigid, head_motion, bool(converged), report)
+
+
+def static_anchors(vertices, centres, distance=ANCHOR_DISTANCE):
+    """Indices of the vertices an expression leaves where they are (module docstring, step 4).
+
+    The vertices farther than ``distance`` times the diagonal of the ``centres``' bounding box
+    from every centre, thinned to the one nearest the middle of each occupied cube of half that
+    distance (the RBF's system grows with its centres; closer anchors say nothing more).
+
+    Examples
+    --------
+    >>> face = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    >>> far = np.array([[0.2, 0.2, 0.2], [5.0, 5.0, 5.0], [5.05, 5.0, 5.0]])
+    >>> static_anchors(far, face).tolist()   # not the first (near the face); one of the others
+    [2]
+    """
+    from scipy.spatial import cKDTree
+
+    V = np.asarray(vertices, dtype=np.float64)
+    C = np.asarray(centres, dtype=np.float64)
+    reach = distance * float(np.linalg.norm(C.max(axis=0) - C.min(axis=0)))
+    if not reach > 0:
+        return np.zeros(0, dtype=np.int64)
+    far = np.flatnonzero(cKDTree(C).query(V, distance_upper_bound=reach)[0] > reach)
+    if len(far) == 0:
+        return far
+    cell = 0.5 * reach
+    cube = np.floor(V[far] / cell)
+    off = np.linalg.norm(V[far] / cell - (cube + 0.5), axis=1)
+    _, inverse = np.unique(cube, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    order = np.lexsort((off, inverse))          # by cube, nearest its middle first
+    first = order[np.r_[True, inverse[order][1:] != inverse[order][:-1]]]
+    return np.sort(far[first])
+
+
+def deform_expression(vertices, landmarks, targets, kernel, scale=None, *, source=None):
+    """The neutral mesh deformed onto an expression's features, the static anchors held.
+
+    ``core.rbf.deform_landmarks`` with the vertices of ``static_anchors`` added as centres that
+    stay where they are; ``scale`` None is ``core.rbf.default_scale`` of the features alone (the
+    kernel the fit uses). Returns (vertices, features used), as ``deform_landmarks`` does.
+    """
+    from .rbf import deform, default_scale
+
+    V = np.asarray(vertices, dtype=np.float64)
+    used = [name for name in landmarks if name in targets]
+    if len(used) < 4:
+        raise InputError(f"the deformation needs at least 4 features with both a landmark and a target, "
+                         f"found {len(used)}" + (f" ({', '.join(map(repr, used))})" if used else ""), source)
+    index = np.array([int(landmarks[name]) for name in used], dtype=np.int64)
+    centres = V[index]
+    goal = np.array([np.asarray(targets[name], dtype=np.float64).reshape(3) for name in used])
+    anchors = np.setdiff1d(static_anchors(V, centres), index)
+    scale = default_scale(centres, kernel) if scale is None else scale
+    out = deform(V, np.vstack([centres, V[anchors]]), np.vstack([goal, V[anchors]]), kernel, scale,
+                 names=used + [f"static vertex {i}" for i in anchors], source=source)
+    out[index] = goal
+    out[anchors] = V[anchors]
+    return out, used
 
 
 def _place_on_rays(single, cameras, points, V, landmarks, points3d, kernel, scale):

@@ -396,8 +396,9 @@ CAPTURE_OTHER_MESH = ("the fitted neutral {object} has {n} vertices but the head
                       "not the same mesh")
 CAPTURE_NO_POINTS = ("no photo of '{name}' has points on features bound to {head} (placed: {names}): are "
                      "they another mesh's points?")
-CAPTURE_DONE = ("'{name}' captured on {object}: {n} rigid features ({rigid}), head turned {angle:.1f} deg "
-                "between sessions, rms {rms:.2f}px")
+CAPTURE_DONE = "'{name}' captured on {object}: {n} rigid features ({rigid}), {motion}rms {rms:.2f}px"
+# Only a fixed rig measures the head's turn; with new cameras it is relative to the session's own fit.
+CAPTURE_HEAD_TURNED = "head turned {angle:.1f} deg in the rig between sessions, "
 CAPTURE_NOT_CONVERGED = "the capture did not converge:"
 SPLIT_LABEL = "Split Expression L/R"
 SPLIT_TIP = "Split a captured expression into left and right keys with a soft falloff across the midline"

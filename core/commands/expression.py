@@ -143,8 +143,10 @@ def run(args):
         raise InputError(f"cannot write the outputs ({error.strerror or error})", source=str(out_dir)) from None
     for note in notes:
         print(note, file=sys.stderr)
-    motion = result.head_motion
+    # Only a fixed rig measures the head's turn: with new cameras, the session's frame is the one
+    # its own fit chose, and the turn is relative to that (report.json keeps it all the same).
+    turned = f"head turned {result.head_motion['angle_deg']:.2f} deg in the rig, " if args.same_cameras else ""
     print(f"expression {name}: {len(points.photos)} photos, {len(result.points3d)} features, "
-          f"{len(result.rigid_features)} rigid, head turned {motion['angle_deg']:.2f} deg, "
+          f"{len(result.rigid_features)} rigid, {turned}"
           f"{'converged' if result.converged else 'NOT converged'} -> {out_dir}", file=sys.stderr)
     return 0 if result.converged else 3

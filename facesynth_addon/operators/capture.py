@@ -229,7 +229,8 @@ class FACESYNTH_OT_capture_expression(JobOperator, bpy.types.Operator):
         view_fitted_photo(scene, photo_set, job["indices"])
         message = strings.CAPTURE_DONE.format(
             name=photo_set.name, object=target.name, n=len(result.rigid_features or ()),
-            rigid=_some(result.rigid_features or ()), angle=photo_set.head_motion_deg, rms=photo_set.fit_rms_px)
+            rigid=_some(result.rigid_features or ()), rms=photo_set.fit_rms_px,
+            motion=strings.CAPTURE_HEAD_TURNED.format(angle=photo_set.head_motion_deg) if report.get("same_cameras") else "")
         self.report({"INFO"} if result.converged else {"WARNING"},
                     message if result.converged else strings.CAPTURE_NOT_CONVERGED + " " + message)
         return {"FINISHED"}
