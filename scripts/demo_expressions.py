@@ -185,8 +185,9 @@ def stage_expressions(demo):
         error = geo.moving_vertex_error(captured[skin], neutral[skin], truth[name][skin], subject["vertices"][skin],
                                         demo.similarity, MOVING_MM, unit_mm)
         results[name] = {
+            # (no recovered turn beside it: each session has its own cameras, so the capture's turn
+            # is relative to the frame the session's own fit chose, not the head's; a rig measures it)
             "true_head_motion": {"angle_deg": round(angle, 3), "shift_mm": round(shift, 2)},
-            "recovered_head_turn_deg": round(float(photo_set.head_motion_deg), 3),
             "clicks_per_photo": clicks, "rigid_features": len([n for n in photo_set.rigid_features.split(",") if n]),
             "rms_px": round(float(photo_set.fit_rms_px), 4), "converged": bool(photo_set.fitted),
             "texture": photo_set.texture.name if photo_set.texture else None,
