@@ -122,6 +122,18 @@ def _coverage_beside(texture, shape):
     return np.asarray(values, dtype=np.float32), str(path)
 
 
+def expression_labels(paths):
+    """Short names of the expressions' meshes for the notes: the file's stem, or, where stems
+    repeat (``core expression`` writes every one as ``expression.obj``), its folder and stem.
+
+    >>> expression_labels(["a/jaw.obj", "b/smile.obj"]), expression_labels(["jaw/expression.obj", "smile/expression.obj"])
+    (['jaw', 'smile'], ['jaw/expression', 'smile/expression'])
+    """
+    paths = [pathlib.Path(p) for p in paths]
+    stems = [p.stem for p in paths]
+    return [stem if stems.count(stem) == 1 else f"{p.parent.name}/{stem}" for p, stem in zip(paths, stems)]
+
+
 def run(args):
     import numpy as np
 
@@ -148,7 +160,9 @@ def run(args):
         if texture_path is None:
             notes.append(f"warning: {mesh_path}: no texture given, the neutral's texture is used")
         elif not pathlib.Path(texture_path).is_file():
-            notes.append(f"warning: {texture_path}: texture not found, the neutral's texture is used for {mesh_path}")
+            # a typo must not quietly give the neutral's colour: leave the texture out for that
+            raise InputError(f"texture file not found (to use the neutral's texture, give none: {mesh_path}::=W "
+                             f"or {mesh_path}=W)", source=texture_path)
         else:
             texture = read_photo(texture_path)
             if texture.shape[:2] != shape:
@@ -174,7 +188,7 @@ def run(args):
     blended = blend_texture(neutral_texture, textures, weights, coverages, texel_regions)
     clipped = float(np.mean(np.any((blended < 0.0) | (blended > 1.0), axis=2)))
 
-    names = [pathlib.Path(s[0]).stem for s in specs]
+    names = expression_labels([s[0] for s in specs])
     extra = extrapolation(weights, names, vertex_regions)
     report = {
         "neutral": {"mesh": str(args.neutral), "texture": str(args.texture)},

@@ -2,6 +2,7 @@
 here independently: per vertex and per texel with plain loops, the sRGB curve written out."""
 import json
 import pathlib
+import shutil
 import subprocess
 import sys
 
@@ -203,14 +204,33 @@ def test_an_expression_without_texture_uses_the_neutrals_with_a_warning(scene):
     d = scene["dir"]
     result = run_core("morph", "--neutral", d / "neutral.obj", "--texture", d / "neutral.png",
                       "--expression", f"{d / 'jaw' / 'jaw.obj'}=1",
-                      "--expression", f"{d / 'smile' / 'smile.obj'}:{d / 'missing.png'}=1",
+                      "--expression", f"{d / 'smile' / 'smile.obj'}::=1",
                       "--out", d / "out")
     assert result.returncode == 0, result.stderr
-    assert "jaw.obj: no texture given" in result.stderr
-    assert "missing.png: texture not found" in result.stderr
+    assert "jaw.obj: no texture given" in result.stderr and "smile.obj: no texture given" in result.stderr
     np.testing.assert_allclose(read_png(d / "out" / "texture.png"), scene["textures"]["neutral"], atol=0.75)
     report = json.loads((d / "out" / "report.json").read_text())
     assert len(report["warnings"]) == 2 and report["expressions"][0]["texture"] is None
+
+
+def test_a_texture_file_that_is_not_there_is_refused_not_replaced_by_the_neutrals(scene):
+    # (a typo used to give the neutral's colour with exit 0 and a warning)
+    d = scene["dir"]
+    stderr = _refused(scene, f"{d / 'smile' / 'smile.obj'}:{d / 'missing.png'}=1")
+    assert "missing.png: texture file not found" in stderr
+    assert not (d / "out" / "morph.obj").exists()
+
+
+def test_the_extrapolation_note_tells_expressions_of_one_file_name_apart(scene, tmp_path):
+    d, e = scene["dir"], tmp_path / "captures"
+    for name in ("smile", "jaw"):
+        (e / name).mkdir(parents=True)
+        shutil.copy(d / name / f"{name}.obj", e / name / "expression.obj")
+    result = run_core("morph", "--neutral", d / "neutral.obj", "--texture", d / "neutral.png",
+                      "--expression", f"{e / 'smile' / 'expression.obj'}=1.5",
+                      "--expression", f"{e / 'jaw' / 'expression.obj'}=-0.25", "--out", e / "out")
+    assert result.returncode == 0, result.stderr
+    assert "outside [0, 1]: smile/expression, jaw/expression" in result.stderr
 
 
 def _refused(scene, expression, *extra):
