@@ -498,7 +498,7 @@ SET_PHOTOS = "{n} photos"
 SET_CAPTURED = "captured: {n} rigid features, rms {rms:.2f}px"
 POLL_NO_EXPRESSIONS = "The active head has no captured expressions yet"
 POLL_NO_SHAPE_KEYS = "Select the head: the active object has no shape keys (capture an expression first)"
-POLL_NO_ACTIVE_OBJECT = "No active object: select the head"
+POLL_NO_ACTIVE_MESH = "Select the head: the active object is not a mesh"
 REFINE_LABEL = "Refine to Photos"
 REFINE_TIP = ("Move the fitted head along its normals until the photos agree where they see it "
               "(the features stay put); kept as the shape key 'FaceSynth Refined' on top of the fit")

@@ -130,7 +130,7 @@ class FACESYNTH_OT_key_pose(_AnimationOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return polls.active_object(cls, context)
+        return polls.active_mesh(cls, context)
 
     def execute(self, context):
         obj, frame = context.active_object, context.scene.frame_current

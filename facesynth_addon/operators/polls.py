@@ -12,9 +12,10 @@ def active_shape_keys(cls, context):
     return True
 
 
-def active_object(cls, context):
-    """There is an active object."""
-    if context.active_object is None:
-        cls.poll_message_set(strings.POLL_NO_ACTIVE_OBJECT)
+def active_mesh(cls, context):
+    """The active object is a mesh (the head; not a photo's camera or image plane's empty)."""
+    obj = context.active_object
+    if obj is None or obj.type != "MESH":
+        cls.poll_message_set(strings.POLL_NO_ACTIVE_MESH)
         return False
     return True

@@ -52,10 +52,25 @@ def _expression(obj, name):
     if key is None:
         raise AnimationError(f"{obj.name if obj else 'nothing'} has no shape keys")
     block = key.key_blocks.get(name)
-    if block is None or block == key.reference_key:
+    if block is None or block == key.reference_key or name in NOT_EXPRESSIONS:
         raise AnimationError(f"{obj.name} has no expression key {name!r} (its keys: "
                              f"{', '.join(expression_names(obj)) or 'none'})")
     return key, block
+
+
+def _clear_inside(id_data, block, frame_start, frame_end):
+    """Remove ``block``'s value keys strictly between the two frames: a new pulse or transition
+    over a range replaces what was keyed inside it (else an earlier peak there stays, and 0 -> 1
+    -> 0 becomes a plateau). Returns how many were removed."""
+    curve = fcurve(id_data, block.path_from_id("value"))
+    if curve is None:
+        return 0
+    inside = [point for point in curve.keyframe_points if frame_start + 1e-6 < point.co[0] < frame_end - 1e-6]
+    for point in reversed(inside):
+        curve.keyframe_points.remove(point, fast=True)
+    if inside:
+        curve.update()
+    return len(inside)
 
 
 def _channelbag(id_data):
@@ -115,6 +130,7 @@ def key_expression(obj, name, frame_start, frame_end, peak=1.0, frame_peak=None,
     if frame_peak is None:
         frame_peak = 0.5 * (frame_start + frame_end)
     _check(interpolation, easing, (frame_start, frame_peak, frame_end))
+    _clear_inside(key, block, frame_start, frame_end)
     for frame, value in ((frame_start, 0.0), (frame_peak, peak), (frame_end, 0.0)):
         _key(key, block, "value", frame, value, interpolation, easing)
     return fcurve(key, block.path_from_id("value"))
@@ -129,6 +145,7 @@ def key_transition(obj, name_from, name_to, frame_start, frame_end, interpolatio
         raise AnimationError(f"a transition needs two expressions, got {name_from!r} twice")
     _check(interpolation, easing, (frame_start, frame_end))
     for block, (a, b) in ((block_from, (1.0, 0.0)), (block_to, (0.0, 1.0))):
+        _clear_inside(key, block, frame_start, frame_end)
         _key(key, block, "value", frame_start, a, interpolation, easing)
         _key(key, block, "value", frame_end, b, interpolation, easing)
     return fcurve(key, block_from.path_from_id("value")), fcurve(key, block_to.path_from_id("value"))
@@ -149,8 +166,8 @@ def key_mix(obj, frame, interpolation="BEZIER", easing="AUTO"):
 
 def key_pose(obj, frame, interpolation="BEZIER", easing="AUTO"):
     """Key the head's location and rotation (in its rotation mode) at ``frame``."""
-    if obj is None:
-        raise AnimationError("no object to key")
+    if obj is None or obj.type != "MESH":
+        raise AnimationError(f"{obj.name if obj else 'nothing'} is no head to key: select the head")
     _check(interpolation, easing, (frame,))
     rotation = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}.get(
         obj.rotation_mode, "rotation_euler")

@@ -10,6 +10,7 @@ expression onto the face) changes shape and colour live.
 import numpy as np
 
 from . import expression_material
+from .animation import NOT_EXPRESSIONS, expression_names
 
 REGION_NODE_PREFIX = "FaceSynth Region "
 #: Weights are written in groups of equal value (one ``VertexGroup.add`` call each, no loop
@@ -69,8 +70,10 @@ def confine(obj, expression, group_name, weights=None):
     expression materials (made with ``services.expression_material``); with ``weights``,
     (re)write the group first. An empty ``group_name`` frees the expression again."""
     key = obj.data.shape_keys
-    if key is None or expression not in key.key_blocks:
-        raise ValueError(f"{obj.name} has no expression key {expression!r}")
+    if key is None or expression not in key.key_blocks or expression in NOT_EXPRESSIONS \
+            or key.key_blocks[expression] == key.reference_key:
+        raise ValueError(f"{obj.name} has no expression key {expression!r} (its keys: "
+                         f"{', '.join(expression_names(obj)) or 'none'})")
     if weights is not None:
         set_vertex_group(obj, group_name, weights)
     if group_name and group_name not in obj.vertex_groups:

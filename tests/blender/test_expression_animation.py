@@ -55,6 +55,43 @@ def test_key_expression_refuses_unknown_names_and_bad_frames(head):
     assert anim is None or anim.action is None      # nothing keyed
 
 
+def test_a_pulse_keyed_over_an_earlier_one_replaces_the_keys_inside_its_range(head):
+    # Keys inside the new range used to stay: 1-25 then 10-40 gave a plateau at 1 from 13 to 25.
+    assert bpy.ops.facesynth.key_expression(expression="smile_L", frame_start=1, frame_end=25,
+                                            interpolation="LINEAR") == {"FINISHED"}
+    assert bpy.ops.facesynth.key_expression(expression="smile_L", frame_start=10, frame_end=40,
+                                            interpolation="LINEAR") == {"FINISHED"}
+    assert [tuple(p.co) for p in _curve(head, "smile_L").keyframe_points] == [(1.0, 0.0), (10.0, 0.0), (25.0, 1.0),
+                                                                            (40.0, 0.0)]
+    for frame, want in ((5, 0.0), (13, 0.2), (25, 1.0), (31, 0.6)):   # 0 -> 1 -> 0 over 10-40, straight lines
+        assert _value_at(head, "smile_L", frame) == pytest.approx(want, abs=1e-6)
+    # A transition over that range replaces what was keyed inside it too.
+    assert bpy.ops.facesynth.key_transition(expression_from="jaw_drop", expression_to="smile_L", frame_start=20,
+                                            frame_end=30, interpolation="LINEAR") == {"FINISHED"}
+    assert [p.co[0] for p in _curve(head, "smile_L").keyframe_points] == [1.0, 10.0, 20.0, 30.0, 40.0]
+
+
+def test_facesynths_own_keys_are_no_expressions_to_key_or_confine(head):
+    head.shape_key_add(name="FaceSynth Generic", from_mix=False)
+    with pytest.raises(RuntimeError, match="no expression key 'FaceSynth Generic'.*smile_L, jaw_drop"):
+        bpy.ops.facesynth.key_expression(expression="FaceSynth Generic")
+    with pytest.raises(RuntimeError, match="no expression key 'FaceSynth Generic'"):
+        bpy.ops.facesynth.confine_expression(expression="FaceSynth Generic", preset="LOWER")
+    anim = head.data.shape_keys.animation_data
+    assert anim is None or anim.action is None
+    assert not [g.name for g in head.vertex_groups if g.name.startswith("FaceSynth Generic")]
+
+
+def test_key_head_pose_keys_a_head_not_the_active_camera(head):
+    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    bpy.context.scene.collection.objects.link(camera)
+    bpy.context.view_layer.objects.active = camera
+    assert not bpy.ops.facesynth.key_pose.poll()
+    with pytest.raises(RuntimeError, match="not a mesh"):
+        bpy.ops.facesynth.key_pose()
+    assert camera.animation_data is None
+
+
 def test_transition_from_one_expression_to_another(head):
     assert bpy.ops.facesynth.key_transition(expression_from="smile_L", expression_to="jaw_drop", frame_start=10,
                                             frame_end=30, interpolation="LINEAR") == {"FINISHED"}
