@@ -185,14 +185,27 @@ def texel_region_weights(mesh, vertex_weights, height, width=None):
         The texture's size (square maps are rasterised directly; others are rasterised at the
         larger side and resampled to nearest texel).
     """
+    corners = mesh.triangle_corners()
+    return region_map(mesh.face_vertices[corners], mesh.uvs[mesh.face_uvs[corners]], vertex_weights, height, width)
+
+
+def region_map(tri_vertices, tri_uvs, vertex_weights, height, width=None):
+    """Per-vertex weights -> an (H, W) float32 map in a UV layout (``texel_region_weights``).
+
+    Parameters
+    ----------
+    tri_vertices : (M, 3) int, each triangle's vertex indices
+    tri_uvs : (M, 3, 2) the triangles' corner UVs (a corner's UV may differ across a seam)
+    vertex_weights : (V,) array
+    height, width : int
+    """
     from .raster import rasterise_uv
 
     width = height if width is None else width
     weights = np.asarray(vertex_weights, dtype=np.float64)
+    tri_vertices = np.asarray(tri_vertices, dtype=np.int64)
     side = int(max(height, width))
-    corners = mesh.triangle_corners()
-    geometry = rasterise_uv(mesh.uvs[mesh.face_uvs[corners]], side)
-    tri_vertices = mesh.face_vertices[corners]
+    geometry = rasterise_uv(np.asarray(tri_uvs, dtype=np.float64), side)
     values = np.einsum("nk,nk->n", geometry.bary, weights[tri_vertices[geometry.triangle]])
     flat = np.zeros(side * side, dtype=np.float64)
     flat[geometry.index] = values

@@ -65,6 +65,19 @@ def mesh_loop_uvs(mesh, layer=None):
     return data.reshape(-1, 2).astype(np.float64)
 
 
+def mesh_uv_triangles(mesh, layer=None):
+    """The mesh's triangles (Blender's loop triangles) as (M, 3) vertex indices and their corners'
+    (M, 3, 2) UVs of the active (or named) UV map; (triangles, None) without a UV map."""
+    mesh.calc_loop_triangles()
+    n = len(mesh.loop_triangles)
+    vertices = np.empty(n * 3, dtype=np.int32)
+    loops = np.empty(n * 3, dtype=np.int32)
+    mesh.loop_triangles.foreach_get("vertices", vertices)
+    mesh.loop_triangles.foreach_get("loops", loops)
+    uvs = mesh_loop_uvs(mesh, layer)
+    return vertices.reshape(n, 3), None if uvs is None else uvs[loops].reshape(n, 3, 2)
+
+
 # -- the core's expression capture (``core.expression``), the add-on's one call into it ----------
 
 def capture_expression(points, neutral_cameras, neutral_points3d, neutral_vertices, triangles, landmarks, **options):

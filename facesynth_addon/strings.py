@@ -463,6 +463,7 @@ EXPORTED = "Exported {name} with {n} morph targets to {path}"
 EXPORT_TEXTURE_MISSING = ("No texture for {names}: the exported (neutral) texture stands for them "
                           "(bake their photo sets to export theirs)")
 EXPORTED_TEXTURES = "Wrote {n} expression textures beside it ({manifest})"
+EXPORT_KEPT_NAMES = "Exported under their own names (no ARKit shape): {names}"
 
 EXPRESSION_MATERIAL_LABEL = "Expression Material"
 EXPRESSION_MATERIAL_TIP = ("A material whose colour blends the neutral's texture with each expression's by its "

@@ -41,6 +41,8 @@ class _ExportHead(ExportHelper):
                                                                    manifest=result["manifest"]))
         if result["missing"]:
             self.report({"WARNING"}, strings.EXPORT_TEXTURE_MISSING.format(names=", ".join(result["missing"])))
+        if result["kept_names"]:
+            self.report({"INFO"}, strings.EXPORT_KEPT_NAMES.format(names=", ".join(result["kept_names"])))
         return {"FINISHED"}
 
 

@@ -9,14 +9,21 @@ the head for the export and undone right after, so the scene is left as it was.
 Neither format can carry FaceSynth's texture blend (the colour of an expression blended with
 the same weight as its shape, Pighin et al. 1998 section 6): the export carries the neutral's
 texture in the head's material, and each expression's texture is written beside the exported
-file as ``<file stem>_<target name>.png``, listed in ``<file stem>_expressions.json`` with the
-rule to blend them (linear RGB, N + sum_i w_i (E_i - N)), for an engine to do it in a shader.
+file as ``<file stem>_<target name>.png``, listed in ``<file name>.expressions.json`` (one per
+exported file: a .glb and an .fbx of one stem may name their targets differently) with the
+rule to blend them (linear RGB, N + sum_i w_i r_i (E_i - N)), for an engine to do it in a shader.
+An expression confined to a region (``services.expression_regions.confine``) or split into
+left and right keys (``record_split``: a split key takes its parent's texture) also gets its
+region r_i, per texel in the texture's UV layout, as ``<file stem>_<target name>_region.png``
+(grey, the weight itself, not sRGB); without one, r_i = 1. The confinement is in the exported
+shapes too: glTF has no per-target vertex group, so each confined key's offsets are multiplied
+by its group's weights in the exported copy (Blender's FBX exporter does the same on its own).
 
 FaceSynth's own keys are not expressions and are never exported as morph targets: the generic
 head kept once the Basis is the person's neutral ("FaceSynth Generic"), the fit's key before
 any expression ("FaceSynth Fit") and the refinement to the photos ("FaceSynth Refined";
 ``services.head.OWN_KEYS``). Blender's exporters write every key, so a head that has them is
-exported through a temporary copy without them (``_without_keys``), their shape at its current
+exported through a temporary copy without them (``_export_copy``), their shape at its current
 value folded into the exported mesh (``_fold_in``: the refinement stays in the neutral), under
 the head's own object and mesh names; the head is left untouched.
 
@@ -35,6 +42,7 @@ import bpy
 
 from . import state as state_service
 from .animation import NOT_EXPRESSIONS
+from .expression_regions import group_weights, split_parents
 
 TEXTURES_PROPERTY = "facesynth_expression_textures"
 FORMATS = ("GLTF", "FBX")
@@ -111,14 +119,44 @@ def _fold_in(obj, names):
     bridge.set_mesh_vertices(obj.data, bridge.shape_key_coordinates(keys.reference_key))
 
 
+def _confine_in(obj, confinements):
+    """Multiply each confined key's offsets by its group's weights (``confinements``: key name ->
+    (N,) weights) and clear its vertex group: the shape Blender shows, in the key itself."""
+    from .. import bridge
+
+    blocks = obj.data.shape_keys.key_blocks
+    for name, weights in confinements.items():
+        block = blocks[name]
+        relative = bridge.shape_key_coordinates(block.relative_key)
+        offsets = bridge.shape_key_coordinates(block) - relative
+        bridge.set_shape_key_coordinates(block, relative + weights[:, None] * offsets)
+        block.vertex_group = ""
+
+
+def _regions(context, obj, names):
+    """(regions, confinements) of the keys ``names``: key name -> (N,) colour region (its
+    confinement group's weights, its side's share for a split key, their product for both), and
+    key name -> its confinement group's weights (what the exported shape needs)."""
+    blocks = obj.data.shape_keys.key_blocks
+    confinements = {n: group_weights(context, obj, blocks[n].vertex_group) for n in names
+                    if blocks[n].vertex_group and blocks[n].vertex_group in obj.vertex_groups}
+    splits = split_parents(obj)
+    sides = {n: group_weights(context, obj, splits[n][1]) for n in names
+             if n in splits and splits[n][1] in obj.vertex_groups}
+    regions = {n: sides[n] * confinements[n] if n in sides and n in confinements else
+               sides[n] if n in sides else confinements[n] for n in set(sides) | set(confinements)}
+    return regions, confinements
+
+
 @contextlib.contextmanager
-def _without_keys(context, obj, names):
-    """``obj`` itself, or while it has one of the keys ``names``, a temporary copy without them
-    that carries the object's and the mesh's names (the exporters name nodes and meshes after
-    them); the copy is removed and the names given back afterwards."""
+def _export_copy(context, obj, names, confinements):
+    """``obj`` itself, or while it has one of the keys ``names`` or a confined key, a temporary
+    copy without those keys (``_fold_in``) and with the confinements in the shapes
+    (``_confine_in``) that carries the object's and the mesh's names (the exporters name nodes
+    and meshes after them); the copy is removed and the names given back afterwards."""
     keys = obj.data.shape_keys
     present = [n for n in names if keys is not None and n in keys.key_blocks]
-    if not present:
+    if not present and not confinements:
         yield obj
         return
     mesh = obj.data.copy()
@@ -126,7 +164,10 @@ def _without_keys(context, obj, names):
     copy.data = mesh
     for collection in obj.users_collection:
         collection.objects.link(copy)
-    _fold_in(copy, present)
+    if confinements:
+        _confine_in(copy, confinements)
+    if present:
+        _fold_in(copy, present)
     names_back = (obj.name, obj.data.name)
     obj.name, obj.data.name = "\x01facesynth-export-object", "\x01facesynth-export-mesh"
     copy.name, mesh.name = names_back
@@ -204,6 +245,39 @@ def _run_exporter(fmt, filepath):
                                     use_mesh_modifiers=False, add_leaf_bones=False)
 
 
+def export_path(filepath, fmt):
+    """``filepath`` with the format's extension when it has none of its own: what the exporters
+    write (glTF's writes ``NAME.gltf`` and ``NAME.bin`` for a bare ``NAME``), so that the report
+    and the manifest name the file that is there. glTF without one becomes ``.glb``."""
+    filepath = pathlib.Path(filepath)
+    suffixes = (".glb", ".gltf") if fmt == "GLTF" else (".fbx",)
+    if filepath.suffix.lower() in suffixes:
+        return filepath
+    return filepath.with_name(filepath.name + suffixes[0])
+
+
+def _write_region(weights, tri_vertices, tri_uvs, size, path):
+    """The per-vertex ``weights`` as a grey PNG of ``size`` (W, H) in the UV layout, the weight
+    itself in each texel (Non-Color), through a temporary Blender image."""
+    import numpy as np
+
+    from ...core.morph import region_map
+
+    width, height = int(size[0]), int(size[1])
+    grid = region_map(tri_vertices, tri_uvs, weights, height, width)
+    image = bpy.data.images.new("\x01facesynth-export-region", width=width, height=height, alpha=False)
+    try:
+        image.colorspace_settings.name = "Non-Color"
+        rgba = np.ones((height, width, 4), dtype=np.float32)
+        rgba[..., :3] = grid[::-1, :, None]            # Blender's rows run bottom-up
+        image.pixels.foreach_set(rgba.reshape(-1))
+        image.filepath_raw = str(path)
+        image.file_format = "PNG"
+        image.save()
+    finally:
+        bpy.data.images.remove(image)
+
+
 def export_head(context, obj, filepath, fmt="GLTF", textures=None, arkit_style=None, mapping=None):
     """Export ``obj`` (a mesh, its shape keys as morph targets) to ``filepath``.
 
@@ -221,8 +295,11 @@ def export_head(context, obj, filepath, fmt="GLTF", textures=None, arkit_style=N
     Returns
     -------
     dict
-        ``file``, ``targets`` (exported name per key name), ``textures`` (target name -> file
-        written), ``manifest`` (the JSON beside it, or None without textures).
+        ``file`` (with the format's extension, ``export_path``), ``targets`` (exported name per
+        key name), ``textures`` (target name -> file written), ``regions`` (target name -> region
+        file written), ``manifest`` (the JSON beside it, or None without textures), ``missing``
+        (keys exported without a texture) and ``kept_names`` (with ``arkit_style``: the keys
+        that are no ARKit shape, exported under their own names).
     """
     if fmt not in FORMATS:
         raise ExportError(f"format must be one of {FORMATS}, got {fmt!r}")
@@ -232,6 +309,8 @@ def export_head(context, obj, filepath, fmt="GLTF", textures=None, arkit_style=N
     if key is None or not exported_keys(obj):
         raise ExportError(f"{obj.name} has no expression keys to export as morph targets")
     filepath = pathlib.Path(bpy.path.abspath(str(filepath)))
+    if filepath.name and not filepath.is_dir():
+        filepath = export_path(filepath, fmt)
     if filepath.is_dir() or not filepath.name:
         raise ExportError(f"{filepath}: not a file name")
     try:
@@ -239,13 +318,21 @@ def export_head(context, obj, filepath, fmt="GLTF", textures=None, arkit_style=N
     except OSError as error:  # a file where the folder should be, no permission
         raise ExportError(f"{filepath.parent}: cannot make the folder ({error.strerror or error})") from None
     renames = arkit_renames(obj, arkit_style, mapping) if arkit_style else {}
-    textures = expression_textures(obj) if textures is None else dict(textures)
+    names = [b.name for b in exported_keys(obj)]
+    if textures is None:
+        textures = expression_textures(obj)
+        for name, (parent, _) in split_parents(obj).items():   # a split key shows its parent's colour
+            if name in names and name not in textures and parent in textures:
+                textures[name] = textures[parent]
+    else:
+        textures = dict(textures)
     unknown = sorted(set(textures) - {b.name for b in key.key_blocks})
     if unknown:
         raise ExportError(f"textures given for {', '.join(map(repr, unknown))}: {obj.name} has no such shape key")
-    targets = {b.name: renames.get(b.name, b.name) for b in exported_keys(obj)}
+    targets = {name: renames.get(name, name) for name in names}
+    regions, confinements = _regions(context, obj, names)
 
-    with _without_keys(context, obj, NOT_EXPRESSIONS) as exported:
+    with _export_copy(context, obj, NOT_EXPRESSIONS, confinements) as exported:
         state = _select_only(context, exported)
         try:
             key = exported.data.shape_keys
@@ -263,24 +350,38 @@ def export_head(context, obj, filepath, fmt="GLTF", textures=None, arkit_style=N
     if "FINISHED" not in result:
         raise ExportError(f"{filepath}: Blender's {fmt} exporter did not finish ({', '.join(result)})")
 
-    written = {}
+    from .. import bridge
+
+    written, region_files = {}, {}
+    uv_triangles = None
     for name, image in textures.items():
+        if name not in targets:
+            continue
         target = targets[name]
         out = filepath.with_name(f"{filepath.stem}_{bpy.path.clean_name(target)}.png")
         try:
             image.save(filepath=str(out), save_copy=True)
+            if name in regions:
+                if uv_triangles is None:
+                    uv_triangles = bridge.mesh_uv_triangles(obj.data)
+                if uv_triangles[1] is not None:
+                    region = filepath.with_name(f"{filepath.stem}_{bpy.path.clean_name(target)}_region.png")
+                    _write_region(regions[name], *uv_triangles, image.size, region)
+                    region_files[target] = region.name
         except RuntimeError as error:
             raise ExportError(f"{out}: cannot write the texture of {name!r} from image {image.name!r} "
                               f"({str(error).strip()})") from None
         written[target] = out.name
     manifest = None
     if written:
-        manifest = filepath.with_name(f"{filepath.stem}_expressions.json")
+        manifest = filepath.with_name(f"{filepath.name}.expressions.json")
         data = {
             "file": filepath.name,
-            "blend": "per texel, in linear RGB: N + sum_i w_i (E_i - N), w_i the morph target's weight, "
-                     "N the neutral's texture (the material's), E_i the expression's (Pighin et al. 1998, section 6)",
-            "expressions": {target: {"shape_key": name, "texture": written.get(target)}
+            "blend": "per texel, in linear RGB: N + sum_i w_i r_i (E_i - N), w_i the morph target's weight, "
+                     "N the neutral's texture (the material's), E_i the expression's, r_i its region (the "
+                     "region file's grey value, not sRGB; 1 where there is none) (Pighin et al. 1998, section 6)",
+            "expressions": {target: {"shape_key": name, "texture": written.get(target),
+                                     "region": region_files.get(target)}
                             for name, target in targets.items()},
         }
         tmp = manifest.with_name(f".{manifest.name}.tmp")
@@ -291,5 +392,6 @@ def export_head(context, obj, filepath, fmt="GLTF", textures=None, arkit_style=N
             raise ExportError(f"{manifest}: cannot write ({error.strerror or error})") from None
     # expressions without a texture: the file's (neutral) texture stands for them; say which
     missing = [name for name, target in targets.items() if target not in written]
-    return {"file": str(filepath), "targets": targets, "textures": written,
-            "manifest": str(manifest) if manifest else None, "missing": missing}
+    kept = [name for name in names if name not in renames] if arkit_style else []
+    return {"file": str(filepath), "targets": targets, "textures": written, "regions": region_files,
+            "manifest": str(manifest) if manifest else None, "missing": missing, "kept_names": kept}

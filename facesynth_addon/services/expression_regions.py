@@ -7,6 +7,7 @@ same group through an Attribute node (``services.expression_material``), interpo
 face as any vertex attribute, so weight painting the group (the paper's "painting" of an
 expression onto the face) changes shape and colour live.
 """
+import bpy
 import numpy as np
 
 from . import expression_material
@@ -110,3 +111,40 @@ def link_region(mat, expression, group_name):
     node.attribute_name = group_name
     tree.links.new(node.outputs["Fac"], socket)
     return True
+
+
+def group_weights(context, obj, group_name):
+    """(N,) weight of every vertex of ``obj`` in vertex group ``group_name`` (0 outside it).
+
+    Blender offers no bulk read of vertex groups, so the group is read through what it drives:
+    on a scratch copy of the mesh (no modifiers), a shape key moving every vertex by 1 along x,
+    confined to the group, evaluated; each vertex moves by its weight (``foreach_get`` both ways,
+    no loop over vertices)."""
+    from .. import bridge
+
+    if group_name not in obj.vertex_groups:
+        raise ValueError(f"{obj.name} has no vertex group {group_name!r}")
+    mesh = obj.data.copy()
+    scratch = obj.copy()
+    scratch.data = mesh
+    scratch.modifiers.clear()
+    scratch.animation_data_clear()
+    try:
+        context.scene.collection.objects.link(scratch)
+        scratch.shape_key_clear()
+        base = bridge.mesh_vertices(mesh)
+        scratch.shape_key_add(name="Basis", from_mix=False)
+        probe = scratch.shape_key_add(name="probe", from_mix=False)
+        bridge.set_shape_key_coordinates(probe, base + np.array([1.0, 0.0, 0.0]))
+        probe.vertex_group = group_name
+        probe.value = 1.0
+        depsgraph = context.evaluated_depsgraph_get()
+        depsgraph.update()
+        evaluated = scratch.evaluated_get(depsgraph).data
+        moved = bridge.mesh_vertices(evaluated)
+        return np.clip(moved[:, 0] - base[:, 0], 0.0, 1.0)
+    finally:
+        bpy.data.objects.remove(scratch)
+        bpy.data.meshes.remove(mesh)   # (its shape keys go with it)
+        context.view_layer.update()    # (else the view layer still lists the removed object, as None)
+

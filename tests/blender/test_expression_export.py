@@ -81,8 +81,8 @@ def test_gltf_round_trip_with_expression_textures(head, tmp_path):
     assert (tmp_path / "head.glb").is_file()
     assert result["targets"] == {"smile_L": "smile_L", "jaw_drop": "jaw_drop"}
     # The expressions' textures beside the file, listed with the blend rule.
-    manifest = json.loads((tmp_path / "head_expressions.json").read_text())
-    assert manifest["expressions"]["smile_L"] == {"shape_key": "smile_L", "texture": "head_smile_L.png"}
+    manifest = json.loads((tmp_path / "head.glb.expressions.json").read_text())
+    assert manifest["expressions"]["smile_L"] == {"shape_key": "smile_L", "texture": "head_smile_L.png", "region": None}
     written = bpy.data.images.load(str(tmp_path / "head_jaw_drop.png"))
     pixels = np.empty(8 * 8 * 4, dtype=np.float32)
     written.pixels.foreach_get(pixels)
@@ -104,7 +104,7 @@ def test_an_expression_without_a_texture_is_named_and_the_neutral_stands_for_it(
     images = {"jaw_drop": _images()["jaw_drop"]}
     result = export.export_head(bpy.context, head, tmp_path / "head.glb", "GLTF", textures=images)
     assert result["missing"] == ["smile_L"] and set(result["textures"]) == {"jaw_drop"}
-    manifest = json.loads((tmp_path / "head_expressions.json").read_text())
+    manifest = json.loads((tmp_path / "head.glb.expressions.json").read_text())
     assert manifest["expressions"]["smile_L"]["texture"] is None
 
 
@@ -134,9 +134,9 @@ def test_arkit_names_on_export_leave_the_scene_as_it_was(head, tmp_path, style, 
     # named by its exported (ARKit) name, found through the object's property.
     assert [image["name"] for image in gltf["images"]] == ["neutral texture"]
     assert (tmp_path / "head_jawOpen.png").is_file()
-    manifest = json.loads((tmp_path / "head_expressions.json").read_text())
-    assert manifest["expressions"]["jawOpen"] == {"shape_key": "jaw_drop", "texture": "head_jawOpen.png"}
-    assert manifest["expressions"][smile] == {"shape_key": "smile_L", "texture": None}
+    manifest = json.loads((tmp_path / "head.gltf.expressions.json").read_text())
+    assert manifest["expressions"]["jawOpen"] == {"shape_key": "jaw_drop", "texture": "head_jawOpen.png", "region": None}
+    assert manifest["expressions"][smile] == {"shape_key": "smile_L", "texture": None, "region": None}
 
 
 def test_refused_exports(head, tmp_path):
@@ -201,7 +201,7 @@ def test_expression_textures_come_from_the_heads_photo_sets(head, tmp_path):
     assert export.expression_textures(head) == {"jaw_drop": images["jaw_drop"], "smile_L": images["smile_L"]}
     bpy.context.view_layer.objects.active = head
     assert bpy.ops.facesynth.export_gltf(filepath=str(tmp_path / "head.glb")) == {"FINISHED"}
-    manifest = json.loads((tmp_path / "head_expressions.json").read_text())
+    manifest = json.loads((tmp_path / "head.glb.expressions.json").read_text())
     assert manifest["expressions"]["jaw_drop"]["texture"] == "head_jaw_drop.png"
     assert manifest["expressions"]["smile_L"]["texture"] == "head_smile_L.png"
 
@@ -232,7 +232,7 @@ def test_the_refined_key_is_facesynths_own_and_stays_in_the_exported_neutral(hea
 
     result = export.export_head(bpy.context, head, tmp_path / "head.glb", "GLTF", textures=_images())
     assert result["targets"] == {k: k for k in KEYS} and result["missing"] == []
-    assert set(json.loads((tmp_path / "head_expressions.json").read_text())["expressions"]) == set(KEYS)
+    assert set(json.loads((tmp_path / "head.glb.expressions.json").read_text())["expressions"]) == set(KEYS)
     assert [b.name for b in head.data.shape_keys.key_blocks][-1] == "FaceSynth Refined" and refined.value == 1.0
     before = {o.name for o in bpy.data.objects}
     assert bpy.ops.import_scene.gltf(filepath=str(tmp_path / "head.glb")) == {"FINISHED"}
@@ -242,3 +242,88 @@ def test_the_refined_key_is_facesynths_own_and_stays_in_the_exported_neutral(hea
     size = float(np.linalg.norm(np.ptp(evaluated_world_vertices(head, {}), axis=0)))
     off = _farthest(evaluated_world_vertices(head, {}), _tree(evaluated_world_vertices(imported, {})))
     assert off / size > 100 * TOLERANCE["GLTF"], off
+
+
+def test_a_confined_and_a_split_expression_export_their_shape_and_their_region(head, tmp_path):
+    """glTF has no per-target vertex group: the exported jaw used to move the whole face (4.45
+    against 2.48 in Blender). A split key (no photos of its own) takes its parent's texture and
+    its side as region; the manifest names the region files and the exported files' names."""
+    from bl_ext.user_default.facesynth.facesynth_addon.services import export, expression_regions
+
+    bpy.context.view_layer.objects.active = head
+    assert bpy.ops.facesynth.confine_expression(expression="jaw_drop", preset="LOWER") == {"FINISHED"}
+    group = head.data.shape_keys.key_blocks["jaw_drop"].vertex_group
+    # smile_L as the left share of an expression 'smile' (what Split Expression L/R records)
+    smile = head.shape_key_add(name="smile", from_mix=False)
+    co = np.empty(len(smile.data) * 3, dtype=np.float32)
+    head.data.shape_keys.key_blocks["smile_L"].data.foreach_get("co", co)
+    smile.data.foreach_set("co", co)
+    smile.value = 0.0
+    x = np.array([v.co.x for v in head.data.vertices])
+    left = np.clip(0.5 + x / (np.ptp(x) / 4), 0.0, 1.0)
+    expression_regions.record_split(head, "smile", {"smile_L": left})
+    texture = bpy.data.images.new("smile texture", 256, 256)
+    jaw = bpy.data.images.new("jaw texture", 64, 64)
+    head["facesynth_expression_textures"] = {"smile": texture.name, "jaw_drop": jaw.name}
+    shapes_before = {b.name: np.array([d.co[:] for d in b.data]) for b in head.data.shape_keys.key_blocks}
+    keys_before = len(bpy.data.shape_keys)
+
+    result = export.export_head(bpy.context, head, tmp_path / "noext", "GLTF")
+    assert result["file"] == str(tmp_path / "noext.glb") and (tmp_path / "noext.glb").is_file()
+    manifest = json.loads((tmp_path / "noext.glb.expressions.json").read_text())
+    assert manifest["file"] == "noext.glb"
+    assert manifest["expressions"]["smile_L"] == {"shape_key": "smile_L", "texture": "noext_smile_L.png",
+                                                  "region": "noext_smile_L_region.png"}
+    assert manifest["expressions"]["jaw_drop"]["region"] == "noext_jaw_drop_region.png"
+    assert manifest["expressions"]["smile"]["region"] is None
+    # The region maps against the groups' weights read vertex by vertex (the test's own loop), at
+    # each vertex's UV: the texel there holds the interpolated weight, within a texel's gradient
+    # (at 64 px, 2 of 300 such texels lay across an island's edge, in the next island).
+    uv = head.data.uv_layers.active.data
+    corner = {loop.vertex_index: tuple(uv[loop.index].uv) for loop in head.data.loops}
+    index = head.vertex_groups[group].index
+    for region_file, truth in (("noext_jaw_drop_region.png",
+                                {v.index: next((g.weight for g in v.groups if g.group == index), 0.0)
+                                 for v in head.data.vertices}),
+                               ("noext_smile_L_region.png", dict(enumerate(left)))):
+        image = bpy.data.images.load(str(tmp_path / region_file))
+        side = image.size[0]
+        assert image.size[:] == ((256, 256) if "smile" in region_file else (64, 64))
+        pixels = np.empty(side * side * 4, dtype=np.float32)
+        image.pixels.foreach_get(pixels)
+        grid = pixels.reshape(side, side, 4)[::-1, :, 0]
+        rng = np.random.default_rng(0)
+        errors = []
+        for vertex in rng.choice(len(head.data.vertices), 300, replace=False):
+            u, v = corner[int(vertex)]
+            row, col = min(int((1 - v) * side), side - 1), min(int(u * side), side - 1)
+            errors.append(abs(grid[row, col] - truth[int(vertex)]))
+        assert np.median(errors) < 0.02 and np.max(errors) < 0.3, (region_file, np.median(errors), np.max(errors))
+    # The exported jaw moves as Blender shows it confined; the head is as it was.
+    before = {o.name for o in bpy.data.objects}
+    assert bpy.ops.import_scene.gltf(filepath=str(tmp_path / "noext.glb")) == {"FINISHED"}
+    _check_round_trip(head, _imported_mesh(before), result["targets"], "GLTF")
+    assert head.data.shape_keys.key_blocks["jaw_drop"].vertex_group == group
+    for block in head.data.shape_keys.key_blocks:
+        np.testing.assert_array_equal(np.array([d.co[:] for d in block.data]), shapes_before[block.name])
+    assert len(bpy.data.shape_keys) == keys_before + 1      # the imported head's, no scratch key left
+
+
+def test_a_glb_and_an_fbx_of_one_name_keep_their_own_manifests(head, tmp_path):
+    head["facesynth_expression_textures"] = {"jaw_drop": _images()["jaw_drop"].name}
+    bpy.context.view_layer.objects.active = head
+    assert bpy.ops.facesynth.export_gltf(filepath=str(tmp_path / "head.glb"), arkit="camel") == {"FINISHED"}
+    assert bpy.ops.facesynth.export_fbx(filepath=str(tmp_path / "head.fbx")) == {"FINISHED"}
+    glb = json.loads((tmp_path / "head.glb.expressions.json").read_text())
+    fbx = json.loads((tmp_path / "head.fbx.expressions.json").read_text())
+    assert glb["file"] == "head.glb" and "jawOpen" in glb["expressions"]
+    assert fbx["file"] == "head.fbx" and "jaw_drop" in fbx["expressions"]
+
+
+def test_arkit_export_names_the_keys_that_keep_their_own_names(head, tmp_path):
+    from bl_ext.user_default.facesynth.facesynth_addon.services import export
+
+    head.shape_key_add(name="grin", from_mix=False)
+    result = export.export_head(bpy.context, head, tmp_path / "head.glb", "GLTF", arkit_style="camel")
+    assert result["kept_names"] == ["grin"]
+    assert result["targets"]["grin"] == "grin" and result["targets"]["jaw_drop"] == "jawOpen"
