@@ -117,9 +117,9 @@ def group_weights(context, obj, group_name):
     """(N,) weight of every vertex of ``obj`` in vertex group ``group_name`` (0 outside it).
 
     Blender offers no bulk read of vertex groups, so the group is read through what it drives:
-    on a scratch copy of the mesh (no modifiers), a shape key moving every vertex by 1 along x,
-    confined to the group, evaluated; each vertex moves by its weight (``foreach_get`` both ways,
-    no loop over vertices)."""
+    on a scratch copy of the mesh (no modifiers, its own keys muted), a shape key moving every
+    vertex by 1 along x, confined to the group, evaluated; each vertex moves by its weight
+    (``foreach_get`` both ways, no loop over vertices)."""
     from .. import bridge
 
     if group_name not in obj.vertex_groups:
@@ -131,12 +131,17 @@ def group_weights(context, obj, group_name):
     scratch.animation_data_clear()
     try:
         context.scene.collection.objects.link(scratch)
-        scratch.shape_key_clear()
-        base = bridge.mesh_vertices(mesh)
-        scratch.shape_key_add(name="Basis", from_mix=False)
-        probe = scratch.shape_key_add(name="probe", from_mix=False)
+        # (the copied keys are muted, not cleared: clearing would leave the copy's Key orphaned)
+        if mesh.shape_keys is None:
+            scratch.shape_key_add(name="Basis", from_mix=False)
+        for block in mesh.shape_keys.key_blocks:
+            block.mute = True
+        base = bridge.shape_key_coordinates(mesh.shape_keys.reference_key)
+        probe = scratch.shape_key_add(name="\x01facesynth-probe", from_mix=False)
+        probe.relative_key = mesh.shape_keys.reference_key
         bridge.set_shape_key_coordinates(probe, base + np.array([1.0, 0.0, 0.0]))
         probe.vertex_group = group_name
+        probe.mute = False
         probe.value = 1.0
         depsgraph = context.evaluated_depsgraph_get()
         depsgraph.update()
