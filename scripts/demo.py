@@ -41,7 +41,7 @@ taken from), ``expressions/<name>/`` (each expression session's photos and point
 expression's key at 1 and its texture through the blend; right: the subject's true expression),
 ``pictures/animation_frame_67_blend_50_50_vs_true.png`` (the animation half-way through its
 brow raise -> smile transition beside the subject at the same true blend), ``demo.glb`` with
-``demo_<expression>.png`` and ``demo_expressions.json`` beside it, ``demo.fbx``, ``demo.blend`` and
+``demo_<expression>.png`` and ``demo.glb.expressions.json`` beside it, ``demo.fbx``, ``demo.blend`` and
 ``report.json``.
 
 Each run starts from an empty ``--out``: what a previous run left there goes, so photos, pictures
