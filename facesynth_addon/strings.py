@@ -399,6 +399,7 @@ CAPTURE_NO_POINTS = ("no photo of '{name}' has points on features bound to {head
 CAPTURE_DONE = "'{name}' captured on {object}: {n} rigid features ({rigid}), {motion}rms {rms:.2f}px"
 # Only a fixed rig measures the head's turn; with new cameras it is relative to the session's own fit.
 CAPTURE_HEAD_TURNED = "head turned {angle:.1f} deg in the rig between sessions, "
+CAPTURE_RESPLIT = "; split again into {keys}"
 CAPTURE_NOT_CONVERGED = "the capture did not converge:"
 SPLIT_LABEL = "Split Expression L/R"
 SPLIT_TIP = "Split a captured expression into left and right keys with a soft falloff across the midline"

@@ -134,11 +134,14 @@ def _store(image, filename, pack, written):
 
 
 def _take_name(image, name):
-    """Give the new ``image`` the ``name`` the image it replaces had ("... Texture", not ".001"):
-    that one, kept for undo, becomes "... (replaced)", its pixels freed from memory (a 4096²
+    """Give the new ``image`` the ``name`` the image it replaces had ("... Texture", not ".001"),
+    and its users: every material that showed the old one (the set's own, and the head's
+    expression blend, which ``facesynth.expression_material`` made from it) shows the new one.
+    The old image, kept for undo, becomes "... (replaced)", its pixels freed from memory (a 4096²
     view-dependent bake's are gigabytes; undo reads them again from its file or packed PNG)."""
     old = bpy.data.images.get(name)
     if old is not None and old != image:
+        old.user_remap(image)
         old.name = f"{name[:50]} (replaced)"
         if old.filepath_raw or old.packed_file:
             old.buffers_free()

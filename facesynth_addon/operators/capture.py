@@ -225,12 +225,15 @@ class FACESYNTH_OT_capture_expression(JobOperator, bpy.types.Operator):
             photo_set.head_motion_t = tuple(float(v) for v in np.asarray(motion["t"]).reshape(-1))
         photo_set.head_motion_deg = float(motion.get("angle_deg") or 0.0)
         expression_service.set_expression_key(target, photo_set.name, np.asarray(result.vertices))
+        resplit = expression_regions.resplit(context, target, photo_set.name)
         photo_set.captured = True
         view_fitted_photo(scene, photo_set, job["indices"])
         message = strings.CAPTURE_DONE.format(
             name=photo_set.name, object=target.name, n=len(result.rigid_features or ()),
             rigid=_some(result.rigid_features or ()), rms=photo_set.fit_rms_px,
             motion=strings.CAPTURE_HEAD_TURNED.format(angle=photo_set.head_motion_deg) if report.get("same_cameras") else "")
+        if resplit:
+            message += strings.CAPTURE_RESPLIT.format(keys=", ".join(resplit))
         self.report({"INFO"} if result.converged else {"WARNING"},
                     message if result.converged else strings.CAPTURE_NOT_CONVERGED + " " + message)
         return {"FINISHED"}

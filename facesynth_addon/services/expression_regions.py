@@ -153,3 +153,26 @@ def group_weights(context, obj, group_name):
         bpy.data.meshes.remove(mesh)   # (its shape keys go with it)
         context.view_layer.update()    # (else the view layer still lists the removed object, as None)
 
+
+def resplit(context, obj, expression):
+    """After ``expression`` is captured again: each key split from it (``record_split``) made anew
+    from the new shape and its recorded share, relative_k + share (E - relative_k), so that the
+    left and right keys still add up to it. Returns the keys made anew."""
+    from .. import bridge
+
+    blocks = obj.data.shape_keys.key_blocks
+    if expression not in blocks:
+        return []
+    made = []
+    for name, (parent, group) in split_parents(obj).items():
+        if parent != expression or name not in blocks or group not in obj.vertex_groups:
+            continue
+        block = blocks[name]
+        relative = bridge.shape_key_coordinates(block.relative_key)
+        share = group_weights(context, obj, group)
+        whole = bridge.shape_key_coordinates(blocks[expression]) - relative
+        bridge.set_shape_key_coordinates(block, relative + share[:, None] * whole)
+        made.append(name)
+    if made:
+        obj.data.update()
+    return made

@@ -374,3 +374,35 @@ def test_a_photo_with_too_few_points_is_left_out_of_the_capture_with_a_warning(c
     moving = np.linalg.norm(true, axis=1) > 0.1
     error = np.median(np.linalg.norm(captured - true, axis=1)[moving])
     assert error < AGAIN_CM
+
+
+def test_a_recapture_splits_again_and_a_rebake_reaches_the_expression_blend(captured_blend):
+    scene, head = open_captured(captured_blend)
+    bridge = addon("facesynth_addon.bridge")
+    assert bpy.ops.facesynth.set_active_photo_set(name="smile") == {"FINISHED"}
+    assert bpy.ops.facesynth.split_expression(name="smile") == {"FINISHED"}
+    keys = head.data.shape_keys.key_blocks
+    before = bridge.shape_key_coordinates(keys["smile"])
+    # Captured again from moved points: the left and right keys used to keep the old smile's shares.
+    photo = head.facesynth.photo_sets["smile"].photos[0]
+    for point in list(photo.points)[:6]:
+        point.co = (point.co[0] + 4.0, point.co[1])
+    assert bpy.ops.facesynth.capture_expression() == {"FINISHED"}
+    basis = bridge.shape_key_coordinates(keys["Basis"])
+    full = bridge.shape_key_coordinates(keys["smile"]) - basis
+    assert np.abs(full - (before - basis)).max() > 0.01
+    left, right = (bridge.shape_key_coordinates(keys[n]) - basis for n in ("smile_L", "smile_R"))
+    np.testing.assert_allclose(left + right, full, atol=1e-5)
+    # A re-bake after the expression blend was made: the blend shows the new bake, not the replaced one.
+    assert bpy.ops.facesynth.set_active_photo_set(name="neutral") == {"FINISHED"}
+    assert bpy.ops.facesynth.bake_texture(resolution=32, view_dependent="OFF") == {"FINISHED"}
+    assert bpy.ops.facesynth.set_active_photo_set(name="smile") == {"FINISHED"}
+    assert bpy.ops.facesynth.bake_texture(resolution=32, view_dependent="OFF") == {"FINISHED"}
+    assert bpy.ops.facesynth.expression_material() == {"FINISHED"}
+    assert bpy.ops.facesynth.bake_texture(resolution=48, view_dependent="OFF") == {"FINISHED"}
+    texture = head.facesynth.photo_sets["smile"].texture
+    blend = head.material_slots[0].material
+    trees = [blend.node_tree] + [n.node_tree for n in blend.node_tree.nodes if n.type == "GROUP" and n.node_tree]
+    shown = {n.image for tree in trees for n in tree.nodes if n.type == "TEX_IMAGE" and n.image is not None}
+    assert texture in shown and tuple(texture.size) == (48, 48)
+    assert not [image.name for image in shown if "(replaced)" in image.name]
