@@ -262,8 +262,9 @@ def _check_neutral(neutral_vertices, triangles, landmarks, neutral_points3d, mes
         _fail(f"a face uses a vertex outside 0..{len(V) - 1}", mesh_source)
     shared = [n for n in neutral_points3d if n in landmarks]
     if len(shared) < MIN_STABLE_FEATURES:
-        _fail(f"the neutral fit has {len(shared)} features with a landmark ({', '.join(shared) or 'none'}); "
-              f"at least {MIN_STABLE_FEATURES} are needed", neutral_source)
+        _fail(f"only {len(shared)} of the neutral fit's features have a landmark among those given "
+              f"({', '.join(shared) or 'none'}; {landmarks_source}); at least {MIN_STABLE_FEATURES} are needed",
+              neutral_source)
     fitted = np.array([neutral_points3d[n] for n in shared], dtype=np.float64)
     on_mesh = V[[int(landmarks[n]) for n in shared]]
     gap = np.linalg.norm(fitted - on_mesh, axis=1)
@@ -344,6 +345,14 @@ def capture_expression(points, neutral_cameras, neutral_points3d, neutral_vertic
     generic = {n: V[int(i)].copy() for n, i in landmarks.items()}
     generic.update({n: p for n, p in neutral.items() if n in landmarks})
     photos = list(points.photos)
+    named = sorted({n for photo in photos for n in photo.points})
+    with_landmark = [n for n in named if n in landmarks]
+    others = [n for n in named if n not in landmarks]
+    if len(with_landmark) < MIN_STABLE_FEATURES and others:   # the fit's message would not say why
+        _fail(f"only {len(with_landmark)} of the session's {len(named)} features have a landmark on the neutral "
+              f"mesh ({landmarks_source}); at least {MIN_STABLE_FEATURES} are needed; not in it: "
+              f"{', '.join(others[:8])}{', ...' if len(others) > 8 else ''} (are these another mesh's points?)",
+              source)
     if rigid_features is not None:   # names the neutral never fitted: say so before the session's fit
         unknown = [n for n in dict.fromkeys(rigid_features) if n not in neutral]
         if unknown:

@@ -156,6 +156,8 @@ FIT_UNBOUND = "Placed but not bound to the head, left out of the fit: {names}"
 FIT_TOO_FEW = ("{photo}: only {n} of the bound features are placed, the fit needs at least {need}; "
                "missing there: {missing}")
 FIT_SKIPPED = "No points on these photos yet, left out of the fit: {names}"
+FIT_UNBOUND_SKIPPED = ("The points on these photos are on no feature bound to the head, left out of the fit: "
+                       "{names} (features placed: {features})")
 FIT_TOO_FEW_SHARED = ("{photo}: only {n} of its features are initial or placed on another photo too, the fit "
                       "needs at least {need} (it poses each photo from those first): place more of them")
 FIT_SPARSE_SKIPPED = ("Too few points yet, left out of the fit (a photo needs at least {need} placed "

@@ -182,7 +182,6 @@ class FACESYNTH_OT_capture_expression(JobOperator, bpy.types.Operator):
         if not neutral_points3d:
             neutral_points3d = {f.name: np.array(f.empty.location, dtype=np.float64)
                                 for f in head_state.features if f.empty is not None}
-        used = sorted({n for p in photos for n in p.points})
         rigid = _rigid_names(photo_set.rigid_override) or None  # the core checks them (known, enough)
         neutral_report = json.loads(neutral.fit_report or "{}")
         single_view = sorted(n for n, f in (neutral_report.get("features") or {}).items() if f.get("single_view"))
@@ -191,7 +190,7 @@ class FACESYNTH_OT_capture_expression(JobOperator, bpy.types.Operator):
         return {"head": head.name, "target": target.name, "set": head_state.active_set, "name": photo_set.name,
                 "points": PointsFile(photos, initial), "indices": indices, "neutral_cameras": neutral_cameras,
                 "neutral_points3d": neutral_points3d, "neutral_vertices": head_service.fitted_vertices(target),
-                "triangles": triangles, "landmarks": {n: bound[n] for n in used},
+                "triangles": triangles, "landmarks": dict(bound),   # (as the command line's landmarks.json)
                 "same_cameras": bool(photo_set.same_cameras), "rigid": rigid, "single_view": single_view,
                 "sources": {"source": f"{photo_set.name} (points of {head.name})", "mesh_source": target.name,
                             "neutral_source": f"{head.name} neutral fit",

@@ -232,11 +232,15 @@ def photo_points(photo_set, bound, report=None, min_points=MIN_POINTS_PER_PHOTO,
     from ...core.fitting import unposable_photos
     from ...core.formats import PhotoPoints, PointsFile
 
-    photos, indices, skipped, sparse = [], [], [], []
+    photos, indices, skipped, sparse, unbound = [], [], [], [], []
     for index, photo in enumerate(photo_set.photos):
-        points = {n: xy for n, xy in point_service.fit_points(photo).items() if n in bound}
-        if not points:  # a photo nobody clicked on yet: left out of this fit
-            skipped.append(photo.name)
+        placed = point_service.fit_points(photo)
+        points = {n: xy for n, xy in placed.items() if n in bound}
+        if not points:  # a photo nobody clicked on yet, or its points on no bound feature: left out
+            if placed:
+                unbound.append((photo.name, sorted(placed)))
+            else:
+                skipped.append(photo.name)
             continue
         if len(points) < min_points:  # not enough for its pose yet: left out too
             sparse.append((photo.name, points))
@@ -263,6 +267,9 @@ def photo_points(photo_set, bound, report=None, min_points=MIN_POINTS_PER_PHOTO,
     if report is not None:
         if skipped:
             report({"WARNING"}, strings.FIT_SKIPPED.format(names=", ".join(skipped)))
+        if unbound:
+            report({"WARNING"}, strings.FIT_UNBOUND_SKIPPED.format(
+                names=", ".join(name for name, _ in unbound), features=_some(unbound[0][1])))
         if sparse:
             report({"WARNING"}, strings.FIT_SPARSE_SKIPPED.format(
                 need=min_points, photos=", ".join(

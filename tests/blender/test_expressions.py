@@ -287,7 +287,8 @@ def test_capture_without_a_neutral_fit_is_refused(expression_project):
     assert head.data.shape_keys is None
 
 
-def test_another_meshs_points_and_too_few_stable_features_are_refused(captured_blend, expression_project, tmp_path):
+def test_another_meshs_points_and_too_few_stable_features_are_refused(captured_blend, expression_project, tmp_path,
+                                                                     capfd):
     scene, head = open_captured(captured_blend)
     before = [k.name for k in head.data.shape_keys.key_blocks]
     assert bpy.ops.facesynth.add_photo_set(name="other") == {"FINISHED"}
@@ -299,8 +300,13 @@ def test_another_meshs_points_and_too_few_stable_features_are_refused(captured_b
     directory, files, _ = es.photos_of(expression_project, "smile")
     assert bpy.ops.facesynth.import_photos(directory=directory, files=files) == {"FINISHED"}
     assert bpy.ops.facesynth.import_points(filepath=str(other)) == {"FINISHED"}
+    capfd.readouterr()
     with pytest.raises(RuntimeError, match="no photo of 'other' has points on features bound to Head"):
         bpy.ops.facesynth.capture_expression()
+    # (the warning before it said "No points on these photos yet", with 68 on each)
+    out = capfd.readouterr().out
+    assert "No points on these photos yet" not in out
+    assert "The points on these photos are on no feature bound to the head" in out and "Other.ibug_" in out
     # the smile's own points, with the artist's rigid set too small
     assert bpy.ops.facesynth.import_points(filepath=str(expression_project["folder"] / "smile" / "points.json")) \
         == {"FINISHED"}

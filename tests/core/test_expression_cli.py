@@ -189,3 +189,16 @@ def test_unknown_rigid_feature_is_exit_2(files, old_out):
     run = _expression(files, old_out, "--rigid", "f50,f51,nose_tip")
     _refused(run, old_out, files["points"])
     assert "'nose_tip'" in run.stderr
+
+
+def test_points_on_features_the_landmarks_do_not_know_are_exit_2_saying_so(files, tmp_path, old_out):
+    # (the session's fit used to say only "too few shared features ... found 0")
+    smile = json.loads(files["points"].read_text())
+    for photo in smile["photos"]:
+        photo["points"] = {f"Other.{n}": v for n, v in photo["points"].items()}
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps(smile))
+    run = _expression(files, old_out, points=other)
+    _refused(run, old_out, other)
+    assert "only 0 of the session's" in run.stderr and "have a landmark on the neutral mesh" in run.stderr
+    assert "another mesh's points" in run.stderr and "Other." in run.stderr
