@@ -33,8 +33,13 @@ def blend_group(name, expressions):
     "<e> Coverage" and "<e> Region" (both 1 by default); output "Color" (N + sum_i ...)."""
     group = bpy.data.node_groups.get(name)
     if group is not None:
-        bpy.data.node_groups.remove(group)
-    group = bpy.data.node_groups.new(name, "ShaderNodeTree")
+        # Rebuilt in place, not removed and made anew: a new node group put into a material that
+        # came from the file, by an operator run without an undo step (a script's plain
+        # bpy.ops call), crashed Blender 5.0 at the next undo.
+        group.nodes.clear()
+        group.interface.clear()
+    else:
+        group = bpy.data.node_groups.new(name, "ShaderNodeTree")
     _socket(group, "Color", "OUTPUT", "NodeSocketColor")
     _socket(group, "Neutral", "INPUT", "NodeSocketColor", (0.5, 0.5, 0.5, 1.0))
     for e in expressions:

@@ -116,3 +116,45 @@ def test_an_expression_without_a_texture_falls_back_to_the_neutrals_with_a_warni
     with pytest.raises(RuntimeError, match="has no expression textures"):
         bpy.ops.facesynth.expression_material()
     assert obj.material_slots[0].material == mat
+
+
+UNDO_SCRIPT = r'''
+import sys
+import bpy
+sys.path.insert(0, sys.argv[-2])
+bpy.ops.preferences.addon_enable(module="bl_ext.user_default.facesynth")
+from expression_heads import flat_image, plane_head
+from bl_ext.user_default.facesynth.facesynth_addon.services import materials
+bpy.ops.wm.read_homefile(use_empty=True)
+obj = plane_head()
+materials.assign_material(obj, materials.textured_material("Neutral", flat_image("neutral", (0.8, 0.5, 0.4))))
+obj["facesynth_expression_textures"] = {"smile": flat_image("smile", (0.2, 0.7, 0.3)).name}
+bpy.context.view_layer.objects.active = obj
+assert bpy.ops.facesynth.expression_material("EXEC_DEFAULT", True) == {"FINISHED"}
+name = obj.name
+bpy.ops.wm.save_as_mainfile(filepath=sys.argv[-1])
+bpy.ops.wm.open_mainfile(filepath=sys.argv[-1])
+bpy.context.view_layer.objects.active = bpy.data.objects[name]
+bpy.ops.ed.undo_push(message="start")
+bpy.ops.object.shape_key_add("EXEC_DEFAULT", True, from_mix=False)
+assert bpy.ops.facesynth.expression_material() == {"FINISHED"}   # a script's plain call: no undo step
+bpy.ops.ed.undo()
+print("undone", len(bpy.data.node_groups))
+'''
+
+
+def test_undo_after_a_scripted_expression_material_does_not_crash(installed, tmp_path):
+    # A new node group in a material from the file, made by a call that pushed no undo step, then
+    # undo: Blender 5.0 crashed (exit 139). The blend's group is now rebuilt in place.
+    import os
+    import pathlib
+    import subprocess
+    import sys
+
+    script = tmp_path / "undo.py"
+    script.write_text(UNDO_SCRIPT)
+    here = pathlib.Path(__file__).resolve().parent
+    run = subprocess.run([sys.executable, str(script), str(here), str(tmp_path / "scene.blend")],
+                         capture_output=True, text=True, timeout=300, env=dict(os.environ))
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    assert "undone" in run.stdout
