@@ -18,15 +18,15 @@ def _core(name):
     return importlib.import_module(f"{EXTENSION_MODULE}.core.{name}")
 
 
-def _save_png(grey, path):
-    """Write an (H, W) array in [0, 1] as a PNG through Blender."""
+def _save_png(grey, path, file_format="PNG"):
+    """Write an (H, W) array in [0, 1] as a PNG (or ``file_format``) through Blender."""
     h, w = grey.shape
     image = bpy.data.images.new(path.stem, width=w, height=h, alpha=False)
     rgba = np.ones((h, w, 4), dtype=np.float32)
     rgba[..., :3] = grey[::-1, :, None]
     image.pixels.foreach_set(rgba.reshape(-1))
     image.filepath_raw = str(path)
-    image.file_format = "PNG"
+    image.file_format = file_format
     image.save()
     bpy.data.images.remove(image)
 
@@ -173,14 +173,7 @@ def test_a_jpeg_file_is_turned_as_its_exif_orientation_says(empty_scene, tmp_pat
     h, w = 12, 20
     grey = np.tile(np.linspace(0.1, 0.9, w), (h, 1))
     grey[:3] = 0.0                                   # a dark band along the top
-    image = bpy.data.images.new("exif", width=w, height=h, alpha=False)
-    rgba = np.ones((h, w, 4), dtype=np.float32)
-    rgba[..., :3] = grey[::-1, :, None]
-    image.pixels.foreach_set(rgba.reshape(-1))
-    image.filepath_raw = str(tmp_path / "plain.jpg")
-    image.file_format = "JPEG"
-    image.save()
-    bpy.data.images.remove(image)
+    _save_png(grey, tmp_path / "plain.jpg", "JPEG")
     jpeg = (tmp_path / "plain.jpg").read_bytes()
     tiff = b"II*\x00" + struct.pack("<I", 8) + struct.pack("<H", 1) + struct.pack("<HHIHH", 0x0112, 3, 1, 6, 0) \
         + struct.pack("<I", 0)
@@ -347,15 +340,7 @@ def test_a_cut_jpeg_a_blank_image_and_a_single_image_gallery_are_reported(empty_
     gallery = tmp_path / "g"
     shutil.copytree(galleries / "png", gallery)
     grey = _core("gallery").read_pnm((galleries / "pgm" / "s1" / "1.pgm").read_bytes())
-    h, w = grey.shape
-    image = bpy.data.images.new("cut", width=w, height=h, alpha=False)
-    rgba = np.ones((h, w, 4), dtype=np.float32)
-    rgba[..., :3] = grey[::-1, :, None]
-    image.pixels.foreach_set(rgba.reshape(-1))
-    image.filepath_raw = str(tmp_path / "whole.jpg")
-    image.file_format = "JPEG"
-    image.save()
-    bpy.data.images.remove(image)
+    _save_png(grey, tmp_path / "whole.jpg", "JPEG")
     data = (tmp_path / "whole.jpg").read_bytes()
     (gallery / "s2" / "cut.jpg").write_bytes(data[:len(data) // 2])
     with pytest.raises(RuntimeError, match=r"cut\.jpg: cannot read as an image \(the JPEG file is truncated\)"):

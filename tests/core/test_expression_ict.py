@@ -13,20 +13,26 @@ import synthetic
 pytestmark = pytest.mark.shared_data
 
 
-@pytest.fixture(scope="module")
-def brow_raise(shared_data):
+def _captured(shared_data, shape, gain, name):
+    """ICT scene 3100 fitted, then FaceKit's ``shape`` (times ``gain``) photographed in a session of
+    its own (head turned 6 degrees, moved 1.5 cm, 1 px noise) and captured."""
     folder = shared_data("ict_facekit")
     scene = synthetic.ict_scene(3100, n_photos=5)
     fit, fitted = fit_and_deform(scene.points_file(), (scene.generic_vertices, scene.triangles), scene.landmarks)
     neutral = synthetic.load_ict()[0]
     # FaceKit: a shape is the generic neutral plus its delta; identity and expression deltas add
-    delta = ict_to_blender(read_obj(folder / "browInnerUp_L.obj").vertices) - neutral
+    delta = ict_to_blender(read_obj(folder / f"{shape}.obj").vertices) - neutral
     head = scene.triangles[np.all(scene.triangles < 11248, axis=1)]
-    sess = es.session(scene, scene.true_vertices + 2.0 * delta, seed=3101, angle_deg=6.0, shift=1.5, n_photos=5,
+    sess = es.session(scene, scene.true_vertices + gain * delta, seed=3101, angle_deg=6.0, shift=1.5, n_photos=5,
                       noise_px=1.0, size_cm=30.0, max_yaw=90.0, head_triangles=head)
     out = capture_expression(sess.points_file(), fit.cameras, fit.points3d, fitted, scene.triangles,
-                             scene.landmarks, name="brow_raise", neutral_single_view=fit.single_view)
+                             scene.landmarks, name=name, neutral_single_view=fit.single_view)
     return scene, fit, fitted, sess, out
+
+
+@pytest.fixture(scope="module")
+def brow_raise(shared_data):
+    return _captured(shared_data, "browInnerUp_L", 2.0, "brow_raise")
 
 
 def test_the_raised_brow_leaves_the_rigid_set(brow_raise):
@@ -55,17 +61,7 @@ def test_the_captured_brow_raise_matches_the_truth_without_head_motion(brow_rais
 
 @pytest.fixture(scope="module")
 def jaw_drop(shared_data):
-    folder = shared_data("ict_facekit")
-    scene = synthetic.ict_scene(3100, n_photos=5)
-    fit, fitted = fit_and_deform(scene.points_file(), (scene.generic_vertices, scene.triangles), scene.landmarks)
-    delta = ict_to_blender(read_obj(folder / "jawOpen.obj").vertices) - synthetic.load_ict()[0]
-    head = scene.triangles[np.all(scene.triangles < 11248, axis=1)]
-    sess = es.session(scene, scene.true_vertices + delta, seed=3101, angle_deg=6.0, shift=1.5, n_photos=5,
-                      noise_px=1.0, size_cm=30.0, max_yaw=90.0, head_triangles=head)
-    out = capture_expression(sess.points_file(), fit.cameras, fit.points3d, fitted, scene.triangles,
-                             scene.landmarks, name="jaw_open", neutral_single_view=fit.single_view)
-    return scene, fit, fitted, sess, out
-
+    return _captured(shared_data, "jawOpen", 1.0, "jaw_open")
 
 def test_a_dropped_jaw_leaves_the_back_of_the_head_and_the_neck_where_they_were(jaw_drop):
     # The features are all on the face; the RBF alone carried the jaw's drop to the skull and the
