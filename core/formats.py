@@ -392,7 +392,7 @@ def _parse_photo_points(ctx, path, raw):
         _name(ctx, where, name)
         points[name] = _vector(ctx, where, xy, 2, "[x, y] of two finite numbers")
         x, y = points[name]
-        if not (-width <= x <= 2 * width and -height <= y <= 2 * height):
+        if far_outside(x, y, width, height):
             ctx.warn(f"{where}: [{x:g}, {y:g}] lies far outside the {width} x {height} image")
     sources, confidence = _point_annotations(ctx, path, raw, points)
     return PhotoPoints(image, width, height, focal_px, pp, points, focal_mm, sensor, sources, confidence)
@@ -687,6 +687,13 @@ def parse_targets(data, source="targets.json"):
     if not targets:
         ctx.fail(where, "expected at least one feature -> [x, y, z], got none")
     return targets
+
+
+def far_outside(x, y, width, height):
+    """Whether a point at (x, y) lies more than the image's own size beyond a ``width`` x
+    ``height`` image: no feature of the photographed face is there; a slip of the hand or a
+    point of another photo is (the points reader warns, and so does the add-on's Fit)."""
+    return not (-width <= x <= 2 * width and -height <= y <= 2 * height)
 
 
 # --------------------------------------------------------------------------- features.json

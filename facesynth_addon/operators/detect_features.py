@@ -40,7 +40,10 @@ class FACESYNTH_OT_detect_features(bpy.types.Operator):
     bl_description = strings.DETECT_FEATURES_TIP
     bl_options = {"REGISTER", "UNDO"}
 
-    all_photos: BoolProperty(name=strings.PROP_DETECT_ALL, description=strings.PROP_DETECT_ALL_TIP, default=False)
+    # SKIP_SAVE: Blender would otherwise keep the last value, and a later call on the selected
+    # photo would detect on every photo again (over points the artist had removed)
+    all_photos: BoolProperty(name=strings.PROP_DETECT_ALL, description=strings.PROP_DETECT_ALL_TIP, default=False,
+                             options={"SKIP_SAVE"})
 
     @classmethod
     def poll(cls, context):

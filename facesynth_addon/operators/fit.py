@@ -232,10 +232,14 @@ def photo_points(photo_set, bound, report=None, min_points=MIN_POINTS_PER_PHOTO,
     from ...core.fitting import unposable_photos
     from ...core.formats import PhotoPoints, PointsFile
 
-    photos, indices, skipped, sparse, unbound = [], [], [], [], []
+    from ...core.formats import far_outside
+
+    photos, indices, skipped, sparse, unbound, outside = [], [], [], [], [], []
     for index, photo in enumerate(photo_set.photos):
         placed = point_service.fit_points(photo)
         points = {n: xy for n, xy in placed.items() if n in bound}
+        outside += [strings.FIT_POINT_OUTSIDE.format(name=n, photo=photo.name, x=xy[0], y=xy[1])
+                    for n, xy in points.items() if far_outside(xy[0], xy[1], photo.width, photo.height)]
         if not points:  # a photo nobody clicked on yet, or its points on no bound feature: left out
             if placed:
                 unbound.append((photo.name, sorted(placed)))
@@ -267,6 +271,8 @@ def photo_points(photo_set, bound, report=None, min_points=MIN_POINTS_PER_PHOTO,
     if report is not None:
         if skipped:
             report({"WARNING"}, strings.FIT_SKIPPED.format(names=", ".join(skipped)))
+        if outside:
+            report({"WARNING"}, strings.FIT_POINTS_OUTSIDE.format(points="; ".join(outside)))
         if unbound:
             report({"WARNING"}, strings.FIT_UNBOUND_SKIPPED.format(
                 names=", ".join(name for name, _ in unbound), features=_some(unbound[0][1])))

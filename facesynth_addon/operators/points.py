@@ -213,8 +213,18 @@ class FACESYNTH_OT_import_landmarks(bpy.types.Operator):
         except (InputError, head_service.HeadError) as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
+        from ...core import generic_head
+
         settings = state_service.Workspace(state_service.bind_head(context.scene, obj))
         point_service.set_bindings(settings, landmarks, replace=self.replace)
+        # Names of FaceSynth's default set get its description and side, as Load Features gives
+        # them (the mirror, the profile's visibility and "where to click" need them); not its
+        # initial flags, which would change which features start the fit of a studio's own list.
+        known = {f["name"]: f for f in generic_head.default_features()}
+        undescribed = [{k: known[n][k] for k in ("name", "description", "side") if k in known[n]}
+                       for n in landmarks if n in known and not settings.features[n].description]
+        if undescribed:
+            point_service.set_features(settings, undescribed)
         self.report({"INFO"}, strings.IMPORT_LANDMARKS_DONE.format(n=len(landmarks), head=obj.name))
         return {"FINISHED"}
 

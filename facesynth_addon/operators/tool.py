@@ -355,6 +355,8 @@ class FACESYNTH_OT_accept_proposal(Undoable, bpy.types.Operator):
             n = int(proposals.accept(work.photos[hit[0]], hit[1]))
         else:
             photo = work.photos[work.active_photo]
+            if not self.all and self.name and work.features.get(self.name) is None:
+                return self.fail(strings.TOOL_NOT_A_FEATURE.format(name=self.name), "WARNING")
             n = proposals.accept_all(photo) if self.all else int(proposals.accept(photo, _named(work, self.name)))
         if not n:
             return self.fail(strings.TOOL_NO_PROPOSAL, "INFO")
@@ -377,7 +379,8 @@ class FACESYNTH_OT_mirror_point(Undoable, bpy.types.Operator):
         name = _named(work, self.name)
         other = proposals.propose_mirrored(work, work.photo_set, photo, name)
         if other is None:
-            return self.fail(strings.TOOL_NO_PARTNER.format(name=name), "WARNING")
+            why = proposals.mirror_refusal(work, work.photo_set, photo, name)
+            return self.fail(why or strings.TOOL_NO_PARTNER.format(name=name), "WARNING")
         return self.done(strings.TOOL_MIRRORED.format(name=other, photo=photo.name, source=name))
 
 
@@ -399,9 +402,13 @@ class FACESYNTH_OT_mirror_binding(Undoable, bpy.types.Operator):
     def execute(self, context):
         work = state_service.workspace(context)
         name = _named(work, self.name)
+        if work.features.get(name) is None:
+            return self.fail(strings.TOOL_NOT_A_FEATURE.format(name=name), "WARNING")
         done = proposals.mirror_binding(work, _head(context), name)
         if done is None:
-            return self.fail(strings.TOOL_NO_PARTNER.format(name=name), "WARNING")
+            why = (strings.MIRROR_NO_PARTNER.format(name=name) if proposals.partner(work, name) is None
+                   else strings.MIRROR_NOT_BOUND.format(name=name))
+            return self.fail(why, "WARNING")
         return self.done(strings.TOOL_BOUND_MIRROR.format(name=done[0], vertex=done[1]))
 
 
@@ -424,6 +431,8 @@ class FACESYNTH_OT_go_to_point(Undoable, bpy.types.Operator):
         work = state_service.workspace(context)
         if not self.photo < len(work.photos):
             return self.fail(strings.NO_SUCH_PHOTO.format(index=self.photo, n=len(work.photos)))
+        if self.name and work.features.get(self.name) is None:
+            return self.fail(strings.TOOL_NOT_A_FEATURE.format(name=self.name))
         work.active_photo = self.photo
         index = work.features.find(self.name)
         if index >= 0:

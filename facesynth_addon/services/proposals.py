@@ -230,6 +230,28 @@ def propose_mirrored(work, photo_set, photo, name):
     return other
 
 
+def mirror_refusal(work, photo_set, photo, name):
+    """Why ``propose_mirrored`` proposes nothing for ``name`` on ``photo``: one line for the
+    artist (the strings are ``strings.MIRROR_*``), or None when it would propose."""
+    from .. import strings
+
+    if work.features.get(name) is None:
+        return strings.TOOL_NOT_A_FEATURE.format(name=name)
+    other = partner(work, name)
+    if other is None:
+        return strings.MIRROR_NO_PARTNER.format(name=name)
+    if photo.points.get(name) is None:
+        return strings.MIRROR_NOT_PLACED.format(name=name, photo=photo.name)
+    existing = photo.points.get(other)
+    if existing is not None and existing.source not in PROPOSALS:
+        return strings.MIRROR_PARTNER_PLACED.format(name=other, photo=photo.name, source=existing.source)
+    if not is_frontal(work, photo, fitted_points3d(photo_set)):
+        return strings.MIRROR_NOT_FRONTAL.format(photo=photo.name)
+    if midline_in_photo(work, photo_set, photo) is None:
+        return strings.MIRROR_NO_MIDLINE.format(photo=photo.name)
+    return None
+
+
 def mirror_binding(work, head, name):
     """Bind ``name``'s partner to the head vertex nearest ``name``'s bound vertex reflected across
     the midline plane of the head's bound left/right pairs (generic mesh, head-local). Returns

@@ -484,6 +484,51 @@ def test_a_binding_mirrors_across_the_plane_of_the_bound_pairs(project, tmp_path
     assert work.bindings["eye_outer_r"].vertex == landmarks["eye_outer_r"]  # the source kept
 
 
+def test_refusals_say_why_and_a_point_far_off_its_photo_is_warned_of_at_the_fit(project, tmp_path, capfd):
+    # A script's call named an unknown feature or a placed partner and heard "no left/right
+    # partner (or the photo is not frontal)", or nothing at all.
+    scene, head, _ = inputs(project, tmp_path, fit=True)
+    work = scene.facesynth
+    index, front = photo_named(scene, "front.png")
+    work.active_photo = index
+    with override(view_of()):
+        with pytest.raises(RuntimeError, match="no_such_feature is not in the feature list"):
+            run("facesynth.go_to_point", photo=index, name="no_such_feature")
+        capfd.readouterr()
+        assert run("facesynth.mirror_point", name="no_such_feature") == {"CANCELLED"}
+        assert run("facesynth.accept_proposal", name="no_such_feature") == {"CANCELLED"}
+        assert run("facesynth.mirror_binding", name="no_such_feature") == {"CANCELLED"}
+        assert capfd.readouterr().out.count("no_such_feature is not in the feature list") == 3
+        assert front.points["eye_outer_l"].source == "clicked"
+        assert run("facesynth.mirror_point", name="eye_outer_r") == {"CANCELLED"}
+        assert "eye_outer_l is placed on front.png already (clicked)" in capfd.readouterr().out
+    # A point dragged far off its photo: the fit keeps it, and says so, as the points reader does.
+    front = bpy.context.scene.facesynth.photos["front.png"]
+    slipped = front.points[-1].name
+    front.points[slipped].co = (front.width / 2, 3.5 * front.height)
+    capfd.readouterr()
+    assert bpy.ops.facesynth.fit() == {"FINISHED"}
+    out = capfd.readouterr().out
+    assert "Points far outside their photo, kept in the fit" in out and f"{slipped} on front.png" in out
+
+
+def test_landmarks_of_the_default_features_bring_their_sides_and_descriptions(installed):
+    from bl_ext.user_default.facesynth.core import generic_head
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    head = import_head(generic_head.GENERIC_HEAD_OBJ)
+    bpy.context.view_layer.objects.active = head
+    assert bpy.ops.facesynth.import_landmarks(filepath=str(generic_head.GENERIC_HEAD_LANDMARKS)) == {"FINISHED"}
+    features = {f.name: f for f in bpy.context.scene.facesynth.features}
+    truth = {f["name"]: f for f in generic_head.default_features()}
+    assert set(features) == set(truth)
+    assert all(features[n].side == truth[n].get("side", "") for n in truth)
+    assert all(features[n].description == truth[n].get("description", "") for n in truth)
+    assert features["eye_outer_l"].side == "left" and features["eye_outer_l"].description
+    # Blender remembers an operator's last properties unless told not to: All Photos must not stick.
+    assert bpy.ops.facesynth.detect_features.get_rna_type().properties["all_photos"].is_skip_save
+
+
 # -- advance to the next visible feature -----------------------------------------------------------
 
 def test_after_a_placement_the_next_unplaced_feature_visible_in_that_photo_is_active(project, tmp_path):
