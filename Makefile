@@ -19,13 +19,19 @@ SOURCES := $(shell find core facesynth_addon -name '*.py' -o -name '*.json' -o -
 demo: $(ZIP)
 	$(BLENDER_PY) scripts/demo.py --zip $(ZIP) --out out $(if $(PHOTOS),--photos $(PHOTOS)) $(if $(POINTS),--points $(POINTS))
 
-test: test-core test-numpy2 test-blender test-detect
+# The core's suite under numpy 1.26 and under numpy 2 side by side (one core each: each is mostly
+# single-threaded; 5.5 min each when run one after the other here), each target's output printed
+# whole when it ends; then the add-on's and the detector's.
+test:
+	$(MAKE) --no-print-directory -j2 --output-sync=target test-core test-numpy2
+	$(MAKE) --no-print-directory test-blender test-detect
 
+# (each its own --basetemp: two suites at once never share a temporary folder)
 test-core: .venv-core/.done
-	$(CORE_PY) -m pytest tests/core
+	$(CORE_PY) -m pytest tests/core --basetemp=build/pytest-core
 
 test-numpy2: .venv-numpy2/.done
-	$(NUMPY2_PY) -m pytest tests/core
+	$(NUMPY2_PY) -m pytest tests/core --basetemp=build/pytest-numpy2
 
 test-detect: .venv-detect/.done
 	$(DETECT_PY) -m pytest tests/detect
