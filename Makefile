@@ -26,11 +26,14 @@ test:
 	$(MAKE) --no-print-directory -j2 --output-sync=target test-core test-numpy2
 	$(MAKE) --no-print-directory test-blender test-detect
 
-# (each its own --basetemp: two suites at once never share a temporary folder)
+# (each its own --basetemp: two suites at once never share a temporary folder; pytest makes
+# that folder but not its parent, which a fresh clone has not)
 test-core: .venv-core/.done
+	@mkdir -p build
 	$(CORE_PY) -m pytest tests/core --basetemp=build/pytest-core
 
 test-numpy2: .venv-numpy2/.done
+	@mkdir -p build
 	$(NUMPY2_PY) -m pytest tests/core --basetemp=build/pytest-numpy2
 
 test-detect: .venv-detect/.done
