@@ -70,10 +70,9 @@ class FACESYNTH_OT_expression_material(bpy.types.Operator):
         names = animation.expression_names(obj)
         # A split key (smile_L) has no photos: its colour is its parent's, on its side only.
         regions = {}
-        for name, (parent, group) in expression_regions.split_parents(obj).items():
-            if name in names and name not in textures and parent in textures:
-                textures[name], coverages[name] = textures[parent], coverages.get(parent)
-                regions[name] = group
+        for name, (parent, group) in expression_regions.parent_textures(obj, names, textures).items():
+            textures[name], coverages[name] = textures[parent], coverages.get(parent)
+            regions[name] = group
         if not any(n in textures for n in names):
             self.report({"ERROR"}, strings.EXPRESSION_NO_TEXTURES.format(name=obj.name,
                                                                          prop=export.TEXTURES_PROPERTY))

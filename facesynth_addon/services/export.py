@@ -42,7 +42,7 @@ import bpy
 
 from . import state as state_service
 from .animation import NOT_EXPRESSIONS
-from .expression_regions import group_weights, split_parents
+from .expression_regions import group_weights, parent_textures, split_parents
 
 TEXTURES_PROPERTY = "facesynth_expression_textures"
 FORMATS = ("GLTF", "FBX")
@@ -321,9 +321,8 @@ def export_head(context, obj, filepath, fmt="GLTF", textures=None, arkit_style=N
     names = [b.name for b in exported_keys(obj)]
     if textures is None:
         textures = expression_textures(obj)
-        for name, (parent, _) in split_parents(obj).items():   # a split key shows its parent's colour
-            if name in names and name not in textures and parent in textures:
-                textures[name] = textures[parent]
+        for name, (parent, _) in parent_textures(obj, names, textures).items():
+            textures[name] = textures[parent]
     else:
         textures = dict(textures)
     unknown = sorted(set(textures) - {b.name for b in key.key_blocks})

@@ -66,6 +66,14 @@ def split_parents(obj):
     return {str(k): (str(v[0]), str(v[1])) for k, v in dict(obj.get(SPLIT_PROPERTY) or {}).items()}
 
 
+def parent_textures(obj, names, textures):
+    """The split keys among ``names`` that show their parent's texture (a split key has no photos
+    of its own): key -> (parent, its share's vertex group), for those without a texture in
+    ``textures`` whose parent has one (the expression blend and the exports use it alike)."""
+    return {name: (parent, group) for name, (parent, group) in split_parents(obj).items()
+            if name in names and name not in textures and parent in textures}
+
+
 def confine(obj, expression, group_name, weights=None):
     """Confine ``expression`` to vertex group ``group_name`` in geometry and in the head's
     expression materials (made with ``services.expression_material``); with ``weights``,
