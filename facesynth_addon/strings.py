@@ -178,6 +178,11 @@ BAKE_NO_UVS = "{name} has no UV map: add one, or press 'Cylindrical UVs' (facesy
 BAKE_MISSING_PHOTO = ("Photo {name}: its image is missing ({path}); relink it with File > External Data > "
                       "Find Missing Files")
 BAKE_PHOTO_SIZE = "Photo {name} is now {w} x {h} pixels, the points were placed on {pw} x {ph}"
+REMOVED_COLOUR_REFERENCE = ("{photo} was set {name}'s colour reference: the bake levels the colours to the most "
+                            "frontal photo again")
+BAKE_NOTHING_SEEN = "No photo sees the head: nothing was baked, and the texture is as it was"
+BAKE_NOTHING_SEEN_MASKS = ("The photos' masks leave none of the head: nothing was baked, and the texture is as it "
+                           "was (a mask's white is what its photo may give)")
 BAKE_DONE = "Baked a {size} px texture ({cover:.0f}% covered): {name}"
 BAKE_CANNOT_WRITE = "{path}: cannot write the bake here ({error}); nothing was changed"
 BAKE_KEPT_BLEND = "The head keeps its expression blend {material}, now blending from the new neutral texture {name}"
@@ -518,7 +523,12 @@ REFINE_CHOSEN = "Smoothness {smoothness:g} chosen (each photo predicted from the
 REFINE_CHOSEN_NONE = "nothing to hold out with fewer than three photos: the given value"
 PROP_REFINE_LEVELS = "Passes"
 PROP_REFINE_LEVELS_TIP = "Coarse-to-fine passes (each halves the search range and the patch spacing)"
+REFINE_EXPRESSION_SET = ("Refine to Photos refines the neutral head: the active photo set '{name}' is an "
+                         "expression's (make the neutral set active first)")
 REFINE_TOO_FEW_PHOTOS = "Refine to Photos needs at least two fitted photos (there are {n})"
+REFINE_NOTHING_SCORED = ("No vertex is seen well enough by two photos to refine: nothing was changed")
+REFINE_NOTHING_SCORED_MASKS = ("The photos' masks leave no vertex that two photos see: nothing was changed "
+                               "(a mask's white is what its photo may give)")
 REFINE_DONE = ("{name}: refined to {photos} photos ({scored} vertices scored; offsets median {median:.3g}, "
                "largest {largest:.3g}) in the shape key {key}")
 

@@ -105,8 +105,8 @@ def run(args):
     except OSError as error:
         raise InputError(f"cannot write the outputs ({error.strerror or error})", source=str(out_dir)) from None
     moved = [rotation_angle_deg(a.R, b.R) for a, b in zip(cameras, aligned)]
-    focal = "" if args.keep_focal else ", focal lengths " + ", ".join(
-        f"{b.focal_px / a.focal_px - 1:+.1%}" for a, b in zip(cameras, aligned))
+    focal = "" if args.keep_focal else ", focal lengths " + ", ".join(   # named, in cameras.json's order
+        f"{os.path.basename(a.image)} {b.focal_px / a.focal_px - 1:+.1%}" for a, b in zip(cameras, aligned))
     kept_text = (f"; kept as fitted (nothing to compare: none of their pixels seen by another photo, or masked out): {', '.join(kept)}" if kept else "")
     refined = f" + {args.refine_rounds} on the refined head" if args.refine_rounds else ""
     print(f"{chr(13) if tty else ''}align: {len(aligned)} cameras, {args.rounds} rounds{refined}, turned "

@@ -42,6 +42,8 @@ import warnings
 NAME = "bake"
 #: bake's and refine's words for a mesh no photo sees ({}: what of it, e.g. " (its chosen faces)", or nothing)
 NOTHING_SEEN = "no photo sees the mesh{}: is it the mesh these cameras were fitted to (same units, same up axis)?"
+#: bake's and refine's words for masks that leave nothing ({what}: "texel", "vertex that two photos see")
+MASKS_LEAVE_NOTHING = "the masks leave no {what} of the mesh: a mask's white is what its photo may give, black none"
 HELP = "bake the texture map of a fitted mesh from the photos in cameras.json (texture.png, coverage.png)"
 
 
@@ -243,6 +245,8 @@ def bake_files(cameras_path, mesh_path, out, size=2048, per_view=False, up_axis=
         # which a mesh in other units or placement than the cameras' gives (nothing is staged
         # for good until this returns).
         chosen = "" if face_mask is None and (udim or cylindrical or tile == 1001) else " (its chosen faces)"
+        if masks is not None and any(m is not None for m in masks):
+            raise InputError(MASKS_LEAVE_NOTHING.format(what="texel"), source=str(masks_dir))
         raise InputError(NOTHING_SEEN.format(chosen), source=str(mesh_path))
     if cylindrical:
         uv_list = tri_uvs.reshape(-1, 2)

@@ -175,6 +175,9 @@ def run(args):
             raise InputError("the mesh has no faces with three or more corners", source=str(args.mesh))
         fixed, parts = held(args, mesh)
         cameras, images = read_photos(args.cameras)
+        if len(cameras) < 2:   # (before any work: the photo term compares photos)
+            raise InputError(f"{len(cameras)} photo; refining compares what two photos or more see of each vertex",
+                             source=str(args.cameras))
         usable = None
         if args.masks is not None:
             from .bake import read_masks  # the same files, names and checks as bake's --masks
@@ -186,7 +189,7 @@ def run(args):
         if not issubclass(warning.category, UserWarning):  # numpy's: as Python shows it
             warnings.showwarning(warning.message, warning.category, warning.filename, warning.lineno)
     from ..camera import any_in_view
-    from .bake import NOTHING_SEEN as unseen
+    from .bake import MASKS_LEAVE_NOTHING, NOTHING_SEEN as unseen
 
     if not any_in_view(mesh.vertices, cameras):
         raise InputError(unseen.format(""), source=str(args.mesh))
@@ -208,6 +211,8 @@ def run(args):
     result = refine_surface(mesh.vertices, triangles, cameras, images, smoothness=smoothness, **options)
     if max(p["data_vertices"] for p in result.passes) == 0:
         # No pass scored a vertex: refined.obj would be the input unchanged.
+        if usable is not None and any(m is not None for m in usable):
+            raise InputError(MASKS_LEAVE_NOTHING.format(what="vertex that two photos see"), source=str(args.masks))
         raise InputError(unseen.format(" well enough to score any vertex"), source=str(args.mesh))
     out = pathlib.Path(args.out)
     header = (f"refined to agree with {len(cameras)} photos by FaceSynth (python -m core refine) from {args.mesh}")

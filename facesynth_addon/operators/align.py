@@ -95,7 +95,8 @@ class FACESYNTH_OT_align_cameras(JobOperator, bpy.types.Operator):
         write_photo_results(context.scene, head_state, photo_set, photos.indices, aligned, set_points3d(photo_set),
                             [], head)
         turned = [rotation_angle_deg(a.R, b.R) for a, b in zip(photos.cameras, aligned)]
-        changes = [f"{b.focal_px / a.focal_px - 1:+.1%}" for a, b, f in zip(photos.cameras, aligned, job["focal"]) if f]
+        changes = [f"{name} {b.focal_px / a.focal_px - 1:+.1%}"   # named: a photo whose lens is given is left out
+                   for name, a, b, f in zip(photos.names, photos.cameras, aligned, job["focal"]) if f]
         self.report({"INFO"}, strings.ALIGN_DONE.format(
             name=head.name if head is not None else job["object"], n=len(aligned), rounds=job["rounds"],
             low=min(turned), high=max(turned),

@@ -293,12 +293,16 @@ class FACESYNTH_OT_bake_texture(JobOperator, bpy.types.Operator):
     def compute(self, job, progress):
         from ...core import texture
 
-        return texture.bake_texture(job["vertices"], job["triangles"], job["tri_uvs"], job["cameras"],
-                                    job["images"], size=job["size"], per_view=job["view_dependent"],
-                                    face_mask=job["face_mask"], progress=progress, masks=job["masks"],
-                                    equalise=job["equalise"], reference=job["reference"],
-                                    reference_texture=job["reference_texture"],
-                                    reference_weight=job["reference_weight"])
+        result = texture.bake_texture(job["vertices"], job["triangles"], job["tri_uvs"], job["cameras"],
+                                      job["images"], size=job["size"], per_view=job["view_dependent"],
+                                      face_mask=job["face_mask"], progress=progress, masks=job["masks"],
+                                      equalise=job["equalise"], reference=job["reference"],
+                                      reference_texture=job["reference_texture"],
+                                      reference_weight=job["reference_weight"])
+        if not np.any(np.asarray(result.coverage) > 0):
+            # a black texture would replace the head's: say why instead, and change nothing
+            raise UserError(strings.BAKE_NOTHING_SEEN_MASKS if job["masks"] is not None else strings.BAKE_NOTHING_SEEN)
+        return result
 
     def apply(self, context, job, result):
         head_state = state_service.head_state(context)

@@ -211,8 +211,13 @@ class FACESYNTH_OT_remove_photo(bpy.types.Operator):
         for obj in (photo.plane, photo.camera):
             if obj is not None:
                 bpy.data.objects.remove(obj)
-        settings.photo_set.photos.remove(settings.active_photo)
+        name = photo.name
+        photo_set = settings.photo_set
+        photo_set.photos.remove(settings.active_photo)
         settings.active_photo = max(0, min(settings.active_photo, len(settings.photos) - 1))
+        if photo_set.colour_reference == name:   # the set's colour reference goes with its photo
+            photo_set.colour_reference = ""
+            self.report({"INFO"}, strings.REMOVED_COLOUR_REFERENCE.format(photo=name, name=photo_set.name))
         return {"FINISHED"}
 
 

@@ -48,6 +48,12 @@ class FACESYNTH_OT_refine_to_photos(JobOperator, bpy.types.Operator):
         return True
 
     def prepare(self, context):
+        from ..services import state as state_service
+
+        photo_set = state_service.active_set(context)
+        if photo_set is not None and photo_set.kind == "EXPRESSION":
+            # the refinement is the neutral's: an expression's photos would pull the neutral toward them
+            raise UserError(strings.REFINE_EXPRESSION_SET.format(name=photo_set.name))
         try:
             obj, cameras, images, names, fixed = refine_service.scene_inputs(context.scene.facesynth)
             usable, silhouettes = refine_service.scene_masks(context.scene.facesynth)
@@ -94,8 +100,13 @@ class FACESYNTH_OT_refine_to_photos(JobOperator, bpy.types.Operator):
             if job["scores"]:  # with fewer than three photos nothing is held out: the field's value stays
                 smoothness = chosen
         job["chosen"] = smoothness
-        return refine_surface(job["vertices"], job["triangles"], job["cameras"], job["images"],
-                              smoothness=smoothness, progress=scaled(share, 1.0), **options)
+        result = refine_surface(job["vertices"], job["triangles"], job["cameras"], job["images"],
+                                smoothness=smoothness, progress=scaled(share, 1.0), **options)
+        if max(p["data_vertices"] for p in result.passes) == 0:
+            # no vertex scored: the key would be all zeros; say why instead, and change nothing
+            raise UserError(strings.REFINE_NOTHING_SCORED_MASKS if job["usable"] is not None
+                            else strings.REFINE_NOTHING_SCORED)
+        return result
 
     def apply(self, context, job, result):
         import numpy as np

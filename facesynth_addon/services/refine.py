@@ -83,5 +83,11 @@ def refined_displacement(obj):
 
 
 def refined_vertices(obj):
-    """The refined shape: the fit plus the refinement's displacement (local coordinates)."""
-    return head_service.fitted_vertices(obj) + refined_displacement(obj)
+    """The neutral as the viewport shows it: the fit plus the refinement's displacement times the
+    key's value (none while the key is muted: muting it shows, and bakes, the fit alone); local
+    coordinates."""
+    keys = obj.data.shape_keys
+    key = keys.key_blocks.get(SHAPE_KEY) if keys is not None else None
+    shown = 0.0 if key is None or key.mute else float(key.value)
+    fitted = head_service.fitted_vertices(obj)
+    return fitted + shown * refined_displacement(obj) if shown else fitted

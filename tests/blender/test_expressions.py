@@ -412,3 +412,13 @@ def test_a_recapture_splits_again_and_a_rebake_reaches_the_expression_blend(capt
     shown = {n.image for tree in trees for n in tree.nodes if n.type == "TEX_IMAGE" and n.image is not None}
     assert texture in shown and tuple(texture.size) == (48, 48)
     assert not [image.name for image in shown if "(replaced)" in image.name]
+
+
+def test_refine_to_photos_in_an_expression_set_is_refused(captured_blend):
+    # It refined the neutral's key toward the smile's photos and cameras, and said nothing of it.
+    scene, head = open_captured(captured_blend)
+    assert bpy.ops.facesynth.set_active_photo_set(name="smile") == {"FINISHED"}
+    keys_before = [k.name for k in head.data.shape_keys.key_blocks]
+    with pytest.raises(RuntimeError, match="refines the neutral head: the active photo set 'smile' is an expression's"):
+        bpy.ops.facesynth.refine_to_photos()
+    assert [k.name for k in head.data.shape_keys.key_blocks] == keys_before

@@ -216,8 +216,9 @@ def test_painted_and_file_masks_survive_save_and_reload(project, tmp_path):
 
 def test_masks_leave_their_regions_out_of_refine_to_photos(project):
     """Refine to Photos needs two photos seeing a vertex: with the left and right photos masked
-    out entirely, only the frontal one is left anywhere, so nothing moves; without masks the
-    photos move the surface (test_refine_to_photos)."""
+    out entirely, only the frontal one is left anywhere, so nothing would move: the refinement
+    says so and writes no key (it used to write one of zeros); without masks the photos move the
+    surface (test_refine_to_photos)."""
     scene, head = run_fit(project)
     settings = scene.facesynth
     for index in (1, 2):
@@ -226,14 +227,9 @@ def test_masks_leave_their_regions_out_of_refine_to_photos(project):
         black = np.zeros((H, W, 4), np.float32)
         black[..., 3] = 1.0
         set_pixels(settings.photos[index].mask, black)
-    assert bpy.ops.facesynth.refine_to_photos(levels=1) == {"FINISHED"}
-    keys = head.data.shape_keys.key_blocks
-    co = {}
-    for name in ("FaceSynth Refined", "Basis"):
-        data = np.empty(len(keys[name].data) * 3, dtype=np.float32)
-        keys[name].data.foreach_get("co", data)
-        co[name] = data.reshape(-1, 3)
-    assert np.abs(co["FaceSynth Refined"] - co["Basis"]).max() < 1e-6
+    with pytest.raises(RuntimeError, match="masks leave no vertex that two photos see: nothing was changed"):
+        bpy.ops.facesynth.refine_to_photos(levels=1)
+    assert "FaceSynth Refined" not in head.data.shape_keys.key_blocks
 
 
 def _outline_distance(scene, head, vertices, photo, foreground, rim=None):
@@ -405,3 +401,35 @@ def test_the_panels_show_the_mask_and_the_colour_reference(project):
     photo.mask = bpy.data.images.new("too small", 10, 10)
     texts = [i.text for i, _ in content.walk(content.photos_panel(scene)) if isinstance(i, content.Label)]
     assert any("its mask too small is 10 x 10 pixels" in t for t in texts), texts
+
+
+def test_masks_that_leave_nothing_refuse_bake_and_refine_and_change_nothing(project):
+    # "Baked a 256 px texture (0% covered)" replaced the good texture with an empty one, and
+    # Refine wrote an all-zero key.
+    scene, head = run_fit(project)
+    settings = scene.facesynth
+    bake(32)
+    texture = settings.photo_set.texture
+    before = pixels(texture)
+    for index, photo in enumerate(settings.photos):
+        settings.active_photo = index
+        assert bpy.ops.facesynth.new_photo_mask() == {"FINISHED"}
+        black = pixels(photo.mask)
+        black[..., :3] = 0.0
+        set_pixels(photo.mask, black)
+    with pytest.raises(RuntimeError, match="masks leave none of the head: nothing was baked"):
+        bake(32)
+    assert settings.photo_set.texture == texture and np.array_equal(pixels(texture), before)
+    with pytest.raises(RuntimeError, match="masks leave no vertex that two photos see: nothing was changed"):
+        bpy.ops.facesynth.refine_to_photos()
+    assert "FaceSynth Refined" not in head.data.shape_keys.key_blocks
+
+
+def test_removing_the_colour_reference_photo_clears_the_reference(project):
+    scene, head = run_fit(project)
+    settings = scene.facesynth
+    settings.photo_set.colour_reference = "left.png"
+    settings.active_photo = list(settings.photos).index(settings.photos["left.png"])
+    assert bpy.ops.facesynth.remove_photo() == {"FINISHED"}
+    assert settings.photo_set.colour_reference == ""
+    bake(32)   # (used to fail: "Colour reference 'left.png' is not a fitted photo of set neutral")

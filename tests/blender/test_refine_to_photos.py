@@ -125,3 +125,19 @@ def test_choose_smoothness_on_a_head_without_uvs_is_an_error_that_changes_nothin
         bpy.ops.facesynth.refine_to_photos(choose_smoothness=True, levels=1)
     keys = head.data.shape_keys.key_blocks
     assert "FaceSynth Refined" not in keys
+
+
+def test_bake_takes_the_refinement_as_shown_muted_or_at_a_value(project):
+    # Muting "FaceSynth Refined" shows the fit alone; the bake took the refined shape all the same.
+    scene, head = run_fit(project)
+    fit = _key(head, "FaceSynth Fit")
+    assert bpy.ops.facesynth.refine_to_photos() == {"FINISHED"}
+    displacement = _key(head, "FaceSynth Refined") - _key(head, "Basis")
+    refined = head.data.shape_keys.key_blocks["FaceSynth Refined"]
+    shown = addon("facesynth_addon.services.refine").refined_vertices
+    refined.mute = True
+    np.testing.assert_allclose(shown(head), fit, atol=1e-6)
+    np.testing.assert_allclose(_evaluated(head), fit, atol=1e-4)          # what the viewport shows
+    refined.mute, refined.value = False, 0.5
+    np.testing.assert_allclose(shown(head), fit + 0.5 * displacement, atol=1e-5)
+    np.testing.assert_allclose(_evaluated(head), fit + 0.5 * displacement, atol=1e-4)

@@ -413,3 +413,27 @@ def test_cli_masks_leave_the_painted_regions_out(files, scene):
                 "--out", files / "bad_out", "--masks", bad)
     assert run.returncode == 2 and "photo1.png" in run.stderr and len(run.stderr.strip().splitlines()) == 1
     assert not (files / "bad_out").exists()
+
+
+def test_cli_one_photo_or_masks_that_leave_nothing_are_exit_2_saying_so(files, tmp_path):
+    # Both used to say "no photo sees the mesh ... is it the mesh these cameras were fitted to?"
+    from PIL import Image
+
+    data = json.loads((files / "cameras.json").read_text())
+    one = tmp_path / "one.json"
+    one.write_text(json.dumps({"photos": [dict(data["photos"][0], image=str(files / data["photos"][0]["image"]))]}))
+    run = _core("refine", "--cameras", one, "--mesh", files / "fitted.obj", "--out", tmp_path / "out")
+    assert run.returncode == 2, run.stderr
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and "one.json: 1 photo; refining compares what two photos or more see" in lines[0]
+    black = tmp_path / "black"
+    black.mkdir()
+    for photo in data["photos"]:
+        Image.fromarray(np.zeros((photo["height"], photo["width"]), np.uint8)).save(black / photo["image"])
+    for command, what in (("refine", "vertex that two photos see"), ("bake", "texel")):
+        run = _core(command, "--cameras", files / "cameras.json", "--mesh", files / "fitted.obj",
+                    "--out", tmp_path / command, "--masks", black, *(["--size", "64"] if command == "bake" else []))
+        assert run.returncode == 2, run.stderr
+        lines = run.stderr.strip().splitlines()
+        assert len(lines) == 1 and f"black: the masks leave no {what} of the mesh" in lines[0], lines
+        assert not (tmp_path / command).exists()
