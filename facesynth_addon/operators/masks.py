@@ -16,6 +16,14 @@ from ..services.photos import PhotoError
 from .undoable import Undoable
 
 
+def _no_photo(context, index):
+    """What a mask operator says when ``_photo`` finds none: the index given, or no active photo."""
+    photo_set = state_service.active_set(context)
+    if index >= 0:
+        return strings.NO_SUCH_PHOTO.format(index=index, n=len(photo_set.photos) if photo_set is not None else 0)
+    return strings.MASK_NO_PHOTO
+
+
 def _photo(context, index):
     photo_set = state_service.active_set(context)
     if photo_set is None or not len(photo_set.photos):
@@ -61,7 +69,7 @@ class FACESYNTH_OT_load_photo_mask(_OnePhoto, Undoable, bpy.types.Operator):
     def execute(self, context):
         photo, photo_set = _photo(context, self.index)
         if photo is None:
-            return self.fail(strings.MASK_NO_PHOTO)
+            return self.fail(_no_photo(context, self.index))
         prefix = state_service.prefix(state_service.head_state(context), photo_set)
         try:
             image = mask_service.load_mask(self.filepath, photo, prefix, pack=self.pack)
@@ -82,7 +90,7 @@ class FACESYNTH_OT_new_photo_mask(_OnePhoto, Undoable, bpy.types.Operator):
     def execute(self, context):
         photo, photo_set = _photo(context, self.index)
         if photo is None:
-            return self.fail(strings.MASK_NO_PHOTO)
+            return self.fail(_no_photo(context, self.index))
         if photo.width <= 0 or photo.height <= 0:  # a photo known only from points.json
             return self.fail(strings.MASK_NO_SIZE.format(name=photo.name))
         prefix = state_service.prefix(state_service.head_state(context), photo_set)
@@ -101,7 +109,7 @@ class FACESYNTH_OT_paint_photo_mask(_OnePhoto, bpy.types.Operator):
     def execute(self, context):
         photo, _ = _photo(context, self.index)
         if photo is None or photo.mask is None:
-            self.report({"ERROR"}, strings.MASK_NO_PHOTO)
+            self.report({"ERROR"}, _no_photo(context, self.index) if photo is None else strings.MASK_NO_PHOTO)
             return {"CANCELLED"}
         mask_service.show_in_image_editors(context.screen, photo.mask)
         return {"FINISHED"}
@@ -116,7 +124,7 @@ class FACESYNTH_OT_remove_photo_mask(_OnePhoto, Undoable, bpy.types.Operator):
     def execute(self, context):
         photo, _ = _photo(context, self.index)
         if photo is None:
-            return self.fail(strings.MASK_NO_PHOTO)
+            return self.fail(_no_photo(context, self.index))
         photo.mask = None
         return {"FINISHED"}
 

@@ -87,7 +87,7 @@ def test_align_brings_a_misplaced_camera_back_and_keeps_a_known_lens(detailed_pr
     assert 0.0 <= front.rms_px < 3.0, front.rms_px
 
 
-def test_an_unknown_lens_is_aligned_and_the_known_ones_kept(detailed_project):
+def test_an_unknown_lens_is_aligned_and_the_known_ones_kept(detailed_project, capfd):
     project = detailed_project
     scene, head = run_fit(project)
     gauge = fitted_frame_to_truth(scene, project)
@@ -95,7 +95,10 @@ def test_an_unknown_lens_is_aligned_and_the_known_ones_kept(detailed_project):
     front = photos["front.png"]
     front.focal_px = 0.0  # as if its lens were not known
     _orbit(front, _head_centre(head), -2.0, 1.0, focal_scale=1.05)
+    capfd.readouterr()
     assert bpy.ops.facesynth.align_cameras(rounds=3, refine_rounds=0, size=512) == {"FINISHED"}
+    # the report names the photo whose focal length moved (the known lenses are not listed)
+    assert ", focal lengths front.png " in capfd.readouterr().out
     aligned = face_pixel_errors(scene, head, project, gauge)
     # Measured: 4.47 px off with a focal length of 756 px, after 3 rounds 2.05 px and 700.3 px
     # (the true 720); the known lenses are kept

@@ -433,3 +433,12 @@ def test_removing_the_colour_reference_photo_clears_the_reference(project):
     assert bpy.ops.facesynth.remove_photo() == {"FINISHED"}
     assert settings.photo_set.colour_reference == ""
     bake(32)   # (used to fail: "Colour reference 'left.png' is not a fitted photo of set neutral")
+
+
+def test_a_mask_operator_given_a_photo_index_that_is_not_there_names_it(project):
+    # ("No active photo to give a mask", with an active photo there)
+    scene, head = run_fit(project)
+    with pytest.raises(RuntimeError, match="No photo 7: there are 3"):
+        bpy.ops.facesynth.new_photo_mask(index=7)
+    with pytest.raises(RuntimeError, match="No photo 7: there are 3"):
+        bpy.ops.facesynth.load_photo_mask(index=7, filepath="/nonexistent.png")
