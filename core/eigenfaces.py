@@ -404,6 +404,12 @@ class EigenfaceModel:
         residual = np.einsum("ij,ij->i", centred, centred) - np.einsum("ij,ij->i", w, w)
         return np.sqrt(np.maximum(residual, 0.0))
 
+    @property
+    def spread(self):
+        """The gallery's spread in face space: the root of the eigenvalues' sum (the scale the
+        near-zero tests of ``recognise`` and ``core.gallery.train_gallery`` are relative to)."""
+        return float(np.sqrt(np.sum(self.eigenvalues))) if self.eigenvalues.size else 0.0
+
     def variance_fraction(self):
         """Fraction of the training variance held by the kept K eigenfaces."""
         total = float(np.sum(self.eigenvalues))
@@ -854,10 +860,9 @@ def recognise(model, vectors, *, method="mean", metric="l2", top=3):
         fs = model.face_space_distance(vectors)
     threshold = model.distance_thresholds[f"{method}-{metric}"]
     flat = np.ptp(vectors, axis=1) <= FLAT_RANGE
-    spread = float(np.sqrt(np.sum(model.eigenvalues))) if model.eigenvalues.size else 0.0
-    to_train = _pairwise(w, model.train_coefficients, "l2")
-    match = to_train.argmin(axis=1) if to_train.size else np.zeros(len(w), np.int64)
-    trained = to_train.min(axis=1) <= TRAINING_IMAGE_MATCH * spread if to_train.size else np.zeros(len(w), bool)
+    to_train = _pairwise(w, model.train_coefficients, "l2")   # (a model has two training images or more)
+    match = to_train.argmin(axis=1)
+    trained = to_train.min(axis=1) <= TRAINING_IMAGE_MATCH * model.spread
     results = []
     for i in range(vectors.shape[0]):
         order = np.argsort(d[i], kind="stable")

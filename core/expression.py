@@ -335,7 +335,7 @@ def capture_expression(points, neutral_cameras, neutral_points3d, neutral_vertic
         and whatever the fit refuses.
     """
     from .fitting import _Observations, build_report, fit
-    from .rbf import DEFAULT_KERNEL
+    from .rbf import DEFAULT_KERNEL, deform_landmarks
 
     started = time.perf_counter()
     V = _check_neutral(neutral_vertices, triangles, landmarks, neutral_points3d, mesh_source, landmarks_source,
@@ -454,7 +454,8 @@ def capture_expression(points, neutral_cameras, neutral_points3d, neutral_vertic
     if single:
         points3d.update(_place_on_rays(single, cameras, points, V, landmarks, points3d, kernel, scale))
     report_progress(progress, 0.92, f"{name}: deforming the neutral")
-    vertices, used = deform_expression(V, landmarks, points3d, kernel or DEFAULT_KERNEL, scale, source=source)
+    vertices, used = deform_landmarks(V, landmarks, points3d, kernel or DEFAULT_KERNEL, scale, source=source,
+                                      anchors=static_anchors)
     for part in (rigid_parts or {}).get("parts", []):
         if part.get("rigid"):
             first, count = int(part["first"]), int(part["count"])
@@ -522,32 +523,6 @@ def static_anchors(vertices, centres, distance=ANCHOR_DISTANCE):
     order = np.lexsort((off, inverse))          # by cube, nearest its middle first
     first = order[np.r_[True, inverse[order][1:] != inverse[order][:-1]]]
     return np.sort(far[first])
-
-
-def deform_expression(vertices, landmarks, targets, kernel, scale=None, *, source=None):
-    """The neutral mesh deformed onto an expression's features, the static anchors held.
-
-    ``core.rbf.deform_landmarks`` with the vertices of ``static_anchors`` added as centres that
-    stay where they are; ``scale`` None is ``core.rbf.default_scale`` of the features alone (the
-    kernel the fit uses). Returns (vertices, features used), as ``deform_landmarks`` does.
-    """
-    from .rbf import deform, default_scale
-
-    V = np.asarray(vertices, dtype=np.float64)
-    used = [name for name in landmarks if name in targets]
-    if len(used) < 4:
-        raise InputError(f"the deformation needs at least 4 features with both a landmark and a target, "
-                         f"found {len(used)}" + (f" ({', '.join(map(repr, used))})" if used else ""), source)
-    index = np.array([int(landmarks[name]) for name in used], dtype=np.int64)
-    centres = V[index]
-    goal = np.array([np.asarray(targets[name], dtype=np.float64).reshape(3) for name in used])
-    anchors = np.setdiff1d(static_anchors(V, centres), index)
-    scale = default_scale(centres, kernel) if scale is None else scale
-    out = deform(V, np.vstack([centres, V[anchors]]), np.vstack([goal, V[anchors]]), kernel, scale,
-                 names=used + [f"static vertex {i}" for i in anchors], source=source)
-    out[index] = goal
-    out[anchors] = V[anchors]
-    return out, used
 
 
 def _place_on_rays(single, cameras, points, V, landmarks, points3d, kernel, scale):

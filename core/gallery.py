@@ -489,8 +489,7 @@ def train_gallery(folder, read=read_image, *, eyes_path=None, size=None, intensi
     if len(model.labels) == 1:
         warnings.warn(f"one person only ('{model.labels[0]}'): recognition can only say whether a face is close to "
                       "them, and other people's faces close to them are taken for them")
-    spread = float(np.sqrt(np.sum(model.eigenvalues))) if model.eigenvalues.size else 0.0
-    if model.heldout_face_space is not None and model.distance_thresholds["mean-l2"] <= 1e-6 * spread:
+    if model.heldout_face_space is not None and model.distance_thresholds["mean-l2"] <= 1e-6 * model.spread:
         warnings.warn("each person's images are alike to the pixel (the distance threshold is "
                       f"{model.distance_thresholds['mean-l2']:.3g}): any image not in the gallery will be unknown")
     return model, aligned

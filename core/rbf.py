@@ -451,7 +451,7 @@ def deform(vertices, centres, targets, kernel=DEFAULT_KERNEL, scale=None, *, nam
 
 
 def deform_landmarks(vertices, landmarks, targets, kernel=DEFAULT_KERNEL, scale=None, *, source=None,
-                     progress=None):
+                     progress=None, anchors=None):
     """Deform a mesh so that its landmark vertices land on named target positions.
 
     Parameters
@@ -459,6 +459,10 @@ def deform_landmarks(vertices, landmarks, targets, kernel=DEFAULT_KERNEL, scale=
     vertices : (N, 3) array
     landmarks : dict name -> vertex index (landmarks.json)
     targets : dict name -> (3,) target position (a targets file or a cameras.json's points3d)
+    anchors : callable (vertices, centres) -> vertex indices, optional
+        Vertices held where they are: centres of the same RBF with zero displacement (an
+        expression's static anchors, ``core.expression.static_anchors``). ``scale`` None is then
+        still ``default_scale`` of the features alone, the kernel they would have without them.
 
     Returns
     -------
@@ -479,6 +483,14 @@ def deform_landmarks(vertices, landmarks, targets, kernel=DEFAULT_KERNEL, scale=
         raise InputError(f"landmark {bad!r}: vertex index {landmarks[bad]} outside 0..{len(vertices) - 1}", source)
     centres = vertices[index]
     goal = np.array([np.asarray(targets[name], dtype=np.float64).reshape(3) for name in used])
-    out = deform(vertices, centres, goal, kernel, scale, names=used, source=source, progress=progress)
+    held = np.zeros(0, dtype=np.int64) if anchors is None else np.setdiff1d(anchors(vertices, centres), index)
+    if len(held):
+        scale = default_scale(centres, kernel) if scale is None else scale
+        centres, goal_all = np.vstack([centres, vertices[held]]), np.vstack([goal, vertices[held]])
+        names = used + [f"static vertex {i}" for i in held]
+    else:
+        goal_all, names = goal, used
+    out = deform(vertices, centres, goal_all, kernel, scale, names=names, source=source, progress=progress)
     out[index] = goal
+    out[held] = vertices[held]
     return out, used
